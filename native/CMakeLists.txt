@@ -1,0 +1,57 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+cmake_minimum_required(VERSION 3.18)
+project(tetvol VERSION 0.1.0 LANGUAGES CXX)
+
+if(DEFINED SKBUILD)
+  set(TETVOL_PYTHON_DEFAULT ON)
+else()
+  set(TETVOL_PYTHON_DEFAULT OFF)
+endif()
+option(TETVOL_BUILD_PYTHON "Build the Python extension module (on under scikit-build-core)" ${TETVOL_PYTHON_DEFAULT})
+option(TETVOL_BUILD_TESTS "Build the C++ test program of the core library" OFF)
+
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+
+# The core: plain C++17, no Python, no OpenImageIO/OpenVDB/TBB (Blender loads
+# its own copies of those into the same process).
+add_library(tetvol_core STATIC
+  src/mesh/adjacency.cpp
+  src/mesh/cell_split.cpp
+  src/mesh/gradients.cpp
+  src/mesh/grid_to_tets.cpp
+  src/mesh/tet_mesh.cpp
+  src/accel/bvh_build.cpp
+  src/render/prepared_mesh.cpp
+  src/render/psi_table.cpp
+  src/render/renderer.cpp
+)
+target_include_directories(tetvol_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+find_package(Threads REQUIRED)
+target_link_libraries(tetvol_core PUBLIC Threads::Threads)
+if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+  # -ffp-contract=off: the traversal relies on bit-identical rounding of the
+  # vertex projection wherever it is inlined (kernels/ray_frame.h).
+  target_compile_options(tetvol_core PUBLIC -ffp-contract=off -fno-math-errno
+    $<$<CONFIG:Release>:-O3> -Wall -Wextra)
+endif()
+
+if(TETVOL_BUILD_PYTHON)
+  find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
+  find_package(pybind11 CONFIG REQUIRED)
+  pybind11_add_module(_core MODULE bindings/module.cpp)
+  target_link_libraries(_core PRIVATE tetvol_core)
+  target_compile_definitions(_core PRIVATE TETVOL_VERSION="${PROJECT_VERSION}")
+  install(TARGETS _core LIBRARY DESTINATION tetvol)
+endif()
+
+if(TETVOL_BUILD_TESTS)
+  add_executable(tetvol_core_test tests/core_test.cpp)
+  target_link_libraries(tetvol_core_test PRIVATE tetvol_core)
+endif()

@@ -1,0 +1,47 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""tetvol: ray casting of tetrahedral meshes.
+
+Isosurfaces with smooth (Green–Gauss) normals and direct volume rendering
+with partial pre-integration, on a watertight tet walk. The compiled core
+(``tetvol._core``) does the preprocessing and the rendering; this package
+validates input, reads and writes files and offers the API below.
+"""
+try:
+    from . import _core
+except ImportError as error:  # pragma: no cover - exercised only by broken installs
+    raise ImportError(
+        "tetvol's compiled core (tetvol._core) could not be loaded: reinstall the package "
+        f"(pip install ./native) for this Python. Cause: {error}") from error
+
+from . import errors
+from .camera import Camera
+from .errors import TetvolError
+from .grid import from_grid
+from .image import write_image
+from .io import load, load_plot3d, save
+from .mesh import MeshReport, TetMesh
+from .render import RenderResult, backends, render
+from .scene import DirectionalLight, Isosurface, Shading
+from .transfer import TransferFunction
+
+__version__ = _core.__version__
+
+__all__ = [
+    "Camera",
+    "DirectionalLight",
+    "Isosurface",
+    "MeshReport",
+    "RenderResult",
+    "Shading",
+    "TetMesh",
+    "TetvolError",
+    "TransferFunction",
+    "backends",
+    "errors",
+    "from_grid",
+    "load",
+    "load_plot3d",
+    "render",
+    "save",
+    "write_image",
+]

@@ -1,0 +1,182 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Command line: ``python -m tetvol render|info|demo``.
+
+Bad input (a missing file, a malformed mesh, JSON or option) prints one line
+to stderr and exits with status 2; there is no traceback for it.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import TetvolError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, status 2, like every other bad input
+        raise _UsageError(f"{self.prog}: {message}")
+
+
+class _UsageError(Exception):
+    pass
+
+
+def _size(text: str) -> tuple:
+    try:
+        w, h = text.lower().split("x")
+        width, height = int(w), int(h)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}") from None
+    if width <= 0 or height <= 0:
+        raise argparse.ArgumentTypeError(f"size must be positive, got {text!r}")
+    return width, height
+
+
+def _iso(text: str):
+    from .scene import Isosurface
+
+    value, _, color = text.partition(":")
+    try:
+        if not color:
+            return Isosurface(float(value))
+        parts = [float(x) for x in color.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"isosurface must look like VALUE:R,G,B,A, got {text!r}") from None
+    if len(parts) not in (3, 4):
+        raise argparse.ArgumentTypeError(f"isosurface must look like VALUE:R,G,B,A, got {text!r}")
+    try:
+        return Isosurface(float(value), tuple(parts[:3]), parts[3] if len(parts) == 4 else 1.0)
+    except (TetvolError, ValueError) as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _threshold(text: str):
+    if text.lower() in ("none", "off"):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1] or 'none', got {text!r}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="tetvol", description="Ray casting of tetrahedral meshes.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    render = sub.add_parser("render", help="render a mesh to an image")
+    render.add_argument("mesh", help="mesh file (.vtu, .vtk, .msh, .npz, PLOT3D grid with --q, ...)")
+    render.add_argument("--q", help="PLOT3D solution file for a PLOT3D grid")
+    render.add_argument("--field", help="point field to render (default: the first)")
+    render.add_argument("--tf", help="transfer function JSON: {\"points\": [[value, r, g, b, extinction], ...]}")
+    render.add_argument("--camera", required=True, help="camera JSON")
+    render.add_argument("--size", required=True, type=_size, help="image size WxH")
+    render.add_argument("--out", required=True, help="output image, .exr (linear) or .png (sRGB)")
+    render.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
+                        help="isosurface at VALUE with colour and opacity (repeatable)")
+    render.add_argument("--mode", choices=("preint", "exact"), default="preint")
+    render.add_argument("--threads", type=int, default=0, help="worker threads (0: all cores)")
+    render.add_argument("--ambient", type=float, default=0.2)
+    render.add_argument("--diffuse", type=float, default=0.7)
+    render.add_argument("--specular", type=float, default=0.3)
+    render.add_argument("--shininess", type=float, default=32.0)
+    render.add_argument("--normals", choices=("smooth", "flat"), default="smooth")
+    render.add_argument("--early-termination", type=_threshold, default=0.999, metavar="ALPHA",
+                        help="stop a ray at this opacity ('none': never)")
+    render.add_argument("--psi-size", type=int, default=512, help="psi table size per axis (preint mode)")
+    render.add_argument("--backend", default="auto", choices=("auto", "cpu", "cuda"))
+    render.add_argument("--stats", help="write the frame statistics to this JSON file")
+
+    info = sub.add_parser("info", help="print a mesh's validation report")
+    info.add_argument("mesh")
+    info.add_argument("--q", help="PLOT3D solution file for a PLOT3D grid")
+    info.add_argument("--json", action="store_true", help="print the report as JSON")
+
+    demo = sub.add_parser("demo", help="make the demo scene and render it")
+    demo.add_argument("--out", default="demo.png", help="output image")
+    demo.add_argument("--scene", default="build/demo", help="folder for the scene files")
+    demo.add_argument("--size", type=_size, default=(800, 600))
+    return parser
+
+
+def _render(args) -> int:
+    from .camera import Camera
+    from .image import write_image
+    from .io import load
+    from .render import render
+    from .scene import Shading
+    from .transfer import TransferFunction
+
+    if Path(args.out).suffix.lower() not in (".exr", ".png"):
+        raise _UsageError(f"tetvol render: --out must end in .exr or .png, got {args.out}")
+    camera = Camera.from_json(Path(args.camera))
+    tf = TransferFunction.from_json(Path(args.tf)) if args.tf else None
+    if tf is None and not args.iso:
+        raise _UsageError("tetvol render: nothing to draw; give --tf, --iso or both")
+    shading = Shading(args.ambient, args.diffuse, args.specular, args.shininess)
+    mesh = load(args.mesh, q=args.q, threads=args.threads)
+    width, height = args.size
+    result = render(mesh, camera, width, height, tf=tf, isosurfaces=args.iso, field=args.field, mode=args.mode,
+                    backend=args.backend, threads=args.threads, shading=shading,
+                    early_termination=args.early_termination, normals=args.normals, psi_size=args.psi_size)
+    write_image(args.out, result.rgba, depth=result.depth if args.out.lower().endswith(".exr") else None)
+    stats = result.stats
+    print(f"{args.out}: {width}x{height}, {stats['tet_steps']:,} tet steps in {stats['render_seconds']:.3f} s "
+          f"({stats['tet_steps_per_second'] / 1e6:.1f} M steps/s, {stats['threads']} threads)")
+    if args.stats:
+        with open(args.stats, "w", encoding="utf-8") as handle:
+            json.dump(stats, handle, indent=2, default=float)
+    return 0
+
+
+def _info(args) -> int:
+    from .io import load
+
+    mesh = load(args.mesh, q=args.q)
+    if args.json:
+        out = mesh.report.as_dict()
+        out["fields"] = mesh.field_names
+        out["preprocessing_seconds"] = mesh.preprocessing_seconds
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"{args.mesh}")
+        print(mesh.report.format())
+        print("fields                 " + (", ".join(mesh.field_names) or "none"))
+        print(f"preprocessing          {mesh.preprocessing_seconds:12.3f} s")
+    return 0
+
+
+def _demo(args) -> int:
+    from . import demo
+
+    demo.write_scene(args.scene)
+    scene = Path(args.scene)
+    argv = ["render", str(scene / "mesh.npz"), "--tf", str(scene / "tf.json"), "--camera", str(scene / "camera.json"),
+            "--size", f"{args.size[0]}x{args.size[1]}", "--out", args.out,
+            "--stats", str(scene / "stats.json")]
+    for iso in demo.ISOSURFACES:
+        argv += ["--iso", iso]
+    print("python -m tetvol " + " ".join(argv))
+    return main(argv)
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        handler = {"render": _render, "info": _info, "demo": _demo}[args.command]
+        return handler(args)
+    except _UsageError as error:
+        print(str(error), file=sys.stderr)
+        return 2
+    except (TetvolError, ValueError, OSError) as error:
+        print(f"tetvol: error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("tetvol: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,91 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Regular grids (an OpenVDB grid, a NumPy volume) to tetrahedral meshes."""
+from __future__ import annotations
+
+import math
+from typing import Callable, Iterable
+
+import numpy as np
+
+from . import _core
+from .errors import InvalidArgumentError
+from .mesh import TetMesh
+from .transfer import TransferFunction
+
+
+def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field: str = "value",
+              progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None,
+              threads: int = 0) -> TetMesh:
+    """Tetrahedralise a grid of node values.
+
+    ``values`` (nx, ny, nz): samples at the grid nodes (for OpenVDB, voxel
+    centres); ``index_to_world`` (4, 4) maps (i, j, k, 1) to world coordinates
+    (identity if None). ``split``: 6 (Kuhn split, conforming by construction)
+    or 5 (alternating 5-tet split). ``active`` keeps only some cells: a boolean
+    array (nx-1, ny-1, nz-1), or a pair ``(transfer_function, isovalues)`` that
+    drops every cell whose value range maps to zero extinction everywhere and
+    contains no isovalue, since such a cell cannot change the image. Vertices
+    are shared and compactly numbered. ``progress``/``cancel`` are polled
+    during the conversion (cancelling raises :class:`tetvol.errors.CancelledError`).
+    The field is stored under the name ``field``; the report's notes say how
+    many cells were kept. Shading gradients are the Green–Gauss gradients of
+    the whole grid at the kept nodes, so culling does not change the image.
+    """
+    grid = np.asarray(values)
+    if grid.ndim != 3:
+        raise InvalidArgumentError(f"values: expected a 3-D array (nx, ny, nz), got shape {grid.shape}")
+    if grid.dtype.kind not in "fiu":
+        raise InvalidArgumentError(f"values: expected numbers, got dtype {grid.dtype}")
+    grid = np.ascontiguousarray(grid, dtype=np.float64)
+    matrix = np.eye(4) if index_to_world is None else np.asarray(index_to_world, dtype=np.float64)
+    if matrix.shape != (4, 4):
+        raise InvalidArgumentError(f"index_to_world: expected a 4x4 matrix, got shape {matrix.shape}")
+    if not np.all(np.isfinite(matrix)):
+        raise InvalidArgumentError("index_to_world has non-finite entries")
+    if abs(np.linalg.det(matrix[:3, :3])) == 0:
+        raise InvalidArgumentError("index_to_world is singular: the grid would be flat")
+    if split not in (5, 6):
+        raise InvalidArgumentError(f"split must be 5 or 6, got {split!r}")
+
+    mask = None
+    support_lo = support_hi = isovalues = np.zeros(0)
+    cull = False
+    if active is not None:
+        if isinstance(active, tuple) and len(active) == 2 and (active[0] is None or isinstance(active[0], TransferFunction)):
+            tf, isos = active
+            isovalues = np.array([float(c) for c in _iso_values(isos)], dtype=np.float64)
+            if tf is not None:
+                intervals = tf.support()
+                support_lo = np.array([lo for lo, _ in intervals], dtype=np.float64)
+                support_hi = np.array([hi for _, hi in intervals], dtype=np.float64)
+            cull = True
+        else:
+            mask_array = np.asarray(active)
+            expected = tuple(n - 1 for n in grid.shape)
+            if mask_array.shape != expected:
+                raise InvalidArgumentError(f"active: expected a cell mask of shape {expected}, got {mask_array.shape}")
+            mask = np.ascontiguousarray(mask_array != 0, dtype=np.uint8)
+
+    poll = None
+    if progress is not None or cancel is not None:
+        def poll(fraction):
+            if progress is not None:
+                progress(fraction)
+            return bool(cancel()) if cancel is not None else False
+
+    points, tets, node_values, gradients, cells_total, cells_kept = _core.from_grid(
+        grid, matrix, split, mask, support_lo, support_hi, isovalues, cull, poll)
+    note = f"grid {grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}: kept {cells_kept:,} of {cells_total:,} cells"
+    return TetMesh(points, tets, {field: node_values}, point_gradients={field: gradients}, threads=threads,
+                   notes=(note,))
+
+
+def _iso_values(isos: Iterable) -> list:
+    out = []
+    for iso in isos or ():
+        value = getattr(iso, "value", iso)
+        value = float(value)
+        if not math.isfinite(value):
+            raise InvalidArgumentError(f"isovalue {value} is not finite")
+        out.append(value)
+    return out

@@ -1,0 +1,251 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Reading and writing tetrahedral meshes.
+
+* every volume format meshio reads (.vtu, .vtk, .msh, .xdmf, ...): tetrahedra,
+  quadratic tetrahedra, hexahedra, wedges and pyramids, split conformingly
+  (native/src/mesh/cell_split.h); lower-dimensional cells (boundary markers in
+  a .msh file, say) are skipped and noted in the report;
+* PLOT3D structured grids: ``load("grid.xyz", q="solution.q")``, with the point
+  fields ``density``, ``momentum`` (magnitude) and ``energy``;
+* ``.npz`` with ``points`` (N, 3), ``tets`` (M, 4) and one (N,) array per field.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from . import _core
+from .errors import FileFormatError, InvalidArgumentError, UnsupportedCellError
+from .mesh import TetMesh
+
+SPLITTABLE = ("tetra", "tetra10", "pyramid", "wedge", "hexahedron")
+
+
+def load(path, q=None, *, threads: int = 0) -> TetMesh:
+    """Read a tetrahedral (or splittable) mesh from ``path``; see the module docstring for formats."""
+    path = Path(os.fspath(path))
+    if not path.is_file():
+        raise FileFormatError(f"{path}: no such file")
+    if q is not None:
+        return load_plot3d(path, q, threads=threads)
+    if path.suffix.lower() == ".npz":
+        return _load_npz(path, threads)
+    if path.suffix.lower() in (".xyz", ".x", ".p3d"):
+        return load_plot3d(path, None, threads=threads)
+    return _load_meshio(path, threads)
+
+
+def save(mesh: TetMesh, path) -> None:
+    """Write ``mesh`` as .npz, or any format meshio writes (.vtu, .vtk, .msh, ...)."""
+    path = Path(os.fspath(path))
+    if path.suffix.lower() == ".npz":
+        fields = {name: np.asarray(values) for name, values in mesh.point_data.items()}
+        reserved = {"points", "tets"} & set(fields)
+        if reserved:
+            raise InvalidArgumentError(f"field names {sorted(reserved)} clash with the .npz layout")
+        np.savez_compressed(path, points=mesh.points, tets=mesh.tets, **fields)
+        return
+    meshio = _import_meshio()
+    out = meshio.Mesh(np.asarray(mesh.points), [("tetra", np.asarray(mesh.tets))],
+                      point_data={k: np.asarray(v) for k, v in mesh.point_data.items()})
+    out.write(path)
+
+
+def _import_meshio():
+    try:
+        import meshio
+    except ImportError:  # pragma: no cover - meshio is a declared dependency of the io extra
+        raise FileFormatError("reading this format needs meshio: pip install meshio") from None
+    return meshio
+
+
+_LOWER_DIMENSIONAL = ("vertex", "line", "triangle", "quad", "polygon", "VTK_LAGRANGE_CURVE",
+                      "VTK_LAGRANGE_TRIANGLE", "VTK_LAGRANGE_QUADRILATERAL")
+
+
+def _cell_dimension(meshio, cell_type: str) -> int:
+    try:
+        from meshio._mesh import topological_dimension
+    except ImportError:  # pragma: no cover - older or newer meshio layouts
+        topological_dimension = {}
+    if cell_type in topological_dimension:
+        return topological_dimension[cell_type]
+    return 2 if cell_type.startswith(_LOWER_DIMENSIONAL) else 3
+
+
+def _load_npz(path: Path, threads: int) -> TetMesh:
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as error:  # numpy raises several types for damaged files
+        raise FileFormatError(f"{path}: not a readable .npz file ({error})") from None
+    with data:
+        for key in ("points", "tets"):
+            if key not in data.files:
+                raise FileFormatError(f"{path}: missing array '{key}' (expected points, tets and fields)")
+        points, tets = data["points"], data["tets"]
+        fields = {k: data[k] for k in data.files if k not in ("points", "tets")}
+    n = len(points)
+    bad = [k for k, v in fields.items() if v.ndim != 1 or len(v) != n]
+    if bad:
+        raise FileFormatError(f"{path}: arrays {bad} are not one value per point ({n} points)")
+    return TetMesh(points, tets, fields, threads=threads)
+
+
+def _load_meshio(path: Path, threads: int) -> TetMesh:
+    meshio = _import_meshio()
+    try:
+        data = meshio.read(path)
+    except (Exception, SystemExit) as error:  # meshio raises many types, and some readers call sys.exit
+        raise FileFormatError(f"{path}: meshio could not read it ({type(error).__name__}: {error})") from None
+    points = np.asarray(data.points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise FileFormatError(f"{path}: expected 3-D points, got an array of shape {points.shape}")
+    notes = []
+    parts = []
+    skipped = {}
+    unsupported = {}
+    for block in data.cells:
+        cell_type, cells = block.type, np.asarray(block.data)
+        dim = _cell_dimension(meshio, cell_type)
+        if cell_type in SPLITTABLE:
+            tets = _core.split_cells(cell_type, np.ascontiguousarray(cells, dtype=np.int64), points)
+            if cell_type != "tetra":
+                # A degenerate cell (e.g. a hexahedron collapsed to a wedge) yields
+                # tets with a repeated vertex: drop those, they have no volume.
+                s = np.sort(tets, axis=1)
+                collapsed = np.any(s[:, 1:] == s[:, :-1], axis=1)
+                if collapsed.any():
+                    notes.append(f"dropped {int(collapsed.sum()):,} collapsed tets from degenerate {cell_type} cells")
+                    tets = tets[~collapsed]
+                notes.append(f"split {len(cells):,} {cell_type} cells into {len(tets):,} tets")
+            parts.append(tets)
+        elif dim < 3:
+            skipped[cell_type] = skipped.get(cell_type, 0) + len(cells)
+        else:
+            unsupported[cell_type] = unsupported.get(cell_type, 0) + len(cells)
+    if unsupported:
+        listing = ", ".join(f"{count:,} {name}" for name, count in unsupported.items())
+        raise UnsupportedCellError(
+            f"{path}: cannot split {listing} cells into tetrahedra (supported: {', '.join(SPLITTABLE)})")
+    for name, count in skipped.items():
+        notes.append(f"skipped {count:,} {name} cells (not volume cells)")
+    if not parts:
+        raise FileFormatError(f"{path}: no volume cells (found: {', '.join(b.type for b in data.cells) or 'none'})")
+    tets = np.concatenate(parts)
+    fields = {}
+    for name, values in data.point_data.items():
+        values = np.asarray(values)
+        if values.dtype.kind not in "fiu":
+            notes.append(f"skipped point data '{name}' of dtype {values.dtype}")
+            continue
+        if values.ndim == 2 and values.shape[1] == 1:
+            values = values[:, 0]
+        if values.ndim == 2:
+            values = np.linalg.norm(values, axis=1)
+            notes.append(f"point data '{name}' has {np.asarray(data.point_data[name]).shape[1]} components: "
+                         "using its magnitude")
+        fields[str(name)] = values
+    if data.cell_data:
+        notes.append(f"cell data ignored: {', '.join(data.cell_data)} (the renderer needs values at points)")
+    return TetMesh(points, tets, fields, threads=threads, notes=notes)
+
+
+# --- PLOT3D -----------------------------------------------------------------
+
+def _read_plot3d_header(raw: bytes, path: Path, extra_floats: int, blocks: int) -> tuple:
+    """Finds byte order and Fortran record markers from the file size.
+
+    Returns (dims, dtype, offset of the first record after the dimensions,
+    markers, trailing bytes). Some writers pad the file with zero bytes (the
+    Blunt Fin solution file has 484); those are accepted and reported.
+    """
+    candidates = []
+    for order in (">", "<"):
+        for markers in (False, True):
+            header = np.frombuffer(raw, dtype=order + "i4", count=4 if markers else 3)
+            if markers:
+                if header[0] != 12:
+                    continue
+                dims = tuple(int(x) for x in header[1:4])
+                offset = 20
+            else:
+                dims = tuple(int(x) for x in header[:3])
+                offset = 12
+            if min(dims) < 1 or math.prod(dims) > 1 << 31:
+                continue
+            n = math.prod(dims)
+            if markers:
+                payload = (extra_floats * 4 + 8 if extra_floats else 0) + (n * blocks * 4 + 8)
+            else:
+                payload = extra_floats * 4 + n * blocks * 4
+            trailing = len(raw) - offset - payload
+            if trailing == 0:
+                return dims, np.dtype(order + "f4"), offset, markers, 0
+            if trailing > 0 and not any(raw[len(raw) - trailing:]):
+                candidates.append((dims, np.dtype(order + "f4"), offset, markers, trailing))
+    if len(candidates) == 1:
+        return candidates[0]
+    raise FileFormatError(f"{path}: not a single-block PLOT3D file with {blocks} blocks of float32 "
+                          f"(size {len(raw)} bytes matches no layout)")
+
+
+def _read_plot3d_blocks(path: Path, extra_floats: int, blocks: int):
+    raw = path.read_bytes()
+    if len(raw) < 12:
+        raise FileFormatError(f"{path}: too short for a PLOT3D file")
+    dims, dtype, offset, markers, trailing = _read_plot3d_header(raw, path, extra_floats, blocks)
+    n = int(np.prod(dims))
+    marker = 4 if markers else 0
+    extra = None
+    if extra_floats:
+        extra = np.frombuffer(raw, dtype=dtype, count=extra_floats, offset=offset + marker)
+        offset += extra_floats * 4 + 2 * marker
+    data = np.frombuffer(raw, dtype=dtype, count=n * blocks, offset=offset + marker).astype(np.float64)
+    # Fortran order: i varies fastest.
+    return dims, data.reshape(blocks, n), extra, trailing
+
+
+def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
+    """Single-block PLOT3D grid (and solution), big- or little-endian, with or without record markers.
+
+    Cells are the structured grid's hexahedra, split conformingly into 6 tets
+    each. Fields from the solution file: density, momentum (magnitude of the
+    three momentum components) and energy.
+    """
+    xyz = Path(os.fspath(xyz))
+    dims, coords, _, trailing = _read_plot3d_blocks(xyz, 0, 3)
+    ni, nj, nk = dims
+    points = np.ascontiguousarray(coords.T)
+    fields = {}
+    notes = [f"PLOT3D grid {ni}x{nj}x{nk}"]
+    if trailing:
+        notes.append(f"{xyz.name}: ignored {trailing} trailing zero bytes")
+    if q is not None:
+        q = Path(os.fspath(q))
+        if not q.is_file():
+            raise FileFormatError(f"{q}: no such file")
+        qdims, solution, freestream, q_trailing = _read_plot3d_blocks(q, 4, 5)
+        if q_trailing:
+            notes.append(f"{q.name}: ignored {q_trailing} trailing zero bytes")
+        if qdims != dims:
+            raise FileFormatError(f"{q}: solution dimensions {qdims} do not match the grid's {dims}")
+        fields = {
+            "density": solution[0],
+            "momentum": np.sqrt(solution[1] ** 2 + solution[2] ** 2 + solution[3] ** 2),
+            "energy": solution[4],
+        }
+        mach, alpha, reynolds, time = (float(x) for x in freestream)
+        notes.append(f"free stream: Mach {mach:g}, alpha {alpha:g}, Re {reynolds:g}, time {time:g}")
+    if min(dims) < 2:
+        raise FileFormatError(f"{xyz}: a {ni}x{nj}x{nk} grid has no cells")
+    i, j, k = np.meshgrid(np.arange(ni - 1), np.arange(nj - 1), np.arange(nk - 1), indexing="ij")
+    base = (i + ni * (j + nj * k)).ravel()
+    di, dj, dk = 1, ni, ni * nj
+    hexes = np.stack([base, base + di, base + di + dj, base + dj,
+                      base + dk, base + di + dk, base + di + dj + dk, base + dj + dk], axis=1)
+    tets = _core.split_cells("hexahedron", np.ascontiguousarray(hexes, dtype=np.int64), points)
+    notes.append(f"split {len(hexes):,} hexahedra into {len(tets):,} tets")
+    return TetMesh(points, tets, fields, threads=threads, notes=notes)

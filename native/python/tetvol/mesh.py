@@ -1,0 +1,208 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The tetrahedral mesh and its validation report."""
+from __future__ import annotations
+
+import dataclasses
+from typing import Mapping
+
+import numpy as np
+
+from . import _core
+from .errors import InvalidArgumentError
+
+
+@dataclasses.dataclass(frozen=True)
+class MeshReport:
+    """What validation found in a mesh and what it fixed.
+
+    Counts of handled problems: ``duplicate_points`` (same position and values
+    as an earlier point: merged), ``conflicting_duplicates`` (same position,
+    different values: kept apart, so the faces between them are boundary and
+    the field may jump there), ``collapsed_tets`` (left with a repeated vertex
+    by merging, i.e. with an edge of zero length: dropped), ``zero_volume_tets`` (kept; they carry no weight
+    in gradients), ``sliver_tets`` (quality below 1e-4), ``inverted_tets``
+    (re-oriented), ``hanging_faces`` (boundary faces lying against another
+    boundary face: non-conforming interfaces, rendered as boundary),
+    ``inconsistent_neighbors`` (adjacent tets on the same side of their shared
+    face: overlapping cells), ``components`` (face-connected parts).
+    ``notes`` holds what a file reader skipped or converted.
+    """
+
+    num_points: int
+    num_tets: int
+    used_points: int
+    duplicate_points: int
+    conflicting_duplicates: int
+    collapsed_tets: int
+    zero_volume_tets: int
+    removed_flat_tets: int
+    sliver_tets: int
+    inverted_tets: int
+    interior_faces: int
+    boundary_faces: int
+    hanging_faces: int
+    inconsistent_neighbors: int
+    components: int
+    min_quality: float
+    bounds_min: tuple
+    bounds_max: tuple
+    notes: tuple = ()
+
+    def as_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["notes"] = list(self.notes)
+        return out
+
+    def format(self) -> str:
+        """The report as aligned lines of text, as `python -m tetvol info` prints it."""
+        lines = [
+            f"points                 {self.num_points:>12,}  ({self.used_points:,} used)",
+            f"tetrahedra             {self.num_tets:>12,}",
+            f"boundary faces         {self.boundary_faces:>12,}",
+            f"components             {self.components:>12,}",
+            f"duplicate points       {self.duplicate_points:>12,}  merged",
+            f"conflicting duplicates {self.conflicting_duplicates:>12,}  same position, other values: kept apart",
+            f"collapsed tets         {self.collapsed_tets:>12,}  zero-length edge after merging: dropped",
+            f"zero-volume tets       {self.zero_volume_tets:>12,}  found",
+            f"removed flat tets      {self.removed_flat_tets:>12,}  lying in the boundary: dropped",
+            f"sliver tets            {self.sliver_tets:>12,}  quality < 1e-4",
+            f"inverted tets          {self.inverted_tets:>12,}  re-oriented",
+            f"hanging faces          {self.hanging_faces:>12,}  treated as boundary",
+            f"overlapping neighbours {self.inconsistent_neighbors:>12,}",
+            f"min quality            {self.min_quality:>12.3g}  (1 = regular tet)",
+            "bounds                 " + _format_bounds(self.bounds_min, self.bounds_max),
+        ]
+        lines += [f"note: {note}" for note in self.notes]
+        return "\n".join(lines)
+
+
+def _format_bounds(lo, hi) -> str:
+    return "(" + ", ".join(f"{v:.6g}" for v in lo) + ") to (" + ", ".join(f"{v:.6g}" for v in hi) + ")"
+
+
+def _float_array(values, name: str, ndim: int, trailing: int | None = None) -> np.ndarray:
+    array = np.asarray(values)
+    if array.dtype.kind not in "fiub" or array.dtype.kind == "b":
+        raise InvalidArgumentError(f"{name}: expected numbers, got an array of dtype {array.dtype}")
+    if array.ndim != ndim or (trailing is not None and array.shape[-1] != trailing):
+        want = "(n,)" if ndim == 1 else f"(n, {trailing})"
+        raise InvalidArgumentError(f"{name}: expected an array of shape {want}, got {array.shape}")
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
+def _index_array(values, name: str) -> np.ndarray:
+    array = np.asarray(values)
+    if array.ndim != 2 or array.shape[1] != 4:
+        raise InvalidArgumentError(f"{name}: expected an array of shape (m, 4), got {array.shape}")
+    if array.dtype.kind not in "iu":
+        raise InvalidArgumentError(f"{name}: expected integer vertex indices, got an array of dtype {array.dtype}")
+    if array.dtype.kind == "u" and array.size and array.max() > np.iinfo(np.int64).max:
+        raise InvalidArgumentError(f"{name}: index {array.max()} is too large")
+    return np.ascontiguousarray(array, dtype=np.int64)
+
+
+class TetMesh:
+    """A validated tetrahedral mesh with scalar fields on its points.
+
+    ``points`` (N, 3) and ``tets`` (M, 4) vertex indices, VTK_TETRA order;
+    ``point_data`` maps field names to (N,) arrays. Construction validates the
+    input (raising a subclass of :class:`tetvol.errors.MeshError` that names
+    the array, the index and the value), fixes what can be fixed, builds the
+    face adjacency and the render-time arrays. ``report`` says what it found.
+    The arrays exposed are read-only views of the validated (fixed) mesh.
+    ``point_gradients`` optionally gives (N, 3) shading gradients for a field
+    instead of the Green–Gauss estimate over this mesh.
+    """
+
+    def __init__(self, points, tets, point_data: Mapping[str, object] | None = None, *, threads: int = 0,
+                 reorder: bool = True, point_gradients: Mapping[str, object] | None = None, notes=()):
+        points = _float_array(points, "points", 2, 3)
+        tets = _index_array(tets, "tets")
+        fields = {}
+        for name, values in (point_data or {}).items():
+            if not isinstance(name, str) or not name:
+                raise InvalidArgumentError(f"point_data: field names must be non-empty strings, got {name!r}")
+            array = _float_array(values, f"point_data[{name!r}]", 1)
+            if array.shape[0] != points.shape[0]:
+                raise InvalidArgumentError(
+                    f"point_data[{name!r}]: expected {points.shape[0]} values (one per point), got {array.shape[0]}")
+            fields[name] = array
+        gradients = {}
+        for name, values in (point_gradients or {}).items():
+            if name not in fields:
+                raise InvalidArgumentError(f"point_gradients[{name!r}]: no point_data field of that name")
+            gradients[name] = _float_array(values, f"point_gradients[{name!r}]", 2, 3)
+        self._native = _core.Mesh(points, tets, fields, int(threads), bool(reorder), gradients)
+        self._field_order = list((point_data or {}).keys())
+        self._report = MeshReport(**self._native.report, notes=tuple(notes))
+
+    @property
+    def points(self) -> np.ndarray:
+        return self._native.points
+
+    @property
+    def tets(self) -> np.ndarray:
+        return self._native.tets
+
+    @property
+    def neighbors(self) -> np.ndarray:
+        """(M, 4) face references ``4 * tet + face`` across each face (face k is opposite vertex k), -1 on the boundary."""
+        return self._native.neighbors
+
+    @property
+    def point_data(self) -> dict:
+        return {name: self._native.field(name) for name in self._field_order}
+
+    @property
+    def field_names(self) -> list:
+        return list(self._field_order)
+
+    @property
+    def report(self) -> MeshReport:
+        return self._report
+
+    @property
+    def num_points(self) -> int:
+        return self._report.num_points
+
+    @property
+    def num_tets(self) -> int:
+        return self._report.num_tets
+
+    @property
+    def bytes_per_tet(self) -> float:
+        """Render-time memory per tet for one field: records, vertex data, boundary faces and BVH."""
+        return self._native.bytes_per_tet
+
+    @property
+    def preprocessing_seconds(self) -> float:
+        """Validation, adjacency and render geometry; per-field work is counted by the render."""
+        return self._native.construction_seconds + self._native.geometry_seconds
+
+    def resolve_field(self, field: str | None) -> str:
+        """The field a render uses: the one named, else the first one."""
+        if field is None:
+            if not self._field_order:
+                raise InvalidArgumentError("the mesh has no point data to render")
+            return self._field_order[0]
+        if field not in self._field_order:
+            known = ", ".join(self._field_order) or "none"
+            raise InvalidArgumentError(f"field {field!r} not found; the mesh has: {known}")
+        return field
+
+    def tet_gradients(self, field: str | None = None, threads: int = 0) -> np.ndarray:
+        """(M, 3) gradient of the linear interpolant in each tet (zero in flat tets)."""
+        return self._native.tet_gradients(self.resolve_field(field), threads)
+
+    def vertex_gradients(self, field: str | None = None, threads: int = 0) -> np.ndarray:
+        """(N, 3) vertex gradients used for shading: the given ``point_gradients``, else Green–Gauss
+        (volume-weighted) over the mesh; see native/src/mesh/gradients.h."""
+        return self._native.vertex_gradients(self.resolve_field(field), threads)
+
+    def locate(self, point, threads: int = 0) -> int:
+        """Index of the tet that contains ``point``, or -1."""
+        return self._native.locate(point, threads)
+
+    def __repr__(self) -> str:
+        fields = ", ".join(self._field_order) or "no fields"
+        return f"TetMesh({self.num_points:,} points, {self.num_tets:,} tets; {fields})"

@@ -1,0 +1,21 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Builds the BVH over boundary faces that kernels/boundary_query.h traverses:
+// median splits on the longest axis of the face centroids, at most
+// kBvhLeafSize faces per leaf, nodes in depth-first order.
+#pragma once
+
+#include <vector>
+
+#include "../kernels/mesh_view.h"
+
+namespace tetvol {
+
+constexpr int kBvhLeafSize = 4;
+
+// Reorders `faces` into leaf order and returns the nodes. positions: local
+// vertex positions. Boxes are padded by `pad` so the float slab test stays
+// conservative.
+std::vector<BvhNode> build_face_bvh(std::vector<BoundaryFace>& faces, const std::vector<Vec3f>& positions, float pad);
+
+}  // namespace tetvol

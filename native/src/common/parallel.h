@@ -1,0 +1,69 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Host-side parallel loop over an index range with plain std::threads. The
+// threads live only for the duration of one call, so nothing is left running
+// when a call returns or throws (the host process may be an artist's Blender
+// session). The first exception thrown by a worker is rethrown on the caller.
+#pragma once
+
+#include <algorithm>
+#include <atomic>
+#include <cstdint>
+#include <exception>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+namespace tetvol {
+
+inline int resolve_thread_count(int requested) {
+    if (requested > 0) return requested;
+    unsigned hw = std::thread::hardware_concurrency();
+    return hw == 0 ? 1 : static_cast<int>(hw);
+}
+
+// Calls body(begin, end) on disjoint chunks covering [0, n). Chunks are handed
+// out dynamically so uneven work balances; grain is the smallest chunk size.
+template <typename Body>
+void parallel_for(int64_t n, int threads, int64_t grain, Body&& body) {
+    if (n <= 0) return;
+    threads = resolve_thread_count(threads);
+    grain = std::max<int64_t>(grain, 1);
+    const int64_t chunks = (n + grain - 1) / grain;
+    if (threads <= 1 || chunks <= 1) {
+        body(int64_t(0), n);
+        return;
+    }
+    threads = static_cast<int>(std::min<int64_t>(threads, chunks));
+    std::atomic<int64_t> next{0};
+    std::exception_ptr failure;
+    std::mutex failure_mutex;
+    auto worker = [&]() {
+        for (;;) {
+            const int64_t c = next.fetch_add(1, std::memory_order_relaxed);
+            if (c >= chunks) return;
+            const int64_t begin = c * grain;
+            const int64_t end = std::min(n, begin + grain);
+            try {
+                body(begin, end);
+            } catch (...) {
+                std::lock_guard<std::mutex> lock(failure_mutex);
+                if (!failure) failure = std::current_exception();
+                next.store(chunks, std::memory_order_relaxed);
+                return;
+            }
+        }
+    };
+    std::vector<std::thread> pool;
+    pool.reserve(threads - 1);
+    try {
+        for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
+    } catch (...) {
+        // Could not start a thread: the ones already running finish the work.
+    }
+    worker();
+    for (auto& thread : pool) thread.join();
+    if (failure) std::rethrow_exception(failure);
+}
+
+}  // namespace tetvol

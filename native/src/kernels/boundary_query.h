@@ -1,0 +1,129 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Where a ray enters the mesh: the nearest boundary face, past a given depth,
+// through which the ray goes inwards. A BVH over the boundary faces finds it
+// for the first entry and for every re-entry (non-convex meshes, holes,
+// cavities, hanging faces, several components).
+//
+// The face test is the walk's own test (kernels/ray_frame.h): a face is entered
+// when its outward-ordered vertices project clockwise around the ray, all
+// three edges decided by the exact, perturbed orientation. So the query and
+// the walk can never disagree about whether a ray passes a face or its edge.
+#pragma once
+
+#include <cstdint>
+
+#include "mesh_view.h"
+#include "ray_frame.h"
+#include "tet_walk.h"
+
+namespace tetvol {
+
+struct EntryHit {
+    int32_t face = -1;  // index into MeshView::faces
+    float t = 0.0f;
+    ProjVertex verts[3];
+    double edge[3];
+};
+
+// Tests one boundary face; on an inward crossing fills the projected vertices,
+// edge cross products and depth.
+TETVOL_HD inline bool entry_face_test(const MeshView& m, const RayFrame& r, int32_t face, EntryHit& out) {
+    const BoundaryFace& bf = m.faces[face];
+    ProjVertex p[3];
+    for (int i = 0; i < 3; ++i) p[i] = project_vertex(r, m.verts[bf.v[i]], bf.v[i]);
+    double e[3];
+    for (int i = 0; i < 3; ++i) {
+        const int j = i == 2 ? 0 : i + 1;
+        e[i] = cross2(p[i], p[j]);
+        if (orient_positive(e[i], p[i], p[j])) return false;
+    }
+    float t, f, bary[3];
+    face_point(p, e, t, f, bary);
+    out.face = face;
+    out.t = t;
+    for (int i = 0; i < 3; ++i) {
+        out.verts[i] = p[i];
+        out.edge[i] = e[i];
+    }
+    return true;
+}
+
+struct RayBox {
+    Vec3f o;
+    Vec3f inv_d;
+};
+
+// Slab test, conservative: the far distance grows by 3 ulps of itself (pbrt's
+// 1 + 2 gamma(3) bound on the rounding of the slab distances) and NaNs from
+// 0 * inf leave an axis unconstrained.
+TETVOL_HD inline bool box_overlaps(const BvhNode& node, const RayBox& ray, float t_lo, float t_hi) {
+    const float o[3] = {ray.o.x, ray.o.y, ray.o.z};
+    const float inv[3] = {ray.inv_d.x, ray.inv_d.y, ray.inv_d.z};
+    for (int a = 0; a < 3; ++a) {
+        float t_near = (node.lo[a] - o[a]) * inv[a];
+        float t_far = (node.hi[a] - o[a]) * inv[a];
+        if (t_near > t_far) {
+            const float tmp = t_near;
+            t_near = t_far;
+            t_far = tmp;
+        }
+        t_far += fabsf(t_far) * (6.0f * 5.96046448e-8f);
+        t_lo = t_near > t_lo ? t_near : t_lo;
+        t_hi = t_far < t_hi ? t_far : t_hi;
+        if (t_lo > t_hi) return false;
+    }
+    return true;
+}
+
+// Nearest inward boundary crossing with depth >= t_min and > t_after (the
+// second bound keeps a re-entry from finding the face the ray last entered
+// through). Ties go to the lower face index so the answer is deterministic.
+// tests counts face tests, for statistics.
+TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_min, float t_after, float slack,
+                                 EntryHit& best, uint32_t& tests) {
+    if (m.num_nodes == 0) return false;
+    RayBox box;
+    box.o = r.o;
+    box.inv_d = Vec3f{1.0f / r.d.x, 1.0f / r.d.y, 1.0f / r.d.z};
+    const float lo_bound = (t_min > t_after ? t_min : t_after) - slack;
+    float best_t = 3.0e38f;
+    bool found = false;
+    int32_t stack[64];
+    int top = 0;
+    stack[top++] = 0;
+    while (top > 0) {
+        const int32_t index = stack[--top];
+        const BvhNode& node = m.nodes[index];
+        if (!box_overlaps(node, box, lo_bound, best_t + slack)) continue;
+        if (node.count > 0) {
+            for (int32_t f = node.index; f < node.index + node.count; ++f) {
+                EntryHit hit;
+                ++tests;
+                if (!entry_face_test(m, r, f, hit)) continue;
+                if (!(hit.t >= t_min) || !(hit.t > t_after)) continue;
+                if (hit.t < best_t || (hit.t == best_t && f < best.face)) {
+                    best = hit;
+                    best_t = hit.t;
+                    found = true;
+                }
+            }
+        } else {
+            const int axis = -node.count;
+            const float dir = axis == 0 ? r.d.x : (axis == 1 ? r.d.y : r.d.z);
+            const int32_t first = index + 1, second = node.index;
+            // Push the far child first so the near one is visited next.
+            if (top + 2 > 64) continue;  // cannot happen for a tree of depth < 63
+            if (dir >= 0.0f) {
+                stack[top++] = second;
+                stack[top++] = first;
+            } else {
+                stack[top++] = first;
+                stack[top++] = second;
+            }
+        }
+    }
+    return found;
+}
+
+}  // namespace tetvol

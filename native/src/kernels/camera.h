@@ -1,0 +1,43 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Primary rays, one through each pixel centre; row 0 is the top of the image.
+// The camera describes its image window on the plane at unit distance
+// (perspective) or in world units (orthographic), so field of view, aspect
+// ratio, sensor fit and lens shift all reduce to the window's four bounds.
+#pragma once
+
+#include <cstdint>
+
+#include "../common/vec.h"
+
+namespace tetvol {
+
+enum class Projection : int32_t { Perspective = 0, Orthographic = 1 };
+
+struct CameraView {
+    Projection projection = Projection::Perspective;
+    Vec3d eye{0, 0, 0};  // relative to the mesh's local origin
+    Vec3d forward{0, 0, -1};
+    Vec3d right{1, 0, 0};
+    Vec3d up{0, 1, 0};
+    double x0 = -1, x1 = 1;  // image window along right
+    double y0 = -1, y1 = 1;  // image window along up (y1 is the top row)
+    double near_dist = 0.0;   // clip distances along each ray
+    double far_dist = 1e300;
+    int32_t width = 1, height = 1;
+};
+
+// Origin and unit direction of the ray through pixel (px, py), in double.
+TETVOL_HD inline void camera_ray(const CameraView& c, int32_t px, int32_t py, Vec3d& origin, Vec3d& dir) {
+    const double sx = c.x0 + (px + 0.5) * (c.x1 - c.x0) / c.width;
+    const double sy = c.y1 - (py + 0.5) * (c.y1 - c.y0) / c.height;
+    if (c.projection == Projection::Perspective) {
+        origin = c.eye;
+        dir = normalize(c.forward + c.right * sx + c.up * sy);
+    } else {
+        origin = c.eye + c.right * sx + c.up * sy;
+        dir = c.forward;
+    }
+}
+
+}  // namespace tetvol

@@ -1,0 +1,96 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// The function psi of partial pre-integration (Moreland & Angel 2004; method
+// §4). Along a ray segment of length D whose extinction goes linearly from tau_f
+// (front) to tau_b (back), with optical depths a = tau_f D and b = tau_b D,
+//
+//   psi(a, b) = int_0^1 exp(-(a x + (b - a) x^2 / 2)) dx,
+//
+// and a colour varying linearly from C_f to C_b emits
+// C_f (1 - psi) + C_b (psi - zeta), zeta = exp(-(a + b) / 2) being the
+// segment's transmittance. psi does not depend on the transfer function.
+//
+// Two evaluations:
+//  * psi_lookup: bilinear interpolation in an n x n table sampled at
+//    gamma = 1 - 1/sqrt(1 + depth) on both axes. Moreland & Angel index by
+//    depth / (1 + depth); near a large back depth psi behaves like
+//    b^(-1/2), which that index turns into a square-root cusp at the table edge
+//    (bilinear error 3e-2 at 128^2), while the square-root index keeps psi
+//    smooth to the edge (9e-5 at 128^2, falling as 1/n^2). The table itself is
+//    built in double by quadrature (render/psi_table.cpp).
+//  * psi_exact: table-free float32 closed form. For small total depth
+//    (a + b <= 3) 5-point Gauss–Legendre on [0, 1] is exact to 3e-8; beyond it
+//    the closed forms of Williams, Max & Stein (1998) are stable because zeta
+//    < 0.23 bounds the cancellation:
+//      b > a: psi = sqrt(pi) / (2 sqrt(k)) (erfcx(a/(2 sqrt k)) - zeta erfcx(b/(2 sqrt k))),
+//      b < a: psi = 1/sqrt(m) (F(a/(2 sqrt m)) - zeta F(b/(2 sqrt m))),
+//    with k = (b - a) / 2, m = -k and F Dawson's integral.
+#pragma once
+
+#include <cmath>
+
+#include "../common/host_device.h"
+#include "special_functions.h"
+
+namespace tetvol {
+
+struct PsiTableView {
+    const float* data = nullptr;  // n * n, row = front depth index, column = back depth index
+    int32_t n = 0;
+};
+
+TETVOL_HD inline float psi_gamma(float depth) { return 1.0f - 1.0f / sqrtf(1.0f + depth); }
+
+// Inverse of psi_gamma, in double for the table builder; +inf at gamma = 1.
+inline double psi_depth_of_gamma(double gamma) {
+    if (gamma >= 1.0) return INFINITY;
+    const double s = 1.0 - gamma;
+    return 1.0 / (s * s) - 1.0;
+}
+
+TETVOL_HD inline float psi_lookup(const PsiTableView& table, float a, float b) {
+    const float scale = static_cast<float>(table.n - 1);
+    const float fi = psi_gamma(a) * scale;
+    const float fj = psi_gamma(b) * scale;
+    int i = static_cast<int>(fi);
+    int j = static_cast<int>(fj);
+    i = i > table.n - 2 ? table.n - 2 : i;
+    j = j > table.n - 2 ? table.n - 2 : j;
+    const float ti = fi - static_cast<float>(i);
+    const float tj = fj - static_cast<float>(j);
+    const float* row0 = table.data + i * table.n + j;
+    const float* row1 = row0 + table.n;
+    const float top = row0[0] + tj * (row0[1] - row0[0]);
+    const float bottom = row1[0] + tj * (row1[1] - row1[0]);
+    return top + ti * (bottom - top);
+}
+
+// zeta = exp(-(a + b) / 2) is passed in: the caller needs it anyway.
+TETVOL_HD inline float psi_exact(float a, float b, float zeta) {
+    const float total = a + b;
+    if (total <= 3.0f) {
+        // Gauss–Legendre nodes on [0, 1] (x = (1 + xi) / 2) and half weights.
+        constexpr float x[5] = {0.046910077030668f, 0.230765344947158f, 0.5f, 0.769234655052842f,
+                                0.953089922969332f};
+        constexpr float w[5] = {0.118463442528095f, 0.239314335249683f, 0.284444444444444f, 0.239314335249683f,
+                                0.118463442528095f};
+        const float k = 0.5f * (b - a);
+        float sum = 0.0f;
+        for (int q = 0; q < 5; ++q) sum += w[q] * expf(-(a + k * x[q]) * x[q]);
+        return sum;
+    }
+    const float k = 0.5f * (b - a);
+    if (k > 0.0f) {
+        const float r = sqrtf(k);
+        const float h = 0.5f / r;
+        return (0.886226925452758f / r) * (erfcx_f(a * h) - zeta * erfcx_f(b * h));
+    }
+    if (k < 0.0f) {
+        const float r = sqrtf(-k);
+        const float h = 0.5f / r;
+        return (dawson_f(a * h) - zeta * dawson_f(b * h)) / r;
+    }
+    return (1.0f - zeta) / a;  // constant extinction: a == b > 1.5
+}
+
+}  // namespace tetvol

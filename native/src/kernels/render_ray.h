@@ -1,0 +1,307 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Everything that happens to one primary ray: find where it enters the mesh,
+// walk tet to tet, integrate the volume and composite isosurfaces front to
+// back, leave and re-enter the mesh as often as its shape demands, and stop at
+// the far clip distance, at the opacity threshold or at the step cap.
+//
+// Precision: all geometry is relative to the mesh's local origin (its centre),
+// and each ray's origin is moved to where it enters the mesh's bounding box,
+// so depths stay small numbers even for distant cameras and far-off meshes.
+#pragma once
+
+#include <cstdint>
+
+#include "../common/vec.h"
+#include "boundary_query.h"
+#include "camera.h"
+#include "mesh_view.h"
+#include "ray_frame.h"
+#include "shading.h"
+#include "tet_walk.h"
+#include "volume_integral.h"
+
+namespace tetvol {
+
+struct IsoView {
+    int32_t n = 0;
+    const float* values = nullptr;       // ascending
+    const Vec4f* color_opacity = nullptr;  // r, g, b, opacity
+};
+
+enum class NormalMode : int32_t { Smooth = 0, Flat = 1 };
+
+struct RenderParams {
+    IntegrationParams integration;
+    TfView tf;  // tf.n == 0: no volume, isosurfaces only
+    IsoView iso;
+    ShadingParams shading;
+    NormalMode normals = NormalMode::Smooth;
+    float opacity_threshold = 1.0f;  // stop once alpha >= this; > 1 never stops early
+    int32_t max_steps = 100000;      // per ray, over all the components it visits
+    int32_t eye_tet = -1;            // perspective camera inside the mesh: the tet holding the eye
+};
+
+struct RayCounters {
+    uint64_t steps = 0;
+    uint64_t reentries = 0;
+    uint64_t cap_hits = 0;
+    uint64_t degenerate = 0;
+    uint64_t face_tests = 0;
+    uint64_t nan_pixels = 0;
+    uint32_t max_steps = 0;
+};
+
+struct PixelOut {
+    float rgba[4];
+    float depth;
+};
+
+// Entry face of the tet that holds the ray origin: the face crossed inwards.
+TETVOL_HD inline bool entry_face_of_tet(const MeshView& m, const RayFrame& r, int32_t tet, int& local_face,
+                                        ProjVertex face[3], double edge[3]) {
+    const TetRecord& rec = m.tets[tet];
+    ProjVertex p[4];
+    for (int i = 0; i < 4; ++i) p[i] = project_vertex(r, m.verts[rec.v[i]], rec.v[i]);
+    for (int k = 0; k < 4; ++k) {
+        bool inward = true;
+        for (int i = 0; i < 3 && inward; ++i) {
+            const ProjVertex& a = p[tet_face_vertex(k, i)];
+            const ProjVertex& b = p[tet_face_vertex(k, i == 2 ? 0 : i + 1)];
+            edge[i] = cross2(a, b);
+            inward = !orient_positive(edge[i], a, b);
+        }
+        if (!inward) continue;
+        local_face = k;
+        for (int i = 0; i < 3; ++i) face[i] = p[tet_face_vertex(k, i)];
+        return true;
+    }
+    return false;
+}
+
+// Unit normal at a hit inside seg at fraction s.
+TETVOL_HD inline Vec3f hit_normal(const MeshView& m, const RenderParams& p, const Segment& seg, float s, Vec3f dir) {
+    Vec3f g{0, 0, 0};
+    if (p.normals == NormalMode::Smooth && m.grads != nullptr) {
+        for (int k = 0; k < 4; ++k) {
+            const float in = k < 3 ? seg.bary_in[k] : 0.0f;
+            const float w = in + s * (seg.bary_out[k] - in);
+            g = g + m.grads[seg.ids[k]] * w;
+        }
+    }
+    float len2 = dot(g, g);
+    if (!(len2 > 1e-30f)) {
+        // Flat per-tet gradient: 6V g = df1 (e2 x e3) + df2 (e3 x e1) + df3 (e1 x e2).
+        const TetRecord& rec = m.tets[seg.tet];
+        const Vec4f v0 = m.verts[rec.v[0]];
+        Vec3f e[3];
+        float df[3];
+        for (int j = 0; j < 3; ++j) {
+            const Vec4f vj = m.verts[rec.v[j + 1]];
+            e[j] = Vec3f{vj.x - v0.x, vj.y - v0.y, vj.z - v0.z};
+            df[j] = vj.w - v0.w;
+        }
+        g = cross(e[1], e[2]) * df[0] + cross(e[2], e[0]) * df[1] + cross(e[0], e[1]) * df[2];
+        len2 = dot(g, g);
+    }
+    if (!(len2 > 0.0f) || !(len2 < 3.0e38f)) return dir * -1.0f;  // no usable gradient: face the viewer
+    return g * (1.0f / sqrtf(len2));
+}
+
+struct RayIntegrator {
+    const MeshView& m;
+    const RenderParams& p;
+    Vec3f dir;
+    float t_near, t_far;  // clip distances in the shifted frame
+    float t_shift;        // shifted frame depth + t_shift = depth from the camera
+    Radiance acc;
+    float depth = INFINITY;
+    bool done = false;
+    bool cursor_valid = false;
+    TfCursor cursor;
+    int32_t last_iso = -1;
+    float last_iso_t = 0.0f;
+
+    TETVOL_HD RayIntegrator(const MeshView& mesh, const RenderParams& params, Vec3f d, float tn, float tf, float ts)
+        : m(mesh), p(params), dir(d), t_near(tn), t_far(tf), t_shift(ts) {}
+
+    TETVOL_HD void integrate_to(float length, float f_end) {
+        if (p.tf.n > 0) integrate_range(p.tf, p.integration, length, f_end, cursor, acc);
+    }
+
+    TETVOL_HD void surface(const Segment& seg, int32_t iso, float s, float t_hit) {
+        if (iso == last_iso && t_hit == last_iso_t) return;  // a ray touching the surface at one point
+        last_iso = iso;
+        last_iso_t = t_hit;
+        const Vec4f co = p.iso.color_opacity[iso];
+        const Vec3f n = hit_normal(m, p, seg, s, dir);
+        const Vec3f c = shade_blinn_phong(p.shading, Vec3f{co.x, co.y, co.z}, n, dir * -1.0f);
+        const float t = acc.transmittance;
+        acc.r += t * co.w * c.x;
+        acc.g += t * co.w * c.y;
+        acc.b += t * co.w * c.z;
+        acc.transmittance = t * (1.0f - co.w);
+        if (depth == INFINITY) depth = t_hit + t_shift;
+    }
+
+    TETVOL_HD bool opaque_enough() const { return 1.0f - acc.transmittance >= p.opacity_threshold; }
+
+    TETVOL_HD void segment(const Segment& seg) {
+        const float len = seg.t1 - seg.t0;
+        const float df = seg.f1 - seg.f0;
+        float s_lo = 0.0f, s_hi = 1.0f;
+        if (seg.t0 < t_near) s_lo = len > 0.0f ? (t_near - seg.t0) / len : 1.0f;
+        if (seg.t1 > t_far) s_hi = len > 0.0f ? (t_far - seg.t0) / len : 0.0f;
+        if (!(s_lo < s_hi) && !(s_lo == 0.0f && s_hi == 1.0f)) {
+            cursor_valid = false;
+            return;
+        }
+        if (p.tf.n > 0) {
+            if (s_lo > 0.0f) cursor = tf_locate(p.tf, seg.f0 + s_lo * df);
+            else if (!cursor_valid) cursor = tf_locate(p.tf, seg.f0);
+            cursor_valid = true;
+        }
+        float s_cur = s_lo;
+        if (p.iso.n > 0 && df != 0.0f) {
+            // Crossings of c with f0 < c <= f1 (rising) or f1 < c <= f0 (falling):
+            // the half-open rule counts a value met exactly at a shared face once.
+            const bool rising = df > 0.0f;
+            const int32_t n = p.iso.n;
+            for (int32_t q = 0; q < n; ++q) {
+                const int32_t i = rising ? q : n - 1 - q;
+                const float c = p.iso.values[i];
+                const bool crosses = rising ? (seg.f0 < c && c <= seg.f1) : (seg.f1 < c && c <= seg.f0);
+                if (!crosses) continue;
+                const float s = c == seg.f1 ? 1.0f : clamp01((c - seg.f0) / df);
+                if (s < s_lo || s > s_hi) continue;
+                integrate_to(len * (s - s_cur), c);
+                const float t_hit = s == 1.0f ? seg.t1 : seg.t0 + s * len;
+                surface(seg, i, s, t_hit);
+                s_cur = s;
+                if (opaque_enough()) {
+                    done = true;
+                    return;
+                }
+            }
+        }
+        const float f_hi = s_hi == 1.0f ? seg.f1 : seg.f0 + s_hi * df;
+        integrate_to(len * (s_hi - s_cur), f_hi);
+        if (s_hi < 1.0f) cursor_valid = false;
+        if (opaque_enough()) done = true;
+    }
+};
+
+// Traces one ray given in the mesh's local frame. origin/dir in double; the
+// walk itself runs in float.
+TETVOL_HD inline void trace_ray(const MeshView& m, const RenderParams& p, Projection projection, Vec3d origin,
+                                Vec3d dir, double near_dist, double far_dist, PixelOut& out, RayCounters& counters) {
+    out.rgba[0] = out.rgba[1] = out.rgba[2] = out.rgba[3] = 0.0f;
+    out.depth = INFINITY;
+    if (m.num_tets == 0 || (p.tf.n == 0 && p.iso.n == 0)) return;
+
+    // Where the ray meets the (slightly padded) bounding box.
+    const double pad = 1e-4 * m.scale;
+    double t_enter = -1e300, t_exit = 1e300;
+    const double o3[3] = {origin.x, origin.y, origin.z}, d3[3] = {dir.x, dir.y, dir.z};
+    const double lo3[3] = {m.bounds_lo.x - pad, m.bounds_lo.y - pad, m.bounds_lo.z - pad};
+    const double hi3[3] = {m.bounds_hi.x + pad, m.bounds_hi.y + pad, m.bounds_hi.z + pad};
+    for (int a = 0; a < 3; ++a) {
+        if (d3[a] == 0.0) {
+            if (o3[a] < lo3[a] || o3[a] > hi3[a]) return;
+            continue;
+        }
+        double t0 = (lo3[a] - o3[a]) / d3[a], t1 = (hi3[a] - o3[a]) / d3[a];
+        if (t0 > t1) {
+            const double tmp = t0;
+            t0 = t1;
+            t1 = tmp;
+        }
+        t_enter = t0 > t_enter ? t0 : t_enter;
+        t_exit = t1 < t_exit ? t1 : t_exit;
+    }
+    if (t_enter > t_exit || t_exit < near_dist || t_enter > far_dist) return;
+
+    // Perspective rays start at the eye (t >= 0); orthographic rays see the
+    // whole line, since the image plane may cut the mesh.
+    const bool eye_inside = projection == Projection::Perspective && p.eye_tet >= 0;
+    const double t_start = projection == Projection::Perspective ? 0.0 : -1e300;
+    const double t_shift = eye_inside ? 0.0 : (t_enter > t_start ? t_enter : t_start);
+    const Vec3d o_shifted = origin + dir * t_shift;
+    const RayFrame frame =
+        make_ray_frame(to_float(o_shifted), Vec3f{static_cast<float>(dir.x), static_cast<float>(dir.y),
+                                                  static_cast<float>(dir.z)});
+    const float t_min = projection == Projection::Perspective ? static_cast<float>(-t_shift) : -3.0e38f;
+    const float slack = 4e-6f * m.scale;
+    const float near_s = static_cast<float>(near_dist - t_shift);
+    const float far_s = far_dist > 1e37 ? 3.0e38f : static_cast<float>(far_dist - t_shift);
+    RayIntegrator integrator(m, p, frame.d, near_s, far_s, static_cast<float>(t_shift));
+
+    WalkState s;
+    bool inside = false;
+    if (eye_inside) {
+        int local_face;
+        ProjVertex face[3];
+        double edge[3];
+        if (entry_face_of_tet(m, frame, p.eye_tet, local_face, face, edge)) {
+            walk_begin(m, frame, p.eye_tet, local_face, face, edge, s);
+            inside = true;
+        }
+    }
+    uint32_t face_tests = 0;
+    if (!inside) {
+        // An eye exactly on a face, edge or vertex of its tet may not see this
+        // ray pass through that tet: walk in from the line's first entry instead
+        // (the segments behind the eye are clipped away).
+        const float first = eye_inside ? -3.0e38f : t_min;
+        EntryHit hit;
+        if (find_entry(m, frame, first, -3.0e38f, slack, hit, face_tests)) {
+            const int32_t ref = m.faces[hit.face].face_ref;
+            walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, s);
+            inside = true;
+        }
+    }
+    uint32_t steps = 0;
+    uint32_t degenerate = 0;
+    uint64_t reentries = 0;
+    float component_entry = s.t_in;
+    while (inside) {
+        if (steps >= static_cast<uint32_t>(p.max_steps)) {
+            ++counters.cap_hits;
+            break;
+        }
+        Segment seg;
+        const StepResult result = walk_step(m, frame, s, seg, degenerate);
+        ++steps;
+        integrator.segment(seg);
+        if (integrator.done || seg.t1 >= far_s) break;
+        if (result == StepResult::LeftMesh) {
+            EntryHit hit;
+            if (!find_entry(m, frame, seg.t1 - slack, component_entry, 0.0f, hit, face_tests)) break;
+            const int32_t ref = m.faces[hit.face].face_ref;
+            walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, s);
+            component_entry = s.t_in;
+            integrator.cursor_valid = false;  // the field may jump between components
+            ++reentries;
+        }
+    }
+    counters.steps += steps;
+    counters.max_steps = steps > counters.max_steps ? steps : counters.max_steps;
+    counters.reentries += reentries;
+    counters.degenerate += degenerate;
+    counters.face_tests += face_tests;
+
+    const Radiance& acc = integrator.acc;
+    out.rgba[0] = acc.r;
+    out.rgba[1] = acc.g;
+    out.rgba[2] = acc.b;
+    out.rgba[3] = 1.0f - acc.transmittance;
+    out.depth = integrator.depth;
+    for (int k = 0; k < 4; ++k)
+        if (!(out.rgba[k] == out.rgba[k])) {
+            out.rgba[0] = out.rgba[1] = out.rgba[2] = out.rgba[3] = 0.0f;
+            ++counters.nan_pixels;
+            break;
+        }
+}
+
+}  // namespace tetvol

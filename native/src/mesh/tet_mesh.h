@@ -1,0 +1,99 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// The owning tetrahedral mesh: validated input arrays, the fixes applied to
+// them (merged duplicate points, re-oriented tets) and the face adjacency.
+//
+// Construction validates everything the renderer relies on, so kernels can
+// assume valid input: finite coordinates and scalars, indices in range, four
+// distinct vertices per tet, at most two tets per face. What can be handled is
+// handled and counted in MeshReport; what cannot raises tetvol::Error.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "../common/vec.h"
+
+namespace tetvol {
+
+struct MeshReport {
+    int64_t num_points = 0;
+    int64_t num_tets = 0;
+    int64_t used_points = 0;             // points referenced by at least one tet
+    int64_t duplicate_points = 0;        // same position and values as an earlier point: merged
+    int64_t conflicting_duplicates = 0;  // same position, different values: kept apart
+    int64_t collapsed_tets = 0;          // tets left with a repeated vertex by merging: dropped
+    int64_t zero_volume_tets = 0;        // flat within rounding; zero weight in gradients
+    int64_t removed_flat_tets = 0;       // flat tets lying in the boundary surface: dropped
+    int64_t sliver_tets = 0;             // quality below 1e-4 (not flat)
+    int64_t inverted_tets = 0;           // negative orientation: two vertices swapped
+    int64_t interior_faces = 0;
+    int64_t boundary_faces = 0;
+    int64_t hanging_faces = 0;           // boundary faces lying against another boundary face
+    int64_t inconsistent_neighbors = 0;  // adjacent tets that overlap (both orient the face alike)
+    int64_t components = 0;              // face-connected components
+    double min_quality = 0.0;            // 6*sqrt(2)*V / Lmax^3: 1 for a regular tet
+    Vec3d bounds_min{0, 0, 0};
+    Vec3d bounds_max{0, 0, 0};
+};
+
+struct MeshOptions {
+    int threads = 0;  // 0: all cores
+};
+
+class TetMesh {
+public:
+    // points: n*3 doubles; tets: m*4 vertex indices (any integer width, passed
+    // as int64); fields: name -> n values.
+    // gradients: optional name -> n*3 vertex gradients that replace the
+    // Green–Gauss estimate over this mesh for that field (for a mesh cut from a
+    // larger grid, whose gradients should not see the cut).
+    TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_tets,
+            std::map<std::string, std::vector<double>> fields, const MeshOptions& options,
+            std::map<std::string, std::vector<double>> gradients = {});
+
+    int64_t num_points() const { return static_cast<int64_t>(m_points.size() / 3); }
+    int64_t num_tets() const { return static_cast<int64_t>(m_tets.size() / 4); }
+    const std::vector<double>& points() const { return m_points; }
+    const std::vector<int32_t>& tets() const { return m_tets; }
+    // neighbors()[4*t + k]: face reference across face k of tet t, or kNoNeighbor.
+    const std::vector<int32_t>& neighbors() const { return m_neighbors; }
+    const std::map<std::string, std::vector<double>>& fields() const { return m_fields; }
+    const std::vector<double>& field(const std::string& name) const;
+    // Precomputed vertex gradients of a field, or nullptr.
+    const std::vector<double>* given_gradients(const std::string& name) const;
+    const MeshReport& report() const { return m_report; }
+    MeshReport& report() { return m_report; }
+    // Boundary faces as face references (tet << 2 | face), sorted.
+    const std::vector<int32_t>& boundary_faces() const { return m_boundary; }
+
+    double construction_seconds() const { return m_construction_seconds; }
+
+private:
+    void validate_points() const;
+    void validate_fields() const;
+    void copy_and_validate_tets(const int64_t* tets, int64_t num_tets);
+    void merge_duplicate_points();
+    void orient_tets(int threads);
+    void remove_flat_boundary_tets(int threads);
+    void orient_flat_tets();
+    void count_components();
+    void count_used_points();
+
+    std::vector<double> m_points;
+    std::vector<int32_t> m_tets;
+    std::vector<int32_t> m_neighbors;
+    std::vector<int32_t> m_boundary;
+    std::vector<uint8_t> m_flat;  // 1 for zero-volume tets
+    std::map<std::string, std::vector<double>> m_fields;
+    std::map<std::string, std::vector<double>> m_gradients;
+    MeshReport m_report;
+    double m_construction_seconds = 0.0;
+};
+
+// Signed volume times six of a tet in double precision, relative to vertex 0.
+double tet_det(const double* p0, const double* p1, const double* p2, const double* p3);
+
+}  // namespace tetvol

@@ -1,0 +1,35 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Vertex and face numbering of one tetrahedron, written down once.
+//
+// Vertices follow VTK_TETRA: 0, 1, 2 counter-clockwise seen from vertex 3, so a
+// tet with positive orientation has det[v1-v0, v2-v0, v3-v0] > 0. Face k is the
+// face opposite vertex k; kTetFace[k] lists its vertices in the order whose
+// right-hand normal points out of a positively oriented tet.
+//
+// A neighbour reference packs a tet index and one of its faces into one int32:
+// (tet << 2) | face, or kNoNeighbor on the mesh boundary.
+#pragma once
+
+#include <cstdint>
+
+#include "../common/host_device.h"
+
+namespace tetvol {
+
+constexpr int32_t kNoNeighbor = -1;
+
+TETVOL_HD inline int32_t tet_face_vertex(int face, int i) {
+    // Rows: faces 0..3; outward order for a positively oriented tet.
+    constexpr int8_t table[4][3] = {{1, 2, 3}, {0, 3, 2}, {0, 1, 3}, {0, 2, 1}};
+    return table[face][i];
+}
+
+TETVOL_HD inline int32_t pack_face_ref(int32_t tet, int face) { return (tet << 2) | face; }
+TETVOL_HD inline int32_t face_ref_tet(int32_t ref) { return ref >> 2; }
+TETVOL_HD inline int face_ref_face(int32_t ref) { return ref & 3; }
+
+// Largest tet count whose face references fit in an int32.
+constexpr int64_t kMaxTets = (int64_t(1) << 29) - 1;
+
+}  // namespace tetvol

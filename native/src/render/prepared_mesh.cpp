@@ -1,0 +1,303 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#include "prepared_mesh.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+#include "../accel/bvh_build.h"
+#include "../common/errors.h"
+#include "../common/parallel.h"
+#include "../kernels/boundary_query.h"
+#include "../mesh/gradients.h"
+#include "../mesh/tet_topology.h"
+
+namespace tetvol {
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point start) {
+    return std::chrono::duration<double>(Clock::now() - start).count();
+}
+
+// Spreads the low 21 bits of x to every third bit.
+uint64_t spread_bits(uint64_t x) {
+    x &= 0x1fffff;
+    x = (x | x << 32) & 0x1f00000000ffffULL;
+    x = (x | x << 16) & 0x1f0000ff0000ffULL;
+    x = (x | x << 8) & 0x100f00f00f00f00fULL;
+    x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
+    x = (x | x << 2) & 0x1249249249249249ULL;
+    return x;
+}
+
+}  // namespace
+
+PreparedMesh::PreparedMesh(const TetMesh& mesh, const GeometryOptions& options) : m_mesh(mesh) {
+    const auto start = Clock::now();
+    const int threads = options.threads;
+    const MeshReport& report = mesh.report();
+    const int64_t m = mesh.num_tets();
+    const int64_t n = mesh.num_points();
+    const std::vector<double>& points = mesh.points();
+    const std::vector<int32_t>& tets = mesh.tets();
+    m_origin = (report.bounds_min + report.bounds_max) * 0.5;
+
+    // Tet order: Morton code of the centroid, in the bounding box.
+    m_tet_order.resize(static_cast<size_t>(m));
+    if (options.reorder && m > 1) {
+        const Vec3d lo = report.bounds_min;
+        const Vec3d extent = report.bounds_max - report.bounds_min;
+        const double span = std::max({extent.x, extent.y, extent.z, 1e-300});
+        const double q = double((1 << 21) - 1) / span;
+        std::vector<std::pair<uint64_t, int32_t>> keys(static_cast<size_t>(m));
+        parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+            for (int64_t t = begin; t < end; ++t) {
+                Vec3d c{0, 0, 0};
+                for (int i = 0; i < 4; ++i) {
+                    const double* p = &points[3 * tets[4 * t + i]];
+                    c = c + Vec3d{p[0], p[1], p[2]};
+                }
+                c = c * 0.25 - lo;
+                const uint64_t code = spread_bits(static_cast<uint64_t>(c.x * q)) |
+                                      spread_bits(static_cast<uint64_t>(c.y * q)) << 1 |
+                                      spread_bits(static_cast<uint64_t>(c.z * q)) << 2;
+                keys[t] = {code, static_cast<int32_t>(t)};
+            }
+        });
+        std::sort(keys.begin(), keys.end());
+        for (int64_t t = 0; t < m; ++t) m_tet_order[t] = keys[t].second;
+    } else {
+        for (int64_t t = 0; t < m; ++t) m_tet_order[t] = static_cast<int32_t>(t);
+    }
+    m_tet_rank.resize(static_cast<size_t>(m));
+    for (int64_t r = 0; r < m; ++r) m_tet_rank[m_tet_order[r]] = static_cast<int32_t>(r);
+    const std::vector<int32_t>& tet_rank = m_tet_rank;
+
+    // Vertex order: first use along the tet order (or the mesh's own order).
+    m_point_to_vertex.assign(static_cast<size_t>(n), -1);
+    m_vertex_order.clear();
+    m_vertex_order.reserve(static_cast<size_t>(report.used_points));
+    if (options.reorder) {
+        for (int64_t r = 0; r < m; ++r)
+            for (int i = 0; i < 4; ++i) {
+                const int32_t p = tets[4 * m_tet_order[r] + i];
+                if (m_point_to_vertex[p] < 0) {
+                    m_point_to_vertex[p] = static_cast<int32_t>(m_vertex_order.size());
+                    m_vertex_order.push_back(p);
+                }
+            }
+    } else {
+        std::vector<uint8_t> used(static_cast<size_t>(n), 0);
+        for (int32_t p : tets) used[p] = 1;
+        for (int64_t p = 0; p < n; ++p)
+            if (used[p]) {
+                m_point_to_vertex[p] = static_cast<int32_t>(m_vertex_order.size());
+                m_vertex_order.push_back(static_cast<int32_t>(p));
+            }
+    }
+    const int64_t nv = static_cast<int64_t>(m_vertex_order.size());
+    m_positions.resize(static_cast<size_t>(nv));
+    Vec3f lo_f{3.0e38f, 3.0e38f, 3.0e38f}, hi_f{-3.0e38f, -3.0e38f, -3.0e38f};
+    for (int64_t v = 0; v < nv; ++v) {
+        const double* p = &points[3 * m_vertex_order[v]];
+        const Vec3f q = to_float(Vec3d{p[0], p[1], p[2]} - m_origin);
+        m_positions[v] = q;
+        lo_f = Vec3f{std::min(lo_f.x, q.x), std::min(lo_f.y, q.y), std::min(lo_f.z, q.z)};
+        hi_f = Vec3f{std::max(hi_f.x, q.x), std::max(hi_f.y, q.y), std::max(hi_f.z, q.z)};
+    }
+    if (nv == 0) lo_f = hi_f = Vec3f{0, 0, 0};
+    m_lo = lo_f;
+    m_hi = hi_f;
+    m_scale = std::max(length(hi_f - lo_f), std::numeric_limits<float>::min());
+
+    // Records: vertex slots keep the mesh's (positive) orientation.
+    const std::vector<int32_t>& neighbors = mesh.neighbors();
+    m_records.resize(static_cast<size_t>(m));
+    parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+        for (int64_t r = begin; r < end; ++r) {
+            const int32_t t = m_tet_order[r];
+            TetRecord& rec = m_records[r];
+            for (int k = 0; k < 4; ++k) {
+                rec.v[k] = m_point_to_vertex[tets[4 * t + k]];
+                const int32_t ref = neighbors[4 * t + k];
+                rec.nb[k] = ref == kNoNeighbor ? kNoNeighbor : pack_face_ref(tet_rank[face_ref_tet(ref)], face_ref_face(ref));
+            }
+        }
+    });
+
+    // Boundary faces in outward order, then the BVH over them.
+    const std::vector<int32_t>& boundary = mesh.boundary_faces();
+    m_faces.resize(boundary.size());
+    for (size_t i = 0; i < boundary.size(); ++i) {
+        const int32_t r = tet_rank[face_ref_tet(boundary[i])];
+        const int k = face_ref_face(boundary[i]);
+        BoundaryFace& f = m_faces[i];
+        for (int j = 0; j < 3; ++j) f.v[j] = m_records[r].v[tet_face_vertex(k, j)];
+        f.face_ref = pack_face_ref(r, k);
+    }
+    m_nodes = build_face_bvh(m_faces, m_positions, 1e-5f * m_scale);
+    m_seconds = seconds_since(start);
+    count_hanging_faces(threads);
+    m_seconds = seconds_since(start);
+}
+
+void PreparedMesh::count_hanging_faces(int threads) {
+    // A face lies against another boundary face when a short ray leaving the
+    // mesh through it re-enters at once (a non-conforming interface, or two
+    // parts that touch without sharing vertices).
+    std::vector<Vec4f> verts(m_positions.size());
+    for (size_t i = 0; i < verts.size(); ++i) verts[i] = Vec4f{m_positions[i].x, m_positions[i].y, m_positions[i].z, 0};
+    MeshView view;
+    view.tets = m_records.data();
+    view.num_tets = static_cast<int32_t>(m_records.size());
+    view.verts = verts.data();
+    view.num_verts = static_cast<int32_t>(verts.size());
+    view.faces = m_faces.data();
+    view.num_faces = static_cast<int32_t>(m_faces.size());
+    view.nodes = m_nodes.data();
+    view.num_nodes = static_cast<int32_t>(m_nodes.size());
+    std::atomic<int64_t> hanging{0};
+    parallel_for(static_cast<int64_t>(m_faces.size()), threads, 1024, [&](int64_t begin, int64_t end) {
+        int64_t local = 0;
+        for (int64_t i = begin; i < end; ++i) {
+            const BoundaryFace& f = m_faces[i];
+            const Vec3f a = m_positions[f.v[0]], b = m_positions[f.v[1]], c = m_positions[f.v[2]];
+            Vec3f normal = cross(b - a, c - a);
+            const float area2 = length(normal);
+            if (!(area2 > 0.0f)) continue;
+            normal = normal * (1.0f / area2);
+            const float size = std::sqrt(area2);
+            const float delta = 1e-3f * size;
+            const Vec3f centroid = (a + b + c) * (1.0f / 3.0f);
+            const RayFrame r = make_ray_frame(centroid - normal * delta, normal);
+            EntryHit hit;
+            uint32_t tests = 0;
+            if (find_entry(view, r, 0.0f, -3.0e38f, 0.0f, hit, tests) && hit.t <= 2.0f * delta && hit.face != i) ++local;
+        }
+        hanging += local;
+    });
+    m_hanging_faces = hanging;
+}
+
+bool PreparedMesh::has_field(const std::string& name) {
+    std::lock_guard<std::mutex> lock(m_field_mutex);
+    return m_fields.count(name) > 0;
+}
+
+const PreparedField& PreparedMesh::field(const std::string& name, int threads) {
+    std::lock_guard<std::mutex> lock(m_field_mutex);
+    auto it = m_fields.find(name);
+    if (it != m_fields.end()) return *it->second;
+    const auto start = Clock::now();
+    const std::vector<double>& values = m_mesh.field(name);
+    auto prepared = std::make_unique<PreparedField>();
+    const int64_t nv = num_verts();
+    prepared->verts.resize(static_cast<size_t>(nv));
+    double lo = nv > 0 ? std::numeric_limits<double>::infinity() : 0.0;
+    double hi = nv > 0 ? -std::numeric_limits<double>::infinity() : 0.0;
+    for (int64_t v = 0; v < nv; ++v) {
+        const double value = values[m_vertex_order[v]];
+        const Vec3f& p = m_positions[v];
+        prepared->verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>(value)};
+        lo = std::min(lo, value);
+        hi = std::max(hi, value);
+    }
+    prepared->min_value = lo;
+    prepared->max_value = hi;
+    const std::vector<double>* given = m_mesh.given_gradients(name);
+    const std::vector<double> grads =
+        given ? *given
+              : vertex_gradients(m_mesh.points().data(), m_mesh.num_points(), m_mesh.tets().data(), m_mesh.num_tets(),
+                                 values.data(), threads);
+    prepared->grads.resize(static_cast<size_t>(nv));
+    for (int64_t v = 0; v < nv; ++v) {
+        const double* g = &grads[3 * m_vertex_order[v]];
+        prepared->grads[v] = to_float(Vec3d{g[0], g[1], g[2]});
+    }
+    prepared->seconds = seconds_since(start);
+    auto& slot = m_fields[name];
+    slot = std::move(prepared);
+    return *slot;
+}
+
+MeshView PreparedMesh::view(const PreparedField& field) const {
+    MeshView v;
+    v.tets = m_records.data();
+    v.num_tets = static_cast<int32_t>(m_records.size());
+    v.verts = field.verts.data();
+    v.grads = field.grads.data();
+    v.num_verts = static_cast<int32_t>(field.verts.size());
+    v.faces = m_faces.data();
+    v.num_faces = static_cast<int32_t>(m_faces.size());
+    v.nodes = m_nodes.data();
+    v.num_nodes = static_cast<int32_t>(m_nodes.size());
+    v.bounds_lo = m_lo;
+    v.bounds_hi = m_hi;
+    v.scale = m_scale;
+    return v;
+}
+
+int32_t PreparedMesh::locate(const Vec3d& point, int threads) const {
+    const MeshReport& report = m_mesh.report();
+    const Vec3d& lo = report.bounds_min;
+    const Vec3d& hi = report.bounds_max;
+    if (point.x < lo.x || point.y < lo.y || point.z < lo.z || point.x > hi.x || point.y > hi.y || point.z > hi.z)
+        return -1;
+    const std::vector<double>& points = m_mesh.points();
+    const std::vector<int32_t>& tets = m_mesh.tets();
+    // Best = largest smallest barycentric coordinate (the most interior tet).
+    std::mutex best_mutex;
+    double best_score = -1e-9;
+    int32_t best = -1;
+    parallel_for(m_mesh.num_tets(), threads, 1 << 16, [&](int64_t begin, int64_t end) {
+        double local_score = -1e-9;
+        int32_t local = -1;
+        for (int64_t t = begin; t < end; ++t) {
+            const double* p[4];
+            for (int i = 0; i < 4; ++i) p[i] = &points[3 * tets[4 * t + i]];
+            bool outside = false;
+            for (int a = 0; a < 3 && !outside; ++a) {
+                const double mn = std::min({p[0][a], p[1][a], p[2][a], p[3][a]});
+                const double mx = std::max({p[0][a], p[1][a], p[2][a], p[3][a]});
+                const double q = a == 0 ? point.x : (a == 1 ? point.y : point.z);
+                outside = q < mn || q > mx;
+            }
+            if (outside) continue;
+            const double total = tet_det(p[0], p[1], p[2], p[3]);
+            if (!(total > 0.0)) continue;
+            const double x[3] = {point.x, point.y, point.z};
+            double score = 1.0;
+            for (int i = 0; i < 4; ++i) {
+                const double* q[4] = {p[0], p[1], p[2], p[3]};
+                q[i] = x;
+                score = std::min(score, tet_det(q[0], q[1], q[2], q[3]) / total);
+            }
+            if (score > local_score) {
+                local_score = score;
+                local = static_cast<int32_t>(t);
+            }
+        }
+        std::lock_guard<std::mutex> lock(best_mutex);
+        if (local >= 0 && (local_score > best_score || (local_score == best_score && local < best))) {
+            best_score = local_score;
+            best = local;
+        }
+    });
+    return best < 0 ? -1 : m_tet_rank[best];
+}
+
+double PreparedMesh::bytes_per_tet() const {
+    const double m = std::max<double>(1.0, static_cast<double>(m_records.size()));
+    const double bytes = static_cast<double>(m_records.size()) * sizeof(TetRecord) +
+                         static_cast<double>(m_positions.size()) * (sizeof(Vec4f) + sizeof(Vec3f)) +
+                         static_cast<double>(m_faces.size()) * sizeof(BoundaryFace) +
+                         static_cast<double>(m_nodes.size()) * sizeof(BvhNode);
+    return bytes / m;
+}
+
+}  // namespace tetvol

@@ -1,0 +1,81 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Host owner of the render-time arrays of one TetMesh (kernels/mesh_view.h):
+// geometry built once per mesh, vertex records and gradients once per field.
+//
+// Geometry: positions relative to the mesh centre in float; tets reordered
+// along a Morton curve of their centroids and vertices renumbered by first
+// use, so neighbouring rays and consecutive steps touch nearby memory; the
+// boundary faces and their BVH.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include "../kernels/mesh_view.h"
+#include "../mesh/tet_mesh.h"
+
+namespace tetvol {
+
+struct PreparedField {
+    std::vector<Vec4f> verts;  // local position, scalar
+    std::vector<Vec3f> grads;  // Green–Gauss vertex gradients
+    double min_value = 0.0, max_value = 0.0;
+    double seconds = 0.0;
+};
+
+struct GeometryOptions {
+    bool reorder = true;  // Morton order of tets, first-use order of vertices
+    int threads = 0;
+};
+
+class PreparedMesh {
+public:
+    PreparedMesh(const TetMesh& mesh, const GeometryOptions& options);
+
+    // Builds (once) and returns the per-field data.
+    const PreparedField& field(const std::string& name, int threads);
+    bool has_field(const std::string& name);
+    MeshView view(const PreparedField& field) const;
+
+    // Render tet holding `point` (world coordinates), or -1.
+    int32_t locate(const Vec3d& point, int threads) const;
+
+    const Vec3d& origin() const { return m_origin; }
+    double geometry_seconds() const { return m_seconds; }
+    int64_t hanging_faces() const { return m_hanging_faces; }
+    // Render-time bytes per tet: records, per-vertex data of one field,
+    // boundary faces and BVH nodes, divided by the number of tets.
+    double bytes_per_tet() const;
+
+    int64_t num_tets() const { return static_cast<int64_t>(m_records.size()); }
+    int64_t num_verts() const { return static_cast<int64_t>(m_positions.size()); }
+    const std::vector<int32_t>& tet_order() const { return m_tet_order; }      // render tet -> mesh tet
+    const std::vector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
+
+private:
+    void count_hanging_faces(int threads);
+
+    const TetMesh& m_mesh;
+    Vec3d m_origin{0, 0, 0};
+    Vec3f m_lo{0, 0, 0}, m_hi{0, 0, 0};
+    float m_scale = 1.0f;
+    std::vector<TetRecord> m_records;
+    std::vector<Vec3f> m_positions;
+    std::vector<BoundaryFace> m_faces;
+    std::vector<BvhNode> m_nodes;
+    std::vector<int32_t> m_tet_order;
+    std::vector<int32_t> m_vertex_order;
+    std::vector<int32_t> m_tet_rank;          // mesh tet -> render tet
+    std::vector<int32_t> m_point_to_vertex;  // mesh point -> render vertex, -1 if unused
+    int64_t m_hanging_faces = 0;
+    double m_seconds = 0.0;
+    std::mutex m_field_mutex;
+    std::map<std::string, std::unique_ptr<PreparedField>> m_fields;
+};
+
+}  // namespace tetvol

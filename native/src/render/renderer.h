@@ -1,0 +1,58 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Frame rendering on the host. The image is cut into tiles that worker
+// threads take from a shared counter; the calling thread only waits, reports
+// progress and finished tiles through a poll callback, and stops the workers
+// when the callback asks to cancel. Workers exist only during one call.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "../kernels/camera.h"
+#include "../kernels/render_ray.h"
+#include "prepared_mesh.h"
+
+namespace tetvol {
+
+struct TileRect {
+    int32_t x, y, width, height;
+};
+
+struct FrameStats {
+    int64_t rays = 0;
+    int64_t tet_steps = 0;
+    int64_t max_steps_per_ray = 0;
+    int64_t reentries = 0;
+    int64_t step_cap_hits = 0;
+    int64_t degenerate_steps = 0;
+    int64_t face_tests = 0;
+    int64_t nan_pixels = 0;
+    int64_t tiles_done = 0;
+    int64_t tiles_total = 0;
+    bool cancelled = false;
+    bool eye_inside = false;
+    double render_seconds = 0.0;
+    double setup_seconds = 0.0;  // eye location, psi table
+    int threads = 0;
+};
+
+struct FrameRequest {
+    CameraView camera;          // eye relative to the mesh's local origin
+    RenderParams params;        // eye_tet is filled in by render_frame
+    int threads = 0;            // 0: all cores
+    int tile_size = 16;
+    float* rgba = nullptr;      // height * width * 4, premultiplied linear RGBA
+    float* depth = nullptr;     // height * width
+    // Called on the calling thread about every 20 ms and once at the end with
+    // the fraction done and the tiles finished since the previous call;
+    // returning true cancels the frame.
+    std::function<bool(double, const std::vector<TileRect>&)> poll;
+};
+
+// Renders one frame. mesh_view must stay valid during the call.
+FrameStats render_frame(const PreparedMesh& mesh, const MeshView& mesh_view, FrameRequest& request);
+
+}  // namespace tetvol

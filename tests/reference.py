@@ -1,0 +1,379 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""An independent float64 reference renderer for the tests and benchmarks.
+
+It shares no code with tetvol's fast path: its own camera rays, its own
+ray-tet intersection (slabs against the four face planes of every tet the
+ray's pixel may see, in double precision), its own per-tet linear fields and
+Green–Gauss gradients, and numerical quadrature of the emission–absorption
+integral (Gauss–Legendre on pieces cut at the transfer function's control
+points and at isosurface hits, subdivided until each carries an optical depth
+of at most 1) instead of psi. Only the definitions are common: the transfer
+function is piecewise linear in the scalar with constant ends, the emitted
+radiance is colour times extinction, isosurfaces are shaded with two-sided
+Blinn–Phong and a headlight unless lights are given.
+
+Rays are moved by a tiny offset into general position: by ``jitter`` times
+the mesh size along u and 1e-3 of that along w, where (u, w, d) is the
+orthonormal frame of Duff et al. (2017) around the ray direction d. That is
+the direction in which tetvol's symbolic perturbation moves a ray, so a ray
+lying exactly on the mesh boundary is resolved to the same side by both. The
+image is continuous in the ray position away from boundaries and isosurface
+silhouettes, so elsewhere the offset changes pixels by O(jitter) while it
+removes every tie a ray through a vertex or along an edge would create.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+GAUSS = {n: np.polynomial.legendre.leggauss(n) for n in (4, 8, 16, 32)}
+
+
+# --- camera -------------------------------------------------------------------
+
+def camera_rays(camera_json: dict, width: int, height: int):
+    """(H*W, 3) origins and unit directions for the camera JSON, pixel centres, row 0 on top."""
+    eye = np.asarray(camera_json["eye"], dtype=np.float64)
+    target = np.asarray(camera_json["target"], dtype=np.float64)
+    up = np.asarray(camera_json["up"], dtype=np.float64)
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, up)
+    right /= np.linalg.norm(right)
+    upv = np.cross(right, forward)
+    aspect = width / height
+    if camera_json["projection"] == "perspective":
+        half_h = math.tan(math.radians(camera_json["fov_y"]) / 2)
+    else:
+        half_h = camera_json["height"] / 2
+    half_w = half_h * aspect
+    shift = camera_json.get("shift", (0.0, 0.0))
+    size = 2 * max(half_w, half_h)
+    cx, cy = shift[0] * size, shift[1] * size
+    xs = cx - half_w + (np.arange(width) + 0.5) * (2 * half_w) / width
+    ys = cy + half_h - (np.arange(height) + 0.5) * (2 * half_h) / height
+    gx, gy = np.meshgrid(xs, ys)
+    offsets = gx.reshape(-1, 1) * right + gy.reshape(-1, 1) * upv
+    if camera_json["projection"] == "perspective":
+        d = forward + offsets
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        o = np.broadcast_to(eye, d.shape).copy()
+    else:
+        o = eye + offsets
+        d = np.broadcast_to(forward, o.shape).copy()
+    return o, d, dict(eye=eye, forward=forward, right=right, up=upv, half_w=half_w, half_h=half_h, cx=cx, cy=cy)
+
+
+def _frame(d):
+    """Unit vectors u, w with (u, w, d) right-handed orthonormal (Duff et al., JCGT 2017)."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    sign = np.where(z >= 0, 1.0, -1.0)
+    a = -1.0 / (sign + z)
+    b = x * y * a
+    u = np.stack([1 + sign * x * x * a, sign * b, -sign * x], axis=1)
+    w = np.stack([b, sign + y * y * a, -y], axis=1)
+    return u, w
+
+
+# --- mesh quantities ----------------------------------------------------------
+
+def tet_geometry(points, tets, values):
+    """Per tet: signed 6*volume, gradient of the linear interpolant, inverse edge matrix."""
+    p = points[tets]  # (M, 4, 3)
+    edges = p[:, 1:, :] - p[:, :1, :]  # rows v1-v0, v2-v0, v3-v0
+    det = np.linalg.det(edges)
+    df = values[tets[:, 1:]] - values[tets[:, :1]]
+    ok = np.abs(det) > 1e-14 * np.max(np.abs(edges), axis=(1, 2)) ** 3
+    grad = np.zeros((len(tets), 3))
+    inv = np.zeros((len(tets), 3, 3))
+    if ok.any():
+        inv[ok] = np.linalg.inv(edges[ok])  # edges @ g = df
+        grad[ok] = np.einsum("mij,mj->mi", inv[ok], df[ok])
+    return det, grad, inv, ok
+
+
+def green_gauss(points, tets, values):
+    """Volume-weighted mean of the per-tet gradients around each vertex."""
+    det, grad, _, ok = tet_geometry(points, tets, values)
+    vol = np.where(ok, np.abs(det), 0.0)
+    acc = np.zeros((len(points), 3))
+    wsum = np.zeros(len(points))
+    for k in range(4):
+        np.add.at(acc, tets[:, k], grad * vol[:, None])
+        np.add.at(wsum, tets[:, k], vol)
+    out = np.zeros_like(acc)
+    nz = wsum > 0
+    out[nz] = acc[nz] / wsum[nz, None]
+    return out
+
+
+# --- segments -----------------------------------------------------------------
+
+def _candidate_pairs(points, tets, rays_o, rays_d, cam, camera_json, width, height):
+    """(tet, ray) pairs whose pixel lies in the tet's projected bounding box (plus a margin)."""
+    p = points[tets]
+    m = len(tets)
+    rel = p - cam["eye"]
+    x = rel @ cam["right"]
+    y = rel @ cam["up"]
+    z = rel @ cam["forward"]
+    px_size = 2 * cam["half_w"] / width
+    py_size = 2 * cam["half_h"] / height
+    if camera_json["projection"] == "perspective":
+        front = np.all(z > 1e-9, axis=1)
+        sx = np.where(front[:, None], x / np.where(z > 1e-9, z, 1), 0)
+        sy = np.where(front[:, None], y / np.where(z > 1e-9, z, 1), 0)
+    else:
+        front = np.ones(m, dtype=bool)
+        sx, sy = x, y
+    # Pixel index ranges, one pixel of margin on each side.
+    i0 = np.floor((sx.min(1) - (cam["cx"] - cam["half_w"])) / px_size - 0.5).astype(np.int64) - 1
+    i1 = np.floor((sx.max(1) - (cam["cx"] - cam["half_w"])) / px_size - 0.5).astype(np.int64) + 2
+    j0 = np.floor(((cam["cy"] + cam["half_h"]) - sy.max(1)) / py_size - 0.5).astype(np.int64) - 1
+    j1 = np.floor(((cam["cy"] + cam["half_h"]) - sy.min(1)) / py_size - 0.5).astype(np.int64) + 2
+    # Tets crossing the eye plane may cover any pixel.
+    i0[~front], i1[~front], j0[~front], j1[~front] = 0, width, 0, height
+    i0, i1 = np.clip(i0, 0, width), np.clip(i1, 0, width)
+    j0, j1 = np.clip(j0, 0, height), np.clip(j1, 0, height)
+    nx, ny = np.maximum(i1 - i0, 0), np.maximum(j1 - j0, 0)
+    counts = nx * ny
+    tet_idx = np.repeat(np.arange(m), counts)
+    starts = np.repeat(np.cumsum(counts) - counts, counts)
+    local = np.arange(counts.sum()) - starts
+    nxr = np.repeat(nx, counts)
+    ii = np.repeat(i0, counts) + local % np.maximum(nxr, 1)
+    jj = np.repeat(j0, counts) + local // np.maximum(nxr, 1)
+    return tet_idx, jj * width + ii
+
+
+def segments(points, tets, values, rays_o, rays_d, camera_json, width, height, chunk=200_000):
+    """All (ray, t0, t1, f0, f1, tet) with t1 > t0 where a ray crosses a tet's interior, clipped to [near, far]."""
+    near = float(camera_json.get("near", 0.0))
+    far = float(camera_json.get("far", np.inf))
+    det, grad, _, ok = tet_geometry(points, tets, values)
+    _, _, cam = camera_rays(camera_json, width, height)
+    keep = np.nonzero(ok)[0]
+    out = []
+    for start in range(0, len(keep), chunk):
+        sel = keep[start:start + chunk]
+        t_idx, r_idx = _candidate_pairs(points, tets[sel], rays_o, rays_d, cam, camera_json, width, height)
+        if len(t_idx) == 0:
+            continue
+        tet_ids = sel[t_idx]
+        p = points[tets[tet_ids]]  # (P, 4, 3)
+        o = rays_o[r_idx]
+        d = rays_d[r_idx]
+        t_in = np.full(len(tet_ids), -np.inf)
+        t_out = np.full(len(tet_ids), np.inf)
+        valid = np.ones(len(tet_ids), dtype=bool)
+        for k in range(4):
+            others = [i for i in range(4) if i != k]
+            a, b, c = p[:, others[0]], p[:, others[1]], p[:, others[2]]
+            n = np.cross(b - a, c - a)
+            # Orient n away from the opposite vertex.
+            flip = np.einsum("ij,ij->i", n, p[:, k] - a) > 0
+            n[flip] *= -1
+            nd = np.einsum("ij,ij->i", n, d)
+            num = -np.einsum("ij,ij->i", n, o - a)  # inside when n.(o + t d - a) <= 0  <=>  t nd <= num
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = num / nd
+            entering = nd < 0
+            exiting = nd > 0
+            t_in = np.where(entering, np.maximum(t_in, t), t_in)
+            t_out = np.where(exiting, np.minimum(t_out, t), t_out)
+            valid &= ~((nd == 0) & (num < 0))
+        finite = np.isfinite(t_in) & np.isfinite(t_out)
+        t_in = np.maximum(t_in, near)
+        t_out = np.minimum(t_out, far)
+        hit = valid & finite & (t_out > t_in)
+        if not hit.any():
+            continue
+        tet_ids, r_idx, t_in, t_out = tet_ids[hit], r_idx[hit], t_in[hit], t_out[hit]
+        o, d = rays_o[r_idx], rays_d[r_idx]
+        p0 = points[tets[tet_ids, 0]]
+        f0 = values[tets[tet_ids, 0]]
+        g = grad[tet_ids]
+        fa = f0 + np.einsum("ij,ij->i", g, o + t_in[:, None] * d - p0)
+        fb = f0 + np.einsum("ij,ij->i", g, o + t_out[:, None] * d - p0)
+        out.append(np.stack([r_idx.astype(np.float64), t_in, t_out, fa, fb, tet_ids.astype(np.float64)], axis=1))
+    if not out:
+        return np.zeros((0, 6))
+    seg = np.concatenate(out)
+    order = np.lexsort((seg[:, 1], seg[:, 0]))
+    return seg[order]
+
+
+# --- integration --------------------------------------------------------------
+
+def _tf_eval(tf_points, s):
+    return np.stack([np.interp(s, tf_points[:, 0], tf_points[:, c]) for c in range(1, 5)], axis=-1)
+
+
+def _shade(color, n, view, shading):
+    ambient, diffuse, specular, shininess, lights = shading
+    flip = np.einsum("ij,ij->i", n, view) < 0
+    n = np.where(flip[:, None], -n, n)
+    if not lights:
+        nl = np.einsum("ij,ij->i", n, view)
+        diff = np.repeat(nl[:, None], 3, axis=1)
+        spec = np.repeat((np.maximum(nl, 0) ** shininess)[:, None], 3, axis=1)
+    else:
+        diff = np.zeros_like(color)
+        spec = np.zeros_like(color)
+        for direction, light_color in lights:
+            to_light = -np.asarray(direction, dtype=np.float64)
+            to_light /= np.linalg.norm(to_light)
+            nl = n @ to_light
+            lit = nl > 0
+            diff += np.where(lit[:, None], nl[:, None] * light_color, 0)
+            h = view + to_light
+            h /= np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-300)
+            nh = np.maximum(np.einsum("ij,ij->i", n, h), 0)
+            spec += np.where(lit[:, None], (nh ** shininess)[:, None] * light_color, 0)
+    return color * (ambient + diffuse * diff) + specular * spec
+
+
+def render_reference(points, tets, values, camera_json, width, height, tf=None, isosurfaces=(), shading=None,
+                     normals="smooth", order=16, jitter=1e-9):
+    """Premultiplied RGBA (H, W, 4) and depth (H, W) in float64.
+
+    tf: (K, 5) array of (value, r, g, b, extinction) or None. isosurfaces:
+    [(value, (r, g, b), opacity)]. shading: (ambient, diffuse, specular,
+    shininess, [(direction, color * intensity), ...]).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    tets = np.asarray(tets, dtype=np.int64)
+    values = np.asarray(values, dtype=np.float64)
+    shading = shading or (0.2, 0.7, 0.3, 32.0, [])
+    o, d, _ = camera_rays(camera_json, width, height)
+    if jitter:
+        scale = np.linalg.norm(points.max(0) - points.min(0))
+        u, w = _frame(d)
+        o = o + (jitter * scale) * u + (1e-3 * jitter * scale) * w
+    n_rays = width * height
+    seg = segments(points, tets, values, o, d, camera_json, width, height)
+    rgb = np.zeros((n_rays, 3))
+    trans = np.ones(n_rays)
+    depth = np.full(n_rays, np.inf)
+    if len(seg) == 0:
+        return _image(rgb, trans, depth, width, height)
+    ray, t0, t1, f0, f1, tet = seg.T
+    ray = ray.astype(np.int64)
+    tet = tet.astype(np.int64)
+    tf = None if tf is None else np.asarray(tf, dtype=np.float64)
+    isos = sorted(isosurfaces, key=lambda iso: iso[0])
+
+    # Breakpoints inside each segment, as fractions s in (0, 1): TF control
+    # values and isovalues crossed by the scalar.
+    df = f1 - f0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cuts = []
+        if tf is not None:
+            for v in np.unique(tf[:, 0]):
+                s = (v - f0) / df
+                cuts.append(np.where((df != 0) & (s > 0) & (s < 1), s, np.nan))
+        hits = []
+        for index, (value, _, _) in enumerate(isos):
+            s = (value - f0) / df
+            crossing = (df != 0) & (((f0 < value) & (value <= f1)) | ((f1 < value) & (value <= f0)))
+            hits.append(np.where(crossing, np.clip(s, 0, 1), np.nan))
+            cuts.append(hits[-1])
+    cut = np.stack(cuts, axis=1) if cuts else np.zeros((len(seg), 0))
+    cut = np.sort(np.concatenate([np.zeros((len(seg), 1)), cut, np.ones((len(seg), 1))], axis=1), axis=1)
+    # Events: volume pieces between consecutive cuts, and surface hits at cuts.
+    lo = cut[:, :-1]
+    hi = cut[:, 1:]
+    finite = np.isfinite(hi) & np.isfinite(lo) & (hi > lo)
+    seg_idx = np.repeat(np.arange(len(seg)), finite.sum(1))
+    s_lo = lo[finite]
+    s_hi = hi[finite]
+    events_t = []
+    events_ray = []
+    events_rgb = []
+    events_log_t = []
+    if tf is not None and len(seg_idx):
+        length = (t1 - t0)[seg_idx] * (s_hi - s_lo)
+        fa = f0[seg_idx] + s_lo * df[seg_idx]
+        fb = f0[seg_idx] + s_hi * df[seg_idx]
+        ca, cb = _tf_eval(tf, fa), _tf_eval(tf, fb)
+        # Subdivide each piece until its optical depth is at most 1.
+        depth_piece = 0.5 * (ca[:, 3] + cb[:, 3]) * length
+        parts = np.maximum(1, np.ceil(depth_piece)).astype(np.int64)
+        rep = np.repeat(np.arange(len(length)), parts)
+        k = np.arange(parts.sum()) - np.repeat(np.cumsum(parts) - parts, parts)
+        u0 = k / parts[rep]
+        u1 = (k + 1) / parts[rep]
+        c0 = ca[rep] + (cb[rep] - ca[rep]) * u0[:, None]
+        c1 = ca[rep] + (cb[rep] - ca[rep]) * u1[:, None]
+        dl = length[rep] * (u1 - u0)
+        nodes, weights = GAUSS[order]
+        x = 0.5 * (nodes + 1)  # on [0, 1]
+        w = 0.5 * weights
+        tau0, tau1 = c0[:, 3], c1[:, 3]
+        # Optical depth from the piece start: dl * (tau0 x + (tau1 - tau0) x^2 / 2).
+        q = dl[:, None] * (tau0[:, None] * x + 0.5 * (tau1 - tau0)[:, None] * x * x)
+        tau_x = tau0[:, None] + (tau1 - tau0)[:, None] * x
+        emit = np.zeros((len(dl), 3))
+        for ch in range(3):
+            col = c0[:, ch, None] + (c1[:, ch] - c0[:, ch])[:, None] * x
+            emit[:, ch] = dl * np.sum(w * col * tau_x * np.exp(-q), axis=1)
+        # Keyed by the piece's middle, so a surface at a piece boundary sorts between its neighbours.
+        u_mid = 0.5 * (u0 + u1)
+        events_t.append(t0[seg_idx][rep] + (t1 - t0)[seg_idx][rep] * (s_lo[rep] + (s_hi - s_lo)[rep] * u_mid))
+        events_ray.append(ray[seg_idx][rep])
+        events_rgb.append(emit)
+        events_log_t.append(-0.5 * dl * (tau0 + tau1))
+    if isos:
+        gg = green_gauss(points, tets, values) if normals == "smooth" else None
+        _, grad, inv, _ = tet_geometry(points, tets, values)
+        for index, (value, color, opacity) in enumerate(isos):
+            s = hits[index]
+            has = np.isfinite(s)
+            if not has.any():
+                continue
+            sh = s[has]
+            th = t0[has] + sh * (t1 - t0)[has]
+            r = ray[has]
+            tt = tet[has]
+            x = o[r] + th[:, None] * d[r]
+            if gg is not None:
+                # x - v0 = sum_j lam_j (v_j - v0) = edges^T lam, so lam = (x - v0) @ inv(edges).
+                lam123 = np.einsum("mj,mji->mi", x - points[tets[tt, 0]], inv[tt])
+                lam = np.concatenate([1 - lam123.sum(1, keepdims=True), lam123], axis=1)
+                n = np.einsum("mk,mkj->mj", lam, gg[tets[tt]])
+                weak = np.linalg.norm(n, axis=1) <= 1e-15
+                n[weak] = grad[tt][weak]
+            else:
+                n = grad[tt].copy()
+            norm = np.linalg.norm(n, axis=1, keepdims=True)
+            n = np.where(norm > 0, n / np.where(norm > 0, norm, 1), -d[r])
+            shaded = _shade(np.broadcast_to(np.asarray(color, dtype=np.float64), (len(th), 3)), n, -d[r], shading)
+            events_t.append(th)
+            events_ray.append(r)
+            events_rgb.append(shaded * opacity)
+            events_log_t.append(np.full(len(th), math.log(max(1 - opacity, 1e-300))))
+            # Depth: first isosurface hit along the ray.
+            np.minimum.at(depth, r, th)
+    if not events_t:
+        return _image(rgb, trans, depth, width, height)
+    et = np.concatenate(events_t)
+    er = np.concatenate(events_ray)
+    ergb = np.concatenate(events_rgb)
+    elog = np.concatenate(events_log_t)
+    order_idx = np.lexsort((et, er))
+    et, er, ergb, elog = et[order_idx], er[order_idx], ergb[order_idx], elog[order_idx]
+    csum = np.cumsum(elog)
+    first = np.r_[True, er[1:] != er[:-1]]
+    group_start = np.maximum.accumulate(np.where(first, np.arange(len(er)), 0))
+    before = np.where(first, 0.0, csum - elog - (csum[group_start] - elog[group_start]))
+    transmit_before = np.exp(before)
+    np.add.at(rgb, er, ergb * transmit_before[:, None])
+    total_log = np.zeros(n_rays)
+    np.add.at(total_log, er, elog)
+    trans = np.exp(total_log)
+    return _image(rgb, trans, depth, width, height)
+
+
+def _image(rgb, trans, depth, width, height):
+    rgba = np.concatenate([rgb, (1 - trans)[:, None]], axis=1).reshape(height, width, 4)
+    return rgba, depth.reshape(height, width)

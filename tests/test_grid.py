@@ -1,0 +1,111 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Regular grids to tetrahedra: counts, conformity, placement, and dropping cells that cannot be seen."""
+import numpy as np
+import pytest
+
+import tetvol
+from tetvol import errors
+from meshes import grid_matrix
+
+
+def volumes(mesh):
+    p = mesh.points[mesh.tets]
+    return np.linalg.det(p[:, 1:] - p[:, :1]) / 6
+
+
+@pytest.mark.parametrize("split", [5, 6])
+def test01_counts_conformity_and_volume(split):
+    n = (4, 5, 6)
+    values = np.random.default_rng(0).uniform(size=n)
+    m = np.diag([0.5, 0.25, 2.0, 1.0])
+    mesh = tetvol.from_grid(values, m, split=split)
+    cells = 3 * 4 * 5
+    assert mesh.num_tets == split * cells
+    assert mesh.num_points == 4 * 5 * 6
+    # Conforming: the only boundary faces are the box's, two triangles per cell face.
+    box_faces = 2 * (3 * 4 + 4 * 5 + 3 * 5)
+    assert mesh.report.boundary_faces == 2 * box_faces
+    assert mesh.report.hanging_faces == 0 and mesh.report.inverted_tets == 0
+    assert np.all(volumes(mesh) > 0)
+    assert volumes(mesh).sum() == pytest.approx(1.5 * 1.0 * 10.0)
+
+
+def test02_index_to_world_places_nodes():
+    values = np.arange(2 * 3 * 4, dtype=float).reshape(2, 3, 4)
+    m = np.array([[0, 2.0, 0, 10], [1.0, 0, 0, -5], [0, 0, 0.5, 1], [0, 0, 0, 1]])  # swaps axes, mirrors parity
+    mesh = tetvol.from_grid(values, m)
+    i, j, k = np.unravel_index(np.arange(values.size), values.shape)
+    expected = (m[:3, :3] @ np.stack([i, j, k]) + m[:3, 3:]).T
+    # Nodes keep grid order when every cell is kept.
+    assert np.allclose(mesh.points, expected)
+    assert np.array_equal(mesh.point_data["value"], values.ravel())
+    assert mesh.report.inverted_tets == 0 and np.all(volumes(mesh) > 0)
+
+
+def test03_mask_keeps_cells_and_compacts_vertices():
+    values = np.zeros((5, 5, 5))
+    active = np.zeros((4, 4, 4), dtype=bool)
+    active[0, 0, 0] = active[3, 3, 3] = True
+    mesh = tetvol.from_grid(values, np.eye(4), active=active)
+    assert mesh.num_tets == 12 and mesh.num_points == 16
+    assert mesh.report.components == 2
+    assert "kept 2 of 64 cells" in mesh.report.notes[0]
+
+
+def test04_transfer_function_culling_drops_invisible_cells_only():
+    i = np.arange(11, dtype=float)
+    values = np.broadcast_to(i[:, None, None], (11, 11, 11)).copy()  # cell i spans [i, i + 1]
+    tf = tetvol.TransferFunction([(0, 1, 1, 1, 0.0), (3, 1, 1, 1, 0.0), (5, 1, 1, 1, 2.0), (6, 1, 1, 1, 0.0)])
+    mesh = tetvol.from_grid(values, np.eye(4), active=(tf, []))
+    # Extinction > 0 on (3, 6): cells 3, 4 and 5 along x.
+    assert mesh.points[:, 0].min() == 3 and mesh.points[:, 0].max() == 6
+    assert mesh.num_tets == 3 * 100 * 6
+    # An isovalue keeps the cells whose closed range contains it: 8 is a node value.
+    with_iso = tetvol.from_grid(values, np.eye(4), active=(tf, [8.0]))
+    assert with_iso.num_tets == (3 + 2) * 100 * 6
+    assert tf.support() == [(3.0, 6.0)]
+
+
+def test05_culling_does_not_change_the_image():
+    axis = np.linspace(-1, 1, 13)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    values = np.exp(-3 * (x * x + y * y + z * z))
+    m = grid_matrix(13, -1, 1)
+    tf = tetvol.TransferFunction([(0.0, 0, 0, 0, 0.0), (0.4, 0, 0, 0, 0.0), (0.7, 1, 0.5, 0.2, 3.0), (1.0, 1, 1, 1, 6.0)])
+    iso = [tetvol.Isosurface(0.2, (0.3, 0.6, 1.0), 0.4)]
+    full = tetvol.from_grid(values, m)
+    culled = tetvol.from_grid(values, m, active=(tf, iso))
+    assert culled.num_tets < full.num_tets / 2
+    cam = tetvol.Camera.perspective([1.5, -3.0, 1.0], [0, 0, 0], [0, 0, 1], 35)
+    a = tetvol.render(full, cam, 40, 32, tf=tf, isosurfaces=iso, early_termination=None)
+    b = tetvol.render(culled, cam, 40, 32, tf=tf, isosurfaces=iso, early_termination=None)
+    assert np.abs(a.rgba - b.rgba).max() < 1e-5
+    assert b.stats["reentries"] > 0
+
+
+def test06_progress_and_cancel():
+    values = np.zeros((120, 120, 80))  # over a million cells: enough for several progress calls
+    active = np.zeros((119, 119, 79), dtype=bool)
+    active[0, 0, 0] = True
+    seen = []
+    tetvol.from_grid(values, np.eye(4), active=active, progress=seen.append)
+    assert seen and all(0 <= f <= 1 for f in seen)
+    with pytest.raises(errors.CancelledError):
+        tetvol.from_grid(values, np.eye(4), cancel=lambda: True)
+
+
+def test07_bad_grids():
+    with pytest.raises(errors.InvalidArgumentError, match="3-D array"):
+        tetvol.from_grid(np.zeros((4, 4)), np.eye(4))
+    with pytest.raises(errors.InvalidArgumentError, match="split must be 5 or 6"):
+        tetvol.from_grid(np.zeros((3, 3, 3)), np.eye(4), split=4)
+    with pytest.raises(errors.InvalidArgumentError, match="singular"):
+        tetvol.from_grid(np.zeros((3, 3, 3)), np.zeros((4, 4)))
+    with pytest.raises(errors.InvalidArgumentError, match=r"active: expected a cell mask of shape \(2, 2, 2\)"):
+        tetvol.from_grid(np.zeros((3, 3, 3)), np.eye(4), active=np.ones((3, 3, 3)))
+    bad = np.zeros((3, 3, 3))
+    bad[1, 2, 0] = np.nan
+    with pytest.raises(errors.NonFiniteError, match=r"values\[1, 2, 0\] = nan"):
+        tetvol.from_grid(bad, np.eye(4))
+    with pytest.raises(errors.InvalidArgumentError, match="at least 2 nodes"):
+        tetvol.from_grid(np.zeros((1, 3, 3)), np.eye(4))

@@ -1,0 +1,211 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Mesh files: meshio formats with conforming splits of every cell type, .npz, PLOT3D."""
+import struct
+
+import meshio
+import numpy as np
+import pytest
+
+import tetvol
+from tetvol import errors
+from meshes import delaunay_mesh
+
+
+def total_volume(mesh):
+    p = mesh.points[mesh.tets]
+    return np.abs(np.linalg.det(p[:, 1:] - p[:, :1])).sum() / 6
+
+
+def structured_hexes(n, rng):
+    """Hexahedra of an n^3-cell unit grid with randomly permuted node numbers."""
+    axis = np.linspace(0, 1, n + 1)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    points = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    perm = rng.permutation(len(points))
+    points_perm = np.empty_like(points)
+    points_perm[perm] = points
+
+    def node(i, j, k):
+        return perm[(i * (n + 1) + j) * (n + 1) + k]
+
+    hexes = [[node(i, j, k), node(i + 1, j, k), node(i + 1, j + 1, k), node(i, j + 1, k),
+              node(i, j, k + 1), node(i + 1, j, k + 1), node(i + 1, j + 1, k + 1), node(i, j + 1, k + 1)]
+             for i in range(n) for j in range(n) for k in range(n)]
+    return points_perm, np.array(hexes)
+
+
+def test01_hexahedra_split_conformingly_whatever_the_numbering(tmp_path, rng):
+    points, hexes = structured_hexes(3, rng)
+    path = tmp_path / "hex.vtu"
+    meshio.write(path, meshio.Mesh(points, [("hexahedron", hexes)], point_data={"f": points[:, 0]}))
+    mesh = tetvol.load(path)
+    assert mesh.num_tets == 6 * 27
+    assert mesh.report.hanging_faces == 0 and mesh.report.inverted_tets == 0
+    assert mesh.report.boundary_faces == 2 * 6 * 9  # two triangles per outer quad
+    assert total_volume(mesh) == pytest.approx(1.0)
+    assert any("split 27 hexahedron cells into 162 tets" in note for note in mesh.report.notes)
+
+
+def test02_mixed_cells_conform(tmp_path, rng):
+    """Hexes, hexes cut into two wedges and hexes cut into six pyramids around a centre node,
+    side by side: every shared quad is cut the same way."""
+    points, hexes = structured_hexes(3, rng)
+    points = list(points)
+    kept_hexes, wedges, pyramids = [], [], []
+    for index, h in enumerate(hexes):
+        # Cells are numbered (i, j, k) with k fastest. A whole column in k is cut
+        # into wedges the same way, so their triangles meet triangles; columns
+        # alternate between hexes, wedges and pyramids.
+        kind = (index // 3) % 3
+        if kind == 0:
+            kept_hexes.append(h)
+        elif kind == 1:  # cut along the diagonal plane through edges 0-4 and 2-6
+            wedges.append([h[0], h[1], h[2], h[4], h[5], h[6]])
+            wedges.append([h[0], h[2], h[3], h[4], h[6], h[7]])
+        else:
+            centre = len(points)
+            points.append(np.mean([points[v] for v in h], axis=0))
+            for quad in ([0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]):
+                pyramids.append([h[quad[0]], h[quad[1]], h[quad[2]], h[quad[3]], centre])
+    points = np.array(points)
+    path = tmp_path / "mixed.vtu"
+    cells = [("hexahedron", np.array(kept_hexes)), ("wedge", np.array(wedges)), ("pyramid", np.array(pyramids))]
+    meshio.write(path, meshio.Mesh(points, cells, point_data={"f": points[:, 1]}))
+    mesh = tetvol.load(path)
+    assert mesh.num_tets == 6 * len(kept_hexes) + 3 * len(wedges) + 2 * len(pyramids)
+    assert mesh.report.hanging_faces == 0
+    assert mesh.report.boundary_faces == 2 * 6 * 9
+    assert mesh.report.components == 1
+    assert total_volume(mesh) == pytest.approx(1.0)
+
+
+def test03_quadratic_tets_split_into_eight(tmp_path, rng):
+    linear = delaunay_mesh(rng, 40)
+    points = list(linear.points)
+    midpoint = {}
+
+    def mid(a, b):
+        key = (min(a, b), max(a, b))
+        if key not in midpoint:
+            midpoint[key] = len(points)
+            points.append(0.5 * (linear.points[a] + linear.points[b]))
+        return midpoint[key]
+
+    quadratic = []
+    for a, b, c, d in linear.tets:
+        quadratic.append([a, b, c, d, mid(a, b), mid(b, c), mid(a, c), mid(a, d), mid(b, d), mid(c, d)])
+    points = np.array(points)
+    path = tmp_path / "quadratic.vtu"
+    meshio.write(path, meshio.Mesh(points, [("tetra10", np.array(quadratic))], point_data={"f": points[:, 2]}))
+    mesh = tetvol.load(path)
+    assert mesh.num_tets == 8 * linear.num_tets
+    assert mesh.report.hanging_faces == 0
+    assert mesh.report.boundary_faces == 4 * linear.report.boundary_faces
+    assert total_volume(mesh) == pytest.approx(total_volume(linear))
+
+
+def test04_unsupported_cells_are_named_with_their_count(tmp_path):
+    points = np.random.default_rng(0).uniform(size=(20, 3))
+    path = tmp_path / "hex20.vtu"
+    meshio.write(path, meshio.Mesh(points, [("hexahedron20", np.arange(20).reshape(1, 20))]))
+    with pytest.raises(errors.UnsupportedCellError, match=r"cannot split 1 hexahedron20 cells into tetrahedra"):
+        tetvol.load(path)
+
+
+def test05_surface_cells_are_skipped_and_noted(tmp_path, rng):
+    linear = delaunay_mesh(rng, 30)
+    triangles = linear.tets[:5, :3]
+    path = tmp_path / "with_triangles.vtu"
+    velocity = rng.normal(size=(linear.num_points, 3))
+    meshio.write(path, meshio.Mesh(linear.points, [("tetra", linear.tets), ("triangle", triangles)],
+                                   point_data={"velocity": velocity, "p": linear.point_data["value"]}))
+    mesh = tetvol.load(path)
+    assert mesh.num_tets == linear.num_tets
+    assert any("skipped 5 triangle cells" in note for note in mesh.report.notes)
+    assert np.allclose(mesh.point_data["velocity"], np.linalg.norm(velocity, axis=1))
+    assert any("'velocity' has 3 components" in note for note in mesh.report.notes)
+
+
+def test06_npz_and_vtu_round_trip(tmp_path, rng):
+    mesh = delaunay_mesh(rng, 50)
+    for name in ("m.npz", "m.vtu", "m.vtk"):
+        tetvol.save(mesh, tmp_path / name)
+        back = tetvol.load(tmp_path / name)
+        assert np.allclose(back.points, mesh.points)
+        assert np.array_equal(back.tets, mesh.tets)
+        assert np.allclose(back.point_data["value"], mesh.point_data["value"])
+
+
+def test07_bad_files(tmp_path):
+    with pytest.raises(errors.FileFormatError, match="no such file"):
+        tetvol.load(tmp_path / "missing.vtu")
+    junk = tmp_path / "junk.vtu"
+    junk.write_text("this is not a mesh")
+    with pytest.raises(errors.FileFormatError, match="meshio could not read it"):
+        tetvol.load(junk)
+    bad_npz = tmp_path / "bad.npz"
+    np.savez(bad_npz, points=np.zeros((4, 3)))
+    with pytest.raises(errors.FileFormatError, match="missing array 'tets'"):
+        tetvol.load(bad_npz)
+    short = tmp_path / "grid.xyz"
+    short.write_bytes(b"\x00\x00\x00\x02" * 3 + b"\x00" * 10)
+    with pytest.raises(errors.FileFormatError, match="PLOT3D"):
+        tetvol.load(short)
+
+
+def test08_blunt_fin(data_dir):
+    mesh = tetvol.load(data_dir / "bluntfinxyz.bin", q=data_dir / "bluntfinq.bin")
+    assert mesh.num_points == 40 * 32 * 32
+    # 6 per cell, the conforming split; the grid's collapsed line on the boundary
+    # gives flat tets lying in the boundary surface, which are dropped.
+    assert any("split 37,479 hexahedra into 224,874 tets" in note for note in mesh.report.notes)
+    assert mesh.num_tets + mesh.report.removed_flat_tets == 224_874
+    assert mesh.report.removed_flat_tets == mesh.report.zero_volume_tets == 115
+    assert set(mesh.field_names) == {"density", "momentum", "energy"}
+    # Points on the collapsed line coincide with other values (the field jumps there),
+    # so the faces along it touch without being shared.
+    assert mesh.report.conflicting_duplicates == 39 and mesh.report.hanging_faces > 0
+    assert mesh.report.components == 1 and mesh.report.inverted_tets == 0
+    assert any("Mach" in note for note in mesh.report.notes)
+
+
+def test09_blunt_fin_matches_vtk(data_dir):
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    reader = vtk.vtkMultiBlockPLOT3DReader()
+    reader.SetXYZFileName(str(data_dir / "bluntfinxyz.bin"))
+    reader.SetQFileName(str(data_dir / "bluntfinq.bin"))
+    reader.SetScalarFunctionNumber(100)  # density
+    reader.SetVectorFunctionNumber(202)  # momentum
+    reader.AddFunction(163)  # energy... stagnation energy is 163
+    reader.Update()
+    block = reader.GetOutput().GetBlock(0)
+    points = vtk_to_numpy(block.GetPoints().GetData())
+    pd = block.GetPointData()
+    mesh = tetvol.load(data_dir / "bluntfinxyz.bin", q=data_dir / "bluntfinq.bin")
+    assert np.allclose(mesh.points, points)
+    assert np.allclose(mesh.point_data["density"], vtk_to_numpy(pd.GetArray("Density")))
+    momentum = vtk_to_numpy(pd.GetArray("Momentum"))
+    assert np.allclose(mesh.point_data["momentum"], np.linalg.norm(momentum, axis=1), rtol=1e-6)
+    assert np.allclose(mesh.point_data["energy"], vtk_to_numpy(pd.GetArray("StagnationEnergy")), rtol=1e-6)
+
+
+def test10_plot3d_little_endian_with_record_markers(tmp_path, data_dir):
+    """The same grid written little-endian with Fortran record markers reads the same."""
+    raw = (data_dir / "bluntfinxyz.bin").read_bytes()
+    dims = struct.unpack(">3i", raw[:12])
+    coords = np.frombuffer(raw, dtype=">f4", offset=12).astype("<f4")
+    rec = lambda payload: struct.pack("<i", len(payload)) + payload + struct.pack("<i", len(payload))
+    path = tmp_path / "le.xyz"
+    path.write_bytes(rec(struct.pack("<3i", *dims)) + rec(coords.tobytes()))
+    a = tetvol.load(path)
+    b = tetvol.load_plot3d(data_dir / "bluntfinxyz.bin")
+    assert np.array_equal(a.points, b.points) and np.array_equal(a.tets, b.tets)
+
+
+def test11_post_vtk(data_dir):
+    mesh = tetvol.load(data_dir / "post.vtk")
+    assert mesh.num_tets == 8750 and mesh.num_points == 2288
+    assert "Pressure" in mesh.field_names
+    assert mesh.report.components >= 1
