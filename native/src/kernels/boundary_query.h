@@ -39,7 +39,7 @@ TETVOL_HD inline bool entry_face_test(const MeshView& m, const RayFrame& r, int3
         if (orient_positive(e[i], p[i], p[j])) return false;
     }
     float t, f, bary[3];
-    face_point(p, e, t, f, bary);
+    face_point(p[0], p[1], p[2], e, t, f, bary);
     out.face = face;
     out.t = t;
     for (int i = 0; i < 3; ++i) {
@@ -68,7 +68,8 @@ TETVOL_HD inline bool box_overlaps(const BvhNode& node, const RayBox& ray, float
             t_near = t_far;
             t_far = tmp;
         }
-        t_far += fabsf(t_far) * (6.0f * 5.96046448e-8f);
+        // Scaling (not adding |t_far| eps) keeps infinities of axis-parallel rays infinite.
+        t_far *= t_far > 0.0f ? 1.0f + 6.0f * 5.96046448e-8f : 1.0f - 6.0f * 5.96046448e-8f;
         t_lo = t_near > t_lo ? t_near : t_lo;
         t_hi = t_far < t_hi ? t_far : t_hi;
         if (t_lo > t_hi) return false;
@@ -79,9 +80,11 @@ TETVOL_HD inline bool box_overlaps(const BvhNode& node, const RayBox& ray, float
 // Nearest inward boundary crossing with depth >= t_min and > t_after (the
 // second bound keeps a re-entry from finding the face the ray last entered
 // through). Ties go to the lower face index so the answer is deterministic.
-// tests counts face tests, for statistics.
+// `hint` is a face to test first (the previous ray's entry, or -1): when it is
+// crossed, its depth bounds the search from the start. tests counts face
+// tests, for statistics.
 TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_min, float t_after, float slack,
-                                 EntryHit& best, uint32_t& tests) {
+                                 int32_t hint, EntryHit& best, uint32_t& tests) {
     if (m.num_nodes == 0) return false;
     RayBox box;
     box.o = r.o;
@@ -89,6 +92,13 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
     const float lo_bound = (t_min > t_after ? t_min : t_after) - slack;
     float best_t = 3.0e38f;
     bool found = false;
+    if (hint >= 0 && hint < m.num_faces) {
+        ++tests;
+        if (entry_face_test(m, r, hint, best) && best.t >= t_min && best.t > t_after) {
+            best_t = best.t;
+            found = true;
+        }
+    }
     int32_t stack[64];
     int top = 0;
     stack[top++] = 0;
@@ -100,7 +110,7 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
             for (int32_t f = node.index; f < node.index + node.count; ++f) {
                 EntryHit hit;
                 ++tests;
-                if (!entry_face_test(m, r, f, hit)) continue;
+                if (f == hint || !entry_face_test(m, r, f, hit)) continue;
                 if (!(hit.t >= t_min) || !(hit.t > t_after)) continue;
                 if (hit.t < best_t || (hit.t == best_t && f < best.face)) {
                     best = hit;

@@ -29,6 +29,7 @@
 
 #include <cmath>
 
+#include "fast_math.h"
 #include "../common/host_device.h"
 #include "special_functions.h"
 
@@ -39,7 +40,7 @@ struct PsiTableView {
     int32_t n = 0;
 };
 
-TETVOL_HD inline float psi_gamma(float depth) { return 1.0f - 1.0f / sqrtf(1.0f + depth); }
+TETVOL_HD inline float psi_gamma(float depth) { return 1.0f - rsqrt_approx(1.0f + depth); }
 
 // Inverse of psi_gamma, in double for the table builder; +inf at gamma = 1.
 inline double psi_depth_of_gamma(double gamma) {
@@ -76,7 +77,7 @@ TETVOL_HD inline float psi_exact(float a, float b, float zeta) {
                                 0.118463442528095f};
         const float k = 0.5f * (b - a);
         float sum = 0.0f;
-        for (int q = 0; q < 5; ++q) sum += w[q] * expf(-(a + k * x[q]) * x[q]);
+        for (int q = 0; q < 5; ++q) sum += w[q] * exp_nonpositive(-(a + k * x[q]) * x[q]);
         return sum;
     }
     const float k = 0.5f * (b - a);

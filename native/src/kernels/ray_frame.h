@@ -26,6 +26,16 @@
 
 #include "../common/vec.h"
 
+// On x86 hosts the projection runs as three 4-wide multiplies and two adds.
+// Each lane does exactly the scalar operations in the scalar order (no FMA),
+// so results are bit-identical to the scalar code the device runs.
+#if !TETVOL_DEVICE_PASS && (defined(__SSE2__) || defined(__x86_64__) || defined(_M_X64))
+#include <emmintrin.h>
+#define TETVOL_SSE_PROJECTION 1
+#else
+#define TETVOL_SSE_PROJECTION 0
+#endif
+
 namespace tetvol {
 
 struct RayFrame {
@@ -33,6 +43,11 @@ struct RayFrame {
     Vec3f d;  // unit direction
     Vec3f u;  // (u, w, d) is a right-handed orthonormal frame
     Vec3f w;
+#if TETVOL_SSE_PROJECTION
+    // The same frame as SSE columns for project_vertex: (u.x, w.x, d.x, 0), ...
+    __m128 col[3];
+    __m128 origin;
+#endif
 };
 
 // Orthonormal frame around a unit vector with no branch on the axis choice
@@ -47,13 +62,21 @@ TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f d) {
     r.d = d;
     r.u = Vec3f{1.0f + sign * d.x * d.x * a, sign * b, -sign * d.x};
     r.w = Vec3f{b, sign + d.y * d.y * a, -d.y};
+#if TETVOL_SSE_PROJECTION
+    r.col[0] = _mm_setr_ps(r.u.x, r.w.x, r.d.x, 0.0f);
+    r.col[1] = _mm_setr_ps(r.u.y, r.w.y, r.d.y, 0.0f);
+    r.col[2] = _mm_setr_ps(r.u.z, r.w.z, r.d.z, 0.0f);
+    r.origin = _mm_setr_ps(o.x, o.y, o.z, 0.0f);
+#endif
     return r;
 }
 
 // A vertex as the walk sees it: 2D position in the ray frame, depth along the
 // ray, scalar value and global index (the index feeds the tie-breaking rule).
+// x and y are float values held in double, converted once per vertex rather
+// than at every orientation test.
 struct ProjVertex {
-    float x, y;
+    double x, y;
     float z;
     float f;
     int32_t id;
@@ -63,22 +86,38 @@ struct ProjVertex {
 // (mul_rn/add_rn, and -ffp-contract=off on the host) so that projecting the
 // same vertex for the same ray gives bit-identical results everywhere.
 TETVOL_HD inline ProjVertex project_vertex(const RayFrame& r, Vec4f v, int32_t id) {
+#if TETVOL_SSE_PROJECTION
+    const __m128 p = _mm_sub_ps(_mm_load_ps(&v.x), r.origin);
+    const __m128 px = _mm_shuffle_ps(p, p, _MM_SHUFFLE(0, 0, 0, 0));
+    const __m128 py = _mm_shuffle_ps(p, p, _MM_SHUFFLE(1, 1, 1, 1));
+    const __m128 pz = _mm_shuffle_ps(p, p, _MM_SHUFFLE(2, 2, 2, 2));
+    const __m128 q = _mm_add_ps(_mm_add_ps(_mm_mul_ps(px, r.col[0]), _mm_mul_ps(py, r.col[1])), _mm_mul_ps(pz, r.col[2]));
+    alignas(16) float out4[4];
+    _mm_store_ps(out4, q);
+    ProjVertex out;
+    out.x = static_cast<double>(out4[0]);
+    out.y = static_cast<double>(out4[1]);
+    out.z = out4[2];
+    out.f = v.w;
+    out.id = id;
+    return out;
+#else
     const float px = sub_rn(v.x, r.o.x);
     const float py = sub_rn(v.y, r.o.y);
     const float pz = sub_rn(v.z, r.o.z);
     ProjVertex out;
-    out.x = add_rn(add_rn(mul_rn(px, r.u.x), mul_rn(py, r.u.y)), mul_rn(pz, r.u.z));
-    out.y = add_rn(add_rn(mul_rn(px, r.w.x), mul_rn(py, r.w.y)), mul_rn(pz, r.w.z));
+    out.x = static_cast<double>(add_rn(add_rn(mul_rn(px, r.u.x), mul_rn(py, r.u.y)), mul_rn(pz, r.u.z)));
+    out.y = static_cast<double>(add_rn(add_rn(mul_rn(px, r.w.x), mul_rn(py, r.w.y)), mul_rn(pz, r.w.z)));
     out.z = add_rn(add_rn(mul_rn(px, r.d.x), mul_rn(py, r.d.y)), mul_rn(pz, r.d.z));
     out.f = v.w;
     out.id = id;
     return out;
+#endif
 }
 
-// Twice the signed area of the triangle (ray, P, Q): exact products, one rounding.
-TETVOL_HD inline double cross2(const ProjVertex& p, const ProjVertex& q) {
-    return static_cast<double>(p.x) * static_cast<double>(q.y) - static_cast<double>(p.y) * static_cast<double>(q.x);
-}
+// Twice the signed area of the triangle (ray, P, Q): exact products of the
+// float coordinates, one rounding.
+TETVOL_HD inline double cross2(const ProjVertex& p, const ProjVertex& q) { return p.x * q.y - p.y * q.x; }
 
 // Sign of cross2(p, q) under the symbolic perturbation described above; never
 // zero, and orient_positive(q, p) == !orient_positive(p, q) always.
@@ -92,8 +131,8 @@ TETVOL_HD inline bool orient_positive(double c, const ProjVertex& p, const ProjV
     // (id_q - id_p) (delta1 (p.x - eps) - delta2 (p.y - eps^2)).
     const bool q_larger = q.id > p.id;
     bool s;
-    if (p.x != 0.0f) s = p.x > 0.0f;
-    else if (p.y != 0.0f) s = p.y < 0.0f;
+    if (p.x != 0.0) s = p.x > 0.0;
+    else if (p.y != 0.0) s = p.y < 0.0;
     else s = false;
     return q_larger ? s : !s;
 }

@@ -79,20 +79,20 @@ TETVOL_HD inline bool entry_face_of_tet(const MeshView& m, const RayFrame& r, in
     return false;
 }
 
-// Unit normal at a hit inside seg at fraction s.
-TETVOL_HD inline Vec3f hit_normal(const MeshView& m, const RenderParams& p, const Segment& seg, float s, Vec3f dir) {
+// Unit normal at a hit at fraction s of the current step (entry to exit).
+TETVOL_HD inline Vec3f hit_normal(const MeshView& m, const RenderParams& p, const WalkState& w, const WalkExit& x,
+                                  float s, Vec3f dir) {
     Vec3f g{0, 0, 0};
     if (p.normals == NormalMode::Smooth && m.grads != nullptr) {
-        for (int k = 0; k < 4; ++k) {
-            const float in = k < 3 ? seg.bary_in[k] : 0.0f;
-            const float w = in + s * (seg.bary_out[k] - in);
-            g = g + m.grads[seg.ids[k]] * w;
-        }
+        float in[4], out[4];
+        int32_t ids[4];
+        walk_barycentrics(w, x, in, out, ids);
+        for (int k = 0; k < 4; ++k) g = g + m.grads[ids[k]] * (in[k] + s * (out[k] - in[k]));
     }
     float len2 = dot(g, g);
     if (!(len2 > 1e-30f)) {
         // Flat per-tet gradient: 6V g = df1 (e2 x e3) + df2 (e3 x e1) + df3 (e1 x e2).
-        const TetRecord& rec = m.tets[seg.tet];
+        const TetRecord& rec = m.tets[w.tet];
         const Vec4f v0 = m.verts[rec.v[0]];
         Vec3f e[3];
         float df[3];
@@ -108,9 +108,11 @@ TETVOL_HD inline Vec3f hit_normal(const MeshView& m, const RenderParams& p, cons
     return g * (1.0f / sqrtf(len2));
 }
 
+// Front-to-back compositing along one ray: volume pieces and surface hits.
+template <IntegrationMode Mode>
 struct RayIntegrator {
-    const MeshView& m;
-    const RenderParams& p;
+    const MeshView* mesh = nullptr;
+    const RenderParams* params = nullptr;
     Vec3f dir;
     float t_near, t_far;  // clip distances in the shifted frame
     float t_shift;        // shifted frame depth + t_shift = depth from the camera
@@ -122,19 +124,33 @@ struct RayIntegrator {
     int32_t last_iso = -1;
     float last_iso_t = 0.0f;
 
-    TETVOL_HD RayIntegrator(const MeshView& mesh, const RenderParams& params, Vec3f d, float tn, float tf, float ts)
-        : m(mesh), p(params), dir(d), t_near(tn), t_far(tf), t_shift(ts) {}
-
-    TETVOL_HD void integrate_to(float length, float f_end) {
-        if (p.tf.n > 0) integrate_range(p.tf, p.integration, length, f_end, cursor, acc);
+    TETVOL_HD void reset(const MeshView& m, const RenderParams& p, Vec3f d, float tn, float tf, float ts) {
+        mesh = &m;
+        params = &p;
+        dir = d;
+        t_near = tn;
+        t_far = tf;
+        t_shift = ts;
+        acc = Radiance{};
+        depth = INFINITY;
+        done = false;
+        cursor_valid = false;
+        last_iso = -1;
+        last_iso_t = 0.0f;
     }
 
-    TETVOL_HD void surface(const Segment& seg, int32_t iso, float s, float t_hit) {
+    TETVOL_HD void integrate_to(float length, float f_end) {
+        const RenderParams& p = *params;
+        if (p.tf.n > 0) integrate_range<Mode>(p.tf, p.integration.psi, length, f_end, cursor, acc);
+    }
+
+    TETVOL_HD void surface(const WalkState& w, const WalkExit& x, int32_t iso, float s, float t_hit) {
         if (iso == last_iso && t_hit == last_iso_t) return;  // a ray touching the surface at one point
         last_iso = iso;
         last_iso_t = t_hit;
+        const RenderParams& p = *params;
         const Vec4f co = p.iso.color_opacity[iso];
-        const Vec3f n = hit_normal(m, p, seg, s, dir);
+        const Vec3f n = hit_normal(*mesh, p, w, x, s, dir);
         const Vec3f c = shade_blinn_phong(p.shading, Vec3f{co.x, co.y, co.z}, n, dir * -1.0f);
         const float t = acc.transmittance;
         acc.r += t * co.w * c.x;
@@ -144,23 +160,44 @@ struct RayIntegrator {
         if (depth == INFINITY) depth = t_hit + t_shift;
     }
 
-    TETVOL_HD bool opaque_enough() const { return 1.0f - acc.transmittance >= p.opacity_threshold; }
+    TETVOL_HD bool opaque_enough() const { return 1.0f - acc.transmittance >= params->opacity_threshold; }
 
-    TETVOL_HD void segment(const Segment& seg) {
-        const float len = seg.t1 - seg.t0;
-        const float df = seg.f1 - seg.f0;
+    // The step from w's entry to exit x.
+    // Whether an isovalue c lies in (min(f0, f1), max(f0, f1)]: rising that is
+    // f0 < c <= f1, falling f1 < c <= f0, the half-open rule that counts a value
+    // met exactly at a shared face once. Without branches on the direction.
+    TETVOL_HD bool any_crossing(float f0, float f1) const {
+        const RenderParams& p = *params;
+        const float lo = f0 < f1 ? f0 : f1, hi = f0 < f1 ? f1 : f0;
+        bool any = false;
+        for (int32_t q = 0; q < p.iso.n; ++q) any |= lo < p.iso.values[q] && p.iso.values[q] <= hi;
+        return any;
+    }
+
+    TETVOL_HD void segment(const WalkState& w, const WalkExit& x) {
+        const RenderParams& p = *params;
+        const float t0 = w.t_in, t1 = x.t_out, f0 = w.f_in, f1 = x.f_out;
+        const float len = t1 - t0;
+        if (cursor_valid && t0 >= t_near && t1 <= t_far && !any_crossing(f0, f1)) {  // the common case
+            if (p.tf.n > 0) {
+                integrate_range<Mode>(p.tf, p.integration.psi, len, f1, cursor, acc);
+                done = opaque_enough();
+            }
+            return;
+        }
+        const float df = f1 - f0;
         float s_lo = 0.0f, s_hi = 1.0f;
-        if (seg.t0 < t_near) s_lo = len > 0.0f ? (t_near - seg.t0) / len : 1.0f;
-        if (seg.t1 > t_far) s_hi = len > 0.0f ? (t_far - seg.t0) / len : 0.0f;
+        if (t0 < t_near) s_lo = len > 0.0f ? (t_near - t0) / len : 1.0f;
+        if (t1 > t_far) s_hi = len > 0.0f ? (t_far - t0) / len : 0.0f;
         if (!(s_lo < s_hi) && !(s_lo == 0.0f && s_hi == 1.0f)) {
             cursor_valid = false;
             return;
         }
         if (p.tf.n > 0) {
-            if (s_lo > 0.0f) cursor = tf_locate(p.tf, seg.f0 + s_lo * df);
-            else if (!cursor_valid) cursor = tf_locate(p.tf, seg.f0);
-            cursor_valid = true;
+            if (s_lo > 0.0f) cursor = tf_locate(p.tf, f0 + s_lo * df);
+            else if (!cursor_valid) cursor = tf_locate(p.tf, f0);
         }
+        cursor_valid = true;
         float s_cur = s_lo;
         if (p.iso.n > 0 && df != 0.0f) {
             // Crossings of c with f0 < c <= f1 (rising) or f1 < c <= f0 (falling):
@@ -170,13 +207,13 @@ struct RayIntegrator {
             for (int32_t q = 0; q < n; ++q) {
                 const int32_t i = rising ? q : n - 1 - q;
                 const float c = p.iso.values[i];
-                const bool crosses = rising ? (seg.f0 < c && c <= seg.f1) : (seg.f1 < c && c <= seg.f0);
+                const bool crosses = rising ? (f0 < c && c <= f1) : (f1 < c && c <= f0);
                 if (!crosses) continue;
-                const float s = c == seg.f1 ? 1.0f : clamp01((c - seg.f0) / df);
+                const float s = c == f1 ? 1.0f : clamp01((c - f0) / df);
                 if (s < s_lo || s > s_hi) continue;
                 integrate_to(len * (s - s_cur), c);
-                const float t_hit = s == 1.0f ? seg.t1 : seg.t0 + s * len;
-                surface(seg, i, s, t_hit);
+                const float t_hit = s == 1.0f ? t1 : t0 + s * len;
+                surface(w, x, i, s, t_hit);
                 s_cur = s;
                 if (opaque_enough()) {
                     done = true;
@@ -184,124 +221,173 @@ struct RayIntegrator {
                 }
             }
         }
-        const float f_hi = s_hi == 1.0f ? seg.f1 : seg.f0 + s_hi * df;
+        const float f_hi = s_hi == 1.0f ? f1 : f0 + s_hi * df;
         integrate_to(len * (s_hi - s_cur), f_hi);
         if (s_hi < 1.0f) cursor_valid = false;
-        if (opaque_enough()) done = true;
+        done = opaque_enough();
     }
 };
 
-// Traces one ray given in the mesh's local frame. origin/dir in double; the
-// walk itself runs in float.
-TETVOL_HD inline void trace_ray(const MeshView& m, const RenderParams& p, Projection projection, Vec3d origin,
-                                Vec3d dir, double near_dist, double far_dist, PixelOut& out, RayCounters& counters) {
-    out.rgba[0] = out.rgba[1] = out.rgba[2] = out.rgba[3] = 0.0f;
-    out.depth = INFINITY;
-    if (m.num_tets == 0 || (p.tf.n == 0 && p.iso.n == 0)) return;
+// Per-thread memory between consecutive rays: the boundary face the previous
+// ray entered through, a good first guess for its neighbour.
+struct RayHint {
+    int32_t entry_face = -1;
+};
 
-    // Where the ray meets the (slightly padded) bounding box.
-    const double pad = 1e-4 * m.scale;
-    double t_enter = -1e300, t_exit = 1e300;
-    const double o3[3] = {origin.x, origin.y, origin.z}, d3[3] = {dir.x, dir.y, dir.z};
-    const double lo3[3] = {m.bounds_lo.x - pad, m.bounds_lo.y - pad, m.bounds_lo.z - pad};
-    const double hi3[3] = {m.bounds_hi.x + pad, m.bounds_hi.y + pad, m.bounds_hi.z + pad};
-    for (int a = 0; a < 3; ++a) {
-        if (d3[a] == 0.0) {
-            if (o3[a] < lo3[a] || o3[a] > hi3[a]) return;
-            continue;
-        }
-        double t0 = (lo3[a] - o3[a]) / d3[a], t1 = (hi3[a] - o3[a]) / d3[a];
-        if (t0 > t1) {
-            const double tmp = t0;
-            t0 = t1;
-            t1 = tmp;
-        }
-        t_enter = t0 > t_enter ? t0 : t_enter;
-        t_exit = t1 < t_exit ? t1 : t_exit;
-    }
-    if (t_enter > t_exit || t_exit < near_dist || t_enter > far_dist) return;
-
-    // Perspective rays start at the eye (t >= 0); orthographic rays see the
-    // whole line, since the image plane may cut the mesh.
-    const bool eye_inside = projection == Projection::Perspective && p.eye_tet >= 0;
-    const double t_start = projection == Projection::Perspective ? 0.0 : -1e300;
-    const double t_shift = eye_inside ? 0.0 : (t_enter > t_start ? t_enter : t_start);
-    const Vec3d o_shifted = origin + dir * t_shift;
-    const RayFrame frame =
-        make_ray_frame(to_float(o_shifted), Vec3f{static_cast<float>(dir.x), static_cast<float>(dir.y),
-                                                  static_cast<float>(dir.z)});
-    const float t_min = projection == Projection::Perspective ? static_cast<float>(-t_shift) : -3.0e38f;
-    const float slack = 4e-6f * m.scale;
-    const float near_s = static_cast<float>(near_dist - t_shift);
-    const float far_s = far_dist > 1e37 ? 3.0e38f : static_cast<float>(far_dist - t_shift);
-    RayIntegrator integrator(m, p, frame.d, near_s, far_s, static_cast<float>(t_shift));
-
-    WalkState s;
-    bool inside = false;
-    if (eye_inside) {
-        int local_face;
-        ProjVertex face[3];
-        double edge[3];
-        if (entry_face_of_tet(m, frame, p.eye_tet, local_face, face, edge)) {
-            walk_begin(m, frame, p.eye_tet, local_face, face, edge, s);
-            inside = true;
-        }
-    }
-    uint32_t face_tests = 0;
-    if (!inside) {
-        // An eye exactly on a face, edge or vertex of its tet may not see this
-        // ray pass through that tet: walk in from the line's first entry instead
-        // (the segments behind the eye are clipped away).
-        const float first = eye_inside ? -3.0e38f : t_min;
-        EntryHit hit;
-        if (find_entry(m, frame, first, -3.0e38f, slack, hit, face_tests)) {
-            const int32_t ref = m.faces[hit.face].face_ref;
-            walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, s);
-            inside = true;
-        }
-    }
-    uint32_t steps = 0;
-    uint32_t degenerate = 0;
+// One primary ray as a small state machine: begin() finds where it enters
+// the mesh, step() advances it by one tet (or re-enters the mesh), finish()
+// writes the pixel. A GPU thread runs one tracer to completion; a CPU thread
+// keeps several in flight and steps them in turn, so the long dependency chain
+// of one ray's step (loads, projection, exact tests, next tet) overlaps with
+// the others' instead of idling the core.
+template <IntegrationMode Mode>
+struct RayTracer {
+    const MeshView* mesh = nullptr;
+    const RenderParams* params = nullptr;
+    RayFrame frame;
+    WalkState walk;
+    RayIntegrator<Mode> integ;
+    float slack = 0.0f;
+    float component_entry = 0.0f;
+    uint32_t steps = 0, degenerate = 0, face_tests = 0;
     uint64_t reentries = 0;
-    float component_entry = s.t_in;
-    while (inside) {
-        if (steps >= static_cast<uint32_t>(p.max_steps)) {
-            ++counters.cap_hits;
-            break;
-        }
-        Segment seg;
-        const StepResult result = walk_step(m, frame, s, seg, degenerate);
-        ++steps;
-        integrator.segment(seg);
-        if (integrator.done || seg.t1 >= far_s) break;
-        if (result == StepResult::LeftMesh) {
-            EntryHit hit;
-            if (!find_entry(m, frame, seg.t1 - slack, component_entry, 0.0f, hit, face_tests)) break;
-            const int32_t ref = m.faces[hit.face].face_ref;
-            walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, s);
-            component_entry = s.t_in;
-            integrator.cursor_valid = false;  // the field may jump between components
-            ++reentries;
-        }
-    }
-    counters.steps += steps;
-    counters.max_steps = steps > counters.max_steps ? steps : counters.max_steps;
-    counters.reentries += reentries;
-    counters.degenerate += degenerate;
-    counters.face_tests += face_tests;
+    bool capped = false;
+    bool active = false;
 
-    const Radiance& acc = integrator.acc;
-    out.rgba[0] = acc.r;
-    out.rgba[1] = acc.g;
-    out.rgba[2] = acc.b;
-    out.rgba[3] = 1.0f - acc.transmittance;
-    out.depth = integrator.depth;
-    for (int k = 0; k < 4; ++k)
-        if (!(out.rgba[k] == out.rgba[k])) {
-            out.rgba[0] = out.rgba[1] = out.rgba[2] = out.rgba[3] = 0.0f;
-            ++counters.nan_pixels;
-            break;
+    // Sets up the ray (given in the mesh's local frame, origin and direction in
+    // double; the walk runs in float) and finds its first tet. Returns whether
+    // there is anything to walk.
+    TETVOL_HD bool begin(const MeshView& m, const RenderParams& p, Projection projection, Vec3d origin, Vec3d dir,
+                         double near_dist, double far_dist, RayHint& hint) {
+        mesh = &m;
+        params = &p;
+        steps = degenerate = face_tests = 0;
+        reentries = 0;
+        capped = false;
+        active = false;
+        integ.reset(m, p, Vec3f{0, 0, 0}, 0.0f, 0.0f, 0.0f);
+        if (m.num_tets == 0 || (p.tf.n == 0 && p.iso.n == 0)) return false;
+
+        // Where the ray meets the (slightly padded) bounding box.
+        const double pad = 1e-4 * m.scale;
+        double t_enter = -1e300, t_exit = 1e300;
+        const double o3[3] = {origin.x, origin.y, origin.z}, d3[3] = {dir.x, dir.y, dir.z};
+        const double lo3[3] = {m.bounds_lo.x - pad, m.bounds_lo.y - pad, m.bounds_lo.z - pad};
+        const double hi3[3] = {m.bounds_hi.x + pad, m.bounds_hi.y + pad, m.bounds_hi.z + pad};
+        for (int a = 0; a < 3; ++a) {
+            if (d3[a] == 0.0) {
+                if (o3[a] < lo3[a] || o3[a] > hi3[a]) return false;
+                continue;
+            }
+            double t0 = (lo3[a] - o3[a]) / d3[a], t1 = (hi3[a] - o3[a]) / d3[a];
+            if (t0 > t1) {
+                const double tmp = t0;
+                t0 = t1;
+                t1 = tmp;
+            }
+            t_enter = t0 > t_enter ? t0 : t_enter;
+            t_exit = t1 < t_exit ? t1 : t_exit;
         }
+        if (t_enter > t_exit || t_exit < near_dist || t_enter > far_dist) return false;
+
+        // Perspective rays start at the eye (t >= 0); orthographic rays see the
+        // whole line, since the image plane may cut the mesh.
+        const bool eye_inside = projection == Projection::Perspective && p.eye_tet >= 0;
+        const double t_start = projection == Projection::Perspective ? 0.0 : -1e300;
+        const double t_shift = eye_inside ? 0.0 : (t_enter > t_start ? t_enter : t_start);
+        const Vec3d o_shifted = origin + dir * t_shift;
+        frame = make_ray_frame(to_float(o_shifted), Vec3f{static_cast<float>(dir.x), static_cast<float>(dir.y),
+                                                          static_cast<float>(dir.z)});
+        const float t_min = projection == Projection::Perspective ? static_cast<float>(-t_shift) : -3.0e38f;
+        slack = 4e-6f * m.scale;
+        const float near_s = static_cast<float>(near_dist - t_shift);
+        const float far_s = far_dist > 1e37 ? 3.0e38f : static_cast<float>(far_dist - t_shift);
+        integ.reset(m, p, frame.d, near_s, far_s, static_cast<float>(t_shift));
+
+        if (eye_inside) {
+            int local_face;
+            ProjVertex face[3];
+            double edge[3];
+            if (entry_face_of_tet(m, frame, p.eye_tet, local_face, face, edge)) {
+                walk_begin(m, frame, p.eye_tet, local_face, face, edge, walk);
+                active = true;
+            }
+        }
+        if (!active) {
+            // An eye exactly on a face, edge or vertex of its tet may not see
+            // this ray pass through that tet: walk in from the line's first
+            // entry instead (the segments behind the eye are clipped away).
+            const float first = eye_inside ? -3.0e38f : t_min;
+            EntryHit hit;
+            if (find_entry(m, frame, first, -3.0e38f, slack, hint.entry_face, hit, face_tests)) {
+                const int32_t ref = m.faces[hit.face].face_ref;
+                walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, walk);
+                hint.entry_face = hit.face;
+                active = true;
+            }
+        }
+        component_entry = walk.t_in;
+        return active;
+    }
+
+    // One tet; returns whether the ray goes on.
+    TETVOL_HD bool step() {
+        const MeshView& m = *mesh;
+        if (steps >= static_cast<uint32_t>(params->max_steps)) {
+            capped = true;
+            return active = false;
+        }
+        WalkExit x;
+        walk_exit(walk, x);
+        degenerate += x.degenerate ? 1u : 0u;
+        ++steps;
+        integ.segment(walk, x);
+        if (integ.done || x.t_out >= integ.t_far) return active = false;
+        const StepResult result = walk_advance(m, frame, x, walk);
+        if (result == StepResult::Inside) return true;
+        if (result == StepResult::LeftMeshForGood) return active = false;
+        EntryHit hit;
+        if (!find_entry(m, frame, x.t_out - slack, component_entry, slack, -1, hit, face_tests)) return active = false;
+        const int32_t ref = m.faces[hit.face].face_ref;
+        walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, walk);
+        component_entry = walk.t_in;
+        integ.cursor_valid = false;  // the field may jump between components
+        ++reentries;
+        return true;
+    }
+
+    TETVOL_HD void finish(PixelOut& out, RayCounters& counters) const {
+        counters.steps += steps;
+        counters.max_steps = steps > counters.max_steps ? steps : counters.max_steps;
+        counters.reentries += reentries;
+        counters.degenerate += degenerate;
+        counters.face_tests += face_tests;
+        counters.cap_hits += capped ? 1 : 0;
+        const Radiance& acc = integ.acc;
+        out.rgba[0] = acc.r;
+        out.rgba[1] = acc.g;
+        out.rgba[2] = acc.b;
+        out.rgba[3] = 1.0f - acc.transmittance;
+        out.depth = integ.depth;
+        for (int k = 0; k < 4; ++k)
+            if (!(out.rgba[k] == out.rgba[k])) {
+                out.rgba[0] = out.rgba[1] = out.rgba[2] = out.rgba[3] = 0.0f;
+                ++counters.nan_pixels;
+                break;
+            }
+    }
+};
+
+// Traces one ray to completion.
+template <IntegrationMode Mode>
+TETVOL_HD inline void trace_ray(const MeshView& m, const RenderParams& p, Projection projection, Vec3d origin,
+                                Vec3d dir, double near_dist, double far_dist, PixelOut& out, RayCounters& counters,
+                                RayHint& hint) {
+    RayTracer<Mode> tracer;
+    if (tracer.begin(m, p, projection, origin, dir, near_dist, far_dist, hint))
+        while (tracer.step()) {
+        }
+    tracer.finish(out, counters);
 }
 
 }  // namespace tetvol

@@ -8,7 +8,10 @@
 // right-hand normal points out of a positively oriented tet.
 //
 // A neighbour reference packs a tet index and one of its faces into one int32:
-// (tet << 2) | face, or kNoNeighbor on the mesh boundary.
+// (tet << 2) | face, or a negative value on the mesh boundary: kNoNeighbor in
+// the mesh, and in the render records also kBoundaryFinal for a boundary face
+// whose plane has every vertex of the mesh behind it, so that a ray leaving
+// through it can never come back.
 #pragma once
 
 #include <cstdint>
@@ -18,6 +21,7 @@
 namespace tetvol {
 
 constexpr int32_t kNoNeighbor = -1;
+constexpr int32_t kBoundaryFinal = -2;
 
 TETVOL_HD inline int32_t tet_face_vertex(int face, int i) {
     // Rows: faces 0..3; outward order for a positively oriented tet.

@@ -141,9 +141,63 @@ PreparedMesh::PreparedMesh(const TetMesh& mesh, const GeometryOptions& options) 
         f.face_ref = pack_face_ref(r, k);
     }
     m_nodes = build_face_bvh(m_faces, m_positions, 1e-5f * m_scale);
-    m_seconds = seconds_since(start);
     count_hanging_faces(threads);
+    if (report.inconsistent_neighbors == 0) mark_final_boundary_faces(threads);
     m_seconds = seconds_since(start);
+}
+
+void PreparedMesh::mark_final_boundary_faces(int threads) {
+    // A boundary face is final when every boundary vertex lies behind (or on)
+    // its plane: the mesh is then in the half-space behind the face, and a ray
+    // that leaves through the face never meets it again, so the walk skips the
+    // re-entry query. On a convex mesh every face is final. (Interior vertices
+    // lie inside the hull of the boundary in a mesh without overlapping tets,
+    // which is why meshes with overlaps are left out.)
+    const double tol_scale = 1e-6 * m_scale;
+    const float pad = 1e-5f * m_scale;  // the BVH boxes' padding (see the constructor)
+    std::vector<uint8_t> final_face(m_faces.size(), 0);
+    parallel_for(static_cast<int64_t>(m_faces.size()), threads, 256, [&](int64_t begin, int64_t end) {
+        std::vector<int32_t> stack;
+        for (int64_t i = begin; i < end; ++i) {
+            const BoundaryFace& f = m_faces[i];
+            const Vec3f pa = m_positions[f.v[0]], pb = m_positions[f.v[1]], pc = m_positions[f.v[2]];
+            const Vec3d a{pa.x, pa.y, pa.z}, b{pb.x, pb.y, pb.z}, c{pc.x, pc.y, pc.z};
+            const Vec3d n = cross(b - a, c - a);
+            const double norm = length(n);
+            if (!(norm > 0.0)) continue;
+            const double offset = dot(n, a);
+            const double tol = tol_scale * norm;
+            const double box_tol = tol + pad * (std::abs(n.x) + std::abs(n.y) + std::abs(n.z));
+            bool supporting = true;
+            stack.assign(1, 0);
+            while (supporting && !stack.empty()) {
+                const BvhNode& node = m_nodes[stack.back()];
+                const int32_t index = stack.back();
+                stack.pop_back();
+                const double support = std::max(n.x * node.lo[0], n.x * node.hi[0]) +
+                                       std::max(n.y * node.lo[1], n.y * node.hi[1]) +
+                                       std::max(n.z * node.lo[2], n.z * node.hi[2]);
+                if (support <= offset + box_tol) continue;
+                if (node.count > 0) {
+                    for (int32_t k = node.index; k < node.index + node.count && supporting; ++k)
+                        for (int j = 0; j < 3; ++j) {
+                            const Vec3f p = m_positions[m_faces[k].v[j]];
+                            if (n.x * p.x + n.y * p.y + n.z * p.z > offset + tol) supporting = false;
+                        }
+                } else {
+                    stack.push_back(index + 1);
+                    stack.push_back(node.index);
+                }
+            }
+            final_face[i] = supporting ? 1 : 0;
+        }
+    });
+    for (size_t i = 0; i < m_faces.size(); ++i) {
+        if (!final_face[i]) continue;
+        const int32_t ref = m_faces[i].face_ref;
+        m_records[face_ref_tet(ref)].nb[face_ref_face(ref)] = kBoundaryFinal;
+        ++m_final_faces;
+    }
 }
 
 void PreparedMesh::count_hanging_faces(int threads) {
@@ -177,7 +231,8 @@ void PreparedMesh::count_hanging_faces(int threads) {
             const RayFrame r = make_ray_frame(centroid - normal * delta, normal);
             EntryHit hit;
             uint32_t tests = 0;
-            if (find_entry(view, r, 0.0f, -3.0e38f, 0.0f, hit, tests) && hit.t <= 2.0f * delta && hit.face != i) ++local;
+            if (find_entry(view, r, 0.0f, -3.0e38f, 0.0f, -1, hit, tests) && hit.t <= 2.0f * delta && hit.face != i)
+                ++local;
         }
         hanging += local;
     });

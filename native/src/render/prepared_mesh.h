@@ -48,6 +48,8 @@ public:
     const Vec3d& origin() const { return m_origin; }
     double geometry_seconds() const { return m_seconds; }
     int64_t hanging_faces() const { return m_hanging_faces; }
+    // Boundary faces a ray cannot re-enter the mesh after leaving through.
+    int64_t final_faces() const { return m_final_faces; }
     // Render-time bytes per tet: records, per-vertex data of one field,
     // boundary faces and BVH nodes, divided by the number of tets.
     double bytes_per_tet() const;
@@ -59,6 +61,7 @@ public:
 
 private:
     void count_hanging_faces(int threads);
+    void mark_final_boundary_faces(int threads);
 
     const TetMesh& m_mesh;
     Vec3d m_origin{0, 0, 0};
@@ -73,6 +76,7 @@ private:
     std::vector<int32_t> m_tet_rank;          // mesh tet -> render tet
     std::vector<int32_t> m_point_to_vertex;  // mesh point -> render vertex, -1 if unused
     int64_t m_hanging_faces = 0;
+    int64_t m_final_faces = 0;
     double m_seconds = 0.0;
     std::mutex m_field_mutex;
     std::map<std::string, std::unique_ptr<PreparedField>> m_fields;

@@ -16,18 +16,50 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
+// Rays in flight per thread, stepped in turn. Measured on the 1M-tet scene:
+// 87.5 ns per step with 1, 89.1 with 2, 90.5 with 4 (the step is bound by
+// instruction throughput, not by the latency of its dependency chain), so 1.
+constexpr int kLanes = 1;
+
+template <IntegrationMode Mode>
 void render_tile(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
     const CameraView& cam = req.camera;
-    for (int32_t y = tile.y; y < tile.y + tile.height; ++y) {
-        for (int32_t x = tile.x; x < tile.x + tile.width; ++x) {
+    RayHint hint;
+    RayTracer<Mode> lanes[kLanes];
+    int64_t lane_pixel[kLanes];
+    const int32_t count = tile.width * tile.height;
+    int32_t next = 0;
+    auto write = [&](int64_t pixel, const RayTracer<Mode>& tracer) {
+        PixelOut out;
+        tracer.finish(out, counters);
+        float* rgba = req.rgba + 4 * pixel;
+        for (int k = 0; k < 4; ++k) rgba[k] = out.rgba[k];
+        if (req.depth) req.depth[pixel] = out.depth;
+    };
+    // Starts the next ray of the tile in `lane`; rays that see nothing finish at once.
+    auto start = [&](int lane) {
+        while (next < count) {
+            const int32_t x = tile.x + next % tile.width, y = tile.y + next / tile.width;
+            ++next;
             Vec3d origin, dir;
             camera_ray(cam, x, y, origin, dir);
-            PixelOut out;
-            trace_ray(view, req.params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, out, counters);
             const int64_t pixel = static_cast<int64_t>(y) * cam.width + x;
-            float* rgba = req.rgba + 4 * pixel;
-            for (int k = 0; k < 4; ++k) rgba[k] = out.rgba[k];
-            if (req.depth) req.depth[pixel] = out.depth;
+            if (lanes[lane].begin(view, req.params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, hint)) {
+                lane_pixel[lane] = pixel;
+                return true;
+            }
+            write(pixel, lanes[lane]);
+        }
+        return false;
+    };
+    int active = 0;
+    for (int k = 0; k < kLanes; ++k) active += start(k) ? 1 : 0;
+    while (active > 0) {
+        for (int k = 0; k < kLanes; ++k) {
+            RayTracer<Mode>& lane = lanes[k];
+            if (!lane.active || lane.step()) continue;
+            write(lane_pixel[k], lane);
+            if (!start(k)) --active;
         }
     }
 }
@@ -71,7 +103,10 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
                 if (t >= tiles_total) break;
                 const int tx = static_cast<int>(t % tiles_x), ty = static_cast<int>(t / tiles_x);
                 TileRect tile{tx * ts, ty * ts, std::min(ts, cam.width - tx * ts), std::min(ts, cam.height - ty * ts)};
-                render_tile(view, req, tile, counters[index]);
+                if (req.params.integration.mode == IntegrationMode::Exact)
+                    render_tile<IntegrationMode::Exact>(view, req, tile, counters[index]);
+                else
+                    render_tile<IntegrationMode::PreIntegrated>(view, req, tile, counters[index]);
                 std::lock_guard<std::mutex> lock(mutex);
                 finished.push_back(tile);
                 ++tiles_done;
