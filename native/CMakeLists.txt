@@ -29,6 +29,7 @@ add_library(tetvol_core STATIC
   src/mesh/tet_mesh.cpp
   src/accel/bvh_build.cpp
   src/render/prepared_mesh.cpp
+  src/render/packet_tracer.cpp
   src/render/psi_table.cpp
   src/render/renderer.cpp
 )
@@ -40,6 +41,14 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   # vertex projection wherever it is inlined (kernels/ray_frame.h).
   target_compile_options(tetvol_core PUBLIC -ffp-contract=off -fno-math-errno
     $<$<CONFIG:Release>:-O3> -Wall -Wextra)
+endif()
+
+# The eight-wide CPU tracer is built with AVX2 and chosen at run time when the
+# processor has it; the rest of the library keeps the baseline instruction set.
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-mavx2 TETVOL_COMPILER_HAS_AVX2)
+if(TETVOL_COMPILER_HAS_AVX2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|amd64")
+  set_source_files_properties(src/render/packet_tracer.cpp PROPERTIES COMPILE_OPTIONS "-mavx2")
 endif()
 
 if(TETVOL_BUILD_PYTHON)

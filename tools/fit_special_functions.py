@@ -94,7 +94,7 @@ def dawson_asymptotic_error():
 def emit(name, coeffs):
     """One host/device function returning the Chebyshev series at t in [-1, 1]."""
     body = ",\n        ".join(f"{c:.9e}f" for c in coeffs)
-    return (f"TETVOL_HD inline float {name}(float t) {{\n"
+    return (f"template <class F>\nTETVOL_HD inline F {name}(F t) {{\n"
             f"    constexpr float c[{len(coeffs)}] = {{\n        {body}}};\n"
             f"    return chebyshev_sum(c, t);\n}}\n")
 
@@ -113,13 +113,13 @@ def main():
               f"dawson asymptotic {asym_err:.1e}, exp {exp_err:.1e}.\n")
     out.write("#pragma once\n\n#include \"../common/host_device.h\"\n\n")
     out.write("namespace tetvol {\nnamespace special_fit {\n\n")
-    out.write("// Clenshaw recurrence for sum_k c[k] T_k(t).\n")
-    out.write("template <int N>\nTETVOL_HD inline float chebyshev_sum(const float (&c)[N], float t) {\n"
-              "    float b1 = 0.0f, b2 = 0.0f;\n    const float two_t = 2.0f * t;\n"
+    out.write("// Clenshaw recurrence for sum_k c[k] T_k(t), for any lane type F.\n")
+    out.write("template <int N, class F>\nTETVOL_HD inline F chebyshev_sum(const float (&c)[N], F t) {\n"
+              "    F b1(0.0f), b2(0.0f);\n    const F two_t = F(2.0f) * t;\n"
               "#if defined(__CUDACC__)\n#pragma unroll\n#endif\n"
               "    for (int k = N - 1; k >= 1; --k) {\n"
-              "        const float b0 = c[k] + two_t * b1 - b2;\n        b2 = b1;\n        b1 = b0;\n    }\n"
-              "    return c[0] + t * b1 - b2;\n}\n\n")
+              "        const F b0 = F(c[k]) + two_t * b1 - b2;\n        b2 = b1;\n        b1 = b0;\n    }\n"
+              "    return F(c[0]) + t * b1 - b2;\n}\n\n")
     out.write(f"constexpr float erfcx_k = {ERFCX_K}f;\n")
     out.write(f"constexpr float dawson_a = {DAWSON_A}f;\n")
     out.write(f"constexpr float dawson_b_hi = {DAWSON_B_HI}f;\n\n")

@@ -148,7 +148,7 @@ Vec3d vec3_from(const py::handle& h, const char* name) {
 py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera, FloatArray tf_values,
                         FloatArray tf_rgbt, FloatArray iso_values, FloatArray iso_rgba, const std::string& mode,
                         int psi_size, py::dict shading, FloatArray lights, const std::string& normals,
-                        float opacity_threshold, int max_steps, int threads, int tile_size, py::object poll,
+                        float opacity_threshold, int max_steps, int threads, int tile_size, bool simd, py::object poll,
                         py::array_t<float, py::array::c_style> rgba, py::array_t<float, py::array::c_style> depth) {
     require_shape(tf_values, "tf values", {-1});
     require_shape(tf_rgbt, "tf colors", {tf_values.shape(0), 4});
@@ -219,6 +219,7 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
     p.max_steps = max_steps;
     req.threads = threads;
     req.tile_size = tile_size;
+    req.simd = simd;
     req.rgba = rgba.mutable_data();
     req.depth = depth.mutable_data();
     if (!poll.is_none()) {
@@ -265,6 +266,7 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
     d["psi_table_seconds"] = psi_seconds;
     d["field_seconds"] = field_seconds;
     d["threads"] = stats.threads;
+    d["simd"] = stats.simd;
     d["bytes_per_tet"] = m.prepared->bytes_per_tet();
     return d;
 }
@@ -382,7 +384,7 @@ PYBIND11_MODULE(_core, mod) {
     mod.def("render", &render_binding, py::arg("mesh"), py::arg("field"), py::arg("camera"), py::arg("tf_values"),
             py::arg("tf_rgbt"), py::arg("iso_values"), py::arg("iso_rgba"), py::arg("mode"), py::arg("psi_size"),
             py::arg("shading"), py::arg("lights"), py::arg("normals"), py::arg("opacity_threshold"),
-            py::arg("max_steps"), py::arg("threads"), py::arg("tile_size"), py::arg("poll"),
+            py::arg("max_steps"), py::arg("threads"), py::arg("tile_size"), py::arg("simd"), py::arg("poll"),
             py::arg("rgba").noconvert(), py::arg("depth").noconvert());
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
@@ -449,7 +451,7 @@ PYBIND11_MODULE(_core, mod) {
         py::array_t<float> out(a.request().shape);
         for (py::ssize_t i = 0; i < a.size(); ++i) {
             const float x = a.data()[i], y = b.data()[i];
-            out.mutable_data()[i] = psi_exact(x, y, expf(-0.5f * (x + y)));
+            out.mutable_data()[i] = psi_exact<Scalar>(x, y, expf(-0.5f * (x + y)));
         }
         return out;
     });
@@ -458,9 +460,9 @@ PYBIND11_MODULE(_core, mod) {
         const std::vector<float>& table = psi_table(n, 0);
         PsiTableView view{table.data(), n};
         py::array_t<float> out(a.request().shape);
-        for (py::ssize_t i = 0; i < a.size(); ++i) out.mutable_data()[i] = psi_lookup(view, a.data()[i], b.data()[i]);
+        for (py::ssize_t i = 0; i < a.size(); ++i) out.mutable_data()[i] = psi_lookup<Scalar>(view, a.data()[i], b.data()[i]);
         return out;
     });
-    mod.def("erfcx", [](FloatArray x) { return map_floats(x, erfcx_f); });
-    mod.def("dawson", [](FloatArray x) { return map_floats(x, dawson_f); });
+    mod.def("erfcx", [](FloatArray x) { return map_floats(x, erfcx_f<float>); });
+    mod.def("dawson", [](FloatArray x) { return map_floats(x, dawson_f<float>); });
 }

@@ -97,7 +97,7 @@ static void psi_closed_form_matches_quadrature() {
             const float a = i == 0 ? 0.0f : std::pow(10.0f, -3.0f + 0.1f * i);
             const float b = j == 0 ? 0.0f : std::pow(10.0f, -3.0f + 0.1f * j);
             const double ref = psi_reference(a, b);
-            const double got = psi_exact(a, b, std::exp(-0.5f * (a + b)));
+            const double got = psi_exact<Scalar>(a, b, std::exp(-0.5f * (a + b)));
             worst = std::max(worst, std::fabs(got - ref));
         }
     EXPECT(worst < 1e-6, "worst %g", worst);

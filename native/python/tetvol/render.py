@@ -74,7 +74,7 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
            backend: str = "auto", threads: int = 0, shading: Shading | None = None,
            progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None, *,
            early_termination: float | None = 0.999, normals: str = "smooth", psi_size: int = 512,
-           max_steps: int | None = None, tile_size: int = 16,
+           max_steps: int | None = None, tile_size: int = 16, simd: bool = True,
            on_tile: Callable[..., None] | None = None) -> RenderResult:
     """Ray-cast ``mesh`` through ``camera`` into a ``width`` x ``height`` image.
 
@@ -88,6 +88,9 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
     ``on_tile(x, y, width, height, rgba, depth)`` are called on the calling
     thread while the frame renders; a cancelled frame returns promptly with
     ``cancelled=True``. Preprocessing of the field is cached on the mesh.
+    ``simd``: let the CPU step eight rays at once where the processor has
+    AVX2 (the images are bit for bit the same; ``stats["simd"]`` says whether
+    it ran).
     """
     if not isinstance(mesh, TetMesh):
         raise InvalidArgumentError(f"mesh must be a TetMesh, got {type(mesh).__name__}")
@@ -148,7 +151,7 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
     start = time.perf_counter()
     stats = _core.render(mesh._native, field, camera.native(width, height), tf_values, tf_rgbt, iso_values, iso_rgba,
                          mode, psi_size, shading_params, lights, normals, threshold, max_steps, threads, tile_size,
-                         poll, rgba, depth)
+                         bool(simd), poll, rgba, depth)
     stats["wall_seconds"] = time.perf_counter() - start
     stats["backend"] = chosen
     stats["mode"] = mode

@@ -14,6 +14,18 @@
 #define TETVOL_DEVICE
 #endif
 
+// Inlining control for the per-step hot path, and for its rare slow paths.
+#if defined(__CUDACC__)
+#define TETVOL_INLINE __forceinline__
+#define TETVOL_NOINLINE __noinline__
+#elif defined(__GNUC__) || defined(__clang__)
+#define TETVOL_INLINE inline __attribute__((always_inline))
+#define TETVOL_NOINLINE __attribute__((noinline))
+#else
+#define TETVOL_INLINE inline
+#define TETVOL_NOINLINE
+#endif
+
 // TETVOL_DEVICE_PASS is 1 only while nvcc compiles the device side of a file.
 #if defined(__CUDA_ARCH__)
 #define TETVOL_DEVICE_PASS 1

@@ -23,7 +23,7 @@ struct EntryHit {
     int32_t face = -1;  // index into MeshView::faces
     float t = 0.0f;
     ProjVertex verts[3];
-    double edge[3];
+    float edge[3];
 };
 
 // Tests one boundary face; on an inward crossing fills the projected vertices,
@@ -32,14 +32,14 @@ TETVOL_HD inline bool entry_face_test(const MeshView& m, const RayFrame& r, int3
     const BoundaryFace& bf = m.faces[face];
     ProjVertex p[3];
     for (int i = 0; i < 3; ++i) p[i] = project_vertex(r, m.verts[bf.v[i]], bf.v[i]);
-    double e[3];
+    float e[3];
     for (int i = 0; i < 3; ++i) {
-        const int j = i == 2 ? 0 : i + 1;
-        e[i] = cross2(p[i], p[j]);
-        if (orient_positive(e[i], p[i], p[j])) return false;
+        const EdgeTest<Scalar> edge = edge_test<Scalar>(p[i], p[i == 2 ? 0 : i + 1]);
+        if (edge.positive) return false;
+        e[i] = edge.value;
     }
     float t, f, bary[3];
-    face_point(p[0], p[1], p[2], e, t, f, bary);
+    face_point(p[0], p[1], p[2], e[0], e[1], e[2], t, f, bary);
     out.face = face;
     out.t = t;
     for (int i = 0; i < 3; ++i) {
@@ -95,6 +95,8 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
     if (hint >= 0 && hint < m.num_faces) {
         ++tests;
         if (entry_face_test(m, r, hint, best) && best.t >= t_min && best.t > t_after) {
+            // A line crosses the boundary of a convex mesh inwards at most once.
+            if (m.convex) return true;
             best_t = best.t;
             found = true;
         }

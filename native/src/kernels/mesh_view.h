@@ -54,6 +54,7 @@ struct MeshView {
     Vec3f bounds_lo{0, 0, 0};              // local bounding box of the used vertices
     Vec3f bounds_hi{0, 0, 0};
     float scale = 1.0f;                    // bounding-box diagonal, for relative tolerances
+    bool convex = false;                   // every boundary face is final: a line enters at most once
 };
 
 }  // namespace tetvol

@@ -29,8 +29,9 @@
 
 #include <cmath>
 
-#include "fast_math.h"
 #include "../common/host_device.h"
+#include "fast_math.h"
+#include "lanes.h"
 #include "special_functions.h"
 
 namespace tetvol {
@@ -40,7 +41,10 @@ struct PsiTableView {
     int32_t n = 0;
 };
 
-TETVOL_HD inline float psi_gamma(float depth) { return 1.0f - rsqrt_approx(1.0f + depth); }
+template <class F>
+TETVOL_HD TETVOL_INLINE F psi_gamma(F depth) {
+    return F(1.0f) - rsqrt_approx(F(1.0f) + depth);
+}
 
 // Inverse of psi_gamma, in double for the table builder; +inf at gamma = 1.
 inline double psi_depth_of_gamma(double gamma) {
@@ -49,49 +53,56 @@ inline double psi_depth_of_gamma(double gamma) {
     return 1.0 / (s * s) - 1.0;
 }
 
-TETVOL_HD inline float psi_lookup(const PsiTableView& table, float a, float b) {
-    const float scale = static_cast<float>(table.n - 1);
-    const float fi = psi_gamma(a) * scale;
-    const float fj = psi_gamma(b) * scale;
-    int i = static_cast<int>(fi);
-    int j = static_cast<int>(fj);
-    i = i > table.n - 2 ? table.n - 2 : i;
-    j = j > table.n - 2 ? table.n - 2 : j;
-    const float ti = fi - static_cast<float>(i);
-    const float tj = fj - static_cast<float>(j);
-    const float* row0 = table.data + i * table.n + j;
-    const float* row1 = row0 + table.n;
-    const float top = row0[0] + tj * (row0[1] - row0[0]);
-    const float bottom = row1[0] + tj * (row1[1] - row1[0]);
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::F psi_lookup(const PsiTableView& table, typename L::F a, typename L::F b) {
+    using F = typename L::F;
+    using I = typename L::I;
+    const F scale(static_cast<float>(table.n - 1));
+    const F fi = psi_gamma(a) * scale;
+    const F fj = psi_gamma(b) * scale;
+    const I last(table.n - 2);
+    I i = truncate_to_int(fi), j = truncate_to_int(fj);
+    i = select(i > last, last, i);
+    j = select(j > last, last, j);
+    const F ti = fi - to_float(i);
+    const F tj = fj - to_float(j);
+    const I at = i * I(table.n) + j;
+    F t00, t01, t10, t11;
+    gather_block(table.data, at, table.n, t00, t01, t10, t11);
+    const F top = t00 + tj * (t01 - t00);
+    const F bottom = t10 + tj * (t11 - t10);
     return top + ti * (bottom - top);
 }
 
-// zeta = exp(-(a + b) / 2) is passed in: the caller needs it anyway.
-TETVOL_HD inline float psi_exact(float a, float b, float zeta) {
-    const float total = a + b;
-    if (total <= 3.0f) {
+// zeta = exp(-(a + b) / 2) is passed in: the caller needs it anyway. Lanes
+// take the branch their depths call for; a packet whose lanes disagree
+// evaluates both and selects.
+template <class L>
+TETVOL_HD inline typename L::F psi_exact(typename L::F a, typename L::F b, typename L::F zeta) {
+    using F = typename L::F;
+    const auto small = a + b <= F(3.0f);
+    F out(0.0f);
+    if (any(small)) {
         // Gauss–Legendre nodes on [0, 1] (x = (1 + xi) / 2) and half weights.
         constexpr float x[5] = {0.046910077030668f, 0.230765344947158f, 0.5f, 0.769234655052842f,
                                 0.953089922969332f};
         constexpr float w[5] = {0.118463442528095f, 0.239314335249683f, 0.284444444444444f, 0.239314335249683f,
                                 0.118463442528095f};
-        const float k = 0.5f * (b - a);
-        float sum = 0.0f;
-        for (int q = 0; q < 5; ++q) sum += w[q] * exp_nonpositive(-(a + k * x[q]) * x[q]);
-        return sum;
+        const F k = F(0.5f) * (b - a);
+        F sum(0.0f);
+        for (int q = 0; q < 5; ++q) sum = sum + F(w[q]) * exp_nonpositive(-((a + k * F(x[q])) * F(x[q])));
+        out = sum;
     }
-    const float k = 0.5f * (b - a);
-    if (k > 0.0f) {
-        const float r = sqrtf(k);
-        const float h = 0.5f / r;
-        return (0.886226925452758f / r) * (erfcx_f(a * h) - zeta * erfcx_f(b * h));
-    }
-    if (k < 0.0f) {
-        const float r = sqrtf(-k);
-        const float h = 0.5f / r;
-        return (dawson_f(a * h) - zeta * dawson_f(b * h)) / r;
-    }
-    return (1.0f - zeta) / a;  // constant extinction: a == b > 1.5
+    if (all(small)) return out;
+    const F k = F(0.5f) * (b - a);
+    const auto rising = k > F(0.0f), falling = k < F(0.0f);
+    const F r = sqrt_lanes(select(rising, k, -k));
+    const F h = F(0.5f) / r;
+    F closed = (F(1.0f) - zeta) / a;  // constant extinction: a == b > 1.5
+    if (any(and_not(rising, small)))
+        closed = select(rising, (F(0.886226925452758f) / r) * (erfcx_f(a * h) - zeta * erfcx_f(b * h)), closed);
+    if (any(and_not(falling, small))) closed = select(falling, (dawson_f(a * h) - zeta * dawson_f(b * h)) / r, closed);
+    return select(small, out, closed);
 }
 
 }  // namespace tetvol

@@ -20,121 +20,157 @@
 // cycles on a valid mesh. The perturbation moves the ray to (eps, eps^2) and
 // then each vertex i by delta1 (0, i) + delta2 (i, 0), with
 // eps >> eps^2 >> delta1 >> delta2 >> delta1 * eps. See orient_positive().
+//
+// The test runs in float first: the float product difference has the exact
+// sign unless it is within a few ulps of the products (Shewchuk's filter idea
+// in its simplest form), and only then is the exact double product formed. The
+// float value also serves as the barycentric weight, so the walk needs double
+// precision only in near-degenerate configurations.
+//
+// Everything here is written over a lane type L (kernels/lanes.h): one ray,
+// or eight side by side.
 #pragma once
 
 #include <cstdint>
 
 #include "../common/vec.h"
-
-// On x86 hosts the projection runs as three 4-wide multiplies and two adds.
-// Each lane does exactly the scalar operations in the scalar order (no FMA),
-// so results are bit-identical to the scalar code the device runs.
-#if !TETVOL_DEVICE_PASS && (defined(__SSE2__) || defined(__x86_64__) || defined(_M_X64))
-#include <emmintrin.h>
-#define TETVOL_SSE_PROJECTION 1
-#else
-#define TETVOL_SSE_PROJECTION 0
-#endif
+#include "lanes.h"
 
 namespace tetvol {
 
-struct RayFrame {
-    Vec3f o;  // origin
-    Vec3f d;  // unit direction
-    Vec3f u;  // (u, w, d) is a right-handed orthonormal frame
-    Vec3f w;
-#if TETVOL_SSE_PROJECTION
-    // The same frame as SSE columns for project_vertex: (u.x, w.x, d.x, 0), ...
-    __m128 col[3];
-    __m128 origin;
-#endif
+template <class L>
+struct LaneVec3 {
+    struct type {
+        typename L::F x, y, z;
+    };
 };
+template <>
+struct LaneVec3<Scalar> {
+    using type = Vec3f;
+};
+template <class L>
+using Vec3T = typename LaneVec3<L>::type;
+
+template <class L>
+struct RayFrameT {
+    Vec3T<L> o;  // origin
+    Vec3T<L> d;  // unit direction
+    Vec3T<L> u;  // (u, w, d) is a right-handed orthonormal frame
+    Vec3T<L> w;
+};
+using RayFrame = RayFrameT<Scalar>;
 
 // Orthonormal frame around a unit vector with no branch on the axis choice
 // (the construction of Duff et al., "Building an Orthonormal Basis,
 // Revisited", JCGT 2017).
-TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f d) {
-    const float sign = d.z >= 0.0f ? 1.0f : -1.0f;
-    const float a = -1.0f / (sign + d.z);
-    const float b = d.x * d.y * a;
-    RayFrame r;
+template <class L>
+TETVOL_HD TETVOL_INLINE RayFrameT<L> make_ray_frame(const Vec3T<L>& o, const Vec3T<L>& d) {
+    using F = typename L::F;
+    const F sign = select(d.z >= F(0.0f), F(1.0f), F(-1.0f));
+    const F a = F(-1.0f) / (sign + d.z);
+    const F b = d.x * d.y * a;
+    RayFrameT<L> r;
     r.o = o;
     r.d = d;
-    r.u = Vec3f{1.0f + sign * d.x * d.x * a, sign * b, -sign * d.x};
-    r.w = Vec3f{b, sign + d.y * d.y * a, -d.y};
-#if TETVOL_SSE_PROJECTION
-    r.col[0] = _mm_setr_ps(r.u.x, r.w.x, r.d.x, 0.0f);
-    r.col[1] = _mm_setr_ps(r.u.y, r.w.y, r.d.y, 0.0f);
-    r.col[2] = _mm_setr_ps(r.u.z, r.w.z, r.d.z, 0.0f);
-    r.origin = _mm_setr_ps(o.x, o.y, o.z, 0.0f);
-#endif
+    r.u = Vec3T<L>{F(1.0f) + sign * d.x * d.x * a, sign * b, -(sign * d.x)};
+    r.w = Vec3T<L>{b, sign + d.y * d.y * a, -d.y};
     return r;
 }
+TETVOL_HD TETVOL_INLINE RayFrame make_ray_frame(Vec3f o, Vec3f d) { return make_ray_frame<Scalar>(o, d); }
 
 // A vertex as the walk sees it: 2D position in the ray frame, depth along the
 // ray, scalar value and global index (the index feeds the tie-breaking rule).
-// x and y are float values held in double, converted once per vertex rather
-// than at every orientation test.
-struct ProjVertex {
-    double x, y;
-    float z;
-    float f;
-    int32_t id;
+template <class L>
+struct ProjVertexT {
+    typename L::F x, y;
+    typename L::F z;
+    typename L::F f;
+    typename L::I id;
 };
+using ProjVertex = ProjVertexT<Scalar>;
 
 // The one place where vertices are projected. Its rounding is pinned down
 // (mul_rn/add_rn, and -ffp-contract=off on the host) so that projecting the
-// same vertex for the same ray gives bit-identical results everywhere.
-TETVOL_HD inline ProjVertex project_vertex(const RayFrame& r, Vec4f v, int32_t id) {
-#if TETVOL_SSE_PROJECTION
-    const __m128 p = _mm_sub_ps(_mm_load_ps(&v.x), r.origin);
-    const __m128 px = _mm_shuffle_ps(p, p, _MM_SHUFFLE(0, 0, 0, 0));
-    const __m128 py = _mm_shuffle_ps(p, p, _MM_SHUFFLE(1, 1, 1, 1));
-    const __m128 pz = _mm_shuffle_ps(p, p, _MM_SHUFFLE(2, 2, 2, 2));
-    const __m128 q = _mm_add_ps(_mm_add_ps(_mm_mul_ps(px, r.col[0]), _mm_mul_ps(py, r.col[1])), _mm_mul_ps(pz, r.col[2]));
-    alignas(16) float out4[4];
-    _mm_store_ps(out4, q);
-    ProjVertex out;
-    out.x = static_cast<double>(out4[0]);
-    out.y = static_cast<double>(out4[1]);
-    out.z = out4[2];
-    out.f = v.w;
-    out.id = id;
-    return out;
-#else
-    const float px = sub_rn(v.x, r.o.x);
-    const float py = sub_rn(v.y, r.o.y);
-    const float pz = sub_rn(v.z, r.o.z);
-    ProjVertex out;
-    out.x = static_cast<double>(add_rn(add_rn(mul_rn(px, r.u.x), mul_rn(py, r.u.y)), mul_rn(pz, r.u.z)));
-    out.y = static_cast<double>(add_rn(add_rn(mul_rn(px, r.w.x), mul_rn(py, r.w.y)), mul_rn(pz, r.w.z)));
+// same vertex for the same ray gives bit-identical results everywhere, in
+// every lane type.
+template <class L>
+TETVOL_HD TETVOL_INLINE ProjVertexT<L> project_vertex(const RayFrameT<L>& r, typename L::F vx, typename L::F vy,
+                                                      typename L::F vz, typename L::F vf, typename L::I id) {
+    using F = typename L::F;
+    const F px = sub_rn(vx, r.o.x);
+    const F py = sub_rn(vy, r.o.y);
+    const F pz = sub_rn(vz, r.o.z);
+    ProjVertexT<L> out;
+    out.x = add_rn(add_rn(mul_rn(px, r.u.x), mul_rn(py, r.u.y)), mul_rn(pz, r.u.z));
+    out.y = add_rn(add_rn(mul_rn(px, r.w.x), mul_rn(py, r.w.y)), mul_rn(pz, r.w.z));
     out.z = add_rn(add_rn(mul_rn(px, r.d.x), mul_rn(py, r.d.y)), mul_rn(pz, r.d.z));
-    out.f = v.w;
+    out.f = vf;
     out.id = id;
     return out;
-#endif
+}
+TETVOL_HD TETVOL_INLINE ProjVertex project_vertex(const RayFrame& r, Vec4f v, int32_t id) {
+    return project_vertex<Scalar>(r, v.x, v.y, v.z, v.w, id);
+}
+
+// A vertex's 2D position in double, for cross2.
+template <class L>
+struct XYDouble {
+    typename L::D x, y;
+};
+template <class L>
+TETVOL_HD TETVOL_INLINE XYDouble<L> xy_double(const ProjVertexT<L>& p) {
+    return XYDouble<L>{to_double(p.x), to_double(p.y)};
 }
 
 // Twice the signed area of the triangle (ray, P, Q): exact products of the
 // float coordinates, one rounding.
-TETVOL_HD inline double cross2(const ProjVertex& p, const ProjVertex& q) { return p.x * q.y - p.y * q.x; }
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::D cross2(const XYDouble<L>& p, const XYDouble<L>& q) {
+    return p.x * q.y - p.y * q.x;
+}
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::D cross2(const ProjVertexT<L>& p, const ProjVertexT<L>& q) {
+    return cross2<L>(xy_double<L>(p), xy_double<L>(q));
+}
 
-// Sign of cross2(p, q) under the symbolic perturbation described above; never
-// zero, and orient_positive(q, p) == !orient_positive(p, q) always.
-TETVOL_HD inline bool orient_positive(double c, const ProjVertex& p, const ProjVertex& q) {
-    if (c != 0.0) return c > 0.0;
+// Sign of the exact cross2(p, q) under the symbolic perturbation described
+// above; never zero, and orient_positive(q, p) == !orient_positive(p, q).
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::M orient_positive(typename L::D c, const ProjVertexT<L>& p,
+                                                      const ProjVertexT<L>& q) {
+    using F = typename L::F;
     // Ray moved to (eps, eps^2): c + eps (p.y - q.y) + eps^2 (q.x - p.x).
-    if (p.y != q.y) return p.y > q.y;
-    if (p.x != q.x) return q.x > p.x;
-    // p and q project to the same point (an edge parallel to the ray). Moving
-    // vertex i by delta1 (0, i) + delta2 (i, 0) gives
+    // p and q projecting to the same point (an edge parallel to the ray):
+    // moving vertex i by delta1 (0, i) + delta2 (i, 0) gives
     // (id_q - id_p) (delta1 (p.x - eps) - delta2 (p.y - eps^2)).
-    const bool q_larger = q.id > p.id;
-    bool s;
-    if (p.x != 0.0) s = p.x > 0.0;
-    else if (p.y != 0.0) s = p.y < 0.0;
-    else s = false;
-    return q_larger ? s : !s;
+    const F zero(0.0f);
+    const typename L::M s = select(p.x != zero, p.x > zero, p.y < zero);
+    const typename L::M coincident = select(q.id > p.id, s, !s);
+    const typename L::D dzero(0.0);
+    return select(c != dzero, c > dzero, select(p.y != q.y, p.y > q.y, select(p.x != q.x, q.x > p.x, coincident)));
+}
+
+// The edge (P, Q) as seen by the ray: the float cross product P x Q (a
+// barycentric weight) and whether the ray passes it positively.
+template <class L>
+struct EdgeTest {
+    typename L::F value;
+    typename L::M positive;
+};
+
+template <class L>
+TETVOL_HD TETVOL_INLINE EdgeTest<L> edge_test(const ProjVertexT<L>& p, const ProjVertexT<L>& q) {
+    using F = typename L::F;
+    const F ab = p.x * q.y, cd = p.y * q.x;
+    const F c = ab - cd;
+    // |fl(ab - cd) - exact| <= 2^-24 (|ab| + |cd|) (1 + 2^-23): a margin of 4
+    // covers the rounding of the bound too. Below 2^-100 the products may be
+    // subnormal, where relative bounds fail.
+    const F size = abs_lanes(ab) + abs_lanes(cd);
+    const typename L::M sure = (abs_lanes(c) > F(0x1p-22f) * size) & (size > F(0x1p-100f));
+    EdgeTest<L> out{c, c > F(0.0f)};
+    if (!all(sure)) out.positive = select(sure, out.positive, orient_positive<L>(cross2<L>(p, q), p, q));
+    return out;
 }
 
 }  // namespace tetvol

@@ -59,7 +59,7 @@ struct PixelOut {
 
 // Entry face of the tet that holds the ray origin: the face crossed inwards.
 TETVOL_HD inline bool entry_face_of_tet(const MeshView& m, const RayFrame& r, int32_t tet, int& local_face,
-                                        ProjVertex face[3], double edge[3]) {
+                                        ProjVertex face[3], float edge[3]) {
     const TetRecord& rec = m.tets[tet];
     ProjVertex p[4];
     for (int i = 0; i < 4; ++i) p[i] = project_vertex(r, m.verts[rec.v[i]], rec.v[i]);
@@ -68,8 +68,9 @@ TETVOL_HD inline bool entry_face_of_tet(const MeshView& m, const RayFrame& r, in
         for (int i = 0; i < 3 && inward; ++i) {
             const ProjVertex& a = p[tet_face_vertex(k, i)];
             const ProjVertex& b = p[tet_face_vertex(k, i == 2 ? 0 : i + 1)];
-            edge[i] = cross2(a, b);
-            inward = !orient_positive(edge[i], a, b);
+            const EdgeTest<Scalar> test = edge_test<Scalar>(a, b);
+            edge[i] = test.value;
+            inward = !test.positive;
         }
         if (!inward) continue;
         local_face = k;
@@ -160,13 +161,13 @@ struct RayIntegrator {
         if (depth == INFINITY) depth = t_hit + t_shift;
     }
 
-    TETVOL_HD bool opaque_enough() const { return 1.0f - acc.transmittance >= params->opacity_threshold; }
+    TETVOL_HD TETVOL_INLINE bool opaque_enough() const { return 1.0f - acc.transmittance >= params->opacity_threshold; }
 
     // The step from w's entry to exit x.
     // Whether an isovalue c lies in (min(f0, f1), max(f0, f1)]: rising that is
     // f0 < c <= f1, falling f1 < c <= f0, the half-open rule that counts a value
     // met exactly at a shared face once. Without branches on the direction.
-    TETVOL_HD bool any_crossing(float f0, float f1) const {
+    TETVOL_HD TETVOL_INLINE bool any_crossing(float f0, float f1) const {
         const RenderParams& p = *params;
         const float lo = f0 < f1 ? f0 : f1, hi = f0 < f1 ? f1 : f0;
         bool any = false;
@@ -174,17 +175,24 @@ struct RayIntegrator {
         return any;
     }
 
-    TETVOL_HD void segment(const WalkState& w, const WalkExit& x) {
+    TETVOL_HD TETVOL_INLINE void segment(const WalkState& w, const WalkExit& x) {
         const RenderParams& p = *params;
-        const float t0 = w.t_in, t1 = x.t_out, f0 = w.f_in, f1 = x.f_out;
-        const float len = t1 - t0;
-        if (cursor_valid && t0 >= t_near && t1 <= t_far && !any_crossing(f0, f1)) {  // the common case
+        const float t0 = w.t_in, t1 = x.t_out, f1 = x.f_out;
+        if (cursor_valid && t0 >= t_near && t1 <= t_far && !any_crossing(w.f_in, f1)) {  // the common case
             if (p.tf.n > 0) {
-                integrate_range<Mode>(p.tf, p.integration.psi, len, f1, cursor, acc);
+                integrate_range<Mode>(p.tf, p.integration.psi, t1 - t0, f1, cursor, acc);
                 done = opaque_enough();
             }
             return;
         }
+        segment_general(w, x);
+    }
+
+    // A step that is clipped, crosses an isovalue or starts a component.
+    TETVOL_HD TETVOL_NOINLINE void segment_general(const WalkState& w, const WalkExit& x) {
+        const RenderParams& p = *params;
+        const float t0 = w.t_in, t1 = x.t_out, f0 = w.f_in, f1 = x.f_out;
+        const float len = t1 - t0;
         const float df = f1 - f0;
         float s_lo = 0.0f, s_hi = 1.0f;
         if (t0 < t_near) s_lo = len > 0.0f ? (t_near - t0) / len : 1.0f;
@@ -307,7 +315,7 @@ struct RayTracer {
         if (eye_inside) {
             int local_face;
             ProjVertex face[3];
-            double edge[3];
+            float edge[3];
             if (entry_face_of_tet(m, frame, p.eye_tet, local_face, face, edge)) {
                 walk_begin(m, frame, p.eye_tet, local_face, face, edge, walk);
                 active = true;
@@ -327,33 +335,52 @@ struct RayTracer {
             }
         }
         component_entry = walk.t_in;
+        if (active && p.tf.n > 0 && walk.t_in >= integ.t_near) {
+            integ.cursor = tf_locate(p.tf, walk.f_in);
+            integ.cursor_valid = true;
+        }
         return active;
     }
 
     // One tet; returns whether the ray goes on.
-    TETVOL_HD bool step() {
+    TETVOL_HD TETVOL_INLINE bool step() {
         const MeshView& m = *mesh;
         if (steps >= static_cast<uint32_t>(params->max_steps)) {
             capped = true;
             return active = false;
         }
         WalkExit x;
-        walk_exit(walk, x);
+        walk_exit<Scalar>(walk, x);
         degenerate += x.degenerate ? 1u : 0u;
         ++steps;
         integ.segment(walk, x);
         if (integ.done || x.t_out >= integ.t_far) return active = false;
-        const StepResult result = walk_advance(m, frame, x, walk);
-        if (result == StepResult::Inside) return true;
-        if (result == StepResult::LeftMeshForGood) return active = false;
+        const AdvanceResultT<Scalar> result = walk_advance<Scalar>(m, frame, x, walk, true);
+        if (!result.left) return true;
+        if (result.final_exit) return active = false;
+        return reenter(x.t_out);
+    }
+
+    // After leaving the mesh at depth t_exit: the next inward boundary face, if any.
+    TETVOL_HD bool reenter(float t_exit) {
+        const MeshView& m = *mesh;
         EntryHit hit;
-        if (!find_entry(m, frame, x.t_out - slack, component_entry, slack, -1, hit, face_tests)) return active = false;
+        if (!find_entry(m, frame, t_exit - slack, component_entry, slack, -1, hit, face_tests)) return active = false;
         const int32_t ref = m.faces[hit.face].face_ref;
         walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, walk);
         component_entry = walk.t_in;
-        integ.cursor_valid = false;  // the field may jump between components
+        // The field may jump between components: locate the cursor afresh.
+        integ.cursor_valid = params->tf.n > 0 && walk.t_in >= integ.t_near;
+        if (integ.cursor_valid) integ.cursor = tf_locate(params->tf, walk.f_in);
         ++reentries;
         return true;
+    }
+
+    // Whether the ray is in the plain middle of its walk: past the near clip
+    // with a valid transfer-function cursor (what the CPU's eight-wide step
+    // takes over; everything else stays with this scalar tracer).
+    TETVOL_HD bool in_stride() const {
+        return active && !integ.done && walk.t_in >= integ.t_near && (integ.cursor_valid || params->tf.n == 0);
     }
 
     TETVOL_HD void finish(PixelOut& out, RayCounters& counters) const {

@@ -9,20 +9,20 @@
 namespace tetvol {
 namespace special_fit {
 
-// Clenshaw recurrence for sum_k c[k] T_k(t).
-template <int N>
-TETVOL_HD inline float chebyshev_sum(const float (&c)[N], float t) {
-    float b1 = 0.0f, b2 = 0.0f;
-    const float two_t = 2.0f * t;
+// Clenshaw recurrence for sum_k c[k] T_k(t), for any lane type F.
+template <int N, class F>
+TETVOL_HD inline F chebyshev_sum(const float (&c)[N], F t) {
+    F b1(0.0f), b2(0.0f);
+    const F two_t = F(2.0f) * t;
 #if defined(__CUDACC__)
 #pragma unroll
 #endif
     for (int k = N - 1; k >= 1; --k) {
-        const float b0 = c[k] + two_t * b1 - b2;
+        const F b0 = F(c[k]) + two_t * b1 - b2;
         b2 = b1;
         b1 = b0;
     }
-    return c[0] + t * b1 - b2;
+    return F(c[0]) + t * b1 - b2;
 }
 
 constexpr float erfcx_k = 2.0f;
@@ -30,7 +30,8 @@ constexpr float dawson_a = 2.5f;
 constexpr float dawson_b_hi = 10.0f;
 
 // (1 + 2x) erfcx(x) at t = (x - k) / (x + k).
-TETVOL_HD inline float erfcx_scaled(float t) {
+template <class F>
+TETVOL_HD inline F erfcx_scaled(F t) {
     constexpr float c[13] = {
         1.176006656e+00f,
         2.577967387e-02f,
@@ -49,7 +50,8 @@ TETVOL_HD inline float erfcx_scaled(float t) {
 }
 
 // dawson(x) / x at t = 2 x^2 / a^2 - 1, x <= a.
-TETVOL_HD inline float dawson_small(float t) {
+template <class F>
+TETVOL_HD inline F dawson_small(F t) {
     constexpr float c[13] = {
         3.543465094e-01f,
         -3.893107642e-01f,
@@ -68,7 +70,8 @@ TETVOL_HD inline float dawson_small(float t) {
 }
 
 // x dawson(x) at t affine in 1/x, a < x <= b_hi.
-TETVOL_HD inline float dawson_mid(float t) {
+template <class F>
+TETVOL_HD inline F dawson_mid(F t) {
     constexpr float c[14] = {
         5.236138630e-01f,
         2.661471050e-02f,

@@ -4,29 +4,42 @@
 // Dawson's integral F(x) = exp(-x^2) int_0^x exp(t^2) dt, for x >= 0, with a
 // relative error of a few 1e-7 (the fits are in special_function_coeffs.h,
 // made by tools/fit_special_functions.py). No exp, no library call: a handful
-// of multiply-adds and one or two divisions, on the host and on the device.
+// of multiply-adds and one or two divisions, in every lane type.
 #pragma once
 
 #include "../common/host_device.h"
+#include "lanes.h"
 #include "special_function_coeffs.h"
 
 namespace tetvol {
 
-TETVOL_HD inline float erfcx_f(float x) {
-    const float k = special_fit::erfcx_k;
-    const float t = (x - k) / (x + k);
-    return special_fit::erfcx_scaled(t) / (1.0f + 2.0f * x);
+template <class F>
+TETVOL_HD inline F erfcx_f(F x) {
+    const F k(special_fit::erfcx_k);
+    const F t = (x - k) / (x + k);
+    return special_fit::erfcx_scaled(t) / (F(1.0f) + F(2.0f) * x);
 }
 
-TETVOL_HD inline float dawson_f(float x) {
+template <class F>
+TETVOL_HD inline F dawson_f(F x) {
     const float a = special_fit::dawson_a;
     const float b = special_fit::dawson_b_hi;
-    if (x <= a) return x * special_fit::dawson_small(2.0f * x * x / (a * a) - 1.0f);
-    const float inv = 1.0f / x;
-    if (x <= b) return inv * special_fit::dawson_mid((inv - 1.0f / b) / (1.0f / a - 1.0f / b) * 2.0f - 1.0f);
-    // Asymptotic series 1/(2x) (1 + 1/(2x^2) + 3/(4x^4) + 15/(8x^6) + 105/(16x^8)).
-    const float r = inv * inv;
-    return 0.5f * inv * (1.0f + r * (0.5f + r * (0.75f + r * (1.875f + r * 6.5625f))));
+    const auto small = x <= F(a), mid = !small & (x <= F(b));
+    F out(0.0f);
+    if (any(small)) out = x * special_fit::dawson_small(F(2.0f) * x * x / F(a * a) - F(1.0f));
+    if (!all(small)) {
+        const F inv = F(1.0f) / x;
+        F rest(0.0f);
+        if (any(mid)) rest = inv * special_fit::dawson_mid((inv - F(1.0f / b)) / F(1.0f / a - 1.0f / b) * F(2.0f) - F(1.0f));
+        if (!all(small | mid)) {
+            // Asymptotic series 1/(2x) (1 + 1/(2x^2) + 3/(4x^4) + 15/(8x^6) + 105/(16x^8)).
+            const F r = inv * inv;
+            const F tail = F(0.5f) * inv * (F(1.0f) + r * (F(0.5f) + r * (F(0.75f) + r * (F(1.875f) + r * F(6.5625f)))));
+            rest = select(mid, rest, tail);
+        }
+        out = select(small, out, rest);
+    }
+    return out;
 }
 
 }  // namespace tetvol

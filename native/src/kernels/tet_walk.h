@@ -16,13 +16,10 @@
 // bookkeeping. Barycentric coordinates at entry and exit are ratios of the
 // same cross products, so no per-tet matrices are stored.
 //
-// The face's three projected vertices live in fixed slots and the state
-// names which slot holds A, B and C, so a step writes one slot (the dropped
-// vertex's, taken over by N) instead of moving vertices around; N itself is
-// carried by value, so the next step's tests need not wait for that store.
-// Exit selection is arithmetic, not branches: which face a ray
-// leaves through is close to random, and a mispredicted branch costs as much
-// as the rest of the step.
+// The choice among the three exits is made with selects, not branches: which
+// face a ray leaves through is close to random, and a mispredicted branch
+// costs as much as the rest of the step. The same code serves one ray or
+// eight side by side (kernels/lanes.h).
 //
 // A step is two calls: walk_exit finds the exit (the caller then integrates
 // the segment, and may look at the state for an isosurface hit), and
@@ -37,37 +34,40 @@
 
 namespace tetvol {
 
-struct WalkState {
-    int32_t tet;
-    ProjVertex v[3];  // the entry face's vertices, in slots
-    int32_t face[3];  // slots of A, B, C (clockwise as seen along the ray)
-    ProjVertex apex;  // N, the vertex opposite the entry face
-    double edge[3];   // cross2(A, B), cross2(B, C), cross2(C, A)
-    float t_in;
-    float f_in;
+template <class L>
+struct WalkStateT {
+    typename L::I tet;
+    typename L::I v[4], nb[4];       // the current tet's record
+    ProjVertexT<L> a, b, c;          // entry face, clockwise as seen along the ray
+    ProjVertexT<L> n;                // the vertex opposite the entry face
+    typename L::F e_ab, e_bc, e_ca;  // A x B, B x C, C x A (float; weights only)
+    typename L::F t_in, f_in;
 };
+using WalkState = WalkStateT<Scalar>;
 
-// Position of vertex id in a tet record (it is one of the four).
-TETVOL_HD inline int32_t record_position(const TetRecord& rec, int32_t id) {
-    return (rec.v[1] == id ? 1 : 0) + (rec.v[2] == id ? 2 : 0) + (rec.v[3] == id ? 3 : 0);
+// Where a step leaves its tet: through (N, U, V), U and V being two of A, B,
+// C (X the third, which the step drops), at depth t_out with scalar f_out.
+template <class L>
+struct WalkExitT {
+    ProjVertexT<L> u, v, x;
+    typename L::F edge_nu, edge_uv, edge_vn;  // the next entry face's edge products
+    typename L::F w_apex, w_u, w_v;           // exit point weights of N, U, V
+    typename L::F t_out, f_out;
+    typename L::I u_index;                    // 0, 1, 2: U is A, B or C (for barycentrics)
+    typename L::M degenerate;                 // impossible sign pattern (never seen with exact signs)
+};
+using WalkExit = WalkExitT<Scalar>;
+
+template <class L>
+TETVOL_HD TETVOL_INLINE ProjVertexT<L> select(typename L::M m, const ProjVertexT<L>& p, const ProjVertexT<L>& q) {
+    return ProjVertexT<L>{select(m, p.x, q.x), select(m, p.y, q.y), select(m, p.z, q.z), select(m, p.f, q.f),
+                          select(m, p.id, q.id)};
 }
 
-// Where a step leaves its tet: through (N, face[e], face[e + 1]), at depth
-// t_out with scalar f_out; the exit point's weights of N, U = face[e] and
-// V = face[e + 1]; and the two new edge products the next state needs.
-struct WalkExit {
-    int32_t e;
-    float t_out, f_out;
-    float w_apex, w_u, w_v;
-    double edge_nu, edge_vn;
-    bool degenerate;  // impossible sign pattern (never seen with exact signs)
-};
-
-// Depth, scalar and weights of the point where the ray crosses a clockwise
-// face, from its edge cross products.
-TETVOL_HD inline void face_point(const ProjVertex& a, const ProjVertex& b, const ProjVertex& c, const double edge[3],
-                                 float& t, float& f, float bary[3]) {
-    const float e0 = static_cast<float>(edge[0]), e1 = static_cast<float>(edge[1]), e2 = static_cast<float>(edge[2]);
+// Depth, scalar and weights of the point where the ray crosses the clockwise
+// face (a, b, c), from its edge cross products.
+TETVOL_HD inline void face_point(const ProjVertex& a, const ProjVertex& b, const ProjVertex& c, float e0, float e1,
+                                 float e2, float& t, float& f, float bary[3]) {
     const float sum = e0 + e1 + e2;
     if (sum != 0.0f) {
         const float inv = 1.0f / sum;
@@ -85,64 +85,58 @@ TETVOL_HD inline void face_point(const ProjVertex& a, const ProjVertex& b, const
 // Starts a walk in `tet` through its face `local_face`, given that face's
 // projected vertices (clockwise) and edge cross products.
 TETVOL_HD inline void walk_begin(const MeshView& m, const RayFrame& r, int32_t tet, int local_face,
-                                 const ProjVertex face[3], const double edge[3], WalkState& s) {
+                                 const ProjVertex face[3], const float edge[3], WalkState& s) {
     s.tet = tet;
-    for (int i = 0; i < 3; ++i) {
-        s.v[i] = face[i];
-        s.face[i] = i;
-        s.edge[i] = edge[i];
+    for (int k = 0; k < 4; ++k) {
+        s.v[k] = m.tets[tet].v[k];
+        s.nb[k] = m.tets[tet].nb[k];
     }
+    s.a = face[0];
+    s.b = face[1];
+    s.c = face[2];
+    s.e_ab = edge[0];
+    s.e_bc = edge[1];
+    s.e_ca = edge[2];
     const int32_t apex = m.tets[tet].v[local_face];
-    s.apex = project_vertex(r, m.verts[apex], apex);
+    s.n = project_vertex(r, m.verts[apex], apex);
     float bary[3];
-    face_point(s.v[0], s.v[1], s.v[2], s.edge, s.t_in, s.f_in, bary);
+    face_point(s.a, s.b, s.c, s.e_ab, s.e_bc, s.e_ca, s.t_in, s.f_in, bary);
 }
 
-TETVOL_HD inline int next3(int i) { return i == 2 ? 0 : i + 1; }
-
-TETVOL_HD inline void walk_exit(const WalkState& s, WalkExit& x) {
-    const ProjVertex& n = s.apex;
-    const ProjVertex& a = s.v[s.face[0]];
-    const ProjVertex& b = s.v[s.face[1]];
-    const ProjVertex& c = s.v[s.face[2]];
-    double d[3];
-    d[0] = cross2(n, a);
-    d[1] = cross2(n, b);
-    d[2] = cross2(n, c);
-    int pa, pb, pc;
-    if (d[0] != 0.0 && d[1] != 0.0 && d[2] != 0.0) {  // no tie: the signs as they are
-        pa = d[0] > 0.0;
-        pb = d[1] > 0.0;
-        pc = d[2] > 0.0;
-    } else {
-        pa = orient_positive(d[0], n, a);
-        pb = orient_positive(d[1], n, b);
-        pc = orient_positive(d[2], n, c);
-    }
-    // Exit case (see the header): (N, C, A) when pa & !pc, (N, B, C) when
-    // pc & !pb, else (N, A, B); the cases exclude each other. All signs equal
-    // cannot occur with exact signs.
-    x.degenerate = pa == pb && pb == pc;
-    const int e = 2 * (pa & (pc ^ 1)) + (pc & (pb ^ 1)), e1 = next3(e);
-    x.e = e;
-    const double du = d[e], dv = d[e1], edge_uv = s.edge[e];
+template <class L>
+TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x) {
+    using F = typename L::F;
+    using M = typename L::M;
+    const EdgeTest<L> ta = edge_test<L>(s.n, s.a), tb = edge_test<L>(s.n, s.b), tc = edge_test<L>(s.n, s.c);
+    const M pa = ta.positive, pb = tb.positive, pc = tc.positive;
+    const F d0 = ta.value, d1 = tb.value, d2 = tc.value;
+    // Exit (N, C, A) when pa & !pc, (N, B, C) when pc & !pb, else (N, A, B):
+    // the cases exclude each other. All signs equal cannot occur.
+    const M exit_ca = and_not(pa, pc);
+    const M exit_bc = and_not(pc, pb);
+    x.degenerate = !((pa ^ pb) | (pb ^ pc));
+    x.u = select<L>(exit_ca, s.c, select<L>(exit_bc, s.b, s.a));
+    x.v = select<L>(exit_ca, s.a, select<L>(exit_bc, s.c, s.b));
+    x.x = select<L>(exit_ca, s.b, select<L>(exit_bc, s.a, s.c));
+    x.u_index = select(exit_ca, typename L::I(2), select(exit_bc, typename L::I(1), typename L::I(0)));
+    const F du = select(exit_ca, d2, select(exit_bc, d1, d0));
+    const F dv = select(exit_ca, d0, select(exit_bc, d2, d1));
     x.edge_nu = du;
+    x.edge_uv = select(exit_ca, s.e_ca, select(exit_bc, s.e_bc, s.e_ab));
     x.edge_vn = -dv;
-    // Exit weights: ratios of the exit face's edge products (all <= 0 under
-    // exact signs, so their float sum only vanishes when all do).
-    const float e_nu = static_cast<float>(du), e_uv = static_cast<float>(edge_uv), e_vn = static_cast<float>(-dv);
-    const float sum = e_nu + e_uv + e_vn;
-    const bool proper = sum != 0.0f;
-    const float inv = proper ? 1.0f / sum : 0.0f;
+    // Exit weights: ratios of the exit face's edge products (of one sign, or
+    // zero, under exact signs, so their sum only vanishes when all do).
+    const F e_nu = du, e_uv = x.edge_uv, e_vn = x.edge_vn;
+    const F sum = e_nu + e_uv + e_vn;
+    const M proper = sum != F(0.0f);
+    const F inv = select(proper, F(1.0f) / select(proper, sum, F(1.0f)), F(0.0f));
     x.w_apex = e_uv * inv;
     x.w_u = e_vn * inv;
     x.w_v = e_nu * inv;
-    const ProjVertex& u = s.v[s.face[e]];
-    const ProjVertex& v = s.v[s.face[e1]];
-    const float t_out = x.w_apex * n.z + x.w_u * u.z + x.w_v * v.z;
-    const float f_out = x.w_apex * n.f + x.w_u * u.f + x.w_v * v.f;
-    x.t_out = proper && t_out > s.t_in ? t_out : s.t_in;
-    x.f_out = proper ? f_out : s.f_in;
+    const F t_out = x.w_apex * s.n.z + x.w_u * x.u.z + x.w_v * x.v.z;
+    const F f_out = x.w_apex * s.n.f + x.w_u * x.u.f + x.w_v * x.v.f;
+    x.t_out = select(proper & (t_out > s.t_in), t_out, s.t_in);
+    x.f_out = select(proper, f_out, s.f_in);
 }
 
 // Barycentric coordinates of the entry and exit points over the vertex order
@@ -150,45 +144,97 @@ TETVOL_HD inline void walk_exit(const WalkState& s, WalkExit& x) {
 TETVOL_HD inline void walk_barycentrics(const WalkState& s, const WalkExit& x, float in[4], float out[4],
                                         int32_t ids[4]) {
     float t, f;
-    face_point(s.v[s.face[0]], s.v[s.face[1]], s.v[s.face[2]], s.edge, t, f, in);
+    face_point(s.a, s.b, s.c, s.e_ab, s.e_bc, s.e_ca, t, f, in);
     in[3] = 0.0f;
-    const int e = x.e, e1 = next3(e), e2 = next3(e1);
+    const int e = x.u_index, e1 = e == 2 ? 0 : e + 1, e2 = e1 == 2 ? 0 : e1 + 1;
     out[e] = x.w_u;
     out[e1] = x.w_v;
     out[e2] = 0.0f;
     out[3] = x.w_apex;
-    for (int k = 0; k < 3; ++k) ids[k] = s.v[s.face[k]].id;
-    ids[3] = s.apex.id;
+    ids[0] = s.a.id;
+    ids[1] = s.b.id;
+    ids[2] = s.c.id;
+    ids[3] = s.n.id;
 }
 
-// LeftMeshForGood: the exit face's plane has the whole mesh behind it (see
-// kBoundaryFinal), so the ray cannot come back and needs no re-entry query.
-enum class StepResult : int32_t { Inside = 0, LeftMesh = 1, LeftMeshForGood = 2 };
+// Position of vertex id in a tet's record (it is one of the four).
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::I record_position(typename L::I v1, typename L::I v2, typename L::I v3,
+                                                      typename L::I id) {
+    using I = typename L::I;
+    return select(v1 == id, I(1), select(v2 == id, I(2), select(v3 == id, I(3), I(0))));
+}
 
-// Moves into the neighbour across the exit face. When it leaves the mesh only
-// t_in and f_in change; they hold the exit.
-TETVOL_HD inline StepResult walk_advance(const MeshView& m, const RayFrame& r, const WalkExit& x, WalkState& s) {
-    const int e = x.e, e1 = next3(e), e2 = next3(e1);
-    const int32_t slot_u = s.face[e], slot_v = s.face[e1], slot_x = s.face[e2];
-    const double edge_uv = s.edge[e];
-    s.t_in = x.t_out;
-    s.f_in = x.f_out;
+// Outcome of walk_advance per lane: still inside, or left through a boundary
+// face, `final` when that face's plane has the whole mesh behind it (see
+// kBoundaryFinal), so the ray cannot come back and needs no re-entry query.
+template <class L>
+struct AdvanceResultT {
+    typename L::M left;
+    typename L::M final_exit;
+};
+
+// Moves the lanes in `apply` into the neighbour across their exit face.
+// Lanes that leave the mesh keep their state except t_in and f_in, which hold
+// the exit; lanes outside `apply` keep theirs entirely. With Keep = false the
+// lanes that do not move (outside `apply`, or leaving) end with unspecified
+// state but t_in and f_in, which spares the selects when the caller has
+// already saved or discarded those lanes.
+template <class L, bool Keep = true>
+TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const RayFrameT<L>& r,
+                                                       const WalkExitT<L>& x, WalkStateT<L>& s,
+                                                       typename L::M apply) {
+    using I = typename L::I;
+    s.t_in = Keep ? select(apply, x.t_out, s.t_in) : x.t_out;
+    s.f_in = Keep ? select(apply, x.f_out, s.f_in) : x.f_out;
     // The neighbour across the exit face is the one opposite the dropped vertex.
-    const TetRecord& here = m.tets[s.tet];
-    const int32_t next = here.nb[record_position(here, s.v[slot_x].id)];
-    if (next < 0) return next == kBoundaryFinal ? StepResult::LeftMeshForGood : StepResult::LeftMesh;
-    s.tet = face_ref_tet(next);
-    const int32_t apex = m.tets[s.tet].v[face_ref_face(next)];
-    // New entry face (N, U, V): N takes the dropped vertex's slot.
-    s.v[slot_x] = s.apex;
-    s.face[0] = slot_x;
-    s.face[1] = slot_u;
-    s.face[2] = slot_v;
-    s.edge[0] = x.edge_nu;
-    s.edge[1] = edge_uv;
-    s.edge[2] = x.edge_vn;
-    s.apex = project_vertex(r, m.verts[apex], apex);
-    return StepResult::Inside;
+    const I slot = record_position<L>(s.v[1], s.v[2], s.v[3], x.x.id);
+    const I next = select(slot == I(0), s.nb[0], select(slot == I(1), s.nb[1], select(slot == I(2), s.nb[2], s.nb[3])));
+    AdvanceResultT<L> out;
+    out.left = apply & (next < I(0));
+    out.final_exit = apply & (next == I(kBoundaryFinal));
+    const typename L::M go = and_not(apply, out.left);
+    if (!any(go)) return out;
+    // The next tet's record, and its vertex opposite the entry face (N, U, V).
+    const I safe = select(go, next, s.tet * I(4));  // lanes staying put reload their own record
+    const I tet = shift_right(safe, 2);
+    const I face = bit_and(safe, I(3));
+    I rec[8];  // v[0..3], nb[0..3]
+    load8(reinterpret_cast<const int32_t*>(m.tets), tet, rec);
+    const I* v = rec;
+    const I* nb = rec + 4;
+    const I apex = select(face == I(0), v[0], select(face == I(1), v[1], select(face == I(2), v[2], v[3])));
+    typename L::F p[4];
+    load4(reinterpret_cast<const float*>(m.verts), apex, p);
+    const ProjVertexT<L> n = project_vertex<L>(r, p[0], p[1], p[2], p[3], apex);
+    if constexpr (!Keep) {
+        for (int k = 0; k < 4; ++k) {
+            s.v[k] = v[k];
+            s.nb[k] = nb[k];
+        }
+        s.tet = tet;
+        s.a = s.n;
+        s.b = x.u;
+        s.c = x.v;
+        s.n = n;
+        s.e_ab = x.edge_nu;
+        s.e_bc = x.edge_uv;
+        s.e_ca = x.edge_vn;
+        return out;
+    }
+    for (int k = 0; k < 4; ++k) {
+        s.v[k] = select(go, v[k], s.v[k]);
+        s.nb[k] = select(go, nb[k], s.nb[k]);
+    }
+    s.tet = select(go, tet, s.tet);
+    s.a = select<L>(go, s.n, s.a);
+    s.b = select<L>(go, x.u, s.b);
+    s.c = select<L>(go, x.v, s.c);
+    s.n = select<L>(go, n, s.n);
+    s.e_ab = select(go, x.edge_nu, s.e_ab);
+    s.e_bc = select(go, x.edge_uv, s.e_bc);
+    s.e_ca = select(go, x.edge_vn, s.e_ca);
+    return out;
 }
 
 }  // namespace tetvol

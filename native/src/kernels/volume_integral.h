@@ -17,6 +17,7 @@
 
 #include "../common/vec.h"
 #include "fast_math.h"
+#include "lanes.h"
 #include "psi.h"
 
 namespace tetvol {
@@ -32,25 +33,43 @@ struct TfView {
     const float* inv_width = nullptr;  // n - 1 entries: 1 / (values[i+1] - values[i]), 0 for a step
 };
 
-// The interval [lo, hi) of the transfer function holding the scalar f, where
-// it equals base + (f - anchor) * slope, and its value at f.
-struct TfCursor {
-    int32_t idx;  // number of control values <= f
-    float lo, hi;
-    float anchor;
-    Vec4f base, slope;
-    float f;
-    Vec4f val;
+template <class L>
+struct LaneVec4 {
+    struct type {
+        typename L::F x, y, z, w;
+    };
 };
+template <>
+struct LaneVec4<Scalar> {
+    using type = Vec4f;
+};
+template <class L>
+using Vec4T = typename LaneVec4<L>::type;
 
 // Premultiplied colour and transmittance accumulated front to back.
-struct Radiance {
-    float r = 0.0f, g = 0.0f, b = 0.0f;
-    float transmittance = 1.0f;
+template <class L>
+struct RadianceT {
+    typename L::F r{0.0f}, g{0.0f}, b{0.0f};
+    typename L::F transmittance{1.0f};
 };
+using Radiance = RadianceT<Scalar>;
 
-TETVOL_HD inline Vec4f affine4(Vec4f base, Vec4f slope, float t) {
-    return Vec4f{base.x + t * slope.x, base.y + t * slope.y, base.z + t * slope.z, base.w + t * slope.w};
+// The interval [lo, hi) of the transfer function holding the scalar f, where
+// it equals base + (f - anchor) * slope, and its value at f.
+template <class L>
+struct TfCursorT {
+    typename L::I idx;  // number of control values <= f
+    typename L::F lo, hi;
+    typename L::F anchor;
+    Vec4T<L> base, slope;
+    typename L::F f;
+    Vec4T<L> val;
+};
+using TfCursor = TfCursorT<Scalar>;
+
+template <class L>
+TETVOL_HD TETVOL_INLINE Vec4T<L> affine4(const Vec4T<L>& base, const Vec4T<L>& slope, typename L::F t) {
+    return Vec4T<L>{base.x + t * slope.x, base.y + t * slope.y, base.z + t * slope.z, base.w + t * slope.w};
 }
 
 // Sets the cursor's interval to number `idx` (count of control values <= f).
@@ -84,7 +103,7 @@ TETVOL_HD inline TfCursor tf_locate(const TfView& tf, float f) {
     TfCursor c;
     tf_select_interval(tf, lo, c);
     c.f = f;
-    c.val = affine4(c.base, c.slope, f - c.anchor);
+    c.val = affine4<Scalar>(c.base, c.slope, f - c.anchor);
     return c;
 }
 
@@ -94,36 +113,32 @@ struct IntegrationParams {
 };
 
 // One piece of length D whose colour and extinction go linearly from cf to cb.
-template <IntegrationMode Mode>
-TETVOL_HD inline void integrate_piece(const PsiTableView& table, float length, Vec4f cf, Vec4f cb, Radiance& acc) {
-    float a = cf.w * length;
-    float b = cb.w * length;
-    if (!(a + b > 0.0f)) return;  // empty space, or a zero-length piece
-    a = a < 1e30f ? a : 1e30f;
-    b = b < 1e30f ? b : 1e30f;
-    const float zeta = exp_nonpositive(-0.5f * (a + b));
-    const float psi = Mode == IntegrationMode::Exact ? psi_exact(a, b, zeta) : psi_lookup(table, a, b);
-    const float wf = 1.0f - psi;
-    const float wb = psi - zeta;
-    const float t = acc.transmittance;
-    acc.r += t * (cf.x * wf + cb.x * wb);
-    acc.g += t * (cf.y * wf + cb.y * wb);
-    acc.b += t * (cf.z * wf + cb.z * wb);
-    acc.transmittance = t * zeta;
+template <class L, IntegrationMode Mode>
+TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiTableView& table, typename L::F length, const Vec4T<L>& cf,
+                                             const Vec4T<L>& cb, RadianceT<L>& acc) {
+    using F = typename L::F;
+    F a = cf.w * length;
+    F b = cb.w * length;
+    const auto on = a + b > F(0.0f);  // else empty space, or a zero-length piece
+    if (!any(on)) return;
+    a = min_lanes(a, F(1e30f));
+    b = min_lanes(b, F(1e30f));
+    const F zeta = exp_nonpositive(F(-0.5f) * (a + b));
+    const F psi = Mode == IntegrationMode::Exact ? psi_exact<L>(a, b, zeta) : psi_lookup<L>(table, a, b);
+    const F wf = F(1.0f) - psi;
+    const F wb = psi - zeta;
+    const F t = acc.transmittance;
+    acc.r = select(on, acc.r + t * (cf.x * wf + cb.x * wb), acc.r);
+    acc.g = select(on, acc.g + t * (cf.y * wf + cb.y * wb), acc.g);
+    acc.b = select(on, acc.b + t * (cf.z * wf + cb.z * wb), acc.b);
+    acc.transmittance = select(on, t * zeta, t);
 }
 
-// Integrates a stretch of `length` over which the scalar goes linearly from
-// cursor.f to f_end; on return the cursor sits at f_end.
+// The part of integrate_range that crosses control values (not inlined: it
+// is the rare case).
 template <IntegrationMode Mode>
-TETVOL_HD inline void integrate_range(const TfView& tf, const PsiTableView& table, float length, float f_end,
-                                      TfCursor& cursor, Radiance& acc) {
-    if (cursor.lo <= f_end && f_end < cursor.hi) {  // no control value crossed
-        const Vec4f back = affine4(cursor.base, cursor.slope, f_end - cursor.anchor);
-        integrate_piece<Mode>(table, length, cursor.val, back, acc);
-        cursor.f = f_end;
-        cursor.val = back;
-        return;
-    }
+TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiTableView& table, float length,
+                                                  float f_end, TfCursor& cursor, Radiance& acc) {
     const float f0 = cursor.f;
     const float df = f_end - f0;
     Vec4f front = cursor.val;
@@ -133,7 +148,7 @@ TETVOL_HD inline void integrate_range(const TfView& tf, const PsiTableView& tabl
         const float inv = 1.0f / df;
         while (j < tf.n && tf.values[j] < f_end) {
             const float s = (tf.values[j] - f0) * inv;
-            integrate_piece<Mode>(table, length * (s - s_prev), front, tf.rgbt[j], acc);
+            integrate_piece<Scalar, Mode>(table, length * (s - s_prev), front, tf.rgbt[j], acc);
             front = tf.rgbt[j];
             s_prev = s;
             ++j;
@@ -145,7 +160,7 @@ TETVOL_HD inline void integrate_range(const TfView& tf, const PsiTableView& tabl
         while (j >= 0 && tf.values[j] >= f0) --j;
         while (j >= 0 && tf.values[j] > f_end) {
             const float s = (tf.values[j] - f0) * inv;
-            integrate_piece<Mode>(table, length * (s - s_prev), front, tf.rgbt[j], acc);
+            integrate_piece<Scalar, Mode>(table, length * (s - s_prev), front, tf.rgbt[j], acc);
             front = tf.rgbt[j];
             s_prev = s;
             --j;
@@ -153,10 +168,25 @@ TETVOL_HD inline void integrate_range(const TfView& tf, const PsiTableView& tabl
         ++j;  // number of control values <= f_end
     }
     tf_select_interval(tf, j, cursor);
-    const Vec4f back = affine4(cursor.base, cursor.slope, f_end - cursor.anchor);
-    integrate_piece<Mode>(table, length * (1.0f - s_prev), front, back, acc);
+    const Vec4f back = affine4<Scalar>(cursor.base, cursor.slope, f_end - cursor.anchor);
+    integrate_piece<Scalar, Mode>(table, length * (1.0f - s_prev), front, back, acc);
     cursor.f = f_end;
     cursor.val = back;
+}
+
+// Integrates a stretch of `length` over which the scalar goes linearly from
+// cursor.f to f_end; on return the cursor sits at f_end.
+template <IntegrationMode Mode>
+TETVOL_HD TETVOL_INLINE void integrate_range(const TfView& tf, const PsiTableView& table, float length, float f_end,
+                                             TfCursor& cursor, Radiance& acc) {
+    if (cursor.lo <= f_end && f_end < cursor.hi) {  // no control value crossed
+        const Vec4f back = affine4<Scalar>(cursor.base, cursor.slope, f_end - cursor.anchor);
+        integrate_piece<Scalar, Mode>(table, length, cursor.val, back, acc);
+        cursor.f = f_end;
+        cursor.val = back;
+        return;
+    }
+    integrate_crossing<Mode>(tf, table, length, f_end, cursor, acc);
 }
 
 }  // namespace tetvol

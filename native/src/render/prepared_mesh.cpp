@@ -294,6 +294,7 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     v.bounds_lo = m_lo;
     v.bounds_hi = m_hi;
     v.scale = m_scale;
+    v.convex = !m_faces.empty() && m_final_faces == static_cast<int64_t>(m_faces.size());
     return v;
 }
 

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "../common/parallel.h"
+#include "packet_tracer.h"
 
 namespace tetvol {
 
@@ -76,6 +77,10 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
     // near clip then trims what lies in front of it).
     req.params.eye_tet = cam.projection == Projection::Perspective ? mesh.locate(cam.eye + mesh.origin(), threads) : -1;
     stats.eye_inside = req.params.eye_tet >= 0;
+    // The packet tracer's gathers index with int32 element offsets.
+    const bool packets = req.simd && packet_tracer_available() && view.num_tets < (1 << 28) &&
+                         view.num_verts < (1 << 29);
+    stats.simd = packets;
     stats.setup_seconds = std::chrono::duration<double>(Clock::now() - setup_start).count();
 
     const int ts = req.tile_size > 0 ? req.tile_size : 16;
@@ -103,7 +108,9 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
                 if (t >= tiles_total) break;
                 const int tx = static_cast<int>(t % tiles_x), ty = static_cast<int>(t / tiles_x);
                 TileRect tile{tx * ts, ty * ts, std::min(ts, cam.width - tx * ts), std::min(ts, cam.height - ty * ts)};
-                if (req.params.integration.mode == IntegrationMode::Exact)
+                if (packets)
+                    render_tile_packet(view, req, tile, counters[index]);
+                else if (req.params.integration.mode == IntegrationMode::Exact)
                     render_tile<IntegrationMode::Exact>(view, req, tile, counters[index]);
                 else
                     render_tile<IntegrationMode::PreIntegrated>(view, req, tile, counters[index]);

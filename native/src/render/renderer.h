@@ -37,6 +37,7 @@ struct FrameStats {
     double render_seconds = 0.0;
     double setup_seconds = 0.0;  // eye location, psi table
     int threads = 0;
+    bool simd = false;  // the eight-wide CPU step ran
 };
 
 struct FrameRequest {
@@ -44,6 +45,7 @@ struct FrameRequest {
     RenderParams params;        // eye_tet is filled in by render_frame
     int threads = 0;            // 0: all cores
     int tile_size = 16;
+    bool simd = true;           // eight-wide CPU step where the processor has AVX2
     float* rgba = nullptr;      // height * width * 4, premultiplied linear RGBA
     float* depth = nullptr;     // height * width
     // Called on the calling thread about every 20 ms and once at the end with

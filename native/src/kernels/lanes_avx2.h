@@ -1,0 +1,254 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Eight lanes in AVX2 registers (see kernels/lanes.h): F = 8 floats, D = 8
+// doubles in two registers, I = 8 int32, M = a mask of 8 lanes. Only the CPU
+// translation unit built with -mavx2 includes this header, and the renderer
+// uses it only when the processor reports AVX2.
+//
+// Every operation is the IEEE operation of the scalar code, lane by lane:
+// add, sub, mul and div round the same way, rsqrt uses the same hardware
+// estimate as the scalar _mm_rsqrt_ss with the same Newton step, and nothing
+// is fused (no FMA). So a ray renders to the same bits in either form.
+#pragma once
+
+#if defined(__AVX2__)
+
+#include <immintrin.h>
+
+#include <cstdint>
+#include <cstring>
+
+#include "lanes.h"
+
+namespace tetvol {
+
+struct Avx2 {
+    struct M {
+        __m256 v;  // all ones or all zeros per 32-bit lane
+    };
+    struct F {
+        __m256 v;
+        F() = default;
+        F(float x) : v(_mm256_set1_ps(x)) {}
+        explicit F(__m256 x) : v(x) {}
+    };
+    struct I {
+        __m256i v;
+        I() = default;
+        I(int32_t x) : v(_mm256_set1_epi32(x)) {}
+        explicit I(__m256i x) : v(x) {}
+    };
+    struct D {
+        __m256d lo, hi;  // lanes 0-3 and 4-7
+        D() = default;
+        D(double x) : lo(_mm256_set1_pd(x)), hi(_mm256_set1_pd(x)) {}
+        D(__m256d a, __m256d b) : lo(a), hi(b) {}
+    };
+    struct MD {
+        __m256d lo, hi;  // a mask widened to 64-bit lanes, for selecting doubles
+    };
+    static constexpr int width = 8;
+};
+
+using F8 = Avx2::F;
+using D8 = Avx2::D;
+using I8 = Avx2::I;
+using M8 = Avx2::M;
+
+// Masks.
+inline M8 operator&(M8 a, M8 b) { return M8{_mm256_and_ps(a.v, b.v)}; }
+inline M8 operator|(M8 a, M8 b) { return M8{_mm256_or_ps(a.v, b.v)}; }
+inline M8 operator^(M8 a, M8 b) { return M8{_mm256_xor_ps(a.v, b.v)}; }
+inline M8 operator!(M8 a) { return M8{_mm256_xor_ps(a.v, _mm256_castsi256_ps(_mm256_set1_epi32(-1)))}; }
+inline M8 and_not(M8 a, M8 b) { return M8{_mm256_andnot_ps(b.v, a.v)}; }
+inline bool any(M8 m) { return _mm256_movemask_ps(m.v) != 0; }
+inline bool all(M8 m) { return _mm256_movemask_ps(m.v) == 0xff; }
+inline int bits(M8 m) { return _mm256_movemask_ps(m.v); }
+inline M8 select(M8 m, M8 a, M8 b) { return M8{_mm256_blendv_ps(b.v, a.v, m.v)}; }
+
+// Floats.
+inline F8 operator+(F8 a, F8 b) { return F8{_mm256_add_ps(a.v, b.v)}; }
+inline F8 operator-(F8 a, F8 b) { return F8{_mm256_sub_ps(a.v, b.v)}; }
+inline F8 operator*(F8 a, F8 b) { return F8{_mm256_mul_ps(a.v, b.v)}; }
+inline F8 operator/(F8 a, F8 b) { return F8{_mm256_div_ps(a.v, b.v)}; }
+inline F8 operator-(F8 a) { return F8{_mm256_xor_ps(a.v, _mm256_set1_ps(-0.0f))}; }
+inline M8 operator<(F8 a, F8 b) { return M8{_mm256_cmp_ps(a.v, b.v, _CMP_LT_OQ)}; }
+inline M8 operator<=(F8 a, F8 b) { return M8{_mm256_cmp_ps(a.v, b.v, _CMP_LE_OQ)}; }
+inline M8 operator>(F8 a, F8 b) { return M8{_mm256_cmp_ps(a.v, b.v, _CMP_GT_OQ)}; }
+inline M8 operator>=(F8 a, F8 b) { return M8{_mm256_cmp_ps(a.v, b.v, _CMP_GE_OQ)}; }
+inline M8 operator==(F8 a, F8 b) { return M8{_mm256_cmp_ps(a.v, b.v, _CMP_EQ_OQ)}; }
+inline M8 operator!=(F8 a, F8 b) { return M8{_mm256_cmp_ps(a.v, b.v, _CMP_NEQ_UQ)}; }
+inline F8 select(M8 m, F8 a, F8 b) { return F8{_mm256_blendv_ps(b.v, a.v, m.v)}; }
+// Same choice as the scalar a < b ? a : b (and a > b ? a : b), NaNs included.
+inline F8 min_lanes(F8 a, F8 b) { return F8{_mm256_min_ps(a.v, b.v)}; }
+inline F8 max_lanes(F8 a, F8 b) { return F8{_mm256_max_ps(a.v, b.v)}; }
+inline F8 abs_lanes(F8 a) { return F8{_mm256_andnot_ps(_mm256_set1_ps(-0.0f), a.v)}; }
+inline F8 mul_rn(F8 a, F8 b) { return a * b; }
+inline F8 add_rn(F8 a, F8 b) { return a + b; }
+inline F8 sub_rn(F8 a, F8 b) { return a - b; }
+inline F8 sqrt_lanes(F8 x) { return F8{_mm256_sqrt_ps(x.v)}; }
+inline F8 rsqrt_approx(F8 x) {
+    const F8 y{_mm256_rsqrt_ps(x.v)};
+    return y * (F8(1.5f) - F8(0.5f) * x * y * y);
+}
+
+// Integers.
+inline I8 operator+(I8 a, I8 b) { return I8{_mm256_add_epi32(a.v, b.v)}; }
+inline I8 operator-(I8 a, I8 b) { return I8{_mm256_sub_epi32(a.v, b.v)}; }
+inline I8 operator*(I8 a, I8 b) { return I8{_mm256_mullo_epi32(a.v, b.v)}; }
+inline M8 operator==(I8 a, I8 b) { return M8{_mm256_castsi256_ps(_mm256_cmpeq_epi32(a.v, b.v))}; }
+inline M8 operator>(I8 a, I8 b) { return M8{_mm256_castsi256_ps(_mm256_cmpgt_epi32(a.v, b.v))}; }
+inline M8 operator<(I8 a, I8 b) { return M8{_mm256_castsi256_ps(_mm256_cmpgt_epi32(b.v, a.v))}; }
+inline I8 select(M8 m, I8 a, I8 b) {
+    return I8{_mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(b.v), _mm256_castsi256_ps(a.v), m.v))};
+}
+inline I8 shift_right(I8 x, int s) { return I8{_mm256_srai_epi32(x.v, s)}; }
+inline I8 bit_and(I8 a, I8 b) { return I8{_mm256_and_si256(a.v, b.v)}; }
+inline I8 mask_to_int(M8 m) { return I8{_mm256_and_si256(_mm256_castps_si256(m.v), _mm256_set1_epi32(1))}; }
+inline I8 truncate_to_int(F8 x) { return I8{_mm256_cvttps_epi32(x.v)}; }
+inline F8 to_float(I8 x) { return F8{_mm256_cvtepi32_ps(x.v)}; }
+inline F8 exp2_int(I8 n) {
+    return F8{_mm256_castsi256_ps(_mm256_slli_epi32(_mm256_add_epi32(n.v, _mm256_set1_epi32(127)), 23))};
+}
+
+// Doubles: lanes 0-3 in lo, 4-7 in hi. Comparisons pack the two halves' masks
+// into one eight-lane mask.
+inline M8 pack_mask(__m256d lo, __m256d hi) {
+    const __m256 s = _mm256_shuffle_ps(_mm256_castpd_ps(lo), _mm256_castpd_ps(hi), _MM_SHUFFLE(2, 0, 2, 0));
+    return M8{_mm256_castpd_ps(_mm256_permute4x64_pd(_mm256_castps_pd(s), _MM_SHUFFLE(3, 1, 2, 0)))};
+}
+inline __m256d mask_lo(M8 m) {
+    return _mm256_castsi256_pd(_mm256_cvtepi32_epi64(_mm256_castsi256_si128(_mm256_castps_si256(m.v))));
+}
+inline __m256d mask_hi(M8 m) {
+    return _mm256_castsi256_pd(_mm256_cvtepi32_epi64(_mm256_extracti128_si256(_mm256_castps_si256(m.v), 1)));
+}
+inline D8 operator+(D8 a, D8 b) { return D8{_mm256_add_pd(a.lo, b.lo), _mm256_add_pd(a.hi, b.hi)}; }
+inline D8 operator-(D8 a, D8 b) { return D8{_mm256_sub_pd(a.lo, b.lo), _mm256_sub_pd(a.hi, b.hi)}; }
+inline D8 operator*(D8 a, D8 b) { return D8{_mm256_mul_pd(a.lo, b.lo), _mm256_mul_pd(a.hi, b.hi)}; }
+inline D8 operator-(D8 a) {
+    const __m256d sign = _mm256_set1_pd(-0.0);
+    return D8{_mm256_xor_pd(a.lo, sign), _mm256_xor_pd(a.hi, sign)};
+}
+template <int Pred>
+inline M8 compare(D8 a, D8 b) {
+    return pack_mask(_mm256_cmp_pd(a.lo, b.lo, Pred), _mm256_cmp_pd(a.hi, b.hi, Pred));
+}
+inline M8 operator<(D8 a, D8 b) { return compare<_CMP_LT_OQ>(a, b); }
+inline M8 operator>(D8 a, D8 b) { return compare<_CMP_GT_OQ>(a, b); }
+inline M8 operator==(D8 a, D8 b) { return compare<_CMP_EQ_OQ>(a, b); }
+inline M8 operator!=(D8 a, D8 b) { return compare<_CMP_NEQ_UQ>(a, b); }
+inline Avx2::MD double_mask(M8 m) { return Avx2::MD{mask_lo(m), mask_hi(m)}; }
+inline D8 select(Avx2::MD m, D8 a, D8 b) { return D8{_mm256_blendv_pd(b.lo, a.lo, m.lo), _mm256_blendv_pd(b.hi, a.hi, m.hi)}; }
+inline D8 select(M8 m, D8 a, D8 b) { return select(double_mask(m), a, b); }
+inline D8 to_double(F8 x) {
+    return D8{_mm256_cvtps_pd(_mm256_castps256_ps128(x.v)), _mm256_cvtps_pd(_mm256_extractf128_ps(x.v, 1))};
+}
+inline F8 to_float(D8 x) {
+    return F8{_mm256_insertf128_ps(_mm256_castps128_ps256(_mm256_cvtpd_ps(x.lo)), _mm256_cvtpd_ps(x.hi), 1)};
+}
+
+// Gathers: base[index] per lane.
+inline F8 gather(const float* base, I8 index) { return F8{_mm256_i32gather_ps(base, index.v, 4)}; }
+inline I8 gather(const int32_t* base, I8 index) {
+    return I8{_mm256_i32gather_epi32(reinterpret_cast<const int*>(base), index.v, 4)};
+}
+
+// Row index[k] of a table of 4-wide rows (stride 4 elements) for each lane k,
+// transposed so that out[c] holds column c of every lane's row: eight 16-byte
+// loads and a transpose, much cheaper than four gathers on processors whose
+// gathers are microcoded.
+inline void load4_transposed(const float* base, I8 index, __m256 out[4]) {
+    alignas(32) int32_t at[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(at), index.v);
+    __m256 r[4];
+    for (int k = 0; k < 4; ++k)
+        r[k] = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(base + 4 * static_cast<int64_t>(at[k]))),
+                                    _mm_loadu_ps(base + 4 * static_cast<int64_t>(at[k + 4])), 1);
+    const __m256 t0 = _mm256_unpacklo_ps(r[0], r[1]), t1 = _mm256_unpacklo_ps(r[2], r[3]);
+    const __m256 t2 = _mm256_unpackhi_ps(r[0], r[1]), t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    out[0] = _mm256_shuffle_ps(t0, t1, _MM_SHUFFLE(1, 0, 1, 0));
+    out[1] = _mm256_shuffle_ps(t0, t1, _MM_SHUFFLE(3, 2, 3, 2));
+    out[2] = _mm256_shuffle_ps(t2, t3, _MM_SHUFFLE(1, 0, 1, 0));
+    out[3] = _mm256_shuffle_ps(t2, t3, _MM_SHUFFLE(3, 2, 3, 2));
+}
+inline void load4(const float* base, I8 index, F8 out[4]) {
+    __m256 v[4];
+    load4_transposed(base, index, v);
+    for (int c = 0; c < 4; ++c) out[c] = F8{v[c]};
+}
+inline void load4(const int32_t* base, I8 index, I8 out[4]) {
+    __m256 v[4];
+    load4_transposed(reinterpret_cast<const float*>(base), index, v);
+    for (int c = 0; c < 4; ++c) out[c] = I8{_mm256_castps_si256(v[c])};
+}
+
+// Row index[k] of a table of 8-int rows for each lane k, transposed so that
+// out[c] holds column c of every lane's row (eight 32-byte loads and an 8 x 8
+// transpose).
+inline void load8(const int32_t* base, I8 index, I8 out[8]) {
+    alignas(32) int32_t at[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(at), index.v);
+    __m256 r[8];
+    for (int k = 0; k < 8; ++k) r[k] = _mm256_loadu_ps(reinterpret_cast<const float*>(base + 8 * static_cast<int64_t>(at[k])));
+    const __m256 t0 = _mm256_unpacklo_ps(r[0], r[1]), t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    const __m256 t2 = _mm256_unpacklo_ps(r[2], r[3]), t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    const __m256 t4 = _mm256_unpacklo_ps(r[4], r[5]), t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    const __m256 t6 = _mm256_unpacklo_ps(r[6], r[7]), t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    const __m256 s0 = _mm256_shuffle_ps(t0, t2, _MM_SHUFFLE(1, 0, 1, 0)), s1 = _mm256_shuffle_ps(t0, t2, _MM_SHUFFLE(3, 2, 3, 2));
+    const __m256 s2 = _mm256_shuffle_ps(t1, t3, _MM_SHUFFLE(1, 0, 1, 0)), s3 = _mm256_shuffle_ps(t1, t3, _MM_SHUFFLE(3, 2, 3, 2));
+    const __m256 s4 = _mm256_shuffle_ps(t4, t6, _MM_SHUFFLE(1, 0, 1, 0)), s5 = _mm256_shuffle_ps(t4, t6, _MM_SHUFFLE(3, 2, 3, 2));
+    const __m256 s6 = _mm256_shuffle_ps(t5, t7, _MM_SHUFFLE(1, 0, 1, 0)), s7 = _mm256_shuffle_ps(t5, t7, _MM_SHUFFLE(3, 2, 3, 2));
+    const __m256 c[8] = {_mm256_permute2f128_ps(s0, s4, 0x20), _mm256_permute2f128_ps(s1, s5, 0x20),
+                         _mm256_permute2f128_ps(s2, s6, 0x20), _mm256_permute2f128_ps(s3, s7, 0x20),
+                         _mm256_permute2f128_ps(s0, s4, 0x31), _mm256_permute2f128_ps(s1, s5, 0x31),
+                         _mm256_permute2f128_ps(s2, s6, 0x31), _mm256_permute2f128_ps(s3, s7, 0x31)};
+    for (int k = 0; k < 8; ++k) out[k] = I8{_mm256_castps_si256(c[k])};
+}
+
+// Bilinear corners: per lane two 8-byte loads (one per table row) instead of
+// four gathers.
+inline void gather_row_pair(const float* base, const int32_t* at, F8& left, F8& right) {
+    __m128 q[4];
+    for (int k = 0; k < 4; ++k) {
+        const __m128 a = _mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(base + at[2 * k])));
+        q[k] = _mm_loadh_pi(a, reinterpret_cast<const __m64*>(base + at[2 * k + 1]));
+    }
+    const __m256 lo = _mm256_insertf128_ps(_mm256_castps128_ps256(q[0]), q[2], 1);
+    const __m256 hi = _mm256_insertf128_ps(_mm256_castps128_ps256(q[1]), q[3], 1);
+    left = F8{_mm256_shuffle_ps(lo, hi, _MM_SHUFFLE(2, 0, 2, 0))};
+    right = F8{_mm256_shuffle_ps(lo, hi, _MM_SHUFFLE(3, 1, 3, 1))};
+}
+inline void gather_block(const float* base, I8 index, int32_t stride, F8& t00, F8& t01, F8& t10, F8& t11) {
+    alignas(32) int32_t at[8];
+    _mm256_store_si256(reinterpret_cast<__m256i*>(at), index.v);
+    gather_row_pair(base, at, t00, t01);
+    gather_row_pair(base + stride, at, t10, t11);
+}
+
+// One lane of a lane value, for moving rays between the packet and the
+// scalar code. Through memcpy: reading a vector register's bytes as float is
+// an aliasing violation that optimisers do exploit.
+template <class T, class V>
+inline T lane_bytes(const V& v, int k) {
+    T out;
+    std::memcpy(&out, reinterpret_cast<const char*>(&v) + sizeof(T) * k, sizeof(T));
+    return out;
+}
+template <class T, class V>
+inline void set_lane_bytes(V& v, int k, T value) {
+    std::memcpy(reinterpret_cast<char*>(&v) + sizeof(T) * k, &value, sizeof(T));
+}
+inline float lane(const F8& x, int k) { return lane_bytes<float>(x.v, k); }
+inline int32_t lane(const I8& x, int k) { return lane_bytes<int32_t>(x.v, k); }
+inline double lane(const D8& x, int k) { return k < 4 ? lane_bytes<double>(x.lo, k) : lane_bytes<double>(x.hi, k - 4); }
+inline void set_lane(F8& x, int k, float value) { set_lane_bytes(x.v, k, value); }
+inline void set_lane(I8& x, int k, int32_t value) { set_lane_bytes(x.v, k, value); }
+inline void set_lane(D8& x, int k, double value) {
+    if (k < 4) set_lane_bytes(x.lo, k, value);
+    else set_lane_bytes(x.hi, k - 4, value);
+}
+
+}  // namespace tetvol
+
+#endif  // __AVX2__

@@ -1,0 +1,317 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// Compiled with -mavx2 on x86 (see CMakeLists.txt); elsewhere, or without the
+// flag, it reports itself unavailable and the scalar renderer runs.
+#include "packet_tracer.h"
+
+#if defined(__AVX2__)
+
+#include "../kernels/lanes_avx2.h"
+
+namespace tetvol {
+
+namespace {
+
+using L = Avx2;
+
+template <class V>
+void set_vertex(ProjVertexT<L>& lanes, int k, const V& v) {
+    set_lane(lanes.x, k, v.x);
+    set_lane(lanes.y, k, v.y);
+    set_lane(lanes.z, k, v.z);
+    set_lane(lanes.f, k, v.f);
+    set_lane(lanes.id, k, v.id);
+}
+
+ProjVertex get_vertex(const ProjVertexT<L>& lanes, int k) {
+    return ProjVertex{lane(lanes.x, k), lane(lanes.y, k), lane(lanes.z, k), lane(lanes.f, k), lane(lanes.id, k)};
+}
+
+void set_vec3(Vec3T<L>& lanes, int k, const Vec3f& v) {
+    set_lane(lanes.x, k, v.x);
+    set_lane(lanes.y, k, v.y);
+    set_lane(lanes.z, k, v.z);
+}
+
+void set_vec4(Vec4T<L>& lanes, int k, const Vec4f& v) {
+    set_lane(lanes.x, k, v.x);
+    set_lane(lanes.y, k, v.y);
+    set_lane(lanes.z, k, v.z);
+    set_lane(lanes.w, k, v.w);
+}
+
+Vec4f get_vec4(const Vec4T<L>& lanes, int k) {
+    return Vec4f{lane(lanes.x, k), lane(lanes.y, k), lane(lanes.z, k), lane(lanes.w, k)};
+}
+
+Vec4T<L> select4(M8 m, const Vec4T<L>& a, const Vec4T<L>& b) {
+    return Vec4T<L>{select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z), select(m, a.w, b.w)};
+}
+
+// Eight rays in SoA form, and each lane's scalar tracer, which holds what the
+// packet does not: parameters, clip distances, counters, isosurface state.
+template <IntegrationMode Mode>
+struct Packet {
+    RayFrameT<L> frame;
+    WalkStateT<L> walk;
+    RadianceT<L> acc;
+    TfCursorT<L> cursor;
+    F8 t_far;
+    I8 steps, degenerate;
+    M8 active;
+    int64_t pixel[8];
+    RayTracer<Mode> ray[8];
+
+    void insert(int k, const RayTracer<Mode>& tracer, int64_t px) {
+        ray[k] = tracer;
+        pixel[k] = px;
+        set_vec3(frame.o, k, tracer.frame.o);
+        set_vec3(frame.d, k, tracer.frame.d);
+        set_vec3(frame.u, k, tracer.frame.u);
+        set_vec3(frame.w, k, tracer.frame.w);
+        const WalkState& w = tracer.walk;
+        set_lane(walk.tet, k, w.tet);
+        for (int i = 0; i < 4; ++i) {
+            set_lane(walk.v[i], k, w.v[i]);
+            set_lane(walk.nb[i], k, w.nb[i]);
+        }
+        set_vertex(walk.a, k, w.a);
+        set_vertex(walk.b, k, w.b);
+        set_vertex(walk.c, k, w.c);
+        set_vertex(walk.n, k, w.n);
+        set_lane(walk.e_ab, k, w.e_ab);
+        set_lane(walk.e_bc, k, w.e_bc);
+        set_lane(walk.e_ca, k, w.e_ca);
+        set_lane(walk.t_in, k, w.t_in);
+        set_lane(walk.f_in, k, w.f_in);
+        const Radiance& r = tracer.integ.acc;
+        set_lane(acc.r, k, r.r);
+        set_lane(acc.g, k, r.g);
+        set_lane(acc.b, k, r.b);
+        set_lane(acc.transmittance, k, r.transmittance);
+        const TfCursor& c = tracer.integ.cursor;
+        set_lane(cursor.idx, k, c.idx);
+        set_lane(cursor.lo, k, c.lo);
+        set_lane(cursor.hi, k, c.hi);
+        set_lane(cursor.anchor, k, c.anchor);
+        set_vec4(cursor.base, k, c.base);
+        set_vec4(cursor.slope, k, c.slope);
+        set_lane(cursor.f, k, c.f);
+        set_vec4(cursor.val, k, c.val);
+        set_lane(t_far, k, tracer.integ.t_far);
+        set_lane(steps, k, static_cast<int32_t>(tracer.steps));
+        set_lane(degenerate, k, static_cast<int32_t>(tracer.degenerate));
+        I8 on = select(active, I8(-1), I8(0));
+        set_lane(on, k, -1);
+        active = M8{_mm256_castsi256_ps(on.v)};
+    }
+
+    // Writes lane k's state back into its scalar tracer and takes it out.
+    RayTracer<Mode>& extract(int k) {
+        RayTracer<Mode>& tracer = ray[k];
+        WalkState& w = tracer.walk;
+        w.tet = lane(walk.tet, k);
+        for (int i = 0; i < 4; ++i) {
+            w.v[i] = lane(walk.v[i], k);
+            w.nb[i] = lane(walk.nb[i], k);
+        }
+        w.a = get_vertex(walk.a, k);
+        w.b = get_vertex(walk.b, k);
+        w.c = get_vertex(walk.c, k);
+        w.n = get_vertex(walk.n, k);
+        w.e_ab = lane(walk.e_ab, k);
+        w.e_bc = lane(walk.e_bc, k);
+        w.e_ca = lane(walk.e_ca, k);
+        w.t_in = lane(walk.t_in, k);
+        w.f_in = lane(walk.f_in, k);
+        Radiance& r = tracer.integ.acc;
+        r.r = lane(acc.r, k);
+        r.g = lane(acc.g, k);
+        r.b = lane(acc.b, k);
+        r.transmittance = lane(acc.transmittance, k);
+        TfCursor& c = tracer.integ.cursor;
+        c.idx = lane(cursor.idx, k);
+        c.lo = lane(cursor.lo, k);
+        c.hi = lane(cursor.hi, k);
+        c.anchor = lane(cursor.anchor, k);
+        c.base = get_vec4(cursor.base, k);
+        c.slope = get_vec4(cursor.slope, k);
+        c.f = lane(cursor.f, k);
+        c.val = get_vec4(cursor.val, k);
+        tracer.steps = static_cast<uint32_t>(lane(steps, k));
+        tracer.degenerate = static_cast<uint32_t>(lane(degenerate, k));
+        I8 on = I8{_mm256_castps_si256(active.v)};
+        set_lane(on, k, 0);
+        active = M8{_mm256_castsi256_ps(on.v)};
+        return tracer;
+    }
+};
+
+// What one packet step left for the tile loop to do, per lane.
+struct StepOutcome {
+    M8 finished;  // the ray is done: write its pixel
+    M8 handover;  // the lane's scalar tracer must take the next step
+    M8 reenter;   // the ray left the mesh and needs a re-entry query
+};
+
+template <IntegrationMode Mode>
+StepOutcome packet_step(Packet<Mode>& pk, const MeshView& m, const RenderParams& p) {
+    WalkExitT<L> x;
+    walk_exit<L>(pk.walk, x);
+    const M8 act = pk.active;
+    pk.degenerate = pk.degenerate + select(act & x.degenerate, I8(1), I8(0));
+    // Steps the packet does not take: clipped at the far distance, at the step
+    // cap, or crossing an isovalue.
+    M8 event = (x.t_out >= pk.t_far) | !(pk.steps < I8(p.max_steps));
+    if (p.iso.n > 0) {
+        const F8 lo = min_lanes(pk.walk.f_in, x.f_out), hi = max_lanes(x.f_out, pk.walk.f_in);
+        for (int32_t q = 0; q < p.iso.n; ++q) {
+            const F8 c(p.iso.values[q]);
+            event = event | ((lo < c) & (c <= hi));
+        }
+    }
+    event = event & act;
+    const M8 go = and_not(act, event);
+    // Lanes the scalar tracer takes over leave now, with their state as it was
+    // before this step; the advance below does not preserve it.
+    for (int lanes = bits(event); lanes; lanes &= lanes - 1) pk.extract(__builtin_ctz(lanes));
+    if (p.tf.n > 0) {
+        TfCursorT<L>& cur = pk.cursor;
+        const F8 len = x.t_out - pk.walk.t_in;
+        const M8 inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
+        const M8 fast = go & inside;
+        const Vec4T<L> back = affine4<L>(cur.base, cur.slope, x.f_out - cur.anchor);
+        integrate_piece<L, Mode>(p.integration.psi, select(fast, len, F8(0.0f)), cur.val, back, pk.acc);
+        cur.val = select4(fast, back, cur.val);
+        cur.f = select(fast, x.f_out, cur.f);
+        // Lanes whose scalar crosses a control value: the scalar piece loop.
+        int crossing = bits(and_not(go, inside));
+        while (crossing) {
+            const int k = __builtin_ctz(crossing);
+            crossing &= crossing - 1;
+            TfCursor c;
+            c.idx = lane(cur.idx, k);
+            c.lo = lane(cur.lo, k);
+            c.hi = lane(cur.hi, k);
+            c.anchor = lane(cur.anchor, k);
+            c.base = get_vec4(cur.base, k);
+            c.slope = get_vec4(cur.slope, k);
+            c.f = lane(cur.f, k);
+            c.val = get_vec4(cur.val, k);
+            Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
+            integrate_crossing<Mode>(p.tf, p.integration.psi, lane(len, k), lane(x.f_out, k), c, r);
+            set_lane(cur.idx, k, c.idx);
+            set_lane(cur.lo, k, c.lo);
+            set_lane(cur.hi, k, c.hi);
+            set_lane(cur.anchor, k, c.anchor);
+            set_vec4(cur.base, k, c.base);
+            set_vec4(cur.slope, k, c.slope);
+            set_lane(cur.f, k, c.f);
+            set_vec4(cur.val, k, c.val);
+            set_lane(pk.acc.r, k, r.r);
+            set_lane(pk.acc.g, k, r.g);
+            set_lane(pk.acc.b, k, r.b);
+            set_lane(pk.acc.transmittance, k, r.transmittance);
+        }
+    }
+    const M8 done = go & ((F8(1.0f) - pk.acc.transmittance) >= F8(p.opacity_threshold));
+    const M8 move = and_not(go, done);
+    const AdvanceResultT<L> adv = walk_advance<L, false>(m, pk.frame, x, pk.walk, move);
+    pk.steps = pk.steps + select(go, I8(1), I8(0));
+    StepOutcome out;
+    out.finished = done | (adv.left & adv.final_exit);
+    out.handover = event;
+    out.reenter = and_not(adv.left, adv.final_exit);
+    return out;
+}
+
+template <IntegrationMode Mode>
+void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
+    const CameraView& cam = req.camera;
+    const RenderParams& params = req.params;
+    RayHint hint;
+    Packet<Mode> pk;
+    pk.active = M8{_mm256_setzero_ps()};
+    const int32_t count = tile.width * tile.height;
+    int32_t next = 0;
+    auto write = [&](int64_t pixel, const RayTracer<Mode>& tracer) {
+        PixelOut out;
+        tracer.finish(out, counters);
+        float* rgba = req.rgba + 4 * pixel;
+        for (int c = 0; c < 4; ++c) rgba[c] = out.rgba[c];
+        if (req.depth) req.depth[pixel] = out.depth;
+    };
+    // Runs a ray in scalar until it is in stride (then it joins lane k) or done.
+    auto settle = [&](int k, RayTracer<Mode>& tracer, int64_t pixel) {
+        while (tracer.active && !tracer.in_stride() && tracer.step()) {
+        }
+        if (tracer.in_stride()) {
+            pk.insert(k, tracer, pixel);
+            return true;
+        }
+        write(pixel, tracer);
+        return false;
+    };
+    auto fill = [&](int k) {
+        while (next < count) {
+            const int32_t x = tile.x + next % tile.width, y = tile.y + next / tile.width;
+            ++next;
+            Vec3d origin, dir;
+            camera_ray(cam, x, y, origin, dir);
+            const int64_t pixel = static_cast<int64_t>(y) * cam.width + x;
+            RayTracer<Mode> tracer;
+            tracer.begin(view, params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, hint);
+            if (settle(k, tracer, pixel)) return;
+        }
+    };
+    for (int k = 0; k < 8; ++k) fill(k);
+    while (any(pk.active)) {
+        const StepOutcome out = packet_step<Mode>(pk, view, params);
+        int finished = bits(out.finished);
+        while (finished) {
+            const int k = __builtin_ctz(finished);
+            finished &= finished - 1;
+            RayTracer<Mode>& tracer = pk.extract(k);
+            tracer.active = false;
+            write(pk.pixel[k], tracer);
+            fill(k);
+        }
+        int handover = bits(out.handover | out.reenter);
+        const int reenter = bits(out.reenter);
+        while (handover) {
+            const int k = __builtin_ctz(handover);
+            handover &= handover - 1;
+            const int64_t pixel = pk.pixel[k];
+            const bool reentering = (reenter >> k) & 1;
+            RayTracer<Mode> tracer = reentering ? pk.extract(k) : pk.ray[k];  // event lanes left during the step
+            const bool go_on = reentering ? tracer.reenter(tracer.walk.t_in) : tracer.step();
+            if (!go_on) tracer.active = false;
+            if (!settle(k, tracer, pixel)) fill(k);
+        }
+    }
+}
+
+}  // namespace
+
+bool packet_tracer_available() { return __builtin_cpu_supports("avx2"); }
+
+void render_tile_packet(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
+    if (req.params.integration.mode == IntegrationMode::Exact)
+        render_tile_impl<IntegrationMode::Exact>(view, req, tile, counters);
+    else
+        render_tile_impl<IntegrationMode::PreIntegrated>(view, req, tile, counters);
+}
+
+}  // namespace tetvol
+
+#else  // no AVX2 at compile time
+
+namespace tetvol {
+
+bool packet_tracer_available() { return false; }
+
+void render_tile_packet(const MeshView&, const FrameRequest&, const TileRect&, RayCounters&) {}
+
+}  // namespace tetvol
+
+#endif

@@ -1,0 +1,20 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// The CPU's eight-wide tile renderer: eight rays of a tile take their common
+// steps together in AVX2 registers, running the same kernels as the scalar
+// tracer (kernels/lanes.h). Whatever is not a common step (entry, near clip,
+// isosurface hits, re-entry, far clip, the step cap) is handed to the lane's
+// scalar tracer, which hands the ray back once it is in stride again.
+#pragma once
+
+#include "../kernels/render_ray.h"
+#include "renderer.h"
+
+namespace tetvol {
+
+// Built with AVX2 support and running on a processor that has it.
+bool packet_tracer_available();
+
+void render_tile_packet(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters);
+
+}  // namespace tetvol
