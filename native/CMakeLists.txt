@@ -54,7 +54,10 @@ endif()
 if(TETVOL_BUILD_PYTHON)
   find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core MODULE bindings/module.cpp)
+  # NO_EXTRAS: pybind11 would strip the module in Release; keeping its
+  # symbols lets profilers and crash reports name the core's functions. (Its
+  # other extra, LTO, would only touch the thin bindings.)
+  pybind11_add_module(_core MODULE NO_EXTRAS bindings/module.cpp)
   target_link_libraries(_core PRIVATE tetvol_core)
   target_compile_definitions(_core PRIVATE TETVOL_VERSION="${PROJECT_VERSION}")
   install(TARGETS _core LIBRARY DESTINATION tetvol)

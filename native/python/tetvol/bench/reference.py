@@ -32,8 +32,14 @@ GAUSS = {n: np.polynomial.legendre.leggauss(n) for n in (4, 8, 16, 32)}
 
 # --- camera -------------------------------------------------------------------
 
-def camera_rays(camera_json: dict, width: int, height: int):
-    """(H*W, 3) origins and unit directions for the camera JSON, pixel centres, row 0 on top."""
+def sample_pixels(size: int, stride: int) -> np.ndarray:
+    """The pixel indices a strided reference samples along one axis: stride // 2, then every stride-th."""
+    return np.arange(stride // 2, size, stride)
+
+
+def camera_rays(camera_json: dict, width: int, height: int, stride: int = 1):
+    """Origins and unit directions (n, 3) through the pixel centres of the camera JSON's image
+    (row 0 on top), for every stride-th pixel in each direction (see sample_pixels)."""
     eye = np.asarray(camera_json["eye"], dtype=np.float64)
     target = np.asarray(camera_json["target"], dtype=np.float64)
     up = np.asarray(camera_json["up"], dtype=np.float64)
@@ -50,8 +56,8 @@ def camera_rays(camera_json: dict, width: int, height: int):
     shift = camera_json.get("shift", (0.0, 0.0))
     size = 2 * max(half_w, half_h)
     cx, cy = shift[0] * size, shift[1] * size
-    xs = cx - half_w + (np.arange(width) + 0.5) * (2 * half_w) / width
-    ys = cy + half_h - (np.arange(height) + 0.5) * (2 * half_h) / height
+    xs = cx - half_w + (sample_pixels(width, stride) + 0.5) * (2 * half_w) / width
+    ys = cy + half_h - (sample_pixels(height, stride) + 0.5) * (2 * half_h) / height
     gx, gy = np.meshgrid(xs, ys)
     offsets = gx.reshape(-1, 1) * right + gy.reshape(-1, 1) * upv
     if camera_json["projection"] == "perspective":
@@ -61,7 +67,8 @@ def camera_rays(camera_json: dict, width: int, height: int):
     else:
         o = eye + offsets
         d = np.broadcast_to(forward, o.shape).copy()
-    return o, d, dict(eye=eye, forward=forward, right=right, up=upv, half_w=half_w, half_h=half_h, cx=cx, cy=cy)
+    return o, d, dict(eye=eye, forward=forward, right=right, up=upv, half_w=half_w, half_h=half_h, cx=cx, cy=cy,
+                      stride=stride, columns=len(xs), rows=len(ys))
 
 
 def _frame(d):
@@ -133,8 +140,13 @@ def _candidate_pairs(points, tets, rays_o, rays_d, cam, camera_json, width, heig
     j1 = np.floor(((cam["cy"] + cam["half_h"]) - sy.min(1)) / py_size - 0.5).astype(np.int64) + 2
     # Tets crossing the eye plane may cover any pixel.
     i0[~front], i1[~front], j0[~front], j1[~front] = 0, width, 0, height
-    i0, i1 = np.clip(i0, 0, width), np.clip(i1, 0, width)
-    j0, j1 = np.clip(j0, 0, height), np.clip(j1, 0, height)
+    # Full-image pixel ranges [i0, i1) to ranges of the sampled pixels.
+    stride, offset = cam["stride"], cam["stride"] // 2
+    columns, rows = cam["columns"], cam["rows"]
+    i0, i1 = -((offset - i0) // stride), -((offset - i1) // stride)
+    j0, j1 = -((offset - j0) // stride), -((offset - j1) // stride)
+    i0, i1 = np.clip(i0, 0, columns), np.clip(i1, 0, columns)
+    j0, j1 = np.clip(j0, 0, rows), np.clip(j1, 0, rows)
     nx, ny = np.maximum(i1 - i0, 0), np.maximum(j1 - j0, 0)
     counts = nx * ny
     tet_idx = np.repeat(np.arange(m), counts)
@@ -143,15 +155,15 @@ def _candidate_pairs(points, tets, rays_o, rays_d, cam, camera_json, width, heig
     nxr = np.repeat(nx, counts)
     ii = np.repeat(i0, counts) + local % np.maximum(nxr, 1)
     jj = np.repeat(j0, counts) + local // np.maximum(nxr, 1)
-    return tet_idx, jj * width + ii
+    return tet_idx, jj * columns + ii
 
 
-def segments(points, tets, values, rays_o, rays_d, camera_json, width, height, chunk=200_000):
+def segments(points, tets, values, rays_o, rays_d, camera_json, width, height, chunk=200_000, stride=1):
     """All (ray, t0, t1, f0, f1, tet) with t1 > t0 where a ray crosses a tet's interior, clipped to [near, far]."""
     near = float(camera_json.get("near", 0.0))
     far = float(camera_json.get("far", np.inf))
     det, grad, _, ok = tet_geometry(points, tets, values)
-    _, _, cam = camera_rays(camera_json, width, height)
+    _, _, cam = camera_rays(camera_json, width, height, stride)
     keep = np.nonzero(ok)[0]
     out = []
     for start in range(0, len(keep), chunk):
@@ -234,8 +246,10 @@ def _shade(color, n, view, shading):
 
 
 def render_reference(points, tets, values, camera_json, width, height, tf=None, isosurfaces=(), shading=None,
-                     normals="smooth", order=16, jitter=1e-9):
-    """Premultiplied RGBA (H, W, 4) and depth (H, W) in float64.
+                     normals="smooth", order=16, jitter=1e-9, stride=1):
+    """Premultiplied RGBA (H, W, 4) and depth (H, W) in float64; with stride > 1 only every
+    stride-th pixel in each direction (starting at stride // 2, see sample_pixels), which
+    estimates an image error at a fraction of the cost.
 
     tf: (K, 5) array of (value, r, g, b, extinction) or None. isosurfaces:
     [(value, (r, g, b), opacity)]. shading: (ambient, diffuse, specular,
@@ -245,13 +259,15 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
     tets = np.asarray(tets, dtype=np.int64)
     values = np.asarray(values, dtype=np.float64)
     shading = shading or (0.2, 0.7, 0.3, 32.0, [])
-    o, d, _ = camera_rays(camera_json, width, height)
+    o, d, cam = camera_rays(camera_json, width, height, stride)
+    full_width, full_height = width, height
+    width, height = cam["columns"], cam["rows"]  # the sampled image from here on
     if jitter:
         scale = np.linalg.norm(points.max(0) - points.min(0))
         u, w = _frame(d)
         o = o + (jitter * scale) * u + (1e-3 * jitter * scale) * w
     n_rays = width * height
-    seg = segments(points, tets, values, o, d, camera_json, width, height)
+    seg = segments(points, tets, values, o, d, camera_json, full_width, full_height, stride=stride)
     rgb = np.zeros((n_rays, 3))
     trans = np.ones(n_rays)
     depth = np.full(n_rays, np.inf)

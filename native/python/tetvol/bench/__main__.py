@@ -1,0 +1,277 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Speed against error: ``python -m tetvol.bench --out docs``.
+
+Times preprocessing and rendering of the benchmark scenes (Blunt Fin and
+post.vtk from the shared data folder, and generated smooth fields of about
+100k, 1M and 5M tets) at 512^2 and 1024^2, measures every method's error at
+256^2 against the float64 reference (tetvol.bench.reference), and compares
+with VTK's unstructured-grid ray caster on the same scene. Writes
+performance.md, performance.json and speed_vs_error.png into --out.
+
+Timing: a first frame (with the per-field set-up and the psi table) is
+reported apart; then the median, minimum and maximum of --repeats steady
+frames. Error: RMSE, max abs and PSNR over premultiplied RGBA.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import tetvol
+from tetvol.bench import machine, reference
+
+SCENES = Path(__file__).resolve().parent / "scenes"
+
+
+def smooth_field(x, y, z):
+    return np.sin(4 * x) * np.cos(3 * y) + 0.5 * np.sin(5 * z) + x * y
+
+
+def load_scene(name: str, data_dir: Path | None):
+    """(label, mesh, field, camera JSON, transfer function) of a benchmark scene."""
+    if name.startswith("smooth"):
+        spec = json.loads((SCENES / "smooth.json").read_text())
+        n = spec["grids"][name.split("_")[1]]
+        axis = np.linspace(-1.0, 1.0, n)
+        x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+        h = 2.0 / (n - 1)
+        m = np.array([[h, 0, 0, -1], [0, h, 0, -1], [0, 0, h, -1], [0, 0, 0, 1.0]])
+        start = time.perf_counter()
+        mesh = tetvol.from_grid(smooth_field(x, y, z), m, split=6)
+        build = time.perf_counter() - start
+        return f"smooth field, {mesh.num_tets / 1e6:.2f}M tets", mesh, "value", spec["camera"], \
+            tetvol.TransferFunction.from_json(spec["tf"]), build
+    if data_dir is None or not data_dir.is_dir():
+        return None
+    if name == "bluntfin":
+        spec = json.loads((SCENES / "bluntfin.json").read_text())
+        start = time.perf_counter()
+        mesh = tetvol.load(data_dir / spec["xyz"], q=data_dir / spec["q"])
+        build = time.perf_counter() - start
+        return "Blunt Fin (PLOT3D)", mesh, spec["field"], spec["camera"], tetvol.TransferFunction.from_json(spec["tf"]), \
+            build
+    if name == "post":
+        spec = json.loads((SCENES / "post.json").read_text())
+        start = time.perf_counter()
+        mesh = tetvol.load(data_dir / spec["file"])
+        build = time.perf_counter() - start
+        values = mesh.point_data[spec["field"]]
+        lo, hi = np.percentile(values, [5, 95])
+        points = [[lo + v * (hi - lo), r, g, b, tau] for v, r, g, b, tau in spec["tf"]["points"]]
+        return "post.vtk (LOX post)", mesh, spec["field"], spec["camera"], tetvol.TransferFunction(points), build
+    raise ValueError(name)
+
+
+def error_metrics(image: np.ndarray, ref: np.ndarray) -> dict:
+    diff = np.asarray(image, dtype=np.float64) - ref
+    rmse = float(np.sqrt(np.mean(diff * diff)))
+    return {"rmse": rmse, "max_abs": float(np.abs(diff).max()),
+            "psnr": float(20 * math.log10(1.0 / rmse)) if rmse > 0 else float("inf")}
+
+
+def time_frames(mesh, camera, size, repeats, **kwargs) -> dict:
+    first = tetvol.render(mesh, camera, size, size, **kwargs)
+    walls, natives = [], []
+    for _ in range(repeats):
+        result = tetvol.render(mesh, camera, size, size, **kwargs)
+        walls.append(result.stats["wall_seconds"])
+        natives.append(result.stats["render_seconds"])
+    stats = result.stats
+    return {
+        "size": size,
+        "first_seconds": first.stats["wall_seconds"],
+        "median_seconds": statistics.median(walls),
+        "min_seconds": min(walls),
+        "max_seconds": max(walls),
+        "tet_steps": stats["tet_steps"],
+        "tet_steps_per_second": stats["tet_steps"] / statistics.median(natives),
+        "threads": stats["threads"],
+        "simd": stats["simd"],
+        "bytes_per_tet": stats["bytes_per_tet"],
+    }
+
+
+METHODS = {
+    # name: render keyword arguments
+    "preint-256": dict(mode="preint", psi_size=256, early_termination=None),
+    "preint-512": dict(mode="preint", psi_size=512, early_termination=None),
+    "preint-1024": dict(mode="preint", psi_size=1024, early_termination=None),
+    "exact": dict(mode="exact", early_termination=None),
+    "preint-512, ERT 0.99": dict(mode="preint", psi_size=512, early_termination=0.99),
+    "exact, ERT 0.99": dict(mode="exact", early_termination=0.99),
+}
+
+
+def run_scene(name, args, log) -> dict | None:
+    loaded = load_scene(name, args.data)
+    if loaded is None:
+        log(f"{name}: skipped (no data in {args.data})")
+        return None
+    label, mesh, field, camera_json, tf, build_seconds = loaded
+    camera = tetvol.Camera.from_json(camera_json)
+    log(f"{label}: {mesh.num_tets:,} tets, built in {build_seconds:.2f} s")
+    scene = {"name": name, "label": label, "tets": mesh.num_tets, "points": mesh.num_points,
+             "load_seconds": build_seconds, "construction_seconds": mesh._native.construction_seconds,
+             "geometry_seconds": mesh._native.geometry_seconds, "camera": camera_json, "tf": tf.to_json(),
+             "methods": {}}
+    common = dict(tf=tf, field=field, threads=args.threads)
+    # Per-field preprocessing happens on the first render; time it on its own.
+    field_run = tetvol.render(mesh, camera, 8, 8, **common)
+    scene["field_seconds"] = field_run.stats["field_seconds"]
+    pre = mesh.preprocessing_seconds + scene["field_seconds"]
+    scene["preprocessing_seconds"] = pre
+    scene["preprocessing_tets_per_second"] = mesh.num_tets / pre
+    scene["bytes_per_tet"] = mesh.bytes_per_tet
+    log(f"  preprocessing {pre:.3f} s ({mesh.num_tets / pre / 1e6:.2f} M tets/s), {mesh.bytes_per_tet:.1f} B/tet")
+
+    size_err = args.error_size
+    stride = max(1, int(round(math.sqrt(mesh.num_tets / args.reference_budget))))
+    if args.no_reference:
+        ref = None
+    else:
+        start = time.perf_counter()
+        ref, _ = reference.render_reference(mesh.points, mesh.tets, mesh.point_data[field], camera_json, size_err,
+                                            size_err, tf=tf.points, stride=stride)
+        scene["reference"] = {"size": size_err, "stride": stride, "seconds": time.perf_counter() - start,
+                              "order": 16}
+        log(f"  reference {size_err}^2 (every {stride}th pixel): {scene['reference']['seconds']:.1f} s")
+        if name == args.convergence_scene:
+            low, _ = reference.render_reference(mesh.points, mesh.tets, mesh.point_data[field], camera_json, size_err,
+                                                size_err, tf=tf.points, stride=stride, order=8)
+            scene["reference"]["order8_vs_order16_max_abs"] = float(np.abs(low - ref).max())
+            log(f"  reference converged: order 8 vs 16 differ by {scene['reference']['order8_vs_order16_max_abs']:.1e}")
+    rows = reference.sample_pixels(size_err, stride)
+
+    for method, options in METHODS.items():
+        entry = {"options": {k: v for k, v in options.items()}}
+        if ref is not None:
+            image = tetvol.render(mesh, camera, size_err, size_err, **common, **options).rgba
+            entry["error"] = error_metrics(image[np.ix_(rows, rows)], ref)
+        entry["frames"] = [time_frames(mesh, camera, size, args.repeats, **common, **options) for size in args.sizes]
+        scene["methods"][method] = entry
+        err = f"RMSE {entry['error']['rmse']:.2e}" if ref is not None else ""
+        times = ", ".join(f"{f['size']}^2 {f['median_seconds'] * 1e3:.0f} ms ({f['tet_steps_per_second'] / 1e6:.0f} M "
+                          f"steps/s)" for f in entry["frames"])
+        log(f"  tetvol {method}: {times} {err}")
+
+    if name in args.vtk_scenes and not args.no_vtk:
+        scene["vtk"] = run_vtk(mesh, field, camera_json, tf, ref, rows, args, log)
+    if name == args.reorder_scene:
+        scene["reorder"] = reorder_experiment(mesh, field, camera, tf, args, log)
+    return scene
+
+
+def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log) -> dict:
+    try:
+        from tetvol.bench import vtk_peer
+    except ImportError as error:
+        log(f"  VTK: not available ({error})")
+        return {"error": str(error)}
+    out = {}
+    points, tets, values = np.asarray(mesh.points), np.asarray(mesh.tets), np.asarray(mesh.point_data[field])
+    for method in args.vtk_methods:
+        entry = {}
+        try:
+            frames = []
+            for size in args.vtk_sizes:
+                result = vtk_peer.render_vtk(points, tets, values, camera_json, size, size, tf.points, method,
+                                             repeats=args.vtk_repeats)
+                if "error" in result:
+                    raise RuntimeError(result["error"])
+                frames.append({"size": size, "first_seconds": result["first_seconds"],
+                               "median_seconds": statistics.median(result["seconds"]),
+                               "min_seconds": min(result["seconds"]), "max_seconds": max(result["seconds"])})
+                entry["notes"] = result.get("notes", [])
+            entry["frames"] = frames
+            if ref is not None:
+                small = vtk_peer.render_vtk(points, tets, values, camera_json, args.error_size, args.error_size,
+                                            tf.points, method, repeats=0)
+                entry["error"] = error_metrics(small["rgba"][np.ix_(rows, rows)], ref)
+            times = ", ".join(f"{f['size']}^2 {f['median_seconds'] * 1e3:.0f} ms" for f in frames)
+            err = f"RMSE {entry['error']['rmse']:.2e}" if "error" in entry else ""
+            log(f"  VTK {method}: {times} {err}")
+        except Exception as error:  # a peer that cannot run here is reported, not fatal
+            entry = {"error": f"{type(error).__name__}: {error}"}
+            log(f"  VTK {method}: failed ({entry['error']})")
+        out[method] = entry
+    return out
+
+
+def reorder_experiment(mesh, field, camera, tf, args, log) -> dict:
+    """The same mesh with its tets in random order, rendered with and without Morton reordering."""
+    rng = np.random.default_rng(0)
+    perm = rng.permutation(mesh.num_tets)
+    shuffled_tets = np.asarray(mesh.tets)[perm]
+    out = {}
+    for reorder in (True, False):
+        shuffled = tetvol.TetMesh(mesh.points, shuffled_tets, {field: mesh.point_data[field]}, reorder=reorder)
+        frame = time_frames(shuffled, camera, 512, args.repeats, tf=tf, field=field, threads=args.threads,
+                            early_termination=None)
+        out["reordered" if reorder else "input order"] = frame
+        log(f"  shuffled tets, reorder={reorder}: {frame['median_seconds'] * 1e3:.0f} ms at 512^2")
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m tetvol.bench", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("docs"), help="folder for the report (default docs)")
+    parser.add_argument("--data", type=Path, default=None,
+                        help="shared data folder with bluntfin*.bin and post.vtk (default: $TETVOL_DATA or "
+                             "../shared/data beside the current folder)")
+    parser.add_argument("--quick", action="store_true", help="Blunt Fin and the 1M scene only, fewer frames")
+    parser.add_argument("--threads", type=int, default=0)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-vtk", action="store_true")
+    parser.add_argument("--no-reference", action="store_true")
+    args = parser.parse_args(argv)
+    if args.data is None:
+        env = os.environ.get("TETVOL_DATA")
+        args.data = Path(env) if env else Path.cwd().parent / "shared" / "data"
+    args.sizes = (512, 1024)
+    args.error_size = 256
+    args.reference_budget = 250_000  # tets per reference pixel stride step: keeps each reference near a minute
+    args.convergence_scene = "smooth_1m"
+    args.reorder_scene = "smooth_1m"
+    args.vtk_scenes = ("smooth_1m",)
+    args.vtk_methods = ("raycast_partial", "raycast_default", "raycast_linear", "zsweep", "projected_tetra")
+    args.vtk_sizes = (512,)
+    args.vtk_repeats = 3
+    names = ["bluntfin", "post", "smooth_100k", "smooth_1m", "smooth_5m"]
+    if args.quick:
+        names = ["bluntfin", "smooth_1m"]
+        args.repeats = min(args.repeats, 3)
+        args.vtk_methods = ("raycast_partial",)
+        args.vtk_repeats = 1
+    args.out.mkdir(parents=True, exist_ok=True)
+    lines = []
+
+    def log(text):
+        print(text, flush=True)
+        lines.append(text)
+
+    info = machine.describe()
+    log(f"{info['cpu']}, {info['cores']} cores, {info['memory_gib']} GiB, AVX2 {info['avx2']}; {info['date']}")
+    results = {"machine": info, "command": "python -m tetvol.bench " + " ".join(argv if argv is not None else sys.argv[1:]),
+               "repeats": args.repeats, "scenes": []}
+    for name in names:
+        scene = run_scene(name, args, log)
+        if scene is not None:
+            results["scenes"].append(scene)
+    (args.out / "performance.json").write_text(json.dumps(results, indent=2))
+    from tetvol.bench import report
+
+    report.write(results, args.out)
+    log(f"wrote {args.out / 'performance.md'}, {args.out / 'performance.json'}, {args.out / 'speed_vs_error.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
