@@ -55,6 +55,7 @@ TETVOL_HD TETVOL_INLINE float max_lanes(float a, float b) { return a > b ? a : b
 TETVOL_HD TETVOL_INLINE int32_t mask_to_int(bool m) { return m ? 1 : 0; }
 TETVOL_HD TETVOL_INLINE int32_t shift_right(int32_t x, int s) { return x >> s; }
 TETVOL_HD TETVOL_INLINE int32_t bit_and(int32_t x, int32_t y) { return x & y; }
+TETVOL_HD TETVOL_INLINE int32_t add_mask(int32_t x, bool m) { return x + (m ? 1 : 0); }  // x + 1 where m
 
 // 2^n for integer n in [-126, 127].
 TETVOL_HD TETVOL_INLINE float exp2_int(int32_t n) {
@@ -96,23 +97,24 @@ TETVOL_HD TETVOL_INLINE void gather_block(const float* base, int32_t index, int3
     t11 = p[stride + 1];
 }
 
-// The 8 ints at base + 8 * index (one tet record).
-TETVOL_HD TETVOL_INLINE void load8(const int32_t* base, int32_t index, int32_t out[8]) {
-    const int32_t* row = base + 8 * index;
-    for (int k = 0; k < 8; ++k) out[k] = row[k];
+// The pair base[2 * index], base[2 * index + 1] (one face link of a tet record).
+TETVOL_HD TETVOL_INLINE void load_pair(const int32_t* base, int32_t index, int32_t& first, int32_t& second) {
+    const int32_t* pair = base + 2 * static_cast<int64_t>(index);
+    first = pair[0];
+    second = pair[1];
 }
 
 // A 4-int block at base + 4 * index: one row of a table of int4 records (the
 // scalar form of a gather-and-transpose).
 TETVOL_HD TETVOL_INLINE void load4(const int32_t* base, int32_t index, int32_t out[4]) {
-    const int32_t* row = base + 4 * index;
+    const int32_t* row = base + 4 * static_cast<int64_t>(index);
     out[0] = row[0];
     out[1] = row[1];
     out[2] = row[2];
     out[3] = row[3];
 }
 TETVOL_HD TETVOL_INLINE void load4(const float* base, int32_t index, float out[4]) {
-    const float* row = base + 4 * index;
+    const float* row = base + 4 * static_cast<int64_t>(index);
     out[0] = row[0];
     out[1] = row[1];
     out[2] = row[2];

@@ -104,6 +104,7 @@ inline I8 select(M8 m, I8 a, I8 b) {
 }
 inline I8 shift_right(I8 x, int s) { return I8{_mm256_srai_epi32(x.v, s)}; }
 inline I8 bit_and(I8 a, I8 b) { return I8{_mm256_and_si256(a.v, b.v)}; }
+inline I8 add_mask(I8 x, M8 m) { return I8{_mm256_sub_epi32(x.v, _mm256_castps_si256(m.v))}; }  // a true lane is -1
 inline I8 mask_to_int(M8 m) { return I8{_mm256_and_si256(_mm256_castps_si256(m.v), _mm256_set1_epi32(1))}; }
 inline I8 truncate_to_int(F8 x) { return I8{_mm256_cvttps_epi32(x.v)}; }
 inline F8 to_float(I8 x) { return F8{_mm256_cvtepi32_ps(x.v)}; }
@@ -148,6 +149,9 @@ inline F8 to_float(D8 x) {
     return F8{_mm256_insertf128_ps(_mm256_castps128_ps256(_mm256_cvtpd_ps(x.lo)), _mm256_cvtpd_ps(x.hi), 1)};
 }
 
+// Stores the lanes of an index vector for scalar addressing.
+inline void spill_lanes(I8 v, int32_t at[8]) { _mm256_store_si256(reinterpret_cast<__m256i*>(at), v.v); }
+
 // Gathers: base[index] per lane.
 inline F8 gather(const float* base, I8 index) { return F8{_mm256_i32gather_ps(base, index.v, 4)}; }
 inline I8 gather(const int32_t* base, I8 index) {
@@ -160,7 +164,7 @@ inline I8 gather(const int32_t* base, I8 index) {
 // gathers are microcoded.
 inline void load4_transposed(const float* base, I8 index, __m256 out[4]) {
     alignas(32) int32_t at[8];
-    _mm256_store_si256(reinterpret_cast<__m256i*>(at), index.v);
+    spill_lanes(index, at);
     __m256 r[4];
     for (int k = 0; k < 4; ++k)
         r[k] = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(base + 4 * static_cast<int64_t>(at[k]))),
@@ -183,27 +187,21 @@ inline void load4(const int32_t* base, I8 index, I8 out[4]) {
     for (int c = 0; c < 4; ++c) out[c] = I8{_mm256_castps_si256(v[c])};
 }
 
-// Row index[k] of a table of 8-int rows for each lane k, transposed so that
-// out[c] holds column c of every lane's row (eight 32-byte loads and an 8 x 8
-// transpose).
-inline void load8(const int32_t* base, I8 index, I8 out[8]) {
+// The pair base[2 * index[k]], base[2 * index[k] + 1] for each lane k, as
+// two lane values: eight 8-byte loads and two shuffles.
+inline void load_pair(const int32_t* base, I8 index, I8& first, I8& second) {
     alignas(32) int32_t at[8];
-    _mm256_store_si256(reinterpret_cast<__m256i*>(at), index.v);
-    __m256 r[8];
-    for (int k = 0; k < 8; ++k) r[k] = _mm256_loadu_ps(reinterpret_cast<const float*>(base + 8 * static_cast<int64_t>(at[k])));
-    const __m256 t0 = _mm256_unpacklo_ps(r[0], r[1]), t1 = _mm256_unpackhi_ps(r[0], r[1]);
-    const __m256 t2 = _mm256_unpacklo_ps(r[2], r[3]), t3 = _mm256_unpackhi_ps(r[2], r[3]);
-    const __m256 t4 = _mm256_unpacklo_ps(r[4], r[5]), t5 = _mm256_unpackhi_ps(r[4], r[5]);
-    const __m256 t6 = _mm256_unpacklo_ps(r[6], r[7]), t7 = _mm256_unpackhi_ps(r[6], r[7]);
-    const __m256 s0 = _mm256_shuffle_ps(t0, t2, _MM_SHUFFLE(1, 0, 1, 0)), s1 = _mm256_shuffle_ps(t0, t2, _MM_SHUFFLE(3, 2, 3, 2));
-    const __m256 s2 = _mm256_shuffle_ps(t1, t3, _MM_SHUFFLE(1, 0, 1, 0)), s3 = _mm256_shuffle_ps(t1, t3, _MM_SHUFFLE(3, 2, 3, 2));
-    const __m256 s4 = _mm256_shuffle_ps(t4, t6, _MM_SHUFFLE(1, 0, 1, 0)), s5 = _mm256_shuffle_ps(t4, t6, _MM_SHUFFLE(3, 2, 3, 2));
-    const __m256 s6 = _mm256_shuffle_ps(t5, t7, _MM_SHUFFLE(1, 0, 1, 0)), s7 = _mm256_shuffle_ps(t5, t7, _MM_SHUFFLE(3, 2, 3, 2));
-    const __m256 c[8] = {_mm256_permute2f128_ps(s0, s4, 0x20), _mm256_permute2f128_ps(s1, s5, 0x20),
-                         _mm256_permute2f128_ps(s2, s6, 0x20), _mm256_permute2f128_ps(s3, s7, 0x20),
-                         _mm256_permute2f128_ps(s0, s4, 0x31), _mm256_permute2f128_ps(s1, s5, 0x31),
-                         _mm256_permute2f128_ps(s2, s6, 0x31), _mm256_permute2f128_ps(s3, s7, 0x31)};
-    for (int k = 0; k < 8; ++k) out[k] = I8{_mm256_castps_si256(c[k])};
+    spill_lanes(index, at);
+    const double* pairs = reinterpret_cast<const double*>(base);
+    auto two = [&](int i, int j) { return _mm_loadh_pd(_mm_load_sd(pairs + at[i]), pairs + at[j]); };
+    // lo = (f0 s0 f1 s1 | f4 s4 f5 s5), hi = (f2 s2 f3 s3 | f6 s6 f7 s7): one
+    // shuffle per output puts the lanes in order.
+    const __m256 lo = _mm256_castpd_ps(_mm256_insertf128_pd(_mm256_castpd128_pd256(two(0, 1)), two(4, 5), 1));
+    const __m256 hi = _mm256_castpd_ps(_mm256_insertf128_pd(_mm256_castpd128_pd256(two(2, 3)), two(6, 7), 1));
+    const __m256 f = _mm256_shuffle_ps(lo, hi, _MM_SHUFFLE(2, 0, 2, 0));
+    const __m256 s = _mm256_shuffle_ps(lo, hi, _MM_SHUFFLE(3, 1, 3, 1));
+    first = I8{_mm256_castps_si256(f)};
+    second = I8{_mm256_castps_si256(s)};
 }
 
 // Bilinear corners: per lane two 8-byte loads (one per table row) instead of
@@ -221,7 +219,7 @@ inline void gather_row_pair(const float* base, const int32_t* at, F8& left, F8& 
 }
 inline void gather_block(const float* base, I8 index, int32_t stride, F8& t00, F8& t01, F8& t10, F8& t11) {
     alignas(32) int32_t at[8];
-    _mm256_store_si256(reinterpret_cast<__m256i*>(at), index.v);
+    spill_lanes(index, at);
     gather_row_pair(base, at, t00, t01);
     gather_row_pair(base + stride, at, t10, t11);
 }

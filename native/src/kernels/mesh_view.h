@@ -4,13 +4,12 @@
 // (render/prepared_mesh.h) builds them once per mesh (geometry) and once per
 // field (vertex records, gradients); kernels take a MeshView by value.
 //
-// Memory per tet: one TetRecord (32 B: four vertex indices and four neighbour
-// references, so one step of the walk touches one 32-byte record), plus per
-// vertex a Vec4f (position relative to the mesh centre, scalar: 16 B) and a
-// Green–Gauss gradient (12 B), read only at isosurface hits. Barycentric data
-// is not stored: the walk gets barycentric coordinates at entry and exit from
-// the 2D orientation tests it already computes (kernels/ray_frame.h), which
-// saves the 36 B/tet of a per-tet inverse matrix (method §2.3).
+// Memory per tet: one TetRecord (32 B), plus per vertex a Vec4f (position
+// relative to the mesh centre, scalar: 16 B) and a Green–Gauss gradient
+// (12 B), read only at isosurface hits. Barycentric data is not stored: the
+// walk gets barycentric coordinates at entry and exit from the 2D orientation
+// tests it already computes (kernels/ray_frame.h), which saves the 36 B/tet of
+// a per-tet inverse matrix (method §2.3).
 #pragma once
 
 #include <cstdint>
@@ -19,16 +18,30 @@
 
 namespace tetvol {
 
+// A tet as the walk needs it: for each face, where a ray crossing it goes.
+// Faces are numbered by the rank of their opposite vertex among the tet's
+// four vertex indices (slot 0: opposite the smallest index). The walk knows
+// all four indices of its current tet (they are in its state), so the slot
+// of its exit face costs three integer comparisons, and the record needs no
+// vertex list and no lookup of "which of my vertices is this".
+//   link[k][0]: the neighbour across face k, or kNoNeighbor / kBoundaryFinal;
+//   link[k][1]: the vertex a ray meets after crossing face k: the
+//               neighbour's vertex opposite the face, or, on a boundary face,
+//               this tet's own vertex opposite it (for a ray entering the mesh
+//               there). Always a valid vertex index, so eight lanes can load
+//               it without checking which of them are still inside.
+// One step reads one 8-byte pair of one record: the next tet and the one new
+// vertex to project.
 struct alignas(32) TetRecord {
-    int32_t v[4];   // vertex indices, positive orientation
-    int32_t nb[4];  // neighbour across face k (opposite v[k]) as (tet << 2) | face, or -1
+    int32_t link[4][2];
 };
 
 // A boundary face: its vertices in outward order (the ray enters the mesh
-// through it when they project clockwise), and the tet face it belongs to.
+// through it when they project clockwise), and (tet << 2) | slot, slot being
+// the face's rank-ordered number in the tet's record.
 struct BoundaryFace {
     int32_t v[3];
-    int32_t face_ref;  // (tet << 2) | face
+    int32_t face_ref;
 };
 
 // Bounding-volume hierarchy node over boundary faces, depth-first layout: an

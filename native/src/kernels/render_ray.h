@@ -40,6 +40,7 @@ struct RenderParams {
     float opacity_threshold = 1.0f;  // stop once alpha >= this; > 1 never stops early
     int32_t max_steps = 100000;      // per ray, over all the components it visits
     int32_t eye_tet = -1;            // perspective camera inside the mesh: the tet holding the eye
+    int32_t eye_tet_verts[4] = {-1, -1, -1, -1};  // its vertices, positively oriented
 };
 
 struct RayCounters {
@@ -57,12 +58,12 @@ struct PixelOut {
     float depth;
 };
 
-// Entry face of the tet that holds the ray origin: the face crossed inwards.
-TETVOL_HD inline bool entry_face_of_tet(const MeshView& m, const RayFrame& r, int32_t tet, int& local_face,
+// Entry face of the tet that holds the ray origin (vertices `ids`, positively
+// oriented): the face crossed inwards, with its opposite vertex.
+TETVOL_HD inline bool entry_face_of_tet(const MeshView& m, const RayFrame& r, const int32_t ids[4], int32_t& apex,
                                         ProjVertex face[3], float edge[3]) {
-    const TetRecord& rec = m.tets[tet];
     ProjVertex p[4];
-    for (int i = 0; i < 4; ++i) p[i] = project_vertex(r, m.verts[rec.v[i]], rec.v[i]);
+    for (int i = 0; i < 4; ++i) p[i] = project_vertex(r, m.verts[ids[i]], ids[i]);
     for (int k = 0; k < 4; ++k) {
         bool inward = true;
         for (int i = 0; i < 3 && inward; ++i) {
@@ -73,7 +74,7 @@ TETVOL_HD inline bool entry_face_of_tet(const MeshView& m, const RayFrame& r, in
             inward = !test.positive;
         }
         if (!inward) continue;
-        local_face = k;
+        apex = ids[k];
         for (int i = 0; i < 3; ++i) face[i] = p[tet_face_vertex(k, i)];
         return true;
     }
@@ -92,17 +93,19 @@ TETVOL_HD inline Vec3f hit_normal(const MeshView& m, const RenderParams& p, cons
     }
     float len2 = dot(g, g);
     if (!(len2 > 1e-30f)) {
-        // Flat per-tet gradient: 6V g = df1 (e2 x e3) + df2 (e3 x e1) + df3 (e1 x e2).
-        const TetRecord& rec = m.tets[w.tet];
-        const Vec4f v0 = m.verts[rec.v[0]];
+        // Flat per-tet gradient from the walk's four vertices:
+        // det g = df1 (e2 x e3) + df2 (e3 x e1) + df3 (e1 x e2), det = e1 . (e2 x e3).
+        const int32_t ids[4] = {w.a.id, w.b.id, w.c.id, w.n.id};
+        const Vec4f v0 = m.verts[ids[0]];
         Vec3f e[3];
         float df[3];
         for (int j = 0; j < 3; ++j) {
-            const Vec4f vj = m.verts[rec.v[j + 1]];
+            const Vec4f vj = m.verts[ids[j + 1]];
             e[j] = Vec3f{vj.x - v0.x, vj.y - v0.y, vj.z - v0.z};
             df[j] = vj.w - v0.w;
         }
         g = cross(e[1], e[2]) * df[0] + cross(e[2], e[0]) * df[1] + cross(e[0], e[1]) * df[2];
+        if (dot(e[0], cross(e[1], e[2])) < 0.0f) g = g * -1.0f;
         len2 = dot(g, g);
     }
     if (!(len2 > 0.0f) || !(len2 < 3.0e38f)) return dir * -1.0f;  // no usable gradient: face the viewer
@@ -313,11 +316,11 @@ struct RayTracer {
         integ.reset(m, p, frame.d, near_s, far_s, static_cast<float>(t_shift));
 
         if (eye_inside) {
-            int local_face;
+            int32_t apex;
             ProjVertex face[3];
             float edge[3];
-            if (entry_face_of_tet(m, frame, p.eye_tet, local_face, face, edge)) {
-                walk_begin(m, frame, p.eye_tet, local_face, face, edge, walk);
+            if (entry_face_of_tet(m, frame, p.eye_tet_verts, apex, face, edge)) {
+                walk_begin(m, frame, p.eye_tet, apex, face, edge, walk);
                 active = true;
             }
         }
@@ -328,8 +331,7 @@ struct RayTracer {
             const float first = eye_inside ? -3.0e38f : t_min;
             EntryHit hit;
             if (find_entry(m, frame, first, -3.0e38f, slack, hint.entry_face, hit, face_tests)) {
-                const int32_t ref = m.faces[hit.face].face_ref;
-                walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, walk);
+                walk_begin_at_boundary(m, frame, hit, walk);
                 hint.entry_face = hit.face;
                 active = true;
             }
@@ -366,8 +368,7 @@ struct RayTracer {
         const MeshView& m = *mesh;
         EntryHit hit;
         if (!find_entry(m, frame, t_exit - slack, component_entry, slack, -1, hit, face_tests)) return active = false;
-        const int32_t ref = m.faces[hit.face].face_ref;
-        walk_begin(m, frame, face_ref_tet(ref), face_ref_face(ref), hit.verts, hit.edge, walk);
+        walk_begin_at_boundary(m, frame, hit, walk);
         component_entry = walk.t_in;
         // The field may jump between components: locate the cursor afresh.
         integ.cursor_valid = params->tf.n > 0 && walk.t_in >= integ.t_near;

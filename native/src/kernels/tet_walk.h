@@ -14,7 +14,9 @@
 // Written as (N, U, V), the exit face is again clockwise for the next tet, so
 // the state carries over with one new vertex per step and no orientation
 // bookkeeping. Barycentric coordinates at entry and exit are ratios of the
-// same cross products, so no per-tet matrices are stored.
+// same cross products, so no per-tet matrices are stored; and since the state
+// holds all four vertex indices of the tet, the record only needs, per face,
+// the next tet and its new vertex (kernels/mesh_view.h).
 //
 // The choice among the three exits is made with selects, not branches: which
 // face a ray leaves through is close to random, and a mispredicted branch
@@ -37,7 +39,6 @@ namespace tetvol {
 template <class L>
 struct WalkStateT {
     typename L::I tet;
-    typename L::I v[4], nb[4];       // the current tet's record
     ProjVertexT<L> a, b, c;          // entry face, clockwise as seen along the ray
     ProjVertexT<L> n;                // the vertex opposite the entry face
     typename L::F e_ab, e_bc, e_ca;  // A x B, B x C, C x A (float; weights only)
@@ -47,9 +48,12 @@ using WalkState = WalkStateT<Scalar>;
 
 // Where a step leaves its tet: through (N, U, V), U and V being two of A, B,
 // C (X the third, which the step drops), at depth t_out with scalar f_out.
+// The exit is kept as the two case masks rather than as copies of U and V:
+// walk_advance selects them straight into the next state.
 template <class L>
 struct WalkExitT {
-    ProjVertexT<L> u, v, x;
+    typename L::M exit_ca, exit_bc;           // exit (N, C, A), (N, B, C); neither: (N, A, B)
+    typename L::I u_id, v_id, x_id;           // vertex indices of U, V, X
     typename L::F edge_nu, edge_uv, edge_vn;  // the next entry face's edge products
     typename L::F w_apex, w_u, w_v;           // exit point weights of N, U, V
     typename L::F t_out, f_out;
@@ -82,22 +86,18 @@ TETVOL_HD inline void face_point(const ProjVertex& a, const ProjVertex& b, const
     f = bary[0] * a.f + bary[1] * b.f + bary[2] * c.f;
 }
 
-// Starts a walk in `tet` through its face `local_face`, given that face's
-// projected vertices (clockwise) and edge cross products.
-TETVOL_HD inline void walk_begin(const MeshView& m, const RayFrame& r, int32_t tet, int local_face,
+// Starts a walk in `tet` through one of its faces, given that face's
+// projected vertices (clockwise), its edge cross products and the tet's
+// vertex opposite it.
+TETVOL_HD inline void walk_begin(const MeshView& m, const RayFrame& r, int32_t tet, int32_t apex,
                                  const ProjVertex face[3], const float edge[3], WalkState& s) {
     s.tet = tet;
-    for (int k = 0; k < 4; ++k) {
-        s.v[k] = m.tets[tet].v[k];
-        s.nb[k] = m.tets[tet].nb[k];
-    }
     s.a = face[0];
     s.b = face[1];
     s.c = face[2];
     s.e_ab = edge[0];
     s.e_bc = edge[1];
     s.e_ca = edge[2];
-    const int32_t apex = m.tets[tet].v[local_face];
     s.n = project_vertex(r, m.verts[apex], apex);
     float bary[3];
     face_point(s.a, s.b, s.c, s.e_ab, s.e_bc, s.e_ca, s.t_in, s.f_in, bary);
@@ -115,10 +115,13 @@ TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x) 
     const M exit_ca = and_not(pa, pc);
     const M exit_bc = and_not(pc, pb);
     x.degenerate = !((pa ^ pb) | (pb ^ pc));
-    x.u = select<L>(exit_ca, s.c, select<L>(exit_bc, s.b, s.a));
-    x.v = select<L>(exit_ca, s.a, select<L>(exit_bc, s.c, s.b));
-    x.x = select<L>(exit_ca, s.b, select<L>(exit_bc, s.a, s.c));
-    x.u_index = select(exit_ca, typename L::I(2), select(exit_bc, typename L::I(1), typename L::I(0)));
+    x.exit_ca = exit_ca;
+    x.exit_bc = exit_bc;
+    using I = typename L::I;
+    x.u_id = select(exit_ca, s.c.id, select(exit_bc, s.b.id, s.a.id));
+    x.v_id = select(exit_ca, s.a.id, select(exit_bc, s.c.id, s.b.id));
+    x.x_id = select(exit_ca, s.b.id, select(exit_bc, s.a.id, s.c.id));
+    x.u_index = select(exit_ca, I(2), select(exit_bc, I(1), I(0)));
     const F du = select(exit_ca, d2, select(exit_bc, d1, d0));
     const F dv = select(exit_ca, d0, select(exit_bc, d2, d1));
     x.edge_nu = du;
@@ -133,8 +136,12 @@ TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x) 
     x.w_apex = e_uv * inv;
     x.w_u = e_vn * inv;
     x.w_v = e_nu * inv;
-    const F t_out = x.w_apex * s.n.z + x.w_u * x.u.z + x.w_v * x.v.z;
-    const F f_out = x.w_apex * s.n.f + x.w_u * x.u.f + x.w_v * x.v.f;
+    const F uz = select(exit_ca, s.c.z, select(exit_bc, s.b.z, s.a.z));
+    const F vz = select(exit_ca, s.a.z, select(exit_bc, s.c.z, s.b.z));
+    const F uf = select(exit_ca, s.c.f, select(exit_bc, s.b.f, s.a.f));
+    const F vf = select(exit_ca, s.a.f, select(exit_bc, s.c.f, s.b.f));
+    const F t_out = x.w_apex * s.n.z + x.w_u * uz + x.w_v * vz;
+    const F f_out = x.w_apex * s.n.f + x.w_u * uf + x.w_v * vf;
     x.t_out = select(proper & (t_out > s.t_in), t_out, s.t_in);
     x.f_out = select(proper, f_out, s.f_in);
 }
@@ -157,14 +164,6 @@ TETVOL_HD inline void walk_barycentrics(const WalkState& s, const WalkExit& x, f
     ids[3] = s.n.id;
 }
 
-// Position of vertex id in a tet's record (it is one of the four).
-template <class L>
-TETVOL_HD TETVOL_INLINE typename L::I record_position(typename L::I v1, typename L::I v2, typename L::I v3,
-                                                      typename L::I id) {
-    using I = typename L::I;
-    return select(v1 == id, I(1), select(v2 == id, I(2), select(v3 == id, I(3), I(0))));
-}
-
 // Outcome of walk_advance per lane: still inside, or left through a boundary
 // face, `final` when that face's plane has the whole mesh behind it (see
 // kBoundaryFinal), so the ray cannot come back and needs no re-entry query.
@@ -178,8 +177,8 @@ struct AdvanceResultT {
 // Lanes that leave the mesh keep their state except t_in and f_in, which hold
 // the exit; lanes outside `apply` keep theirs entirely. With Keep = false the
 // lanes that do not move (outside `apply`, or leaving) end with unspecified
-// state but t_in and f_in, which spares the selects when the caller has
-// already saved or discarded those lanes.
+// state but t_in and f_in (and a valid tet), which spares the selects when
+// the caller has already saved or discarded those lanes.
 template <class L, bool Keep = true>
 TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const RayFrameT<L>& r,
                                                        const WalkExitT<L>& x, WalkStateT<L>& s,
@@ -187,49 +186,41 @@ TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const 
     using I = typename L::I;
     s.t_in = Keep ? select(apply, x.t_out, s.t_in) : x.t_out;
     s.f_in = Keep ? select(apply, x.f_out, s.f_in) : x.f_out;
-    // The neighbour across the exit face is the one opposite the dropped vertex.
-    const I slot = record_position<L>(s.v[1], s.v[2], s.v[3], x.x.id);
-    const I next = select(slot == I(0), s.nb[0], select(slot == I(1), s.nb[1], select(slot == I(2), s.nb[2], s.nb[3])));
+    // The exit face is the one opposite the dropped vertex X; its slot in the
+    // record is X's rank among the tet's vertices (N, U, V and X).
+    I slot(0);
+    slot = add_mask(slot, x.x_id > s.n.id);
+    slot = add_mask(slot, x.x_id > x.u_id);
+    slot = add_mask(slot, x.x_id > x.v_id);
+    I next, apex;
+    load_pair(&m.tets[0].link[0][0], s.tet * I(4) + slot, next, apex);
     AdvanceResultT<L> out;
     out.left = apply & (next < I(0));
     out.final_exit = apply & (next == I(kBoundaryFinal));
     const typename L::M go = and_not(apply, out.left);
     if (!any(go)) return out;
-    // The next tet's record, and its vertex opposite the entry face (N, U, V).
-    const I safe = select(go, next, s.tet * I(4));  // lanes staying put reload their own record
-    const I tet = shift_right(safe, 2);
-    const I face = bit_and(safe, I(3));
-    I rec[8];  // v[0..3], nb[0..3]
-    load8(reinterpret_cast<const int32_t*>(m.tets), tet, rec);
-    const I* v = rec;
-    const I* nb = rec + 4;
-    const I apex = select(face == I(0), v[0], select(face == I(1), v[1], select(face == I(2), v[2], v[3])));
+    // apex is a valid vertex in every lane (kernels/mesh_view.h), and lanes
+    // that do not move keep a valid tet, so nothing here needs a mask.
     typename L::F p[4];
     load4(reinterpret_cast<const float*>(m.verts), apex, p);
     const ProjVertexT<L> n = project_vertex<L>(r, p[0], p[1], p[2], p[3], apex);
+    s.tet = select(go, next, s.tet);
+    // The next entry face (N, U, V), selected straight into the state.
+    const ProjVertexT<L> u = select<L>(x.exit_ca, s.c, select<L>(x.exit_bc, s.b, s.a));
+    const ProjVertexT<L> v = select<L>(x.exit_ca, s.a, select<L>(x.exit_bc, s.c, s.b));
     if constexpr (!Keep) {
-        for (int k = 0; k < 4; ++k) {
-            s.v[k] = v[k];
-            s.nb[k] = nb[k];
-        }
-        s.tet = tet;
         s.a = s.n;
-        s.b = x.u;
-        s.c = x.v;
+        s.b = u;
+        s.c = v;
         s.n = n;
         s.e_ab = x.edge_nu;
         s.e_bc = x.edge_uv;
         s.e_ca = x.edge_vn;
         return out;
     }
-    for (int k = 0; k < 4; ++k) {
-        s.v[k] = select(go, v[k], s.v[k]);
-        s.nb[k] = select(go, nb[k], s.nb[k]);
-    }
-    s.tet = select(go, tet, s.tet);
     s.a = select<L>(go, s.n, s.a);
-    s.b = select<L>(go, x.u, s.b);
-    s.c = select<L>(go, x.v, s.c);
+    s.b = select<L>(go, u, s.b);
+    s.c = select<L>(go, v, s.c);
     s.n = select<L>(go, n, s.n);
     s.e_ab = select(go, x.edge_nu, s.e_ab);
     s.e_bc = select(go, x.edge_uv, s.e_bc);

@@ -33,6 +33,12 @@ TETVOL_HD inline int32_t pack_face_ref(int32_t tet, int face) { return (tet << 2
 TETVOL_HD inline int32_t face_ref_tet(int32_t ref) { return ref >> 2; }
 TETVOL_HD inline int face_ref_face(int32_t ref) { return ref & 3; }
 
+// Rank of ids[k] among the four distinct vertex indices of a tet: the slot of
+// face k in a render record (kernels/mesh_view.h).
+TETVOL_HD inline int vertex_rank(const int32_t ids[4], int k) {
+    return (ids[k] > ids[0]) + (ids[k] > ids[1]) + (ids[k] > ids[2]) + (ids[k] > ids[3]);
+}
+
 // Largest tet count whose face references fit in an int32.
 constexpr int64_t kMaxTets = (int64_t(1) << 29) - 1;
 

@@ -6,6 +6,8 @@
 
 #if defined(__AVX2__)
 
+#include <cstring>
+
 #include "../kernels/lanes_avx2.h"
 
 namespace tetvol {
@@ -71,10 +73,6 @@ struct Packet {
         set_vec3(frame.w, k, tracer.frame.w);
         const WalkState& w = tracer.walk;
         set_lane(walk.tet, k, w.tet);
-        for (int i = 0; i < 4; ++i) {
-            set_lane(walk.v[i], k, w.v[i]);
-            set_lane(walk.nb[i], k, w.nb[i]);
-        }
         set_vertex(walk.a, k, w.a);
         set_vertex(walk.b, k, w.b);
         set_vertex(walk.c, k, w.c);
@@ -111,10 +109,6 @@ struct Packet {
         RayTracer<Mode>& tracer = ray[k];
         WalkState& w = tracer.walk;
         w.tet = lane(walk.tet, k);
-        for (int i = 0; i < 4; ++i) {
-            w.v[i] = lane(walk.v[i], k);
-            w.nb[i] = lane(walk.nb[i], k);
-        }
         w.a = get_vertex(walk.a, k);
         w.b = get_vertex(walk.b, k);
         w.c = get_vertex(walk.c, k);
@@ -231,6 +225,8 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
     const RenderParams& params = req.params;
     RayHint hint;
     Packet<Mode> pk;
+    // Idle lanes still run the step's loads: give them a valid tet.
+    std::memset(static_cast<void*>(&pk.walk), 0, sizeof(pk.walk));
     pk.active = M8{_mm256_setzero_ps()};
     const int32_t count = tile.width * tile.height;
     int32_t next = 0;

@@ -115,17 +115,27 @@ PreparedMesh::PreparedMesh(const TetMesh& mesh, const GeometryOptions& options) 
     m_hi = hi_f;
     m_scale = std::max(length(hi_f - lo_f), std::numeric_limits<float>::min());
 
-    // Records: vertex slots keep the mesh's (positive) orientation.
+    // Records: per face, in the rank order of the opposite vertex, the tet
+    // beyond it and the vertex a ray meets there (kernels/mesh_view.h).
     const std::vector<int32_t>& neighbors = mesh.neighbors();
     m_records.resize(static_cast<size_t>(m));
     parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
         for (int64_t r = begin; r < end; ++r) {
             const int32_t t = m_tet_order[r];
+            int32_t ids[4];
+            tet_vertices(r, ids);
             TetRecord& rec = m_records[r];
             for (int k = 0; k < 4; ++k) {
-                rec.v[k] = m_point_to_vertex[tets[4 * t + k]];
+                const int slot = vertex_rank(ids, k);
                 const int32_t ref = neighbors[4 * t + k];
-                rec.nb[k] = ref == kNoNeighbor ? kNoNeighbor : pack_face_ref(tet_rank[face_ref_tet(ref)], face_ref_face(ref));
+                if (ref == kNoNeighbor) {
+                    rec.link[slot][0] = kNoNeighbor;
+                    rec.link[slot][1] = ids[k];
+                } else {
+                    const int32_t other = face_ref_tet(ref);
+                    rec.link[slot][0] = tet_rank[other];
+                    rec.link[slot][1] = m_point_to_vertex[tets[4 * other + face_ref_face(ref)]];
+                }
             }
         }
     });
@@ -136,9 +146,11 @@ PreparedMesh::PreparedMesh(const TetMesh& mesh, const GeometryOptions& options) 
     for (size_t i = 0; i < boundary.size(); ++i) {
         const int32_t r = tet_rank[face_ref_tet(boundary[i])];
         const int k = face_ref_face(boundary[i]);
+        int32_t ids[4];
+        tet_vertices(r, ids);
         BoundaryFace& f = m_faces[i];
-        for (int j = 0; j < 3; ++j) f.v[j] = m_records[r].v[tet_face_vertex(k, j)];
-        f.face_ref = pack_face_ref(r, k);
+        for (int j = 0; j < 3; ++j) f.v[j] = ids[tet_face_vertex(k, j)];
+        f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
     }
     m_nodes = build_face_bvh(m_faces, m_positions, 1e-5f * m_scale);
     count_hanging_faces(threads);
@@ -195,7 +207,7 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
     for (size_t i = 0; i < m_faces.size(); ++i) {
         if (!final_face[i]) continue;
         const int32_t ref = m_faces[i].face_ref;
-        m_records[face_ref_tet(ref)].nb[face_ref_face(ref)] = kBoundaryFinal;
+        m_records[face_ref_tet(ref)].link[face_ref_face(ref)][0] = kBoundaryFinal;
         ++m_final_faces;
     }
 }
@@ -296,6 +308,11 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     v.scale = m_scale;
     v.convex = !m_faces.empty() && m_final_faces == static_cast<int64_t>(m_faces.size());
     return v;
+}
+
+void PreparedMesh::tet_vertices(int64_t render_tet, int32_t ids[4]) const {
+    const int32_t* tet = &m_mesh.tets()[4 * static_cast<size_t>(m_tet_order[render_tet])];
+    for (int k = 0; k < 4; ++k) ids[k] = m_point_to_vertex[tet[k]];
 }
 
 int32_t PreparedMesh::locate(const Vec3d& point, int threads) const {

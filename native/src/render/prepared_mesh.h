@@ -42,6 +42,9 @@ public:
     bool has_field(const std::string& name);
     MeshView view(const PreparedField& field) const;
 
+    // Render vertex indices of a render tet, in the mesh's positive order.
+    void tet_vertices(int64_t render_tet, int32_t ids[4]) const;
+
     // Render tet holding `point` (world coordinates), or -1.
     int32_t locate(const Vec3d& point, int threads) const;
 

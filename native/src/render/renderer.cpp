@@ -77,6 +77,7 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
     // near clip then trims what lies in front of it).
     req.params.eye_tet = cam.projection == Projection::Perspective ? mesh.locate(cam.eye + mesh.origin(), threads) : -1;
     stats.eye_inside = req.params.eye_tet >= 0;
+    if (stats.eye_inside) mesh.tet_vertices(req.params.eye_tet, req.params.eye_tet_verts);
     // The packet tracer's gathers index with int32 element offsets.
     const bool packets = req.simd && packet_tracer_available() && view.num_tets < (1 << 28) &&
                          view.num_verts < (1 << 29);

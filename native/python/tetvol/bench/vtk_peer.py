@@ -109,7 +109,11 @@ Rays, pixels and image (ray cast mapper, Bunyk ray cast function)
   clip space (vtkCamera.cxx 1060-1068): an affine map of NDC
   ``g = s d + t`` per axis with s = (n-1)/n and t = s - 1 for the Bunyk caster
   (texel j, drawn at d = 2j/(n-1) - 1, is cast at g = 2j/n - 1), and t = 0
-  for ZSweep (whose texel j stands for the pixel area [j, j+1), see below).
+  for ZSweep (whose texel j stands for the pixel area [j, j+1), see below;
+  measured on a linear field, t = 0 gives a 2-3x smaller mean error than
+  t = s - 1). Projected tetrahedra need no map (OpenGL samples pixel
+  centres); a camera ``shift`` is applied to all methods through the same
+  transform.
   ``pixel_mode="native"`` (default): ImageSampleDistance = 1.0, one ray per
   pixel, the display blend remains (it mixes two neighbouring rays around
   the correct pixel centre; noticeable only at silhouettes and sharp
@@ -121,6 +125,10 @@ Rays, pixels and image (ray cast mapper, Bunyk ray cast function)
   Validated against closed-form answers: in exact mode the partial and
   linear integrators are within 1/255 of the exact image on every pixel,
   silhouettes included, so the pixel-centre and row conventions match.
+* The Bunyk walk is not watertight: rays through a mesh edge come out wrong.
+  Seen: a perspective view whose central image column lies in a plane
+  containing a grid line (odd image width, target on a grid node): every
+  pixel of that column lost 30-75 % of its alpha, in both pixel modes.
 * Crash: with ``raycast_partial`` a ray lying in the plane of a mesh face
   (seen with an orthographic view along a grid axis whose pixel row fell on
   a grid plane) ends the process with SIGSEGV. The Bunyk barycentrics divide
@@ -330,7 +338,7 @@ def _usable_cores() -> int:
 
 def render_vtk(points, tets, values, camera_json, width, height, tf_points, method, repeats=5, *,
                pixel_mode: str = "native", threads: int | None = None,
-               frame_limit_s: float = 60.0) -> dict:
+               frame_limit_s: float = 60.0, before_frame=None) -> dict:
     """Render tetvol's scene with one of VTK's unstructured volume renderers.
 
     ``points`` (N, 3), ``tets`` (M, 4), ``values`` (N,), ``camera_json`` (a
@@ -341,7 +349,8 @@ def render_vtk(points, tets, values, camera_json, width, height, tf_points, meth
     single ray through tetvol's pixel centre; ray casters and ZSweep only).
     ``threads``: threads of the ray cast mapper (default: the usable cores).
     ``frame_limit_s``: a frame running longer is aborted through VTK's abort
-    check and the repeats are skipped.
+    check and the repeats are skipped. ``before_frame(index)``, if given, is
+    called (untimed) before each timed frame, e.g. to wait for an idle host.
 
     Returns ``{"rgba": (H, W, 4) float32 premultiplied linear RGBA, row 0 at
     the top, "first_seconds": float, "seconds": [float] * repeats, "notes":
@@ -517,6 +526,8 @@ def render_vtk(points, tets, values, camera_json, width, height, tf_points, meth
     host_busy: list[float | None] = []
 
     def timed_render() -> float:
+        if before_frame is not None:
+            before_frame(len(cpu_seconds))
         busy = _host_busy_seconds()
         cpu = time.process_time()
         clock["start"] = time.perf_counter()
