@@ -27,15 +27,21 @@ struct EntryHit {
 };
 
 // Tests one boundary face; on an inward crossing fills the projected vertices,
-// edge cross products and depth.
-TETVOL_HD inline bool entry_face_test(const MeshView& m, const RayFrame& r, int32_t face, EntryHit& out) {
+// edge cross products and depth. Otherwise, when `outside_edge` is given, it
+// receives an edge the ray passes outside of (-1 if none: the face is
+// crossed outwards).
+TETVOL_HD inline bool entry_face_test(const MeshView& m, const RayFrame& r, int32_t face, EntryHit& out,
+                                      int* outside_edge = nullptr) {
     const BoundaryFace& bf = m.faces[face];
     ProjVertex p[3];
     for (int i = 0; i < 3; ++i) p[i] = project_vertex(r, m.verts[bf.v[i]], bf.v[i]);
     float e[3];
     for (int i = 0; i < 3; ++i) {
         const EdgeTest<Scalar> edge = edge_test<Scalar>(p[i], p[i == 2 ? 0 : i + 1]);
-        if (edge.positive) return false;
+        if (edge.positive) {
+            if (outside_edge) *outside_edge = i;
+            return false;
+        }
         e[i] = edge.value;
     }
     float t, f, bary[3];
@@ -47,6 +53,32 @@ TETVOL_HD inline bool entry_face_test(const MeshView& m, const RayFrame& r, int3
         out.edge[i] = e[i];
     }
     return true;
+}
+
+// Walks over the boundary surface from face `start` towards the ray: while
+// the ray passes outside an edge of the current face, step to the boundary
+// face across that edge. On the front of the mesh the projected faces tile
+// the image plane, so from the previous ray's entry face this reaches the
+// new entry in a step or two; on a silhouette it may wander, hence the cap.
+// Only a hint: the answer is checked like any BVH candidate.
+TETVOL_HD inline bool walk_to_entry(const MeshView& m, const RayFrame& r, int32_t start, float t_min, float t_after,
+                                    EntryHit& hit, uint32_t& tests) {
+    constexpr int kMaxSteps = 8;
+    int32_t face = start, previous = -1;
+    for (int step = 0; step < kMaxSteps && face >= 0; ++step) {
+        ++tests;
+        int edge = -1;
+        if (entry_face_test(m, r, face, hit, &edge)) return hit.t >= t_min && hit.t > t_after;
+        if (m.face_adjacent == nullptr) return false;
+        int32_t next = m.face_adjacent[3 * face + edge];
+        if (next == previous) {  // back and forth across one edge: try the face's next edge
+            const int other = edge == 2 ? 0 : edge + 1;
+            next = m.face_adjacent[3 * face + other];
+        }
+        previous = face;
+        face = next;
+    }
+    return false;
 }
 
 struct RayBox {
@@ -92,14 +124,12 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
     const float lo_bound = (t_min > t_after ? t_min : t_after) - slack;
     float best_t = 3.0e38f;
     bool found = false;
-    if (hint >= 0 && hint < m.num_faces) {
-        ++tests;
-        if (entry_face_test(m, r, hint, best) && best.t >= t_min && best.t > t_after) {
-            // A line crosses the boundary of a convex mesh inwards at most once.
-            if (m.convex) return true;
-            best_t = best.t;
-            found = true;
-        }
+    if (hint >= 0 && hint < m.num_faces && walk_to_entry(m, r, hint, t_min, t_after, best, tests)) {
+        // A line crosses the boundary of a convex mesh inwards at most once.
+        if (m.convex) return true;
+        best_t = best.t;
+        hint = best.face;
+        found = true;
     }
     int32_t stack[64];
     int top = 0;

@@ -61,6 +61,7 @@ struct MeshView {
     const Vec3f* grads = nullptr;          // Green–Gauss vertex gradients (local frame = world axes)
     int32_t num_verts = 0;
     const BoundaryFace* faces = nullptr;   // in BVH leaf order
+    const int32_t* face_adjacent = nullptr;  // 3 per face: the boundary face across edge (v[j], v[j+1]), or -1
     int32_t num_faces = 0;
     const BvhNode* nodes = nullptr;
     int32_t num_nodes = 0;

@@ -239,10 +239,24 @@ struct RayIntegrator {
     }
 };
 
-// Per-thread memory between consecutive rays: the boundary face the previous
-// ray entered through, a good first guess for its neighbour.
+// Per-thread memory between consecutive rays of a tile, taken in rows: the
+// boundary face the previous ray entered through, a good first guess for
+// its neighbour, and for the start of a row the face the row above started
+// with (the previous ray is then at the other end of the tile).
 struct RayHint {
     int32_t entry_face = -1;
+    int32_t above_face = -1;  // first entry of the previous row
+    int32_t row_face = -1;    // first entry of this row so far
+
+    TETVOL_HD void next_row() {
+        if (row_face >= 0) above_face = row_face;
+        row_face = -1;
+    }
+    TETVOL_HD int32_t guess() const { return row_face < 0 && above_face >= 0 ? above_face : entry_face; }
+    TETVOL_HD void entered(int32_t face) {
+        entry_face = face;
+        if (row_face < 0) row_face = face;
+    }
 };
 
 // One primary ray as a small state machine: begin() finds where it enters
@@ -330,9 +344,9 @@ struct RayTracer {
             // entry instead (the segments behind the eye are clipped away).
             const float first = eye_inside ? -3.0e38f : t_min;
             EntryHit hit;
-            if (find_entry(m, frame, first, -3.0e38f, slack, hint.entry_face, hit, face_tests)) {
+            if (find_entry(m, frame, first, -3.0e38f, slack, hint.guess(), hit, face_tests)) {
                 walk_begin_at_boundary(m, frame, hit, walk);
-                hint.entry_face = hit.face;
+                hint.entered(hit.face);
                 active = true;
             }
         }

@@ -153,6 +153,7 @@ PreparedMesh::PreparedMesh(const TetMesh& mesh, const GeometryOptions& options) 
         f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
     }
     m_nodes = build_face_bvh(m_faces, m_positions, 1e-5f * m_scale);
+    link_boundary_faces();
     count_hanging_faces(threads);
     if (report.inconsistent_neighbors == 0) mark_final_boundary_faces(threads);
     m_seconds = seconds_since(start);
@@ -209,6 +210,31 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
         const int32_t ref = m_faces[i].face_ref;
         m_records[face_ref_tet(ref)].link[face_ref_face(ref)][0] = kBoundaryFinal;
         ++m_final_faces;
+    }
+}
+
+void PreparedMesh::link_boundary_faces() {
+    // Boundary faces across each edge, for the entry query's walk from the
+    // previous ray's face (kernels/boundary_query.h). Edges are matched by
+    // their sorted vertex pair; where more than two faces share an edge (a
+    // non-manifold boundary) the link is only one of them, which is fine
+    // for a hint.
+    const int64_t nf = static_cast<int64_t>(m_faces.size());
+    std::vector<std::pair<uint64_t, int32_t>> edges(static_cast<size_t>(3 * nf));
+    for (int64_t f = 0; f < nf; ++f)
+        for (int j = 0; j < 3; ++j) {
+            const uint32_t a = static_cast<uint32_t>(m_faces[f].v[j]);
+            const uint32_t b = static_cast<uint32_t>(m_faces[f].v[j == 2 ? 0 : j + 1]);
+            const uint64_t key = a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
+            edges[3 * f + j] = {key, static_cast<int32_t>(3 * f + j)};
+        }
+    std::sort(edges.begin(), edges.end());
+    m_face_adjacent.assign(static_cast<size_t>(3 * nf), -1);
+    for (size_t i = 0; i + 1 < edges.size(); ++i) {
+        if (edges[i].first != edges[i + 1].first) continue;
+        const int32_t e0 = edges[i].second, e1 = edges[i + 1].second;
+        if (m_face_adjacent[e0] < 0) m_face_adjacent[e0] = e1 / 3;
+        if (m_face_adjacent[e1] < 0) m_face_adjacent[e1] = e0 / 3;
     }
 }
 
@@ -300,6 +326,7 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     v.grads = field.grads.data();
     v.num_verts = static_cast<int32_t>(field.verts.size());
     v.faces = m_faces.data();
+    v.face_adjacent = m_face_adjacent.data();
     v.num_faces = static_cast<int32_t>(m_faces.size());
     v.nodes = m_nodes.data();
     v.num_nodes = static_cast<int32_t>(m_nodes.size());
@@ -368,7 +395,7 @@ double PreparedMesh::bytes_per_tet() const {
     const double m = std::max<double>(1.0, static_cast<double>(m_records.size()));
     const double bytes = static_cast<double>(m_records.size()) * sizeof(TetRecord) +
                          static_cast<double>(m_positions.size()) * (sizeof(Vec4f) + sizeof(Vec3f)) +
-                         static_cast<double>(m_faces.size()) * sizeof(BoundaryFace) +
+                         static_cast<double>(m_faces.size()) * (sizeof(BoundaryFace) + 3 * sizeof(int32_t)) +
                          static_cast<double>(m_nodes.size()) * sizeof(BvhNode);
     return bytes / m;
 }

@@ -63,6 +63,7 @@ public:
     const std::vector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
 
 private:
+    void link_boundary_faces();
     void count_hanging_faces(int threads);
     void mark_final_boundary_faces(int threads);
 
@@ -74,6 +75,7 @@ private:
     std::vector<Vec3f> m_positions;
     std::vector<BoundaryFace> m_faces;
     std::vector<BvhNode> m_nodes;
+    std::vector<int32_t> m_face_adjacent;  // 3 per boundary face
     std::vector<int32_t> m_tet_order;
     std::vector<int32_t> m_vertex_order;
     std::vector<int32_t> m_tet_rank;          // mesh tet -> render tet

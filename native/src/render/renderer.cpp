@@ -42,6 +42,7 @@ void render_tile(const MeshView& view, const FrameRequest& req, const TileRect& 
         while (next < count) {
             const int32_t x = tile.x + next % tile.width, y = tile.y + next / tile.width;
             ++next;
+            if (x == tile.x) hint.next_row();
             Vec3d origin, dir;
             camera_ray(cam, x, y, origin, dir);
             const int64_t pixel = static_cast<int64_t>(y) * cam.width + x;
