@@ -43,12 +43,21 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
     $<$<CONFIG:Release>:-O3> -Wall -Wextra)
 endif()
 
-# The eight-wide CPU tracer is built with AVX2 and chosen at run time when the
-# processor has it; the rest of the library keeps the baseline instruction set.
+# The packet tracer (2 x 8 rays) is built with AVX2 and chosen at run time
+# when the processor has it; the rest of the library keeps the baseline
+# instruction set. Its packets live in memory between steps, and GCC's generic
+# tuning copies such structs in 16-byte pieces, which then stall the 32-byte
+# loads of the next step: -mmove-max/-mstore-max=256 (GCC 12+) make the
+# copies 32-byte (1M-tet benchmark frame, one core: 773 -> 750 ms).
 include(CheckCXXCompilerFlag)
 check_cxx_compiler_flag(-mavx2 TETVOL_COMPILER_HAS_AVX2)
+check_cxx_compiler_flag("-mavx2 -mmove-max=256 -mstore-max=256" TETVOL_COMPILER_HAS_MOVE_MAX)
 if(TETVOL_COMPILER_HAS_AVX2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|amd64")
-  set_source_files_properties(src/render/packet_tracer.cpp PROPERTIES COMPILE_OPTIONS "-mavx2")
+  set(TETVOL_PACKET_FLAGS -mavx2)
+  if(TETVOL_COMPILER_HAS_MOVE_MAX)
+    list(APPEND TETVOL_PACKET_FLAGS -mmove-max=256 -mstore-max=256)
+  endif()
+  set_source_files_properties(src/render/packet_tracer.cpp PROPERTIES COMPILE_OPTIONS "${TETVOL_PACKET_FLAGS}")
 endif()
 
 if(TETVOL_BUILD_PYTHON)

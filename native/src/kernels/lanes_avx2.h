@@ -149,8 +149,14 @@ inline F8 to_float(D8 x) {
     return F8{_mm256_insertf128_ps(_mm256_castps128_ps256(_mm256_cvtpd_ps(x.lo)), _mm256_cvtpd_ps(x.hi), 1)};
 }
 
-// Stores the lanes of an index vector for scalar addressing.
-inline void spill_lanes(I8 v, int32_t at[8]) { _mm256_store_si256(reinterpret_cast<__m256i*>(at), v.v); }
+// Stores the lanes of an index vector (non-negative) for scalar addressing.
+// Unsigned, so that widening to a 64-bit address is free; and the empty asm
+// says the array may have changed, so the compiler reads the lanes back with
+// plain loads instead of extracting them from the register one at a time.
+inline void spill_lanes(I8 v, uint32_t at[8]) {
+    _mm256_store_si256(reinterpret_cast<__m256i*>(at), v.v);
+    asm("" : "+m"(*reinterpret_cast<uint32_t(*)[8]>(at)));
+}
 
 // Gathers: base[index] per lane.
 inline F8 gather(const float* base, I8 index) { return F8{_mm256_i32gather_ps(base, index.v, 4)}; }
@@ -163,12 +169,12 @@ inline I8 gather(const int32_t* base, I8 index) {
 // loads and a transpose, much cheaper than four gathers on processors whose
 // gathers are microcoded.
 inline void load4_transposed(const float* base, I8 index, __m256 out[4]) {
-    alignas(32) int32_t at[8];
+    alignas(32) uint32_t at[8];
     spill_lanes(index, at);
     __m256 r[4];
     for (int k = 0; k < 4; ++k)
-        r[k] = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(base + 4 * static_cast<int64_t>(at[k]))),
-                                    _mm_loadu_ps(base + 4 * static_cast<int64_t>(at[k + 4])), 1);
+        r[k] = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm_loadu_ps(base + 4 * static_cast<size_t>(at[k]))),
+                                    _mm_loadu_ps(base + 4 * static_cast<size_t>(at[k + 4])), 1);
     const __m256 t0 = _mm256_unpacklo_ps(r[0], r[1]), t1 = _mm256_unpacklo_ps(r[2], r[3]);
     const __m256 t2 = _mm256_unpackhi_ps(r[0], r[1]), t3 = _mm256_unpackhi_ps(r[2], r[3]);
     out[0] = _mm256_shuffle_ps(t0, t1, _MM_SHUFFLE(1, 0, 1, 0));
@@ -190,7 +196,7 @@ inline void load4(const int32_t* base, I8 index, I8 out[4]) {
 // The pair base[2 * index[k]], base[2 * index[k] + 1] for each lane k, as
 // two lane values: eight 8-byte loads and two shuffles.
 inline void load_pair(const int32_t* base, I8 index, I8& first, I8& second) {
-    alignas(32) int32_t at[8];
+    alignas(32) uint32_t at[8];
     spill_lanes(index, at);
     const double* pairs = reinterpret_cast<const double*>(base);
     auto two = [&](int i, int j) { return _mm_loadh_pd(_mm_load_sd(pairs + at[i]), pairs + at[j]); };
@@ -206,7 +212,7 @@ inline void load_pair(const int32_t* base, I8 index, I8& first, I8& second) {
 
 // Bilinear corners: per lane two 8-byte loads (one per table row) instead of
 // four gathers.
-inline void gather_row_pair(const float* base, const int32_t* at, F8& left, F8& right) {
+inline void gather_row_pair(const float* base, const uint32_t* at, F8& left, F8& right) {
     __m128 q[4];
     for (int k = 0; k < 4; ++k) {
         const __m128 a = _mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(base + at[2 * k])));
@@ -218,7 +224,7 @@ inline void gather_row_pair(const float* base, const int32_t* at, F8& left, F8& 
     right = F8{_mm256_shuffle_ps(lo, hi, _MM_SHUFFLE(3, 1, 3, 1))};
 }
 inline void gather_block(const float* base, I8 index, int32_t stride, F8& t00, F8& t01, F8& t10, F8& t11) {
-    alignas(32) int32_t at[8];
+    alignas(32) uint32_t at[8];
     spill_lanes(index, at);
     gather_row_pair(base, at, t00, t01);
     gather_row_pair(base + stride, at, t10, t11);
@@ -242,6 +248,7 @@ inline int32_t lane(const I8& x, int k) { return lane_bytes<int32_t>(x.v, k); }
 inline double lane(const D8& x, int k) { return k < 4 ? lane_bytes<double>(x.lo, k) : lane_bytes<double>(x.hi, k - 4); }
 inline void set_lane(F8& x, int k, float value) { set_lane_bytes(x.v, k, value); }
 inline void set_lane(I8& x, int k, int32_t value) { set_lane_bytes(x.v, k, value); }
+inline void set_lane(M8& x, int k, bool on) { set_lane_bytes(x.v, k, on ? int32_t(-1) : int32_t(0)); }
 inline void set_lane(D8& x, int k, double value) {
     if (k < 4) set_lane_bytes(x.lo, k, value);
     else set_lane_bytes(x.hi, k - 4, value);

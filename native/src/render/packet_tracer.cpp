@@ -9,14 +9,13 @@
 #include <cstring>
 
 #include "../kernels/lanes_avx2.h"
+#include "../kernels/lanes_pair.h"
 
 namespace tetvol {
 
 namespace {
 
-using L = Avx2;
-
-template <class V>
+template <class L, class V>
 void set_vertex(ProjVertexT<L>& lanes, int k, const V& v) {
     set_lane(lanes.x, k, v.x);
     set_lane(lanes.y, k, v.y);
@@ -25,47 +24,52 @@ void set_vertex(ProjVertexT<L>& lanes, int k, const V& v) {
     set_lane(lanes.id, k, v.id);
 }
 
+template <class L>
 ProjVertex get_vertex(const ProjVertexT<L>& lanes, int k) {
     return ProjVertex{lane(lanes.x, k), lane(lanes.y, k), lane(lanes.z, k), lane(lanes.f, k), lane(lanes.id, k)};
 }
 
-void set_vec3(Vec3T<L>& lanes, int k, const Vec3f& v) {
+template <class V3>
+void set_vec3(V3& lanes, int k, const Vec3f& v) {
     set_lane(lanes.x, k, v.x);
     set_lane(lanes.y, k, v.y);
     set_lane(lanes.z, k, v.z);
 }
 
-void set_vec4(Vec4T<L>& lanes, int k, const Vec4f& v) {
+template <class V4>
+void set_vec4(V4& lanes, int k, const Vec4f& v) {
     set_lane(lanes.x, k, v.x);
     set_lane(lanes.y, k, v.y);
     set_lane(lanes.z, k, v.z);
     set_lane(lanes.w, k, v.w);
 }
 
-Vec4f get_vec4(const Vec4T<L>& lanes, int k) {
+template <class V4>
+Vec4f get_vec4(const V4& lanes, int k) {
     return Vec4f{lane(lanes.x, k), lane(lanes.y, k), lane(lanes.z, k), lane(lanes.w, k)};
 }
 
-Vec4T<L> select4(M8 m, const Vec4T<L>& a, const Vec4T<L>& b) {
-    return Vec4T<L>{select(m, a.x, b.x), select(m, a.y, b.y), select(m, a.z, b.z), select(m, a.w, b.w)};
-}
-
-// Eight rays in SoA form, and each lane's scalar tracer, which holds what the
-// packet does not: parameters, clip distances, counters, isosurface state.
-template <IntegrationMode Mode>
+// L::width rays in SoA form, and each lane's scalar tracer, which holds what
+// the packet does not: parameters, clip distances, counters, isosurface state.
+template <class L, IntegrationMode Mode>
 struct Packet {
+    static constexpr int W = L::width;
+    using F = typename L::F;
+    using I = typename L::I;
+    using M = typename L::M;
     RayFrameT<L> frame;
     WalkStateT<L> walk;
     RadianceT<L> acc;
     TfCursorT<L> cursor;
-    F8 t_far;
-    I8 steps, degenerate;
-    M8 active;
-    int64_t pixel[8];
-    RayTracer<Mode> ray[8];
+    F t_far;
+    I steps, degenerate;
+    M active;
+    int64_t pixel[W];
+    RayTracer<Mode> ray[W];
 
-    void insert(int k, const RayTracer<Mode>& tracer, int64_t px) {
-        ray[k] = tracer;
+    // Loads lane k from its scalar tracer ray[k].
+    void insert(int k, int64_t px) {
+        const RayTracer<Mode>& tracer = ray[k];
         pixel[k] = px;
         set_vec3(frame.o, k, tracer.frame.o);
         set_vec3(frame.d, k, tracer.frame.d);
@@ -94,14 +98,10 @@ struct Packet {
         set_lane(cursor.anchor, k, c.anchor);
         set_vec4(cursor.base, k, c.base);
         set_vec4(cursor.slope, k, c.slope);
-        set_lane(cursor.f, k, c.f);
-        set_vec4(cursor.val, k, c.val);
         set_lane(t_far, k, tracer.integ.t_far);
         set_lane(steps, k, static_cast<int32_t>(tracer.steps));
         set_lane(degenerate, k, static_cast<int32_t>(tracer.degenerate));
-        I8 on = select(active, I8(-1), I8(0));
-        set_lane(on, k, -1);
-        active = M8{_mm256_castsi256_ps(on.v)};
+        set_lane(active, k, true);
     }
 
     // Writes lane k's state back into its scalar tracer and takes it out.
@@ -130,54 +130,61 @@ struct Packet {
         c.anchor = lane(cursor.anchor, k);
         c.base = get_vec4(cursor.base, k);
         c.slope = get_vec4(cursor.slope, k);
-        c.f = lane(cursor.f, k);
-        c.val = get_vec4(cursor.val, k);
+        // The packet does not keep the cursor's position: in stride it is
+        // always the entry scalar, and the colour there follows from it
+        // exactly as the scalar tracer computes it.
+        c.f = w.f_in;
+        c.val = affine4<Scalar>(c.base, c.slope, c.f - c.anchor);
         tracer.steps = static_cast<uint32_t>(lane(steps, k));
         tracer.degenerate = static_cast<uint32_t>(lane(degenerate, k));
-        I8 on = I8{_mm256_castps_si256(active.v)};
-        set_lane(on, k, 0);
-        active = M8{_mm256_castsi256_ps(on.v)};
+        set_lane(active, k, false);
         return tracer;
     }
 };
 
 // What one packet step left for the tile loop to do, per lane.
+template <class L>
 struct StepOutcome {
-    M8 finished;  // the ray is done: write its pixel
-    M8 handover;  // the lane's scalar tracer must take the next step
-    M8 reenter;   // the ray left the mesh and needs a re-entry query
+    typename L::M finished;  // the ray is done: write its pixel
+    typename L::M handover;  // the lane's scalar tracer must take the next step
+    typename L::M reenter;   // the ray left the mesh and needs a re-entry query
 };
 
-template <IntegrationMode Mode>
-StepOutcome packet_step(Packet<Mode>& pk, const MeshView& m, const RenderParams& p) {
+template <class L, IntegrationMode Mode>
+StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderParams& p) {
+    using F = typename L::F;
+    using I = typename L::I;
+    using M = typename L::M;
     WalkExitT<L> x;
     walk_exit<L>(pk.walk, x);
-    const M8 act = pk.active;
-    pk.degenerate = pk.degenerate + select(act & x.degenerate, I8(1), I8(0));
+    const M act = pk.active;
+    pk.degenerate = pk.degenerate + select(act & x.degenerate, I(1), I(0));
     // Steps the packet does not take: clipped at the far distance, at the step
     // cap, or crossing an isovalue.
-    M8 event = (x.t_out >= pk.t_far) | !(pk.steps < I8(p.max_steps));
+    M event = (x.t_out >= pk.t_far) | !(pk.steps < I(p.max_steps));
     if (p.iso.n > 0) {
-        const F8 lo = min_lanes(pk.walk.f_in, x.f_out), hi = max_lanes(x.f_out, pk.walk.f_in);
+        const F lo = min_lanes(pk.walk.f_in, x.f_out), hi = max_lanes(x.f_out, pk.walk.f_in);
         for (int32_t q = 0; q < p.iso.n; ++q) {
-            const F8 c(p.iso.values[q]);
+            const F c(p.iso.values[q]);
             event = event | ((lo < c) & (c <= hi));
         }
     }
     event = event & act;
-    const M8 go = and_not(act, event);
+    const M go = and_not(act, event);
     // Lanes the scalar tracer takes over leave now, with their state as it was
     // before this step; the advance below does not preserve it.
     for (int lanes = bits(event); lanes; lanes &= lanes - 1) pk.extract(__builtin_ctz(lanes));
     if (p.tf.n > 0) {
         TfCursorT<L>& cur = pk.cursor;
-        const F8 len = x.t_out - pk.walk.t_in;
-        const M8 inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
-        const M8 fast = go & inside;
+        const F len = x.t_out - pk.walk.t_in;
+        const M inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
+        const M fast = go & inside;
+        // The colour and extinction at entry are recomputed rather than
+        // carried: the same bits the scalar tracer keeps in its cursor, and
+        // four loads, stores and selects fewer per step.
+        const Vec4T<L> front = affine4<L>(cur.base, cur.slope, pk.walk.f_in - cur.anchor);
         const Vec4T<L> back = affine4<L>(cur.base, cur.slope, x.f_out - cur.anchor);
-        integrate_piece<L, Mode>(p.integration.psi, select(fast, len, F8(0.0f)), cur.val, back, pk.acc);
-        cur.val = select4(fast, back, cur.val);
-        cur.f = select(fast, x.f_out, cur.f);
+        integrate_piece<L, Mode>(p.integration.psi, select(fast, len, F(0.0f)), front, back, pk.acc);
         // Lanes whose scalar crosses a control value: the scalar piece loop.
         int crossing = bits(and_not(go, inside));
         while (crossing) {
@@ -190,8 +197,8 @@ StepOutcome packet_step(Packet<Mode>& pk, const MeshView& m, const RenderParams&
             c.anchor = lane(cur.anchor, k);
             c.base = get_vec4(cur.base, k);
             c.slope = get_vec4(cur.slope, k);
-            c.f = lane(cur.f, k);
-            c.val = get_vec4(cur.val, k);
+            c.f = lane(pk.walk.f_in, k);
+            c.val = get_vec4(front, k);
             Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
             integrate_crossing<Mode>(p.tf, p.integration.psi, lane(len, k), lane(x.f_out, k), c, r);
             set_lane(cur.idx, k, c.idx);
@@ -200,34 +207,33 @@ StepOutcome packet_step(Packet<Mode>& pk, const MeshView& m, const RenderParams&
             set_lane(cur.anchor, k, c.anchor);
             set_vec4(cur.base, k, c.base);
             set_vec4(cur.slope, k, c.slope);
-            set_lane(cur.f, k, c.f);
-            set_vec4(cur.val, k, c.val);
             set_lane(pk.acc.r, k, r.r);
             set_lane(pk.acc.g, k, r.g);
             set_lane(pk.acc.b, k, r.b);
             set_lane(pk.acc.transmittance, k, r.transmittance);
         }
     }
-    const M8 done = go & ((F8(1.0f) - pk.acc.transmittance) >= F8(p.opacity_threshold));
-    const M8 move = and_not(go, done);
+    const M done = go & ((F(1.0f) - pk.acc.transmittance) >= F(p.opacity_threshold));
+    const M move = and_not(go, done);
     const AdvanceResultT<L> adv = walk_advance<L, false>(m, pk.frame, x, pk.walk, move);
-    pk.steps = pk.steps + select(go, I8(1), I8(0));
-    StepOutcome out;
+    pk.steps = pk.steps + select(go, I(1), I(0));
+    StepOutcome<L> out;
     out.finished = done | (adv.left & adv.final_exit);
     out.handover = event;
     out.reenter = and_not(adv.left, adv.final_exit);
     return out;
 }
 
-template <IntegrationMode Mode>
+template <class L, IntegrationMode Mode>
 void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
+    constexpr int W = L::width;
     const CameraView& cam = req.camera;
     const RenderParams& params = req.params;
     RayHint hint;
-    Packet<Mode> pk;
+    Packet<L, Mode> pk;
     // Idle lanes still run the step's loads: give them a valid tet.
     std::memset(static_cast<void*>(&pk.walk), 0, sizeof(pk.walk));
-    pk.active = M8{_mm256_setzero_ps()};
+    pk.active = typename L::F(0.0f) != typename L::F(0.0f);
     const int32_t count = tile.width * tile.height;
     int32_t next = 0;
     auto write = [&](int64_t pixel, const RayTracer<Mode>& tracer) {
@@ -237,12 +243,15 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
         for (int c = 0; c < 4; ++c) rgba[c] = out.rgba[c];
         if (req.depth) req.depth[pixel] = out.depth;
     };
-    // Runs a ray in scalar until it is in stride (then it joins lane k) or done.
-    auto settle = [&](int k, RayTracer<Mode>& tracer, int64_t pixel) {
+    // Runs lane k's ray in its scalar tracer until it is in stride (then it
+    // joins the packet) or done. Tracers stay in place: a copy of one is a
+    // few hundred bytes, once per ray and per hand-over.
+    auto settle = [&](int k, int64_t pixel) {
+        RayTracer<Mode>& tracer = pk.ray[k];
         while (tracer.active && !tracer.in_stride() && tracer.step()) {
         }
         if (tracer.in_stride()) {
-            pk.insert(k, tracer, pixel);
+            pk.insert(k, pixel);
             return true;
         }
         write(pixel, tracer);
@@ -256,14 +265,13 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
             Vec3d origin, dir;
             camera_ray(cam, x, y, origin, dir);
             const int64_t pixel = static_cast<int64_t>(y) * cam.width + x;
-            RayTracer<Mode> tracer;
-            tracer.begin(view, params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, hint);
-            if (settle(k, tracer, pixel)) return;
+            pk.ray[k].begin(view, params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, hint);
+            if (settle(k, pixel)) return;
         }
     };
-    for (int k = 0; k < 8; ++k) fill(k);
+    for (int k = 0; k < W; ++k) fill(k);
     while (any(pk.active)) {
-        const StepOutcome out = packet_step<Mode>(pk, view, params);
+        const StepOutcome<L> out = packet_step<L, Mode>(pk, view, params);
         int finished = bits(out.finished);
         while (finished) {
             const int k = __builtin_ctz(finished);
@@ -280,13 +288,18 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
             handover &= handover - 1;
             const int64_t pixel = pk.pixel[k];
             const bool reentering = (reenter >> k) & 1;
-            RayTracer<Mode> tracer = reentering ? pk.extract(k) : pk.ray[k];  // event lanes left during the step
+            // Event lanes were taken out during the step, re-entering ones are now.
+            RayTracer<Mode>& tracer = reentering ? pk.extract(k) : pk.ray[k];
             const bool go_on = reentering ? tracer.reenter(tracer.walk.t_in) : tracer.step();
             if (!go_on) tracer.active = false;
-            if (!settle(k, tracer, pixel)) fill(k);
+            if (!settle(k, pixel)) fill(k);
         }
     }
 }
+
+// Two interleaved groups of eight: 710 against 736 ms for one group on the
+// 1M-tet benchmark frame (one core), see kernels/lanes_pair.h.
+using PacketLanes = LanePair<Avx2>;
 
 }  // namespace
 
@@ -294,9 +307,9 @@ bool packet_tracer_available() { return __builtin_cpu_supports("avx2"); }
 
 void render_tile_packet(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
     if (req.params.integration.mode == IntegrationMode::Exact)
-        render_tile_impl<IntegrationMode::Exact>(view, req, tile, counters);
+        render_tile_impl<PacketLanes, IntegrationMode::Exact>(view, req, tile, counters);
     else
-        render_tile_impl<IntegrationMode::PreIntegrated>(view, req, tile, counters);
+        render_tile_impl<PacketLanes, IntegrationMode::PreIntegrated>(view, req, tile, counters);
 }
 
 }  // namespace tetvol

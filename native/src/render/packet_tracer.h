@@ -1,8 +1,9 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
-// The CPU's eight-wide tile renderer: eight rays of a tile take their common
-// steps together in AVX2 registers, running the same kernels as the scalar
-// tracer (kernels/lanes.h). Whatever is not a common step (entry, near clip,
+// The CPU's packet tile renderer: sixteen rays of a tile, as two interleaved
+// groups of eight in AVX2 registers (kernels/lanes_pair.h), take their common
+// steps together, running the same kernels as the scalar tracer
+// (kernels/lanes.h). Whatever is not a common step (entry, near clip,
 // isosurface hits, re-entry, far clip, the step cap) is handed to the lane's
 // scalar tracer, which hands the ray back once it is in stride again.
 #pragma once
