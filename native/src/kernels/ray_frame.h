@@ -158,8 +158,15 @@ struct EdgeTest {
     typename L::M positive;
 };
 
+// The float product difference and whether its sign is certain.
 template <class L>
-TETVOL_HD TETVOL_INLINE EdgeTest<L> edge_test(const ProjVertexT<L>& p, const ProjVertexT<L>& q) {
+struct FilteredCross {
+    typename L::F value;
+    typename L::M sure;
+};
+
+template <class L>
+TETVOL_HD TETVOL_INLINE FilteredCross<L> filtered_cross(const ProjVertexT<L>& p, const ProjVertexT<L>& q) {
     using F = typename L::F;
     const F ab = p.x * q.y, cd = p.y * q.x;
     const F c = ab - cd;
@@ -167,10 +174,32 @@ TETVOL_HD TETVOL_INLINE EdgeTest<L> edge_test(const ProjVertexT<L>& p, const Pro
     // covers the rounding of the bound too. Below 2^-100 the products may be
     // subnormal, where relative bounds fail.
     const F size = abs_lanes(ab) + abs_lanes(cd);
-    const typename L::M sure = (abs_lanes(c) > F(0x1p-22f) * size) & (size > F(0x1p-100f));
-    EdgeTest<L> out{c, c > F(0.0f)};
-    if (!all(sure)) out.positive = select(sure, out.positive, orient_positive<L>(cross2<L>(p, q), p, q));
+    return FilteredCross<L>{c, (abs_lanes(c) > F(0x1p-22f) * size) & (size > F(0x1p-100f))};
+}
+
+template <class L>
+TETVOL_HD TETVOL_INLINE EdgeTest<L> edge_test(const ProjVertexT<L>& p, const ProjVertexT<L>& q) {
+    const FilteredCross<L> c = filtered_cross<L>(p, q);
+    EdgeTest<L> out{c.value, c.value > typename L::F(0.0f)};
+    if (!all(c.sure)) out.positive = select(c.sure, out.positive, orient_positive<L>(cross2<L>(p, q), p, q));
     return out;
+}
+
+// The three edges (P, Q0), (P, Q1), (P, Q2) with one check for the exact
+// fallback: the same results as three edge_test calls.
+template <class L>
+TETVOL_HD TETVOL_INLINE void edge_tests(const ProjVertexT<L>& p, const ProjVertexT<L>& q0, const ProjVertexT<L>& q1,
+                                        const ProjVertexT<L>& q2, EdgeTest<L>& t0, EdgeTest<L>& t1,
+                                        EdgeTest<L>& t2) {
+    using F = typename L::F;
+    const FilteredCross<L> c0 = filtered_cross<L>(p, q0), c1 = filtered_cross<L>(p, q1), c2 = filtered_cross<L>(p, q2);
+    t0 = EdgeTest<L>{c0.value, c0.value > F(0.0f)};
+    t1 = EdgeTest<L>{c1.value, c1.value > F(0.0f)};
+    t2 = EdgeTest<L>{c2.value, c2.value > F(0.0f)};
+    if (all(c0.sure & c1.sure & c2.sure)) return;
+    if (!all(c0.sure)) t0.positive = select(c0.sure, t0.positive, orient_positive<L>(cross2<L>(p, q0), p, q0));
+    if (!all(c1.sure)) t1.positive = select(c1.sure, t1.positive, orient_positive<L>(cross2<L>(p, q1), p, q1));
+    if (!all(c2.sure)) t2.positive = select(c2.sure, t2.positive, orient_positive<L>(cross2<L>(p, q2), p, q2));
 }
 
 }  // namespace tetvol

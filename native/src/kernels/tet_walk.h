@@ -48,12 +48,10 @@ using WalkState = WalkStateT<Scalar>;
 
 // Where a step leaves its tet: through (N, U, V), U and V being two of A, B,
 // C (X the third, which the step drops), at depth t_out with scalar f_out.
-// The exit is kept as the two case masks rather than as copies of U and V:
-// walk_advance selects them straight into the next state.
 template <class L>
 struct WalkExitT {
-    typename L::M exit_ca, exit_bc;           // exit (N, C, A), (N, B, C); neither: (N, A, B)
-    typename L::I u_id, v_id, x_id;           // vertex indices of U, V, X
+    ProjVertexT<L> u, v;                      // the next entry face is (N, U, V)
+    typename L::I x_id;                       // vertex index of X
     typename L::F edge_nu, edge_uv, edge_vn;  // the next entry face's edge products
     typename L::F w_apex, w_u, w_v;           // exit point weights of N, U, V
     typename L::F t_out, f_out;
@@ -107,7 +105,8 @@ template <class L>
 TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x) {
     using F = typename L::F;
     using M = typename L::M;
-    const EdgeTest<L> ta = edge_test<L>(s.n, s.a), tb = edge_test<L>(s.n, s.b), tc = edge_test<L>(s.n, s.c);
+    EdgeTest<L> ta, tb, tc;
+    edge_tests<L>(s.n, s.a, s.b, s.c, ta, tb, tc);
     const M pa = ta.positive, pb = tb.positive, pc = tc.positive;
     const F d0 = ta.value, d1 = tb.value, d2 = tc.value;
     // Exit (N, C, A) when pa & !pc, (N, B, C) when pc & !pb, else (N, A, B):
@@ -115,11 +114,9 @@ TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x) 
     const M exit_ca = and_not(pa, pc);
     const M exit_bc = and_not(pc, pb);
     x.degenerate = !((pa ^ pb) | (pb ^ pc));
-    x.exit_ca = exit_ca;
-    x.exit_bc = exit_bc;
     using I = typename L::I;
-    x.u_id = select(exit_ca, s.c.id, select(exit_bc, s.b.id, s.a.id));
-    x.v_id = select(exit_ca, s.a.id, select(exit_bc, s.c.id, s.b.id));
+    x.u = select<L>(exit_ca, s.c, select<L>(exit_bc, s.b, s.a));
+    x.v = select<L>(exit_ca, s.a, select<L>(exit_bc, s.c, s.b));
     x.x_id = select(exit_ca, s.b.id, select(exit_bc, s.a.id, s.c.id));
     x.u_index = select(exit_ca, I(2), select(exit_bc, I(1), I(0)));
     const F du = select(exit_ca, d2, select(exit_bc, d1, d0));
@@ -128,20 +125,17 @@ TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x) 
     x.edge_uv = select(exit_ca, s.e_ca, select(exit_bc, s.e_bc, s.e_ab));
     x.edge_vn = -dv;
     // Exit weights: ratios of the exit face's edge products (of one sign, or
-    // zero, under exact signs, so their sum only vanishes when all do).
+    // zero, under exact signs, so their sum only vanishes when all do; then
+    // the weights are not finite and the exit falls back to the entry).
     const F e_nu = du, e_uv = x.edge_uv, e_vn = x.edge_vn;
     const F sum = e_nu + e_uv + e_vn;
     const M proper = sum != F(0.0f);
-    const F inv = select(proper, F(1.0f) / select(proper, sum, F(1.0f)), F(0.0f));
+    const F inv = F(1.0f) / sum;
     x.w_apex = e_uv * inv;
     x.w_u = e_vn * inv;
     x.w_v = e_nu * inv;
-    const F uz = select(exit_ca, s.c.z, select(exit_bc, s.b.z, s.a.z));
-    const F vz = select(exit_ca, s.a.z, select(exit_bc, s.c.z, s.b.z));
-    const F uf = select(exit_ca, s.c.f, select(exit_bc, s.b.f, s.a.f));
-    const F vf = select(exit_ca, s.a.f, select(exit_bc, s.c.f, s.b.f));
-    const F t_out = x.w_apex * s.n.z + x.w_u * uz + x.w_v * vz;
-    const F f_out = x.w_apex * s.n.f + x.w_u * uf + x.w_v * vf;
+    const F t_out = x.w_apex * s.n.z + x.w_u * x.u.z + x.w_v * x.v.z;
+    const F f_out = x.w_apex * s.n.f + x.w_u * x.u.f + x.w_v * x.v.f;
     x.t_out = select(proper & (t_out > s.t_in), t_out, s.t_in);
     x.f_out = select(proper, f_out, s.f_in);
 }
@@ -190,8 +184,8 @@ TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const 
     // record is X's rank among the tet's vertices (N, U, V and X).
     I slot(0);
     slot = add_mask(slot, x.x_id > s.n.id);
-    slot = add_mask(slot, x.x_id > x.u_id);
-    slot = add_mask(slot, x.x_id > x.v_id);
+    slot = add_mask(slot, x.x_id > x.u.id);
+    slot = add_mask(slot, x.x_id > x.v.id);
     I next, apex;
     load_pair(&m.tets[0].link[0][0], s.tet * I(4) + slot, next, apex);
     AdvanceResultT<L> out;
@@ -205,13 +199,10 @@ TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const 
     load4(reinterpret_cast<const float*>(m.verts), apex, p);
     const ProjVertexT<L> n = project_vertex<L>(r, p[0], p[1], p[2], p[3], apex);
     s.tet = select(go, next, s.tet);
-    // The next entry face (N, U, V), selected straight into the state.
-    const ProjVertexT<L> u = select<L>(x.exit_ca, s.c, select<L>(x.exit_bc, s.b, s.a));
-    const ProjVertexT<L> v = select<L>(x.exit_ca, s.a, select<L>(x.exit_bc, s.c, s.b));
     if constexpr (!Keep) {
         s.a = s.n;
-        s.b = u;
-        s.c = v;
+        s.b = x.u;
+        s.c = x.v;
         s.n = n;
         s.e_ab = x.edge_nu;
         s.e_bc = x.edge_uv;
@@ -219,8 +210,8 @@ TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const 
         return out;
     }
     s.a = select<L>(go, s.n, s.a);
-    s.b = select<L>(go, u, s.b);
-    s.c = select<L>(go, v, s.c);
+    s.b = select<L>(go, x.u, s.b);
+    s.c = select<L>(go, x.v, s.c);
     s.n = select<L>(go, n, s.n);
     s.e_ab = select(go, x.edge_nu, s.e_ab);
     s.e_bc = select(go, x.edge_uv, s.e_bc);

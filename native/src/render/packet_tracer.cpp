@@ -158,7 +158,8 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     WalkExitT<L> x;
     walk_exit<L>(pk.walk, x);
     const M act = pk.active;
-    pk.degenerate = pk.degenerate + select(act & x.degenerate, I(1), I(0));
+    const M degenerate = act & x.degenerate;
+    if (any(degenerate)) pk.degenerate = pk.degenerate + select(degenerate, I(1), I(0));
     // Steps the packet does not take: clipped at the far distance, at the step
     // cap, or crossing an isovalue.
     M event = (x.t_out >= pk.t_far) | !(pk.steps < I(p.max_steps));
@@ -190,13 +191,10 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         while (crossing) {
             const int k = __builtin_ctz(crossing);
             crossing &= crossing - 1;
+            // integrate_crossing starts from the cursor's index, value and
+            // colour and sets the whole interval anew.
             TfCursor c;
             c.idx = lane(cur.idx, k);
-            c.lo = lane(cur.lo, k);
-            c.hi = lane(cur.hi, k);
-            c.anchor = lane(cur.anchor, k);
-            c.base = get_vec4(cur.base, k);
-            c.slope = get_vec4(cur.slope, k);
             c.f = lane(pk.walk.f_in, k);
             c.val = get_vec4(front, k);
             Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
