@@ -69,12 +69,23 @@ def default_max_steps(num_tets: int) -> int:
     return int(10000 + 8 * math.sqrt(max(num_tets, 1)))
 
 
+def _cache_aligned(shape, fill) -> np.ndarray:
+    """A float32 array starting on a 64-byte boundary: threads write neighbouring
+    tiles, and a cache line straddling two tiles would be written by both."""
+    count = int(np.prod(shape))
+    raw = np.empty(count * 4 + 64, dtype=np.uint8)
+    offset = (-raw.ctypes.data) % 64
+    out = raw[offset:offset + count * 4].view(np.float32).reshape(shape)
+    out.fill(fill)
+    return out
+
+
 def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferFunction | None = None,
            isosurfaces: Iterable[Isosurface] = (), field: str | None = None, mode: str = "preint",
            backend: str = "auto", threads: int = 0, shading: Shading | None = None,
            progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None, *,
            early_termination: float | None = 0.999, normals: str = "smooth", psi_size: int = 512,
-           max_steps: int | None = None, tile_size: int = 16, simd: bool = True,
+           max_steps: int | None = None, tile_size: int = 32, simd: bool = True,
            on_tile: Callable[..., None] | None = None) -> RenderResult:
     """Ray-cast ``mesh`` through ``camera`` into a ``width`` x ``height`` image.
 
@@ -136,8 +147,8 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
     iso_values, iso_rgba = _isosurface_arrays(isosurfaces)
     shading_params, lights = shading.native()
 
-    rgba = np.zeros((height, width, 4), dtype=np.float32)
-    depth = np.full((height, width), np.inf, dtype=np.float32)
+    rgba = _cache_aligned((height, width, 4), 0.0)
+    depth = _cache_aligned((height, width), np.inf)
     poll = None
     if progress is not None or cancel is not None or on_tile is not None:
         def poll(fraction, tiles):

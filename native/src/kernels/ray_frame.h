@@ -185,6 +185,18 @@ TETVOL_HD TETVOL_INLINE EdgeTest<L> edge_test(const ProjVertexT<L>& p, const Pro
     return out;
 }
 
+// The exact decision for the lanes whose float sign was not certain. Kept out
+// of line: inlined, the compiler holds the vertices live across the rare
+// branch and spills them on every step.
+template <class L>
+TETVOL_HD TETVOL_NOINLINE void edge_tests_exact(const ProjVertexT<L>& p, const ProjVertexT<L>& q0,
+                                                const ProjVertexT<L>& q1, const ProjVertexT<L>& q2, EdgeTest<L>& t0,
+                                                EdgeTest<L>& t1, EdgeTest<L>& t2) {
+    t0.positive = select(filtered_cross<L>(p, q0).sure, t0.positive, orient_positive<L>(cross2<L>(p, q0), p, q0));
+    t1.positive = select(filtered_cross<L>(p, q1).sure, t1.positive, orient_positive<L>(cross2<L>(p, q1), p, q1));
+    t2.positive = select(filtered_cross<L>(p, q2).sure, t2.positive, orient_positive<L>(cross2<L>(p, q2), p, q2));
+}
+
 // The three edges (P, Q0), (P, Q1), (P, Q2) with one check for the exact
 // fallback: the same results as three edge_test calls.
 template <class L>
@@ -196,10 +208,7 @@ TETVOL_HD TETVOL_INLINE void edge_tests(const ProjVertexT<L>& p, const ProjVerte
     t0 = EdgeTest<L>{c0.value, c0.value > F(0.0f)};
     t1 = EdgeTest<L>{c1.value, c1.value > F(0.0f)};
     t2 = EdgeTest<L>{c2.value, c2.value > F(0.0f)};
-    if (all(c0.sure & c1.sure & c2.sure)) return;
-    if (!all(c0.sure)) t0.positive = select(c0.sure, t0.positive, orient_positive<L>(cross2<L>(p, q0), p, q0));
-    if (!all(c1.sure)) t1.positive = select(c1.sure, t1.positive, orient_positive<L>(cross2<L>(p, q1), p, q1));
-    if (!all(c2.sure)) t2.positive = select(c2.sure, t2.positive, orient_positive<L>(cross2<L>(p, q2), p, q2));
+    if (!all(c0.sure & c1.sure & c2.sure)) edge_tests_exact<L>(p, q0, q1, q2, t0, t1, t2);
 }
 
 }  // namespace tetvol

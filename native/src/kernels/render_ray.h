@@ -366,12 +366,14 @@ struct RayTracer {
             return active = false;
         }
         WalkExit x;
-        walk_exit<Scalar>(walk, x);
+        WalkState next;
+        walk_exit<Scalar>(walk, x, next);
         degenerate += x.degenerate ? 1u : 0u;
         ++steps;
         integ.segment(walk, x);
         if (integ.done || x.t_out >= integ.t_far) return active = false;
-        const AdvanceResultT<Scalar> result = walk_advance<Scalar>(m, frame, x, walk, true);
+        const AdvanceResultT<Scalar> result = walk_advance<Scalar>(m, frame, x, walk, next, true);
+        walk = next;
         if (!result.left) return true;
         if (result.final_exit) return active = false;
         return reenter(x.t_out);

@@ -23,9 +23,13 @@
 // costs as much as the rest of the step. The same code serves one ray or
 // eight side by side (kernels/lanes.h).
 //
-// A step is two calls: walk_exit finds the exit (the caller then integrates
-// the segment, and may look at the state for an isosurface hit), and
-// walk_advance moves the state into the next tet.
+// A step is two calls that fill the next state beside the current one (the
+// caller swaps them): walk_exit finds the exit and writes the next entry
+// face, the caller integrates the segment (and may look at the current state
+// for an isosurface hit), and walk_advance loads and projects the next tet's
+// new vertex. Writing the next face straight into its place, rather than into
+// the exit and then copying, spares the eight-wide packets a fifth of their
+// memory traffic.
 #pragma once
 
 #include <cstdint>
@@ -48,11 +52,10 @@ using WalkState = WalkStateT<Scalar>;
 
 // Where a step leaves its tet: through (N, U, V), U and V being two of A, B,
 // C (X the third, which the step drops), at depth t_out with scalar f_out.
+// (N, U, V) itself goes into the next state.
 template <class L>
 struct WalkExitT {
-    ProjVertexT<L> u, v;                      // the next entry face is (N, U, V)
     typename L::I x_id;                       // vertex index of X
-    typename L::F edge_nu, edge_uv, edge_vn;  // the next entry face's edge products
     typename L::F w_apex, w_u, w_v;           // exit point weights of N, U, V
     typename L::F t_out, f_out;
     typename L::I u_index;                    // 0, 1, 2: U is A, B or C (for barycentrics)
@@ -101,10 +104,13 @@ TETVOL_HD inline void walk_begin(const MeshView& m, const RayFrame& r, int32_t t
     face_point(s.a, s.b, s.c, s.e_ab, s.e_bc, s.e_ca, s.t_in, s.f_in, bary);
 }
 
+// Finds the exit of state s: fills x, and in `next` the entry face (N, U, V)
+// with its edge products (next.a, b, c, e_ab, e_bc, e_ca).
 template <class L>
-TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x) {
+TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x, WalkStateT<L>& next) {
     using F = typename L::F;
     using M = typename L::M;
+    using I = typename L::I;
     EdgeTest<L> ta, tb, tc;
     edge_tests<L>(s.n, s.a, s.b, s.c, ta, tb, tc);
     const M pa = ta.positive, pb = tb.positive, pc = tc.positive;
@@ -114,30 +120,32 @@ TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x) 
     const M exit_ca = and_not(pa, pc);
     const M exit_bc = and_not(pc, pb);
     x.degenerate = !((pa ^ pb) | (pb ^ pc));
-    using I = typename L::I;
-    x.u = select<L>(exit_ca, s.c, select<L>(exit_bc, s.b, s.a));
-    x.v = select<L>(exit_ca, s.a, select<L>(exit_bc, s.c, s.b));
+    const ProjVertexT<L> u = select<L>(exit_ca, s.c, select<L>(exit_bc, s.b, s.a));
+    const ProjVertexT<L> v = select<L>(exit_ca, s.a, select<L>(exit_bc, s.c, s.b));
     x.x_id = select(exit_ca, s.b.id, select(exit_bc, s.a.id, s.c.id));
     x.u_index = select(exit_ca, I(2), select(exit_bc, I(1), I(0)));
-    const F du = select(exit_ca, d2, select(exit_bc, d1, d0));
-    const F dv = select(exit_ca, d0, select(exit_bc, d2, d1));
-    x.edge_nu = du;
-    x.edge_uv = select(exit_ca, s.e_ca, select(exit_bc, s.e_bc, s.e_ab));
-    x.edge_vn = -dv;
+    const F e_nu = select(exit_ca, d2, select(exit_bc, d1, d0));
+    const F e_uv = select(exit_ca, s.e_ca, select(exit_bc, s.e_bc, s.e_ab));
+    const F e_vn = -select(exit_ca, d0, select(exit_bc, d2, d1));
     // Exit weights: ratios of the exit face's edge products (of one sign, or
     // zero, under exact signs, so their sum only vanishes when all do; then
     // the weights are not finite and the exit falls back to the entry).
-    const F e_nu = du, e_uv = x.edge_uv, e_vn = x.edge_vn;
     const F sum = e_nu + e_uv + e_vn;
     const M proper = sum != F(0.0f);
     const F inv = F(1.0f) / sum;
     x.w_apex = e_uv * inv;
     x.w_u = e_vn * inv;
     x.w_v = e_nu * inv;
-    const F t_out = x.w_apex * s.n.z + x.w_u * x.u.z + x.w_v * x.v.z;
-    const F f_out = x.w_apex * s.n.f + x.w_u * x.u.f + x.w_v * x.v.f;
+    const F t_out = x.w_apex * s.n.z + x.w_u * u.z + x.w_v * v.z;
+    const F f_out = x.w_apex * s.n.f + x.w_u * u.f + x.w_v * v.f;
     x.t_out = select(proper & (t_out > s.t_in), t_out, s.t_in);
     x.f_out = select(proper, f_out, s.f_in);
+    next.a = s.n;
+    next.b = u;
+    next.c = v;
+    next.e_ab = e_nu;
+    next.e_bc = e_uv;
+    next.e_ca = e_vn;
 }
 
 // Barycentric coordinates of the entry and exit points over the vertex order
@@ -167,55 +175,37 @@ struct AdvanceResultT {
     typename L::M final_exit;
 };
 
-// Moves the lanes in `apply` into the neighbour across their exit face.
-// Lanes that leave the mesh keep their state except t_in and f_in, which hold
-// the exit; lanes outside `apply` keep theirs entirely. With Keep = false the
-// lanes that do not move (outside `apply`, or leaving) end with unspecified
-// state but t_in and f_in (and a valid tet), which spares the selects when
-// the caller has already saved or discarded those lanes.
-template <class L, bool Keep = true>
+// Completes `next` for the lanes in `apply`: the neighbour across their exit
+// face and its vertex opposite the entry face. In every lane next.t_in and
+// next.f_in become the exit and next.tet a valid tet (the current one where
+// the lane does not move); lanes outside `apply`, or leaving the mesh, have
+// the rest of `next` unspecified.
+template <class L>
 TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const RayFrameT<L>& r,
-                                                       const WalkExitT<L>& x, WalkStateT<L>& s,
-                                                       typename L::M apply) {
+                                                       const WalkExitT<L>& x, const WalkStateT<L>& s,
+                                                       WalkStateT<L>& next, typename L::M apply) {
     using I = typename L::I;
-    s.t_in = Keep ? select(apply, x.t_out, s.t_in) : x.t_out;
-    s.f_in = Keep ? select(apply, x.f_out, s.f_in) : x.f_out;
+    next.t_in = x.t_out;
+    next.f_in = x.f_out;
     // The exit face is the one opposite the dropped vertex X; its slot in the
     // record is X's rank among the tet's vertices (N, U, V and X).
     I slot(0);
-    slot = add_mask(slot, x.x_id > s.n.id);
-    slot = add_mask(slot, x.x_id > x.u.id);
-    slot = add_mask(slot, x.x_id > x.v.id);
-    I next, apex;
-    load_pair(&m.tets[0].link[0][0], s.tet * I(4) + slot, next, apex);
+    slot = add_mask(slot, x.x_id > next.a.id);
+    slot = add_mask(slot, x.x_id > next.b.id);
+    slot = add_mask(slot, x.x_id > next.c.id);
+    I next_tet, apex;
+    load_pair(&m.tets[0].link[0][0], s.tet * I(4) + slot, next_tet, apex);
     AdvanceResultT<L> out;
-    out.left = apply & (next < I(0));
-    out.final_exit = apply & (next == I(kBoundaryFinal));
+    out.left = apply & (next_tet < I(0));
+    out.final_exit = apply & (next_tet == I(kBoundaryFinal));
     const typename L::M go = and_not(apply, out.left);
+    next.tet = select(go, next_tet, s.tet);
     if (!any(go)) return out;
-    // apex is a valid vertex in every lane (kernels/mesh_view.h), and lanes
-    // that do not move keep a valid tet, so nothing here needs a mask.
+    // apex is a valid vertex in every lane (kernels/mesh_view.h), so nothing
+    // here needs a mask.
     typename L::F p[4];
     load4(reinterpret_cast<const float*>(m.verts), apex, p);
-    const ProjVertexT<L> n = project_vertex<L>(r, p[0], p[1], p[2], p[3], apex);
-    s.tet = select(go, next, s.tet);
-    if constexpr (!Keep) {
-        s.a = s.n;
-        s.b = x.u;
-        s.c = x.v;
-        s.n = n;
-        s.e_ab = x.edge_nu;
-        s.e_bc = x.edge_uv;
-        s.e_ca = x.edge_vn;
-        return out;
-    }
-    s.a = select<L>(go, s.n, s.a);
-    s.b = select<L>(go, x.u, s.b);
-    s.c = select<L>(go, x.v, s.c);
-    s.n = select<L>(go, n, s.n);
-    s.e_ab = select(go, x.edge_nu, s.e_ab);
-    s.e_bc = select(go, x.edge_uv, s.e_bc);
-    s.e_ca = select(go, x.edge_vn, s.e_ca);
+    next.n = project_vertex<L>(r, p[0], p[1], p[2], p[3], apex);
     return out;
 }
 

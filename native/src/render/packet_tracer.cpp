@@ -58,7 +58,8 @@ struct Packet {
     using I = typename L::I;
     using M = typename L::M;
     RayFrameT<L> frame;
-    WalkStateT<L> walk;
+    WalkStateT<L> walks[2];  // the current state and the next one, swapped each step
+    int current = 0;
     RadianceT<L> acc;
     TfCursorT<L> cursor;
     F t_far;
@@ -76,6 +77,7 @@ struct Packet {
         set_vec3(frame.u, k, tracer.frame.u);
         set_vec3(frame.w, k, tracer.frame.w);
         const WalkState& w = tracer.walk;
+        WalkStateT<L>& walk = walks[current];
         set_lane(walk.tet, k, w.tet);
         set_vertex(walk.a, k, w.a);
         set_vertex(walk.b, k, w.b);
@@ -108,6 +110,7 @@ struct Packet {
     RayTracer<Mode>& extract(int k) {
         RayTracer<Mode>& tracer = ray[k];
         WalkState& w = tracer.walk;
+        const WalkStateT<L>& walk = walks[current];
         w.tet = lane(walk.tet, k);
         w.a = get_vertex(walk.a, k);
         w.b = get_vertex(walk.b, k);
@@ -155,8 +158,10 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     using F = typename L::F;
     using I = typename L::I;
     using M = typename L::M;
+    WalkStateT<L>& s = pk.walks[pk.current];
+    WalkStateT<L>& next = pk.walks[pk.current ^ 1];
     WalkExitT<L> x;
-    walk_exit<L>(pk.walk, x);
+    walk_exit<L>(s, x, next);
     const M act = pk.active;
     const M degenerate = act & x.degenerate;
     if (any(degenerate)) pk.degenerate = pk.degenerate + select(degenerate, I(1), I(0));
@@ -164,7 +169,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     // cap, or crossing an isovalue.
     M event = (x.t_out >= pk.t_far) | !(pk.steps < I(p.max_steps));
     if (p.iso.n > 0) {
-        const F lo = min_lanes(pk.walk.f_in, x.f_out), hi = max_lanes(x.f_out, pk.walk.f_in);
+        const F lo = min_lanes(s.f_in, x.f_out), hi = max_lanes(x.f_out, s.f_in);
         for (int32_t q = 0; q < p.iso.n; ++q) {
             const F c(p.iso.values[q]);
             event = event | ((lo < c) & (c <= hi));
@@ -177,13 +182,13 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     for (int lanes = bits(event); lanes; lanes &= lanes - 1) pk.extract(__builtin_ctz(lanes));
     if (p.tf.n > 0) {
         TfCursorT<L>& cur = pk.cursor;
-        const F len = x.t_out - pk.walk.t_in;
+        const F len = x.t_out - s.t_in;
         const M inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
         const M fast = go & inside;
         // The colour and extinction at entry are recomputed rather than
         // carried: the same bits the scalar tracer keeps in its cursor, and
         // four loads, stores and selects fewer per step.
-        const Vec4T<L> front = affine4<L>(cur.base, cur.slope, pk.walk.f_in - cur.anchor);
+        const Vec4T<L> front = affine4<L>(cur.base, cur.slope, s.f_in - cur.anchor);
         const Vec4T<L> back = affine4<L>(cur.base, cur.slope, x.f_out - cur.anchor);
         integrate_piece<L, Mode>(p.integration.psi, select(fast, len, F(0.0f)), front, back, pk.acc);
         // Lanes whose scalar crosses a control value: the scalar piece loop.
@@ -195,7 +200,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             // colour and sets the whole interval anew.
             TfCursor c;
             c.idx = lane(cur.idx, k);
-            c.f = lane(pk.walk.f_in, k);
+            c.f = lane(s.f_in, k);
             c.val = get_vec4(front, k);
             Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
             integrate_crossing<Mode>(p.tf, p.integration.psi, lane(len, k), lane(x.f_out, k), c, r);
@@ -213,7 +218,8 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     }
     const M done = go & ((F(1.0f) - pk.acc.transmittance) >= F(p.opacity_threshold));
     const M move = and_not(go, done);
-    const AdvanceResultT<L> adv = walk_advance<L, false>(m, pk.frame, x, pk.walk, move);
+    const AdvanceResultT<L> adv = walk_advance<L>(m, pk.frame, x, s, next, move);
+    pk.current ^= 1;
     pk.steps = pk.steps + select(go, I(1), I(0));
     StepOutcome<L> out;
     out.finished = done | (adv.left & adv.final_exit);
@@ -230,7 +236,7 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
     RayHint hint;
     Packet<L, Mode> pk;
     // Idle lanes still run the step's loads: give them a valid tet.
-    std::memset(static_cast<void*>(&pk.walk), 0, sizeof(pk.walk));
+    std::memset(static_cast<void*>(pk.walks), 0, sizeof(pk.walks));
     pk.active = typename L::F(0.0f) != typename L::F(0.0f);
     const int32_t count = tile.width * tile.height;
     int32_t next = 0;

@@ -85,7 +85,7 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
     stats.simd = packets;
     stats.setup_seconds = std::chrono::duration<double>(Clock::now() - setup_start).count();
 
-    const int ts = req.tile_size > 0 ? req.tile_size : 16;
+    const int ts = req.tile_size > 0 ? req.tile_size : 32;
     const int tiles_x = (cam.width + ts - 1) / ts;
     const int tiles_y = (cam.height + ts - 1) / ts;
     const int64_t tiles_total = static_cast<int64_t>(tiles_x) * tiles_y;
@@ -103,6 +103,9 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
     std::exception_ptr failure;
 
     auto worker = [&](int index) {
+        // Counted on the worker's own stack and merged at the end, so that
+        // threads do not write to shared cache lines once per ray.
+        RayCounters local;
         try {
             for (;;) {
                 if (cancel.load(std::memory_order_relaxed)) break;
@@ -111,11 +114,11 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
                 const int tx = static_cast<int>(t % tiles_x), ty = static_cast<int>(t / tiles_x);
                 TileRect tile{tx * ts, ty * ts, std::min(ts, cam.width - tx * ts), std::min(ts, cam.height - ty * ts)};
                 if (packets)
-                    render_tile_packet(view, req, tile, counters[index]);
+                    render_tile_packet(view, req, tile, local);
                 else if (req.params.integration.mode == IntegrationMode::Exact)
-                    render_tile<IntegrationMode::Exact>(view, req, tile, counters[index]);
+                    render_tile<IntegrationMode::Exact>(view, req, tile, local);
                 else
-                    render_tile<IntegrationMode::PreIntegrated>(view, req, tile, counters[index]);
+                    render_tile<IntegrationMode::PreIntegrated>(view, req, tile, local);
                 std::lock_guard<std::mutex> lock(mutex);
                 finished.push_back(tile);
                 ++tiles_done;
@@ -126,6 +129,7 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
             cancel = true;
         }
         std::lock_guard<std::mutex> lock(mutex);
+        counters[index] = local;
         --workers_left;
         wake.notify_all();
     };
