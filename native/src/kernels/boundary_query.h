@@ -118,9 +118,6 @@ TETVOL_HD inline bool box_overlaps(const BvhNode& node, const RayBox& ray, float
 TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_min, float t_after, float slack,
                                  int32_t hint, EntryHit& best, uint32_t& tests) {
     if (m.num_nodes == 0) return false;
-    RayBox box;
-    box.o = r.o;
-    box.inv_d = Vec3f{1.0f / r.d.x, 1.0f / r.d.y, 1.0f / r.d.z};
     const float lo_bound = (t_min > t_after ? t_min : t_after) - slack;
     float best_t = 3.0e38f;
     bool found = false;
@@ -131,6 +128,9 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
         hint = best.face;
         found = true;
     }
+    RayBox box;
+    box.o = r.o;
+    box.inv_d = Vec3f{1.0f / r.d.x, 1.0f / r.d.y, 1.0f / r.d.z};
     int32_t stack[64];
     int top = 0;
     stack[top++] = 0;

@@ -52,6 +52,7 @@ TETVOL_HD TETVOL_INLINE int32_t truncate_to_int(float x) { return static_cast<in
 TETVOL_HD TETVOL_INLINE float abs_lanes(float a) { return fabsf(a); }
 TETVOL_HD TETVOL_INLINE float min_lanes(float a, float b) { return a < b ? a : b; }
 TETVOL_HD TETVOL_INLINE float max_lanes(float a, float b) { return a > b ? a : b; }
+TETVOL_HD TETVOL_INLINE int32_t min_lanes(int32_t a, int32_t b) { return a < b ? a : b; }
 TETVOL_HD TETVOL_INLINE int32_t mask_to_int(bool m) { return m ? 1 : 0; }
 TETVOL_HD TETVOL_INLINE int32_t shift_right(int32_t x, int s) { return x >> s; }
 TETVOL_HD TETVOL_INLINE int32_t bit_and(int32_t x, int32_t y) { return x & y; }

@@ -102,6 +102,7 @@ inline M8 operator<(I8 a, I8 b) { return M8{_mm256_castsi256_ps(_mm256_cmpgt_epi
 inline I8 select(M8 m, I8 a, I8 b) {
     return I8{_mm256_castps_si256(_mm256_blendv_ps(_mm256_castsi256_ps(b.v), _mm256_castsi256_ps(a.v), m.v))};
 }
+inline I8 min_lanes(I8 a, I8 b) { return I8{_mm256_min_epi32(a.v, b.v)}; }
 inline I8 shift_right(I8 x, int s) { return I8{_mm256_srai_epi32(x.v, s)}; }
 inline I8 bit_and(I8 a, I8 b) { return I8{_mm256_and_si256(a.v, b.v)}; }
 inline I8 add_mask(I8 x, M8 m) { return I8{_mm256_sub_epi32(x.v, _mm256_castps_si256(m.v))}; }  // a true lane is -1

@@ -110,6 +110,7 @@ template <class B> inline PairM<B> operator<(PairI<B> a, PairI<B> b) { return {a
 template <class B> inline PairI<B> select(PairM<B> m, PairI<B> a, PairI<B> b) {
     return {select(m.lo, a.lo, b.lo), select(m.hi, a.hi, b.hi)};
 }
+template <class B> inline PairI<B> min_lanes(PairI<B> a, PairI<B> b) { return {min_lanes(a.lo, b.lo), min_lanes(a.hi, b.hi)}; }
 template <class B> inline PairI<B> shift_right(PairI<B> x, int s) { return {shift_right(x.lo, s), shift_right(x.hi, s)}; }
 template <class B> inline PairI<B> bit_and(PairI<B> a, PairI<B> b) { return {bit_and(a.lo, b.lo), bit_and(a.hi, b.hi)}; }
 template <class B> inline PairI<B> add_mask(PairI<B> x, PairM<B> m) { return {add_mask(x.lo, m.lo), add_mask(x.hi, m.hi)}; }

@@ -62,8 +62,8 @@ TETVOL_HD TETVOL_INLINE typename L::F psi_lookup(const PsiTableView& table, type
     const F fj = psi_gamma(b) * scale;
     const I last(table.n - 2);
     I i = truncate_to_int(fi), j = truncate_to_int(fj);
-    i = select(i > last, last, i);
-    j = select(j > last, last, j);
+    i = min_lanes(i, last);
+    j = min_lanes(j, last);
     const F ti = fi - to_float(i);
     const F tj = fj - to_float(j);
     const I at = i * I(table.n) + j;

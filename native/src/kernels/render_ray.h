@@ -304,7 +304,8 @@ struct RayTracer {
                 if (o3[a] < lo3[a] || o3[a] > hi3[a]) return false;
                 continue;
             }
-            double t0 = (lo3[a] - o3[a]) / d3[a], t1 = (hi3[a] - o3[a]) / d3[a];
+            const double inv = 1.0 / d3[a];  // the box is padded: rounding here is harmless
+            double t0 = (lo3[a] - o3[a]) * inv, t1 = (hi3[a] - o3[a]) * inv;
             if (t0 > t1) {
                 const double tmp = t0;
                 t0 = t1;

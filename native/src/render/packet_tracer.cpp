@@ -220,7 +220,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     const M move = and_not(go, done);
     const AdvanceResultT<L> adv = walk_advance<L>(m, pk.frame, x, s, next, move);
     pk.current ^= 1;
-    pk.steps = pk.steps + select(go, I(1), I(0));
+    pk.steps = add_mask(pk.steps, go);
     StepOutcome<L> out;
     out.finished = done | (adv.left & adv.final_exit);
     out.handover = event;
