@@ -142,7 +142,8 @@ def run_scene(name, args, log) -> dict | None:
                                             size_err, tf=tf.points, stride=stride)
         scene["reference"] = {"size": size_err, "stride": stride, "seconds": time.perf_counter() - start,
                               "order": 16}
-        log(f"  reference {size_err}^2 (every {stride}th pixel): {scene['reference']['seconds']:.1f} s")
+        where = "every pixel" if stride == 1 else f"one pixel in {stride} x {stride}"
+        log(f"  reference {size_err}^2 ({where}): {scene['reference']['seconds']:.1f} s")
         if name == args.convergence_scene:
             low, _ = reference.render_reference(mesh.points, mesh.tets, mesh.point_data[field], camera_json, size_err,
                                                 size_err, tf=tf.points, stride=stride, order=8)
@@ -195,6 +196,13 @@ def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log) -> dict:
                 small = vtk_peer.render_vtk(points, tets, values, camera_json, args.error_size, args.error_size,
                                             tf.points, method, repeats=0)
                 entry["error"] = error_metrics(small["rgba"][np.ix_(rows, rows)], ref)
+                if method.startswith("raycast"):
+                    # The integrator's own accuracy, without VTK's display resampling (2 x 2 rays per pixel,
+                    # each pixel read from the ray through its centre; see vtk_peer).
+                    exact = vtk_peer.render_vtk(points, tets, values, camera_json, args.error_size,
+                                                args.error_size, tf.points, method, repeats=0, pixel_mode="exact")
+                    if "error" not in exact:
+                        entry["error_exact_pixels"] = error_metrics(exact["rgba"][np.ix_(rows, rows)], ref)
             times = ", ".join(f"{f['size']}^2 {f['median_seconds'] * 1e3:.0f} ms" for f in frames)
             err = f"RMSE {entry['error']['rmse']:.2e}" if "error" in entry else ""
             log(f"  VTK {method}: {times} {err}")

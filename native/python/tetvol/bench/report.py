@@ -28,8 +28,8 @@ def write(results: dict, out: Path) -> None:
     lines = [
         "# Performance: speed against error",
         "",
-        f"Measured on **{info['cpu']}**, {info['cores']} cores, {info['memory_gib']} GiB "
-        f"(AVX2: {'yes' if info['avx2'] else 'no'}), {info['platform']}, {info['date']}.",
+        f"Measured on **{info['cpu']}** ({info.get('cpu_details') or 'no details'}), {info['cores']} cores, "
+        f"{info['memory_gib']} GiB (AVX2: {'yes' if info['avx2'] else 'no'}), {info['platform']}, {info['date']}.",
         f"Command: `{results['command']}`; {results['repeats']} steady frames after a first frame, median shown "
         "with the range; all cores unless stated. Versions: "
         + ", ".join(f"{k} {v}" for k, v in info["versions"].items() if v) + ".",
@@ -39,6 +39,7 @@ def write(results: dict, out: Path) -> None:
         "the large scenes the reference samples every k-th pixel in each direction (stated per scene). `ERT` is early "
         "ray termination at the given opacity; without it every ray runs to the end.",
         "",
+        *_floors(results),
         "## Preprocessing",
         "",
         "| scene | tets | points | preprocessing (s) | M tets/s | bytes per tet |",
@@ -55,7 +56,8 @@ def write(results: dict, out: Path) -> None:
         ref = s.get("reference")
         if ref:
             conv = ref.get("order8_vs_order16_max_abs")
-            lines.append(f"Reference: {ref['size']}^2, every {ref['stride']}th pixel, {ref['seconds']:.0f} s"
+            sampled = "every pixel" if ref["stride"] == 1 else f"one pixel in {ref['stride']} x {ref['stride']}"
+            lines.append(f"Reference: {ref['size']}^2, {sampled}, {ref['seconds']:.0f} s"
                          + (f"; converged: Gauss–Legendre orders 8 and 16 differ by at most {conv:.1e}." if conv
                             is not None else "."))
             lines.append("")
@@ -75,6 +77,9 @@ def write(results: dict, out: Path) -> None:
             rmse, mx, psnr = _fmt_error(entry)
             lines.append(f"| VTK {name} | {_ms(f5['median_seconds'])} ({_ms(f5['min_seconds'])}–"
                          f"{_ms(f5['max_seconds'])}) | – | {_ms(f5['first_seconds'])} | – | {rmse} | {mx} | {psnr} |")
+            if isinstance(entry.get("error_exact_pixels"), dict):
+                rmse, mx, psnr = _fmt_error({"error": entry["error_exact_pixels"]})
+                lines.append(f"| VTK {name}, rays through pixel centres (error only) | | | | | {rmse} | {mx} | {psnr} |")
         lines.append("")
         vtk = s.get("vtk", {})
         notes = sorted({note for entry in vtk.values() for note in entry.get("notes", [])})
@@ -93,6 +98,34 @@ def write(results: dict, out: Path) -> None:
     lines += ["![time per frame against error](speed_vs_error.png)", ""]
     (out / "performance.md").write_text("\n".join(lines))
     _plot(results, out / "speed_vs_error.png")
+
+
+def _floors(results) -> list:
+    """The targets of the native-core issue, checked on the 1M-tet scene."""
+    scene = next((s for s in results["scenes"] if s["name"] == "smooth_1m"), None)
+    if scene is None:
+        return []
+    preint = scene["methods"].get("preint-512", {})
+    frame = _frame(preint, 512)
+    rows = ["## Targets on the 1M-tet scene", "", "| target | floor | measured | met |", "|---|---|---|---|"]
+    if frame:
+        rate = frame["tet_steps_per_second"] / 1e6
+        rows.append(f"| tet steps per second, both cores, 512^2 (preint-512) | 100 M | {rate:.1f} M | "
+                    f"{'yes' if rate >= 100 else 'no'} |")
+    vtk = scene.get("vtk", {}).get("raycast_partial", {})
+    vtk_frame = _frame(vtk, 512)
+    if frame and vtk_frame:
+        speedup = vtk_frame["median_seconds"] / frame["median_seconds"]
+        lower = isinstance(vtk.get("error"), dict) and isinstance(preint.get("error"), dict) and \
+            preint["error"]["rmse"] < vtk["error"]["rmse"]
+        rows.append(f"| speed-up over VTK's ray caster with partial pre-integration, lower error | 10x | "
+                    f"{speedup:.1f}x ({_ms(frame['median_seconds'])} against {_ms(vtk_frame['median_seconds'])} ms)"
+                    f"{', lower error' if lower else ''} | {'yes' if speedup >= 10 and lower else 'no'} |")
+    pre = scene["preprocessing_tets_per_second"] / 1e6
+    rows.append(f"| preprocessing | 2 M tets/s | {pre:.2f} M tets/s | {'yes' if pre >= 2 else 'no'} |")
+    rows.append(f"| render data | <= 64 B/tet | {scene['bytes_per_tet']:.1f} B/tet | "
+                f"{'yes' if scene['bytes_per_tet'] <= 64 else 'no'} |")
+    return rows + [""]
 
 
 def _ratios(scene):
@@ -122,25 +155,35 @@ def _plot(results, path: Path) -> None:
         import matplotlib.pyplot as plt
     except ImportError:
         return
-    fig, ax = plt.subplots(figsize=(8, 5.5))
+    scenes = [s for s in results["scenes"] if s["methods"]]
+    columns = min(3, len(scenes)) or 1
+    rows = (len(scenes) + columns - 1) // columns or 1
+    fig, axes = plt.subplots(rows, columns, figsize=(5.2 * columns, 4.2 * rows), squeeze=False)
     markers = {"preint-256": "v", "preint-512": "o", "preint-1024": "^", "exact": "s", "preint-512, ERT 0.99": "D",
                "exact, ERT 0.99": "P"}
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i, s in enumerate(results["scenes"]):
-        color = colors[i % len(colors)]
-        for name, entry in list(s["methods"].items()) + [("VTK " + k, v) for k, v in s.get("vtk", {}).items()]:
+    for index, s in enumerate(scenes):
+        ax = axes[index // columns][index % columns]
+        for name, entry in s["methods"].items():
             f5, err = _frame(entry, 512), entry.get("error")
             if f5 is None or not isinstance(err, dict) or err["rmse"] <= 0:
                 continue
-            marker = markers.get(name, "x")
-            ax.loglog(f5["median_seconds"], err["rmse"], marker=marker, color=color, linestyle="none",
-                      markersize=8 if name.startswith("VTK") else 6,
-                      label=f"{s['label']}: {name}")
-    ax.set_xlabel("time per 512² frame (s)")
-    ax.set_ylabel("RMSE at 256² against the float64 reference")
-    ax.set_title(f"tetvol and VTK on {results['machine']['cpu']}, {results['machine']['cores']} cores")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=6, ncol=2, loc="best")
+            ax.loglog(f5["median_seconds"], err["rmse"], marker=markers.get(name, "x"), color="C0",
+                      linestyle="none", label=f"tetvol {name}")
+        for k, (name, entry) in enumerate(s.get("vtk", {}).items()):
+            f5, err = _frame(entry, 512), entry.get("error")
+            if f5 is None or not isinstance(err, dict) or err["rmse"] <= 0:
+                continue
+            ax.loglog(f5["median_seconds"], err["rmse"], marker="X", color=f"C{k + 1}", markersize=9,
+                      linestyle="none", label=f"VTK {name}")
+        ax.set_title(f"{s['label']} ({s['tets']:,} tets)", fontsize=9)
+        ax.set_xlabel("time per 512² frame (s)")
+        ax.set_ylabel("RMSE at 256² vs float64 reference")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6, loc="best")
+    for index in range(len(scenes), rows * columns):
+        axes[index // columns][index % columns].axis("off")
+    fig.suptitle(f"Speed against error on {results['machine']['cpu']}, {results['machine']['cores']} cores",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
