@@ -85,7 +85,7 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
            backend: str = "auto", threads: int = 0, shading: Shading | None = None,
            progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None, *,
            early_termination: float | None = 0.999, normals: str = "smooth", psi_size: int = 512,
-           max_steps: int | None = None, tile_size: int = 32, simd: bool = True,
+           max_steps: int | None = None, tile_size: int | None = None, simd: bool = True,
            on_tile: Callable[..., None] | None = None) -> RenderResult:
     """Ray-cast ``mesh`` through ``camera`` into a ``width`` x ``height`` image.
 
@@ -101,7 +101,8 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
     ``cancelled=True``. Preprocessing of the field is cached on the mesh.
     ``simd``: let the CPU step eight rays at once where the processor has
     AVX2 (the images are bit for bit the same; ``stats["simd"]`` says whether
-    it ran).
+    it ran). ``tile_size``: side in pixels of the square tiles the threads
+    share out and progress reports (default 64).
     """
     if not isinstance(mesh, TetMesh):
         raise InvalidArgumentError(f"mesh must be a TetMesh, got {type(mesh).__name__}")
@@ -135,7 +136,7 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
         raise InvalidArgumentError(f"max_steps must be a positive integer, got {max_steps!r}")
     if not (isinstance(threads, int) and threads >= 0):
         raise InvalidArgumentError(f"threads must be an integer >= 0 (0: all cores), got {threads!r}")
-    if not (isinstance(tile_size, int) and 1 <= tile_size <= 1024):
+    if tile_size is not None and not (isinstance(tile_size, int) and 1 <= tile_size <= 1024):
         raise InvalidArgumentError(f"tile_size must be an integer in [1, 1024], got {tile_size!r}")
     chosen = _resolve_backend(backend)
     field = mesh.resolve_field(field)
@@ -161,7 +162,7 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
 
     start = time.perf_counter()
     stats = _core.render(mesh._native, field, camera.native(width, height), tf_values, tf_rgbt, iso_values, iso_rgba,
-                         mode, psi_size, shading_params, lights, normals, threshold, max_steps, threads, tile_size,
+                         mode, psi_size, shading_params, lights, normals, threshold, max_steps, threads, tile_size or 0,
                          bool(simd), poll, rgba, depth)
     stats["wall_seconds"] = time.perf_counter() - start
     stats["backend"] = chosen

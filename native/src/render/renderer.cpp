@@ -85,7 +85,7 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
     stats.simd = packets;
     stats.setup_seconds = std::chrono::duration<double>(Clock::now() - setup_start).count();
 
-    const int ts = req.tile_size > 0 ? req.tile_size : 32;
+    const int ts = req.tile_size > 0 ? req.tile_size : kDefaultTileSize;
     const int tiles_x = (cam.width + ts - 1) / ts;
     const int tiles_y = (cam.height + ts - 1) / ts;
     const int64_t tiles_total = static_cast<int64_t>(tiles_x) * tiles_y;

@@ -40,11 +40,18 @@ struct FrameStats {
     bool simd = false;  // the eight-wide CPU step ran
 };
 
+// Square tiles of 64 pixels: on the 1M-tet benchmark frame (512^2, two
+// threads) 315 ms against 325 for 32 and 328 for 16, from longer runs of
+// neighbouring rays (entry hints, cached tets) per tile; 64 tiles are still
+// enough to keep both cores busy to the end, and one tile takes ~10 ms, far
+// inside the cancellation budget.
+constexpr int kDefaultTileSize = 64;
+
 struct FrameRequest {
     CameraView camera;          // eye relative to the mesh's local origin
     RenderParams params;        // eye_tet is filled in by render_frame
     int threads = 0;            // 0: all cores
-    int tile_size = 16;
+    int tile_size = 0;          // pixels per side; 0: kDefaultTileSize
     bool simd = true;           // eight-wide CPU step where the processor has AVX2
     float* rgba = nullptr;      // height * width * 4, premultiplied linear RGBA
     float* depth = nullptr;     // height * width
