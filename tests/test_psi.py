@@ -74,3 +74,37 @@ def test04_special_functions_in_float():
     d = special.dawsn(xd)
     rel = np.abs(_core.dawson(x) - d) / np.where(d > 0, d, 1)
     assert np.max(rel[1:]) < 4e-7 and _core.dawson(np.zeros(1, np.float32))[0] == 0
+
+
+def thin_depths(rng, n):
+    """a, b >= 0 with a + b <= 1/2 (psi_thin's domain), with its edges and corners."""
+    a, b = rng.uniform(0, 0.5, (2, 4 * n))
+    keep = a + b <= 0.5
+    a, b = a[keep][:n], b[keep][:n]
+    edge = np.linspace(0, 0.5, 101)
+    a = np.concatenate([a, edge, np.zeros(101), edge, 0.5 - edge]).astype(np.float32)
+    b = np.concatenate([b, np.zeros(101), edge, 0.5 - edge, edge]).astype(np.float32)
+    return a, b
+
+
+def test05_thin_segment_polynomial_is_exact_to_float_precision(rng):
+    a, b = thin_depths(rng, 4000)
+    exact = np.array([_core.psi_reference(float(x), float(y)) for x, y in zip(a, b)])
+    thin = _core.psi_thin(a, b)
+    assert np.max(np.abs(thin - exact)) < 1e-7
+    assert _core.psi_thin(np.zeros(1, np.float32), np.zeros(1, np.float32))[0] == 1.0
+    # At the threshold it meets the thick-segment evaluations within their own accuracy.
+    edge = np.linspace(0, 0.5, 51).astype(np.float32)
+    other = (0.5 - edge).astype(np.float32)
+    assert np.max(np.abs(_core.psi_thin(edge, other) - _core.psi_exact(edge, other))) < 2e-7
+    assert np.max(np.abs(_core.psi_thin(edge, other) - _core.psi_lookup(edge, other, 512))) < 1.5e-5
+
+
+def test06_thin_segment_transmittance_matches_exp():
+    x = np.linspace(-0.25, 0, 100001).astype(np.float32)
+    exact = np.exp(x.astype(np.float64))
+    assert np.max(np.abs(_core.exp_thin(x) / exact - 1)) < 1.5e-7
+    assert _core.exp_thin(np.zeros(1, np.float32))[0] == 1.0
+    general = _core.exp_nonpositive(x)
+    assert np.max(np.abs(_core.exp_thin(x) - general)) < 2.5e-7
+

@@ -463,6 +463,14 @@ PYBIND11_MODULE(_core, mod) {
         for (py::ssize_t i = 0; i < a.size(); ++i) out.mutable_data()[i] = psi_lookup<Scalar>(view, a.data()[i], b.data()[i]);
         return out;
     });
+    mod.def("psi_thin", [](FloatArray a, FloatArray b) {
+        if (a.size() != b.size()) fail(ErrorKind::InvalidArgument, "a and b must have the same size");
+        py::array_t<float> out(a.request().shape);
+        for (py::ssize_t i = 0; i < a.size(); ++i) out.mutable_data()[i] = psi_thin<float>(a.data()[i], b.data()[i]);
+        return out;
+    });
+    mod.def("exp_thin", [](FloatArray x) { return map_floats(x, exp_thin<float>); });
+    mod.def("exp_nonpositive", [](FloatArray x) { return map_floats(x, exp_nonpositive<float>); });
     mod.def("erfcx", [](FloatArray x) { return map_floats(x, erfcx_f<float>); });
     mod.def("dawson", [](FloatArray x) { return map_floats(x, dawson_f<float>); });
 }

@@ -34,4 +34,13 @@ TETVOL_HD TETVOL_INLINE F exp_nonpositive(F x) {
     return p * exp2_int(n);
 }
 
+// e^x for -1/4 <= x <= 0 (the transmittance of a thin segment, see psi_thin):
+// a degree-5 fit with no range reduction, half the work of exp_nonpositive.
+template <class F>
+TETVOL_HD TETVOL_INLINE F exp_thin(F x) {
+    using namespace special_fit;
+    return F(exp_thin_c0) +
+           x * (F(exp_thin_c1) + x * (F(exp_thin_c2) + x * (F(exp_thin_c3) + x * (F(exp_thin_c4) + x * F(exp_thin_c5)))));
+}
+
 }  // namespace tetvol

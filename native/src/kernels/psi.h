@@ -10,7 +10,17 @@
 // C_f (1 - psi) + C_b (psi - zeta), zeta = exp(-(a + b) / 2) being the
 // segment's transmittance. psi does not depend on the transfer function.
 //
-// Two evaluations:
+// Three evaluations:
+//  * psi_thin, for optically thin segments (a + b <= 1/2, where most steps of
+//    a fine mesh lie): a polynomial of total degree 4 in a and b fitted by
+//    tools/fit_special_functions.py, within 8e-9 of psi in double and 5.4e-8
+//    (one float ulp at 1) evaluated in float32. Fourteen multiply-adds and no
+//    memory access: on the 1M-tet benchmark frame the table's sixteen scalar
+//    loads per eight lanes cost 12 % of the frame, and the polynomial is more
+//    accurate than the table there (the table's own error is 1.5e-5 at 512^2).
+//    Both modes use it below the threshold (with exp_thin for zeta,
+//    kernels/fast_math.h), the two below for thicker segments, so "preint" and
+//    "exact" differ only where some segment is thicker than 1/2.
 //  * psi_lookup: bilinear interpolation in an n x n table sampled at
 //    gamma = 1 - 1/sqrt(1 + depth) on both axes. Moreland & Angel index by
 //    depth / (1 + depth); near a large back depth psi behaves like
@@ -40,6 +50,17 @@ struct PsiTableView {
     const float* data = nullptr;  // n * n, row = front depth index, column = back depth index
     int32_t n = 0;
 };
+
+template <class F>
+TETVOL_HD TETVOL_INLINE F psi_thin(F a, F b) {
+    using namespace special_fit;
+    // Horner in b over polynomials in a (the fit's terms, kernels/special_function_coeffs.h).
+    const F q0 = a * (F(psi_thin_c10) + a * (F(psi_thin_c20) + a * (F(psi_thin_c30) + a * F(psi_thin_c40))));
+    const F q1 = F(psi_thin_c01) + a * (F(psi_thin_c11) + a * (F(psi_thin_c21) + a * F(psi_thin_c31)));
+    const F q2 = F(psi_thin_c02) + a * (F(psi_thin_c12) + a * F(psi_thin_c22));
+    const F q3 = F(psi_thin_c03) + a * F(psi_thin_c13);
+    return F(1.0f) + (q0 + b * (q1 + b * (q2 + b * (q3 + b * F(psi_thin_c04)))));
+}
 
 template <class F>
 TETVOL_HD TETVOL_INLINE F psi_gamma(F depth) {

@@ -123,8 +123,23 @@ TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiTableView& table, typename
     if (!any(on)) return;
     a = min_lanes(a, F(1e30f));
     b = min_lanes(b, F(1e30f));
-    const F zeta = exp_nonpositive(F(-0.5f) * (a + b));
-    const F psi = Mode == IntegrationMode::Exact ? psi_exact<L>(a, b, zeta) : psi_lookup<L>(table, a, b);
+    // Thin segments (most steps on a fine mesh) take the short polynomials;
+    // a lane's result never depends on its neighbours.
+    const F depth = a + b;
+    const F half = F(-0.5f) * depth;
+    const auto thin = depth <= F(special_fit::psi_thin_depth);
+    F zeta, psi;
+    if (all(thin)) {
+        zeta = exp_thin(half);
+        psi = psi_thin(a, b);
+    } else {
+        zeta = exp_nonpositive(half);
+        psi = Mode == IntegrationMode::Exact ? psi_exact<L>(a, b, zeta) : psi_lookup<L>(table, a, b);
+        if (any(thin)) {
+            zeta = select(thin, exp_thin(half), zeta);
+            psi = select(thin, psi_thin(a, b), psi);
+        }
+    }
     const F wf = F(1.0f) - psi;
     const F wb = psi - zeta;
     const F t = acc.transmittance;

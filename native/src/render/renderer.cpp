@@ -1,12 +1,14 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #include "renderer.h"
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
 #include <exception>
 #include <mutex>
 #include <thread>
+#include <vector>
 
 #include "../common/parallel.h"
 #include "packet_tracer.h"
@@ -90,6 +92,20 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
     const int tiles_y = (cam.height + ts - 1) / ts;
     const int64_t tiles_total = static_cast<int64_t>(tiles_x) * tiles_y;
     stats.tiles_total = tiles_total;
+    // Tiles from the image centre outwards: the subject, and so the costly
+    // tiles, are usually central, and cheap edge tiles last leave the cores
+    // less uneven work at the end of the frame (as Cycles orders its tiles).
+    std::vector<int32_t> tile_order(static_cast<size_t>(tiles_total));
+    {
+        std::vector<std::pair<int64_t, int32_t>> keyed(tile_order.size());
+        for (int32_t t = 0; t < static_cast<int32_t>(tiles_total); ++t) {
+            const int64_t dx = 2 * static_cast<int64_t>(t % tiles_x) - (tiles_x - 1);
+            const int64_t dy = 2 * static_cast<int64_t>(t / tiles_x) - (tiles_y - 1);
+            keyed[t] = {dx * dx + dy * dy, t};
+        }
+        std::sort(keyed.begin(), keyed.end());
+        for (size_t i = 0; i < keyed.size(); ++i) tile_order[i] = keyed[i].second;
+    }
     stats.rays = static_cast<int64_t>(cam.width) * cam.height;
 
     std::atomic<int64_t> next_tile{0};
@@ -109,8 +125,9 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
         try {
             for (;;) {
                 if (cancel.load(std::memory_order_relaxed)) break;
-                const int64_t t = next_tile.fetch_add(1, std::memory_order_relaxed);
-                if (t >= tiles_total) break;
+                const int64_t n = next_tile.fetch_add(1, std::memory_order_relaxed);
+                if (n >= tiles_total) break;
+                const int64_t t = tile_order[static_cast<size_t>(n)];
                 const int tx = static_cast<int>(t % tiles_x), ty = static_cast<int>(t / tiles_x);
                 TileRect tile{tx * ts, ty * ts, std::min(ts, cam.width - tx * ts), std::min(ts, cam.height - ty * ts)};
                 if (packets)
