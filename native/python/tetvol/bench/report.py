@@ -37,7 +37,10 @@ def write(results: dict, out: Path) -> None:
         "Error is measured at 256^2 against the float64 reference renderer (`tetvol.bench.reference`: its own ray-tet "
         "intersection and Gauss–Legendre quadrature, no code shared with the fast path), over premultiplied RGBA; on "
         "the large scenes the reference samples every k-th pixel in each direction (stated per scene). `ERT` is early "
-        "ray termination at the given opacity; without it every ray runs to the end.",
+        "ray termination at the given opacity; without it every ray runs to the end. `preint-n` reads psi from an "
+        "n x n table and `exact` evaluates its closed form, but both take a fitted polynomial (within one float ulp) "
+        "for segments of optical depth a + b <= 1/2 (`native/src/kernels/psi.h`): where nearly every segment is that "
+        "thin, as on the fine meshes here, the variants render alike and their differences are timing noise.",
         "",
         *_floors(results),
         "## Preprocessing",
@@ -153,6 +156,7 @@ def _plot(results, path: Path) -> None:
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
+        from matplotlib.ticker import NullFormatter
     except ImportError:
         return
     scenes = [s for s in results["scenes"] if s["methods"]]
@@ -161,6 +165,13 @@ def _plot(results, path: Path) -> None:
     fig, axes = plt.subplots(rows, columns, figsize=(5.2 * columns, 4.2 * rows), squeeze=False)
     markers = {"preint-256": "v", "preint-512": "o", "preint-1024": "^", "exact": "s", "preint-512, ERT 0.99": "D",
                "exact, ERT 0.99": "P"}
+    def span_decade(lo, hi):
+        """Limits at least one decade wide around [lo, hi], so log axes keep readable ticks."""
+        if hi / lo >= 10:
+            return lo / 1.3, hi * 1.3
+        middle = (lo * hi) ** 0.5
+        return middle / 10 ** 0.5, middle * 10 ** 0.5
+
     for index, s in enumerate(scenes):
         ax = axes[index // columns][index % columns]
         for name, entry in s["methods"].items():
@@ -175,6 +186,12 @@ def _plot(results, path: Path) -> None:
                 continue
             ax.loglog(f5["median_seconds"], err["rmse"], marker="X", color=f"C{k + 1}", markersize=9,
                       linestyle="none", label=f"VTK {name}")
+        points = [line.get_xydata()[0] for line in ax.get_lines()]
+        if points:
+            ax.set_xlim(*span_decade(min(p[0] for p in points), max(p[0] for p in points)))
+            ax.set_ylim(*span_decade(min(p[1] for p in points), max(p[1] for p in points)))
+        ax.xaxis.set_minor_formatter(NullFormatter())  # labels on decades only: no overlapping ticks
+        ax.yaxis.set_minor_formatter(NullFormatter())
         ax.set_title(f"{s['label']} ({s['tets']:,} tets)", fontsize=9)
         ax.set_xlabel("time per 512² frame (s)")
         ax.set_ylabel("RMSE at 256² vs float64 reference")
