@@ -2,7 +2,9 @@
 """Closed forms: a constant field in a box, and linear fields along the ray.
 
 exact mode must match within 1e-5 per channel and preint within 2e-3 (the brief's
-bounds); the measured errors are far smaller, so the bounds are checked as given."""
+bounds); the measured errors are far smaller, so the bounds are checked as given. Each
+runs with the thin-segment polynomials (the default) and without them (every segment
+through the psi table or the closed forms)."""
 import numpy as np
 import pytest
 from scipy import integrate
@@ -34,12 +36,13 @@ def box_lengths(origins, dirs, lo=0.0, hi=1.0):
     tetvol.Camera.perspective([1.7, 1.3, -1.9], [0.5, 0.5, 0.5], [0, 1, 0], 38),
 ])
 @pytest.mark.parametrize("tau", [0.05, 1.0, 6.0])
-def test01_constant_field_in_a_box(mode, tol, camera, tau):
+@pytest.mark.parametrize("thin", [True, False], ids=["thin-polynomial", "table-or-closed-form"])
+def test01_constant_field_in_a_box(mode, tol, camera, tau, thin):
     mesh = grid_mesh(5, lambda x, y, z: np.full_like(x, 0.3))
     color = np.array([0.9, 0.4, 0.2])
     tf = tetvol.TransferFunction([(0.0, *color, tau), (1.0, *color, tau)])
     w, h = 32, 24
-    result = tetvol.render(mesh, camera, w, h, tf=tf, mode=mode, early_termination=None)
+    result = tetvol.render(mesh, camera, w, h, tf=tf, mode=mode, early_termination=None, thin_polynomial=thin)
     o, d = camera.rays(w, h)
     length, _, _ = box_lengths(o, d)
     alpha = 1 - np.exp(-tau * length)
@@ -92,7 +95,8 @@ TF_POINTS = np.array([
 
 @pytest.mark.parametrize("mode, tol", [("exact", EXACT_TOL), ("preint", PREINT_TOL)])
 @pytest.mark.parametrize("gradient", [(0.1, 0.2, 0.9), (0.0, 0.0, -1.1), (0.6, -0.3, 0.4)])
-def test02_linear_field_along_the_ray(mode, tol, gradient):
+@pytest.mark.parametrize("thin", [True, False], ids=["thin-polynomial", "table-or-closed-form"])
+def test02_linear_field_along_the_ray(mode, tol, gradient, thin):
     g = np.array(gradient)
     offset = 0.5 - 0.5 * g.sum() if g.sum() > 0 else 0.9
     field = lambda p: offset + np.dot(p, g)
@@ -100,7 +104,7 @@ def test02_linear_field_along_the_ray(mode, tol, gradient):
     tf = tetvol.TransferFunction(TF_POINTS)
     camera = tetvol.Camera.perspective([0.45, 0.55, -1.6], [0.5, 0.5, 0.5], [0, 1, 0], 30)
     w, h = 9, 7
-    result = tetvol.render(mesh, camera, w, h, tf=tf, mode=mode, early_termination=None)
+    result = tetvol.render(mesh, camera, w, h, tf=tf, mode=mode, early_termination=None, thin_polynomial=thin)
     o, d = camera.rays(w, h)
     length, near, far = box_lengths(o, d)
     checked = 0

@@ -148,7 +148,8 @@ Vec3d vec3_from(const py::handle& h, const char* name) {
 py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera, FloatArray tf_values,
                         FloatArray tf_rgbt, FloatArray iso_values, FloatArray iso_rgba, const std::string& mode,
                         int psi_size, py::dict shading, FloatArray lights, const std::string& normals,
-                        float opacity_threshold, int max_steps, int threads, int tile_size, bool simd, py::object poll,
+                        float opacity_threshold, int max_steps, int threads, int tile_size, bool simd,
+                        bool thin_polynomial, py::object poll,
                         py::array_t<float, py::array::c_style> rgba, py::array_t<float, py::array::c_style> depth) {
     require_shape(tf_values, "tf values", {-1});
     require_shape(tf_rgbt, "tf colors", {tf_values.shape(0), 4});
@@ -245,6 +246,7 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
             p.integration.psi.data = table.data();
             p.integration.psi.n = psi_size;
         }
+        if (!thin_polynomial) p.integration.psi.thin_depth = -1.0f;
         const MeshView view = m.prepared->view(prepared);
         stats = render_frame(*m.prepared, view, req);
     }
@@ -384,7 +386,8 @@ PYBIND11_MODULE(_core, mod) {
     mod.def("render", &render_binding, py::arg("mesh"), py::arg("field"), py::arg("camera"), py::arg("tf_values"),
             py::arg("tf_rgbt"), py::arg("iso_values"), py::arg("iso_rgba"), py::arg("mode"), py::arg("psi_size"),
             py::arg("shading"), py::arg("lights"), py::arg("normals"), py::arg("opacity_threshold"),
-            py::arg("max_steps"), py::arg("threads"), py::arg("tile_size"), py::arg("simd"), py::arg("poll"),
+            py::arg("max_steps"), py::arg("threads"), py::arg("tile_size"), py::arg("simd"),
+            py::arg("thin_polynomial"), py::arg("poll"),
             py::arg("rgba").noconvert(), py::arg("depth").noconvert());
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
@@ -458,7 +461,7 @@ PYBIND11_MODULE(_core, mod) {
     mod.def("psi_lookup", [](FloatArray a, FloatArray b, int n) {
         if (a.size() != b.size()) fail(ErrorKind::InvalidArgument, "a and b must have the same size");
         const std::vector<float>& table = psi_table(n, 0);
-        PsiTableView view{table.data(), n};
+        PsiParams view{table.data(), n};
         py::array_t<float> out(a.request().shape);
         for (py::ssize_t i = 0; i < a.size(); ++i) out.mutable_data()[i] = psi_lookup<Scalar>(view, a.data()[i], b.data()[i]);
         return out;

@@ -61,7 +61,7 @@ static void constant_box_renders_its_closed_form() {
         req.camera.width = req.camera.height = 8;
         req.params.tf = TfView{2, values_tf, rgbt, inv_width};
         req.params.integration.mode = mode;
-        req.params.integration.psi = PsiTableView{table.data(), 256};
+        req.params.integration.psi = PsiParams{table.data(), 256};
         req.params.opacity_threshold = 2.0f;
         std::vector<float> rgba(8 * 8 * 4), depth(8 * 8);
         req.rgba = rgba.data();

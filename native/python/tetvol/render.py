@@ -86,6 +86,7 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
            progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None, *,
            early_termination: float | None = 0.999, normals: str = "smooth", psi_size: int = 512,
            max_steps: int | None = None, tile_size: int | None = None, simd: bool = True,
+           thin_polynomial: bool = True,
            on_tile: Callable[..., None] | None = None) -> RenderResult:
     """Ray-cast ``mesh`` through ``camera`` into a ``width`` x ``height`` image.
 
@@ -102,7 +103,11 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
     ``simd``: let the CPU step eight rays at once where the processor has
     AVX2 (the images are bit for bit the same; ``stats["simd"]`` says whether
     it ran). ``tile_size``: side in pixels of the square tiles the threads
-    share out and progress reports (default 64).
+    share out and progress reports (default 64). ``thin_polynomial``: segments
+    of optical depth a + b <= 1/2 take psi and their transmittance from fitted
+    polynomials (within one float ulp) in both modes; False makes every
+    segment read the table (``preint``) or the closed forms (``exact``), for
+    measuring those alone.
     """
     if not isinstance(mesh, TetMesh):
         raise InvalidArgumentError(f"mesh must be a TetMesh, got {type(mesh).__name__}")
@@ -163,7 +168,7 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
     start = time.perf_counter()
     stats = _core.render(mesh._native, field, camera.native(width, height), tf_values, tf_rgbt, iso_values, iso_rgba,
                          mode, psi_size, shading_params, lights, normals, threshold, max_steps, threads, tile_size or 0,
-                         bool(simd), poll, rgba, depth)
+                         bool(simd), bool(thin_polynomial), poll, rgba, depth)
     stats["wall_seconds"] = time.perf_counter() - start
     stats["backend"] = chosen
     stats["mode"] = mode

@@ -46,9 +46,13 @@
 
 namespace tetvol {
 
-struct PsiTableView {
+// How integrate_piece evaluates psi: the table (preint mode), and the depth
+// a + b up to which the thin-segment polynomials serve instead, in both modes
+// (negative: never, for measuring the table and the closed forms alone).
+struct PsiParams {
     const float* data = nullptr;  // n * n, row = front depth index, column = back depth index
     int32_t n = 0;
+    float thin_depth = special_fit::psi_thin_depth;
 };
 
 template <class F>
@@ -75,7 +79,7 @@ inline double psi_depth_of_gamma(double gamma) {
 }
 
 template <class L>
-TETVOL_HD TETVOL_INLINE typename L::F psi_lookup(const PsiTableView& table, typename L::F a, typename L::F b) {
+TETVOL_HD TETVOL_INLINE typename L::F psi_lookup(const PsiParams& table, typename L::F a, typename L::F b) {
     using F = typename L::F;
     using I = typename L::I;
     const F scale(static_cast<float>(table.n - 1));

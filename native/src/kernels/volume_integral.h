@@ -109,12 +109,25 @@ TETVOL_HD inline TfCursor tf_locate(const TfView& tf, float f) {
 
 struct IntegrationParams {
     IntegrationMode mode = IntegrationMode::PreIntegrated;
-    PsiTableView psi;
+    PsiParams psi;
 };
+
+// The thin lanes of a packet that also holds thicker ones (out of line: the
+// thick path's code stays as compact as without the polynomials; measured
+// slightly faster in both cases).
+template <class L>
+TETVOL_HD TETVOL_NOINLINE void blend_thin(float thin_depth, const typename L::F& a, const typename L::F& b,
+                                          typename L::F& zeta, typename L::F& psi) {
+    using F = typename L::F;
+    const F depth = a + b;
+    const auto thin = depth <= F(thin_depth);
+    zeta = select(thin, exp_thin(F(-0.5f) * depth), zeta);
+    psi = select(thin, psi_thin(a, b), psi);
+}
 
 // One piece of length D whose colour and extinction go linearly from cf to cb.
 template <class L, IntegrationMode Mode>
-TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiTableView& table, typename L::F length, const Vec4T<L>& cf,
+TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiParams& table, typename L::F length, const Vec4T<L>& cf,
                                              const Vec4T<L>& cb, RadianceT<L>& acc) {
     using F = typename L::F;
     F a = cf.w * length;
@@ -127,18 +140,16 @@ TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiTableView& table, typename
     // a lane's result never depends on its neighbours.
     const F depth = a + b;
     const F half = F(-0.5f) * depth;
-    const auto thin = depth <= F(special_fit::psi_thin_depth);
+    const auto thin = depth <= F(table.thin_depth);
     F zeta, psi;
     if (all(thin)) {
         zeta = exp_thin(half);
         psi = psi_thin(a, b);
     } else {
+        const bool mixed = any(thin);
         zeta = exp_nonpositive(half);
         psi = Mode == IntegrationMode::Exact ? psi_exact<L>(a, b, zeta) : psi_lookup<L>(table, a, b);
-        if (any(thin)) {
-            zeta = select(thin, exp_thin(half), zeta);
-            psi = select(thin, psi_thin(a, b), psi);
-        }
+        if (mixed) blend_thin<L>(table.thin_depth, a, b, zeta, psi);
     }
     const F wf = F(1.0f) - psi;
     const F wb = psi - zeta;
@@ -152,7 +163,7 @@ TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiTableView& table, typename
 // The part of integrate_range that crosses control values (not inlined: it
 // is the rare case).
 template <IntegrationMode Mode>
-TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiTableView& table, float length,
+TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiParams& table, float length,
                                                   float f_end, TfCursor& cursor, Radiance& acc) {
     const float f0 = cursor.f;
     const float df = f_end - f0;
@@ -192,7 +203,7 @@ TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiTab
 // Integrates a stretch of `length` over which the scalar goes linearly from
 // cursor.f to f_end; on return the cursor sits at f_end.
 template <IntegrationMode Mode>
-TETVOL_HD TETVOL_INLINE void integrate_range(const TfView& tf, const PsiTableView& table, float length, float f_end,
+TETVOL_HD TETVOL_INLINE void integrate_range(const TfView& tf, const PsiParams& table, float length, float f_end,
                                              TfCursor& cursor, Radiance& acc) {
     if (cursor.lo <= f_end && f_end < cursor.hi) {  // no control value crossed
         const Vec4f back = affine4<Scalar>(cursor.base, cursor.slope, f_end - cursor.anchor);

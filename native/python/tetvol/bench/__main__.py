@@ -100,11 +100,15 @@ def time_frames(mesh, camera, size, repeats, **kwargs) -> dict:
 
 
 METHODS = {
-    # name: render keyword arguments
-    "preint-256": dict(mode="preint", psi_size=256, early_termination=None),
+    # name: render keyword arguments. "table only" and "closed forms only" switch off the
+    # thin-segment polynomials (kernels/psi.h), so the psi table sizes and the closed forms are
+    # measured on their own.
     "preint-512": dict(mode="preint", psi_size=512, early_termination=None),
-    "preint-1024": dict(mode="preint", psi_size=1024, early_termination=None),
     "exact": dict(mode="exact", early_termination=None),
+    "preint-256, table only": dict(mode="preint", psi_size=256, early_termination=None, thin_polynomial=False),
+    "preint-512, table only": dict(mode="preint", psi_size=512, early_termination=None, thin_polynomial=False),
+    "preint-1024, table only": dict(mode="preint", psi_size=1024, early_termination=None, thin_polynomial=False),
+    "exact, closed forms only": dict(mode="exact", early_termination=None, thin_polynomial=False),
     "preint-512, ERT 0.99": dict(mode="preint", psi_size=512, early_termination=0.99),
     "exact, ERT 0.99": dict(mode="exact", early_termination=0.99),
 }

@@ -38,9 +38,10 @@ def write(results: dict, out: Path) -> None:
         "intersection and Gauss–Legendre quadrature, no code shared with the fast path), over premultiplied RGBA; on "
         "the large scenes the reference samples every k-th pixel in each direction (stated per scene). `ERT` is early "
         "ray termination at the given opacity; without it every ray runs to the end. `preint-n` reads psi from an "
-        "n x n table and `exact` evaluates its closed form, but both take a fitted polynomial (within one float ulp) "
-        "for segments of optical depth a + b <= 1/2 (`native/src/kernels/psi.h`): where nearly every segment is that "
-        "thin, as on the fine meshes here, the variants render alike and their differences are timing noise.",
+        "n x n table and `exact` evaluates its closed form, but both take fitted polynomials (within one float ulp) "
+        "for psi and the transmittance of segments of optical depth a + b <= 1/2 (`native/src/kernels/psi.h`), "
+        "nearly every segment on the fine meshes here; the rows marked `table only` and `closed forms only` switch "
+        "the polynomials off (`thin_polynomial=False`) and measure the table and the closed forms alone.",
         "",
         *_floors(results),
         "## Preprocessing",
@@ -163,7 +164,8 @@ def _plot(results, path: Path) -> None:
     columns = min(3, len(scenes)) or 1
     rows = (len(scenes) + columns - 1) // columns or 1
     fig, axes = plt.subplots(rows, columns, figsize=(5.2 * columns, 4.2 * rows), squeeze=False)
-    markers = {"preint-256": "v", "preint-512": "o", "preint-1024": "^", "exact": "s", "preint-512, ERT 0.99": "D",
+    markers = {"preint-512": "o", "exact": "s", "preint-256, table only": "v", "preint-512, table only": "<",
+               "preint-1024, table only": "^", "exact, closed forms only": ">", "preint-512, ERT 0.99": "D",
                "exact, ERT 0.99": "P"}
     def span_decade(lo, hi):
         """Limits at least one decade wide around [lo, hi], so log axes keep readable ticks."""
