@@ -39,8 +39,9 @@ target_link_libraries(tetvol_core PUBLIC Threads::Threads)
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   # -ffp-contract=off: the traversal relies on bit-identical rounding of the
   # vertex projection wherever it is inlined (kernels/ray_frame.h).
-  target_compile_options(tetvol_core PUBLIC -ffp-contract=off -fno-math-errno
-    $<$<CONFIG:Release>:-O3> -Wall -Wextra)
+  target_compile_options(tetvol_core PUBLIC
+    $<$<COMPILE_LANGUAGE:CXX>:-ffp-contract=off -fno-math-errno -Wall -Wextra>
+    $<$<AND:$<COMPILE_LANGUAGE:CXX>,$<CONFIG:Release>>:-O3>)
 endif()
 
 # The packet tracer (2 x 8 rays) is built with AVX2 and chosen at run time
@@ -60,6 +61,33 @@ if(TETVOL_COMPILER_HAS_AVX2 AND CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|amd
   set_source_files_properties(src/render/packet_tracer.cpp PROPERTIES COMPILE_OPTIONS "${TETVOL_PACKET_FLAGS}")
 endif()
 
+# The CUDA backend (src/cuda/): built whenever CMake finds nvcc, so that CI,
+# which has nvcc but no GPU, compiles and links it. Machine code for compute
+# capability 8.0 and 9.0 and PTX for newer devices; the runtime is linked
+# statically, so the module loads (and reports the backend unavailable) on a
+# machine without the CUDA driver.
+option(TETVOL_CUDA "Build the CUDA backend when a CUDA compiler is found" ON)
+include(CheckLanguage)
+if(TETVOL_CUDA)
+  check_language(CUDA)
+endif()
+if(TETVOL_CUDA AND CMAKE_CUDA_COMPILER)
+  if(NOT DEFINED CMAKE_CUDA_ARCHITECTURES)
+    set(CMAKE_CUDA_ARCHITECTURES 80-real 90-real 90-virtual)
+  endif()
+  enable_language(CUDA)
+  find_package(CUDAToolkit REQUIRED)
+  add_library(tetvol_gpu STATIC src/cuda/cuda_backend.cu)
+  set_target_properties(tetvol_gpu PROPERTIES CUDA_STANDARD 17 CUDA_STANDARD_REQUIRED ON)
+  target_compile_options(tetvol_gpu PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:-O3 --Werror=all-warnings>)
+  target_link_libraries(tetvol_gpu PUBLIC tetvol_core PRIVATE CUDA::cudart_static)
+  message(STATUS "tetvol: CUDA backend on (${CMAKE_CUDA_COMPILER}, architectures ${CMAKE_CUDA_ARCHITECTURES})")
+else()
+  add_library(tetvol_gpu STATIC src/cuda/cuda_stub.cpp)
+  target_link_libraries(tetvol_gpu PUBLIC tetvol_core)
+  message(STATUS "tetvol: CUDA backend off (no CUDA compiler found)")
+endif()
+
 if(TETVOL_BUILD_PYTHON)
   find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
   find_package(pybind11 CONFIG REQUIRED)
@@ -67,7 +95,7 @@ if(TETVOL_BUILD_PYTHON)
   # symbols lets profilers and crash reports name the core's functions. (Its
   # other extra, LTO, would only touch the thin bindings.)
   pybind11_add_module(_core MODULE NO_EXTRAS bindings/module.cpp)
-  target_link_libraries(_core PRIVATE tetvol_core)
+  target_link_libraries(_core PRIVATE tetvol_core tetvol_gpu)
   target_compile_definitions(_core PRIVATE TETVOL_VERSION="${PROJECT_VERSION}")
   install(TARGETS _core LIBRARY DESTINATION tetvol)
 endif()

@@ -124,7 +124,7 @@ def test08_exceptions_in_callbacks_propagate_and_stop_the_frame(mesh):
 def test09_backends():
     info = tetvol.backends()
     assert info["cpu"] == {"compiled": True, "available": True, "reason": ""}
-    assert set(info["cuda"]) == {"compiled", "available", "reason"}
+    assert {"compiled", "available", "reason"} <= set(info["cuda"])
     if not info["cuda"]["available"]:
         assert info["cuda"]["reason"]
         with pytest.raises(errors.BackendUnavailableError, match="cuda"):

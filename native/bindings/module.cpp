@@ -9,12 +9,16 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstring>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <string>
 
 #include "../src/common/errors.h"
+#include "../src/cuda/cuda_backend.h"
 #include "../src/kernels/psi.h"
 #include "../src/kernels/special_functions.h"
 #include "../src/mesh/cell_split.h"
@@ -67,6 +71,10 @@ py::array view_of(const T* data, std::vector<py::ssize_t> shape, py::handle owne
 struct NativeMesh {
     std::unique_ptr<TetMesh> mesh;
     std::unique_ptr<PreparedMesh> prepared;
+    // Per field, its render arrays on the GPU once a CUDA frame asked for
+    // them; freed with the mesh.
+    std::map<std::string, DeviceMeshPtr> device;
+    std::mutex device_mutex;
 };
 
 py::dict report_dict(const NativeMesh& m) {
@@ -149,7 +157,7 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
                         FloatArray tf_rgbt, FloatArray iso_values, FloatArray iso_rgba, const std::string& mode,
                         int psi_size, py::dict shading, FloatArray lights, const std::string& normals,
                         float opacity_threshold, int max_steps, int threads, int tile_size, bool simd,
-                        bool thin_polynomial, py::object poll,
+                        bool thin_polynomial, const std::string& backend, py::object poll,
                         py::array_t<float, py::array::c_style> rgba, py::array_t<float, py::array::c_style> depth) {
     require_shape(tf_values, "tf values", {-1});
     require_shape(tf_rgbt, "tf colors", {tf_values.shape(0), 4});
@@ -233,7 +241,8 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
     }
 
     FrameStats stats;
-    double field_seconds = 0.0, psi_seconds = 0.0;
+    double field_seconds = 0.0, psi_seconds = 0.0, upload_seconds = 0.0;
+    size_t bytes_on_device = 0;
     {
         py::gil_scoped_release release;
         const bool cached = m.prepared->has_field(field);
@@ -248,7 +257,25 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
         }
         if (!thin_polynomial) p.integration.psi.thin_depth = -1.0f;
         const MeshView view = m.prepared->view(prepared);
-        stats = render_frame(*m.prepared, view, req);
+        if (backend == "cuda") {
+            const DeviceMesh* device = nullptr;
+            {
+                std::lock_guard<std::mutex> lock(m.device_mutex);
+                DeviceMeshPtr& slot = m.device[field];
+                if (!slot) {
+                    const auto upload_start = std::chrono::steady_clock::now();
+                    slot = upload_mesh(view);
+                    upload_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - upload_start).count();
+                }
+                device = slot.get();
+                bytes_on_device = device_bytes(*device);
+            }
+            stats = render_frame_cuda(*m.prepared, *device, req);
+        } else if (backend == "cpu") {
+            stats = render_frame(*m.prepared, view, req);
+        } else {
+            fail(ErrorKind::InvalidArgument, "backend must be 'cpu' or 'cuda', got '", backend, "'");
+        }
     }
     py::dict d;
     d["rays"] = stats.rays;
@@ -270,6 +297,11 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
     d["threads"] = stats.threads;
     d["simd"] = stats.simd;
     d["bytes_per_tet"] = m.prepared->bytes_per_tet();
+    if (backend == "cuda") {
+        d["kernel_seconds"] = stats.kernel_seconds;
+        d["upload_seconds"] = upload_seconds;  // nonzero on the frame that uploaded the field
+        d["device_bytes_per_tet"] = static_cast<double>(bytes_on_device) / std::max<int64_t>(1, m.prepared->num_tets());
+    }
     return d;
 }
 
@@ -301,6 +333,7 @@ PYBIND11_MODULE(_core, mod) {
                 case ErrorKind::NonManifold: name = "NonManifoldError"; break;
                 case ErrorKind::UnsupportedCell: name = "UnsupportedCellError"; break;
                 case ErrorKind::Cancelled: name = "CancelledError"; break;
+                case ErrorKind::Device: name = "BackendUnavailableError"; break;
                 case ErrorKind::Internal: name = "InternalError"; break;
             }
             try {
@@ -387,7 +420,7 @@ PYBIND11_MODULE(_core, mod) {
             py::arg("tf_rgbt"), py::arg("iso_values"), py::arg("iso_rgba"), py::arg("mode"), py::arg("psi_size"),
             py::arg("shading"), py::arg("lights"), py::arg("normals"), py::arg("opacity_threshold"),
             py::arg("max_steps"), py::arg("threads"), py::arg("tile_size"), py::arg("simd"),
-            py::arg("thin_polynomial"), py::arg("poll"),
+            py::arg("thin_polynomial"), py::arg("backend"), py::arg("poll"),
             py::arg("rgba").noconvert(), py::arg("depth").noconvert());
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
@@ -448,6 +481,15 @@ PYBIND11_MODULE(_core, mod) {
         return out;
     }, py::arg("cell_type"), py::arg("cells"), py::arg("points"));
 
+    mod.def("cuda_status", [] {
+        const CudaStatus status = cuda_status();
+        py::dict d;
+        d["compiled"] = status.compiled;
+        d["available"] = status.available;
+        d["reason"] = status.available ? std::string() : status.reason;
+        d["device"] = status.device;
+        return d;
+    });
     mod.def("psi_reference", [](double a, double b) { return psi_reference(a, b); });
     mod.def("psi_exact", [](FloatArray a, FloatArray b) {
         if (a.size() != b.size()) fail(ErrorKind::InvalidArgument, "a and b must have the same size");

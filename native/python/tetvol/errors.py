@@ -44,7 +44,7 @@ class FileFormatError(TetvolError, ValueError):
 
 
 class BackendUnavailableError(TetvolError, RuntimeError):
-    """The requested backend is not compiled in or cannot run here."""
+    """The requested backend is not compiled in or cannot run here, or its device failed."""
 
 
 class CancelledError(TetvolError):

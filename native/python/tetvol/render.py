@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Callable, Iterable
@@ -20,11 +21,19 @@ MODES = ("preint", "exact")
 BACKENDS = ("auto", "cpu", "cuda")
 
 
+@functools.lru_cache(maxsize=None)
+def _cuda_status() -> tuple:
+    status = _core.cuda_status()  # never raises: no driver or no device gives a reason
+    return bool(status["compiled"]), bool(status["available"]), str(status["reason"]), str(status["device"])
+
+
 def backends() -> dict:
-    """For each backend: whether this build has it, whether it can run here, and why not."""
+    """For each backend: whether this build has it, whether it can run here, and why not
+    (``cuda`` also names its device)."""
+    compiled, available, reason, device = _cuda_status()
     return {
         "cpu": {"compiled": True, "available": True, "reason": ""},
-        "cuda": {"compiled": False, "available": False, "reason": "this build of tetvol has no CUDA backend"},
+        "cuda": {"compiled": compiled, "available": available, "reason": reason, "device": device},
     }
 
 
@@ -168,7 +177,7 @@ def render(mesh: TetMesh, camera: Camera, width: int, height: int, tf: TransferF
     start = time.perf_counter()
     stats = _core.render(mesh._native, field, camera.native(width, height), tf_values, tf_rgbt, iso_values, iso_rgba,
                          mode, psi_size, shading_params, lights, normals, threshold, max_steps, threads, tile_size or 0,
-                         bool(simd), bool(thin_polynomial), poll, rgba, depth)
+                         bool(simd), bool(thin_polynomial), chosen, poll, rgba, depth)
     stats["wall_seconds"] = time.perf_counter() - start
     stats["backend"] = chosen
     stats["mode"] = mode

@@ -19,6 +19,7 @@ enum class ErrorKind {
     NonManifold,      // a face shared by more than two tets
     UnsupportedCell,  // a cell type the splitter cannot handle
     Cancelled,        // the caller asked to stop
+    Device,           // no usable GPU for an explicit request, or a GPU call failed
     Internal,         // a bug: an invariant of the library failed
 };
 

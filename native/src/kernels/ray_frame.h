@@ -174,7 +174,7 @@ TETVOL_HD TETVOL_INLINE FilteredCross<L> filtered_cross(const ProjVertexT<L>& p,
     // covers the rounding of the bound too. Below 2^-100 the products may be
     // subnormal, where relative bounds fail.
     const F size = abs_lanes(ab) + abs_lanes(cd);
-    return FilteredCross<L>{c, (abs_lanes(c) > F(0x1p-22f) * size) & (size > F(0x1p-100f))};
+    return FilteredCross<L>{c, typename L::M((abs_lanes(c) > F(0x1p-22f) * size) & (size > F(0x1p-100f)))};
 }
 
 template <class L>

@@ -24,7 +24,8 @@ template <class F>
 TETVOL_HD inline F dawson_f(F x) {
     const float a = special_fit::dawson_a;
     const float b = special_fit::dawson_b_hi;
-    const auto small = x <= F(a), mid = !small & (x <= F(b));
+    const auto small = x <= F(a);
+    const auto mid = and_not(x <= F(b), small);
     F out(0.0f);
     if (any(small)) out = x * special_fit::dawson_small(F(2.0f) * x * x / F(a * a) - F(1.0f));
     if (!all(small)) {

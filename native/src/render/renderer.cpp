@@ -70,17 +70,22 @@ void render_tile(const MeshView& view, const FrameRequest& req, const TileRect& 
 
 }  // namespace
 
+bool locate_eye(const PreparedMesh& mesh, FrameRequest& req, int threads) {
+    // A perspective eye inside the mesh starts every ray in the eye's tet (the
+    // near clip then trims what lies in front of it).
+    const CameraView& cam = req.camera;
+    req.params.eye_tet = cam.projection == Projection::Perspective ? mesh.locate(cam.eye + mesh.origin(), threads) : -1;
+    if (req.params.eye_tet >= 0) mesh.tet_vertices(req.params.eye_tet, req.params.eye_tet_verts);
+    return req.params.eye_tet >= 0;
+}
+
 FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameRequest& req) {
     FrameStats stats;
     const auto setup_start = Clock::now();
     const CameraView& cam = req.camera;
     const int threads = resolve_thread_count(req.threads);
     stats.threads = threads;
-    // A perspective eye inside the mesh starts every ray in the eye's tet (the
-    // near clip then trims what lies in front of it).
-    req.params.eye_tet = cam.projection == Projection::Perspective ? mesh.locate(cam.eye + mesh.origin(), threads) : -1;
-    stats.eye_inside = req.params.eye_tet >= 0;
-    if (stats.eye_inside) mesh.tet_vertices(req.params.eye_tet, req.params.eye_tet_verts);
+    stats.eye_inside = locate_eye(mesh, req, threads);
     // The packet tracer's gathers index with int32 element offsets.
     const bool packets = req.simd && packet_tracer_available() && view.num_tets < (1 << 28) &&
                          view.num_verts < (1 << 29);

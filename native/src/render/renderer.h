@@ -36,6 +36,7 @@ struct FrameStats {
     bool eye_inside = false;
     double render_seconds = 0.0;
     double setup_seconds = 0.0;  // eye location, psi table
+    double kernel_seconds = 0.0; // device time of the kernels (CUDA backend; events around them)
     int threads = 0;
     bool simd = false;  // the eight-wide CPU step ran
 };
@@ -60,6 +61,10 @@ struct FrameRequest {
     // returning true cancels the frame.
     std::function<bool(double, const std::vector<TileRect>&)> poll;
 };
+
+// Finds the tet holding a perspective camera's eye and fills req.params'
+// eye_tet and eye_tet_verts (-1: outside, or orthographic); true when inside.
+bool locate_eye(const PreparedMesh& mesh, FrameRequest& request, int threads);
 
 // Renders one frame. mesh_view must stay valid during the call.
 FrameStats render_frame(const PreparedMesh& mesh, const MeshView& mesh_view, FrameRequest& request);

@@ -240,7 +240,7 @@ def main(argv=None) -> int:
                              "../shared/data beside the current folder)")
     parser.add_argument("--quick", action="store_true", help="Blunt Fin and the 1M scene only, fewer frames")
     parser.add_argument("--threads", type=int, default=0)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--no-vtk", action="store_true")
     parser.add_argument("--no-reference", action="store_true")
     args = parser.parse_args(argv)
