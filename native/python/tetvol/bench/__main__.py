@@ -77,15 +77,32 @@ def error_metrics(image: np.ndarray, ref: np.ndarray) -> dict:
             "psnr": float(20 * math.log10(1.0 / rmse)) if rmse > 0 else float("inf")}
 
 
+def cpu_ticks() -> tuple:
+    """(steal, total) clock ticks of all CPUs from /proc/stat: time the hypervisor gave our virtual
+    CPUs to other guests, which slows a frame without any change in tetvol (None where unreadable)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:]]
+        return fields[7], sum(fields[:8])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def time_frames(mesh, camera, size, repeats, **kwargs) -> dict:
     first = tetvol.render(mesh, camera, size, size, **kwargs)
     walls, natives = [], []
+    before = cpu_ticks()
     for _ in range(repeats):
         result = tetvol.render(mesh, camera, size, size, **kwargs)
         walls.append(result.stats["wall_seconds"])
         natives.append(result.stats["render_seconds"])
+    after = cpu_ticks()
+    steal = None
+    if before and after and after[1] > before[1]:
+        steal = (after[0] - before[0]) / (after[1] - before[1])
     stats = result.stats
     return {
+        "steal_fraction": steal,
         "size": size,
         "first_seconds": first.stats["wall_seconds"],
         "median_seconds": statistics.median(walls),

@@ -114,8 +114,10 @@ def _floors(results) -> list:
     rows = ["## Targets on the 1M-tet scene", "", "| target | floor | measured | met |", "|---|---|---|---|"]
     if frame:
         rate = frame["tet_steps_per_second"] / 1e6
-        rows.append(f"| tet steps per second, both cores, 512^2 (preint-512) | 100 M | {rate:.1f} M | "
-                    f"{'yes' if rate >= 100 else 'no'} |")
+        steal = frame.get("steal_fraction")
+        noted = f" (hypervisor steal {100 * steal:.1f} % of CPU time during these frames)" if steal else ""
+        rows.append(f"| tet steps per second, both cores, 512^2 (preint-512, median frame) | 100 M | {rate:.1f} M"
+                    f"{noted} | {'yes' if rate >= 100 else 'no'} |")
     vtk = scene.get("vtk", {}).get("raycast_partial", {})
     vtk_frame = _frame(vtk, 512)
     if frame and vtk_frame:
@@ -129,7 +131,9 @@ def _floors(results) -> list:
     rows.append(f"| preprocessing | 2 M tets/s | {pre:.2f} M tets/s | {'yes' if pre >= 2 else 'no'} |")
     rows.append(f"| render data | <= 64 B/tet | {scene['bytes_per_tet']:.1f} B/tet | "
                 f"{'yes' if scene['bytes_per_tet'] <= 64 else 'no'} |")
-    return rows + [""]
+    return rows + ["", "Frame times on this virtual machine vary by up to a few tens of percent when the hypervisor "
+                   "runs other guests on its cores (the steal time in /proc/stat, recorded per measurement in "
+                   "performance.json as `steal_fraction`); the medians above are of 9 steady frames.", ""]
 
 
 def _ratios(scene):
