@@ -131,9 +131,11 @@ def _floors(results) -> list:
     rows.append(f"| preprocessing | 2 M tets/s | {pre:.2f} M tets/s | {'yes' if pre >= 2 else 'no'} |")
     rows.append(f"| render data | <= 64 B/tet | {scene['bytes_per_tet']:.1f} B/tet | "
                 f"{'yes' if scene['bytes_per_tet'] <= 64 else 'no'} |")
-    return rows + ["", "Frame times on this virtual machine vary by up to a few tens of percent when the hypervisor "
-                   "runs other guests on its cores (the steal time in /proc/stat, recorded per measurement in "
-                   "performance.json as `steal_fraction`); the medians above are of 9 steady frames.", ""]
+    return rows + ["", "Frame times on this virtual machine vary by up to about 15 % between measurements of the "
+                   "same work (on the smooth-field scenes early termination at 0.99 never triggers, so its rows repeat "
+                   "the rows without it): partly from the hypervisor running other guests on its cores (the steal "
+                   "time in /proc/stat, recorded per measurement in performance.json as `steal_fraction`), partly "
+                   "from causes a guest cannot see. The medians are of 9 steady frames.", ""]
 
 
 def _ratios(scene):
