@@ -2,10 +2,11 @@
 """Piecewise-linear transfer functions: scalar -> colour (RGB) and extinction."""
 from __future__ import annotations
 
+import heapq
 import json
 import math
 import os
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -114,6 +115,84 @@ class TransferFunction:
             else:
                 merged.append([lo, hi])
         return [(lo, hi) for lo, hi in merged]
+
+    @classmethod
+    def fit(cls, function: Callable[[np.ndarray], np.ndarray], lo: float, hi: float, breaks: Iterable[float] = (),
+            jumps: Iterable[float] = (), tolerance: float = 1.0 / 512, max_points: int = 256) -> "TransferFunction":
+        """A piecewise-linear transfer function that follows ``function`` on [lo, hi].
+
+        ``function`` maps an array of scalars (N,) to (N, 4) rows (r, g, b, extinction); the add-on
+        passes Blender's colour ramp and opacity curve through it. ``breaks`` are scalars where it has
+        kinks (a ramp's stops) and become control points; ``jumps`` are scalars where it is discontinuous
+        (a constant ramp's stops) and become steps, two points at one value. Pieces are then split, the
+        worst first, until each piece's linear interpolant is within ``tolerance`` of ``function`` in every
+        colour channel, and within ``tolerance`` times the largest extinction in the extinction channel,
+        at 16 evenly spaced points inside the piece, or until ``max_points`` control points are used.
+        Why by hand: no library fits a piecewise-linear function with given break points to a tolerance
+        in this sense (scipy's splines minimise a norm rather than bound the error)."""
+        lo, hi = float(lo), float(hi)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise InvalidArgumentError(f"fit: need a finite range lo < hi, got [{lo}, {hi}]")
+        if not (isinstance(max_points, int) and max_points >= 2):
+            raise InvalidArgumentError(f"fit: max_points must be an integer >= 2, got {max_points!r}")
+        if not (tolerance > 0 and math.isfinite(tolerance)):
+            raise InvalidArgumentError(f"fit: tolerance must be a positive number, got {tolerance!r}")
+        span = hi - lo
+
+        def sample(x) -> np.ndarray:
+            x = np.asarray(x, dtype=np.float64).reshape(-1)
+            out = np.asarray(function(x), dtype=np.float64)
+            if out.shape != (len(x), 4):
+                raise InvalidArgumentError(f"fit: function must return shape ({len(x)}, 4), got {out.shape}")
+            if not np.all(np.isfinite(out)) or np.any(out < 0):
+                raise InvalidArgumentError("fit: function returned a non-finite or negative colour or extinction")
+            return out
+
+        inside = lambda xs: sorted({float(x) for x in xs if lo < float(x) < hi})
+        jump_set = set(inside(jumps))
+        knots = sorted({lo, hi, *inside(breaks), *jump_set})
+        # Values at the knots: a jump has a left limit (just below) and a right value.
+        right = sample(knots)
+        left = right.copy()
+        for i, x in enumerate(knots):
+            if x in jump_set:
+                left[i] = sample([x - 1e-9 * span])[0]
+        needed = len(knots) + len(jump_set)
+        if needed > max_points:
+            raise InvalidArgumentError(f"fit: the breaks and jumps alone need {needed} points, max_points is {max_points}")
+        scale = np.ones(4)
+        probe = sample(np.linspace(lo, hi, 257))
+        scale[3] = max(float(probe[:, 3].max()), float(right[:, 3].max()), 1e-30)
+        t = (np.arange(16) + 0.5) / 16
+
+        def piece(a, fa, b, fb):
+            """(worst scaled error, where, a, fa, b, fb) of the piece from a to b."""
+            xs = a + t * (b - a)
+            err = (np.abs(sample(xs) - (fa + t[:, None] * (fb - fa))) / scale).max(axis=1)
+            k = int(np.argmax(err))
+            return float(err[k]), float(xs[k]), a, fa, b, fb
+
+        heap, count = [], 0
+        for i in range(len(knots) - 1):
+            item = piece(knots[i], right[i], knots[i + 1], left[i + 1])
+            heapq.heappush(heap, (-item[0], count, item))
+            count += 1
+        points = needed
+        while heap and -heap[0][0] > tolerance and points < max_points:
+            _, _, (err, x, a, fa, b, fb) = heapq.heappop(heap)
+            fx = sample([x])[0]
+            for item in (piece(a, fa, x, fx), piece(x, fx, b, fb)):
+                heapq.heappush(heap, (-item[0], count, item))
+                count += 1
+            points += 1
+        starts = sorted(((a, fa) for _, _, (_, _, a, fa, _, _) in heap), key=lambda r: r[0])
+        out = []
+        for a, fa in starts:
+            if a in jump_set:
+                out.append([a, *left[knots.index(a)]])
+            out.append([a, *fa])
+        out.append([hi, *left[-1]])
+        return cls(out)
 
     def to_json(self) -> dict:
         return {"points": self._points.tolist()}
