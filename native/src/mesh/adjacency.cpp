@@ -40,29 +40,47 @@ void compute_adjacency(const int32_t* tets, int64_t num_tets, int64_t num_points
     boundary.clear();
     if (num_tets == 0) return;
 
-    // Counting sort of faces by their smallest vertex.
+    // Counting sort of faces by their smallest vertex, one histogram per
+    // block of tets so the blocks count and scatter in parallel; each bucket
+    // still lists its faces in tet order, as a serial pass would.
+    const int blocks = static_cast<int>(std::min<int64_t>(resolve_thread_count(threads), (num_tets + 65535) / 65536));
+    const int64_t per_block = (num_tets + blocks - 1) / blocks;
+    std::vector<std::vector<int32_t>> counts(static_cast<size_t>(blocks));
+    parallel_for(blocks, threads, 1, [&](int64_t first, int64_t last) {
+        for (int64_t k = first; k < last; ++k) {
+            std::vector<int32_t>& count = counts[static_cast<size_t>(k)];
+            count.assign(static_cast<size_t>(num_points), 0);
+            for (int64_t t = k * per_block, end = std::min(num_tets, t + per_block); t < end; ++t)
+                for (int f = 0; f < 4; ++f) {
+                    int32_t a, b, c;
+                    sorted_face(tets + 4 * t, f, a, b, c);
+                    ++count[a];
+                }
+        }
+    });
+    // offsets[v]: first entry of bucket v; counts become each block's cursor.
     std::vector<int32_t> offsets(static_cast<size_t>(num_points) + 1, 0);
-    for (int64_t t = 0; t < num_tets; ++t) {
-        const int32_t* tet = tets + 4 * t;
-        for (int k = 0; k < 4; ++k) {
-            int32_t a, b, c;
-            sorted_face(tet, k, a, b, c);
-            ++offsets[a + 1];
+    for (int64_t v = 0, at = 0; v < num_points; ++v) {
+        offsets[v] = static_cast<int32_t>(at);
+        for (int k = 0; k < blocks; ++k) {
+            const int32_t n = counts[k][v];
+            counts[k][v] = static_cast<int32_t>(at);
+            at += n;
         }
     }
-    for (int64_t v = 0; v < num_points; ++v) offsets[v + 1] += offsets[v];
+    offsets[num_points] = static_cast<int32_t>(num_faces);
     std::vector<FaceEntry> entries(static_cast<size_t>(num_faces));
-    {
-        std::vector<int32_t> cursor(offsets.begin(), offsets.end() - 1);
-        for (int64_t t = 0; t < num_tets; ++t) {
-            const int32_t* tet = tets + 4 * t;
-            for (int k = 0; k < 4; ++k) {
-                int32_t a, b, c;
-                sorted_face(tet, k, a, b, c);
-                entries[cursor[a]++] = FaceEntry{b, c, pack_face_ref(static_cast<int32_t>(t), k)};
-            }
+    parallel_for(blocks, threads, 1, [&](int64_t first, int64_t last) {
+        for (int64_t k = first; k < last; ++k) {
+            std::vector<int32_t>& cursor = counts[static_cast<size_t>(k)];
+            for (int64_t t = k * per_block, end = std::min(num_tets, t + per_block); t < end; ++t)
+                for (int f = 0; f < 4; ++f) {
+                    int32_t a, b, c;
+                    sorted_face(tets + 4 * t, f, a, b, c);
+                    entries[cursor[a]++] = FaceEntry{b, c, pack_face_ref(static_cast<int32_t>(t), f)};
+                }
         }
-    }
+    });
 
     // Match equal faces inside each bucket; buckets are independent.
     std::vector<uint8_t> is_boundary(static_cast<size_t>(num_faces), 0);
