@@ -216,8 +216,6 @@ FrameStats render_frame_cuda(const PreparedMesh& prepared, const DeviceMesh& mes
     FrameStats stats;
     const auto setup_start = Clock::now();
     const CameraView& cam = req.camera;
-    stats.threads = 0;
-    stats.simd = false;
     stats.eye_inside = locate_eye(prepared, req, req.threads);
 
     // The frame's parameters with their arrays on the device.

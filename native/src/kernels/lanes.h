@@ -85,8 +85,6 @@ TETVOL_HD TETVOL_INLINE float rsqrt_approx(float x) {
 
 TETVOL_HD TETVOL_INLINE float sqrt_lanes(float x) { return sqrtf(x); }
 
-TETVOL_HD TETVOL_INLINE float gather(const float* base, int32_t index) { return base[index]; }
-
 // The 2 x 2 block base[index + {0, 1}] and base[index + stride + {0, 1}]: the
 // four corners of a bilinear lookup in a row-major table.
 TETVOL_HD TETVOL_INLINE void gather_block(const float* base, int32_t index, int32_t stride, float& t00, float& t01,
@@ -105,15 +103,8 @@ TETVOL_HD TETVOL_INLINE void load_pair(const int32_t* base, int32_t index, int32
     second = pair[1];
 }
 
-// A 4-int block at base + 4 * index: one row of a table of int4 records (the
-// scalar form of a gather-and-transpose).
-TETVOL_HD TETVOL_INLINE void load4(const int32_t* base, int32_t index, int32_t out[4]) {
-    const int32_t* row = base + 4 * static_cast<int64_t>(index);
-    out[0] = row[0];
-    out[1] = row[1];
-    out[2] = row[2];
-    out[3] = row[3];
-}
+// A 4-float block at base + 4 * index: one row of a table of float4 records
+// (the scalar form of a gather-and-transpose).
 TETVOL_HD TETVOL_INLINE void load4(const float* base, int32_t index, float out[4]) {
     const float* row = base + 4 * static_cast<int64_t>(index);
     out[0] = row[0];
@@ -121,6 +112,5 @@ TETVOL_HD TETVOL_INLINE void load4(const float* base, int32_t index, float out[4
     out[2] = row[2];
     out[3] = row[3];
 }
-TETVOL_HD TETVOL_INLINE int32_t gather(const int32_t* base, int32_t index) { return base[index]; }
 
 }  // namespace tetvol

@@ -159,12 +159,6 @@ inline void spill_lanes(I8 v, uint32_t at[8]) {
     asm("" : "+m"(*reinterpret_cast<uint32_t(*)[8]>(at)));
 }
 
-// Gathers: base[index] per lane.
-inline F8 gather(const float* base, I8 index) { return F8{_mm256_i32gather_ps(base, index.v, 4)}; }
-inline I8 gather(const int32_t* base, I8 index) {
-    return I8{_mm256_i32gather_epi32(reinterpret_cast<const int*>(base), index.v, 4)};
-}
-
 // Row index[k] of a table of 4-wide rows (stride 4 elements) for each lane k,
 // transposed so that out[c] holds column c of every lane's row: eight 16-byte
 // loads and a transpose, much cheaper than four gathers on processors whose
@@ -187,11 +181,6 @@ inline void load4(const float* base, I8 index, F8 out[4]) {
     __m256 v[4];
     load4_transposed(base, index, v);
     for (int c = 0; c < 4; ++c) out[c] = F8{v[c]};
-}
-inline void load4(const int32_t* base, I8 index, I8 out[4]) {
-    __m256 v[4];
-    load4_transposed(reinterpret_cast<const float*>(base), index, v);
-    for (int c = 0; c < 4; ++c) out[c] = I8{_mm256_castps_si256(v[c])};
 }
 
 // The pair base[2 * index[k]], base[2 * index[k] + 1] for each lane k, as

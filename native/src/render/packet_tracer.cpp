@@ -233,19 +233,15 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
     constexpr int W = L::width;
     const CameraView& cam = req.camera;
     const RenderParams& params = req.params;
-    RayHint hint;
+    TileRays rays(cam, tile);
     Packet<L, Mode> pk;
     // Idle lanes still run the step's loads: give them a valid tet.
     std::memset(static_cast<void*>(pk.walks), 0, sizeof(pk.walks));
     pk.active = typename L::F(0.0f) != typename L::F(0.0f);
-    const int32_t count = tile.width * tile.height;
-    int32_t next = 0;
     auto write = [&](int64_t pixel, const RayTracer<Mode>& tracer) {
         PixelOut out;
         tracer.finish(out, counters);
-        float* rgba = req.rgba + 4 * pixel;
-        for (int c = 0; c < 4; ++c) rgba[c] = out.rgba[c];
-        if (req.depth) req.depth[pixel] = out.depth;
+        write_pixel(req, pixel, out);
     };
     // Runs lane k's ray in its scalar tracer until it is in stride (then it
     // joins the packet) or done. Tracers stay in place: a copy of one is a
@@ -262,14 +258,10 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
         return false;
     };
     auto fill = [&](int k) {
-        while (next < count) {
-            const int32_t x = tile.x + next % tile.width, y = tile.y + next / tile.width;
-            ++next;
-            if (x == tile.x) hint.next_row();
-            Vec3d origin, dir;
-            camera_ray(cam, x, y, origin, dir);
-            const int64_t pixel = static_cast<int64_t>(y) * cam.width + x;
-            pk.ray[k].begin(view, params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, hint);
+        int64_t pixel;
+        Vec3d origin, dir;
+        while (rays.next_ray(pixel, origin, dir)) {
+            pk.ray[k].begin(view, params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, rays.hint);
             if (settle(k, pixel)) return;
         }
     };

@@ -22,49 +22,17 @@ using Clock = std::chrono::steady_clock;
 // Rays in flight per thread, stepped in turn. Measured on the 1M-tet scene:
 // 87.5 ns per step with 1, 89.1 with 2, 90.5 with 4 (the step is bound by
 // instruction throughput, not by the latency of its dependency chain), so 1.
-constexpr int kLanes = 1;
-
 template <IntegrationMode Mode>
 void render_tile(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
     const CameraView& cam = req.camera;
-    RayHint hint;
-    RayTracer<Mode> lanes[kLanes];
-    int64_t lane_pixel[kLanes];
-    const int32_t count = tile.width * tile.height;
-    int32_t next = 0;
-    auto write = [&](int64_t pixel, const RayTracer<Mode>& tracer) {
+    TileRays rays(cam, tile);
+    int64_t pixel;
+    Vec3d origin, dir;
+    while (rays.next_ray(pixel, origin, dir)) {
         PixelOut out;
-        tracer.finish(out, counters);
-        float* rgba = req.rgba + 4 * pixel;
-        for (int k = 0; k < 4; ++k) rgba[k] = out.rgba[k];
-        if (req.depth) req.depth[pixel] = out.depth;
-    };
-    // Starts the next ray of the tile in `lane`; rays that see nothing finish at once.
-    auto start = [&](int lane) {
-        while (next < count) {
-            const int32_t x = tile.x + next % tile.width, y = tile.y + next / tile.width;
-            ++next;
-            if (x == tile.x) hint.next_row();
-            Vec3d origin, dir;
-            camera_ray(cam, x, y, origin, dir);
-            const int64_t pixel = static_cast<int64_t>(y) * cam.width + x;
-            if (lanes[lane].begin(view, req.params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, hint)) {
-                lane_pixel[lane] = pixel;
-                return true;
-            }
-            write(pixel, lanes[lane]);
-        }
-        return false;
-    };
-    int active = 0;
-    for (int k = 0; k < kLanes; ++k) active += start(k) ? 1 : 0;
-    while (active > 0) {
-        for (int k = 0; k < kLanes; ++k) {
-            RayTracer<Mode>& lane = lanes[k];
-            if (!lane.active || lane.step()) continue;
-            write(lane_pixel[k], lane);
-            if (!start(k)) --active;
-        }
+        trace_ray<Mode>(view, req.params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, out, counters,
+                        rays.hint);
+        write_pixel(req, pixel, out);
     }
 }
 

@@ -62,6 +62,36 @@ struct FrameRequest {
     std::function<bool(double, const std::vector<TileRect>&)> poll;
 };
 
+// The rays of one tile in row order, with the entry hint that carries from
+// ray to ray and from row to row (kernels/render_ray.h); shared by the
+// scalar and the packet tile loops.
+struct TileRays {
+    const CameraView& cam;
+    const TileRect& tile;
+    RayHint hint;
+    int32_t next = 0;
+
+    TileRays(const CameraView& camera, const TileRect& rect) : cam(camera), tile(rect) {}
+
+    // The next ray's pixel index and ray; false once the tile is done.
+    bool next_ray(int64_t& pixel, Vec3d& origin, Vec3d& dir) {
+        if (next >= tile.width * tile.height) return false;
+        const int32_t x = tile.x + next % tile.width, y = tile.y + next / tile.width;
+        ++next;
+        if (x == tile.x) hint.next_row();
+        camera_ray(cam, x, y, origin, dir);
+        pixel = static_cast<int64_t>(y) * cam.width + x;
+        return true;
+    }
+};
+
+// Stores a finished ray's colour and depth.
+inline void write_pixel(const FrameRequest& req, int64_t pixel, const PixelOut& out) {
+    float* rgba = req.rgba + 4 * pixel;
+    for (int c = 0; c < 4; ++c) rgba[c] = out.rgba[c];
+    if (req.depth) req.depth[pixel] = out.depth;
+}
+
 // Finds the tet holding a perspective camera's eye and fills req.params'
 // eye_tet and eye_tet_verts (-1: outside, or orthographic); true when inside.
 bool locate_eye(const PreparedMesh& mesh, FrameRequest& request, int threads);
