@@ -1,4 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
+import importlib.util
 import os
 import sys
 from pathlib import Path
@@ -10,6 +11,11 @@ TESTS = Path(__file__).resolve().parent
 sys.path.insert(0, str(TESTS))
 
 REPO = TESTS.parent
+sys.path.insert(1, str(REPO))  # the add-on's pure logic (addon.logic) imports without Blender
+
+# tests/blender needs the bpy module: scripts/test.sh runs it with .venv-blender's Python.
+if importlib.util.find_spec("bpy") is None:
+    collect_ignore = ["blender"]
 
 
 def shared_data_dir() -> Path:

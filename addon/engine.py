@@ -1,0 +1,117 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The TETVOL render engine: F12, ``bpy.ops.render.render`` and ``blender -b ... -E TETVOL -f/-a``.
+
+Tiles are handed to Blender as they finish (``begin_result``/``end_result``), progress and stats are
+reported between them, and ``test_break`` cancels the frame within a tile. Errors go through
+``self.report({'ERROR'}, ...)``, which makes a scripted ``render.render`` raise instead of writing an
+empty image (docs/blender.md section 2.3).
+"""
+import bpy
+import numpy as np
+
+from . import frame, native, scene_volumes
+from .logic import camera as camera_logic
+from .logic import conversion, grids, transfer
+
+#: Built-in panels this engine uses (format, output, colour management, volume data, ...).
+COMPATIBLE_PANELS = (
+    "RENDER_PT_format", "RENDER_PT_format_presets", "RENDER_PT_frame_range", "RENDER_PT_time_stretching",
+    "RENDER_PT_output", "RENDER_PT_output_views", "RENDER_PT_encoding", "RENDER_PT_encoding_video",
+    "RENDER_PT_encoding_audio", "RENDER_PT_post_processing", "RENDER_PT_stamp", "RENDER_PT_stamp_note",
+    "RENDER_PT_stamp_burn", "RENDER_PT_color_management", "RENDER_PT_color_management_curves",
+    "RENDER_PT_color_management_display_settings", "RENDER_PT_color_management_white_balance",
+    "RENDER_PT_format_output", "VIEWLAYER_PT_layer", "VIEWLAYER_PT_layer_passes",
+    "DATA_PT_context_volume", "DATA_PT_volume_file", "DATA_PT_volume_grids", "DATA_PT_custom_props_volume",
+    "DATA_PT_camera", "DATA_PT_lens", "DATA_PT_camera_display", "DATA_PT_camera_safe_areas",
+    "DATA_PT_context_camera", "DATA_PT_light", "DATA_PT_context_light", "DATA_PT_sunlight",
+)
+
+#: What a frame can raise that is the scene's or the installation's fault, not a bug.
+EXPECTED_ERRORS = (native.NativeUnavailable, scene_volumes.SceneError, camera_logic.CameraError,
+                   conversion.ConversionError, grids.GridError, transfer.TransferFunctionError)
+
+
+def expected_errors():
+    """EXPECTED_ERRORS plus tetvol's own error classes when the native module loads."""
+    try:
+        return EXPECTED_ERRORS + (native.load().errors.TetvolError,)
+    except native.NativeUnavailable:
+        return EXPECTED_ERRORS
+
+
+class TETVOL_RenderEngine(bpy.types.RenderEngine):
+    bl_idname = "TETVOL"
+    bl_label = "TetVol"
+    bl_use_preview = False
+    bl_use_postprocess = True
+    bl_use_eevee_viewport = True  # the viewport's material preview uses EEVEE
+
+    def update_render_passes(self, scene=None, renderlayer=None):
+        self.register_pass(scene, renderlayer, "Combined", 4, "RGBA", "COLOR")
+        if renderlayer.use_pass_z:
+            self.register_pass(scene, renderlayer, "Depth", 1, "Z", "VALUE")
+
+    def render(self, depsgraph):
+        scene = depsgraph.scene
+        render = scene.render
+        try:
+            width, height = camera_logic.render_size(render.resolution_x, render.resolution_y,
+                                                     render.resolution_percentage)
+            self.update_stats("TetVol", "reading volumes")
+            prepared = frame.prepare(depsgraph, scene, width, height, progress=self._progress("converting"),
+                                     cancel=self.test_break)
+            self.update_stats("TetVol", frame.summary(prepared.stats) + "; rendering")
+            layer_name = depsgraph.view_layer.name
+
+            def on_tile(x, y, w, h, rgba, depth):
+                self._write(x, height - y - h, w, h, rgba, depth, layer_name)
+
+            rgba, depth, stats, cancelled = frame.render(prepared, on_tile=on_tile, progress=self.update_progress,
+                                                         cancel=self.test_break)
+        except expected_errors() as error:
+            if type(error).__name__ == "CancelledError":
+                return
+            self.report({"ERROR"}, f"TetVol: {error}")
+            if hasattr(self, "error_set"):
+                self.error_set(f"TetVol: {error}")
+            return
+        if cancelled:
+            return
+        summary = frame.summary(prepared.stats, stats)
+        frame.LAST_STATS[scene.name] = summary
+        self.update_stats("TetVol", summary)
+
+    def _progress(self, what):
+        def progress(fraction):
+            self.update_progress(fraction)
+        return progress
+
+    def _write(self, x, y, w, h, rgba, depth, layer_name):
+        """One tile into the render result; (x, y) is its bottom-left corner, Blender's rows bottom-up."""
+        result = self.begin_result(x, y, w, h, layer=layer_name)
+        passes = result.layers[0].passes
+        passes["Combined"].rect.foreach_set(np.ascontiguousarray(rgba[::-1], dtype=np.float32).ravel())
+        depth_pass = passes.get("Depth")
+        if depth_pass is not None:
+            z = np.where(np.isfinite(depth), depth, 1e10)[::-1]
+            depth_pass.rect.foreach_set(np.ascontiguousarray(z, dtype=np.float32).ravel())
+        self.end_result(result)
+
+
+def _panels():
+    for name in COMPATIBLE_PANELS:
+        panel = getattr(bpy.types, name, None)
+        if panel is not None and hasattr(panel, "COMPAT_ENGINES"):
+            yield panel
+
+
+def register():
+    bpy.utils.register_class(TETVOL_RenderEngine)
+    for panel in _panels():
+        panel.COMPAT_ENGINES.add(TETVOL_RenderEngine.bl_idname)
+
+
+def unregister():
+    for panel in _panels():
+        panel.COMPAT_ENGINES.discard(TETVOL_RenderEngine.bl_idname)
+    bpy.utils.unregister_class(TETVOL_RenderEngine)

@@ -1,0 +1,7 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Pure logic of the add-on: no ``bpy`` here, so every module runs and is tested in plain Python.
+
+``camera``: Blender camera parameters to a tetvol camera. ``transfer``: colour ramp and opacity curve
+to a piecewise-linear transfer function. ``grids``: choosing and reading a grid of an OpenVDB file.
+``conversion``: grids to tetrahedra, cached. ``presets``: the preset file format.
+"""

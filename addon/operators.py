@@ -1,0 +1,223 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Operators under ``bpy.ops.tetvol``: set-up of the transfer function, the isosurface list, rendering
+into an image (shown in an Image Editor, optionally written to disk), conversion on its own and the
+import of tetrahedral mesh files. Each reports errors to the user and leaves the scene as it was."""
+import os
+
+import bpy
+import numpy as np
+from bpy.props import BoolProperty, StringProperty
+from bpy_extras.io_utils import ImportHelper
+
+from . import engine, frame, native, scene_volumes, tf_nodes
+from .logic import camera as camera_logic
+
+IMAGE_NAME = "TetVol Render"
+
+
+class TETVOL_OT_tf_init(bpy.types.Operator):
+    """Create the colour ramp and opacity curve of the TetVol transfer function"""
+    bl_idname = "tetvol.tf_init"
+    bl_label = "Create Transfer Function"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        tf_nodes.ensure_tree(context.scene.tetvol)
+        return {"FINISHED"}
+
+
+class TETVOL_OT_isosurface_add(bpy.types.Operator):
+    """Add an isosurface at the middle of the data range"""
+    bl_idname = "tetvol.isosurface_add"
+    bl_label = "Add Isosurface"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        settings = context.scene.tetvol
+        item = settings.isosurfaces.add()
+        item.value = 0.5 * (settings.range_low + settings.range_high)
+        settings.isosurface_index = len(settings.isosurfaces) - 1
+        return {"FINISHED"}
+
+
+class TETVOL_OT_isosurface_remove(bpy.types.Operator):
+    """Remove the selected isosurface"""
+    bl_idname = "tetvol.isosurface_remove"
+    bl_label = "Remove Isosurface"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return len(context.scene.tetvol.isosurfaces) > 0
+
+    def execute(self, context):
+        settings = context.scene.tetvol
+        index = settings.isosurface_index
+        if not 0 <= index < len(settings.isosurfaces):
+            self.report({"WARNING"}, "no isosurface selected")
+            return {"CANCELLED"}
+        settings.isosurfaces.remove(index)
+        settings.isosurface_index = max(0, min(index, len(settings.isosurfaces) - 1))
+        return {"FINISHED"}
+
+
+class TETVOL_OT_range_from_data(bpy.types.Operator):
+    """Set the manual data range to the values of the visible volumes at this frame"""
+    bl_idname = "tetvol.range_from_data"
+    bl_label = "Range from Data"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        from .logic import conversion
+        try:
+            sources = scene_volumes.volume_sources(context.evaluated_depsgraph_get())
+        except engine.expected_errors() as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        if not sources:
+            self.report({"ERROR"}, "no visible Volume object")
+            return {"CANCELLED"}
+        settings = context.scene.tetvol
+        settings.range_low, settings.range_high = conversion.value_range(sources)
+        settings.range_mode = "MANUAL"
+        return {"FINISHED"}
+
+
+class TETVOL_OT_convert(bpy.types.Operator):
+    """Convert the visible volumes to tetrahedra now (renders reuse the result while nothing changes)"""
+    bl_idname = "tetvol.convert"
+    bl_label = "Convert Volumes"
+
+    def execute(self, context):
+        scene = context.scene
+        try:
+            width, height = camera_logic.render_size(scene.render.resolution_x, scene.render.resolution_y,
+                                                     scene.render.resolution_percentage)
+            prepared = frame.prepare(context.evaluated_depsgraph_get(), scene, width, height)
+        except engine.expected_errors() as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        summary = frame.summary(prepared.stats)
+        frame.LAST_STATS[scene.name] = summary
+        self.report({"INFO"}, summary)
+        return {"FINISHED"}
+
+
+def _show_in_image_editor(context, image):
+    for window in context.window_manager.windows:
+        for area in window.screen.areas:
+            if area.type == "IMAGE_EDITOR":
+                area.spaces.active.image = image
+                area.tag_redraw()
+
+
+class TETVOL_OT_render_image(bpy.types.Operator):
+    """Render the scene camera with TetVol into the image "TetVol Render" (shown in open Image Editors)
+    without the F12 pipeline; optionally write it to a file (EXR: linear, PNG: sRGB)"""
+    bl_idname = "tetvol.render_image"
+    bl_label = "Render to Image"
+    filepath: StringProperty(name="File", subtype="FILE_PATH", default="",
+                             description="Also write the image here (.exr or .png); empty: do not write")
+
+    def execute(self, context):
+        scene = context.scene
+        wm = context.window_manager
+        try:
+            width, height = camera_logic.render_size(scene.render.resolution_x, scene.render.resolution_y,
+                                                     scene.render.resolution_percentage)
+            wm.progress_begin(0, 100)
+            try:
+                prepared = frame.prepare(context.evaluated_depsgraph_get(), scene, width, height)
+                rgba, depth, stats, _ = frame.render(prepared, progress=lambda f: wm.progress_update(100 * f))
+            finally:
+                wm.progress_end()
+            path = bpy.path.abspath(self.filepath) if self.filepath else ""
+            if path:
+                write_image(path, rgba)
+        except engine.expected_errors() as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        image = bpy.data.images.get(IMAGE_NAME)
+        if image is not None and (tuple(image.size) != (width, height) or not image.is_float):
+            bpy.data.images.remove(image)
+            image = None
+        if image is None:
+            image = bpy.data.images.new(IMAGE_NAME, width=width, height=height, alpha=True, float_buffer=True)
+        image.alpha_mode = "PREMUL"
+        image.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], dtype=np.float32).ravel())
+        image.update()
+        _show_in_image_editor(context, image)
+        summary = frame.summary(prepared.stats, stats)
+        frame.LAST_STATS[scene.name] = summary
+        self.report({"INFO"}, summary + (f"; wrote {path}" if path else ""))
+        return {"FINISHED"}
+
+
+def write_image(path: str, rgba) -> None:
+    """EXR (linear, premultiplied) or PNG (sRGB) through OpenImageIO: Blender's bundled module inside
+    Blender (the bpy module keeps it off sys.path until ``expose_bundled_modules``)."""
+    if hasattr(bpy.utils, "expose_bundled_modules"):
+        bpy.utils.expose_bundled_modules()
+    folder = os.path.dirname(path)
+    if folder:
+        os.makedirs(folder, exist_ok=True)
+    native.load().write_image(path, rgba)
+
+
+class TETVOL_OT_import_mesh(bpy.types.Operator, ImportHelper):
+    """Import a tetrahedral mesh file (.vtu, .vtk, .msh, .npz, ...) as an object TetVol renders; the
+    viewport draws its boundary surface"""
+    bl_idname = "tetvol.import_mesh"
+    bl_label = "Import Tetrahedral Mesh"
+    bl_options = {"REGISTER", "UNDO"}
+    filter_glob: StringProperty(default="*.vtu;*.vtk;*.msh;*.npz;*.xdmf;*.mesh", options={"HIDDEN"})
+    field: StringProperty(name="Field", default="", description="Point field to render (empty: the first)")
+
+    def execute(self, context):
+        path = bpy.path.abspath(self.filepath)
+        try:
+            mesh, field = scene_volumes.load_tet_mesh(path, self.field)
+        except engine.expected_errors() as error:
+            self.report({"ERROR"}, str(error))
+            return {"CANCELLED"}
+        points = np.asarray(mesh.points, dtype=np.float64)
+        tets = np.asarray(mesh.tets)
+        neighbors = np.asarray(mesh.neighbors)
+        # Face f of a tet is the one opposite vertex f; boundary faces have no neighbour.
+        opposite = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
+        tet_index, face_index = np.nonzero(neighbors < 0)
+        triangles = tets[tet_index[:, None], opposite[face_index]]
+        used, triangles = np.unique(triangles, return_inverse=True)
+        triangles = triangles.reshape(-1, 3)
+        name = bpy.path.display_name_from_filepath(path)
+        data = bpy.data.meshes.new(name)
+        data.from_pydata(points[used].tolist(), [], triangles.tolist())
+        data.update()
+        obj = bpy.data.objects.new(name, data)
+        obj.tetvol.mesh_path = path
+        obj.tetvol.field = field
+        obj.display_type = "WIRE"
+        context.collection.objects.link(obj)
+        self.report({"INFO"}, f"{path}: {mesh.num_tets:,} tets, field {field!r}, "
+                              f"{len(triangles):,} boundary triangles")
+        return {"FINISHED"}
+
+
+def menu_import(self, context):
+    self.layout.operator(TETVOL_OT_import_mesh.bl_idname, text="Tetrahedral Mesh (TetVol)")
+
+
+classes = (TETVOL_OT_tf_init, TETVOL_OT_isosurface_add, TETVOL_OT_isosurface_remove, TETVOL_OT_range_from_data,
+           TETVOL_OT_convert, TETVOL_OT_render_image, TETVOL_OT_import_mesh)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.TOPBAR_MT_file_import.append(menu_import)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_import.remove(menu_import)
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

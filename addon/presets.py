@@ -1,0 +1,95 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Render presets: the transfer function (ramp, curve, range, extinction), the isosurfaces and the
+quality settings, stored as a Python preset file that Blender's preset menu runs.
+
+The ramp and curve cannot be written by ``AddPresetBase``'s attribute dump, so :meth:`add` writes
+the scalar settings itself and one call to ``bpy.ops.tetvol.preset_apply_data`` with the rest as
+JSON: a stable operator id, since the module path of an extension depends on its repository
+(docs/blender.md section 4.3). Built-in presets ship in ``presets/tetvol/render/``.
+"""
+import json
+import os
+
+import bpy
+from bl_operators.presets import AddPresetBase
+from bl_ui.utils import PresetPanel
+from bpy.props import StringProperty
+
+from . import tf_nodes
+from .logic import presets as preset_logic
+
+PRESET_SUBDIR = "tetvol/render"
+PRESET_ROOT = os.path.dirname(os.path.abspath(__file__))  # holds presets/tetvol/render/*.py
+
+
+class TETVOL_PT_presets(PresetPanel, bpy.types.Panel):
+    bl_label = "TetVol Render Presets"
+    preset_subdir = PRESET_SUBDIR
+    preset_operator = "script.execute_preset"
+    preset_add_operator = "tetvol.preset_add"
+
+
+def settings_data(settings) -> dict:
+    """The preset's JSON part: ramp, curve and isosurfaces."""
+    return {"transfer_function": tf_nodes.to_dict(settings),
+            "isosurfaces": [{"enabled": item.enabled, "value": item.value, "color": list(item.color),
+                             "opacity": item.opacity} for item in settings.isosurfaces]}
+
+
+def apply_data(settings, data: dict) -> None:
+    data = preset_logic.validate_data(data)
+    tf_nodes.from_dict(settings, data["transfer_function"])
+    settings.isosurfaces.clear()
+    for entry in data["isosurfaces"]:
+        item = settings.isosurfaces.add()
+        item.enabled, item.value = entry["enabled"], entry["value"]
+        item.color, item.opacity = entry["color"], entry["opacity"]
+    settings.isosurface_index = 0
+
+
+class TETVOL_OT_preset_add(AddPresetBase, bpy.types.Operator):
+    """Add or remove a TetVol render preset"""
+    bl_idname = "tetvol.preset_add"
+    bl_label = "Add TetVol Render Preset"
+    preset_menu = "TETVOL_PT_presets"
+    preset_subdir = PRESET_SUBDIR
+    preset_defines = ["settings = bpy.context.scene.tetvol"]
+    preset_values = [f"settings.{name}" for name in preset_logic.SCALAR_SETTINGS]
+
+    def add(self, context, filepath):
+        settings = context.scene.tetvol
+        scalars = {name: getattr(settings, name) for name in preset_logic.SCALAR_SETTINGS}
+        text = preset_logic.preset_text(scalars, settings_data(settings))
+        with open(filepath, "w", encoding="utf-8") as handle:
+            handle.write(text)
+
+
+class TETVOL_OT_preset_apply_data(bpy.types.Operator):
+    """Apply a preset's transfer function and isosurfaces (preset files call this)"""
+    bl_idname = "tetvol.preset_apply_data"
+    bl_label = "Apply TetVol Preset Data"
+    bl_options = {"INTERNAL", "UNDO"}
+    data: StringProperty(options={"HIDDEN", "SKIP_SAVE"})
+
+    def execute(self, context):
+        try:
+            apply_data(context.scene.tetvol, json.loads(self.data))
+        except (ValueError, KeyError, TypeError) as error:
+            self.report({"ERROR"}, f"TetVol preset: {error}")
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+
+classes = (TETVOL_PT_presets, TETVOL_OT_preset_add, TETVOL_OT_preset_apply_data)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.utils.register_preset_path(PRESET_ROOT)
+
+
+def unregister():
+    bpy.utils.unregister_preset_path(PRESET_ROOT)
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,17 @@
+import bpy
+settings = bpy.context.scene.tetvol
+settings.range_mode = 'AUTO'
+settings.range_low = 0.0
+settings.range_high = 1.0
+settings.extinction_scale = 0.35
+settings.light_mode = 'HEADLIGHT'
+settings.ambient = 0.25
+settings.diffuse = 0.7
+settings.specular = 0.3
+settings.shininess = 32.0
+settings.mode = 'PREINT'
+settings.use_early_termination = True
+settings.early_termination = 0.999
+settings.samples = '1'
+settings.split = '6'
+bpy.ops.tetvol.preset_apply_data(data='{"isosurfaces": [], "transfer_function": {"color_mode": "RGB", "elements": [[0.0, [0.55, 0.6, 0.7, 1.0]], [1.0, [0.95, 0.95, 1.0, 1.0]]], "hue_interpolation": "NEAR", "interpolation": "LINEAR", "opacity": [[0.0, 0.0, "AUTO"], [0.5, 0.35, "AUTO"], [1.0, 1.0, "AUTO"]]}}')

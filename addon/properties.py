@@ -1,0 +1,85 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Every PropertyGroup of the add-on, registered here and nowhere else.
+
+``Scene.tetvol`` (:class:`TETVOL_RenderSettings`) holds the transfer function, isosurfaces, shading,
+quality and backend; ``Volume.tetvol`` (:class:`TETVOL_VolumeSettings`) the grid choice of one volume;
+``Object.tetvol`` (:class:`TETVOL_ObjectSettings`) the file of an imported tetrahedral mesh.
+"""
+import bpy
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, PointerProperty, StringProperty)
+
+
+class TETVOL_IsosurfaceItem(bpy.types.PropertyGroup):
+    enabled: BoolProperty(name="Enabled", default=True)
+    value: FloatProperty(name="Value", default=0.5, description="Scalar value of the surface")
+    color: FloatVectorProperty(name="Color", subtype="COLOR", size=3, min=0.0, max=1.0, default=(0.9, 0.85, 0.7))
+    opacity: FloatProperty(name="Opacity", min=0.0, max=1.0, default=1.0, subtype="FACTOR")
+
+
+class TETVOL_RenderSettings(bpy.types.PropertyGroup):
+    tf_tree: PointerProperty(type=bpy.types.NodeTree, name="Transfer Function Data",
+                             description="Hidden node group owning the colour ramp and the opacity curve")
+    range_mode: EnumProperty(name="Data Range", default="AUTO", items=(
+        ("AUTO", "Automatic", "The values of the rendered grids, per frame"),
+        ("MANUAL", "Manual", "The range set below")))
+    range_low: FloatProperty(name="Low", default=0.0, description="Value at the ramp's left end")
+    range_high: FloatProperty(name="High", default=1.0, description="Value at the ramp's right end")
+    extinction_scale: FloatProperty(name="Extinction Scale", default=1.0, min=0.0, soft_max=100.0,
+                                    description="Extinction per Blender unit where the opacity curve is 1")
+    isosurfaces: CollectionProperty(type=TETVOL_IsosurfaceItem)
+    isosurface_index: IntProperty(name="Active Isosurface", default=0)
+
+    light_mode: EnumProperty(name="Light", default="HEADLIGHT", items=(
+        ("HEADLIGHT", "Headlight", "A light at the camera"),
+        ("SUN", "Sun Lights", "The scene's visible Sun lights (a headlight if there are none)")))
+    ambient: FloatProperty(name="Ambient", default=0.2, min=0.0, soft_max=1.0)
+    diffuse: FloatProperty(name="Diffuse", default=0.7, min=0.0, soft_max=1.0)
+    specular: FloatProperty(name="Specular", default=0.3, min=0.0, soft_max=1.0)
+    shininess: FloatProperty(name="Shininess", default=32.0, min=0.0, soft_max=256.0)
+
+    mode: EnumProperty(name="Integration", default="PREINT", items=(
+        ("PREINT", "Pre-integrated", "Partial pre-integration through a psi table (fast)"),
+        ("EXACT", "Exact", "The closed-form integral of each segment (slower, no table error)")))
+    use_early_termination: BoolProperty(name="Early Termination", default=True,
+                                        description="Stop a ray once it is nearly opaque")
+    early_termination: FloatProperty(name="Threshold", default=0.999, min=0.5, max=1.0, precision=4,
+                                     description="Opacity at which a ray stops")
+    samples: EnumProperty(name="Samples", default="1", description="Rays per pixel, on a regular grid",
+                          items=(("1", "1", "One ray per pixel"), ("4", "4", "2x2 rays per pixel"),
+                                 ("9", "9", "3x3 rays per pixel"), ("16", "16", "4x4 rays per pixel")))
+    split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell", items=(
+        ("6", "6 (Kuhn)", "Six tetrahedra per cell"), ("5", "5", "Five tetrahedra per cell, alternating")))
+    backend: EnumProperty(name="Backend", default="CPU", items=(
+        ("CPU", "CPU", "CPU threads"), ("CUDA", "CUDA", "An NVIDIA GPU")))
+    threads: IntProperty(name="Threads", default=0, min=0, max=1024, description="CPU threads (0: all)")
+
+
+class TETVOL_VolumeSettings(bpy.types.PropertyGroup):
+    grid: StringProperty(name="Grid", default="",
+                         description="Grid to render (empty: density, else the first float grid)")
+
+
+class TETVOL_ObjectSettings(bpy.types.PropertyGroup):
+    mesh_path: StringProperty(name="Mesh File", subtype="FILE_PATH", default="",
+                              description="Tetrahedral mesh file this object renders (set by Import)")
+    field: StringProperty(name="Field", default="", description="Point field of the mesh to render")
+
+
+classes = (TETVOL_IsosurfaceItem, TETVOL_RenderSettings, TETVOL_VolumeSettings, TETVOL_ObjectSettings)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.tetvol = PointerProperty(type=TETVOL_RenderSettings)
+    bpy.types.Volume.tetvol = PointerProperty(type=TETVOL_VolumeSettings)
+    bpy.types.Object.tetvol = PointerProperty(type=TETVOL_ObjectSettings)
+
+
+def unregister():
+    del bpy.types.Object.tetvol
+    del bpy.types.Volume.tetvol
+    del bpy.types.Scene.tetvol
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,180 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""What a frame renders, read from Blender: the visible Volume objects' grids, imported tet meshes,
+the camera and the Sun lights.
+
+Grids come from the *evaluated* volume, so file-backed volumes, VDB sequences (the depsgraph's frame),
+modifiers and Geometry Nodes volumes all work: an object without modifiers is read from its file
+(``frame_filepath``), any other is saved with ``VolumeGrids.save`` into the extension's cache folder
+and read back with Blender's bundled OpenVDB module (docs/blender.md section 3.3, route A).
+"""
+import os
+
+import bpy
+import numpy as np
+
+from .logic import camera as camera_logic
+from .logic import grids as grid_logic
+from .logic.conversion import VolumeSource
+
+
+class SceneError(ValueError):
+    """The scene cannot be rendered as it is; the message says what to change."""
+
+
+def openvdb_module():
+    """Blender's bundled OpenVDB module: ``openvdb`` from 4.4, ``pyopenvdb`` before."""
+    if hasattr(bpy.utils, "expose_bundled_modules"):  # the bpy module (4.4+) keeps them off sys.path
+        bpy.utils.expose_bundled_modules()
+    try:
+        import openvdb
+        return openvdb
+    except ImportError:
+        pass
+    try:
+        import pyopenvdb
+        return pyopenvdb
+    except ImportError:
+        raise SceneError("this Blender has no OpenVDB Python module (openvdb or pyopenvdb)") from None
+
+
+def cache_folder() -> str:
+    package = __package__.rpartition(".")[0] or __package__
+    try:
+        return bpy.utils.extension_path_user(package, path="cache", create=True)
+    except (ValueError, AttributeError):  # not loaded as an extension (4.1 or a plain add-on)
+        folder = os.path.join(bpy.app.tempdir or "/tmp", "tetvol_cache")
+        os.makedirs(folder, exist_ok=True)
+        return folder
+
+
+def _volume_objects(depsgraph):
+    """Evaluated Volume objects visible in the render, with their world matrices (instances too)."""
+    for instance in depsgraph.object_instances:
+        obj = instance.object
+        if obj.type == "VOLUME":
+            yield obj, np.array(instance.matrix_world, dtype=np.float64), instance.is_instance
+
+
+def read_volume(obj, matrix_world, vdb) -> VolumeSource:
+    """The chosen grid of the evaluated Volume object ``obj`` as a dense source in world space."""
+    volume = obj.data
+    grids = volume.grids
+    original = obj.original
+    label = f"object {original.name!r}"
+    if not grids.load():
+        path = bpy.path.abspath(grids.frame_filepath) if grids.frame_filepath else ""
+        error = getattr(grids, "error_message", "") or "cannot load its grids"
+        raise SceneError(f"{label}: {error}" + (f" (file {path})" if path else ""))
+    available = [(g.name, g.data_type) for g in grids]
+    requested = getattr(getattr(original.data, "tetvol", None), "grid", "") if original.data else ""
+    try:
+        name = grid_logic.choose_grid(available, requested)
+    except grid_logic.GridError as error:
+        raise SceneError(f"{label}: {error}") from None
+    label = f"object {original.name!r}, grid {name!r}"
+    path = bpy.path.abspath(grids.frame_filepath) if grids.frame_filepath else ""
+    if not path or len(original.modifiers) > 0 or not os.path.isfile(path):
+        path = os.path.join(cache_folder(), f"evaluated_{bpy.path.clean_name(original.name)}.vdb")
+        if not grids.save(path):
+            raise SceneError(f"{label}: could not save the evaluated grids to {path}")
+    try:
+        dense = grid_logic.read_dense(vdb, path, name)
+    except grid_logic.GridError as error:
+        raise SceneError(f"{label}: {error}") from None
+    # The grid transform maps index to the grid's space, which is Blender's object space.
+    return VolumeSource(label, dense.values, matrix_world @ dense.index_to_grid, dense.is_level_set)
+
+
+def volume_sources(depsgraph) -> list:
+    vdb = None
+    sources = []
+    for obj, matrix_world, _ in _volume_objects(depsgraph):
+        vdb = vdb or openvdb_module()
+        sources.append(read_volume(obj, matrix_world, vdb))
+    return sources
+
+
+def blender_camera(scene) -> camera_logic.BlenderCamera:
+    cam = scene.camera
+    if cam is None:
+        raise SceneError("the scene has no camera: add one and make it the active camera")
+    if cam.type != "CAMERA":
+        raise SceneError(f"the scene camera {cam.name!r} is not a camera object")
+    data = cam.data
+    matrix = cam.matrix_world  # the scene passed in is the depsgraph's, so this is the evaluated matrix
+    return camera_logic.BlenderCamera(
+        matrix_world=tuple(tuple(row) for row in matrix), type=data.type, lens=data.lens,
+        sensor_width=data.sensor_width, sensor_height=data.sensor_height, sensor_fit=data.sensor_fit,
+        ortho_scale=data.ortho_scale, shift_x=data.shift_x, shift_y=data.shift_y,
+        clip_start=data.clip_start, clip_end=data.clip_end)
+
+
+def sun_lights(depsgraph) -> list:
+    """(direction of travel, colour, strength) of the visible Sun lights."""
+    suns = []
+    for instance in depsgraph.object_instances:
+        obj = instance.object
+        if obj.type == "LIGHT" and obj.data.type == "SUN":
+            m = np.array(instance.matrix_world)
+            direction = -m[:3, 2]
+            suns.append((direction, tuple(obj.data.color), float(obj.data.energy)))
+    return suns
+
+
+class ImportedMesh:
+    """A tetrahedral mesh file shown by an object (``Object.tetvol.mesh_path``), in world space."""
+
+    def __init__(self, mesh, value_range):
+        self.mesh = mesh
+        self.value_range = value_range
+
+
+_imported_cache = {}  # object name -> (key, ImportedMesh)
+
+
+def load_tet_mesh(path: str, field: str = ""):
+    """(tetvol mesh, field name) of a mesh file; raises SceneError naming the file."""
+    from . import native
+    tetvol = native.load()
+    try:
+        mesh = tetvol.load(path)
+    except tetvol.errors.TetvolError as error:
+        raise SceneError(str(error)) from None
+    names = mesh.field_names
+    if not names:
+        raise SceneError(f"{path}: the mesh has no point field to render")
+    if field and field not in names:
+        raise SceneError(f"{path}: no point field {field!r}; it has {', '.join(names)}")
+    return mesh, field or names[0]
+
+
+def imported_meshes(depsgraph) -> list:
+    """The visible objects that show an imported tetrahedral mesh, converted to world space (cached on
+    the file, its modification time, the field and the world matrix)."""
+    from . import native
+    out, live = [], set()
+    for instance in depsgraph.object_instances:
+        obj = instance.object
+        settings = getattr(obj.original, "tetvol", None)
+        if obj.type != "MESH" or settings is None or not settings.mesh_path:
+            continue
+        path = bpy.path.abspath(settings.mesh_path)
+        if not os.path.isfile(path):
+            raise SceneError(f"object {obj.original.name!r}: mesh file not found: {path}")
+        matrix = np.array(instance.matrix_world, dtype=np.float64)
+        key = (path, os.path.getmtime(path), settings.field, matrix.tobytes())
+        name = obj.original.name
+        live.add(name)
+        hit = _imported_cache.get(name)
+        if hit is None or hit[0] != key:
+            tetvol = native.load()
+            mesh, field = load_tet_mesh(path, settings.field)
+            points = np.asarray(mesh.points) @ matrix[:3, :3].T + matrix[:3, 3]
+            values = np.asarray(mesh.point_data[field])
+            world = tetvol.TetMesh(points, mesh.tets, {"value": values})
+            hit = (key, ImportedMesh(world, (float(values.min()), float(values.max()))))
+            _imported_cache[name] = hit
+        out.append(hit[1])
+    for name in [n for n in _imported_cache if n not in live]:
+        del _imported_cache[name]
+    return out

@@ -1,0 +1,117 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The colour ramp and opacity curve, owned by a hidden node group so that they live in the .blend.
+
+Python cannot own a ColorRamp or a CurveMapping; a ShaderNodeValToRGB and a ShaderNodeFloatCurve in a
+node group that ``Scene.tetvol.tf_tree`` points to can (docs/blender.md section 4.1). This module
+creates them, serialises them for presets, and turns them into tetvol's transfer function.
+"""
+import bpy
+
+from .logic import transfer
+
+TREE_NAME = ".TetVol Transfer Function"   # the leading dot hides it from most lists
+RAMP_NODE = "Colour"
+CURVE_NODE = "Opacity"
+
+
+def ensure_tree(settings):
+    """The (ramp node, curve node) of ``settings``, creating the node group if needed (not in draw())."""
+    tree = settings.tf_tree
+    if tree is None:
+        tree = bpy.data.node_groups.new(TREE_NAME, "ShaderNodeTree")
+        settings.tf_tree = tree
+    ramp = tree.nodes.get(RAMP_NODE)
+    if ramp is None:
+        ramp = tree.nodes.new("ShaderNodeValToRGB")
+        ramp.name = RAMP_NODE
+        elements = ramp.color_ramp.elements
+        elements[0].color = (0.05, 0.1, 0.3, 1.0)
+        elements[1].color = (1.0, 0.85, 0.6, 1.0)
+    curve = tree.nodes.get(CURVE_NODE)
+    if curve is None:
+        curve = tree.nodes.new("ShaderNodeFloatCurve")
+        curve.name = CURVE_NODE
+        curve.location = (0, -300)
+    return ramp, curve
+
+
+def nodes(settings):
+    """(ramp node, curve node) or None when the tree does not exist yet (safe in draw())."""
+    tree = settings.tf_tree
+    if tree is None:
+        return None
+    ramp, curve = tree.nodes.get(RAMP_NODE), tree.nodes.get(CURVE_NODE)
+    return None if ramp is None or curve is None else (ramp, curve)
+
+
+def to_dict(settings) -> dict:
+    """The ramp and curve as plain data (presets)."""
+    ramp, curve = ensure_tree(settings)
+    cr = ramp.color_ramp
+    points = curve.mapping.curves[0].points
+    return {"interpolation": cr.interpolation, "color_mode": cr.color_mode,
+            "hue_interpolation": cr.hue_interpolation,
+            "elements": [[e.position, list(e.color)] for e in cr.elements],
+            "opacity": [[p.location[0], p.location[1], p.handle_type] for p in points]}
+
+
+def from_dict(settings, data: dict) -> None:
+    ramp, curve = ensure_tree(settings)
+    cr = ramp.color_ramp
+    cr.color_mode = data.get("color_mode", "RGB")
+    cr.interpolation = data.get("interpolation", "LINEAR")
+    cr.hue_interpolation = data.get("hue_interpolation", "NEAR")
+    elements = data["elements"]
+    while len(cr.elements) > 1:
+        cr.elements.remove(cr.elements[-1])
+    cr.elements[0].position, cr.elements[0].color = elements[0][0], elements[0][1]
+    for position, color in elements[1:]:
+        cr.elements.new(position).color = color
+    points = curve.mapping.curves[0].points
+    while len(points) > 2:
+        points.remove(points[-1])
+    opacity = data["opacity"]
+    for i, (x, y, handle) in enumerate(opacity):
+        point = points[i] if i < 2 else points.new(x, y)
+        point.location = (x, y)
+        point.handle_type = handle
+    curve.mapping.update()
+
+
+def state(settings) -> tuple:
+    """Everything the transfer function depends on, hashable (ramp edits reach no depsgraph update)."""
+    pair = nodes(settings)
+    if pair is None:
+        return ()
+    ramp, curve = pair
+    cr = ramp.color_ramp
+    mapping = curve.mapping
+    return (cr.interpolation, cr.color_mode, cr.hue_interpolation,
+            tuple((e.position, tuple(e.color)) for e in cr.elements),
+            tuple((tuple(p.location), p.handle_type) for p in mapping.curves[0].points),
+            mapping.clip_min_x, mapping.clip_max_x, mapping.clip_min_y, mapping.clip_max_y, mapping.use_clip,
+            mapping.extend)
+
+
+_cache = {}
+
+
+def transfer_function(settings, low: float, high: float):
+    """The tetvol transfer function of ``settings`` over [low, high], fitted within
+    ``logic.transfer.TOLERANCE`` (cached on the ramp, curve, range and scale)."""
+    ramp, curve = ensure_tree(settings)
+    key = (state(settings), float(low), float(high), float(settings.extinction_scale))
+    hit = _cache.get(id(settings.id_data))
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    cr = ramp.color_ramp
+    mapping = curve.mapping
+    mapping.initialize()  # builds the curve table; evaluate() needs it
+    curve0 = mapping.curves[0]
+    description = transfer.RampDescription(
+        stops=[e.position for e in cr.elements], constant=cr.interpolation == "CONSTANT",
+        curve_points=[p.location[0] for p in curve0.points])
+    tf = transfer.fit_transfer_function(lambda u: cr.evaluate(u)[:3], lambda u: mapping.evaluate(curve0, u),
+                                        description, low, high, settings.extinction_scale)
+    _cache[id(settings.id_data)] = (key, tf)
+    return tf

@@ -1,0 +1,176 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Panels of the TetVol engine: in the Render properties, and the same transfer function and the grid
+choice in the Volume data properties. ``draw()`` only reads data: the node group owning the ramp
+and curve is created by an operator button (ID data cannot be written while drawing)."""
+import bpy
+
+from . import frame, native, tf_nodes
+from .presets import TETVOL_PT_presets
+
+
+class _TetVolPanel:
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    COMPAT_ENGINES = {"TETVOL"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+
+class _RenderPanel(_TetVolPanel):
+    bl_context = "render"
+
+
+class _VolumePanel(_TetVolPanel):
+    bl_context = "data"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and getattr(context, "volume", None) is not None
+
+
+def draw_transfer_function(layout, settings):
+    pair = tf_nodes.nodes(settings)
+    if pair is None:
+        layout.operator("tetvol.tf_init", icon="ADD")
+        return
+    ramp, curve = pair
+    layout.label(text="Colour")
+    layout.template_color_ramp(ramp, "color_ramp", expand=True)
+    layout.label(text="Opacity")
+    layout.template_curve_mapping(curve, "mapping")
+    layout.prop(settings, "extinction_scale")
+    layout.prop(settings, "range_mode")
+    row = layout.row(align=True)
+    row.enabled = settings.range_mode == "MANUAL"
+    row.prop(settings, "range_low")
+    row.prop(settings, "range_high")
+    layout.operator("tetvol.range_from_data", icon="FILE_REFRESH")
+
+
+class TETVOL_PT_render(_RenderPanel, bpy.types.Panel):
+    bl_label = "TetVol"
+
+    def draw_header_preset(self, context):
+        TETVOL_PT_presets.draw_panel_header(self.layout)
+
+    def draw(self, context):
+        layout = self.layout
+        settings = context.scene.tetvol
+        ok, message = native.status()
+        layout.label(text=message, icon="CHECKMARK" if ok else "ERROR")
+        row = layout.row(align=True)
+        row.prop_enum(settings, "backend", "CPU")
+        cuda = row.row(align=True)
+        cuda_ok, reason = native.cuda_status()
+        cuda.enabled = cuda_ok
+        cuda.prop_enum(settings, "backend", "CUDA")
+        if not cuda_ok:
+            layout.label(text=f"CUDA: {reason}", icon="INFO")
+        layout.prop(settings, "threads")
+        row = layout.row(align=True)
+        row.operator("tetvol.convert", icon="MESH_ICOSPHERE")
+        row.operator("tetvol.render_image", icon="RENDER_STILL")
+        stats = frame.LAST_STATS.get(context.scene.name)
+        if stats:
+            for part in stats.split("; "):
+                layout.label(text=part)
+
+
+class TETVOL_PT_transfer_function(_RenderPanel, bpy.types.Panel):
+    bl_label = "Transfer Function"
+    bl_parent_id = "TETVOL_PT_render"
+
+    def draw(self, context):
+        draw_transfer_function(self.layout, context.scene.tetvol)
+
+
+class TETVOL_UL_isosurfaces(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
+        row = layout.row(align=True)
+        row.prop(item, "enabled", text="")
+        row.prop(item, "value", text="", emboss=False)
+        row.prop(item, "color", text="")
+        row.prop(item, "opacity", text="")
+
+
+class TETVOL_PT_isosurfaces(_RenderPanel, bpy.types.Panel):
+    bl_label = "Isosurfaces"
+    bl_parent_id = "TETVOL_PT_render"
+
+    def draw(self, context):
+        settings = context.scene.tetvol
+        row = self.layout.row()
+        row.template_list("TETVOL_UL_isosurfaces", "", settings, "isosurfaces", settings, "isosurface_index", rows=3)
+        column = row.column(align=True)
+        column.operator("tetvol.isosurface_add", icon="ADD", text="")
+        column.operator("tetvol.isosurface_remove", icon="REMOVE", text="")
+        if 0 <= settings.isosurface_index < len(settings.isosurfaces):
+            item = settings.isosurfaces[settings.isosurface_index]
+            column = self.layout.column()
+            column.prop(item, "value")
+            column.prop(item, "color")
+            column.prop(item, "opacity")
+
+
+class TETVOL_PT_shading(_RenderPanel, bpy.types.Panel):
+    bl_label = "Shading"
+    bl_parent_id = "TETVOL_PT_render"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        settings = context.scene.tetvol
+        column = self.layout.column()
+        column.prop(settings, "light_mode")
+        for name in ("ambient", "diffuse", "specular", "shininess"):
+            column.prop(settings, name)
+
+
+class TETVOL_PT_quality(_RenderPanel, bpy.types.Panel):
+    bl_label = "Quality"
+    bl_parent_id = "TETVOL_PT_render"
+
+    def draw(self, context):
+        settings = context.scene.tetvol
+        column = self.layout.column()
+        column.prop(settings, "mode")
+        row = column.row(heading="Early Termination")
+        row.prop(settings, "use_early_termination", text="")
+        sub = row.row()
+        sub.enabled = settings.use_early_termination
+        sub.prop(settings, "early_termination", text="")
+        column.prop(settings, "samples")
+        column.prop(settings, "split")
+
+
+class TETVOL_PT_volume(_VolumePanel, bpy.types.Panel):
+    bl_label = "TetVol"
+
+    def draw(self, context):
+        layout = self.layout
+        volume = context.volume
+        layout.prop_search(volume.tetvol, "grid", volume, "grids", text="Grid")
+        layout.label(text="Empty: density, else the first float grid")
+
+
+class TETVOL_PT_volume_transfer_function(_VolumePanel, bpy.types.Panel):
+    bl_label = "Transfer Function"
+    bl_parent_id = "TETVOL_PT_volume"
+
+    def draw(self, context):
+        draw_transfer_function(self.layout, context.scene.tetvol)
+
+
+classes = (TETVOL_PT_render, TETVOL_PT_transfer_function, TETVOL_UL_isosurfaces, TETVOL_PT_isosurfaces,
+           TETVOL_PT_shading, TETVOL_PT_quality, TETVOL_PT_volume, TETVOL_PT_volume_transfer_function)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)

@@ -1,0 +1,208 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Rendering through Blender: F12's pipeline and the render-to-image operator against tetvol.render
+on the same data and camera built independently here, closed forms for a constant box, the camera
+model against Blender's own projection, the depth along the camera axis, and VDB sequences."""
+import math
+
+import numpy as np
+import pytest
+import bpy
+from blender_helpers import add_camera, camera_arguments, import_volume, read_image, render_exr, write_vdb
+
+
+def set_linear_ramp(scene, c0, c1, opacity=((0.0, 0.0), (1.0, 1.0)), interpolation="LINEAR"):
+    s = scene.tetvol
+    tree = s.tf_tree
+    cr = tree.nodes["Colour"].color_ramp
+    cr.interpolation = interpolation
+    cr.elements[0].position, cr.elements[0].color = 0.0, (*c0, 1.0)
+    cr.elements[1].position, cr.elements[1].color = 1.0, (*c1, 1.0)
+    curve = tree.nodes["Opacity"].mapping
+    points = curve.curves[0].points
+    for point, (x, y) in zip(points, opacity):
+        point.location = (x, y)
+        point.handle_type = "VECTOR"
+    curve.update()
+
+
+def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=()):
+    """The grid read straight with OpenVDB, padded by one background voxel (the add-on's documented
+    convention) and converted by tetvol.from_grid."""
+    grid = vdb.read(str(path), "density")
+    (i0, j0, k0), (i1, j1, k1) = grid.evalActiveVoxelBoundingBox()
+    dense = np.zeros((i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1), np.float32)
+    grid.copyToArray(dense, ijk=(i0, j0, k0))
+    padded = np.pad(dense, 1, constant_values=grid.background)
+    voxel = np.array(grid.transform.voxelSize())
+    origin = np.array(grid.transform.indexToWorld((float(i0 - 1), float(j0 - 1), float(k0 - 1))))
+    index_to_grid = np.eye(4)
+    index_to_grid[:3, :3] = np.diag(voxel)
+    index_to_grid[:3, 3] = origin
+    del grid
+    mesh = tetvol.from_grid(padded, np.asarray(matrix_world) @ index_to_grid, active=(tf, list(isovalues)))
+    return mesh, float(padded.min()), float(padded.max())
+
+
+def test_f12_and_operator_match_tetvol_render_on_smoke(scene, tetvol, vdb, smoke_vdb, tmp_path, addon):
+    obj = import_volume(smoke_vdb)
+    obj.rotation_euler = (math.pi / 2, 0.0, 0.3)
+    bpy.context.view_layer.update()
+    centre = np.mean([obj.matrix_world @ __import__("mathutils").Vector(c) for c in obj.bound_box], axis=0)
+    cam = add_camera(scene, tuple(centre + np.array([30.0, -170.0, 25.0])), tuple(centre), lens=45.0)
+    c0, c1 = (0.2, 0.3, 0.9), (1.0, 0.8, 0.5)
+    set_linear_ramp(scene, c0, c1)
+    scene.tetvol.extinction_scale = 0.4
+    image = render_exr(scene, tmp_path / "smoke.exr")
+
+    probe, low, high = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world,
+                                          tetvol.TransferFunction([(0, 1, 1, 1, 0), (1, 1, 1, 1, 1)]))
+    tf = tetvol.TransferFunction([(low, *c0, 0.0), (high, *c1, 0.4)])
+    mesh, _, _ = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world, tf)
+    camera = tetvol.Camera(**camera_arguments(cam, 64, 48))
+    expected = tetvol.render(mesh, camera, 64, 48, tf=tf, field="value").rgba
+    assert expected[..., 3].max() > 0.5 and (expected[..., 3] > 0.01).mean() > 0.1  # the smoke fills the view
+    assert image.shape == (48, 64, 4)
+    assert np.abs(image - expected).max() < 1e-5
+
+    assert bpy.ops.tetvol.render_image(filepath=str(tmp_path / "op.exr")) == {"FINISHED"}
+    pixels = np.empty(64 * 48 * 4, np.float32)
+    bpy.data.images["TetVol Render"].pixels.foreach_get(pixels)
+    assert np.abs(pixels.reshape(48, 64, 4)[::-1] - image).max() < 1e-6   # image datablocks are bottom-up
+    written = read_image(tmp_path / "op.exr")
+    assert np.abs(written - image).max() < 2e-3  # half-float EXR
+
+
+def test_constant_box_closed_form(scene, tetvol, vdb, tmp_path):
+    """A constant grid seen by an orthographic camera: alpha = 1 - exp(-k L) with L the box depth
+    from padded voxel centre to padded voxel centre, (n + 1) voxels."""
+    n, voxel, k = 10, 0.1, 2.0
+    path = write_vdb(vdb, tmp_path / "box.vdb", np.full((n, n, n), 0.7, np.float32), voxel_size=voxel)
+    import_volume(path)
+    centre = (n - 1) * voxel / 2
+    add_camera(scene, (centre, centre, 5.0), (centre, centre, 0.0), kind="ORTHO", ortho_scale=0.5)
+    set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5), opacity=((0.0, 1.0), (1.0, 1.0)))
+    scene.tetvol.extinction_scale = k
+    image = render_exr(scene, tmp_path / "box.exr")
+    expected_alpha = 1 - math.exp(-k * (n + 1) * voxel)
+    assert np.abs(image[..., 3] - expected_alpha).max() < 1e-5
+    assert np.abs(image[..., :3] - 0.5 * expected_alpha).max() < 1e-5   # premultiplied colour
+    # an opaque film shows the world colour through what the volume lets pass
+    scene.render.film_transparent = False
+    scene.world = bpy.data.worlds.new("World")
+    scene.world.color = (0.1, 0.2, 0.3)
+    opaque = render_exr(scene, tmp_path / "box_opaque.exr")
+    behind = (1 - expected_alpha) * np.array([0.1, 0.2, 0.3])
+    assert np.abs(opaque[..., :3] - (0.5 * expected_alpha + behind)).max() < 1e-5
+    assert np.all(opaque[..., 3] == 1.0)
+
+
+@pytest.mark.parametrize("kind,fit,shift,size", [
+    ("PERSP", "AUTO", (0.0, 0.0), (64, 48)), ("PERSP", "AUTO", (0.15, -0.1), (48, 64)),
+    ("PERSP", "VERTICAL", (0.1, 0.2), (64, 48)), ("PERSP", "HORIZONTAL", (-0.2, 0.05), (40, 60)),
+    ("ORTHO", "AUTO", (0.1, 0.1), (64, 48)), ("ORTHO", "VERTICAL", (0.0, -0.2), (50, 70))])
+def test_camera_rays_hit_where_blender_projects(scene, addon, tetvol, kind, fit, shift, size):
+    """A point projected by Blender (bpy_extras.object_utils.world_to_camera_view) lies on the tetvol
+    ray through that image position, for sensor fits, lens shift and both projections."""
+    from bpy_extras.object_utils import world_to_camera_view
+    import mathutils
+    width, height = size
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    cam = add_camera(scene, (1.0, -6.0, 2.0), (0.2, 0.3, 0.1), lens=35.0, kind=kind, ortho_scale=4.0,
+                     sensor_fit=fit, shift=shift)
+    cam.data.sensor_height = 20.0
+    bpy.context.view_layer.update()
+    blender_cam = addon.scene_volumes.blender_camera(scene)
+    camera = tetvol.Camera(**addon.logic.camera.tetvol_camera_arguments(blender_cam, width, height))
+    x0, x1, y0, y1 = camera.window(width, height)
+    rng = np.random.default_rng(3)
+    for point in rng.uniform(-1.5, 1.5, (20, 3)):
+        ndc = world_to_camera_view(scene, cam, mathutils.Vector(point))
+        sx = x0 + ndc.x * (x1 - x0)
+        sy = y0 + ndc.y * (y1 - y0)
+        offset = sx * camera.right + sy * camera.true_up
+        if kind == "PERSP":
+            direction = camera.forward + offset
+            to_point = point - camera.eye
+            miss = np.linalg.norm(np.cross(direction / np.linalg.norm(direction), to_point))
+        else:
+            origin = camera.eye + offset
+            to_point = point - origin
+            miss = np.linalg.norm(np.cross(camera.forward, to_point))
+        assert miss < 1e-5 * max(1.0, np.linalg.norm(to_point)), (point, miss)
+
+
+def test_depth_is_along_the_camera_axis(scene, addon, tetvol, vdb, tmp_path):
+    """An isosurface that is a plane z = const facing the camera: the depth of every pixel is the
+    plane's distance along the camera axis, not along the ray."""
+    n, voxel = 12, 0.1
+    z = np.arange(n) * voxel
+    # Falls with height, so that the drop to the zero background above the top face crosses no isovalue.
+    values = (2.1 - np.broadcast_to(z[None, None, :], (n, n, n))).astype(np.float32)
+    path = write_vdb(vdb, tmp_path / "ramp.vdb", values, voxel_size=voxel)
+    import_volume(path)
+    centre = (n - 1) * voxel / 2
+    add_camera(scene, (centre, centre, 4.0), (centre, centre, 0.0), lens=200.0)
+    item = scene.tetvol.isosurfaces.add()
+    item.value = 2.1 - 0.55
+    scene.tetvol.extinction_scale = 0.0
+    width, height = 64, 48
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, width, height)
+    rgba, depth, _, _ = addon.frame.render(prepared)
+    hit = np.isfinite(depth)
+    assert hit.mean() > 0.5
+    assert np.abs(depth[hit] - (4.0 - 0.55)).max() < 1e-4
+    assert np.all(rgba[hit][:, 3] > 0.99)
+
+
+def test_vdb_sequence_advances_with_the_frame(scene, vdb, tmp_path):
+    values = (0.2, 0.6, 1.0)
+    for frame, value in enumerate(values, start=1):
+        write_vdb(vdb, tmp_path / f"seq_{frame:04d}.vdb", np.full((8, 8, 8), value, np.float32), voxel_size=0.1)
+    bpy.ops.object.volume_import(filepath=str(tmp_path / "seq_0001.vdb"), directory=str(tmp_path),
+                                 files=[{"name": f"seq_{f:04d}.vdb"} for f in (1, 2, 3)],
+                                 use_sequence_detection=True)
+    obj = bpy.context.active_object
+    assert obj.data.is_sequence
+    add_camera(scene, (0.35, 0.35, 3.0), (0.35, 0.35, 0.0), kind="ORTHO", ortho_scale=0.4)
+    s = scene.tetvol
+    s.range_mode, s.range_low, s.range_high = "MANUAL", 0.0, 1.0
+    s.extinction_scale = 3.0
+    scene.frame_start, scene.frame_end = 1, 3
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
+    scene.render.filepath = str(tmp_path / "anim_####")
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
+    alphas = [float(read_image(tmp_path / f"anim_{f:04d}.exr")[..., 3].mean()) for f in (1, 2, 3)]
+    # The default opacity curve is the diagonal, so extinction = 3 * value; the ray crosses 7 voxel
+    # spacings of constant value and, at each end, one spacing where it falls linearly to the zero
+    # background of the padding (half the extinction on average): 8 spacings of 0.1 in all.
+    expected = [1 - math.exp(-3.0 * v * 0.8) for v in values]
+    assert np.allclose(alphas, expected, atol=2e-3), (alphas, expected)
+
+
+def test_imported_tet_mesh_renders_like_tetvol(scene, tetvol, tmp_path):
+    """post.vtk imported as an object (boundary surface in the viewport), moved, and rendered by the
+    engine: the same pixels as tetvol.render on the file's mesh with the object's transform applied."""
+    from conftest import shared_data_dir
+    path = shared_data_dir() / "post.vtk"
+    if not path.is_file():
+        pytest.skip(f"shared data not found at {path}")
+    assert bpy.ops.tetvol.import_mesh(filepath=str(path), field="Pressure") == {"FINISHED"}
+    obj = bpy.context.scene.objects["post"]
+    assert len(obj.data.polygons) > 0 and obj.tetvol.field == "Pressure"
+    obj.location = (1.0, 2.0, -0.5)
+    bpy.context.view_layer.update()
+    source = tetvol.load(str(path))
+    points = np.asarray(source.points) + np.array([1.0, 2.0, -0.5])
+    values = np.asarray(source.point_data["Pressure"])
+    lo, hi = float(values.min()), float(values.max())
+    centre = points.mean(axis=0)
+    cam = add_camera(scene, tuple(centre + np.array([0.0, -12.0, 4.0])), tuple(centre), lens=40.0)
+    set_linear_ramp(scene, (0.1, 0.4, 0.9), (1.0, 0.5, 0.1))
+    scene.tetvol.extinction_scale = 0.8
+    image = render_exr(scene, tmp_path / "post.exr")
+    mesh = tetvol.TetMesh(points, source.tets, {"value": values})
+    tf = tetvol.TransferFunction([(lo, 0.1, 0.4, 0.9, 0.0), (hi, 1.0, 0.5, 0.1, 0.8)])
+    expected = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf).rgba
+    assert (expected[..., 3] > 0.05).mean() > 0.05
+    assert np.abs(image - expected).max() < 1e-5

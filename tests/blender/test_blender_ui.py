@@ -1,0 +1,152 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The extension as a user meets it: installed from the zip, panels, presets (user and built-in),
+.blend persistence of the transfer function and isosurfaces, and the manifest checked by Blender's
+own validator."""
+import glob
+import os
+
+import bpy
+import numpy as np
+import pytest
+from conftest import MODULE, REPO, extension_zip
+
+
+def test_extension_installed_from_zip_registers_engine_and_operators(addon, tetvol):
+    assert MODULE in [a.module for a in bpy.context.preferences.addons]
+    bpy.context.scene.render.engine = "TETVOL"   # TypeError if the engine were not registered
+    for name in ("render_image", "convert", "import_mesh", "preset_add", "isosurface_add", "tf_init"):
+        assert hasattr(bpy.ops.tetvol, name)
+    assert addon.native.status()[0]
+    assert "TETVOL" in bpy.types.RENDER_PT_format.COMPAT_ENGINES
+    assert "TETVOL" in bpy.types.RENDER_PT_color_management.COMPAT_ENGINES
+
+
+def test_blender_validates_manifest_and_zip(addon):
+    import bl_pkg
+    assert bl_pkg.cli_extension(["validate", str(REPO)]) == 0
+    assert bl_pkg.cli_extension(["validate", str(extension_zip())]) == 0
+    import zipfile
+    names = zipfile.ZipFile(extension_zip()).namelist()
+    assert "__init__.py" in names and "blender_manifest.toml" in names
+    assert not [n for n in names if n.startswith(("native/", "tests/", "docs/", "scripts/", ".")) or "__pycache__" in n]
+    assert any(n.startswith("wheels/tetvol-") and "cp311" in n for n in names)
+
+
+class MockLayout:
+    """Records UILayout calls, checking each name and property against Blender's RNA (docs/blender.md §4.5)."""
+
+    def __init__(self, calls):
+        self.calls = calls
+        self.enabled = True
+        self.active = True
+
+    def __getattr__(self, name):
+        function = bpy.types.UILayout.bl_rna.functions.get(name)
+        if function is None:
+            raise AttributeError(f"UILayout has no function {name!r}")
+
+        def call(*args, **kwargs):
+            self.calls.append(name)
+            if name in ("prop", "prop_enum", "prop_search", "template_color_ramp", "template_curve_mapping",
+                        "template_list"):
+                data, prop = (args[0], args[1]) if name != "template_list" else (args[2], args[3])
+                assert prop in data.bl_rna.properties, f"{name}: {type(data).__name__} has no property {prop!r}"
+            if name == "operator":
+                idname = args[0]
+                module, _, op = idname.partition(".")
+                assert hasattr(getattr(bpy.ops, module), op), f"no operator {idname}"
+            parameters = {p.identifier for p in function.parameters}
+            unknown = set(kwargs) - parameters
+            assert not unknown, f"{name}: unknown keyword(s) {unknown}"
+            if name in ("row", "column", "box", "split", "column_flow", "grid_flow"):
+                return MockLayout(self.calls)
+            return None
+        return call
+
+
+def draw_panels(addon, context):
+    calls = []
+    for panel_class in addon.ui.classes:
+        if not issubclass(panel_class, bpy.types.Panel) or not panel_class.poll(context):
+            continue
+        fake = type("FakePanel", (), {"layout": MockLayout(calls)})()
+        panel_class.draw(fake, context)
+    return calls
+
+
+def test_panels_draw_with_valid_rna_names(scene, addon):
+    context = bpy.context
+    item = scene.tetvol.isosurfaces.add()
+    item.value = 0.3
+    calls = draw_panels(addon, context)
+    assert "template_color_ramp" in calls and "template_curve_mapping" in calls and "template_list" in calls
+
+
+def test_panel_offers_creation_before_the_tree_exists(addon):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.context.scene.render.engine = "TETVOL"
+    calls = []
+    fake = type("FakePanel", (), {"layout": MockLayout(calls)})()
+    addon.ui.TETVOL_PT_transfer_function.draw(fake, bpy.context)
+    assert calls == ["operator"]
+
+
+def _edit_settings(scene):
+    s = scene.tetvol
+    cr = s.tf_tree.nodes["Colour"].color_ramp
+    cr.elements[0].color = (0.1, 0.2, 0.3, 1.0)
+    cr.elements.new(0.4).color = (0.9, 0.1, 0.1, 1.0)
+    cr.interpolation = "EASE"
+    points = s.tf_tree.nodes["Opacity"].mapping.curves[0].points
+    points.new(0.6, 0.2)
+    s.tf_tree.nodes["Opacity"].mapping.update()
+    s.extinction_scale, s.mode, s.samples, s.early_termination = 3.5, "EXACT", "4", 0.95
+    for value in (0.25, 0.75):
+        item = s.isosurfaces.add()
+        item.value, item.color, item.opacity = value, (value, 0.5, 0.2), 0.6
+
+
+def _snapshot(scene, addon):
+    s = scene.tetvol
+    return (addon.tf_nodes.state(s), s.extinction_scale, s.mode, s.samples, round(s.early_termination, 6),
+            [(i.value, tuple(round(c, 6) for c in i.color), round(i.opacity, 6)) for i in s.isosurfaces])
+
+
+def test_user_preset_round_trip(scene, addon):
+    _edit_settings(scene)
+    before = _snapshot(scene, addon)
+    assert bpy.ops.tetvol.preset_add(name="Round Trip") == {"FINISHED"}
+    files = glob.glob(os.path.join(bpy.utils.user_resource("SCRIPTS"), "presets", "tetvol", "render", "*.py"))
+    assert [os.path.basename(f) for f in files] == ["Round_Trip.py"]
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.engine = "TETVOL"
+    assert _snapshot(scene, addon) != before
+    assert bpy.ops.script.execute_preset(filepath=files[0], menu_idname="TETVOL_PT_presets") == {"FINISHED"}
+    assert _snapshot(scene, addon) == before
+    # the menu's minus button: removes the preset applied last
+    assert bpy.ops.tetvol.preset_add(name="Round Trip", remove_active=True) == {"FINISHED"}
+    assert not os.path.exists(files[0])
+
+
+def test_builtin_presets_are_found_and_apply(scene, addon):
+    names = sorted(os.path.basename(p) for p in glob.glob(os.path.join(addon.presets.PRESET_ROOT, "presets",
+                                                                       "tetvol", "render", "*.py")))
+    assert len(names) >= 4, names
+    for name in names:
+        path = bpy.utils.preset_find(name[:-3], "tetvol/render")
+        assert path, name
+        assert bpy.ops.script.execute_preset(filepath=path, menu_idname="TETVOL_PT_presets") == {"FINISHED"}
+        assert bpy.context.scene.tetvol.tf_tree is not None
+
+
+def test_blend_file_keeps_transfer_function_and_isosurfaces(scene, addon, tmp_path):
+    _edit_settings(scene)
+    before = _snapshot(scene, addon)
+    path = str(tmp_path / "saved.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    scene = bpy.context.scene
+    assert scene.tetvol.tf_tree is not None and scene.tetvol.tf_tree.users >= 1
+    assert _snapshot(scene, addon) == before

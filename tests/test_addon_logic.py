@@ -1,0 +1,271 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The add-on's pure logic, without Blender: the camera model, ramp-to-TF fitting, grid choice and
+dense reading (with a stand-in OpenVDB module), the conversion cache and the preset format.
+The same code runs inside Blender in tests/blender, against Blender's own camera and data."""
+import math
+
+import numpy as np
+import pytest
+
+import tetvol
+from addon.logic import camera as cam
+from addon.logic import conversion, grids, presets, transfer
+
+
+def look_at(eye, target, up=(0, 0, 1)):
+    """A Blender-style camera matrix: -Z towards the target, +Y up."""
+    eye, target, up = (np.asarray(v, float) for v in (eye, target, up))
+    back = eye - target
+    back /= np.linalg.norm(back)
+    x = np.cross(up, back)
+    x /= np.linalg.norm(x)
+    y = np.cross(back, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = x, y, back, eye
+    return tuple(map(tuple, m))
+
+
+class TestCamera:
+    def test_auto_fit_uses_sensor_width_on_the_larger_side(self):
+        c = cam.BlenderCamera(matrix_world=look_at((0, -5, 0), (0, 0, 0)), lens=50, sensor_width=36)
+        x0, x1, y0, y1 = cam.view_window(c, 200, 100)
+        assert (x0, x1) == pytest.approx((-0.36, 0.36)) and (y0, y1) == pytest.approx((-0.18, 0.18))
+        x0, x1, y0, y1 = cam.view_window(c, 100, 200)   # portrait: the sensor width spans the height
+        assert (y0, y1) == pytest.approx((-0.36, 0.36)) and (x0, x1) == pytest.approx((-0.18, 0.18))
+
+    def test_vertical_fit_and_shift_in_units_of_the_fitted_side(self):
+        c = cam.BlenderCamera(matrix_world=look_at((0, -5, 0), (0, 0, 0)), lens=20, sensor_height=10,
+                              sensor_fit="VERTICAL", shift_x=0.25, shift_y=-0.1)
+        x0, x1, y0, y1 = cam.view_window(c, 300, 100)
+        assert (y1 - y0) == pytest.approx(0.5)                       # sensor height / lens
+        assert (x0 + x1) / 2 == pytest.approx(0.25 * 0.5)            # shift times the fitted side
+        assert (y0 + y1) / 2 == pytest.approx(-0.1 * 0.5)
+
+    def test_orthographic_scale_spans_the_fitted_side(self):
+        c = cam.BlenderCamera(matrix_world=look_at((0, -5, 0), (0, 0, 0)), type="ORTHO", ortho_scale=4.0)
+        assert cam.view_window(c, 400, 300) == pytest.approx((-2.0, 2.0, -1.5, 1.5))
+
+    @pytest.mark.parametrize("kind", ["PERSP", "ORTHO"])
+    def test_tetvol_rays_pass_through_projected_points(self, kind):
+        c = cam.BlenderCamera(matrix_world=look_at((2, -6, 1.5), (0.2, 0.1, 0.0)), type=kind, lens=35,
+                              ortho_scale=3.0, sensor_fit="HORIZONTAL", shift_x=0.1, shift_y=0.2)
+        width, height = 120, 90
+        camera = tetvol.Camera(**cam.tetvol_camera_arguments(c, width, height))
+        origins, directions = camera.rays(width, height)
+        rng = np.random.default_rng(7)
+        for point in rng.uniform(-1, 1, (10, 3)):
+            px, py = cam.project(c, width, height, point)
+            # the pixel whose centre is nearest: its ray passes within half a pixel of the point
+            i, j = int(py), int(px)
+            if not (0 <= i < height and 0 <= j < width):
+                continue
+            o, d = origins[i, j], directions[i, j]
+            miss = np.linalg.norm(np.cross(d, point - o))
+            pixel = (camera.window(width, height)[1] - camera.window(width, height)[0]) / width
+            distance = np.linalg.norm(point - o) if kind == "PERSP" else 1.0
+            assert miss <= pixel * distance * 0.75
+
+    def test_bad_cameras_say_why(self):
+        with pytest.raises(cam.CameraError, match="panoramic|not supported"):
+            cam.view_window(cam.BlenderCamera(matrix_world=look_at((0, -5, 0), (0, 0, 0)), type="PANO"), 10, 10)
+        zero = np.eye(4)
+        zero[:3, :3] = 0
+        with pytest.raises(cam.CameraError, match="zero"):
+            cam.tetvol_camera_arguments(cam.BlenderCamera(matrix_world=tuple(map(tuple, zero))), 10, 10)
+        with pytest.raises(cam.CameraError, match="empty"):
+            cam.render_size(1920, 1080, 0)
+        assert cam.render_size(1920, 1080, 50) == (960, 540)
+
+
+class TestTransfer:
+    def test_linear_ramp_is_two_exact_points(self):
+        tf = transfer.fit_transfer_function(lambda u: (u, 0.5, 1 - u), lambda u: u,
+                                            transfer.RampDescription([0.0, 1.0], False, [0.0, 1.0]),
+                                            2.0, 6.0, 3.0)
+        assert np.allclose(tf.points, [[2.0, 0, 0.5, 1, 0], [6.0, 1, 0.5, 0, 3.0]])
+
+    def test_smooth_curve_within_the_stated_tolerance(self):
+        color = lambda u: (0.5 + 0.5 * math.sin(6 * u), u * u, 0.3)
+        opacity = lambda u: 1 / (1 + math.exp(-12 * (u - 0.5)))
+        tf = transfer.fit_transfer_function(color, opacity, transfer.RampDescription([0, 0.5, 1], False, [0, 1]),
+                                            -1.0, 1.0, 5.0)
+        x = np.linspace(-1, 1, 20001)
+        u = (x + 1) / 2
+        want = np.array([[*color(v), 5 * opacity(v)] for v in u])
+        got = tf.evaluate(x)
+        assert np.abs(got[:, :3] - want[:, :3]).max() <= transfer.TOLERANCE
+        assert np.abs(got[:, 3] - want[:, 3]).max() <= transfer.TOLERANCE * 5.0
+        assert len(tf) < 64
+
+    def test_constant_ramp_becomes_steps(self):
+        color = lambda u: (1.0, 0.0, 0.0) if u < 0.5 else (0.0, 0.0, 1.0)
+        tf = transfer.fit_transfer_function(color, lambda u: 1.0, transfer.RampDescription([0.0, 0.5], True, [0, 1]),
+                                            0.0, 10.0, 1.0)
+        values = tf.points[:, 0]
+        assert np.count_nonzero(np.isclose(values, 5.0)) == 2   # two points at the stop: a step
+        assert np.allclose(tf.evaluate(np.array([4.99, 5.01]))[:, :3], [[1, 0, 0], [0, 0, 1]], atol=1e-2)
+
+    @pytest.mark.parametrize("low,high,scale,match", [(1, 1, 1, "empty"), (0, math.inf, 1, "finite"),
+                                                      (0, 1, -1, "scale")])
+    def test_bad_ranges(self, low, high, scale, match):
+        with pytest.raises(transfer.TransferFunctionError, match=match):
+            transfer.fit_transfer_function(lambda u: (1, 1, 1), lambda u: 1,
+                                           transfer.RampDescription([0, 1], False, [0, 1]), low, high, scale)
+
+
+class FakeTransform:
+    def __init__(self, voxel, origin):
+        self.voxel, self.origin = np.asarray(voxel, float), np.asarray(origin, float)
+
+    def indexToWorld(self, ijk):
+        return tuple(self.origin + self.voxel * np.asarray(ijk, float))
+
+
+class FakeGrid:
+    """The part of an OpenVDB grid the reader uses, over a dense array placed at index ``start``."""
+
+    def __init__(self, values, start, background=0.0, value_type="float", grid_class="fog volume",
+                 voxel=(0.5, 0.5, 0.5), origin=(1.0, 2.0, 3.0)):
+        self.values, self.start = np.asarray(values), np.asarray(start)
+        self.background, self.valueTypeName, self.gridClass = background, value_type, grid_class
+        self.transform = FakeTransform(voxel, origin)
+
+    def activeVoxelCount(self):
+        return int(self.values[..., 0].size if self.values.ndim == 4 else self.values.size)
+
+    def evalActiveVoxelBoundingBox(self):
+        shape = np.array(self.values.shape[:3])
+        return tuple(self.start), tuple(self.start + shape - 1)
+
+    def copyToArray(self, array, ijk):
+        assert tuple(ijk) == tuple(self.start) and array.shape == self.values.shape
+        array[...] = self.values
+
+
+class FakeVdb:
+    def __init__(self, grid):
+        self.grid = grid
+
+    def read(self, path, name):
+        if name != "density":
+            raise KeyError(name)
+        return self.grid
+
+
+class TestGrids:
+    def test_choice_rules(self):
+        assert grids.choose_grid([("temperature", "FLOAT"), ("density", "FLOAT")]) == "density"
+        assert grids.choose_grid([("mask", "BOOLEAN"), ("heat", "DOUBLE")]) == "heat"
+        assert grids.choose_grid([("vel", "VECTOR_FLOAT")]) == "vel"
+        assert grids.choose_grid([("density", "FLOAT"), ("heat", "FLOAT")], "heat") == "heat"
+        with pytest.raises(grids.GridError, match="no grid named 'x'.*density"):
+            grids.choose_grid([("density", "FLOAT")], "x")
+        with pytest.raises(grids.GridError, match="no float or vector grid.*mask"):
+            grids.choose_grid([("mask", "BOOLEAN")])
+        with pytest.raises(grids.GridError, match="int"):
+            grids.choose_grid([("id", "INT")], "id")
+
+    def test_dense_read_pads_and_places(self, tmp_path):
+        path = tmp_path / "g.vdb"
+        path.write_bytes(b"")
+        values = np.arange(24, dtype=np.float32).reshape(2, 3, 4) + 1
+        dense = grids.read_dense(FakeVdb(FakeGrid(values, (5, -2, 0), background=0.25)), str(path), "density")
+        assert dense.values.shape == (4, 5, 6)
+        assert np.all(dense.values[1:-1, 1:-1, 1:-1] == values) and dense.values[0, 0, 0] == 0.25
+        # element [0, 0, 0] of the padded array is index (4, -3, -1)
+        assert np.allclose(dense.index_to_grid @ [0, 0, 0, 1], [1 + 0.5 * 4, 2 - 0.5 * 3, 3 - 0.5, 1])
+        assert np.allclose(np.diag(dense.index_to_grid)[:3], 0.5)
+
+    def test_vector_grid_by_magnitude_and_level_set_flag(self, tmp_path):
+        path = tmp_path / "g.vdb"
+        path.write_bytes(b"")
+        vectors = np.zeros((2, 2, 2, 3), np.float32)
+        vectors[..., 0], vectors[..., 1] = 3.0, 4.0
+        dense = grids.read_dense(FakeVdb(FakeGrid(vectors, (0, 0, 0), background=(0.0, 0.0, 0.0),
+                                                  value_type="vec3s")), str(path), "density")
+        assert np.allclose(dense.values[1:-1, 1:-1, 1:-1], 5.0)
+        level = grids.read_dense(FakeVdb(FakeGrid(np.ones((2, 2, 2)), (0, 0, 0), background=0.3,
+                                                  grid_class="level set")), str(path), "density")
+        assert level.is_level_set and level.background == pytest.approx(0.3)
+
+    def test_errors_name_file_and_grid(self, tmp_path):
+        with pytest.raises(grids.GridError, match="not found.*missing.vdb"):
+            grids.read_dense(FakeVdb(None), str(tmp_path / "missing.vdb"), "density")
+        path = tmp_path / "g.vdb"
+        path.write_bytes(b"")
+        with pytest.raises(grids.GridError, match="cannot read grid 'heat'"):
+            grids.read_dense(FakeVdb(None), str(path), "heat")
+        empty = FakeGrid(np.zeros((0, 0, 0)), (0, 0, 0))
+        with pytest.raises(grids.GridError, match="empty"):
+            grids.read_dense(FakeVdb(empty), str(path), "density")
+
+
+class TestConversionCache:
+    def source(self, label="object 'A', grid 'density'", scale=1.0, shift=0.0):
+        x = np.linspace(0, 1, 8)
+        values = scale * np.exp(-((x[:, None, None] - 0.5) ** 2 + (x[None, :, None] - 0.5) ** 2
+                                  + (x[None, None, :] - 0.5) ** 2) / 0.05)
+        m = np.eye(4)
+        m[:3, :3] *= 0.1
+        m[0, 3] = shift
+        return conversion.VolumeSource(label, values, m)
+
+    def test_second_conversion_is_cached_and_changes_reconvert(self):
+        cache = conversion.ConversionCache()
+        tf = tetvol.TransferFunction([(0, 1, 1, 1, 0), (0.3, 1, 1, 1, 0), (1, 1, 1, 1, 4)])
+        first = cache.convert([self.source()], tf, [])
+        again = cache.convert([self.source()], tf, [])
+        assert not first.cached and again.cached and again.mesh is first.mesh
+        wider = tetvol.TransferFunction([(0, 1, 1, 1, 0), (0.1, 1, 1, 1, 0), (1, 1, 1, 1, 4)])
+        changed_tf = cache.convert([self.source()], wider, [])
+        assert not changed_tf.cached and changed_tf.mesh.num_tets > first.mesh.num_tets
+        changed_data = cache.convert([self.source(scale=2.0)], wider, [])
+        assert not changed_data.cached
+
+    def test_several_volumes_merge_side_by_side(self):
+        cache = conversion.ConversionCache()
+        tf = tetvol.TransferFunction([(0, 1, 1, 1, 1), (1, 1, 1, 1, 1)])
+        a = cache.convert([self.source("a")], tf, []).mesh
+        both = cache.convert([self.source("a"), self.source("b", shift=5.0)], tf, [])
+        assert both.mesh.num_tets == 2 * a.num_tets
+        assert cache.convert([self.source("a"), self.source("b", shift=5.0)], tf, []).cached
+
+
+class TestPresets:
+    DATA = {"transfer_function": {"interpolation": "LINEAR", "color_mode": "RGB", "hue_interpolation": "NEAR",
+                                  "elements": [[0.0, [0, 0, 0, 1]], [1.0, [1, 1, 1, 1]]],
+                                  "opacity": [[0.0, 0.0, "AUTO"], [1.0, 1.0, "AUTO"]]},
+            "isosurfaces": [{"enabled": True, "value": 0.5, "color": [1, 0, 0], "opacity": 0.5}]}
+
+    def test_preset_file_assigns_settings_and_passes_the_rest_as_json(self):
+        scalars = {name: 0.5 for name in presets.SCALAR_SETTINGS}
+        text = presets.preset_text(scalars, self.DATA)
+        calls = []
+
+        class Settings:
+            pass
+
+        namespace = {"bpy": type("bpy", (), {
+            "context": type("c", (), {"scene": type("s", (), {"tetvol": Settings()})}),
+            "ops": type("o", (), {"tetvol": type("t", (), {
+                "preset_apply_data": staticmethod(lambda data: calls.append(data))})})})}
+        exec(compile(text.replace("import bpy\n", ""), "preset", "exec"), namespace)
+        settings = namespace["settings"]
+        assert all(getattr(settings, name) == 0.5 for name in presets.SCALAR_SETTINGS)
+        import json
+        assert json.loads(calls[0]) == self.DATA
+
+    @pytest.mark.parametrize("path,value,match", [
+        (("transfer_function", "interpolation"), "WOBBLY", "interpolation"),
+        (("transfer_function", "elements"), [], "stops"),
+        (("transfer_function", "opacity"), [[0, 0, "AUTO"]], "at least 2"),
+        (("isosurfaces",), [{"enabled": True, "value": float("nan"), "color": [1, 1, 1], "opacity": 1}], "finite")])
+    def test_bad_preset_data_is_named(self, path, value, match):
+        import copy
+        data = copy.deepcopy(self.DATA)
+        target = data
+        for key in path[:-1]:
+            target = target[key]
+        target[path[-1]] = value
+        with pytest.raises(ValueError, match=match):
+            presets.validate_data(data)

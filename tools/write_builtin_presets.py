@@ -1,0 +1,56 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Writes the built-in render presets (addon/presets/tetvol/render/*.py) in the add-on's preset format.
+
+Run from the repository root: ``python tools/write_builtin_presets.py``. They were tuned on
+``../shared/data/smoke.vdb`` (density 0 to 5.7, voxels of 0.476 units); docs/presets.png shows them.
+"""
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from addon.logic.presets import preset_text  # noqa: E402
+
+BASE = {"range_mode": "AUTO", "range_low": 0.0, "range_high": 1.0, "light_mode": "HEADLIGHT", "ambient": 0.25,
+        "diffuse": 0.7, "specular": 0.3, "shininess": 32.0, "mode": "PREINT", "use_early_termination": True,
+        "early_termination": 0.999, "samples": "1", "split": "6"}
+
+
+def ramp(stops, opacity, interpolation="LINEAR"):
+    return {"interpolation": interpolation, "color_mode": "RGB", "hue_interpolation": "NEAR",
+            "elements": [[p, [r, g, b, 1.0]] for p, (r, g, b) in stops],
+            "opacity": [[x, y, "AUTO"] for x, y in opacity]}
+
+
+PRESETS = {
+    "Thin Smoke": (dict(extinction_scale=0.35), ramp(
+        [(0.0, (0.55, 0.6, 0.7)), (1.0, (0.95, 0.95, 1.0))],
+        [(0.0, 0.0), (0.5, 0.35), (1.0, 1.0)]), []),
+    "Dense Cloud": (dict(extinction_scale=1.5), ramp(
+        [(0.0, (0.3, 0.34, 0.42)), (0.35, (0.75, 0.77, 0.82)), (1.0, (1.0, 1.0, 1.0))],
+        [(0.0, 0.0), (0.1, 0.4), (1.0, 1.0)]), []),
+    "Fire": (dict(extinction_scale=1.2), ramp(
+        [(0.0, (0.05, 0.0, 0.0)), (0.25, (0.8, 0.08, 0.0)), (0.55, (1.0, 0.45, 0.02)), (0.85, (1.0, 0.85, 0.3)),
+         (1.0, (1.0, 1.0, 0.85))],
+        [(0.0, 0.0), (0.2, 0.08), (0.6, 0.45), (1.0, 1.0)]), []),
+    "Isosurface in Haze": (dict(extinction_scale=0.12, light_mode="HEADLIGHT"), ramp(
+        [(0.0, (0.4, 0.55, 0.8)), (1.0, (0.8, 0.9, 1.0))],
+        [(0.0, 0.0), (1.0, 1.0)]), [{"enabled": True, "value": 1.2, "color": [0.95, 0.7, 0.35], "opacity": 1.0}]),
+    "Scientific Viridis": (dict(extinction_scale=0.8), ramp(
+        [(0.0, (0.267, 0.005, 0.329)), (0.25, (0.229, 0.322, 0.546)), (0.5, (0.128, 0.567, 0.551)),
+         (0.75, (0.369, 0.789, 0.383)), (1.0, (0.993, 0.906, 0.144))],
+        [(0.0, 0.0), (1.0, 1.0)]), []),
+}
+
+
+def main():
+    folder = ROOT / "addon" / "presets" / "tetvol" / "render"
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, (scalars, tf, isosurfaces) in PRESETS.items():
+        text = preset_text({**BASE, **scalars}, {"transfer_function": tf, "isosurfaces": isosurfaces})
+        (folder / (name.replace(" ", "_") + ".py")).write_text(text, encoding="utf-8")
+        print("wrote", name)
+
+
+if __name__ == "__main__":
+    main()
