@@ -58,8 +58,10 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
             width, height = camera_logic.render_size(render.resolution_x, render.resolution_y,
                                                      render.resolution_percentage)
             self.update_stats("TetVol", "reading volumes")
-            prepared = frame.prepare(depsgraph, scene, width, height, progress=self._progress("converting"),
+            prepared = frame.prepare(depsgraph, scene, width, height, progress=self.update_progress,
                                      cancel=self.test_break)
+            for warning in prepared.stats["warnings"]:
+                self.report({"WARNING"}, f"TetVol: {warning}")
             self.update_stats("TetVol", frame.summary(prepared.stats) + "; rendering")
             layer_name = depsgraph.view_layer.name
 
@@ -81,11 +83,6 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
         frame.LAST_STATS[scene.name] = summary
         self.update_stats("TetVol", summary)
 
-    def _progress(self, what):
-        def progress(fraction):
-            self.update_progress(fraction)
-        return progress
-
     def _write(self, x, y, w, h, rgba, depth, layer_name):
         """One tile into the render result; (x, y) is its bottom-left corner, Blender's rows bottom-up."""
         result = self.begin_result(x, y, w, h, layer=layer_name)
@@ -105,13 +102,22 @@ def _panels():
             yield panel
 
 
+@bpy.app.handlers.persistent
+def _forget_conversions(*_):
+    """A newly loaded file has other volumes: drop the previous file's meshes."""
+    conversion.CACHE.clear()
+
+
 def register():
     bpy.utils.register_class(TETVOL_RenderEngine)
+    bpy.app.handlers.load_post.append(_forget_conversions)
     for panel in _panels():
         panel.COMPAT_ENGINES.add(TETVOL_RenderEngine.bl_idname)
 
 
 def unregister():
+    if _forget_conversions in bpy.app.handlers.load_post:
+        bpy.app.handlers.load_post.remove(_forget_conversions)
     for panel in _panels():
         panel.COMPAT_ENGINES.discard(TETVOL_RenderEngine.bl_idname)
     bpy.utils.unregister_class(TETVOL_RenderEngine)

@@ -96,6 +96,7 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
         "converted": bool(converted) and not converted.cached,
         "range": (low, high),
         "tf_points": len(tf) if tf is not None else 0,
+        "warnings": conversion.overlaps(sources),
     }
     background = None
     if not scene.render.film_transparent:

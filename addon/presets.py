@@ -83,13 +83,28 @@ class TETVOL_OT_preset_apply_data(bpy.types.Operator):
 classes = (TETVOL_PT_presets, TETVOL_OT_preset_add, TETVOL_OT_preset_apply_data)
 
 
+def _install_presets_for_old_blender():
+    """Before ``register_preset_path`` (its first version is not documented), copy the built-in
+    presets into the user's preset folder, leaving files the user changed alone."""
+    import shutil
+    source = os.path.join(PRESET_ROOT, "presets", *PRESET_SUBDIR.split("/"))
+    target = bpy.utils.user_resource("SCRIPTS", path=os.path.join("presets", *PRESET_SUBDIR.split("/")), create=True)
+    for name in os.listdir(source):
+        if name.endswith(".py") and not os.path.exists(os.path.join(target, name)):
+            shutil.copyfile(os.path.join(source, name), os.path.join(target, name))
+
+
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
-    bpy.utils.register_preset_path(PRESET_ROOT)
+    if hasattr(bpy.utils, "register_preset_path"):
+        bpy.utils.register_preset_path(PRESET_ROOT)
+    else:
+        _install_presets_for_old_blender()
 
 
 def unregister():
-    bpy.utils.unregister_preset_path(PRESET_ROOT)
+    if hasattr(bpy.utils, "unregister_preset_path"):
+        bpy.utils.unregister_preset_path(PRESET_ROOT)
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

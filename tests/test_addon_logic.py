@@ -93,8 +93,8 @@ class TestTransfer:
         u = (x + 1) / 2
         want = np.array([[*color(v), 5 * opacity(v)] for v in u])
         got = tf.evaluate(x)
-        assert np.abs(got[:, :3] - want[:, :3]).max() <= transfer.TOLERANCE
-        assert np.abs(got[:, 3] - want[:, 3]).max() <= transfer.TOLERANCE * 5.0
+        assert np.abs(got[:, :3] - want[:, :3]).max() <= transfer.TOLERANCE * 1.05   # see TOLERANCE
+        assert np.abs(got[:, 3] - want[:, 3]).max() <= transfer.TOLERANCE * 1.05 * 5.0
         assert len(tf) < 64
 
     def test_constant_ramp_becomes_steps(self):
@@ -104,6 +104,24 @@ class TestTransfer:
         values = tf.points[:, 0]
         assert np.count_nonzero(np.isclose(values, 5.0)) == 2   # two points at the stop: a step
         assert np.allclose(tf.evaluate(np.array([4.99, 5.01]))[:, :3], [[1, 0, 0], [0, 0, 1]], atol=1e-2)
+
+    def test_constant_ramp_stop_at_the_end_is_a_final_step(self):
+        color = lambda u: (1.0, 1.0, 1.0) if u >= 1.0 else (0.2, 0.2, 0.2)
+        tf = transfer.fit_transfer_function(color, lambda u: 1.0, transfer.RampDescription([0.0, 1.0], True, [0, 1]),
+                                            0.0, 4.0, 1.0)
+        assert np.allclose(tf.evaluate(np.array([3.999, 4.0, 9.0]))[:, 0], [0.2, 1.0, 1.0])
+
+    def test_an_undeclared_jump_does_not_take_the_whole_budget(self):
+        """A discontinuity the caller did not declare is not resolved forever: the smooth rest of the
+        range still gets the stated tolerance."""
+        color = lambda u: (u * u, 0.0, 1.0 if u > 0.61 else 0.0)
+        tf = transfer.fit_transfer_function(color, lambda u: 0.5 + 0.5 * math.sin(5 * u),
+                                            transfer.RampDescription([0.0, 1.0], False, [0, 1]), 0.0, 1.0, 1.0)
+        x = np.linspace(0, 1, 20001)
+        far = np.abs(x - 0.61) > 1e-3
+        want = np.array([[v * v, 0.0, 1.0 if v > 0.61 else 0.0, 0.5 + 0.5 * math.sin(5 * v)] for v in x[far]])
+        assert np.abs(tf.evaluate(x[far]) - want).max() <= transfer.TOLERANCE * 1.05   # see TOLERANCE
+        assert len(tf) < transfer.MAX_POINTS
 
     @pytest.mark.parametrize("low,high,scale,match", [(1, 1, 1, "empty"), (0, math.inf, 1, "finite"),
                                                       (0, 1, -1, "scale")])
@@ -269,3 +287,14 @@ class TestPresets:
         target[path[-1]] = value
         with pytest.raises(ValueError, match=match):
             presets.validate_data(data)
+
+
+def test_overlapping_volumes_are_reported():
+    def box(label, shift):
+        m = np.eye(4)
+        m[:3, :3] *= 0.1
+        m[0, 3] = shift
+        return conversion.VolumeSource(label, np.zeros((10, 10, 10)), m)
+    assert conversion.overlaps([box("a", 0.0), box("b", 2.0)]) == []
+    warnings = conversion.overlaps([box("a", 0.0), box("b", 0.5)])
+    assert len(warnings) == 1 and "a and b overlap" in warnings[0]

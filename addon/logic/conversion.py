@@ -51,6 +51,28 @@ def value_range(sources) -> tuple:
     return min(lows), max(highs)
 
 
+def world_bounds(source) -> tuple:
+    """(low corner, high corner) of a source's grid in world space."""
+    n = np.array(source.values.shape, dtype=np.float64) - 1
+    corners = np.array([[i, j, k, 1.0] for i in (0, n[0]) for j in (0, n[1]) for k in (0, n[2])])
+    world = corners @ np.asarray(source.index_to_world).T
+    return world[:, :3].min(axis=0), world[:, :3].max(axis=0)
+
+
+def overlaps(sources) -> list:
+    """Warnings for volumes whose boxes intersect: one mesh cannot hold two fields in one place, so
+    the merged mesh would be wrong there (render them in separate passes or move them apart)."""
+    boxes = [world_bounds(s) for s in sources]
+    out = []
+    for i in range(len(sources)):
+        for j in range(i + 1, len(sources)):
+            (lo_a, hi_a), (lo_b, hi_b) = boxes[i], boxes[j]
+            if np.all(lo_a < hi_b) and np.all(lo_b < hi_a):
+                out.append(f"{sources[i].label} and {sources[j].label} overlap; tetvol renders one field per "
+                           "point of space, so the overlap will not look right")
+    return out
+
+
 class ConversionCache:
     def __init__(self):
         self._by_label = {}    # label -> (key, mesh)

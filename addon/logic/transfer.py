@@ -19,7 +19,9 @@ import numpy as np
 
 #: Largest allowed difference between the fitted TF and the ramp/curve it follows, per colour
 #: channel (colours are 0..1) and relative to the largest extinction: a 1/512 step is below what an
-#: 8-bit display shows.
+#: 8-bit display shows. The fit checks it at 16 points per piece; measured densely (tests in
+#: tests/test_addon_logic.py and, on Blender's own ramps and curves, tests/blender/test_blender_ui.py)
+#: the error stays within 1.05 times this, away from a CONSTANT ramp's jumps.
 TOLERANCE = 1.0 / 512
 #: Control-point budget of one transfer function.
 MAX_POINTS = 256
@@ -68,8 +70,15 @@ def fit_transfer_function(color_at: Callable[[float], Sequence[float]], opacity_
     curve_points = to_value(ramp.curve_points)
     jumps = stops if ramp.constant else []
     breaks = sorted(set(curve_points + ([] if ramp.constant else stops)))
-    return tetvol.TransferFunction.fit(function, low, high, breaks=breaks, jumps=jumps, tolerance=tolerance,
-                                       max_points=MAX_POINTS)
+    tf = tetvol.TransferFunction.fit(function, low, high, breaks=breaks, jumps=jumps, tolerance=tolerance,
+                                     max_points=MAX_POINTS)
+    if ramp.constant and any(float(u) >= 1.0 for u in ramp.stops):
+        # A CONSTANT ramp's stop at 1 switches colour exactly at ``high``, and values above keep it:
+        # a step at the end of the range.
+        end = function(np.array([high]))[0]
+        if np.abs(end - tf.points[-1, 1:]).max() > 0:
+            tf = tetvol.TransferFunction([*tf.points.tolist(), [high, *end]])
+    return tf
 
 
 def ramp_digest(ramp_state, curve_state, *numbers) -> tuple:

@@ -206,3 +206,86 @@ def test_imported_tet_mesh_renders_like_tetvol(scene, tetvol, tmp_path):
     expected = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf).rgba
     assert (expected[..., 3] > 0.05).mean() > 0.05
     assert np.abs(image - expected).max() < 1e-5
+
+
+def test_engine_result_has_a_depth_pass(scene, addon, vdb, tmp_path, monkeypatch):
+    """With the view layer's Z pass on, Blender gives the engine's results a Depth pass, and the
+    engine fills it with the camera-axis depth (1e10 where no surface is hit)."""
+    n, voxel = 12, 0.1
+    values = (2.1 - np.broadcast_to(np.arange(n)[None, None, :] * voxel, (n, n, n))).astype(np.float32)
+    import_volume(write_vdb(vdb, tmp_path / "ramp.vdb", values, voxel_size=voxel))
+    centre = (n - 1) * voxel / 2
+    add_camera(scene, (centre, centre, 4.0), (centre, centre, 0.0), lens=200.0)
+    scene.tetvol.isosurfaces.add().value = 2.1 - 0.55
+    scene.view_layers[0].use_pass_z = True
+    seen = []
+    write = addon.engine.TETVOL_RenderEngine._write
+
+    def recording_write(self, x, y, w, h, rgba, depth, layer_name):
+        result = self.begin_result(x, y, w, h, layer=layer_name)
+        seen.append(([p.name for p in result.layers[0].passes], depth.copy()))
+        self.end_result(result, cancel=True)
+        return write(self, x, y, w, h, rgba, depth, layer_name)
+
+    monkeypatch.setattr(addon.engine.TETVOL_RenderEngine, "_write", recording_write)
+    render_exr(scene, tmp_path / "depth.exr")
+    assert seen and all("Depth" in names for names, _ in seen)
+    depths = np.concatenate([d.ravel() for _, d in seen])
+    assert np.abs(depths - (4.0 - 0.55)).max() < 1e-4
+
+
+def test_resolution_percentage_and_image_editor(scene, addon, vdb, tmp_path):
+    import_volume(write_vdb(vdb, tmp_path / "box.vdb", np.full((6, 6, 6), 0.5, np.float32)))
+    add_camera(scene, (0.25, -4.0, 0.25), (0.25, 0.25, 0.25))
+    scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = 200, 100, 25
+    area = bpy.context.window.screen.areas[0]
+    area.type = "IMAGE_EDITOR"
+    assert bpy.ops.tetvol.render_image() == {"FINISHED"}
+    image = bpy.data.images["TetVol Render"]
+    assert tuple(image.size) == (50, 25) and image.is_float
+    assert area.spaces.active.image == image
+    assert render_exr(scene, tmp_path / "small.exr").shape == (25, 50, 4)
+
+
+def test_level_set_renders_its_zero_surface(scene, vdb, tmp_path):
+    """A level-set grid with no isosurface set shows its zero isosurface: a sphere's disc, opaque."""
+    sphere = vdb.createLevelSetSphere(radius=0.5, center=(0.0, 0.0, 0.0), voxelSize=0.05, halfWidth=3.0)
+    sphere.name = "surface"
+    vdb.write(str(tmp_path / "sphere.vdb"), grids=[sphere])
+    del sphere
+    import_volume(tmp_path / "sphere.vdb")
+    add_camera(scene, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), kind="ORTHO", ortho_scale=1.6)
+    image = render_exr(scene, tmp_path / "sphere.exr")
+    h, w = image.shape[:2]
+    y, x = np.mgrid[0:h, 0:w]
+    # pixel centres in world units: the view is 1.6 wide
+    radius = np.hypot((x + 0.5 - w / 2) * 1.6 / w, (y + 0.5 - h / 2) * 1.6 / w)
+    assert np.all(image[..., 3][radius < 0.45] > 0.99)
+    assert np.all(image[..., 3][radius > 0.55] == 0.0)
+
+
+def test_geometry_nodes_volume_is_rendered(scene, tmp_path):
+    """A Volume object whose grid exists only in memory (a Geometry Nodes Volume Cube) is rendered
+    from the evaluated data; its constant density 1 inside a 1-unit cube gives a closed form."""
+    tree = bpy.data.node_groups.new("VolCube", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    cube = tree.nodes.new("GeometryNodeVolumeCube")
+    cube.inputs["Density"].default_value = 1.0
+    for axis in "XYZ":
+        cube.inputs[f"Resolution {axis}"].default_value = 16
+    cube.inputs["Min"].default_value = (-0.5, -0.5, -0.5)
+    cube.inputs["Max"].default_value = (0.5, 0.5, 0.5)
+    tree.links.new(cube.outputs[0], tree.nodes.new("NodeGroupOutput").inputs[0])
+    obj = bpy.data.objects.new("GN Volume", bpy.data.volumes.new("GN Volume"))
+    scene.collection.objects.link(obj)
+    obj.modifiers.new("GN", "NODES").node_group = tree
+    add_camera(scene, (0.0, 0.0, 4.0), (0.0, 0.0, 0.0), kind="ORTHO", ortho_scale=0.4)
+    s = scene.tetvol
+    s.range_mode, s.range_low, s.range_high, s.extinction_scale = "MANUAL", 0.0, 1.0, 1.0
+    image = render_exr(scene, tmp_path / "gn.exr")
+    # Over the cube's 16 voxel centres, 15 spacings of 1/15 at density 1, plus one spacing at each end
+    # falling linearly to the zero padding: 16 spacings in all, extinction = density (diagonal curve).
+    spacing = 1.0 / 15
+    expected = 1 - math.exp(-16 * spacing)
+    assert np.abs(image[..., 3] - expected).max() < 1e-3, (image[..., 3].min(), image[..., 3].max(), expected)

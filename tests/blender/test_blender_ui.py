@@ -150,3 +150,34 @@ def test_blend_file_keeps_transfer_function_and_isosurfaces(scene, addon, tmp_pa
     scene = bpy.context.scene
     assert scene.tetvol.tf_tree is not None and scene.tetvol.tf_tree.users >= 1
     assert _snapshot(scene, addon) == before
+
+
+@pytest.mark.parametrize("interpolation,color_mode", [("LINEAR", "RGB"), ("EASE", "RGB"), ("B_SPLINE", "RGB"),
+                                                      ("CARDINAL", "RGB"), ("CONSTANT", "RGB"), ("LINEAR", "HSV")])
+def test_ramp_and_curve_become_a_transfer_function_within_tolerance(scene, addon, interpolation, color_mode):
+    """Blender's own ColorRamp.evaluate and CurveMapping.evaluate against the fitted TF, densely."""
+    s = scene.tetvol
+    cr = s.tf_tree.nodes["Colour"].color_ramp
+    cr.color_mode, cr.interpolation = color_mode, interpolation
+    for position, color in ((0.3, (0.9, 0.1, 0.2, 1)), (0.55, (0.1, 0.8, 0.3, 1)), (0.8, (0.2, 0.3, 1.0, 1))):
+        cr.elements.new(position).color = color
+    mapping = s.tf_tree.nodes["Opacity"].mapping
+    points = mapping.curves[0].points
+    points[0].location, points[1].location = (0.0, 0.0), (1.0, 0.6)
+    points.new(0.35, 0.9).handle_type = "AUTO"
+    points.new(0.7, 0.1).handle_type = "VECTOR"
+    mapping.update()
+    s.extinction_scale = 2.5
+    low, high = -3.0, 5.0
+    tf = addon.tf_nodes.transfer_function(s, low, high)
+    mapping.initialize()
+    u = np.linspace(0.0, 1.0, 4001)
+    if interpolation == "CONSTANT":   # away from the jumps, where the colour is defined either way
+        stops = np.array([e.position for e in cr.elements])
+        u = u[np.min(np.abs(u[:, None] - stops[None, :]), axis=1) > 1e-3]
+    want = np.array([[*cr.evaluate(v)[:3], 2.5 * mapping.evaluate(mapping.curves[0], v)] for v in u])
+    got = tf.evaluate(low + u * (high - low))
+    tolerance = addon.logic.transfer.TOLERANCE
+    assert np.abs(got[:, :3] - want[:, :3]).max() <= tolerance * 1.05
+    assert np.abs(got[:, 3] - want[:, 3]).max() <= tolerance * 1.05 * want[:, 3].max()
+    assert len(tf) <= addon.logic.transfer.MAX_POINTS

@@ -127,7 +127,9 @@ class TransferFunction:
         (a constant ramp's stops) and become steps, two points at one value. Pieces are then split, the
         worst first, until each piece's linear interpolant is within ``tolerance`` of ``function`` in every
         colour channel, and within ``tolerance`` times the largest extinction in the extinction channel,
-        at 16 evenly spaced points inside the piece, or until ``max_points`` control points are used.
+        at 16 evenly spaced points inside the piece, or until ``max_points`` control points are used;
+        pieces narrower than 1e-5 of the range are not split (an undeclared jump stays a steep ramp
+        there instead of taking the whole budget).
         Why by hand: no library fits a piecewise-linear function with given break points to a tolerance
         in this sense (scipy's splines minimise a norm rather than bound the error)."""
         lo, hi = float(lo), float(hi)
@@ -151,12 +153,14 @@ class TransferFunction:
         inside = lambda xs: sorted({float(x) for x in xs if lo < float(x) < hi})
         jump_set = set(inside(jumps))
         knots = sorted({lo, hi, *inside(breaks), *jump_set})
-        # Values at the knots: a jump has a left limit (just below) and a right value.
+        # Values at the knots: a jump has a left limit (just below) and a right value. "Just below" is
+        # 1e-6 of the range: callers may evaluate in float32 (Blender's ColorRamp does), where a
+        # smaller step would land on the jump itself.
         right = sample(knots)
         left = right.copy()
         for i, x in enumerate(knots):
             if x in jump_set:
-                left[i] = sample([x - 1e-9 * span])[0]
+                left[i] = sample([x - 1e-6 * span])[0]
         needed = len(knots) + len(jump_set)
         if needed > max_points:
             raise InvalidArgumentError(f"fit: the breaks and jumps alone need {needed} points, max_points is {max_points}")
@@ -178,14 +182,22 @@ class TransferFunction:
             heapq.heappush(heap, (-item[0], count, item))
             count += 1
         points = needed
+        # A piece narrower than this is not split further: an undeclared discontinuity would
+        # otherwise take the whole point budget and leave the rest of the range coarse.
+        narrowest = 1e-5 * span
+        settled = []
         while heap and -heap[0][0] > tolerance and points < max_points:
-            _, _, (err, x, a, fa, b, fb) = heapq.heappop(heap)
+            entry = heapq.heappop(heap)
+            _, _, (err, x, a, fa, b, fb) = entry
+            if b - a < narrowest:
+                settled.append(entry)
+                continue
             fx = sample([x])[0]
             for item in (piece(a, fa, x, fx), piece(x, fx, b, fb)):
                 heapq.heappush(heap, (-item[0], count, item))
                 count += 1
             points += 1
-        starts = sorted(((a, fa) for _, _, (_, _, a, fa, _, _) in heap), key=lambda r: r[0])
+        starts = sorted(((a, fa) for _, _, (_, _, a, fa, _, _) in heap + settled), key=lambda r: r[0])
         out = []
         for a, fa in starts:
             if a in jump_set:
