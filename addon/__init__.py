@@ -21,7 +21,11 @@ def register():
 
 
 def unregister():
+    from . import frame, scene_volumes, tf_nodes
     from .logic import conversion
     for module in reversed(_modules()):
         module.unregister()
-    conversion.CACHE.clear()
+    conversion.CACHE.clear()  # no meshes, fitted TFs or stats outlive the add-on
+    scene_volumes.clear_cache()
+    tf_nodes.clear_cache()
+    frame.clear_state()

@@ -14,16 +14,16 @@ from .logic import camera as camera_logic
 from .logic import conversion, grids, transfer
 
 #: Built-in panels this engine uses (format, output, colour management, volume data, ...).
-COMPATIBLE_PANELS = (
+COMPATIBLE_PANELS = (   # names as in Blender 5.0's bl_ui; missing ones (other versions) are skipped
     "RENDER_PT_format", "RENDER_PT_format_presets", "RENDER_PT_frame_range", "RENDER_PT_time_stretching",
-    "RENDER_PT_output", "RENDER_PT_output_views", "RENDER_PT_encoding", "RENDER_PT_encoding_video",
+    "RENDER_PT_output", "RENDER_PT_output_views", "RENDER_PT_output_color_management",
+    "RENDER_PT_output_pixel_density", "RENDER_PT_encoding", "RENDER_PT_encoding_video",
     "RENDER_PT_encoding_audio", "RENDER_PT_post_processing", "RENDER_PT_stamp", "RENDER_PT_stamp_note",
     "RENDER_PT_stamp_burn", "RENDER_PT_color_management", "RENDER_PT_color_management_curves",
-    "RENDER_PT_color_management_display_settings", "RENDER_PT_color_management_white_balance",
-    "RENDER_PT_format_output", "VIEWLAYER_PT_layer", "VIEWLAYER_PT_layer_passes",
-    "DATA_PT_context_volume", "DATA_PT_volume_file", "DATA_PT_volume_grids", "DATA_PT_custom_props_volume",
-    "DATA_PT_camera", "DATA_PT_lens", "DATA_PT_camera_display", "DATA_PT_camera_safe_areas",
-    "DATA_PT_context_camera", "DATA_PT_light", "DATA_PT_context_light", "DATA_PT_sunlight",
+    "RENDER_PT_color_management_working_space", "RENDER_PT_color_management_white_balance",
+    "VIEWLAYER_PT_layer", "DATA_PT_context_volume", "DATA_PT_volume_file", "DATA_PT_volume_grids",
+    "DATA_PT_custom_props_volume", "DATA_PT_camera", "DATA_PT_lens", "DATA_PT_camera_display",
+    "DATA_PT_camera_safe_areas", "DATA_PT_context_camera", "DATA_PT_light", "DATA_PT_context_light",
 )
 
 #: What a frame can raise that is the scene's or the installation's fault, not a bug.
@@ -57,31 +57,44 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
         try:
             width, height = camera_logic.render_size(render.resolution_x, render.resolution_y,
                                                      render.resolution_percentage)
+            # With a render border Blender's result covers only the border; tiles are placed relative to it.
+            region = camera_logic.border_region(width, height, render.use_border, render.border_min_x,
+                                                render.border_max_x, render.border_min_y, render.border_max_y)
             self.update_stats("TetVol", "reading volumes")
-            prepared = frame.prepare(depsgraph, scene, width, height, progress=self.update_progress,
-                                     cancel=self.test_break)
+            # Conversion takes the first fifth of the progress bar, ray casting the rest.
+            prepared = frame.prepare(depsgraph, scene, width, height, progress=lambda f: self.update_progress(0.2 * f),
+                                     cancel=self.test_break, region=region, camera_override=self.camera_override)
             for warning in prepared.stats["warnings"]:
                 self.report({"WARNING"}, f"TetVol: {warning}")
             self.update_stats("TetVol", frame.summary(prepared.stats) + "; rendering")
             layer_name = depsgraph.view_layer.name
 
             def on_tile(x, y, w, h, rgba, depth):
-                self._write(x, height - y - h, w, h, rgba, depth, layer_name)
+                self._write(x, prepared.height - y - h, w, h, rgba, depth, layer_name)
 
-            rgba, depth, stats, cancelled = frame.render(prepared, on_tile=on_tile, progress=self.update_progress,
+            rgba, depth, stats, cancelled = frame.render(prepared, on_tile=on_tile,
+                                                         progress=lambda f: self.update_progress(0.2 + 0.8 * f),
                                                          cancel=self.test_break)
         except expected_errors() as error:
             if type(error).__name__ == "CancelledError":
                 return
-            self.report({"ERROR"}, f"TetVol: {error}")
-            if hasattr(self, "error_set"):
-                self.error_set(f"TetVol: {error}")
+            self._fail(f"TetVol: {error}")
+            return
+        except Exception as error:  # a bug: say so, or Blender would write an empty image and report success
+            import traceback
+            traceback.print_exc()
+            self._fail(f"TetVol internal error ({type(error).__name__}: {error}); the traceback is in the console")
             return
         if cancelled:
             return
         summary = frame.summary(prepared.stats, stats)
         frame.LAST_STATS[scene.name] = summary
         self.update_stats("TetVol", summary)
+
+    def _fail(self, message):
+        self.report({"ERROR"}, message)
+        if hasattr(self, "error_set"):
+            self.error_set(message)
 
     def _write(self, x, y, w, h, rgba, depth, layer_name):
         """One tile into the render result; (x, y) is its bottom-left corner, Blender's rows bottom-up."""
@@ -104,8 +117,10 @@ def _panels():
 
 @bpy.app.handlers.persistent
 def _forget_conversions(*_):
-    """A newly loaded file has other volumes: drop the previous file's meshes."""
+    """A newly loaded file has other volumes: drop the previous file's meshes and stats."""
     conversion.CACHE.clear()
+    scene_volumes.clear_cache()
+    frame.clear_state()
 
 
 def register():

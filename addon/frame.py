@@ -30,16 +30,21 @@ class PreparedFrame:
     background: tuple | None = None   # linear RGB behind the volume, None: transparent film
 
 
-def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=None) -> PreparedFrame:
+def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=None, region=None,
+            camera_override=None) -> PreparedFrame:
     """Everything :func:`render` needs; raises ``SceneError``, ``NativeUnavailable`` or a tetvol error
-    with a message for the artist."""
+    with a message for the artist. ``region`` (x0, y0, x1, y1), pixels from the bottom left: render
+    only that part of the width x height image (the render border). Reads Blender data, writes none
+    (the engine calls it on the render thread)."""
     tetvol = native.load()
     settings = scene.tetvol
-    cam = scene_volumes.blender_camera(scene)
+    cam = scene_volumes.blender_camera(scene, depsgraph, camera_override)
     try:
-        camera = tetvol.Camera(**camera_logic.tetvol_camera_arguments(cam, width, height))
+        camera = tetvol.Camera(**camera_logic.tetvol_camera_arguments(cam, width, height, region))
     except (camera_logic.CameraError, tetvol.errors.InvalidArgumentError) as error:
-        raise scene_volumes.SceneError(f"camera {scene.camera.name!r}: {error}") from None
+        raise scene_volumes.SceneError(f"camera {cam.name!r}: {error}") from None
+    if region is not None:
+        width, height = region[2] - region[0], region[3] - region[1]
 
     start = time.perf_counter()
     sources = scene_volumes.volume_sources(depsgraph)
@@ -73,10 +78,11 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
     converted = None
     if sources:
         converted = conversion.CACHE.convert(sources, tf, [iso.value for iso in isosurfaces],
-                                             split=int(settings.split), progress=progress, cancel=cancel)
+                                             split=int(settings.split), progress=progress, cancel=cancel,
+                                             threads=settings.threads)
         parts.append(converted.mesh)
     parts += [m.mesh for m in meshes]
-    mesh = parts[0] if len(parts) == 1 else conversion.merge(parts)
+    mesh = parts[0] if len(parts) == 1 else conversion.merge(parts, settings.threads)
 
     lights = ()
     if settings.light_mode == "SUN":
@@ -100,8 +106,8 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
     }
     background = None
     if not scene.render.film_transparent:
-        world = scene.world
-        background = tuple(world.color) if world is not None else (0.0, 0.0, 0.0)
+        background = world_colour(scene.world)
+    LAST_RANGE[scene.name] = (low, high)
     return PreparedFrame(mesh, camera, width, height, int(settings.samples), arguments, stats, background)
 
 
@@ -162,3 +168,22 @@ def summary(stats: dict, render_stats: dict | None = None) -> str:
         text += f"; rendered in {render_stats.get('wall_seconds', 0.0):.2f} s"
     return text
 LAST_STATS = {}  # scene name -> summary of its last TetVol frame, for the panel
+LAST_RANGE = {}  # scene name -> the data range of its last frame
+
+
+def world_colour(world) -> tuple:
+    """The world's background colour: its Background node's when it uses nodes, else its colour."""
+    if world is None:
+        return (0.0, 0.0, 0.0)
+    tree = world.node_tree if getattr(world, "use_nodes", True) else None
+    if tree is not None:
+        for node in tree.nodes:
+            if node.type == "BACKGROUND" and not node.inputs["Color"].is_linked:
+                strength = node.inputs["Strength"].default_value
+                return tuple(c * strength for c in node.inputs["Color"].default_value[:3])
+    return tuple(world.color)
+
+
+def clear_state():
+    LAST_STATS.clear()
+    LAST_RANGE.clear()

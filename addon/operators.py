@@ -34,9 +34,24 @@ class TETVOL_OT_isosurface_add(bpy.types.Operator):
 
     def execute(self, context):
         settings = context.scene.tetvol
+        low, high = (settings.range_low, settings.range_high) if settings.range_mode == "MANUAL" else \
+            frame.LAST_RANGE.get(context.scene.name, (settings.range_low, settings.range_high))
         item = settings.isosurfaces.add()
-        item.value = 0.5 * (settings.range_low + settings.range_high)
+        item.value = 0.5 * (low + high)
         settings.isosurface_index = len(settings.isosurfaces) - 1
+        return {"FINISHED"}
+
+
+class TETVOL_OT_tf_single_user(bpy.types.Operator):
+    """Give this scene its own copy of the transfer function (scene copies share one)"""
+    bl_idname = "tetvol.tf_single_user"
+    bl_label = "Make Single User"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context):
+        settings = context.scene.tetvol
+        if settings.tf_tree is not None and settings.tf_tree.users > 1:
+            settings.tf_tree = settings.tf_tree.copy()
         return {"FINISHED"}
 
 
@@ -113,7 +128,9 @@ def _show_in_image_editor(context, image):
 
 class TETVOL_OT_render_image(bpy.types.Operator):
     """Render the scene camera with TetVol into the image "TetVol Render" (shown in open Image Editors)
-    without the F12 pipeline; optionally write it to a file (EXR: linear, PNG: sRGB)"""
+    without the F12 pipeline; optionally write it to a file (EXR: linear, PNG: sRGB). It renders the
+    whole frame (no render border) of the view layer's depsgraph, leaving out what is hidden from
+    renders; modifiers differing between viewport and render are evaluated as in the viewport"""
     bl_idname = "tetvol.render_image"
     bl_label = "Render to Image"
     filepath: StringProperty(name="File", subtype="FILE_PATH", default="",
@@ -207,7 +224,7 @@ def menu_import(self, context):
     self.layout.operator(TETVOL_OT_import_mesh.bl_idname, text="Tetrahedral Mesh (TetVol)")
 
 
-classes = (TETVOL_OT_tf_init, TETVOL_OT_isosurface_add, TETVOL_OT_isosurface_remove, TETVOL_OT_range_from_data,
+classes = (TETVOL_OT_tf_init, TETVOL_OT_tf_single_user, TETVOL_OT_isosurface_add, TETVOL_OT_isosurface_remove, TETVOL_OT_range_from_data,
            TETVOL_OT_convert, TETVOL_OT_render_image, TETVOL_OT_import_mesh)
 
 

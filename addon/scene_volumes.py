@@ -47,20 +47,38 @@ def cache_folder() -> str:
         return folder
 
 
+def renders(instance) -> bool:
+    """Whether an instance shows in renders: a viewport depsgraph (the Render to Image operator) also
+    holds objects hidden from renders or from the camera."""
+    obj = instance.object
+    if instance.is_instance and instance.parent is not None and instance.parent.original.hide_render:
+        return False   # a hidden instancer hides its instances
+    return not obj.original.hide_render and getattr(obj, "visible_camera", True)
+
+
+def instance_label(instance) -> str:
+    label = f"object {instance.object.original.name!r}"
+    if instance.is_instance:   # persistent_id is unique only among one instancer's instances
+        parent = instance.parent.original.name if instance.parent is not None else ""
+        label += f" (instance {tuple(instance.persistent_id)[:2]} of {parent!r})"
+    return label
+
+
 def _volume_objects(depsgraph):
-    """Evaluated Volume objects visible in the render, with their world matrices (instances too)."""
+    """Evaluated Volume objects visible in the render, with their world matrices and labels
+    (instances too, each with its own label, so that each keeps its own cached conversion)."""
     for instance in depsgraph.object_instances:
         obj = instance.object
-        if obj.type == "VOLUME":
-            yield obj, np.array(instance.matrix_world, dtype=np.float64), instance.is_instance
+        if obj.type == "VOLUME" and renders(instance):
+            yield obj, np.array(instance.matrix_world, dtype=np.float64), instance_label(instance)
 
 
-def read_volume(obj, matrix_world, vdb) -> VolumeSource:
+def read_volume(obj, matrix_world, vdb, label=None) -> VolumeSource:
     """The chosen grid of the evaluated Volume object ``obj`` as a dense source in world space."""
     volume = obj.data
     grids = volume.grids
     original = obj.original
-    label = f"object {original.name!r}"
+    label = label or f"object {original.name!r}"
     if not grids.load():
         path = bpy.path.abspath(grids.frame_filepath) if grids.frame_filepath else ""
         error = getattr(grids, "error_message", "") or "cannot load its grids"
@@ -71,16 +89,24 @@ def read_volume(obj, matrix_world, vdb) -> VolumeSource:
         name = grid_logic.choose_grid(available, requested)
     except grid_logic.GridError as error:
         raise SceneError(f"{label}: {error}") from None
-    label = f"object {original.name!r}, grid {name!r}"
+    label = f"{label}, grid {name!r}"
     path = bpy.path.abspath(grids.frame_filepath) if grids.frame_filepath else ""
+    temporary = None
     if not path or len(original.modifiers) > 0 or not os.path.isfile(path):
-        path = os.path.join(cache_folder(), f"evaluated_{bpy.path.clean_name(original.name)}.vdb")
+        import tempfile
+        handle, temporary = tempfile.mkstemp(prefix="evaluated_", suffix=".vdb", dir=cache_folder())
+        os.close(handle)
+        path = temporary
         if not grids.save(path):
+            os.remove(temporary)
             raise SceneError(f"{label}: could not save the evaluated grids to {path}")
     try:
         dense = grid_logic.read_dense(vdb, path, name)
     except grid_logic.GridError as error:
         raise SceneError(f"{label}: {error}") from None
+    finally:
+        if temporary is not None:
+            os.remove(temporary)
     # The grid transform maps index to the grid's space, which is Blender's object space.
     return VolumeSource(label, dense.values, matrix_world @ dense.index_to_grid, dense.is_level_set)
 
@@ -88,20 +114,24 @@ def read_volume(obj, matrix_world, vdb) -> VolumeSource:
 def volume_sources(depsgraph) -> list:
     vdb = None
     sources = []
-    for obj, matrix_world, _ in _volume_objects(depsgraph):
+    for obj, matrix_world, label in _volume_objects(depsgraph):
         vdb = vdb or openvdb_module()
-        sources.append(read_volume(obj, matrix_world, vdb))
+        sources.append(read_volume(obj, matrix_world, vdb, label))
     return sources
 
 
-def blender_camera(scene) -> camera_logic.BlenderCamera:
-    cam = scene.camera
+def blender_camera(scene, depsgraph=None, override=None) -> camera_logic.BlenderCamera:
+    """The render camera (``override``: the engine's camera_override) as the depsgraph evaluates it
+    (animation, constraints, drivers at the frame being rendered)."""
+    cam = override or scene.camera
     if cam is None:
         raise SceneError("the scene has no camera: add one and make it the active camera")
     if cam.type != "CAMERA":
         raise SceneError(f"the scene camera {cam.name!r} is not a camera object")
+    if depsgraph is not None:
+        cam = cam.evaluated_get(depsgraph)
     data = cam.data
-    matrix = cam.matrix_world  # the scene passed in is the depsgraph's, so this is the evaluated matrix
+    matrix = cam.matrix_world
     return camera_logic.BlenderCamera(
         matrix_world=tuple(tuple(row) for row in matrix), type=data.type, lens=data.lens,
         sensor_width=data.sensor_width, sensor_height=data.sensor_height, sensor_fit=data.sensor_fit,
@@ -114,7 +144,7 @@ def sun_lights(depsgraph) -> list:
     suns = []
     for instance in depsgraph.object_instances:
         obj = instance.object
-        if obj.type == "LIGHT" and obj.data.type == "SUN":
+        if obj.type == "LIGHT" and obj.data.type == "SUN" and renders(instance):
             m = np.array(instance.matrix_world)
             direction = -m[:3, 2]
             suns.append((direction, tuple(obj.data.color), float(obj.data.energy)))
@@ -129,7 +159,11 @@ class ImportedMesh:
         self.value_range = value_range
 
 
-_imported_cache = {}  # object name -> (key, ImportedMesh)
+_imported_cache = {}  # instance label -> (key, ImportedMesh)
+
+
+def clear_cache():
+    _imported_cache.clear()
 
 
 def load_tet_mesh(path: str, field: str = ""):
@@ -156,14 +190,14 @@ def imported_meshes(depsgraph) -> list:
     for instance in depsgraph.object_instances:
         obj = instance.object
         settings = getattr(obj.original, "tetvol", None)
-        if obj.type != "MESH" or settings is None or not settings.mesh_path:
+        if obj.type != "MESH" or settings is None or not settings.mesh_path or not renders(instance):
             continue
         path = bpy.path.abspath(settings.mesh_path)
         if not os.path.isfile(path):
             raise SceneError(f"object {obj.original.name!r}: mesh file not found: {path}")
         matrix = np.array(instance.matrix_world, dtype=np.float64)
         key = (path, os.path.getmtime(path), settings.field, matrix.tobytes())
-        name = obj.original.name
+        name = instance_label(instance)
         live.add(name)
         hit = _imported_cache.get(name)
         if hit is None or hit[0] != key:
@@ -171,7 +205,8 @@ def imported_meshes(depsgraph) -> list:
             mesh, field = load_tet_mesh(path, settings.field)
             points = np.asarray(mesh.points) @ matrix[:3, :3].T + matrix[:3, 3]
             values = np.asarray(mesh.point_data[field])
-            world = tetvol.TetMesh(points, mesh.tets, {"value": values})
+            threads = int(depsgraph.scene.tetvol.threads)
+            world = tetvol.TetMesh(points, mesh.tets, {"value": values}, threads=threads)
             hit = (key, ImportedMesh(world, (float(values.min()), float(values.max()))))
             _imported_cache[name] = hit
         out.append(hit[1])

@@ -14,6 +14,18 @@ RAMP_NODE = "Colour"
 CURVE_NODE = "Opacity"
 
 
+DEFAULT_COLOURS = ((0.05, 0.1, 0.3), (1.0, 0.85, 0.6))   # the new ramp's two stops; the curve is the diagonal
+
+
+def default_transfer_function(settings, low: float, high: float):
+    """What a new node group would give, for a scene whose group was never made (render() must not
+    create ID data: it may run on the render thread)."""
+    c0, c1 = DEFAULT_COLOURS
+    return transfer.fit_transfer_function(
+        lambda u: tuple(a + u * (b - a) for a, b in zip(c0, c1)), lambda u: u,
+        transfer.RampDescription([0.0, 1.0], False, [0.0, 1.0]), low, high, settings.extinction_scale)
+
+
 def ensure_tree(settings):
     """The (ramp node, curve node) of ``settings``, creating the node group if needed (not in draw())."""
     tree = settings.tf_tree
@@ -25,8 +37,8 @@ def ensure_tree(settings):
         ramp = tree.nodes.new("ShaderNodeValToRGB")
         ramp.name = RAMP_NODE
         elements = ramp.color_ramp.elements
-        elements[0].color = (0.05, 0.1, 0.3, 1.0)
-        elements[1].color = (1.0, 0.85, 0.6, 1.0)
+        elements[0].color = (*DEFAULT_COLOURS[0], 1.0)
+        elements[1].color = (*DEFAULT_COLOURS[1], 1.0)
     curve = tree.nodes.get(CURVE_NODE)
     if curve is None:
         curve = tree.nodes.new("ShaderNodeFloatCurve")
@@ -98,8 +110,11 @@ _cache = {}
 
 def transfer_function(settings, low: float, high: float):
     """The tetvol transfer function of ``settings`` over [low, high], fitted within
-    ``logic.transfer.TOLERANCE`` (cached on the ramp, curve, range and scale)."""
-    ramp, curve = ensure_tree(settings)
+    ``logic.transfer.TOLERANCE`` (cached on the ramp, curve, range and scale). Reads only."""
+    pair = nodes(settings)
+    if pair is None:
+        return default_transfer_function(settings, low, high)
+    ramp, curve = pair
     key = (state(settings), float(low), float(high), float(settings.extinction_scale))
     hit = _cache.get(id(settings.id_data))
     if hit is not None and hit[0] == key:
@@ -115,3 +130,7 @@ def transfer_function(settings, low: float, high: float):
                                         description, low, high, settings.extinction_scale)
     _cache[id(settings.id_data)] = (key, tf)
     return tf
+
+
+def clear_cache():
+    _cache.clear()

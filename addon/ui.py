@@ -36,6 +36,10 @@ def draw_transfer_function(layout, settings):
         layout.operator("tetvol.tf_init", icon="ADD")
         return
     ramp, curve = pair
+    if settings.tf_tree.users > 1:
+        row = layout.row()
+        row.label(text=f"Shared by {settings.tf_tree.users} users", icon="INFO")
+        row.operator("tetvol.tf_single_user")
     layout.label(text="Colour")
     layout.template_color_ramp(ramp, "color_ramp", expand=True)
     layout.label(text="Opacity")
@@ -144,6 +148,15 @@ class TETVOL_PT_quality(_RenderPanel, bpy.types.Panel):
         column.prop(settings, "split")
 
 
+class TETVOL_PT_passes(_TetVolPanel, bpy.types.Panel):
+    bl_label = "Passes"
+    bl_context = "view_layer"
+
+    def draw(self, context):
+        column = self.layout.column(heading="Include")
+        column.prop(context.view_layer, "use_pass_z", text="Depth")
+
+
 class TETVOL_PT_volume(_VolumePanel, bpy.types.Panel):
     bl_label = "TetVol"
 
@@ -163,7 +176,7 @@ class TETVOL_PT_volume_transfer_function(_VolumePanel, bpy.types.Panel):
 
 
 classes = (TETVOL_PT_render, TETVOL_PT_transfer_function, TETVOL_UL_isosurfaces, TETVOL_PT_isosurfaces,
-           TETVOL_PT_shading, TETVOL_PT_quality, TETVOL_PT_volume, TETVOL_PT_volume_transfer_function)
+           TETVOL_PT_shading, TETVOL_PT_quality, TETVOL_PT_passes, TETVOL_PT_volume, TETVOL_PT_volume_transfer_function)
 
 
 def register():

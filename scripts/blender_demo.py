@@ -72,8 +72,8 @@ def main():
     scene.render.resolution_x, scene.render.resolution_y, scene.render.resolution_percentage = width, height, 100
     scene.render.engine = "TETVOL"
     scene.view_settings.view_transform = "Standard"   # transfer-function colours as they are
-    scene.world = bpy.data.worlds.new("World")
-    scene.world.color = (0.012, 0.014, 0.02)           # behind the volume (film_transparent shows none)
+    scene.world = bpy.data.worlds.new("World")         # its colour shows behind the volume
+    scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.012, 0.014, 0.02, 1.0)
 
     vdb_path = os.path.join(tempfile.mkdtemp(prefix="tetvol-demo-"), "blobs.vdb")
     write_blobs(vdb_path)

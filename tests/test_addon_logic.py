@@ -298,3 +298,20 @@ def test_overlapping_volumes_are_reported():
     assert conversion.overlaps([box("a", 0.0), box("b", 2.0)]) == []
     warnings = conversion.overlaps([box("a", 0.0), box("b", 0.5)])
     assert len(warnings) == 1 and "a and b overlap" in warnings[0]
+
+
+def test_render_border_region_keeps_each_pixels_ray():
+    c = cam.BlenderCamera(matrix_world=look_at((1, -5, 2), (0, 0, 0)), lens=30, shift_x=0.1, shift_y=-0.05)
+    width, height = 100, 80
+    # 0.755 as Blender stores it (float32); bpy 5.0.1 allocates a 50 x 32 result for this border
+    region = cam.border_region(width, height, True, 0.25, float(np.float32(0.755)), 0.1, 0.5)
+    assert region == (25, 8, 75, 40)
+    full = tetvol.Camera(**cam.tetvol_camera_arguments(c, width, height))
+    part = tetvol.Camera(**cam.tetvol_camera_arguments(c, width, height, region))
+    _, d_full = full.rays(width, height)
+    _, d_part = part.rays(50, 32)
+    # region rows run from y0 = 8 (bottom) up to 40: top-down rows 80 - 40 = 40 .. 72 of the whole image
+    assert np.abs(d_part - d_full[40:72, 25:75]).max() < 1e-12
+    assert cam.border_region(width, height, False, 0, 1, 0, 1) is None
+    with pytest.raises(cam.CameraError, match="empty"):
+        cam.border_region(width, height, True, 0.5, 0.5, 0.1, 0.5)

@@ -96,11 +96,34 @@ def camera_frame(matrix_world) -> tuple:
     return eye, forward, up / np.linalg.norm(up)
 
 
-def tetvol_camera_arguments(camera: BlenderCamera, width: int, height: int) -> dict:
-    """Keyword arguments of ``tetvol.Camera`` that give the rays Blender renders through ``camera``."""
+def border_region(width: int, height: int, use_border: bool, min_x: float, max_x: float, min_y: float,
+                  max_y: float) -> tuple | None:
+    """The render border in pixels, (x0, y0, x1, y1) from the bottom-left corner, as Blender computes
+    it (a float32 product truncated to int), so that its render result has exactly that size; None
+    without a border."""
+    if not use_border:
+        return None
+    f32 = lambda fraction, size: int(np.float32(fraction) * np.float32(size))
+    x0, x1 = f32(min_x, width), f32(max_x, width)
+    y0, y1 = f32(min_y, height), f32(max_y, height)
+    x0, x1, y0, y1 = max(0, x0), min(width, x1), max(0, y0), min(height, y1)
+    if x1 <= x0 or y1 <= y0:
+        raise CameraError(f"the render region is empty ({x1 - x0}x{y1 - y0} pixels)")
+    return x0, y0, x1, y1
+
+
+def tetvol_camera_arguments(camera: BlenderCamera, width: int, height: int, region: tuple | None = None) -> dict:
+    """Keyword arguments of ``tetvol.Camera`` that give the rays Blender renders through ``camera``.
+
+    With ``region`` (see :func:`border_region`) they describe only that part of the image, for an
+    image of its size: its pixels' rays are those of the same pixels of the whole image."""
     if width < 1 or height < 1:
         raise CameraError(f"image size must be positive, got {width}x{height}")
     x0, x1, y0, y1 = view_window(camera, width, height)
+    if region is not None:
+        px0, py0, px1, py1 = region
+        sx, sy = (x1 - x0) / width, (y1 - y0) / height
+        x0, x1, y0, y1 = x0 + px0 * sx, x0 + px1 * sx, y0 + py0 * sy, y0 + py1 * sy
     eye, forward, up = camera_frame(camera.matrix_world)
     half_w, half_h = (x1 - x0) / 2, (y1 - y0) / 2
     larger = 2 * max(half_w, half_h)

@@ -82,7 +82,7 @@ class ConversionCache:
         self._by_label.clear()
         self._merged = None
 
-    def convert(self, sources, tf, isovalues, split: int = 6, progress=None, cancel=None) -> Conversion:
+    def convert(self, sources, tf, isovalues, split: int = 6, progress=None, cancel=None, threads: int = 0) -> Conversion:
         """One mesh for ``sources`` (field ``value``), keeping the cells ``tf`` or ``isovalues`` can see."""
         import tetvol
 
@@ -102,7 +102,8 @@ class ConversionCache:
                 part = (lambda f, i=index: progress((i + f) / len(sources))) if progress else None
                 try:
                     mesh = tetvol.from_grid(source.values, source.index_to_world, split=split,
-                                            active=(tf, list(isos)), field="value", progress=part, cancel=cancel)
+                                            active=(tf, list(isos)), field="value", progress=part, cancel=cancel,
+                                            threads=threads)
                 except tetvol.errors.CancelledError:
                     raise
                 except tetvol.errors.TetvolError as error:
@@ -119,13 +120,13 @@ class ConversionCache:
             mesh = self._merged[1]
         else:
             all_cached = False
-            mesh = merge(meshes)
+            mesh = merge(meshes, threads)
             self._merged = (tuple(keys), mesh)
         voxels = sum(int(s.values.size) for s in sources)
         return Conversion(mesh, voxels, time.perf_counter() - start, all_cached)
 
 
-def merge(meshes):
+def merge(meshes, threads: int = 0):
     """One mesh holding ``meshes`` side by side (their shading gradients kept)."""
     import tetvol
 
@@ -139,7 +140,7 @@ def merge(meshes):
     tets = np.concatenate([np.asarray(m.tets, dtype=np.int64) + o for m, o in zip(meshes, offsets)])
     values = np.concatenate([m.point_data["value"] for m in meshes])
     gradients = np.concatenate([m.vertex_gradients("value") for m in meshes])
-    return tetvol.TetMesh(points, tets, {"value": values}, point_gradients={"value": gradients})
+    return tetvol.TetMesh(points, tets, {"value": values}, point_gradients={"value": gradients}, threads=threads)
 
 
 CACHE = ConversionCache()

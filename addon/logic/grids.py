@@ -15,6 +15,9 @@ import os
 import numpy as np
 
 FLOAT_TYPES = ("FLOAT", "DOUBLE")
+#: Largest active bounding box read densely: about 16 bytes per voxel are held while converting (the
+#: float32 copy, its padded copy and the float64 one the converter takes), so this is about 4 GB.
+MAX_DENSE_VOXELS = 256_000_000
 VECTOR_TYPES = ("VECTOR_FLOAT", "VECTOR_DOUBLE", "VECTOR_INT")
 
 
@@ -72,6 +75,9 @@ def read_dense(vdb, path: str, name: str) -> DenseGrid:
             raise GridError(f"{path}: grid {name!r} is empty (no active voxels)")
         (i0, j0, k0), (i1, j1, k1) = grid.evalActiveVoxelBoundingBox()
         shape = (i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1)
+        if shape[0] * shape[1] * shape[2] > MAX_DENSE_VOXELS:
+            raise GridError(f"{path}: grid {name!r} has an active bounding box of {shape[0]}x{shape[1]}x{shape[2]} "
+                            f"voxels, more than the {MAX_DENSE_VOXELS:,} tetvol reads at once; crop or resample it")
         value_type = str(grid.valueTypeName)
         is_vector = value_type.startswith("vec3")
         background = grid.background

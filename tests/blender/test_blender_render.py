@@ -89,7 +89,8 @@ def test_constant_box_closed_form(scene, tetvol, vdb, tmp_path):
     # an opaque film shows the world colour through what the volume lets pass
     scene.render.film_transparent = False
     scene.world = bpy.data.worlds.new("World")
-    scene.world.color = (0.1, 0.2, 0.3)
+    scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.2, 0.4, 0.6, 1.0)
+    scene.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.5   # what Cycles would show
     opaque = render_exr(scene, tmp_path / "box_opaque.exr")
     behind = (1 - expected_alpha) * np.array([0.1, 0.2, 0.3])
     assert np.abs(opaque[..., :3] - (0.5 * expected_alpha + behind)).max() < 1e-5
@@ -289,3 +290,100 @@ def test_geometry_nodes_volume_is_rendered(scene, tmp_path):
     spacing = 1.0 / 15
     expected = 1 - math.exp(-16 * spacing)
     assert np.abs(image[..., 3] - expected).max() < 1e-3, (image[..., 3].min(), image[..., 3].max(), expected)
+
+
+def smoke_box(vdb, tmp_path, n=10):
+    x = np.linspace(-1, 1, n)
+    values = np.exp(-(x[:, None, None] ** 2 + x[None, :, None] ** 2 + x[None, None, :] ** 2) * 2).astype(np.float32)
+    return import_volume(write_vdb(vdb, tmp_path / "blob.vdb", values, voxel_size=0.1))
+
+
+def test_render_border_matches_the_same_pixels_of_the_full_frame(scene, vdb, tmp_path):
+    smoke_box(vdb, tmp_path)
+    add_camera(scene, (0.45, -3.0, 0.6), (0.45, 0.45, 0.45), lens=40.0)
+    scene.tetvol.extinction_scale = 3.0
+    full = render_exr(scene, tmp_path / "full.exr")
+    scene.render.use_border = True
+    scene.render.border_min_x, scene.render.border_max_x = 0.25, 0.755
+    scene.render.border_min_y, scene.render.border_max_y = 0.1, 0.5
+    for crop in (True, False):
+        scene.render.use_crop_to_border = crop
+        part = render_exr(scene, tmp_path / f"border_{crop}.exr")
+        if crop:   # 64 x 48: columns 16..48, rows from the bottom 4..24, i.e. top-down rows 24..44
+            assert part.shape == (20, 32, 4)
+            assert np.abs(part - full[24:44, 16:48]).max() < 1e-5
+        else:      # the full frame, empty outside the border
+            assert part.shape == full.shape
+            assert np.abs(part[24:44, 16:48] - full[24:44, 16:48]).max() < 1e-5
+            outside = part.copy()
+            outside[24:44, 16:48] = 0
+            assert outside.max() == 0.0
+    assert full[24:44, 16:48, 3].max() > 0.1
+
+
+def test_animated_camera_renders_from_the_evaluated_position(scene, vdb, tmp_path):
+    smoke_box(vdb, tmp_path)
+    cam = add_camera(scene, (0.45, -3.0, 0.45), (0.45, 0.45, 0.45), kind="ORTHO", ortho_scale=2.0)
+    scene.tetvol.extinction_scale = 3.0
+    for frame, x in ((1, 0.45), (2, 1.05)):
+        cam.location.x = x
+        cam.keyframe_insert("location", frame=frame)
+    scene.frame_start, scene.frame_end = 1, 2
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.image_settings.color_depth = "32"
+    scene.render.filepath = str(tmp_path / "cam_####")
+    assert bpy.ops.render.render(animation=True) == {"FINISHED"}
+    first, second = (read_image(tmp_path / f"cam_{f:04d}.exr")[..., 3] for f in (1, 2))
+    columns = lambda a: np.average(np.arange(a.shape[1]), weights=a.sum(axis=0))
+    # the camera moved 0.6 to the right over a 2-unit-wide view of 64 columns: the blob moves left ~19 px
+    assert columns(first) - columns(second) == pytest.approx(0.6 / 2.0 * 64, abs=1.5)
+
+
+def test_render_without_a_transfer_function_tree_writes_no_data(addon, vdb, tmp_path):
+    bpy.ops.wm.read_homefile(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.engine = "TETVOL"
+    scene.render.resolution_x, scene.render.resolution_y = 32, 24
+    smoke_box(vdb, tmp_path)
+    add_camera(scene, (0.45, -3.0, 0.45), (0.45, 0.45, 0.45))
+    groups = len(bpy.data.node_groups)
+    image = render_exr(scene, tmp_path / "default.exr")
+    assert len(bpy.data.node_groups) == groups and scene.tetvol.tf_tree is None
+    assert image[..., 3].max() > 0.01   # the default ramp and diagonal curve
+
+
+def test_unexpected_error_is_reported_not_an_empty_success(scene, addon, vdb, tmp_path, monkeypatch):
+    smoke_box(vdb, tmp_path)
+    add_camera(scene, (0.45, -3.0, 0.45), (0.45, 0.45, 0.45))
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("simulated bug")
+
+    monkeypatch.setattr(addon.frame, "render", broken)
+    scene.render.filepath = str(tmp_path / "never.png")
+    with pytest.raises(RuntimeError, match="internal error.*simulated bug"):
+        bpy.ops.render.render(write_still=True)
+    assert not (tmp_path / "never.png").exists()
+
+
+def test_instances_keep_their_own_conversions_and_hidden_objects_stay_out(scene, addon, vdb, tmp_path):
+    obj = smoke_box(vdb, tmp_path)
+    collection = bpy.data.collections.new("Blob")
+    collection.objects.link(obj)
+    scene.collection.objects.unlink(obj)
+    for offset in (0.0, 3.0):
+        empty = bpy.data.objects.new(f"Instance {offset}", None)
+        empty.instance_type, empty.instance_collection = "COLLECTION", collection
+        empty.location.x = offset
+        scene.collection.objects.link(empty)
+    add_camera(scene, (1.95, -8.0, 0.45), (1.95, 0.45, 0.45), lens=35.0)
+    render_exr(scene, tmp_path / "a.exr")
+    assert "converted" in addon.frame.LAST_STATS[scene.name]
+    assert len(addon.logic.conversion.CACHE._by_label) == 2   # one conversion per instance
+    render_exr(scene, tmp_path / "b.exr")
+    assert "conversion cached" in addon.frame.LAST_STATS[scene.name]
+    # hidden from renders: the Render to Image operator (viewport depsgraph) leaves it out too
+    for name in ("Instance 0.0", "Instance 3.0"):
+        bpy.data.objects[name].hide_render = True
+    with pytest.raises(RuntimeError, match="nothing to render"):
+        bpy.ops.tetvol.render_image()
