@@ -35,17 +35,40 @@ def smooth_field(x, y, z):
     return np.sin(4 * x) * np.cos(3 * y) + 0.5 * np.sin(5 * z) + x * y
 
 
-def load_scene(name: str, data_dir: Path | None):
-    """(label, mesh, field, camera JSON, transfer function) of a benchmark scene."""
+CACHE = Path("build") / "bench"
+
+
+def smoke_grid(path: Path, grid: str, blender_python: Path | None):
+    """The dense grid of a VDB file, read by Blender's OpenVDB module in a separate process (the
+    core's environment has no OpenVDB), cached under build/bench; None where that cannot run."""
+    if not path.is_file() or blender_python is None:
+        return None
+    CACHE.mkdir(parents=True, exist_ok=True)
+    out = CACHE / f"{path.stem}_{grid}_{int(path.stat().st_mtime)}.npz"
+    if not out.is_file():
+        import subprocess
+        subprocess.run([str(blender_python), str(CYCLES_RUNNER), "dump", str(path), grid, str(out)], check=True,
+                       capture_output=True)
+    return np.load(out)
+
+
+CYCLES_RUNNER = Path(__file__).resolve().parent / "cycles_runner.py"
+
+
+def smooth_grid(n: int) -> tuple:
+    axis = np.linspace(-1.0, 1.0, n)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    h = 2.0 / (n - 1)
+    return smooth_field(x, y, z), np.array([[h, 0, 0, -1], [0, h, 0, -1], [0, 0, h, -1], [0, 0, 0, 1.0]])
+
+
+def load_scene(name: str, data_dir: Path | None, blender_python: Path | None = None):
+    """(label, mesh, field, camera JSON, transfer function, build seconds) of a benchmark scene."""
     if name.startswith("smooth"):
         spec = json.loads((SCENES / "smooth.json").read_text())
-        n = spec["grids"][name.split("_")[1]]
-        axis = np.linspace(-1.0, 1.0, n)
-        x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
-        h = 2.0 / (n - 1)
-        m = np.array([[h, 0, 0, -1], [0, h, 0, -1], [0, 0, h, -1], [0, 0, 0, 1.0]])
+        values, m = smooth_grid(spec["grids"][name.split("_")[1]])
         start = time.perf_counter()
-        mesh = tetvol.from_grid(smooth_field(x, y, z), m, split=6)
+        mesh = tetvol.from_grid(values, m, split=6)
         build = time.perf_counter() - start
         return f"smooth field, {mesh.num_tets / 1e6:.2f}M tets", mesh, "value", spec["camera"], \
             tetvol.TransferFunction.from_json(spec["tf"]), build
@@ -58,6 +81,16 @@ def load_scene(name: str, data_dir: Path | None):
         build = time.perf_counter() - start
         return "Blunt Fin (PLOT3D)", mesh, spec["field"], spec["camera"], tetvol.TransferFunction.from_json(spec["tf"]), \
             build
+    if name == "smoke":
+        spec = json.loads((SCENES / "smoke.json").read_text())
+        dense = smoke_grid(data_dir / spec["file"], spec["grid"], blender_python)
+        if dense is None:
+            return None
+        tf = tetvol.TransferFunction.from_json(spec["tf"])
+        start = time.perf_counter()
+        mesh = tetvol.from_grid(dense["values"], dense["index_to_world"], active=(tf, []))
+        build = time.perf_counter() - start
+        return "smoke.vdb (OpenVDB, culled to the TF)", mesh, "value", spec["camera"], tf, build
     if name == "post":
         spec = json.loads((SCENES / "post.json").read_text())
         start = time.perf_counter()
@@ -132,7 +165,7 @@ METHODS = {
 
 
 def run_scene(name, args, log) -> dict | None:
-    loaded = load_scene(name, args.data)
+    loaded = load_scene(name, args.data, args.blender_python)
     if loaded is None:
         log(f"{name}: skipped (no data in {args.data})")
         return None
@@ -171,12 +204,19 @@ def run_scene(name, args, log) -> dict | None:
             scene["reference"]["order8_vs_order16_max_abs"] = float(np.abs(low - ref).max())
             log(f"  reference converged: order 8 vs 16 differ by {scene['reference']['order8_vs_order16_max_abs']:.1e}")
     rows = reference.sample_pixels(size_err, stride)
+    truth = None
+    if name.startswith("smooth") and not args.no_reference:
+        truth = analytic_truth(name, camera_json, tf, size_err, stride, scene, args, log)
+    images = {}
 
     for method, options in METHODS.items():
         entry = {"options": {k: v for k, v in options.items()}}
         if ref is not None:
             image = tetvol.render(mesh, camera, size_err, size_err, **common, **options).rgba
+            images[f"tetvol {method}"] = image
             entry["error"] = error_metrics(image[np.ix_(rows, rows)], ref)
+            if truth is not None:
+                entry["error_analytic"] = error_metrics(image[np.ix_(rows, rows)], truth)
         entry["frames"] = [time_frames(mesh, camera, size, args.repeats, **common, **options) for size in args.sizes]
         scene["methods"][method] = entry
         err = f"RMSE {entry['error']['rmse']:.2e}" if ref is not None else ""
@@ -185,13 +225,89 @@ def run_scene(name, args, log) -> dict | None:
         log(f"  tetvol {method}: {times} {err}")
 
     if name in args.vtk_scenes and not args.no_vtk:
-        scene["vtk"] = run_vtk(mesh, field, camera_json, tf, ref, rows, args, log)
+        scene["vtk"] = run_vtk(mesh, field, camera_json, tf, ref, rows, args, log, truth, images)
+    if name in args.cycles_scenes and not args.no_cycles:
+        scene["cycles"] = run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images)
+    scene["_images"] = images
     if name == args.reorder_scene:
         scene["reorder"] = reorder_experiment(mesh, field, camera, tf, args, log)
     return scene
 
 
-def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log) -> dict:
+def analytic_truth(name, camera_json, tf, size, stride, scene, args, log):
+    """The integral over the analytic field itself (tetvol.bench.analytic), shown converged."""
+    from tetvol.bench import analytic
+    start = time.perf_counter()
+    truth = analytic.render_analytic(smooth_field, (-1, -1, -1), (1, 1, 1), camera_json, size, tf.points, stride,
+                                     steps=4096)
+    scene["analytic"] = {"steps": 4096, "seconds": time.perf_counter() - start}
+    if name == args.convergence_scene:
+        half = analytic.render_analytic(smooth_field, (-1, -1, -1), (1, 1, 1), camera_json, size, tf.points, stride,
+                                        steps=2048)
+        scene["analytic"]["steps_2048_vs_4096_max_abs"] = float(np.abs(half - truth).max())
+    log(f"  analytic truth ({scene['analytic']['seconds']:.1f} s)"
+        + (f", 2048 vs 4096 steps differ by {scene['analytic']['steps_2048_vs_4096_max_abs']:.1e}"
+           if "steps_2048_vs_4096_max_abs" in scene["analytic"] else ""))
+    return truth
+
+
+def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> dict:
+    """Blender Cycles on the CPU (tetvol.bench.cycles_runner in the bpy environment) rendering the
+    same field as an OpenVDB volume with tetvol's emission-absorption model."""
+    import subprocess
+    import tempfile
+    if args.blender_python is None:
+        log("  Cycles: skipped (no Blender Python; run scripts/setup.sh or pass --blender-python)")
+        return {"error": "no Blender Python"}
+    work = Path(tempfile.mkdtemp(prefix="tetvol-cycles-"))
+    points = tf.points
+    job = {"tf": points.tolist(), "low": float(points[0, 0]), "high": float(points[-1, 0]), "camera": camera_json,
+           "out": str(work), "step_rates": list(args.cycles_step_rates)}
+    if name.startswith("smooth"):
+        spec = json.loads((SCENES / "smooth.json").read_text())
+        values, m = smooth_grid(spec["grids"][name.split("_")[1]])
+        np.savez(work / "grid.npz", values=values, index_to_world=m)
+        job.update(vdb=str(work / "grid.vdb"), values=str(work / "grid.npz"), clip_box=[[-1, -1, -1], [1, 1, 1]])
+    else:
+        spec = json.loads((SCENES / f"{name}.json").read_text())
+        job["vdb"] = str(args.data / spec["file"])
+    out = {"notes": ["Cycles samples the grid trilinearly (tetvol: linearly on the tets over the same nodes); on the "
+                     "analytic scenes the error against the analytic truth compares both discretisations fairly",
+                     "pixel filter 0.01 px, so samples go through pixel centres; denoising and adaptive sampling off",
+                     "the analytic scenes' shader is confined to the field's box [-1, 1]^3 (Cycles samples half a "
+                     "voxel beyond the outermost voxel centres)"],
+           "runs": []}
+    runs = []
+    for sizes, samples, repeats in ((args.error_size,), args.cycles_error_samples, 0),                                    (tuple(args.cycles_sizes), args.cycles_time_samples, args.cycles_repeats):
+        (work / "job.json").write_text(json.dumps({**job, "sizes": list(sizes), "samples": list(samples),
+                                                   "repeats": repeats}))
+        done = subprocess.run([str(args.blender_python), str(CYCLES_RUNNER), str(work / "job.json")],
+                              capture_output=True, text=True)
+        if done.returncode != 0:
+            log(f"  Cycles: failed ({done.stderr.strip().splitlines()[-1] if done.stderr.strip() else done.returncode})")
+            return {"error": done.stderr[-2000:]}
+        result = json.loads((work / "cycles_result.json").read_text())
+        out["blender"], out["peak_rss_mib"] = result["blender"], max(out.get("peak_rss_mib", 0), result["peak_rss_mib"])
+        runs += result["runs"]
+    import OpenImageIO as oiio
+    for run in runs:
+        entry = {k: run[k] for k in ("size", "step_rate", "samples", "first_seconds", "median_seconds", "seconds")}
+        if run["size"] == args.error_size and ref is not None:
+            image = np.asarray(oiio.ImageBuf(run["image"]).get_pixels(oiio.FLOAT), dtype=np.float64)
+            entry["error"] = error_metrics(image[np.ix_(rows, rows)], ref)
+            if truth is not None:
+                entry["error_analytic"] = error_metrics(image[np.ix_(rows, rows)], truth)
+            images[f"Cycles {run['samples']} spp"] = image.astype(np.float32)
+            log(f"  Cycles {run['samples']} spp, step rate {run['step_rate']:g}: RMSE {entry['error']['rmse']:.2e}"
+                + (f", against the analytic truth {entry['error_analytic']['rmse']:.2e}" if truth is not None else ""))
+        elif run["median_seconds"] is not None:
+            log(f"  Cycles {run['samples']} spp, step rate {run['step_rate']:g}, {run['size']}^2: "
+                f"{run['median_seconds'] * 1e3:.0f} ms (first {run['first_seconds'] * 1e3:.0f} ms)")
+        out["runs"].append(entry)
+    return out
+
+
+def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log, truth=None, images=None) -> dict:
     try:
         from tetvol.bench import vtk_peer
     except ImportError as error:
@@ -203,7 +319,7 @@ def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log) -> dict:
         entry = {}
         try:
             frames = []
-            for size in args.vtk_sizes:
+            for size in (args.vtk_sizes_partial if method == "raycast_partial" else args.vtk_sizes):
                 result = vtk_peer.render_vtk(points, tets, values, camera_json, size, size, tf.points, method,
                                              repeats=args.vtk_repeats)
                 if "error" in result:
@@ -217,6 +333,10 @@ def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log) -> dict:
                 small = vtk_peer.render_vtk(points, tets, values, camera_json, args.error_size, args.error_size,
                                             tf.points, method, repeats=0)
                 entry["error"] = error_metrics(small["rgba"][np.ix_(rows, rows)], ref)
+                if truth is not None:
+                    entry["error_analytic"] = error_metrics(small["rgba"][np.ix_(rows, rows)], truth)
+                if images is not None:
+                    images[f"VTK {method}"] = np.asarray(small["rgba"], dtype=np.float32)
                 if method.startswith("raycast"):
                     # The integrator's own accuracy, without VTK's display resampling (2 x 2 rays per pixel,
                     # each pixel read from the ray through its centre; see vtk_peer).
@@ -260,7 +380,13 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--no-vtk", action="store_true")
     parser.add_argument("--no-reference", action="store_true")
+    parser.add_argument("--no-cycles", action="store_true")
+    parser.add_argument("--blender-python", type=Path, default=None,
+                        help="Python with the bpy module, for Cycles and for reading .vdb files "
+                             "(default: .venv-blender/bin/python when it exists)")
     args = parser.parse_args(argv)
+    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
+        args.blender_python = Path(".venv-blender/bin/python")
     if args.data is None:
         env = os.environ.get("TETVOL_DATA")
         args.data = Path(env) if env else Path.cwd().parent / "shared" / "data"
@@ -272,13 +398,24 @@ def main(argv=None) -> int:
     args.vtk_scenes = ("smooth_1m",)
     args.vtk_methods = ("raycast_partial", "raycast_default", "raycast_linear", "zsweep", "projected_tetra")
     args.vtk_sizes = (512,)
-    args.vtk_repeats = 3
-    names = ["bluntfin", "post", "smooth_100k", "smooth_1m", "smooth_5m"]
+    args.vtk_sizes_partial = (512, 1024)   # the comparison issue's floor is at 1024^2
+    args.vtk_repeats = 5
+    args.cycles_scenes = ("smooth_1m", "smoke")
+    args.cycles_step_rates = (1.0,)
+    args.cycles_error_samples = (4, 16, 64, 256)
+    args.cycles_time_samples = (4, 16, 64)
+    args.cycles_sizes = (512,)
+    args.cycles_repeats = 5
+    names = ["bluntfin", "post", "smoke", "smooth_100k", "smooth_1m", "smooth_5m"]
     if args.quick:
         names = ["bluntfin", "smooth_1m"]
         args.repeats = min(args.repeats, 3)
         args.vtk_methods = ("raycast_partial",)
+        args.vtk_sizes_partial = (512,)
         args.vtk_repeats = 1
+        args.cycles_error_samples = (4, 16)
+        args.cycles_time_samples = (4,)
+        args.cycles_repeats = 1
     args.out.mkdir(parents=True, exist_ok=True)
     lines = []
 
@@ -294,11 +431,14 @@ def main(argv=None) -> int:
         scene = run_scene(name, args, log)
         if scene is not None:
             results["scenes"].append(scene)
+    images = {s["name"]: s.pop("_images") for s in results["scenes"]}
     (args.out / "performance.json").write_text(json.dumps(results, indent=2))
     from tetvol.bench import report
 
     report.write(results, args.out)
-    log(f"wrote {args.out / 'performance.md'}, {args.out / 'performance.json'}, {args.out / 'speed_vs_error.png'}")
+    report.write_montage(results, images, args.out / "montage.png")
+    log(f"wrote {args.out / 'performance.md'}, {args.out / 'performance.json'}, {args.out / 'speed_vs_error.png'}, "
+        f"{args.out / 'montage.png'}")
     return 0
 
 

@@ -44,6 +44,7 @@ def write(results: dict, out: Path) -> None:
         "the polynomials off (`thin_polynomial=False`) and measure the table and the closed forms alone.",
         "",
         *_floors(results),
+        *_comparison_floors(results),
         "## Preprocessing",
         "",
         "| scene | tets | points | preprocessing (s) | M tets/s | bytes per tet |",
@@ -65,41 +66,76 @@ def write(results: dict, out: Path) -> None:
                          + (f"; converged: Gauss–Legendre orders 8 and 16 differ by at most {conv:.1e}." if conv
                             is not None else "."))
             lines.append("")
+        an = s.get("analytic")
+        if an:
+            conv = an.get("steps_2048_vs_4096_max_abs")
+            lines += [f"Analytic truth: the integral over the analytic field itself ({an['steps']} midpoint steps per "
+                      f"ray, {an['seconds']:.0f} s" + (f"; 2048 and 4096 steps differ by at most {conv:.1e}" if conv
+                                                        is not None else "") + "). Its RMSE column shows each "
+                      "method's discretisation plus integration error; the float64 reference column shows the "
+                      "integration error on the mesh's own piecewise-linear field.", ""]
+        analytic_column = " RMSE vs analytic |" if an else ""
         lines += ["| method | 512^2 (ms) | 1024^2 (ms) | first frame 512^2 (ms) | M tet steps/s (512^2) | RMSE | max abs "
-                  "| PSNR (dB) |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  "| PSNR (dB) |" + analytic_column,
+                  "|---|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if an else "")]
+
+        def analytic_cell(entry):
+            if not an:
+                return ""
+            err = entry.get("error_analytic")
+            return f" {err['rmse']:.2e} |" if isinstance(err, dict) else " – |"
+
         for name, entry in s["methods"].items():
             f5, f10 = _frame(entry, 512), _frame(entry, 1024)
             rmse, mx, psnr = _fmt_error(entry)
             lines.append(f"| tetvol {name} | {_ms(f5['median_seconds'])} ({_ms(f5['min_seconds'])}–"
                          f"{_ms(f5['max_seconds'])}) | {_ms(f10['median_seconds']) if f10 else '–'} | "
-                         f"{_ms(f5['first_seconds'])} | {f5['tet_steps_per_second'] / 1e6:.0f} | {rmse} | {mx} | {psnr} |")
+                         f"{_ms(f5['first_seconds'])} | {f5['tet_steps_per_second'] / 1e6:.0f} | {rmse} | {mx} | {psnr} |"
+                         + analytic_cell(entry))
         for name, entry in s.get("vtk", {}).items():
-            f5 = _frame(entry, 512)
+            f5, f10 = _frame(entry, 512), _frame(entry, 1024)
             if f5 is None:
-                lines.append(f"| VTK {name} | failed: {entry.get('error', '?')} | | | | | | |")
+                lines.append(f"| VTK {name} | failed: {entry.get('error', '?')} | | | | | | |" + (" |" if an else ""))
                 continue
             rmse, mx, psnr = _fmt_error(entry)
             lines.append(f"| VTK {name} | {_ms(f5['median_seconds'])} ({_ms(f5['min_seconds'])}–"
-                         f"{_ms(f5['max_seconds'])}) | – | {_ms(f5['first_seconds'])} | – | {rmse} | {mx} | {psnr} |")
+                         f"{_ms(f5['max_seconds'])}) | {_ms(f10['median_seconds']) if f10 else '–'} | "
+                         f"{_ms(f5['first_seconds'])} | – | {rmse} | {mx} | {psnr} |" + analytic_cell(entry))
             if isinstance(entry.get("error_exact_pixels"), dict):
                 rmse, mx, psnr = _fmt_error({"error": entry["error_exact_pixels"]})
-                lines.append(f"| VTK {name}, rays through pixel centres (error only) | | | | | {rmse} | {mx} | {psnr} |")
+                lines.append(f"| VTK {name}, rays through pixel centres (error only) | | | | | {rmse} | {mx} | {psnr} |"
+                             + (" |" if an else ""))
+        for entry in _cycles_rows(s):
+            f5 = entry.get("frame")
+            rmse, mx, psnr = _fmt_error(entry)
+            timing = (f"{_ms(f5['median_seconds'])} ({_ms(min(f5['seconds']))}–{_ms(max(f5['seconds']))}) | – | "
+                      f"{_ms(f5['first_seconds'])}" if f5 else "– | – | –")
+            lines.append(f"| Cycles {entry['samples']} spp | {timing} | – | {rmse} | {mx} | {psnr} |" + analytic_cell(entry))
         lines.append("")
+        cycles = s.get("cycles", {})
+        if cycles.get("runs"):
+            lines += [f"Cycles: Blender {cycles.get('blender')} on the CPU, peak memory of its process "
+                      f"{cycles.get('peak_rss_mib', 0):.0f} MiB; tetvol's render data for this scene "
+                      f"{s['tets'] * s['bytes_per_tet'] / 2**20:.0f} MiB. Conventions:", ""]
+            lines += [f"- {n}" for n in cycles.get("notes", [])] + [""]
         vtk = s.get("vtk", {})
         notes = sorted({note for entry in vtk.values() for note in entry.get("notes", [])})
         if notes:
             lines += ["VTK conventions that could not be matched:", ""] + [f"- {n}" for n in notes] + [""]
         ratios = _ratios(s)
         if ratios:
-            lines += ["Speed-up of tetvol over each VTK method, against the fastest tetvol method with equal or "
-                      "lower error (512^2):", ""]
-            lines += [f"- VTK {v}: {r:.1f}x (tetvol {m})" for v, (r, m) in ratios.items()] + [""]
+            lines += ["Speed-up of tetvol over each peer, against the fastest tetvol method with equal or "
+                      "lower error (512^2, error against the float64 reference):", ""]
+            lines += [f"- {v}: {r:.1f}x (tetvol {m})" for v, (r, m) in ratios.items()] + [""]
         if "reorder" in s:
             r = s["reorder"]
             lines += ["Morton reordering, on this mesh with its tets shuffled at random (512^2, preint): "
                       f"{_ms(r['reordered']['median_seconds'])} ms reordered against "
                       f"{_ms(r['input order']['median_seconds'])} ms in input order.", ""]
-    lines += ["![time per frame against error](speed_vs_error.png)", ""]
+    lines += ["![time per frame against error](speed_vs_error.png)", "",
+              "`montage.png`: the 256^2 images, one row per scene; left to right tetvol preint-512, tetvol exact, "
+              "VTK's ray caster with partial pre-integration and Cycles at its largest sample count, where run "
+              "(`montage.txt` lists each row).", "", "![the images side by side](montage.png)", ""]
     (out / "performance.md").write_text("\n".join(lines))
     _plot(results, out / "speed_vs_error.png")
 
@@ -135,13 +171,109 @@ def _floors(results) -> list:
                    "same work (on the smooth-field scenes early termination at 0.99 never triggers, so its rows repeat "
                    "the rows without it): partly from the hypervisor running other guests on its cores (the steal "
                    "time in /proc/stat, recorded per measurement in performance.json as `steal_fraction`), partly "
-                   "from causes a guest cannot see. The medians are of 9 steady frames.", ""]
+                   f"from causes a guest cannot see. The medians are of {results['repeats']} steady frames.", ""]
+
+
+def _comparison_floors(results) -> list:
+    """The targets of the comparison issue: VTK at 1024^2 on the 1M scene, exact against preint, and
+    Cycles' best error reached by tetvol in a tenth of Cycles' time."""
+    rows = ["## Targets of the comparison with VTK and Cycles", "", "| target | floor | measured | met |",
+            "|---|---|---|---|"]
+    scene = next((s for s in results["scenes"] if s["name"] == "smooth_1m"), None)
+    if scene:
+        preint, exact = scene["methods"].get("preint-512", {}), scene["methods"].get("exact", {})
+        p10, e10 = _frame(preint, 1024), _frame(exact, 1024)
+        vtk = scene.get("vtk", {}).get("raycast_partial", {})
+        v10 = _frame(vtk, 1024)
+        if p10 and v10:
+            speedup = v10["median_seconds"] / p10["median_seconds"]
+            lower = isinstance(vtk.get("error"), dict) and preint["error"]["rmse"] < vtk["error"]["rmse"]
+            rows.append(f"| 1M tets, 1024^2: tetvol preint against VTK's ray caster (partial pre-integration), "
+                        f"lower RMSE | 10x | {speedup:.1f}x ({_ms(p10['median_seconds'])} against "
+                        f"{_ms(v10['median_seconds'])} ms){', lower RMSE' if lower else ''} | "
+                        f"{'yes' if speedup >= 10 and lower else 'no'} |")
+        if p10 and e10:
+            ratio = e10["median_seconds"] / p10["median_seconds"]
+            rows.append(f"| 1M tets, 1024^2: exact within 2x of preint | 2x | {ratio:.2f}x | "
+                        f"{'yes' if ratio <= 2 else 'no'} |")
+    for s in results["scenes"]:
+        cycles = _cycles_rows(s)
+        key = "error_analytic" if s.get("analytic") else "error"
+        scored = [r for r in cycles if isinstance(r.get(key), dict)]
+        if not scored:
+            continue
+        best = min(scored, key=lambda r: r[key]["rmse"])
+        timed = [r for r in cycles if r.get("frame")]
+        if not timed:
+            continue
+        # Cycles' time for its best error: its own time at that sample count where measured, else the
+        # slowest timed count (a lower bound, as time grows with samples).
+        frame = best.get("frame") or max((r["frame"] for r in timed), key=lambda f: f["median_seconds"])
+        lower_bound = best.get("frame") is None
+        mine = [(name, _frame(e, 512)) for name, e in s["methods"].items()
+                if isinstance(e.get(key), dict) and e[key]["rmse"] <= best[key]["rmse"] and _frame(e, 512)]
+        if not mine:
+            rows.append(f"| {s['label']}: tetvol reaches Cycles' best error in under a tenth of its time | 10x | "
+                        f"no tetvol method reaches RMSE {best[key]['rmse']:.1e} | no |")
+            continue
+        name, f5 = min(mine, key=lambda m: m[1]["median_seconds"])
+        ratio = frame["median_seconds"] / f5["median_seconds"]
+        against = "the analytic truth" if key == "error_analytic" else "the float64 reference"
+        rows.append(f"| {s['label']}: tetvol reaches Cycles' best error ({best['samples']} spp, RMSE "
+                    f"{best[key]['rmse']:.1e} against {against}) in under a tenth of its time (512^2) | 10x | "
+                    f"{'at least ' if lower_bound else ''}{ratio:.0f}x (tetvol {name}: {_ms(f5['median_seconds'])} ms, "
+                    f"RMSE {s['methods'][name][key]['rmse']:.1e}; Cycles {_ms(frame['median_seconds'])} ms"
+                    f"{' at ' + str(max(r['samples'] for r in timed)) + ' spp' if lower_bound else ''}) | "
+                    f"{'yes' if ratio >= 10 else 'no'} |")
+    return rows + [""] if len(rows) > 4 else []
+
+
+def write_montage(results, images: dict, path: Path) -> None:
+    """One row per scene of the 256^2 images side by side: tetvol, VTK's ray caster, Cycles at its
+    largest sample count (over a dark background, sRGB)."""
+    import numpy as np
+    rows = []
+    for s in results["scenes"]:
+        shown = images.get(s["name"], {})
+        picks = [k for k in ("tetvol preint-512", "tetvol exact", "VTK raycast_partial") if k in shown]
+        cycles = sorted((k for k in shown if k.startswith("Cycles")), key=lambda k: int(k.split()[1]))
+        picks += cycles[-1:]
+        if picks:
+            rows.append((s["label"], [(k, shown[k]) for k in picks]))
+    if not rows:
+        return
+    size = rows[0][1][0][1].shape[0]
+    columns = max(len(r[1]) for r in rows)
+    canvas = np.full((len(rows) * size, columns * size, 3), 0.02, np.float32)
+    for r, (_, tiles) in enumerate(rows):
+        for c, (_, rgba) in enumerate(tiles):
+            rgba = np.asarray(rgba, dtype=np.float32)[:size, :size]
+            canvas[r * size:(r + 1) * size, c * size:(c + 1) * size] = rgba[..., :3] + (1 - rgba[..., 3:4]) * 0.02
+    from tetvol.image import write_image
+    opaque = np.concatenate([canvas, np.ones(canvas.shape[:2] + (1,), np.float32)], axis=-1)
+    write_image(path, opaque)
+    legend = "; ".join(f"{label}: " + ", ".join(k for k, _ in tiles) for label, tiles in rows)
+    (path.with_suffix(".txt")).write_text("Rows, left to right: " + legend + "\n")
+
+
+def _cycles_rows(scene) -> list:
+    """One row per sample count: the 256^2 error run joined with the 512^2 timing run."""
+    runs = scene.get("cycles", {}).get("runs", [])
+    rows = {}
+    for run in runs:
+        row = rows.setdefault(run["samples"], {"samples": run["samples"]})
+        if "error" in run:
+            row["error"], row["error_analytic"] = run["error"], run.get("error_analytic")
+        elif run.get("median_seconds") is not None and run["size"] == 512:
+            row["frame"] = run
+    return [rows[k] for k in sorted(rows)]
 
 
 def _ratios(scene):
     out = {}
-    for vname, ventry in scene.get("vtk", {}).items():
-        f5 = _frame(ventry, 512)
+    peers = [(f"VTK {k}", v, _frame(v, 512)) for k, v in scene.get("vtk", {}).items()]
+    peers += [(f"Cycles {r['samples']} spp", r, r.get("frame")) for r in _cycles_rows(scene)]
+    for vname, ventry, f5 in peers:
         verr = ventry.get("error")
         if f5 is None or not isinstance(verr, dict):
             continue
@@ -194,7 +326,12 @@ def _plot(results, path: Path) -> None:
                 continue
             ax.loglog(f5["median_seconds"], err["rmse"], marker="X", color=f"C{k + 1}", markersize=9,
                       linestyle="none", label=f"VTK {name}")
-        points = [line.get_xydata()[0] for line in ax.get_lines()]
+        cyc = [(r["frame"]["median_seconds"], r["error"]["rmse"]) for r in _cycles_rows(s)
+               if r.get("frame") and isinstance(r.get("error"), dict)]
+        if cyc:
+            ax.loglog([c[0] for c in cyc], [c[1] for c in cyc], marker="*", color="C7", markersize=9,
+                      linestyle="-", label="Cycles (4, 16, 64 spp)")
+        points = [p for line in ax.get_lines() for p in line.get_xydata()]
         if points:
             ax.set_xlim(*span_decade(min(p[0] for p in points), max(p[0] for p in points)))
             ax.set_ylim(*span_decade(min(p[1] for p in points), max(p[1] for p in points)))

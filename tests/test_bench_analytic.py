@@ -1,0 +1,41 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The analytic ground truth of the benchmark against closed forms: a linear field seen along its
+gradient (optical depth and emission integrate in closed form), and its agreement with tetvol on
+a field that a tet mesh represents exactly."""
+import math
+
+import numpy as np
+
+import tetvol
+from tetvol.bench import analytic, reference
+
+CAMERA = {"projection": "orthographic", "eye": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 0.0], "up": [0, 1, 0],
+          "height": 1.0}
+
+
+def test_linear_field_closed_form():
+    # f = z on [-1, 1]^3 seen down -z; TF: extinction 2 (f + 1) / 2 = f + 1, colour constant 0.5.
+    tf = [[-1.0, 0.5, 0.5, 0.5, 0.0], [1.0, 0.5, 0.5, 0.5, 2.0]]
+    image = analytic.render_analytic(lambda x, y, z: z, (-1, -1, -1), (1, 1, 1), CAMERA, 16, tf, steps=2048)
+    depth = 2.0   # integral of (z + 1) over z in [-1, 1]
+    assert np.allclose(image[..., 3], 1 - math.exp(-depth), atol=1e-6)
+    assert np.allclose(image[..., 0], 0.5 * (1 - math.exp(-depth)), atol=1e-6)
+
+
+def test_agrees_with_tetvol_where_the_mesh_is_exact():
+    """A linear field is reproduced exactly by the tets, so the analytic truth and tetvol agree to
+    tetvol's integration error."""
+    camera = {"projection": "perspective", "eye": [2.0, -2.5, 1.5], "target": [0, 0, 0], "up": [0, 0, 1],
+              "fov_y": 40}
+    field = lambda x, y, z: 0.3 * x - 0.2 * y + 0.5 * z
+    tf = [[-1.0, 0.1, 0.3, 0.9, 0.2], [1.0, 1.0, 0.6, 0.1, 2.0]]
+    n = 9
+    axis = np.linspace(-1, 1, n)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    h = 2 / (n - 1)
+    mesh = tetvol.from_grid(field(x, y, z), np.array([[h, 0, 0, -1], [0, h, 0, -1], [0, 0, h, -1], [0, 0, 0, 1]]))
+    fast = tetvol.render(mesh, tetvol.Camera.from_json(camera), 32, 32, tf=tetvol.TransferFunction(tf),
+                         mode="exact", early_termination=None).rgba
+    truth = analytic.render_analytic(field, (-1, -1, -1), (1, 1, 1), camera, 32, tf, stride=2, steps=4096)
+    rows = reference.sample_pixels(32, 2)
+    assert np.abs(fast[np.ix_(rows, rows)] - truth).max() < 1e-5
