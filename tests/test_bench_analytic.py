@@ -39,3 +39,14 @@ def test_agrees_with_tetvol_where_the_mesh_is_exact():
     truth = analytic.render_analytic(field, (-1, -1, -1), (1, 1, 1), camera, 32, tf, stride=2, steps=4096)
     rows = reference.sample_pixels(32, 2)
     assert np.abs(fast[np.ix_(rows, rows)] - truth).max() < 1e-5
+
+
+def test_benchmark_torus_is_closed_and_rays_reenter():
+    from tetvol.bench.torus import torus_mesh
+    mesh = torus_mesh(n_around=24, n_tube=12, n_radial=3, major=1.0, minor=0.4)
+    report = mesh.report.as_dict()
+    assert report["components"] == 1
+    assert report["boundary_faces"] == 2 * 24 * 12       # two triangles per outer quad
+    camera = tetvol.Camera.perspective(eye=[0.5, -3.9, 1.5], target=[0, 0, -0.05], up=[0, 0, 1], fov_y_deg=42)
+    result = tetvol.render(mesh, camera, 48, 48, tf=tetvol.TransferFunction([(-2, 1, 1, 1, 0.5), (2, 1, 1, 1, 0.5)]))
+    assert result.stats["reentries"] > 0

@@ -72,6 +72,14 @@ def load_scene(name: str, data_dir: Path | None, blender_python: Path | None = N
         build = time.perf_counter() - start
         return f"smooth field, {mesh.num_tets / 1e6:.2f}M tets", mesh, "value", spec["camera"], \
             tetvol.TransferFunction.from_json(spec["tf"]), build
+    if name == "torus":
+        from tetvol.bench.torus import torus_mesh
+        spec = json.loads((SCENES / "torus.json").read_text())
+        start = time.perf_counter()
+        mesh = torus_mesh(**spec["mesh"])
+        build = time.perf_counter() - start
+        return "torus (non-convex)", mesh, "value", spec["camera"], tetvol.TransferFunction.from_json(spec["tf"]), \
+            build
     if data_dir is None or not data_dir.is_dir():
         return None
     if name == "bluntfin":
@@ -406,7 +414,7 @@ def main(argv=None) -> int:
     args.cycles_time_samples = (4, 16, 64)
     args.cycles_sizes = (512,)
     args.cycles_repeats = 5
-    names = ["bluntfin", "post", "smoke", "smooth_100k", "smooth_1m", "smooth_5m"]
+    names = ["bluntfin", "post", "smoke", "torus", "smooth_100k", "smooth_1m", "smooth_5m"]
     if args.quick:
         names = ["bluntfin", "smooth_1m"]
         args.repeats = min(args.repeats, 3)
