@@ -25,7 +25,7 @@ def test_constant_box_matches_the_closed_form(tmp_path):
            "tf": [[0.0, *colour, tau], [1.0, *colour, tau]], "low": 0.0, "high": 1.0,
            "camera": {"projection": "orthographic", "eye": [0, 0, 5], "target": [0, 0, 0], "up": [0, 1, 0],
                       "height": 1.0},
-           "clip_box": [[-1, -1, -1], [1, 1, 1]], "sizes": [16], "step_rates": [1.0], "samples": [64],
+           "clip_box": [[-1, -1, -1], [1, 1, 1]], "sizes": [16], "configs": [{"biased": False, "step_rate": 1.0, "samples": [64]}],
            "repeats": 0, "out": str(tmp_path)}
     (tmp_path / "job.json").write_text(json.dumps(job))
     run = subprocess.run([sys.executable, str(RUNNER), str(tmp_path / "job.json")], capture_output=True, text=True,

@@ -259,6 +259,10 @@ def analytic_truth(name, camera_json, tf, size, stride, scene, args, log):
     return truth
 
 
+def cycles_method(run) -> str:
+    return f"ray marching, step rate {run['step_rate']:g}" if run["biased"] else "null scattering"
+
+
 def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> dict:
     """Blender Cycles on the CPU (tetvol.bench.cycles_runner in the bpy environment) rendering the
     same field as an OpenVDB volume with tetvol's emission-absorption model."""
@@ -270,7 +274,7 @@ def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> di
     work = Path(tempfile.mkdtemp(prefix="tetvol-cycles-"))
     points = tf.points
     job = {"tf": points.tolist(), "low": float(points[0, 0]), "high": float(points[-1, 0]), "camera": camera_json,
-           "out": str(work), "step_rates": list(args.cycles_step_rates)}
+           "out": str(work)}
     if name.startswith("smooth"):
         spec = json.loads((SCENES / "smooth.json").read_text())
         values, m = smooth_grid(spec["grids"][name.split("_")[1]])
@@ -286,8 +290,11 @@ def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> di
                      "voxel beyond the outermost voxel centres)"],
            "runs": []}
     runs = []
-    for sizes, samples, repeats in ((args.error_size,), args.cycles_error_samples, 0),                                    (tuple(args.cycles_sizes), args.cycles_time_samples, args.cycles_repeats):
-        (work / "job.json").write_text(json.dumps({**job, "sizes": list(sizes), "samples": list(samples),
+    for sizes, which, repeats in (((args.error_size,), "error_samples", 0),
+                                  (tuple(args.cycles_sizes), "time_samples", args.cycles_repeats)):
+        configs = [{"biased": c["biased"], "step_rate": c["step_rate"], "samples": list(c[which])}
+                   for c in args.cycles_configs if c[which]]
+        (work / "job.json").write_text(json.dumps({**job, "sizes": list(sizes), "configs": configs,
                                                    "repeats": repeats}))
         done = subprocess.run([str(args.blender_python), str(CYCLES_RUNNER), str(work / "job.json")],
                               capture_output=True, text=True)
@@ -299,17 +306,19 @@ def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> di
         runs += result["runs"]
     import OpenImageIO as oiio
     for run in runs:
-        entry = {k: run[k] for k in ("size", "step_rate", "samples", "first_seconds", "median_seconds", "seconds")}
+        entry = {k: run[k] for k in ("size", "biased", "step_rate", "samples", "first_seconds", "median_seconds",
+                                     "seconds")}
+        entry["method"] = cycles_method(run)
         if run["size"] == args.error_size and ref is not None:
             image = np.asarray(oiio.ImageBuf(run["image"]).get_pixels(oiio.FLOAT), dtype=np.float64)
             entry["error"] = error_metrics(image[np.ix_(rows, rows)], ref)
             if truth is not None:
                 entry["error_analytic"] = error_metrics(image[np.ix_(rows, rows)], truth)
-            images[f"Cycles {run['samples']} spp"] = image.astype(np.float32)
-            log(f"  Cycles {run['samples']} spp, step rate {run['step_rate']:g}: RMSE {entry['error']['rmse']:.2e}"
+            images[f"Cycles {entry['method']}, {run['samples']} spp"] = image.astype(np.float32)
+            log(f"  Cycles {entry['method']}, {run['samples']} spp: RMSE {entry['error']['rmse']:.2e}"
                 + (f", against the analytic truth {entry['error_analytic']['rmse']:.2e}" if truth is not None else ""))
         elif run["median_seconds"] is not None:
-            log(f"  Cycles {run['samples']} spp, step rate {run['step_rate']:g}, {run['size']}^2: "
+            log(f"  Cycles {entry['method']}, {run['samples']} spp, {run['size']}^2: "
                 f"{run['median_seconds'] * 1e3:.0f} ms (first {run['first_seconds'] * 1e3:.0f} ms)")
         out["runs"].append(entry)
     return out
@@ -409,9 +418,13 @@ def main(argv=None) -> int:
     args.vtk_sizes_partial = (512, 1024)   # the comparison issue's floor is at 1024^2
     args.vtk_repeats = 5
     args.cycles_scenes = ("smooth_1m", "smoke")
-    args.cycles_step_rates = (1.0,)
-    args.cycles_error_samples = (4, 16, 64, 256)
-    args.cycles_time_samples = (4, 16, 64)
+    # Blender 5.0's default volume integration (null scattering, unbiased) and its optional ray marching
+    # at the voxel step and at a quarter of it; sample counts for the 256^2 error and the 512^2 timing.
+    args.cycles_configs = (
+        {"biased": False, "step_rate": 1.0, "error_samples": (4, 16, 64, 256), "time_samples": (4, 16, 64)},
+        {"biased": True, "step_rate": 1.0, "error_samples": (4, 16, 64), "time_samples": (4, 16)},
+        {"biased": True, "step_rate": 0.25, "error_samples": (4, 16), "time_samples": (4,)},
+    )
     args.cycles_sizes = (512,)
     args.cycles_repeats = 5
     names = ["bluntfin", "post", "smoke", "torus", "smooth_100k", "smooth_1m", "smooth_5m"]
@@ -421,8 +434,10 @@ def main(argv=None) -> int:
         args.vtk_methods = ("raycast_partial",)
         args.vtk_sizes_partial = (512,)
         args.vtk_repeats = 1
-        args.cycles_error_samples = (4, 16)
-        args.cycles_time_samples = (4,)
+        args.cycles_configs = (
+            {"biased": False, "step_rate": 1.0, "error_samples": (4, 16), "time_samples": (4,)},
+            {"biased": True, "step_rate": 1.0, "error_samples": (4,), "time_samples": ()},
+        )
         args.cycles_repeats = 1
     args.out.mkdir(parents=True, exist_ok=True)
     lines = []

@@ -8,8 +8,9 @@ RGB interpolation), the volume absorbs tau per unit length in every channel (Vol
 black) and emits c * tau (Emission, strength tau); no scattering, no lights, transparent film, so
 RGB is premultiplied radiance and alpha is 1 - transmittance, as in tetvol. The pixel filter is
 made narrow (0.01 px) so that samples go through pixel centres, as tetvol's rays do; denoising is
-off. For each (step rate, samples) it times a first frame apart and then ``repeats`` frames, and
-writes the images as float EXR. ``python cycles_runner.py dump VDB GRID OUT.npz`` writes a grid's
+off. For each configuration (null scattering, Blender 5.0's default, or ray marching at a step rate)
+and sample count it times a first frame apart and then ``repeats`` frames, and writes the images as
+float EXR. ``python cycles_runner.py dump VDB GRID OUT.npz`` writes a grid's
 dense values and index-to-world matrix (voxel centres, one background voxel of padding, as the
 add-on reads grids) for the benchmark's tetvol side.
 
@@ -210,21 +211,30 @@ def run(job):
         scene.render.resolution_percentage = 100
         if scene.camera is None:
             camera(scene, job["camera"], size, size)
-        for rate in job["step_rates"]:
+        for config in job["configs"]:
+            # Blender 5.0 integrates volumes by null scattering (unbiased; no step size) unless
+            # volume_biased selects ray marching, whose step is the voxel size times the step rate.
+            biased = bool(config.get("biased", False))
+            rate = float(config.get("step_rate", 1.0))
+            if hasattr(scene.cycles, "volume_biased"):
+                scene.cycles.volume_biased = biased
+            elif not biased:
+                raise RuntimeError("this Blender has no unbiased volume integration (volume_biased)")
             scene.cycles.volume_step_rate = rate
-            for samples in job["samples"]:
+            for samples in config["samples"]:
                 scene.cycles.samples = samples
-                path = os.path.join(job["out"], f"cycles_{size}_{rate:g}_{samples}.exr")
+                tag = f"marching{rate:g}" if biased else "null"
+                path = os.path.join(job["out"], f"cycles_{size}_{tag}_{samples}.exr")
                 scene.render.filepath = path
                 seconds = []
                 for repeat in range(1 + job["repeats"]):
                     start = time.perf_counter()
                     bpy.ops.render.render(write_still=True)
                     seconds.append(time.perf_counter() - start)
-                results.append({"size": size, "step_rate": rate, "samples": samples, "image": path,
-                                "first_seconds": seconds[0], "seconds": seconds[1:],
+                results.append({"size": size, "biased": biased, "step_rate": rate, "samples": samples,
+                                "image": path, "first_seconds": seconds[0], "seconds": seconds[1:],
                                 "median_seconds": statistics.median(seconds[1:]) if seconds[1:] else None})
-                print(f"cycles {size}^2 step rate {rate:g} {samples} spp: {seconds[-1]:.2f} s", flush=True)
+                print(f"cycles {size}^2 {tag} {samples} spp: {seconds[-1]:.2f} s", flush=True)
     import resource
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024   # KiB on Linux
     return {"blender": bpy.app.version_string, "threads": scene.render.threads, "runs": results,

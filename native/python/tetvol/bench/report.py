@@ -110,7 +110,8 @@ def write(results: dict, out: Path) -> None:
             rmse, mx, psnr = _fmt_error(entry)
             timing = (f"{_ms(f5['median_seconds'])} ({_ms(min(f5['seconds']))}–{_ms(max(f5['seconds']))}) | – | "
                       f"{_ms(f5['first_seconds'])}" if f5 else "– | – | –")
-            lines.append(f"| Cycles {entry['samples']} spp | {timing} | – | {rmse} | {mx} | {psnr} |" + analytic_cell(entry))
+            lines.append(f"| Cycles {entry['method']}, {entry['samples']} spp | {timing} | – | {rmse} | {mx} | {psnr} |"
+                         + analytic_cell(entry))
         lines.append("")
         cycles = s.get("cycles", {})
         if cycles.get("runs"):
@@ -134,7 +135,8 @@ def write(results: dict, out: Path) -> None:
                       f"{_ms(r['input order']['median_seconds'])} ms in input order.", ""]
     lines += ["![time per frame against error](speed_vs_error.png)", "",
               "`montage.png`: the 256^2 images, one row per scene; left to right tetvol preint-512, tetvol exact, "
-              "VTK's ray caster with partial pre-integration and Cycles at its largest sample count, where run "
+              "VTK's ray caster with partial pre-integration and Cycles at its largest sample count (null scattering), "
+              "where run "
               "(`montage.txt` lists each row).", "", "![the images side by side](montage.png)", ""]
     (out / "performance.md").write_text("\n".join(lines))
     _plot(results, out / "speed_vs_error.png")
@@ -207,8 +209,13 @@ def _comparison_floors(results) -> list:
         if not timed:
             continue
         # Cycles' time for its best error: its own time at that sample count where measured, else the
-        # slowest timed count (a lower bound, as time grows with samples).
-        frame = best.get("frame") or max((r["frame"] for r in timed), key=lambda f: f["median_seconds"])
+        # slowest timed count of the same method (a lower bound, as time grows with samples).
+        same = [r for r in timed if r["method"] == best["method"]]
+        if not same and not best.get("frame"):
+            rows.append(f"| {s['label']}: tetvol reaches Cycles' best error in under a tenth of its time | 10x | "
+                        f"Cycles {best['method']} was not timed at 512^2 | – |")
+            continue
+        frame = best.get("frame") or max((r["frame"] for r in same), key=lambda f: f["median_seconds"])
         lower_bound = best.get("frame") is None
         mine = [(name, _frame(e, 512)) for name, e in s["methods"].items()
                 if isinstance(e.get(key), dict) and e[key]["rmse"] <= best[key]["rmse"] and _frame(e, 512)]
@@ -219,11 +226,11 @@ def _comparison_floors(results) -> list:
         name, f5 = min(mine, key=lambda m: m[1]["median_seconds"])
         ratio = frame["median_seconds"] / f5["median_seconds"]
         against = "the analytic truth" if key == "error_analytic" else "the float64 reference"
-        rows.append(f"| {s['label']}: tetvol reaches Cycles' best error ({best['samples']} spp, RMSE "
+        rows.append(f"| {s['label']}: tetvol reaches Cycles' best error ({best['method']}, {best['samples']} spp, RMSE "
                     f"{best[key]['rmse']:.1e} against {against}) in under a tenth of its time (512^2) | 10x | "
                     f"{'at least ' if lower_bound else ''}{ratio:.0f}x (tetvol {name}: {_ms(f5['median_seconds'])} ms, "
                     f"RMSE {s['methods'][name][key]['rmse']:.1e}; Cycles {_ms(frame['median_seconds'])} ms"
-                    f"{' at ' + str(max(r['samples'] for r in timed)) + ' spp' if lower_bound else ''}) | "
+                    f"{' at ' + str(max(r['samples'] for r in same)) + ' spp' if lower_bound else ''}) | "
                     f"{'yes' if ratio >= 10 else 'no'} |")
     return rows + [""] if len(rows) > 4 else []
 
@@ -236,7 +243,7 @@ def write_montage(results, images: dict, path: Path) -> None:
     for s in results["scenes"]:
         shown = images.get(s["name"], {})
         picks = [k for k in ("tetvol preint-512", "tetvol exact", "VTK raycast_partial") if k in shown]
-        cycles = sorted((k for k in shown if k.startswith("Cycles")), key=lambda k: int(k.split()[1]))
+        cycles = sorted((k for k in shown if k.startswith("Cycles")), key=lambda k: int(k.rsplit(" ", 2)[-2]))
         picks += cycles[-1:]
         if picks:
             rows.append((s["label"], [(k, shown[k]) for k in picks]))
@@ -261,7 +268,8 @@ def _cycles_rows(scene) -> list:
     runs = scene.get("cycles", {}).get("runs", [])
     rows = {}
     for run in runs:
-        row = rows.setdefault(run["samples"], {"samples": run["samples"]})
+        key = (run.get("biased", False), run.get("step_rate", 1.0), run["samples"])
+        row = rows.setdefault(key, {"samples": run["samples"], "method": run.get("method", "null scattering")})
         if "error" in run:
             row["error"], row["error_analytic"] = run["error"], run.get("error_analytic")
         elif run.get("median_seconds") is not None and run["size"] == 512:
@@ -272,7 +280,7 @@ def _cycles_rows(scene) -> list:
 def _ratios(scene):
     out = {}
     peers = [(f"VTK {k}", v, _frame(v, 512)) for k, v in scene.get("vtk", {}).items()]
-    peers += [(f"Cycles {r['samples']} spp", r, r.get("frame")) for r in _cycles_rows(scene)]
+    peers += [(f"Cycles {r['method']}, {r['samples']} spp", r, r.get("frame")) for r in _cycles_rows(scene)]
     for vname, ventry, f5 in peers:
         verr = ventry.get("error")
         if f5 is None or not isinstance(verr, dict):
@@ -326,11 +334,14 @@ def _plot(results, path: Path) -> None:
                 continue
             ax.loglog(f5["median_seconds"], err["rmse"], marker="X", color=f"C{k + 1}", markersize=9,
                       linestyle="none", label=f"VTK {name}")
-        cyc = [(r["frame"]["median_seconds"], r["error"]["rmse"]) for r in _cycles_rows(s)
-               if r.get("frame") and isinstance(r.get("error"), dict)]
-        if cyc:
-            ax.loglog([c[0] for c in cyc], [c[1] for c in cyc], marker="*", color="C7", markersize=9,
-                      linestyle="-", label="Cycles (4, 16, 64 spp)")
+        methods = sorted({r["method"] for r in _cycles_rows(s)})
+        for k, method in enumerate(methods):
+            cyc = [(r["frame"]["median_seconds"], r["error"]["rmse"], r["samples"]) for r in _cycles_rows(s)
+                   if r["method"] == method and r.get("frame") and isinstance(r.get("error"), dict)]
+            if cyc:
+                ax.loglog([c[0] for c in cyc], [c[1] for c in cyc], marker="**P"[k % 3], color=f"C{7 + k}",
+                          markersize=9, linestyle="-",
+                          label=f"Cycles {method} ({', '.join(str(c[2]) for c in cyc)} spp)")
         points = [p for line in ax.get_lines() for p in line.get_xydata()]
         if points:
             ax.set_xlim(*span_decade(min(p[0] for p in points), max(p[0] for p in points)))
