@@ -1,16 +1,19 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Speed against error: ``python -m tetvol.bench --out docs``.
 
-Times preprocessing and rendering of the benchmark scenes (Blunt Fin and
-post.vtk from the shared data folder, and generated smooth fields of about
-100k, 1M and 5M tets) at 512^2 and 1024^2, measures every method's error at
-256^2 against the float64 reference (tetvol.bench.reference), and compares
-with VTK's unstructured-grid ray caster on the same scene. Writes
-performance.md, performance.json and speed_vs_error.png into --out.
+Times preprocessing and rendering of the benchmark scenes (Blunt Fin, post.vtk and smoke.vdb from
+the shared data folder, a non-convex torus, and smooth analytic fields of about 100k, 1M and 5M
+tets; cameras and transfer functions in ``scenes/*.json``) at 512^2 and 1024^2, and measures every
+method's error at 256^2 against the float64 reference (tetvol.bench.reference) and, for the
+analytic fields, against the integral over the analytic field itself (tetvol.bench.analytic).
+Peers on the same scene, camera and transfer function: VTK's unstructured-grid mappers on the 1M
+scene, and Blender Cycles on the CPU (tetvol.bench.cycles_runner, run with the bpy environment's
+Python) on the 1M scene written as a VDB and on smoke.vdb. Writes performance.md,
+performance.json, speed_vs_error.png and montage.png into --out.
 
 Timing: a first frame (with the per-field set-up and the psi table) is
 reported apart; then the median, minimum and maximum of --repeats steady
-frames. Error: RMSE, max abs and PSNR over premultiplied RGBA.
+frames (5 for VTK and Cycles). Error: RMSE, max abs and PSNR over premultiplied RGBA.
 """
 from __future__ import annotations
 
@@ -232,10 +235,13 @@ def run_scene(name, args, log) -> dict | None:
                           f"steps/s)" for f in entry["frames"])
         log(f"  tetvol {method}: {times} {err}")
 
-    if name in args.vtk_scenes and not args.no_vtk:
-        scene["vtk"] = run_vtk(mesh, field, camera_json, tf, ref, rows, args, log, truth, images)
+    if not args.no_vtk and (name in args.vtk_scenes or name in args.vtk_partial_scenes):
+        methods = args.vtk_methods if name in args.vtk_scenes else ("raycast_partial",)
+        scene["vtk"] = run_vtk(mesh, field, camera_json, tf, ref, rows, args, log, truth, images, methods)
     if name in args.cycles_scenes and not args.no_cycles:
         scene["cycles"] = run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images)
+    import resource
+    scene["process_peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     scene["_images"] = images
     if name == args.reorder_scene:
         scene["reorder"] = reorder_experiment(mesh, field, camera, tf, args, log)
@@ -324,7 +330,7 @@ def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> di
     return out
 
 
-def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log, truth=None, images=None) -> dict:
+def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log, truth=None, images=None, methods=None) -> dict:
     try:
         from tetvol.bench import vtk_peer
     except ImportError as error:
@@ -332,7 +338,7 @@ def run_vtk(mesh, field, camera_json, tf, ref, rows, args, log, truth=None, imag
         return {"error": str(error)}
     out = {}
     points, tets, values = np.asarray(mesh.points), np.asarray(mesh.tets), np.asarray(mesh.point_data[field])
-    for method in args.vtk_methods:
+    for method in methods or args.vtk_methods:
         entry = {}
         try:
             frames = []
@@ -412,7 +418,10 @@ def main(argv=None) -> int:
     args.reference_budget = 250_000  # tets per reference pixel stride step: keeps each reference near a minute
     args.convergence_scene = "smooth_1m"
     args.reorder_scene = "smooth_1m"
-    args.vtk_scenes = ("smooth_1m",)
+    args.vtk_scenes = ("smooth_1m",)   # every VTK mapper
+    # VTK's ray caster with partial pre-integration on the other scenes of moderate size (on smoke's 7M
+    # and the 5M scene one frame takes minutes)
+    args.vtk_partial_scenes = ("bluntfin", "post", "torus", "smooth_100k")
     args.vtk_methods = ("raycast_partial", "raycast_default", "raycast_linear", "zsweep", "projected_tetra")
     args.vtk_sizes = (512,)
     args.vtk_sizes_partial = (512, 1024)   # the comparison issue's floor is at 1024^2
@@ -432,6 +441,7 @@ def main(argv=None) -> int:
         names = ["bluntfin", "smooth_1m"]
         args.repeats = min(args.repeats, 3)
         args.vtk_methods = ("raycast_partial",)
+        args.vtk_partial_scenes = ()
         args.vtk_sizes_partial = (512,)
         args.vtk_repeats = 1
         args.cycles_configs = (

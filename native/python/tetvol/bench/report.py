@@ -57,7 +57,13 @@ def write(results: dict, out: Path) -> None:
               "vertex records and Green–Gauss gradients (mesh construction plus the first render's field set-up; "
               "reading the file is not included).", ""]
     for s in results["scenes"]:
-        lines += [f"## {s['label']}", ""]
+        lines += [f"## {s['label']}", "", f"Memory: tetvol's render data for this scene take "
+                  f"{s['tets'] * s['bytes_per_tet'] / 2**20:.0f} MiB ({s['bytes_per_tet']:.1f} B/tet)"
+                  + (f"; the Cycles process peaked at {s['cycles']['peak_rss_mib']:.0f} MiB"
+                     if s.get("cycles", {}).get("peak_rss_mib") else "")
+                  + (f"; the benchmark process (tetvol, the references and VTK) had peaked at "
+                     f"{s['process_peak_rss_mib']:.0f} MiB by the end of this scene" if s.get("process_peak_rss_mib")
+                     else "") + ".", ""]
         ref = s.get("reference")
         if ref:
             conv = ref.get("order8_vs_order16_max_abs")
@@ -115,9 +121,7 @@ def write(results: dict, out: Path) -> None:
         lines.append("")
         cycles = s.get("cycles", {})
         if cycles.get("runs"):
-            lines += [f"Cycles: Blender {cycles.get('blender')} on the CPU, peak memory of its process "
-                      f"{cycles.get('peak_rss_mib', 0):.0f} MiB; tetvol's render data for this scene "
-                      f"{s['tets'] * s['bytes_per_tet'] / 2**20:.0f} MiB. Conventions:", ""]
+            lines += [f"Cycles: Blender {cycles.get('blender')} on the CPU. Conventions:", ""]
             lines += [f"- {n}" for n in cycles.get("notes", [])] + [""]
         vtk = s.get("vtk", {})
         notes = sorted({note for entry in vtk.values() for note in entry.get("notes", [])})
