@@ -204,6 +204,10 @@ def run(job):
         write_grid(data["values"], data["index_to_world"], vdb_path)
     bpy.ops.object.volume_import(filepath=vdb_path, align="WORLD")
     volume = bpy.context.active_object
+    # Blender 5.0 turns some files' Y-up grids to Z-up with the object's rotation (smoke.vdb); the
+    # benchmark's scenes live in the grid's own space, as tetvol reads them.
+    import mathutils
+    volume.matrix_world = mathutils.Matrix.Identity(4)
     volume.data.materials.append(volume_material(job["tf"], job["low"], job["high"], job.get("clip_box")))
     results = []
     for size in job["sizes"]:
