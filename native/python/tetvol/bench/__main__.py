@@ -308,7 +308,9 @@ def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> di
             log(f"  Cycles: failed ({done.stderr.strip().splitlines()[-1] if done.stderr.strip() else done.returncode})")
             return {"error": done.stderr[-2000:]}
         result = json.loads((work / "cycles_result.json").read_text())
-        out["blender"], out["peak_rss_mib"] = result["blender"], max(out.get("peak_rss_mib", 0), result["peak_rss_mib"])
+        out["blender"] = result["blender"]
+        if result.get("peak_hwm_mib"):
+            out["peak_hwm_mib"] = max(out.get("peak_hwm_mib", 0), result["peak_hwm_mib"])
         runs += result["runs"]
     import OpenImageIO as oiio
     for run in runs:

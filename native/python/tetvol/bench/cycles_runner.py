@@ -239,10 +239,21 @@ def run(job):
                                 "image": path, "first_seconds": seconds[0], "seconds": seconds[1:],
                                 "median_seconds": statistics.median(seconds[1:]) if seconds[1:] else None})
                 print(f"cycles {size}^2 {tag} {samples} spp: {seconds[-1]:.2f} s", flush=True)
-    import resource
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024   # KiB on Linux
     return {"blender": bpy.app.version_string, "threads": scene.render.threads, "runs": results,
-            "peak_rss_mib": peak}
+            "peak_hwm_mib": peak_resident_mib()}
+
+
+def peak_resident_mib():
+    """This process's own peak resident memory (VmHWM). Not getrusage's ru_maxrss: Linux carries that
+    over execve from the parent, so a child started by a big process would report the parent's peak."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return None
 
 
 if __name__ == "__main__":

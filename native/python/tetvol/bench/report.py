@@ -59,8 +59,8 @@ def write(results: dict, out: Path) -> None:
     for s in results["scenes"]:
         lines += [f"## {s['label']}", "", f"Memory: tetvol's render data for this scene take "
                   f"{s['tets'] * s['bytes_per_tet'] / 2**20:.0f} MiB ({s['bytes_per_tet']:.1f} B/tet)"
-                  + (f"; the Cycles process peaked at {s['cycles']['peak_rss_mib']:.0f} MiB"
-                     if s.get("cycles", {}).get("peak_rss_mib") else "")
+                  + (f"; the Cycles process peaked at {s['cycles']['peak_hwm_mib']:.0f} MiB"
+                     if s.get("cycles", {}).get("peak_hwm_mib") else "")
                   + (f"; the benchmark process (tetvol, the references and VTK) had peaked at "
                      f"{s['process_peak_rss_mib']:.0f} MiB by the end of this scene" if s.get("process_peak_rss_mib")
                      else "") + ".", ""]
