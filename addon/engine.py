@@ -55,8 +55,7 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
         scene = depsgraph.scene
         render = scene.render
         try:
-            width, height = camera_logic.render_size(render.resolution_x, render.resolution_y,
-                                                     render.resolution_percentage)
+            width, height = frame.image_size(scene)
             # With a render border Blender's result covers only the border; tiles are placed relative to it.
             region = camera_logic.border_region(width, height, render.use_border, render.border_min_x,
                                                 render.border_max_x, render.border_min_y, render.border_max_y)

@@ -30,6 +30,12 @@ class PreparedFrame:
     background: tuple | None = None   # linear RGB behind the volume, None: transparent film
 
 
+def image_size(scene) -> tuple:
+    """The render's pixel size (resolution times its percentage)."""
+    render = scene.render
+    return camera_logic.render_size(render.resolution_x, render.resolution_y, render.resolution_percentage)
+
+
 def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=None, region=None,
             camera_override=None) -> PreparedFrame:
     """Everything :func:`render` needs; raises ``SceneError``, ``NativeUnavailable`` or a tetvol error

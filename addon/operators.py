@@ -10,7 +10,6 @@ from bpy.props import BoolProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
 from . import engine, frame, native, scene_volumes, tf_nodes
-from .logic import camera as camera_logic
 
 IMAGE_NAME = "TetVol Render"
 
@@ -106,8 +105,7 @@ class TETVOL_OT_convert(bpy.types.Operator):
     def execute(self, context):
         scene = context.scene
         try:
-            width, height = camera_logic.render_size(scene.render.resolution_x, scene.render.resolution_y,
-                                                     scene.render.resolution_percentage)
+            width, height = frame.image_size(scene)
             prepared = frame.prepare(context.evaluated_depsgraph_get(), scene, width, height)
         except engine.expected_errors() as error:
             self.report({"ERROR"}, str(error))
@@ -140,8 +138,7 @@ class TETVOL_OT_render_image(bpy.types.Operator):
         scene = context.scene
         wm = context.window_manager
         try:
-            width, height = camera_logic.render_size(scene.render.resolution_x, scene.render.resolution_y,
-                                                     scene.render.resolution_percentage)
+            width, height = frame.image_size(scene)
             wm.progress_begin(0, 100)
             try:
                 prepared = frame.prepare(context.evaluated_depsgraph_get(), scene, width, height)

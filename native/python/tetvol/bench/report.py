@@ -221,13 +221,12 @@ def _comparison_floors(results) -> list:
             continue
         frame = best.get("frame") or max((r["frame"] for r in same), key=lambda f: f["median_seconds"])
         lower_bound = best.get("frame") is None
-        mine = [(name, _frame(e, 512)) for name, e in s["methods"].items()
-                if isinstance(e.get(key), dict) and e[key]["rmse"] <= best[key]["rmse"] and _frame(e, 512)]
+        mine = _fastest_within(s, best[key]["rmse"], key)
         if not mine:
             rows.append(f"| {s['label']}: tetvol reaches Cycles' best error in under a tenth of its time | 10x | "
                         f"no tetvol method reaches RMSE {best[key]['rmse']:.1e} | no |")
             continue
-        name, f5 = min(mine, key=lambda m: m[1]["median_seconds"])
+        name, f5 = mine
         ratio = frame["median_seconds"] / f5["median_seconds"]
         against = "the analytic truth" if key == "error_analytic" else "the float64 reference"
         rows.append(f"| {s['label']}: tetvol reaches Cycles' best error ({best['method']}, {best['samples']} spp, RMSE "
@@ -289,16 +288,18 @@ def _ratios(scene):
         verr = ventry.get("error")
         if f5 is None or not isinstance(verr, dict):
             continue
-        best = None
-        for name, entry in scene["methods"].items():
-            err = entry.get("error")
-            mine = _frame(entry, 512)
-            if isinstance(err, dict) and mine and err["rmse"] <= verr["rmse"]:
-                if best is None or mine["median_seconds"] < best[1]:
-                    best = (name, mine["median_seconds"])
+        best = _fastest_within(scene, verr["rmse"], "error")
         if best:
-            out[vname] = (f5["median_seconds"] / best[1], best[0])
+            name, frame = best
+            out[vname] = (f5["median_seconds"] / frame["median_seconds"], name)
     return out
+
+
+def _fastest_within(scene, rmse: float, key: str):
+    """(name, 512^2 frame) of the fastest tetvol method whose ``key`` error is at most ``rmse``, or None."""
+    within = [(name, _frame(entry, 512)) for name, entry in scene["methods"].items()
+              if isinstance(entry.get(key), dict) and entry[key]["rmse"] <= rmse and _frame(entry, 512)]
+    return min(within, key=lambda m: m[1]["median_seconds"]) if within else None
 
 
 def _plot(results, path: Path) -> None:
