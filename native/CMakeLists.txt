@@ -28,10 +28,12 @@ add_library(tetvol_core STATIC
   src/mesh/grid_to_tets.cpp
   src/mesh/tet_mesh.cpp
   src/accel/bvh_build.cpp
+  src/render/frame.cpp
   src/render/prepared_mesh.cpp
   src/render/packet_tracer.cpp
   src/render/psi_table.cpp
   src/render/renderer.cpp
+  src/scene/scene.cpp
 )
 target_include_directories(tetvol_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 find_package(Threads REQUIRED)
@@ -77,14 +79,16 @@ if(TETVOL_CUDA AND CMAKE_CUDA_COMPILER)
   endif()
   enable_language(CUDA)
   find_package(CUDAToolkit REQUIRED)
-  add_library(tetvol_gpu STATIC src/cuda/cuda_backend.cu)
-  set_target_properties(tetvol_gpu PROPERTIES CUDA_STANDARD 17 CUDA_STANDARD_REQUIRED ON)
-  target_compile_options(tetvol_gpu PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:-O3 --Werror=all-warnings>)
-  target_link_libraries(tetvol_gpu PUBLIC tetvol_core PRIVATE CUDA::cudart_static)
+  # Part of the core (the frame picks the backend at run time).
+  target_sources(tetvol_core PRIVATE src/cuda/cuda_backend.cu)
+  # (the target exists before CUDA is enabled, so it takes the architectures here)
+  set_target_properties(tetvol_core PROPERTIES CUDA_STANDARD 17 CUDA_STANDARD_REQUIRED ON
+                        CUDA_ARCHITECTURES "${CMAKE_CUDA_ARCHITECTURES}")
+  target_compile_options(tetvol_core PRIVATE $<$<COMPILE_LANGUAGE:CUDA>:-O3 --Werror=all-warnings>)
+  target_link_libraries(tetvol_core PRIVATE CUDA::cudart_static)
   message(STATUS "tetvol: CUDA backend on (${CMAKE_CUDA_COMPILER}, architectures ${CMAKE_CUDA_ARCHITECTURES})")
 else()
-  add_library(tetvol_gpu STATIC src/cuda/cuda_stub.cpp)
-  target_link_libraries(tetvol_gpu PUBLIC tetvol_core)
+  target_sources(tetvol_core PRIVATE src/cuda/cuda_stub.cpp)
   message(STATUS "tetvol: CUDA backend off (no CUDA compiler found)")
 endif()
 
@@ -95,7 +99,7 @@ if(TETVOL_BUILD_PYTHON)
   # symbols lets profilers and crash reports name the core's functions. (Its
   # other extra, LTO, would only touch the thin bindings.)
   pybind11_add_module(_core MODULE NO_EXTRAS bindings/module.cpp)
-  target_link_libraries(_core PRIVATE tetvol_core tetvol_gpu)
+  target_link_libraries(_core PRIVATE tetvol_core)
   target_compile_definitions(_core PRIVATE TETVOL_VERSION="${PROJECT_VERSION}")
   install(TARGETS _core LIBRARY DESTINATION tetvol)
 endif()

@@ -134,7 +134,7 @@ def test09_backends():
 
 @pytest.mark.parametrize("kwargs, message", [
     (dict(width=0), "image size"),
-    (dict(width=2.5), "integers"),
+    (dict(width=2.5), "width must be an integer"),
     (dict(mode="fast"), "mode must be"),
     (dict(field="nope"), "field 'nope' not found; the mesh has: value"),
     (dict(early_termination=1.5), "early_termination"),

@@ -25,9 +25,10 @@
 #include "../src/mesh/gradients.h"
 #include "../src/mesh/grid_to_tets.h"
 #include "../src/mesh/tet_mesh.h"
+#include "../src/render/frame.h"
 #include "../src/render/prepared_mesh.h"
 #include "../src/render/psi_table.h"
-#include "../src/render/renderer.h"
+#include "../src/scene/scene.h"
 
 #ifndef TETVOL_VERSION
 #define TETVOL_VERSION "0.0.0"
@@ -67,18 +68,8 @@ py::array view_of(const T* data, std::vector<py::ssize_t> shape, py::handle owne
     return std::move(out);
 }
 
-// The mesh as Python sees it: the validated mesh and its render arrays.
-struct NativeMesh {
-    std::unique_ptr<TetMesh> mesh;
-    std::unique_ptr<PreparedMesh> prepared;
-    // Per field, its render arrays on the GPU once a CUDA frame asked for
-    // them; freed with the mesh.
-    std::map<std::string, DeviceMeshPtr> device;
-    std::mutex device_mutex;
-};
-
-py::dict report_dict(const NativeMesh& m) {
-    const MeshReport& r = m.mesh->report();
+py::dict report_dict(const PreparedMesh& m) {
+    const MeshReport& r = m.mesh().report();
     py::dict d;
     d["num_points"] = r.num_points;
     d["num_tets"] = r.num_tets;
@@ -92,7 +83,7 @@ py::dict report_dict(const NativeMesh& m) {
     d["inverted_tets"] = r.inverted_tets;
     d["interior_faces"] = r.interior_faces;
     d["boundary_faces"] = r.boundary_faces;
-    d["hanging_faces"] = m.prepared->hanging_faces();
+    d["hanging_faces"] = m.hanging_faces();
     d["inconsistent_neighbors"] = r.inconsistent_neighbors;
     d["components"] = r.components;
     d["min_quality"] = r.min_quality;
@@ -101,8 +92,8 @@ py::dict report_dict(const NativeMesh& m) {
     return d;
 }
 
-std::unique_ptr<NativeMesh> make_mesh(DoubleArray points, Int64Array tets, py::dict fields, int threads, bool reorder,
-                                      py::dict gradients) {
+std::shared_ptr<PreparedMesh> make_mesh(DoubleArray points, Int64Array tets, py::dict fields, int threads, bool reorder,
+                                        py::dict gradients) {
     require_shape(points, "points", {-1, 3});
     require_shape(tets, "tets", {-1, 4});
     const int64_t n = points.shape(0);
@@ -123,19 +114,17 @@ std::unique_ptr<NativeMesh> make_mesh(DoubleArray points, Int64Array tets, py::d
         require_shape(g, ("point_gradients['" + name + "']").c_str(), {n, 3});
         gradient_map[name] = std::vector<double>(g.data(), g.data() + 3 * n);
     }
-    auto out = std::make_unique<NativeMesh>();
     const int64_t* tet_data = tets.data();
     const int64_t m = tets.shape(0);
     py::gil_scoped_release release;
     MeshOptions options;
     options.threads = threads;
-    out->mesh = std::make_unique<TetMesh>(std::move(pts), tet_data, m, std::move(field_map), options,
+    auto mesh = std::make_unique<TetMesh>(std::move(pts), tet_data, m, std::move(field_map), options,
                                           std::move(gradient_map));
     GeometryOptions geometry;
     geometry.threads = threads;
     geometry.reorder = reorder;
-    out->prepared = std::make_unique<PreparedMesh>(*out->mesh, geometry);
-    return out;
+    return std::make_shared<PreparedMesh>(std::move(mesh), geometry);
 }
 
 CellType cell_type_from_name(const std::string& name) {
@@ -153,26 +142,13 @@ Vec3d vec3_from(const py::handle& h, const char* name) {
     return Vec3d{seq[0], seq[1], seq[2]};
 }
 
-py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera, FloatArray tf_values,
-                        FloatArray tf_rgbt, FloatArray iso_values, FloatArray iso_rgba, const std::string& mode,
-                        int psi_size, py::dict shading, FloatArray lights, const std::string& normals,
-                        float opacity_threshold, int max_steps, int threads, int tile_size, bool simd,
-                        bool thin_polynomial, const std::string& backend, py::object poll,
-                        py::array_t<float, py::array::c_style> rgba, py::array_t<float, py::array::c_style> depth) {
-    require_shape(tf_values, "tf values", {-1});
-    require_shape(tf_rgbt, "tf colors", {tf_values.shape(0), 4});
-    require_shape(iso_values, "isovalues", {-1});
-    require_shape(iso_rgba, "isosurface colors", {iso_values.shape(0), 4});
-    require_shape(lights, "lights", {-1, 6});
-    if (lights.shape(0) > kMaxLights) fail(ErrorKind::InvalidArgument, "at most ", kMaxLights, " lights");
-
-    FrameRequest req;
-    CameraView& cam = req.camera;
+CameraView camera_from(const py::dict& camera) {
+    CameraView cam;
     const std::string projection = py::cast<std::string>(camera["projection"]);
     if (projection == "perspective") cam.projection = Projection::Perspective;
     else if (projection == "orthographic") cam.projection = Projection::Orthographic;
     else fail(ErrorKind::InvalidArgument, "camera projection must be 'perspective' or 'orthographic', got '", projection, "'");
-    cam.eye = vec3_from(camera["eye"], "camera eye") - m.prepared->origin();
+    cam.eye = vec3_from(camera["eye"], "camera eye");
     cam.forward = vec3_from(camera["forward"], "camera forward");
     cam.right = vec3_from(camera["right"], "camera right");
     cam.up = vec3_from(camera["up"], "camera up");
@@ -184,99 +160,29 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
     cam.y1 = window[3];
     cam.near_dist = py::cast<double>(camera["near"]);
     cam.far_dist = py::cast<double>(camera["far"]);
-    cam.height = static_cast<int32_t>(rgba.shape(0));
-    cam.width = static_cast<int32_t>(rgba.shape(1));
-    require_shape(rgba, "rgba", {cam.height, cam.width, 4});
-    require_shape(depth, "depth", {cam.height, cam.width});
+    return cam;
+}
 
-    RenderParams& p = req.params;
-    if (mode == "preint") p.integration.mode = IntegrationMode::PreIntegrated;
-    else if (mode == "exact") p.integration.mode = IntegrationMode::Exact;
-    else fail(ErrorKind::InvalidArgument, "mode must be 'preint' or 'exact', got '", mode, "'");
-    const int32_t k = static_cast<int32_t>(tf_values.shape(0));
-    std::vector<float> inv_width(k > 1 ? k - 1 : 0);
-    for (int32_t i = 0; i + 1 < k; ++i) {
-        const float w = tf_values.data()[i + 1] - tf_values.data()[i];
-        inv_width[i] = w > 0.0f ? 1.0f / w : 0.0f;
-    }
-    std::vector<Vec4f> rgbt(k);
-    std::memcpy(rgbt.data(), tf_rgbt.data(), sizeof(float) * 4 * k);
-    p.tf.n = k;
-    p.tf.values = tf_values.data();
-    p.tf.rgbt = rgbt.data();
-    p.tf.inv_width = inv_width.data();
-    const int32_t ni = static_cast<int32_t>(iso_values.shape(0));
-    std::vector<Vec4f> iso_co(ni);
-    std::memcpy(iso_co.data(), iso_rgba.data(), sizeof(float) * 4 * ni);
-    p.iso.n = ni;
-    p.iso.values = iso_values.data();
-    p.iso.color_opacity = iso_co.data();
-    p.shading.ambient = py::cast<float>(shading["ambient"]);
-    p.shading.diffuse = py::cast<float>(shading["diffuse"]);
-    p.shading.specular = py::cast<float>(shading["specular"]);
-    p.shading.shininess = py::cast<float>(shading["shininess"]);
-    p.shading.num_lights = static_cast<int32_t>(lights.shape(0));
-    for (int32_t i = 0; i < p.shading.num_lights; ++i) {
-        const float* l = lights.data() + 6 * i;
-        p.shading.lights[i].to_light = Vec3f{l[0], l[1], l[2]};
-        p.shading.lights[i].color = Vec3f{l[3], l[4], l[5]};
-    }
-    if (normals == "smooth") p.normals = NormalMode::Smooth;
-    else if (normals == "flat") p.normals = NormalMode::Flat;
-    else fail(ErrorKind::InvalidArgument, "normals must be 'smooth' or 'flat', got '", normals, "'");
-    p.opacity_threshold = opacity_threshold;
-    p.max_steps = max_steps;
-    req.threads = threads;
-    req.tile_size = tile_size;
-    req.simd = simd;
-    req.rgba = rgba.mutable_data();
-    req.depth = depth.mutable_data();
-    if (!poll.is_none()) {
-        req.poll = [poll](double fraction, const std::vector<TileRect>& tiles) {
-            py::gil_scoped_acquire acquire;
-            py::list done;
-            for (const TileRect& t : tiles) done.append(py::make_tuple(t.x, t.y, t.width, t.height));
-            return py::cast<bool>(poll(fraction, done));
-        };
-    }
+Affine3d affine_from(DoubleArray matrix) {
+    require_shape(matrix, "transform", {4, 4});
+    const double* m = matrix.data();
+    if (m[12] != 0.0 || m[13] != 0.0 || m[14] != 0.0 || m[15] != 1.0)
+        fail(ErrorKind::InvalidArgument, "transform: the last row must be (0, 0, 0, 1) (an affine map), got (", m[12],
+             ", ", m[13], ", ", m[14], ", ", m[15], ")");
+    Affine3d a;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 4; ++c) a.m[r][c] = m[4 * r + c];
+    return a;
+}
 
-    FrameStats stats;
-    double field_seconds = 0.0, psi_seconds = 0.0, upload_seconds = 0.0;
-    size_t bytes_on_device = 0;
-    {
-        py::gil_scoped_release release;
-        const bool cached = m.prepared->has_field(field);
-        const PreparedField& prepared = m.prepared->field(field, threads);
-        field_seconds = cached ? 0.0 : prepared.seconds;
-        if (p.integration.mode == IntegrationMode::PreIntegrated && k > 0) {
-            const auto psi_start = std::chrono::steady_clock::now();
-            const std::vector<float>& table = psi_table(psi_size, threads);
-            psi_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - psi_start).count();
-            p.integration.psi.data = table.data();
-            p.integration.psi.n = psi_size;
-        }
-        if (!thin_polynomial) p.integration.psi.thin_depth = -1.0f;
-        const MeshView view = m.prepared->view(prepared);
-        if (backend == "cuda") {
-            const DeviceMesh* device = nullptr;
-            {
-                std::lock_guard<std::mutex> lock(m.device_mutex);
-                DeviceMeshPtr& slot = m.device[field];
-                if (!slot) {
-                    const auto upload_start = std::chrono::steady_clock::now();
-                    slot = upload_mesh(view);
-                    upload_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - upload_start).count();
-                }
-                device = slot.get();
-                bytes_on_device = device_bytes(*device);
-            }
-            stats = render_frame_cuda(*m.prepared, *device, req);
-        } else if (backend == "cpu") {
-            stats = render_frame(*m.prepared, view, req);
-        } else {
-            fail(ErrorKind::InvalidArgument, "backend must be 'cpu' or 'cuda', got '", backend, "'");
-        }
-    }
+// A numpy view of memory owned by the frame's buffers (kept alive by `owner`).
+template <typename T>
+py::array frame_array(T* data, std::vector<py::ssize_t> shape, py::handle owner) {
+    return py::array_t<T>(shape, data, owner);
+}
+
+py::dict stats_dict(const FrameResult& r) {
+    const FrameStats& stats = r.stats;
     py::dict d;
     d["rays"] = stats.rays;
     d["tet_steps"] = stats.tet_steps;
@@ -286,23 +192,74 @@ py::dict render_binding(NativeMesh& m, const std::string& field, py::dict camera
     d["degenerate_steps"] = stats.degenerate_steps;
     d["face_tests"] = stats.face_tests;
     d["nan_pixels"] = stats.nan_pixels;
+    d["dropped_volumes"] = stats.dropped_volumes;
     d["tiles_done"] = stats.tiles_done;
     d["tiles_total"] = stats.tiles_total;
     d["cancelled"] = stats.cancelled;
     d["eye_inside"] = stats.eye_inside;
     d["render_seconds"] = stats.render_seconds;
-    d["setup_seconds"] = stats.setup_seconds + psi_seconds;
-    d["psi_table_seconds"] = psi_seconds;
-    d["field_seconds"] = field_seconds;
+    d["setup_seconds"] = stats.setup_seconds;
+    d["psi_table_seconds"] = r.psi_seconds;
+    d["field_seconds"] = r.field_seconds;
     d["threads"] = stats.threads;
     d["simd"] = stats.simd;
-    d["bytes_per_tet"] = m.prepared->bytes_per_tet();
-    if (backend == "cuda") {
+    d["volumes"] = r.volumes;
+    d["num_tets"] = r.tets;
+    d["bytes_per_tet"] = r.bytes_per_tet;
+    d["backend"] = r.backend == Backend::Cuda ? "cuda" : "cpu";
+    if (r.backend == Backend::Cuda) {
         d["kernel_seconds"] = stats.kernel_seconds;
-        d["upload_seconds"] = upload_seconds;  // nonzero on the frame that uploaded the field
-        d["device_bytes_per_tet"] = static_cast<double>(bytes_on_device) / std::max<int64_t>(1, m.prepared->num_tets());
+        d["upload_seconds"] = r.upload_seconds;  // nonzero on a frame that uploaded a field
+        d["device_bytes_per_tet"] = r.device_bytes_per_tet;
     }
     return d;
+}
+
+// Renders a frame: (rgba, depth, stats). `poll(fraction, tiles, rgba, depth)`
+// is called on this thread with the GIL while the frame renders (the arrays
+// are the frame's, filled in as far as `tiles` say); a true result cancels.
+// Without it the frame still stops for Ctrl-C (a pending KeyboardInterrupt).
+py::tuple render_binding(const Scene& scene, const py::dict& camera, int32_t width, int32_t height,
+                         const FrameSettings& settings, py::object poll) {
+    const CameraView cam = camera_from(camera);
+    auto buffers = std::make_shared<FrameBuffers>(width, height);
+    py::capsule owner(new std::shared_ptr<FrameBuffers>(buffers),
+                      [](void* p) { delete static_cast<std::shared_ptr<FrameBuffers>*>(p); });
+    py::array rgba = frame_array(buffers->rgba(), {height, width, 4}, owner);
+    py::array depth = frame_array(buffers->depth(), {height, width}, owner);
+    const FramePoll poll_fn = [&](double fraction, const std::vector<TileRect>& tiles) {
+        py::gil_scoped_acquire acquire;
+        if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+        if (poll.is_none()) return false;
+        py::list done;
+        for (const TileRect& t : tiles) done.append(py::make_tuple(t.x, t.y, t.width, t.height));
+        return py::cast<bool>(poll(fraction, done, rgba, depth));
+    };
+    FrameResult result;
+    {
+        py::gil_scoped_release release;
+        result = render_frame(scene, cam, settings, *buffers, poll_fn);
+    }
+    return py::make_tuple(rgba, depth, stats_dict(result));
+}
+
+IntegrationMode mode_from(const std::string& mode) {
+    if (mode == "preint") return IntegrationMode::PreIntegrated;
+    if (mode == "exact") return IntegrationMode::Exact;
+    fail(ErrorKind::InvalidArgument, "mode must be 'preint' or 'exact', got '", mode, "'");
+}
+
+NormalMode normals_from(const std::string& normals) {
+    if (normals == "smooth") return NormalMode::Smooth;
+    if (normals == "flat") return NormalMode::Flat;
+    fail(ErrorKind::InvalidArgument, "normals must be 'smooth' or 'flat', got '", normals, "'");
+}
+
+Backend backend_from(const std::string& backend) {
+    if (backend == "auto") return Backend::Auto;
+    if (backend == "cpu") return Backend::Cpu;
+    if (backend == "cuda") return Backend::Cuda;
+    fail(ErrorKind::InvalidArgument, "backend must be 'auto', 'cpu' or 'cuda', got '", backend, "'");
 }
 
 template <typename F>
@@ -345,83 +302,138 @@ PYBIND11_MODULE(_core, mod) {
         }
     });
 
-    py::class_<NativeMesh>(mod, "Mesh")
+    py::class_<PreparedMesh, std::shared_ptr<PreparedMesh>>(mod, "TetMesh")
         .def(py::init(&make_mesh), py::arg("points"), py::arg("tets"), py::arg("fields"), py::arg("threads") = 0,
              py::arg("reorder") = true, py::arg("gradients") = py::dict())
         .def_property_readonly("points", [](py::object self) {
-            const auto& m = self.cast<const NativeMesh&>();
-            return view_of(m.mesh->points().data(), {m.mesh->num_points(), 3}, self);
+            const TetMesh& m = self.cast<const PreparedMesh&>().mesh();
+            return view_of(m.points().data(), {m.num_points(), 3}, self);
         })
         .def_property_readonly("tets", [](py::object self) {
-            const auto& m = self.cast<const NativeMesh&>();
-            return view_of(m.mesh->tets().data(), {m.mesh->num_tets(), 4}, self);
+            const TetMesh& m = self.cast<const PreparedMesh&>().mesh();
+            return view_of(m.tets().data(), {m.num_tets(), 4}, self);
         })
         .def_property_readonly("neighbors", [](py::object self) {
-            const auto& m = self.cast<const NativeMesh&>();
-            return view_of(m.mesh->neighbors().data(), {m.mesh->num_tets(), 4}, self);
+            const TetMesh& m = self.cast<const PreparedMesh&>().mesh();
+            return view_of(m.neighbors().data(), {m.num_tets(), 4}, self);
         })
         .def_property_readonly("boundary_faces", [](py::object self) {
-            const auto& m = self.cast<const NativeMesh&>();
-            const auto& b = m.mesh->boundary_faces();
+            const auto& b = self.cast<const PreparedMesh&>().mesh().boundary_faces();
             return view_of(b.data(), {static_cast<py::ssize_t>(b.size())}, self);
         })
         .def("field", [](py::object self, const std::string& name) {
-            const auto& m = self.cast<const NativeMesh&>();
-            const auto& values = m.mesh->field(name);
+            const auto& values = self.cast<const PreparedMesh&>().mesh().field(name);
             return view_of(values.data(), {static_cast<py::ssize_t>(values.size())}, self);
         })
-        .def_property_readonly("field_names", [](const NativeMesh& m) {
+        .def_property_readonly("field_names", [](const PreparedMesh& m) {
             std::vector<std::string> names;
-            for (const auto& entry : m.mesh->fields()) names.push_back(entry.first);
+            for (const auto& entry : m.mesh().fields()) names.push_back(entry.first);
             return names;
         })
         .def_property_readonly("report", &report_dict)
-        .def_property_readonly("construction_seconds", [](const NativeMesh& m) { return m.mesh->construction_seconds(); })
-        .def_property_readonly("geometry_seconds", [](const NativeMesh& m) { return m.prepared->geometry_seconds(); })
-        .def_property_readonly("bytes_per_tet", [](const NativeMesh& m) { return m.prepared->bytes_per_tet(); })
-        .def("prepare_field", [](NativeMesh& m, const std::string& name, int threads) {
+        .def_property_readonly("construction_seconds", [](const PreparedMesh& m) { return m.mesh().construction_seconds(); })
+        .def_property_readonly("geometry_seconds", &PreparedMesh::geometry_seconds)
+        .def_property_readonly("bytes_per_tet", &PreparedMesh::bytes_per_tet)
+        .def("prepare_field", [](PreparedMesh& m, const std::string& name, int threads) {
             py::gil_scoped_release release;
-            const PreparedField& f = m.prepared->field(name, threads);
+            const PreparedField& f = m.field(name, threads);
             return py::make_tuple(f.seconds, f.min_value, f.max_value);
         }, py::arg("name"), py::arg("threads") = 0)
-        .def("tet_gradients", [](const NativeMesh& m, const std::string& name, int threads) {
-            const auto& values = m.mesh->field(name);
+        .def("tet_gradients", [](const PreparedMesh& pm, const std::string& name, int threads) {
+            const TetMesh& m = pm.mesh();
+            const auto& values = m.field(name);
             std::vector<double> g;
             {
                 py::gil_scoped_release release;
-                g = tet_gradients(m.mesh->points().data(), m.mesh->tets().data(), m.mesh->num_tets(), values.data(), threads);
+                g = tet_gradients(m.points().data(), m.tets().data(), m.num_tets(), values.data(), threads);
             }
-            DoubleArray out({m.mesh->num_tets(), int64_t(3)});
-            std::memcpy(out.mutable_data(), g.data(), sizeof(double) * g.size());
+            DoubleArray out({m.num_tets(), int64_t(3)});
+            std::copy(g.begin(), g.end(), out.mutable_data());
             return out;
         }, py::arg("name"), py::arg("threads") = 0)
-        .def("vertex_gradients", [](const NativeMesh& m, const std::string& name, int threads) {
-            const auto& values = m.mesh->field(name);
+        .def("vertex_gradients", [](const PreparedMesh& pm, const std::string& name, int threads) {
+            const TetMesh& m = pm.mesh();
+            const auto& values = m.field(name);
             std::vector<double> g;
-            if (const std::vector<double>* given = m.mesh->given_gradients(name)) {
+            if (const std::vector<double>* given = m.given_gradients(name)) {
                 g = *given;
             } else {
                 py::gil_scoped_release release;
-                g = vertex_gradients(m.mesh->points().data(), m.mesh->num_points(), m.mesh->tets().data(),
-                                     m.mesh->num_tets(), values.data(), threads);
+                g = vertex_gradients(m.points().data(), m.num_points(), m.tets().data(), m.num_tets(), values.data(),
+                                     threads);
             }
-            DoubleArray out({m.mesh->num_points(), int64_t(3)});
-            std::memcpy(out.mutable_data(), g.data(), sizeof(double) * g.size());
+            DoubleArray out({m.num_points(), int64_t(3)});
+            std::copy(g.begin(), g.end(), out.mutable_data());
             return out;
         }, py::arg("name"), py::arg("threads") = 0)
-        .def("locate", [](const NativeMesh& m, py::object point, int threads) {
+        .def("locate", [](const PreparedMesh& m, py::object point, int threads) {
             const Vec3d p = vec3_from(point, "point");
             py::gil_scoped_release release;
-            const int32_t r = m.prepared->locate(p, threads);
-            return r < 0 ? -1 : m.prepared->tet_order()[r];
+            const int32_t r = m.locate(p, threads);
+            return r < 0 ? -1 : m.tet_order()[r];
         }, py::arg("point"), py::arg("threads") = 0);
 
-    mod.def("render", &render_binding, py::arg("mesh"), py::arg("field"), py::arg("camera"), py::arg("tf_values"),
-            py::arg("tf_rgbt"), py::arg("iso_values"), py::arg("iso_rgba"), py::arg("mode"), py::arg("psi_size"),
-            py::arg("shading"), py::arg("lights"), py::arg("normals"), py::arg("opacity_threshold"),
-            py::arg("max_steps"), py::arg("threads"), py::arg("tile_size"), py::arg("simd"),
-            py::arg("thin_polynomial"), py::arg("backend"), py::arg("poll"),
-            py::arg("rgba").noconvert(), py::arg("depth").noconvert());
+    py::class_<Scene>(mod, "Scene")
+        .def(py::init<>())
+        .def("add", [](Scene& scene, std::shared_ptr<PreparedMesh> mesh, const std::string& field,
+                       DoubleArray tf_points, DoubleArray iso_values, DoubleArray iso_rgba, DoubleArray transform) {
+            require_shape(tf_points, "tf points", {-1, 5});
+            require_shape(iso_values, "isovalues", {-1});
+            require_shape(iso_rgba, "isosurface colours", {iso_values.shape(0), 4});
+            TransferFunction tf(tf_points.data(), tf_points.shape(0));
+            Isosurfaces iso(iso_values.data(), iso_rgba.data(), iso_values.shape(0));
+            return scene.add(std::move(mesh), field, std::move(tf), std::move(iso), affine_from(transform));
+        }, py::arg("mesh"), py::arg("field"), py::arg("tf_points"), py::arg("iso_values"), py::arg("iso_rgba"),
+           py::arg("transform"))
+        .def("__len__", &Scene::size);
+
+    py::class_<FrameSettings>(mod, "FrameSettings")
+        .def(py::init<>())
+        .def_property("mode", [](const FrameSettings& s) { return s.mode == IntegrationMode::Exact ? "exact" : "preint"; },
+                      [](FrameSettings& s, const std::string& v) { s.mode = mode_from(v); })
+        .def_readwrite("psi_size", &FrameSettings::psi_size)
+        .def_readwrite("thin_polynomial", &FrameSettings::thin_polynomial)
+        .def_property("normals", [](const FrameSettings& s) { return s.normals == NormalMode::Flat ? "flat" : "smooth"; },
+                      [](FrameSettings& s, const std::string& v) { s.normals = normals_from(v); })
+        .def_readwrite("opacity_threshold", &FrameSettings::opacity_threshold)
+        .def_readwrite("max_steps", &FrameSettings::max_steps)
+        .def_readwrite("threads", &FrameSettings::threads)
+        .def_readwrite("tile_size", &FrameSettings::tile_size)
+        .def_readwrite("simd", &FrameSettings::simd)
+        .def_property("backend", [](const FrameSettings& s) {
+                          return s.backend == Backend::Cuda ? "cuda" : (s.backend == Backend::Cpu ? "cpu" : "auto");
+                      },
+                      [](FrameSettings& s, const std::string& v) { s.backend = backend_from(v); })
+        .def_property("samples_per_axis", [](const FrameSettings& s) { return s.film.samples_per_axis; },
+                      [](FrameSettings& s, int32_t n) { s.film.samples_per_axis = n; })
+        .def_property("depth_along_axis", [](const FrameSettings& s) { return s.film.depth_along_axis; },
+                      [](FrameSettings& s, bool v) { s.film.depth_along_axis = v; })
+        .def("set_background", [](FrameSettings& s, py::object rgba) {
+            s.film.has_background = !rgba.is_none();
+            if (rgba.is_none()) return;
+            auto c = py::cast<std::vector<float>>(rgba);
+            if (c.size() != 4) fail(ErrorKind::InvalidArgument, "background: expected (r, g, b, a)");
+            s.film.background = Vec4f{c[0], c[1], c[2], c[3]};
+        }, py::arg("rgba"))
+        .def("set_shading", [](FrameSettings& s, float ambient, float diffuse, float specular, float shininess,
+                               FloatArray lights) {
+            require_shape(lights, "lights", {-1, 6});
+            if (lights.shape(0) > kMaxLights) fail(ErrorKind::InvalidArgument, "at most ", kMaxLights, " lights");
+            s.shading.ambient = ambient;
+            s.shading.diffuse = diffuse;
+            s.shading.specular = specular;
+            s.shading.shininess = shininess;
+            s.shading.num_lights = static_cast<int32_t>(lights.shape(0));
+            for (int32_t i = 0; i < s.shading.num_lights; ++i) {
+                const float* l = lights.data() + 6 * i;
+                s.shading.lights[i].to_light = Vec3f{l[0], l[1], l[2]};
+                s.shading.lights[i].color = Vec3f{l[3], l[4], l[5]};
+            }
+        }, py::arg("ambient"), py::arg("diffuse"), py::arg("specular"), py::arg("shininess"), py::arg("lights"));
+
+    mod.def("render", &render_binding, py::arg("scene"), py::arg("camera"), py::arg("width"), py::arg("height"),
+            py::arg("settings"), py::arg("poll") = py::none());
+    mod.def("default_max_steps", &default_max_steps, py::arg("num_tets"));
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
                             DoubleArray support_hi, DoubleArray isovalues, bool cull, py::object poll) {
@@ -458,10 +470,10 @@ PYBIND11_MODULE(_core, mod) {
         Int64Array tets({m, int64_t(4)});
         DoubleArray vals({n});
         DoubleArray grads({n, int64_t(3)});
-        std::memcpy(grads.mutable_data(), out.gradients.data(), sizeof(double) * out.gradients.size());
-        std::memcpy(points.mutable_data(), out.points.data(), sizeof(double) * out.points.size());
-        std::memcpy(tets.mutable_data(), out.tets.data(), sizeof(int64_t) * out.tets.size());
-        std::memcpy(vals.mutable_data(), out.values.data(), sizeof(double) * out.values.size());
+        std::copy(out.gradients.begin(), out.gradients.end(), grads.mutable_data());
+        std::copy(out.points.begin(), out.points.end(), points.mutable_data());
+        std::copy(out.tets.begin(), out.tets.end(), tets.mutable_data());
+        std::copy(out.values.begin(), out.values.end(), vals.mutable_data());
         return py::make_tuple(points, tets, vals, grads, out.cells_total, out.cells_kept);
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
        py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("poll"));
@@ -477,7 +489,7 @@ PYBIND11_MODULE(_core, mod) {
             split_cells(t, cells.data(), cells.shape(0), points.data(), points.shape(0), tets);
         }
         Int64Array out({static_cast<int64_t>(tets.size() / 4), int64_t(4)});
-        std::memcpy(out.mutable_data(), tets.data(), sizeof(int64_t) * tets.size());
+        std::copy(tets.begin(), tets.end(), out.mutable_data());
         return out;
     }, py::arg("cell_type"), py::arg("cells"), py::arg("points"));
 
@@ -502,8 +514,8 @@ PYBIND11_MODULE(_core, mod) {
     });
     mod.def("psi_lookup", [](FloatArray a, FloatArray b, int n) {
         if (a.size() != b.size()) fail(ErrorKind::InvalidArgument, "a and b must have the same size");
-        const std::vector<float>& table = psi_table(n, 0);
-        PsiParams view{table.data(), n};
+        const PsiTable table = psi_table(n, 0);
+        PsiParams view{table->data(), n};
         py::array_t<float> out(a.request().shape);
         for (py::ssize_t i = 0; i < a.size(); ++i) out.mutable_data()[i] = psi_lookup<Scalar>(view, a.data()[i], b.data()[i]);
         return out;

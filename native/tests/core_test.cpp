@@ -1,7 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
 // The core library used from C++ alone, with no Python: builds a mesh from a
-// grid, renders a frame and checks it against closed forms, and checks the
+// grid, renders a scene of it and checks it against closed forms, and checks the
 // orientation test's antisymmetry and psi's two evaluations against each other.
 #include <cmath>
 #include <cstdio>
@@ -12,9 +12,10 @@
 #include "kernels/ray_frame.h"
 #include "mesh/grid_to_tets.h"
 #include "mesh/tet_mesh.h"
+#include "render/frame.h"
 #include "render/prepared_mesh.h"
 #include "render/psi_table.h"
-#include "render/renderer.h"
+#include "scene/scene.h"
 
 using namespace tetvol;
 
@@ -37,42 +38,40 @@ static void constant_box_renders_its_closed_form() {
     const double m[16] = {h, 0, 0, 0, 0, h, 0, 0, 0, 0, h, 0, 0, 0, 0, 1};
     GridTets grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, nullptr);
     std::map<std::string, std::vector<double>> fields{{"f", grid.values}};
-    TetMesh mesh(grid.points, grid.tets.data(), static_cast<int64_t>(grid.tets.size() / 4), fields, MeshOptions{});
-    EXPECT(mesh.num_tets() == 6 * 64, "%lld tets", static_cast<long long>(mesh.num_tets()));
-    EXPECT(mesh.report().boundary_faces == 2 * 6 * 16, "%lld boundary faces",
-           static_cast<long long>(mesh.report().boundary_faces));
-    PreparedMesh prepared(mesh, GeometryOptions{});
-    const PreparedField& field = prepared.field("f", 0);
-    const MeshView view = prepared.view(field);
+    auto mesh = std::make_unique<TetMesh>(grid.points, grid.tets.data(), static_cast<int64_t>(grid.tets.size() / 4),
+                                          fields, MeshOptions{});
+    EXPECT(mesh->num_tets() == 6 * 64, "%lld tets", static_cast<long long>(mesh->num_tets()));
+    EXPECT(mesh->report().boundary_faces == 2 * 6 * 16, "%lld boundary faces",
+           static_cast<long long>(mesh->report().boundary_faces));
+    auto prepared = std::make_shared<PreparedMesh>(std::move(mesh), GeometryOptions{});
 
-    const float values_tf[2] = {0.0f, 1.0f};
-    const Vec4f rgbt[2] = {{0.8f, 0.4f, 0.2f, 2.0f}, {0.8f, 0.4f, 0.2f, 2.0f}};
-    const float inv_width[1] = {1.0f};
-    const std::vector<float>& table = psi_table(256, 0);
+    // A transfer function of constant colour and extinction 2 over [0, 1].
+    const double tf_points[10] = {0.0, 0.8, 0.4, 0.2, 2.0, 1.0, 0.8, 0.4, 0.2, 2.0};
+    Scene scene;
+    scene.add(prepared, "f", TransferFunction(tf_points, 2), Isosurfaces(), Affine3d{});
     for (IntegrationMode mode : {IntegrationMode::Exact, IntegrationMode::PreIntegrated}) {
-        FrameRequest req;
-        req.camera.projection = Projection::Orthographic;
-        req.camera.eye = Vec3d{0.5, 0.5, -1.0} - prepared.origin();
-        req.camera.forward = {0, 0, 1};
-        req.camera.right = {1, 0, 0};
-        req.camera.up = {0, 1, 0};
-        req.camera.x0 = req.camera.y0 = -0.4;
-        req.camera.x1 = req.camera.y1 = 0.4;
-        req.camera.width = req.camera.height = 8;
-        req.params.tf = TfView{2, values_tf, rgbt, inv_width};
-        req.params.integration.mode = mode;
-        req.params.integration.psi = PsiParams{table.data(), 256};
-        req.params.opacity_threshold = 2.0f;
-        std::vector<float> rgba(8 * 8 * 4), depth(8 * 8);
-        req.rgba = rgba.data();
-        req.depth = depth.data();
-        const FrameStats stats = render_frame(prepared, view, req);
+        CameraView camera;
+        camera.projection = Projection::Orthographic;
+        camera.eye = Vec3d{0.5, 0.5, -1.0};
+        camera.forward = {0, 0, 1};
+        camera.right = {1, 0, 0};
+        camera.up = {0, 1, 0};
+        camera.x0 = camera.y0 = -0.4;
+        camera.x1 = camera.y1 = 0.4;
+        FrameSettings settings;
+        settings.mode = mode;
+        settings.psi_size = 256;
+        settings.opacity_threshold = 2.0f;
+        FrameBuffers out(8, 8);
+        const FrameResult result = render_frame(scene, camera, settings, out, nullptr);
         const float alpha = 1.0f - std::exp(-2.0f);
+        const float* rgba = out.rgba();
         for (int p = 0; p < 64; ++p) {
             EXPECT(std::fabs(rgba[4 * p + 3] - alpha) < 1e-5f, "pixel %d alpha %g", p, rgba[4 * p + 3]);
             EXPECT(std::fabs(rgba[4 * p] - 0.8f * alpha) < 1e-5f, "pixel %d red %g", p, rgba[4 * p]);
         }
-        EXPECT(stats.step_cap_hits == 0 && stats.tet_steps > 64, "steps %lld", static_cast<long long>(stats.tet_steps));
+        EXPECT(result.stats.step_cap_hits == 0 && result.stats.tet_steps > 64, "steps %lld",
+               static_cast<long long>(result.stats.tet_steps));
     }
 }
 

@@ -21,7 +21,7 @@ from .image import write_image
 from .io import load, load_plot3d, save
 from .mesh import MeshReport, TetMesh
 from .render import RenderResult, backends, render
-from .scene import DirectionalLight, Isosurface, Shading
+from .scene import DirectionalLight, Isosurface, Scene, SceneVolume, Shading
 from .transfer import TransferFunction
 
 __version__ = _core.__version__
@@ -32,6 +32,8 @@ __all__ = [
     "Isosurface",
     "MeshReport",
     "RenderResult",
+    "Scene",
+    "SceneVolume",
     "Shading",
     "TetMesh",
     "TetvolError",

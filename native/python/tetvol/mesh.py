@@ -132,7 +132,7 @@ class TetMesh:
             if name not in fields:
                 raise InvalidArgumentError(f"point_gradients[{name!r}]: no point_data field of that name")
             gradients[name] = _float_array(values, f"point_gradients[{name!r}]", 2, 3)
-        self._native = _core.Mesh(points, tets, fields, int(threads), bool(reorder), gradients)
+        self._native = _core.TetMesh(points, tets, fields, int(threads), bool(reorder), gradients)
         self._field_order = list((point_data or {}).keys())
         self._report = MeshReport(**self._native.report, notes=tuple(notes))
 

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Isosurfaces and their shading."""
+"""Scenes: volumes placed in the world, their isosurfaces, and the shading of isosurface hits."""
 from __future__ import annotations
 
 import dataclasses
@@ -105,3 +105,89 @@ class Shading:
             lights[i, :3] = -np.asarray(light.direction)
             lights[i, 3:] = np.asarray(light.color) * light.intensity
         return params, lights
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneVolume:
+    """One volume of a :class:`Scene`: ``mesh`` (shared, in its own frame) showing ``field`` through
+    ``tf`` and ``isosurfaces``, placed in the world by ``transform`` (4x4, object to world)."""
+
+    mesh: object
+    field: str
+    tf: object
+    isosurfaces: tuple
+    transform: np.ndarray
+
+
+def isosurface_arrays(isosurfaces) -> tuple:
+    """(values (n,), colour and opacity (n, 4)) of a sequence of :class:`Isosurface`."""
+    if isinstance(isosurfaces, Isosurface):
+        isosurfaces = (isosurfaces,)
+    try:
+        items = list(isosurfaces)
+    except TypeError:
+        raise InvalidArgumentError(f"isosurfaces: expected a sequence of Isosurface, got {isosurfaces!r}") from None
+    for iso in items:
+        if not isinstance(iso, Isosurface):
+            raise InvalidArgumentError(f"isosurfaces must be Isosurface objects, got {iso!r}")
+    values = np.array([iso.value for iso in items], dtype=np.float64)
+    rgba = np.array([[*iso.color, iso.opacity] for iso in items], dtype=np.float64).reshape(len(items), 4)
+    return tuple(items), values, rgba
+
+
+class Scene:
+    """Volumes rendered together.
+
+    Each :meth:`add` places a mesh in the world with an object-to-world matrix; the mesh stays in
+    its own frame and is shared, so one mesh added twice is two volumes and one copy of the data.
+    Rays, not points, are transformed, and extinction is per world unit: a volume scaled up is
+    optically thicker. Where volumes overlap they are overlapping media (their extinctions and
+    emissions add), and the isosurfaces of all volumes are composited in depth order. Render with
+    :func:`tetvol.render`.
+    """
+
+    def __init__(self):
+        from . import _core
+        self._native = _core.Scene()
+        self._volumes = []
+
+    def add(self, mesh, field: str | None = None, tf=None, isosurfaces=(), transform=None) -> int:
+        """Adds ``mesh`` showing ``field`` (None: its first) through ``tf`` (a
+        :class:`~tetvol.TransferFunction`, or None for isosurfaces only) and ``isosurfaces``, placed by
+        ``transform``, a 4x4 affine object-to-world matrix (None: the identity). Returns the volume's
+        index."""
+        from .mesh import TetMesh
+        from .transfer import TransferFunction
+        if not isinstance(mesh, TetMesh):
+            raise InvalidArgumentError(f"scene volume: mesh must be a TetMesh, got {type(mesh).__name__}")
+        if tf is not None and not isinstance(tf, TransferFunction):
+            raise InvalidArgumentError(f"scene volume: tf must be a TransferFunction or None, got {type(tf).__name__}")
+        field = mesh.resolve_field(field)
+        items, iso_values, iso_rgba = isosurface_arrays(isosurfaces)
+        if transform is None:
+            matrix = np.eye(4)
+        else:
+            try:
+                matrix = np.array(transform, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise InvalidArgumentError(f"scene volume transform: expected a 4x4 matrix of numbers, got "
+                                           f"{transform!r}") from None
+            if matrix.shape != (4, 4):
+                raise InvalidArgumentError(f"scene volume transform: expected a 4x4 matrix, got shape {matrix.shape}")
+        points = tf.points if tf is not None else np.zeros((0, 5))
+        index = self._native.add(mesh._native, field, np.ascontiguousarray(points, dtype=np.float64), iso_values,
+                                 iso_rgba, np.ascontiguousarray(matrix))
+        matrix.setflags(write=False)
+        self._volumes.append(SceneVolume(mesh, field, tf, items, matrix))
+        return index
+
+    @property
+    def volumes(self) -> list:
+        """The volumes, in the order they were added."""
+        return list(self._volumes)
+
+    def __len__(self) -> int:
+        return len(self._volumes)
+
+    def __repr__(self) -> str:
+        return f"Scene({len(self._volumes)} volumes)"

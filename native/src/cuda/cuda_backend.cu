@@ -1,9 +1,10 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
-// CUDA backend (see cuda_backend.h). The kernel is trace_ray from
-// kernels/render_ray.h, one thread per pixel: the same code the CPU runs for
-// one ray. Plain device allocations (no managed memory), each call checked;
-// a failure becomes an Error of kind Device naming the call.
+// CUDA backend (see cuda_backend.h). The kernel is trace_scene_ray from
+// kernels/scene_ray.h with the film of kernels/film.h, one thread per pixel:
+// the same code the CPU runs for a ray that meets several volumes. Plain
+// device allocations (no managed memory), each call checked; a failure
+// becomes an Error of kind Device naming the call.
 //
 // Floating point: nvcc fuses multiply-adds by default. The vertex projection,
 // whose bits must agree wherever a vertex is projected, is written with
@@ -24,8 +25,8 @@
 #include <vector>
 
 #include "../common/errors.h"
-#include "../kernels/render_ray.h"
-#include "../render/psi_table.h"
+#include "../kernels/film.h"
+#include "../kernels/scene_ray.h"
 
 namespace tetvol {
 
@@ -80,7 +81,7 @@ DeviceBuffer upload(const T* source, int64_t count, const char* what) {
 
 // Counters of one band of rows, summed per warp before the atomics.
 struct DeviceCounters {
-    unsigned long long steps, reentries, cap_hits, degenerate, face_tests, nan_pixels;
+    unsigned long long steps, reentries, cap_hits, degenerate, face_tests, nan_pixels, dropped_volumes;
     unsigned int max_steps;
 };
 
@@ -90,22 +91,31 @@ __device__ void add_counter(unsigned long long* total, uint64_t value) {
 }
 
 template <IntegrationMode Mode>
-__global__ void trace_band(MeshView m, RenderParams p, CameraView cam, int32_t row0, int32_t rows, float* rgba,
-                           float* depth, DeviceCounters* counters) {
+__global__ void trace_band(const InstanceView* volumes, const int32_t* all, int32_t num_volumes, CameraView cam,
+                           FilmParams film, int32_t row0, int32_t rows, float* rgba, float* depth,
+                           DeviceCounters* counters) {
     // Blocks are one warp wide, so a warp's lanes are all live for the
     // reductions; lanes outside the image count zeros.
     const int32_t x = blockIdx.x * blockDim.x + threadIdx.x;
     const int32_t y = row0 + blockIdx.y;
     RayCounters local;
     if (x < cam.width && y < row0 + rows) {
-        Vec3d origin, dir;
-        camera_ray(cam, x, y, origin, dir);
-        RayHint hint;
-        PixelOut out;
-        trace_ray<Mode>(m, p, cam.projection, origin, dir, cam.near_dist, cam.far_dist, out, local, hint);
-        const int64_t pixel = static_cast<int64_t>(y - row0) * cam.width + x;
-        for (int c = 0; c < 4; ++c) rgba[4 * pixel + c] = out.rgba[c];
-        depth[pixel] = out.depth;
+        float pixel[4] = {0, 0, 0, 0};
+        float z = INFINITY;
+        const int32_t n = film.samples_per_axis;
+        for (int32_t sy = y * n; sy < (y + 1) * n; ++sy)
+            for (int32_t sx = x * n; sx < (x + 1) * n; ++sx) {
+                Vec3d origin, dir;
+                sample_ray(cam, film, sx, sy, origin, dir);
+                PixelOut out;
+                trace_scene_ray<Mode>(volumes, all, num_volumes, cam.projection, origin, dir, cam.near_dist,
+                                      cam.far_dist, out, local, nullptr);
+                film_add(film, pixel, &z, out.rgba, film_depth(cam, film, out.depth, to_float(dir)));
+            }
+        film_finish(film, pixel);
+        const int64_t index = static_cast<int64_t>(y - row0) * cam.width + x;
+        for (int c = 0; c < 4; ++c) rgba[4 * index + c] = pixel[c];
+        depth[index] = z;
     }
     add_counter(&counters->steps, local.steps);
     add_counter(&counters->reentries, local.reentries);
@@ -113,24 +123,9 @@ __global__ void trace_band(MeshView m, RenderParams p, CameraView cam, int32_t r
     add_counter(&counters->degenerate, local.degenerate);
     add_counter(&counters->face_tests, local.face_tests);
     add_counter(&counters->nan_pixels, local.nan_pixels);
+    add_counter(&counters->dropped_volumes, local.dropped_volumes);
     const unsigned int most = __reduce_max_sync(0xffffffffu, local.max_steps);
     if ((threadIdx.x & 31) == 0 && most) atomicMax(&counters->max_steps, most);
-}
-
-// psi tables stay on the device for the life of the process, one per size
-// (they do not depend on the mesh or the transfer function).
-const float* device_psi_table(int32_t n) {
-    static std::mutex mutex;
-    static std::map<int32_t, DeviceBuffer>* tables = new std::map<int32_t, DeviceBuffer>();  // never destroyed:
-    // freeing device memory after the driver has shut down at exit would fail
-    std::lock_guard<std::mutex> lock(mutex);
-    auto found = tables->find(n);
-    if (found != tables->end()) return found->second.get<float>();
-    const std::vector<float>& host = psi_table(n, 0);
-    DeviceBuffer buffer = upload(host.data(), static_cast<int64_t>(host.size()), "upload of the psi table");
-    const float* data = buffer.get<float>();
-    tables->emplace(n, std::move(buffer));
-    return data;
 }
 
 }  // namespace
@@ -211,27 +206,47 @@ DeviceMeshPtr upload_mesh(const MeshView& view) {
 
 size_t device_bytes(const DeviceMesh& mesh) { return mesh.bytes(); }
 
-FrameStats render_frame_cuda(const PreparedMesh& prepared, const DeviceMesh& mesh, FrameRequest& req) {
+FrameStats render_frame_cuda(FramePlan& plan, const std::vector<const DeviceMesh*>& meshes) {
     using Clock = std::chrono::steady_clock;
     FrameStats stats;
     const auto setup_start = Clock::now();
-    const CameraView& cam = req.camera;
-    stats.eye_inside = locate_eye(prepared, req, req.threads);
+    const CameraView& cam = plan.camera;
+    const int32_t nv = static_cast<int32_t>(plan.volumes.size());
 
-    // The frame's parameters with their arrays on the device.
-    RenderParams p = req.params;
-    const int32_t k = p.tf.n;
-    DeviceBuffer tf_values = upload(p.tf.values, k, "upload of the transfer function");
-    DeviceBuffer tf_rgbt = upload(p.tf.rgbt, k, "upload of the transfer function");
-    DeviceBuffer tf_inv = upload(p.tf.inv_width, k > 1 ? k - 1 : 0, "upload of the transfer function");
-    DeviceBuffer iso_values = upload(p.iso.values, p.iso.n, "upload of the isovalues");
-    DeviceBuffer iso_color = upload(p.iso.color_opacity, p.iso.n, "upload of the isosurface colours");
-    p.tf.values = tf_values.get<float>();
-    p.tf.rgbt = tf_rgbt.get<Vec4f>();
-    p.tf.inv_width = tf_inv.get<float>();
-    p.iso.values = iso_values.get<float>();
-    p.iso.color_opacity = iso_color.get<Vec4f>();
-    if (p.integration.psi.data) p.integration.psi.data = device_psi_table(p.integration.psi.n);
+    // The volumes with their arrays on the device: mesh arrays from the
+    // meshes' caches; transfer functions, isosurfaces and the psi table per
+    // frame (a few kilobytes, and 1 MB for a 512^2 table).
+    std::vector<DeviceBuffer> buffers;
+    buffers.reserve(static_cast<size_t>(5 * nv));
+    std::vector<InstanceView> volumes = plan.volumes;
+    DeviceBuffer psi;
+    for (int32_t i = 0; i < nv; ++i) {
+        InstanceView& v = volumes[i];
+        v.mesh = meshes[i]->view;
+        RenderParams& p = v.params;
+        const int32_t k = p.tf.n;
+        buffers.push_back(upload(p.tf.values, k, "upload of a transfer function"));
+        p.tf.values = buffers.back().get<float>();
+        buffers.push_back(upload(p.tf.rgbt, k, "upload of a transfer function"));
+        p.tf.rgbt = buffers.back().get<Vec4f>();
+        buffers.push_back(upload(p.tf.inv_width, k > 1 ? k - 1 : 0, "upload of a transfer function"));
+        p.tf.inv_width = buffers.back().get<float>();
+        buffers.push_back(upload(p.iso.values, p.iso.n, "upload of the isovalues"));
+        p.iso.values = buffers.back().get<float>();
+        buffers.push_back(upload(p.iso.color_opacity, p.iso.n, "upload of the isosurface colours"));
+        p.iso.color_opacity = buffers.back().get<Vec4f>();
+        if (p.integration.psi.data) {
+            if (!psi.get<float>()) {
+                const int64_t n = static_cast<int64_t>(p.integration.psi.n) * p.integration.psi.n;
+                psi = upload(p.integration.psi.data, n, "upload of the psi table");
+            }
+            p.integration.psi.data = psi.get<float>();
+        }
+    }
+    DeviceBuffer device_volumes = upload(volumes.data(), nv, "upload of the scene");
+    std::vector<int32_t> all(static_cast<size_t>(nv));
+    for (int32_t i = 0; i < nv; ++i) all[i] = i;
+    DeviceBuffer device_all = upload(all.data(), nv, "upload of the scene");
 
     // Bands of rows: enough launches for progress and prompt cancellation,
     // each large enough to fill the device.
@@ -257,19 +272,25 @@ FrameStats render_frame_cuda(const PreparedMesh& prepared, const DeviceMesh& mes
     const auto render_start = Clock::now();
     const int32_t bands = (cam.height + band - 1) / band;
     stats.tiles_total = bands;
-    stats.rays = static_cast<int64_t>(cam.width) * cam.height;
+    const int64_t n = plan.film.samples_per_axis;
+    stats.rays = static_cast<int64_t>(cam.width) * cam.height * n * n;
+    stats.threads = 1;
     float kernel_ms = 0.0f;
     bool cancelled = false;
+    const InstanceView* dv = device_volumes.get<InstanceView>();
+    const int32_t* da = device_all.get<int32_t>();
     for (int32_t b = 0; b < bands && !cancelled; ++b) {
         const int32_t row0 = b * band, rows = std::min(band, cam.height - row0);
         const dim3 block(32, 1), grid((cam.width + 31) / 32, rows);
         check(cudaEventRecord(start_event), "event record");
-        if (p.integration.mode == IntegrationMode::Exact)
-            trace_band<IntegrationMode::Exact><<<grid, block>>>(mesh.view, p, cam, row0, rows, rgba.get<float>(),
-                                                                  depth.get<float>(), counters.get<DeviceCounters>());
+        if (plan.mode == IntegrationMode::Exact)
+            trace_band<IntegrationMode::Exact><<<grid, block>>>(dv, da, nv, cam, plan.film, row0, rows,
+                                                                  rgba.get<float>(), depth.get<float>(),
+                                                                  counters.get<DeviceCounters>());
         else
-            trace_band<IntegrationMode::PreIntegrated><<<grid, block>>>(
-                mesh.view, p, cam, row0, rows, rgba.get<float>(), depth.get<float>(), counters.get<DeviceCounters>());
+            trace_band<IntegrationMode::PreIntegrated><<<grid, block>>>(dv, da, nv, cam, plan.film, row0, rows,
+                                                                          rgba.get<float>(), depth.get<float>(),
+                                                                          counters.get<DeviceCounters>());
         check(cudaGetLastError(), "kernel launch");
         check(cudaEventRecord(stop_event), "event record");
         check(cudaEventSynchronize(stop_event), "kernel");
@@ -278,15 +299,16 @@ FrameStats render_frame_cuda(const PreparedMesh& prepared, const DeviceMesh& mes
         kernel_ms += ms;
         const size_t pixels = static_cast<size_t>(rows) * cam.width;
         const size_t offset = static_cast<size_t>(row0) * cam.width;
-        check(cudaMemcpy(req.rgba + 4 * offset, rgba.get<float>(), 4 * sizeof(float) * pixels, cudaMemcpyDeviceToHost),
+        check(cudaMemcpy(plan.rgba + 4 * offset, rgba.get<float>(), 4 * sizeof(float) * pixels,
+                         cudaMemcpyDeviceToHost),
               "copy of the image");
-        if (req.depth)
-            check(cudaMemcpy(req.depth + offset, depth.get<float>(), sizeof(float) * pixels, cudaMemcpyDeviceToHost),
+        if (plan.depth)
+            check(cudaMemcpy(plan.depth + offset, depth.get<float>(), sizeof(float) * pixels, cudaMemcpyDeviceToHost),
                   "copy of the depth image");
         ++stats.tiles_done;
-        if (req.poll) {
+        if (plan.poll) {
             const std::vector<TileRect> done{TileRect{0, row0, cam.width, rows}};
-            cancelled = req.poll(static_cast<double>(stats.tiles_done) / bands, done);
+            cancelled = plan.poll(static_cast<double>(stats.tiles_done) / bands, done);
         }
     }
     stats.render_seconds = std::chrono::duration<double>(Clock::now() - render_start).count();
@@ -301,6 +323,7 @@ FrameStats render_frame_cuda(const PreparedMesh& prepared, const DeviceMesh& mes
     stats.degenerate_steps = static_cast<int64_t>(total.degenerate);
     stats.face_tests = static_cast<int64_t>(total.face_tests);
     stats.nan_pixels = static_cast<int64_t>(total.nan_pixels);
+    stats.dropped_volumes = static_cast<int64_t>(total.dropped_volumes);
     stats.max_steps_per_ray = total.max_steps;
     return stats;
 }

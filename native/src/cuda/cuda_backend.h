@@ -2,9 +2,10 @@
 //
 // The CUDA backend, seen from host code that knows nothing of CUDA: whether it
 // was compiled and can run here, a field's render arrays in device memory, and
-// a frame rendered from them. The kernels are the scalar ray tracer of
-// kernels/render_ray.h, compiled by nvcc from the same headers as the CPU
-// loop; one thread traces one pixel's ray.
+// a frame rendered from them. The kernel is the scene tracer of
+// kernels/scene_ray.h with the film stage of kernels/film.h, compiled by nvcc
+// from the same headers as the CPU loop; one thread traces one pixel's
+// samples.
 //
 // Builds without nvcc link cuda_stub.cpp instead: cuda_status() says why, and
 // the other calls raise a clear error.
@@ -13,8 +14,10 @@
 #include <cstddef>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "../render/renderer.h"
+#include "device_mesh.h"
 
 namespace tetvol {
 
@@ -28,21 +31,15 @@ struct CudaStatus {
 // Never throws: no driver, no device, or a driver too old all give a reason.
 CudaStatus cuda_status();
 
-// A field's render arrays (the MeshView's) copied to device memory once; the
-// memory is freed with the object.
-class DeviceMesh;
-struct DeviceMeshDeleter {
-    void operator()(DeviceMesh* mesh) const noexcept;
-};
-using DeviceMeshPtr = std::unique_ptr<DeviceMesh, DeviceMeshDeleter>;
 
 // Raises Error (with the CUDA call and its message) when the device cannot
 // take the mesh.
 DeviceMeshPtr upload_mesh(const MeshView& view);
 std::size_t device_bytes(const DeviceMesh& mesh);
 
-// Renders req on the device: bands of rows, one launch each, with progress
-// and cancellation between bands (the host locates the eye in `prepared`).
-FrameStats render_frame_cuda(const PreparedMesh& prepared, const DeviceMesh& mesh, FrameRequest& req);
+// Renders the plan on the device: bands of rows, one launch each, with
+// progress and cancellation between bands. meshes[i]: volume i's field on the
+// device (PreparedMesh::device_field); the plan's host views give the counts.
+FrameStats render_frame_cuda(FramePlan& plan, const std::vector<const DeviceMesh*>& meshes);
 
 }  // namespace tetvol

@@ -21,7 +21,7 @@ DeviceMeshPtr upload_mesh(const MeshView&) { fail(ErrorKind::Device, cuda_status
 
 std::size_t device_bytes(const DeviceMesh&) { return 0; }
 
-FrameStats render_frame_cuda(const PreparedMesh&, const DeviceMesh&, FrameRequest&) {
+FrameStats render_frame_cuda(FramePlan&, const std::vector<const DeviceMesh*>&) {
     fail(ErrorKind::Device, cuda_status().reason);
 }
 

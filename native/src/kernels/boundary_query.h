@@ -130,7 +130,7 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
     }
     RayBox box;
     box.o = r.o;
-    box.inv_d = Vec3f{1.0f / r.d.x, 1.0f / r.d.y, 1.0f / r.d.z};
+    box.inv_d = Vec3f{1.0f / r.dir.x, 1.0f / r.dir.y, 1.0f / r.dir.z};
     int32_t stack[64];
     int top = 0;
     stack[top++] = 0;
@@ -153,7 +153,7 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
             }
         } else {
             const int axis = -node.count;
-            const float dir = axis == 0 ? r.d.x : (axis == 1 ? r.d.y : r.d.z);
+            const float dir = axis == 0 ? r.dir.x : (axis == 1 ? r.dir.y : r.dir.z);
             const int32_t first = index + 1, second = node.index;
             // Push the far child first so the near one is visited next.
             if (top + 2 > 64) continue;  // cannot happen for a tree of depth < 63

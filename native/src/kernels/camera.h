@@ -16,7 +16,7 @@ enum class Projection : int32_t { Perspective = 0, Orthographic = 1 };
 
 struct CameraView {
     Projection projection = Projection::Perspective;
-    Vec3d eye{0, 0, 0};  // relative to the mesh's local origin
+    Vec3d eye{0, 0, 0};  // world coordinates
     Vec3d forward{0, 0, -1};
     Vec3d right{1, 0, 0};
     Vec3d up{0, 1, 0};
@@ -27,10 +27,12 @@ struct CameraView {
     int32_t width = 1, height = 1;
 };
 
-// Origin and unit direction of the ray through pixel (px, py), in double.
-TETVOL_HD inline void camera_ray(const CameraView& c, int32_t px, int32_t py, Vec3d& origin, Vec3d& dir) {
-    const double sx = c.x0 + (px + 0.5) * (c.x1 - c.x0) / c.width;
-    const double sy = c.y1 - (py + 0.5) * (c.y1 - c.y0) / c.height;
+// Origin and unit direction of the ray through the image point (fx, fy), in
+// pixels from the top-left corner of the image (a pixel's centre is at
+// (px + 0.5, py + 0.5)), in double.
+TETVOL_HD inline void camera_ray_at(const CameraView& c, double fx, double fy, Vec3d& origin, Vec3d& dir) {
+    const double sx = c.x0 + fx * (c.x1 - c.x0) / c.width;
+    const double sy = c.y1 - fy * (c.y1 - c.y0) / c.height;
     if (c.projection == Projection::Perspective) {
         origin = c.eye;
         dir = normalize(c.forward + c.right * sx + c.up * sy);
@@ -38,6 +40,11 @@ TETVOL_HD inline void camera_ray(const CameraView& c, int32_t px, int32_t py, Ve
         origin = c.eye + c.right * sx + c.up * sy;
         dir = c.forward;
     }
+}
+
+// The ray through the centre of pixel (px, py).
+TETVOL_HD inline void camera_ray(const CameraView& c, int32_t px, int32_t py, Vec3d& origin, Vec3d& dir) {
+    camera_ray_at(c, px + 0.5, py + 0.5, origin, dir);
 }
 
 }  // namespace tetvol

@@ -53,10 +53,11 @@ using Vec3T = typename LaneVec3<L>::type;
 
 template <class L>
 struct RayFrameT {
-    Vec3T<L> o;  // origin
-    Vec3T<L> d;  // unit direction
-    Vec3T<L> u;  // (u, w, d) is a right-handed orthonormal frame
+    Vec3T<L> o;    // origin
+    Vec3T<L> d;    // depth axis: the unit direction, divided by the ray's speed (see below)
+    Vec3T<L> u;    // (u, w, d / |d|) is a right-handed orthonormal frame
     Vec3T<L> w;
+    Vec3T<L> dir;  // the ray's direction, speed included (for slab tests)
 };
 using RayFrame = RayFrameT<Scalar>;
 
@@ -72,11 +73,27 @@ TETVOL_HD TETVOL_INLINE RayFrameT<L> make_ray_frame(const Vec3T<L>& o, const Vec
     RayFrameT<L> r;
     r.o = o;
     r.d = d;
+    r.dir = d;
     r.u = Vec3T<L>{F(1.0f) + sign * d.x * d.x * a, sign * b, -(sign * d.x)};
     r.w = Vec3T<L>{b, sign + d.y * d.y * a, -d.y};
     return r;
 }
 TETVOL_HD TETVOL_INLINE RayFrame make_ray_frame(Vec3f o, Vec3f d) { return make_ray_frame<Scalar>(o, d); }
+
+// A ray whose parameter runs at `speed` mesh units per unit of t (a scene
+// instance's ray: t is world distance, the mesh may be scaled): projected
+// depths come out in units of t because the depth axis is the unit direction
+// divided by the speed. The (u, w) plane, and so every orientation test, is
+// that of the unit direction.
+TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f unit_dir, float speed) {
+    RayFrame r = make_ray_frame<Scalar>(o, unit_dir);
+    if (speed != 1.0f) {
+        const float inv = 1.0f / speed;
+        r.d = Vec3f{unit_dir.x * inv, unit_dir.y * inv, unit_dir.z * inv};
+        r.dir = Vec3f{unit_dir.x * speed, unit_dir.y * speed, unit_dir.z * speed};
+    }
+    return r;
+}
 
 // A vertex as the walk sees it: 2D position in the ray frame, depth along the
 // ray, scalar value and global index (the index feeds the tie-breaking rule).

@@ -8,10 +8,16 @@
 // Precision: all geometry is relative to the mesh's local origin (its centre),
 // and each ray's origin is moved to where it enters the mesh's bounding box,
 // so depths stay small numbers even for distant cameras and far-off meshes.
+//
+// A ray is given in the mesh's local frame with a direction of any length:
+// its parameter t is then whatever the caller measures (world distance for a
+// scene instance that moves, rotates or scales the mesh), and every depth,
+// clip distance and segment length below is in units of t.
 #pragma once
 
 #include <cstdint>
 
+#include "../common/affine.h"
 #include "../common/vec.h"
 #include "boundary_query.h"
 #include "camera.h"
@@ -41,6 +47,7 @@ struct RenderParams {
     int32_t max_steps = 100000;      // per ray, over all the components it visits
     int32_t eye_tet = -1;            // perspective camera inside the mesh: the tet holding the eye
     int32_t eye_tet_verts[4] = {-1, -1, -1, -1};  // its vertices, positively oriented
+    NormalMatrix normal_to_world;    // gradients in the mesh frame to world directions
 };
 
 struct RayCounters {
@@ -50,6 +57,7 @@ struct RayCounters {
     uint64_t degenerate = 0;
     uint64_t face_tests = 0;
     uint64_t nan_pixels = 0;
+    uint64_t dropped_volumes = 0;
     uint32_t max_steps = 0;
 };
 
@@ -57,6 +65,99 @@ struct PixelOut {
     float rgba[4];
     float depth;
 };
+
+// A ray's composited radiance as a pixel sample; NaN (from input the
+// validation could not rule out) becomes a counted transparent sample.
+TETVOL_HD inline void pixel_out(const Radiance& acc, float depth, PixelOut& out, RayCounters& counters) {
+    out.rgba[0] = acc.r;
+    out.rgba[1] = acc.g;
+    out.rgba[2] = acc.b;
+    out.rgba[3] = 1.0f - acc.transmittance;
+    out.depth = depth;
+    for (int k = 0; k < 4; ++k)
+        if (!(out.rgba[k] == out.rgba[k])) {
+            out.rgba[0] = out.rgba[1] = out.rgba[2] = out.rgba[3] = 0.0f;
+            ++counters.nan_pixels;
+            break;
+        }
+}
+
+// A world ray in a mesh's local frame: origin and direction at the ray's speed
+// (so t stays the world parameter), the unit direction and the speed.
+struct LocalRay {
+    Vec3d origin, dir, unit;
+    double speed;
+};
+
+// The map from the world into a mesh's local frame, and, when it is a
+// similarity (rotation and uniform scale), the speed it gives every unit ray
+// (0 otherwise). A unit ray through a similarity whose scale is a power of two
+// (every mesh's own frame, a volume scaled by 2^k) keeps its direction's bits,
+// so the walk is bit for bit the unscaled one.
+struct LocalFrame {
+    Affine3d world_to_local;
+    double uniform_speed = 0.0;
+
+    TETVOL_HD LocalRay ray(const Vec3d& origin, const Vec3d& dir) const {
+        LocalRay r;
+        r.origin = world_to_local.point(origin);
+        r.dir = world_to_local.vector(dir);
+        r.speed = uniform_speed > 0.0 ? uniform_speed : length(r.dir);
+        r.unit = r.dir * (1.0 / r.speed);
+        return r;
+    }
+};
+
+inline LocalFrame make_local_frame(const Affine3d& world_to_local) {
+    LocalFrame f;
+    f.world_to_local = world_to_local;
+    // L L^T = s^2 I within rounding: a similarity of scale s.
+    const double(*m)[4] = world_to_local.m;
+    double gram[3][3];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) gram[i][j] = m[i][0] * m[j][0] + m[i][1] * m[j][1] + m[i][2] * m[j][2];
+    const double s2 = gram[0][0];
+    bool similar = s2 > 0.0;
+    for (int i = 0; i < 3 && similar; ++i)
+        for (int j = 0; j < 3 && similar; ++j)
+            similar = fabs(gram[i][j] - (i == j ? s2 : 0.0)) <= 1e-13 * s2;
+    if (similar) {
+        f.uniform_speed = sqrt(s2);
+        int e;
+        const double mantissa = frexp(f.uniform_speed, &e);
+        if (fabs(mantissa - 0.5) < 1e-13) f.uniform_speed = ldexp(1.0, e - 1);
+        else if (fabs(mantissa - 1.0) < 1e-13) f.uniform_speed = ldexp(1.0, e);
+    }
+    return f;
+}
+
+// Where the line origin + t dir (mesh frame, any speed) crosses the mesh's
+// bounding box, padded by a little more than the walk's tolerances.
+TETVOL_HD inline bool ray_box_interval(const MeshView& m, const Vec3d& origin, const Vec3d& dir, double& t_enter,
+                                       double& t_exit) {
+    const double pad = 1e-4 * m.scale;
+    t_enter = -1e300;
+    t_exit = 1e300;
+    const double o3[3] = {origin.x, origin.y, origin.z}, d3[3] = {dir.x, dir.y, dir.z};
+    const double lo3[3] = {m.bounds_lo.x - pad, m.bounds_lo.y - pad, m.bounds_lo.z - pad};
+    const double hi3[3] = {m.bounds_hi.x + pad, m.bounds_hi.y + pad, m.bounds_hi.z + pad};
+    for (int a = 0; a < 3; ++a) {
+        if (d3[a] == 0.0) {
+            if (o3[a] < lo3[a] || o3[a] > hi3[a]) return false;
+            continue;
+        }
+        const double inv = 1.0 / d3[a];  // the box is padded: rounding here is harmless
+        double t0 = (lo3[a] - o3[a]) * inv, t1 = (hi3[a] - o3[a]) * inv;
+        if (t0 > t1) {
+            const double tmp = t0;
+            t0 = t1;
+            t1 = tmp;
+        }
+        t_enter = t0 > t_enter ? t0 : t_enter;
+        t_exit = t1 < t_exit ? t1 : t_exit;
+    }
+    return t_enter <= t_exit;
+}
 
 // Entry face of the tet that holds the ray origin (vertices `ids`, positively
 // oriented): the face crossed inwards, with its opposite vertex.
@@ -81,7 +182,8 @@ TETVOL_HD inline bool entry_face_of_tet(const MeshView& m, const RayFrame& r, co
     return false;
 }
 
-// Unit normal at a hit at fraction s of the current step (entry to exit).
+// Unit world normal at a hit at fraction s of the current step (entry to
+// exit); dir: the ray's unit world direction.
 TETVOL_HD inline Vec3f hit_normal(const MeshView& m, const RenderParams& p, const WalkState& w, const WalkExit& x,
                                   float s, Vec3f dir) {
     Vec3f g{0, 0, 0};
@@ -108,8 +210,24 @@ TETVOL_HD inline Vec3f hit_normal(const MeshView& m, const RenderParams& p, cons
         if (dot(e[0], cross(e[1], e[2])) < 0.0f) g = g * -1.0f;
         len2 = dot(g, g);
     }
+    if (!p.normal_to_world.identity) {
+        g = p.normal_to_world.apply(g);
+        len2 = dot(g, g);
+    }
     if (!(len2 > 0.0f) || !(len2 < 3.0e38f)) return dir * -1.0f;  // no usable gradient: face the viewer
     return g * (1.0f / sqrtf(len2));
+}
+
+// Composites a surface of colour and opacity co, shaded with unit normal n,
+// seen along the unit direction dir, behind what acc holds.
+TETVOL_HD inline void composite_surface(const ShadingParams& shading, const Vec4f& co, const Vec3f& n, Vec3f dir,
+                                        Radiance& acc) {
+    const Vec3f c = shade_blinn_phong(shading, Vec3f{co.x, co.y, co.z}, n, dir * -1.0f);
+    const float t = acc.transmittance;
+    acc.r += t * co.w * c.x;
+    acc.g += t * co.w * c.y;
+    acc.b += t * co.w * c.z;
+    acc.transmittance = t * (1.0f - co.w);
 }
 
 // Front-to-back compositing along one ray: volume pieces and surface hits.
@@ -117,7 +235,7 @@ template <IntegrationMode Mode>
 struct RayIntegrator {
     const MeshView* mesh = nullptr;
     const RenderParams* params = nullptr;
-    Vec3f dir;
+    Vec3f dir;            // unit world direction, for shading
     float t_near, t_far;  // clip distances in the shifted frame
     float t_shift;        // shifted frame depth + t_shift = depth from the camera
     Radiance acc;
@@ -153,14 +271,7 @@ struct RayIntegrator {
         last_iso = iso;
         last_iso_t = t_hit;
         const RenderParams& p = *params;
-        const Vec4f co = p.iso.color_opacity[iso];
-        const Vec3f n = hit_normal(*mesh, p, w, x, s, dir);
-        const Vec3f c = shade_blinn_phong(p.shading, Vec3f{co.x, co.y, co.z}, n, dir * -1.0f);
-        const float t = acc.transmittance;
-        acc.r += t * co.w * c.x;
-        acc.g += t * co.w * c.y;
-        acc.b += t * co.w * c.z;
-        acc.transmittance = t * (1.0f - co.w);
+        composite_surface(p.shading, p.iso.color_opacity[iso], hit_normal(*mesh, p, w, x, s, dir), dir, acc);
         if (depth == INFINITY) depth = t_hit + t_shift;
     }
 
@@ -279,56 +390,40 @@ struct RayTracer {
     bool capped = false;
     bool active = false;
 
-    // Sets up the ray (given in the mesh's local frame, origin and direction in
-    // double; the walk runs in float) and finds its first tet. Returns whether
-    // there is anything to walk.
-    TETVOL_HD bool begin(const MeshView& m, const RenderParams& p, Projection projection, Vec3d origin, Vec3d dir,
-                         double near_dist, double far_dist, RayHint& hint) {
+    // Sets up the ray (in the mesh's local frame, in double; the walk runs in
+    // float) and finds its first tet. view_dir is the ray's unit direction in
+    // the world, for shading. shift: where along the ray (in t) its origin
+    // moves for the walk; NaN: to where it meets the bounding box (several
+    // volumes walked together share one, so their depths compare). Returns
+    // whether there is anything to walk.
+    TETVOL_HD bool begin(const MeshView& m, const RenderParams& p, Projection projection, const LocalRay& ray,
+                         Vec3f view_dir, double near_dist, double far_dist, RayHint& hint, double shift = NAN) {
         mesh = &m;
         params = &p;
         steps = degenerate = face_tests = 0;
         reentries = 0;
         capped = false;
         active = false;
-        integ.reset(m, p, Vec3f{0, 0, 0}, 0.0f, 0.0f, 0.0f);
+        integ.reset(m, p, view_dir, 0.0f, 0.0f, 0.0f);
         if (m.num_tets == 0 || (p.tf.n == 0 && p.iso.n == 0)) return false;
 
-        // Where the ray meets the (slightly padded) bounding box.
-        const double pad = 1e-4 * m.scale;
-        double t_enter = -1e300, t_exit = 1e300;
-        const double o3[3] = {origin.x, origin.y, origin.z}, d3[3] = {dir.x, dir.y, dir.z};
-        const double lo3[3] = {m.bounds_lo.x - pad, m.bounds_lo.y - pad, m.bounds_lo.z - pad};
-        const double hi3[3] = {m.bounds_hi.x + pad, m.bounds_hi.y + pad, m.bounds_hi.z + pad};
-        for (int a = 0; a < 3; ++a) {
-            if (d3[a] == 0.0) {
-                if (o3[a] < lo3[a] || o3[a] > hi3[a]) return false;
-                continue;
-            }
-            const double inv = 1.0 / d3[a];  // the box is padded: rounding here is harmless
-            double t0 = (lo3[a] - o3[a]) * inv, t1 = (hi3[a] - o3[a]) * inv;
-            if (t0 > t1) {
-                const double tmp = t0;
-                t0 = t1;
-                t1 = tmp;
-            }
-            t_enter = t0 > t_enter ? t0 : t_enter;
-            t_exit = t1 < t_exit ? t1 : t_exit;
-        }
-        if (t_enter > t_exit || t_exit < near_dist || t_enter > far_dist) return false;
+        double t_enter, t_exit;
+        if (!ray_box_interval(m, ray.origin, ray.dir, t_enter, t_exit) || t_exit < near_dist || t_enter > far_dist)
+            return false;
 
         // Perspective rays start at the eye (t >= 0); orthographic rays see the
         // whole line, since the image plane may cut the mesh.
         const bool eye_inside = projection == Projection::Perspective && p.eye_tet >= 0;
         const double t_start = projection == Projection::Perspective ? 0.0 : -1e300;
-        const double t_shift = eye_inside ? 0.0 : (t_enter > t_start ? t_enter : t_start);
-        const Vec3d o_shifted = origin + dir * t_shift;
-        frame = make_ray_frame(to_float(o_shifted), Vec3f{static_cast<float>(dir.x), static_cast<float>(dir.y),
-                                                          static_cast<float>(dir.z)});
+        const double t_shift = shift == shift ? shift : (eye_inside ? 0.0 : (t_enter > t_start ? t_enter : t_start));
+        const Vec3d o_shifted = ray.origin + ray.dir * t_shift;
+        const float speed = static_cast<float>(ray.speed);
+        frame = make_ray_frame(to_float(o_shifted), to_float(ray.unit), speed);
         const float t_min = projection == Projection::Perspective ? static_cast<float>(-t_shift) : -3.0e38f;
-        slack = 4e-6f * m.scale;
+        slack = 4e-6f * m.scale / speed;
         const float near_s = static_cast<float>(near_dist - t_shift);
         const float far_s = far_dist > 1e37 ? 3.0e38f : static_cast<float>(far_dist - t_shift);
-        integ.reset(m, p, frame.d, near_s, far_s, static_cast<float>(t_shift));
+        integ.reset(m, p, view_dir, near_s, far_s, static_cast<float>(t_shift));
 
         if (eye_inside) {
             int32_t apex;
@@ -361,7 +456,6 @@ struct RayTracer {
 
     // One tet; returns whether the ray goes on.
     TETVOL_HD TETVOL_INLINE bool step() {
-        const MeshView& m = *mesh;
         if (steps >= static_cast<uint32_t>(params->max_steps)) {
             capped = true;
             return active = false;
@@ -373,7 +467,14 @@ struct RayTracer {
         ++steps;
         integ.segment(walk, x);
         if (integ.done || x.t_out >= integ.t_far) return active = false;
-        const AdvanceResultT<Scalar> result = walk_advance<Scalar>(m, frame, x, walk, next, true);
+        return advance(x, next);
+    }
+
+    // Moves into the tet beyond exit x (whose entry face walk_exit wrote into
+    // next), leaving and re-entering the mesh as needed; returns whether the
+    // ray goes on.
+    TETVOL_HD TETVOL_INLINE bool advance(const WalkExit& x, WalkState& next) {
+        const AdvanceResultT<Scalar> result = walk_advance<Scalar>(*mesh, frame, x, walk, next, true);
         walk = next;
         if (!result.left) return true;
         if (result.final_exit) return active = false;
@@ -401,35 +502,29 @@ struct RayTracer {
         return active && !integ.done && walk.t_in >= integ.t_near && (integ.cursor_valid || params->tf.n == 0);
     }
 
-    TETVOL_HD void finish(PixelOut& out, RayCounters& counters) const {
+    // Adds this ray's walk to the counters (max_steps: this walk's steps).
+    TETVOL_HD void count(RayCounters& counters) const {
         counters.steps += steps;
         counters.max_steps = steps > counters.max_steps ? steps : counters.max_steps;
         counters.reentries += reentries;
         counters.degenerate += degenerate;
         counters.face_tests += face_tests;
         counters.cap_hits += capped ? 1 : 0;
-        const Radiance& acc = integ.acc;
-        out.rgba[0] = acc.r;
-        out.rgba[1] = acc.g;
-        out.rgba[2] = acc.b;
-        out.rgba[3] = 1.0f - acc.transmittance;
-        out.depth = integ.depth;
-        for (int k = 0; k < 4; ++k)
-            if (!(out.rgba[k] == out.rgba[k])) {
-                out.rgba[0] = out.rgba[1] = out.rgba[2] = out.rgba[3] = 0.0f;
-                ++counters.nan_pixels;
-                break;
-            }
+    }
+
+    TETVOL_HD void finish(PixelOut& out, RayCounters& counters) const {
+        count(counters);
+        pixel_out(integ.acc, integ.depth, out, counters);
     }
 };
 
 // Traces one ray to completion.
 template <IntegrationMode Mode>
-TETVOL_HD inline void trace_ray(const MeshView& m, const RenderParams& p, Projection projection, Vec3d origin,
-                                Vec3d dir, double near_dist, double far_dist, PixelOut& out, RayCounters& counters,
-                                RayHint& hint) {
+TETVOL_HD inline void trace_ray(const MeshView& m, const RenderParams& p, Projection projection, const LocalRay& ray,
+                                Vec3f view_dir, double near_dist, double far_dist, PixelOut& out,
+                                RayCounters& counters, RayHint& hint) {
     RayTracer<Mode> tracer;
-    if (tracer.begin(m, p, projection, origin, dir, near_dist, far_dist, hint))
+    if (tracer.begin(m, p, projection, ray, view_dir, near_dist, far_dist, hint))
         while (tracer.step()) {
         }
     tracer.finish(out, counters);

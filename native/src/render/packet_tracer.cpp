@@ -229,11 +229,11 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
 }
 
 template <class L, IntegrationMode Mode>
-void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
+void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileSamples& rays, RayCounters& counters) {
     constexpr int W = L::width;
-    const CameraView& cam = req.camera;
-    const RenderParams& params = req.params;
-    TileRays rays(cam, tile);
+    const CameraView& cam = plan.camera;
+    const MeshView& view = volume.mesh;
+    const RenderParams& params = volume.params;
     Packet<L, Mode> pk;
     // Idle lanes still run the step's loads: give them a valid tet.
     std::memset(static_cast<void*>(pk.walks), 0, sizeof(pk.walks));
@@ -241,7 +241,7 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
     auto write = [&](int64_t pixel, const RayTracer<Mode>& tracer) {
         PixelOut out;
         tracer.finish(out, counters);
-        write_pixel(req, pixel, out);
+        write_sample(plan, pixel, out, tracer.integ.dir);
     };
     // Runs lane k's ray in its scalar tracer until it is in stride (then it
     // joins the packet) or done. Tracers stay in place: a copy of one is a
@@ -261,7 +261,8 @@ void render_tile_impl(const MeshView& view, const FrameRequest& req, const TileR
         int64_t pixel;
         Vec3d origin, dir;
         while (rays.next_ray(pixel, origin, dir)) {
-            pk.ray[k].begin(view, params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, rays.hint);
+            pk.ray[k].begin(view, params, cam.projection, volume.frame.ray(origin, dir), to_float(dir), cam.near_dist,
+                            cam.far_dist, rays.hint);
             if (settle(k, pixel)) return;
         }
     };
@@ -301,11 +302,11 @@ using PacketLanes = LanePair<Avx2>;
 
 bool packet_tracer_available() { return __builtin_cpu_supports("avx2"); }
 
-void render_tile_packet(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
-    if (req.params.integration.mode == IntegrationMode::Exact)
-        render_tile_impl<PacketLanes, IntegrationMode::Exact>(view, req, tile, counters);
+void render_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples, RayCounters& counters) {
+    if (plan.mode == IntegrationMode::Exact)
+        render_volume_impl<PacketLanes, IntegrationMode::Exact>(plan, v, samples, counters);
     else
-        render_tile_impl<PacketLanes, IntegrationMode::PreIntegrated>(view, req, tile, counters);
+        render_volume_impl<PacketLanes, IntegrationMode::PreIntegrated>(plan, v, samples, counters);
 }
 
 }  // namespace tetvol
@@ -316,7 +317,7 @@ namespace tetvol {
 
 bool packet_tracer_available() { return false; }
 
-void render_tile_packet(const MeshView&, const FrameRequest&, const TileRect&, RayCounters&) {}
+void render_volume_packet(const FramePlan&, const InstanceView&, TileSamples&, RayCounters&) {}
 
 }  // namespace tetvol
 

@@ -16,6 +16,7 @@ namespace tetvol {
 // Built with AVX2 support and running on a processor that has it.
 bool packet_tracer_available();
 
-void render_tile_packet(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters);
+// Traces `samples` through volume v.
+void render_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples, RayCounters& counters);
 
 }  // namespace tetvol

@@ -10,6 +10,7 @@
 #include "../accel/bvh_build.h"
 #include "../common/errors.h"
 #include "../common/parallel.h"
+#include "../cuda/cuda_backend.h"
 #include "../kernels/boundary_query.h"
 #include "../mesh/gradients.h"
 #include "../mesh/tet_topology.h"
@@ -35,10 +36,21 @@ uint64_t spread_bits(uint64_t x) {
     return x;
 }
 
+// 1, or the power of two that brings `largest` (a largest magnitude) into
+// [1, 2) when it lies outside [2^-60, 2^60]: float products of such numbers
+// (squared lengths, the walk's interpolation) stay in range.
+double float_safe_scale(double largest) {
+    if (!(largest > 0.0) || !std::isfinite(largest)) return 1.0;
+    const int e = std::ilogb(largest);
+    return e > 60 || e < -60 ? std::ldexp(1.0, -e) : 1.0;
+}
+
 }  // namespace
 
-PreparedMesh::PreparedMesh(const TetMesh& mesh, const GeometryOptions& options) : m_mesh(mesh) {
+PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions& options)
+    : m_owned(std::move(owned)), m_mesh(*m_owned) {
     const auto start = Clock::now();
+    const TetMesh& mesh = m_mesh;
     const int threads = options.threads;
     const MeshReport& report = mesh.report();
     const int64_t m = mesh.num_tets();
@@ -46,6 +58,8 @@ PreparedMesh::PreparedMesh(const TetMesh& mesh, const GeometryOptions& options) 
     const std::vector<double>& points = mesh.points();
     const std::vector<int32_t>& tets = mesh.tets();
     m_origin = (report.bounds_min + report.bounds_max) * 0.5;
+    const double diagonal = length(report.bounds_max - report.bounds_min);
+    m_unit = diagonal > 0.0 && std::isfinite(diagonal) ? std::ldexp(1.0, -std::ilogb(diagonal)) : 1.0;
 
     // Tet order: Morton code of the centroid, in the bounding box.
     m_tet_order.resize(static_cast<size_t>(m));
@@ -105,7 +119,7 @@ PreparedMesh::PreparedMesh(const TetMesh& mesh, const GeometryOptions& options) 
     Vec3f lo_f{3.0e38f, 3.0e38f, 3.0e38f}, hi_f{-3.0e38f, -3.0e38f, -3.0e38f};
     for (int64_t v = 0; v < nv; ++v) {
         const double* p = &points[3 * m_vertex_order[v]];
-        const Vec3f q = to_float(Vec3d{p[0], p[1], p[2]} - m_origin);
+        const Vec3f q = to_float((Vec3d{p[0], p[1], p[2]} - m_origin) * m_unit);
         m_positions[v] = q;
         lo_f = Vec3f{std::min(lo_f.x, q.x), std::min(lo_f.y, q.y), std::min(lo_f.z, q.z)};
         hi_f = Vec3f{std::max(hi_f.x, q.x), std::max(hi_f.y, q.y), std::max(hi_f.z, q.z)};
@@ -302,20 +316,53 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads) {
     }
     prepared->min_value = lo;
     prepared->max_value = hi;
+    prepared->value_scale = float_safe_scale(std::max(std::abs(lo), std::abs(hi)));
+    if (prepared->value_scale != 1.0)
+        for (int64_t v = 0; v < nv; ++v)
+            prepared->verts[v].w = static_cast<float>(values[m_vertex_order[v]] * prepared->value_scale);
     const std::vector<double>* given = m_mesh.given_gradients(name);
     const std::vector<double> grads =
         given ? *given
               : vertex_gradients(m_mesh.points().data(), m_mesh.num_points(), m_mesh.tets().data(), m_mesh.num_tets(),
                                  values.data(), threads);
+    double largest = 0.0;
+    for (int64_t v = 0; v < nv; ++v) {
+        const double* g = &grads[3 * m_vertex_order[v]];
+        largest = std::max({largest, std::abs(g[0]), std::abs(g[1]), std::abs(g[2])});
+    }
+    const double grad_scale = float_safe_scale(largest);
     prepared->grads.resize(static_cast<size_t>(nv));
     for (int64_t v = 0; v < nv; ++v) {
         const double* g = &grads[3 * m_vertex_order[v]];
-        prepared->grads[v] = to_float(Vec3d{g[0], g[1], g[2]});
+        prepared->grads[v] = to_float(Vec3d{g[0], g[1], g[2]} * grad_scale);
     }
     prepared->seconds = seconds_since(start);
     auto& slot = m_fields[name];
     slot = std::move(prepared);
     return *slot;
+}
+
+const DeviceMesh& PreparedMesh::device_field(const std::string& name, const MeshView& view, double& uploaded_seconds,
+                                             size_t& bytes) {
+    std::lock_guard<std::mutex> lock(m_device_mutex);
+    DeviceMeshPtr& slot = m_device[name];
+    uploaded_seconds = 0.0;
+    if (!slot) {
+        const auto start = Clock::now();
+        slot = upload_mesh(view);
+        uploaded_seconds = seconds_since(start);
+    }
+    bytes = device_bytes(*slot);
+    return *slot;
+}
+
+Affine3d PreparedMesh::local_from_object() const {
+    Affine3d a;
+    for (int r = 0; r < 3; ++r) {
+        a.m[r][r] = m_unit;
+        a.m[r][3] = -m_unit * (r == 0 ? m_origin.x : (r == 1 ? m_origin.y : m_origin.z));
+    }
+    return a;
 }
 
 MeshView PreparedMesh::view(const PreparedField& field) const {

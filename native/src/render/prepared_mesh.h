@@ -1,9 +1,16 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
-// Host owner of the render-time arrays of one TetMesh (kernels/mesh_view.h):
-// geometry built once per mesh, vertex records and gradients once per field.
+// A mesh ready to render: it owns the validated TetMesh and its render-time
+// arrays (kernels/mesh_view.h): geometry built once per mesh, vertex records
+// and gradients once per field, and a field's copy in GPU memory once a CUDA
+// frame asks for it. Scenes share one PreparedMesh between all the volumes
+// that show it.
 //
-// Geometry: positions relative to the mesh centre in float; tets reordered
+// Geometry: positions in the mesh's local frame, in float: relative to the
+// mesh centre and scaled by the power of two that brings the bounding box's
+// diagonal into [1, 2), so that no mesh, however small or large, leaves the
+// float range in the walk's products (and, the scaling being exact, any
+// other mesh walks bit for bit as it would unscaled); tets reordered
 // along a Morton curve of their centroids and vertices renumbered by first
 // use, so neighbouring rays and consecutive steps touch nearby memory; the
 // boundary faces and their BVH.
@@ -16,14 +23,20 @@
 #include <string>
 #include <vector>
 
+#include "../common/affine.h"
+#include "../cuda/device_mesh.h"
 #include "../kernels/mesh_view.h"
 #include "../mesh/tet_mesh.h"
 
 namespace tetvol {
 
 struct PreparedField {
-    std::vector<Vec4f> verts;  // local position, scalar
-    std::vector<Vec3f> grads;  // Green–Gauss vertex gradients
+    std::vector<Vec4f> verts;  // local position, scalar times value_scale
+    std::vector<Vec3f> grads;  // Green–Gauss vertex gradients, scaled (only their directions matter)
+    // A power of two, 1 unless the field's values would leave the float range
+    // (or lose their precision below it); the frame scales transfer-function
+    // and isosurface values alike.
+    double value_scale = 1.0;
     double min_value = 0.0, max_value = 0.0;
     double seconds = 0.0;
 };
@@ -35,12 +48,20 @@ struct GeometryOptions {
 
 class PreparedMesh {
 public:
-    PreparedMesh(const TetMesh& mesh, const GeometryOptions& options);
+    PreparedMesh(std::unique_ptr<TetMesh> mesh, const GeometryOptions& options);
+
+    const TetMesh& mesh() const { return *m_owned; }
 
     // Builds (once) and returns the per-field data.
     const PreparedField& field(const std::string& name, int threads);
     bool has_field(const std::string& name);
     MeshView view(const PreparedField& field) const;
+
+    // The field's arrays in GPU memory (`view` is the host view of `field`),
+    // uploaded on first use; uploaded_seconds is the upload's time, 0 when
+    // cached. Raises Error(Device) where the GPU cannot take them.
+    const DeviceMesh& device_field(const std::string& name, const MeshView& view, double& uploaded_seconds,
+                                   size_t& device_bytes);
 
     // Render vertex indices of a render tet, in the mesh's positive order.
     void tet_vertices(int64_t render_tet, int32_t ids[4]) const;
@@ -49,6 +70,8 @@ public:
     int32_t locate(const Vec3d& point, int threads) const;
 
     const Vec3d& origin() const { return m_origin; }
+    // Object coordinates to the local frame of the render arrays.
+    Affine3d local_from_object() const;
     double geometry_seconds() const { return m_seconds; }
     int64_t hanging_faces() const { return m_hanging_faces; }
     // Boundary faces a ray cannot re-enter the mesh after leaving through.
@@ -67,8 +90,10 @@ private:
     void count_hanging_faces(int threads);
     void mark_final_boundary_faces(int threads);
 
+    std::unique_ptr<TetMesh> m_owned;
     const TetMesh& m_mesh;
     Vec3d m_origin{0, 0, 0};
+    double m_unit = 1.0;  // local = (object - origin) * m_unit
     Vec3f m_lo{0, 0, 0}, m_hi{0, 0, 0};
     float m_scale = 1.0f;
     std::vector<TetRecord> m_records;
@@ -85,6 +110,8 @@ private:
     double m_seconds = 0.0;
     std::mutex m_field_mutex;
     std::map<std::string, std::unique_ptr<PreparedField>> m_fields;
+    std::mutex m_device_mutex;
+    std::map<std::string, DeviceMeshPtr> m_device;
 };
 
 }  // namespace tetvol

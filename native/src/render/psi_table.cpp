@@ -2,7 +2,7 @@
 #include "psi_table.h"
 
 #include <cmath>
-#include <map>
+#include <list>
 #include <memory>
 #include <mutex>
 
@@ -44,22 +44,33 @@ double psi_reference(double a, double b) {
     return sum;
 }
 
-const std::vector<float>& psi_table(int n, int threads) {
+PsiTable psi_table(int n, int threads) {
     if (n < 2 || n > 8192) fail(ErrorKind::InvalidArgument, "psi table size must be in [2, 8192], got ", n);
     static std::mutex mutex;
-    static std::map<int, std::unique_ptr<std::vector<float>>> tables;
-    std::lock_guard<std::mutex> lock(mutex);
-    auto& slot = tables[n];
-    if (slot) return *slot;
-    auto table = std::make_unique<std::vector<float>>(static_cast<size_t>(n) * n);
+    static std::list<std::pair<int, PsiTable>> kept;  // most recently used first
+    {
+        std::lock_guard<std::mutex> lock(mutex);
+        for (auto it = kept.begin(); it != kept.end(); ++it)
+            if (it->first == n) {
+                kept.splice(kept.begin(), kept, it);
+                return kept.front().second;
+            }
+    }
+    // Built outside the lock: two threads asking for one new size at once
+    // both build it (the same bits), rather than one waiting on the other.
+    auto table = std::make_shared<std::vector<float>>(static_cast<size_t>(n) * n);
     std::vector<double> depth(n);
     for (int i = 0; i < n; ++i) depth[i] = psi_depth_of_gamma(static_cast<double>(i) / (n - 1));
     parallel_for(n, threads, 4, [&](int64_t begin, int64_t end) {
         for (int64_t i = begin; i < end; ++i)
             for (int j = 0; j < n; ++j) (*table)[i * n + j] = static_cast<float>(psi_reference(depth[i], depth[j]));
     });
-    slot = std::move(table);
-    return *slot;
+    std::lock_guard<std::mutex> lock(mutex);
+    for (auto it = kept.begin(); it != kept.end(); ++it)
+        if (it->first == n) return it->second;
+    kept.emplace_front(n, std::move(table));
+    while (static_cast<int>(kept.size()) > kPsiTablesKept) kept.pop_back();
+    return kept.front().second;
 }
 
 }  // namespace tetvol

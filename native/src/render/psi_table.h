@@ -5,6 +5,7 @@
 // closed form of psi_exact, so each checks the other in the tests.
 #pragma once
 
+#include <memory>
 #include <vector>
 
 namespace tetvol {
@@ -14,8 +15,13 @@ namespace tetvol {
 // panel, stopping once the integrand is below 1e-19. Accurate to about 1e-15.
 double psi_reference(double a, double b);
 
+using PsiTable = std::shared_ptr<const std::vector<float>>;
+
 // n x n table at gamma_i = i / (n - 1) on both axes (depth = psi_depth_of_gamma).
-// Built once per size and kept for the life of the process; thread-safe.
-const std::vector<float>& psi_table(int n, int threads);
+// The tables of the kPsiTablesKept sizes used last are kept (a 512^2 table
+// takes 0.1 s to build and 1 MB); a frame holds its table while it renders,
+// so evicting one never pulls it from under a renderer. Thread-safe.
+constexpr int kPsiTablesKept = 4;
+PsiTable psi_table(int n, int threads);
 
 }  // namespace tetvol

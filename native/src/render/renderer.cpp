@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <condition_variable>
 #include <exception>
 #include <mutex>
@@ -19,48 +20,166 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-// Rays in flight per thread, stepped in turn. Measured on the 1M-tet scene:
-// 87.5 ns per step with 1, 89.1 with 2, 90.5 with 4 (the step is bound by
-// instruction throughput, not by the latency of its dependency chain), so 1.
+// One volume's rays of a tile, one at a time. Rays in flight per thread,
+// measured on the 1M-tet scene: 87.5 ns per step with 1, 89.1 with 2, 90.5
+// with 4 (the step is bound by instruction throughput, not by the latency of
+// its dependency chain), so 1.
 template <IntegrationMode Mode>
-void render_tile(const MeshView& view, const FrameRequest& req, const TileRect& tile, RayCounters& counters) {
-    const CameraView& cam = req.camera;
-    TileRays rays(cam, tile);
+void render_volume_scalar(const FramePlan& plan, const InstanceView& v, TileSamples& samples, RayCounters& counters) {
+    const CameraView& cam = plan.camera;
     int64_t pixel;
     Vec3d origin, dir;
-    while (rays.next_ray(pixel, origin, dir)) {
+    while (samples.next_ray(pixel, origin, dir)) {
         PixelOut out;
-        trace_ray<Mode>(view, req.params, cam.projection, origin, dir, cam.near_dist, cam.far_dist, out, counters,
-                        rays.hint);
-        write_pixel(req, pixel, out);
+        const Vec3f view_dir = to_float(dir);
+        trace_ray<Mode>(v.mesh, v.params, cam.projection, v.frame.ray(origin, dir), view_dir, cam.near_dist,
+                        cam.far_dist, out, counters, samples.hint);
+        write_sample(plan, pixel, out, view_dir);
     }
+}
+
+void render_volume(const FramePlan& plan, const InstanceView& v, TileSamples& samples, bool packets,
+                   RayCounters& counters) {
+    if (packets)
+        render_volume_packet(plan, v, samples, counters);
+    else if (plan.mode == IntegrationMode::Exact)
+        render_volume_scalar<IntegrationMode::Exact>(plan, v, samples, counters);
+    else
+        render_volume_scalar<IntegrationMode::PreIntegrated>(plan, v, samples, counters);
+}
+
+bool overlaps(const TileRect& a, const TileRect& b) {
+    return a.x < b.x + b.width && b.x < a.x + a.width && a.y < b.y + b.height && b.y < a.y + a.height;
+}
+
+// A tile where several volumes may show: each sample goes to the one volume
+// its ray meets, or through the scene tracer when it meets several.
+template <IntegrationMode Mode>
+void render_tile_volumes(const FramePlan& plan, const TileRect& tile, const std::vector<int32_t>& candidates,
+                         bool packets, RayCounters& counters) {
+    const CameraView& cam = plan.camera;
+    const int32_t nc = static_cast<int32_t>(candidates.size());
+    std::vector<std::vector<int32_t>> alone(static_cast<size_t>(nc));
+    std::vector<RayHint> hints(static_cast<size_t>(nc));
+    TileSamples all(plan, tile);
+    int64_t pixel;
+    Vec3d origin, dir;
+    int32_t index = -1;
+    while (all.next_ray(pixel, origin, dir)) {
+        ++index;
+        int32_t met = -1, count = 0;
+        for (int32_t c = 0; c < nc && count < 2; ++c) {
+            double lo, hi;
+            if (volume_interval(plan.volumes[candidates[c]], cam.projection, origin, dir, cam.near_dist, cam.far_dist,
+                                lo, hi)) {
+                met = c;
+                ++count;
+            }
+        }
+        if (count == 1) {
+            alone[met].push_back(index);
+        } else if (count > 1) {
+            PixelOut out;
+            trace_scene_ray<Mode>(plan.volumes.data(), candidates.data(), nc, cam.projection, origin, dir,
+                                  cam.near_dist, cam.far_dist, out, counters, hints.data());
+            write_sample(plan, pixel, out, to_float(dir));
+        }
+    }
+    for (int32_t c = 0; c < nc; ++c) {
+        if (alone[c].empty()) continue;
+        TileSamples samples(plan, tile, alone[c].data(), static_cast<int32_t>(alone[c].size()));
+        render_volume(plan, plan.volumes[candidates[c]], samples, packets, counters);
+    }
+}
+
+void render_tile(const FramePlan& plan, const TileRect& tile, bool packets, std::vector<int32_t>& candidates,
+                 RayCounters& counters) {
+    candidates.clear();
+    for (int32_t v = 0; v < static_cast<int32_t>(plan.volumes.size()); ++v)
+        if (overlaps(plan.screen[v], tile)) candidates.push_back(v);
+    if (candidates.size() == 1) {
+        TileSamples samples(plan, tile);
+        render_volume(plan, plan.volumes[candidates[0]], samples, packets, counters);
+    } else if (candidates.size() > 1) {
+        if (plan.mode == IntegrationMode::Exact)
+            render_tile_volumes<IntegrationMode::Exact>(plan, tile, candidates, packets, counters);
+        else
+            render_tile_volumes<IntegrationMode::PreIntegrated>(plan, tile, candidates, packets, counters);
+    }
+    if (plan.film.has_background)
+        for (int32_t y = tile.y; y < tile.y + tile.height; ++y)
+            for (int32_t x = tile.x; x < tile.x + tile.width; ++x)
+                film_finish(plan.film, plan.rgba + 4 * (static_cast<int64_t>(y) * plan.camera.width + x));
 }
 
 }  // namespace
 
-bool locate_eye(const PreparedMesh& mesh, FrameRequest& req, int threads) {
-    // A perspective eye inside the mesh starts every ray in the eye's tet (the
-    // near clip then trims what lies in front of it).
-    const CameraView& cam = req.camera;
-    req.params.eye_tet = cam.projection == Projection::Perspective ? mesh.locate(cam.eye + mesh.origin(), threads) : -1;
-    if (req.params.eye_tet >= 0) mesh.tet_vertices(req.params.eye_tet, req.params.eye_tet_verts);
-    return req.params.eye_tet >= 0;
+TileSamples::TileSamples(const FramePlan& p, const TileRect& t, const int32_t* indices, int32_t n)
+    : plan(p), tile(t), list(indices) {
+    const int32_t per_axis = p.film.samples_per_axis;
+    count = indices ? n : t.width * per_axis * t.height * per_axis;
+    sx = tile.x * per_axis;
+    sy = tile.y * per_axis;
 }
 
-FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameRequest& req) {
-    FrameStats stats;
-    const auto setup_start = Clock::now();
-    const CameraView& cam = req.camera;
-    const int threads = resolve_thread_count(req.threads);
-    stats.threads = threads;
-    stats.eye_inside = locate_eye(mesh, req, threads);
-    // The packet tracer's gathers index with int32 element offsets.
-    const bool packets = req.simd && packet_tracer_available() && view.num_tets < (1 << 28) &&
-                         view.num_verts < (1 << 29);
-    stats.simd = packets;
-    stats.setup_seconds = std::chrono::duration<double>(Clock::now() - setup_start).count();
+std::vector<TileRect> screen_bounds(const std::vector<InstanceView>& volumes, const CameraView& cam) {
+    std::vector<TileRect> out;
+    const TileRect whole{0, 0, cam.width, cam.height};
+    for (const InstanceView& v : volumes) {
+        const Affine3d to_world = inverse(v.frame.world_to_local);
+        const double pad = 1e-4 * v.mesh.scale;  // ray_box_interval's padding
+        const Vec3f lo = v.mesh.bounds_lo, hi = v.mesh.bounds_hi;
+        double x_min = INFINITY, x_max = -INFINITY, y_min = INFINITY, y_max = -INFINITY;
+        bool behind = false;
+        for (int corner = 0; corner < 8 && !behind; ++corner) {
+            const Vec3d local{(corner & 1 ? hi.x + pad : lo.x - pad), (corner & 2 ? hi.y + pad : lo.y - pad),
+                              (corner & 4 ? hi.z + pad : lo.z - pad)};
+            const Vec3d q = to_world.point(local) - cam.eye;
+            double x = dot(q, cam.right), y = dot(q, cam.up);
+            if (cam.projection == Projection::Perspective) {
+                const double z = dot(q, cam.forward);
+                if (!(z > 1e-9 * length(q))) {
+                    behind = true;
+                    break;
+                }
+                x /= z;
+                y /= z;
+            }
+            x_min = std::min(x_min, x);
+            x_max = std::max(x_max, x);
+            y_min = std::min(y_min, y);
+            y_max = std::max(y_max, y);
+        }
+        if (behind || v.mesh.num_tets == 0) {
+            out.push_back(v.mesh.num_tets == 0 ? TileRect{0, 0, 0, 0} : whole);
+            continue;
+        }
+        // Window coordinates to pixels, one pixel of margin for rounding.
+        const double px0 = (x_min - cam.x0) / (cam.x1 - cam.x0) * cam.width - 1.0;
+        const double px1 = (x_max - cam.x0) / (cam.x1 - cam.x0) * cam.width + 1.0;
+        const double py0 = (cam.y1 - y_max) / (cam.y1 - cam.y0) * cam.height - 1.0;
+        const double py1 = (cam.y1 - y_min) / (cam.y1 - cam.y0) * cam.height + 1.0;
+        const int32_t x0 = static_cast<int32_t>(std::max(0.0, std::floor(px0)));
+        const int32_t y0 = static_cast<int32_t>(std::max(0.0, std::floor(py0)));
+        const int32_t x1 = static_cast<int32_t>(std::min<double>(cam.width, std::ceil(px1)));
+        const int32_t y1 = static_cast<int32_t>(std::min<double>(cam.height, std::ceil(py1)));
+        out.push_back(x1 > x0 && y1 > y0 ? TileRect{x0, y0, x1 - x0, y1 - y0} : TileRect{0, 0, 0, 0});
+    }
+    return out;
+}
 
-    const int ts = req.tile_size > 0 ? req.tile_size : kDefaultTileSize;
+FrameStats render_cpu(FramePlan& plan) {
+    FrameStats stats;
+    const CameraView& cam = plan.camera;
+    const int threads = resolve_thread_count(plan.threads);
+    stats.threads = threads;
+    // The packet tracer's gathers index with int32 element offsets.
+    bool packets = plan.simd && packet_tracer_available();
+    for (const InstanceView& v : plan.volumes)
+        packets = packets && v.mesh.num_tets < (1 << 28) && v.mesh.num_verts < (1 << 29);
+    stats.simd = packets;
+
+    const int ts = plan.tile_size > 0 ? plan.tile_size : kDefaultTileSize;
     const int tiles_x = (cam.width + ts - 1) / ts;
     const int tiles_y = (cam.height + ts - 1) / ts;
     const int64_t tiles_total = static_cast<int64_t>(tiles_x) * tiles_y;
@@ -79,7 +198,8 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
         std::sort(keyed.begin(), keyed.end());
         for (size_t i = 0; i < keyed.size(); ++i) tile_order[i] = keyed[i].second;
     }
-    stats.rays = static_cast<int64_t>(cam.width) * cam.height;
+    const int64_t n = plan.film.samples_per_axis;
+    stats.rays = static_cast<int64_t>(cam.width) * cam.height * n * n;
 
     std::atomic<int64_t> next_tile{0};
     std::atomic<bool> cancel{false};
@@ -95,20 +215,17 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
         // Counted on the worker's own stack and merged at the end, so that
         // threads do not write to shared cache lines once per ray.
         RayCounters local;
+        std::vector<int32_t> candidates;
         try {
             for (;;) {
                 if (cancel.load(std::memory_order_relaxed)) break;
-                const int64_t n = next_tile.fetch_add(1, std::memory_order_relaxed);
-                if (n >= tiles_total) break;
-                const int64_t t = tile_order[static_cast<size_t>(n)];
+                const int64_t k = next_tile.fetch_add(1, std::memory_order_relaxed);
+                if (k >= tiles_total) break;
+                const int64_t t = tile_order[static_cast<size_t>(k)];
                 const int tx = static_cast<int>(t % tiles_x), ty = static_cast<int>(t / tiles_x);
-                TileRect tile{tx * ts, ty * ts, std::min(ts, cam.width - tx * ts), std::min(ts, cam.height - ty * ts)};
-                if (packets)
-                    render_tile_packet(view, req, tile, local);
-                else if (req.params.integration.mode == IntegrationMode::Exact)
-                    render_tile<IntegrationMode::Exact>(view, req, tile, local);
-                else
-                    render_tile<IntegrationMode::PreIntegrated>(view, req, tile, local);
+                const TileRect tile{tx * ts, ty * ts, std::min(ts, cam.width - tx * ts),
+                                    std::min(ts, cam.height - ty * ts)};
+                render_tile(plan, tile, packets, candidates, local);
                 std::lock_guard<std::mutex> lock(mutex);
                 finished.push_back(tile);
                 ++tiles_done;
@@ -155,9 +272,9 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
             batch.swap(finished);
             fraction = tiles_total > 0 ? static_cast<double>(tiles_done) / tiles_total : 1.0;
         }
-        if (req.poll && !poll_failure) {
+        if (plan.poll && !poll_failure) {
             try {
-                if (req.poll(fraction, batch)) cancel = true;
+                if (plan.poll(fraction, batch)) cancel = true;
             } catch (...) {
                 poll_failure = std::current_exception();
                 cancel = true;
@@ -177,6 +294,7 @@ FrameStats render_frame(const PreparedMesh& mesh, const MeshView& view, FrameReq
         stats.degenerate_steps += static_cast<int64_t>(c.degenerate);
         stats.face_tests += static_cast<int64_t>(c.face_tests);
         stats.nan_pixels += static_cast<int64_t>(c.nan_pixels);
+        stats.dropped_volumes += static_cast<int64_t>(c.dropped_volumes);
         stats.max_steps_per_ray = std::max<int64_t>(stats.max_steps_per_ray, c.max_steps);
     }
     if (failure) std::rethrow_exception(failure);

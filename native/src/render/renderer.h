@@ -4,6 +4,12 @@
 // threads take from a shared counter; the calling thread only waits, reports
 // progress and finished tiles through a poll callback, and stops the workers
 // when the callback asks to cancel. Workers exist only during one call.
+//
+// Per tile, only the volumes whose screen bounds meet the tile are looked at.
+// A tile that sees one volume runs the one-volume loops (the packet tracer
+// where the processor has AVX2); where it sees several, each sample finds the
+// volumes its ray meets: a ray that meets one joins that volume's loop, a ray
+// that meets several takes the scene tracer (kernels/scene_ray.h).
 #pragma once
 
 #include <cstdint>
@@ -12,8 +18,8 @@
 #include <vector>
 
 #include "../kernels/camera.h"
-#include "../kernels/render_ray.h"
-#include "prepared_mesh.h"
+#include "../kernels/film.h"
+#include "../kernels/scene_ray.h"
 
 namespace tetvol {
 
@@ -30,13 +36,14 @@ struct FrameStats {
     int64_t degenerate_steps = 0;
     int64_t face_tests = 0;
     int64_t nan_pixels = 0;
+    int64_t dropped_volumes = 0;  // volumes left out of a ray that met too many (kernels/scene_ray.h)
     int64_t tiles_done = 0;
     int64_t tiles_total = 0;
     bool cancelled = false;
-    bool eye_inside = false;
+    bool eye_inside = false;      // the eye lies inside some volume
     double render_seconds = 0.0;
-    double setup_seconds = 0.0;  // eye location, psi table
-    double kernel_seconds = 0.0; // device time of the kernels (CUDA backend; events around them)
+    double setup_seconds = 0.0;   // eye location, psi table, screen bounds, uploads
+    double kernel_seconds = 0.0;  // device time of the kernels (CUDA backend; events around them)
     int threads = 0;
     bool simd = false;  // the eight-wide CPU step ran
 };
@@ -48,55 +55,78 @@ struct FrameStats {
 // inside the cancellation budget.
 constexpr int kDefaultTileSize = 64;
 
-struct FrameRequest {
-    CameraView camera;          // eye relative to the mesh's local origin
-    RenderParams params;        // eye_tet is filled in by render_frame
-    int threads = 0;            // 0: all cores
-    int tile_size = 0;          // pixels per side; 0: kDefaultTileSize
-    bool simd = true;           // eight-wide CPU step where the processor has AVX2
-    float* rgba = nullptr;      // height * width * 4, premultiplied linear RGBA
-    float* depth = nullptr;     // height * width
-    // Called on the calling thread about every 20 ms and once at the end with
-    // the fraction done and the tiles finished since the previous call;
-    // returning true cancels the frame.
-    std::function<bool(double, const std::vector<TileRect>&)> poll;
+// Called on the calling thread about every 20 ms and once at the end with the
+// fraction done and the tiles finished since the previous call; returning
+// true cancels the frame.
+using FramePoll = std::function<bool(double, const std::vector<TileRect>&)>;
+
+// A frame as the loops render it: plain data, everything prepared.
+struct FramePlan {
+    CameraView camera;
+    FilmParams film;
+    IntegrationMode mode = IntegrationMode::PreIntegrated;
+    std::vector<InstanceView> volumes;
+    // Per volume, the pixels it may cover: [x, x + width) x [y, y + height).
+    std::vector<TileRect> screen;
+    int threads = 1;
+    int tile_size = kDefaultTileSize;
+    bool simd = true;
+    float* rgba = nullptr;   // height * width * 4, premultiplied linear RGBA, cleared to 0
+    float* depth = nullptr;  // height * width, cleared to +inf
+    FramePoll poll;
 };
 
-// The rays of one tile in row order, with the entry hint that carries from
-// ray to ray and from row to row (kernels/render_ray.h); shared by the
-// scalar and the packet tile loops.
-struct TileRays {
-    const CameraView& cam;
+// The samples of one tile that one loop traces, in row order of the tile's
+// sample grid (kernels/film.h): all of them, or those listed. The entry hint
+// carries from ray to ray and from row to row (kernels/render_ray.h).
+struct TileSamples {
+    const FramePlan& plan;
     const TileRect& tile;
+    const int32_t* list;  // sample indices within the tile, or nullptr: all
+    int32_t count;
     RayHint hint;
     int32_t next = 0;
+    int32_t sx = 0, sy = 0;  // the current sample, in the frame's sample grid
+    int64_t row = -1;
 
-    TileRays(const CameraView& camera, const TileRect& rect) : cam(camera), tile(rect) {}
+    TileSamples(const FramePlan& p, const TileRect& t, const int32_t* indices = nullptr, int32_t n = -1);
 
-    // The next ray's pixel index and ray; false once the tile is done.
+    // The next sample's pixel index and world ray; false once done.
     bool next_ray(int64_t& pixel, Vec3d& origin, Vec3d& dir) {
-        if (next >= tile.width * tile.height) return false;
-        const int32_t x = tile.x + next % tile.width, y = tile.y + next / tile.width;
+        if (next >= count) return false;
+        const int32_t n = plan.film.samples_per_axis;
+        if (list) {
+            const int32_t columns = tile.width * n;
+            const int32_t i = list[next];
+            sx = tile.x * n + i % columns;
+            sy = tile.y * n + i / columns;
+        } else if (next > 0 && ++sx == (tile.x + tile.width) * n) {  // row order, no division per ray
+            sx = tile.x * n;
+            ++sy;
+        }
         ++next;
-        if (x == tile.x) hint.next_row();
-        camera_ray(cam, x, y, origin, dir);
-        pixel = static_cast<int64_t>(y) * cam.width + x;
+        if (sy != row) {
+            hint.next_row();
+            row = sy;
+        }
+        sample_ray(plan.camera, plan.film, sx, sy, origin, dir);
+        pixel = n == 1 ? static_cast<int64_t>(sy) * plan.camera.width + sx
+                       : static_cast<int64_t>(sy / n) * plan.camera.width + sx / n;
         return true;
     }
 };
 
-// Stores a finished ray's colour and depth.
-inline void write_pixel(const FrameRequest& req, int64_t pixel, const PixelOut& out) {
-    float* rgba = req.rgba + 4 * pixel;
-    for (int c = 0; c < 4; ++c) rgba[c] = out.rgba[c];
-    if (req.depth) req.depth[pixel] = out.depth;
+// Adds a finished sample to its pixel (film stage).
+inline void write_sample(const FramePlan& plan, int64_t pixel, const PixelOut& out, const Vec3f& dir) {
+    film_add(plan.film, plan.rgba + 4 * pixel, plan.depth ? plan.depth + pixel : nullptr, out.rgba,
+             film_depth(plan.camera, plan.film, out.depth, dir));
 }
 
-// Finds the tet holding a perspective camera's eye and fills req.params'
-// eye_tet and eye_tet_verts (-1: outside, or orthographic); true when inside.
-bool locate_eye(const PreparedMesh& mesh, FrameRequest& request, int threads);
+// The pixels of every volume's screen bounds (conservative: the whole image
+// when a box corner is behind the eye).
+std::vector<TileRect> screen_bounds(const std::vector<InstanceView>& volumes, const CameraView& camera);
 
-// Renders one frame. mesh_view must stay valid during the call.
-FrameStats render_frame(const PreparedMesh& mesh, const MeshView& mesh_view, FrameRequest& request);
+// Renders the plan on the CPU.
+FrameStats render_cpu(FramePlan& plan);
 
 }  // namespace tetvol

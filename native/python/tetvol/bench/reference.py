@@ -393,3 +393,148 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
 def _image(rgb, trans, depth, width, height):
     rgba = np.concatenate([rgb, (1 - trans)[:, None]], axis=1).reshape(height, width, 4)
     return rgba, depth.reshape(height, width)
+
+
+# --- scenes of several volumes -------------------------------------------------
+
+def render_reference_scene(volumes, camera_json, width, height, shading=None, normals="smooth", order=16,
+                           jitter=1e-9, stride=1):
+    """Premultiplied RGBA (H, W, 4) and depth (H, W) in float64 of several volumes, which may
+    overlap: ``volumes`` is a list of dicts with ``points`` (world coordinates), ``tets``,
+    ``values``, ``tf`` ((K, 5) or None) and ``isosurfaces`` ([(value, (r, g, b), opacity)]).
+
+    Where volumes overlap they are overlapping media: along each ray the union of every volume's
+    segment ends, transfer-function cuts and isosurface hits splits the ray into intervals on which
+    every medium's colour and extinction are linear; on each, the summed extinction and the summed
+    emission (colour times extinction per medium) are integrated by Gauss–Legendre on pieces of
+    optical depth at most 1/2, and isosurfaces are composited at their depths. A ray at a time, so
+    for small images (tests).
+    """
+    shading = shading or (0.2, 0.7, 0.3, 32.0, [])
+    o, d, cam = camera_rays(camera_json, width, height, stride)
+    full_width, full_height = width, height
+    width, height = cam["columns"], cam["rows"]
+    all_points = np.concatenate([np.asarray(v["points"], dtype=np.float64) for v in volumes])
+    if jitter:
+        scale = np.linalg.norm(all_points.max(0) - all_points.min(0))
+        u, w = _frame(d)
+        o = o + (jitter * scale) * u + (1e-3 * jitter * scale) * w
+    n_rays = width * height
+    nodes, weights = GAUSS[order]
+    x_nodes, w_nodes = 0.5 * (nodes + 1), 0.5 * weights
+
+    # Per volume: its segments by ray, its field data for normals.
+    per_volume = []
+    for v in volumes:
+        points = np.asarray(v["points"], dtype=np.float64)
+        tets = np.asarray(v["tets"], dtype=np.int64)
+        values = np.asarray(v["values"], dtype=np.float64)
+        seg = segments(points, tets, values, o, d, camera_json, full_width, full_height, stride=stride)
+        tf = None if v.get("tf") is None else np.asarray(v["tf"], dtype=np.float64)
+        isos = sorted(v.get("isosurfaces", ()), key=lambda iso: iso[0])
+        normals_data = None
+        if isos:
+            _, grad, inv, _ = tet_geometry(points, tets, values)
+            gg = green_gauss(points, tets, values) if normals == "smooth" else None
+            normals_data = (points, tets, grad, inv, gg)
+        starts = np.searchsorted(seg[:, 0], np.arange(n_rays + 1)) if len(seg) else np.zeros(n_rays + 1, int)
+        per_volume.append((seg, starts, tf, isos, normals_data))
+
+    rgb = np.zeros((n_rays, 3))
+    trans = np.ones(n_rays)
+    depth = np.full(n_rays, np.inf)
+    for r in range(n_rays):
+        pieces = []   # per volume: (t0, t1, f0, f1, tet) rows of this ray
+        cuts = []
+        surfaces = []  # (t, volume, tet, isosurface)
+        for k, (seg, starts, tf, isos, _) in enumerate(per_volume):
+            rows = seg[starts[r]:starts[r + 1]]
+            pieces.append(rows)
+            for t0, t1, f0, f1, tet in rows[:, 1:]:
+                cuts += [t0, t1]
+                df = f1 - f0
+                if df == 0:
+                    continue
+                if tf is not None:
+                    s = (np.unique(tf[:, 0]) - f0) / df
+                    cuts += list(t0 + s[(s > 0) & (s < 1)] * (t1 - t0))
+                for index, (value, _, _) in enumerate(isos):
+                    if (f0 < value <= f1) or (f1 < value <= f0):
+                        t_hit = t0 + min(max((value - f0) / df, 0.0), 1.0) * (t1 - t0)
+                        cuts.append(t_hit)
+                        surfaces.append((t_hit, k, int(tet), index))
+        if not cuts:
+            continue
+        bounds = np.unique(np.array(cuts))
+        surfaces.sort()
+        colour = np.zeros(3)
+        log_t = 0.0
+        next_surface = 0
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            # Surfaces at or before this interval's start come first.
+            while next_surface < len(surfaces) and surfaces[next_surface][0] <= a:
+                colour, log_t = _reference_surface(surfaces[next_surface], per_volume, o[r], d[r], shading,
+                                                   colour, log_t, depth, r)
+                next_surface += 1
+            mid = 0.5 * (a + b)
+            media = []
+            for k, rows in enumerate(pieces):
+                tf = per_volume[k][2]
+                if tf is None or len(rows) == 0:
+                    continue
+                inside = np.nonzero((rows[:, 1] <= mid) & (mid <= rows[:, 2]))[0]
+                for i in inside:
+                    t0, t1, f0, f1 = rows[i, 1:5]
+                    fa = f0 + (a - t0) / (t1 - t0) * (f1 - f0)
+                    fb = f0 + (b - t0) / (t1 - t0) * (f1 - f0)
+                    media.append((_tf_eval(tf, np.array(fa)), _tf_eval(tf, np.array(fb))))
+            if not media:
+                continue
+            length = b - a
+            front = np.array([m[0] for m in media])
+            back = np.array([m[1] for m in media])
+            depth_piece = 0.5 * length * (front[:, 3].sum() + back[:, 3].sum())
+            parts = max(1, int(math.ceil(2 * depth_piece)))
+            for p in range(parts):
+                u0, u1 = p / parts, (p + 1) / parts
+                x = u0 + (u1 - u0) * x_nodes  # node positions on [0, 1] of the interval
+                c = front[None, :, :] + (back - front)[None, :, :] * x[:, None, None]  # (nodes, media, 4)
+                tau = c[:, :, 3]
+                emission = np.einsum("nm,nmc->nc", tau, c[:, :, :3])
+                # Optical depth from the piece start u0 to each node.
+                tau0, tau1 = front[:, 3].sum(), back[:, 3].sum()
+                rate_u0 = tau0 + (tau1 - tau0) * u0
+                q = length * ((x - u0) * rate_u0 + 0.5 * (tau1 - tau0) * (x - u0) ** 2)
+                dl = length * (u1 - u0)
+                colour = colour + math.exp(log_t) * dl * np.einsum("n,n,nc->c", w_nodes, np.exp(-q), emission)
+                log_t -= dl * 0.5 * ((tau0 + (tau1 - tau0) * u0) + (tau0 + (tau1 - tau0) * u1))
+        while next_surface < len(surfaces):
+            colour, log_t = _reference_surface(surfaces[next_surface], per_volume, o[r], d[r], shading, colour,
+                                               log_t, depth, r)
+            next_surface += 1
+        rgb[r] = colour
+        trans[r] = math.exp(log_t)
+    return _image(rgb, trans, depth, width, height)
+
+
+def _reference_surface(surface, per_volume, origin, direction, shading, colour, log_t, depth, ray):
+    """Composites one isosurface hit (t, volume, tet, index) of render_reference_scene."""
+    t_hit, k, tet, index = surface
+    _, _, _, isos, (points, tets, grad, inv, gg) = per_volume[k]
+    value, iso_colour, opacity = isos[index]
+    x = origin + t_hit * direction
+    if gg is not None:
+        lam123 = (x - points[tets[tet, 0]]) @ inv[tet]
+        lam = np.concatenate([[1 - lam123.sum()], lam123])
+        n = lam @ gg[tets[tet]]
+        if np.linalg.norm(n) <= 1e-15:
+            n = grad[tet].copy()
+    else:
+        n = grad[tet].copy()
+    norm = np.linalg.norm(n)
+    n = n / norm if norm > 0 else -direction
+    shaded = _shade(np.asarray(iso_colour, dtype=np.float64)[None, :], n[None, :], -direction[None, :], shading)[0]
+    colour = colour + math.exp(log_t) * opacity * shaded
+    log_t += math.log(max(1 - opacity, 1e-300))
+    depth[ray] = min(depth[ray], t_hit)
+    return colour, log_t

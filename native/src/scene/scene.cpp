@@ -1,0 +1,124 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+#include "scene.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "../common/errors.h"
+
+namespace tetvol {
+
+namespace {
+
+// A value for the float kernels: scaled, and clamped to the float range (a
+// control value beyond every float lies beyond all the data, which the scale
+// keeps in range).
+float to_kernel_float(double x) {
+    constexpr double kLargest = 3.0e38;
+    return static_cast<float>(x > kLargest ? kLargest : (x < -kLargest ? -kLargest : x));
+}
+
+}  // namespace
+
+TransferFunction::TransferFunction(const double* points, int64_t n) : m_points(points, points + 5 * n) {
+    for (int64_t i = 0; i < n; ++i) {
+        double* p = &m_points[5 * i];
+        if (!std::isfinite(p[0]))
+            fail(ErrorKind::InvalidArgument, "transfer function point ", i, ": value ", p[0], " is not finite");
+        if (i > 0 && p[0] < p[-5])
+            fail(ErrorKind::InvalidArgument, "transfer function point ", i, ": values must not decrease (", p[-5],
+                 " then ", p[0], ")");
+        for (int c = 1; c < 4; ++c)
+            if (!(p[c] >= 0.0) || !(p[c] <= 3.0e38))
+                fail(ErrorKind::InvalidArgument, "transfer function point ", i, ": colour ", p[c],
+                     " must be a number in [0, 3e38]");
+        if (!(p[4] >= 0.0))
+            fail(ErrorKind::InvalidArgument, "transfer function point ", i, ": extinction ", p[4],
+                 " must be a number >= 0");
+        p[4] = std::min(p[4], kMaxExtinction);
+    }
+}
+
+Isosurfaces::Isosurfaces(const double* values, const double* rgba, int64_t n) {
+    std::vector<int64_t> order(static_cast<size_t>(n));
+    std::iota(order.begin(), order.end(), int64_t(0));
+    std::stable_sort(order.begin(), order.end(), [&](int64_t a, int64_t b) { return values[a] < values[b]; });
+    for (int64_t i : order) {
+        m_values.push_back(values[i]);
+        const double* c = rgba + 4 * i;
+        m_color_opacity.push_back(Vec4f{static_cast<float>(c[0]), static_cast<float>(c[1]), static_cast<float>(c[2]),
+                                        static_cast<float>(c[3])});
+    }
+}
+
+ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale) {
+    ShadingTables t;
+    const int32_t k = tf.size();
+    const std::vector<double>& points = tf.points();
+    for (int32_t i = 0; i < k; ++i) {
+        const double* p = &points[5 * i];
+        t.tf_values.push_back(to_kernel_float(p[0] * value_scale));
+        t.tf_rgbt.push_back(Vec4f{static_cast<float>(p[1]), static_cast<float>(p[2]), static_cast<float>(p[3]),
+                                  static_cast<float>(p[4])});
+    }
+    // Rounding to float can make distinct values equal (a jump) but never
+    // reverse them.
+    for (int32_t i = 0; i + 1 < k; ++i) {
+        const float w = t.tf_values[i + 1] - t.tf_values[i];
+        t.tf_inv_width.push_back(w > 0.0f ? 1.0f / w : 0.0f);
+    }
+    for (int32_t i = 0; i < isosurfaces.size(); ++i) {
+        t.iso_values.push_back(to_kernel_float(isosurfaces.values()[i] * value_scale));
+        t.iso_color_opacity.push_back(isosurfaces.color_opacity()[i]);
+    }
+    return t;
+}
+
+TfView ShadingTables::tf() const {
+    TfView v;
+    v.n = static_cast<int32_t>(tf_values.size());
+    v.values = tf_values.data();
+    v.rgbt = tf_rgbt.data();
+    v.inv_width = tf_inv_width.data();
+    return v;
+}
+
+IsoView ShadingTables::iso() const {
+    IsoView v;
+    v.n = static_cast<int32_t>(iso_values.size());
+    v.values = iso_values.data();
+    v.color_opacity = iso_color_opacity.data();
+    return v;
+}
+
+int32_t Scene::add(std::shared_ptr<PreparedMesh> mesh, const std::string& field, TransferFunction tf,
+                   Isosurfaces isosurfaces, const Affine3d& object_to_world) {
+    if (!mesh) fail(ErrorKind::InvalidArgument, "scene volume: no mesh");
+    mesh->mesh().field(field);  // raises, naming the fields the mesh has
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 4; ++c)
+            if (!std::isfinite(object_to_world.m[r][c]))
+                fail(ErrorKind::InvalidArgument, "scene volume transform: entry [", r, "][", c, "] = ",
+                     object_to_world.m[r][c], " is not finite");
+    // Singular (or nearly so, relative to the size of the map) maps flatten the
+    // volume: the rays could not be taken back into its frame.
+    const double det = object_to_world.determinant();
+    double norm = 0.0;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) norm = std::max(norm, std::abs(object_to_world.m[r][c]));
+    if (!(std::abs(det) > 1e-12 * norm * norm * norm))
+        fail(ErrorKind::InvalidArgument, "scene volume transform is singular (determinant ", det,
+             "): it would flatten the volume");
+    SceneVolume v;
+    v.mesh = std::move(mesh);
+    v.field = field;
+    v.tf = std::move(tf);
+    v.isosurfaces = std::move(isosurfaces);
+    v.object_to_world = object_to_world;
+    v.world_to_object = inverse(object_to_world);
+    m_volumes.push_back(std::move(v));
+    return static_cast<int32_t>(m_volumes.size() - 1);
+}
+
+}  // namespace tetvol

@@ -1,0 +1,100 @@
+// SPDX-License-Identifier: GPL-3.0-or-later
+//
+// What a frame renders: volumes, each a mesh (shared, in its own frame) with
+// the field it shows, a transfer function, isosurfaces and an object-to-world
+// map. Adding a volume validates it; the frame (render/frame.h) then reads the
+// scene as it is.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "../common/affine.h"
+#include "../kernels/render_ray.h"
+#include "../render/prepared_mesh.h"
+
+namespace tetvol {
+
+// The float arrays a frame's kernels read for one transfer function and one
+// set of isosurfaces, with the field's value scale applied (see
+// PreparedField::value_scale).
+struct ShadingTables {
+    std::vector<float> tf_values;
+    std::vector<Vec4f> tf_rgbt;
+    std::vector<float> tf_inv_width;
+    std::vector<float> iso_values;
+    std::vector<Vec4f> iso_color_opacity;
+
+    TfView tf() const;
+    IsoView iso() const;
+};
+
+// Control points (value, r, g, b, extinction), values non-decreasing (equal
+// neighbours make a jump); empty: no volume, isosurfaces only. Colours are
+// finite and >= 0, extinctions >= 0; extinctions beyond kMaxExtinction are
+// opaque for every purpose and are clamped to it, so that no product with a
+// length overflows.
+class TransferFunction {
+public:
+    static constexpr double kMaxExtinction = 1e30;
+
+    TransferFunction() = default;
+    // points: n * 5. Raises Error(InvalidArgument) naming the point.
+    TransferFunction(const double* points, int64_t n);
+
+    bool empty() const { return m_points.empty(); }
+    int32_t size() const { return static_cast<int32_t>(m_points.size() / 5); }
+    const std::vector<double>& points() const { return m_points; }
+
+private:
+    std::vector<double> m_points;
+};
+
+// Isosurfaces: value, then colour and opacity (r, g, b, opacity), sorted by
+// value. The values and colours are checked where they are made (the Python
+// Isosurface); here they are only sorted.
+class Isosurfaces {
+public:
+    Isosurfaces() = default;
+    // values: n; rgba: n * 4.
+    Isosurfaces(const double* values, const double* rgba, int64_t n);
+
+    int32_t size() const { return static_cast<int32_t>(m_values.size()); }
+    const std::vector<double>& values() const { return m_values; }
+    const std::vector<Vec4f>& color_opacity() const { return m_color_opacity; }
+
+private:
+    std::vector<double> m_values;
+    std::vector<Vec4f> m_color_opacity;
+};
+
+// The tables of tf and isosurfaces for a field whose values the renderer
+// stores multiplied by value_scale.
+ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale);
+
+struct SceneVolume {
+    std::shared_ptr<PreparedMesh> mesh;
+    std::string field;
+    TransferFunction tf;
+    Isosurfaces isosurfaces;
+    Affine3d object_to_world;
+    Affine3d world_to_object;
+};
+
+class Scene {
+public:
+    // Adds a volume and returns its index. object_to_world: the 3 x 4 rows of
+    // an affine map (finite, invertible). Raises Error naming what is wrong.
+    int32_t add(std::shared_ptr<PreparedMesh> mesh, const std::string& field, TransferFunction tf,
+                Isosurfaces isosurfaces, const Affine3d& object_to_world);
+
+    const std::vector<SceneVolume>& volumes() const { return m_volumes; }
+    int32_t size() const { return static_cast<int32_t>(m_volumes.size()); }
+
+private:
+    std::vector<SceneVolume> m_volumes;
+};
+
+}  // namespace tetvol

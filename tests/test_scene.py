@@ -1,0 +1,239 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Scenes of several volumes: identities that must hold exactly (coincident instances, transformed
+instances, disjoint volumes against one merged mesh) and overlapping media against the float64
+reference extended to several meshes (tetvol.bench.reference.render_reference_scene)."""
+import numpy as np
+import pytest
+
+import tetvol
+from meshes import delaunay_mesh, grid_mesh, torus_mesh
+from tetvol.bench import reference
+
+TF = tetvol.TransferFunction([(-1.5, 0.1, 0.2, 0.9, 0.3), (-0.2, 0.2, 0.8, 0.3, 1.2), (0.4, 0.9, 0.6, 0.1, 0.1),
+                              (0.9, 1.0, 0.3, 0.2, 2.0), (1.6, 1.0, 1.0, 1.0, 0.6)])
+ISOS = (tetvol.Isosurface(-0.4, (0.3, 0.5, 1.0), 0.5), tetvol.Isosurface(0.7, (1.0, 0.7, 0.3), 0.7))
+
+
+def smooth(x, y, z):
+    return np.sin(2 * x) * np.cos(3 * y) + 0.7 * z
+
+
+def doubled(tf: tetvol.TransferFunction) -> tetvol.TransferFunction:
+    points = tf.points
+    points[:, 4] *= 2
+    return tetvol.TransferFunction(points)
+
+
+def random_affine(rng, scale_range=(0.5, 2.0)) -> np.ndarray:
+    """A random rotation times a random non-uniform scale and shear, plus a translation."""
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    shear = np.eye(3) + np.triu(rng.uniform(-0.3, 0.3, (3, 3)), 1)
+    m = np.eye(4)
+    m[:3, :3] = q @ shear @ np.diag(rng.uniform(*scale_range, 3))
+    m[:3, 3] = rng.uniform(-0.5, 0.5, 3)
+    return m
+
+
+def transformed(mesh: tetvol.TetMesh, matrix: np.ndarray) -> tetvol.TetMesh:
+    points = mesh.points @ matrix[:3, :3].T + matrix[:3, 3]
+    return tetvol.TetMesh(points, mesh.tets, mesh.point_data)
+
+
+def render(scene, camera, size=(40, 32), **kwargs):
+    kwargs.setdefault("early_termination", None)
+    return tetvol.render(scene, camera, *size, **kwargs)
+
+
+@pytest.mark.parametrize("mode", ["exact", "preint"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test01_coincident_instances_double_the_extinction(mode, seed):
+    """Two instances of one mesh in one place are one medium of twice the extinction (emission
+    doubles with it, so the colour is unchanged): exact to float precision in both modes."""
+    rng = np.random.default_rng(seed)
+    mesh = delaunay_mesh(rng, 250)
+    eye = rng.normal(size=3)
+    camera = tetvol.Camera.perspective(3.2 * eye / np.linalg.norm(eye), [0, 0, 0], [0, 0, 1], 40)
+    transform = random_affine(rng) if seed else None
+    scene = tetvol.Scene()
+    scene.add(mesh, tf=TF, transform=transform)
+    scene.add(mesh, tf=TF, transform=transform)
+    single = tetvol.Scene()
+    single.add(mesh, tf=doubled(TF), transform=transform)
+    two, one = render(scene, camera, mode=mode), render(single, camera, mode=mode)
+    assert one.rgba[..., 3].max() > 0.3
+    tolerance = 1e-5 if mode == "exact" else 1e-4
+    assert np.abs(two.rgba - one.rgba).max() < tolerance
+    assert two.stats["volumes"] == 2 and two.stats["num_tets"] == mesh.num_tets  # one mesh, shared
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test02_transformed_instance_equals_transformed_points(seed):
+    """A volume placed by an affine map renders as the mesh whose points went through that map:
+    colour, isosurface shading (normals by the inverse transpose) and depth, for random rotations,
+    non-uniform scales, shears and translations, both projections."""
+    rng = np.random.default_rng(100 + seed)
+    mesh = grid_mesh(7, smooth, lo=-1, hi=1)
+    matrix = random_affine(rng)
+    eye = rng.normal(size=3)
+    eye = 3.5 * eye / np.linalg.norm(eye)
+    if seed % 2:
+        camera = tetvol.Camera.orthographic(eye, matrix[:3, 3], [0, 0, 1], 3.4)
+    else:
+        camera = tetvol.Camera.perspective(eye, matrix[:3, 3], [0, 0, 1], 45)
+    scene = tetvol.Scene()
+    scene.add(mesh, tf=TF, isosurfaces=ISOS, transform=matrix)
+    moved = transformed(tetvol.TetMesh(mesh.points, mesh.tets, mesh.point_data), matrix)
+    a = render(scene, camera, mode="exact")
+    b = render(moved, camera, tf=TF, isosurfaces=ISOS, mode="exact")
+    assert b.rgba[..., 3].max() > 0.3
+    assert np.abs(a.rgba - b.rgba).max() < 2e-5
+    hit = np.isfinite(b.depth)
+    assert hit.any() and np.array_equal(hit, np.isfinite(a.depth))
+    assert np.allclose(a.depth[hit], b.depth[hit], rtol=1e-5, atol=1e-6)
+
+
+def test03_scaled_volume_is_optically_thicker():
+    """Extinction is per world unit: a constant medium scaled by s along the ray transmits
+    exp(-tau s L), which an orthographic ray through a box shows in closed form."""
+    mesh = grid_mesh(3, lambda x, y, z: 0 * x + 1.0)
+    tau = 0.7
+    tf = tetvol.TransferFunction([(0.0, 1, 1, 1, tau), (2.0, 1, 1, 1, tau)])
+    camera = tetvol.Camera.orthographic([0.5, 0.5, -5], [0.5, 0.5, 0], [0, 1, 0], 0.2)
+    for s in (0.25, 1.0, 3.0):
+        matrix = np.diag([1.0, 1.0, s, 1.0])
+        scene = tetvol.Scene()
+        scene.add(mesh, tf=tf, transform=matrix)
+        alpha = render(scene, camera, size=(4, 4), mode="exact").rgba[..., 3]
+        assert np.allclose(alpha, 1 - np.exp(-tau * s), atol=2e-6)
+
+
+@pytest.mark.parametrize("mode", ["exact", "preint"])
+def test04_disjoint_volumes_equal_one_merged_mesh(mode):
+    """Two linked tori (rays leave one, cross the other and come back) as two volumes, and as one
+    mesh holding both: the same image."""
+    torus = torus_mesh(20, 8, 2)
+    ring = np.eye(4)
+    ring[:3, :3] = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])  # rotated into the x-z plane
+    ring[:3, 3] = [1.0, 0, 0]                                    # through the first one's hole
+    scene = tetvol.Scene()
+    scene.add(torus, tf=TF, isosurfaces=ISOS)
+    scene.add(torus, tf=TF, isosurfaces=ISOS, transform=ring)
+    other = transformed(torus, ring)
+    merged = tetvol.TetMesh(np.concatenate([torus.points, other.points]),
+                            np.concatenate([torus.tets, torus.tets + torus.num_points]),
+                            {"value": np.concatenate([torus.point_data["value"], other.point_data["value"]])})
+    for eye in ([0.6, -4.0, 2.2], [4.0, 0.3, 0.4], [0.5, 0.2, 4.0]):
+        camera = tetvol.Camera.perspective(eye, [0.5, 0, 0], [0, 0, 1], 50)
+        a = render(scene, camera, mode=mode)
+        b = render(merged, camera, tf=TF, isosurfaces=ISOS, mode=mode)
+        assert b.rgba[..., 3].max() > 0.3 and b.stats["reentries"] > 0
+        assert np.abs(a.rgba - b.rgba).max() < 2e-5
+        hit = np.isfinite(b.depth)
+        assert np.array_equal(hit, np.isfinite(a.depth))
+        assert np.allclose(a.depth[hit], b.depth[hit], rtol=1e-5, atol=1e-6)
+
+
+def _reference_volume(mesh, matrix, tf, isosurfaces):
+    points = mesh.points @ matrix[:3, :3].T + matrix[:3, 3]
+    return dict(points=points, tets=mesh.tets, values=mesh.point_data["value"],
+                tf=None if tf is None else tf.points, isosurfaces=[(i.value, i.color, i.opacity) for i in isosurfaces])
+
+
+@pytest.mark.parametrize("mode", ["exact", "preint"])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test05_overlapping_volumes_against_the_reference(mode, seed):
+    """Partly overlapping volumes with different transfer functions and isosurfaces, shifted and
+    turned at random: the overlapping media add, checked against the float64 reference."""
+    rng = np.random.default_rng(200 + seed)
+    first = delaunay_mesh(rng, 200)
+    second = grid_mesh(6, smooth, lo=-1, hi=1)
+    tf2 = tetvol.TransferFunction([(-1.0, 0.9, 0.2, 0.1, 0.8), (0.0, 0.3, 0.9, 0.4, 0.0), (1.0, 0.2, 0.3, 1.0, 1.5)])
+    iso2 = (tetvol.Isosurface(0.3, (0.9, 0.9, 0.2), 0.4),)
+    m1 = np.eye(4)
+    m2 = random_affine(rng, (0.6, 1.0))
+    m2[:3, 3] = rng.uniform(-0.8, 0.8, 3)
+    scene = tetvol.Scene()
+    scene.add(first, tf=TF, isosurfaces=ISOS[:1], transform=m1)
+    scene.add(second, tf=tf2, isosurfaces=iso2, transform=m2)
+    eye = rng.normal(size=3)
+    camera = tetvol.Camera.perspective(3.6 * eye / np.linalg.norm(eye), [0, 0, 0], [0, 0, 1], 48)
+    result = render(scene, camera, size=(28, 24), mode=mode)
+    rgba, depth = reference.render_reference_scene(
+        [_reference_volume(first, m1, TF, ISOS[:1]), _reference_volume(second, m2, tf2, iso2)],
+        camera.to_json(), 28, 24)
+    assert rgba[..., 3].max() > 0.3
+    tolerance = 2e-5 if mode == "exact" else 1e-4
+    err = np.abs(result.rgba - rgba)
+    assert err.max() < tolerance, f"max error {err.max():.3g} at {np.unravel_index(err.argmax(), err.shape)}"
+    hit = np.isfinite(depth)
+    assert np.array_equal(hit, np.isfinite(result.depth))
+    assert np.allclose(result.depth[hit], depth[hit], rtol=1e-4, atol=1e-5)
+
+
+def test06_overlap_of_many_coincident_volumes():
+    """Eight instances in one place (the most a ray walks at once) are one medium of eight times
+    the extinction; a ninth is left out of the rays and counted."""
+    mesh = grid_mesh(4, smooth, lo=-1, hi=1)
+    camera = tetvol.Camera.perspective([2.5, -2.0, 1.5], [0, 0, 0], [0, 0, 1], 40)
+    base = TF.points
+    points = base.copy()
+    points[:, 4] *= 8
+    eightfold = tetvol.TransferFunction(points)
+    scene = tetvol.Scene()
+    for _ in range(8):
+        scene.add(mesh, tf=TF)
+    single = tetvol.Scene()
+    single.add(mesh, tf=eightfold)
+    a, b = render(scene, camera, mode="exact"), render(single, camera, mode="exact")
+    assert np.abs(a.rgba - b.rgba).max() < 1e-5 and a.stats["dropped_volumes"] == 0
+    scene.add(mesh, tf=TF)
+    assert render(scene, camera, mode="exact").stats["dropped_volumes"] > 0
+
+
+def test07_scene_validation():
+    mesh = grid_mesh(3, smooth)
+    scene = tetvol.Scene()
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="singular"):
+        scene.add(mesh, tf=TF, transform=np.diag([1.0, 0.0, 1.0, 1.0]))
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="last row"):
+        scene.add(mesh, tf=TF, transform=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1]])
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="4x4"):
+        scene.add(mesh, tf=TF, transform=np.eye(3))
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="not finite"):
+        scene.add(mesh, tf=TF, transform=np.diag([1.0, np.nan, 1.0, 1.0]))
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="field 'nope'"):
+        scene.add(mesh, field="nope", tf=TF)
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="TetMesh"):
+        scene.add("mesh", tf=TF)
+    assert len(scene) == 0
+    scene.add(mesh, tf=TF)
+    camera = tetvol.Camera.perspective([2, 2, 2], [0.5, 0.5, 0.5], [0, 0, 1], 40)
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="Scene.add"):
+        tetvol.render(scene, camera, 8, 8, tf=TF)
+    # An empty scene renders nothing, without error.
+    empty = tetvol.render(tetvol.Scene(), camera, 8, 8)
+    assert not empty.rgba.any() and empty.stats["volumes"] == 0
+
+
+def test08_film_samples_depth_and_background():
+    """samples = n^2 equals rendering n times larger and averaging; camera-axis depth is the ray
+    depth times the cosine to the forward axis; a background is composited behind."""
+    mesh = grid_mesh(5, smooth, lo=-1, hi=1)
+    camera = tetvol.Camera.perspective([2.5, -2.5, 1.8], [0, 0, 0], [0, 0, 1], 40)
+    fine = tetvol.render(mesh, camera, 48, 36, tf=TF, isosurfaces=ISOS)
+    coarse = tetvol.render(mesh, camera, 16, 12, tf=TF, isosurfaces=ISOS, samples=9)
+    assert np.abs(coarse.rgba - fine.rgba.reshape(12, 3, 16, 3, 4).mean(axis=(1, 3))).max() < 1e-6
+    assert np.array_equal(coarse.depth, fine.depth.reshape(12, 3, 16, 3).min(axis=(1, 3)))
+    axis = tetvol.render(mesh, camera, 48, 36, tf=TF, isosurfaces=ISOS, depth="camera")
+    _, directions = camera.rays(48, 36)
+    cosine = directions @ camera.forward
+    hit = np.isfinite(fine.depth)
+    assert hit.any() and np.allclose(axis.depth[hit], fine.depth[hit] * cosine[hit], rtol=1e-6)
+    bg = (0.2, 0.3, 0.4)
+    over = tetvol.render(mesh, camera, 48, 36, tf=TF, isosurfaces=ISOS, background=bg)
+    expected = fine.rgba.copy()
+    expected[..., :3] += (1 - fine.rgba[..., 3:4]) * np.asarray(bg)
+    expected[..., 3] = 1
+    assert np.abs(over.rgba - expected).max() < 1e-6
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="square"):
+        tetvol.render(mesh, camera, 8, 8, tf=TF, samples=8)
