@@ -6,18 +6,11 @@ import math
 
 import numpy as np
 
+from ._checks import finite, finite_vector, real
 from .errors import InvalidArgumentError
 from .transfer import _load_json
 
-
-def _vector(value, name: str) -> np.ndarray:
-    try:
-        v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InvalidArgumentError(f"camera {name}: expected 3 numbers, got {value!r}") from None
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise InvalidArgumentError(f"camera {name}: expected 3 finite numbers, got {value!r}")
-    return v
+_JSON_KEYS = ("projection", "eye", "target", "up", "fov_y", "height", "near", "far", "shift")
 
 
 class Camera:
@@ -31,44 +24,56 @@ class Camera:
 
     def __init__(self, projection: str, eye, target, up, *, fov_y: float | None = None, height: float | None = None,
                  near: float = 0.0, far: float = math.inf, shift=(0.0, 0.0)):
-        if projection not in ("perspective", "orthographic"):
+        if not isinstance(projection, str) or projection not in ("perspective", "orthographic"):
             raise InvalidArgumentError(f"camera projection must be 'perspective' or 'orthographic', got {projection!r}")
         self.projection = projection
-        self.eye = _vector(eye, "eye")
-        self.target = _vector(target, "target")
-        self.up = _vector(up, "up")
-        forward = self.target - self.eye
+        self.eye = finite_vector(eye, "camera eye", 3)
+        self.target = finite_vector(target, "camera target", 3)
+        self.up = finite_vector(up, "camera up", 3)
+        with np.errstate(over="ignore"):  # each is finite; the difference may not be, which is checked
+            forward = self.target - self.eye
+        if not np.all(np.isfinite(forward)):
+            raise InvalidArgumentError("camera: eye and target are too far apart to give a direction")
         if not np.linalg.norm(forward) > 0:
             raise InvalidArgumentError("camera: eye and target are the same point")
         forward = forward / np.linalg.norm(forward)
-        right = np.cross(forward, self.up)
-        if not np.linalg.norm(right) > 1e-12 * max(1.0, np.linalg.norm(self.up)):
+        if not np.any(self.up):
+            raise InvalidArgumentError("camera up: must not be the zero vector")
+        # Scaled first so that the cross product and its norm cannot overflow.
+        right = np.cross(forward, self.up / np.max(np.abs(self.up)))
+        if not np.linalg.norm(right) > 1e-12:
             raise InvalidArgumentError("camera: up is parallel to the viewing direction")
         right /= np.linalg.norm(right)
         self.forward = forward
         self.right = right
         self.true_up = np.cross(right, forward)
+        # The other projection's parameter is refused rather than ignored: it says the caller meant that one.
         if projection == "perspective":
-            if fov_y is None or not (0.0 < float(fov_y) < 180.0):
+            if height is not None:
+                raise InvalidArgumentError("camera height: only an orthographic camera has one (perspective: fov_y)")
+            if fov_y is None:
+                raise InvalidArgumentError("camera fov_y: a perspective camera needs one (degrees)")
+            fov = real(fov_y, "camera fov_y")
+            if not 0.0 < fov < 180.0:
                 raise InvalidArgumentError(f"camera fov_y must be in (0, 180) degrees, got {fov_y!r}")
-            self.fov_y = float(fov_y)
+            self.fov_y = fov
             self.height = None
         else:
-            if height is None or not (math.isfinite(float(height)) and float(height) > 0):
+            if fov_y is not None:
+                raise InvalidArgumentError("camera fov_y: only a perspective camera has one (orthographic: height)")
+            if height is None:
+                raise InvalidArgumentError("camera height: an orthographic camera needs one")
+            size = real(height, "camera height")
+            if not (math.isfinite(size) and size > 0):
                 raise InvalidArgumentError(f"camera height must be a positive number, got {height!r}")
-            self.height = float(height)
+            self.height = size
             self.fov_y = None
-        near, far = float(near), float(far)
-        if not (near >= 0 or projection == "orthographic") or math.isnan(near) or not (far > near):
+        near, far = finite(near, "camera near"), real(far, "camera far")
+        if not (near >= 0 or projection == "orthographic") or not (far > near):
             raise InvalidArgumentError(f"camera clip range must satisfy 0 <= near < far, got near={near}, far={far}")
         self.near, self.far = near, far
-        try:
-            sx, sy = (float(s) for s in shift)
-        except (TypeError, ValueError):
-            raise InvalidArgumentError(f"camera shift: expected two numbers, got {shift!r}") from None
-        if not (math.isfinite(sx) and math.isfinite(sy)):
-            raise InvalidArgumentError(f"camera shift must be finite, got {shift!r}")
-        self.shift = (sx, sy)
+        sx, sy = finite_vector(shift, "camera shift", 2)
+        self.shift = (float(sx), float(sy))
 
     @classmethod
     def perspective(cls, eye, target, up, fov_y_deg: float, **kwargs) -> "Camera":
@@ -133,22 +138,18 @@ class Camera:
     @classmethod
     def from_json(cls, source) -> "Camera":
         """From a dict, JSON string or path (see `to_json` for the keys)."""
-        data = _load_json(source)
+        data = _load_json(source, "camera JSON")
         if not isinstance(data, dict):
-            raise InvalidArgumentError("camera JSON: expected an object")
+            raise InvalidArgumentError(f"camera JSON: expected an object, got {type(data).__name__}")
         missing = [k for k in ("projection", "eye", "target", "up") if k not in data]
         if missing:
             raise InvalidArgumentError(f"camera JSON: missing {', '.join(missing)}")
-        extra = {k: data[k] for k in ("near", "far", "shift") if k in data}
-        if data["projection"] == "perspective":
-            if "fov_y" not in data:
-                raise InvalidArgumentError("camera JSON: a perspective camera needs fov_y (degrees)")
-            return cls.perspective(data["eye"], data["target"], data["up"], data["fov_y"], **extra)
-        if data["projection"] == "orthographic":
-            if "height" not in data:
-                raise InvalidArgumentError("camera JSON: an orthographic camera needs height")
-            return cls.orthographic(data["eye"], data["target"], data["up"], data["height"], **extra)
-        raise InvalidArgumentError(f"camera JSON: unknown projection {data['projection']!r}")
+        unknown = [k for k in data if k not in _JSON_KEYS]
+        if unknown:  # a misspelt key would otherwise be dropped without a word
+            raise InvalidArgumentError(f"camera JSON: unknown key {unknown[0]!r} (known: {', '.join(_JSON_KEYS)})")
+        if data["projection"] not in ("perspective", "orthographic"):
+            raise InvalidArgumentError(f"camera JSON: unknown projection {data['projection']!r}")
+        return cls(**data)
 
     def __repr__(self) -> str:
         return f"Camera.from_json({self.to_json()!r})"

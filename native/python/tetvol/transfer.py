@@ -6,28 +6,56 @@ import heapq
 import json
 import math
 import os
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
+from ._checks import finite, integer, real, regular_file
 from .errors import InvalidArgumentError
 
+# The renderer works in float32: a number beyond this would become infinite there.
+_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
-def _load_json(source) -> object:
-    if isinstance(source, (str, os.PathLike)) and not str(source).lstrip().startswith("{"):
+
+def _load_json(source, what: str) -> object:
+    """A parsed JSON document from a path, a JSON string (a str starting with ``{`` or ``[``; a path
+    like that can be given as a Path) or an object as it is. ``what`` names the document in errors."""
+    if isinstance(source, os.PathLike) or (isinstance(source, str) and not source.lstrip().startswith(("{", "["))):
+        path = regular_file(Path(os.fspath(source)))
         try:
-            with open(source, encoding="utf-8") as handle:
-                return json.load(handle)
-        except FileNotFoundError:
-            raise InvalidArgumentError(f"{source}: no such file") from None
-        except json.JSONDecodeError as error:
-            raise InvalidArgumentError(f"{source}: not valid JSON ({error})") from None
+            raw = path.read_bytes()
+        except OSError as error:
+            raise InvalidArgumentError(f"{path}: cannot be read ({error.strerror or error})") from None
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as error:
+            raise InvalidArgumentError(f"{path}: not a UTF-8 text file ({what}): {error.reason} "
+                                       f"at byte {error.start}") from None
+        return _parse_json(text, str(path))
     if isinstance(source, str):
-        try:
-            return json.loads(source)
-        except json.JSONDecodeError as error:
-            raise InvalidArgumentError(f"not valid JSON ({error})") from None
+        return _parse_json(source, what)
     return source
+
+
+def _parse_json(text: str, where: str) -> object:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as error:
+        raise InvalidArgumentError(f"{where}: not valid JSON ({error})") from None
+    except RecursionError:
+        raise InvalidArgumentError(f"{where}: JSON nested too deeply") from None
+
+
+def _sequence(value, name: str) -> list:
+    """The items of an iterable; a string or a mapping is refused (it would iterate as characters or keys)."""
+    if not isinstance(value, (str, bytes, Mapping)):
+        try:
+            return list(value)
+        except TypeError:  # not iterable (a number, a 0-d array)
+            pass
+    raise InvalidArgumentError(f"{name}: expected a list, got {type(value).__name__} {value!r}")
 
 
 class TransferFunction:
@@ -42,20 +70,21 @@ class TransferFunction:
 
     def __init__(self, points: Iterable[Sequence[float]]):
         rows = []
-        for index, point in enumerate(points):
+        for index, point in enumerate(_sequence(points, "transfer function points")):
+            what = f"transfer function point {index}"
             try:
-                row = [float(x) for x in point]
-            except (TypeError, ValueError):
+                items = _sequence(point, what)
+            except InvalidArgumentError:
+                raise InvalidArgumentError(f"{what}: expected (value, r, g, b, extinction), got {point!r}") from None
+            if len(items) != 5:
                 raise InvalidArgumentError(
-                    f"transfer function point {index}: expected (value, r, g, b, extinction), got {point!r}") from None
-            if len(row) != 5:
-                raise InvalidArgumentError(
-                    f"transfer function point {index}: expected 5 numbers (value, r, g, b, extinction), got {len(row)}")
-            if not all(math.isfinite(x) for x in row):
-                raise InvalidArgumentError(f"transfer function point {index}: {row} is not finite")
+                    f"{what}: expected 5 numbers (value, r, g, b, extinction), got {len(items)}")
+            row = [finite(x, f"{what} {field}") for x, field in zip(items, ("value", "r", "g", "b", "extinction"))]
+            if max(abs(x) for x in row) > _FLOAT32_MAX:
+                raise InvalidArgumentError(f"{what}: {row} is beyond float32 range, which the renderer uses")
             if min(row[1:]) < 0:
                 raise InvalidArgumentError(
-                    f"transfer function point {index}: colour and extinction must be >= 0, got {row[1:]}")
+                    f"{what}: colour and extinction must be >= 0, got {row[1:]}")
             rows.append(row)
         if not rows:
             raise InvalidArgumentError("a transfer function needs at least one control point")
@@ -82,7 +111,10 @@ class TransferFunction:
 
     def evaluate(self, scalars) -> np.ndarray:
         """(..., 4) colour and extinction at the given scalars."""
-        s = np.asarray(scalars, dtype=np.float64)
+        try:
+            s = np.asarray(scalars, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidArgumentError(f"evaluate: expected numbers, got {scalars!r}") from None
         v = self._points[:, 0]
         out = np.empty(s.shape + (4,))
         for c in range(4):
@@ -132,18 +164,26 @@ class TransferFunction:
         there instead of taking the whole budget).
         Why by hand: no library fits a piecewise-linear function with given break points to a tolerance
         in this sense (scipy's splines minimise a norm rather than bound the error)."""
-        lo, hi = float(lo), float(hi)
+        if not callable(function):
+            raise InvalidArgumentError(f"fit: function must be callable, got {function!r}")
+        lo, hi = real(lo, "fit lo"), real(hi, "fit hi")
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise InvalidArgumentError(f"fit: need a finite range lo < hi, got [{lo}, {hi}]")
-        if not (isinstance(max_points, int) and max_points >= 2):
+        if not (integer(max_points, "fit max_points") >= 2):
             raise InvalidArgumentError(f"fit: max_points must be an integer >= 2, got {max_points!r}")
-        if not (tolerance > 0 and math.isfinite(tolerance)):
+        if not (real(tolerance, "fit tolerance") > 0 and math.isfinite(tolerance)):
             raise InvalidArgumentError(f"fit: tolerance must be a positive number, got {tolerance!r}")
+        breaks = [real(x, f"fit breaks[{i}]") for i, x in enumerate(_sequence(breaks, "fit breaks"))]
+        jumps = [real(x, f"fit jumps[{i}]") for i, x in enumerate(_sequence(jumps, "fit jumps"))]
         span = hi - lo
 
         def sample(x) -> np.ndarray:
             x = np.asarray(x, dtype=np.float64).reshape(-1)
-            out = np.asarray(function(x), dtype=np.float64)
+            result = function(x)  # the caller's own exceptions pass through unchanged
+            try:
+                out = np.asarray(result, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise InvalidArgumentError(f"fit: function must return numbers, got {result!r}") from None
             if out.shape != (len(x), 4):
                 raise InvalidArgumentError(f"fit: function must return shape ({len(x)}, 4), got {out.shape}")
             if not np.all(np.isfinite(out)) or np.any(out < 0):
@@ -212,9 +252,12 @@ class TransferFunction:
     @classmethod
     def from_json(cls, source) -> "TransferFunction":
         """From a dict, a JSON string or a path: ``{"points": [[value, r, g, b, extinction], ...]}``."""
-        data = _load_json(source)
+        data = _load_json(source, "transfer function")
         if not isinstance(data, dict) or "points" not in data:
             raise InvalidArgumentError('transfer function JSON: expected {"points": [[value, r, g, b, extinction], ...]}')
+        unknown = [k for k in data if k != "points"]
+        if unknown:  # a misspelt key would otherwise be dropped without a word
+            raise InvalidArgumentError(f"transfer function JSON: unknown key {unknown[0]!r} (the only key is 'points')")
         return cls(data["points"])
 
     def native_arrays(self) -> tuple:
