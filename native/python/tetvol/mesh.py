@@ -8,6 +8,7 @@ from typing import Mapping
 import numpy as np
 
 from . import _core
+from ._checks import finite_vector, flag, thread_count
 from .errors import InvalidArgumentError
 
 
@@ -80,8 +81,35 @@ def _format_bounds(lo, hi) -> str:
     return "(" + ", ".join(f"{v:.6g}" for v in lo) + ") to (" + ", ".join(f"{v:.6g}" for v in hi) + ")"
 
 
+def _as_array(values, name: str) -> np.ndarray:
+    try:
+        return np.asarray(values)
+    except (TypeError, ValueError):  # ragged nesting, or an object NumPy cannot read
+        raise InvalidArgumentError(f"{name}: expected an array of numbers, got {type(values).__name__}") from None
+
+
+def _mapping(value, name: str) -> dict:
+    """``value`` (None: empty) as a dict; a list or string has no field names."""
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise InvalidArgumentError(f"{name}: expected a mapping of field names to arrays, got {type(value).__name__}")
+    return dict(value)
+
+
+def _notes(notes) -> tuple:
+    """Reader notes, as strings (a lone string would split into characters)."""
+    try:
+        items = None if isinstance(notes, str) else tuple(notes)
+    except TypeError:  # not iterable
+        items = None
+    if items is None or not all(isinstance(note, str) for note in items):
+        raise InvalidArgumentError(f"notes: expected a sequence of strings, got {notes!r}")
+    return items
+
+
 def _float_array(values, name: str, ndim: int, trailing: int | None = None) -> np.ndarray:
-    array = np.asarray(values)
+    array = _as_array(values, name)
     if array.dtype.kind not in "fiub" or array.dtype.kind == "b":
         raise InvalidArgumentError(f"{name}: expected numbers, got an array of dtype {array.dtype}")
     if array.ndim != ndim or (trailing is not None and array.shape[-1] != trailing):
@@ -91,7 +119,7 @@ def _float_array(values, name: str, ndim: int, trailing: int | None = None) -> n
 
 
 def _index_array(values, name: str) -> np.ndarray:
-    array = np.asarray(values)
+    array = _as_array(values, name)
     if array.ndim != 2 or array.shape[1] != 4:
         raise InvalidArgumentError(f"{name}: expected an array of shape (m, 4), got {array.shape}")
     if array.dtype.kind not in "iu":
@@ -118,8 +146,13 @@ class TetMesh:
                  reorder: bool = True, point_gradients: Mapping[str, object] | None = None, notes=()):
         points = _float_array(points, "points", 2, 3)
         tets = _index_array(tets, "tets")
+        point_data = _mapping(point_data, "point_data")
+        point_gradients = _mapping(point_gradients, "point_gradients")
+        threads = thread_count(threads)
+        reorder = flag(reorder, "reorder")
+        notes = _notes(notes)
         fields = {}
-        for name, values in (point_data or {}).items():
+        for name, values in point_data.items():
             if not isinstance(name, str) or not name:
                 raise InvalidArgumentError(f"point_data: field names must be non-empty strings, got {name!r}")
             array = _float_array(values, f"point_data[{name!r}]", 1)
@@ -128,12 +161,12 @@ class TetMesh:
                     f"point_data[{name!r}]: expected {points.shape[0]} values (one per point), got {array.shape[0]}")
             fields[name] = array
         gradients = {}
-        for name, values in (point_gradients or {}).items():
+        for name, values in point_gradients.items():
             if name not in fields:
                 raise InvalidArgumentError(f"point_gradients[{name!r}]: no point_data field of that name")
             gradients[name] = _float_array(values, f"point_gradients[{name!r}]", 2, 3)
-        self._native = _core.Mesh(points, tets, fields, int(threads), bool(reorder), gradients)
-        self._field_order = list((point_data or {}).keys())
+        self._native = _core.Mesh(points, tets, fields, threads, reorder, gradients)
+        self._field_order = list(point_data.keys())
         self._report = MeshReport(**self._native.report, notes=tuple(notes))
 
     @property
@@ -201,7 +234,9 @@ class TetMesh:
 
     def locate(self, point, threads: int = 0) -> int:
         """Index of the tet that contains ``point``, or -1."""
-        return self._native.locate(point, threads)
+        # A NaN coordinate fails every inside test in a way the walk does not expect: refused here.
+        point = finite_vector(point, "locate point", 3)
+        return self._native.locate(point.tolist(), thread_count(threads))
 
     def __repr__(self) -> str:
         fields = ", ".join(self._field_order) or "no fields"
