@@ -11,14 +11,20 @@
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
+import struct
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 from . import _core
-from .errors import FileFormatError, InvalidArgumentError, UnsupportedCellError
+from ._checks import path_argument, regular_file, thread_count
+from .errors import FileFormatError, InvalidArgumentError, NonFiniteError, TetvolError, UnsupportedCellError
 from .mesh import TetMesh
 
 SPLITTABLE = ("tetra", "tetra10", "pyramid", "wedge", "hexahedron")
@@ -38,10 +44,25 @@ def load(path, q=None, *, threads: int = 0) -> TetMesh:
     return _load_meshio(path, threads)
 
 
+# meshio formats that keep both the tetrahedra and every point field (a round trip
+# through load() gives the mesh back). meshio writes the others too, but drops the
+# tets (.stl, .off, .ply, ...) or the fields (.inp, .mesh, .bdf, ...) with at most
+# a warning; and for .msh it would write ANSYS rather than gmsh.
+WRITE_FORMATS = {".vtu": "vtu", ".vtk": "vtk", ".msh": "gmsh", ".xdmf": "xdmf", ".xmf": "xdmf", ".avs": "avsucd",
+                 ".dat": "tecplot", ".tec": "tecplot"}
+
+
 def save(mesh: TetMesh, path) -> None:
-    """Write ``mesh`` as .npz, or any format meshio writes (.vtu, .vtk, .msh, ...)."""
-    path = Path(os.fspath(path))
-    if path.suffix.lower() == ".npz":
+    """Write ``mesh`` as .npz, or through meshio as one of WRITE_FORMATS (.vtu, .vtk, .msh (gmsh), ...)."""
+    if not isinstance(mesh, TetMesh):
+        raise InvalidArgumentError(f"save: mesh must be a TetMesh, got {type(mesh).__name__}")
+    path = path_argument(path, "path")
+    suffix = path.suffix.lower()
+    # Checked before anything is opened, so that a wrong name cannot truncate an existing file.
+    if suffix != ".npz" and suffix not in WRITE_FORMATS:
+        raise InvalidArgumentError(f"{path}: cannot write '{suffix or path.name}' files: use .npz or one of "
+                                   f"{', '.join(WRITE_FORMATS)} (other formats lose the tets or the fields)")
+    if suffix == ".npz":
         fields = {name: np.asarray(values) for name, values in mesh.point_data.items()}
         reserved = {"points", "tets"} & set(fields)
         if reserved:
@@ -51,7 +72,12 @@ def save(mesh: TetMesh, path) -> None:
     meshio = _import_meshio()
     out = meshio.Mesh(np.asarray(mesh.points), [("tetra", np.asarray(mesh.tets))],
                       point_data={k: np.asarray(v) for k, v in mesh.point_data.items()})
-    out.write(path)
+    try:
+        out.write(path, file_format=WRITE_FORMATS[suffix])
+    except OSError:
+        raise
+    except Exception as error:  # meshio's writers raise many types (a missing h5py for .xdmf, say)
+        raise FileFormatError(f"{path}: meshio could not write it ({type(error).__name__}: {error})") from None
 
 
 def _import_meshio():
