@@ -32,10 +32,14 @@ SPLITTABLE = ("tetra", "tetra10", "pyramid", "wedge", "hexahedron")
 
 def load(path, q=None, *, threads: int = 0) -> TetMesh:
     """Read a tetrahedral (or splittable) mesh from ``path``; see the module docstring for formats."""
-    path = Path(os.fspath(path))
-    if not path.is_file():
-        raise FileFormatError(f"{path}: no such file")
+    path = regular_file(path_argument(path, "path"), FileFormatError)
+    threads = thread_count(threads)
     if q is not None:
+        q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
+        suffix = path.suffix.lower()
+        if suffix == ".npz" or suffix in WRITE_FORMATS:  # names no PLOT3D grid has; others are tried as one
+            raise InvalidArgumentError(f"q ({q}) is a PLOT3D solution file, but {path} is a {suffix} file, "
+                                       "not a PLOT3D grid")
         return load_plot3d(path, q, threads=threads)
     if path.suffix.lower() == ".npz":
         return _load_npz(path, threads)
@@ -120,6 +124,14 @@ def _load_npz(path: Path, threads: int) -> TetMesh:
     return TetMesh(points, tets, fields, threads=threads)
 
 
+def _mesh(path: Path, points, tets, fields, **kwargs) -> TetMesh:
+    """TetMesh of what a file held; its errors (non-finite values, bad indices, ...) name the file too."""
+    try:
+        return TetMesh(points, tets, fields, **kwargs)
+    except TetvolError as error:
+        raise type(error)(f"{path}: {error}") from None
+
+
 def _load_meshio(path: Path, threads: int) -> TetMesh:
     meshio = _import_meshio()
     try:
@@ -191,6 +203,8 @@ def _read_plot3d_header(raw: bytes, path: Path, extra_floats: int, blocks: int) 
     candidates = []
     for order in (">", "<"):
         for markers in (False, True):
+            if len(raw) < (16 if markers else 12):
+                continue
             header = np.frombuffer(raw, dtype=order + "i4", count=4 if markers else 3)
             if markers:
                 if header[0] != 12:
@@ -234,6 +248,14 @@ def _read_plot3d_blocks(path: Path, extra_floats: int, blocks: int):
     return dims, data.reshape(blocks, n), extra, trailing
 
 
+def _require_finite(blocks: np.ndarray, names: tuple, path: Path) -> None:
+    """Non-finite values named by block and point here: TetMesh would blame the grid for the solution's."""
+    bad = ~np.isfinite(blocks)
+    if bad.any():
+        block, point = (int(i[0]) for i in np.nonzero(bad))
+        raise NonFiniteError(f"{path}: {names[block]}[{point}] = {blocks[block, point]} is not finite")
+
+
 def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
     """Single-block PLOT3D grid (and solution), big- or little-endian, with or without record markers.
 
@@ -241,8 +263,12 @@ def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
     each. Fields from the solution file: density, momentum (magnitude of the
     three momentum components) and energy.
     """
-    xyz = Path(os.fspath(xyz))
+    xyz = regular_file(path_argument(xyz, "xyz"), FileFormatError)
+    threads = thread_count(threads)
+    if q is not None:  # checked before the grid is read, so that its errors name the right file
+        q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
     dims, coords, _, trailing = _read_plot3d_blocks(xyz, 0, 3)
+    _require_finite(coords, ("x", "y", "z"), xyz)
     ni, nj, nk = dims
     points = np.ascontiguousarray(coords.T)
     fields = {}
@@ -250,14 +276,12 @@ def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
     if trailing:
         notes.append(f"{xyz.name}: ignored {trailing} trailing zero bytes")
     if q is not None:
-        q = Path(os.fspath(q))
-        if not q.is_file():
-            raise FileFormatError(f"{q}: no such file")
         qdims, solution, freestream, q_trailing = _read_plot3d_blocks(q, 4, 5)
         if q_trailing:
             notes.append(f"{q.name}: ignored {q_trailing} trailing zero bytes")
         if qdims != dims:
             raise FileFormatError(f"{q}: solution dimensions {qdims} do not match the grid's {dims}")
+        _require_finite(solution, ("density", "x-momentum", "y-momentum", "z-momentum", "energy"), q)
         fields = {
             "density": solution[0],
             "momentum": np.sqrt(solution[1] ** 2 + solution[2] ** 2 + solution[3] ** 2),
@@ -274,4 +298,4 @@ def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
                       base + dk, base + di + dk, base + di + dj + dk, base + dj + dk], axis=1)
     tets = _core.split_cells("hexahedron", np.ascontiguousarray(hexes, dtype=np.int64), points)
     notes.append(f"split {len(hexes):,} hexahedra into {len(tets):,} tets")
-    return TetMesh(points, tets, fields, threads=threads, notes=notes)
+    return _mesh(xyz, points, tets, fields, threads=threads, notes=notes)
