@@ -106,22 +106,104 @@ def _cell_dimension(meshio, cell_type: str) -> int:
     return 2 if cell_type.startswith(_LOWER_DIMENSIONAL) else 3
 
 
-def _load_npz(path: Path, threads: int) -> TetMesh:
+def _zip_declared_members(handle) -> int | None:
+    """The member count the zip's end record declares, or None if the record is not found.
+
+    zipfile parses the central directory by its byte size and never compares
+    the count: a damaged comment length there hides the members after it.
+    """
+    handle.seek(0, os.SEEK_END)
+    size = handle.tell()
+    tail_size = min(size, 22 + 0xFFFF)  # the end record, after a comment of at most 64 KiB
+    handle.seek(size - tail_size)
+    tail = handle.read(tail_size)
+    at = tail.rfind(b"PK\x05\x06")
+    if at < 0 or at + 22 > len(tail):
+        return None
+    count = struct.unpack_from("<H", tail, at + 10)[0]
+    if count == 0xFFFF and at >= 20 and tail[at - 20:at - 16] == b"PK\x06\x07":  # ZIP64: the true count is elsewhere
+        offset = struct.unpack_from("<Q", tail, at - 12)[0]
+        if offset + 56 > size:
+            return None
+        handle.seek(offset)
+        record = handle.read(56)
+        if record[:4] == b"PK\x06\x06":
+            count = struct.unpack_from("<Q", record, 32)[0]
+    return count
+
+
+def _npy_member(archive, info, path: Path) -> np.ndarray:
+    """One member read and checked in full: CRC (zipfile checks it once the member is read to its end),
+    the .npy header, and a payload of exactly the size the header promises."""
+    where = f"{path}: member '{info.filename}'"
     try:
-        data = np.load(path, allow_pickle=False)
-    except Exception as error:  # numpy raises several types for damaged files
-        raise FileFormatError(f"{path}: not a readable .npz file ({error})") from None
-    with data:
-        for key in ("points", "tets"):
-            if key not in data.files:
-                raise FileFormatError(f"{path}: missing array '{key}' (expected points, tets and fields)")
-        points, tets = data["points"], data["tets"]
-        fields = {k: data[k] for k in data.files if k not in ("points", "tets")}
+        raw = archive.read(info)
+    except (zipfile.BadZipFile, EOFError, zlib.error, NotImplementedError, RuntimeError, ValueError, OSError) as error:
+        # BadZipFile: CRC or header mismatch; EOFError: truncated; NotImplementedError: compression
+        # method; RuntimeError: encrypted (both as often a damaged flag as a real one); OSError: a
+        # damaged offset makes zipfile seek before the start of the file.
+        raise FileFormatError(f"{where} is damaged ({type(error).__name__}: {error or 'truncated'})") from None
+    stream = io.BytesIO(raw)
+    try:
+        version = np.lib.format.read_magic(stream)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(stream)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(stream)
+        else:
+            raise ValueError(f"unknown .npy version {version}")
+    except (ValueError, SyntaxError, TypeError, OverflowError) as error:
+        raise FileFormatError(f"{where} is not a .npy array ({error})") from None
+    if dtype.kind not in "fiu" or dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
+        raise FileFormatError(f"{where}: expected numbers, got dtype {dtype}")
+    if any(d < 0 for d in shape):
+        raise FileFormatError(f"{where}: negative dimension in shape {shape}")
+    payload = raw[stream.tell():]
+    count = math.prod(shape)
+    if count * dtype.itemsize != len(payload):
+        raise FileFormatError(f"{where}: header promises {shape} of {dtype} ({count * dtype.itemsize} bytes), "
+                              f"the member holds {len(payload)}")
+    return np.frombuffer(payload, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+
+
+def _load_npz(path: Path, threads: int) -> TetMesh:
+    """Read by hand rather than with np.load: it reads members lazily (damage surfaces later as raw
+    zipfile errors), turns a member without .npy content into bytes, and checks no member count."""
+    with open(path, "rb") as handle:
+        try:
+            archive = zipfile.ZipFile(handle)
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError, NotImplementedError) as error:
+            # OSError: a damaged directory offset makes zipfile seek before the start of the file;
+            # NotImplementedError: a damaged version field.
+            raise FileFormatError(f"{path}: not a readable .npz file ({type(error).__name__}: {error})") from None
+        with archive:
+            members = archive.infolist()
+            declared = _zip_declared_members(handle)
+            if declared is not None and declared != len(members):
+                raise FileFormatError(f"{path}: the zip directory declares {declared} members but lists "
+                                      f"{len(members)}; the file is damaged")
+            names = [info.filename for info in members]
+            repeated = sorted({name for name in names if names.count(name) > 1})
+            if repeated:
+                raise FileFormatError(f"{path}: member '{repeated[0]}' appears more than once")
+            odd = [name for name in names if not name.endswith(".npy")]
+            if odd:
+                raise FileFormatError(f"{path}: member '{odd[0]}' is not a .npy array")
+            for key in ("points", "tets"):
+                if key + ".npy" not in names:
+                    raise FileFormatError(f"{path}: missing array '{key}' (expected points, tets and fields)")
+            arrays = {info.filename[:-4]: _npy_member(archive, info, path) for info in members}
+    points, tets = arrays.pop("points"), arrays.pop("tets")
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise FileFormatError(f"{path}: member 'points.npy' has shape {points.shape}, expected (n, 3)")
+    if tets.ndim != 2 or tets.shape[1] != 4 or tets.dtype.kind not in "iu":
+        raise FileFormatError(f"{path}: member 'tets.npy' is {tets.dtype} of shape {tets.shape}, "
+                              "expected integers of shape (m, 4)")
     n = len(points)
-    bad = [k for k, v in fields.items() if v.ndim != 1 or len(v) != n]
+    bad = [k for k, v in arrays.items() if v.ndim != 1 or len(v) != n]
     if bad:
         raise FileFormatError(f"{path}: arrays {bad} are not one value per point ({n} points)")
-    return TetMesh(points, tets, fields, threads=threads)
+    return _mesh(path, points, tets, arrays, threads=threads)
 
 
 def _mesh(path: Path, points, tets, fields, **kwargs) -> TetMesh:
