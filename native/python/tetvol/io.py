@@ -214,24 +214,74 @@ def _mesh(path: Path, points, tets, fields, **kwargs) -> TetMesh:
         raise type(error)(f"{path}: {error}") from None
 
 
+def _read_with_meshio(meshio, path: Path):
+    """meshio.read with what meshio prints (warnings to stderr, rejected formats to stdout) kept:
+    returned as lines for the report, or put into the error; a command line then prints one line."""
+    printed = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(printed):
+            data = meshio.read(path)
+    except (Exception, SystemExit) as error:  # meshio raises many types, and some readers call sys.exit
+        said = " ".join(printed.getvalue().split())
+        detail = f"{type(error).__name__}: {error}" + (f"; meshio said: {said}" if said else "")
+        raise FileFormatError(f"{path}: meshio could not read it ({detail})") from None
+    return data, [" ".join(line.split()) for line in printed.getvalue().splitlines() if line.strip()]
+
+
+# Arrays a reader makes from a file's bookkeeping rather than its data: they are
+# ids, tags and masks, so not scalar fields, and are skipped (with a note):
+# * "<format>:<name>" arrays, meshio's own convention for what it copies out of a
+#   format's structure (gmsh:dim_tags, gmsh:physical, medit:ref, nastran:ref, ...);
+# * "vtk" + capital arrays, VTK's pipeline bookkeeping (vtkOriginalPointIds,
+#   vtkGhostType, vtkValidPointMask, ...);
+# * integer arrays named as ids by VTK, ParaView and Exodus (GlobalNodeId, ...);
+# * integer arrays of several components: tuples of ids, whose magnitude means nothing.
+# Integer arrays of one component otherwise stay fields (a label volume is one).
+_ID_NAMES = ("GlobalNodeId", "GlobalNodeIds", "GlobalIds", "PedigreeNodeId", "PedigreeIds", "ObjectId")
+
+
+def _bookkeeping(meshio, name: str, values: np.ndarray) -> str | None:
+    """Why the point array ``name`` is not a field, or None if it is one."""
+    prefix, colon, _ = name.partition(":")
+    if colon and prefix in {t for types in meshio.extension_to_filetypes.values() for t in types}:
+        return f"{prefix} bookkeeping"
+    if len(name) > 3 and name.startswith("vtk") and name[3].isupper():
+        return "VTK bookkeeping"
+    if values.dtype.kind in "iu" and name in _ID_NAMES:
+        return "ids"
+    if values.dtype.kind in "iu" and values.ndim == 2 and values.shape[1] > 1:
+        return f"{values.shape[1]} integers per point (tags or ids)"
+    return None
+
+
 def _load_meshio(path: Path, threads: int) -> TetMesh:
     meshio = _import_meshio()
+    data, printed = _read_with_meshio(meshio, path)
+    notes = [f"meshio: {line}" for line in printed]
     try:
-        data = meshio.read(path)
-    except (Exception, SystemExit) as error:  # meshio raises many types, and some readers call sys.exit
-        raise FileFormatError(f"{path}: meshio could not read it ({type(error).__name__}: {error})") from None
-    points = np.asarray(data.points, dtype=np.float64)
+        points = np.asarray(data.points, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise FileFormatError(f"{path}: points are not numbers ({error})") from None
     if points.ndim != 2 or points.shape[1] != 3:
         raise FileFormatError(f"{path}: expected 3-D points, got an array of shape {points.shape}")
-    notes = []
     parts = []
     skipped = {}
     unsupported = {}
-    for block in data.cells:
-        cell_type, cells = block.type, np.asarray(block.data)
+    for index, block in enumerate(data.cells):
+        cell_type = block.type
         dim = _cell_dimension(meshio, cell_type)
         if cell_type in SPLITTABLE:
-            tets = _core.split_cells(cell_type, np.ascontiguousarray(cells, dtype=np.int64), points)
+            where = f"{path}: cell block {index} ({cell_type})"
+            try:
+                cells = np.asarray(block.data)
+            except (TypeError, ValueError):
+                raise FileFormatError(f"{where}: cells are not an array of point indices") from None
+            if cells.dtype.kind not in "iu":
+                raise FileFormatError(f"{where}: expected integer point indices, got dtype {cells.dtype}")
+            try:
+                tets = _core.split_cells(cell_type, np.ascontiguousarray(cells, dtype=np.int64), points)
+            except TetvolError as error:
+                raise type(error)(f"{where}: {error}") from None
             if cell_type != "tetra":
                 # A degenerate cell (e.g. a hexahedron collapsed to a wedge) yields
                 # tets with a repeated vertex: drop those, they have no volume.
@@ -243,9 +293,9 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
                 notes.append(f"split {len(cells):,} {cell_type} cells into {len(tets):,} tets")
             parts.append(tets)
         elif dim < 3:
-            skipped[cell_type] = skipped.get(cell_type, 0) + len(cells)
+            skipped[cell_type] = skipped.get(cell_type, 0) + len(block.data)
         else:
-            unsupported[cell_type] = unsupported.get(cell_type, 0) + len(cells)
+            unsupported[cell_type] = unsupported.get(cell_type, 0) + len(block.data)
     if unsupported:
         listing = ", ".join(f"{count:,} {name}" for name, count in unsupported.items())
         raise UnsupportedCellError(
@@ -257,20 +307,31 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     tets = np.concatenate(parts)
     fields = {}
     for name, values in data.point_data.items():
-        values = np.asarray(values)
+        name = str(name)
+        try:
+            values = np.asarray(values)
+        except (TypeError, ValueError):
+            notes.append(f"skipped point data '{name}': not an array")
+            continue
         if values.dtype.kind not in "fiu":
             notes.append(f"skipped point data '{name}' of dtype {values.dtype}")
             continue
+        reason = _bookkeeping(meshio, name, values)
+        if reason:
+            notes.append(f"skipped point data '{name}' ({reason}, not a scalar field)")
+            continue
         if values.ndim == 2 and values.shape[1] == 1:
             values = values[:, 0]
+        if values.ndim > 2 or (values.ndim == 2 and values.shape[1] == 0):
+            notes.append(f"skipped point data '{name}' of shape {values.shape} (neither a scalar nor a vector)")
+            continue
         if values.ndim == 2:
-            values = np.linalg.norm(values, axis=1)
-            notes.append(f"point data '{name}' has {np.asarray(data.point_data[name]).shape[1]} components: "
-                         "using its magnitude")
-        fields[str(name)] = values
+            notes.append(f"point data '{name}' has {values.shape[1]} components: using its magnitude")
+            values = np.hypot.reduce(values.astype(np.float64), axis=1)  # a norm whose squares cannot overflow
+        fields[name] = values
     if data.cell_data:
         notes.append(f"cell data ignored: {', '.join(data.cell_data)} (the renderer needs values at points)")
-    return TetMesh(points, tets, fields, threads=threads, notes=notes)
+    return _mesh(path, points, tets, fields, threads=threads, notes=notes)
 
 
 # --- PLOT3D -----------------------------------------------------------------
