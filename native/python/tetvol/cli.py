@@ -1,16 +1,22 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Command line: ``python -m tetvol render|info|demo``.
 
-Bad input (a missing file, a malformed mesh, JSON or option) prints one line
-to stderr and exits with status 2; there is no traceback for it.
+Bad input (a missing file, a malformed mesh, JSON or option) and a failing
+file system print one line to stderr and exit with status 2; any other
+exception is a bug in tetvol and prints one line naming it an internal error,
+with status 70 (EX_SOFTWARE in sysexits.h). There is no traceback either way
+unless TETVOL_TRACEBACK is set in the environment.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import traceback
 from pathlib import Path
 
+from ._checks import thread_count
 from .errors import TetvolError
 
 
@@ -39,17 +45,24 @@ def _iso(text: str):
 
     value, _, color = text.partition(":")
     try:
-        if not color:
-            return Isosurface(float(value))
-        parts = [float(x) for x in color.split(",")]
+        number = float(value)
+        parts = [float(x) for x in color.split(",")] if color else [1.0, 1.0, 1.0]
     except ValueError:
         raise argparse.ArgumentTypeError(f"isosurface must look like VALUE:R,G,B,A, got {text!r}") from None
     if len(parts) not in (3, 4):
         raise argparse.ArgumentTypeError(f"isosurface must look like VALUE:R,G,B,A, got {text!r}")
-    try:
-        return Isosurface(float(value), tuple(parts[:3]), parts[3] if len(parts) == 4 else 1.0)
+    try:  # Isosurface's own message (a value that is not finite, say)
+        return Isosurface(number, tuple(parts[:3]), parts[3] if len(parts) == 4 else 1.0)
     except (TetvolError, ValueError) as error:
         raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _threads(text: str) -> int:
+    try:
+        return thread_count(int(text), "threads")
+    except ValueError as error:  # int() failed, or InvalidArgumentError (a ValueError) from the check
+        raise argparse.ArgumentTypeError(
+            str(error) if isinstance(error, TetvolError) else f"expected an integer, got {text!r}") from None
 
 
 def _threshold(text: str):
@@ -76,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
                         help="isosurface at VALUE with colour and opacity (repeatable)")
     render.add_argument("--mode", choices=("preint", "exact"), default="preint")
-    render.add_argument("--threads", type=int, default=0, help="worker threads (0: all cores)")
+    render.add_argument("--threads", type=_threads, default=0, help="worker threads (0: all cores)")
     render.add_argument("--ambient", type=float, default=0.2)
     render.add_argument("--diffuse", type=float, default=0.7)
     render.add_argument("--specular", type=float, default=0.3)
@@ -100,6 +113,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _writable(option: str, path: Path) -> None:
+    if path.is_dir():
+        raise _UsageError(f"tetvol render: {option} {path} is a directory")
+    if not path.parent.is_dir():
+        raise _UsageError(f"tetvol render: {option} {path}: folder {path.parent} does not exist")
+
+
 def _render(args) -> int:
     from .camera import Camera
     from .image import write_image
@@ -110,6 +130,10 @@ def _render(args) -> int:
 
     if Path(args.out).suffix.lower() not in (".exr", ".png"):
         raise _UsageError(f"tetvol render: --out must end in .exr or .png, got {args.out}")
+    # Before the render, which would otherwise be lost to an output that cannot be written.
+    for option, path in (("--out", args.out), ("--stats", args.stats)):
+        if path is not None:
+            _writable(option, Path(path))
     camera = Camera.from_json(Path(args.camera))
     tf = TransferFunction.from_json(Path(args.tf)) if args.tf else None
     if tf is None and not args.iso:
@@ -161,6 +185,15 @@ def _demo(args) -> int:
     return main(argv)
 
 
+EXIT_USAGE = 2
+EXIT_INTERNAL = 70
+
+
+def _one_line(text: str) -> str:
+    """Messages may carry a file's own text or a native error's newlines: kept to one line."""
+    return " ".join(str(text).split())
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     try:
@@ -168,14 +201,22 @@ def main(argv=None) -> int:
         handler = {"render": _render, "info": _info, "demo": _demo}[args.command]
         return handler(args)
     except _UsageError as error:
-        print(str(error), file=sys.stderr)
-        return 2
-    except (TetvolError, ValueError, OSError) as error:
-        print(f"tetvol: error: {error}", file=sys.stderr)
-        return 2
+        print(_one_line(error), file=sys.stderr)
+        return EXIT_USAGE
+    except (TetvolError, OSError) as error:
+        print(f"tetvol: {_one_line(error)}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("tetvol: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:
+        print("tetvol: out of memory", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as error:  # a bug: still one line, but a distinct status, so scripts can tell
+        if os.environ.get("TETVOL_TRACEBACK"):
+            traceback.print_exc()
+        print(f"tetvol: internal error (please report): {type(error).__name__}: {_one_line(error)}", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":
