@@ -326,8 +326,13 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
             notes.append(f"skipped point data '{name}' of shape {values.shape} (neither a scalar nor a vector)")
             continue
         if values.ndim == 2:
-            notes.append(f"point data '{name}' has {values.shape[1]} components: using its magnitude")
-            values = np.hypot.reduce(values.astype(np.float64), axis=1)  # a norm whose squares cannot overflow
+            components = values.astype(np.float64)
+            with np.errstate(over="ignore"):
+                values = np.hypot.reduce(components, axis=1)  # a norm whose squares cannot overflow
+            if np.any(np.isinf(values) & np.all(np.isfinite(components), axis=1)):
+                notes.append(f"skipped point data '{name}': its magnitude exceeds the float64 range")
+                continue
+            notes.append(f"point data '{name}' has {components.shape[1]} components: using its magnitude")
         fields[name] = values
     if data.cell_data:
         notes.append(f"cell data ignored: {', '.join(data.cell_data)} (the renderer needs values at points)")
