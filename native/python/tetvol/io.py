@@ -11,14 +11,20 @@
 """
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import os
+import struct
+import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
 
 from . import _core
-from .errors import FileFormatError, InvalidArgumentError, UnsupportedCellError
+from ._checks import path_argument, regular_file, thread_count
+from .errors import FileFormatError, InvalidArgumentError, NonFiniteError, TetvolError, UnsupportedCellError
 from .mesh import TetMesh
 
 SPLITTABLE = ("tetra", "tetra10", "pyramid", "wedge", "hexahedron")
@@ -26,10 +32,14 @@ SPLITTABLE = ("tetra", "tetra10", "pyramid", "wedge", "hexahedron")
 
 def load(path, q=None, *, threads: int = 0) -> TetMesh:
     """Read a tetrahedral (or splittable) mesh from ``path``; see the module docstring for formats."""
-    path = Path(os.fspath(path))
-    if not path.is_file():
-        raise FileFormatError(f"{path}: no such file")
+    path = regular_file(path_argument(path, "path"), FileFormatError)
+    threads = thread_count(threads)
     if q is not None:
+        q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
+        suffix = path.suffix.lower()
+        if suffix == ".npz" or suffix in WRITE_FORMATS:  # names no PLOT3D grid has; others are tried as one
+            raise InvalidArgumentError(f"q ({q}) is a PLOT3D solution file, but {path} is a {suffix} file, "
+                                       "not a PLOT3D grid")
         return load_plot3d(path, q, threads=threads)
     if path.suffix.lower() == ".npz":
         return _load_npz(path, threads)
@@ -38,10 +48,25 @@ def load(path, q=None, *, threads: int = 0) -> TetMesh:
     return _load_meshio(path, threads)
 
 
+# meshio formats that keep both the tetrahedra and every point field (a round trip
+# through load() gives the mesh back). meshio writes the others too, but drops the
+# tets (.stl, .off, .ply, ...) or the fields (.inp, .mesh, .bdf, ...) with at most
+# a warning; and for .msh it would write ANSYS rather than gmsh.
+WRITE_FORMATS = {".vtu": "vtu", ".vtk": "vtk", ".msh": "gmsh", ".xdmf": "xdmf", ".xmf": "xdmf", ".avs": "avsucd",
+                 ".dat": "tecplot", ".tec": "tecplot"}
+
+
 def save(mesh: TetMesh, path) -> None:
-    """Write ``mesh`` as .npz, or any format meshio writes (.vtu, .vtk, .msh, ...)."""
-    path = Path(os.fspath(path))
-    if path.suffix.lower() == ".npz":
+    """Write ``mesh`` as .npz, or through meshio as one of WRITE_FORMATS (.vtu, .vtk, .msh (gmsh), ...)."""
+    if not isinstance(mesh, TetMesh):
+        raise InvalidArgumentError(f"save: mesh must be a TetMesh, got {type(mesh).__name__}")
+    path = path_argument(path, "path")
+    suffix = path.suffix.lower()
+    # Checked before anything is opened, so that a wrong name cannot truncate an existing file.
+    if suffix != ".npz" and suffix not in WRITE_FORMATS:
+        raise InvalidArgumentError(f"{path}: cannot write '{suffix or path.name}' files: use .npz or one of "
+                                   f"{', '.join(WRITE_FORMATS)} (other formats lose the tets or the fields)")
+    if suffix == ".npz":
         fields = {name: np.asarray(values) for name, values in mesh.point_data.items()}
         reserved = {"points", "tets"} & set(fields)
         if reserved:
@@ -51,7 +76,12 @@ def save(mesh: TetMesh, path) -> None:
     meshio = _import_meshio()
     out = meshio.Mesh(np.asarray(mesh.points), [("tetra", np.asarray(mesh.tets))],
                       point_data={k: np.asarray(v) for k, v in mesh.point_data.items()})
-    out.write(path)
+    try:
+        out.write(path, file_format=WRITE_FORMATS[suffix])
+    except OSError:
+        raise
+    except Exception as error:  # meshio's writers raise many types (a missing h5py for .xdmf, say)
+        raise FileFormatError(f"{path}: meshio could not write it ({type(error).__name__}: {error})") from None
 
 
 def _import_meshio():
@@ -76,42 +106,182 @@ def _cell_dimension(meshio, cell_type: str) -> int:
     return 2 if cell_type.startswith(_LOWER_DIMENSIONAL) else 3
 
 
-def _load_npz(path: Path, threads: int) -> TetMesh:
+def _zip_declared_members(handle) -> int | None:
+    """The member count the zip's end record declares, or None if the record is not found.
+
+    zipfile parses the central directory by its byte size and never compares
+    the count: a damaged comment length there hides the members after it.
+    """
+    handle.seek(0, os.SEEK_END)
+    size = handle.tell()
+    tail_size = min(size, 22 + 0xFFFF)  # the end record, after a comment of at most 64 KiB
+    handle.seek(size - tail_size)
+    tail = handle.read(tail_size)
+    at = tail.rfind(b"PK\x05\x06")
+    if at < 0 or at + 22 > len(tail):
+        return None
+    count = struct.unpack_from("<H", tail, at + 10)[0]
+    if count == 0xFFFF and at >= 20 and tail[at - 20:at - 16] == b"PK\x06\x07":  # ZIP64: the true count is elsewhere
+        offset = struct.unpack_from("<Q", tail, at - 12)[0]
+        if offset + 56 > size:
+            return None
+        handle.seek(offset)
+        record = handle.read(56)
+        if record[:4] == b"PK\x06\x06":
+            count = struct.unpack_from("<Q", record, 32)[0]
+    return count
+
+
+def _npy_member(archive, info, path: Path) -> np.ndarray:
+    """One member read and checked in full: CRC (zipfile checks it once the member is read to its end),
+    the .npy header, and a payload of exactly the size the header promises."""
+    where = f"{path}: member '{info.filename}'"
     try:
-        data = np.load(path, allow_pickle=False)
-    except Exception as error:  # numpy raises several types for damaged files
-        raise FileFormatError(f"{path}: not a readable .npz file ({error})") from None
-    with data:
-        for key in ("points", "tets"):
-            if key not in data.files:
-                raise FileFormatError(f"{path}: missing array '{key}' (expected points, tets and fields)")
-        points, tets = data["points"], data["tets"]
-        fields = {k: data[k] for k in data.files if k not in ("points", "tets")}
+        raw = archive.read(info)
+    except (zipfile.BadZipFile, EOFError, zlib.error, NotImplementedError, RuntimeError, ValueError, OSError) as error:
+        # BadZipFile: CRC or header mismatch; EOFError: truncated; NotImplementedError: compression
+        # method; RuntimeError: encrypted (both as often a damaged flag as a real one); OSError: a
+        # damaged offset makes zipfile seek before the start of the file.
+        raise FileFormatError(f"{where} is damaged ({type(error).__name__}: {error or 'truncated'})") from None
+    stream = io.BytesIO(raw)
+    try:
+        version = np.lib.format.read_magic(stream)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(stream)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(stream)
+        else:
+            raise ValueError(f"unknown .npy version {version}")
+    except (ValueError, SyntaxError, TypeError, OverflowError) as error:
+        raise FileFormatError(f"{where} is not a .npy array ({error})") from None
+    if dtype.kind not in "fiu" or dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
+        raise FileFormatError(f"{where}: expected numbers, got dtype {dtype}")
+    if any(d < 0 for d in shape):
+        raise FileFormatError(f"{where}: negative dimension in shape {shape}")
+    payload = raw[stream.tell():]
+    count = math.prod(shape)
+    if count * dtype.itemsize != len(payload):
+        raise FileFormatError(f"{where}: header promises {shape} of {dtype} ({count * dtype.itemsize} bytes), "
+                              f"the member holds {len(payload)}")
+    return np.frombuffer(payload, dtype=dtype).reshape(shape, order="F" if fortran else "C")
+
+
+def _load_npz(path: Path, threads: int) -> TetMesh:
+    """Read by hand rather than with np.load: it reads members lazily (damage surfaces later as raw
+    zipfile errors), turns a member without .npy content into bytes, and checks no member count."""
+    with open(path, "rb") as handle:
+        try:
+            archive = zipfile.ZipFile(handle)
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, OSError, ValueError, NotImplementedError) as error:
+            # OSError: a damaged directory offset makes zipfile seek before the start of the file;
+            # NotImplementedError: a damaged version field.
+            raise FileFormatError(f"{path}: not a readable .npz file ({type(error).__name__}: {error})") from None
+        with archive:
+            members = archive.infolist()
+            declared = _zip_declared_members(handle)
+            if declared is not None and declared != len(members):
+                raise FileFormatError(f"{path}: the zip directory declares {declared} members but lists "
+                                      f"{len(members)}; the file is damaged")
+            names = [info.filename for info in members]
+            repeated = sorted({name for name in names if names.count(name) > 1})
+            if repeated:
+                raise FileFormatError(f"{path}: member '{repeated[0]}' appears more than once")
+            odd = [name for name in names if not name.endswith(".npy")]
+            if odd:
+                raise FileFormatError(f"{path}: member '{odd[0]}' is not a .npy array")
+            for key in ("points", "tets"):
+                if key + ".npy" not in names:
+                    raise FileFormatError(f"{path}: missing array '{key}' (expected points, tets and fields)")
+            arrays = {info.filename[:-4]: _npy_member(archive, info, path) for info in members}
+    points, tets = arrays.pop("points"), arrays.pop("tets")
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise FileFormatError(f"{path}: member 'points.npy' has shape {points.shape}, expected (n, 3)")
+    if tets.ndim != 2 or tets.shape[1] != 4 or tets.dtype.kind not in "iu":
+        raise FileFormatError(f"{path}: member 'tets.npy' is {tets.dtype} of shape {tets.shape}, "
+                              "expected integers of shape (m, 4)")
     n = len(points)
-    bad = [k for k, v in fields.items() if v.ndim != 1 or len(v) != n]
+    bad = [k for k, v in arrays.items() if v.ndim != 1 or len(v) != n]
     if bad:
         raise FileFormatError(f"{path}: arrays {bad} are not one value per point ({n} points)")
-    return TetMesh(points, tets, fields, threads=threads)
+    return _mesh(path, points, tets, arrays, threads=threads)
+
+
+def _mesh(path: Path, points, tets, fields, **kwargs) -> TetMesh:
+    """TetMesh of what a file held; its errors (non-finite values, bad indices, ...) name the file too."""
+    try:
+        return TetMesh(points, tets, fields, **kwargs)
+    except TetvolError as error:
+        raise type(error)(f"{path}: {error}") from None
+
+
+def _read_with_meshio(meshio, path: Path):
+    """meshio.read with what meshio prints (warnings to stderr, rejected formats to stdout) kept:
+    returned as lines for the report, or put into the error; a command line then prints one line."""
+    printed = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(printed), contextlib.redirect_stderr(printed):
+            data = meshio.read(path)
+    except (Exception, SystemExit) as error:  # meshio raises many types, and some readers call sys.exit
+        said = " ".join(printed.getvalue().split())
+        detail = f"{type(error).__name__}: {error}" + (f"; meshio said: {said}" if said else "")
+        raise FileFormatError(f"{path}: meshio could not read it ({detail})") from None
+    return data, [" ".join(line.split()) for line in printed.getvalue().splitlines() if line.strip()]
+
+
+# Arrays a reader makes from a file's bookkeeping rather than its data: they are
+# ids, tags and masks, so not scalar fields, and are skipped (with a note):
+# * "<format>:<name>" arrays, meshio's own convention for what it copies out of a
+#   format's structure (gmsh:dim_tags, gmsh:physical, medit:ref, nastran:ref, ...);
+# * "vtk" + capital arrays, VTK's pipeline bookkeeping (vtkOriginalPointIds,
+#   vtkGhostType, vtkValidPointMask, ...);
+# * integer arrays named as ids by VTK, ParaView and Exodus (GlobalNodeId, ...);
+# * integer arrays of several components: tuples of ids, whose magnitude means nothing.
+# Integer arrays of one component otherwise stay fields (a label volume is one).
+_ID_NAMES = ("GlobalNodeId", "GlobalNodeIds", "GlobalIds", "PedigreeNodeId", "PedigreeIds", "ObjectId")
+
+
+def _bookkeeping(meshio, name: str, values: np.ndarray) -> str | None:
+    """Why the point array ``name`` is not a field, or None if it is one."""
+    prefix, colon, _ = name.partition(":")
+    if colon and prefix in {t for types in meshio.extension_to_filetypes.values() for t in types}:
+        return f"{prefix} bookkeeping"
+    if len(name) > 3 and name.startswith("vtk") and name[3].isupper():
+        return "VTK bookkeeping"
+    if values.dtype.kind in "iu" and name in _ID_NAMES:
+        return "ids"
+    if values.dtype.kind in "iu" and values.ndim == 2 and values.shape[1] > 1:
+        return f"{values.shape[1]} integers per point (tags or ids)"
+    return None
 
 
 def _load_meshio(path: Path, threads: int) -> TetMesh:
     meshio = _import_meshio()
+    data, printed = _read_with_meshio(meshio, path)
+    notes = [f"meshio: {line}" for line in printed]
     try:
-        data = meshio.read(path)
-    except (Exception, SystemExit) as error:  # meshio raises many types, and some readers call sys.exit
-        raise FileFormatError(f"{path}: meshio could not read it ({type(error).__name__}: {error})") from None
-    points = np.asarray(data.points, dtype=np.float64)
+        points = np.asarray(data.points, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise FileFormatError(f"{path}: points are not numbers ({error})") from None
     if points.ndim != 2 or points.shape[1] != 3:
         raise FileFormatError(f"{path}: expected 3-D points, got an array of shape {points.shape}")
-    notes = []
     parts = []
     skipped = {}
     unsupported = {}
-    for block in data.cells:
-        cell_type, cells = block.type, np.asarray(block.data)
+    for index, block in enumerate(data.cells):
+        cell_type = block.type
         dim = _cell_dimension(meshio, cell_type)
         if cell_type in SPLITTABLE:
-            tets = _core.split_cells(cell_type, np.ascontiguousarray(cells, dtype=np.int64), points)
+            where = f"{path}: cell block {index} ({cell_type})"
+            try:
+                cells = np.asarray(block.data)
+            except (TypeError, ValueError):
+                raise FileFormatError(f"{where}: cells are not an array of point indices") from None
+            if cells.dtype.kind not in "iu":
+                raise FileFormatError(f"{where}: expected integer point indices, got dtype {cells.dtype}")
+            try:
+                tets = _core.split_cells(cell_type, np.ascontiguousarray(cells, dtype=np.int64), points)
+            except TetvolError as error:
+                raise type(error)(f"{where}: {error}") from None
             if cell_type != "tetra":
                 # A degenerate cell (e.g. a hexahedron collapsed to a wedge) yields
                 # tets with a repeated vertex: drop those, they have no volume.
@@ -123,9 +293,9 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
                 notes.append(f"split {len(cells):,} {cell_type} cells into {len(tets):,} tets")
             parts.append(tets)
         elif dim < 3:
-            skipped[cell_type] = skipped.get(cell_type, 0) + len(cells)
+            skipped[cell_type] = skipped.get(cell_type, 0) + len(block.data)
         else:
-            unsupported[cell_type] = unsupported.get(cell_type, 0) + len(cells)
+            unsupported[cell_type] = unsupported.get(cell_type, 0) + len(block.data)
     if unsupported:
         listing = ", ".join(f"{count:,} {name}" for name, count in unsupported.items())
         raise UnsupportedCellError(
@@ -137,20 +307,36 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     tets = np.concatenate(parts)
     fields = {}
     for name, values in data.point_data.items():
-        values = np.asarray(values)
+        name = str(name)
+        try:
+            values = np.asarray(values)
+        except (TypeError, ValueError):
+            notes.append(f"skipped point data '{name}': not an array")
+            continue
         if values.dtype.kind not in "fiu":
             notes.append(f"skipped point data '{name}' of dtype {values.dtype}")
             continue
+        reason = _bookkeeping(meshio, name, values)
+        if reason:
+            notes.append(f"skipped point data '{name}' ({reason}, not a scalar field)")
+            continue
         if values.ndim == 2 and values.shape[1] == 1:
             values = values[:, 0]
+        if values.ndim > 2 or (values.ndim == 2 and values.shape[1] == 0):
+            notes.append(f"skipped point data '{name}' of shape {values.shape} (neither a scalar nor a vector)")
+            continue
         if values.ndim == 2:
-            values = np.linalg.norm(values, axis=1)
-            notes.append(f"point data '{name}' has {np.asarray(data.point_data[name]).shape[1]} components: "
-                         "using its magnitude")
-        fields[str(name)] = values
+            components = values.astype(np.float64)
+            with np.errstate(over="ignore"):
+                values = np.hypot.reduce(components, axis=1)  # a norm whose squares cannot overflow
+            if np.any(np.isinf(values) & np.all(np.isfinite(components), axis=1)):
+                notes.append(f"skipped point data '{name}': its magnitude exceeds the float64 range")
+                continue
+            notes.append(f"point data '{name}' has {components.shape[1]} components: using its magnitude")
+        fields[name] = values
     if data.cell_data:
         notes.append(f"cell data ignored: {', '.join(data.cell_data)} (the renderer needs values at points)")
-    return TetMesh(points, tets, fields, threads=threads, notes=notes)
+    return _mesh(path, points, tets, fields, threads=threads, notes=notes)
 
 
 # --- PLOT3D -----------------------------------------------------------------
@@ -165,6 +351,8 @@ def _read_plot3d_header(raw: bytes, path: Path, extra_floats: int, blocks: int) 
     candidates = []
     for order in (">", "<"):
         for markers in (False, True):
+            if len(raw) < (16 if markers else 12):
+                continue
             header = np.frombuffer(raw, dtype=order + "i4", count=4 if markers else 3)
             if markers:
                 if header[0] != 12:
@@ -208,6 +396,14 @@ def _read_plot3d_blocks(path: Path, extra_floats: int, blocks: int):
     return dims, data.reshape(blocks, n), extra, trailing
 
 
+def _require_finite(blocks: np.ndarray, names: tuple, path: Path) -> None:
+    """Non-finite values named by block and point here: TetMesh would blame the grid for the solution's."""
+    bad = ~np.isfinite(blocks)
+    if bad.any():
+        block, point = (int(i[0]) for i in np.nonzero(bad))
+        raise NonFiniteError(f"{path}: {names[block]}[{point}] = {blocks[block, point]} is not finite")
+
+
 def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
     """Single-block PLOT3D grid (and solution), big- or little-endian, with or without record markers.
 
@@ -215,8 +411,12 @@ def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
     each. Fields from the solution file: density, momentum (magnitude of the
     three momentum components) and energy.
     """
-    xyz = Path(os.fspath(xyz))
+    xyz = regular_file(path_argument(xyz, "xyz"), FileFormatError)
+    threads = thread_count(threads)
+    if q is not None:  # checked before the grid is read, so that its errors name the right file
+        q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
     dims, coords, _, trailing = _read_plot3d_blocks(xyz, 0, 3)
+    _require_finite(coords, ("x", "y", "z"), xyz)
     ni, nj, nk = dims
     points = np.ascontiguousarray(coords.T)
     fields = {}
@@ -224,14 +424,12 @@ def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
     if trailing:
         notes.append(f"{xyz.name}: ignored {trailing} trailing zero bytes")
     if q is not None:
-        q = Path(os.fspath(q))
-        if not q.is_file():
-            raise FileFormatError(f"{q}: no such file")
         qdims, solution, freestream, q_trailing = _read_plot3d_blocks(q, 4, 5)
         if q_trailing:
             notes.append(f"{q.name}: ignored {q_trailing} trailing zero bytes")
         if qdims != dims:
             raise FileFormatError(f"{q}: solution dimensions {qdims} do not match the grid's {dims}")
+        _require_finite(solution, ("density", "x-momentum", "y-momentum", "z-momentum", "energy"), q)
         fields = {
             "density": solution[0],
             "momentum": np.sqrt(solution[1] ** 2 + solution[2] ** 2 + solution[3] ** 2),
@@ -248,4 +446,4 @@ def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
                       base + dk, base + di + dk, base + di + dj + dk, base + dj + dk], axis=1)
     tets = _core.split_cells("hexahedron", np.ascontiguousarray(hexes, dtype=np.int64), points)
     notes.append(f"split {len(hexes):,} hexahedra into {len(tets):,} tets")
-    return TetMesh(points, tets, fields, threads=threads, notes=notes)
+    return _mesh(xyz, points, tets, fields, threads=threads, notes=notes)

@@ -6,13 +6,13 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import operator
 import time
 from typing import Callable, Iterable
 
 import numpy as np
 
 from . import _core
+from ._checks import flag, integer, thread_count
 from .camera import Camera
 from .errors import InvalidArgumentError
 from .mesh import TetMesh
@@ -60,15 +60,7 @@ def default_max_steps(num_tets: int) -> int:
 
 def _integer(value, name: str, low: int = -2**31, high: int = 2**31 - 1) -> int:
     """``value`` as an int of the core's width; the core checks the range that makes sense."""
-    if isinstance(value, bool):
-        raise InvalidArgumentError(f"{name} must be an integer, got {value!r}")
-    try:
-        number = operator.index(value)
-    except TypeError:
-        if isinstance(value, float) and value.is_integer():
-            number = int(value)
-        else:
-            raise InvalidArgumentError(f"{name} must be an integer, got {value!r}") from None
+    number = integer(value, name)
     if not low <= number <= high:
         raise InvalidArgumentError(f"{name} must be an integer in [{low}, {high}], got {number}")
     return number
@@ -140,12 +132,12 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
     settings.normals = _choice(normals, "normals", ("smooth", "flat"))
     settings.backend = _choice(backend, "backend", BACKENDS)
     settings.psi_size = _integer(psi_size, "psi_size")
-    settings.threads = _integer(threads, "threads")
+    settings.threads = thread_count(threads)
     settings.tile_size = 0 if tile_size is None else _integer(tile_size, "tile_size", 1)
     # 0 is the core's "default": here that is None.
     settings.max_steps = 0 if max_steps is None else _integer(max_steps, "max_steps", 1)
-    settings.simd = bool(simd)
-    settings.thin_polynomial = bool(thin_polynomial)
+    settings.simd = flag(simd, "simd")
+    settings.thin_polynomial = flag(thin_polynomial, "thin_polynomial")
     count = _integer(samples, "samples", 1)
     per_axis = math.isqrt(count)
     if per_axis * per_axis != count:
