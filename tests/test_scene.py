@@ -237,3 +237,40 @@ def test08_film_samples_depth_and_background():
     assert np.abs(over.rgba - expected).max() < 1e-6
     with pytest.raises(tetvol.errors.InvalidArgumentError, match="square"):
         tetvol.render(mesh, camera, 8, 8, tf=TF, samples=8)
+
+
+def test09_scene_from_json_and_the_command_line(tmp_path):
+    """A scene file names meshes, fields, transfer functions, isosurfaces and transforms; the CLI
+    renders it to the same image as the API, and a mesh named twice is loaded once."""
+    import json
+    import subprocess
+    import sys
+
+    mesh = grid_mesh(5, smooth, lo=-1, hi=1)
+    tetvol.save(mesh, tmp_path / "grid.npz")
+    (tmp_path / "tf.json").write_text(json.dumps(TF.to_json()))
+    shifted = np.eye(4)
+    shifted[:3, 3] = [0.8, 0.3, 0.0]
+    camera = tetvol.Camera.perspective([3.0, -3.0, 2.0], [0.4, 0, 0], [0, 0, 1], 45)
+    doc = {"volumes": [{"mesh": "grid.npz", "tf": "tf.json"},
+                       {"mesh": "grid.npz", "tf": TF.to_json(), "transform": shifted.tolist(),
+                        "isosurfaces": [{"value": 0.2, "color": [0.9, 0.8, 0.3], "opacity": 0.6}]}],
+           "camera": camera.to_json()}
+    (tmp_path / "scene.json").write_text(json.dumps(doc))
+    scene = tetvol.Scene.from_json(tmp_path / "scene.json")
+    assert len(scene) == 2 and scene.volumes[0].mesh is scene.volumes[1].mesh
+    expected = tetvol.render(scene, camera, 24, 20, backend="cpu")
+    assert expected.rgba[..., 3].max() > 0.3
+    out = tmp_path / "scene.exr"
+    run = subprocess.run([sys.executable, "-m", "tetvol", "scene", str(tmp_path / "scene.json"), "--size", "24x20",
+                          "--out", str(out), "--backend", "cpu"], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    import OpenImageIO
+    written = OpenImageIO.ImageInput.open(str(out)).read_image("float")
+    assert np.abs(written[..., :4] - expected.rgba).max() < 1e-3  # the EXR's half floats
+    doc["volumes"][1]["transform"] = [[1, 0, 0], [0, 1, 0]]
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    run = subprocess.run([sys.executable, "-m", "tetvol", "scene", str(tmp_path / "bad.json"), "--size", "8x8",
+                          "--out", str(out)], capture_output=True, text=True)
+    assert run.returncode == 2 and "Traceback" not in run.stderr and len(run.stderr.strip().splitlines()) == 1
+    assert "volume 1" in run.stderr and "4x4" in run.stderr

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Command line: ``python -m tetvol render|info|demo``.
+"""Command line: ``python -m tetvol render|scene|info|demo``.
 
 Bad input (a missing file, a malformed mesh, JSON or option) and a failing
 file system print one line to stderr and exit with status 2; any other
@@ -74,6 +74,27 @@ def _threshold(text: str):
         raise argparse.ArgumentTypeError(f"expected a number in (0, 1] or 'none', got {text!r}") from None
 
 
+def _frame_options(parser, camera_required: bool = True) -> None:
+    """The options of a frame, shared by render and scene."""
+    parser.add_argument("--camera", required=camera_required,
+                        help="camera JSON" + ("" if camera_required else " (default: the scene's \"camera\")"))
+    parser.add_argument("--size", required=True, type=_size, help="image size WxH")
+    parser.add_argument("--out", required=True, help="output image, .exr (linear) or .png (sRGB)")
+    parser.add_argument("--mode", choices=("preint", "exact"), default="preint")
+    parser.add_argument("--threads", type=_threads, default=0, help="worker threads (0: all cores)")
+    parser.add_argument("--ambient", type=float, default=0.2)
+    parser.add_argument("--diffuse", type=float, default=0.7)
+    parser.add_argument("--specular", type=float, default=0.3)
+    parser.add_argument("--shininess", type=float, default=32.0)
+    parser.add_argument("--normals", choices=("smooth", "flat"), default="smooth")
+    parser.add_argument("--early-termination", type=_threshold, default=0.999, metavar="ALPHA",
+                        help="stop a ray at this opacity ('none': never)")
+    parser.add_argument("--psi-size", type=int, default=512, help="psi table size per axis (preint mode)")
+    parser.add_argument("--samples", type=int, default=1, help="rays per pixel, a square number (1, 4, 9, ...)")
+    parser.add_argument("--backend", default="auto", choices=("auto", "cpu", "cuda"))
+    parser.add_argument("--stats", help="write the frame statistics to this JSON file")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tetvol", description="Ray casting of tetrahedral meshes.")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -83,23 +104,15 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--q", help="PLOT3D solution file for a PLOT3D grid")
     render.add_argument("--field", help="point field to render (default: the first)")
     render.add_argument("--tf", help="transfer function JSON: {\"points\": [[value, r, g, b, extinction], ...]}")
-    render.add_argument("--camera", required=True, help="camera JSON")
-    render.add_argument("--size", required=True, type=_size, help="image size WxH")
-    render.add_argument("--out", required=True, help="output image, .exr (linear) or .png (sRGB)")
     render.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
                         help="isosurface at VALUE with colour and opacity (repeatable)")
-    render.add_argument("--mode", choices=("preint", "exact"), default="preint")
-    render.add_argument("--threads", type=_threads, default=0, help="worker threads (0: all cores)")
-    render.add_argument("--ambient", type=float, default=0.2)
-    render.add_argument("--diffuse", type=float, default=0.7)
-    render.add_argument("--specular", type=float, default=0.3)
-    render.add_argument("--shininess", type=float, default=32.0)
-    render.add_argument("--normals", choices=("smooth", "flat"), default="smooth")
-    render.add_argument("--early-termination", type=_threshold, default=0.999, metavar="ALPHA",
-                        help="stop a ray at this opacity ('none': never)")
-    render.add_argument("--psi-size", type=int, default=512, help="psi table size per axis (preint mode)")
-    render.add_argument("--backend", default="auto", choices=("auto", "cpu", "cuda"))
-    render.add_argument("--stats", help="write the frame statistics to this JSON file")
+    _frame_options(render)
+
+    scene = sub.add_parser("scene", help="render a scene of several volumes (a JSON file) to an image")
+    scene.add_argument("scene", help="scene JSON: {\"volumes\": [{\"mesh\": path, \"field\", \"tf\", "
+                                     "\"isosurfaces\", \"transform\": 4x4}, ...], \"camera\": {...}}")
+    _frame_options(scene, camera_required=False)
+
 
     info = sub.add_parser("info", help="print a mesh's validation report")
     info.add_argument("mesh")
@@ -120,30 +133,57 @@ def _writable(option: str, path: Path) -> None:
         raise _UsageError(f"tetvol render: {option} {path}: folder {path.parent} does not exist")
 
 
-def _render(args) -> int:
-    from .camera import Camera
-    from .image import write_image
-    from .io import load
-    from .render import render
-    from .scene import Shading
-    from .transfer import TransferFunction
-
+def _check_outputs(args) -> None:
     if Path(args.out).suffix.lower() not in (".exr", ".png"):
-        raise _UsageError(f"tetvol render: --out must end in .exr or .png, got {args.out}")
+        raise _UsageError(f"tetvol {args.command}: --out must end in .exr or .png, got {args.out}")
     # Before the render, which would otherwise be lost to an output that cannot be written.
     for option, path in (("--out", args.out), ("--stats", args.stats)):
         if path is not None:
             _writable(option, Path(path))
+
+
+def _render(args) -> int:
+    from .camera import Camera
+    from .io import load
+    from .transfer import TransferFunction
+
+    _check_outputs(args)
     camera = Camera.from_json(Path(args.camera))
     tf = TransferFunction.from_json(Path(args.tf)) if args.tf else None
     if tf is None and not args.iso:
         raise _UsageError("tetvol render: nothing to draw; give --tf, --iso or both")
-    shading = Shading(args.ambient, args.diffuse, args.specular, args.shininess)
     mesh = load(args.mesh, q=args.q, threads=args.threads)
+    return _frame(args, mesh, camera, dict(tf=tf, isosurfaces=args.iso, field=args.field))
+
+
+def _scene(args) -> int:
+    from .camera import Camera
+    from .scene import Scene
+    from .transfer import _load_json
+
+    _check_outputs(args)
+    scene = Scene.from_json(Path(args.scene), threads=args.threads)
+    if args.camera:
+        camera = Camera.from_json(Path(args.camera))
+    else:
+        data = _load_json(Path(args.scene), "scene")
+        if "camera" not in data:
+            raise _UsageError("tetvol scene: the scene has no \"camera\"; give --camera")
+        camera = Camera.from_json(data["camera"])
+    return _frame(args, scene, camera, {})
+
+
+def _frame(args, scene, camera, content: dict) -> int:
+    """Renders a mesh or a scene with the frame options and writes the image (and stats)."""
+    from .image import write_image
+    from .render import render
+    from .scene import Shading
+
+    shading = Shading(args.ambient, args.diffuse, args.specular, args.shininess)
     width, height = args.size
-    result = render(mesh, camera, width, height, tf=tf, isosurfaces=args.iso, field=args.field, mode=args.mode,
-                    backend=args.backend, threads=args.threads, shading=shading,
-                    early_termination=args.early_termination, normals=args.normals, psi_size=args.psi_size)
+    result = render(scene, camera, width, height, mode=args.mode, backend=args.backend, threads=args.threads,
+                    shading=shading, early_termination=args.early_termination, normals=args.normals,
+                    psi_size=args.psi_size, samples=args.samples, **content)
     write_image(args.out, result.rgba, depth=result.depth if args.out.lower().endswith(".exr") else None)
     stats = result.stats
     print(f"{args.out}: {width}x{height}, {stats['tet_steps']:,} tet steps in {stats['render_seconds']:.3f} s "
@@ -198,7 +238,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        handler = {"render": _render, "info": _info, "demo": _demo}[args.command]
+        handler = {"render": _render, "scene": _scene, "info": _info, "demo": _demo}[args.command]
         return handler(args)
     except _UsageError as error:
         print(_one_line(error), file=sys.stderr)

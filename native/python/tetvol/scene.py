@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 
 import numpy as np
 
-from .errors import InvalidArgumentError
+from .errors import InvalidArgumentError, TetvolError
 
 
 def _finite(value, name: str) -> float:
@@ -180,6 +181,62 @@ class Scene:
         matrix.setflags(write=False)
         self._volumes.append(SceneVolume(mesh, field, tf, items, matrix))
         return index
+
+    @classmethod
+    def from_json(cls, source, threads: int = 0) -> "Scene":
+        """A scene from a dict, JSON string or path (relative mesh and transfer-function paths are
+        relative to the file)::
+
+            {"volumes": [{"mesh": "a.vtu", "q": "a_q.bin", "field": "density",
+                          "tf": "tf.json" or {"points": [...]},
+                          "isosurfaces": [{"value": 1.0, "color": [r, g, b], "opacity": 0.5}],
+                          "transform": [[4 x 4 rows, object to world]]}, ...]}
+
+        Only ``mesh`` is required. A mesh file named by several volumes is loaded once and shared."""
+        from pathlib import Path
+
+        from .io import load
+        from .transfer import TransferFunction, _load_json
+
+        data = _load_json(source, "scene")
+        from_file = isinstance(source, os.PathLike) or (isinstance(source, str) and
+                                                        not source.lstrip().startswith(("{", "[")))
+        base = Path(os.fspath(source)).parent if from_file else Path.cwd()
+        if not isinstance(data, dict) or not isinstance(data.get("volumes"), list):
+            raise InvalidArgumentError('scene JSON: expected {"volumes": [{"mesh": ...}, ...]}')
+        unknown = [k for k in data if k not in ("volumes", "camera")]
+        if unknown:
+            raise InvalidArgumentError(f"scene JSON: unknown key {unknown[0]!r} (keys: volumes, camera)")
+        scene, meshes = cls(), {}
+        keys = ("mesh", "q", "field", "tf", "isosurfaces", "transform")
+        for index, volume in enumerate(data["volumes"]):
+            where = f"scene JSON volume {index}"
+            if not isinstance(volume, dict) or not isinstance(volume.get("mesh"), str):
+                raise InvalidArgumentError(f"{where}: expected an object with a \"mesh\" path")
+            unknown = [k for k in volume if k not in keys]
+            if unknown:
+                raise InvalidArgumentError(f"{where}: unknown key {unknown[0]!r} (keys: {', '.join(keys)})")
+            try:
+                path = base / volume["mesh"]
+                q = base / volume["q"] if volume.get("q") else None
+                key = (str(path), str(q))
+                if key not in meshes:
+                    meshes[key] = load(path, q=q, threads=threads)
+                tf = volume.get("tf")
+                if isinstance(tf, str):
+                    tf = base / tf
+                tf = TransferFunction.from_json(tf) if tf is not None else None
+                isos = []
+                for item in volume.get("isosurfaces", ()):
+                    if not isinstance(item, dict) or "value" not in item:
+                        raise InvalidArgumentError(f"isosurfaces: expected {{\"value\": ...}}, got {item!r}")
+                    isos.append(Isosurface(item["value"], tuple(item.get("color", (1.0, 1.0, 1.0))),
+                                           item.get("opacity", 1.0)))
+                scene.add(meshes[key], field=volume.get("field"), tf=tf, isosurfaces=isos,
+                          transform=volume.get("transform"))
+            except TetvolError as error:
+                raise type(error)(f"{where}: {error}") from None
+        return scene
 
     @property
     def volumes(self) -> list:
