@@ -273,8 +273,9 @@ def test12_a_fifo_is_named_and_never_opened(tmp_path, reader):
     ([[0, 1, 1, True, 1]], "transfer function point 0 b: expected a number, got True"),
     ([[0, 1, 1, 1, None]], "transfer function point 0 extinction: expected a number, got None"),
     ([[0, 1, 1, 1, math.inf]], "transfer function point 0 extinction: inf is not finite"),
-    ([[1e39, 1, 1, 1, 1]], "transfer function point 0: .* beyond float32 range"),
-    ([[0, 1, -1, 1, 1]], "transfer function point 0: colour and extinction must be >= 0"),
+    ([[0, 1e39, 1, 1, 1]], "transfer function point 0: colour 1e\\+39 must be a number in \\[0, 3e38\\]"),
+    ([[0, 1, -1, 1, 1]], "transfer function point 0: colour -1 must be a number in \\[0, 3e38\\]"),
+    ([[0, 1, 1, 1, -0.5]], "transfer function point 0: extinction -0.5 must be a number >= 0"),
     ([[0, 1, 1, 1, 10 ** 400]], "transfer function point 0 extinction: .* is too large"),
 ])
 def test13_transfer_function_points_are_named(points, message):

@@ -434,6 +434,10 @@ PYBIND11_MODULE(_core, mod) {
     mod.def("render", &render_binding, py::arg("scene"), py::arg("camera"), py::arg("width"), py::arg("height"),
             py::arg("settings"), py::arg("poll") = py::none());
     mod.def("default_max_steps", &default_max_steps, py::arg("num_tets"));
+    mod.def("check_transfer_function", [](DoubleArray points) {
+        require_shape(points, "transfer function points", {-1, 5});
+        TransferFunction(points.data(), points.shape(0));
+    }, py::arg("points"));
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
                             DoubleArray support_hi, DoubleArray isovalues, bool cull, py::object poll) {

@@ -12,11 +12,10 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
+from . import _core
 from ._checks import finite, integer, real, regular_file
 from .errors import InvalidArgumentError
 
-# The renderer works in float32: a number beyond this would become infinite there.
-_FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 def _load_json(source, what: str) -> object:
@@ -79,17 +78,14 @@ class TransferFunction:
             if len(items) != 5:
                 raise InvalidArgumentError(
                     f"{what}: expected 5 numbers (value, r, g, b, extinction), got {len(items)}")
-            row = [finite(x, f"{what} {field}") for x, field in zip(items, ("value", "r", "g", "b", "extinction"))]
-            if max(abs(x) for x in row) > _FLOAT32_MAX:
-                raise InvalidArgumentError(f"{what}: {row} is beyond float32 range, which the renderer uses")
-            if min(row[1:]) < 0:
-                raise InvalidArgumentError(
-                    f"{what}: colour and extinction must be >= 0, got {row[1:]}")
-            rows.append(row)
+            rows.append([finite(x, f"{what} {field}")
+                         for x, field in zip(items, ("value", "r", "g", "b", "extinction"))])
         if not rows:
             raise InvalidArgumentError("a transfer function needs at least one control point")
         rows.sort(key=lambda r: r[0])  # stable: equal values keep their order (a step)
         self._points = np.array(rows, dtype=np.float64)
+        # The ranges (colour and extinction >= 0, colours the renderer can hold) are the core's.
+        _core.check_transfer_function(self._points)
 
     @property
     def points(self) -> np.ndarray:
@@ -260,9 +256,3 @@ class TransferFunction:
             raise InvalidArgumentError(f"transfer function JSON: unknown key {unknown[0]!r} (the only key is 'points')")
         return cls(data["points"])
 
-    def native_arrays(self) -> tuple:
-        """float32 arrays the renderer takes: values (K,) and (r, g, b, extinction) (K, 4)."""
-        values = np.ascontiguousarray(self._points[:, 0], dtype=np.float32)
-        if np.any(np.diff(values) < 0):
-            raise InvalidArgumentError("transfer function values do not stay sorted in float32")
-        return values, np.ascontiguousarray(self._points[:, 1:], dtype=np.float32)

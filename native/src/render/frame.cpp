@@ -163,7 +163,13 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         const PreparedField& field = mesh.field(v.field, threads);
         if (!cached) result.field_seconds += field.seconds;
         fields[i] = &field;
-        tables[i] = make_tables(v.tf, v.isosurfaces, field.value_scale);
+        // The volume's world size: its box's diagonal through the linear part's norm (an upper bound).
+        const Vec3d extent = mesh.mesh().report().bounds_max - mesh.mesh().report().bounds_min;
+        double norm = 0.0;
+        for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) norm += v.object_to_world.m[r][c] * v.object_to_world.m[r][c];
+        tables[i] = make_tables(v.tf, v.isosurfaces, field.value_scale,
+                                volume_extinction_cap(length(extent) * std::sqrt(norm)));
         if (distinct.insert(&mesh).second) {
             result.tets += mesh.num_tets();
             bytes += mesh.bytes_per_tet() * static_cast<double>(mesh.num_tets());

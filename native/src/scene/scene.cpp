@@ -36,7 +36,6 @@ TransferFunction::TransferFunction(const double* points, int64_t n) : m_points(p
         if (!(p[4] >= 0.0))
             fail(ErrorKind::InvalidArgument, "transfer function point ", i, ": extinction ", p[4],
                  " must be a number >= 0");
-        p[4] = std::min(p[4], kMaxExtinction);
     }
 }
 
@@ -52,7 +51,13 @@ Isosurfaces::Isosurfaces(const double* values, const double* rgba, int64_t n) {
     }
 }
 
-ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale) {
+double volume_extinction_cap(double size) {
+    const double cap = size > 0.0 && std::isfinite(size) ? 1e30 / size : 1e30;
+    return std::min(cap, 1e37);
+}
+
+ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale,
+                          double max_extinction) {
     ShadingTables t;
     const int32_t k = tf.size();
     const std::vector<double>& points = tf.points();
@@ -60,7 +65,7 @@ ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurf
         const double* p = &points[5 * i];
         t.tf_values.push_back(to_kernel_float(p[0] * value_scale));
         t.tf_rgbt.push_back(Vec4f{static_cast<float>(p[1]), static_cast<float>(p[2]), static_cast<float>(p[3]),
-                                  static_cast<float>(p[4])});
+                                  static_cast<float>(std::min(p[4], max_extinction))});
     }
     // Rounding to float can make distinct values equal (a jump) but never
     // reverse them.

@@ -32,14 +32,11 @@ struct ShadingTables {
 };
 
 // Control points (value, r, g, b, extinction), values non-decreasing (equal
-// neighbours make a jump); empty: no volume, isosurfaces only. Colours are
-// finite and >= 0, extinctions >= 0; extinctions beyond kMaxExtinction are
-// opaque for every purpose and are clamped to it, so that no product with a
-// length overflows.
+// neighbours make a jump); empty: no volume, isosurfaces only. Values are
+// finite (any double: the frame scales them with the field), colours in
+// [0, 3e38] (what float holds), extinctions >= 0.
 class TransferFunction {
 public:
-    static constexpr double kMaxExtinction = 1e30;
-
     TransferFunction() = default;
     // points: n * 5. Raises Error(InvalidArgument) naming the point.
     TransferFunction(const double* points, int64_t n);
@@ -71,8 +68,17 @@ private:
 };
 
 // The tables of tf and isosurfaces for a field whose values the renderer
-// stores multiplied by value_scale.
-ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale);
+// stores multiplied by value_scale. Extinctions above max_extinction are
+// opaque for every purpose in the volume at hand and are clamped to it, so
+// that no product with a length overflows (see volume_extinction_cap).
+ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale,
+                          double max_extinction);
+
+// The extinction beyond which a volume of world size `size` (its bounding
+// box's diagonal) is opaque for every purpose: an optical depth of 1e30 over
+// the whole volume, still 1e23 over a ten-millionth of it, the float
+// resolution of its positions; at most 1e37 (float's range, with room).
+double volume_extinction_cap(double size);
 
 struct SceneVolume {
     std::shared_ptr<PreparedMesh> mesh;

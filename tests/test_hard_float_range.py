@@ -1,0 +1,96 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Hard cases, float32 range: field values, gradients, extinctions and coordinates far outside
+what float32 products can hold render right (the core rescales by powers of two where needed),
+never as a silent wrong picture. Each class over many random scales."""
+import numpy as np
+import pytest
+
+import tetvol
+from meshes import grid_mesh
+
+BASE_TF = [(-1.0, 0.2, 0.4, 0.9, 0.4), (0.0, 0.9, 0.6, 0.2, 1.5), (1.0, 1.0, 0.9, 0.8, 0.7)]
+CAMERA = tetvol.Camera.perspective([2.4, -2.1, 1.7], [0.5, 0.5, 0.5], [0, 0, 1], 40)
+
+
+def field(x, y, z):
+    return np.sin(3 * x) * np.cos(2 * y) + z - 0.5
+
+
+def scaled_tf(value_scale=1.0, extinction_scale=1.0):
+    return tetvol.TransferFunction([(v * value_scale, r, g, b, t * extinction_scale) for v, r, g, b, t in BASE_TF])
+
+
+def reference_image(isosurfaces=()):
+    mesh = grid_mesh(6, field)
+    return tetvol.render(mesh, CAMERA, 24, 20, tf=scaled_tf(), isosurfaces=isosurfaces, mode="exact",
+                         early_termination=None)
+
+
+@pytest.mark.parametrize("exponent", [-300, -80, -40, -20, 20, 39, 60, 150, 300])
+def test01_field_values_beyond_float32(exponent):
+    """Values times 10^k, with the TF and isovalues scaled alike, give the unscaled image."""
+    s = 10.0 ** exponent
+    iso = [tetvol.Isosurface(0.25, (0.9, 0.9, 0.3), 0.6)]
+    expected = reference_image(iso)
+    mesh = grid_mesh(6, lambda x, y, z: s * field(x, y, z))
+    result = tetvol.render(mesh, CAMERA, 24, 20, tf=scaled_tf(value_scale=s),
+                           isosurfaces=[tetvol.Isosurface(0.25 * s, (0.9, 0.9, 0.3), 0.6)], mode="exact",
+                           early_termination=None)
+    assert expected.rgba[..., 3].max() > 0.3
+    assert np.abs(result.rgba - expected.rgba).max() < 1e-5
+    assert np.array_equal(np.isfinite(result.depth), np.isfinite(expected.depth))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test02_gradients_beyond_float32_shade_right(seed):
+    """A steep field (gradients ~1e19 to 1e30, whose squares overflow float32) shades its
+    isosurface like the gentle one."""
+    rng = np.random.default_rng(seed)
+    s = 10.0 ** rng.uniform(19, 30)
+    iso_value = rng.uniform(-0.3, 0.3)
+    expected = tetvol.render(grid_mesh(6, field), CAMERA, 24, 20,
+                             isosurfaces=[tetvol.Isosurface(iso_value, (0.8, 0.7, 0.5), 1.0)])
+    steep = tetvol.render(grid_mesh(6, lambda x, y, z: s * field(x, y, z)), CAMERA, 24, 20,
+                          isosurfaces=[tetvol.Isosurface(iso_value * s, (0.8, 0.7, 0.5), 1.0)])
+    assert expected.rgba[..., 3].max() > 0.9
+    assert np.abs(steep.rgba - expected.rgba).max() < 1e-4
+
+
+@pytest.mark.parametrize("extinction", [1e25, 1e30, 1e38, 1e39, 1e300])
+def test03_huge_extinction_is_opaque(extinction):
+    mesh = grid_mesh(4, lambda x, y, z: 0 * x + 0.5)
+    tf = tetvol.TransferFunction([(0.0, 0.8, 0.4, 0.2, extinction), (1.0, 0.8, 0.4, 0.2, extinction)])
+    camera = tetvol.Camera.orthographic([0.5, 0.5, -3], [0.5, 0.5, 0], [0, 1, 0], 0.5)
+    for mode in ("exact", "preint"):
+        result = tetvol.render(mesh, camera, 6, 6, tf=tf, mode=mode, early_termination=None)
+        assert np.all(np.isfinite(result.rgba)) and result.stats["nan_pixels"] == 0
+        assert np.allclose(result.rgba[..., 3], 1.0)
+        assert np.allclose(result.rgba[..., 0], 0.8, atol=1e-6)  # the emission of an opaque medium: its colour
+
+
+@pytest.mark.parametrize("exponent", [-30, -20, -12, -6, 6, 12, 20, 30, 36])
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test04_coordinates_at_any_scale(exponent, projection):
+    """The mesh and camera scaled by 10^k, extinction per unit length scaled by 10^-k, give the
+    same image (and depths scaled by 10^k)."""
+    s = 10.0 ** exponent
+    iso = [tetvol.Isosurface(0.1, (0.4, 0.8, 0.9), 0.5)]
+    if projection == "perspective":
+        camera = CAMERA
+        scaled_camera = tetvol.Camera.perspective(np.array([2.4, -2.1, 1.7]) * s, np.array([0.5, 0.5, 0.5]) * s,
+                                                  [0, 0, 1], 40)
+    else:
+        camera = tetvol.Camera.orthographic([2.4, -2.1, 1.7], [0.5, 0.5, 0.5], [0, 0, 1], 1.6)
+        scaled_camera = tetvol.Camera.orthographic(np.array([2.4, -2.1, 1.7]) * s, np.array([0.5, 0.5, 0.5]) * s,
+                                                   [0, 0, 1], 1.6 * s)
+    mesh = grid_mesh(6, field)
+    expected = tetvol.render(mesh, camera, 24, 20, tf=scaled_tf(), isosurfaces=iso, mode="exact",
+                             early_termination=None)
+    small = grid_mesh(6, lambda x, y, z: field(x / s, y / s, z / s), lo=0.0, hi=s)
+    result = tetvol.render(small, scaled_camera, 24, 20, tf=scaled_tf(extinction_scale=1 / s), isosurfaces=iso,
+                           mode="exact", early_termination=None)
+    assert expected.rgba[..., 3].max() > 0.3
+    assert np.abs(result.rgba - expected.rgba).max() < 2e-5
+    hit = np.isfinite(expected.depth)
+    assert np.array_equal(hit, np.isfinite(result.depth))
+    assert np.allclose(result.depth[hit], expected.depth[hit] * s, rtol=1e-5)
