@@ -2,14 +2,14 @@
 """One frame of a scene, from Blender data to pixels: shared by the render engine (F12, ``-f``/``-a``)
 and the render-to-image operator, so both give the same image.
 
-:func:`prepare` reads the scene (volumes, imported meshes, camera, lights, settings) and converts
-what changed; :func:`render` ray-casts it, several rays per pixel if asked, calling back per
-finished tile. Rows of the arrays it returns are top-down, as in tetvol; Blender's are bottom-up.
+:func:`prepare` reads the scene (volumes, imported meshes, camera, lights, settings), converts
+what changed and places every volume with its world matrix in a ``tetvol.Scene``; :func:`render`
+ray-casts it (the core's film takes the samples per pixel, the depth along the camera axis and the
+world colour behind), calling back per finished tile. Rows of the arrays it returns are top-down,
+as in tetvol; Blender's are bottom-up.
 """
 import dataclasses
 import time
-
-import numpy as np
 
 from . import native, scene_volumes, tf_nodes
 from .logic import camera as camera_logic
@@ -20,7 +20,7 @@ DEFAULT_ISO_COLOR = (0.85, 0.85, 0.85)
 
 @dataclasses.dataclass
 class PreparedFrame:
-    mesh: object
+    scene: object                     # tetvol.Scene: every volume and imported mesh, placed in the world
     camera: object
     width: int
     height: int
@@ -34,6 +34,16 @@ def image_size(scene) -> tuple:
     """The render's pixel size (resolution times its percentage)."""
     render = scene.render
     return camera_logic.render_size(render.resolution_x, render.resolution_y, render.resolution_percentage)
+
+
+def cache_limit_bytes() -> int:
+    """The conversion cache's size from the add-on preference (megabytes)."""
+    import bpy
+
+    from .properties import _package
+    addon = bpy.context.preferences.addons.get(_package())
+    limit = getattr(getattr(addon, "preferences", None), "cache_megabytes", None)
+    return conversion.megabytes(limit) << 20
 
 
 def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=None, region=None,
@@ -53,42 +63,47 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
         width, height = region[2] - region[0], region[3] - region[1]
 
     start = time.perf_counter()
+    cache = conversion.CACHE
+    cache.limit_bytes = cache_limit_bytes()
     sources = scene_volumes.volume_sources(depsgraph)
     meshes = scene_volumes.imported_meshes(depsgraph)
     if not sources and not meshes:
         raise scene_volumes.SceneError("nothing to render: the scene has no visible Volume object or imported "
                                        "tetrahedral mesh")
-    read_seconds = time.perf_counter() - start
-
     if settings.range_mode == "AUTO":
-        ranges = [conversion.value_range(sources)] if sources else []
-        ranges += [m.value_range for m in meshes]
-        low, high = min(r[0] for r in ranges), max(r[1] for r in ranges)
-        if not high > low:
-            high = low + 1.0
+        low, high = conversion.value_range([cache.value_range(s) for s in sources] +
+                                           [m.value_range for m in meshes])
     else:
         low, high = settings.range_low, settings.range_high
         if not high > low:
             raise scene_volumes.SceneError(f"the manual data range is empty: High ({high}) must be above Low ({low})")
+    read_seconds = time.perf_counter() - start
 
     isosurfaces = [tetvol.Isosurface(item.value, tuple(item.color), item.opacity)
                    for item in settings.isosurfaces if item.enabled]
-    level_sets_only = bool(sources) and not meshes and all(s.is_level_set for s in sources)
+    level_sets_only = bool(sources) and not meshes and all(cache.is_level_set(s) for s in sources)
     if level_sets_only and not isosurfaces:
         tf = None  # a level set's values are distances: its surface is what to see
         isosurfaces = [tetvol.Isosurface(0.0, DEFAULT_ISO_COLOR, 1.0)]
     else:
         tf = tf_nodes.transfer_function(settings, low, high)
 
-    parts = []
-    converted = None
-    if sources:
-        converted = conversion.CACHE.convert(sources, tf, [iso.value for iso in isosurfaces],
-                                             split=int(settings.split), progress=progress, cancel=cancel,
-                                             threads=settings.threads)
-        parts.append(converted.mesh)
-    parts += [m.mesh for m in meshes]
-    mesh = parts[0] if len(parts) == 1 else conversion.merge(parts, settings.threads)
+    volumes = tetvol.Scene()
+    conversions = []
+    for index, source in enumerate(sources):
+        part = (lambda f, i=index: progress((i + f) / len(sources))) if progress else None
+        converted = cache.convert(source, tf, [iso.value for iso in isosurfaces], split=int(settings.split),
+                                  progress=part, cancel=cancel, threads=settings.threads)
+        conversions.append(converted)
+        if converted.mesh.num_tets:
+            volumes.add(converted.mesh, field="value", tf=tf, isosurfaces=isosurfaces,
+                        transform=source.matrix_world)
+    for imported in meshes:
+        volumes.add(imported.mesh, field=imported.field, tf=tf, isosurfaces=isosurfaces,
+                    transform=imported.matrix_world)
+    if len(volumes) == 0:
+        raise conversion.ConversionError("every volume is empty under the current transfer function and "
+                                         "isosurfaces")
 
     lights = ()
     if settings.light_mode == "SUN":
@@ -96,83 +111,61 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
                        for d, color, strength in scene_volumes.sun_lights(depsgraph))
     shading = tetvol.Shading(settings.ambient, settings.diffuse, settings.specular, settings.shininess, lights)
     backend = settings.backend.lower()
-    arguments = dict(tf=tf, isosurfaces=isosurfaces, field="value", mode=settings.mode.lower(), backend=backend,
-                     threads=settings.threads, shading=shading,
+    arguments = dict(mode=settings.mode.lower(), backend=backend, threads=settings.threads, shading=shading,
                      early_termination=settings.early_termination if settings.use_early_termination else None)
+    distinct = {id(v.mesh): v.mesh for v in volumes.volumes}.values()
     stats = {
-        "voxels": converted.voxels if converted else 0,
-        "tets": mesh.num_tets,
-        "megabytes": mesh.num_tets * mesh.bytes_per_tet / 1e6,
+        "voxels": sum(c.voxels for c in conversions),
+        "tets": sum(m.num_tets for m in distinct),
+        "megabytes": sum(m.num_tets * m.bytes_per_tet for m in distinct) / 1e6,
         "read_seconds": read_seconds,
-        "convert_seconds": converted.seconds if converted else 0.0,
-        "converted": bool(converted) and not converted.cached,
+        "convert_seconds": sum(c.seconds for c in conversions if not c.cached),
+        "converted": any(not c.cached for c in conversions),
+        "objects": [(c.label, c.cached, c.seconds, c.mesh.num_tets) for c in conversions],
         "range": (low, high),
         "tf_points": len(tf) if tf is not None else 0,
-        "warnings": conversion.overlaps(sources),
+        "warnings": [],
     }
     background = None
     if not scene.render.film_transparent:
         background = world_colour(scene.world)
     LAST_RANGE[scene.name] = (low, high)
-    return PreparedFrame(mesh, camera, width, height, int(settings.samples), arguments, stats, background)
+    return PreparedFrame(volumes, camera, width, height, int(settings.samples), arguments, stats, background)
 
 
 def render(frame: PreparedFrame, on_tile=None, progress=None, cancel=None):
     """(rgba (H, W, 4) premultiplied linear, depth (H, W) along the camera axis, stats, cancelled).
 
-    ``on_tile(x, y, w, h, rgba, depth)`` gets each finished tile in final-image pixels (top-down)."""
+    ``on_tile(x, y, w, h, rgba, depth)`` gets each finished tile's pixels (top-down rows, (x, y) its
+    top-left corner in the image)."""
     tetvol = native.load()
-    n = int(round(frame.samples ** 0.5))
-    width, height = frame.width * n, frame.height * n
-    x0, x1, y0, y1 = frame.camera.window(width, height)
-
-    def axis_depth(depth, ys, xs):
-        """tetvol's depth runs along each ray; Blender's Z pass along the camera axis."""
-        if frame.camera.projection == "orthographic":
-            return depth
-        rows, columns = np.arange(height)[ys], np.arange(width)[xs]
-        sx = x0 + (columns + 0.5) * (x1 - x0) / width
-        sy = y1 - (rows + 0.5) * (y1 - y0) / height
-        return depth / np.sqrt(1.0 + sx[None, :] ** 2 + sy[:, None] ** 2)
-
-    def downsample(block, channels):
-        if n > 1:
-            h, w = block.shape[0] // n, block.shape[1] // n
-            block = block.reshape(h, n, w, n, channels).mean(axis=(1, 3))
-        if frame.background is not None:  # the world colour behind, as Blender's film does unless transparent
-            block = block.copy()
-            block[..., :3] += (1.0 - block[..., 3:4]) * np.asarray(frame.background, dtype=block.dtype)
-            block[..., 3] = 1.0
-        return block
-
     tile_callback = None
     if on_tile is not None:
         def tile_callback(x, y, w, h, rgba, depth):
-            ys, xs = slice(y, y + h), slice(x, x + w)
-            z = axis_depth(depth[ys, xs], ys, xs)
-            on_tile(x // n, y // n, w // n, h // n, downsample(rgba[ys, xs], 4),
-                    z.reshape(h // n, n, w // n, n).min(axis=(1, 3)) if n > 1 else z)
-
-    tile_size = 64 - 64 % n
+            on_tile(x, y, w, h, rgba[y:y + h, x:x + w], depth[y:y + h, x:x + w])
     try:
-        result = tetvol.render(frame.mesh, frame.camera, width, height, progress=progress, cancel=cancel,
-                               on_tile=tile_callback, tile_size=tile_size, **frame.render_arguments)
+        result = tetvol.render(frame.scene, frame.camera, frame.width, frame.height, progress=progress, cancel=cancel,
+                               on_tile=tile_callback, samples=frame.samples, depth="camera",
+                               background=frame.background, **frame.render_arguments)
     except tetvol.errors.BackendUnavailableError as error:
         raise native.NativeUnavailable(f"backend {frame.render_arguments['backend'].upper()}: {error}") from None
-    rgba = downsample(result.rgba, 4).astype(np.float32)
-    z = axis_depth(result.depth, slice(None), slice(None))
-    depth = (z.reshape(frame.height, n, frame.width, n).min(axis=(1, 3)) if n > 1 else z).astype(np.float32)
-    return rgba, depth, result.stats, result.cancelled
+    return result.rgba, result.depth, result.stats, result.cancelled
 
 
 def summary(stats: dict, render_stats: dict | None = None) -> str:
-    """One line for the panel and the render stats."""
-    text = (f"{stats['voxels']:,} voxels, {stats['tets']:,} tets, {stats['megabytes']:.1f} MB; "
-            f"read {stats['read_seconds']:.2f} s, "
-            + (f"converted in {stats['convert_seconds']:.2f} s" if stats["converted"] else "conversion cached"))
+    """One line for the panel and the render stats: per volume object, converted or cached."""
+    parts = []
+    for label, cached, seconds, tets in stats.get("objects", ()):
+        name = label.split(",")[0].removeprefix("object ")
+        parts.append(f"{name}: " + ("cached" if cached else f"converted in {seconds:.2f} s") + f" ({tets:,} tets)")
+    text = "; ".join(parts) + "; " if parts else ""
+    text += (f"{stats['tets']:,} tets, {stats['megabytes']:.1f} MB; read {stats['read_seconds']:.2f} s"
+             + ("" if stats["converted"] else "; conversion cached"))
     if render_stats:
         text += f"; rendered in {render_stats.get('wall_seconds', 0.0):.2f} s"
     return text
+
+
 LAST_STATS = {}  # scene name -> summary of its last TetVol frame, for the panel
 LAST_RANGE = {}  # scene name -> the data range of its last frame
 

@@ -92,7 +92,8 @@ class TETVOL_OT_range_from_data(bpy.types.Operator):
             self.report({"ERROR"}, "no visible Volume object")
             return {"CANCELLED"}
         settings = context.scene.tetvol
-        settings.range_low, settings.range_high = conversion.value_range(sources)
+        settings.range_low, settings.range_high = conversion.value_range(
+            [conversion.CACHE.value_range(s) for s in sources])
         settings.range_mode = "MANUAL"
         return {"FINISHED"}
 

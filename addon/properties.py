@@ -3,7 +3,8 @@
 
 ``Scene.tetvol`` (:class:`TETVOL_RenderSettings`) holds the transfer function, isosurfaces, shading,
 quality and backend; ``Volume.tetvol`` (:class:`TETVOL_VolumeSettings`) the grid choice of one volume;
-``Object.tetvol`` (:class:`TETVOL_ObjectSettings`) the file of an imported tetrahedral mesh.
+``Object.tetvol`` (:class:`TETVOL_ObjectSettings`) the file of an imported tetrahedral mesh; the
+add-on's preferences (:class:`TETVOL_AddonPreferences`) the conversion cache's size.
 """
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
@@ -66,7 +67,27 @@ class TETVOL_ObjectSettings(bpy.types.PropertyGroup):
     field: StringProperty(name="Field", default="", description="Point field of the mesh to render")
 
 
-classes = (TETVOL_IsosurfaceItem, TETVOL_RenderSettings, TETVOL_VolumeSettings, TETVOL_ObjectSettings)
+def _package() -> str:
+    """The extension's package (this module is its addon.properties)."""
+    return __package__.rpartition(".")[0] or __package__
+
+
+class TETVOL_AddonPreferences(bpy.types.AddonPreferences):
+    bl_idname = _package()
+
+    cache_megabytes: IntProperty(
+        name="Conversion Cache", default=4096, min=64, soft_max=65536, subtype="NONE",
+        description="Memory (MB) for volumes converted to tetrahedra and kept for the next frames; the least "
+                    "recently used go first once it is full")
+
+    def draw(self, _context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(self, "cache_megabytes", text="Conversion Cache (MB)")
+
+
+classes = (TETVOL_IsosurfaceItem, TETVOL_RenderSettings, TETVOL_VolumeSettings, TETVOL_ObjectSettings,
+           TETVOL_AddonPreferences)
 
 
 def register():

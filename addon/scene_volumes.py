@@ -13,6 +13,7 @@ import bpy
 import numpy as np
 
 from .logic import camera as camera_logic
+from .logic import conversion
 from .logic import grids as grid_logic
 from .logic.conversion import VolumeSource
 
@@ -66,7 +67,7 @@ def instance_label(instance) -> str:
 
 def _volume_objects(depsgraph):
     """Evaluated Volume objects visible in the render, with their world matrices and labels
-    (instances too, each with its own label, so that each keeps its own cached conversion)."""
+    (instances too, each with its own label; instances of one volume share its conversion)."""
     for instance in depsgraph.object_instances:
         obj = instance.object
         if obj.type == "VOLUME" and renders(instance):
@@ -74,7 +75,11 @@ def _volume_objects(depsgraph):
 
 
 def read_volume(obj, matrix_world, vdb, label=None) -> VolumeSource:
-    """The chosen grid of the evaluated Volume object ``obj`` as a dense source in world space."""
+    """The chosen grid of the evaluated Volume object ``obj``, placed by ``matrix_world``.
+
+    A volume read from its file without modifiers is named by the file (path, size, modification
+    time) and the grid, so a cached conversion is found without reading a voxel; any other is saved
+    from its evaluated grids and named by a digest of its values."""
     volume = obj.data
     grids = volume.grids
     original = obj.original
@@ -91,24 +96,29 @@ def read_volume(obj, matrix_world, vdb, label=None) -> VolumeSource:
         raise SceneError(f"{label}: {error}") from None
     label = f"{label}, grid {name!r}"
     path = bpy.path.abspath(grids.frame_filepath) if grids.frame_filepath else ""
-    temporary = None
-    if not path or len(original.modifiers) > 0 or not os.path.isfile(path):
-        import tempfile
-        handle, temporary = tempfile.mkstemp(prefix="evaluated_", suffix=".vdb", dir=cache_folder())
-        os.close(handle)
-        path = temporary
-        if not grids.save(path):
-            os.remove(temporary)
-            raise SceneError(f"{label}: could not save the evaluated grids to {path}")
+
+    def dense(file_path):
+        try:
+            d = grid_logic.read_dense(vdb, file_path, name)
+        except grid_logic.GridError as error:
+            raise SceneError(f"{label}: {error}") from None
+        # The grid transform maps index to the grid's space, which is Blender's object space.
+        return conversion.Grid(d.values, d.index_to_grid, d.is_level_set)
+
+    if path and len(original.modifiers) == 0 and os.path.isfile(path):
+        info = os.stat(path)
+        key = ("file", os.path.realpath(path), info.st_size, info.st_mtime_ns, name)
+        return VolumeSource(label, key, matrix_world, lambda: dense(path))
+    import tempfile
+    handle, temporary = tempfile.mkstemp(prefix="evaluated_", suffix=".vdb", dir=cache_folder())
+    os.close(handle)
     try:
-        dense = grid_logic.read_dense(vdb, path, name)
-    except grid_logic.GridError as error:
-        raise SceneError(f"{label}: {error}") from None
+        if not grids.save(temporary):
+            raise SceneError(f"{label}: could not save the evaluated grids to {temporary}")
+        grid = dense(temporary)
     finally:
-        if temporary is not None:
-            os.remove(temporary)
-    # The grid transform maps index to the grid's space, which is Blender's object space.
-    return VolumeSource(label, dense.values, matrix_world @ dense.index_to_grid, dense.is_level_set)
+        os.remove(temporary)
+    return VolumeSource.from_grid(label, grid, matrix_world, name)
 
 
 def volume_sources(depsgraph) -> list:
@@ -152,14 +162,18 @@ def sun_lights(depsgraph) -> list:
 
 
 class ImportedMesh:
-    """A tetrahedral mesh file shown by an object (``Object.tetvol.mesh_path``), in world space."""
+    """A tetrahedral mesh file shown by an object (``Object.tetvol.mesh_path``): the mesh in the
+    file's (object) space, its field, its range and the instance's world matrix."""
 
-    def __init__(self, mesh, value_range):
+    def __init__(self, label, mesh, field, value_range, matrix_world):
+        self.label = label
         self.mesh = mesh
+        self.field = field
         self.value_range = value_range
+        self.matrix_world = matrix_world
 
 
-_imported_cache = {}  # instance label -> (key, ImportedMesh)
+_imported_cache = {}  # (path, mtime, field) -> (mesh, field, range)
 
 
 def clear_cache():
@@ -183,9 +197,8 @@ def load_tet_mesh(path: str, field: str = ""):
 
 
 def imported_meshes(depsgraph) -> list:
-    """The visible objects that show an imported tetrahedral mesh, converted to world space (cached on
-    the file, its modification time, the field and the world matrix)."""
-    from . import native
+    """The visible objects that show an imported tetrahedral mesh. A file is loaded once (cached on
+    its path, modification time and field) and shared by every object and instance showing it."""
     out, live = [], set()
     for instance in depsgraph.object_instances:
         obj = instance.object
@@ -195,21 +208,16 @@ def imported_meshes(depsgraph) -> list:
         path = bpy.path.abspath(settings.mesh_path)
         if not os.path.isfile(path):
             raise SceneError(f"object {obj.original.name!r}: mesh file not found: {path}")
-        matrix = np.array(instance.matrix_world, dtype=np.float64)
-        key = (path, os.path.getmtime(path), settings.field, matrix.tobytes())
-        name = instance_label(instance)
-        live.add(name)
-        hit = _imported_cache.get(name)
-        if hit is None or hit[0] != key:
-            tetvol = native.load()
+        key = (os.path.realpath(path), os.path.getmtime(path), settings.field)
+        live.add(key)
+        hit = _imported_cache.get(key)
+        if hit is None:
             mesh, field = load_tet_mesh(path, settings.field)
-            points = np.asarray(mesh.points) @ matrix[:3, :3].T + matrix[:3, 3]
             values = np.asarray(mesh.point_data[field])
-            threads = int(depsgraph.scene.tetvol.threads)
-            world = tetvol.TetMesh(points, mesh.tets, {"value": values}, threads=threads)
-            hit = (key, ImportedMesh(world, (float(values.min()), float(values.max()))))
-            _imported_cache[name] = hit
-        out.append(hit[1])
-    for name in [n for n in _imported_cache if n not in live]:
-        del _imported_cache[name]
+            hit = (mesh, field, (float(values.min()), float(values.max())))
+            _imported_cache[key] = hit
+        out.append(ImportedMesh(instance_label(instance), hit[0], hit[1], hit[2],
+                                np.array(instance.matrix_world, dtype=np.float64)))
+    for key in [k for k in _imported_cache if k not in live]:
+        del _imported_cache[key]
     return out

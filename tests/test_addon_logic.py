@@ -219,34 +219,95 @@ class TestGrids:
 
 
 class TestConversionCache:
-    def source(self, label="object 'A', grid 'density'", scale=1.0, shift=0.0):
+    TF = tetvol.TransferFunction([(0, 1, 1, 1, 0), (0.3, 1, 1, 1, 0), (1, 1, 1, 1, 4)])
+
+    @staticmethod
+    def grid(scale=1.0):
         x = np.linspace(0, 1, 8)
         values = scale * np.exp(-((x[:, None, None] - 0.5) ** 2 + (x[None, :, None] - 0.5) ** 2
                                   + (x[None, None, :] - 0.5) ** 2) / 0.05)
         m = np.eye(4)
         m[:3, :3] *= 0.1
-        m[0, 3] = shift
-        return conversion.VolumeSource(label, values, m)
+        return conversion.Grid(values, m)
 
-    def test_second_conversion_is_cached_and_changes_reconvert(self):
+    def source(self, label="object 'A', grid 'density'", scale=1.0, shift=0.0):
+        world = np.eye(4)
+        world[0, 3] = shift
+        return conversion.VolumeSource.from_grid(label, self.grid(scale), world)
+
+    def test01_second_conversion_is_cached_wherever_the_object_is(self):
         cache = conversion.ConversionCache()
-        tf = tetvol.TransferFunction([(0, 1, 1, 1, 0), (0.3, 1, 1, 1, 0), (1, 1, 1, 1, 4)])
-        first = cache.convert([self.source()], tf, [])
-        again = cache.convert([self.source()], tf, [])
-        assert not first.cached and again.cached and again.mesh is first.mesh
+        first = cache.convert(self.source(), self.TF, [])
+        again = cache.convert(self.source(shift=5.0), self.TF, [])  # moved: the same mesh
+        duplicate = cache.convert(self.source("object 'B', grid 'density'"), self.TF, [])
+        assert not first.cached and again.cached and duplicate.cached
+        assert again.mesh is first.mesh and duplicate.mesh is first.mesh and len(cache) == 1
+        assert not cache.convert(self.source(scale=2.0), self.TF, []).cached  # other values
+
+    def test02_transfer_function_edits_convert_only_when_the_visible_range_grows(self):
+        cache = conversion.ConversionCache()
+        first = cache.convert(self.source(), self.TF, [])
+        narrower = tetvol.TransferFunction([(0, 1, 1, 1, 0), (0.5, 1, 1, 1, 0), (1, 0.2, 0.4, 1, 9)])
+        assert cache.convert(self.source(), narrower, []).cached
+        assert cache.convert(self.source(), self.TF, [0.6]).cached   # an isovalue inside what is kept
         wider = tetvol.TransferFunction([(0, 1, 1, 1, 0), (0.1, 1, 1, 1, 0), (1, 1, 1, 1, 4)])
-        changed_tf = cache.convert([self.source()], wider, [])
-        assert not changed_tf.cached and changed_tf.mesh.num_tets > first.mesh.num_tets
-        changed_data = cache.convert([self.source(scale=2.0)], wider, [])
-        assert not changed_data.cached
+        widened = cache.convert(self.source(), wider, [])
+        assert not widened.cached and widened.mesh.num_tets > first.mesh.num_tets
+        assert not cache.convert(self.source(), self.TF, [0.05]).cached  # an isovalue outside it
+        # The wider conversion replaced the narrower one it covers.
+        assert cache.convert(self.source(), self.TF, []).mesh is not first.mesh
 
-    def test_several_volumes_merge_side_by_side(self):
+    @pytest.mark.parametrize("kept, needed, expected", [
+        (((0.3, 1.0),), ((0.5, 1.0),), True),
+        (((0.3, 1.0),), ((0.2, 1.0),), False),
+        (((0.3, math.inf),), ((0.5, 7.0),), True),
+        (((-math.inf, 0.0), (0.5, 1.0)), ((-3.0, -1.0), (0.6, 0.7)), True),
+        (((-math.inf, 0.0), (0.5, 1.0)), ((-1.0, 0.6),), False),
+        ((), (), True),
+        ((), ((0.0, 1.0),), False),
+    ])
+    def test03_coverage_of_support_intervals(self, kept, needed, expected):
+        a = conversion.Coverage(6, kept, ())
+        b = conversion.Coverage(6, needed, ())
+        assert conversion.covers(a, b) is expected
+        assert not conversion.covers(a, conversion.Coverage(5, needed, ()))
+        assert conversion.covers(conversion.Coverage(6, None, ()), b)  # everything kept
+
+    def test04_coverage_of_isovalues(self):
+        kept = conversion.Coverage(6, ((0.3, 1.0),), (0.1,))
+        assert conversion.covers(kept, conversion.Coverage(6, (), (0.1, 0.5)))
+        assert not conversion.covers(kept, conversion.Coverage(6, (), (0.3,)))  # on the open end
+        assert not conversion.covers(kept, conversion.Coverage(6, (), (0.2,)))
+
+    def test05_cache_is_bounded_least_recently_used_first(self):
+        probe = conversion.ConversionCache()
+        size = probe.convert(self.source(), self.TF, []).mesh.memory_bytes
+        cache = conversion.ConversionCache(limit_bytes=int(2.5 * size))
+        a = cache.convert(self.source(scale=1.0), self.TF, [])
+        cache.convert(self.source(scale=2.0), self.TF, [])
+        assert cache.convert(self.source(scale=1.0), self.TF, []).cached  # a is now the most recent
+        cache.convert(self.source(scale=3.0), self.TF, [])               # evicts scale 2
+        assert len(cache) == 2 and cache.bytes <= cache.limit_bytes
+        assert cache.convert(self.source(scale=1.0), self.TF, []).mesh is a.mesh
+        assert not cache.convert(self.source(scale=2.0), self.TF, []).cached
+        tiny = conversion.ConversionCache(limit_bytes=1)   # the mesh in use stays, whatever its size
+        assert tiny.convert(self.source(), self.TF, []).mesh.num_tets > 0 and len(tiny) == 1
+
+    def test06_values_are_read_once_per_data_key(self):
+        reads = []
+        grid = self.grid()
+
+        def read():
+            reads.append(1)
+            return grid
         cache = conversion.ConversionCache()
-        tf = tetvol.TransferFunction([(0, 1, 1, 1, 1), (1, 1, 1, 1, 1)])
-        a = cache.convert([self.source("a")], tf, []).mesh
-        both = cache.convert([self.source("a"), self.source("b", shift=5.0)], tf, [])
-        assert both.mesh.num_tets == 2 * a.num_tets
-        assert cache.convert([self.source("a"), self.source("b", shift=5.0)], tf, []).cached
+        for _ in range(3):
+            source = conversion.VolumeSource("object 'F'", ("file", "/f.vdb", 1, 2, "density"), np.eye(4), read)
+            assert cache.value_range(source) == (float(grid.values.min()), float(grid.values.max()))
+            cache.convert(source, self.TF, [])
+        assert len(reads) == 1   # the range and the conversion of the first frame; nothing after
+        assert conversion.value_range([(1.0, 1.0)]) == (1.0, 2.0)
+        assert conversion.value_range([(0.0, 1.0), (-2.0, 0.5)]) == (-2.0, 1.0)
 
 
 class TestPresets:
@@ -287,17 +348,6 @@ class TestPresets:
         target[path[-1]] = value
         with pytest.raises(ValueError, match=match):
             presets.validate_data(data)
-
-
-def test_overlapping_volumes_are_reported():
-    def box(label, shift):
-        m = np.eye(4)
-        m[:3, :3] *= 0.1
-        m[0, 3] = shift
-        return conversion.VolumeSource(label, np.zeros((10, 10, 10)), m)
-    assert conversion.overlaps([box("a", 0.0), box("b", 2.0)]) == []
-    warnings = conversion.overlaps([box("a", 0.0), box("b", 0.5)])
-    assert len(warnings) == 1 and "a and b overlap" in warnings[0]
 
 
 def test_render_border_region_keeps_each_pixels_ray():

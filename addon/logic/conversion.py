@@ -1,18 +1,27 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Volumes to tetrahedra, cached so that a re-render without changes converts nothing.
+"""Volumes to tetrahedra, cached so that moving, rotating, duplicating or instancing a volume
+converts nothing.
 
-A conversion depends on the grid's values and placement, the split, and what the transfer function
-and the isosurfaces can see (its support intervals and the isovalues): those make the cache key.
-Each source (an object's grid) keeps its latest conversion; a scene with several volumes is one
-merged mesh (tetvol renders one mesh per frame), cached on its parts' keys.
+A conversion depends on the grid's values, the split and the value coverage kept (the cells the
+transfer function and the isosurfaces can see), never on where the object is: meshes stay in the
+grid's own space (Blender's object space) and each instance places its mesh with its world matrix
+(``tetvol.Scene``). The values are identified without reading them where possible (a file's path,
+size, modification time and grid name), else by a digest of the evaluated values. A transfer
+function edit converts nothing while every cell it can see is among those kept (:func:`covers`).
+The cache is bounded by memory, least recently used out first.
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import hashlib
+import math
 import time
+from typing import Callable
 
 import numpy as np
+
+DEFAULT_CACHE_MEGABYTES = 4096
 
 
 class ConversionError(ValueError):
@@ -20,127 +29,204 @@ class ConversionError(ValueError):
 
 
 @dataclasses.dataclass
-class VolumeSource:
-    """One grid to convert: ``values`` (nx, ny, nz) at voxel centres, ``index_to_world`` 4x4."""
+class Grid:
+    """A grid's values at voxel centres (nx, ny, nz) and the map from their indices to object space."""
 
-    label: str                 # "object 'Smoke', grid 'density'"
     values: np.ndarray
-    index_to_world: np.ndarray
+    index_to_object: np.ndarray
     is_level_set: bool = False
 
-    def digest(self) -> str:
-        h = hashlib.blake2b(digest_size=16)
-        h.update(str(self.values.shape).encode())
-        h.update(np.ascontiguousarray(self.values).data)
-        h.update(np.ascontiguousarray(self.index_to_world, dtype=np.float64).data)
-        return h.hexdigest()
+
+def digest_key(grid: Grid, name: str) -> tuple:
+    """A data key for values that have no file to name them (evaluated volumes, modifiers)."""
+    h = hashlib.blake2b(digest_size=16)
+    h.update(str(grid.values.shape).encode())
+    h.update(np.ascontiguousarray(grid.values).data)
+    h.update(np.ascontiguousarray(grid.index_to_object, dtype=np.float64).data)
+    return ("data", name, h.hexdigest(), grid.is_level_set)
+
+
+class VolumeSource:
+    """One volume instance of the frame: ``label`` (for messages and stats), ``key`` (identifies the
+    grid's values), ``matrix_world`` (object to world) and ``read`` (returns the :class:`Grid`; called
+    at most once per source, and only when the grid's range or a conversion needs it)."""
+
+    def __init__(self, label: str, key: tuple, matrix_world, read: Callable[[], Grid]):
+        self.label = label
+        self.key = key
+        self.matrix_world = np.asarray(matrix_world, dtype=np.float64)
+        self._read = read
+        self._grid = None
+
+    @classmethod
+    def from_grid(cls, label: str, grid: Grid, matrix_world=None, name: str = "value") -> "VolumeSource":
+        source = cls(label, digest_key(grid, name), np.eye(4) if matrix_world is None else matrix_world,
+                     lambda: grid)
+        source._grid = grid
+        return source
+
+    def grid(self) -> Grid:
+        if self._grid is None:
+            self._grid = self._read()
+        return self._grid
+
+    @property
+    def was_read(self) -> bool:
+        return self._grid is not None
+
+
+@dataclasses.dataclass(frozen=True)
+class Coverage:
+    """What a conversion keeps: cells whose value range meets an open ``support`` interval or holds
+    an isovalue, of a grid split into ``split`` tets per cell (``support`` None: every cell)."""
+
+    split: int
+    support: tuple | None
+    isovalues: tuple
+
+
+def coverage(split: int, tf, isovalues) -> Coverage:
+    support = tuple(tuple(float(x) for x in interval) for interval in tf.support()) if tf is not None else ()
+    return Coverage(int(split), support, tuple(sorted(float(v) for v in isovalues)))
+
+
+def _inside(value: float, intervals) -> bool:
+    return any(lo < value < hi for lo, hi in intervals)
+
+
+def covers(kept: Coverage, needed: Coverage) -> bool:
+    """Whether every cell ``needed`` keeps is among those ``kept`` keeps.
+
+    A cell meeting an open interval meets any open interval containing it, and a cell holding
+    value c meets every open interval around c: so each needed interval must lie in one kept
+    interval (kept intervals never touch where the extinction is positive: the transfer function
+    merges those), and each needed isovalue in a kept interval or among the kept isovalues."""
+    if kept.split != needed.split:
+        return False
+    if kept.support is None:
+        return True
+    for lo, hi in needed.support:
+        if not any(a <= lo and hi <= b for a, b in kept.support):
+            return False
+    return all(c in kept.isovalues or _inside(c, kept.support) for c in needed.isovalues)
 
 
 @dataclasses.dataclass
 class Conversion:
-    mesh: object               # tetvol.TetMesh
+    """One source's mesh for the frame: ``cached`` when nothing was converted for it."""
+
+    label: str
+    mesh: object               # tetvol.TetMesh, in the grid's object space
     voxels: int
     seconds: float
     cached: bool
 
 
-def value_range(sources) -> tuple:
-    """(low, high) of all sources' values, for the automatic data range."""
-    lows = [float(np.min(s.values)) for s in sources]
-    highs = [float(np.max(s.values)) for s in sources]
-    return min(lows), max(highs)
-
-
-def world_bounds(source) -> tuple:
-    """(low corner, high corner) of a source's grid in world space."""
-    n = np.array(source.values.shape, dtype=np.float64) - 1
-    corners = np.array([[i, j, k, 1.0] for i in (0, n[0]) for j in (0, n[1]) for k in (0, n[2])])
-    world = corners @ np.asarray(source.index_to_world).T
-    return world[:, :3].min(axis=0), world[:, :3].max(axis=0)
-
-
-def overlaps(sources) -> list:
-    """Warnings for volumes whose boxes intersect: one mesh cannot hold two fields in one place, so
-    the merged mesh would be wrong there (render them in separate passes or move them apart)."""
-    boxes = [world_bounds(s) for s in sources]
-    out = []
-    for i in range(len(sources)):
-        for j in range(i + 1, len(sources)):
-            (lo_a, hi_a), (lo_b, hi_b) = boxes[i], boxes[j]
-            if np.all(lo_a < hi_b) and np.all(lo_b < hi_a):
-                out.append(f"{sources[i].label} and {sources[j].label} overlap; tetvol renders one field per "
-                           "point of space, so the overlap will not look right")
-    return out
+@dataclasses.dataclass
+class _Entry:
+    coverage: Coverage
+    mesh: object
+    voxels: int
+    bytes: int
 
 
 class ConversionCache:
-    def __init__(self):
-        self._by_label = {}    # label -> (key, mesh)
-        self._merged = None    # (keys, mesh)
+    """Meshes by data key (each with the coverage it was made for) and each key's value range and
+    level-set flag, least recently used first out once the meshes exceed ``limit_bytes``."""
+
+    def __init__(self, limit_bytes: int = DEFAULT_CACHE_MEGABYTES << 20):
+        self.limit_bytes = int(limit_bytes)
+        self._meshes = collections.OrderedDict()  # key -> [_Entry], most recently used last
+        self._ranges = {}                           # key -> (low, high, is_level_set)
 
     def clear(self):
-        self._by_label.clear()
-        self._merged = None
+        self._meshes.clear()
+        self._ranges.clear()
 
-    def convert(self, sources, tf, isovalues, split: int = 6, progress=None, cancel=None, threads: int = 0) -> Conversion:
-        """One mesh for ``sources`` (field ``value``), keeping the cells ``tf`` or ``isovalues`` can see."""
+    @property
+    def bytes(self) -> int:
+        return sum(e.bytes for entries in self._meshes.values() for e in entries)
+
+    def __len__(self) -> int:
+        return sum(len(entries) for entries in self._meshes.values())
+
+    def _describe(self, source: VolumeSource) -> tuple:
+        hit = self._ranges.get(source.key)
+        if hit is None:
+            grid = source.grid()
+            values = grid.values
+            hit = (float(np.min(values)), float(np.max(values)), bool(grid.is_level_set))
+            self._ranges[source.key] = hit
+        return hit
+
+    def value_range(self, source: VolumeSource) -> tuple:
+        """(low, high) of the source's values, read once per data key."""
+        low, high, _ = self._describe(source)
+        return low, high
+
+    def is_level_set(self, source: VolumeSource) -> bool:
+        return self._describe(source)[2]
+
+    def convert(self, source: VolumeSource, tf, isovalues, split: int = 6, progress=None, cancel=None,
+                threads: int = 0) -> Conversion:
+        """The source's mesh (field ``value``) keeping at least the cells ``tf`` or ``isovalues`` can see."""
         import tetvol
 
-        if not sources:
-            raise ConversionError("no volume to convert")
-        support = tuple(tuple(round(x, 12) for x in interval) for interval in tf.support()) if tf is not None else ()
-        isos = tuple(float(v) for v in isovalues)
+        needed = coverage(split, tf, isovalues)
         start = time.perf_counter()
-        keys, meshes, all_cached = [], [], True
-        for index, source in enumerate(sources):
-            key = (source.digest(), split, support, isos)
-            hit = self._by_label.get(source.label)
-            if hit is not None and hit[0] == key:
-                mesh = hit[1]
-            else:
-                all_cached = False
-                part = (lambda f, i=index: progress((i + f) / len(sources))) if progress else None
-                try:
-                    mesh = tetvol.from_grid(source.values, source.index_to_world, split=split,
-                                            active=(tf, list(isos)), field="value", progress=part, cancel=cancel,
-                                            threads=threads)
-                except tetvol.errors.CancelledError:
-                    raise
-                except tetvol.errors.TetvolError as error:
-                    raise ConversionError(f"{source.label}: {error}") from None
-                self._by_label[source.label] = (key, mesh)
-            keys.append(key)
-            meshes.append(mesh)
-        live = {s.label for s in sources}
-        for label in [label for label in self._by_label if label not in live]:
-            del self._by_label[label]
-        if len(meshes) == 1:
-            mesh = meshes[0]
-        elif self._merged is not None and self._merged[0] == tuple(keys):
-            mesh = self._merged[1]
-        else:
-            all_cached = False
-            mesh = merge(meshes, threads)
-            self._merged = (tuple(keys), mesh)
-        voxels = sum(int(s.values.size) for s in sources)
-        return Conversion(mesh, voxels, time.perf_counter() - start, all_cached)
+        entries = self._meshes.get(source.key, [])
+        for entry in entries:
+            if covers(entry.coverage, needed):
+                self._meshes.move_to_end(source.key)
+                return Conversion(source.label, entry.mesh, entry.voxels, time.perf_counter() - start, True)
+        grid = source.grid()
+        try:
+            mesh = tetvol.from_grid(grid.values, grid.index_to_object, split=split, active=(tf, list(isovalues)),
+                                    field="value", progress=progress, cancel=cancel, threads=threads)
+        except tetvol.errors.CancelledError:
+            raise
+        except tetvol.errors.TetvolError as error:
+            raise ConversionError(f"{source.label}: {error}") from None
+        entry = _Entry(needed, mesh, int(grid.values.size), int(mesh.memory_bytes))
+        # A new conversion for this key covers what the narrower ones did not; keep the others only
+        # while they are not covered by it.
+        entries = [e for e in entries if not covers(needed, e.coverage)] + [entry]
+        self._meshes[source.key] = entries
+        self._meshes.move_to_end(source.key)
+        self._evict(keep=entry)
+        return Conversion(source.label, mesh, entry.voxels, time.perf_counter() - start, False)
+
+    def _evict(self, keep: _Entry):
+        while self.bytes > self.limit_bytes:
+            key = next(iter(self._meshes))
+            entries = self._meshes[key]
+            victims = [e for e in entries if e is not keep]
+            if not victims:
+                if len(self._meshes) == 1:
+                    return  # only the mesh just made is left: it is needed now, whatever its size
+                self._meshes.move_to_end(key)
+                continue
+            entries.remove(victims[0])
+            if not entries:
+                del self._meshes[key]
 
 
-def merge(meshes, threads: int = 0):
-    """One mesh holding ``meshes`` side by side (their shading gradients kept)."""
-    import tetvol
+def value_range(ranges) -> tuple:
+    """The union of (low, high) ranges, widened to a unit range when empty (a constant field)."""
+    low = min(r[0] for r in ranges)
+    high = max(r[1] for r in ranges)
+    if not high > low:
+        high = low + 1.0
+    return low, high
 
-    meshes = [m for m in meshes if m.num_tets > 0]
-    if not meshes:
-        raise ConversionError("every volume is empty under the current transfer function and isosurfaces")
-    if len(meshes) == 1:
-        return meshes[0]
-    offsets = np.cumsum([0] + [m.num_points for m in meshes[:-1]])
-    points = np.concatenate([m.points for m in meshes])
-    tets = np.concatenate([np.asarray(m.tets, dtype=np.int64) + o for m, o in zip(meshes, offsets)])
-    values = np.concatenate([m.point_data["value"] for m in meshes])
-    gradients = np.concatenate([m.vertex_gradients("value") for m in meshes])
-    return tetvol.TetMesh(points, tets, {"value": values}, point_gradients={"value": gradients}, threads=threads)
+
+def megabytes(limit) -> int:
+    """A cache limit in MB from the preference (positive and finite, else the default)."""
+    try:
+        value = float(limit)
+    except (TypeError, ValueError):
+        return DEFAULT_CACHE_MEGABYTES
+    return int(value) if math.isfinite(value) and value > 0 else DEFAULT_CACHE_MEGABYTES
 
 
 CACHE = ConversionCache()

@@ -366,7 +366,7 @@ def test_unexpected_error_is_reported_not_an_empty_success(scene, addon, vdb, tm
     assert not (tmp_path / "never.png").exists()
 
 
-def test_instances_keep_their_own_conversions_and_hidden_objects_stay_out(scene, addon, vdb, tmp_path):
+def test_instances_share_one_conversion_and_hidden_objects_stay_out(scene, addon, vdb, tmp_path):
     obj = smoke_box(vdb, tmp_path)
     collection = bpy.data.collections.new("Blob")
     collection.objects.link(obj)
@@ -379,7 +379,7 @@ def test_instances_keep_their_own_conversions_and_hidden_objects_stay_out(scene,
     add_camera(scene, (1.95, -8.0, 0.45), (1.95, 0.45, 0.45), lens=35.0)
     render_exr(scene, tmp_path / "a.exr")
     assert "converted" in addon.frame.LAST_STATS[scene.name]
-    assert len(addon.logic.conversion.CACHE._by_label) == 2   # one conversion per instance
+    assert len(addon.logic.conversion.CACHE) == 1   # both instances show one conversion
     render_exr(scene, tmp_path / "b.exr")
     assert "conversion cached" in addon.frame.LAST_STATS[scene.name]
     # hidden from renders: the Render to Image operator (viewport depsgraph) leaves it out too
@@ -387,3 +387,52 @@ def test_instances_keep_their_own_conversions_and_hidden_objects_stay_out(scene,
         bpy.data.objects[name].hide_render = True
     with pytest.raises(RuntimeError, match="nothing to render"):
         bpy.ops.tetvol.render_image()
+
+
+def test_volume_duplicated_in_place_is_twice_as_dense(scene, addon, vdb, tmp_path):
+    """A volume and its duplicate in one place are one medium of doubled extinction (no face-sharing
+    error, no seams): the image of the single volume with the extinction scale doubled. A linked
+    duplicate and a full copy (its own Volume datablock, the same file) convert nothing new."""
+    obj = smoke_box(vdb, tmp_path)
+    add_camera(scene, (0.45, -3.0, 0.6), (0.45, 0.45, 0.45), lens=40.0)
+    scene.tetvol.extinction_scale = 2.0
+    single = render_exr(scene, tmp_path / "single.exr")
+    scene.tetvol.extinction_scale = 1.0
+    for linked in (True, False):
+        copy = obj.copy()
+        if not linked:
+            copy.data = obj.data.copy()
+        scene.collection.objects.link(copy)
+        bpy.context.view_layer.update()
+        double = render_exr(scene, tmp_path / f"double_{linked}.exr")
+        assert single[..., 3].max() > 0.3
+        assert np.abs(double - single).max() < 1e-5
+        assert len(addon.logic.conversion.CACHE) == 1
+        stats = addon.frame.LAST_STATS[scene.name]
+        assert stats.count("': cached") == 2 and "converted in" not in stats   # per object
+        scene.collection.objects.unlink(copy)
+
+
+def test_moving_or_animating_a_volume_converts_nothing(scene, addon, vdb, tmp_path):
+    obj = smoke_box(vdb, tmp_path)
+    add_camera(scene, (0.45, -6.0, 0.6), (0.45, 0.45, 0.45), lens=35.0)
+    render_exr(scene, tmp_path / "a.exr")
+    assert "converted in" in addon.frame.LAST_STATS[scene.name]
+    obj.location = (0.3, 0.2, -0.1)
+    obj.rotation_euler = (0.2, 0.0, 0.5)
+    obj.scale = (1.5, 1.0, 0.8)
+    bpy.context.view_layer.update()
+    moved = render_exr(scene, tmp_path / "b.exr")
+    assert "converted in" not in addon.frame.LAST_STATS[scene.name]
+    assert moved[..., 3].max() > 0.2
+    obj.location = (-0.5, 0.0, 0.0)
+    obj.keyframe_insert("location", frame=1)
+    obj.location = (0.8, 0.0, 0.3)
+    obj.keyframe_insert("location", frame=3)
+    images = []
+    for frame_number in (1, 2, 3):
+        scene.frame_set(frame_number)
+        images.append(render_exr(scene, tmp_path / f"frame_{frame_number}.exr"))
+        assert "converted in" not in addon.frame.LAST_STATS[scene.name]
+    assert len(addon.logic.conversion.CACHE) == 1
+    assert np.abs(images[0] - images[2]).max() > 0.05   # it did move

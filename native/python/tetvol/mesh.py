@@ -208,6 +208,12 @@ class TetMesh:
         return self._native.bytes_per_tet
 
     @property
+    def memory_bytes(self) -> int:
+        """Host memory this mesh holds: the validated arrays, the render arrays and the fields prepared
+        so far."""
+        return int(self._native.memory_bytes)
+
+    @property
     def preprocessing_seconds(self) -> float:
         """Validation, adjacency and render geometry; per-field work is counted by the render."""
         return self._native.construction_seconds + self._native.geometry_seconds

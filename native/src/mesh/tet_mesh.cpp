@@ -397,4 +397,12 @@ void TetMesh::count_used_points() {
     m_report.bounds_max = hi;
 }
 
+size_t TetMesh::memory_bytes() const {
+    size_t bytes = m_points.size() * sizeof(double) + m_tets.size() * sizeof(int32_t) +
+                   m_neighbors.size() * sizeof(int32_t) + m_boundary.size() * sizeof(int32_t) + m_flat.size();
+    for (const auto& field : m_fields) bytes += field.second.size() * sizeof(double);
+    for (const auto& gradient : m_gradients) bytes += gradient.second.size() * sizeof(double);
+    return bytes;
+}
+
 }  // namespace tetvol

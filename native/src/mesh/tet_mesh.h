@@ -70,6 +70,8 @@ public:
     const std::vector<int32_t>& boundary_faces() const { return m_boundary; }
 
     double construction_seconds() const { return m_construction_seconds; }
+    // Bytes held by the arrays above (points, tets, adjacency, boundary, fields, gradients).
+    size_t memory_bytes() const;
 
 private:
     void validate_points() const;

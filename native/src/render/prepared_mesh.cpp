@@ -438,6 +438,17 @@ int32_t PreparedMesh::locate(const Vec3d& point, int threads) const {
     return best < 0 ? -1 : m_tet_rank[best];
 }
 
+size_t PreparedMesh::memory_bytes() {
+    size_t bytes = m_mesh.memory_bytes() + m_records.size() * sizeof(TetRecord) + m_positions.size() * sizeof(Vec3f) +
+                   m_faces.size() * sizeof(BoundaryFace) + m_nodes.size() * sizeof(BvhNode) +
+                   (m_face_adjacent.size() + m_tet_order.size() + m_vertex_order.size() + m_tet_rank.size() +
+                    m_point_to_vertex.size()) * sizeof(int32_t);
+    std::lock_guard<std::mutex> lock(m_field_mutex);
+    for (const auto& field : m_fields)
+        bytes += field.second->verts.size() * sizeof(Vec4f) + field.second->grads.size() * sizeof(Vec3f);
+    return bytes;
+}
+
 double PreparedMesh::bytes_per_tet() const {
     const double m = std::max<double>(1.0, static_cast<double>(m_records.size()));
     const double bytes = static_cast<double>(m_records.size()) * sizeof(TetRecord) +

@@ -79,6 +79,9 @@ public:
     // Render-time bytes per tet: records, per-vertex data of one field,
     // boundary faces and BVH nodes, divided by the number of tets.
     double bytes_per_tet() const;
+    // Everything this mesh holds in host memory: the validated mesh, the render
+    // arrays and the fields prepared so far.
+    size_t memory_bytes();
 
     int64_t num_tets() const { return static_cast<int64_t>(m_records.size()); }
     int64_t num_verts() const { return static_cast<int64_t>(m_positions.size()); }
