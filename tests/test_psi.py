@@ -108,3 +108,120 @@ def test06_thin_segment_transmittance_matches_exp():
     general = _core.exp_nonpositive(x)
     assert np.max(np.abs(_core.exp_thin(x) - general)) < 2.5e-7
 
+
+
+# Out-of-domain input (issue 11): every psi and zeta evaluation reachable from Python takes any
+# float without crashing, reading out of bounds or hanging, and returns what kernels/psi.h,
+# fast_math.h and special_functions.h define for it.
+
+F32 = np.finfo(np.float32)
+SPECIAL = np.array([0.0, -0.0, 1e-45, -1e-45, F32.tiny, 1e-30, 0.25, 0.5, 1.0, 3.0, 87.0, 89.0, 1e3, 1e9, 3e9,
+                    1e30, 1e31, 1e38, F32.max, np.inf, -0.25, -0.5, -1.0, -2.0, -87.0, -88.0, -1e9, -3e9, -1e30,
+                    -F32.max, -np.inf, np.nan, -np.nan], dtype=np.float32)
+
+
+def hostile_floats(rng, n):
+    """Special values, random magnitudes of both signs from 1e-40 to 3e38, and random bit patterns
+    (NaNs with payloads, denormals, infinities)."""
+    magnitudes = (10.0 ** rng.uniform(-40, 38.5, n)).astype(np.float32) * rng.choice([-1, 1], n).astype(np.float32)
+    bits = rng.integers(0, 2**32, n, dtype=np.uint64).astype(np.uint32).view(np.float32)
+    return np.concatenate([SPECIAL, magnitudes, bits])
+
+
+def hostile_pairs(rng, n):
+    a, b = np.meshgrid(SPECIAL, SPECIAL)
+    x, y = hostile_floats(rng, n), hostile_floats(rng, n)
+    return np.concatenate([a.ravel(), x, y[::-1]]), np.concatenate([b.ravel(), y, rng.permutation(x)])
+
+
+def clamp(x, lo, hi):
+    """The kernels' clamp: NaN reads as lo."""
+    x = np.asarray(x, dtype=np.float32)
+    return np.where(np.isnan(x), np.float32(lo), np.minimum(np.maximum(x, np.float32(lo)), np.float32(hi)))
+
+
+HOSTILE_SCRIPT = r"""
+import numpy as np
+from tetvol import _core
+x = np.array([-0.5, np.nan, -np.nan, np.inf, -np.inf, 3e9, -3e9, 1e38, -1e38, -1e-45], np.float32)
+bits = np.random.default_rng(1).integers(0, 2**32, 100000, dtype=np.uint64).astype(np.uint32).view(np.float32)
+x = np.concatenate([x, bits])
+y = np.concatenate([x[1:], x[:1]])
+for n in (2, 3, 301, 512):
+    _core.psi_lookup(x, y, n); _core.psi_lookup(y, x, n)
+_core.psi_lookup(np.array([-0.5], np.float32), np.array([1], np.float32), 301)
+_core.psi_exact(x, y); _core.psi_thin(x, y)
+for f in (_core.exp_thin, _core.exp_nonpositive, _core.erfcx, _core.dawson):
+    f(x)
+for a in (-1e300, -1.0, float("nan"), float("inf"), -float("inf"), 1e300, 0.0):
+    for b in (-1e300, -1.0, float("nan"), float("inf"), -float("inf"), 1e300, 0.0):
+        _core.psi_reference(a, b)
+print("survived")
+"""
+
+
+def test07_out_of_domain_input_neither_crashes_nor_hangs():
+    import subprocess
+    import sys
+
+    # In a child process: a crash must fail this test, not end the test run.
+    run = subprocess.run([sys.executable, "-c", HOSTILE_SCRIPT], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and "survived" in run.stdout, (run.returncode, run.stderr[-2000:])
+
+
+@pytest.mark.parametrize("n", [2, 3, 301, 512])
+def test08_table_lookup_reads_depths_clamped_to_its_domain(rng, n):
+    a, b = hostile_pairs(rng, 20000)
+    out = _core.psi_lookup(a, b, n)
+    # Below 0 and NaN read as 0, beyond 1e30 (+inf included) as 1e30: psi there, bit for bit.
+    ca, cb = clamp(a, 0, 1e30), clamp(b, 0, 1e30)
+    assert np.array_equal(out, _core.psi_lookup(ca, cb, n))
+    assert np.all(np.isfinite(out)) and np.all(out >= 0) and np.all(out <= 1 + 1e-6)
+    assert _core.psi_lookup(np.float32([-0.5]), np.float32([1]), 301)[0] == _core.psi_lookup(
+        np.float32([0]), np.float32([1]), 301)[0]
+    # Infinite depths: psi is 0 there, and the table's last row and column hold it.
+    inf = np.float32([np.inf])
+    assert _core.psi_lookup(inf, np.float32([0.0]), n)[0] < 1e-6
+    assert _core.psi_lookup(np.float32([0.0]), inf, n)[0] < 1e-6
+
+
+def test09_closed_form_reads_depths_clamped_to_its_domain(rng):
+    a, b = hostile_pairs(rng, 20000)
+    out = _core.psi_exact(a, b)
+    ca, cb = clamp(a, 0, 1e30), clamp(b, 0, 1e30)
+    assert np.array_equal(out, _core.psi_exact(ca, cb))
+    assert np.all(np.isfinite(out)) and np.all(out >= 0) and np.all(out <= 1 + 1e-6)
+    # At the clamp psi is (close to) its limit 0, as the double reference says for +inf.
+    big = np.float32([1e30, 1e30, 0.0, np.inf])
+    assert np.all(_core.psi_exact(big, np.float32([0.0, 1e30, 1e30, np.inf])) < 2e-15)
+    # The double reference clamps the same way from below (and stops: a negative depth grows the integrand).
+    assert _core.psi_reference(-1e300, 0.0) == _core.psi_reference(0.0, 0.0) == pytest.approx(1.0)
+    assert _core.psi_reference(float("nan"), 2.0) == _core.psi_reference(0.0, 2.0)
+    assert _core.psi_reference(2.0, -3.0) == _core.psi_reference(2.0, 0.0)
+
+
+def test10_exp_and_special_functions_read_arguments_clamped_to_their_domain(rng):
+    x = hostile_floats(rng, 50000)
+    e = _core.exp_nonpositive(x)
+    assert np.array_equal(e, _core.exp_nonpositive(clamp(x, -87, 0)))  # NaN reads as -87
+    assert np.all(np.isfinite(e)) and np.all(e >= 0) and np.all(e <= 1 + 1e-6)
+    assert _core.exp_nonpositive(np.float32([np.inf, 1e9, np.nan]))[:2].tolist() == [1.0, 1.0]
+    erfcx = _core.erfcx(x)
+    assert np.array_equal(erfcx, _core.erfcx(clamp(x, 0, 1e30)))
+    assert np.all(np.isfinite(erfcx)) and np.all(erfcx >= 0) and np.all(erfcx <= 1 + 1e-6)
+    assert _core.erfcx(np.float32([np.inf]))[0] == pytest.approx(1 / (1e30 * np.sqrt(np.pi)), rel=1e-5)
+    dawson = _core.dawson(x)
+    assert np.array_equal(dawson, _core.dawson(clamp(x, 0, np.inf)))
+    assert np.all(np.isfinite(dawson)) and np.all(dawson >= 0) and np.all(dawson < 0.55)
+    assert _core.dawson(np.float32([np.inf]))[0] == 0.0
+
+
+def test11_thin_polynomials_are_plain_polynomials_outside_their_range(rng):
+    # Not clamped (the per-step hot path; the integrator calls them only for thin segments), but
+    # safe everywhere: the value of the polynomial, finite for moderate input.
+    x = np.concatenate([rng.uniform(-1e3, 1e3, 1000), [-1e3, 1e3]]).astype(np.float32)
+    assert np.all(np.isfinite(_core.exp_thin(x))) and np.all(np.isfinite(_core.psi_thin(x, x[::-1])))
+    a, b = hostile_pairs(rng, 1000)
+    thin = _core.psi_thin(a, b)
+    assert thin.shape == a.shape and np.all(np.isfinite(thin[np.isfinite(a) & np.isfinite(b) & (abs(a) < 1e6)
+                                                             & (abs(b) < 1e6)]))

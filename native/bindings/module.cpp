@@ -490,12 +490,17 @@ PYBIND11_MODULE(_core, mod) {
         d["device"] = status.device;
         return d;
     });
-    mod.def("psi_reference", [](double a, double b) { return psi_reference(a, b); });
+    // Out-of-domain depths as the kernels read them (kernels/psi.h): below 0
+    // or NaN as 0. The quadrature itself takes +inf (psi 0) but would step
+    // forever through a negative depth, whose integrand grows.
+    mod.def("psi_reference", [](double a, double b) {
+        return psi_reference(a > 0.0 ? a : 0.0, b > 0.0 ? b : 0.0);
+    });
     mod.def("psi_exact", [](FloatArray a, FloatArray b) {
         if (a.size() != b.size()) fail(ErrorKind::InvalidArgument, "a and b must have the same size");
         py::array_t<float> out(a.request().shape);
         for (py::ssize_t i = 0; i < a.size(); ++i) {
-            const float x = a.data()[i], y = b.data()[i];
+            const float x = psi_clamp_depth(a.data()[i]), y = psi_clamp_depth(b.data()[i]);
             out.mutable_data()[i] = psi_exact<Scalar>(x, y, expf(-0.5f * (x + y)));
         }
         return out;

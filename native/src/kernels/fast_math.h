@@ -14,12 +14,14 @@
 
 namespace tetvol {
 
-// e^x for x <= 0; arguments below -87 give e^-87 (~1.6e-38, the smallest
-// normal float), which is zero for every use here.
+// e^x for x <= 0; arguments below -87, and NaN, give e^-87 (~1.6e-38, the
+// smallest normal float), which is zero for every use here; arguments above 0
+// (+inf included) read as 0 and give 1. The clamp keeps the exponent n in
+// [-126, 0], so the conversion to integer and exp2_int are always defined.
 template <class F>
 TETVOL_HD TETVOL_INLINE F exp_nonpositive(F x) {
     using namespace special_fit;
-    x = max_lanes(x, F(-87.0f));
+    x = min_lanes(max_lanes(x, F(-87.0f)), F(0.0f));
     // x = n ln2 + r, |r| <= ln2 / 2; truncating y - 0.5 rounds y <= 0 to nearest.
     const F y = x * F(1.44269504088896341f);
     const auto n = truncate_to_int(y - F(0.5f));
@@ -36,6 +38,8 @@ TETVOL_HD TETVOL_INLINE F exp_nonpositive(F x) {
 
 // e^x for -1/4 <= x <= 0 (the transmittance of a thin segment, see psi_thin):
 // a degree-5 fit with no range reduction, half the work of exp_nonpositive.
+// A polynomial, so safe on any input, but e^x only on [-1/4, 0]: unclamped,
+// being on the per-step hot path, where the thin test guarantees the range.
 template <class F>
 TETVOL_HD TETVOL_INLINE F exp_thin(F x) {
     using namespace special_fit;

@@ -35,6 +35,18 @@
 //      b > a: psi = sqrt(pi) / (2 sqrt(k)) (erfcx(a/(2 sqrt k)) - zeta erfcx(b/(2 sqrt k))),
 //      b < a: psi = 1/sqrt(m) (F(a/(2 sqrt m)) - zeta F(b/(2 sqrt m))),
 //    with k = (b - a) / 2, m = -k and F Dawson's integral.
+//
+// Domain. psi is defined for optical depths a, b >= 0, and every evaluation
+// takes any float (negative, NaN, infinite, denormal) without undefined
+// behaviour, out-of-bounds reads or unbounded loops:
+//  * psi_lookup and psi_exact read a depth below 0, or NaN, as 0 and one above
+//    kPsiMaxDepth (+inf included) as kPsiMaxDepth, where psi < 2e-15
+//    (psi_clamp_depth: a max and a min per depth, no branch). So they return
+//    psi(clamp(a), clamp(b)), finite when psi_exact's zeta is.
+//  * psi_thin is a polynomial (no memory access, no conversion to integer),
+//    safe on any input but psi only where the integrator calls it, a, b >= 0
+//    and a + b <= psi_thin_depth; it is left unclamped because it is the
+//    per-step hot path. The same holds for exp_thin (kernels/fast_math.h).
 #pragma once
 
 #include <cmath>
@@ -54,6 +66,18 @@ struct PsiParams {
     int32_t n = 0;
     float thin_depth = special_fit::psi_thin_depth;
 };
+
+// Depths beyond this read as it: psi(kPsiMaxDepth, b) < 1e-30 and
+// psi(a, kPsiMaxDepth) < 2e-15, zero for every use, while 1 + depth, products
+// with the closed forms' scales and a + b stay finite in float.
+constexpr float kPsiMaxDepth = 1e30f;
+
+// A depth clamped to [0, kPsiMaxDepth], NaN to 0 (max_lanes returns its
+// second operand for a NaN first one, in every lane type).
+template <class F>
+TETVOL_HD TETVOL_INLINE F psi_clamp_depth(F depth) {
+    return min_lanes(max_lanes(depth, F(0.0f)), F(kPsiMaxDepth));
+}
 
 template <class F>
 TETVOL_HD TETVOL_INLINE F psi_thin(F a, F b) {
@@ -83,8 +107,10 @@ TETVOL_HD TETVOL_INLINE typename L::F psi_lookup(const PsiParams& table, typenam
     using F = typename L::F;
     using I = typename L::I;
     const F scale(static_cast<float>(table.n - 1));
-    const F fi = psi_gamma(a) * scale;
-    const F fj = psi_gamma(b) * scale;
+    // Clamped depths give gamma in [-1e-7, 1] (the rounding of rsqrt at 1),
+    // so both indices truncate into [0, n - 1] and the corners lie in the table.
+    const F fi = psi_gamma(psi_clamp_depth(a)) * scale;
+    const F fj = psi_gamma(psi_clamp_depth(b)) * scale;
     const I last(table.n - 2);
     I i = truncate_to_int(fi), j = truncate_to_int(fj);
     i = min_lanes(i, last);
@@ -99,12 +125,15 @@ TETVOL_HD TETVOL_INLINE typename L::F psi_lookup(const PsiParams& table, typenam
     return top + ti * (bottom - top);
 }
 
-// zeta = exp(-(a + b) / 2) is passed in: the caller needs it anyway. Lanes
-// take the branch their depths call for; a packet whose lanes disagree
-// evaluates both and selects.
+// zeta = exp(-(a + b) / 2) is passed in: the caller needs it anyway (for
+// depths outside the domain, the zeta of the clamped depths). Lanes take the
+// branch their depths call for; a packet whose lanes disagree evaluates both
+// and selects.
 template <class L>
 TETVOL_HD inline typename L::F psi_exact(typename L::F a, typename L::F b, typename L::F zeta) {
     using F = typename L::F;
+    a = psi_clamp_depth(a);
+    b = psi_clamp_depth(b);
     const auto small = a + b <= F(3.0f);
     F out(0.0f);
     if (any(small)) {

@@ -5,6 +5,11 @@
 // relative error of a few 1e-7 (the fits are in special_function_coeffs.h,
 // made by tools/fit_special_functions.py). No exp, no library call: a handful
 // of multiply-adds and one or two divisions, in every lane type.
+//
+// Outside x >= 0, and for NaN, both read x as 0 (erfcx 1, Dawson 0); erfcx
+// reads x above 1e30 (+inf included) as 1e30, where it is 5.6e-31 (its fit's
+// argument (x - k) / (x + k) would be inf / inf at +inf). Dawson's integral
+// needs no upper clamp: its asymptotic branch gives 0 at +inf.
 #pragma once
 
 #include "../common/host_device.h"
@@ -15,6 +20,7 @@ namespace tetvol {
 
 template <class F>
 TETVOL_HD inline F erfcx_f(F x) {
+    x = min_lanes(max_lanes(x, F(0.0f)), F(1e30f));
     const F k(special_fit::erfcx_k);
     const F t = (x - k) / (x + k);
     return special_fit::erfcx_scaled(t) / (F(1.0f) + F(2.0f) * x);
@@ -24,6 +30,7 @@ template <class F>
 TETVOL_HD inline F dawson_f(F x) {
     const float a = special_fit::dawson_a;
     const float b = special_fit::dawson_b_hi;
+    x = max_lanes(x, F(0.0f));
     const auto small = x <= F(a);
     const auto mid = and_not(x <= F(b), small);
     F out(0.0f);
