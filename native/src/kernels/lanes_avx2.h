@@ -183,13 +183,24 @@ inline void load4(const float* base, I8 index, F8 out[4]) {
     for (int c = 0; c < 4; ++c) out[c] = F8{v[c]};
 }
 
+// Eight bytes at p into the low half of a register (the high half zero), and
+// eight bytes at p into the high half of v. Neither needs any alignment: the
+// table rows and records they read are 4-byte aligned. (GCC's _mm_load_sd
+// dereferences a double pointer, which is undefined for such addresses and
+// which UBSan reports; _mm_loadu_si64 is the same 8-byte load, vmovq instead
+// of vmovsd. The movhps of _mm_loadh_pi has no alignment requirement and the
+// intrinsic is a builtin that does not dereference its pointer.)
+inline __m128 load_low8(const void* p) { return _mm_castsi128_ps(_mm_loadu_si64(p)); }
+inline __m128 load_high8(__m128 v, const void* p) { return _mm_loadh_pi(v, static_cast<const __m64*>(p)); }
+
 // The pair base[2 * index[k]], base[2 * index[k] + 1] for each lane k, as
 // two lane values: eight 8-byte loads and two shuffles.
 inline void load_pair(const int32_t* base, I8 index, I8& first, I8& second) {
     alignas(32) uint32_t at[8];
     spill_lanes(index, at);
-    const double* pairs = reinterpret_cast<const double*>(base);
-    auto two = [&](int i, int j) { return _mm_loadh_pd(_mm_load_sd(pairs + at[i]), pairs + at[j]); };
+    auto two = [&](int i, int j) {
+        return _mm_castps_pd(load_high8(load_low8(base + 2 * size_t(at[i])), base + 2 * size_t(at[j])));
+    };
     // lo = (f0 s0 f1 s1 | f4 s4 f5 s5), hi = (f2 s2 f3 s3 | f6 s6 f7 s7): one
     // shuffle per output puts the lanes in order.
     const __m256 lo = _mm256_castpd_ps(_mm256_insertf128_pd(_mm256_castpd128_pd256(two(0, 1)), two(4, 5), 1));
@@ -205,8 +216,7 @@ inline void load_pair(const int32_t* base, I8 index, I8& first, I8& second) {
 inline void gather_row_pair(const float* base, const uint32_t* at, F8& left, F8& right) {
     __m128 q[4];
     for (int k = 0; k < 4; ++k) {
-        const __m128 a = _mm_castpd_ps(_mm_load_sd(reinterpret_cast<const double*>(base + at[2 * k])));
-        q[k] = _mm_loadh_pi(a, reinterpret_cast<const __m64*>(base + at[2 * k + 1]));
+        q[k] = load_high8(load_low8(base + at[2 * k]), base + at[2 * k + 1]);
     }
     const __m256 lo = _mm256_insertf128_ps(_mm256_castps128_ps256(q[0]), q[2], 1);
     const __m256 hi = _mm256_insertf128_ps(_mm256_castps128_ps256(q[1]), q[3], 1);
