@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import tetvol
-from tetvol import errors
+from tetvol import _core, errors
 from meshes import grid_mesh
 
 TF = tetvol.TransferFunction([(0.0, 0.2, 0.4, 1.0, 0.5), (1.0, 1.0, 0.6, 0.2, 2.0)])
@@ -107,7 +107,8 @@ def test06_cancel_returns_quickly_and_leaves_no_thread():
 def test07_thread_count_is_respected_and_results_agree(mesh):
     one = tetvol.render(mesh, CAMERA, 32, 32, tf=TF, threads=1)
     many = tetvol.render(mesh, CAMERA, 32, 32, tf=TF, threads=3)
-    assert one.stats["threads"] == 1 and many.stats["threads"] == 3
+    # Requests beyond the hardware threads run on those (tests/test_hostile_input.py).
+    assert one.stats["threads"] == 1 and many.stats["threads"] == min(3, _core.hardware_threads())
     assert np.array_equal(one.rgba, many.rgba)
 
 

@@ -18,6 +18,7 @@
 #include <string>
 
 #include "../src/common/errors.h"
+#include "../src/common/parallel.h"
 #include "../src/cuda/cuda_backend.h"
 #include "../src/kernels/psi.h"
 #include "../src/kernels/special_functions.h"
@@ -481,6 +482,10 @@ PYBIND11_MODULE(_core, mod) {
         return out;
     }, py::arg("cell_type"), py::arg("cells"), py::arg("points"));
 
+    // Thread requests (common/parallel.h): 0 to MAX_THREADS, served with at
+    // most hardware_threads() threads.
+    mod.attr("MAX_THREADS") = kMaxThreadRequest;
+    mod.def("hardware_threads", &hardware_thread_count);
     mod.def("cuda_status", [] {
         const CudaStatus status = cuda_status();
         py::dict d;

@@ -2,12 +2,15 @@
 //
 // The core library used from C++ alone, with no Python: builds a mesh from a
 // grid, renders a frame and checks it against closed forms, and checks the
-// orientation test's antisymmetry and psi's two evaluations against each other.
+// orientation test's antisymmetry and psi's two evaluations against each other;
+// and thread requests: capped at the hardware threads, absurd ones rejected.
 #include <cmath>
 #include <cstdio>
 #include <random>
 #include <vector>
 
+#include "common/errors.h"
+#include "common/parallel.h"
 #include "kernels/psi.h"
 #include "kernels/ray_frame.h"
 #include "mesh/grid_to_tets.h"
@@ -103,10 +106,26 @@ static void psi_closed_form_matches_quadrature() {
     EXPECT(worst < 1e-6, "worst %g", worst);
 }
 
+static void thread_requests_are_capped_and_checked() {
+    const int hw = hardware_thread_count();
+    EXPECT(resolve_thread_count(0) == hw && resolve_thread_count(20000) == hw && resolve_thread_count(1) == 1,
+           "resolve(0) %d, resolve(20000) %d, hardware %d", resolve_thread_count(0), resolve_thread_count(20000), hw);
+    for (int bad : {-1, kMaxThreadRequest + 1}) {
+        bool rejected = false;
+        try {
+            resolve_thread_count(bad);
+        } catch (const Error& error) {
+            rejected = error.kind() == ErrorKind::InvalidArgument;
+        }
+        EXPECT(rejected, "threads = %d accepted", bad);
+    }
+}
+
 int main() {
     constant_box_renders_its_closed_form();
     orientation_is_antisymmetric();
     psi_closed_form_matches_quadrature();
+    thread_requests_are_capped_and_checked();
     std::printf("%s (%d failures)\n", failures ? "FAILED" : "OK", failures);
     return failures ? 1 : 0;
 }

@@ -101,6 +101,17 @@ def _index_array(values, name: str) -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.int64)
 
 
+def thread_request(threads) -> int:
+    """``threads`` as the native core takes it: 0 (one per hardware thread) to ``_core.MAX_THREADS``;
+    requests above the hardware thread count run on that many threads."""
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)):
+        raise InvalidArgumentError(f"threads must be an integer, got {threads!r}")
+    if not 0 <= threads <= _core.MAX_THREADS:
+        raise InvalidArgumentError(
+            f"threads = {threads}: expected 0 (one per hardware thread) to {_core.MAX_THREADS}")
+    return int(threads)
+
+
 class TetMesh:
     """A validated tetrahedral mesh with scalar fields on its points.
 
@@ -132,7 +143,7 @@ class TetMesh:
             if name not in fields:
                 raise InvalidArgumentError(f"point_gradients[{name!r}]: no point_data field of that name")
             gradients[name] = _float_array(values, f"point_gradients[{name!r}]", 2, 3)
-        self._native = _core.Mesh(points, tets, fields, int(threads), bool(reorder), gradients)
+        self._native = _core.Mesh(points, tets, fields, thread_request(threads), bool(reorder), gradients)
         self._field_order = list((point_data or {}).keys())
         self._report = MeshReport(**self._native.report, notes=tuple(notes))
 
@@ -192,16 +203,16 @@ class TetMesh:
 
     def tet_gradients(self, field: str | None = None, threads: int = 0) -> np.ndarray:
         """(M, 3) gradient of the linear interpolant in each tet (zero in flat tets)."""
-        return self._native.tet_gradients(self.resolve_field(field), threads)
+        return self._native.tet_gradients(self.resolve_field(field), thread_request(threads))
 
     def vertex_gradients(self, field: str | None = None, threads: int = 0) -> np.ndarray:
         """(N, 3) vertex gradients used for shading: the given ``point_gradients``, else Green–Gauss
         (volume-weighted) over the mesh; see native/src/mesh/gradients.h."""
-        return self._native.vertex_gradients(self.resolve_field(field), threads)
+        return self._native.vertex_gradients(self.resolve_field(field), thread_request(threads))
 
     def locate(self, point, threads: int = 0) -> int:
         """Index of the tet that contains ``point``, or -1."""
-        return self._native.locate(point, threads)
+        return self._native.locate(point, thread_request(threads))
 
     def __repr__(self) -> str:
         fields = ", ".join(self._field_order) or "no fields"

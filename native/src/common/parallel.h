@@ -14,20 +14,39 @@
 #include <thread>
 #include <vector>
 
+#include "errors.h"
+
 namespace tetvol {
 
+// Thread requests. Every entry point that takes a thread count (mesh
+// construction, render geometry, gradients, the psi table, frames) reads it
+// through resolve_thread_count:
+//   0                        one thread per hardware thread;
+//   1 .. kMaxThreadRequest   that many, but never more than the hardware
+//                            threads: more would only contend for the cores
+//                            (and each costs a stack and a kernel thread);
+//   anything else            a mistake: InvalidArgument.
+constexpr int kMaxThreadRequest = 1 << 16;
+
+inline int hardware_thread_count() {
+    const unsigned hw = std::thread::hardware_concurrency();
+    return hw == 0 ? 1 : static_cast<int>(std::min<unsigned>(hw, kMaxThreadRequest));
+}
+
 inline int resolve_thread_count(int requested) {
-    if (requested > 0) return requested;
-    unsigned hw = std::thread::hardware_concurrency();
-    return hw == 0 ? 1 : static_cast<int>(hw);
+    if (requested < 0 || requested > kMaxThreadRequest)
+        fail(ErrorKind::InvalidArgument, "threads = ", requested, ": expected 0 (one per hardware thread) to ",
+             kMaxThreadRequest);
+    const int hw = hardware_thread_count();
+    return requested == 0 ? hw : std::min(requested, hw);
 }
 
 // Calls body(begin, end) on disjoint chunks covering [0, n). Chunks are handed
 // out dynamically so uneven work balances; grain is the smallest chunk size.
 template <typename Body>
 void parallel_for(int64_t n, int threads, int64_t grain, Body&& body) {
+    threads = resolve_thread_count(threads);  // checks the request even when there is nothing to do
     if (n <= 0) return;
-    threads = resolve_thread_count(threads);
     grain = std::max<int64_t>(grain, 1);
     const int64_t chunks = (n + grain - 1) / grain;
     if (threads <= 1 || chunks <= 1) {

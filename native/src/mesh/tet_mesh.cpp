@@ -78,6 +78,7 @@ TetMesh::TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_te
                  std::map<std::string, std::vector<double>> gradients)
     : m_points(std::move(points)), m_fields(std::move(fields)), m_gradients(std::move(gradients)) {
     const auto start = std::chrono::steady_clock::now();
+    resolve_thread_count(options.threads);  // rejects a bad request before any work
     if (m_points.size() % 3 != 0) fail(ErrorKind::InvalidArgument, "points: expected an (n, 3) array");
     if (num_points() > std::numeric_limits<int32_t>::max())
         fail(ErrorKind::InvalidArgument, "points: ", num_points(), " points exceed the limit of 2^31 - 1");

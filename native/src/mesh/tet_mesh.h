@@ -40,7 +40,7 @@ struct MeshReport {
 };
 
 struct MeshOptions {
-    int threads = 0;  // 0: all cores
+    int threads = 0;  // 0: one per hardware thread; see resolve_thread_count (common/parallel.h)
 };
 
 class TetMesh {
