@@ -127,15 +127,33 @@ std::unique_ptr<NativeMesh> make_mesh(DoubleArray points, Int64Array tets, py::d
     auto out = std::make_unique<NativeMesh>();
     const int64_t* tet_data = tets.data();
     const int64_t m = tets.shape(0);
-    py::gil_scoped_release release;
     MeshOptions options;
     options.threads = threads;
-    out->mesh = std::make_unique<TetMesh>(std::move(pts), tet_data, m, std::move(field_map), options,
-                                          std::move(gradient_map));
-    GeometryOptions geometry;
-    geometry.threads = threads;
-    geometry.reorder = reorder;
-    out->prepared = std::make_unique<PreparedMesh>(*out->mesh, geometry);
+    // Ctrl-C: construction polls Python's signal handlers (on this thread,
+    // under the GIL); the exception a handler raises (KeyboardInterrupt) stops
+    // it and is raised here in place of the core's Cancelled.
+    std::exception_ptr interrupted;
+    options.poll = [&interrupted] {
+        py::gil_scoped_acquire acquire;
+        if (PyErr_CheckSignals() == 0) return false;
+        interrupted = std::make_exception_ptr(py::error_already_set());
+        return true;
+    };
+    try {
+        py::gil_scoped_release release;
+        out->mesh = std::make_unique<TetMesh>(std::move(pts), tet_data, m, std::move(field_map), options,
+                                              std::move(gradient_map));
+        GeometryOptions geometry;
+        geometry.threads = threads;
+        geometry.reorder = reorder;
+        out->prepared = std::make_unique<PreparedMesh>(*out->mesh, geometry);
+    } catch (const Error& e) {
+        if (interrupted && e.kind() == ErrorKind::Cancelled) std::rethrow_exception(interrupted);
+        throw;
+    }
+    // The render geometry takes no poll (render/prepared_mesh.h): a signal
+    // that came during it is raised now.
+    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
     return out;
 }
 

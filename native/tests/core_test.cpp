@@ -3,10 +3,13 @@
 // The core library used from C++ alone, with no Python: builds a mesh from a
 // grid, renders a frame and checks it against closed forms, and checks the
 // orientation test's antisymmetry and psi's two evaluations against each other;
-// and thread requests: capped at the hardware threads, absurd ones rejected.
+// and the hooks that have no Python face: duplicate detection under hash
+// collisions, cancellation of mesh construction, thread requests.
 #include <cmath>
 #include <cstdio>
 #include <random>
+#include <set>
+#include <thread>
 #include <vector>
 
 #include "common/errors.h"
@@ -106,6 +109,123 @@ static void psi_closed_form_matches_quadrature() {
     EXPECT(worst < 1e-6, "worst %g", worst);
 }
 
+// A 6-tet-per-cell grid with every tet given its own four points (copies of
+// the grid's), some copies with another value: duplicates to merge and
+// conflicting duplicates to keep apart.
+struct Exploded {
+    std::vector<double> points, values;
+    std::vector<int64_t> tets;
+};
+
+static Exploded exploded_grid(int n) {
+    std::vector<double> values(n * n * n);
+    std::mt19937 gen(3);
+    for (double& v : values) v = std::uniform_real_distribution<double>(0, 1)(gen);
+    const double m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    GridTets grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, nullptr);
+    Exploded out;
+    for (size_t k = 0; k < grid.tets.size(); ++k) {
+        const int64_t v = grid.tets[k];
+        for (int c = 0; c < 3; ++c) {
+            const double x = grid.points[3 * v + c];
+            out.points.push_back(x == 0.0 && gen() % 2 ? -0.0 : x);  // -0 and 0 are one position
+        }
+        out.values.push_back(grid.values[v] + (gen() % 5 == 0 ? 1.0 : 0.0));
+        out.tets.push_back(static_cast<int64_t>(k));
+    }
+    // Shuffle the tets' order so that coincident copies are not neighbours by index.
+    for (size_t t = out.tets.size() / 4 - 1; t > 0; --t) {
+        const size_t u = gen() % (t + 1);
+        for (int i = 0; i < 4; ++i) std::swap(out.tets[4 * t + i], out.tets[4 * u + i]);
+    }
+    return out;
+}
+
+static void duplicate_detection_does_not_depend_on_hash_collisions() {
+    const Exploded e = exploded_grid(7);
+    std::vector<int32_t> reference_tets;
+    MeshReport reference;
+    for (int bits : {64, 12, 3, 1, 0}) {
+        std::map<std::string, std::vector<double>> fields{{"f", e.values}, {"g", e.values}};
+        fields["g"][5] += 0.5;  // a second field that splits one group further
+        MeshOptions options;
+        options.duplicate_hash_bits = bits;
+        TetMesh mesh(e.points, e.tets.data(), static_cast<int64_t>(e.tets.size() / 4), fields, options);
+        const MeshReport& r = mesh.report();
+        if (bits == 64) {
+            reference = r;
+            reference_tets = mesh.tets();
+            EXPECT(r.duplicate_points > 0 && r.conflicting_duplicates > 0, "dups %lld, conflicting %lld",
+                   static_cast<long long>(r.duplicate_points), static_cast<long long>(r.conflicting_duplicates));
+            continue;
+        }
+        EXPECT(r.duplicate_points == reference.duplicate_points && r.conflicting_duplicates ==
+                   reference.conflicting_duplicates && r.num_tets == reference.num_tets &&
+                   r.boundary_faces == reference.boundary_faces && mesh.tets() == reference_tets,
+               "%d hash bits: %lld/%lld duplicates, %lld/%lld conflicting", bits,
+               static_cast<long long>(r.duplicate_points), static_cast<long long>(reference.duplicate_points),
+               static_cast<long long>(r.conflicting_duplicates),
+               static_cast<long long>(reference.conflicting_duplicates));
+    }
+}
+
+static void coincident_points_do_not_depend_on_hash_collisions() {
+    // One position (0 and -0 alike), values from a small set: one run of
+    // positions whose value hashes collide when truncated.
+    const int n = 4000;
+    std::vector<double> points(3 * n), values(n);
+    std::vector<int64_t> tets(n);
+    for (int i = 0; i < n; ++i) {
+        points[3 * i] = 1.0;
+        points[3 * i + 1] = i % 3 ? 0.0 : -0.0;
+        values[i] = (i / 2 * 7) % 37;
+        tets[i] = i;  // each tet has two pairs of equal values: all collapse when merged
+    }
+    long long reference[3] = {0, 0, 0};
+    for (int bits : {64, 2, 0}) {
+        MeshOptions options;
+        options.duplicate_hash_bits = bits;
+        TetMesh mesh(points, tets.data(), n / 4, {{"f", values}}, options);
+        const MeshReport& r = mesh.report();
+        const long long got[3] = {r.duplicate_points, r.conflicting_duplicates, r.collapsed_tets};
+        if (bits == 64) std::copy(got, got + 3, reference);
+        EXPECT(got[0] == reference[0] && got[1] == reference[1] && got[2] == reference[2] && got[1] == 36 &&
+                   got[0] == n - 37 && got[2] == n / 4,
+               "%d hash bits: %lld duplicates, %lld conflicting, %lld collapsed", bits, got[0], got[1], got[2]);
+    }
+}
+
+static void mesh_construction_is_cancellable() {
+    const Exploded e = exploded_grid(24);  // 76k tets, 300k points
+    std::map<std::string, std::vector<double>> fields{{"f", e.values}};
+    const std::thread::id caller = std::this_thread::get_id();
+    std::set<std::thread::id> pollers;
+    int polls = 0;
+    MeshOptions options;
+    options.poll = [&] {
+        pollers.insert(std::this_thread::get_id());
+        return ++polls >= 1;  // the first poll comes at the first check
+    };
+    bool cancelled = false;
+    try {
+        TetMesh mesh(e.points, e.tets.data(), static_cast<int64_t>(e.tets.size() / 4), fields, options);
+    } catch (const Error& error) {
+        cancelled = error.kind() == ErrorKind::Cancelled && std::string(error.what()).find("cancelled while") == 0;
+    }
+    EXPECT(cancelled && polls == 1, "construction went on after the poll said stop (%d polls)", polls);
+    EXPECT(pollers.size() == 1 && *pollers.begin() == caller, "polled on another thread");
+    // A poll that never says stop is asked on this thread only and changes nothing.
+    pollers.clear();
+    options.poll = [&] {
+        pollers.insert(std::this_thread::get_id());
+        return false;
+    };
+    TetMesh polled(e.points, e.tets.data(), static_cast<int64_t>(e.tets.size() / 4), fields, options);
+    TetMesh plain(e.points, e.tets.data(), static_cast<int64_t>(e.tets.size() / 4), fields, MeshOptions{});
+    EXPECT(polled.tets() == plain.tets(), "a poll changed the mesh");
+    EXPECT(pollers.size() == 1 && *pollers.begin() == caller, "polled on another thread");
+}
+
 static void thread_requests_are_capped_and_checked() {
     const int hw = hardware_thread_count();
     EXPECT(resolve_thread_count(0) == hw && resolve_thread_count(20000) == hw && resolve_thread_count(1) == 1,
@@ -125,6 +245,9 @@ int main() {
     constant_box_renders_its_closed_form();
     orientation_is_antisymmetric();
     psi_closed_form_matches_quadrature();
+    duplicate_detection_does_not_depend_on_hash_collisions();
+    coincident_points_do_not_depend_on_hash_collisions();
+    mesh_construction_is_cancellable();
     thread_requests_are_capped_and_checked();
     std::printf("%s (%d failures)\n", failures ? "FAILED" : "OK", failures);
     return failures ? 1 : 0;

@@ -3,6 +3,7 @@
 
 #include <algorithm>
 
+#include "../common/cancel.h"
 #include "../common/errors.h"
 #include "../common/parallel.h"
 #include "tet_topology.h"
@@ -34,7 +35,10 @@ inline void sorted_face(const int32_t* tet, int face, int32_t& a, int32_t& b, in
 }  // namespace
 
 void compute_adjacency(const int32_t* tets, int64_t num_tets, int64_t num_points, int threads,
-                       std::vector<int32_t>& neighbors, std::vector<int32_t>& boundary) {
+                       std::vector<int32_t>& neighbors, std::vector<int32_t>& boundary, Canceller* cancel) {
+    Canceller never(nullptr);
+    Canceller& stop = cancel ? *cancel : never;
+    const char* stage = "finding the face neighbours of the tets";
     const int64_t num_faces = 4 * num_tets;
     neighbors.assign(static_cast<size_t>(num_faces), kNoNeighbor);
     boundary.clear();
@@ -50,17 +54,20 @@ void compute_adjacency(const int32_t* tets, int64_t num_tets, int64_t num_points
         for (int64_t k = first; k < last; ++k) {
             std::vector<int32_t>& count = counts[static_cast<size_t>(k)];
             count.assign(static_cast<size_t>(num_points), 0);
-            for (int64_t t = k * per_block, end = std::min(num_tets, t + per_block); t < end; ++t)
+            for (int64_t t = k * per_block, end = std::min(num_tets, t + per_block); t < end; ++t) {
+                stop.every(t, stage);
                 for (int f = 0; f < 4; ++f) {
                     int32_t a, b, c;
                     sorted_face(tets + 4 * t, f, a, b, c);
                     ++count[a];
                 }
+            }
         }
     });
     // offsets[v]: first entry of bucket v; counts become each block's cursor.
     std::vector<int32_t> offsets(static_cast<size_t>(num_points) + 1, 0);
     for (int64_t v = 0, at = 0; v < num_points; ++v) {
+        stop.every(v, stage);
         offsets[v] = static_cast<int32_t>(at);
         for (int k = 0; k < blocks; ++k) {
             const int32_t n = counts[k][v];
@@ -73,18 +80,21 @@ void compute_adjacency(const int32_t* tets, int64_t num_tets, int64_t num_points
     parallel_for(blocks, threads, 1, [&](int64_t first, int64_t last) {
         for (int64_t k = first; k < last; ++k) {
             std::vector<int32_t>& cursor = counts[static_cast<size_t>(k)];
-            for (int64_t t = k * per_block, end = std::min(num_tets, t + per_block); t < end; ++t)
+            for (int64_t t = k * per_block, end = std::min(num_tets, t + per_block); t < end; ++t) {
+                stop.every(t, stage);
                 for (int f = 0; f < 4; ++f) {
                     int32_t a, b, c;
                     sorted_face(tets + 4 * t, f, a, b, c);
                     entries[cursor[a]++] = FaceEntry{b, c, pack_face_ref(static_cast<int32_t>(t), f)};
                 }
+            }
         }
     });
 
     // Match equal faces inside each bucket; buckets are independent.
     std::vector<uint8_t> is_boundary(static_cast<size_t>(num_faces), 0);
     parallel_for(num_points, threads, 4096, [&](int64_t begin, int64_t end) {
+        stop.check(stage);
         for (int64_t v = begin; v < end; ++v) {
             FaceEntry* first = entries.data() + offsets[v];
             FaceEntry* last = entries.data() + offsets[v + 1];
@@ -111,8 +121,10 @@ void compute_adjacency(const int32_t* tets, int64_t num_tets, int64_t num_points
             }
         }
     });
-    for (int64_t f = 0; f < num_faces; ++f)
+    for (int64_t f = 0; f < num_faces; ++f) {
+        stop.every(f, stage);
         if (is_boundary[f]) boundary.push_back(static_cast<int32_t>(f));
+    }
 }
 
 }  // namespace tetvol

@@ -10,11 +10,13 @@
 
 namespace tetvol {
 
+class Canceller;
+
 // tets: m*4 vertex indices in [0, num_points). Writes neighbors (m*4 face
 // references, kNoNeighbor on the boundary) and the sorted list of boundary face
 // references. Throws Error(NonManifold) naming the face and its tets when more
-// than two tets share a face.
+// than two tets share a face; Error(Cancelled) when `cancel` says stop.
 void compute_adjacency(const int32_t* tets, int64_t num_tets, int64_t num_points, int threads,
-                       std::vector<int32_t>& neighbors, std::vector<int32_t>& boundary);
+                       std::vector<int32_t>& neighbors, std::vector<int32_t>& boundary, Canceller* cancel = nullptr);
 
 }  // namespace tetvol

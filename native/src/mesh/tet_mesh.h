@@ -10,6 +10,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <string>
 #include <vector>
@@ -41,7 +42,17 @@ struct MeshReport {
 
 struct MeshOptions {
     int threads = 0;  // 0: one per hardware thread; see resolve_thread_count (common/parallel.h)
+    // Cancellation: called on the constructing thread about every 50 ms while
+    // the mesh is built; returning true stops construction with
+    // Error(Cancelled). Empty: never asked.
+    std::function<bool()> poll;
+    // For tests only: duplicate detection groups points by 64-bit hashes and
+    // checks the groups; fewer bits make collisions common, to exercise
+    // their handling. The result does not depend on it.
+    int duplicate_hash_bits = 64;
 };
+
+class Canceller;
 
 class TetMesh {
 public:
@@ -72,15 +83,15 @@ public:
     double construction_seconds() const { return m_construction_seconds; }
 
 private:
-    void validate_points() const;
-    void validate_fields() const;
-    void copy_and_validate_tets(const int64_t* tets, int64_t num_tets);
-    void merge_duplicate_points();
-    void orient_tets(int threads);
-    void remove_flat_boundary_tets(int threads);
-    void orient_flat_tets();
-    void count_components();
-    void count_used_points();
+    void validate_points(Canceller& cancel) const;
+    void validate_fields(Canceller& cancel) const;
+    void copy_and_validate_tets(const int64_t* tets, int64_t num_tets, Canceller& cancel);
+    void merge_duplicate_points(int threads, int hash_bits, Canceller& cancel);
+    void orient_tets(int threads, Canceller& cancel);
+    void remove_flat_boundary_tets(int threads, Canceller& cancel);
+    void orient_flat_tets(Canceller& cancel);
+    void count_components(Canceller& cancel);
+    void count_used_points(Canceller& cancel);
 
     std::vector<double> m_points;
     std::vector<int32_t> m_tets;
