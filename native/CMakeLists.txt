@@ -14,6 +14,22 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
+# Address and undefined-behaviour sanitizers for the host code (scripts/sanitize.sh
+# builds with it and runs tests under it with UBSAN_OPTIONS=halt_on_error=1, so
+# a test run fails on the first report; the UB checks stay recoverable only so
+# that runtime suppressions can apply). Not for shipping: the module then needs
+# the ASan runtime preloaded (LD_PRELOAD of `gcc -print-file-name=libasan.so`).
+option(TETVOL_SANITIZE "Build with -fsanitize=address,undefined (host code; turn TETVOL_CUDA off)" OFF)
+if(TETVOL_SANITIZE)
+  if(NOT CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    message(FATAL_ERROR "TETVOL_SANITIZE needs GCC or Clang")
+  endif()
+  set(TETVOL_SANITIZE_FLAGS -fsanitize=address,undefined,float-cast-overflow -fno-omit-frame-pointer)
+  add_compile_options("$<$<COMPILE_LANGUAGE:CXX>:${TETVOL_SANITIZE_FLAGS}>")
+  add_link_options(${TETVOL_SANITIZE_FLAGS})
+  message(STATUS "tetvol: sanitizers on (${TETVOL_SANITIZE_FLAGS})")
+endif()
+
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)

@@ -68,6 +68,13 @@ py::array view_of(const T* data, std::vector<py::ssize_t> shape, py::handle owne
     return std::move(out);
 }
 
+// Copies a vector into an array's memory; nothing for an empty one (memcpy
+// from the null data() of an empty vector is undefined even for 0 bytes).
+template <typename T>
+void copy_out(void* destination, const std::vector<T>& source) {
+    if (!source.empty()) std::memcpy(destination, source.data(), sizeof(T) * source.size());
+}
+
 // The mesh as Python sees it: the validated mesh and its render arrays.
 struct NativeMesh {
     std::unique_ptr<TetMesh> mesh;
@@ -411,7 +418,7 @@ PYBIND11_MODULE(_core, mod) {
                 g = tet_gradients(m.mesh->points().data(), m.mesh->tets().data(), m.mesh->num_tets(), values.data(), threads);
             }
             DoubleArray out({m.mesh->num_tets(), int64_t(3)});
-            std::memcpy(out.mutable_data(), g.data(), sizeof(double) * g.size());
+            copy_out(out.mutable_data(), g);
             return out;
         }, py::arg("name"), py::arg("threads") = 0)
         .def("vertex_gradients", [](const NativeMesh& m, const std::string& name, int threads) {
@@ -425,7 +432,7 @@ PYBIND11_MODULE(_core, mod) {
                                      m.mesh->num_tets(), values.data(), threads);
             }
             DoubleArray out({m.mesh->num_points(), int64_t(3)});
-            std::memcpy(out.mutable_data(), g.data(), sizeof(double) * g.size());
+            copy_out(out.mutable_data(), g);
             return out;
         }, py::arg("name"), py::arg("threads") = 0)
         .def("locate", [](const NativeMesh& m, py::object point, int threads) {
@@ -477,10 +484,10 @@ PYBIND11_MODULE(_core, mod) {
         Int64Array tets({m, int64_t(4)});
         DoubleArray vals({n});
         DoubleArray grads({n, int64_t(3)});
-        std::memcpy(grads.mutable_data(), out.gradients.data(), sizeof(double) * out.gradients.size());
-        std::memcpy(points.mutable_data(), out.points.data(), sizeof(double) * out.points.size());
-        std::memcpy(tets.mutable_data(), out.tets.data(), sizeof(int64_t) * out.tets.size());
-        std::memcpy(vals.mutable_data(), out.values.data(), sizeof(double) * out.values.size());
+        copy_out(grads.mutable_data(), out.gradients);
+        copy_out(points.mutable_data(), out.points);
+        copy_out(tets.mutable_data(), out.tets);
+        copy_out(vals.mutable_data(), out.values);
         return py::make_tuple(points, tets, vals, grads, out.cells_total, out.cells_kept);
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
        py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("poll"));
@@ -496,7 +503,7 @@ PYBIND11_MODULE(_core, mod) {
             split_cells(t, cells.data(), cells.shape(0), points.data(), points.shape(0), tets);
         }
         Int64Array out({static_cast<int64_t>(tets.size() / 4), int64_t(4)});
-        std::memcpy(out.mutable_data(), tets.data(), sizeof(int64_t) * tets.size());
+        copy_out(out.mutable_data(), tets);
         return out;
     }, py::arg("cell_type"), py::arg("cells"), py::arg("points"));
 
