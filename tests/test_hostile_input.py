@@ -345,10 +345,10 @@ def test17_evaluate_names_its_argument():
     (dict(points=[[0, 0], [1, 2, 3]]), "points: expected an array of numbers, got list"),
     (dict(points="abc"), "points: expected numbers"),
     (dict(tets=[[0, 1, 2], [1, 2, 3, 4]]), "tets: expected an array of numbers, got list"),
-    (dict(threads=99999999999), r"threads must be an integer in \[0, 1024\]"),
-    (dict(threads=-1), r"threads must be an integer in \[0, 1024\]"),
-    (dict(threads=1.5), r"threads must be an integer in \[0, 1024\]"),
-    (dict(threads="4"), r"threads must be an integer in \[0, 1024\]"),
+    (dict(threads=99999999999), r"threads must be an integer in \[0, 65536\]"),
+    (dict(threads=-1), r"threads must be an integer in \[0, 65536\]"),
+    (dict(threads=1.5), r"threads must be an integer in \[0, 65536\]"),
+    (dict(threads="4"), r"threads must be an integer in \[0, 65536\]"),
     (dict(reorder="no"), "reorder: expected True or False, got 'no'"),
     (dict(point_gradients=[1]), "point_gradients: expected a mapping of field names to arrays, got list"),
     (dict(notes=5), "notes: expected a sequence of strings, got 5"),
@@ -370,7 +370,7 @@ def test19_locate_refuses_what_is_not_a_finite_point(mesh, point):
 
 
 def test20_locate_threads_and_a_point_that_is_fine(mesh):
-    with pytest.raises(errors.InvalidArgumentError, match=r"threads must be an integer in \[0, 1024\]"):
+    with pytest.raises(errors.InvalidArgumentError, match=r"threads must be an integer in \[0, 65536\]"):
         mesh.locate([0.1, 0.1, 0.1], threads=2 ** 40)
     assert mesh.locate([0.1, 0.1, 0.1]) == 0
     assert mesh.locate(np.array([5.0, 5.0, 5.0])) == -1
@@ -421,7 +421,7 @@ def test24_load_names_what_a_path_is(tmp_path):
     (tmp_path / "file").write_text("x")
     with pytest.raises(errors.FileFormatError, match="no such file; a part of the path is not a directory"):
         tetvol.load(tmp_path / "file" / "mesh.vtu")
-    with pytest.raises(errors.InvalidArgumentError, match=r"threads must be an integer in \[0, 1024\]"):
+    with pytest.raises(errors.InvalidArgumentError, match=r"threads must be an integer in \[0, 65536\]"):
         tetvol.load(tmp_path / "file", threads=-2)
 
 
@@ -560,7 +560,7 @@ def damaged_npz(path):
     (lambda d: render_args(**{"--tf": write(d / "t.json", '{"points": 5}')}),
      "tetvol: transfer function points: expected a list, got int 5"),
     (lambda d: render_args(**{"--tf": write(d / "t.json", b"\x89PNG\r\n")}), r"t\.json: not a UTF-8 text file"),
-    (lambda d: render_args(**{"--threads": "99999999999"}), r"threads must be an integer in \[0, 1024\]"),
+    (lambda d: render_args(**{"--threads": "99999999999"}), r"threads must be an integer in \[0, 65536\]"),
     (lambda d: render_args(**{"--threads": "many"}), "argument --threads: expected an integer, got 'many'"),
     (lambda d: render_args(mesh=write(d / "cut.npz", (d / "mesh.npz").read_bytes()[:300])),
      r"tetvol: cut\.npz: not a readable \.npz file"),

@@ -18,6 +18,7 @@
 #include <string>
 
 #include "../src/common/errors.h"
+#include "../src/common/parallel.h"
 #include "../src/cuda/cuda_backend.h"
 #include "../src/kernels/psi.h"
 #include "../src/kernels/special_functions.h"
@@ -116,15 +117,35 @@ std::shared_ptr<PreparedMesh> make_mesh(DoubleArray points, Int64Array tets, py:
     }
     const int64_t* tet_data = tets.data();
     const int64_t m = tets.shape(0);
-    py::gil_scoped_release release;
     MeshOptions options;
     options.threads = threads;
-    auto mesh = std::make_unique<TetMesh>(std::move(pts), tet_data, m, std::move(field_map), options,
-                                          std::move(gradient_map));
-    GeometryOptions geometry;
-    geometry.threads = threads;
-    geometry.reorder = reorder;
-    return std::make_shared<PreparedMesh>(std::move(mesh), geometry);
+    // Ctrl-C: construction polls Python's signal handlers (on this thread,
+    // under the GIL); the exception a handler raises (KeyboardInterrupt) stops
+    // it and is raised here in place of the core's Cancelled.
+    std::exception_ptr interrupted;
+    options.poll = [&interrupted] {
+        py::gil_scoped_acquire acquire;
+        if (PyErr_CheckSignals() == 0) return false;
+        interrupted = std::make_exception_ptr(py::error_already_set());
+        return true;
+    };
+    std::shared_ptr<PreparedMesh> out;
+    try {
+        py::gil_scoped_release release;
+        auto mesh = std::make_unique<TetMesh>(std::move(pts), tet_data, m, std::move(field_map), options,
+                                              std::move(gradient_map));
+        GeometryOptions geometry;
+        geometry.threads = threads;
+        geometry.reorder = reorder;
+        out = std::make_shared<PreparedMesh>(std::move(mesh), geometry);
+    } catch (const Error& e) {
+        if (interrupted && e.kind() == ErrorKind::Cancelled) std::rethrow_exception(interrupted);
+        throw;
+    }
+    // The render geometry takes no poll (render/prepared_mesh.h): a signal
+    // that came during it is raised now.
+    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+    return out;
 }
 
 CellType cell_type_from_name(const std::string& name) {
@@ -498,6 +519,10 @@ PYBIND11_MODULE(_core, mod) {
         return out;
     }, py::arg("cell_type"), py::arg("cells"), py::arg("points"));
 
+    // Thread requests (common/parallel.h): 0 to MAX_THREADS, served with at
+    // most hardware_threads() threads.
+    mod.attr("MAX_THREADS") = kMaxThreadRequest;
+    mod.def("hardware_threads", &hardware_thread_count);
     mod.def("cuda_status", [] {
         const CudaStatus status = cuda_status();
         py::dict d;
@@ -507,12 +532,17 @@ PYBIND11_MODULE(_core, mod) {
         d["device"] = status.device;
         return d;
     });
-    mod.def("psi_reference", [](double a, double b) { return psi_reference(a, b); });
+    // Out-of-domain depths as the kernels read them (kernels/psi.h): below 0
+    // or NaN as 0. The quadrature itself takes +inf (psi 0) but would step
+    // forever through a negative depth, whose integrand grows.
+    mod.def("psi_reference", [](double a, double b) {
+        return psi_reference(a > 0.0 ? a : 0.0, b > 0.0 ? b : 0.0);
+    });
     mod.def("psi_exact", [](FloatArray a, FloatArray b) {
         if (a.size() != b.size()) fail(ErrorKind::InvalidArgument, "a and b must have the same size");
         py::array_t<float> out(a.request().shape);
         for (py::ssize_t i = 0; i < a.size(); ++i) {
-            const float x = a.data()[i], y = b.data()[i];
+            const float x = psi_clamp_depth(a.data()[i]), y = psi_clamp_depth(b.data()[i]);
             out.mutable_data()[i] = psi_exact<Scalar>(x, y, expf(-0.5f * (x + y)));
         }
         return out;

@@ -18,11 +18,6 @@ import numpy as np
 
 from .errors import InvalidArgumentError
 
-# The add-on's Threads property stops here too; a larger request is a typo, and
-# the native thread pools would try to start that many OS threads.
-MAX_THREADS = 1024
-
-
 def real(value, name: str) -> float:
     """``value`` as a float: a Python or NumPy real number, not a bool or a string."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
@@ -48,9 +43,13 @@ def integer(value, name: str) -> int:
 
 
 def thread_count(value, name: str = "threads") -> int:
+    """A thread request as the core takes it: an integer from 0 (one per hardware thread) to the
+    core's limit; above the hardware thread count it runs on that many threads (the core's rule)."""
+    from . import _core
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral) \
-            or not 0 <= value <= MAX_THREADS:
-        raise InvalidArgumentError(f"{name} must be an integer in [0, {MAX_THREADS}] (0: all cores), got {value!r}")
+            or not 0 <= value <= _core.MAX_THREADS:
+        raise InvalidArgumentError(f"{name} must be an integer in [0, {_core.MAX_THREADS}] (0: all cores), got "
+                                   f"{value!r}")
     return int(value)
 
 

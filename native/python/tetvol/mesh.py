@@ -231,12 +231,12 @@ class TetMesh:
 
     def tet_gradients(self, field: str | None = None, threads: int = 0) -> np.ndarray:
         """(M, 3) gradient of the linear interpolant in each tet (zero in flat tets)."""
-        return self._native.tet_gradients(self.resolve_field(field), threads)
+        return self._native.tet_gradients(self.resolve_field(field), thread_count(threads))
 
     def vertex_gradients(self, field: str | None = None, threads: int = 0) -> np.ndarray:
         """(N, 3) vertex gradients used for shading: the given ``point_gradients``, else Green–Gauss
         (volume-weighted) over the mesh; see native/src/mesh/gradients.h."""
-        return self._native.vertex_gradients(self.resolve_field(field), threads)
+        return self._native.vertex_gradients(self.resolve_field(field), thread_count(threads))
 
     def locate(self, point, threads: int = 0) -> int:
         """Index of the tet that contains ``point``, or -1."""
