@@ -36,9 +36,11 @@ def test02_index_to_world_places_nodes():
     mesh = tetvol.from_grid(values, m)
     i, j, k = np.unravel_index(np.arange(values.size), values.shape)
     expected = (m[:3, :3] @ np.stack([i, j, k]) + m[:3, 3:]).T
-    # Nodes keep grid order when every cell is kept.
-    assert np.allclose(mesh.points, expected)
-    assert np.array_equal(mesh.point_data["value"], values.ravel())
+    # Vertices come in the conversion's locality order; each node's value (its linear index here)
+    # says which node it is.
+    node = mesh.point_data["value"].astype(int)
+    assert np.array_equal(np.sort(node), np.arange(values.size))
+    assert np.allclose(mesh.points, expected[node])
     assert mesh.report.inverted_tets == 0 and np.all(volumes(mesh) > 0)
 
 
@@ -109,3 +111,30 @@ def test07_bad_grids():
         tetvol.from_grid(bad, np.eye(4))
     with pytest.raises(errors.InvalidArgumentError, match="at least 2 nodes"):
         tetvol.from_grid(np.zeros((1, 3, 3)), np.eye(4))
+
+
+@pytest.mark.parametrize("split", [5, 6])
+@pytest.mark.parametrize("seed", range(5))
+def test09_structure_agrees_with_the_general_build(split, seed):
+    """The mesh built from the grid's structure (tets, neighbours, boundary, report) is what general
+    validation and adjacency make of the same tets, for random sizes, masks (several components,
+    holes) and index-to-world maps of either handedness."""
+    rng = np.random.default_rng(seed)
+    shape = tuple(int(n) for n in rng.integers(3, 9, 3))
+    values = rng.uniform(size=shape)
+    m = np.eye(4)
+    m[:3, :3] = np.diag(rng.uniform(0.3, 2.0, 3)) * rng.choice([-1, 1], 3)
+    m[:3, :3] = m[:3, :3][rng.permutation(3)]
+    m[:3, 3] = rng.uniform(-2, 2, 3)
+    active = rng.uniform(size=tuple(n - 1 for n in shape)) < 0.6
+    mesh = tetvol.from_grid(values, m, split=split, active=active)
+    general = tetvol.TetMesh(mesh.points, mesh.tets, mesh.point_data)
+    assert np.array_equal(mesh.neighbors, general.neighbors)
+    assert np.array_equal(np.sort(mesh._native.boundary_faces), np.sort(general._native.boundary_faces))
+    a, b = mesh.report, general.report
+    for name in ("num_points", "num_tets", "used_points", "boundary_faces", "interior_faces", "components",
+                 "inverted_tets", "zero_volume_tets", "sliver_tets", "hanging_faces", "inconsistent_neighbors"):
+        assert getattr(a, name) == getattr(b, name), name
+    assert a.min_quality == pytest.approx(b.min_quality, rel=1e-12)
+    assert np.allclose(a.bounds_min, b.bounds_min) and np.allclose(a.bounds_max, b.bounds_max)
+    assert np.all(volumes(mesh) > 0)

@@ -112,8 +112,15 @@ def test07_reordering_does_not_change_images():
 
 def test08_bytes_per_tet_is_compact():
     mesh = grid_mesh(17, lambda x, y, z: x + y)
-    # 32 B/tet of records plus per-vertex data, boundary faces and BVH.
-    assert 32 < mesh.bytes_per_tet < 48
+    # 20 B/tet of topology plus per-vertex data, boundary faces and BVH.
+    assert 20 < mesh.bytes_per_tet < 32
+    before = mesh.bytes_per_tet
+    camera = tetvol.Camera.perspective([2, 2, 2], [0.5, 0.5, 0.5], [0, 0, 1], 40)
+    tf = tetvol.TransferFunction([(0, 1, 1, 1, 1), (2, 1, 1, 1, 1)])
+    tetvol.render(mesh, camera, 8, 8, tf=tf)
+    assert mesh.bytes_per_tet == before  # a volume alone reads no gradients, so none are built
+    tetvol.render(mesh, camera, 8, 8, tf=tf, isosurfaces=[tetvol.Isosurface(1.0)])
+    assert mesh.bytes_per_tet == pytest.approx(before + 12 * mesh.num_points / mesh.num_tets)
 
 
 def test09_locate_finds_the_containing_tet():

@@ -58,7 +58,9 @@ def test03_preprocessing_is_cached_on_the_mesh():
     second = tetvol.render(fresh, tetvol.Camera.orthographic([0, 0, 3], [0.5, 0.5, 0.5], [0, 1, 0], 2), 16, 16,
                            tf=tetvol.TransferFunction([(0, 1, 1, 1, 1.0)]), isosurfaces=[tetvol.Isosurface(1.0)])
     assert first.stats["field_seconds"] > 0
-    assert second.stats["field_seconds"] == 0  # no per-field work the second time
+    assert second.stats["field_seconds"] > 0  # the gradients, built when isosurfaces first need them
+    again = [tetvol.render(fresh, CAMERA, 16, 16, tf=TF, isosurfaces=iso) for iso in ([tetvol.Isosurface(0.5)], [])]
+    assert all(r.stats["field_seconds"] == 0 for r in again)  # no per-field work after that
 
 
 def test04_early_termination(mesh):

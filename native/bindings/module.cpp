@@ -358,7 +358,7 @@ PYBIND11_MODULE(_core, mod) {
         .def_property_readonly("memory_bytes", &PreparedMesh::memory_bytes)
         .def("prepare_field", [](PreparedMesh& m, const std::string& name, int threads) {
             py::gil_scoped_release release;
-            const PreparedField& f = m.field(name, threads);
+            const PreparedField& f = m.field(name, threads, true);
             return py::make_tuple(f.seconds, f.min_value, f.max_value);
         }, py::arg("name"), py::arg("threads") = 0)
         .def("tet_gradients", [](const PreparedMesh& pm, const std::string& name, int threads) {
@@ -462,7 +462,8 @@ PYBIND11_MODULE(_core, mod) {
     }, py::arg("points"));
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
-                            DoubleArray support_hi, DoubleArray isovalues, bool cull, py::object poll) {
+                            DoubleArray support_hi, DoubleArray isovalues, bool cull, const std::string& field,
+                            int threads, py::object poll) {
         if (values.ndim() != 3)
             fail(ErrorKind::InvalidArgument, "values: expected a 3-D array (nx, ny, nz), got ", values.ndim(),
                  " dimensions");
@@ -479,30 +480,29 @@ PYBIND11_MODULE(_core, mod) {
         activity.support_lo.assign(support_lo.data(), support_lo.data() + support_lo.size());
         activity.support_hi.assign(support_hi.data(), support_hi.data() + support_hi.size());
         activity.isovalues.assign(isovalues.data(), isovalues.data() + isovalues.size());
-        std::function<bool(double)> poll_fn;
-        if (!poll.is_none())
-            poll_fn = [poll](double fraction) {
-                py::gil_scoped_acquire acquire;
-                return py::cast<bool>(poll(fraction));
-            };
-        GridTets out;
+        std::function<bool(double)> poll_fn = [poll](double fraction) {
+            py::gil_scoped_acquire acquire;
+            if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+            return !poll.is_none() && py::cast<bool>(poll(fraction));
+        };
+        std::shared_ptr<PreparedMesh> mesh;
+        int64_t total = 0, kept = 0;
         {
             py::gil_scoped_release release;
-            out = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, poll_fn);
+            GridConversion grid = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, field,
+                                               threads, poll_fn);
+            total = grid.cells_total;
+            kept = grid.cells_kept;
+            GeometryOptions geometry;
+            geometry.threads = threads;
+            geometry.reorder = false;    // cells and vertices come in Morton bricks already
+            geometry.conforming = true;  // the split's faces match
+            mesh = std::make_shared<PreparedMesh>(std::move(grid.mesh), geometry);
         }
-        const int64_t n = static_cast<int64_t>(out.values.size());
-        const int64_t m = static_cast<int64_t>(out.tets.size() / 4);
-        DoubleArray points({n, int64_t(3)});
-        Int64Array tets({m, int64_t(4)});
-        DoubleArray vals({n});
-        DoubleArray grads({n, int64_t(3)});
-        std::copy(out.gradients.begin(), out.gradients.end(), grads.mutable_data());
-        std::copy(out.points.begin(), out.points.end(), points.mutable_data());
-        std::copy(out.tets.begin(), out.tets.end(), tets.mutable_data());
-        std::copy(out.values.begin(), out.values.end(), vals.mutable_data());
-        return py::make_tuple(points, tets, vals, grads, out.cells_total, out.cells_kept);
+        return py::make_tuple(mesh, total, kept);
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
-       py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("poll"));
+       py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("field"), py::arg("threads"),
+       py::arg("poll"));
 
     mod.def("split_cells", [](const std::string& type, Int64Array cells, DoubleArray points) {
         const CellType t = cell_type_from_name(type);

@@ -42,10 +42,15 @@ static void constant_box_renders_its_closed_form() {
     std::vector<double> values(n * n * n, 0.5);
     const double h = 1.0 / (n - 1);
     const double m[16] = {h, 0, 0, 0, 0, h, 0, 0, 0, 0, h, 0, 0, 0, 0, 1};
-    GridTets grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, nullptr);
-    std::map<std::string, std::vector<double>> fields{{"f", grid.values}};
-    auto mesh = std::make_unique<TetMesh>(grid.points, grid.tets.data(), static_cast<int64_t>(grid.tets.size() / 4),
-                                          fields, MeshOptions{});
+    GridConversion grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, "f", 0, nullptr);
+    // The same tets through general validation: the grid's structure and the general build agree.
+    const TetMesh& built = *grid.mesh;
+    std::vector<int64_t> tets(built.tets().begin(), built.tets().end());
+    TetMesh checked(built.points(), tets.data(), built.num_tets(), built.fields(), MeshOptions{});
+    EXPECT(checked.neighbors() == built.neighbors(), "neighbours differ from the general adjacency");
+    EXPECT(checked.boundary_faces() == built.boundary_faces(), "boundary differs from the general adjacency");
+    EXPECT(checked.report().inverted_tets == 0, "%lld inverted tets", static_cast<long long>(checked.report().inverted_tets));
+    auto mesh = std::move(grid.mesh);
     EXPECT(mesh->num_tets() == 6 * 64, "%lld tets", static_cast<long long>(mesh->num_tets()));
     EXPECT(mesh->report().boundary_faces == 2 * 6 * 16, "%lld boundary faces",
            static_cast<long long>(mesh->report().boundary_faces));
@@ -121,15 +126,18 @@ static Exploded exploded_grid(int n) {
     std::mt19937 gen(3);
     for (double& v : values) v = std::uniform_real_distribution<double>(0, 1)(gen);
     const double m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
-    GridTets grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, nullptr);
+    const GridConversion grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, "f", 0, nullptr);
+    const std::vector<int32_t>& tets = grid.mesh->tets();
+    const std::vector<double>& points = grid.mesh->points();
+    const std::vector<double>& node_values = grid.mesh->field("f");
     Exploded out;
-    for (size_t k = 0; k < grid.tets.size(); ++k) {
-        const int64_t v = grid.tets[k];
+    for (size_t k = 0; k < tets.size(); ++k) {
+        const int64_t v = tets[k];
         for (int c = 0; c < 3; ++c) {
-            const double x = grid.points[3 * v + c];
+            const double x = points[3 * v + c];
             out.points.push_back(x == 0.0 && gen() % 2 ? -0.0 : x);  // -0 and 0 are one position
         }
-        out.values.push_back(grid.values[v] + (gen() % 5 == 0 ? 1.0 : 0.0));
+        out.values.push_back(node_values[v] + (gen() % 5 == 0 ? 1.0 : 0.0));
         out.tets.push_back(static_cast<int64_t>(k));
     }
     // Shuffle the tets' order so that coincident copies are not neighbours by index.

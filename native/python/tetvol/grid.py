@@ -8,6 +8,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from . import _core
+from ._checks import thread_count
 from .errors import InvalidArgumentError
 from .mesh import TetMesh
 from .transfer import TransferFunction
@@ -30,6 +31,8 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     The field is stored under the name ``field``; the report's notes say how
     many cells were kept. Shading gradients are the Green–Gauss gradients of
     the whole grid at the kept nodes, so culling does not change the image.
+    The mesh is built from the grid's structure in the core (tets, neighbours
+    and boundary from templates, in parallel), with nothing left to validate.
     """
     grid = np.asarray(values)
     if grid.ndim != 3:
@@ -73,11 +76,10 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
                 progress(fraction)
             return bool(cancel()) if cancel is not None else False
 
-    points, tets, node_values, gradients, cells_total, cells_kept = _core.from_grid(
-        grid, matrix, split, mask, support_lo, support_hi, isovalues, cull, poll)
+    native, cells_total, cells_kept = _core.from_grid(grid, matrix, split, mask, support_lo, support_hi, isovalues,
+                                                      cull, field, thread_count(threads), poll)
     note = f"grid {grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}: kept {cells_kept:,} of {cells_total:,} cells"
-    return TetMesh(points, tets, {field: node_values}, point_gradients={field: gradients}, threads=threads,
-                   notes=(note,))
+    return TetMesh._from_native(native, [field], (note,))
 
 
 def _iso_values(isos: Iterable) -> list:

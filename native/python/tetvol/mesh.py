@@ -169,6 +169,15 @@ class TetMesh:
         self._field_order = list(point_data.keys())
         self._report = MeshReport(**self._native.report, notes=tuple(notes))
 
+    @classmethod
+    def _from_native(cls, native, field_order, notes=()) -> "TetMesh":
+        """A mesh the core built and validated itself (tetvol.from_grid)."""
+        mesh = cls.__new__(cls)
+        mesh._native = native
+        mesh._field_order = list(field_order)
+        mesh._report = MeshReport(**native.report, notes=tuple(notes))
+        return mesh
+
     @property
     def points(self) -> np.ndarray:
         return self._native.points

@@ -8,15 +8,19 @@ namespace tetvol {
 
 namespace {
 
+// Per face its box (computed once: a node's box is the union of its faces')
+// and its centroid, the split key.
+struct FaceBox {
+    float lo[3], hi[3], centroid[3];
+};
+
 struct Builder {
     std::vector<BoundaryFace>& faces;
     const std::vector<Vec3f>& positions;
     float pad;
-    std::vector<Vec3f> centroids;
+    std::vector<FaceBox> boxes;
     std::vector<int32_t> order;
     std::vector<BvhNode> nodes;
-
-    static float axis_of(const Vec3f& v, int a) { return a == 0 ? v.x : (a == 1 ? v.y : v.z); }
 
     void face_bounds(int32_t begin, int32_t end, float lo[3], float hi[3]) const {
         for (int a = 0; a < 3; ++a) {
@@ -24,13 +28,10 @@ struct Builder {
             hi[a] = -3.0e38f;
         }
         for (int32_t i = begin; i < end; ++i) {
-            const BoundaryFace& f = faces[order[i]];
-            for (int k = 0; k < 3; ++k) {
-                const Vec3f& p = positions[f.v[k]];
-                for (int a = 0; a < 3; ++a) {
-                    lo[a] = std::min(lo[a], axis_of(p, a));
-                    hi[a] = std::max(hi[a], axis_of(p, a));
-                }
+            const FaceBox& b = boxes[order[i]];
+            for (int a = 0; a < 3; ++a) {
+                lo[a] = std::min(lo[a], b.lo[a]);
+                hi[a] = std::max(hi[a], b.hi[a]);
             }
         }
         for (int a = 0; a < 3; ++a) {
@@ -53,15 +54,15 @@ struct Builder {
         float clo[3] = {3.0e38f, 3.0e38f, 3.0e38f}, chi[3] = {-3.0e38f, -3.0e38f, -3.0e38f};
         for (int32_t i = begin; i < end; ++i)
             for (int a = 0; a < 3; ++a) {
-                clo[a] = std::min(clo[a], axis_of(centroids[order[i]], a));
-                chi[a] = std::max(chi[a], axis_of(centroids[order[i]], a));
+                clo[a] = std::min(clo[a], boxes[order[i]].centroid[a]);
+                chi[a] = std::max(chi[a], boxes[order[i]].centroid[a]);
             }
         int axis = 0;
         for (int a = 1; a < 3; ++a)
             if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
         const int32_t mid = begin + (end - begin) / 2;
         std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end, [&](int32_t x, int32_t y) {
-            const float cx = axis_of(centroids[x], axis), cy = axis_of(centroids[y], axis);
+            const float cx = boxes[x].centroid[axis], cy = boxes[y].centroid[axis];
             return cx != cy ? cx < cy : x < y;
         });
         build(begin, mid);
@@ -79,14 +80,20 @@ std::vector<BvhNode> build_face_bvh(std::vector<BoundaryFace>& faces, const std:
     Builder b{faces, positions, pad, {}, {}, {}};
     const int32_t n = static_cast<int32_t>(faces.size());
     if (n == 0) return {};
-    b.centroids.resize(n);
+    b.boxes.resize(n);
     b.order.resize(n);
     for (int32_t i = 0; i < n; ++i) {
         const BoundaryFace& f = faces[i];
         const Vec3f& p0 = positions[f.v[0]];
         const Vec3f& p1 = positions[f.v[1]];
         const Vec3f& p2 = positions[f.v[2]];
-        b.centroids[i] = Vec3f{(p0.x + p1.x + p2.x) / 3, (p0.y + p1.y + p2.y) / 3, (p0.z + p1.z + p2.z) / 3};
+        const float xs[3][3] = {{p0.x, p1.x, p2.x}, {p0.y, p1.y, p2.y}, {p0.z, p1.z, p2.z}};
+        FaceBox& box = b.boxes[i];
+        for (int a = 0; a < 3; ++a) {
+            box.lo[a] = std::min({xs[a][0], xs[a][1], xs[a][2]});
+            box.hi[a] = std::max({xs[a][0], xs[a][1], xs[a][2]});
+            box.centroid[a] = (xs[a][0] + xs[a][1] + xs[a][2]) / 3;
+        }
         b.order[i] = i;
     }
     b.nodes.reserve(2 * (n / kBvhLeafSize + 1));

@@ -133,14 +133,16 @@ __global__ void trace_band(const InstanceView* volumes, const int32_t* all, int3
 class DeviceMesh {
 public:
     explicit DeviceMesh(const MeshView& host) : view(host) {
-        tets = upload(host.tets, host.num_tets, "upload of the tet records");
+        next = upload(host.next, 4 * int64_t(host.num_tets), "upload of the tet neighbours");
+        vertex_xor = upload(host.vertex_xor, host.num_tets, "upload of the tet vertex words");
         verts = upload(host.verts, host.num_verts, "upload of the vertices");
         grads = upload(host.grads, host.grads ? host.num_verts : 0, "upload of the vertex gradients");
         faces = upload(host.faces, host.num_faces, "upload of the boundary faces");
         adjacent = upload(host.face_adjacent, host.face_adjacent ? 3 * int64_t(host.num_faces) : 0,
                           "upload of the boundary face links");
         nodes = upload(host.nodes, host.num_nodes, "upload of the boundary BVH");
-        view.tets = tets.get<TetRecord>();
+        view.next = next.get<int32_t>();
+        view.vertex_xor = vertex_xor.get<int32_t>();
         view.verts = verts.get<Vec4f>();
         view.grads = grads.get<Vec3f>();
         view.faces = faces.get<BoundaryFace>();
@@ -149,13 +151,14 @@ public:
     }
 
     size_t bytes() const {
-        return tets.bytes() + verts.bytes() + grads.bytes() + faces.bytes() + adjacent.bytes() + nodes.bytes();
+        return next.bytes() + vertex_xor.bytes() + verts.bytes() + grads.bytes() + faces.bytes() + adjacent.bytes() +
+               nodes.bytes();
     }
 
     MeshView view;  // the host view's counts and bounds, with device pointers
 
 private:
-    DeviceBuffer tets, verts, grads, faces, adjacent, nodes;
+    DeviceBuffer next, vertex_xor, verts, grads, faces, adjacent, nodes;
 };
 
 void DeviceMeshDeleter::operator()(DeviceMesh* mesh) const noexcept { delete mesh; }

@@ -169,12 +169,12 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
     return found;
 }
 
-// Starts a walk through the boundary face `hit` found: its tet's record keeps
-// the tet's own vertex opposite a boundary face (kernels/mesh_view.h).
+// Starts a walk through the boundary face `hit` found: the tet's vertex
+// opposite it is its XOR word without the face's three (kernels/mesh_view.h).
 TETVOL_HD inline void walk_begin_at_boundary(const MeshView& m, const RayFrame& r, const EntryHit& hit, WalkState& s) {
-    const int32_t ref = m.faces[hit.face].face_ref;
-    const int32_t tet = face_ref_tet(ref);
-    walk_begin(m, r, tet, m.tets[tet].link[face_ref_face(ref)][1], hit.verts, hit.edge, s);
+    const int32_t tet = face_ref_tet(m.faces[hit.face].face_ref);
+    const int32_t apex = m.vertex_xor[tet] ^ hit.verts[0].id ^ hit.verts[1].id ^ hit.verts[2].id;
+    walk_begin(m, r, tet, apex, hit.verts, hit.edge, s);
 }
 
 }  // namespace tetvol

@@ -96,12 +96,15 @@ TETVOL_HD TETVOL_INLINE void gather_block(const float* base, int32_t index, int3
     t11 = p[stride + 1];
 }
 
-// The pair base[2 * index], base[2 * index + 1] (one face link of a tet record).
+// The pair base[2 * index], base[2 * index + 1].
 TETVOL_HD TETVOL_INLINE void load_pair(const int32_t* base, int32_t index, int32_t& first, int32_t& second) {
     const int32_t* pair = base + 2 * static_cast<int64_t>(index);
     first = pair[0];
     second = pair[1];
 }
+
+// base[index] (one entry of a tet's topology; the scalar form of a gather).
+TETVOL_HD TETVOL_INLINE int32_t load_int(const int32_t* base, int32_t index) { return base[index]; }
 
 // A 4-float block at base + 4 * index: one row of a table of float4 records
 // (the scalar form of a gather-and-transpose).

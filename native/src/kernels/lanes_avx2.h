@@ -96,6 +96,7 @@ inline F8 rsqrt_approx(F8 x) {
 inline I8 operator+(I8 a, I8 b) { return I8{_mm256_add_epi32(a.v, b.v)}; }
 inline I8 operator-(I8 a, I8 b) { return I8{_mm256_sub_epi32(a.v, b.v)}; }
 inline I8 operator*(I8 a, I8 b) { return I8{_mm256_mullo_epi32(a.v, b.v)}; }
+inline I8 operator^(I8 a, I8 b) { return I8{_mm256_xor_si256(a.v, b.v)}; }
 inline M8 operator==(I8 a, I8 b) { return M8{_mm256_castsi256_ps(_mm256_cmpeq_epi32(a.v, b.v))}; }
 inline M8 operator>(I8 a, I8 b) { return M8{_mm256_castsi256_ps(_mm256_cmpgt_epi32(a.v, b.v))}; }
 inline M8 operator<(I8 a, I8 b) { return M8{_mm256_castsi256_ps(_mm256_cmpgt_epi32(b.v, a.v))}; }
@@ -209,6 +210,21 @@ inline void load_pair(const int32_t* base, I8 index, I8& first, I8& second) {
     const __m256 s = _mm256_shuffle_ps(lo, hi, _MM_SHUFFLE(3, 1, 3, 1));
     first = I8{_mm256_castps_si256(f)};
     second = I8{_mm256_castps_si256(s)};
+}
+
+// base[index[k]] for each lane k: eight scalar loads inserted in place
+// (hardware gathers are microcoded on the processors this targets).
+inline I8 load_int(const int32_t* base, I8 index) {
+    alignas(32) uint32_t at[8];
+    spill_lanes(index, at);
+    __m128i lo = _mm_cvtsi32_si128(base[at[0]]), hi = _mm_cvtsi32_si128(base[at[4]]);
+    lo = _mm_insert_epi32(lo, base[at[1]], 1);
+    hi = _mm_insert_epi32(hi, base[at[5]], 1);
+    lo = _mm_insert_epi32(lo, base[at[2]], 2);
+    hi = _mm_insert_epi32(hi, base[at[6]], 2);
+    lo = _mm_insert_epi32(lo, base[at[3]], 3);
+    hi = _mm_insert_epi32(hi, base[at[7]], 3);
+    return I8{_mm256_inserti128_si256(_mm256_castsi128_si256(lo), hi, 1)};
 }
 
 // Bilinear corners: per lane two 8-byte loads (one per table row) instead of

@@ -104,6 +104,7 @@ template <class B> inline PairF<B> rsqrt_approx(PairF<B> a) { return {rsqrt_appr
 template <class B> inline PairI<B> operator+(PairI<B> a, PairI<B> b) { return {a.lo + b.lo, a.hi + b.hi}; }
 template <class B> inline PairI<B> operator-(PairI<B> a, PairI<B> b) { return {a.lo - b.lo, a.hi - b.hi}; }
 template <class B> inline PairI<B> operator*(PairI<B> a, PairI<B> b) { return {a.lo * b.lo, a.hi * b.hi}; }
+template <class B> inline PairI<B> operator^(PairI<B> a, PairI<B> b) { return {a.lo ^ b.lo, a.hi ^ b.hi}; }
 template <class B> inline PairM<B> operator==(PairI<B> a, PairI<B> b) { return {a.lo == b.lo, a.hi == b.hi}; }
 template <class B> inline PairM<B> operator>(PairI<B> a, PairI<B> b) { return {a.lo > b.lo, a.hi > b.hi}; }
 template <class B> inline PairM<B> operator<(PairI<B> a, PairI<B> b) { return {a.lo < b.lo, a.hi < b.hi}; }
@@ -149,6 +150,10 @@ template <class B>
 inline void load_pair(const int32_t* base, PairI<B> index, PairI<B>& first, PairI<B>& second) {
     load_pair(base, index.lo, first.lo, second.lo);
     load_pair(base, index.hi, first.hi, second.hi);
+}
+template <class B>
+inline PairI<B> load_int(const int32_t* base, PairI<B> index) {
+    return PairI<B>{load_int(base, index.lo), load_int(base, index.hi)};
 }
 template <class B>
 inline void gather_block(const float* base, PairI<B> index, int32_t stride, PairF<B>& t00, PairF<B>& t01,

@@ -4,12 +4,13 @@
 // (render/prepared_mesh.h) builds them once per mesh (geometry) and once per
 // field (vertex records, gradients); kernels take a MeshView by value.
 //
-// Memory per tet: one TetRecord (32 B), plus per vertex a Vec4f (position
-// relative to the mesh centre, scalar: 16 B) and a Green–Gauss gradient
-// (12 B), read only at isosurface hits. Barycentric data is not stored: the
-// walk gets barycentric coordinates at entry and exit from the 2D orientation
-// tests it already computes (kernels/ray_frame.h), which saves the 36 B/tet of
-// a per-tet inverse matrix (method §2.3).
+// Memory per tet: 20 B of topology (the tet across each face, and the XOR of
+// its four vertex indices), plus per vertex a Vec4f (position in the local
+// frame, scalar: 16 B) and a Green–Gauss gradient (12 B), read only at
+// isosurface hits. Barycentric data is not stored: the walk gets barycentric
+// coordinates at entry and exit from the 2D orientation tests it already
+// computes (kernels/ray_frame.h), which saves the 36 B/tet of a per-tet
+// inverse matrix.
 #pragma once
 
 #include <cstdint>
@@ -18,27 +19,25 @@
 
 namespace tetvol {
 
-// A tet as the walk needs it: for each face, where a ray crossing it goes.
-// Faces are numbered by the rank of their opposite vertex among the tet's
-// four vertex indices (slot 0: opposite the smallest index). The walk knows
-// all four indices of its current tet (they are in its state), so the slot
-// of its exit face costs three integer comparisons, and the record needs no
-// vertex list and no lookup of "which of my vertices is this".
-//   link[k][0]: the neighbour across face k, or kNoNeighbor / kBoundaryFinal;
-//   link[k][1]: the vertex a ray meets after crossing face k: the
-//               neighbour's vertex opposite the face, or, on a boundary face,
-//               this tet's own vertex opposite it (for a ray entering the mesh
-//               there). Always a valid vertex index, so eight lanes can load
-//               it without checking which of them are still inside.
-// One step reads one 8-byte pair of one record: the next tet and the one new
-// vertex to project.
-struct alignas(32) TetRecord {
-    int32_t link[4][2];
-};
-
+// A tet as the walk needs it: for each face, the tet beyond it, and one word
+// from which the vertex a ray meets there follows.
+//   next[4 t + k]: the tet across face k of tet t, or kNoNeighbor /
+//       kBoundaryFinal (mesh/tet_topology.h). Faces are numbered by the rank
+//       of their opposite vertex among the tet's four vertex indices (slot 0:
+//       opposite the smallest index); the walk holds all four indices (they
+//       are in its state), so the slot of its exit face costs three integer
+//       comparisons.
+//   vertex_xor[t]: the XOR of tet t's four vertex indices. Crossing face
+//       (N, U, V) into tet t', the new vertex is vertex_xor[t'] ^ N ^ U ^ V;
+//       on a boundary face, vertex_xor[t] ^ N ^ U ^ V is this tet's own
+//       vertex opposite the face (what a ray entering the mesh there meets),
+//       so eight lanes can load a valid vertex without checking which of
+//       them are still inside.
+// A step reads one neighbour and one XOR word, 20 bytes of topology per tet
+// where a record of (next tet, new vertex) per face takes 32.
 // A boundary face: its vertices in outward order (the ray enters the mesh
 // through it when they project clockwise), and (tet << 2) | slot, slot being
-// the face's rank-ordered number in the tet's record.
+// the face's rank-ordered number (its slot) in the tet's topology.
 struct BoundaryFace {
     int32_t v[3];
     int32_t face_ref;
@@ -55,7 +54,8 @@ struct alignas(32) BvhNode {
 };
 
 struct MeshView {
-    const TetRecord* tets = nullptr;
+    const int32_t* next = nullptr;         // 4 per tet, by slot
+    const int32_t* vertex_xor = nullptr;   // 1 per tet
     int32_t num_tets = 0;
     const Vec4f* verts = nullptr;          // x, y, z (local), scalar
     const Vec3f* grads = nullptr;          // Green–Gauss vertex gradients (local frame = world axes)

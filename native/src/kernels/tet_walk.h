@@ -15,8 +15,9 @@
 // the state carries over with one new vertex per step and no orientation
 // bookkeeping. Barycentric coordinates at entry and exit are ratios of the
 // same cross products, so no per-tet matrices are stored; and since the state
-// holds all four vertex indices of the tet, the record only needs, per face,
-// the next tet and its new vertex (kernels/mesh_view.h).
+// holds all four vertex indices of the tet, the topology only needs, per face,
+// the next tet, and per tet the XOR of its vertex indices, from which the new
+// vertex follows (kernels/mesh_view.h).
 //
 // The choice among the three exits is made with selects, not branches: which
 // face a ray leaves through is close to random, and a mispredicted branch
@@ -188,21 +189,23 @@ TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const 
     next.t_in = x.t_out;
     next.f_in = x.f_out;
     // The exit face is the one opposite the dropped vertex X; its slot in the
-    // record is X's rank among the tet's vertices (N, U, V and X).
+    // topology is X's rank among the tet's vertices (N, U, V and X).
     I slot(0);
     slot = add_mask(slot, x.x_id > next.a.id);
     slot = add_mask(slot, x.x_id > next.b.id);
     slot = add_mask(slot, x.x_id > next.c.id);
-    I next_tet, apex;
-    load_pair(&m.tets[0].link[0][0], s.tet * I(4) + slot, next_tet, apex);
+    const I next_tet = load_int(m.next, s.tet * I(4) + slot);
     AdvanceResultT<L> out;
     out.left = apply & (next_tet < I(0));
     out.final_exit = apply & (next_tet == I(kBoundaryFinal));
     const typename L::M go = and_not(apply, out.left);
     next.tet = select(go, next_tet, s.tet);
     if (!any(go)) return out;
-    // apex is a valid vertex in every lane (kernels/mesh_view.h), so nothing
+    // The new vertex from the next tet's XOR word; where a lane does not move,
+    // the same word of its own tet gives its vertex opposite the exit face, so
+    // apex is a valid vertex in every lane (kernels/mesh_view.h) and nothing
     // here needs a mask.
+    const I apex = load_int(m.vertex_xor, next.tet) ^ next.a.id ^ next.b.id ^ next.c.id;
     typename L::F p[4];
     load4(reinterpret_cast<const float*>(m.verts), apex, p);
     next.n = project_vertex<L>(r, p[0], p[1], p[2], p[3], apex);

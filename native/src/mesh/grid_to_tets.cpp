@@ -2,18 +2,23 @@
 #include "grid_to_tets.h"
 
 #include <algorithm>
+#include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 
 #include "../common/errors.h"
-#include "tet_mesh.h"
+#include "../common/parallel.h"
+#include "tet_topology.h"
 
 namespace tetvol {
 
 namespace {
 
-// Corner c of a cell, c = 4 di + 2 dj + dk.
+// Corner c of a cell, c = 4 di + 2 dj + dk: bit 2 is the x offset, bit 0 the z one.
 constexpr int corner(int di, int dj, int dk) { return 4 * di + 2 * dj + dk; }
+constexpr int corner_bit(int axis) { return 1 << (2 - axis); }
 
 // Kuhn split: for each order of the three axes, the path from corner 000 to
 // 111 that steps along them in that order.
@@ -42,6 +47,77 @@ constexpr int kFiveOdd[5][4] = {
     {corner(0, 1, 1), corner(0, 1, 0), corner(0, 0, 1), corner(1, 1, 1)},
 };
 
+Vec3d corner_offset(int c) { return Vec3d{double(c >> 2), double((c >> 1) & 1), double(c & 1)}; }
+
+// The axis of the cell edge between corners a and b.
+constexpr int step_axis(int a, int b) { return (a ^ b) == 4 ? 0 : ((a ^ b) == 2 ? 1 : 2); }
+
+// The tets of a cell of one parity (Kuhn cells have one), positively
+// oriented in the world, and across each face the tet beyond it: in this
+// cell (dir < 0) or in the neighbour cell along axis dir / 2, on the + side
+// when dir is odd.
+struct Templates {
+    int count = 0;
+    int tets[2][6][4];  // [parity][template][vertex] corner indices
+    struct Across {
+        int8_t dir, tet, face;
+    } across[2][6][4];  // [parity][template][face]
+};
+
+Templates make_templates(int split, double det_m) {
+    Templates t;
+    t.count = split == 6 ? 6 : 5;
+    for (int parity = 0; parity < 2; ++parity)
+        for (int q = 0; q < t.count; ++q) {
+            const int* src = split == 6 ? kKuhn[q] : (parity ? kFiveOdd[q] : kFiveEven[q]);
+            double p[4][3];
+            for (int i = 0; i < 4; ++i) {
+                const Vec3d o = corner_offset(src[i]);
+                p[i][0] = o.x;
+                p[i][1] = o.y;
+                p[i][2] = o.z;
+            }
+            // Orientation in the world: in index space times the sign of the map.
+            const bool keep = tet_det(p[0], p[1], p[2], p[3]) * det_m > 0;
+            for (int i = 0; i < 4; ++i) t.tets[parity][q][i] = src[i];
+            if (!keep) std::swap(t.tets[parity][q][2], t.tets[parity][q][3]);
+        }
+    auto holds = [&](int parity, int q, const int face[3]) {
+        for (int i = 0; i < 3; ++i)
+            if (std::find(t.tets[parity][q], t.tets[parity][q] + 4, face[i]) == t.tets[parity][q] + 4) return -1;
+        for (int j = 0; j < 4; ++j)  // the vertex off the face: its face index
+            if (t.tets[parity][q][j] != face[0] && t.tets[parity][q][j] != face[1] && t.tets[parity][q][j] != face[2])
+                return j;
+        return -1;
+    };
+    for (int parity = 0; parity < 2; ++parity)
+        for (int q = 0; q < t.count; ++q)
+            for (int k = 0; k < 4; ++k) {
+                int face[3];
+                for (int i = 0; i < 3; ++i) face[i] = t.tets[parity][q][tet_face_vertex(k, i)];
+                Templates::Across a{-1, -1, -1};
+                for (int other = 0; other < t.count && a.tet < 0; ++other) {
+                    if (other == q) continue;
+                    const int j = holds(parity, other, face);
+                    if (j >= 0) a = Templates::Across{-1, int8_t(other), int8_t(j)};
+                }
+                for (int axis = 0; axis < 3 && a.tet < 0; ++axis) {
+                    const int bit = corner_bit(axis);
+                    const int side = face[0] & bit;
+                    if ((face[1] & bit) != side || (face[2] & bit) != side) continue;
+                    const int moved[3] = {face[0] ^ bit, face[1] ^ bit, face[2] ^ bit};
+                    const int neighbour_parity = split == 6 ? parity : parity ^ 1;
+                    for (int other = 0; other < t.count && a.tet < 0; ++other) {
+                        const int j = holds(neighbour_parity, other, moved);
+                        if (j >= 0) a = Templates::Across{int8_t(2 * axis + (side ? 1 : 0)), int8_t(other), int8_t(j)};
+                    }
+                }
+                if (a.tet < 0) fail(ErrorKind::Internal, "grid split: no tet across a template face");
+                t.across[parity][q][k] = a;
+            }
+    return t;
+}
+
 // Gradient in index space of the linear interpolant on a template tet, times
 // its volume in index space (a cell has volume 1).
 struct TemplateGradient {
@@ -52,9 +128,10 @@ struct TemplateGradient {
 TemplateGradient template_gradient(const int (&t)[4]) {
     double e[3][3];
     for (int r = 0; r < 3; ++r) {
-        e[r][0] = (t[r + 1] >> 2) - (t[0] >> 2);
-        e[r][1] = ((t[r + 1] >> 1) & 1) - ((t[0] >> 1) & 1);
-        e[r][2] = (t[r + 1] & 1) - (t[0] & 1);
+        const Vec3d d = corner_offset(t[r + 1]) - corner_offset(t[0]);
+        e[r][0] = d.x;
+        e[r][1] = d.y;
+        e[r][2] = d.z;
     }
     const double det = e[0][0] * (e[1][1] * e[2][2] - e[1][2] * e[2][1]) -
                        e[0][1] * (e[1][0] * e[2][2] - e[1][2] * e[2][0]) +
@@ -70,190 +147,432 @@ TemplateGradient template_gradient(const int (&t)[4]) {
     return g;
 }
 
-std::vector<double> full_grid_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m,
-                                        int split, const std::vector<int32_t>& vertex, int64_t count) {
-    auto node = [&](int64_t i, int64_t j, int64_t k) { return (i * ny + j) * nz + k; };
-    TemplateGradient kuhn[6], even[5], odd[5];
-    for (int q = 0; q < 6; ++q) kuhn[q] = template_gradient(kKuhn[q]);
-    for (int q = 0; q < 5; ++q) {
-        even[q] = template_gradient(kFiveEven[q]);
-        odd[q] = template_gradient(kFiveOdd[q]);
-    }
-    std::vector<double> acc(static_cast<size_t>(4 * count), 0.0);
-    for (int64_t i = 0; i + 1 < nx; ++i)
-        for (int64_t j = 0; j + 1 < ny; ++j)
-            for (int64_t k = 0; k + 1 < nz; ++k) {
-                int32_t ids[8];
-                double f[8];
-                bool any = false;
-                for (int c = 0; c < 8; ++c) {
-                    const int64_t nd = node(i + (c >> 2), j + ((c >> 1) & 1), k + (c & 1));
-                    ids[c] = vertex[nd];
-                    f[c] = values[nd];
-                    any = any || ids[c] >= 0;
-                }
-                if (!any) continue;
-                const bool is_odd = (i + j + k) & 1;
-                const int tets = split == 6 ? 6 : 5;
-                for (int q = 0; q < tets; ++q) {
-                    const int(&t)[4] = split == 6 ? kKuhn[q] : (is_odd ? kFiveOdd[q] : kFiveEven[q]);
-                    const TemplateGradient& tg = split == 6 ? kuhn[q] : (is_odd ? odd[q] : even[q]);
-                    const double df[3] = {f[t[1]] - f[t[0]], f[t[2]] - f[t[0]], f[t[3]] - f[t[0]]};
-                    double g[3];
-                    for (int r = 0; r < 3; ++r) g[r] = tg.inv[r][0] * df[0] + tg.inv[r][1] * df[1] + tg.inv[r][2] * df[2];
-                    for (int v = 0; v < 4; ++v) {
-                        const int32_t id = ids[t[v]];
-                        if (id < 0) continue;
-                        double* a = &acc[4 * static_cast<size_t>(id)];
-                        a[0] += tg.volume * g[0];
-                        a[1] += tg.volume * g[1];
-                        a[2] += tg.volume * g[2];
-                        a[3] += tg.volume;
-                    }
-                }
-            }
-    // Index space to world: x = A i + b, so grad_x = A^-T grad_i.
-    const double a[3][3] = {{m[0], m[1], m[2]}, {m[4], m[5], m[6]}, {m[8], m[9], m[10]}};
-    const double det = a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) -
-                       a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0]) +
-                       a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0]);
-    double inv_t[3][3];  // (A^-1)^T = cofactor(A) / det
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) {
-            const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
-            inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det;
-        }
-    std::vector<double> out(static_cast<size_t>(3 * count), 0.0);
-    for (int64_t v = 0; v < count; ++v) {
-        const double* s = &acc[4 * v];
-        if (!(s[3] > 0)) continue;
-        const double gi[3] = {s[0] / s[3], s[1] / s[3], s[2] / s[3]};
-        for (int r = 0; r < 3; ++r) out[3 * v + r] = inv_t[r][0] * gi[0] + inv_t[r][1] * gi[1] + inv_t[r][2] * gi[2];
-    }
-    return out;
+uint64_t spread3(uint64_t x) {
+    x &= 0x1fffff;
+    x = (x | x << 32) & 0x1f00000000ffffULL;
+    x = (x | x << 16) & 0x1f0000ff0000ffULL;
+    x = (x | x << 8) & 0x100f00f00f00f00fULL;
+    x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
+    x = (x | x << 2) & 0x1249249249249249ULL;
+    return x;
 }
+
+constexpr int kBrick = 8;  // cells per brick side
+
+struct UnionFind {
+    std::vector<int32_t> parent;
+    explicit UnionFind(int64_t n) : parent(static_cast<size_t>(n)) {
+        for (int64_t i = 0; i < n; ++i) parent[i] = static_cast<int32_t>(i);
+    }
+    int32_t find(int32_t x) {
+        while (parent[x] != x) {
+            parent[x] = parent[parent[x]];
+            x = parent[x];
+        }
+        return x;
+    }
+    void unite(int32_t a, int32_t b) {
+        a = find(a);
+        b = find(b);
+        if (a != b) parent[std::max(a, b)] = std::min(a, b);
+    }
+};
 
 }  // namespace
 
-GridTets grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m, int split,
-                      const GridActivity& activity, const std::function<bool(double)>& poll) {
+GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m, int split,
+                            const GridActivity& activity, const std::string& field, int threads,
+                            const std::function<bool(double)>& poll) {
+    const auto start = std::chrono::steady_clock::now();
     if (split != 5 && split != 6) fail(ErrorKind::InvalidArgument, "split must be 5 or 6, got ", split);
     if (nx < 2 || ny < 2 || nz < 2)
         fail(ErrorKind::InvalidArgument, "values: a grid needs at least 2 nodes along each axis, got (", nx, ", ", ny,
              ", ", nz, ")");
-    for (int64_t i = 0; i < nx * ny * nz; ++i)
-        if (!std::isfinite(values[i])) {
-            const int64_t x = i / (ny * nz), y = (i / nz) % ny, z = i % nz;
-            fail(ErrorKind::NonFinite, "values[", x, ", ", y, ", ", z, "] = ", values[i], " is not finite");
-        }
     for (int i = 0; i < 16; ++i)
         if (!std::isfinite(m[i])) fail(ErrorKind::NonFinite, "index_to_world has a non-finite entry ", m[i]);
+    const double det_m = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
+                         m[2] * (m[4] * m[9] - m[5] * m[8]);
+    if (!(det_m != 0.0)) fail(ErrorKind::InvalidArgument, "index_to_world is singular: the grid would be flat");
+    threads = resolve_thread_count(threads);
+    auto stage = [&](double fraction) {
+        if (poll && poll(fraction)) fail(ErrorKind::Cancelled, "grid conversion cancelled");
+    };
+
+    const int64_t nodes = nx * ny * nz;
+    {  // Finite values, the first offender named.
+        std::atomic<int64_t> first{std::numeric_limits<int64_t>::max()};
+        parallel_for(nodes, threads, 1 << 18, [&](int64_t begin, int64_t end) {
+            for (int64_t i = begin; i < end; ++i)
+                if (!std::isfinite(values[i])) {
+                    int64_t seen = first.load();
+                    while (i < seen && !first.compare_exchange_weak(seen, i)) {
+                    }
+                    return;
+                }
+        });
+        const int64_t i = first.load();
+        if (i != std::numeric_limits<int64_t>::max())
+            fail(ErrorKind::NonFinite, "values[", i / (ny * nz), ", ", (i / nz) % ny, ", ", i % nz, "] = ", values[i],
+                 " is not finite");
+    }
 
     const int64_t cx = nx - 1, cy = ny - 1, cz = nz - 1;
-    GridTets out;
-    out.cells_total = cx * cy * cz;
+    const int64_t cells = cx * cy * cz;
+    GridConversion out;
+    out.cells_total = cells;
     auto node = [&](int64_t i, int64_t j, int64_t k) { return (i * ny + j) * nz + k; };
+    auto cell_index = [&](int64_t i, int64_t j, int64_t k) { return (i * cy + j) * cz + k; };
     auto corner_node = [&](int64_t i, int64_t j, int64_t k, int c) {
         return node(i + (c >> 2), j + ((c >> 1) & 1), k + (c & 1));
     };
-    auto keep_cell = [&](int64_t i, int64_t j, int64_t k) -> bool {
-        if (activity.mask) return activity.mask[(i * cy + j) * cz + k] != 0;
-        if (!activity.cull_by_value) return true;
-        double lo = values[corner_node(i, j, k, 0)], hi = lo;
-        for (int c = 1; c < 8; ++c) {
-            const double v = values[corner_node(i, j, k, c)];
-            lo = std::min(lo, v);
-            hi = std::max(hi, v);
-        }
-        for (size_t s = 0; s < activity.support_lo.size(); ++s)
-            if (lo < activity.support_hi[s] && hi > activity.support_lo[s]) return true;
-        for (double c : activity.isovalues)
-            if (lo <= c && c <= hi) return true;
-        return false;
-    };
 
-    // Pass 1: active cells and the nodes they use.
-    std::vector<uint8_t> kept(static_cast<size_t>(out.cells_total), 0);
-    std::vector<int32_t> vertex(static_cast<size_t>(nx * ny * nz), -1);
-    int64_t cells_done = 0, next_poll = 1 << 20;
-    const double total_work = 2.0 * static_cast<double>(out.cells_total);
-    for (int64_t i = 0; i < cx; ++i) {
-        for (int64_t j = 0; j < cy; ++j)
-            for (int64_t k = 0; k < cz; ++k) {
-                if (!keep_cell(i, j, k)) continue;
-                kept[(i * cy + j) * cz + k] = 1;
-                ++out.cells_kept;
-                for (int c = 0; c < 8; ++c) vertex[corner_node(i, j, k, c)] = 0;
-            }
-        cells_done += cy * cz;
-        if (poll && cells_done >= next_poll) {
-            next_poll = cells_done + (1 << 20);
-            if (poll(cells_done / total_work)) fail(ErrorKind::Cancelled, "grid conversion cancelled");
-        }
-    }
-    int64_t count = 0;
-    for (int64_t i = 0; i < nx; ++i)
-        for (int64_t j = 0; j < ny; ++j)
-            for (int64_t k = 0; k < nz; ++k) {
-                int32_t& id = vertex[node(i, j, k)];
-                if (id < 0) continue;
-                if (count >= INT32_MAX) fail(ErrorKind::InvalidArgument, "grid uses more than 2^31 - 1 nodes");
-                id = static_cast<int32_t>(count++);
-                out.points.push_back(m[0] * i + m[1] * j + m[2] * k + m[3]);
-                out.points.push_back(m[4] * i + m[5] * j + m[6] * k + m[7]);
-                out.points.push_back(m[8] * i + m[9] * j + m[10] * k + m[11]);
-                out.values.push_back(values[node(i, j, k)]);
-            }
-
-    out.gradients = full_grid_gradients(values, nx, ny, nz, m, split, vertex, count);
-
-    // Pass 2: tets of the active cells, each positively oriented: a template
-    // tet keeps its vertex order when its orientation in index space times the
-    // sign of the index-to-world determinant is positive.
-    const double det_m = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
-                         m[2] * (m[4] * m[9] - m[5] * m[8]);
-    auto oriented = [&](const int (&t)[4]) {
-        double p[4][3];
-        for (int i = 0; i < 4; ++i) {
-            p[i][0] = t[i] >> 2;
-            p[i][1] = (t[i] >> 1) & 1;
-            p[i][2] = t[i] & 1;
-        }
-        return tet_det(p[0], p[1], p[2], p[3]) * det_m > 0;
-    };
-    bool keep_kuhn[6], keep_even[5], keep_odd[5];
-    for (int q = 0; q < 6; ++q) keep_kuhn[q] = oriented(kKuhn[q]);
-    for (int q = 0; q < 5; ++q) {
-        keep_even[q] = oriented(kFiveEven[q]);
-        keep_odd[q] = oriented(kFiveOdd[q]);
-    }
-    auto emit = [&](const int (&t)[4], bool keep, const int64_t ids[8]) {
-        out.tets.push_back(ids[t[0]]);
-        out.tets.push_back(ids[t[1]]);
-        out.tets.push_back(ids[keep ? t[2] : t[3]]);
-        out.tets.push_back(ids[keep ? t[3] : t[2]]);
-    };
-    out.tets.reserve(static_cast<size_t>(4 * split * out.cells_kept));
-    for (int64_t i = 0; i < cx; ++i) {
-        for (int64_t j = 0; j < cy; ++j)
-            for (int64_t k = 0; k < cz; ++k) {
-                if (!kept[(i * cy + j) * cz + k]) continue;
-                int64_t ids[8];
-                for (int c = 0; c < 8; ++c) ids[c] = vertex[corner_node(i, j, k, c)];
-                if (split == 6) {
-                    for (int q = 0; q < 6; ++q) emit(kKuhn[q], keep_kuhn[q], ids);
-                } else if ((i + j + k) & 1) {
-                    for (int q = 0; q < 5; ++q) emit(kFiveOdd[q], keep_odd[q], ids);
-                } else {
-                    for (int q = 0; q < 5; ++q) emit(kFiveEven[q], keep_even[q], ids);
+    // Kept cells.
+    std::vector<uint8_t> keep(static_cast<size_t>(cells), 0);
+    parallel_for(cx, threads, 1, [&](int64_t i0, int64_t i1) {
+        for (int64_t i = i0; i < i1; ++i)
+            for (int64_t j = 0; j < cy; ++j)
+                for (int64_t k = 0; k < cz; ++k) {
+                    bool kept = true;
+                    if (activity.mask) {
+                        kept = activity.mask[cell_index(i, j, k)] != 0;
+                    } else if (activity.cull_by_value) {
+                        double lo = values[corner_node(i, j, k, 0)], hi = lo;
+                        for (int c = 1; c < 8; ++c) {
+                            const double v = values[corner_node(i, j, k, c)];
+                            lo = std::min(lo, v);
+                            hi = std::max(hi, v);
+                        }
+                        kept = false;
+                        for (size_t s = 0; s < activity.support_lo.size() && !kept; ++s)
+                            kept = lo < activity.support_hi[s] && hi > activity.support_lo[s];
+                        for (size_t s = 0; s < activity.isovalues.size() && !kept; ++s)
+                            kept = lo <= activity.isovalues[s] && activity.isovalues[s] <= hi;
+                    }
+                    keep[cell_index(i, j, k)] = kept ? 1 : 0;
                 }
+    });
+    stage(0.1);
+
+    // Cell ranks: bricks of 8^3 cells in Morton order, cells within a brick in
+    // Morton order.
+    const int64_t bx = (cx + kBrick - 1) / kBrick, by = (cy + kBrick - 1) / kBrick, bz = (cz + kBrick - 1) / kBrick;
+    std::vector<std::pair<uint64_t, int64_t>> bricks(static_cast<size_t>(bx * by * bz));
+    for (int64_t b = 0; b < bx * by * bz; ++b) {
+        const int64_t i = b / (by * bz), j = (b / bz) % by, k = b % bz;
+        bricks[b] = {spread3(i) | spread3(j) << 1 | spread3(k) << 2, b};
+    }
+    std::sort(bricks.begin(), bricks.end());
+    int local[kBrick * kBrick * kBrick][3];
+    for (int code = 0; code < kBrick * kBrick * kBrick; ++code) {
+        int c[3] = {0, 0, 0};
+        for (int bit = 0; bit < 3; ++bit)
+            for (int axis = 0; axis < 3; ++axis) c[axis] |= ((code >> (3 * bit + axis)) & 1) << bit;
+        local[code][0] = c[0];
+        local[code][1] = c[1];
+        local[code][2] = c[2];
+    }
+    auto for_brick_cells = [&](int64_t brick, auto&& body) {
+        const int64_t b = bricks[brick].second;
+        const int64_t i0 = (b / (by * bz)) * kBrick, j0 = ((b / bz) % by) * kBrick, k0 = (b % bz) * kBrick;
+        for (const auto& l : local) {
+            const int64_t i = i0 + l[0], j = j0 + l[1], k = k0 + l[2];
+            if (i < cx && j < cy && k < cz) body(i, j, k);
+        }
+    };
+    const int64_t nb = static_cast<int64_t>(bricks.size());
+    std::vector<int64_t> brick_start(static_cast<size_t>(nb + 1), 0);
+    parallel_for(nb, threads, 16, [&](int64_t b0, int64_t b1) {
+        for (int64_t b = b0; b < b1; ++b) {
+            int64_t n = 0;
+            for_brick_cells(b, [&](int64_t i, int64_t j, int64_t k) { n += keep[cell_index(i, j, k)]; });
+            brick_start[b + 1] = n;
+        }
+    });
+    for (int64_t b = 0; b < nb; ++b) brick_start[b + 1] += brick_start[b];
+    const int64_t kept_cells = brick_start[nb];
+    out.cells_kept = kept_cells;
+    const int nt = split == 6 ? 6 : 5;
+    if (kept_cells * nt > kMaxTets)
+        fail(ErrorKind::InvalidArgument, "the grid would make ", kept_cells * nt, " tets, more than the limit of ",
+             kMaxTets, "; crop or resample it");
+    std::vector<int32_t> cell_rank(static_cast<size_t>(cells), -1);
+    std::vector<int64_t> kept_cell(static_cast<size_t>(kept_cells));
+    parallel_for(nb, threads, 16, [&](int64_t b0, int64_t b1) {
+        for (int64_t b = b0; b < b1; ++b) {
+            int64_t r = brick_start[b];
+            for_brick_cells(b, [&](int64_t i, int64_t j, int64_t k) {
+                const int64_t c = cell_index(i, j, k);
+                if (!keep[c]) return;
+                cell_rank[c] = static_cast<int32_t>(r);
+                kept_cell[r++] = c;
+            });
+        }
+    });
+    stage(0.2);
+
+    // Vertices by first use along the cells.
+    std::vector<int32_t> vertex(static_cast<size_t>(nodes), -1);
+    std::vector<int64_t> vertex_node;
+    vertex_node.reserve(static_cast<size_t>(std::min<int64_t>(nodes, 8 * kept_cells)));
+    for (int64_t r = 0; r < kept_cells; ++r) {
+        const int64_t c = kept_cell[r];
+        const int64_t i = c / (cy * cz), j = (c / cz) % cy, k = c % cz;
+        for (int q = 0; q < 8; ++q) {
+            int32_t& id = vertex[corner_node(i, j, k, q)];
+            if (id >= 0) continue;
+            if (vertex_node.size() >= static_cast<size_t>(std::numeric_limits<int32_t>::max()))
+                fail(ErrorKind::InvalidArgument, "the grid uses more than 2^31 - 1 nodes");
+            id = static_cast<int32_t>(vertex_node.size());
+            vertex_node.push_back(corner_node(i, j, k, q));
+        }
+        if ((r & 0xfffff) == 0xfffff) stage(0.2 + 0.1 * r / kept_cells);
+    }
+    const int64_t nv = static_cast<int64_t>(vertex_node.size());
+    stage(0.3);
+
+    TetMeshParts parts;
+    parts.points.resize(static_cast<size_t>(3 * nv));
+    std::vector<double>& field_values = parts.fields[field];
+    field_values.resize(static_cast<size_t>(nv));
+    parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
+        for (int64_t v = v0; v < v1; ++v) {
+            const int64_t n = vertex_node[v];
+            const double i = static_cast<double>(n / (ny * nz)), j = static_cast<double>((n / nz) % ny),
+                         k = static_cast<double>(n % nz);
+            double* p = &parts.points[3 * v];
+            p[0] = m[0] * i + m[1] * j + m[2] * k + m[3];
+            p[1] = m[4] * i + m[5] * j + m[6] * k + m[7];
+            p[2] = m[8] * i + m[9] * j + m[10] * k + m[11];
+            field_values[v] = values[n];
+        }
+    });
+
+    // Green–Gauss gradients over every cell of the grid, scattered from each
+    // cell's tets to its used corners, brick by brick in the cells' order (so
+    // the corners' vertices are near in memory); bricks in eight colours of
+    // the parities of their coordinates, one colour at a time, so no two
+    // threads add to one node.
+    const Templates templates = make_templates(split, det_m);
+    TemplateGradient tg[2][6];
+    for (int parity = 0; parity < 2; ++parity)
+        for (int q = 0; q < nt; ++q) tg[parity][q] = template_gradient(templates.tets[parity][q]);
+    std::vector<double> acc(static_cast<size_t>(4 * nv), 0.0);
+    std::vector<int64_t> of_colour[8];
+    for (int64_t b = 0; b < nb; ++b) {
+        const int64_t id = bricks[b].second;
+        of_colour[((id / (by * bz)) & 1) * 4 + (((id / bz) % by) & 1) * 2 + ((id % bz) & 1)].push_back(b);
+    }
+    for (const std::vector<int64_t>& colour : of_colour) {
+        parallel_for(static_cast<int64_t>(colour.size()), threads, 1, [&](int64_t c0, int64_t c1) {
+            for (int64_t c = c0; c < c1; ++c)
+                for_brick_cells(colour[c], [&](int64_t i, int64_t j, int64_t k) {
+                        int32_t ids[8];
+                        double f[8];
+                        bool any = false;
+                        for (int c = 0; c < 8; ++c) {
+                            const int64_t nd = corner_node(i, j, k, c);
+                            ids[c] = vertex[nd];
+                            f[c] = values[nd];
+                            any = any || ids[c] >= 0;
+                        }
+                        if (!any) return;
+                        if (split == 6) {
+                            // Kuhn tets have equal volumes, and in index space each
+                            // gradient component is one difference along its path.
+                            for (int q = 0; q < 6; ++q) {
+                                const int* c = kKuhn[q];
+                                double gi[3];
+                                for (int step = 0; step < 3; ++step)
+                                    gi[step_axis(c[step], c[step + 1])] = f[c[step + 1]] - f[c[step]];
+                                for (int v = 0; v < 4; ++v) {
+                                    const int32_t id = ids[c[v]];
+                                    if (id < 0) continue;
+                                    double* a = &acc[4 * static_cast<size_t>(id)];
+                                    a[0] += gi[0];
+                                    a[1] += gi[1];
+                                    a[2] += gi[2];
+                                    a[3] += 1.0;
+                                }
+                            }
+                            return;
+                        }
+                        const int parity = static_cast<int>((i + j + k) & 1);
+                        for (int q = 0; q < nt; ++q) {
+                            const int* t = templates.tets[parity][q];
+                            const TemplateGradient& g = tg[parity][q];
+                            const double df[3] = {f[t[1]] - f[t[0]], f[t[2]] - f[t[0]], f[t[3]] - f[t[0]]};
+                            double gi[3];
+                            for (int r = 0; r < 3; ++r)
+                                gi[r] = g.inv[r][0] * df[0] + g.inv[r][1] * df[1] + g.inv[r][2] * df[2];
+                            for (int v = 0; v < 4; ++v) {
+                                const int32_t id = ids[t[v]];
+                                if (id < 0) continue;
+                                double* a = &acc[4 * static_cast<size_t>(id)];
+                                a[0] += g.volume * gi[0];
+                                a[1] += g.volume * gi[1];
+                                a[2] += g.volume * gi[2];
+                                a[3] += g.volume;
+                            }
+                        }
+                });
+        });
+    }
+    {
+        // Index space to world: x = A i + b, so grad_x = A^-T grad_i.
+        const double a[3][3] = {{m[0], m[1], m[2]}, {m[4], m[5], m[6]}, {m[8], m[9], m[10]}};
+        double inv_t[3][3];  // (A^-1)^T = cofactor(A) / det
+        for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c) {
+                const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
+                inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
             }
-        cells_done += cy * cz;
-        if (poll && cells_done >= next_poll) {
-            next_poll = cells_done + (1 << 20);
-            if (poll(cells_done / total_work)) fail(ErrorKind::Cancelled, "grid conversion cancelled");
+        std::vector<double>& grads = parts.gradients[field];
+        grads.assign(static_cast<size_t>(3 * nv), 0.0);
+        parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
+            for (int64_t v = v0; v < v1; ++v) {
+                const double* s = &acc[4 * v];
+                if (!(s[3] > 0)) continue;
+                const double gi[3] = {s[0] / s[3], s[1] / s[3], s[2] / s[3]};
+                for (int r = 0; r < 3; ++r)
+                    grads[3 * v + r] = inv_t[r][0] * gi[0] + inv_t[r][1] * gi[1] + inv_t[r][2] * gi[2];
+            }
+        });
+    }
+    acc = std::vector<double>();
+    stage(0.5);
+
+    // Tets and their neighbours, by cell rank.
+    const int64_t num_tets = kept_cells * nt;
+    parts.tets.resize(static_cast<size_t>(4 * num_tets));
+    parts.neighbors.resize(static_cast<size_t>(4 * num_tets));
+    const int64_t dims[3] = {cx, cy, cz};
+    parallel_for(nb, threads, 4, [&](int64_t b0, int64_t b1) {
+        for (int64_t b = b0; b < b1; ++b) {
+            int64_t r = brick_start[b];
+            for_brick_cells(b, [&](int64_t i, int64_t j, int64_t k) {
+                if (!keep[cell_index(i, j, k)]) return;
+                const int64_t ijk[3] = {i, j, k};
+                const int parity = split == 6 ? 0 : static_cast<int>((i + j + k) & 1);
+                int32_t ids[8];
+                for (int q = 0; q < 8; ++q) ids[q] = vertex[corner_node(i, j, k, q)];
+                // Ranks of the six face neighbours (dir = 2 axis + side), -1 where not kept.
+                int32_t beyond[6];
+                for (int dir = 0; dir < 6; ++dir) {
+                    int64_t n[3] = {ijk[0], ijk[1], ijk[2]};
+                    n[dir / 2] += (dir & 1) ? 1 : -1;
+                    beyond[dir] = n[dir / 2] < 0 || n[dir / 2] >= dims[dir / 2]
+                                      ? -1
+                                      : cell_rank[cell_index(n[0], n[1], n[2])];
+                }
+                for (int q = 0; q < nt; ++q) {
+                    const int64_t t = r * nt + q;
+                    const int* tv = templates.tets[parity][q];
+                    for (int v = 0; v < 4; ++v) parts.tets[4 * t + v] = ids[tv[v]];
+                    for (int f = 0; f < 4; ++f) {
+                        const Templates::Across& a = templates.across[parity][q][f];
+                        int32_t ref = kNoNeighbor;
+                        if (a.dir < 0) ref = pack_face_ref(static_cast<int32_t>(r * nt + a.tet), a.face);
+                        else if (beyond[a.dir] >= 0)
+                            ref = pack_face_ref(static_cast<int32_t>(int64_t(beyond[a.dir]) * nt + a.tet), a.face);
+                        parts.neighbors[4 * t + f] = ref;
+                    }
+                }
+                ++r;
+            });
+        }
+    });
+    stage(0.8);
+
+    // The boundary: faces without a neighbour, in order.
+    {
+        const int64_t chunk = 1 << 16;
+        const int64_t chunks = (num_tets + chunk - 1) / chunk;
+        std::vector<int64_t> offset(static_cast<size_t>(chunks + 1), 0);
+        parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
+            for (int64_t c = c0; c < c1; ++c) {
+                int64_t n = 0;
+                for (int64_t f = 4 * c * chunk; f < 4 * std::min(num_tets, (c + 1) * chunk); ++f)
+                    n += parts.neighbors[f] == kNoNeighbor;
+                offset[c + 1] = n;
+            }
+        });
+        for (int64_t c = 0; c < chunks; ++c) offset[c + 1] += offset[c];
+        parts.boundary.resize(static_cast<size_t>(offset[chunks]));
+        parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
+            for (int64_t c = c0; c < c1; ++c) {
+                int64_t o = offset[c];
+                for (int64_t f = 4 * c * chunk; f < 4 * std::min(num_tets, (c + 1) * chunk); ++f)
+                    if (parts.neighbors[f] == kNoNeighbor) parts.boundary[o++] = static_cast<int32_t>(f);
+            }
+        });
+    }
+
+    // The report: what construction would have found.
+    MeshReport& report = parts.report;
+    report.num_points = report.used_points = nv;
+    report.num_tets = num_tets;
+    report.boundary_faces = static_cast<int64_t>(parts.boundary.size());
+    report.interior_faces = (4 * num_tets - report.boundary_faces) / 2;
+    {
+        UnionFind cells_uf(kept_cells);
+        for (int64_t r = 0; r < kept_cells; ++r) {
+            const int64_t c = kept_cell[r];
+            const int64_t i = c / (cy * cz), j = (c / cz) % cy, k = c % cz;
+            if (i + 1 < cx && cell_rank[cell_index(i + 1, j, k)] >= 0)
+                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i + 1, j, k)]);
+            if (j + 1 < cy && cell_rank[cell_index(i, j + 1, k)] >= 0)
+                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j + 1, k)]);
+            if (k + 1 < cz && cell_rank[cell_index(i, j, k + 1)] >= 0)
+                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j, k + 1)]);
+        }
+        for (int64_t r = 0; r < kept_cells; ++r) report.components += cells_uf.find(static_cast<int32_t>(r)) == r;
+    }
+    {
+        // Each template's quality in the world, for the cells that use it.
+        int64_t cells_of_parity[2] = {kept_cells, 0};
+        if (split == 5) {
+            cells_of_parity[0] = cells_of_parity[1] = 0;
+            for (int64_t r = 0; r < kept_cells; ++r) {
+                const int64_t c = kept_cell[r];
+                ++cells_of_parity[((c / (cy * cz)) + ((c / cz) % cy) + (c % cz)) & 1];
+            }
+        }
+        report.min_quality = kept_cells > 0 ? std::numeric_limits<double>::infinity() : 0.0;
+        for (int parity = 0; parity < 2; ++parity) {
+            if (cells_of_parity[parity] == 0) continue;
+            for (int q = 0; q < nt; ++q) {
+                double p[4][3];
+                for (int v = 0; v < 4; ++v) {
+                    const Vec3d o = corner_offset(templates.tets[parity][q][v]);
+                    for (int r = 0; r < 3; ++r) p[v][r] = m[4 * r] * o.x + m[4 * r + 1] * o.y + m[4 * r + 2] * o.z;
+                }
+                double longest = 0.0;
+                for (int a = 0; a < 4; ++a)
+                    for (int b = a + 1; b < 4; ++b) {
+                        const double dx = p[a][0] - p[b][0], dy = p[a][1] - p[b][1], dz = p[a][2] - p[b][2];
+                        longest = std::max(longest, dx * dx + dy * dy + dz * dz);
+                    }
+                const double quality =
+                    6.0 * std::sqrt(2.0) * std::abs(tet_det(p[0], p[1], p[2], p[3])) / 6.0 / (longest * std::sqrt(longest));
+                report.min_quality = std::min(report.min_quality, quality);
+                if (quality < 1e-4) report.sliver_tets += cells_of_parity[parity];
+            }
         }
     }
+    {
+        Vec3d lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
+        for (int64_t v = 0; v < nv; ++v) {
+            const double* p = &parts.points[3 * v];
+            lo = Vec3d{std::min(lo.x, p[0]), std::min(lo.y, p[1]), std::min(lo.z, p[2])};
+            hi = Vec3d{std::max(hi.x, p[0]), std::max(hi.y, p[1]), std::max(hi.z, p[2])};
+        }
+        if (nv == 0) lo = hi = Vec3d{0, 0, 0};
+        report.bounds_min = lo;
+        report.bounds_max = hi;
+    }
+    stage(0.9);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    out.mesh = std::make_unique<TetMesh>(std::move(parts), seconds);
     return out;
 }
 

@@ -1,10 +1,20 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
-// Regular grid to tetrahedra (method §1): grid nodes become shared vertices,
-// each cell becomes 6 tets (Kuhn split along its main diagonal, the same cut
-// the hexahedron splitter makes on a structured grid) or 5 tets (a central
-// tet and four corners, mirrored on alternate cells so shared faces agree).
-// Only active cells are kept and only their vertices, with compact indices.
+// Regular grid to tetrahedra, built from the grid's structure: grid nodes
+// become shared vertices, each kept cell 6 tets (Kuhn split along its main
+// diagonal, the same cut the hexahedron splitter makes on a structured grid)
+// or 5 tets (a central tet and four corners, mirrored on alternate cells so
+// shared faces agree). Only kept cells become tets and only their nodes
+// vertices, compactly numbered.
+//
+// Nothing is searched or validated after the fact: the tets are positively
+// oriented by construction, their neighbours come from template tables (the
+// tet across each face, in this cell or the next), the boundary is the faces
+// whose neighbour cell is not kept, components are those of the kept cells,
+// and the work runs in parallel. Cells are numbered in bricks of 8^3 in
+// Morton order (bricks in Morton order too) and vertices by first use along
+// them, so neighbouring rays and consecutive steps touch nearby memory
+// without a sort.
 //
 // Vertex gradients are the Green–Gauss (volume-weighted) mean over the tets of
 // every grid cell around the node, kept or not, so shading does not change
@@ -14,7 +24,11 @@
 
 #include <cstdint>
 #include <functional>
+#include <memory>
+#include <string>
 #include <vector>
+
+#include "tet_mesh.h"
 
 namespace tetvol {
 
@@ -27,19 +41,18 @@ struct GridActivity {
     std::vector<double> isovalues;
 };
 
-struct GridTets {
-    std::vector<double> points;     // n * 3, world coordinates
-    std::vector<int64_t> tets;      // m * 4
-    std::vector<double> values;     // n
-    std::vector<double> gradients;  // n * 3: Green–Gauss over the whole grid (see below)
+struct GridConversion {
+    std::unique_ptr<TetMesh> mesh;  // the field under `field`, its full-grid gradients given
     int64_t cells_total = 0;
     int64_t cells_kept = 0;
 };
 
 // values: nx * ny * nz node values in C order (x slowest). index_to_world: 4x4
-// row-major matrix applied to (i, j, k, 1). poll(fraction) is called about
-// every million cells; returning true stops with Error(Cancelled).
-GridTets grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* index_to_world,
-                      int split, const GridActivity& activity, const std::function<bool(double)>& poll);
+// row-major affine matrix applied to (i, j, k, 1), finite and invertible.
+// poll(fraction) is called now and then; returning true stops with
+// Error(Cancelled).
+GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* index_to_world,
+                            int split, const GridActivity& activity, const std::string& field, int threads,
+                            const std::function<bool(double)>& poll);
 
 }  // namespace tetvol

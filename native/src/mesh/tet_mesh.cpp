@@ -190,6 +190,16 @@ TetMesh::TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_te
     m_construction_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 }
 
+TetMesh::TetMesh(TetMeshParts parts, double construction_seconds)
+    : m_points(std::move(parts.points)),
+      m_tets(std::move(parts.tets)),
+      m_neighbors(std::move(parts.neighbors)),
+      m_boundary(std::move(parts.boundary)),
+      m_fields(std::move(parts.fields)),
+      m_gradients(std::move(parts.gradients)),
+      m_report(parts.report),
+      m_construction_seconds(construction_seconds) {}
+
 const std::vector<double>* TetMesh::given_gradients(const std::string& name) const {
     auto it = m_gradients.find(name);
     return it == m_gradients.end() ? nullptr : &it->second;

@@ -54,6 +54,20 @@ struct MeshOptions {
 
 class Canceller;
 
+// A mesh whose maker guarantees everything construction would check or fix
+// (grid_to_tets builds one from a grid's structure): positively oriented tets
+// of distinct, used vertices, their face references and sorted boundary, and
+// a report that says so.
+struct TetMeshParts {
+    std::vector<double> points;
+    std::vector<int32_t> tets;
+    std::vector<int32_t> neighbors;
+    std::vector<int32_t> boundary;
+    std::map<std::string, std::vector<double>> fields;
+    std::map<std::string, std::vector<double>> gradients;
+    MeshReport report;
+};
+
 class TetMesh {
 public:
     // points: n*3 doubles; tets: m*4 vertex indices (any integer width, passed
@@ -64,6 +78,9 @@ public:
     TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_tets,
             std::map<std::string, std::vector<double>> fields, const MeshOptions& options,
             std::map<std::string, std::vector<double>> gradients = {});
+
+    // Takes parts as they are (see TetMeshParts); construction_seconds: the maker's time.
+    TetMesh(TetMeshParts parts, double construction_seconds);
 
     int64_t num_points() const { return static_cast<int64_t>(m_points.size() / 3); }
     int64_t num_tets() const { return static_cast<int64_t>(m_tets.size() / 4); }

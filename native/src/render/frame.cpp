@@ -159,9 +159,11 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     for (int32_t i = 0; i < n; ++i) {
         const SceneVolume& v = scene.volumes()[i];
         PreparedMesh& mesh = *v.mesh;
-        const bool cached = mesh.has_field(v.field);
-        const PreparedField& field = mesh.field(v.field, threads);
-        if (!cached) result.field_seconds += field.seconds;
+        // Gradients only for what reads them: isosurfaces with smooth normals.
+        const bool gradients = v.isosurfaces.size() > 0 && settings.normals == NormalMode::Smooth;
+        double built = 0.0;
+        const PreparedField& field = mesh.field(v.field, threads, gradients, &built);
+        result.field_seconds += built;
         fields[i] = &field;
         // The volume's world size: its box's diagonal through the linear part's norm (an upper bound).
         const Vec3d extent = mesh.mesh().report().bounds_max - mesh.mesh().report().bounds_min;

@@ -129,27 +129,27 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     m_hi = hi_f;
     m_scale = std::max(length(hi_f - lo_f), std::numeric_limits<float>::min());
 
-    // Records: per face, in the rank order of the opposite vertex, the tet
-    // beyond it and the vertex a ray meets there (kernels/mesh_view.h).
+    // Topology: per face, in the rank order of the opposite vertex, the tet
+    // beyond it, and per tet the XOR of its vertices (kernels/mesh_view.h).
     const std::vector<int32_t>& neighbors = mesh.neighbors();
-    m_records.resize(static_cast<size_t>(m));
+    m_next.resize(static_cast<size_t>(4 * m));
+    m_vertex_xor.resize(static_cast<size_t>(m));
+    // Without reordering (and every point used) render and mesh numbering are one.
+    const bool same_numbering = !options.reorder && static_cast<int64_t>(m_vertex_order.size()) == n;
     parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
         for (int64_t r = begin; r < end; ++r) {
-            const int32_t t = m_tet_order[r];
+            const int32_t t = same_numbering ? static_cast<int32_t>(r) : m_tet_order[r];
             int32_t ids[4];
-            tet_vertices(r, ids);
-            TetRecord& rec = m_records[r];
+            if (same_numbering)
+                for (int k = 0; k < 4; ++k) ids[k] = tets[4 * r + k];
+            else
+                tet_vertices(r, ids);
+            m_vertex_xor[r] = ids[0] ^ ids[1] ^ ids[2] ^ ids[3];
             for (int k = 0; k < 4; ++k) {
-                const int slot = vertex_rank(ids, k);
                 const int32_t ref = neighbors[4 * t + k];
-                if (ref == kNoNeighbor) {
-                    rec.link[slot][0] = kNoNeighbor;
-                    rec.link[slot][1] = ids[k];
-                } else {
-                    const int32_t other = face_ref_tet(ref);
-                    rec.link[slot][0] = tet_rank[other];
-                    rec.link[slot][1] = m_point_to_vertex[tets[4 * other + face_ref_face(ref)]];
-                }
+                int32_t other = kNoNeighbor;
+                if (ref != kNoNeighbor) other = same_numbering ? face_ref_tet(ref) : tet_rank[face_ref_tet(ref)];
+                m_next[4 * r + vertex_rank(ids, k)] = other;
             }
         }
     });
@@ -168,7 +168,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     }
     m_nodes = build_face_bvh(m_faces, m_positions, 1e-5f * m_scale);
     link_boundary_faces();
-    count_hanging_faces(threads);
+    if (!options.conforming) count_hanging_faces(threads);
     if (report.inconsistent_neighbors == 0) mark_final_boundary_faces(threads);
     m_seconds = seconds_since(start);
 }
@@ -222,7 +222,7 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
     for (size_t i = 0; i < m_faces.size(); ++i) {
         if (!final_face[i]) continue;
         const int32_t ref = m_faces[i].face_ref;
-        m_records[face_ref_tet(ref)].link[face_ref_face(ref)][0] = kBoundaryFinal;
+        m_next[4 * face_ref_tet(ref) + face_ref_face(ref)] = kBoundaryFinal;
         ++m_final_faces;
     }
 }
@@ -259,8 +259,9 @@ void PreparedMesh::count_hanging_faces(int threads) {
     std::vector<Vec4f> verts(m_positions.size());
     for (size_t i = 0; i < verts.size(); ++i) verts[i] = Vec4f{m_positions[i].x, m_positions[i].y, m_positions[i].z, 0};
     MeshView view;
-    view.tets = m_records.data();
-    view.num_tets = static_cast<int32_t>(m_records.size());
+    view.next = m_next.data();
+    view.vertex_xor = m_vertex_xor.data();
+    view.num_tets = static_cast<int32_t>(m_vertex_xor.size());
     view.verts = verts.data();
     view.num_verts = static_cast<int32_t>(verts.size());
     view.faces = m_faces.data();
@@ -291,69 +292,84 @@ void PreparedMesh::count_hanging_faces(int threads) {
     m_hanging_faces = hanging;
 }
 
-bool PreparedMesh::has_field(const std::string& name) {
+const PreparedField& PreparedMesh::field(const std::string& name, int threads, bool with_gradients, double* seconds) {
     std::lock_guard<std::mutex> lock(m_field_mutex);
-    return m_fields.count(name) > 0;
-}
-
-const PreparedField& PreparedMesh::field(const std::string& name, int threads) {
-    std::lock_guard<std::mutex> lock(m_field_mutex);
-    auto it = m_fields.find(name);
-    if (it != m_fields.end()) return *it->second;
     const auto start = Clock::now();
+    if (seconds) *seconds = 0.0;
     const std::vector<double>& values = m_mesh.field(name);
-    auto prepared = std::make_unique<PreparedField>();
+    std::unique_ptr<PreparedField>& slot = m_fields[name];
     const int64_t nv = num_verts();
-    prepared->verts.resize(static_cast<size_t>(nv));
-    double lo = nv > 0 ? std::numeric_limits<double>::infinity() : 0.0;
-    double hi = nv > 0 ? -std::numeric_limits<double>::infinity() : 0.0;
-    for (int64_t v = 0; v < nv; ++v) {
-        const double value = values[m_vertex_order[v]];
-        const Vec3f& p = m_positions[v];
-        prepared->verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>(value)};
-        lo = std::min(lo, value);
-        hi = std::max(hi, value);
+    bool built = false;
+    if (!slot) {
+        built = true;
+        auto prepared = std::make_unique<PreparedField>();
+        prepared->verts.resize(static_cast<size_t>(nv));
+        double lo = nv > 0 ? std::numeric_limits<double>::infinity() : 0.0;
+        double hi = nv > 0 ? -std::numeric_limits<double>::infinity() : 0.0;
+        for (int64_t v = 0; v < nv; ++v) {
+            const double value = values[m_vertex_order[v]];
+            lo = std::min(lo, value);
+            hi = std::max(hi, value);
+        }
+        prepared->min_value = lo;
+        prepared->max_value = hi;
+        prepared->value_scale = float_safe_scale(std::max(std::abs(lo), std::abs(hi)));
+        const double scale = prepared->value_scale;
+        PreparedField& out = *prepared;
+        parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+            for (int64_t v = begin; v < end; ++v) {
+                const Vec3f& p = m_positions[v];
+                out.verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>(values[m_vertex_order[v]] * scale)};
+            }
+        });
+        slot = std::move(prepared);
     }
-    prepared->min_value = lo;
-    prepared->max_value = hi;
-    prepared->value_scale = float_safe_scale(std::max(std::abs(lo), std::abs(hi)));
-    if (prepared->value_scale != 1.0)
-        for (int64_t v = 0; v < nv; ++v)
-            prepared->verts[v].w = static_cast<float>(values[m_vertex_order[v]] * prepared->value_scale);
-    const std::vector<double>* given = m_mesh.given_gradients(name);
-    const std::vector<double> grads =
-        given ? *given
-              : vertex_gradients(m_mesh.points().data(), m_mesh.num_points(), m_mesh.tets().data(), m_mesh.num_tets(),
-                                 values.data(), threads);
-    double largest = 0.0;
-    for (int64_t v = 0; v < nv; ++v) {
-        const double* g = &grads[3 * m_vertex_order[v]];
-        largest = std::max({largest, std::abs(g[0]), std::abs(g[1]), std::abs(g[2])});
+    PreparedField& field = *slot;
+    if (with_gradients && !field.grads.load(std::memory_order_acquire)) {
+        built = true;
+        const std::vector<double>* given = m_mesh.given_gradients(name);
+        const std::vector<double> computed =
+            given ? std::vector<double>()
+                  : vertex_gradients(m_mesh.points().data(), m_mesh.num_points(), m_mesh.tets().data(),
+                                     m_mesh.num_tets(), values.data(), threads);
+        const std::vector<double>& grads = given ? *given : computed;
+        double largest = 0.0;
+        for (int64_t v = 0; v < nv; ++v) {
+            const double* g = &grads[3 * m_vertex_order[v]];
+            largest = std::max({largest, std::abs(g[0]), std::abs(g[1]), std::abs(g[2])});
+        }
+        const double grad_scale = float_safe_scale(largest);
+        auto out = std::make_unique<std::vector<Vec3f>>(static_cast<size_t>(nv));
+        for (int64_t v = 0; v < nv; ++v) {
+            const double* g = &grads[3 * m_vertex_order[v]];
+            (*out)[v] = to_float(Vec3d{g[0], g[1], g[2]} * grad_scale);
+        }
+        field.grads.store(out.get(), std::memory_order_release);
+        field.grads_owner = std::move(out);
     }
-    const double grad_scale = float_safe_scale(largest);
-    prepared->grads.resize(static_cast<size_t>(nv));
-    for (int64_t v = 0; v < nv; ++v) {
-        const double* g = &grads[3 * m_vertex_order[v]];
-        prepared->grads[v] = to_float(Vec3d{g[0], g[1], g[2]} * grad_scale);
+    if (built) {
+        const double spent = seconds_since(start);
+        field.seconds += spent;
+        if (seconds) *seconds = spent;
     }
-    prepared->seconds = seconds_since(start);
-    auto& slot = m_fields[name];
-    slot = std::move(prepared);
-    return *slot;
+    return field;
 }
 
 const DeviceMesh& PreparedMesh::device_field(const std::string& name, const MeshView& view, double& uploaded_seconds,
                                              size_t& bytes) {
     std::lock_guard<std::mutex> lock(m_device_mutex);
-    DeviceMeshPtr& slot = m_device[name];
+    auto& slot = m_device[name];
     uploaded_seconds = 0.0;
-    if (!slot) {
+    // Again once the gradients exist (they come with the first frame that shades isosurfaces).
+    if (!slot.first || (view.grads && !slot.second)) {
         const auto start = Clock::now();
-        slot = upload_mesh(view);
+        slot.first.reset();
+        slot.first = upload_mesh(view);
+        slot.second = view.grads != nullptr;
         uploaded_seconds = seconds_since(start);
     }
-    bytes = device_bytes(*slot);
-    return *slot;
+    bytes = device_bytes(*slot.first);
+    return *slot.first;
 }
 
 Affine3d PreparedMesh::local_from_object() const {
@@ -367,10 +383,12 @@ Affine3d PreparedMesh::local_from_object() const {
 
 MeshView PreparedMesh::view(const PreparedField& field) const {
     MeshView v;
-    v.tets = m_records.data();
-    v.num_tets = static_cast<int32_t>(m_records.size());
+    v.next = m_next.data();
+    v.vertex_xor = m_vertex_xor.data();
+    v.num_tets = static_cast<int32_t>(m_vertex_xor.size());
     v.verts = field.verts.data();
-    v.grads = field.grads.data();
+    const std::vector<Vec3f>* grads = field.grads.load(std::memory_order_acquire);
+    v.grads = grads ? grads->data() : nullptr;
     v.num_verts = static_cast<int32_t>(field.verts.size());
     v.faces = m_faces.data();
     v.face_adjacent = m_face_adjacent.data();
@@ -439,20 +457,28 @@ int32_t PreparedMesh::locate(const Vec3d& point, int threads) const {
 }
 
 size_t PreparedMesh::memory_bytes() {
-    size_t bytes = m_mesh.memory_bytes() + m_records.size() * sizeof(TetRecord) + m_positions.size() * sizeof(Vec3f) +
+    size_t bytes = m_mesh.memory_bytes() + (m_next.size() + m_vertex_xor.size()) * sizeof(int32_t) +
+                   m_positions.size() * sizeof(Vec3f) +
                    m_faces.size() * sizeof(BoundaryFace) + m_nodes.size() * sizeof(BvhNode) +
                    (m_face_adjacent.size() + m_tet_order.size() + m_vertex_order.size() + m_tet_rank.size() +
                     m_point_to_vertex.size()) * sizeof(int32_t);
     std::lock_guard<std::mutex> lock(m_field_mutex);
     for (const auto& field : m_fields)
-        bytes += field.second->verts.size() * sizeof(Vec4f) + field.second->grads.size() * sizeof(Vec3f);
+        bytes += field.second->verts.size() * sizeof(Vec4f) +
+                 (field.second->grads_owner ? field.second->grads_owner->size() * sizeof(Vec3f) : 0);
     return bytes;
 }
 
-double PreparedMesh::bytes_per_tet() const {
-    const double m = std::max<double>(1.0, static_cast<double>(m_records.size()));
-    const double bytes = static_cast<double>(m_records.size()) * sizeof(TetRecord) +
-                         static_cast<double>(m_positions.size()) * (sizeof(Vec4f) + sizeof(Vec3f)) +
+double PreparedMesh::bytes_per_tet() {
+    // One field as a frame reads it: its vertices, and its gradients once built.
+    bool gradients = false;
+    {
+        std::lock_guard<std::mutex> lock(m_field_mutex);
+        for (const auto& field : m_fields) gradients = gradients || field.second->grads_owner != nullptr;
+    }
+    const double m = std::max<double>(1.0, static_cast<double>(m_vertex_xor.size()));
+    const double bytes = static_cast<double>(m_next.size() + m_vertex_xor.size()) * sizeof(int32_t) +
+                         static_cast<double>(m_positions.size()) * (sizeof(Vec4f) + (gradients ? sizeof(Vec3f) : 0)) +
                          static_cast<double>(m_faces.size()) * (sizeof(BoundaryFace) + 3 * sizeof(int32_t)) +
                          static_cast<double>(m_nodes.size()) * sizeof(BvhNode);
     return bytes / m;

@@ -16,6 +16,7 @@
 // boundary faces and their BVH.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -32,7 +33,12 @@ namespace tetvol {
 
 struct PreparedField {
     std::vector<Vec4f> verts;  // local position, scalar times value_scale
-    std::vector<Vec3f> grads;  // Green–Gauss vertex gradients, scaled (only their directions matter)
+    // Green–Gauss vertex gradients, scaled (only their directions matter):
+    // built the first time a frame shades isosurfaces with smooth normals,
+    // the only reader, so a field rendered as a volume alone never holds
+    // them. Published once, never changed after.
+    std::atomic<const std::vector<Vec3f>*> grads{nullptr};
+    std::unique_ptr<const std::vector<Vec3f>> grads_owner;
     // A power of two, 1 unless the field's values would leave the float range
     // (or lose their precision below it); the frame scales transfer-function
     // and isosurface values alike.
@@ -42,7 +48,8 @@ struct PreparedField {
 };
 
 struct GeometryOptions {
-    bool reorder = true;  // Morton order of tets, first-use order of vertices
+    bool reorder = true;     // Morton order of tets, first-use order of vertices
+    bool conforming = false; // the maker guarantees no hanging faces (a grid's split): nothing to count
     int threads = 0;
 };
 
@@ -52,9 +59,11 @@ public:
 
     const TetMesh& mesh() const { return *m_owned; }
 
-    // Builds (once) and returns the per-field data.
-    const PreparedField& field(const std::string& name, int threads);
-    bool has_field(const std::string& name);
+    // Builds (once) and returns the per-field data; with_gradients: its
+    // vertex gradients too. seconds (if given) receives the time this call
+    // spent building, 0 when everything asked for was there.
+    const PreparedField& field(const std::string& name, int threads, bool with_gradients = false,
+                               double* seconds = nullptr);
     MeshView view(const PreparedField& field) const;
 
     // The field's arrays in GPU memory (`view` is the host view of `field`),
@@ -76,14 +85,14 @@ public:
     int64_t hanging_faces() const { return m_hanging_faces; }
     // Boundary faces a ray cannot re-enter the mesh after leaving through.
     int64_t final_faces() const { return m_final_faces; }
-    // Render-time bytes per tet: records, per-vertex data of one field,
+    // Render-time bytes per tet: topology, per-vertex data of one field,
     // boundary faces and BVH nodes, divided by the number of tets.
-    double bytes_per_tet() const;
+    double bytes_per_tet();
     // Everything this mesh holds in host memory: the validated mesh, the render
     // arrays and the fields prepared so far.
     size_t memory_bytes();
 
-    int64_t num_tets() const { return static_cast<int64_t>(m_records.size()); }
+    int64_t num_tets() const { return static_cast<int64_t>(m_vertex_xor.size()); }
     int64_t num_verts() const { return static_cast<int64_t>(m_positions.size()); }
     const std::vector<int32_t>& tet_order() const { return m_tet_order; }      // render tet -> mesh tet
     const std::vector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
@@ -99,7 +108,8 @@ private:
     double m_unit = 1.0;  // local = (object - origin) * m_unit
     Vec3f m_lo{0, 0, 0}, m_hi{0, 0, 0};
     float m_scale = 1.0f;
-    std::vector<TetRecord> m_records;
+    std::vector<int32_t> m_next;        // 4 per render tet, by slot (kernels/mesh_view.h)
+    std::vector<int32_t> m_vertex_xor;  // 1 per render tet
     std::vector<Vec3f> m_positions;
     std::vector<BoundaryFace> m_faces;
     std::vector<BvhNode> m_nodes;
@@ -114,7 +124,7 @@ private:
     std::mutex m_field_mutex;
     std::map<std::string, std::unique_ptr<PreparedField>> m_fields;
     std::mutex m_device_mutex;
-    std::map<std::string, DeviceMeshPtr> m_device;
+    std::map<std::string, std::pair<DeviceMeshPtr, bool>> m_device;  // field -> (arrays, with gradients)
 };
 
 }  // namespace tetvol
