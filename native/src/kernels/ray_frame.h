@@ -21,11 +21,25 @@
 // then each vertex i by delta1 (0, i) + delta2 (i, 0), with
 // eps >> eps^2 >> delta1 >> delta2 >> delta1 * eps. See orient_positive().
 //
+// A ray lying in a face plane makes the three vertices of that face project
+// onto one line through the ray, and their products are exact zeros only if
+// the projection keeps them on it despite its rounding. make_ray_frame sees
+// to that for the planes that structured meshes are made of: when the
+// direction is exactly orthogonal to an axis or to a face diagonal
+// (d_i = 0, or d_i = +-d_j), that normal becomes a frame vector, and the
+// projection onto it cancels exactly for vertices in the ray's plane. The
+// perturbation then decides, and puts the ray on a fixed side: that of
+// increasing x_i for a plane x_i = c (docs/method.md, The walk).
+//
 // The test runs in float first: the float product difference has the exact
-// sign unless it is within a few ulps of the products (Shewchuk's filter idea
-// in its simplest form), and only then is the exact double product formed. The
-// float value also serves as the barycentric weight, so the walk needs double
-// precision only in near-degenerate configurations.
+// sign unless it is within 2^-14 of the products (Shewchuk's filter idea in
+// its simplest form), and only then is the exact double product formed. The
+// value serves as a barycentric weight: the float one where the filter is
+// sure (so within 2^-10 of the exact product), else the exact product rounded
+// to float. So the three weights of a face nearly edge-on to the ray (a ray
+// in or near its plane) are accurate and of one sign, and the exit depth they
+// give lies on that face, instead of anywhere along the ray (the rare exact
+// cases, 2e-5 of the edge tests of a typical frame, run out of line).
 //
 // Everything here is written over a lane type L (kernels/lanes.h): one ray,
 // or eight side by side.
@@ -64,7 +78,7 @@ using RayFrame = RayFrameT<Scalar>;
 // (the construction of Duff et al., "Building an Orthonormal Basis,
 // Revisited", JCGT 2017).
 template <class L>
-TETVOL_HD TETVOL_INLINE RayFrameT<L> make_ray_frame(const Vec3T<L>& o, const Vec3T<L>& d) {
+TETVOL_HD TETVOL_INLINE RayFrameT<L> make_duff_frame(const Vec3T<L>& o, const Vec3T<L>& d) {
     using F = typename L::F;
     const F sign = select(d.z >= F(0.0f), F(1.0f), F(-1.0f));
     const F a = F(-1.0f) / (sign + d.z);
@@ -76,7 +90,57 @@ TETVOL_HD TETVOL_INLINE RayFrameT<L> make_ray_frame(const Vec3T<L>& o, const Vec
     r.w = Vec3T<L>{b, sign + d.y * d.y * a, -d.y};
     return r;
 }
-TETVOL_HD TETVOL_INLINE RayFrame make_ray_frame(Vec3f o, Vec3f d) { return make_ray_frame<Scalar>(o, d); }
+// The ray's frame. Where d lies in a plane of a structured mesh, exactly
+// (in float), the frame keeps the plane's vertices on one projected line
+// (see the top of this file): d = +-e_k gives u, w = the other two axes; a
+// zero component d_i gives w = e_i; d_i = +-d_j (no zero) gives w = (e_i -+
+// e_j) / sqrt 2. In each case u = w x d, exact in the first two. Every other
+// direction gets Duff's frame. The choice of signs puts a ray perturbed
+// along u, then w, on the side of increasing x_i of every axis plane
+// x_i = c it lies in (and of x_i -+ x_j where w is that diagonal); the
+// float64 reference (tetvol.bench.reference) shifts its rays the same way.
+TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f d) {
+    const float c[3] = {d.x, d.y, d.z};
+    const int zeros = (c[0] == 0.0f) + (c[1] == 0.0f) + (c[2] == 0.0f);
+    Vec3f w{0.0f, 0.0f, 0.0f}, u{0.0f, 0.0f, 0.0f};
+    if (zeros == 2) {
+        // Along axis k: (e_i, e_j, e_k) is right-handed for i = k + 1, j = k + 2.
+        const int k = c[0] != 0.0f ? 0 : (c[1] != 0.0f ? 1 : 2);
+        const int i = k == 2 ? 0 : k + 1, j = i == 2 ? 0 : i + 1;
+        float* uu = &u.x;
+        float* ww = &w.x;
+        uu[c[k] > 0.0f ? i : j] = 1.0f;
+        ww[c[k] > 0.0f ? j : i] = 1.0f;
+    } else if (zeros == 1) {
+        if (c[0] == 0.0f) {
+            w = Vec3f{1.0f, 0.0f, 0.0f};
+            u = Vec3f{0.0f, -d.z, d.y};
+        } else if (c[1] == 0.0f) {
+            w = Vec3f{0.0f, 1.0f, 0.0f};
+            u = Vec3f{d.z, 0.0f, -d.x};
+        } else {
+            w = Vec3f{0.0f, 0.0f, 1.0f};
+            u = Vec3f{-d.y, d.x, 0.0f};
+        }
+    } else if (zeros == 0 && (fabsf(c[0]) == fabsf(c[1]) || fabsf(c[1]) == fabsf(c[2]) || fabsf(c[0]) == fabsf(c[2]))) {
+        const int i = fabsf(c[0]) == fabsf(c[1]) ? 0 : (fabsf(c[1]) == fabsf(c[2]) ? 1 : 0);
+        const int j = i == 0 && fabsf(c[0]) == fabsf(c[1]) ? 1 : 2;
+        constexpr float s = 0.707106781186547524f;
+        float* ww = &w.x;
+        ww[i] = s;
+        ww[j] = (c[i] == c[j]) ? -s : s;  // w . d = 0
+        u = Vec3f{sub_rn(mul_rn(w.y, d.z), mul_rn(w.z, d.y)), sub_rn(mul_rn(w.z, d.x), mul_rn(w.x, d.z)),
+                  sub_rn(mul_rn(w.x, d.y), mul_rn(w.y, d.x))};
+    } else {
+        return make_duff_frame<Scalar>(o, d);
+    }
+    RayFrame r;
+    r.o = o;
+    r.d = d;
+    r.u = u;
+    r.w = w;
+    return r;
+}
 
 // A vertex as the walk sees it: 2D position in the ray frame, depth along the
 // ray, scalar value and global index (the index feeds the tie-breaking rule).
@@ -171,30 +235,42 @@ TETVOL_HD TETVOL_INLINE FilteredCross<L> filtered_cross(const ProjVertexT<L>& p,
     const F ab = p.x * q.y, cd = p.y * q.x;
     const F c = ab - cd;
     // |fl(ab - cd) - exact| <= 2^-24 (|ab| + |cd|) (1 + 2^-23): a margin of 4
-    // covers the rounding of the bound too. Below 2^-100 the products may be
-    // subnormal, where relative bounds fail.
+    // would decide the sign; 2^-14 also makes the value accurate to 2^-10 (a
+    // weight). Below 2^-100 the products may be subnormal, where relative
+    // bounds fail.
     const F size = abs_lanes(ab) + abs_lanes(cd);
-    return FilteredCross<L>{c, typename L::M((abs_lanes(c) > F(0x1p-22f) * size) & (size > F(0x1p-100f)))};
+    return FilteredCross<L>{c, typename L::M((abs_lanes(c) > F(0x1p-14f) * size) & (size > F(0x1p-100f)))};
+}
+
+// For the lanes where the float product was not sure: the exact decision, and
+// the exact product rounded to float as the value (its sign agrees with the
+// decision, or it is zero).
+template <class L>
+TETVOL_HD TETVOL_INLINE void edge_test_exact(const ProjVertexT<L>& p, const ProjVertexT<L>& q, typename L::M sure,
+                                             EdgeTest<L>& t) {
+    const typename L::D c = cross2<L>(p, q);
+    t.positive = select(sure, t.positive, orient_positive<L>(c, p, q));
+    t.value = select(sure, t.value, to_float(c));
 }
 
 template <class L>
 TETVOL_HD TETVOL_INLINE EdgeTest<L> edge_test(const ProjVertexT<L>& p, const ProjVertexT<L>& q) {
     const FilteredCross<L> c = filtered_cross<L>(p, q);
     EdgeTest<L> out{c.value, c.value > typename L::F(0.0f)};
-    if (!all(c.sure)) out.positive = select(c.sure, out.positive, orient_positive<L>(cross2<L>(p, q), p, q));
+    if (!all(c.sure)) edge_test_exact<L>(p, q, c.sure, out);
     return out;
 }
 
-// The exact decision for the lanes whose float sign was not certain. Kept out
-// of line: inlined, the compiler holds the vertices live across the rare
-// branch and spills them on every step.
+// The exact decisions and values for the lanes whose float product was not
+// sure. Kept out of line: inlined, the compiler holds the vertices live across
+// the rare branch and spills them on every step.
 template <class L>
 TETVOL_HD TETVOL_NOINLINE void edge_tests_exact(const ProjVertexT<L>& p, const ProjVertexT<L>& q0,
                                                 const ProjVertexT<L>& q1, const ProjVertexT<L>& q2, EdgeTest<L>& t0,
                                                 EdgeTest<L>& t1, EdgeTest<L>& t2) {
-    t0.positive = select(filtered_cross<L>(p, q0).sure, t0.positive, orient_positive<L>(cross2<L>(p, q0), p, q0));
-    t1.positive = select(filtered_cross<L>(p, q1).sure, t1.positive, orient_positive<L>(cross2<L>(p, q1), p, q1));
-    t2.positive = select(filtered_cross<L>(p, q2).sure, t2.positive, orient_positive<L>(cross2<L>(p, q2), p, q2));
+    edge_test_exact<L>(p, q0, filtered_cross<L>(p, q0).sure, t0);
+    edge_test_exact<L>(p, q1, filtered_cross<L>(p, q1).sure, t1);
+    edge_test_exact<L>(p, q2, filtered_cross<L>(p, q2).sure, t2);
 }
 
 // The three edges (P, Q0), (P, Q1), (P, Q2) with one check for the exact

@@ -72,13 +72,45 @@ def camera_rays(camera_json: dict, width: int, height: int, stride: int = 1):
 
 
 def _frame(d):
-    """Unit vectors u, w with (u, w, d) right-handed orthonormal (Duff et al., JCGT 2017)."""
+    """Unit vectors u, w with (u, w, d) right-handed orthonormal: tetvol's choice
+    (kernels/ray_frame.h, make_ray_frame), made on the direction rounded to float32 as
+    tetvol sees it. Where that direction is exactly orthogonal to an axis or a face
+    diagonal, the frame holds the axes or that diagonal, so a ray lying in such a plane is
+    shifted off it to the same side as tetvol's perturbation (that of increasing x_i for a
+    plane x_i = c); elsewhere it is Duff et al.'s frame (JCGT 2017)."""
     x, y, z = d[:, 0], d[:, 1], d[:, 2]
     sign = np.where(z >= 0, 1.0, -1.0)
     a = -1.0 / (sign + z)
     b = x * y * a
     u = np.stack([1 + sign * x * x * a, sign * b, -sign * x], axis=1)
     w = np.stack([b, sign + y * y * a, -y], axis=1)
+    c = d.astype(np.float32)
+    zero = c == 0
+    zeros = zero.sum(axis=1)
+    m = np.abs(c)
+    r = np.sqrt(0.5)
+    # Two zeros, along axis k: u, w = e_(k+1), e_(k+2), swapped for -e_k.
+    along = zeros == 2
+    k = np.argmax(~zero, axis=1)
+    first, second = (k + 1) % 3, (k + 2) % 3
+    swap = c[np.arange(len(d)), k] < 0
+    first, second = np.where(swap, second, first), np.where(swap, first, second)
+    eye = np.eye(3)
+    # One zero component i: w = e_i. None, |d_p| = |d_q|: w = (e_p -+ e_q) / sqrt 2.
+    w_struct = np.zeros_like(w)
+    one = zeros == 1
+    w_struct[one] = eye[np.argmax(zero[one], axis=1)]
+    diagonal = np.zeros(len(d), dtype=bool)
+    for p, q in ((0, 1), (1, 2), (0, 2)):
+        pick = (zeros == 0) & ~diagonal & (m[:, p] == m[:, q])
+        w_struct[pick, p] = r
+        w_struct[pick, q] = np.where(c[pick, p] == c[pick, q], -r, r)
+        diagonal |= pick
+    struct = one | diagonal
+    u_struct = np.cross(w_struct[struct], d[struct])
+    u[struct] = u_struct / np.linalg.norm(u_struct, axis=1, keepdims=True)
+    w[struct] = w_struct[struct]
+    u[along], w[along] = eye[first[along]], eye[second[along]]
     return u, w
 
 
