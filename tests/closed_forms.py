@@ -87,3 +87,51 @@ def line_emission(o, d, t0, t1, field, tf_points, breaks=()):
             out[c] += integrate.quad(integrand, a, b, epsabs=1e-13, epsrel=1e-11, limit=200)[0]
     out[3] = -np.expm1(-depth_at[-1])
     return out
+
+
+def random_view(rng, lo, hi, fov=30.0):
+    """A perspective camera from a random direction outside the box, looking near its centre."""
+    centre, size = 0.5 * (lo + hi), float((hi - lo).max())
+    direction = rng.normal(size=3)
+    eye = centre + 2.2 * size * direction / np.linalg.norm(direction)
+    target = centre + rng.uniform(-0.15, 0.15, 3) * size
+    up = np.cross(target - eye, rng.normal(size=3))
+    return tetvol.Camera.perspective(eye, target, up, fov)
+
+
+def threshold_pieces(t0, t1, f_of_t, breaks, c):
+    """The line's stretch [t0, t1] cut where a field (linear between the given break points)
+    meets c: pieces (length, above) with above = f >= c on the piece (a plateau at c is above)."""
+    cuts = [t0] + sorted(t for t in breaks if t0 < t < t1) + [t1]
+    points = {t0, t1}
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        fa, fb = f_of_t(a), f_of_t(b)
+        points |= {a, b}
+        if (fa - c) * (fb - c) < 0:
+            points.add(a + (c - fa) / (fb - fa) * (b - a))
+    points = sorted(points)
+    return [(b - a, f_of_t(0.5 * (a + b)) >= c) for a, b in zip(points[:-1], points[1:]) if b > a]
+
+
+def composite_pieces(pieces, below, above, surface=None):
+    """Premultiplied RGBA of pieces (length, above) of constant colour and extinction, `below` or
+    `above` ((r, g, b), tau) by side; `surface` ((r, g, b), opacity) is composited unshaded
+    wherever consecutive pieces change side (an isosurface at the threshold)."""
+    rgb, transmittance, hits = np.zeros(3), 1.0, 0
+    for k, (length, side) in enumerate(pieces):
+        if surface is not None and k > 0 and side != pieces[k - 1][1]:
+            color, opacity = surface
+            rgb += transmittance * opacity * np.asarray(color)
+            transmittance *= 1.0 - opacity
+            hits += 1
+        color, tau = above if side else below
+        rgb += transmittance * np.asarray(color) * -np.expm1(-tau * length)
+        transmittance *= np.exp(-tau * length)
+    return np.concatenate([rgb, [1.0 - transmittance]]), hits
+
+
+def step_tf(c, below, above, f_lo, f_hi):
+    """A transfer function constant on each side of a jump at c (the value at c is the upper one)."""
+    (cb, tb), (ca, ta) = below, above
+    return tetvol.TransferFunction([(min(f_lo, c) - 1.0, *cb, tb), (c, *cb, tb), (c, *ca, ta),
+                                    (max(f_hi, c) + 1.0, *ca, ta)])

@@ -112,6 +112,19 @@ TETVOL_HD inline Vec3f hit_normal(const MeshView& m, const RenderParams& p, cons
     return g * (1.0f / sqrtf(len2));
 }
 
+// Whether a step whose scalar goes from f0 to f1 crosses the isovalue c: c in
+// (min, max], i.e. f0 < c <= f1 rising or f1 < c <= f0 falling. The
+// isosurface is thus the boundary of {f >= c}: a value met exactly at a face
+// shared by two steps counts once, and a plateau at c (exactly flat, see
+// face_value in kernels/tet_walk.h) counts where the ray passes between it and
+// lower values, not inside it nor against higher ones. One rule for every
+// path (scalar, packet, CUDA), branch-free on the direction.
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::M crosses_isovalue(typename L::F f0, typename L::F f1, typename L::F c) {
+    const typename L::F lo = min_lanes(f0, f1), hi = max_lanes(f1, f0);
+    return typename L::M((lo < c) & (c <= hi));
+}
+
 // Front-to-back compositing along one ray: volume pieces and surface hits.
 template <IntegrationMode Mode>
 struct RayIntegrator {
@@ -166,18 +179,15 @@ struct RayIntegrator {
 
     TETVOL_HD TETVOL_INLINE bool opaque_enough() const { return 1.0f - acc.transmittance >= params->opacity_threshold; }
 
-    // The step from w's entry to exit x.
-    // Whether an isovalue c lies in (min(f0, f1), max(f0, f1)]: rising that is
-    // f0 < c <= f1, falling f1 < c <= f0, the half-open rule that counts a value
-    // met exactly at a shared face once. Without branches on the direction.
+    // Whether the step from f0 to f1 crosses any isovalue (crosses_isovalue).
     TETVOL_HD TETVOL_INLINE bool any_crossing(float f0, float f1) const {
         const RenderParams& p = *params;
-        const float lo = f0 < f1 ? f0 : f1, hi = f0 < f1 ? f1 : f0;
         bool any = false;
-        for (int32_t q = 0; q < p.iso.n; ++q) any |= lo < p.iso.values[q] && p.iso.values[q] <= hi;
+        for (int32_t q = 0; q < p.iso.n; ++q) any |= crosses_isovalue<Scalar>(f0, f1, p.iso.values[q]);
         return any;
     }
 
+    // The step from w's entry to exit x.
     TETVOL_HD TETVOL_INLINE void segment(const WalkState& w, const WalkExit& x) {
         const RenderParams& p = *params;
         const float t0 = w.t_in, t1 = x.t_out, f1 = x.f_out;
@@ -211,15 +221,13 @@ struct RayIntegrator {
         cursor_valid = true;
         float s_cur = s_lo;
         if (p.iso.n > 0 && df != 0.0f) {
-            // Crossings of c with f0 < c <= f1 (rising) or f1 < c <= f0 (falling):
-            // the half-open rule counts a value met exactly at a shared face once.
+            // Crossings in the order the ray meets them (crosses_isovalue).
             const bool rising = df > 0.0f;
             const int32_t n = p.iso.n;
             for (int32_t q = 0; q < n; ++q) {
                 const int32_t i = rising ? q : n - 1 - q;
                 const float c = p.iso.values[i];
-                const bool crosses = rising ? (f0 < c && c <= f1) : (f1 < c && c <= f0);
-                if (!crosses) continue;
+                if (!crosses_isovalue<Scalar>(f0, f1, c)) continue;
                 const float s = c == f1 ? 1.0f : clamp01((c - f0) / df);
                 if (s < s_lo || s > s_hi) continue;
                 integrate_to(len * (s - s_cur), c);

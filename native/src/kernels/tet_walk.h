@@ -69,6 +69,20 @@ TETVOL_HD TETVOL_INLINE ProjVertexT<L> select(typename L::M m, const ProjVertexT
                           select(m, p.id, q.id)};
 }
 
+// The scalar at a point of a face with vertex values f0, f1, f2 and weights
+// w0, w1, w2: the weighted sum clamped to the face's value range. So a face
+// whose values are equal gives exactly that value (the weights' sum is not 1
+// in float), and nowhere does the scalar step outside its face's values: a
+// plateau of the field is exactly flat, and a value met there is never
+// crossed by rounding alone (docs/method.md, Isosurfaces). The walk, its
+// entry and every backend interpolate with this one function.
+template <class F>
+TETVOL_HD TETVOL_INLINE F face_value(F f0, F f1, F f2, F w0, F w1, F w2) {
+    const F f = w0 * f0 + w1 * f1 + w2 * f2;
+    const F lo = min_lanes(f0, min_lanes(f1, f2)), hi = max_lanes(f0, max_lanes(f1, f2));
+    return min_lanes(max_lanes(f, lo), hi);
+}
+
 // Depth, scalar and weights of the point where the ray crosses the clockwise
 // face (a, b, c), from its edge cross products.
 TETVOL_HD inline void face_point(const ProjVertex& a, const ProjVertex& b, const ProjVertex& c, float e0, float e1,
@@ -84,7 +98,7 @@ TETVOL_HD inline void face_point(const ProjVertex& a, const ProjVertex& b, const
         bary[1] = bary[2] = 0.0f;
     }
     t = bary[0] * a.z + bary[1] * b.z + bary[2] * c.z;
-    f = bary[0] * a.f + bary[1] * b.f + bary[2] * c.f;
+    f = face_value(a.f, b.f, c.f, bary[0], bary[1], bary[2]);
 }
 
 // Starts a walk in `tet` through one of its faces, given that face's
@@ -137,7 +151,7 @@ TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x, 
     x.w_u = e_vn * inv;
     x.w_v = e_nu * inv;
     const F t_out = x.w_apex * s.n.z + x.w_u * u.z + x.w_v * v.z;
-    const F f_out = x.w_apex * s.n.f + x.w_u * u.f + x.w_v * v.f;
+    const F f_out = face_value(s.n.f, u.f, v.f, x.w_apex, x.w_u, x.w_v);
     x.t_out = select(proper & (t_out > s.t_in), t_out, s.t_in);
     x.f_out = select(proper, f_out, s.f_in);
     next.a = s.n;

@@ -93,6 +93,19 @@ TETVOL_HD inline void tf_select_interval(const TfView& tf, int32_t idx, TfCursor
     c.slope = Vec4f{(b.x - a.x) * w, (b.y - a.y) * w, (b.z - a.z) * w, (b.w - a.w) * w};
 }
 
+// The transfer function at a control value tf.values[j], approached from
+// below: the first control point with that value. At a jump (several points
+// sharing a value) that is the value before the jump; the function's own
+// value there, which tf_locate and a plateau at the jump value take, is the
+// one after it (intervals [values[i], values[i + 1])). A piece of a segment
+// whose scalar rises to a control value, or falls from one, lies below it
+// and takes this limit at that end (docs/method.md, The volume integral).
+TETVOL_HD inline Vec4f tf_left_limit(const TfView& tf, int32_t j) {
+    const float v = tf.values[j];
+    while (j > 0 && tf.values[j - 1] == v) --j;
+    return tf.rgbt[j];
+}
+
 TETVOL_HD inline TfCursor tf_locate(const TfView& tf, float f) {
     int32_t lo = 0, hi = tf.n;  // first index with values[i] > f lies in [lo, hi]
     while (lo < hi) {
@@ -170,6 +183,10 @@ TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiPar
     Vec4f front = cursor.val;
     float s_prev = 0.0f;
     int32_t j = cursor.idx;
+    // The last piece's back end: the value at f_end, or the limit from below
+    // where the scalar rises to a control value.
+    bool back_from_below = false;
+    int32_t below_index = 0;
     if (df > 0.0f) {
         const float inv = 1.0f / df;
         while (j < tf.n && tf.values[j] < f_end) {
@@ -179,10 +196,13 @@ TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiPar
             s_prev = s;
             ++j;
         }
+        back_from_below = j < tf.n && tf.values[j] == f_end;
+        below_index = j;
         while (j < tf.n && tf.values[j] <= f_end) ++j;
     } else {
         const float inv = 1.0f / df;
         --j;  // values[j] <= f0; control values equal to f0 lie behind the start
+        if (j >= 0 && tf.values[j] == f0) front = tf_left_limit(tf, j);  // falling from a control value
         while (j >= 0 && tf.values[j] >= f0) --j;
         while (j >= 0 && tf.values[j] > f_end) {
             const float s = (tf.values[j] - f0) * inv;
@@ -195,7 +215,8 @@ TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiPar
     }
     tf_select_interval(tf, j, cursor);
     const Vec4f back = affine4<Scalar>(cursor.base, cursor.slope, f_end - cursor.anchor);
-    integrate_piece<Scalar, Mode>(table, length * (1.0f - s_prev), front, back, acc);
+    integrate_piece<Scalar, Mode>(table, length * (1.0f - s_prev), front,
+                                  back_from_below ? tf.rgbt[below_index] : back, acc);
     cursor.f = f_end;
     cursor.val = back;
 }

@@ -190,11 +190,29 @@ def _candidate_pairs(points, tets, rays_o, rays_d, cam, camera_json, width, heig
     return tet_idx, jj * columns + ii
 
 
+def _tet_value(points, tets, values, inv, tet_ids, x):
+    """The linear field of each tet at points x on its boundary, as tetvol defines it there: by
+    barycentric coordinates (those below 1e-12 taken as zero, where the point lies on a face or
+    edge), clamped to the values of the vertices with a non-zero coordinate. So a point of a face
+    whose values are equal gets exactly that value, as in tetvol's walk (kernels/tet_walk.h)."""
+    ids = tets[tet_ids]
+    lam123 = np.einsum("mj,mji->mi", x - points[ids[:, 0]], inv[tet_ids])
+    lam = np.concatenate([1 - lam123.sum(1, keepdims=True), lam123], axis=1)
+    lam = np.where(lam < 1e-12, 0.0, lam)
+    f = values[ids]
+    total = lam.sum(1)
+    value = (lam * f).sum(1) / np.where(total > 0, total, 1.0)
+    used = lam > 0
+    lo = np.where(used, f, np.inf).min(1)
+    hi = np.where(used, f, -np.inf).max(1)
+    return np.where(total > 0, np.clip(value, lo, hi), f[:, 0])
+
+
 def segments(points, tets, values, rays_o, rays_d, camera_json, width, height, chunk=200_000, stride=1):
     """All (ray, t0, t1, f0, f1, tet) with t1 > t0 where a ray crosses a tet's interior, clipped to [near, far]."""
     near = float(camera_json.get("near", 0.0))
     far = float(camera_json.get("far", np.inf))
-    det, grad, _, ok = tet_geometry(points, tets, values)
+    det, grad, inv, ok = tet_geometry(points, tets, values)
     _, _, cam = camera_rays(camera_json, width, height, stride)
     keep = np.nonzero(ok)[0]
     out = []
@@ -234,11 +252,8 @@ def segments(points, tets, values, rays_o, rays_d, camera_json, width, height, c
             continue
         tet_ids, r_idx, t_in, t_out = tet_ids[hit], r_idx[hit], t_in[hit], t_out[hit]
         o, d = rays_o[r_idx], rays_d[r_idx]
-        p0 = points[tets[tet_ids, 0]]
-        f0 = values[tets[tet_ids, 0]]
-        g = grad[tet_ids]
-        fa = f0 + np.einsum("ij,ij->i", g, o + t_in[:, None] * d - p0)
-        fb = f0 + np.einsum("ij,ij->i", g, o + t_out[:, None] * d - p0)
+        fa = _tet_value(points, tets, values, inv, tet_ids, o + t_in[:, None] * d)
+        fb = _tet_value(points, tets, values, inv, tet_ids, o + t_out[:, None] * d)
         out.append(np.stack([r_idx.astype(np.float64), t_in, t_out, fa, fb, tet_ids.astype(np.float64)], axis=1))
     if not out:
         return np.zeros((0, 6))
@@ -249,8 +264,13 @@ def segments(points, tets, values, rays_o, rays_d, camera_json, width, height, c
 
 # --- integration --------------------------------------------------------------
 
-def _tf_eval(tf_points, s):
-    return np.stack([np.interp(s, tf_points[:, 0], tf_points[:, c]) for c in range(1, 5)], axis=-1)
+def _tf_eval(tf_points, s, below=False):
+    """The transfer function at s; at a jump, the value after it, or with below=True the limit
+    from below (the value before it)."""
+    v = tf_points[:, 0]
+    if below:
+        return np.stack([np.interp(-s, -v[::-1], tf_points[::-1, c]) for c in range(1, 5)], axis=-1)
+    return np.stack([np.interp(s, v, tf_points[:, c]) for c in range(1, 5)], axis=-1)
 
 
 def _shade(color, n, view, shading):
@@ -311,23 +331,29 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
     tf = None if tf is None else np.asarray(tf, dtype=np.float64)
     isos = sorted(isosurfaces, key=lambda iso: iso[0])
 
-    # Breakpoints inside each segment, as fractions s in (0, 1): TF control
-    # values and isovalues crossed by the scalar.
+    # Breakpoints inside each segment, as fractions s in (0, 1), with the
+    # scalar there (exactly the value met): TF control values and isovalues
+    # crossed by the scalar. A crossing is c in (min, max] of the segment's
+    # scalars, tetvol's rule (the isosurface bounds {f >= c}).
     df = f1 - f0
     with np.errstate(divide="ignore", invalid="ignore"):
-        cuts = []
+        cuts, cut_values = [], []
         if tf is not None:
             for v in np.unique(tf[:, 0]):
                 s = (v - f0) / df
                 cuts.append(np.where((df != 0) & (s > 0) & (s < 1), s, np.nan))
+                cut_values.append(np.full(len(seg), v))
         hits = []
         for index, (value, _, _) in enumerate(isos):
             s = (value - f0) / df
             crossing = (df != 0) & (((f0 < value) & (value <= f1)) | ((f1 < value) & (value <= f0)))
             hits.append(np.where(crossing, np.clip(s, 0, 1), np.nan))
             cuts.append(hits[-1])
-    cut = np.stack(cuts, axis=1) if cuts else np.zeros((len(seg), 0))
-    cut = np.sort(np.concatenate([np.zeros((len(seg), 1)), cut, np.ones((len(seg), 1))], axis=1), axis=1)
+            cut_values.append(np.full(len(seg), value))
+    cut = np.stack([np.zeros(len(seg))] + cuts + [np.ones(len(seg))], axis=1)
+    cut_value = np.stack([f0] + cut_values + [f1], axis=1)
+    by_s = np.argsort(cut, axis=1, kind="stable")  # NaN (no cut) last
+    cut, cut_value = np.take_along_axis(cut, by_s, 1), np.take_along_axis(cut_value, by_s, 1)
     # Events: volume pieces between consecutive cuts, and surface hits at cuts.
     lo = cut[:, :-1]
     hi = cut[:, 1:]
@@ -335,15 +361,20 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
     seg_idx = np.repeat(np.arange(len(seg)), finite.sum(1))
     s_lo = lo[finite]
     s_hi = hi[finite]
+    f_lo = cut_value[:, :-1][finite]
+    f_hi = cut_value[:, 1:][finite]
     events_t = []
     events_ray = []
     events_rgb = []
     events_log_t = []
     if tf is not None and len(seg_idx):
         length = (t1 - t0)[seg_idx] * (s_hi - s_lo)
-        fa = f0[seg_idx] + s_lo * df[seg_idx]
-        fb = f0[seg_idx] + s_hi * df[seg_idx]
-        ca, cb = _tf_eval(tf, fa), _tf_eval(tf, fb)
+        # Each end of a piece takes the transfer function's limit from inside the piece:
+        # at a jump, the value before it where the scalar rises to it or falls from it;
+        # a constant piece takes the value at its scalar (after a jump, np.interp's and
+        # tetvol's convention).
+        ca = np.where((f_hi < f_lo)[:, None], _tf_eval(tf, f_lo, below=True), _tf_eval(tf, f_lo))
+        cb = np.where((f_hi > f_lo)[:, None], _tf_eval(tf, f_hi, below=True), _tf_eval(tf, f_hi))
         # Subdivide each piece until its optical depth is at most 1.
         depth_piece = 0.5 * (ca[:, 3] + cb[:, 3]) * length
         parts = np.maximum(1, np.ceil(depth_piece)).astype(np.int64)
