@@ -14,9 +14,13 @@ few lines and reproducible: run
 It also fits the polynomial of exp_nonpositive (native/src/common/fast_math.h):
 e^r on |r| <= ln2 / 2, degree 6; and psi_thin (native/src/kernels/psi.h):
 psi(a, b) - 1 on the triangle a, b >= 0, a + b <= 1/2, a polynomial of total
-degree 4 in a and b, by least squares reweighted towards minimax (Lawson),
-with exp_thin, e^x on [-1/4, 0] (the transmittance of those segments) without
-range reduction, degree 5.
+degree 4 in a and b with no constant term and psi's own linear terms, the
+others by least squares reweighted towards minimax (Lawson), so that 1 - psi,
+the emission weight of such a segment, is accurate however thin it is (see
+fit_psi_thin); with exp_thin, e^x on [-1/4, 0] (the transmittance of those
+segments) without range reduction, degree 5, its terms beyond the constant
+fitted to e^x - 1 in relative error likewise (1 - zeta, the segment's
+opacity).
 
 Forms (x >= 0):
   erfcx(x)  = ChebE(y) / (1 + 2x),          y = (x - 2) / (x + 2)
@@ -96,14 +100,19 @@ EXP_THIN_DEGREE = 5
 
 
 def fit_exp_thin():
+    """e^x = 1 + x g(x) on [-h, 0]: g, of degree 4, fitted to (e^x - 1) / x, so that x g(x) is
+    within a few 1e-9 of e^x - 1 relatively, down to x = 0."""
     h = PSI_THIN_DEPTH / 2
     t = nodes()
-    poly_t = np.polynomial.Polynomial(cheb.cheb2poly(cheb.chebfit(t, np.exp(h * (t - 1) / 2), EXP_THIN_DEGREE)))
-    coeffs = poly_t(np.polynomial.Polynomial([1, 2 / h])).coef  # in x = h (t - 1) / 2
-    coeffs[0] = 1.0  # e^0 = 1 exactly: the fit's constant term is 1 to 3e-9 anyway
-    coeffs = coeffs.astype(np.float32).astype(np.float64)
+    x = h * (t - 1) / 2
+    poly_t = np.polynomial.Polynomial(cheb.cheb2poly(cheb.chebfit(t, np.expm1(x) / x, EXP_THIN_DEGREE - 1)))
+    g = poly_t(np.polynomial.Polynomial([1, 2 / h])).coef  # in x = h (t - 1) / 2
+    coeffs = np.concatenate([[1.0], g]).astype(np.float32).astype(np.float64)
     xt = np.linspace(-h, 0, 200001)
-    return coeffs, np.max(np.abs(np.polynomial.polynomial.polyval(xt, coeffs) / np.exp(xt) - 1))
+    xs = -np.geomspace(1e-12, h, 20001)
+    minus_one = np.polynomial.polynomial.polyval(xs, np.concatenate([[0.0], coeffs[1:]]))
+    return coeffs, max(np.max(np.abs(np.polynomial.polynomial.polyval(xt, coeffs) / np.exp(xt) - 1)),
+                       np.max(np.abs(minus_one / np.expm1(xs) - 1)))
 
 
 def psi_thin_terms():
@@ -120,26 +129,59 @@ def psi_double(a, b):
     return (w * np.exp(-(a * x + 0.5 * (b - a) * x * x))).sum(-1)
 
 
+def psi_minus_one(a, b):
+    """psi - 1 in double without cancellation: -int_0^1 (1 - e^-u(x)) dx with u(x) = a x + (b - a) x^2 / 2,
+    by 40-point Gauss-Legendre on -expm1."""
+    x, w = np.polynomial.legendre.leggauss(40)
+    x, w = 0.5 * (x + 1), 0.5 * w
+    a, b = np.asarray(a)[..., None], np.asarray(b)[..., None]
+    return (w * np.expm1(-(a * x + 0.5 * (b - a) * x * x))).sum(-1)
+
+
+def thin_triangle(rng, n):
+    """Points of the triangle a, b >= 0, a + b <= 1/2: uniform, and log-spaced towards its corner
+    (where the relative error of psi - 1 is decided by the linear terms)."""
+    a, b = rng.uniform(0, PSI_THIN_DEPTH, (2, n))
+    keep = a + b <= PSI_THIN_DEPTH
+    depth = np.geomspace(1e-10, PSI_THIN_DEPTH, n // 4)
+    share = rng.uniform(0, 1, n // 4)
+    share[:8], share[8:16] = 0.0, 1.0
+    return np.concatenate([a[keep], depth * share]), np.concatenate([b[keep], depth * (1 - share)])
+
+
 def fit_psi_thin():
+    """psi - 1 = sum c_ij a^i b^j (no constant term). The linear terms are psi's own, -a/3 - b/6
+    (rounded to float), so that 1 - psi is right to float precision relatively however thin the
+    segment; the others minimise the largest error relative to |psi - 1| + 0.05 (relative for thin
+    segments, absolute for the thickest) by Lawson's reweighted least squares."""
     g = np.linspace(0, PSI_THIN_DEPTH, 301)
     a, b = (v.ravel() for v in np.meshgrid(g, g))
-    keep = a + b <= PSI_THIN_DEPTH * (1 + 1e-12)
-    a, b = a[keep], b[keep]
+    keep = (a + b <= PSI_THIN_DEPTH * (1 + 1e-12)) & (a + b > 0)
+    depth = np.geomspace(1e-8, PSI_THIN_DEPTH, 200)
+    share = np.linspace(0, 1, 21)
+    a = np.concatenate([a[keep], np.outer(depth, share).ravel()])
+    b = np.concatenate([b[keep], np.outer(depth, 1 - share).ravel()])
     terms = psi_thin_terms()
-    design = np.stack([a**i * b**j for i, j in terms], -1)
-    target = psi_double(a, b) - 1
+    linear = {(1, 0): float(np.float32(-1 / 3)), (0, 1): float(np.float32(-1 / 6))}
+    rest = [t for t in terms if t not in linear]
+    target = psi_minus_one(a, b)
+    scale = 1 / (np.abs(target) + 0.05)
+    design = np.stack([a**i * b**j for i, j in rest], -1) * scale[:, None]
+    rhs = (target - linear[(1, 0)] * a - linear[(0, 1)] * b) * scale
     weight = np.ones_like(target)
-    for _ in range(60):
-        coeffs = np.linalg.lstsq(design * weight[:, None], target * weight, rcond=None)[0]
-        residual = np.abs(design @ coeffs - target)
+    for _ in range(200):
+        coeffs = np.linalg.lstsq(design * weight[:, None], rhs * weight, rcond=None)[0]
+        residual = np.abs(design @ coeffs - rhs)
         weight = weight * np.sqrt(residual / residual.max() + 1e-3)
         weight /= weight.max()
-    coeffs = coeffs.astype(np.float32).astype(np.float64)
-    rng = np.random.default_rng(7)
-    at, bt = rng.uniform(0, PSI_THIN_DEPTH, (2, 400000))
-    at, bt = at[at + bt <= PSI_THIN_DEPTH], bt[at + bt <= PSI_THIN_DEPTH]
+    fitted = {**dict(zip(rest, coeffs.astype(np.float32).astype(np.float64))), **linear}
+    coeffs = np.array([fitted[t] for t in terms])
+    at, bt = thin_triangle(np.random.default_rng(7), 400000)
     approx = np.stack([at**i * bt**j for i, j in terms], -1) @ coeffs
-    return dict(zip(terms, coeffs)), np.max(np.abs(approx - (psi_double(at, bt) - 1)))
+    exact = psi_minus_one(at, bt)
+    thin = (at + bt > 0) & (at + bt < 1e-3)
+    return (dict(zip(terms, coeffs)), np.max(np.abs(approx - exact)),
+            np.max(np.abs(approx[thin] / exact[thin] - 1)))
 
 
 def dawson_asymptotic_error():
@@ -163,7 +205,7 @@ def main():
     db_c, db_err = fit_dawson_b()
     asym_err = dawson_asymptotic_error()
     exp_c, exp_err = fit_exp()
-    psi_c, psi_err = fit_psi_thin()
+    psi_c, psi_err, psi_rel = fit_psi_thin()
     exp_thin_c, exp_thin_err = fit_exp_thin()
     out = sys.stdout
     out.write("// SPDX-License-Identifier: GPL-3.0-or-later\n")
@@ -171,7 +213,8 @@ def main():
     out.write("// Chebyshev coefficients (Clenshaw order: c0 first). Max relative error of the fit\n")
     out.write(f"// in double: erfcx {erfcx_err:.1e}, dawson A {da_err:.1e}, dawson B {db_err:.1e}, "
               f"dawson asymptotic {asym_err:.1e}, exp {exp_err:.1e};\n"
-              f"// absolute error of psi_thin in double {psi_err:.1e}, relative error of exp_thin {exp_thin_err:.1e}.\n")
+              f"// error of psi_thin in double {psi_err:.1e} (of psi - 1 below a depth of 1e-3: {psi_rel:.1e} relative),\n"
+              f"// relative error of exp_thin and of its terms beyond the constant (e^x - 1) {exp_thin_err:.1e}.\n")
     out.write("#pragma once\n\n#include \"../common/host_device.h\"\n\n")
     out.write("namespace tetvol {\nnamespace special_fit {\n\n")
     out.write("// Clenshaw recurrence for sum_k c[k] T_k(t), for any lane type F.\n")
@@ -193,12 +236,12 @@ def main():
     for i, c in enumerate(exp_c):
         out.write(f"constexpr float exp_c{i} = {c:.9e}f;\n")
     out.write("\n")
-    out.write(f"// psi(a, b) - 1 = sum c_ij a^i b^j for a, b >= 0, a + b <= {PSI_THIN_DEPTH}.\n")
+    out.write(f"// psi(a, b) - 1 = sum c_ij a^i b^j for a, b >= 0, a + b <= {PSI_THIN_DEPTH} (linear terms -1/3, -1/6).\n")
     out.write(f"constexpr float psi_thin_depth = {PSI_THIN_DEPTH}f;\n")
     for (i, j), c in psi_c.items():
         out.write(f"constexpr float psi_thin_c{i}{j} = {c:.9e}f;\n")
     out.write("\n")
-    out.write(f"// Monomial coefficients of e^x on [-{PSI_THIN_DEPTH / 2}, 0].\n")
+    out.write(f"// Monomial coefficients of e^x on [-{PSI_THIN_DEPTH / 2}, 0] (beyond the constant: e^x - 1 in relative error).\n")
     for i, c in enumerate(exp_thin_c):
         out.write(f"constexpr float exp_thin_c{i} = {c:.9e}f;\n")
     out.write("\n")

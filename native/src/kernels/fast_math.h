@@ -34,13 +34,23 @@ TETVOL_HD TETVOL_INLINE F exp_nonpositive(F x) {
     return p * exp2_int(n);
 }
 
-// e^x for -1/4 <= x <= 0 (the transmittance of a thin segment, see psi_thin):
-// a degree-5 fit with no range reduction, half the work of exp_nonpositive.
+// 1 - e^x for -1/4 <= x <= 0 (the opacity of a thin segment, see psi_thin):
+// the terms of exp_thin's fit beyond its constant, fitted to e^x - 1 in
+// relative error, so it is accurate to a few 1e-9 relatively however small x
+// is, where 1 - exp_thin(x) would cancel.
+template <class F>
+TETVOL_HD TETVOL_INLINE F one_minus_exp_thin(F x) {
+    using namespace special_fit;
+    return x * (F(-exp_thin_c1) +
+                x * (F(-exp_thin_c2) + x * (F(-exp_thin_c3) + x * (F(-exp_thin_c4) + x * F(-exp_thin_c5)))));
+}
+
+// e^x for -1/4 <= x <= 0 (the transmittance of a thin segment): a degree-5
+// fit with no range reduction, half the work of exp_nonpositive. Bit for bit
+// 1 - one_minus_exp_thin(x) (negated coefficients round alike).
 template <class F>
 TETVOL_HD TETVOL_INLINE F exp_thin(F x) {
-    using namespace special_fit;
-    return F(exp_thin_c0) +
-           x * (F(exp_thin_c1) + x * (F(exp_thin_c2) + x * (F(exp_thin_c3) + x * (F(exp_thin_c4) + x * F(exp_thin_c5)))));
+    return F(special_fit::exp_thin_c0) - one_minus_exp_thin(x);
 }
 
 }  // namespace tetvol

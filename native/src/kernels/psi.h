@@ -13,8 +13,11 @@
 // Three evaluations:
 //  * psi_thin, for optically thin segments (a + b <= 1/2, where most steps of
 //    a fine mesh lie): a polynomial of total degree 4 in a and b fitted by
-//    tools/fit_special_functions.py, within 8e-9 of psi in double and 5.4e-8
-//    (one float ulp at 1) evaluated in float32. Fourteen multiply-adds and no
+//    tools/fit_special_functions.py, within 1.6e-8 of psi in double and one
+//    float ulp at 1 evaluated in float32; its part beyond the constant gives
+//    1 - psi accurately however thin the segment (one_minus_psi_thin, the
+//    emission weight, with one_minus_exp_thin for 1 - zeta, so that neither
+//    weight is formed by cancellation). Fourteen multiply-adds and no
 //    memory access: on the 1M-tet benchmark frame the table's sixteen scalar
 //    loads per eight lanes cost 12 % of the frame, and the polynomial is more
 //    accurate than the table there (the table's own error is 1.5e-5 at 512^2).
@@ -55,15 +58,25 @@ struct PsiParams {
     float thin_depth = special_fit::psi_thin_depth;
 };
 
+// 1 - psi(a, b) of a thin segment, the weight of its front colour: the fit's
+// terms without the constant (kernels/special_function_coeffs.h), negated.
+// Its linear terms are psi's own, a/3 + b/6, so it is accurate relatively
+// (4e-8 below a depth of 1e-3) however thin the segment, where 1 - psi_thin
+// would cancel: a medium of extinction 1e-8 and colour 1e6 emits.
+template <class F>
+TETVOL_HD TETVOL_INLINE F one_minus_psi_thin(F a, F b) {
+    using namespace special_fit;
+    // Horner in b over polynomials in a.
+    const F q0 = a * (F(-psi_thin_c10) + a * (F(-psi_thin_c20) + a * (F(-psi_thin_c30) + a * F(-psi_thin_c40))));
+    const F q1 = F(-psi_thin_c01) + a * (F(-psi_thin_c11) + a * (F(-psi_thin_c21) + a * F(-psi_thin_c31)));
+    const F q2 = F(-psi_thin_c02) + a * (F(-psi_thin_c12) + a * F(-psi_thin_c22));
+    const F q3 = F(-psi_thin_c03) + a * F(-psi_thin_c13);
+    return q0 + b * (q1 + b * (q2 + b * (q3 + b * F(-psi_thin_c04))));
+}
+
 template <class F>
 TETVOL_HD TETVOL_INLINE F psi_thin(F a, F b) {
-    using namespace special_fit;
-    // Horner in b over polynomials in a (the fit's terms, kernels/special_function_coeffs.h).
-    const F q0 = a * (F(psi_thin_c10) + a * (F(psi_thin_c20) + a * (F(psi_thin_c30) + a * F(psi_thin_c40))));
-    const F q1 = F(psi_thin_c01) + a * (F(psi_thin_c11) + a * (F(psi_thin_c21) + a * F(psi_thin_c31)));
-    const F q2 = F(psi_thin_c02) + a * (F(psi_thin_c12) + a * F(psi_thin_c22));
-    const F q3 = F(psi_thin_c03) + a * F(psi_thin_c13);
-    return F(1.0f) + (q0 + b * (q1 + b * (q2 + b * (q3 + b * F(psi_thin_c04)))));
+    return F(1.0f) - one_minus_psi_thin(a, b);
 }
 
 template <class F>

@@ -125,17 +125,35 @@ struct IntegrationParams {
     PsiParams psi;
 };
 
+// A thin piece's transmittance zeta and emission weights 1 - psi (front) and
+// psi - zeta (back), from the polynomials for 1 - psi and 1 - zeta, so that
+// neither weight is a difference of numbers near 1: for a piece of depth
+// 1e-8, 1 - zeta in float is 0, and an extinction of 1e-8 with a colour of
+// 1e6 emitted nothing. psi - zeta = (1 - zeta) - (1 - psi) loses at most a
+// factor 5 (a/6 from a/2 - a/3 as b -> 0), not the factor 1/depth of
+// psi - zeta. As many operations as the forms it replaces.
+template <class F>
+TETVOL_HD TETVOL_INLINE void thin_weights(const F& a, const F& b, const F& half, F& zeta, F& front, F& back) {
+    const F opacity = one_minus_exp_thin(half);
+    front = one_minus_psi_thin(a, b);
+    zeta = F(1.0f) - opacity;
+    back = opacity - front;
+}
+
 // The thin lanes of a packet that also holds thicker ones (out of line: the
 // thick path's code stays as compact as without the polynomials; measured
 // slightly faster in both cases).
 template <class L>
 TETVOL_HD TETVOL_NOINLINE void blend_thin(float thin_depth, const typename L::F& a, const typename L::F& b,
-                                          typename L::F& zeta, typename L::F& psi) {
+                                          typename L::F& zeta, typename L::F& front, typename L::F& back) {
     using F = typename L::F;
     const F depth = a + b;
     const auto thin = depth <= F(thin_depth);
-    zeta = select(thin, exp_thin(F(-0.5f) * depth), zeta);
-    psi = select(thin, psi_thin(a, b), psi);
+    F thin_zeta, thin_front, thin_back;
+    thin_weights<F>(a, b, F(-0.5f) * depth, thin_zeta, thin_front, thin_back);
+    zeta = select(thin, thin_zeta, zeta);
+    front = select(thin, thin_front, front);
+    back = select(thin, thin_back, back);
 }
 
 // One piece of length D whose colour and extinction go linearly from cf to cb.
@@ -154,18 +172,17 @@ TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiParams& table, typename L:
     const F depth = a + b;
     const F half = F(-0.5f) * depth;
     const auto thin = depth <= F(table.thin_depth);
-    F zeta, psi;
+    F zeta, wf, wb;  // transmittance, front and back emission weights
     if (all(thin)) {
-        zeta = exp_thin(half);
-        psi = psi_thin(a, b);
+        thin_weights<F>(a, b, half, zeta, wf, wb);
     } else {
         const bool mixed = any(thin);
         zeta = exp_nonpositive(half);
-        psi = Mode == IntegrationMode::Exact ? psi_exact<L>(a, b, zeta) : psi_lookup<L>(table, a, b);
-        if (mixed) blend_thin<L>(table.thin_depth, a, b, zeta, psi);
+        const F psi = Mode == IntegrationMode::Exact ? psi_exact<L>(a, b, zeta) : psi_lookup<L>(table, a, b);
+        wf = F(1.0f) - psi;
+        wb = psi - zeta;
+        if (mixed) blend_thin<L>(table.thin_depth, a, b, zeta, wf, wb);
     }
-    const F wf = F(1.0f) - psi;
-    const F wb = psi - zeta;
     const F t = acc.transmittance;
     acc.r = select(on, acc.r + t * (cf.x * wf + cb.x * wb), acc.r);
     acc.g = select(on, acc.g + t * (cf.y * wf + cb.y * wb), acc.g);
