@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import tetvol
-from closed_forms import box_chord, box_grid, composite_pieces, random_view, step_tf, threshold_pieces
+from closed_forms import box_chord, box_grid, composite_pieces, plane_camera, random_view, step_tf, threshold_pieces
 
 EXACT_TOL = 1e-5
 FLAT = tetvol.Shading(ambient=1.0, diffuse=0.0, specular=0.0)
@@ -235,3 +235,85 @@ def test05_reproducers():
     for isos in ([], [tetvol.Isosurface(2.0, (1, 1, 1), 0.0)]):
         result = tetvol.render(mesh, camera, 1, 1, tf=tf, isosurfaces=isos, mode="exact", early_termination=None)
         assert -np.log1p(-float(result.rgba[0, 0, 3])) == pytest.approx(depth, rel=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test06_rays_in_node_planes_meet_plateau_edges_exactly(seed):
+    """Rays lying in a node plane cross the plateau's boundary plane on edges of the plateau's value
+    (both vertices at c): the scalar there is exactly c, so the isosurface at c is met once per
+    passage, at the edge (depth exact), and the jump's sides split the chord at the same place."""
+    rng = np.random.default_rng(600 + seed)
+    n, h, offset, split = random_grid(rng)
+    axis, X, F, c = ramp_plateau_field(rng, n, h, offset)
+    mesh, lo, hi = profile_mesh(n, h, offset, axis, F, split)
+    plane = (axis + 1 + seed % 2) % 3  # a node plane x_plane = const, containing the field's axis
+    normal = np.eye(3)[plane]
+    below, above = (BELOW[0], BELOW[1] / h), (ABOVE[0], ABOVE[1] / h)
+    tf = step_tf(c, below, above, F.min(), F.max())
+    surface = ((1.0, 0.9, 0.3), 0.6)
+    for k in range(3):
+        d = np.cross(normal, rng.normal(size=3))
+        d[plane] = 0.0
+        d /= np.linalg.norm(d)
+        eye = 0.5 * (lo + hi) - 3.0 * (hi - lo).max() * d
+        eye[plane] = offset[plane] + h * int(rng.integers(0, n - 1))  # not the top plane: inside
+        camera = plane_camera(eye, d, normal, 1.4 * (hi - lo).max(), 23)
+        o, dirs = camera.rays(23, 1)
+        o, dirs = o[0], dirs[0]
+        t0, t1, length = box_chord(o, dirs, lo, hi)
+        shown = tetvol.render(mesh, camera, 23, 1, tf=tf, isosurfaces=[tetvol.Isosurface(c, *surface)],
+                              mode="exact", early_termination=None, shading=FLAT)
+        alone = tetvol.render(mesh, camera, 23, 1, isosurfaces=[tetvol.Isosurface(c, *surface)],
+                              early_termination=None, shading=FLAT)
+        for i in np.nonzero(length > 0)[0]:
+            f_of_t = lambda t: np.interp(o[i, axis] + t * dirs[i, axis], X, F)
+            breaks = [(x - o[i, axis]) / dirs[i, axis] for x in X] if dirs[i, axis] != 0 else []
+            pieces = threshold_pieces(t0[i], t1[i], f_of_t, breaks, c)
+            expected, hits = composite_pieces(pieces, below, above, surface)
+            assert np.abs(shown.rgba[0, i] - expected).max() < EXACT_TOL, (k, i, shown.rgba[0, i], expected)
+            first = None
+            for j in range(1, len(pieces)):
+                if pieces[j][1] != pieces[j - 1][1]:
+                    first = t0[i] + sum(p[0] for p in pieces[:j])
+                    break
+            if first is None:
+                assert alone.depth[0, i] == np.inf and alone.rgba[0, i, 3] == 0
+            else:
+                assert alone.depth[0, i] == pytest.approx(first, abs=1e-5 * h), (k, i, alone.depth[0, i], first)
+                assert alone.rgba[0, i, 3] == pytest.approx(1 - 0.4 ** hits, abs=1e-6)
+
+
+@pytest.mark.parametrize("split", [5, 6])
+def test07_rays_in_a_boundary_plane_meet_plateau_edges_beside_other_values(split):
+    """Rays in the plane of the box's face x = lo (inside by the perturbation rule) cross the edge
+    where a plateau at c begins within that face, while the tets they pass through (on the face's
+    inner side) have lower values at their other vertices: the scalar at the edge is exactly c
+    (its two vertices' value), so the surface is met once and exactly there. A weighted sum
+    clamped to the face's range missed or misplaced 63 % of these hits."""
+    rng = np.random.default_rng(700 + split)
+    checked = 0
+    for k in range(12):
+        n, h, offset, _ = random_grid(rng)
+        Y = offset[1] + h * np.arange(n)
+        K = int(rng.integers(1, n - 1))
+        c = f32(rng.uniform(-3, 3))
+        F = np.where(np.arange(n) >= K, c, c - rng.uniform(0.3, 1.5) / h * (Y[K] - Y))
+        drop = rng.uniform(0.2, 1.0)
+        field = lambda x, y, z: (np.interp(y, Y, F) - drop * (x - offset[0]) / h).astype(np.float32).astype(float)
+        mesh, lo, hi = box_grid(n, h, offset, field, split=split)
+        d = np.array([0.0, rng.uniform(0.2, 1.0), rng.normal()])
+        d /= np.linalg.norm(d)
+        eye = 0.5 * (lo + hi) - 3.0 * (hi - lo).max() * d
+        eye[0] = lo[0]
+        camera = plane_camera(eye, d, [1, 0, 0], 1.4 * (hi - lo).max(), 23)
+        result = tetvol.render(mesh, camera, 23, 1, isosurfaces=[tetvol.Isosurface(c, (1, 1, 1), 0.5)],
+                               early_termination=None)
+        o, dirs = camera.rays(23, 1)
+        t0, t1, length = box_chord(o[0], dirs[0], lo, hi)
+        t_edge = (Y[K] - o[0, :, 1]) / dirs[0, :, 1]
+        crosses = (length > 0) & (t_edge > t0 + 1e-6 * h) & (t_edge < t1 - 1e-6 * h)
+        assert np.abs(result.depth[0, crosses] - t_edge[crosses]).max(initial=0) < 1e-5 * h
+        assert np.all(np.abs(result.rgba[0, crosses, 3] - 0.5) < 1e-6)
+        assert np.all(result.rgba[0, ~crosses, 3] == 0)
+        checked += int(crosses.sum())
+    assert checked > 100

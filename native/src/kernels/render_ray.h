@@ -162,7 +162,10 @@ struct RayIntegrator {
     }
 
     TETVOL_HD void surface(const WalkState& w, const WalkExit& x, int32_t iso, float s, float t_hit) {
-        if (iso == last_iso && t_hit == last_iso_t) return;  // a ray touching the surface at one point
+        // A ray touching the surface at one point (rising to the isovalue at a face, edge or vertex
+        // and falling from it after) meets it once. "One point" within 2^-20 of the mesh size: the
+        // steps through the tets around an edge or vertex there have zero length, up to rounding.
+        if (iso == last_iso && t_hit - last_iso_t <= 0x1p-20f * mesh->scale) return;
         last_iso = iso;
         last_iso_t = t_hit;
         const RenderParams& p = *params;

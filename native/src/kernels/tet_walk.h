@@ -70,17 +70,28 @@ TETVOL_HD TETVOL_INLINE ProjVertexT<L> select(typename L::M m, const ProjVertexT
 }
 
 // The scalar at a point of a face with vertex values f0, f1, f2 and weights
-// w0, w1, w2: the weighted sum clamped to the face's value range. So a face
-// whose values are equal gives exactly that value (the weights' sum is not 1
-// in float), and nowhere does the scalar step outside its face's values: a
-// plateau of the field is exactly flat, and a value met there is never
-// crossed by rounding alone (docs/method.md, Isosurfaces). The walk, its
-// entry and every backend interpolate with this one function.
+// w0, w1, w2 (>= 0, summing to 1 up to rounding): f_p + w_q (f_q - f_p) +
+// w_r (f_r - f_p), p being the vertex of largest weight. Then the value is
+// exactly the common one wherever the point's own simplex has equal values:
+// a face of equal values (the differences vanish), an edge of equal values
+// with the third weight zero (p is on the edge), a vertex (the other weights
+// zero); a plain weighted sum is off by the rounding of the weights' sum.
+// And it never leaves the face's range (w_q + w_r <= 2/3: the differences
+// are added with room to spare), so a plateau of the field is exactly flat
+// and a value met there is never crossed by rounding alone (docs/method.md,
+// Isosurfaces). The walk, its entry and every backend interpolate with this
+// one function; it costs a step thirteen operations more than the weighted
+// sum (three compares, three mask operations, six selects and the
+// differences), without a branch.
 template <class F>
 TETVOL_HD TETVOL_INLINE F face_value(F f0, F f1, F f2, F w0, F w1, F w2) {
-    const F f = w0 * f0 + w1 * f1 + w2 * f2;
-    const F lo = min_lanes(f0, min_lanes(f1, f2)), hi = max_lanes(f0, max_lanes(f1, f2));
-    return min_lanes(max_lanes(f, lo), hi);
+    const auto big0 = (w0 >= w1) & (w0 >= w2);
+    const auto big1 = and_not(w1 >= w2, big0);
+    const auto second_is_2 = big0 | big1;  // q, r are the others in order
+    const F fp = select(big0, f0, select(big1, f1, f2));
+    const F fq = select(big0, f1, f0), wq = select(big0, w1, w0);
+    const F fr = select(second_is_2, f2, f1), wr = select(second_is_2, w2, w1);
+    return fp + wq * (fq - fp) + wr * (fr - fp);
 }
 
 // Depth, scalar and weights of the point where the ray crosses the clockwise

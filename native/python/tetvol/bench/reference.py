@@ -192,13 +192,16 @@ def _candidate_pairs(points, tets, rays_o, rays_d, cam, camera_json, width, heig
 
 def _tet_value(points, tets, values, inv, tet_ids, x):
     """The linear field of each tet at points x on its boundary, as tetvol defines it there: by
-    barycentric coordinates (those below 1e-12 taken as zero, where the point lies on a face or
-    edge), clamped to the values of the vertices with a non-zero coordinate. So a point of a face
-    whose values are equal gets exactly that value, as in tetvol's walk (kernels/tet_walk.h)."""
+    barycentric coordinates, clamped to the values of the vertices with a non-zero coordinate. So a
+    point of a face whose values are equal gets exactly that value, as in tetvol's walk
+    (kernels/tet_walk.h). Coordinates below 1e-6 count as zero: a ray shifted off a face, edge or
+    vertex into general position (see render_reference's jitter, 1e-9 of the mesh size) sees the
+    field's values there, as tetvol's ray does, whose perturbation decides which tets it crosses but
+    not the scalar it meets; the values change by at most 1e-6 of a tet's range."""
     ids = tets[tet_ids]
     lam123 = np.einsum("mj,mji->mi", x - points[ids[:, 0]], inv[tet_ids])
     lam = np.concatenate([1 - lam123.sum(1, keepdims=True), lam123], axis=1)
-    lam = np.where(lam < 1e-12, 0.0, lam)
+    lam = np.where(lam < 1e-6, 0.0, lam)
     f = values[ids]
     total = lam.sum(1)
     value = (lam * f).sum(1) / np.where(total > 0, total, 1.0)
@@ -403,6 +406,7 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
         events_rgb.append(emit)
         events_log_t.append(-0.5 * dl * (tau0 + tau1))
     if isos:
+        scale_t = np.linalg.norm(points.max(0) - points.min(0))
         gg = green_gauss(points, tets, values) if normals == "smooth" else None
         _, grad, inv, _ = tet_geometry(points, tets, values)
         for index, (value, color, opacity) in enumerate(isos):
@@ -414,6 +418,14 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
             th = t0[has] + sh * (t1 - t0)[has]
             r = ray[has]
             tt = tet[has]
+            # A ray that touches the surface at one point (rising to the isovalue at a face, edge
+            # or vertex and falling from it in the next tet) meets it once there, as in tetvol;
+            # "one point" within 2^-20 of the mesh size, as there (the shift into general position
+            # makes it a passage of about 1e-8 through a tet, tetvol's depths are float).
+            by_t = np.lexsort((th, r))
+            th, r, tt, sh = th[by_t], r[by_t], tt[by_t], sh[by_t]
+            again = np.r_[False, (r[1:] == r[:-1]) & (th[1:] - th[:-1] <= 2.0**-20 * scale_t)]
+            th, r, tt, sh = th[~again], r[~again], tt[~again], sh[~again]
             x = o[r] + th[:, None] * d[r]
             if gg is not None:
                 # x - v0 = sum_j lam_j (v_j - v0) = edges^T lam, so lam = (x - v0) @ inv(edges).
