@@ -256,4 +256,4 @@ def test09_a_signal_handlers_exception_propagates_and_leaves_no_thread():
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
-    assert os_thread_count() == threads_before
+    assert os_thread_count() <= threads_before  # none left behind (others may end meanwhile)

@@ -99,7 +99,7 @@ def test06_cancel_returns_quickly_and_leaves_no_thread():
     assert result.cancelled and result.stats["cancelled"]
     assert result.stats["tiles_done"] < result.stats["tiles_total"]
     assert returned - started[-1] < 0.2
-    assert os_thread_count() == threads_before
+    assert os_thread_count() <= threads_before  # none left behind (others may end meanwhile)
     assert threading.active_count() == 1
     # Tiles never reached are empty.
     assert (result.rgba[..., 3] == 0).sum() > 0
@@ -121,7 +121,7 @@ def test08_exceptions_in_callbacks_propagate_and_stop_the_frame(mesh):
     threads_before = os_thread_count()
     with pytest.raises(RuntimeError, match="callback failed"):
         tetvol.render(mesh, CAMERA, 256, 256, tf=TF, progress=boom)
-    assert os_thread_count() == threads_before
+    assert os_thread_count() <= threads_before  # none left behind (others may end meanwhile)
 
 
 def test09_backends():

@@ -230,6 +230,25 @@ TETVOL_HD inline void composite_surface(const ShadingParams& shading, const Vec4
     acc.transmittance = t * (1.0f - co.w);
 }
 
+// Whether a step whose scalar goes from f0 to f1 crosses the isovalue c: c in
+// (min, max], i.e. f0 < c <= f1 rising or f1 < c <= f0 falling. The
+// isosurface is thus the boundary of {f >= c}: a value met exactly at a face
+// shared by two steps counts once, and a plateau at c (exactly flat, see
+// face_value in kernels/tet_walk.h) counts where the ray passes between it and
+// lower values, not inside it nor against higher ones. One rule for every
+// path (scalar, packet, CUDA), branch-free on the direction.
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::M crosses_isovalue(typename L::F f0, typename L::F f1, typename L::F c) {
+    const typename L::F lo = min_lanes(f0, f1), hi = max_lanes(f1, f0);
+    return typename L::M((lo < c) & (c <= hi));
+}
+
+// Whether a hit of isosurface iso at t_hit is the one at last_t again: a ray
+// touching a surface at one point, to within `touch` (in units of t).
+TETVOL_HD TETVOL_INLINE bool touches_again(int32_t last_iso, float last_t, int32_t iso, float t_hit, float touch) {
+    return iso == last_iso && t_hit - last_t <= touch;
+}
+
 // Front-to-back compositing along one ray: volume pieces and surface hits.
 template <IntegrationMode Mode>
 struct RayIntegrator {
@@ -245,6 +264,7 @@ struct RayIntegrator {
     TfCursor cursor;
     int32_t last_iso = -1;
     float last_iso_t = 0.0f;
+    float touch = 0.0f;   // "one point" for a ray touching a surface, in t (see surface)
 
     TETVOL_HD void reset(const MeshView& m, const RenderParams& p, Vec3f d, float tn, float tf, float ts) {
         mesh = &m;
@@ -267,7 +287,10 @@ struct RayIntegrator {
     }
 
     TETVOL_HD void surface(const WalkState& w, const WalkExit& x, int32_t iso, float s, float t_hit) {
-        if (iso == last_iso && t_hit == last_iso_t) return;  // a ray touching the surface at one point
+        // A ray touching the surface at one point (rising to the isovalue at a face, edge or vertex
+        // and falling from it after) meets it once. "One point" within 2^-20 of the mesh size: the
+        // steps through the tets around an edge or vertex there have zero length, up to rounding.
+        if (touches_again(last_iso, last_iso_t, iso, t_hit, touch)) return;
         last_iso = iso;
         last_iso_t = t_hit;
         const RenderParams& p = *params;
@@ -277,18 +300,15 @@ struct RayIntegrator {
 
     TETVOL_HD TETVOL_INLINE bool opaque_enough() const { return 1.0f - acc.transmittance >= params->opacity_threshold; }
 
-    // The step from w's entry to exit x.
-    // Whether an isovalue c lies in (min(f0, f1), max(f0, f1)]: rising that is
-    // f0 < c <= f1, falling f1 < c <= f0, the half-open rule that counts a value
-    // met exactly at a shared face once. Without branches on the direction.
+    // Whether the step from f0 to f1 crosses any isovalue (crosses_isovalue).
     TETVOL_HD TETVOL_INLINE bool any_crossing(float f0, float f1) const {
         const RenderParams& p = *params;
-        const float lo = f0 < f1 ? f0 : f1, hi = f0 < f1 ? f1 : f0;
         bool any = false;
-        for (int32_t q = 0; q < p.iso.n; ++q) any |= lo < p.iso.values[q] && p.iso.values[q] <= hi;
+        for (int32_t q = 0; q < p.iso.n; ++q) any |= crosses_isovalue<Scalar>(f0, f1, p.iso.values[q]);
         return any;
     }
 
+    // The step from w's entry to exit x.
     TETVOL_HD TETVOL_INLINE void segment(const WalkState& w, const WalkExit& x) {
         const RenderParams& p = *params;
         const float t0 = w.t_in, t1 = x.t_out, f1 = x.f_out;
@@ -322,15 +342,13 @@ struct RayIntegrator {
         cursor_valid = true;
         float s_cur = s_lo;
         if (p.iso.n > 0 && df != 0.0f) {
-            // Crossings of c with f0 < c <= f1 (rising) or f1 < c <= f0 (falling):
-            // the half-open rule counts a value met exactly at a shared face once.
+            // Crossings in the order the ray meets them (crosses_isovalue).
             const bool rising = df > 0.0f;
             const int32_t n = p.iso.n;
             for (int32_t q = 0; q < n; ++q) {
                 const int32_t i = rising ? q : n - 1 - q;
                 const float c = p.iso.values[i];
-                const bool crosses = rising ? (f0 < c && c <= f1) : (f1 < c && c <= f0);
-                if (!crosses) continue;
+                if (!crosses_isovalue<Scalar>(f0, f1, c)) continue;
                 const float s = c == f1 ? 1.0f : clamp01((c - f0) / df);
                 if (s < s_lo || s > s_hi) continue;
                 integrate_to(len * (s - s_cur), c);
@@ -421,6 +439,7 @@ struct RayTracer {
         frame = make_ray_frame(to_float(o_shifted), to_float(ray.unit), speed);
         const float t_min = projection == Projection::Perspective ? static_cast<float>(-t_shift) : -3.0e38f;
         slack = 4e-6f * m.scale / speed;
+        integ.touch = 0x1p-20f * m.scale / speed;
         const float near_s = static_cast<float>(near_dist - t_shift);
         const float far_s = far_dist > 1e37 ? 3.0e38f : static_cast<float>(far_dist - t_shift);
         integ.reset(m, p, view_dir, near_s, far_s, static_cast<float>(t_shift));

@@ -112,8 +112,10 @@ TETVOL_HD inline int32_t tf_interval_of(const TfView& tf, float f) {
 
 // The next place s in [s_from, 1], s > s_after, of a span where a walk's scalar, going from fa
 // to fb, meets a transfer-function control value (strictly inside the span)
-// or crosses an isovalue (the half-open rule of RayIntegrator::segment:
-// fa < c <= fb rising, fb < c <= fa falling). iso receives the isosurface
+// or crosses an isovalue (crosses_isovalue, the rule of every path). A piece
+// ending at a control value is evaluated on its own side's interval (its
+// midpoint's), so it takes the transfer function's limit from that side, as
+// integrate_crossing does. iso receives the isosurface
 // index, or -1 for a control value; value the scalar there. 2: none.
 TETVOL_HD inline float next_span_event(const RenderParams& p, float fa, float fb, float s_after, float s_from,
                                        int32_t& iso, float& value) {
@@ -135,7 +137,7 @@ TETVOL_HD inline float next_span_event(const RenderParams& p, float fa, float fb
     }
     for (int32_t i = 0; i < p.iso.n; ++i) {
         const float c = p.iso.values[i];
-        if (!(df > 0.0f ? (fa < c && c <= fb) : (fb < c && c <= fa))) continue;
+        if (!crosses_isovalue<Scalar>(fa, fb, c)) continue;
         const float s = c == fb ? 1.0f : clamp01((c - fa) * inv);
         if (s > s_after && s >= s_from && (s < best || (s == best && iso < 0))) {
             best = s;
@@ -275,7 +277,7 @@ TETVOL_HD TETVOL_NOINLINE void trace_cluster(const InstanceView* scene, const in
                 if (ev_iso >= 0 && !done) {
                     ClusterWalk<Mode>& w = walks[cover[ev_walk]];
                     const float t_hit = t_lo + s_ev * span;
-                    if (!(ev_iso == w.last_iso && t_hit == w.last_iso_t)) {
+                    if (!touches_again(w.last_iso, w.last_iso_t, ev_iso, t_hit, w.tracer.integ.touch)) {
                         w.last_iso = ev_iso;
                         w.last_iso_t = t_hit;
                         const RenderParams& p = *w.tracer.params;

@@ -70,6 +70,31 @@ TETVOL_HD TETVOL_INLINE ProjVertexT<L> select(typename L::M m, const ProjVertexT
                           select(m, p.id, q.id)};
 }
 
+// The scalar at a point of a face with vertex values f0, f1, f2 and weights
+// w0, w1, w2 (>= 0, summing to 1 up to rounding): f_p + w_q (f_q - f_p) +
+// w_r (f_r - f_p), p being the vertex of largest weight. Then the value is
+// exactly the common one wherever the point's own simplex has equal values:
+// a face of equal values (the differences vanish), an edge of equal values
+// with the third weight zero (p is on the edge), a vertex (the other weights
+// zero); a plain weighted sum is off by the rounding of the weights' sum.
+// And it never leaves the face's range (w_q + w_r <= 2/3: the differences
+// are added with room to spare), so a plateau of the field is exactly flat
+// and a value met there is never crossed by rounding alone (docs/method.md,
+// Isosurfaces). The walk, its entry and every backend interpolate with this
+// one function; it costs a step thirteen operations more than the weighted
+// sum (three compares, three mask operations, six selects and the
+// differences), without a branch.
+template <class F>
+TETVOL_HD TETVOL_INLINE F face_value(F f0, F f1, F f2, F w0, F w1, F w2) {
+    const auto big0 = (w0 >= w1) & (w0 >= w2);
+    const auto big1 = and_not(w1 >= w2, big0);
+    const auto second_is_2 = big0 | big1;  // q, r are the others in order
+    const F fp = select(big0, f0, select(big1, f1, f2));
+    const F fq = select(big0, f1, f0), wq = select(big0, w1, w0);
+    const F fr = select(second_is_2, f2, f1), wr = select(second_is_2, w2, w1);
+    return fp + wq * (fq - fp) + wr * (fr - fp);
+}
+
 // Depth, scalar and weights of the point where the ray crosses the clockwise
 // face (a, b, c), from its edge cross products.
 TETVOL_HD inline void face_point(const ProjVertex& a, const ProjVertex& b, const ProjVertex& c, float e0, float e1,
@@ -85,7 +110,7 @@ TETVOL_HD inline void face_point(const ProjVertex& a, const ProjVertex& b, const
         bary[1] = bary[2] = 0.0f;
     }
     t = bary[0] * a.z + bary[1] * b.z + bary[2] * c.z;
-    f = bary[0] * a.f + bary[1] * b.f + bary[2] * c.f;
+    f = face_value(a.f, b.f, c.f, bary[0], bary[1], bary[2]);
 }
 
 // Starts a walk in `tet` through one of its faces, given that face's
@@ -138,7 +163,7 @@ TETVOL_HD TETVOL_INLINE void walk_exit(const WalkStateT<L>& s, WalkExitT<L>& x, 
     x.w_u = e_vn * inv;
     x.w_v = e_nu * inv;
     const F t_out = x.w_apex * s.n.z + x.w_u * u.z + x.w_v * v.z;
-    const F f_out = x.w_apex * s.n.f + x.w_u * u.f + x.w_v * v.f;
+    const F f_out = face_value(s.n.f, u.f, v.f, x.w_apex, x.w_u, x.w_v);
     x.t_out = select(proper & (t_out > s.t_in), t_out, s.t_in);
     x.f_out = select(proper, f_out, s.f_in);
     next.a = s.n;

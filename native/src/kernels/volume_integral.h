@@ -93,6 +93,19 @@ TETVOL_HD inline void tf_select_interval(const TfView& tf, int32_t idx, TfCursor
     c.slope = Vec4f{(b.x - a.x) * w, (b.y - a.y) * w, (b.z - a.z) * w, (b.w - a.w) * w};
 }
 
+// The transfer function at a control value tf.values[j], approached from
+// below: the first control point with that value. At a jump (several points
+// sharing a value) that is the value before the jump; the function's own
+// value there, which tf_locate and a plateau at the jump value take, is the
+// one after it (intervals [values[i], values[i + 1])). A piece of a segment
+// whose scalar rises to a control value, or falls from one, lies below it
+// and takes this limit at that end (docs/method.md, The volume integral).
+TETVOL_HD inline Vec4f tf_left_limit(const TfView& tf, int32_t j) {
+    const float v = tf.values[j];
+    while (j > 0 && tf.values[j - 1] == v) --j;
+    return tf.rgbt[j];
+}
+
 TETVOL_HD inline TfCursor tf_locate(const TfView& tf, float f) {
     int32_t lo = 0, hi = tf.n;  // first index with values[i] > f lies in [lo, hi]
     while (lo < hi) {
@@ -112,17 +125,35 @@ struct IntegrationParams {
     PsiParams psi;
 };
 
+// A thin piece's transmittance zeta and emission weights 1 - psi (front) and
+// psi - zeta (back), from the polynomials for 1 - psi and 1 - zeta, so that
+// neither weight is a difference of numbers near 1: for a piece of depth
+// 1e-8, 1 - zeta in float is 0, and an extinction of 1e-8 with a colour of
+// 1e6 emitted nothing. psi - zeta = (1 - zeta) - (1 - psi) loses at most a
+// factor 5 (a/6 from a/2 - a/3 as b -> 0), not the factor 1/depth of
+// psi - zeta. As many operations as the forms it replaces.
+template <class F>
+TETVOL_HD TETVOL_INLINE void thin_weights(const F& a, const F& b, const F& half, F& zeta, F& front, F& back) {
+    const F opacity = one_minus_exp_thin(half);
+    front = one_minus_psi_thin(a, b);
+    zeta = F(1.0f) - opacity;
+    back = opacity - front;
+}
+
 // The thin lanes of a packet that also holds thicker ones (out of line: the
 // thick path's code stays as compact as without the polynomials; measured
 // slightly faster in both cases).
 template <class L>
 TETVOL_HD TETVOL_NOINLINE void blend_thin(float thin_depth, const typename L::F& a, const typename L::F& b,
-                                          typename L::F& zeta, typename L::F& psi) {
+                                          typename L::F& zeta, typename L::F& front, typename L::F& back) {
     using F = typename L::F;
     const F depth = a + b;
     const auto thin = depth <= F(thin_depth);
-    zeta = select(thin, exp_thin(F(-0.5f) * depth), zeta);
-    psi = select(thin, psi_thin(a, b), psi);
+    F thin_zeta, thin_front, thin_back;
+    thin_weights<F>(a, b, F(-0.5f) * depth, thin_zeta, thin_front, thin_back);
+    zeta = select(thin, thin_zeta, zeta);
+    front = select(thin, thin_front, front);
+    back = select(thin, thin_back, back);
 }
 
 // One piece of length D whose colour and extinction go linearly from cf to cb.
@@ -141,18 +172,17 @@ TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiParams& table, typename L:
     const F depth = a + b;
     const F half = F(-0.5f) * depth;
     const auto thin = depth <= F(table.thin_depth);
-    F zeta, psi;
+    F zeta, wf, wb;  // transmittance, front and back emission weights
     if (all(thin)) {
-        zeta = exp_thin(half);
-        psi = psi_thin(a, b);
+        thin_weights<F>(a, b, half, zeta, wf, wb);
     } else {
         const bool mixed = any(thin);
         zeta = exp_nonpositive(half);
-        psi = Mode == IntegrationMode::Exact ? psi_exact<L>(a, b, zeta) : psi_lookup<L>(table, a, b);
-        if (mixed) blend_thin<L>(table.thin_depth, a, b, zeta, psi);
+        const F psi = Mode == IntegrationMode::Exact ? psi_exact<L>(a, b, zeta) : psi_lookup<L>(table, a, b);
+        wf = F(1.0f) - psi;
+        wb = psi - zeta;
+        if (mixed) blend_thin<L>(table.thin_depth, a, b, zeta, wf, wb);
     }
-    const F wf = F(1.0f) - psi;
-    const F wb = psi - zeta;
     const F t = acc.transmittance;
     acc.r = select(on, acc.r + t * (cf.x * wf + cb.x * wb), acc.r);
     acc.g = select(on, acc.g + t * (cf.y * wf + cb.y * wb), acc.g);
@@ -170,6 +200,10 @@ TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiPar
     Vec4f front = cursor.val;
     float s_prev = 0.0f;
     int32_t j = cursor.idx;
+    // The last piece's back end: the value at f_end, or the limit from below
+    // where the scalar rises to a control value.
+    bool back_from_below = false;
+    int32_t below_index = 0;
     if (df > 0.0f) {
         const float inv = 1.0f / df;
         while (j < tf.n && tf.values[j] < f_end) {
@@ -179,10 +213,13 @@ TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiPar
             s_prev = s;
             ++j;
         }
+        back_from_below = j < tf.n && tf.values[j] == f_end;
+        below_index = j;
         while (j < tf.n && tf.values[j] <= f_end) ++j;
     } else {
         const float inv = 1.0f / df;
         --j;  // values[j] <= f0; control values equal to f0 lie behind the start
+        if (j >= 0 && tf.values[j] == f0) front = tf_left_limit(tf, j);  // falling from a control value
         while (j >= 0 && tf.values[j] >= f0) --j;
         while (j >= 0 && tf.values[j] > f_end) {
             const float s = (tf.values[j] - f0) * inv;
@@ -195,7 +232,8 @@ TETVOL_HD TETVOL_NOINLINE void integrate_crossing(const TfView& tf, const PsiPar
     }
     tf_select_interval(tf, j, cursor);
     const Vec4f back = affine4<Scalar>(cursor.base, cursor.slope, f_end - cursor.anchor);
-    integrate_piece<Scalar, Mode>(table, length * (1.0f - s_prev), front, back, acc);
+    integrate_piece<Scalar, Mode>(table, length * (1.0f - s_prev), front,
+                                  back_from_below ? tf.rgbt[below_index] : back, acc);
     cursor.f = f_end;
     cursor.val = back;
 }

@@ -168,13 +168,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     // Steps the packet does not take: clipped at the far distance, at the step
     // cap, or crossing an isovalue.
     M event = (x.t_out >= pk.t_far) | !(pk.steps < I(p.max_steps));
-    if (p.iso.n > 0) {
-        const F lo = min_lanes(s.f_in, x.f_out), hi = max_lanes(x.f_out, s.f_in);
-        for (int32_t q = 0; q < p.iso.n; ++q) {
-            const F c(p.iso.values[q]);
-            event = event | ((lo < c) & (c <= hi));
-        }
-    }
+    for (int32_t q = 0; q < p.iso.n; ++q) event = event | crosses_isovalue<L>(s.f_in, x.f_out, F(p.iso.values[q]));
     event = event & act;
     const M go = and_not(act, event);
     // Lanes the scalar tracer takes over leave now, with their state as it was
