@@ -334,9 +334,15 @@ PYBIND11_MODULE(_core, mod) {
             const TetMesh& m = self.cast<const PreparedMesh&>().mesh();
             return view_of(m.tets().data(), {m.num_tets(), 4}, self);
         })
-        .def_property_readonly("neighbors", [](py::object self) {
-            const TetMesh& m = self.cast<const PreparedMesh&>().mesh();
-            return view_of(m.neighbors().data(), {m.num_tets(), 4}, self);
+        .def_property_readonly("neighbors", [](const PreparedMesh& m) {
+            std::vector<int32_t> n;
+            {
+                py::gil_scoped_release release;
+                n = m.mesh_neighbors(0);
+            }
+            py::array_t<int32_t> out({m.num_tets(), int64_t(4)});
+            std::copy(n.begin(), n.end(), out.mutable_data());
+            return out;
         })
         .def_property_readonly("boundary_faces", [](py::object self) {
             const auto& b = self.cast<const PreparedMesh&>().mesh().boundary_faces();
@@ -392,7 +398,7 @@ PYBIND11_MODULE(_core, mod) {
             const Vec3d p = vec3_from(point, "point");
             py::gil_scoped_release release;
             const int32_t r = m.locate(p, threads);
-            return r < 0 ? -1 : m.tet_order()[r];
+            return r < 0 ? -1 : m.mesh_tet(r);
         }, py::arg("point"), py::arg("threads") = 0);
 
     py::class_<Scene>(mod, "Scene")

@@ -49,6 +49,10 @@ constexpr int kFiveOdd[5][4] = {
 
 Vec3d corner_offset(int c) { return Vec3d{double(c >> 2), double((c >> 1) & 1), double(c & 1)}; }
 
+// How many of a cell's Kuhn tets hold each corner: the diagonal's two ends are
+// in all six, every other corner in two.
+constexpr double kKuhnTetsAtCorner[8] = {6, 2, 2, 2, 2, 2, 2, 6};
+
 // The axis of the cell edge between corners a and b.
 constexpr int step_axis(int a, int b) { return (a ^ b) == 4 ? 0 : ((a ^ b) == 2 ? 1 : 2); }
 
@@ -62,6 +66,10 @@ struct Templates {
     struct Across {
         int8_t dir, tet, face;
     } across[2][6][4];  // [parity][template][face]
+    // The same as the cell it is in (dir, or 6 for this cell) and the face
+    // reference's offset from that cell's first tet's.
+    int8_t cell[2][6][4];
+    int32_t offset[2][6][4];
 };
 
 Templates make_templates(int split, double det_m) {
@@ -114,6 +122,8 @@ Templates make_templates(int split, double det_m) {
                 }
                 if (a.tet < 0) fail(ErrorKind::Internal, "grid split: no tet across a template face");
                 t.across[parity][q][k] = a;
+                t.cell[parity][q][k] = a.dir < 0 ? 6 : a.dir;
+                t.offset[parity][q][k] = pack_face_ref(a.tet, a.face);
             }
     return t;
 }
@@ -378,21 +388,24 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
                         if (!any) return;
                         if (split == 6) {
                             // Kuhn tets have equal volumes, and in index space each
-                            // gradient component is one difference along its path.
+                            // gradient component is one difference along its path;
+                            // summed per corner here, one addition per used corner.
+                            double sum[8][3] = {};
                             for (int q = 0; q < 6; ++q) {
                                 const int* c = kKuhn[q];
                                 double gi[3];
                                 for (int step = 0; step < 3; ++step)
                                     gi[step_axis(c[step], c[step + 1])] = f[c[step + 1]] - f[c[step]];
-                                for (int v = 0; v < 4; ++v) {
-                                    const int32_t id = ids[c[v]];
-                                    if (id < 0) continue;
-                                    double* a = &acc[4 * static_cast<size_t>(id)];
-                                    a[0] += gi[0];
-                                    a[1] += gi[1];
-                                    a[2] += gi[2];
-                                    a[3] += 1.0;
-                                }
+                                for (int v = 0; v < 4; ++v)
+                                    for (int r = 0; r < 3; ++r) sum[c[v]][r] += gi[r];
+                            }
+                            for (int c = 0; c < 8; ++c) {
+                                if (ids[c] < 0) continue;
+                                double* a = &acc[4 * static_cast<size_t>(ids[c])];
+                                a[0] += sum[c][0];
+                                a[1] += sum[c][1];
+                                a[2] += sum[c][2];
+                                a[3] += kKuhnTetsAtCorner[c];
                             }
                             return;
                         }
@@ -455,26 +468,26 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
                 const int parity = split == 6 ? 0 : static_cast<int>((i + j + k) & 1);
                 int32_t ids[8];
                 for (int q = 0; q < 8; ++q) ids[q] = vertex[corner_node(i, j, k, q)];
-                // Ranks of the six face neighbours (dir = 2 axis + side), -1 where not kept.
-                int32_t beyond[6];
+                // The face reference of the first tet of each face neighbour
+                // (dir = 2 axis + side; -1 where not kept), and of this cell (6).
+                int32_t first[7];
                 for (int dir = 0; dir < 6; ++dir) {
                     int64_t n[3] = {ijk[0], ijk[1], ijk[2]};
                     n[dir / 2] += (dir & 1) ? 1 : -1;
-                    beyond[dir] = n[dir / 2] < 0 || n[dir / 2] >= dims[dir / 2]
-                                      ? -1
-                                      : cell_rank[cell_index(n[0], n[1], n[2])];
+                    const int32_t rank = n[dir / 2] < 0 || n[dir / 2] >= dims[dir / 2]
+                                             ? -1
+                                             : cell_rank[cell_index(n[0], n[1], n[2])];
+                    first[dir] = rank < 0 ? -1 : pack_face_ref(rank * nt, 0);
                 }
+                first[6] = pack_face_ref(static_cast<int32_t>(r * nt), 0);
+                int32_t* tet_out = &parts.tets[4 * r * nt];
+                int32_t* across_out = &parts.neighbors[4 * r * nt];
                 for (int q = 0; q < nt; ++q) {
-                    const int64_t t = r * nt + q;
                     const int* tv = templates.tets[parity][q];
-                    for (int v = 0; v < 4; ++v) parts.tets[4 * t + v] = ids[tv[v]];
+                    for (int v = 0; v < 4; ++v) tet_out[4 * q + v] = ids[tv[v]];
                     for (int f = 0; f < 4; ++f) {
-                        const Templates::Across& a = templates.across[parity][q][f];
-                        int32_t ref = kNoNeighbor;
-                        if (a.dir < 0) ref = pack_face_ref(static_cast<int32_t>(r * nt + a.tet), a.face);
-                        else if (beyond[a.dir] >= 0)
-                            ref = pack_face_ref(static_cast<int32_t>(int64_t(beyond[a.dir]) * nt + a.tet), a.face);
-                        parts.neighbors[4 * t + f] = ref;
+                        const int32_t base = first[templates.cell[parity][q][f]];
+                        across_out[4 * q + f] = base < 0 ? kNoNeighbor : base + templates.offset[parity][q][f];
                     }
                 }
                 ++r;

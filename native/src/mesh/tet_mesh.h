@@ -87,7 +87,10 @@ public:
     const std::vector<double>& points() const { return m_points; }
     const std::vector<int32_t>& tets() const { return m_tets; }
     // neighbors()[4*t + k]: face reference across face k of tet t, or kNoNeighbor.
+    // Held until the render arrays are built from it (PreparedMesh, which
+    // holds the same adjacency in its own form and can give it back).
     const std::vector<int32_t>& neighbors() const { return m_neighbors; }
+    void release_neighbors() { std::vector<int32_t>().swap(m_neighbors); }
     const std::map<std::string, std::vector<double>>& fields() const { return m_fields; }
     const std::vector<double>& field(const std::string& name) const;
     // Precomputed vertex gradients of a field, or nullptr.

@@ -61,9 +61,10 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     const double diagonal = length(report.bounds_max - report.bounds_min);
     m_unit = diagonal > 0.0 && std::isfinite(diagonal) ? std::ldexp(1.0, -std::ilogb(diagonal)) : 1.0;
 
-    // Tet order: Morton code of the centroid, in the bounding box.
-    m_tet_order.resize(static_cast<size_t>(m));
+    // Tet order: Morton code of the centroid, in the bounding box (or the
+    // mesh's own, kept as no table at all).
     if (options.reorder && m > 1) {
+        m_tet_order.resize(static_cast<size_t>(m));
         const Vec3d lo = report.bounds_min;
         const Vec3d extent = report.bounds_max - report.bounds_min;
         const double span = std::max({extent.x, extent.y, extent.z, 1e-300});
@@ -85,12 +86,9 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
         });
         std::sort(keys.begin(), keys.end());
         for (int64_t t = 0; t < m; ++t) m_tet_order[t] = keys[t].second;
-    } else {
-        for (int64_t t = 0; t < m; ++t) m_tet_order[t] = static_cast<int32_t>(t);
+        m_tet_rank.resize(static_cast<size_t>(m));
+        for (int64_t r = 0; r < m; ++r) m_tet_rank[m_tet_order[r]] = static_cast<int32_t>(r);
     }
-    m_tet_rank.resize(static_cast<size_t>(m));
-    for (int64_t r = 0; r < m; ++r) m_tet_rank[m_tet_order[r]] = static_cast<int32_t>(r);
-    const std::vector<int32_t>& tet_rank = m_tet_rank;
 
     // Vertex order: first use along the tet order (or the mesh's own order).
     m_point_to_vertex.assign(static_cast<size_t>(n), -1);
@@ -99,7 +97,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     if (options.reorder) {
         for (int64_t r = 0; r < m; ++r)
             for (int i = 0; i < 4; ++i) {
-                const int32_t p = tets[4 * m_tet_order[r] + i];
+                const int32_t p = tets[4 * mesh_tet(r) + i];
                 if (m_point_to_vertex[p] < 0) {
                     m_point_to_vertex[p] = static_cast<int32_t>(m_vertex_order.size());
                     m_vertex_order.push_back(p);
@@ -138,7 +136,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     const bool same_numbering = !options.reorder && static_cast<int64_t>(m_vertex_order.size()) == n;
     parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
         for (int64_t r = begin; r < end; ++r) {
-            const int32_t t = same_numbering ? static_cast<int32_t>(r) : m_tet_order[r];
+            const int32_t t = mesh_tet(r);
             int32_t ids[4];
             if (same_numbering)
                 for (int k = 0; k < 4; ++k) ids[k] = tets[4 * r + k];
@@ -148,7 +146,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
             for (int k = 0; k < 4; ++k) {
                 const int32_t ref = neighbors[4 * t + k];
                 int32_t other = kNoNeighbor;
-                if (ref != kNoNeighbor) other = same_numbering ? face_ref_tet(ref) : tet_rank[face_ref_tet(ref)];
+                if (ref != kNoNeighbor) other = render_tet(face_ref_tet(ref));
                 m_next[4 * r + vertex_rank(ids, k)] = other;
             }
         }
@@ -158,7 +156,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     const std::vector<int32_t>& boundary = mesh.boundary_faces();
     m_faces.resize(boundary.size());
     for (size_t i = 0; i < boundary.size(); ++i) {
-        const int32_t r = tet_rank[face_ref_tet(boundary[i])];
+        const int32_t r = render_tet(face_ref_tet(boundary[i]));
         const int k = face_ref_face(boundary[i]);
         int32_t ids[4];
         tet_vertices(r, ids);
@@ -170,6 +168,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     link_boundary_faces();
     if (!options.conforming) count_hanging_faces(threads);
     if (report.inconsistent_neighbors == 0) mark_final_boundary_faces(threads);
+    m_owned->release_neighbors();
     m_seconds = seconds_since(start);
 }
 
@@ -372,6 +371,35 @@ const DeviceMesh& PreparedMesh::device_field(const std::string& name, const Mesh
     return *slot.first;
 }
 
+std::vector<int32_t> PreparedMesh::mesh_neighbors(int threads) const {
+    const int64_t m = num_tets();
+    const std::vector<int32_t>& tets = m_mesh.tets();
+    std::vector<int32_t> out(static_cast<size_t>(4 * m));
+    parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+        for (int64_t t = begin; t < end; ++t) {
+            const int64_t r = render_tet(t);
+            int32_t ids[4];
+            tet_vertices(r, ids);
+            for (int k = 0; k < 4; ++k) {
+                const int32_t next = m_next[4 * r + vertex_rank(ids, k)];
+                if (next < 0) {
+                    out[4 * t + k] = kNoNeighbor;
+                    continue;
+                }
+                // The other tet's face is the one opposite its vertex off this face.
+                const int32_t other = mesh_tet(next);
+                const int32_t* v = &tets[4 * static_cast<size_t>(other)];
+                const int32_t* own = &tets[4 * static_cast<size_t>(t)];
+                int face = 0;
+                for (int j = 0; j < 4; ++j)
+                    if (v[j] != own[0] && v[j] != own[1] && v[j] != own[2] && v[j] != own[3]) face = j;
+                out[4 * t + k] = pack_face_ref(other, face);
+            }
+        }
+    });
+    return out;
+}
+
 Affine3d PreparedMesh::local_from_object() const {
     Affine3d a;
     for (int r = 0; r < 3; ++r) {
@@ -403,7 +431,7 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
 }
 
 void PreparedMesh::tet_vertices(int64_t render_tet, int32_t ids[4]) const {
-    const int32_t* tet = &m_mesh.tets()[4 * static_cast<size_t>(m_tet_order[render_tet])];
+    const int32_t* tet = &m_mesh.tets()[4 * static_cast<size_t>(mesh_tet(render_tet))];
     for (int k = 0; k < 4; ++k) ids[k] = m_point_to_vertex[tet[k]];
 }
 
@@ -453,7 +481,7 @@ int32_t PreparedMesh::locate(const Vec3d& point, int threads) const {
             best = local;
         }
     });
-    return best < 0 ? -1 : m_tet_rank[best];
+    return best < 0 ? -1 : render_tet(best);
 }
 
 size_t PreparedMesh::memory_bytes() {

@@ -58,6 +58,9 @@ public:
     PreparedMesh(std::unique_ptr<TetMesh> mesh, const GeometryOptions& options);
 
     const TetMesh& mesh() const { return *m_owned; }
+    // The mesh's face adjacency (TetMesh::neighbors), rebuilt from the render
+    // topology: the mesh gives its own copy up once this one is built.
+    std::vector<int32_t> mesh_neighbors(int threads) const;
 
     // Builds (once) and returns the per-field data; with_gradients: its
     // vertex gradients too. seconds (if given) receives the time this call
@@ -94,7 +97,11 @@ public:
 
     int64_t num_tets() const { return static_cast<int64_t>(m_vertex_xor.size()); }
     int64_t num_verts() const { return static_cast<int64_t>(m_positions.size()); }
-    const std::vector<int32_t>& tet_order() const { return m_tet_order; }      // render tet -> mesh tet
+    // Render tet -> mesh tet, and back (the identity without reordering).
+    int32_t mesh_tet(int64_t render) const {
+        return m_tet_order.empty() ? static_cast<int32_t>(render) : m_tet_order[render];
+    }
+    int32_t render_tet(int64_t mesh) const { return m_tet_rank.empty() ? static_cast<int32_t>(mesh) : m_tet_rank[mesh]; }
     const std::vector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
 
 private:
