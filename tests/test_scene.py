@@ -170,24 +170,54 @@ def test05_overlapping_volumes_against_the_reference(mode, seed):
     assert np.allclose(result.depth[hit], depth[hit], rtol=1e-4, atol=1e-5)
 
 
-def test06_overlap_of_many_coincident_volumes():
-    """Eight instances in one place (the most a ray walks at once) are one medium of eight times
-    the extinction; a ninth is left out of the rays and counted."""
+def test06_overlap_of_many_volumes():
+    """Eight volumes overlapping (each shifted by a millionth of the box, so none is the same medium
+    in the same place): against the reference, and close to one medium of eight times the
+    extinction; a ninth is more than a ray walks at once, left out of those rays and counted."""
     mesh = grid_mesh(4, smooth, lo=-1, hi=1)
     camera = tetvol.Camera.perspective([2.5, -2.0, 1.5], [0, 0, 0], [0, 0, 1], 40)
-    base = TF.points
-    points = base.copy()
+    points = TF.points.copy()
     points[:, 4] *= 8
-    eightfold = tetvol.TransferFunction(points)
-    scene = tetvol.Scene()
-    for _ in range(8):
-        scene.add(mesh, tf=TF)
     single = tetvol.Scene()
-    single.add(mesh, tf=eightfold)
-    a, b = render(scene, camera, mode="exact"), render(single, camera, mode="exact")
-    assert np.abs(a.rgba - b.rgba).max() < 1e-5 and a.stats["dropped_volumes"] == 0
-    scene.add(mesh, tf=TF)
-    assert render(scene, camera, mode="exact").stats["dropped_volumes"] > 0
+    single.add(mesh, tf=tetvol.TransferFunction(points))
+    scene = tetvol.Scene()
+
+    def shifted(k):
+        m = np.eye(4)
+        m[0, 3] = 2e-6 * k
+        return m
+    for k in range(8):
+        scene.add(mesh, tf=TF, transform=shifted(k))
+    a = render(scene, camera, size=(20, 16), mode="exact")
+    rgba, _ = reference.render_reference_scene([_reference_volume(mesh, shifted(k), TF, ()) for k in range(8)],
+                                               camera.to_json(), 20, 16)
+    assert rgba[..., 3].max() > 0.5
+    assert np.abs(a.rgba - rgba).max() < 5e-5 and a.stats["dropped_volumes"] == 0
+    assert np.abs(a.rgba - render(single, camera, size=(20, 16), mode="exact").rgba).max() < 1e-3
+    scene.add(mesh, tf=TF, transform=shifted(8))
+    assert render(scene, camera, size=(20, 16), mode="exact").stats["dropped_volumes"] > 0
+
+
+@pytest.mark.parametrize("mode", ["exact", "preint"])
+def test06b_coincident_volumes_with_different_media_against_the_reference(mode):
+    """One mesh in one place with two transfer functions and isosurfaces: two media in every tet,
+    walked together (only identical media merge into one), against the float64 reference."""
+    mesh = grid_mesh(6, smooth, lo=-1, hi=1)
+    tf2 = tetvol.TransferFunction([(-1.0, 0.9, 0.2, 0.1, 0.8), (0.0, 0.3, 0.9, 0.4, 0.0), (1.0, 0.2, 0.3, 1.0, 1.5)])
+    iso2 = (tetvol.Isosurface(0.3, (0.9, 0.9, 0.2), 0.4),)
+    scene = tetvol.Scene()
+    scene.add(mesh, tf=TF, isosurfaces=ISOS)
+    scene.add(mesh, tf=tf2, isosurfaces=iso2)
+    camera = tetvol.Camera.perspective([2.4, -2.6, 1.5], [0, 0, 0], [0, 0, 1], 45)
+    result = render(scene, camera, size=(24, 20), mode=mode)
+    flat = tetvol.TetMesh(mesh.points, mesh.tets, mesh.point_data)  # the reference's own gradients
+    rgba, depth = reference.render_reference_scene(
+        [_reference_volume(flat, np.eye(4), TF, ISOS), _reference_volume(flat, np.eye(4), tf2, iso2)],
+        camera.to_json(), 24, 20)
+    assert rgba[..., 3].max() > 0.3
+    assert np.abs(result.rgba - rgba).max() < (2e-5 if mode == "exact" else 1e-4)
+    hit = np.isfinite(depth)
+    assert np.array_equal(hit, np.isfinite(result.depth))
 
 
 def test07_scene_validation():

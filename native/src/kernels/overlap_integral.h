@@ -19,13 +19,16 @@
 // T evaluated exactly at each node: on such a sub-piece the integrand is a
 // quadratic times an exponential that changes by a factor of at most e^(1/2),
 // for which the rule's error is below 1e-9 relative, far under float32
-// rounding. Sub-pieces stop once T < 1e-9 (what is left cannot show).
+// rounding. Sub-pieces stop once T < 1e-9 (what is left cannot show). A thin
+// piece (A + B <= 1/2) is one sub-piece whose T comes from the thin-segment
+// polynomial instead of exp.
 #pragma once
 
 #include <cmath>
 #include <cstdint>
 
 #include "../common/vec.h"
+#include "fast_math.h"
 #include "volume_integral.h"
 
 namespace tetvol {
@@ -74,6 +77,21 @@ TETVOL_HD inline void integrate_overlap_piece(float length, int32_t n, const Med
     constexpr float kWeights[4] = {0.1739274225687269f, 0.3260725774312731f, 0.3260725774312731f,
                                    0.1739274225687269f};
     double sum[3] = {0.0, 0.0, 0.0};
+    if (a + b <= 0.5f) {
+        // Thin (the common piece on a fine mesh): one sub-piece, and T by the
+        // thin-segment exponential, exact to float there (kernels/fast_math.h).
+        for (int q = 0; q < 4; ++q) {
+            const float x = kNodes[q];
+            const float w = kWeights[q] * exp_thin(-(a * x + 0.5f * (b - a) * x * x));
+            for (int c = 0; c < 3; ++c) sum[c] += w * (e0[c] + x * (e1[c] + x * e2[c]));
+        }
+        const float trans = acc.transmittance;
+        acc.r += trans * static_cast<float>(sum[0]);
+        acc.g += trans * static_cast<float>(sum[1]);
+        acc.b += trans * static_cast<float>(sum[2]);
+        acc.transmittance = trans * exp_thin(-0.5f * (a + b));
+        return;
+    }
     float u = 0.0f;
     for (int guard = 0; guard < 256 && u < 1.0f; ++guard) {
         float h = depth_step(a, b, u, 0.5f);

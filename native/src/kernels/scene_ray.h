@@ -66,6 +66,7 @@ struct ClusterWalk {
     WalkState next;
     int32_t last_iso;
     float last_iso_t;
+    TfCursor cursor;  // the transfer function's interval the walk's scalar was last on
 
     // Finds the exit of the current tet; false once the walk is over.
     TETVOL_HD bool peek() {
@@ -190,6 +191,7 @@ TETVOL_HD TETVOL_NOINLINE void trace_cluster(const InstanceView* scene, const in
                                            near_dist, far_dist, hint, shift);
             w.last_iso = -1;
             w.last_iso_t = 0.0f;
+            w.cursor.lo = w.cursor.hi = 0.0f;  // none yet: located on first use
             if (go && w.peek()) {
                 slots[live++] = h.slot;
             } else {
@@ -225,6 +227,32 @@ TETVOL_HD TETVOL_NOINLINE void trace_cluster(const InstanceView* scene, const in
                     fb[nc] = w.scalar_at(t_hi);
                     ++nc;
                 }
+            }
+            // The common span: no walk's scalar meets a control value or an
+            // isovalue in it (each stays on the open interval of its transfer
+            // function that it is on): one piece.
+            bool plain = true;
+            MediumEnds plain_media[kMaxOverlap];
+            int32_t plain_n = 0;
+            for (int32_t c = 0; c < nc && plain; ++c) {
+                ClusterWalk<Mode>& w = walks[cover[c]];
+                const RenderParams& p = *w.tracer.params;
+                for (int32_t q = 0; q < p.iso.n && plain; ++q) plain = !crosses_isovalue<Scalar>(fa[c], fb[c], p.iso.values[q]);
+                if (!plain || p.tf.n == 0) continue;
+                if (!(w.cursor.lo < fa[c] && fa[c] < w.cursor.hi)) w.cursor = tf_locate(p.tf, fa[c]);
+                plain = w.cursor.lo < fa[c] && fb[c] > w.cursor.lo && fb[c] < w.cursor.hi;
+                const Vec4f front = affine4<Scalar>(w.cursor.base, w.cursor.slope, fa[c] - w.cursor.anchor);
+                const Vec4f back = affine4<Scalar>(w.cursor.base, w.cursor.slope, fb[c] - w.cursor.anchor);
+                if (front.w > 0.0f || back.w > 0.0f) plain_media[plain_n++] = MediumEnds{front, back};
+            }
+            if (plain) {
+                nc = 0;  // nothing for the event loop below
+                if (plain_n == 1)
+                    integrate_piece<Scalar, Mode>(frame_params.integration.psi, t_hi - t_lo, plain_media[0].front,
+                                                  plain_media[0].back, acc);
+                else if (plain_n > 1)
+                    integrate_overlap_piece(t_hi - t_lo, plain_n, plain_media, acc);
+                if (1.0f - acc.transmittance >= threshold) done = true;
             }
             // s_last[c]: the last event of walk c already handled (events of
             // several walks at one place are handled one after the other).

@@ -71,6 +71,40 @@ void check_settings(const FrameSettings& s, const CameraView& cam) {
              ", far = ", cam.far_dist);
 }
 
+// Volumes that are one medium in one place (one mesh and field, one
+// transform, one transfer function: a volume duplicated in place) walk as one
+// of their summed extinction: k copies of a medium overlapping exactly are one
+// medium of k times the extinction and the same colour, which the one-volume
+// loops integrate exactly and as fast as one volume. All their isosurfaces
+// show (each composited, as overlapping surfaces are).
+struct Medium {
+    const SceneVolume* volume;
+    int32_t count;
+    Isosurfaces isosurfaces;
+};
+
+bool same_place(const SceneVolume& a, const SceneVolume& b) {
+    if (a.mesh != b.mesh || a.field != b.field || a.tf.points() != b.tf.points()) return false;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 4; ++c)
+            if (a.object_to_world.m[r][c] != b.object_to_world.m[r][c]) return false;
+    return true;
+}
+
+std::vector<Medium> coalesce(const Scene& scene) {
+    std::vector<Medium> out;
+    for (const SceneVolume& v : scene.volumes()) {
+        auto it = std::find_if(out.begin(), out.end(), [&](const Medium& m) { return same_place(*m.volume, v); });
+        if (it == out.end()) {
+            out.push_back(Medium{&v, 1, v.isosurfaces});
+        } else {
+            ++it->count;
+            it->isosurfaces = Isosurfaces::concatenate(it->isosurfaces, v.isosurfaces);
+        }
+    }
+    return out;
+}
+
 Backend choose_backend(Backend requested) {
     if (requested == Backend::Cpu) return Backend::Cpu;
     const CudaStatus status = cuda_status();
@@ -151,27 +185,26 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         result.psi_seconds = seconds_since(start);
     }
 
-    const int32_t n = scene.size();
+    const std::vector<Medium> media = coalesce(scene);
+    const int32_t n = static_cast<int32_t>(media.size());
     std::vector<ShadingTables> tables(static_cast<size_t>(n));
-    std::vector<const PreparedField*> fields(static_cast<size_t>(n));
     std::set<const PreparedMesh*> distinct;
     double bytes = 0.0;
     for (int32_t i = 0; i < n; ++i) {
-        const SceneVolume& v = scene.volumes()[i];
+        const SceneVolume& v = *media[i].volume;
         PreparedMesh& mesh = *v.mesh;
         // Gradients only for what reads them: isosurfaces with smooth normals.
-        const bool gradients = v.isosurfaces.size() > 0 && settings.normals == NormalMode::Smooth;
+        const bool gradients = media[i].isosurfaces.size() > 0 && settings.normals == NormalMode::Smooth;
         double built = 0.0;
         const PreparedField& field = mesh.field(v.field, threads, gradients, &built);
         result.field_seconds += built;
-        fields[i] = &field;
         // The volume's world size: its box's diagonal through the linear part's norm (an upper bound).
         const Vec3d extent = mesh.mesh().report().bounds_max - mesh.mesh().report().bounds_min;
         double norm = 0.0;
         for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) norm += v.object_to_world.m[r][c] * v.object_to_world.m[r][c];
-        tables[i] = make_tables(v.tf, v.isosurfaces, field.value_scale,
-                                volume_extinction_cap(length(extent) * std::sqrt(norm)));
+        tables[i] = make_tables(v.tf, media[i].isosurfaces, field.value_scale,
+                                volume_extinction_cap(length(extent) * std::sqrt(norm)), media[i].count);
         if (distinct.insert(&mesh).second) {
             result.tets += mesh.num_tets();
             bytes += mesh.bytes_per_tet() * static_cast<double>(mesh.num_tets());
@@ -206,7 +239,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         }
         plan.volumes.push_back(iv);
     }
-    result.volumes = n;
+    result.volumes = scene.size();
     result.bytes_per_tet = result.tets > 0 ? bytes / static_cast<double>(result.tets) : 0.0;
     plan.screen = screen_bounds(plan.volumes, camera);
     const double setup_seconds = seconds_since(setup_start);
@@ -217,7 +250,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         size_t device_bytes = 0;
         std::set<const DeviceMesh*> counted;
         for (int32_t i = 0; i < n; ++i) {
-            const SceneVolume& v = scene.volumes()[i];
+            const SceneVolume& v = *media[i].volume;
             double seconds = 0.0;
             size_t b = 0;
             device[i] = &v.mesh->device_field(v.field, plan.volumes[i].mesh, seconds, b);

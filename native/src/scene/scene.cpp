@@ -56,8 +56,16 @@ double volume_extinction_cap(double size) {
     return std::min(cap, 1e37);
 }
 
+Isosurfaces Isosurfaces::concatenate(const Isosurfaces& a, const Isosurfaces& b) {
+    std::vector<double> values(a.m_values), rgba;
+    values.insert(values.end(), b.m_values.begin(), b.m_values.end());
+    for (const Isosurfaces* s : {&a, &b})
+        for (const Vec4f& c : s->m_color_opacity) rgba.insert(rgba.end(), {c.x, c.y, c.z, c.w});
+    return Isosurfaces(values.data(), rgba.data(), static_cast<int64_t>(values.size()));
+}
+
 ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale,
-                          double max_extinction) {
+                          double max_extinction, double extinction_scale) {
     ShadingTables t;
     const int32_t k = tf.size();
     const std::vector<double>& points = tf.points();
@@ -65,7 +73,7 @@ ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurf
         const double* p = &points[5 * i];
         t.tf_values.push_back(to_kernel_float(p[0] * value_scale));
         t.tf_rgbt.push_back(Vec4f{static_cast<float>(p[1]), static_cast<float>(p[2]), static_cast<float>(p[3]),
-                                  static_cast<float>(std::min(p[4], max_extinction))});
+                                  static_cast<float>(std::min(p[4] * extinction_scale, max_extinction))});
     }
     // Rounding to float can make distinct values equal (a jump) but never
     // reverse them.

@@ -60,6 +60,8 @@ public:
 
     int32_t size() const { return static_cast<int32_t>(m_values.size()); }
     const std::vector<double>& values() const { return m_values; }
+    // a's surfaces and b's, sorted by value (a's first where values tie).
+    static Isosurfaces concatenate(const Isosurfaces& a, const Isosurfaces& b);
     const std::vector<Vec4f>& color_opacity() const { return m_color_opacity; }
 
 private:
@@ -68,11 +70,12 @@ private:
 };
 
 // The tables of tf and isosurfaces for a field whose values the renderer
-// stores multiplied by value_scale. Extinctions above max_extinction are
-// opaque for every purpose in the volume at hand and are clamped to it, so
-// that no product with a length overflows (see volume_extinction_cap).
+// stores multiplied by value_scale, extinctions times extinction_scale.
+// Extinctions above max_extinction are opaque for every purpose in the volume
+// at hand and are clamped to it, so that no product with a length overflows
+// (see volume_extinction_cap).
 ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale,
-                          double max_extinction);
+                          double max_extinction, double extinction_scale = 1.0);
 
 // The extinction beyond which a volume of world size `size` (its bounding
 // box's diagonal) is opaque for every purpose: an optical depth of 1e30 over

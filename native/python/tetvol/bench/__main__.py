@@ -437,10 +437,12 @@ def main(argv=None) -> int:
         {"biased": True, "step_rate": 0.25, "error_samples": (4, 16), "time_samples": (4,)},
     )
     args.cycles_sizes = (512,)
+    args.conversion_grids = (97, 129)   # the scenes issue's grids (nodes per axis)
     args.cycles_repeats = 5
     names = ["bluntfin", "post", "smoke", "torus", "smooth_100k", "smooth_1m", "smooth_5m"]
     if args.quick:
         names = ["bluntfin", "smooth_1m"]
+        args.conversion_grids = (97,)
         args.repeats = min(args.repeats, 3)
         args.vtk_methods = ("raycast_partial",)
         args.vtk_partial_scenes = ()
@@ -466,6 +468,9 @@ def main(argv=None) -> int:
         scene = run_scene(name, args, log)
         if scene is not None:
             results["scenes"].append(scene)
+    from tetvol.bench import conversion, scene_cost
+    results["conversion"] = conversion.run(args, smooth_grid, smoke_grid, log)
+    results["several_volumes"] = scene_cost.run(args, smooth_grid, log)
     images = {s["name"]: s.pop("_images") for s in results["scenes"]}
     (args.out / "performance.json").write_text(json.dumps(results, indent=2))
     from tetvol.bench import report

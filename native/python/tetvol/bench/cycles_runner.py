@@ -35,6 +35,7 @@ def openvdb():
 
 def dump(vdb_path, grid_name, out):
     vdb = openvdb()
+    start = time.perf_counter()
     grid = vdb.read(vdb_path, grid_name)
     (i0, j0, k0), (i1, j1, k1) = grid.evalActiveVoxelBoundingBox()
     dense = np.zeros((i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1), np.float32)
@@ -48,7 +49,9 @@ def dump(vdb_path, grid_name, out):
         unit[axis] += 1.0
         matrix[:3, axis] = np.array(grid.transform.indexToWorld(tuple(unit))) - o
     matrix[:3, 3] = o
-    np.savez(out, values=padded, index_to_world=matrix, active_voxels=grid.activeVoxelCount())
+    read_seconds = time.perf_counter() - start  # the file to a dense array, as the add-on reads it
+    np.savez(out, values=padded, index_to_world=matrix, active_voxels=grid.activeVoxelCount(),
+             read_seconds=read_seconds)
     del grid
 
 
