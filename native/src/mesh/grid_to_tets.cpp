@@ -9,7 +9,9 @@
 #include <limits>
 
 #include "../common/errors.h"
+#include "../common/morton.h"
 #include "../common/parallel.h"
+#include "../common/union_find.h"
 #include "tet_topology.h"
 
 namespace tetvol {
@@ -157,36 +159,7 @@ TemplateGradient template_gradient(const int (&t)[4]) {
     return g;
 }
 
-uint64_t spread3(uint64_t x) {
-    x &= 0x1fffff;
-    x = (x | x << 32) & 0x1f00000000ffffULL;
-    x = (x | x << 16) & 0x1f0000ff0000ffULL;
-    x = (x | x << 8) & 0x100f00f00f00f00fULL;
-    x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
-    x = (x | x << 2) & 0x1249249249249249ULL;
-    return x;
-}
-
 constexpr int kBrick = 8;  // cells per brick side
-
-struct UnionFind {
-    std::vector<int32_t> parent;
-    explicit UnionFind(int64_t n) : parent(static_cast<size_t>(n)) {
-        for (int64_t i = 0; i < n; ++i) parent[i] = static_cast<int32_t>(i);
-    }
-    int32_t find(int32_t x) {
-        while (parent[x] != x) {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        return x;
-    }
-    void unite(int32_t a, int32_t b) {
-        a = find(a);
-        b = find(b);
-        if (a != b) parent[std::max(a, b)] = std::min(a, b);
-    }
-};
 
 }  // namespace
 
@@ -269,7 +242,7 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     std::vector<std::pair<uint64_t, int64_t>> bricks(static_cast<size_t>(bx * by * bz));
     for (int64_t b = 0; b < bx * by * bz; ++b) {
         const int64_t i = b / (by * bz), j = (b / bz) % by, k = b % bz;
-        bricks[b] = {spread3(i) | spread3(j) << 1 | spread3(k) << 2, b};
+        bricks[b] = {morton3(i, j, k), b};
     }
     std::sort(bricks.begin(), bricks.end());
     int local[kBrick * kBrick * kBrick][3];

@@ -16,6 +16,7 @@
 #include "../common/cancel.h"
 #include "../common/errors.h"
 #include "../common/parallel.h"
+#include "../common/union_find.h"
 #include "adjacency.h"
 #include "tet_topology.h"
 
@@ -51,23 +52,6 @@ inline bool opposite_orientation(const int32_t a[3], const int32_t b[3]) {
     // b rotated so that it starts with a[0]: same orientation iff b[shift+1] == a[1].
     return b[(shift + 1) % 3] != a[1];
 }
-
-struct UnionFind {
-    std::vector<int32_t> parent;
-    explicit UnionFind(int64_t n) : parent(static_cast<size_t>(n)) { std::iota(parent.begin(), parent.end(), 0); }
-    int32_t find(int32_t x) {
-        while (parent[x] != x) {
-            parent[x] = parent[parent[x]];
-            x = parent[x];
-        }
-        return x;
-    }
-    void unite(int32_t a, int32_t b) {
-        a = find(a);
-        b = find(b);
-        if (a != b) parent[std::max(a, b)] = std::min(a, b);
-    }
-};
 
 // A strong 64-bit mix (the splitmix64 finalizer), and the bits of a double
 // with -0 read as +0, so that values equal under == hash alike.

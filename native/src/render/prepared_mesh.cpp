@@ -9,6 +9,7 @@
 
 #include "../accel/bvh_build.h"
 #include "../common/errors.h"
+#include "../common/morton.h"
 #include "../common/parallel.h"
 #include "../cuda/cuda_backend.h"
 #include "../kernels/boundary_query.h"
@@ -23,17 +24,6 @@ using Clock = std::chrono::steady_clock;
 
 double seconds_since(Clock::time_point start) {
     return std::chrono::duration<double>(Clock::now() - start).count();
-}
-
-// Spreads the low 21 bits of x to every third bit.
-uint64_t spread_bits(uint64_t x) {
-    x &= 0x1fffff;
-    x = (x | x << 32) & 0x1f00000000ffffULL;
-    x = (x | x << 16) & 0x1f0000ff0000ffULL;
-    x = (x | x << 8) & 0x100f00f00f00f00fULL;
-    x = (x | x << 4) & 0x10c30c30c30c30c3ULL;
-    x = (x | x << 2) & 0x1249249249249249ULL;
-    return x;
 }
 
 // 1, or the power of two that brings `largest` (a largest magnitude) into
@@ -78,9 +68,8 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
                     c = c + Vec3d{p[0], p[1], p[2]};
                 }
                 c = c * 0.25 - lo;
-                const uint64_t code = spread_bits(static_cast<uint64_t>(c.x * q)) |
-                                      spread_bits(static_cast<uint64_t>(c.y * q)) << 1 |
-                                      spread_bits(static_cast<uint64_t>(c.z * q)) << 2;
+                const uint64_t code = morton3(static_cast<uint64_t>(c.x * q), static_cast<uint64_t>(c.y * q),
+                                              static_cast<uint64_t>(c.z * q));
                 keys[t] = {code, static_cast<int32_t>(t)};
             }
         });
