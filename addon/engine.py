@@ -86,6 +86,8 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
             return
         if cancelled:
             return
+        for warning in stats.get("warnings", ()):
+            self.report({"WARNING"}, f"TetVol: {warning}")
         summary = frame.summary(prepared.stats, stats)
         frame.LAST_STATS[scene.name] = summary
         self.update_stats("TetVol", summary)

@@ -10,6 +10,7 @@ as in tetvol; Blender's are bottom-up.
 """
 import dataclasses
 import time
+import warnings
 
 from . import native, scene_volumes, tf_nodes
 from .logic import camera as camera_logic
@@ -144,11 +145,16 @@ def render(frame: PreparedFrame, on_tile=None, progress=None, cancel=None):
         def tile_callback(x, y, w, h, rgba, depth):
             on_tile(x, y, w, h, rgba[y:y + h, x:x + w], depth[y:y + h, x:x + w])
     try:
-        result = tetvol.render(frame.scene, frame.camera, frame.width, frame.height, progress=progress, cancel=cancel,
-                               on_tile=tile_callback, samples=frame.samples, depth="camera",
-                               background=frame.background, **frame.render_arguments)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", tetvol.errors.IncompleteImageWarning)
+            result = tetvol.render(frame.scene, frame.camera, frame.width, frame.height, progress=progress,
+                                   cancel=cancel, on_tile=tile_callback, samples=frame.samples, depth="camera",
+                                   background=frame.background, **frame.render_arguments)
     except tetvol.errors.BackendUnavailableError as error:
         raise native.NativeUnavailable(f"backend {frame.render_arguments['backend'].upper()}: {error}") from None
+    # The image is drawn but not all of the scene is in it: the engine reports these as warnings.
+    result.stats["warnings"] = [str(w.message) for w in caught
+                                if issubclass(w.category, tetvol.errors.IncompleteImageWarning)]
     return result.rgba, result.depth, result.stats, result.cancelled
 
 

@@ -162,6 +162,8 @@ class TETVOL_OT_render_image(bpy.types.Operator):
         image.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], dtype=np.float32).ravel())
         image.update()
         _show_in_image_editor(context, image)
+        for warning in stats.get("warnings", ()):
+            self.report({"WARNING"}, f"TetVol: {warning}")
         summary = frame.summary(prepared.stats, stats)
         frame.LAST_STATS[scene.name] = summary
         self.report({"INFO"}, summary + (f"; wrote {path}" if path else ""))

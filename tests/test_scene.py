@@ -2,6 +2,8 @@
 """Scenes of several volumes: identities that must hold exactly (coincident instances, transformed
 instances, disjoint volumes against one merged mesh) and overlapping media against the float64
 reference extended to several meshes (tetvol.bench.reference.render_reference_scene)."""
+import warnings
+
 import numpy as np
 import pytest
 
@@ -188,14 +190,18 @@ def test06_overlap_of_many_volumes():
         return m
     for k in range(8):
         scene.add(mesh, tf=TF, transform=shifted(k))
-    a = render(scene, camera, size=(20, 16), mode="exact")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", tetvol.errors.IncompleteImageWarning)  # eight fit: no warning
+        a = render(scene, camera, size=(20, 16), mode="exact")
     rgba, _ = reference.render_reference_scene([_reference_volume(mesh, shifted(k), TF, ()) for k in range(8)],
                                                camera.to_json(), 20, 16)
     assert rgba[..., 3].max() > 0.5
     assert np.abs(a.rgba - rgba).max() < 5e-5 and a.stats["dropped_volumes"] == 0
     assert np.abs(a.rgba - render(single, camera, size=(20, 16), mode="exact").rgba).max() < 1e-3
     scene.add(mesh, tf=TF, transform=shifted(8))
-    assert render(scene, camera, size=(20, 16), mode="exact").stats["dropped_volumes"] > 0
+    assert tetvol._core.MAX_OVERLAPPING_VOLUMES == 8
+    with pytest.warns(tetvol.errors.IncompleteImageWarning, match="at most 8 overlapping volumes"):
+        assert render(scene, camera, size=(20, 16), mode="exact").stats["dropped_volumes"] > 0
 
 
 @pytest.mark.parametrize("mode", ["exact", "preint"])

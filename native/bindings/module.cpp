@@ -21,6 +21,7 @@
 #include "../src/common/parallel.h"
 #include "../src/cuda/cuda_backend.h"
 #include "../src/kernels/psi.h"
+#include "../src/kernels/scene_ray.h"
 #include "../src/kernels/special_functions.h"
 #include "../src/mesh/cell_split.h"
 #include "../src/mesh/gradients.h"
@@ -528,6 +529,9 @@ PYBIND11_MODULE(_core, mod) {
     // Thread requests (common/parallel.h): 0 to MAX_THREADS, served with at
     // most hardware_threads() threads.
     mod.attr("MAX_THREADS") = kMaxThreadRequest;
+    // What one ray walks of a scene (kernels/scene_ray.h); more is left out and counted.
+    mod.attr("MAX_RAY_VOLUMES") = kMaxRayVolumes;
+    mod.attr("MAX_OVERLAPPING_VOLUMES") = kMaxOverlap;
     mod.def("hardware_threads", &hardware_thread_count);
     mod.def("cuda_status", [] {
         const CudaStatus status = cuda_status();

@@ -55,6 +55,11 @@ class InternalError(TetvolError, RuntimeError):
     """A bug in tetvol: an internal invariant failed."""
 
 
+class IncompleteImageWarning(UserWarning):
+    """The image was rendered, but some of it is not the whole scene (a ray met more volumes at once
+    than it can walk; the stats say how many)."""
+
+
 __all__ = [
     "TetvolError",
     "InvalidArgumentError",
@@ -68,4 +73,5 @@ __all__ = [
     "BackendUnavailableError",
     "CancelledError",
     "InternalError",
+    "IncompleteImageWarning",
 ]

@@ -7,6 +7,7 @@ import dataclasses
 import functools
 import math
 import time
+import warnings
 from typing import Callable, Iterable
 
 import numpy as np
@@ -14,7 +15,7 @@ import numpy as np
 from . import _core
 from ._checks import flag, integer, thread_count
 from .camera import Camera
-from .errors import InvalidArgumentError
+from .errors import IncompleteImageWarning, InvalidArgumentError
 from .mesh import TetMesh
 from .scene import Isosurface, Scene, Shading
 from .transfer import TransferFunction
@@ -22,6 +23,13 @@ from .transfer import TransferFunction
 MODES = ("preint", "exact")
 BACKENDS = ("auto", "cpu", "cuda")
 DEPTHS = ("ray", "camera")
+
+
+def dropped_volumes_message(count: int) -> str:
+    """What ``stats["dropped_volumes"]`` means, for a warning."""
+    return (f"{count:,} meetings of a ray with a volume were left out: a ray walks at most "
+            f"{_core.MAX_OVERLAPPING_VOLUMES} overlapping volumes at once and meets at most "
+            f"{_core.MAX_RAY_VOLUMES} volumes in all (the farthest are left out)")
 
 
 @functools.lru_cache(maxsize=None)
@@ -185,5 +193,7 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
         stats["field"] = scene.volumes[0].field
     seconds = stats["render_seconds"]
     stats["tet_steps_per_second"] = stats["tet_steps"] / seconds if seconds > 0 else 0.0
+    if stats["dropped_volumes"]:
+        warnings.warn(dropped_volumes_message(stats["dropped_volumes"]), IncompleteImageWarning, stacklevel=2)
     return RenderResult(rgba=rgba, depth=depth_image, stats=stats, cancelled=bool(stats["cancelled"]))
 
