@@ -181,19 +181,44 @@ def write_image(path: str, rgba) -> None:
     native.load().write_image(path, rgba)
 
 
+def plot3d_companion(grid: str, suffixes: tuple) -> str:
+    """A PLOT3D grid's solution or function file beside it: the grid's name with one of ``suffixes``
+    (grid.xyz -> grid.q), or with its 'xyz' or 'x' part replaced (bluntfinxyz.bin -> bluntfinq.bin)."""
+    folder, name = os.path.split(grid)
+    stem, extension = os.path.splitext(name)
+    candidates = [stem + suffix for suffix in suffixes]
+    for part in ("xyz", "x"):
+        if part in stem:
+            head, _, tail = stem.rpartition(part)
+            candidates += [head + suffix.lstrip(".") + tail + extension for suffix in suffixes]
+    return next((os.path.join(folder, c) for c in candidates if os.path.isfile(os.path.join(folder, c))), "")
+
+
 class TETVOL_OT_import_mesh(bpy.types.Operator, ImportHelper):
-    """Import a tetrahedral mesh file (.vtu, .vtk, .msh, .npz, ...) as an object TetVol renders; the
-    viewport draws its boundary surface"""
+    """Import a tetrahedral mesh file (.vtu, .vtk, .msh, .npz, ...) or a PLOT3D grid (with its solution
+    and function files) as an object TetVol renders; the viewport draws its boundary surface"""
     bl_idname = "tetvol.import_mesh"
     bl_label = "Import Tetrahedral Mesh"
     bl_options = {"REGISTER", "UNDO"}
-    filter_glob: StringProperty(default="*.vtu;*.vtk;*.msh;*.npz;*.xdmf;*.mesh", options={"HIDDEN"})
+    filter_glob: StringProperty(default="*.vtu;*.vtk;*.msh;*.npz;*.xdmf;*.mesh;*.xyz;*.x;*.p3d;*.g;*.grd;*.bin",
+                                options={"HIDDEN"})
     field: StringProperty(name="Field", default="", description="Point field to render (empty: the first)")
+    solution: StringProperty(name="PLOT3D Solution", subtype="FILE_PATH", default="",
+                             description="Solution (.q) file of a PLOT3D grid (empty: one named like the grid, "
+                                         "if there is one beside it)")
+    function: StringProperty(name="PLOT3D Functions", subtype="FILE_PATH", default="",
+                             description="Function (.f) file of a PLOT3D grid (empty: one named like the grid, "
+                                         "if there is one beside it)")
 
     def execute(self, context):
         path = bpy.path.abspath(self.filepath)
+        solution = bpy.path.abspath(self.solution) if self.solution else ""
+        function = bpy.path.abspath(self.function) if self.function else ""
         try:
-            mesh, field = scene_volumes.load_tet_mesh(path, self.field)
+            if os.path.splitext(path)[1].lower() in native.load().io.PLOT3D_GRID_SUFFIXES + (".bin",):
+                solution = solution or plot3d_companion(path, (".q",))
+                function = function or plot3d_companion(path, (".f",))
+            mesh, field = scene_volumes.load_tet_mesh(path, self.field, solution, function)
         except engine.expected_errors() as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
@@ -213,6 +238,8 @@ class TETVOL_OT_import_mesh(bpy.types.Operator, ImportHelper):
         obj = bpy.data.objects.new(name, data)
         obj.tetvol.mesh_path = path
         obj.tetvol.field = field
+        obj.tetvol.solution_path = solution
+        obj.tetvol.function_path = function
         obj.display_type = "WIRE"
         context.collection.objects.link(obj)
         self.report({"INFO"}, f"{path}: {mesh.num_tets:,} tets, field {field!r}, "

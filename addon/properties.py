@@ -65,6 +65,10 @@ class TETVOL_ObjectSettings(bpy.types.PropertyGroup):
     mesh_path: StringProperty(name="Mesh File", subtype="FILE_PATH", default="",
                               description="Tetrahedral mesh file this object renders (set by Import)")
     field: StringProperty(name="Field", default="", description="Point field of the mesh to render")
+    solution_path: StringProperty(name="PLOT3D Solution", subtype="FILE_PATH", default="",
+                                  description="Solution (.q) file of a PLOT3D grid (set by Import)")
+    function_path: StringProperty(name="PLOT3D Functions", subtype="FILE_PATH", default="",
+                                  description="Function (.f) file of a PLOT3D grid (set by Import)")
 
 
 def _package() -> str:

@@ -180,12 +180,13 @@ def clear_cache():
     _imported_cache.clear()
 
 
-def load_tet_mesh(path: str, field: str = ""):
-    """(tetvol mesh, field name) of a mesh file; raises SceneError naming the file."""
+def load_tet_mesh(path: str, field: str = "", solution: str = "", function: str = ""):
+    """(tetvol mesh, field name) of a mesh file (with a PLOT3D grid's solution and function files);
+    raises SceneError naming the file."""
     from . import native
     tetvol = native.load()
     try:
-        mesh = tetvol.load(path)
+        mesh = tetvol.load(path, q=solution or None, function=function or None)
     except tetvol.errors.TetvolError as error:
         raise SceneError(str(error)) from None
     names = mesh.field_names
@@ -208,11 +209,18 @@ def imported_meshes(depsgraph) -> list:
         path = bpy.path.abspath(settings.mesh_path)
         if not os.path.isfile(path):
             raise SceneError(f"object {obj.original.name!r}: mesh file not found: {path}")
-        key = (os.path.realpath(path), os.path.getmtime(path), settings.field)
+        companions = []
+        for role, companion in (("solution", settings.solution_path), ("function file", settings.function_path)):
+            companion = bpy.path.abspath(companion) if companion else ""
+            if companion and not os.path.isfile(companion):
+                raise SceneError(f"object {obj.original.name!r}: PLOT3D {role} not found: {companion}")
+            companions.append(companion)
+        key = (os.path.realpath(path), os.path.getmtime(path), settings.field,
+               *((os.path.realpath(c), os.path.getmtime(c)) if c else None for c in companions))
         live.add(key)
         hit = _imported_cache.get(key)
         if hit is None:
-            mesh, field = load_tet_mesh(path, settings.field)
+            mesh, field = load_tet_mesh(path, settings.field, *companions)
             values = np.asarray(mesh.point_data[field])
             hit = (mesh, field, (float(values.min()), float(values.max())))
             _imported_cache[key] = hit

@@ -67,7 +67,9 @@ def test02_info(scene, data_dir):
     assert out.returncode == 0 and "tetrahedra" in out.stdout and "3,072" in out.stdout
     out = run_cli("info", data_dir / "bluntfinxyz.bin", "--q", data_dir / "bluntfinq.bin", "--json")
     report = json.loads(out.stdout)
-    assert report["fields"] == ["density", "momentum", "energy"]
+    assert report["fields"][:4] == ["density", "momentum", "energy", "velocity_magnitude"]
+    assert "mach_number" in report["fields"] and "vorticity_magnitude" in report["fields"]
+    assert any(note.startswith("PLOT3D grid, 1 block: block 0 (40x32x32)") for note in report["notes"])
     assert report["conflicting_duplicates"] == 39
 
 

@@ -440,7 +440,10 @@ def small_plot3d(tmp_path):
 
 def test25_plot3d_errors_blame_the_file_at_fault(tmp_path):
     grid, solution = small_plot3d(tmp_path)
-    assert tetvol.load(grid, q=solution).field_names == ["density", "momentum", "energy"]
+    # Momentum (1, 1, 1) with energy 1: negative pressure, so no Mach number.
+    assert tetvol.load(grid, q=solution).field_names == ["density", "momentum", "energy", "velocity_magnitude",
+                                                          "pressure", "temperature", "enthalpy",
+                                                          "vorticity_magnitude"]
     missing_q = r"^/nonexistent: no such file \(q, the PLOT3D solution file\)$"
     with pytest.raises(errors.FileFormatError, match=missing_q):
         tetvol.load(grid, q="/nonexistent")
@@ -456,7 +459,7 @@ def test25_plot3d_errors_blame_the_file_at_fault(tmp_path):
             reader(junk, q="/nonexistent")
     with pytest.raises(errors.FileFormatError, match=r"is a directory, not a regular file \(q, the PLOT3D"):
         tetvol.load(grid, q=tmp_path)
-    with pytest.raises(errors.FileFormatError, match=r"junk\.bin: not a single-block PLOT3D file"):
+    with pytest.raises(errors.FileFormatError, match=r"junk\.bin: not a PLOT3D grid file"):
         tetvol.load(junk, q=solution)
     raw = bytearray(solution.read_bytes())
     raw[12 + 16 + 4 * 20:12 + 16 + 4 * 21] = np.array([np.nan], ">f4").tobytes()  # x-momentum of point 2

@@ -161,7 +161,8 @@ def test08_blunt_fin(data_dir):
     assert any("split 37,479 hexahedra into 224,874 tets" in note for note in mesh.report.notes)
     assert mesh.num_tets + mesh.report.removed_flat_tets == 224_874
     assert mesh.report.removed_flat_tets == mesh.report.zero_volume_tets == 115
-    assert set(mesh.field_names) == {"density", "momentum", "energy"}
+    assert set(mesh.field_names) == {"density", "momentum", "energy", "velocity_magnitude", "pressure",
+                                     "temperature", "enthalpy", "mach_number", "vorticity_magnitude"}
     # Points on the collapsed line coincide with other values (the field jumps there),
     # so the faces along it touch without being shared.
     assert mesh.report.conflicting_duplicates == 39 and mesh.report.hanging_faces > 0
@@ -189,6 +190,30 @@ def test09_blunt_fin_matches_vtk(data_dir):
     momentum = vtk_to_numpy(pd.GetArray("Momentum"))
     assert np.allclose(mesh.point_data["momentum"], np.linalg.norm(momentum, axis=1), rtol=1e-6)
     assert np.allclose(mesh.point_data["energy"], vtk_to_numpy(pd.GetArray("StagnationEnergy")), rtol=1e-6)
+
+
+def test09b_blunt_fin_derived_quantities_match_vtk(data_dir):
+    """Pressure, temperature, enthalpy, velocity and Mach number, and vorticity through the grid's
+    metrics, as VTK's reader derives them (it computes in float32)."""
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    reader = vtk.vtkMultiBlockPLOT3DReader()
+    reader.SetXYZFileName(str(data_dir / "bluntfinxyz.bin"))
+    reader.SetQFileName(str(data_dir / "bluntfinq.bin"))
+    for number in (110, 112, 120, 130, 153, 201):  # pressure, Mach, temperature, enthalpy, |velocity|, vorticity
+        reader.AddFunction(number)
+    reader.Update()
+    pd = reader.GetOutput().GetBlock(0).GetPointData()
+    mesh = tetvol.load(data_dir / "bluntfinxyz.bin", q=data_dir / "bluntfinq.bin")
+    theirs = {"pressure": "Pressure", "mach_number": "MachNumber", "temperature": "Temperature",
+              "enthalpy": "Enthalpy", "velocity_magnitude": "VelocityMagnitude"}
+    for ours, name in theirs.items():
+        values = vtk_to_numpy(pd.GetArray(name)).astype(np.float64)
+        assert np.abs(mesh.point_data[ours] - values).max() < 1e-6 * np.abs(values).max(), ours
+    vorticity = np.linalg.norm(vtk_to_numpy(pd.GetArray("Vorticity")).astype(np.float64), axis=1)
+    assert np.abs(mesh.point_data["vorticity_magnitude"] - vorticity).max() < 1e-6 * vorticity.max()
+    assert vorticity.max() > 0
 
 
 def test10_plot3d_little_endian_with_record_markers(tmp_path, data_dir):

@@ -209,6 +209,31 @@ def test_imported_tet_mesh_renders_like_tetvol(scene, tetvol, tmp_path):
     assert np.abs(image - expected).max() < 1e-5
 
 
+def test_imported_plot3d_grid_finds_its_solution_and_renders_a_derived_field(scene, tetvol, tmp_path):
+    """Blunt Fin's grid imported alone: the solution beside it (bluntfinq.bin for bluntfinxyz.bin) is
+    found, a derived field renders, and the pixels match tetvol.render on the same files."""
+    from conftest import shared_data_dir
+    grid, solution = shared_data_dir() / "bluntfinxyz.bin", shared_data_dir() / "bluntfinq.bin"
+    if not grid.is_file():
+        pytest.skip(f"shared data not found at {grid}")
+    assert bpy.ops.tetvol.import_mesh(filepath=str(grid), field="mach_number") == {"FINISHED"}
+    obj = bpy.context.scene.objects["bluntfinxyz"]
+    assert obj.tetvol.solution_path == str(solution) and obj.tetvol.field == "mach_number"
+    source = tetvol.load(grid, q=solution)
+    values = np.asarray(source.point_data["mach_number"])
+    centre = 0.5 * (source.points.min(axis=0) + source.points.max(axis=0))
+    cam = add_camera(scene, tuple(centre + np.array([0.0, -30.0, 12.0])), tuple(centre), lens=40.0)
+    set_linear_ramp(scene, (0.1, 0.4, 0.9), (1.0, 0.5, 0.1))
+    scene.tetvol.extinction_scale = 0.3
+    image = render_exr(scene, tmp_path / "fin.exr")
+    lo, hi = float(values.min()), float(values.max())
+    tf = tetvol.TransferFunction([(lo, 0.1, 0.4, 0.9, 0.0), (hi, 1.0, 0.5, 0.1, 0.3)])
+    mesh = tetvol.TetMesh(source.points, source.tets, {"value": values})
+    expected = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf).rgba
+    assert (expected[..., 3] > 0.05).mean() > 0.05
+    assert np.abs(image - expected).max() < 1e-5
+
+
 def test_engine_result_has_a_depth_pass(scene, addon, vdb, tmp_path, monkeypatch):
     """With the view layer's Z pass on, Blender gives the engine's results a Depth pass, and the
     engine fills it with the camera-axis depth (1e10 where no surface is hit)."""

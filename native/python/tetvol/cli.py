@@ -102,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     render = sub.add_parser("render", help="render a mesh to an image")
     render.add_argument("mesh", help="mesh file (.vtu, .vtk, .msh, .npz, PLOT3D grid with --q, ...)")
     render.add_argument("--q", help="PLOT3D solution file for a PLOT3D grid")
+    render.add_argument("--function", help="PLOT3D function file for a PLOT3D grid")
     render.add_argument("--field", help="point field to render (default: the first)")
     render.add_argument("--tf", help="transfer function JSON: {\"points\": [[value, r, g, b, extinction], ...]}")
     render.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
@@ -117,6 +118,7 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="print a mesh's validation report")
     info.add_argument("mesh")
     info.add_argument("--q", help="PLOT3D solution file for a PLOT3D grid")
+    info.add_argument("--function", help="PLOT3D function file for a PLOT3D grid")
     info.add_argument("--json", action="store_true", help="print the report as JSON")
 
     demo = sub.add_parser("demo", help="make the demo scene and render it")
@@ -152,7 +154,7 @@ def _render(args) -> int:
     tf = TransferFunction.from_json(Path(args.tf)) if args.tf else None
     if tf is None and not args.iso:
         raise _UsageError("tetvol render: nothing to draw; give --tf, --iso or both")
-    mesh = load(args.mesh, q=args.q, threads=args.threads)
+    mesh = load(args.mesh, q=args.q, function=args.function, threads=args.threads)
     return _frame(args, mesh, camera, dict(tf=tf, isosurfaces=args.iso, field=args.field))
 
 
@@ -197,7 +199,7 @@ def _frame(args, scene, camera, content: dict) -> int:
 def _info(args) -> int:
     from .io import load
 
-    mesh = load(args.mesh, q=args.q)
+    mesh = load(args.mesh, q=args.q, function=args.function)
     if args.json:
         out = mesh.report.as_dict()
         out["fields"] = mesh.field_names

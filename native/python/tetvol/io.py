@@ -5,8 +5,9 @@
   quadratic tetrahedra, hexahedra, wedges and pyramids, split conformingly
   (native/src/mesh/cell_split.h); lower-dimensional cells (boundary markers in
   a .msh file, say) are skipped and noted in the report;
-* PLOT3D structured grids: ``load("grid.xyz", q="solution.q")``, with the point
-  fields ``density``, ``momentum`` (magnitude) and ``energy``;
+* PLOT3D structured grids, one block or several, with IBLANK, solution and
+  function files: ``load("grid.xyz", q="solution.q", function="extra.f")``
+  (:mod:`tetvol.plot3d`: layouts, and the derived quantities offered);
 * ``.npz`` with ``points`` (N, 3), ``tets`` (M, 4) and one (N,) array per field.
 """
 from __future__ import annotations
@@ -24,28 +25,39 @@ import numpy as np
 
 from . import _core
 from ._checks import path_argument, regular_file, thread_count
-from .errors import FileFormatError, InvalidArgumentError, NonFiniteError, TetvolError, UnsupportedCellError
+from .errors import FileFormatError, InvalidArgumentError, TetvolError, UnsupportedCellError
 from .mesh import TetMesh
+from .plot3d import load_plot3d
 
 SPLITTABLE = ("tetra", "tetra10", "pyramid", "wedge", "hexahedron")
 
 
-def load(path, q=None, *, threads: int = 0) -> TetMesh:
-    """Read a tetrahedral (or splittable) mesh from ``path``; see the module docstring for formats."""
+def load(path, q=None, *, function=None, threads: int = 0) -> TetMesh:
+    """Read a tetrahedral (or splittable) mesh from ``path``; see the module docstring for formats.
+
+    ``q`` and ``function`` are a PLOT3D grid's solution and function files;
+    :func:`tetvol.plot3d.load_plot3d` takes the PLOT3D options (layout, gas
+    constant, gamma, function names).
+    """
     path = regular_file(path_argument(path, "path"), FileFormatError)
     threads = thread_count(threads)
-    if q is not None:
-        q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
+    if q is not None or function is not None:
+        if q is not None:
+            q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
+        given = q if q is not None else function
         suffix = path.suffix.lower()
         if suffix == ".npz" or suffix in WRITE_FORMATS:  # names no PLOT3D grid has; others are tried as one
-            raise InvalidArgumentError(f"q ({q}) is a PLOT3D solution file, but {path} is a {suffix} file, "
-                                       "not a PLOT3D grid")
-        return load_plot3d(path, q, threads=threads)
+            raise InvalidArgumentError(f"{given} is a PLOT3D {'solution' if q is not None else 'function'} "
+                                       f"file, but {path} is a {suffix} file, not a PLOT3D grid")
+        return load_plot3d(path, q, function=function, threads=threads)
     if path.suffix.lower() == ".npz":
         return _load_npz(path, threads)
-    if path.suffix.lower() in (".xyz", ".x", ".p3d"):
+    if path.suffix.lower() in PLOT3D_GRID_SUFFIXES:
         return load_plot3d(path, None, threads=threads)
     return _load_meshio(path, threads)
+
+
+PLOT3D_GRID_SUFFIXES = (".xyz", ".x", ".p3d", ".g", ".grd")
 
 
 # meshio formats that keep both the tetrahedra and every point field (a round trip
@@ -337,113 +349,3 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     if data.cell_data:
         notes.append(f"cell data ignored: {', '.join(data.cell_data)} (the renderer needs values at points)")
     return _mesh(path, points, tets, fields, threads=threads, notes=notes)
-
-
-# --- PLOT3D -----------------------------------------------------------------
-
-def _read_plot3d_header(raw: bytes, path: Path, extra_floats: int, blocks: int) -> tuple:
-    """Finds byte order and Fortran record markers from the file size.
-
-    Returns (dims, dtype, offset of the first record after the dimensions,
-    markers, trailing bytes). Some writers pad the file with zero bytes (the
-    Blunt Fin solution file has 484); those are accepted and reported.
-    """
-    candidates = []
-    for order in (">", "<"):
-        for markers in (False, True):
-            if len(raw) < (16 if markers else 12):
-                continue
-            header = np.frombuffer(raw, dtype=order + "i4", count=4 if markers else 3)
-            if markers:
-                if header[0] != 12:
-                    continue
-                dims = tuple(int(x) for x in header[1:4])
-                offset = 20
-            else:
-                dims = tuple(int(x) for x in header[:3])
-                offset = 12
-            if min(dims) < 1 or math.prod(dims) > 1 << 31:
-                continue
-            n = math.prod(dims)
-            if markers:
-                payload = (extra_floats * 4 + 8 if extra_floats else 0) + (n * blocks * 4 + 8)
-            else:
-                payload = extra_floats * 4 + n * blocks * 4
-            trailing = len(raw) - offset - payload
-            if trailing == 0:
-                return dims, np.dtype(order + "f4"), offset, markers, 0
-            if trailing > 0 and not any(raw[len(raw) - trailing:]):
-                candidates.append((dims, np.dtype(order + "f4"), offset, markers, trailing))
-    if len(candidates) == 1:
-        return candidates[0]
-    raise FileFormatError(f"{path}: not a single-block PLOT3D file with {blocks} blocks of float32 "
-                          f"(size {len(raw)} bytes matches no layout)")
-
-
-def _read_plot3d_blocks(path: Path, extra_floats: int, blocks: int):
-    raw = path.read_bytes()
-    if len(raw) < 12:
-        raise FileFormatError(f"{path}: too short for a PLOT3D file")
-    dims, dtype, offset, markers, trailing = _read_plot3d_header(raw, path, extra_floats, blocks)
-    n = int(np.prod(dims))
-    marker = 4 if markers else 0
-    extra = None
-    if extra_floats:
-        extra = np.frombuffer(raw, dtype=dtype, count=extra_floats, offset=offset + marker)
-        offset += extra_floats * 4 + 2 * marker
-    data = np.frombuffer(raw, dtype=dtype, count=n * blocks, offset=offset + marker).astype(np.float64)
-    # Fortran order: i varies fastest.
-    return dims, data.reshape(blocks, n), extra, trailing
-
-
-def _require_finite(blocks: np.ndarray, names: tuple, path: Path) -> None:
-    """Non-finite values named by block and point here: TetMesh would blame the grid for the solution's."""
-    bad = ~np.isfinite(blocks)
-    if bad.any():
-        block, point = (int(i[0]) for i in np.nonzero(bad))
-        raise NonFiniteError(f"{path}: {names[block]}[{point}] = {blocks[block, point]} is not finite")
-
-
-def load_plot3d(xyz, q=None, *, threads: int = 0) -> TetMesh:
-    """Single-block PLOT3D grid (and solution), big- or little-endian, with or without record markers.
-
-    Cells are the structured grid's hexahedra, split conformingly into 6 tets
-    each. Fields from the solution file: density, momentum (magnitude of the
-    three momentum components) and energy.
-    """
-    xyz = regular_file(path_argument(xyz, "xyz"), FileFormatError)
-    threads = thread_count(threads)
-    if q is not None:  # checked before the grid is read, so that its errors name the right file
-        q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
-    dims, coords, _, trailing = _read_plot3d_blocks(xyz, 0, 3)
-    _require_finite(coords, ("x", "y", "z"), xyz)
-    ni, nj, nk = dims
-    points = np.ascontiguousarray(coords.T)
-    fields = {}
-    notes = [f"PLOT3D grid {ni}x{nj}x{nk}"]
-    if trailing:
-        notes.append(f"{xyz.name}: ignored {trailing} trailing zero bytes")
-    if q is not None:
-        qdims, solution, freestream, q_trailing = _read_plot3d_blocks(q, 4, 5)
-        if q_trailing:
-            notes.append(f"{q.name}: ignored {q_trailing} trailing zero bytes")
-        if qdims != dims:
-            raise FileFormatError(f"{q}: solution dimensions {qdims} do not match the grid's {dims}")
-        _require_finite(solution, ("density", "x-momentum", "y-momentum", "z-momentum", "energy"), q)
-        fields = {
-            "density": solution[0],
-            "momentum": np.sqrt(solution[1] ** 2 + solution[2] ** 2 + solution[3] ** 2),
-            "energy": solution[4],
-        }
-        mach, alpha, reynolds, time = (float(x) for x in freestream)
-        notes.append(f"free stream: Mach {mach:g}, alpha {alpha:g}, Re {reynolds:g}, time {time:g}")
-    if min(dims) < 2:
-        raise FileFormatError(f"{xyz}: a {ni}x{nj}x{nk} grid has no cells")
-    i, j, k = np.meshgrid(np.arange(ni - 1), np.arange(nj - 1), np.arange(nk - 1), indexing="ij")
-    base = (i + ni * (j + nj * k)).ravel()
-    di, dj, dk = 1, ni, ni * nj
-    hexes = np.stack([base, base + di, base + di + dj, base + dj,
-                      base + dk, base + di + dk, base + di + dj + dk, base + dj + dk], axis=1)
-    tets = _core.split_cells("hexahedron", np.ascontiguousarray(hexes, dtype=np.int64), points)
-    notes.append(f"split {len(hexes):,} hexahedra into {len(tets):,} tets")
-    return _mesh(xyz, points, tets, fields, threads=threads, notes=notes)
