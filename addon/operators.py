@@ -3,13 +3,14 @@
 into an image (shown in an Image Editor, optionally written to disk), conversion on its own and the
 import of tetrahedral mesh files. Each reports errors to the user and leaves the scene as it was."""
 import os
+from pathlib import Path
 
 import bpy
 import numpy as np
-from bpy.props import BoolProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, StringProperty
 from bpy_extras.io_utils import ImportHelper
 
-from . import engine, frame, native, scene_volumes, tf_nodes
+from . import engine, frame, native, properties, scene_volumes, tf_nodes
 
 IMAGE_NAME = "TetVol Render"
 
@@ -200,8 +201,8 @@ class TETVOL_OT_import_mesh(bpy.types.Operator, ImportHelper):
     bl_idname = "tetvol.import_mesh"
     bl_label = "Import Tetrahedral Mesh"
     bl_options = {"REGISTER", "UNDO"}
-    filter_glob: StringProperty(default="*.vtu;*.vtk;*.msh;*.npz;*.xdmf;*.mesh;*.xyz;*.x;*.p3d;*.g;*.grd;*.bin",
-                                options={"HIDDEN"})
+    filter_glob: StringProperty(
+        default="*.vtu;*.vtk;*.msh;*.npz;*.xdmf;*.mesh;*.pvd;*.xyz;*.x;*.p3d;*.g;*.grd;*.bin", options={"HIDDEN"})
     field: StringProperty(name="Field", default="", description="Point field to render (empty: the first)")
     solution: StringProperty(name="PLOT3D Solution", subtype="FILE_PATH", default="",
                              description="Solution (.q) file of a PLOT3D grid (empty: one named like the grid, "
@@ -209,16 +210,27 @@ class TETVOL_OT_import_mesh(bpy.types.Operator, ImportHelper):
     function: StringProperty(name="PLOT3D Functions", subtype="FILE_PATH", default="",
                              description="Function (.f) file of a PLOT3D grid (empty: one named like the grid, "
                                          "if there is one beside it)")
+    cell_data: EnumProperty(name="Cell Data", default="CELLS", items=properties.CELL_DATA_ITEMS,
+                            description="How the file's cell data (one value per cell) is rendered")
+    sequence: BoolProperty(name="Sequence", default=True,
+                           description="A .pvd collection, or a file numbered like others beside it, is a time "
+                                       "series: the object shows the step of the current frame")
 
     def execute(self, context):
         path = bpy.path.abspath(self.filepath)
         solution = bpy.path.abspath(self.solution) if self.solution else ""
         function = bpy.path.abspath(self.function) if self.function else ""
+        sequence = False
         try:
-            if os.path.splitext(path)[1].lower() in native.load().io.PLOT3D_GRID_SUFFIXES + (".bin",):
+            tetvol = native.load()
+            if os.path.splitext(path)[1].lower() in tetvol.io.PLOT3D_GRID_SUFFIXES + (".bin",):
                 solution = solution or plot3d_companion(path, (".q",))
                 function = function or plot3d_companion(path, (".f",))
-            mesh, field = scene_volumes.load_tet_mesh(path, self.field, solution, function)
+            shown = path  # the file whose mesh the viewport draws: a series' first step
+            if path.lower().endswith(".pvd") or (self.sequence and len(tetvol.series.numbered_run(Path(path))) > 1):
+                sequence = True
+                shown = str(tetvol.load_series(path).paths[0])
+            mesh, field = scene_volumes.load_tet_mesh(shown, self.field, solution, function, self.cell_data)
         except engine.expected_errors() as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
@@ -240,6 +252,9 @@ class TETVOL_OT_import_mesh(bpy.types.Operator, ImportHelper):
         obj.tetvol.field = field
         obj.tetvol.solution_path = solution
         obj.tetvol.function_path = function
+        obj.tetvol.cell_data = self.cell_data
+        obj.tetvol.sequence = sequence
+        obj.tetvol.frame_start = context.scene.frame_start
         obj.display_type = "WIRE"
         context.collection.objects.link(obj)
         self.report({"INFO"}, f"{path}: {mesh.num_tets:,} tets, field {field!r}, "

@@ -56,6 +56,11 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
     threads: IntProperty(name="Threads", default=0, min=0, max=1024, description="CPU threads (0: all)")
 
 
+CELL_DATA_ITEMS = (
+    ("CELLS", "Per Cell", "Constant in each cell, jumping at faces, as the file holds it"),
+    ("POINTS", "On Points", "Averaged to the points (volume-weighted): smooth, and isosurfaces can show it"))
+
+
 class TETVOL_VolumeSettings(bpy.types.PropertyGroup):
     grid: StringProperty(name="Grid", default="",
                          description="Grid to render (empty: density, else the first float grid)")
@@ -69,6 +74,13 @@ class TETVOL_ObjectSettings(bpy.types.PropertyGroup):
                                   description="Solution (.q) file of a PLOT3D grid (set by Import)")
     function_path: StringProperty(name="PLOT3D Functions", subtype="FILE_PATH", default="",
                                   description="Function (.f) file of a PLOT3D grid (set by Import)")
+    cell_data: EnumProperty(name="Cell Data", default="CELLS", items=CELL_DATA_ITEMS,
+                            description="How the file's cell data (one value per cell) is rendered")
+    sequence: BoolProperty(name="Sequence", default=False,
+                           description="The mesh file is one step of a time series (a .pvd collection or "
+                                       "numbered files): the object shows the step of the current frame")
+    frame_start: IntProperty(name="Start Frame", default=1,
+                             description="Frame at which the series' first step shows")
 
 
 def _package() -> str:

@@ -15,6 +15,7 @@ import numpy as np
 from .logic import camera as camera_logic
 from .logic import conversion
 from .logic import grids as grid_logic
+from .logic import sequence
 from .logic.conversion import VolumeSource
 
 
@@ -180,21 +181,37 @@ def clear_cache():
     _imported_cache.clear()
 
 
-def load_tet_mesh(path: str, field: str = "", solution: str = "", function: str = ""):
-    """(tetvol mesh, field name) of a mesh file (with a PLOT3D grid's solution and function files);
-    raises SceneError naming the file."""
+def load_tet_mesh(path: str, field: str = "", solution: str = "", function: str = "", cell_data: str = "CELLS"):
+    """(tetvol mesh, field name) of a mesh file (with a PLOT3D grid's solution and function files; its
+    cell data per cell or averaged to the points); raises SceneError naming the file."""
     from . import native
     tetvol = native.load()
     try:
-        mesh = tetvol.load(path, q=solution or None, function=function or None)
+        mesh = tetvol.load(path, q=solution or None, function=function or None, cell_data=cell_data.lower())
     except tetvol.errors.TetvolError as error:
         raise SceneError(str(error)) from None
-    names = mesh.field_names
+    names = mesh.field_names + mesh.cell_field_names
     if not names:
-        raise SceneError(f"{path}: the mesh has no point field to render")
+        raise SceneError(f"{path}: the mesh has no point or cell field to render")
     if field and field not in names:
-        raise SceneError(f"{path}: no point field {field!r}; it has {', '.join(names)}")
+        raise SceneError(f"{path}: no field {field!r}; it has {', '.join(names)}")
     return mesh, field or names[0]
+
+
+def field_values(mesh, field: str):
+    """A point or cell field's values."""
+    return mesh.cell_data[field] if mesh.is_cell_field(field) else mesh.point_data[field]
+
+
+def series_step_path(path: str, frame: int, frame_start: int) -> str:
+    """The file of a time series (a .pvd or one of numbered files) shown at ``frame``."""
+    from . import native
+    tetvol = native.load()
+    try:
+        series = tetvol.load_series(path)
+    except tetvol.errors.TetvolError as error:
+        raise SceneError(str(error)) from None
+    return str(series.paths[sequence.step_for_frame(frame, frame_start, len(series))])
 
 
 def imported_meshes(depsgraph) -> list:
@@ -209,19 +226,21 @@ def imported_meshes(depsgraph) -> list:
         path = bpy.path.abspath(settings.mesh_path)
         if not os.path.isfile(path):
             raise SceneError(f"object {obj.original.name!r}: mesh file not found: {path}")
+        if settings.sequence:
+            path = series_step_path(path, depsgraph.scene.frame_current, settings.frame_start)
         companions = []
         for role, companion in (("solution", settings.solution_path), ("function file", settings.function_path)):
             companion = bpy.path.abspath(companion) if companion else ""
             if companion and not os.path.isfile(companion):
                 raise SceneError(f"object {obj.original.name!r}: PLOT3D {role} not found: {companion}")
             companions.append(companion)
-        key = (os.path.realpath(path), os.path.getmtime(path), settings.field,
+        key = (os.path.realpath(path), os.path.getmtime(path), settings.field, settings.cell_data,
                *((os.path.realpath(c), os.path.getmtime(c)) if c else None for c in companions))
         live.add(key)
         hit = _imported_cache.get(key)
         if hit is None:
-            mesh, field = load_tet_mesh(path, settings.field, *companions)
-            values = np.asarray(mesh.point_data[field])
+            mesh, field = load_tet_mesh(path, settings.field, *companions, cell_data=settings.cell_data)
+            values = np.asarray(field_values(mesh, field))
             hit = (mesh, field, (float(values.min()), float(values.max())))
             _imported_cache[key] = hit
         out.append(ImportedMesh(instance_label(instance), hit[0], hit[1], hit[2],

@@ -9,7 +9,7 @@ import pytest
 
 import tetvol
 from addon.logic import camera as cam
-from addon.logic import conversion, grids, presets, transfer
+from addon.logic import conversion, grids, presets, sequence, transfer
 
 
 def look_at(eye, target, up=(0, 0, 1)):
@@ -365,3 +365,10 @@ def test_render_border_region_keeps_each_pixels_ray():
     assert cam.border_region(width, height, False, 0, 1, 0, 1) is None
     with pytest.raises(cam.CameraError, match="empty"):
         cam.border_region(width, height, True, 0.5, 0.5, 0.1, 0.5)
+
+
+def test_series_step_for_frame_is_held_at_both_ends():
+    assert [sequence.step_for_frame(f, 10, 3) for f in (5, 10, 11, 12, 13, 40)] == [0, 0, 1, 2, 2, 2]
+    assert sequence.step_for_frame(1, 1, 1) == 0
+    with pytest.raises(ValueError, match="at least one step"):
+        sequence.step_for_frame(1, 1, 0)

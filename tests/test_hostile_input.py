@@ -511,8 +511,8 @@ def test28_medit_refs_are_skipped(tmp_path):
     path = tmp_path / "m.mesh"
     meshio.Mesh(POINTS, [("tetra", TETS)], point_data={"medit:ref": np.arange(5)}).write(path)
     mesh = tetvol.load(path)
-    assert mesh.field_names == []
-    with pytest.raises(errors.InvalidArgumentError, match="no point data"):
+    assert mesh.field_names == [] and mesh.cell_field_names == []  # medit:ref cell data is bookkeeping too
+    with pytest.raises(errors.InvalidArgumentError, match="no point or cell data"):
         mesh.resolve_field(None)
 
 

@@ -3,5 +3,6 @@
 
 ``camera``: Blender camera parameters to a tetvol camera. ``transfer``: colour ramp and opacity curve
 to a piecewise-linear transfer function. ``grids``: choosing and reading a grid of an OpenVDB file.
-``conversion``: grids to tetrahedra, cached. ``presets``: the preset file format.
+``conversion``: grids to tetrahedra, cached. ``presets``: the preset file format. ``sequence``: the
+step of a mesh time series at a frame.
 """

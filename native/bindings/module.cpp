@@ -95,7 +95,7 @@ py::dict report_dict(const PreparedMesh& m) {
 }
 
 std::shared_ptr<PreparedMesh> make_mesh(DoubleArray points, Int64Array tets, py::dict fields, int threads, bool reorder,
-                                        py::dict gradients) {
+                                        py::dict gradients, py::dict cell_fields) {
     require_shape(points, "points", {-1, 3});
     require_shape(tets, "tets", {-1, 4});
     const int64_t n = points.shape(0);
@@ -108,6 +108,15 @@ std::shared_ptr<PreparedMesh> make_mesh(DoubleArray points, Int64Array tets, py:
             fail(ErrorKind::InvalidArgument, "point_data['", name, "']: expected a 1-D array of ", n,
                  " values, got ", values.ndim(), " dimensions");
         field_map[name] = std::vector<double>(values.data(), values.data() + values.shape(0));
+    }
+    std::map<std::string, std::vector<double>> cell_map;
+    for (auto item : cell_fields) {
+        const std::string name = py::cast<std::string>(item.first);
+        DoubleArray values = py::cast<DoubleArray>(item.second);
+        if (values.ndim() != 1)
+            fail(ErrorKind::InvalidArgument, "cell_data['", name, "']: expected a 1-D array of ", tets.shape(0),
+                 " values, got ", values.ndim(), " dimensions");
+        cell_map[name] = std::vector<double>(values.data(), values.data() + values.shape(0));
     }
     std::map<std::string, std::vector<double>> gradient_map;
     for (auto item : gradients) {
@@ -134,7 +143,7 @@ std::shared_ptr<PreparedMesh> make_mesh(DoubleArray points, Int64Array tets, py:
     try {
         py::gil_scoped_release release;
         auto mesh = std::make_unique<TetMesh>(std::move(pts), tet_data, m, std::move(field_map), options,
-                                              std::move(gradient_map));
+                                              std::move(gradient_map), std::move(cell_map));
         GeometryOptions geometry;
         geometry.threads = threads;
         geometry.reorder = reorder;
@@ -326,7 +335,7 @@ PYBIND11_MODULE(_core, mod) {
 
     py::class_<PreparedMesh, std::shared_ptr<PreparedMesh>>(mod, "TetMesh")
         .def(py::init(&make_mesh), py::arg("points"), py::arg("tets"), py::arg("fields"), py::arg("threads") = 0,
-             py::arg("reorder") = true, py::arg("gradients") = py::dict())
+             py::arg("reorder") = true, py::arg("gradients") = py::dict(), py::arg("cell_fields") = py::dict())
         .def_property_readonly("points", [](py::object self) {
             const TetMesh& m = self.cast<const PreparedMesh&>().mesh();
             return view_of(m.points().data(), {m.num_points(), 3}, self);
@@ -358,6 +367,16 @@ PYBIND11_MODULE(_core, mod) {
             for (const auto& entry : m.mesh().fields()) names.push_back(entry.first);
             return names;
         })
+        .def("cell_field", [](py::object self, const std::string& name) {
+            const std::vector<double>* values = self.cast<const PreparedMesh&>().mesh().cell_field(name);
+            if (!values) fail(ErrorKind::InvalidArgument, "no cell field '", name, "'");
+            return view_of(values->data(), {static_cast<py::ssize_t>(values->size())}, self);
+        })
+        .def_property_readonly("cell_field_names", [](const PreparedMesh& m) {
+            std::vector<std::string> names;
+            for (const auto& entry : m.mesh().cell_fields()) names.push_back(entry.first);
+            return names;
+        })
         .def_property_readonly("report", &report_dict)
         .def_property_readonly("construction_seconds", [](const PreparedMesh& m) { return m.mesh().construction_seconds(); })
         .def_property_readonly("geometry_seconds", &PreparedMesh::geometry_seconds)
@@ -365,7 +384,7 @@ PYBIND11_MODULE(_core, mod) {
         .def_property_readonly("memory_bytes", &PreparedMesh::memory_bytes)
         .def("prepare_field", [](PreparedMesh& m, const std::string& name, int threads) {
             py::gil_scoped_release release;
-            const PreparedField& f = m.field(name, threads, true);
+            const PreparedField& f = m.field(name, threads, !m.mesh().require_field(name));
             return py::make_tuple(f.seconds, f.min_value, f.max_value);
         }, py::arg("name"), py::arg("threads") = 0)
         .def("tet_gradients", [](const PreparedMesh& pm, const std::string& name, int threads) {

@@ -234,6 +234,34 @@ def test_imported_plot3d_grid_finds_its_solution_and_renders_a_derived_field(sce
     assert np.abs(image - expected).max() < 1e-5
 
 
+def test_imported_series_follows_the_frame(scene, tetvol, tmp_path):
+    """Numbered mesh files imported as a time series: each frame renders its own step (held past the
+    last), and a cell field renders per cell."""
+    points = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float)
+    tets = np.array([[0, 1, 3, 7], [0, 3, 2, 7], [0, 2, 6, 7], [0, 6, 4, 7], [0, 4, 5, 7], [0, 5, 1, 7]])
+    levels = (0.2, 0.6, 1.0)
+    for step, level in enumerate(levels, start=1):
+        mesh = tetvol.TetMesh(points, tets, cell_data={"c": np.full(6, level)})
+        tetvol.save(mesh, tmp_path / f"cube_{step:04d}.npz")
+    assert bpy.ops.tetvol.import_mesh(filepath=str(tmp_path / "cube_0001.npz")) == {"FINISHED"}
+    obj = bpy.context.scene.objects["cube_0001"]
+    assert obj.tetvol.sequence and obj.tetvol.field == "c"
+    add_camera(scene, (0.5, -4.0, 0.5), (0.5, 0.5, 0.5), lens=50.0)
+    set_linear_ramp(scene, (1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
+    scene.tetvol.range_mode = "MANUAL"
+    scene.tetvol.range_low, scene.tetvol.range_high = 0.0, 1.0
+    scene.tetvol.extinction_scale = 2.0
+    alphas = []
+    for frame in (1, 2, 3, 5):
+        scene.frame_set(frame)
+        image = render_exr(scene, tmp_path / f"f{frame}.exr")
+        h, w = image.shape[:2]
+        alphas.append(float(image[h // 2 - 1:h // 2 + 1, w // 2 - 1:w // 2 + 1, 3].mean()))  # rays nearly along y
+    # One unit of depth through the cube's middle, extinction 2 * level: alpha = 1 - exp(-2 level).
+    expected = [1 - np.exp(-2.0 * level) for level in levels + (levels[-1],)]
+    assert np.allclose(alphas, expected, atol=2e-3), (alphas, expected)
+
+
 def test_engine_result_has_a_depth_pass(scene, addon, vdb, tmp_path, monkeypatch):
     """With the view layer's Z pass on, Blender gives the engine's results a Depth pass, and the
     engine fills it with the camera-axis depth (1e10 where no surface is hit)."""

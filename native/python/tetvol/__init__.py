@@ -22,6 +22,7 @@ from .io import load, load_plot3d, save
 from .mesh import MeshReport, TetMesh
 from .render import RenderResult, backends, render
 from .scene import DirectionalLight, Isosurface, Scene, SceneVolume, Shading
+from .series import MeshSeries, load_series
 from .transfer import TransferFunction
 
 __version__ = _core.__version__
@@ -31,6 +32,7 @@ __all__ = [
     "DirectionalLight",
     "Isosurface",
     "MeshReport",
+    "MeshSeries",
     "RenderResult",
     "Scene",
     "SceneVolume",
@@ -43,6 +45,7 @@ __all__ = [
     "from_grid",
     "load",
     "load_plot3d",
+    "load_series",
     "render",
     "save",
     "write_image",

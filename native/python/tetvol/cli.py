@@ -103,7 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("mesh", help="mesh file (.vtu, .vtk, .msh, .npz, PLOT3D grid with --q, ...)")
     render.add_argument("--q", help="PLOT3D solution file for a PLOT3D grid")
     render.add_argument("--function", help="PLOT3D function file for a PLOT3D grid")
-    render.add_argument("--field", help="point field to render (default: the first)")
+    render.add_argument("--field", help="point or cell field to render (default: the first point field)")
+    render.add_argument("--cell-data", choices=("cells", "points"), default="cells",
+                        help="a file's cell data as cell fields, or averaged to the points (for isosurfaces)")
     render.add_argument("--tf", help="transfer function JSON: {\"points\": [[value, r, g, b, extinction], ...]}")
     render.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
                         help="isosurface at VALUE with colour and opacity (repeatable)")
@@ -154,7 +156,7 @@ def _render(args) -> int:
     tf = TransferFunction.from_json(Path(args.tf)) if args.tf else None
     if tf is None and not args.iso:
         raise _UsageError("tetvol render: nothing to draw; give --tf, --iso or both")
-    mesh = load(args.mesh, q=args.q, function=args.function, threads=args.threads)
+    mesh = load(args.mesh, q=args.q, function=args.function, cell_data=args.cell_data, threads=args.threads)
     return _frame(args, mesh, camera, dict(tf=tf, isosurfaces=args.iso, field=args.field))
 
 
@@ -203,12 +205,14 @@ def _info(args) -> int:
     if args.json:
         out = mesh.report.as_dict()
         out["fields"] = mesh.field_names
+        out["cell_fields"] = mesh.cell_field_names
         out["preprocessing_seconds"] = mesh.preprocessing_seconds
         print(json.dumps(out, indent=2))
     else:
         print(f"{args.mesh}")
         print(mesh.report.format())
-        print("fields                 " + (", ".join(mesh.field_names) or "none"))
+        print("point fields           " + (", ".join(mesh.field_names) or "none"))
+        print("cell fields            " + (", ".join(mesh.cell_field_names) or "none"))
         print(f"preprocessing          {mesh.preprocessing_seconds:12.3f} s")
     return 0
 

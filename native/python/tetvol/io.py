@@ -8,7 +8,8 @@
 * PLOT3D structured grids, one block or several, with IBLANK, solution and
   function files: ``load("grid.xyz", q="solution.q", function="extra.f")``
   (:mod:`tetvol.plot3d`: layouts, and the derived quantities offered);
-* ``.npz`` with ``points`` (N, 3), ``tets`` (M, 4) and one (N,) array per field.
+* ``.npz`` with ``points`` (N, 3), ``tets`` (M, 4), one (N,) array per point
+  field and one (M,) array ``cell_data/<name>`` per cell field.
 """
 from __future__ import annotations
 
@@ -32,15 +33,20 @@ from .plot3d import load_plot3d
 SPLITTABLE = ("tetra", "tetra10", "pyramid", "wedge", "hexahedron")
 
 
-def load(path, q=None, *, function=None, threads: int = 0) -> TetMesh:
+def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int = 0) -> TetMesh:
     """Read a tetrahedral (or splittable) mesh from ``path``; see the module docstring for formats.
 
     ``q`` and ``function`` are a PLOT3D grid's solution and function files;
     :func:`tetvol.plot3d.load_plot3d` takes the PLOT3D options (layout, gas
-    constant, gamma, function names).
+    constant, gamma, function names). A file's cell data (one value per cell;
+    split cells carry their cell's value) becomes the mesh's cell fields with
+    ``cell_data="cells"``, or point fields of the same names, volume-weighted
+    averages of the tets around each point, with ``cell_data="points"``
+    (:meth:`TetMesh.cell_data_to_points`).
     """
     path = regular_file(path_argument(path, "path"), FileFormatError)
     threads = thread_count(threads)
+    cell_data = cell_data_mode(cell_data)
     if q is not None or function is not None:
         if q is not None:
             q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
@@ -51,10 +57,19 @@ def load(path, q=None, *, function=None, threads: int = 0) -> TetMesh:
                                        f"file, but {path} is a {suffix} file, not a PLOT3D grid")
         return load_plot3d(path, q, function=function, threads=threads)
     if path.suffix.lower() == ".npz":
-        return _load_npz(path, threads)
-    if path.suffix.lower() in PLOT3D_GRID_SUFFIXES:
+        mesh = _load_npz(path, threads)
+    elif path.suffix.lower() in PLOT3D_GRID_SUFFIXES:
         return load_plot3d(path, None, threads=threads)
-    return _load_meshio(path, threads)
+    else:
+        mesh = _load_meshio(path, threads)
+    return mesh.cell_data_to_points(threads=threads) if cell_data == "points" and mesh.cell_field_names else mesh
+
+
+def cell_data_mode(value) -> str:
+    """The ``cell_data`` option of a load: 'cells' or 'points'."""
+    if not isinstance(value, str) or value not in ("cells", "points"):
+        raise InvalidArgumentError(f"cell_data: expected 'cells' or 'points', got {value!r}")
+    return value
 
 
 PLOT3D_GRID_SUFFIXES = (".xyz", ".x", ".p3d", ".g", ".grd")
@@ -64,6 +79,9 @@ PLOT3D_GRID_SUFFIXES = (".xyz", ".x", ".p3d", ".g", ".grd")
 # through load() gives the mesh back). meshio writes the others too, but drops the
 # tets (.stl, .off, .ply, ...) or the fields (.inp, .mesh, .bdf, ...) with at most
 # a warning; and for .msh it would write ANSYS rather than gmsh.
+# .npz members of cell fields: "cell_data/<name>"; every other member but points and tets is a point field.
+NPZ_CELL_PREFIX = "cell_data/"
+
 WRITE_FORMATS = {".vtu": "vtu", ".vtk": "vtk", ".msh": "gmsh", ".xdmf": "xdmf", ".xmf": "xdmf", ".avs": "avsucd",
                  ".dat": "tecplot", ".tec": "tecplot"}
 
@@ -81,13 +99,15 @@ def save(mesh: TetMesh, path) -> None:
     if suffix == ".npz":
         fields = {name: np.asarray(values) for name, values in mesh.point_data.items()}
         reserved = {"points", "tets"} & set(fields)
-        if reserved:
-            raise InvalidArgumentError(f"field names {sorted(reserved)} clash with the .npz layout")
+        if reserved or any(name.startswith(NPZ_CELL_PREFIX) for name in fields):
+            raise InvalidArgumentError(f"field names {sorted(reserved) or sorted(fields)} clash with the .npz layout")
+        fields.update({NPZ_CELL_PREFIX + name: np.asarray(values) for name, values in mesh.cell_data.items()})
         np.savez_compressed(path, points=mesh.points, tets=mesh.tets, **fields)
         return
     meshio = _import_meshio()
     out = meshio.Mesh(np.asarray(mesh.points), [("tetra", np.asarray(mesh.tets))],
-                      point_data={k: np.asarray(v) for k, v in mesh.point_data.items()})
+                      point_data={k: np.asarray(v) for k, v in mesh.point_data.items()},
+                      cell_data={k: [np.asarray(v)] for k, v in mesh.cell_data.items()})
     try:
         out.write(path, file_format=WRITE_FORMATS[suffix])
     except OSError:
@@ -211,11 +231,15 @@ def _load_npz(path: Path, threads: int) -> TetMesh:
     if tets.ndim != 2 or tets.shape[1] != 4 or tets.dtype.kind not in "iu":
         raise FileFormatError(f"{path}: member 'tets.npy' is {tets.dtype} of shape {tets.shape}, "
                               "expected integers of shape (m, 4)")
-    n = len(points)
+    n, m = len(points), len(tets)
+    cells = {k[len(NPZ_CELL_PREFIX):]: arrays.pop(k) for k in list(arrays) if k.startswith(NPZ_CELL_PREFIX)}
     bad = [k for k, v in arrays.items() if v.ndim != 1 or len(v) != n]
     if bad:
         raise FileFormatError(f"{path}: arrays {bad} are not one value per point ({n} points)")
-    return _mesh(path, points, tets, arrays, threads=threads)
+    bad = [k for k, v in cells.items() if v.ndim != 1 or len(v) != m]
+    if bad:
+        raise FileFormatError(f"{path}: cell arrays {bad} are not one value per tet ({m} tets)")
+    return _mesh(path, points, tets, arrays, threads=threads, cell_data=cells)
 
 
 def _mesh(path: Path, points, tets, fields, **kwargs) -> TetMesh:
@@ -249,11 +273,12 @@ def _read_with_meshio(meshio, path: Path):
 # * integer arrays named as ids by VTK, ParaView and Exodus (GlobalNodeId, ...);
 # * integer arrays of several components: tuples of ids, whose magnitude means nothing.
 # Integer arrays of one component otherwise stay fields (a label volume is one).
-_ID_NAMES = ("GlobalNodeId", "GlobalNodeIds", "GlobalIds", "PedigreeNodeId", "PedigreeIds", "ObjectId")
+_ID_NAMES = ("GlobalNodeId", "GlobalNodeIds", "GlobalIds", "PedigreeNodeId", "PedigreeIds", "ObjectId",
+             "GlobalElementId", "GlobalElementIds", "PedigreeElementId")
 
 
 def _bookkeeping(meshio, name: str, values: np.ndarray) -> str | None:
-    """Why the point array ``name`` is not a field, or None if it is one."""
+    """Why the point or cell array ``name`` is not a field, or None if it is one."""
     prefix, colon, _ = name.partition(":")
     if colon and prefix in {t for types in meshio.extension_to_filetypes.values() for t in types}:
         return f"{prefix} bookkeeping"
@@ -277,6 +302,7 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     if points.ndim != 2 or points.shape[1] != 3:
         raise FileFormatError(f"{path}: expected 3-D points, got an array of shape {points.shape}")
     parts = []
+    origins = []  # per block of volume cells: (block index, the cell of the block each of its tets came from)
     skipped = {}
     unsupported = {}
     for index, block in enumerate(data.cells):
@@ -294,6 +320,8 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
                 tets = _core.split_cells(cell_type, np.ascontiguousarray(cells, dtype=np.int64), points)
             except TetvolError as error:
                 raise type(error)(f"{where}: {error}") from None
+            # Every cell of a type splits into the same number of tets, in cell order.
+            parent = np.repeat(np.arange(len(cells)), len(tets) // len(cells)) if len(cells) else np.zeros(0, int)
             if cell_type != "tetra":
                 # A degenerate cell (e.g. a hexahedron collapsed to a wedge) yields
                 # tets with a repeated vertex: drop those, they have no volume.
@@ -302,8 +330,10 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
                 if collapsed.any():
                     notes.append(f"dropped {int(collapsed.sum()):,} collapsed tets from degenerate {cell_type} cells")
                     tets = tets[~collapsed]
+                    parent = parent[~collapsed]
                 notes.append(f"split {len(cells):,} {cell_type} cells into {len(tets):,} tets")
             parts.append(tets)
+            origins.append((index, parent))
         elif dim < 3:
             skipped[cell_type] = skipped.get(cell_type, 0) + len(block.data)
         else:
@@ -319,33 +349,57 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     tets = np.concatenate(parts)
     fields = {}
     for name, values in data.point_data.items():
+        values = _scalar_field(meshio, "point data", str(name), values, notes)
+        if values is not None:
+            fields[str(name)] = values
+    cell_fields = {}
+    for name, per_block in data.cell_data.items():
         name = str(name)
         try:
-            values = np.asarray(values)
-        except (TypeError, ValueError):
-            notes.append(f"skipped point data '{name}': not an array")
+            blocks = [np.asarray(per_block[index]) for index, _ in origins]
+            shapes = {b.shape[1:] for b in blocks}
+            if len(shapes) != 1 or any(len(b) != len(data.cells[i].data) for b, (i, _) in zip(blocks, origins)):
+                raise ValueError
+        except (TypeError, ValueError, IndexError):
+            notes.append(f"skipped cell data '{name}': not one array of one shape per cell block")
             continue
-        if values.dtype.kind not in "fiu":
-            notes.append(f"skipped point data '{name}' of dtype {values.dtype}")
+        values = np.concatenate([b[parent] for b, (_, parent) in zip(blocks, origins)])
+        values = _scalar_field(meshio, "cell data", name, values, notes)
+        if values is None:
             continue
-        reason = _bookkeeping(meshio, name, values)
-        if reason:
-            notes.append(f"skipped point data '{name}' ({reason}, not a scalar field)")
+        if name in fields:
+            notes.append(f"skipped cell data '{name}': a point field has that name")
             continue
-        if values.ndim == 2 and values.shape[1] == 1:
-            values = values[:, 0]
-        if values.ndim > 2 or (values.ndim == 2 and values.shape[1] == 0):
-            notes.append(f"skipped point data '{name}' of shape {values.shape} (neither a scalar nor a vector)")
-            continue
-        if values.ndim == 2:
-            components = values.astype(np.float64)
-            with np.errstate(over="ignore"):
-                values = np.hypot.reduce(components, axis=1)  # a norm whose squares cannot overflow
-            if np.any(np.isinf(values) & np.all(np.isfinite(components), axis=1)):
-                notes.append(f"skipped point data '{name}': its magnitude exceeds the float64 range")
-                continue
-            notes.append(f"point data '{name}' has {components.shape[1]} components: using its magnitude")
-        fields[name] = values
-    if data.cell_data:
-        notes.append(f"cell data ignored: {', '.join(data.cell_data)} (the renderer needs values at points)")
-    return _mesh(path, points, tets, fields, threads=threads, notes=notes)
+        cell_fields[name] = values
+    return _mesh(path, points, tets, fields, threads=threads, notes=notes, cell_data=cell_fields)
+
+
+def _scalar_field(meshio, kind: str, name: str, values, notes: list):
+    """A file's point or cell array as one float per entry (vectors as magnitudes), or None with a
+    note on why it is not a field."""
+    try:
+        values = np.asarray(values)
+    except (TypeError, ValueError):
+        notes.append(f"skipped {kind} '{name}': not an array")
+        return None
+    if values.dtype.kind not in "fiu":
+        notes.append(f"skipped {kind} '{name}' of dtype {values.dtype}")
+        return None
+    reason = _bookkeeping(meshio, name, values)
+    if reason:
+        notes.append(f"skipped {kind} '{name}' ({reason}, not a scalar field)")
+        return None
+    if values.ndim == 2 and values.shape[1] == 1:
+        values = values[:, 0]
+    if values.ndim > 2 or (values.ndim == 2 and values.shape[1] == 0):
+        notes.append(f"skipped {kind} '{name}' of shape {values.shape} (neither a scalar nor a vector)")
+        return None
+    if values.ndim == 2:
+        components = values.astype(np.float64)
+        with np.errstate(over="ignore"):
+            values = np.hypot.reduce(components, axis=1)  # a norm whose squares cannot overflow
+        if np.any(np.isinf(values) & np.all(np.isfinite(components), axis=1)):
+            notes.append(f"skipped {kind} '{name}': its magnitude exceeds the float64 range")
+            return None
+        notes.append(f"{kind} '{name}' has {components.shape[1]} components: using its magnitude")
+    return values

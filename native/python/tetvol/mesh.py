@@ -130,10 +130,15 @@ def _index_array(values, name: str) -> np.ndarray:
 
 
 class TetMesh:
-    """A validated tetrahedral mesh with scalar fields on its points.
+    """A validated tetrahedral mesh with scalar fields on its points and cells.
 
     ``points`` (N, 3) and ``tets`` (M, 4) vertex indices, VTK_TETRA order;
-    ``point_data`` maps field names to (N,) arrays. Construction validates the
+    ``point_data`` maps field names to (N,) arrays, linear in each tet;
+    ``cell_data`` maps names to (M,) arrays, one value per tet, constant in it
+    (a finite-volume code's cell-centred data): rendered as such, with each
+    face between tets the jump it is; tets dropped by validation take their
+    values with them. A name is a point field or a cell field, not both.
+    Construction validates the
     input (raising a subclass of :class:`tetvol.errors.MeshError` that names
     the array, the index and the value), fixes what can be fixed, builds the
     face adjacency and the render-time arrays. ``report`` says what it found.
@@ -143,10 +148,12 @@ class TetMesh:
     """
 
     def __init__(self, points, tets, point_data: Mapping[str, object] | None = None, *, threads: int = 0,
-                 reorder: bool = True, point_gradients: Mapping[str, object] | None = None, notes=()):
+                 reorder: bool = True, point_gradients: Mapping[str, object] | None = None, notes=(),
+                 cell_data: Mapping[str, object] | None = None):
         points = _float_array(points, "points", 2, 3)
         tets = _index_array(tets, "tets")
         point_data = _mapping(point_data, "point_data")
+        cell_data = _mapping(cell_data, "cell_data")
         point_gradients = _mapping(point_gradients, "point_gradients")
         threads = thread_count(threads)
         reorder = flag(reorder, "reorder")
@@ -165,8 +172,14 @@ class TetMesh:
             if name not in fields:
                 raise InvalidArgumentError(f"point_gradients[{name!r}]: no point_data field of that name")
             gradients[name] = _float_array(values, f"point_gradients[{name!r}]", 2, 3)
-        self._native = _core.TetMesh(points, tets, fields, threads, reorder, gradients)
+        cells = {}
+        for name, values in cell_data.items():
+            if not isinstance(name, str) or not name:
+                raise InvalidArgumentError(f"cell_data: field names must be non-empty strings, got {name!r}")
+            cells[name] = _float_array(values, f"cell_data[{name!r}]", 1)
+        self._native = _core.TetMesh(points, tets, fields, threads, reorder, gradients, cells)
         self._field_order = list(point_data.keys())
+        self._cell_order = list(cell_data.keys())
         self._report = MeshReport(**self._native.report, notes=tuple(notes))
 
     @classmethod
@@ -175,6 +188,7 @@ class TetMesh:
         mesh = cls.__new__(cls)
         mesh._native = native
         mesh._field_order = list(field_order)
+        mesh._cell_order = []
         mesh._report = MeshReport(**native.report, notes=tuple(notes))
         return mesh
 
@@ -197,7 +211,51 @@ class TetMesh:
 
     @property
     def field_names(self) -> list:
+        """The point fields' names (cell_field_names: the cell fields')."""
         return list(self._field_order)
+
+    @property
+    def cell_data(self) -> dict:
+        """Cell fields: name -> (M,) values, one per tet of ``tets``."""
+        return {name: self._native.cell_field(name) for name in self._cell_order}
+
+    @property
+    def cell_field_names(self) -> list:
+        return list(self._cell_order)
+
+    def is_cell_field(self, name: str) -> bool:
+        return name in self._cell_order
+
+    def cell_data_to_points(self, names=None, *, threads: int = 0) -> "TetMesh":
+        """A mesh with the cell fields ``names`` (None: all) moved to its points: at each point the
+        average of the values of the tets around it, weighted by their volumes (a plain average where
+        they all have zero volume), so that isosurfaces and smooth rendering work. The fields keep their
+        names; the report notes which were moved. This mesh stays as it is."""
+        names = self.cell_field_names if names is None else ([names] if isinstance(names, str) else list(names))
+        for name in names:
+            if name not in self._cell_order:
+                known = ", ".join(self._cell_order) or "none"
+                raise InvalidArgumentError(f"cell field {name!r} not found; the mesh has: {known}")
+        points, tets = np.asarray(self.points), np.asarray(self.tets)
+        corners = points[tets]
+        volume = np.abs(np.einsum("ij,ij->i", corners[:, 1] - corners[:, 0],
+                                  np.cross(corners[:, 2] - corners[:, 0], corners[:, 3] - corners[:, 0]))) / 6.0
+        at = tets.ravel()
+        weight = np.bincount(at, np.repeat(volume, 4), minlength=len(points))
+        count = np.bincount(at, minlength=len(points))
+        flat = weight == 0  # only zero-volume tets around (or an unused point): a plain average
+        moved = {}
+        for name in names:
+            values = np.asarray(self._native.cell_field(name))
+            summed = np.bincount(at, np.repeat(volume * values, 4), minlength=len(points))
+            plain = np.bincount(at, np.repeat(values, 4), minlength=len(points))
+            with np.errstate(invalid="ignore", divide="ignore"):
+                moved[name] = np.where(flat, plain / np.maximum(count, 1), summed / np.where(flat, 1.0, weight))
+        point_data = {**self.point_data, **moved}
+        cell_data = {name: values for name, values in self.cell_data.items() if name not in moved}
+        notes = self._report.notes + (f"cell data moved to the points (volume-weighted average): "
+                                      f"{', '.join(moved)}",) if moved else self._report.notes
+        return TetMesh(points, tets, point_data, cell_data=cell_data, threads=threads, notes=notes)
 
     @property
     def report(self) -> MeshReport:
@@ -228,13 +286,14 @@ class TetMesh:
         return self._native.construction_seconds + self._native.geometry_seconds
 
     def resolve_field(self, field: str | None) -> str:
-        """The field a render uses: the one named, else the first one."""
+        """The field a render uses: the one named (a point or a cell field), else the first point
+        field, else the first cell field."""
         if field is None:
-            if not self._field_order:
-                raise InvalidArgumentError("the mesh has no point data to render")
-            return self._field_order[0]
-        if field not in self._field_order:
-            known = ", ".join(self._field_order) or "none"
+            if not self._field_order and not self._cell_order:
+                raise InvalidArgumentError("the mesh has no point or cell data to render")
+            return (self._field_order or self._cell_order)[0]
+        if field not in self._field_order and field not in self._cell_order:
+            known = ", ".join(self._field_order + [f"{name} (cells)" for name in self._cell_order]) or "none"
             raise InvalidArgumentError(f"field {field!r} not found; the mesh has: {known}")
         return field
 
@@ -254,5 +313,5 @@ class TetMesh:
         return self._native.locate(point.tolist(), thread_count(threads))
 
     def __repr__(self) -> str:
-        fields = ", ".join(self._field_order) or "no fields"
+        fields = ", ".join(self._field_order + [f"{name} (cells)" for name in self._cell_order]) or "no fields"
         return f"TetMesh({self.num_points:,} points, {self.num_tets:,} tets; {fields})"

@@ -137,6 +137,7 @@ public:
         vertex_xor = upload(host.vertex_xor, host.num_tets, "upload of the tet vertex words");
         verts = upload(host.verts, host.num_verts, "upload of the vertices");
         grads = upload(host.grads, host.grads ? host.num_verts : 0, "upload of the vertex gradients");
+        cells = upload(host.cell_values, host.cell_values ? host.num_tets : 0, "upload of the cell values");
         faces = upload(host.faces, host.num_faces, "upload of the boundary faces");
         adjacent = upload(host.face_adjacent, host.face_adjacent ? 3 * int64_t(host.num_faces) : 0,
                           "upload of the boundary face links");
@@ -145,20 +146,21 @@ public:
         view.vertex_xor = vertex_xor.get<int32_t>();
         view.verts = verts.get<Vec4f>();
         view.grads = grads.get<Vec3f>();
+        view.cell_values = cells.get<float>();
         view.faces = faces.get<BoundaryFace>();
         view.face_adjacent = adjacent.get<int32_t>();
         view.nodes = nodes.get<BvhNode>();
     }
 
     size_t bytes() const {
-        return next.bytes() + vertex_xor.bytes() + verts.bytes() + grads.bytes() + faces.bytes() + adjacent.bytes() +
-               nodes.bytes();
+        return next.bytes() + vertex_xor.bytes() + verts.bytes() + grads.bytes() + cells.bytes() + faces.bytes() +
+               adjacent.bytes() + nodes.bytes();
     }
 
     MeshView view;  // the host view's counts and bounds, with device pointers
 
 private:
-    DeviceBuffer next, vertex_xor, verts, grads, faces, adjacent, nodes;
+    DeviceBuffer next, vertex_xor, verts, grads, cells, faces, adjacent, nodes;
 };
 
 void DeviceMeshDeleter::operator()(DeviceMesh* mesh) const noexcept { delete mesh; }

@@ -105,6 +105,8 @@ TETVOL_HD TETVOL_INLINE void load_pair(const int32_t* base, int32_t index, int32
 
 // base[index] (one entry of a tet's topology; the scalar form of a gather).
 TETVOL_HD TETVOL_INLINE int32_t load_int(const int32_t* base, int32_t index) { return base[index]; }
+// base[index] of a float array (a tet's cell value).
+TETVOL_HD TETVOL_INLINE float load_float(const float* base, int32_t index) { return base[index]; }
 
 // A 4-float block at base + 4 * index: one row of a table of float4 records
 // (the scalar form of a gather-and-transpose).

@@ -227,6 +227,11 @@ inline I8 load_int(const int32_t* base, I8 index) {
     return I8{_mm256_inserti128_si256(_mm256_castsi128_si256(lo), hi, 1)};
 }
 
+// The same for a float array: its bits loaded as integers (a load, not a conversion).
+inline F8 load_float(const float* base, I8 index) {
+    return F8{_mm256_castsi256_ps(load_int(reinterpret_cast<const int32_t*>(base), index).v)};
+}
+
 // Bilinear corners: per lane two 8-byte loads (one per table row) instead of
 // four gathers.
 inline void gather_row_pair(const float* base, const uint32_t* at, F8& left, F8& right) {

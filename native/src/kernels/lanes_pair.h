@@ -156,6 +156,10 @@ inline PairI<B> load_int(const int32_t* base, PairI<B> index) {
     return PairI<B>{load_int(base, index.lo), load_int(base, index.hi)};
 }
 template <class B>
+inline PairF<B> load_float(const float* base, PairI<B> index) {
+    return PairF<B>{load_float(base, index.lo), load_float(base, index.hi)};
+}
+template <class B>
 inline void gather_block(const float* base, PairI<B> index, int32_t stride, PairF<B>& t00, PairF<B>& t01,
                          PairF<B>& t10, PairF<B>& t11) {
     gather_block(base, index.lo, stride, t00.lo, t01.lo, t10.lo, t11.lo);

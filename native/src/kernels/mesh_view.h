@@ -7,7 +7,7 @@
 // Memory per tet: 20 B of topology (the tet across each face, and the XOR of
 // its four vertex indices), plus per vertex a Vec4f (position in the local
 // frame, scalar: 16 B) and a Green–Gauss gradient (12 B), read only at
-// isosurface hits. Barycentric data is not stored: the walk gets barycentric
+// isosurface hits; a cell field adds 4 B per tet. Barycentric data is not stored: the walk gets barycentric
 // coordinates at entry and exit from the 2D orientation tests it already
 // computes (kernels/ray_frame.h), which saves the 36 B/tet of a per-tet
 // inverse matrix.
@@ -59,6 +59,11 @@ struct MeshView {
     int32_t num_tets = 0;
     const Vec4f* verts = nullptr;          // x, y, z (local), scalar
     const Vec3f* grads = nullptr;          // Green–Gauss vertex gradients (local frame = world axes)
+    // A cell field (one value per tet, constant inside it): per render tet,
+    // else null. The walk then gives all four vertices of the tet it enters
+    // that value (kernels/tet_walk.h), so a segment is constant and a face
+    // between tets is the jump it is; the vertex scalars are not read.
+    const float* cell_values = nullptr;
     int32_t num_verts = 0;
     const BoundaryFace* faces = nullptr;   // in BVH leaf order
     const int32_t* face_adjacent = nullptr;  // 3 per face: the boundary face across edge (v[j], v[j+1]), or -1

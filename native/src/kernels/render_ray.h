@@ -311,6 +311,9 @@ struct RayIntegrator {
     // The step from w's entry to exit x.
     TETVOL_HD TETVOL_INLINE void segment(const WalkState& w, const WalkExit& x) {
         const RenderParams& p = *params;
+        // A cell field is constant per tet and jumps at its faces: the cursor moves to this tet's value.
+        if (mesh->cell_values && cursor_valid && p.tf.n > 0 && w.f_in != cursor.f)
+            cursor = tf_jump(p.tf, cursor, w.f_in);
         const float t0 = w.t_in, t1 = x.t_out, f1 = x.f_out;
         if (cursor_valid && t0 >= t_near && t1 <= t_far && !any_crossing(w.f_in, f1)) {  // the common case
             if (p.tf.n > 0) {

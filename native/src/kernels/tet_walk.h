@@ -126,6 +126,7 @@ TETVOL_HD inline void walk_begin(const MeshView& m, const RayFrame& r, int32_t t
     s.e_bc = edge[1];
     s.e_ca = edge[2];
     s.n = project_vertex(r, m.verts[apex], apex);
+    if (m.cell_values) s.a.f = s.b.f = s.c.f = s.n.f = m.cell_values[tet];
     float bary[3];
     face_point(s.a, s.b, s.c, s.e_ab, s.e_bc, s.e_ca, s.t_in, s.f_in, bary);
 }
@@ -234,6 +235,13 @@ TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const 
     typename L::F p[4];
     load4(reinterpret_cast<const float*>(m.verts), apex, p);
     next.n = project_vertex<L>(r, p[0], p[1], p[2], p[3], apex);
+    if (m.cell_values) {
+        // A cell field: the tet entered holds one value, the exit its own
+        // (face_value of equal values is exactly that value).
+        const typename L::F value = load_float(m.cell_values, next.tet);
+        next.a.f = next.b.f = next.c.f = next.n.f = value;
+        next.f_in = value;
+    }
     return out;
 }
 

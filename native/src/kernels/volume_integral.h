@@ -6,9 +6,9 @@
 // each piece is integrated exactly with psi (kernels/psi.h) and composited
 // front to back into premultiplied colour and transmittance.
 //
-// Consecutive segments of a ray share their boundary scalar, so a cursor
-// carries the transfer function's current interval from one segment to the
-// next; a segment that stays inside the interval (the common case) costs one
+// Consecutive segments of a ray share their boundary scalar (but for a cell
+// field, which jumps at faces: tf_jump), so a cursor carries the transfer
+// function's current interval from one segment to the next; a segment that stays inside the interval (the common case) costs one
 // range check and one linear evaluation. Locating the interval is a binary
 // search only when a ray (re)enters the mesh.
 #pragma once
@@ -118,6 +118,17 @@ TETVOL_HD inline TfCursor tf_locate(const TfView& tf, float f) {
     c.f = f;
     c.val = affine4<Scalar>(c.base, c.slope, f - c.anchor);
     return c;
+}
+
+// The cursor moved to f with nothing integrated: the field jumped there (a
+// cell field at a face). Bit for bit tf_locate(tf, f), without its search
+// when f stays on the cursor's interval.
+TETVOL_HD inline TfCursor tf_jump(const TfView& tf, const TfCursor& c, float f) {
+    if (!(c.lo <= f && f < c.hi)) return tf_locate(tf, f);
+    TfCursor out = c;
+    out.f = f;
+    out.val = affine4<Scalar>(c.base, c.slope, f - c.anchor);
+    return out;
 }
 
 struct IntegrationParams {

@@ -146,8 +146,12 @@ double tet_det(const double* p0, const double* p1, const double* p2, const doubl
 
 TetMesh::TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_tets,
                  std::map<std::string, std::vector<double>> fields, const MeshOptions& options,
-                 std::map<std::string, std::vector<double>> gradients)
-    : m_points(std::move(points)), m_fields(std::move(fields)), m_gradients(std::move(gradients)) {
+                 std::map<std::string, std::vector<double>> gradients,
+                 std::map<std::string, std::vector<double>> cell_fields)
+    : m_points(std::move(points)),
+      m_fields(std::move(fields)),
+      m_gradients(std::move(gradients)),
+      m_cell_fields(std::move(cell_fields)) {
     const auto start = std::chrono::steady_clock::now();
     resolve_thread_count(options.threads);  // rejects a bad request before any work
     Canceller cancel(options.poll);
@@ -158,6 +162,7 @@ TetMesh::TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_te
         fail(ErrorKind::InvalidArgument, "tets: ", num_tets, " tets exceed the limit of ", kMaxTets);
     validate_points(cancel);
     validate_fields(cancel);
+    validate_cell_fields(num_tets, cancel);
     copy_and_validate_tets(tets, num_tets, cancel);
     m_report.num_points = num_points();
     merge_duplicate_points(options.threads, options.duplicate_hash_bits, cancel);
@@ -192,12 +197,49 @@ const std::vector<double>* TetMesh::given_gradients(const std::string& name) con
 const std::vector<double>& TetMesh::field(const std::string& name) const {
     auto it = m_fields.find(name);
     if (it == m_fields.end()) {
-        std::string known;
-        for (const auto& entry : m_fields) known += (known.empty() ? "" : ", ") + entry.first;
-        fail(ErrorKind::InvalidArgument, "field '", name, "' not found; the mesh has: ",
-             known.empty() ? std::string("no fields") : known);
+        if (m_cell_fields.count(name))
+            fail(ErrorKind::InvalidArgument, "field '", name, "' is cell data (one value per tet), not point data");
+        require_field(name);  // raises: no field of that name
     }
     return it->second;
+}
+
+const std::vector<double>* TetMesh::cell_field(const std::string& name) const {
+    auto it = m_cell_fields.find(name);
+    return it == m_cell_fields.end() ? nullptr : &it->second;
+}
+
+bool TetMesh::require_field(const std::string& name) const {
+    if (m_fields.count(name)) return false;
+    if (m_cell_fields.count(name)) return true;
+    std::string known;
+    for (const auto& entry : m_fields) known += (known.empty() ? "" : ", ") + entry.first;
+    for (const auto& entry : m_cell_fields) known += (known.empty() ? "" : ", ") + entry.first + " (cells)";
+    fail(ErrorKind::InvalidArgument, "field '", name, "' not found; the mesh has: ",
+         known.empty() ? std::string("no fields") : known);
+}
+
+void TetMesh::validate_cell_fields(int64_t num_tets, Canceller& cancel) const {
+    for (const auto& [name, values] : m_cell_fields) {
+        if (m_fields.count(name))
+            fail(ErrorKind::InvalidArgument, "cell_data['", name, "']: point_data has a field of that name too");
+        if (static_cast<int64_t>(values.size()) != num_tets)
+            fail(ErrorKind::InvalidArgument, "cell_data['", name, "']: expected ", num_tets,
+                 " values (one per tet), got ", values.size());
+        for (int64_t t = 0; t < num_tets; ++t) {
+            cancel.every(t, "validating the cell data");
+            if (!std::isfinite(values[t]))
+                fail(ErrorKind::NonFinite, "cell_data['", name, "'][", t, "] = ", values[t], " is not finite");
+        }
+    }
+}
+
+void TetMesh::move_cell_values(int64_t t, int64_t kept) {
+    for (auto& entry : m_cell_fields) entry.second[kept] = entry.second[t];
+}
+
+void TetMesh::truncate_cell_values(int64_t count) {
+    for (auto& entry : m_cell_fields) entry.second.resize(static_cast<size_t>(count));
 }
 
 void TetMesh::validate_points(Canceller& cancel) const {
@@ -388,9 +430,11 @@ void TetMesh::merge_duplicate_points(int threads, int hash_bits, Canceller& canc
             continue;
         }
         for (int i = 0; i < 4; ++i) m_tets[4 * kept + i] = tet[i];
+        move_cell_values(t, kept);
         ++kept;
     }
     m_tets.resize(static_cast<size_t>(4 * kept));
+    truncate_cell_values(kept);
 }
 
 void TetMesh::orient_tets(int threads, Canceller& cancel) {
@@ -474,10 +518,12 @@ void TetMesh::remove_flat_boundary_tets(int threads, Canceller& cancel) {
         if (drop[t]) continue;
         for (int i = 0; i < 4; ++i) m_tets[4 * kept + i] = m_tets[4 * t + i];
         m_flat[kept] = m_flat[t];
+        move_cell_values(t, kept);
         ++kept;
     }
     m_tets.resize(static_cast<size_t>(4 * kept));
     m_flat.resize(static_cast<size_t>(kept));
+    truncate_cell_values(kept);
     m_report.removed_flat_tets += static_cast<int64_t>(queue.size());
     compute_adjacency(m_tets.data(), kept, num_points(), threads, m_neighbors, m_boundary, &cancel);
 }
@@ -604,6 +650,7 @@ size_t TetMesh::memory_bytes() const {
                    m_neighbors.size() * sizeof(int32_t) + m_boundary.size() * sizeof(int32_t) + m_flat.size();
     for (const auto& field : m_fields) bytes += field.second.size() * sizeof(double);
     for (const auto& gradient : m_gradients) bytes += gradient.second.size() * sizeof(double);
+    for (const auto& field : m_cell_fields) bytes += field.second.size() * sizeof(double);
     return bytes;
 }
 

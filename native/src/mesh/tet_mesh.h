@@ -75,9 +75,13 @@ public:
     // gradients: optional name -> n*3 vertex gradients that replace the
     // Green–Gauss estimate over this mesh for that field (for a mesh cut from a
     // larger grid, whose gradients should not see the cut).
+    // cell_fields: name -> m values, one per input tet (constant inside it);
+    // they follow the tets construction keeps. A name is a point field or a
+    // cell field, not both.
     TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_tets,
             std::map<std::string, std::vector<double>> fields, const MeshOptions& options,
-            std::map<std::string, std::vector<double>> gradients = {});
+            std::map<std::string, std::vector<double>> gradients = {},
+            std::map<std::string, std::vector<double>> cell_fields = {});
 
     // Takes parts as they are (see TetMeshParts); construction_seconds: the maker's time.
     TetMesh(TetMeshParts parts, double construction_seconds);
@@ -92,7 +96,13 @@ public:
     const std::vector<int32_t>& neighbors() const { return m_neighbors; }
     void release_neighbors() { std::vector<int32_t>().swap(m_neighbors); }
     const std::map<std::string, std::vector<double>>& fields() const { return m_fields; }
+    // A point field; raises naming the mesh's fields (of both kinds) if there is none of that name.
     const std::vector<double>& field(const std::string& name) const;
+    const std::map<std::string, std::vector<double>>& cell_fields() const { return m_cell_fields; }
+    // A cell field (one value per tet), or nullptr.
+    const std::vector<double>* cell_field(const std::string& name) const;
+    // Raises unless `name` is a point or a cell field; returns whether it is a cell field.
+    bool require_field(const std::string& name) const;
     // Precomputed vertex gradients of a field, or nullptr.
     const std::vector<double>* given_gradients(const std::string& name) const;
     const MeshReport& report() const { return m_report; }
@@ -107,6 +117,10 @@ public:
 private:
     void validate_points(Canceller& cancel) const;
     void validate_fields(Canceller& cancel) const;
+    void validate_cell_fields(int64_t num_tets, Canceller& cancel) const;
+    // Moves tet t's cell values to slot `kept` (tets being dropped), and truncates to `count`.
+    void move_cell_values(int64_t t, int64_t kept);
+    void truncate_cell_values(int64_t count);
     void copy_and_validate_tets(const int64_t* tets, int64_t num_tets, Canceller& cancel);
     void merge_duplicate_points(int threads, int hash_bits, Canceller& cancel);
     void orient_tets(int threads, Canceller& cancel);
@@ -122,6 +136,7 @@ private:
     std::vector<uint8_t> m_flat;  // 1 for zero-volume tets
     std::map<std::string, std::vector<double>> m_fields;
     std::map<std::string, std::vector<double>> m_gradients;
+    std::map<std::string, std::vector<double>> m_cell_fields;
     MeshReport m_report;
     double m_construction_seconds = 0.0;
 };

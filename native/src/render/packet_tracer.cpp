@@ -177,6 +177,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     if (p.tf.n > 0) {
         TfCursorT<L>& cur = pk.cursor;
         const F len = x.t_out - s.t_in;
+        // (A cell field has f_in = f_out, so this also says its jump at the entry face stays on the interval.)
         const M inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
         const M fast = go & inside;
         // The colour and extinction at entry are recomputed rather than
@@ -193,11 +194,17 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             // integrate_crossing starts from the cursor's index, value and
             // colour and sets the whole interval anew.
             TfCursor c;
-            c.idx = lane(cur.idx, k);
-            c.f = lane(s.f_in, k);
-            c.val = get_vec4(front, k);
             Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
-            integrate_crossing<Mode>(p.tf, p.integration.psi, lane(len, k), lane(x.f_out, k), c, r);
+            if (m.cell_values) {
+                // A cell field jumped to another interval at the entry face (tf_jump, as the scalar tracer).
+                c = tf_locate(p.tf, lane(s.f_in, k));
+                integrate_range<Mode>(p.tf, p.integration.psi, lane(len, k), lane(x.f_out, k), c, r);
+            } else {
+                c.idx = lane(cur.idx, k);
+                c.f = lane(s.f_in, k);
+                c.val = get_vec4(front, k);
+                integrate_crossing<Mode>(p.tf, p.integration.psi, lane(len, k), lane(x.f_out, k), c, r);
+            }
             set_lane(cur.idx, k, c.idx);
             set_lane(cur.lo, k, c.lo);
             set_lane(cur.hi, k, c.hi);

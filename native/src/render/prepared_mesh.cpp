@@ -280,10 +280,26 @@ void PreparedMesh::count_hanging_faces(int threads) {
     m_hanging_faces = hanging;
 }
 
+// The range of the n values value(i) (used vertices', or tets') and the power of two that keeps them in
+// float range (PreparedField::value_scale).
+template <class Value>
+static void set_value_range(PreparedField& field, int64_t n, Value value) {
+    double lo = n > 0 ? std::numeric_limits<double>::infinity() : 0.0;
+    double hi = n > 0 ? -std::numeric_limits<double>::infinity() : 0.0;
+    for (int64_t i = 0; i < n; ++i) {
+        lo = std::min(lo, value(i));
+        hi = std::max(hi, value(i));
+    }
+    field.min_value = lo;
+    field.max_value = hi;
+    field.value_scale = float_safe_scale(std::max(std::abs(lo), std::abs(hi)));
+}
+
 const PreparedField& PreparedMesh::field(const std::string& name, int threads, bool with_gradients, double* seconds) {
     std::lock_guard<std::mutex> lock(m_field_mutex);
     const auto start = Clock::now();
     if (seconds) *seconds = 0.0;
+    if (m_mesh.require_field(name)) return cell_field(name, threads, with_gradients, seconds);
     const std::vector<double>& values = m_mesh.field(name);
     std::unique_ptr<PreparedField>& slot = m_fields[name];
     const int64_t nv = num_verts();
@@ -292,16 +308,7 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
         built = true;
         auto prepared = std::make_unique<PreparedField>();
         prepared->verts.resize(static_cast<size_t>(nv));
-        double lo = nv > 0 ? std::numeric_limits<double>::infinity() : 0.0;
-        double hi = nv > 0 ? -std::numeric_limits<double>::infinity() : 0.0;
-        for (int64_t v = 0; v < nv; ++v) {
-            const double value = values[m_vertex_order[v]];
-            lo = std::min(lo, value);
-            hi = std::max(hi, value);
-        }
-        prepared->min_value = lo;
-        prepared->max_value = hi;
-        prepared->value_scale = float_safe_scale(std::max(std::abs(lo), std::abs(hi)));
+        set_value_range(*prepared, nv, [&](int64_t v) { return values[m_vertex_order[v]]; });
         const double scale = prepared->value_scale;
         PreparedField& out = *prepared;
         parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
@@ -341,6 +348,37 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
         if (seconds) *seconds = spent;
     }
     return field;
+}
+
+// A cell field: vertex records with positions only (the walk does not read
+// their scalars, kernels/mesh_view.h) and the values in render tet order.
+// Called with m_field_mutex held.
+const PreparedField& PreparedMesh::cell_field(const std::string& name, int threads, bool with_gradients,
+                                              double* seconds) {
+    if (with_gradients)
+        fail(ErrorKind::InvalidArgument, "field '", name, "' is cell data: it has no isosurfaces or gradients; "
+             "average it to the points (TetMesh.cell_data_to_points) for those");
+    const auto start = Clock::now();
+    std::unique_ptr<PreparedField>& slot = m_fields[name];
+    if (slot) return *slot;
+    const std::vector<double>& values = *m_mesh.cell_field(name);
+    const int64_t nv = num_verts(), nt = num_tets();
+    auto prepared = std::make_unique<PreparedField>();
+    set_value_range(*prepared, nt, [&](int64_t t) { return values[t]; });
+    const double scale = prepared->value_scale;
+    PreparedField& out = *prepared;
+    out.verts.resize(static_cast<size_t>(nv));
+    out.cells.resize(static_cast<size_t>(nt));
+    parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+        for (int64_t v = begin; v < end; ++v) out.verts[v] = Vec4f{m_positions[v].x, m_positions[v].y, m_positions[v].z, 0.0f};
+    });
+    parallel_for(nt, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+        for (int64_t t = begin; t < end; ++t) out.cells[t] = static_cast<float>(values[mesh_tet(t)] * scale);
+    });
+    out.seconds = seconds_since(start);
+    if (seconds) *seconds = out.seconds;
+    slot = std::move(prepared);
+    return *slot;
 }
 
 const DeviceMesh& PreparedMesh::device_field(const std::string& name, const MeshView& view, double& uploaded_seconds,
@@ -407,6 +445,7 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     const std::vector<Vec3f>* grads = field.grads.load(std::memory_order_acquire);
     v.grads = grads ? grads->data() : nullptr;
     v.num_verts = static_cast<int32_t>(field.verts.size());
+    v.cell_values = field.cells.empty() ? nullptr : field.cells.data();
     v.faces = m_faces.data();
     v.face_adjacent = m_face_adjacent.data();
     v.num_faces = static_cast<int32_t>(m_faces.size());
@@ -481,7 +520,7 @@ size_t PreparedMesh::memory_bytes() {
                     m_point_to_vertex.size()) * sizeof(int32_t);
     std::lock_guard<std::mutex> lock(m_field_mutex);
     for (const auto& field : m_fields)
-        bytes += field.second->verts.size() * sizeof(Vec4f) +
+        bytes += field.second->verts.size() * sizeof(Vec4f) + field.second->cells.size() * sizeof(float) +
                  (field.second->grads_owner ? field.second->grads_owner->size() * sizeof(Vec3f) : 0);
     return bytes;
 }

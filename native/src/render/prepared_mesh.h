@@ -32,7 +32,8 @@
 namespace tetvol {
 
 struct PreparedField {
-    std::vector<Vec4f> verts;  // local position, scalar times value_scale
+    std::vector<Vec4f> verts;  // local position, scalar times value_scale (0 for a cell field)
+    std::vector<float> cells;  // a cell field: per render tet, value times value_scale; else empty
     // Green–Gauss vertex gradients, scaled (only their directions matter):
     // built the first time a frame shades isosurfaces with smooth normals,
     // the only reader, so a field rendered as a volume alone never holds
@@ -105,6 +106,7 @@ public:
     const std::vector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
 
 private:
+    const PreparedField& cell_field(const std::string& name, int threads, bool with_gradients, double* seconds);
     void link_boundary_faces();
     void count_hanging_faces(int threads);
     void mark_final_boundary_faces(int threads);

@@ -108,7 +108,11 @@ IsoView ShadingTables::iso() const {
 int32_t Scene::add(std::shared_ptr<PreparedMesh> mesh, const std::string& field, TransferFunction tf,
                    Isosurfaces isosurfaces, const Affine3d& object_to_world) {
     if (!mesh) fail(ErrorKind::InvalidArgument, "scene volume: no mesh");
-    mesh->mesh().field(field);  // raises, naming the fields the mesh has
+    const bool cells = mesh->mesh().require_field(field);  // raises, naming the fields the mesh has
+    if (cells && isosurfaces.size() > 0)
+        fail(ErrorKind::InvalidArgument, "field '", field, "' is cell data (constant in each tet, jumping at faces): "
+             "it has no isosurfaces; average it to the points (TetMesh.cell_data_to_points, or "
+             "tetvol.load(..., cell_data=\"points\")) for those");
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 4; ++c)
             if (!std::isfinite(object_to_world.m[r][c]))
