@@ -133,6 +133,9 @@ class TETVOL_OT_render_image(bpy.types.Operator):
     renders; modifiers differing between viewport and render are evaluated as in the viewport"""
     bl_idname = "tetvol.render_image"
     bl_label = "Render to Image"
+    # The tooltip: Blender shows a docstring's line breaks and indentation as they are.
+    bl_description = ("Render the scene camera with TetVol into the image \"TetVol Render\" (shown in open "
+                      "Image Editors) without F12; optionally write it to a file (EXR: linear, PNG: sRGB)")
     filepath: StringProperty(name="File", subtype="FILE_PATH", default="",
                              description="Also write the image here (.exr or .png); empty: do not write")
 
@@ -200,6 +203,8 @@ class TETVOL_OT_import_mesh(bpy.types.Operator, ImportHelper):
     and function files) as an object TetVol renders; the viewport draws its boundary surface"""
     bl_idname = "tetvol.import_mesh"
     bl_label = "Import Tetrahedral Mesh"
+    bl_description = ("Import a tetrahedral mesh (.vtu, .vtk, .msh, .npz, a .pvd series, ...) or a PLOT3D grid as "
+                      "an object TetVol renders; the viewport draws its boundary")
     bl_options = {"REGISTER", "UNDO"}
     filter_glob: StringProperty(
         default="*.vtu;*.vtk;*.msh;*.npz;*.xdmf;*.mesh;*.pvd;*.xyz;*.x;*.p3d;*.g;*.grd;*.bin", options={"HIDDEN"})

@@ -49,13 +49,17 @@ def cache_folder() -> str:
         return folder
 
 
-def renders(instance) -> bool:
+def renders(instance, seen_by_camera: bool = True) -> bool:
     """Whether an instance shows in renders: a viewport depsgraph (the Render to Image operator) also
-    holds objects hidden from renders or from the camera."""
+    holds objects hidden from renders or from the camera. ``seen_by_camera=False`` for what lights the
+    scene rather than appears in it: Blender's lights are not visible to the camera (``visible_camera``
+    is False by default), and that says nothing of whether they light a volume."""
     obj = instance.object
     if instance.is_instance and instance.parent is not None and instance.parent.original.hide_render:
         return False   # a hidden instancer hides its instances
-    return not obj.original.hide_render and getattr(obj, "visible_camera", True)
+    if obj.original.hide_render:
+        return False
+    return not seen_by_camera or getattr(obj, "visible_camera", True)
 
 
 def instance_label(instance) -> str:
@@ -144,7 +148,7 @@ def blender_camera(scene, depsgraph=None, override=None) -> camera_logic.Blender
     data = cam.data
     matrix = cam.matrix_world
     return camera_logic.BlenderCamera(
-        matrix_world=tuple(tuple(row) for row in matrix), type=data.type, lens=data.lens,
+        name=cam.name, matrix_world=tuple(tuple(row) for row in matrix), type=data.type, lens=data.lens,
         sensor_width=data.sensor_width, sensor_height=data.sensor_height, sensor_fit=data.sensor_fit,
         ortho_scale=data.ortho_scale, shift_x=data.shift_x, shift_y=data.shift_y,
         clip_start=data.clip_start, clip_end=data.clip_end)
@@ -155,7 +159,7 @@ def sun_lights(depsgraph) -> list:
     suns = []
     for instance in depsgraph.object_instances:
         obj = instance.object
-        if obj.type == "LIGHT" and obj.data.type == "SUN" and renders(instance):
+        if obj.type == "LIGHT" and obj.data.type == "SUN" and renders(instance, seen_by_camera=False):
             m = np.array(instance.matrix_world)
             direction = -m[:3, 2]
             suns.append((direction, tuple(obj.data.color), float(obj.data.energy)))

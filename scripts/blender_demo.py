@@ -86,7 +86,7 @@ def main():
     camera.rotation_euler = (-camera.location).to_track_quat("-Z", "Y").to_euler()
     camera.data.lens = 50
 
-    preset = bpy.utils.preset_find(args.preset, "tetvol/render")
+    preset = bpy.utils.preset_find(args.preset, "tetvol/render", display_name=True)  # "Thin Smoke" -> Thin_Smoke.py
     if preset is None:
         sys.exit(f"no TetVol preset named {args.preset!r}")
     bpy.ops.script.execute_preset(filepath=preset, menu_idname="TETVOL_PT_presets")

@@ -25,6 +25,7 @@ class BlenderCamera:
 
     matrix_world: tuple          # 4x4, rows
     type: str = "PERSP"          # PERSP, ORTHO or PANO
+    name: str = "camera"         # the object's, for messages
     lens: float = 50.0           # mm
     sensor_width: float = 36.0   # mm
     sensor_height: float = 24.0  # mm
@@ -67,6 +68,9 @@ def view_window(camera: BlenderCamera, width: int, height: int) -> tuple:
         if not camera.ortho_scale > 0:
             raise CameraError(f"orthographic scale must be positive, got {camera.ortho_scale}")
         extent = camera.ortho_scale
+    elif camera.type == "PANO":
+        raise CameraError("panoramic cameras are not supported: TetVol renders perspective and orthographic "
+                          "cameras")
     else:
         raise CameraError(f"camera type {camera.type!r} is not supported (use perspective or orthographic)")
     fitted = width if fit == "HORIZONTAL" else height

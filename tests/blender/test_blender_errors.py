@@ -62,6 +62,13 @@ def test_non_float_grid(scene, vdb, tmp_path):
     assert "float grids" in render_error(scene)
 
 
+def test_panoramic_camera_says_it_is_not_supported(scene, box):
+    cam = add_camera(scene, (0.25, -5, 0.25), (0.25, 0.25, 0.25))
+    cam.data.type = "PANO"
+    message = render_error(scene)
+    assert "camera 'Camera': panoramic cameras are not supported" in message and "attribute" not in message
+
+
 def test_operator_reports_and_keeps_the_scene(scene, box):
     objects = set(bpy.data.objects.keys())
     with pytest.raises(RuntimeError, match="no camera"):

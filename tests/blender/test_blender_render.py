@@ -155,6 +155,38 @@ def test_depth_is_along_the_camera_axis(scene, addon, tetvol, vdb, tmp_path):
     assert np.all(rgba[hit][:, 3] > 0.99)
 
 
+def test_sun_lights_light_the_volume_whatever_their_camera_visibility(scene, vdb, tmp_path):
+    """A Sun light as Blender makes it (not visible to the camera) shades isosurfaces in Sun mode: one
+    grazing the surface leaves it dark where the headlight (what Sun mode falls back to without
+    suns) lights it."""
+    n, voxel = 12, 0.1
+    x = np.arange(n) * voxel
+    values = np.broadcast_to(x[:, None, None], (n, n, n)).astype(np.float32)  # rises along x
+    import_volume(write_vdb(vdb, tmp_path / "ramp.vdb", values, voxel_size=voxel))
+    centre = (n - 1) * voxel / 2
+    add_camera(scene, (centre - 4.0, centre, centre), (centre, centre, centre), lens=120.0)
+    item = scene.tetvol.isosurfaces.add()
+    item.value = 0.5
+    scene.tetvol.extinction_scale = 0.0
+    scene.tetvol.ambient = 0.0
+    headlight = render_exr(scene, tmp_path / "head.exr")
+    light = bpy.data.lights.new("Sun", "SUN")
+    sun = bpy.data.objects.new("Sun", light)
+    scene.collection.objects.link(sun)
+    sun.rotation_euler = (math.radians(90.0), 0.0, 0.0)  # shining along +y, across the surface x = 0.5
+    sun.visible_camera = False
+    scene.tetvol.light_mode = "SUN"
+    bpy.context.view_layer.update()
+    lit = render_exr(scene, tmp_path / "sun.exr")
+    # The middle of the image sees the plane face on (the box's sides, where the field falls to the
+    # zero background, are surfaces too, and the sun lights those).
+    h, w = headlight.shape[:2]
+    middle = (slice(h // 2 - 4, h // 2 + 4), slice(w // 2 - 4, w // 2 + 4))
+    assert np.all(headlight[middle][..., 3] > 0.99) and headlight[middle][..., :3].mean() > 0.3
+    assert lit[middle][..., :3].mean() < 0.1 * headlight[middle][..., :3].mean()
+    assert np.abs(lit - headlight).max() > 0.5
+
+
 def test_vdb_sequence_advances_with_the_frame(scene, vdb, tmp_path):
     values = (0.2, 0.6, 1.0)
     for frame, value in enumerate(values, start=1):

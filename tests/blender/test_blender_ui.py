@@ -140,6 +140,20 @@ def test_builtin_presets_are_found_and_apply(scene, addon):
         assert bpy.context.scene.tetvol.tf_tree is not None
 
 
+def test_operator_tooltips_are_one_line():
+    for name in ("render_image", "import_mesh", "convert", "tf_init", "isosurface_add", "preset_add"):
+        description = getattr(bpy.ops.tetvol, name).get_rna_type().description
+        assert description and "\n" not in description and "    " not in description, (name, description)
+
+
+def test_builtin_presets_by_their_names_as_the_docs_call_them(scene, addon):
+    """docs/scripting.md's call, with the names the panel shows (several words, spaces)."""
+    for name in ("Dense Cloud", "Fire", "Isosurface in Haze", "Scientific Viridis", "Thin Smoke"):
+        path = bpy.utils.preset_find(name, "tetvol/render", display_name=True)
+        assert path, name
+        assert bpy.ops.script.execute_preset(filepath=path, menu_idname="TETVOL_PT_presets") == {"FINISHED"}
+
+
 def test_blend_file_keeps_transfer_function_and_isosurfaces(scene, addon, tmp_path):
     _edit_settings(scene)
     before = _snapshot(scene, addon)
