@@ -127,6 +127,11 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
         "tf_points": len(tf) if tf is not None else 0,
         "warnings": [],
     }
+    others = scene_volumes.unrendered_objects(depsgraph)
+    if others:
+        listed = ", ".join(repr(name) for name in others[:5]) + (f" and {len(others) - 5} more" if len(others) > 5 else "")
+        stats["warnings"].append(f"{len(others)} object{'s' if len(others) > 1 else ''} not rendered ({listed}): "
+                                 "TetVol renders Volume objects and imported tetrahedral meshes only")
     background = None
     if not scene.render.film_transparent:
         background = world_colour(scene.world)

@@ -154,6 +154,23 @@ def blender_camera(scene, depsgraph=None, override=None) -> camera_logic.Blender
         clip_start=data.clip_start, clip_end=data.clip_end)
 
 
+# Object types that draw geometry in Cycles and EEVEE, which TetVol does not render.
+_OTHER_GEOMETRY = {"MESH", "CURVE", "CURVES", "SURFACE", "META", "FONT", "POINTCLOUD", "GREASEPENCIL"}
+
+
+def unrendered_objects(depsgraph) -> list:
+    """Names of the visible objects with geometry that TetVol leaves out of its image (everything but
+    Volume objects and imported tetrahedral meshes), each once however many instances show it."""
+    names = []
+    for instance in depsgraph.object_instances:
+        obj = instance.object
+        settings = getattr(obj.original, "tetvol", None)
+        imported = obj.type == "MESH" and settings is not None and settings.mesh_path
+        if obj.type in _OTHER_GEOMETRY and not imported and renders(instance) and obj.original.name not in names:
+            names.append(obj.original.name)
+    return names
+
+
 def sun_lights(depsgraph) -> list:
     """(direction of travel, colour, strength) of the visible Sun lights."""
     suns = []

@@ -69,6 +69,16 @@ def test_panoramic_camera_says_it_is_not_supported(scene, box):
     assert "camera 'Camera': panoramic cameras are not supported" in message and "attribute" not in message
 
 
+def test_ordinary_mesh_objects_are_named_in_a_warning(scene, box, addon):
+    add_camera(scene, (0.25, -5, 0.25), (0.25, 0.25, 0.25))
+    bpy.ops.mesh.primitive_cube_add(size=0.2, location=(2.0, 0.0, 0.0))
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
+    assert any("1 object not rendered ('Cube')" in w and "Volume objects" in w for w in prepared.stats["warnings"])
+    bpy.context.active_object.hide_render = True
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
+    assert not prepared.stats["warnings"]
+
+
 def test_operator_reports_and_keeps_the_scene(scene, box):
     objects = set(bpy.data.objects.keys())
     with pytest.raises(RuntimeError, match="no camera"):
