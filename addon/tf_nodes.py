@@ -110,7 +110,8 @@ _cache = {}
 
 def transfer_function(settings, low: float, high: float):
     """The tetvol transfer function of ``settings`` over [low, high], fitted within
-    ``logic.transfer.TOLERANCE`` (cached on the ramp, curve, range and scale). Reads only."""
+    ``logic.transfer.TOLERANCE`` (cached on the ramp, curve, range and scale). Writes nothing but the
+    curve's evaluation table."""
     pair = nodes(settings)
     if pair is None:
         return default_transfer_function(settings, low, high)
@@ -121,7 +122,9 @@ def transfer_function(settings, low: float, high: float):
         return hit[1]
     cr = ramp.color_ramp
     mapping = curve.mapping
-    mapping.initialize()  # builds the curve table; evaluate() needs it
+    # evaluate() reads the curve's table, which Blender rebuilds from the points only on update(): a
+    # script that moved points without it would otherwise fit the old curve (under the new points' key).
+    mapping.update()
     curve0 = mapping.curves[0]
     description = transfer.RampDescription(
         stops=[e.position for e in cr.elements], constant=cr.interpolation == "CONSTANT",

@@ -97,6 +97,26 @@ def test_constant_box_closed_form(scene, tetvol, vdb, tmp_path):
     assert np.all(opaque[..., 3] == 1.0)
 
 
+def test_curve_points_moved_without_update_render_the_new_curve(scene, vdb, tmp_path):
+    """A script that moves the opacity curve's points and renders without mapping.update() gets the
+    new curve, also after a render of the old one (the fitted function is cached on the points)."""
+    n, voxel, k = 10, 0.1, 2.0
+    import_volume(write_vdb(vdb, tmp_path / "box.vdb", np.full((n, n, n), 0.7, np.float32), voxel_size=voxel))
+    centre = (n - 1) * voxel / 2
+    add_camera(scene, (centre, centre, 5.0), (centre, centre, 0.0), kind="ORTHO", ortho_scale=0.5)
+    set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5), opacity=((0.0, 1.0), (1.0, 1.0)))
+    scene.tetvol.extinction_scale = k
+    scene.tetvol.range_mode = "MANUAL"
+    scene.tetvol.range_low, scene.tetvol.range_high = 0.0, 1.0
+    full = render_exr(scene, tmp_path / "full.exr")[..., 3].mean()
+    for point in scene.tetvol.tf_tree.nodes["Opacity"].mapping.curves[0].points:
+        point.location = (point.location[0], 0.5)  # half the opacity everywhere, no update()
+    half = render_exr(scene, tmp_path / "half.exr")[..., 3].mean()
+    depth = (n + 1) * voxel
+    assert abs(full - (1 - math.exp(-k * depth))) < 1e-4
+    assert abs(half - (1 - math.exp(-0.5 * k * depth))) < 1e-3, (full, half)
+
+
 @pytest.mark.parametrize("kind,fit,shift,size", [
     ("PERSP", "AUTO", (0.0, 0.0), (64, 48)), ("PERSP", "AUTO", (0.15, -0.1), (48, 64)),
     ("PERSP", "VERTICAL", (0.1, 0.2), (64, 48)), ("PERSP", "HORIZONTAL", (-0.2, 0.05), (40, 60)),
