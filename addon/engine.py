@@ -76,6 +76,7 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
                                                          cancel=self.test_break)
         except expected_errors() as error:
             if type(error).__name__ == "CancelledError":
+                frame.LAST_STATS[scene.name] = "cancelled"
                 return
             self._fail(f"TetVol: {error}")
             return
@@ -85,6 +86,7 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
             self._fail(f"TetVol internal error ({type(error).__name__}: {error}); the traceback is in the console")
             return
         if cancelled:
+            frame.LAST_STATS[scene.name] = frame.summary(prepared.stats) + "; cancelled"
             return
         for warning in stats.get("warnings", ()):
             self.report({"WARNING"}, f"TetVol: {warning}")
@@ -93,8 +95,10 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
         self.update_stats("TetVol", summary)
 
     def _fail(self, message):
+        # The report fails the operator (a script's RuntimeError); error_set shows the message in the
+        # render window, which only an interactive session has, and would repeat it in that RuntimeError.
         self.report({"ERROR"}, message)
-        if hasattr(self, "error_set"):
+        if hasattr(self, "error_set") and not bpy.app.background:
             self.error_set(message)
 
     def _write(self, x, y, w, h, rgba, depth, layer_name):

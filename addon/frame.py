@@ -170,8 +170,10 @@ def summary(stats: dict, render_stats: dict | None = None) -> str:
         name = label.split(",")[0].removeprefix("object ")
         parts.append(f"{name}: " + ("cached" if cached else f"converted in {seconds:.2f} s") + f" ({tets:,} tets)")
     text = "; ".join(parts) + "; " if parts else ""
+    if parts:
+        text += f"{stats['voxels']:,} active voxels, "
     text += (f"{stats['tets']:,} tets, {stats['megabytes']:.1f} MB; read {stats['read_seconds']:.2f} s"
-             + ("" if stats["converted"] else "; conversion cached"))
+             + ("; conversion cached" if parts and not stats["converted"] else ""))
     if render_stats:
         text += f"; rendered in {render_stats.get('wall_seconds', 0.0):.2f} s"
     return text

@@ -108,7 +108,7 @@ def read_volume(obj, matrix_world, vdb, label=None) -> VolumeSource:
         except grid_logic.GridError as error:
             raise SceneError(f"{label}: {error}") from None
         # The grid transform maps index to the grid's space, which is Blender's object space.
-        return conversion.Grid(d.values, d.index_to_grid, d.is_level_set)
+        return conversion.Grid(d.values, d.index_to_grid, d.is_level_set, d.active_voxels)
 
     if path and len(original.modifiers) == 0 and os.path.isfile(path):
         info = os.stat(path)

@@ -35,6 +35,7 @@ class Grid:
     values: np.ndarray
     index_to_object: np.ndarray
     is_level_set: bool = False
+    active_voxels: int | None = None  # the file's active voxels (values holds its dense, padded box); None: all
 
 
 def digest_key(grid: Grid, name: str) -> tuple:
@@ -187,7 +188,8 @@ class ConversionCache:
             raise
         except tetvol.errors.TetvolError as error:
             raise ConversionError(f"{source.label}: {error}") from None
-        entry = _Entry(needed, mesh, int(grid.values.size), int(mesh.memory_bytes))
+        voxels = grid.values.size if grid.active_voxels is None else grid.active_voxels
+        entry = _Entry(needed, mesh, int(voxels), int(mesh.memory_bytes))
         # A new conversion for this key covers what the narrower ones did not; keep the others only
         # while they are not covered by it.
         entries = [e for e in entries if not covers(needed, e.coverage)] + [entry]

@@ -30,7 +30,20 @@ def test_no_camera(scene, box):
 
 def test_nothing_to_render(scene):
     add_camera(scene, (0, -5, 0), (0, 0, 0))
-    assert "nothing to render" in render_error(scene)
+    message = render_error(scene)
+    assert message.count("nothing to render") == 1, message  # once in the error a script gets
+
+
+def test_stats_count_active_voxels_and_say_what_happened(scene, box, addon):
+    """The 6^3 box: 216 active voxels (not the padded 8^3 box that is read); a scene of imported meshes
+    only has no conversion to call cached."""
+    add_camera(scene, (0.25, -5, 0.25), (0.25, 0.25, 0.25))
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
+    assert prepared.stats["voxels"] == 216 and "216 active voxels" in addon.frame.summary(prepared.stats)
+    mesh_only = dict(prepared.stats, objects=[], voxels=0, converted=False)
+    assert "cached" not in addon.frame.summary(mesh_only) and "voxels" not in addon.frame.summary(mesh_only)
+
+
 
 
 def test_missing_vdb_file(scene, box, tmp_path):
