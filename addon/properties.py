@@ -12,35 +12,45 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
 
 
 class TETVOL_IsosurfaceItem(bpy.types.PropertyGroup):
-    enabled: BoolProperty(name="Enabled", default=True)
+    enabled: BoolProperty(name="Enabled", default=True, description="Draw this surface")
     value: FloatProperty(name="Value", default=0.5, description="Scalar value of the surface")
-    color: FloatVectorProperty(name="Color", subtype="COLOR", size=3, min=0.0, max=1.0, default=(0.9, 0.85, 0.7))
-    opacity: FloatProperty(name="Opacity", min=0.0, max=1.0, default=1.0, subtype="FACTOR")
+    color: FloatVectorProperty(name="Color", subtype="COLOR", size=3, min=0.0, max=1.0, default=(0.9, 0.85, 0.7),
+                               description="Colour of the surface, shaded by the lights")
+    opacity: FloatProperty(name="Opacity", min=0.0, max=1.0, default=1.0, subtype="FACTOR",
+                           description="How much of what lies behind the surface it hides (1: all)")
 
 
 class TETVOL_RenderSettings(bpy.types.PropertyGroup):
     tf_tree: PointerProperty(type=bpy.types.NodeTree, name="Transfer Function Data",
                              description="Hidden node group owning the colour ramp and the opacity curve")
-    range_mode: EnumProperty(name="Data Range", default="AUTO", items=(
+    range_mode: EnumProperty(name="Data Range", default="AUTO",
+                             description="The values the colour ramp and the opacity curve span", items=(
         ("AUTO", "Automatic", "The values of the rendered grids, per frame"),
         ("MANUAL", "Manual", "The range set below")))
     range_low: FloatProperty(name="Low", default=0.0, description="Value at the ramp's left end")
     range_high: FloatProperty(name="High", default=1.0, description="Value at the ramp's right end")
-    extinction_scale: FloatProperty(name="Extinction Scale", default=1.0, min=0.0, soft_max=100.0,
-                                    description="Extinction per Blender unit where the opacity curve is 1")
+    extinction_scale: FloatProperty(name="Density", default=1.0, min=0.0, soft_max=100.0,
+                                    description="How thick the volume is where the opacity curve is 1: light "
+                                                "falls to 37 % over 1 / Density Blender units")
     isosurfaces: CollectionProperty(type=TETVOL_IsosurfaceItem)
     isosurface_index: IntProperty(name="Active Isosurface", default=0)
 
-    light_mode: EnumProperty(name="Light", default="HEADLIGHT", items=(
+    light_mode: EnumProperty(name="Light", default="HEADLIGHT", description="What lights the isosurfaces",
+                             items=(
         ("HEADLIGHT", "Headlight", "A light at the camera"),
         ("SUN", "Sun Lights", "The scene's visible Sun lights (a headlight if there are none)")))
-    ambient: FloatProperty(name="Ambient", default=0.2, min=0.0, soft_max=1.0)
-    diffuse: FloatProperty(name="Diffuse", default=0.7, min=0.0, soft_max=1.0)
-    specular: FloatProperty(name="Specular", default=0.3, min=0.0, soft_max=1.0)
-    shininess: FloatProperty(name="Shininess", default=32.0, min=0.0, soft_max=256.0)
+    ambient: FloatProperty(name="Ambient", default=0.2, min=0.0, soft_max=1.0,
+                           description="Light an isosurface gets from everywhere, lit or not")
+    diffuse: FloatProperty(name="Diffuse", default=0.7, min=0.0, soft_max=1.0,
+                           description="Matte light on isosurfaces, brightest where they face the light")
+    specular: FloatProperty(name="Specular", default=0.3, min=0.0, soft_max=1.0,
+                            description="Strength of the highlights on isosurfaces")
+    shininess: FloatProperty(name="Shininess", default=32.0, min=0.0, soft_max=256.0,
+                             description="Size of the highlights: higher is smaller and sharper")
 
-    mode: EnumProperty(name="Integration", default="PREINT", items=(
-        ("PREINT", "Pre-integrated", "Partial pre-integration through a psi table (fast)"),
+    mode: EnumProperty(name="Integration", default="PREINT", description="How light through the volume is summed",
+                       items=(
+        ("PREINT", "Pre-integrated", "From a precomputed table (fast; differences below what a display shows)"),
         ("EXACT", "Exact", "The closed-form integral of each segment (slower, no table error)")))
     use_early_termination: BoolProperty(name="Early Termination", default=True,
                                         description="Stop a ray once it is nearly opaque")
@@ -50,8 +60,9 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
                           items=(("1", "1", "One ray per pixel"), ("4", "4", "2x2 rays per pixel"),
                                  ("9", "9", "3x3 rays per pixel"), ("16", "16", "4x4 rays per pixel")))
     split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell", items=(
-        ("6", "6 (Kuhn)", "Six tetrahedra per cell"), ("5", "5", "Five tetrahedra per cell, alternating")))
-    backend: EnumProperty(name="Backend", default="CPU", items=(
+        ("6", "6", "Six tetrahedra per cell: the smoothest result"),
+        ("5", "5", "Five tetrahedra per cell: a sixth fewer, for large volumes")))
+    backend: EnumProperty(name="Backend", default="CPU", description="Where TetVol renders", items=(
         ("CPU", "CPU", "CPU threads"), ("CUDA", "CUDA", "An NVIDIA GPU")))
     threads: IntProperty(name="Threads", default=0, min=0, max=1024, description="CPU threads (0: all)")
 

@@ -140,6 +140,18 @@ def test_builtin_presets_are_found_and_apply(scene, addon):
         assert bpy.context.scene.tetvol.tf_tree is not None
 
 
+def test_every_setting_says_what_it_does(scene):
+    """Each TetVol setting an artist sees has a tooltip, and no jargon of the method in its name."""
+    for owner in (scene.tetvol, scene.tetvol.isosurfaces.add()):
+        for prop in owner.bl_rna.properties:
+            if prop.identifier in ("rna_type", "name", "isosurfaces", "isosurface_index"):
+                continue
+            assert prop.description, f"{owner.bl_rna.identifier}.{prop.identifier} has no description"
+            text = prop.name + prop.description + "".join(
+                item.name + item.description for item in getattr(prop, "enum_items", ()))
+            assert "psi" not in text.lower() and "Kuhn" not in text, (prop.identifier, text)
+
+
 def test_operator_tooltips_are_one_line():
     for name in ("render_image", "import_mesh", "convert", "tf_init", "isosurface_add", "preset_add"):
         description = getattr(bpy.ops.tetvol, name).get_rna_type().description
