@@ -160,13 +160,14 @@ _OTHER_GEOMETRY = {"MESH", "CURVE", "CURVES", "SURFACE", "META", "FONT", "POINTC
 
 def unrendered_objects(depsgraph) -> list:
     """Names of the visible objects with geometry that TetVol leaves out of its image (everything but
-    Volume objects and imported tetrahedral meshes), each once however many instances show it."""
+    Volume objects and imported tetrahedral meshes). The depsgraph's objects, not its instances: a
+    scene scattering a mesh a million times names it once without a million steps in Python."""
     names = []
-    for instance in depsgraph.object_instances:
-        obj = instance.object
+    for obj in depsgraph.objects:
         settings = getattr(obj.original, "tetvol", None)
         imported = obj.type == "MESH" and settings is not None and settings.mesh_path
-        if obj.type in _OTHER_GEOMETRY and not imported and renders(instance) and obj.original.name not in names:
+        visible = not obj.original.hide_render and getattr(obj, "visible_camera", True)
+        if obj.type in _OTHER_GEOMETRY and not imported and visible:
             names.append(obj.original.name)
     return names
 

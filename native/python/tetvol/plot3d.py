@@ -46,6 +46,7 @@ convention of PLOT3D tools), else ``function_1``, ``function_2``, ...
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 
@@ -86,6 +87,11 @@ class PlotFile:
     multiblock: bool
     planes: bool
     trailing: int
+
+    @functools.cached_property
+    def values(self) -> np.ndarray:
+        """Every block's variables side by side (nvars, total points), in block order."""
+        return np.concatenate([b.values for b in self.blocks], axis=1)
 
     def describe(self) -> str:
         order = "big-endian" if self.real.byteorder == ">" else "little-endian"
@@ -365,7 +371,7 @@ def derived_quantities(solution: PlotFile, grid: PlotFile, gas_constant: float =
                        gamma: float = GAMMA) -> tuple[dict, list]:
     """Point fields of a solution, block after block (see the module docstring), and notes on any
     derived field left out."""
-    q = np.concatenate([b.values for b in solution.blocks], axis=1)
+    q = solution.values
     rho, momentum, energy = q[0], q[1:4], q[4]
     fields = {"density": rho, "momentum": np.sqrt((momentum ** 2).sum(axis=0)), "energy": energy}
     notes = []
@@ -400,7 +406,7 @@ def derived_quantities(solution: PlotFile, grid: PlotFile, gas_constant: float =
 
 def _require_finite(plot: PlotFile, names: tuple, used: np.ndarray, offsets: np.ndarray) -> None:
     """Non-finite values at used points, named by file, block, variable and point."""
-    values = np.concatenate([b.values for b in plot.blocks], axis=1)
+    values = plot.values
     bad = ~np.isfinite(values[:, used])
     if bad.any():
         var, column = (int(i[0]) for i in np.nonzero(bad))
@@ -506,7 +512,7 @@ def load_plot3d(xyz, q=None, *, function=None, function_names=None, planes: bool
         raise FileFormatError(f"{xyz}: the grid has no cells" + (" that are not blanked" if left_out else ""))
     used = np.unique(hexes)
 
-    points = np.concatenate([b.values.T for b in grid.blocks])
+    points = grid.values.T
     _require_finite(grid, ("x", "y", "z"), used, offsets)
     if q is not None:
         _require_finite(solution, ("density", "x-momentum", "y-momentum", "z-momentum", "energy"), used, offsets)
@@ -517,14 +523,13 @@ def load_plot3d(xyz, q=None, *, function=None, function_names=None, planes: bool
         notes.append(f"free stream: Mach {mach:g}, alpha {alpha:g}, Re {reynolds:g}, time {time:g}")
     if function is not None:
         _require_finite(functions, tuple(names), used, offsets)
-        values = np.concatenate([b.values for b in functions.blocks], axis=1)
-        for name, column in zip(names, values):
+        for name, column in zip(names, functions.values):
             if name in fields:
                 raise FileFormatError(f"{function}: function '{name}' has the name of a solution field")
             fields[name] = column
 
     # Only used points travel on (blanked regions may hold anything), renumbered in file order.
-    variables = [np.concatenate([b.values for b in plot.blocks], axis=1) for plot in sources]
+    variables = [plot.values for plot in sources]
     ids = _join_blocks(grid, offsets, points, variables)
     joined = int((ids != np.arange(len(ids)))[used].sum())
     if joined:

@@ -10,6 +10,7 @@ else its position. Loading is lazy; the last few meshes are kept.
 """
 from __future__ import annotations
 
+import bisect
 import collections
 import glob
 import math
@@ -19,6 +20,7 @@ from pathlib import Path
 
 from ._checks import path_argument, regular_file, thread_count
 from .errors import FileFormatError, InvalidArgumentError
+from .io import cell_data_mode, load
 
 _DIGITS = re.compile(r"^(.*?)(\d+)(\D*)$")
 
@@ -39,7 +41,6 @@ class MeshSeries:
         return len(self.paths)
 
     def __getitem__(self, step: int):
-        from .io import load
         if isinstance(step, bool) or not isinstance(step, int):
             raise InvalidArgumentError(f"series step: expected an integer, got {step!r}")
         if not -len(self) <= step < len(self):
@@ -54,7 +55,6 @@ class MeshSeries:
         return mesh
 
     def step_at(self, time: float) -> int:
-        import bisect
         return max(0, bisect.bisect_right(self.times, float(time)) - 1)
 
     def at(self, time: float):
@@ -117,7 +117,6 @@ def _pvd_steps(path: Path) -> list:
 def load_series(source, *, cell_data: str = "cells", threads: int = 0, keep: int = 2) -> MeshSeries:
     """The time series ``source`` names (see the module docstring); meshes load with
     :func:`tetvol.load` and ``cell_data`` and ``threads``; ``keep`` meshes stay loaded."""
-    from .io import cell_data_mode
     threads = thread_count(threads)
     cell_data = cell_data_mode(cell_data)
     if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:

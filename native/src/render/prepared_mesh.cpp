@@ -355,9 +355,8 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
 // Called with m_field_mutex held.
 const PreparedField& PreparedMesh::cell_field(const std::string& name, int threads, bool with_gradients,
                                               double* seconds) {
-    if (with_gradients)
-        fail(ErrorKind::InvalidArgument, "field '", name, "' is cell data: it has no isosurfaces or gradients; "
-             "average it to the points (TetMesh.cell_data_to_points) for those");
+    // Scene::add refuses isosurfaces on a cell field, the only reason a frame asks for gradients.
+    if (with_gradients) fail(ErrorKind::Internal, "gradients asked for the cell field '", name, "'");
     const auto start = Clock::now();
     std::unique_ptr<PreparedField>& slot = m_fields[name];
     if (slot) return *slot;
