@@ -5,7 +5,8 @@ the camera and the Sun lights.
 Grids come from the *evaluated* volume, so file-backed volumes, VDB sequences (the depsgraph's frame),
 modifiers and Geometry Nodes volumes all work: an object without modifiers is read from its file
 (``frame_filepath``), any other is saved with ``VolumeGrids.save`` into the extension's cache folder
-and read back with Blender's bundled OpenVDB module (docs/blender.md section 3.3, route A).
+and read back with Blender's bundled OpenVDB module: Blender's Python API gives a grid's metadata and
+matrix but not its voxels, so the voxels always come through a .vdb file.
 """
 import os
 

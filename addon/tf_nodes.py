@@ -2,7 +2,8 @@
 """The colour ramp and opacity curve, owned by a hidden node group so that they live in the .blend.
 
 Python cannot own a ColorRamp or a CurveMapping; a ShaderNodeValToRGB and a ShaderNodeFloatCurve in a
-node group that ``Scene.tetvol.tf_tree`` points to can (docs/blender.md section 4.1). This module
+node group that ``Scene.tetvol.tf_tree`` points to can (a PointerProperty to a node tree is saved
+with the .blend, and the tree's nodes with it). This module
 creates them, serialises them for presets, and turns them into tetvol's transfer function.
 """
 import bpy

@@ -9,7 +9,10 @@ cd "$(dirname "$0")/.."
 PLATFORM_TAG=manylinux_2_34_x86_64   # what `auditwheel show` reports for a build on Debian 12
 rm -rf build/wheelhouse && mkdir -p build/wheelhouse wheels build/extension
 
-.venv/bin/python -m pip wheel --quiet --disable-pip-version-check --no-build-isolation --no-deps ./native -w build/wheelhouse
+# The extension ships the API and the add-on's needs only: the benchmark (tetvol.bench, with its
+# Cycles runner and VTK peer) stays in the developers' install.
+LEAN=(-C 'wheel.exclude=tetvol/bench/**')
+.venv/bin/python -m pip wheel --quiet --disable-pip-version-check --no-build-isolation --no-deps ./native -w build/wheelhouse "${LEAN[@]}"
 
 find_python313() {
   # python3.13 on PATH (a pyenv shim only counts if it runs), else a pyenv-installed 3.13.
@@ -26,7 +29,7 @@ if [ ! -x build/venv-cp313/bin/python ]; then
   "$PY313" -m venv build/venv-cp313
 fi
 build/venv-cp313/bin/python -m pip install --quiet --disable-pip-version-check "scikit-build-core>=0.10" "pybind11>=2.12"
-build/venv-cp313/bin/python -m pip wheel --quiet --disable-pip-version-check --no-build-isolation --no-deps ./native -w build/wheelhouse
+build/venv-cp313/bin/python -m pip wheel --quiet --disable-pip-version-check --no-build-isolation --no-deps ./native -w build/wheelhouse "${LEAN[@]}"
 
 rm -f wheels/*.whl
 .venv/bin/python -m pip download --quiet --disable-pip-version-check --only-binary=:all: --no-deps \

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import tetvol
-from tetvol.bench import reference
+from tetvol import reference
 
 
 def grid_matrix(n, lo=0.0, hi=1.0, offset=(0.0, 0.0, 0.0)):

@@ -7,7 +7,8 @@ import math
 import numpy as np
 
 import tetvol
-from tetvol.bench import analytic, reference
+from tetvol import reference
+from tetvol.bench import analytic
 
 CAMERA = {"projection": "orthographic", "eye": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 0.0], "up": [0, 1, 0],
           "height": 1.0}

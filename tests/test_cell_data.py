@@ -13,7 +13,7 @@ import pytest
 
 import tetvol
 from tetvol import errors
-from tetvol.bench import reference
+from tetvol import reference
 from meshes import delaunay_mesh
 
 TOLERANCE = {"exact": 1e-5, "preint": 1e-4}

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Property-based tests (hypothesis, derandomized): random small grid meshes, fields, cameras,
-transfer functions and isosurfaces against the float64 reference (tetvol.bench.reference), with the
+transfer functions and isosurfaces against the float64 reference (tetvol.reference), with the
 hard cases of issue 11 drawn on purpose: cameras on grid planes and diagonals (rays lying in face
 planes, through vertices and along edges), plateaus, isovalues and transfer function jumps at node
 values, thin bright media. Configurations whose outcome rounding decides (docs/method.md,

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The fast renderer against the independent float64 reference (tetvol.bench.reference)
+"""The fast renderer against the independent float64 reference (tetvol.reference)
 on random meshes and on the real data sets."""
 import numpy as np
 import pytest

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Scenes of several volumes: identities that must hold exactly (coincident instances, transformed
 instances, disjoint volumes against one merged mesh) and overlapping media against the float64
-reference extended to several meshes (tetvol.bench.reference.render_reference_scene)."""
+reference extended to several meshes (tetvol.reference.render_reference_scene)."""
 import warnings
 
 import numpy as np
@@ -9,7 +9,7 @@ import pytest
 
 import tetvol
 from meshes import delaunay_mesh, grid_mesh, torus_mesh
-from tetvol.bench import reference
+from tetvol import reference
 
 TF = tetvol.TransferFunction([(-1.5, 0.1, 0.2, 0.9, 0.3), (-0.2, 0.2, 0.8, 0.3, 1.2), (0.4, 0.9, 0.6, 0.1, 0.1),
                               (0.9, 1.0, 0.3, 0.2, 2.0), (1.6, 1.0, 1.0, 1.0, 0.6)])

@@ -5,7 +5,7 @@ The OpenVDB Python module is passed in (Blender bundles ``openvdb`` from 4.4 and
 before), so this runs wherever either module exists. A grid is read as its active bounding box,
 one voxel of background added on every side (so the field falls to the background at the edge,
 as a sampler of the sparse grid sees it), with ``copyToArray``: a sparse iteration in Python is
-50 times slower (docs/blender.md section 3.2).
+about 50 times slower.
 """
 from __future__ import annotations
 

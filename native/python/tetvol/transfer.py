@@ -64,7 +64,7 @@ class TransferFunction:
     linearly with the scalar; below the first and above the last value the end
     points hold. Two points may share a value to make a step. Colour is the
     chromaticity of the emission (the emitted radiance is colour times
-    extinction, method §4), so a colour of 1 with extinction 0 emits nothing.
+    extinction; docs/method.md, "The volume integral"), so a colour of 1 with extinction 0 emits nothing.
     """
 
     def __init__(self, points: Iterable[Sequence[float]]):

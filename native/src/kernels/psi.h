@@ -1,7 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
-// The function psi of partial pre-integration (Moreland & Angel 2004; method
-// §4). Along a ray segment of length D whose extinction goes linearly from tau_f
+// The function psi of partial pre-integration (Moreland & Angel 2004; docs/method.md,
+// "The volume integral"). Along a ray segment of length D whose extinction goes linearly from tau_f
 // (front) to tau_b (back), with optical depths a = tau_f D and b = tau_b D,
 //
 //   psi(a, b) = int_0^1 exp(-(a x + (b - a) x^2 / 2)) dx,

@@ -1,7 +1,7 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
 // Emission–absorption along one ray segment with a piecewise-linear transfer
-// function (method §4): the segment is cut at every control value its scalar
+// function (docs/method.md, "The volume integral"): the segment is cut at every control value its scalar
 // range crosses, so colour and extinction vary linearly along each piece, and
 // each piece is integrated exactly with psi (kernels/psi.h) and composited
 // front to back into premultiplied colour and transmittance.

@@ -1,6 +1,6 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
-// Gradients of a piecewise-linear field (method §2.1, §2.2), in double.
+// Gradients of a piecewise-linear field (docs/method.md, "Data the renderer reads"), in double.
 //
 // Per tet, the gradient g of the linear interpolant solves E g = df with the
 // edge matrix E = [v1-v0; v2-v0; v3-v0] and df_j = f_j - f0. Written with cross

@@ -4,7 +4,7 @@
 Times preprocessing and rendering of the benchmark scenes (Blunt Fin, post.vtk and smoke.vdb from
 the shared data folder, a non-convex torus, and smooth analytic fields of about 100k, 1M and 5M
 tets; cameras and transfer functions in ``scenes/*.json``) at 512^2 and 1024^2, and measures every
-method's error at 256^2 against the float64 reference (tetvol.bench.reference) and, for the
+method's error at 256^2 against the float64 reference (tetvol.reference) and, for the
 analytic fields, against the integral over the analytic field itself (tetvol.bench.analytic).
 Peers on the same scene, camera and transfer function: VTK's unstructured-grid mappers on the 1M
 scene, and Blender Cycles on the CPU (tetvol.bench.cycles_runner, run with the bpy environment's
@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 import tetvol
-from tetvol.bench import machine, reference
+from tetvol import reference
+from tetvol.bench import machine
 
 SCENES = Path(__file__).resolve().parent / "scenes"
 

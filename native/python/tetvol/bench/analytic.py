@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tetvol.bench.reference import camera_rays
+from tetvol.reference import camera_rays
 
 
 def _tf_channels(tf_points: np.ndarray, values: np.ndarray) -> tuple:

@@ -34,7 +34,7 @@ def write(results: dict, out: Path) -> None:
         "with the range; all cores unless stated. Versions: "
         + ", ".join(f"{k} {v}" for k, v in info["versions"].items() if v) + ".",
         "",
-        "Error is measured at 256^2 against the float64 reference renderer (`tetvol.bench.reference`: its own ray-tet "
+        "Error is measured at 256^2 against the float64 reference renderer (`tetvol.reference`: its own ray-tet "
         "intersection and Gauss–Legendre quadrature, no code shared with the fast path), over premultiplied RGBA; on "
         "the large scenes the reference samples every k-th pixel in each direction (stated per scene). `ERT` is early "
         "ray termination at the given opacity; without it every ray runs to the end. `preint-n` reads psi from an "

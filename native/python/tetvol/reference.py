@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""An independent float64 reference renderer for the tests and benchmarks.
+"""An independent float64 reference renderer: what the tests and benchmarks measure tetvol against.
 
 It shares no code with tetvol's fast path: its own camera rays, its own
 ray-tet intersection (slabs against the four face planes of every tet the
