@@ -4,7 +4,7 @@
 Tiles are handed to Blender as they finish (``begin_result``/``end_result``), progress and stats are
 reported between them, and ``test_break`` cancels the frame within a tile. Errors go through
 ``self.report({'ERROR'}, ...)``, which makes a scripted ``render.render`` raise instead of writing an
-empty image (docs/blender.md section 2.3).
+empty image: an exception escaping ``render()`` is only printed by Blender, and the render succeeds.
 """
 import bpy
 import numpy as np
@@ -24,6 +24,7 @@ COMPATIBLE_PANELS = (   # names as in Blender 5.0's bl_ui; missing ones (other v
     "VIEWLAYER_PT_layer", "DATA_PT_context_volume", "DATA_PT_volume_file", "DATA_PT_volume_grids",
     "DATA_PT_custom_props_volume", "DATA_PT_camera", "DATA_PT_lens", "DATA_PT_camera_display",
     "DATA_PT_camera_safe_areas", "DATA_PT_context_camera", "DATA_PT_light", "DATA_PT_context_light",
+    "WORLD_PT_context_world", "WORLD_PT_custom_props",
 )
 
 #: What a frame can raise that is the scene's or the installation's fault, not a bug.

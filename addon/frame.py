@@ -71,33 +71,28 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
     if not sources and not meshes:
         raise scene_volumes.SceneError("nothing to render: the scene has no visible Volume object or imported "
                                        "tetrahedral mesh")
-    if settings.range_mode == "AUTO":
-        low, high = conversion.value_range([cache.value_range(s) for s in sources] +
-                                           [m.value_range for m in meshes])
-    else:
-        low, high = settings.range_low, settings.range_high
-        if not high > low:
-            raise scene_volumes.SceneError(f"the manual data range is empty: High ({high}) must be above Low ({low})")
+    low, high = _range(settings, cache, sources, meshes)
     read_seconds = time.perf_counter() - start
 
     isosurfaces = [tetvol.Isosurface(item.value, tuple(item.color), item.opacity)
                    for item in settings.isosurfaces if item.enabled]
-    level_sets_only = bool(sources) and not meshes and all(cache.is_level_set(s) for s in sources)
-    if level_sets_only and not isosurfaces:
-        tf = None  # a level set's values are distances: its surface is what to see
-        isosurfaces = [tetvol.Isosurface(0.0, DEFAULT_ISO_COLOR, 1.0)]
-    else:
-        tf = tf_nodes.transfer_function(settings, low, high)
+    # A level set's values are distances, not densities: its surfaces are what to see (the zero
+    # surface unless isosurfaces are set), never the transfer function's fog over its narrow band.
+    level_set_surfaces = isosurfaces or [tetvol.Isosurface(0.0, DEFAULT_ISO_COLOR, 1.0)]
+    fog = bool(meshes) or not all(cache.is_level_set(s) for s in sources)
+    tf = tf_nodes.transfer_function(settings, low, high) if fog else None
 
     volumes = tetvol.Scene()
     conversions = []
     for index, source in enumerate(sources):
         part = (lambda f, i=index: progress((i + f) / len(sources))) if progress else None
-        converted = cache.convert(source, tf, [iso.value for iso in isosurfaces], split=int(settings.split),
-                                  progress=part, cancel=cancel, threads=settings.threads)
+        source_tf, source_isosurfaces = (None, level_set_surfaces) if cache.is_level_set(source) else \
+            (tf, isosurfaces)
+        converted = cache.convert(source, source_tf, [iso.value for iso in source_isosurfaces],
+                                  split=int(settings.split), progress=part, cancel=cancel, threads=settings.threads)
         conversions.append(converted)
         if converted.mesh.num_tets:
-            volumes.add(converted.mesh, field="value", tf=tf, isosurfaces=isosurfaces,
+            volumes.add(converted.mesh, field="value", tf=source_tf, isosurfaces=source_isosurfaces,
                         transform=source.matrix_world)
     for imported in meshes:
         volumes.add(imported.mesh, field=imported.field, tf=tf, isosurfaces=isosurfaces,
@@ -134,9 +129,50 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
                                  "TetVol renders Volume objects and imported tetrahedral meshes only")
     background = None
     if not scene.render.film_transparent:
-        background = world_colour(scene.world)
+        background, note = world_background(scene.world)
+        if note:
+            stats["warnings"].append(note)
     LAST_RANGE[scene.name] = (low, high)
     return PreparedFrame(volumes, camera, width, height, int(settings.samples), arguments, stats, background)
+
+
+def _range(settings, cache, sources, meshes) -> tuple:
+    """The values the colour ramp and opacity curve span: the manual range, else the rendered data's
+    (level sets' distances count only in a scene of level sets alone)."""
+    if settings.range_mode == "MANUAL":
+        low, high = settings.range_low, settings.range_high
+        if not high > low:
+            raise scene_volumes.SceneError(f"the manual data range is empty: High ({high}) must be above Low ({low})")
+        return low, high
+    return _automatic_range(cache, sources, meshes)
+
+
+def _automatic_range(cache, sources, meshes) -> tuple:
+    densities = [s for s in sources if not cache.is_level_set(s)]
+    counted = densities if densities or meshes else sources
+    return conversion.value_range([cache.value_range(s) for s in counted] + [m.value_range for m in meshes])
+
+
+def automatic_range(depsgraph) -> tuple | None:
+    """The range an automatic frame maps, read from the visible volumes and imported meshes (None
+    when there are none); raises what :func:`prepare` raises for an unreadable one."""
+    sources = scene_volumes.volume_sources(depsgraph)
+    meshes = scene_volumes.imported_meshes(depsgraph)
+    return _automatic_range(conversion.CACHE, sources, meshes) if sources or meshes else None
+
+
+def data_range(scene, depsgraph) -> tuple:
+    """The range a frame of ``scene`` would map now (what new isosurfaces and presets' isovalues are
+    placed in): the manual range, else the automatic one; with nothing readable to render, the last
+    frame's range or the range settings."""
+    settings = scene.tetvol
+    if settings.range_mode == "MANUAL":
+        return settings.range_low, settings.range_high
+    try:
+        found = automatic_range(depsgraph)
+    except (ValueError, OSError, native.NativeUnavailable):  # the render will say why; until then the last range
+        found = None
+    return found or LAST_RANGE.get(scene.name, (settings.range_low, settings.range_high))
 
 
 def render(frame: PreparedFrame, on_tile=None, progress=None, cancel=None):
@@ -183,17 +219,55 @@ LAST_STATS = {}  # scene name -> summary of its last TetVol frame, for the panel
 LAST_RANGE = {}  # scene name -> the data range of its last frame
 
 
-def world_colour(world) -> tuple:
-    """The world's background colour: its Background node's when it uses nodes, else its colour."""
+def background_node(world):
+    """The Background node feeding the world's active output, else any Background node, else None."""
+    if not _uses_nodes(world):
+        return None
+    tree = world.node_tree
+    backgrounds = [node for node in tree.nodes if node.type == "BACKGROUND"]
+    for node in tree.nodes:
+        if node.type == "OUTPUT_WORLD" and node.is_active_output and node.inputs["Surface"].is_linked:
+            linked = node.inputs["Surface"].links[0].from_node
+            if linked.type == "BACKGROUND":
+                return linked
+    return backgrounds[0] if backgrounds else None
+
+
+def world_background(world) -> tuple:
+    """(linear RGB, note): the plain colour TetVol puts behind the volumes, and why it is not the
+    world's node colour where it cannot be (None when it is). TetVol renders a colour, not an
+    environment: a Background colour or strength fed by other nodes (a texture, a sky) gives way to
+    the world's own Color, and the note says so."""
     if world is None:
-        return (0.0, 0.0, 0.0)
-    tree = world.node_tree if getattr(world, "use_nodes", True) else None
-    if tree is not None:
-        for node in tree.nodes:
-            if node.type == "BACKGROUND" and not node.inputs["Color"].is_linked:
-                strength = node.inputs["Strength"].default_value
-                return tuple(c * strength for c in node.inputs["Color"].default_value[:3])
-    return tuple(world.color)
+        return (0.0, 0.0, 0.0), None
+    fallback = tuple(world.color)
+    if not _uses_nodes(world):
+        return fallback, None
+    node = background_node(world)
+    if node is None:
+        return fallback, (f"world {world.name!r} has no Background node: TetVol shows the world's Color "
+                          f"{_rgb(fallback)} behind the volumes")
+    color, strength = node.inputs["Color"], node.inputs["Strength"]
+    linked = [socket.name for socket in (color, strength) if socket.is_linked]
+    if linked:
+        verb = "comes" if len(linked) == 1 else "come"
+        return fallback, (f"world {world.name!r}: the Background's {' and '.join(linked)} {verb} from other nodes, "
+                          f"which TetVol does not evaluate: it shows the world's Color {_rgb(fallback)} behind the "
+                          "volumes")
+    return tuple(c * strength.default_value for c in color.default_value[:3]), None
+
+
+def _uses_nodes(world) -> bool:
+    """Whether the world's colour comes from its nodes (always from Blender 5.0, which deprecates
+    ``World.use_nodes``)."""
+    if world is None or world.node_tree is None:
+        return False
+    import bpy
+    return bpy.app.version >= (5, 0, 0) or world.use_nodes
+
+
+def _rgb(color) -> str:
+    return "(" + ", ".join(f"{c:.3g}" for c in color) + ")"
 
 
 def clear_state():

@@ -34,8 +34,7 @@ class TETVOL_OT_isosurface_add(bpy.types.Operator):
 
     def execute(self, context):
         settings = context.scene.tetvol
-        low, high = (settings.range_low, settings.range_high) if settings.range_mode == "MANUAL" else \
-            frame.LAST_RANGE.get(context.scene.name, (settings.range_low, settings.range_high))
+        low, high = frame.data_range(context.scene, context.evaluated_depsgraph_get())
         item = settings.isosurfaces.add()
         item.value = 0.5 * (low + high)
         settings.isosurface_index = len(settings.isosurfaces) - 1
@@ -83,18 +82,16 @@ class TETVOL_OT_range_from_data(bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def execute(self, context):
-        from .logic import conversion
         try:
-            sources = scene_volumes.volume_sources(context.evaluated_depsgraph_get())
+            found = frame.automatic_range(context.evaluated_depsgraph_get())
         except engine.expected_errors() as error:
             self.report({"ERROR"}, str(error))
             return {"CANCELLED"}
-        if not sources:
-            self.report({"ERROR"}, "no visible Volume object")
+        if found is None:
+            self.report({"ERROR"}, "no visible Volume object or imported tetrahedral mesh to read a range from")
             return {"CANCELLED"}
         settings = context.scene.tetvol
-        settings.range_low, settings.range_high = conversion.value_range(
-            [conversion.CACHE.value_range(s) for s in sources])
+        settings.range_low, settings.range_high = found
         settings.range_mode = "MANUAL"
         return {"FINISHED"}
 

@@ -1,11 +1,12 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Render presets: the transfer function (ramp, curve, range, extinction), the isosurfaces and the
-quality settings, stored as a Python preset file that Blender's preset menu runs.
+"""Render presets: a look, that is the transfer function (ramp, curve, range, density), the isosurfaces
+(placed in the data range, as the ramp is) and the shading, stored as a Python preset file that
+Blender's preset menu runs. Quality settings are left as the artist set them.
 
 The ramp and curve cannot be written by ``AddPresetBase``'s attribute dump, so :meth:`add` writes
 the scalar settings itself and one call to ``bpy.ops.tetvol.preset_apply_data`` with the rest as
-JSON: a stable operator id, since the module path of an extension depends on its repository
-(docs/blender.md section 4.3). Built-in presets ship in ``presets/tetvol/render/``.
+JSON: a stable operator id, since the module path of an extension depends on the repository it was
+installed from (``bl_ext.user_default.tetvol`` or another), so a preset cannot import it. Built-in presets ship in ``presets/tetvol/render/``.
 """
 import json
 import os
@@ -15,7 +16,7 @@ from bl_operators.presets import AddPresetBase
 from bl_ui.utils import PresetPanel
 from bpy.props import StringProperty
 
-from . import tf_nodes
+from . import frame, tf_nodes
 from .logic import presets as preset_logic
 
 PRESET_SUBDIR = "tetvol/render"
@@ -29,22 +30,30 @@ class TETVOL_PT_presets(PresetPanel, bpy.types.Panel):
     preset_add_operator = "tetvol.preset_add"
 
 
-def settings_data(settings) -> dict:
-    """The preset's JSON part: ramp, curve and isosurfaces."""
+def settings_data(settings, data_range: tuple) -> dict:
+    """The preset's JSON part: ramp, curve and isosurfaces, each at its fraction of ``data_range``."""
+    low, high = data_range
     return {"transfer_function": tf_nodes.to_dict(settings),
-            "isosurfaces": [{"enabled": item.enabled, "value": item.value, "color": list(item.color),
-                             "opacity": item.opacity} for item in settings.isosurfaces]}
+            "isosurfaces": [{"enabled": item.enabled, "color": list(item.color), "opacity": item.opacity,
+                             "fraction": preset_logic.isovalue_fraction(item.value, low, high)}
+                            for item in settings.isosurfaces]}
 
 
-def apply_data(settings, data: dict) -> None:
+def apply_data(settings, data: dict, data_range: tuple) -> None:
     data = preset_logic.validate_data(data)
+    low, high = data_range
     tf_nodes.from_dict(settings, data["transfer_function"])
     settings.isosurfaces.clear()
     for entry in data["isosurfaces"]:
         item = settings.isosurfaces.add()
-        item.enabled, item.value = entry["enabled"], entry["value"]
+        item.enabled, item.value = entry["enabled"], preset_logic.isovalue(entry, low, high)
         item.color, item.opacity = entry["color"], entry["opacity"]
     settings.isosurface_index = 0
+
+
+def current_range(context) -> tuple:
+    """The data range a frame would map now (the preset file set the range mode before this runs)."""
+    return frame.data_range(context.scene, context.evaluated_depsgraph_get())
 
 
 class TETVOL_OT_preset_add(AddPresetBase, bpy.types.Operator):
@@ -59,7 +68,7 @@ class TETVOL_OT_preset_add(AddPresetBase, bpy.types.Operator):
     def add(self, context, filepath):
         settings = context.scene.tetvol
         scalars = {name: getattr(settings, name) for name in preset_logic.SCALAR_SETTINGS}
-        text = preset_logic.preset_text(scalars, settings_data(settings))
+        text = preset_logic.preset_text(scalars, settings_data(settings, current_range(context)))
         with open(filepath, "w", encoding="utf-8") as handle:
             handle.write(text)
 
@@ -73,7 +82,7 @@ class TETVOL_OT_preset_apply_data(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            apply_data(context.scene.tetvol, json.loads(self.data))
+            apply_data(context.scene.tetvol, json.loads(self.data), current_range(context))
         except (ValueError, KeyError, TypeError) as error:
             self.report({"ERROR"}, f"TetVol preset: {error}")
             return {"CANCELLED"}

@@ -148,6 +148,44 @@ class TETVOL_PT_quality(_RenderPanel, bpy.types.Panel):
         column.prop(settings, "split")
 
 
+class TETVOL_PT_film(_RenderPanel, bpy.types.Panel):
+    bl_label = "Film"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(context.scene.render, "film_transparent", text="Transparent")
+        if not context.scene.render.film_transparent:
+            layout.label(text="The world's colour is behind the volumes (World tab)", icon="WORLD")
+
+
+class TETVOL_PT_world(_TetVolPanel, bpy.types.Panel):
+    bl_label = "Background"
+    bl_context = "world"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and getattr(context, "world", None) is not None
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        world = context.world
+        _, note = frame.world_background(world)
+        node = frame.background_node(world)
+        if node is not None and note is None:
+            layout.prop(node.inputs["Color"], "default_value", text="Color")
+            layout.prop(node.inputs["Strength"], "default_value", text="Strength")
+        else:
+            layout.prop(world, "color")
+            if note:
+                layout.label(text="Nodes TetVol cannot evaluate feed the Background:", icon="INFO")
+                layout.label(text="the Color above is used instead")
+        if context.scene.render.film_transparent:
+            layout.label(text="Film > Transparent is on: no background is rendered", icon="INFO")
+
+
 class TETVOL_PT_passes(_TetVolPanel, bpy.types.Panel):
     bl_label = "Passes"
     bl_context = "view_layer"
@@ -176,7 +214,7 @@ class TETVOL_PT_volume_transfer_function(_VolumePanel, bpy.types.Panel):
 
 
 classes = (TETVOL_PT_render, TETVOL_PT_transfer_function, TETVOL_UL_isosurfaces, TETVOL_PT_isosurfaces,
-           TETVOL_PT_shading, TETVOL_PT_quality, TETVOL_PT_passes, TETVOL_PT_volume, TETVOL_PT_volume_transfer_function)
+           TETVOL_PT_shading, TETVOL_PT_quality, TETVOL_PT_film, TETVOL_PT_world, TETVOL_PT_passes, TETVOL_PT_volume, TETVOL_PT_volume_transfer_function)
 
 
 def register():

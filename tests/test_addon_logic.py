@@ -334,6 +334,32 @@ class TestPresets:
         import json
         assert json.loads(calls[0]) == self.DATA
 
+    def test_isovalues_are_stored_in_the_data_range_and_old_absolute_values_still_read(self):
+        rng = np.random.default_rng(7)
+        for _ in range(100):
+            low = rng.uniform(-1e3, 1e3)
+            high = low + rng.uniform(1e-3, 1e3)
+            value = rng.uniform(low, high)
+            fraction = presets.isovalue_fraction(value, low, high)
+            assert 0.0 <= fraction <= 1.0
+            assert presets.isovalue({"fraction": fraction}, low, high) == pytest.approx(value, rel=1e-12, abs=1e-9)
+            # the same fraction lands at the same place in another range
+            other = presets.isovalue({"fraction": fraction}, 2 * low, 2 * high)
+            assert other == pytest.approx(2 * value, rel=1e-12, abs=1e-9)
+            assert presets.isovalue({"value": value}, 2 * low, 2 * high) == value
+
+    def test_presets_store_a_look_not_the_quality(self):
+        for name in ("samples", "mode", "split", "early_termination", "use_early_termination", "backend", "threads"):
+            assert name not in presets.SCALAR_SETTINGS
+
+    @pytest.mark.parametrize("entry,match", [({}, "neither"), ({"value": 1.0, "fraction": 0.5}, "both")])
+    def test_isosurface_needs_one_of_fraction_and_value(self, entry, match):
+        import copy
+        data = copy.deepcopy(self.DATA)
+        data["isosurfaces"] = [{"enabled": True, "color": [1, 1, 1], "opacity": 1.0, **entry}]
+        with pytest.raises(ValueError, match=match):
+            presets.validate_data(data)
+
     @pytest.mark.parametrize("path,value,match", [
         (("transfer_function", "interpolation"), "WOBBLY", "interpolation"),
         (("transfer_function", "elements"), [], "stops"),

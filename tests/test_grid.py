@@ -92,8 +92,24 @@ def test06_progress_and_cancel():
     seen = []
     tetvol.from_grid(values, np.eye(4), active=active, progress=seen.append)
     assert seen and all(0 <= f <= 1 for f in seen)
+    assert seen == sorted(seen) and seen[-1] == 1.0   # to the end, the render geometry included
+    assert sum(f > 0.6 for f in seen) >= 4
     with pytest.raises(errors.CancelledError):
         tetvol.from_grid(values, np.eye(4), cancel=lambda: True)
+
+
+@pytest.mark.parametrize("after", [0.1, 0.5, 0.7, 0.9])
+def test06b_cancel_at_every_stage(after):
+    """Cancelling late, while the render geometry is built, stops the conversion too."""
+    values = np.random.default_rng(1).random((40, 40, 40))
+    seen = []
+
+    def progress(fraction):
+        seen.append(fraction)
+
+    with pytest.raises(errors.CancelledError):
+        tetvol.from_grid(values, np.eye(4), progress=progress, cancel=lambda: bool(seen) and seen[-1] >= after)
+    assert seen[-1] >= after and seen[-1] < 1.0
 
 
 def test07_bad_grids():

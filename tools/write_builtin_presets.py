@@ -2,7 +2,8 @@
 """Writes the built-in render presets (addon/presets/tetvol/render/*.py) in the add-on's preset format.
 
 Run from the repository root: ``python tools/write_builtin_presets.py``. They were tuned on
-``../shared/data/smoke.vdb`` (density 0 to 5.7, voxels of 0.476 units); docs/presets.png shows them.
+the OpenVDB sample ``smoke.vdb`` (density 0 to 5.7, voxels of 0.476 units; the haze's surface at
+0.21 of the range is density 1.2 there); docs/presets.png shows them.
 """
 import sys
 from pathlib import Path
@@ -12,8 +13,7 @@ sys.path.insert(0, str(ROOT))
 from addon.logic.presets import preset_text  # noqa: E402
 
 BASE = {"range_mode": "AUTO", "range_low": 0.0, "range_high": 1.0, "light_mode": "HEADLIGHT", "ambient": 0.25,
-        "diffuse": 0.7, "specular": 0.3, "shininess": 32.0, "mode": "PREINT", "use_early_termination": True,
-        "early_termination": 0.999, "samples": "1", "split": "6"}
+        "diffuse": 0.7, "specular": 0.3, "shininess": 32.0}
 
 
 def ramp(stops, opacity, interpolation="LINEAR"):
@@ -35,7 +35,7 @@ PRESETS = {
         [(0.0, 0.0), (0.2, 0.08), (0.6, 0.45), (1.0, 1.0)]), []),
     "Isosurface in Haze": (dict(extinction_scale=0.12, light_mode="HEADLIGHT"), ramp(
         [(0.0, (0.4, 0.55, 0.8)), (1.0, (0.8, 0.9, 1.0))],
-        [(0.0, 0.0), (1.0, 1.0)]), [{"enabled": True, "value": 1.2, "color": [0.95, 0.7, 0.35], "opacity": 1.0}]),
+        [(0.0, 0.0), (1.0, 1.0)]), [{"enabled": True, "fraction": 0.21, "color": [0.95, 0.7, 0.35], "opacity": 1.0}]),
     "Scientific Viridis": (dict(extinction_scale=0.8), ramp(
         [(0.0, (0.267, 0.005, 0.329)), (0.25, (0.229, 0.322, 0.546)), (0.5, (0.128, 0.567, 0.551)),
          (0.75, (0.369, 0.789, 0.383)), (1.0, (0.993, 0.906, 0.144))],

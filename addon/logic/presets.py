@@ -7,10 +7,25 @@ from __future__ import annotations
 import json
 import math
 
-#: Settings a preset stores besides the ramp, curve and isosurfaces.
+#: Settings a preset stores besides the ramp, curve and isosurfaces: the look (range, density, lights and
+#: shading). Quality (integration, early termination, samples, split) and the backend are the artist's
+#: choice for the render at hand, and applying a look leaves them as they are.
 SCALAR_SETTINGS = ("range_mode", "range_low", "range_high", "extinction_scale", "light_mode", "ambient",
-                   "diffuse", "specular", "shininess", "mode", "use_early_termination", "early_termination",
-                   "samples", "split")
+                   "diffuse", "specular", "shininess")
+
+
+def isovalue_fraction(value: float, low: float, high: float) -> float:
+    """Where ``value`` lies in the data range: presets store isovalues so, as the ramp's positions are,
+    and give a surface on data of any range."""
+    return (float(value) - low) / (high - low)
+
+
+def isovalue(entry: dict, low: float, high: float) -> float:
+    """An isosurface entry's value in a data range (``fraction``), or as stored (``value``: presets
+    written before fractions)."""
+    if "fraction" in entry:
+        return low + float(entry["fraction"]) * (high - low)
+    return float(entry["value"])
 
 
 def preset_text(scalars: dict, data: dict) -> str:
@@ -47,7 +62,11 @@ def validate_data(data: dict) -> dict:
         if handle not in ("AUTO", "AUTO_CLAMPED", "VECTOR"):
             raise ValueError(f"opacity point {i}: unknown handle type {handle!r}")
     for i, iso in enumerate(data["isosurfaces"]):
-        _number(iso["value"], f"isosurface {i} value")
+        if ("fraction" in iso) == ("value" in iso):
+            raise ValueError(f"isosurface {i}: give its place in the data range (fraction) or its value, not "
+                             f"{'both' if 'value' in iso else 'neither'}")
+        key = "fraction" if "fraction" in iso else "value"
+        _number(iso[key], f"isosurface {i} {key}")
         if not 0.0 <= _number(iso["opacity"], f"isosurface {i} opacity") <= 1.0 or len(iso["color"]) != 3:
             raise ValueError(f"isosurface {i}: opacity must be in [0, 1] and colour RGB")
     return data

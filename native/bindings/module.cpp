@@ -147,14 +147,12 @@ std::shared_ptr<PreparedMesh> make_mesh(DoubleArray points, Int64Array tets, py:
         GeometryOptions geometry;
         geometry.threads = threads;
         geometry.reorder = reorder;
+        geometry.progress = [&options](double) { return options.poll(); };
         out = std::make_shared<PreparedMesh>(std::move(mesh), geometry);
     } catch (const Error& e) {
         if (interrupted && e.kind() == ErrorKind::Cancelled) std::rethrow_exception(interrupted);
         throw;
     }
-    // The render geometry takes no poll (render/prepared_mesh.h): a signal
-    // that came during it is raised now.
-    if (PyErr_CheckSignals() != 0) throw py::error_already_set();
     return out;
 }
 
@@ -511,18 +509,25 @@ PYBIND11_MODULE(_core, mod) {
             if (PyErr_CheckSignals() != 0) throw py::error_already_set();
             return !poll.is_none() && py::cast<bool>(poll(fraction));
         };
+        // One progress from 0 to 1 over both stages: the tets, then the render geometry
+        // (kGridShare: the tets' share of the time on smoke.vdb's 7M-tet conversion, 0.74 s of 1.31 s).
+        constexpr double kGridShare = 0.6;
+        auto share = [&poll_fn](double lo, double width) -> std::function<bool(double)> {
+            return [&poll_fn, lo, width](double f) { return poll_fn(lo + width * f); };
+        };
         std::shared_ptr<PreparedMesh> mesh;
         int64_t total = 0, kept = 0;
         {
             py::gil_scoped_release release;
             GridConversion grid = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, field,
-                                               threads, poll_fn);
+                                               threads, share(0.0, kGridShare));
             total = grid.cells_total;
             kept = grid.cells_kept;
             GeometryOptions geometry;
             geometry.threads = threads;
             geometry.reorder = false;    // cells and vertices come in Morton bricks already
             geometry.conforming = true;  // the split's faces match
+            geometry.progress = share(kGridShare, 1.0 - kGridShare);
             mesh = std::make_shared<PreparedMesh>(std::move(grid.mesh), geometry);
         }
         return py::make_tuple(mesh, total, kept);

@@ -541,3 +541,120 @@ def test_moving_or_animating_a_volume_converts_nothing(scene, addon, vdb, tmp_pa
         assert "converted in" not in addon.frame.LAST_STATS[scene.name]
     assert len(addon.logic.conversion.CACHE) == 1
     assert np.abs(images[0] - images[2]).max() > 0.05   # it did move
+
+
+def _sphere_level_set(vdb, tmp_path):
+    sphere = vdb.createLevelSetSphere(radius=0.5, center=(0.0, 0.0, 0.0), voxelSize=0.05, halfWidth=3.0)
+    sphere.name = "surface"
+    vdb.write(str(tmp_path / "sphere.vdb"), grids=[sphere])
+    del sphere
+    return tmp_path / "sphere.vdb"
+
+
+@pytest.mark.parametrize("isovalue", [0.0, -0.06, 0.06])
+def test_level_set_with_isosurfaces_shows_only_the_surfaces(scene, addon, vdb, tmp_path, isovalue):
+    """A level set's values are distances: with an isosurface set it shows that surface (a disc of
+    radius 0.5 + isovalue), with no fog over the narrow band and no more tets than its surfaces need."""
+    import_volume(_sphere_level_set(vdb, tmp_path))
+    add_camera(scene, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), kind="ORTHO", ortho_scale=1.6)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    surface_only = addon.frame.prepare(depsgraph, scene, 64, 48).stats["tets"]
+    item = scene.tetvol.isosurfaces.add()
+    item.value = isovalue
+    prepared = addon.frame.prepare(depsgraph, scene, 64, 48)
+    assert prepared.stats["tf_points"] == 0
+    assert prepared.stats["tets"] < 2 * surface_only, (prepared.stats["tets"], surface_only)
+    image = render_exr(scene, tmp_path / "sphere.exr")
+    h, w = image.shape[:2]
+    y, x = np.mgrid[0:h, 0:w]
+    radius = np.hypot((x + 0.5 - w / 2) * 1.6 / w, (y + 0.5 - h / 2) * 1.6 / w)
+    edge = 0.5 + isovalue
+    assert np.all(image[..., 3][radius < edge - 0.05] > 0.99)
+    assert np.all(image[..., 3][radius > edge + 0.05] == 0.0)   # the band reaches 0.65: fog would show
+
+
+def test_level_set_beside_a_fog_volume(scene, addon, vdb, tmp_path):
+    """A fog volume keeps its transfer function (its range alone sets the ramp's) while a level set in
+    the same scene shows its zero surface."""
+    import_volume(_sphere_level_set(vdb, tmp_path))
+    import_volume(write_vdb(vdb, tmp_path / "fog.vdb", np.full((6, 6, 6), 2.0, np.float32), voxel_size=0.1),
+                  location=(2.0, 0.0, 0.0))
+    add_camera(scene, (1.0, 0.0, 6.0), (1.0, 0.0, 0.0), kind="ORTHO", ortho_scale=4.0)
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 64, 48)
+    assert prepared.stats["range"] == (0.0, 2.0)     # the fog's padding (0) to its density; no distances
+    assert prepared.stats["tf_points"] > 0 and len(prepared.scene) == 2
+
+
+def test_isosurface_added_before_any_render_lands_in_the_middle_of_the_data(scene, vdb, tmp_path):
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        bpy.ops.wm.read_homefile(use_empty=True)
+        scene = bpy.context.scene
+        scene.render.engine = "TETVOL"
+        low, high = sorted(rng.uniform(-50.0, 50.0, 2))
+        values = rng.uniform(low, high, (5, 5, 5)).astype(np.float32)
+        values.flat[0], values.flat[1] = low, high    # the padding's background 0 may widen it
+        obj = import_volume(write_vdb(vdb, tmp_path / "data.vdb", values))
+        assert bpy.ops.tetvol.isosurface_add() == {"FINISHED"}
+        lo, hi = min(float(np.float32(low)), 0.0), max(float(np.float32(high)), 0.0)
+        assert scene.tetvol.isosurfaces[-1].value == pytest.approx(0.5 * (lo + hi), rel=1e-5, abs=1e-4)
+        bpy.data.objects.remove(obj)
+
+
+def test_world_colour_from_nodes_it_cannot_evaluate_is_named(scene, addon, vdb, tmp_path):
+    """A world whose Background colour comes from a texture renders the world's Color behind the
+    volume, and the render says so."""
+    import_volume(write_vdb(vdb, tmp_path / "box.vdb", np.full((6, 6, 6), 0.5, np.float32)))
+    add_camera(scene, (0.25, -4.0, 0.25), (0.25, 0.25, 0.25))
+    scene.render.film_transparent = False
+    world = bpy.data.worlds.new("Sky World")
+    scene.world = world
+    world.color = (0.2, 0.3, 0.4)
+    tree = world.node_tree
+    background = tree.nodes["Background"]
+    background.inputs["Strength"].default_value = 2.0
+    background.inputs["Color"].default_value = (0.5, 0.1, 0.0, 1.0)
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
+    assert prepared.background == pytest.approx((1.0, 0.2, 0.0)) and not prepared.stats["warnings"]
+    tree.links.new(tree.nodes.new("ShaderNodeTexNoise").outputs["Color"], background.inputs["Color"])
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
+    assert prepared.background == pytest.approx((0.2, 0.3, 0.4))
+    assert any("Sky World" in w and "Color" in w for w in prepared.stats["warnings"]), prepared.stats["warnings"]
+    image = render_exr(scene, tmp_path / "sky.exr")
+    assert np.abs(image[0, 0, :3] - (0.2, 0.3, 0.4)).max() < 1e-3 and image[0, 0, 3] == 1.0
+
+
+def test_conversion_progress_runs_to_the_end(scene, addon, vdb, tmp_path):
+    """Progress rises to 1 through the whole conversion, render geometry included: no long silence
+    after the last report."""
+    import time
+    n = 96
+    x = np.linspace(-1.0, 1.0, n)
+    field = np.exp(-3.0 * (x[:, None, None] ** 2 + x[None, :, None] ** 2 + x[None, None, :] ** 2))
+    import_volume(write_vdb(vdb, tmp_path / "blob.vdb", field.astype(np.float32), voxel_size=0.05))
+    add_camera(scene, (0.0, -8.0, 0.0), (0.0, 0.0, 0.0))
+    reports = []
+    start = time.perf_counter()
+    addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24,
+                        progress=lambda f: reports.append((time.perf_counter() - start, f)))
+    total = time.perf_counter() - start
+    fractions = [f for _, f in reports]
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(1.0)
+    assert sum(f > 0.6 for f in fractions) >= 4    # the render geometry reports its stages too
+    assert total - reports[-1][0] < 0.1 * total + 0.05, (total, reports[-3:])
+
+
+def test_range_from_data_reads_imported_meshes_and_leaves_level_sets_out(scene, tetvol, vdb, tmp_path):
+    """Range from Data sets the range an automatic frame maps: an imported mesh's field counts (it
+    used to say there was no volume), a level set's distances beside it do not."""
+    rng = np.random.default_rng(5)
+    points = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float)
+    tets = np.array([[0, 1, 3, 7], [0, 3, 2, 7], [0, 2, 6, 7], [0, 6, 4, 7], [0, 4, 5, 7], [0, 5, 1, 7]])
+    values = rng.uniform(3.0, 9.0, 8)
+    tetvol.save(tetvol.TetMesh(points, tets, {"p": values}), tmp_path / "cube.npz")
+    assert bpy.ops.tetvol.import_mesh(filepath=str(tmp_path / "cube.npz")) == {"FINISHED"}
+    import_volume(_sphere_level_set(vdb, tmp_path), location=(3.0, 0.0, 0.0))
+    assert bpy.ops.tetvol.range_from_data() == {"FINISHED"}
+    s = scene.tetvol
+    assert s.range_mode == "MANUAL"
+    assert (s.range_low, s.range_high) == pytest.approx((values.min(), values.max()), rel=1e-6)

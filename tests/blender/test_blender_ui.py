@@ -8,6 +8,7 @@ import os
 import bpy
 import numpy as np
 import pytest
+from blender_helpers import add_camera, import_volume, render_exr, write_vdb
 from conftest import MODULE, REPO, extension_zip
 
 
@@ -32,8 +33,24 @@ def test_blender_validates_manifest_and_zip(addon):
     assert any(n.startswith("wheels/tetvol-") and "cp311" in n for n in names)
 
 
+def test_extension_ships_the_api_and_addon_without_the_benchmark(addon):
+    """The wheels in the zip hold tetvol's API (the float64 reference included) but not tetvol.bench."""
+    import io
+    import zipfile
+    archive = zipfile.ZipFile(extension_zip())
+    wheels = [n for n in archive.namelist() if n.startswith("wheels/tetvol-")]
+    assert len(wheels) == 2
+    for wheel in wheels:
+        inner = zipfile.ZipFile(io.BytesIO(archive.read(wheel))).namelist()
+        assert not [n for n in inner if n.startswith("tetvol/bench")], wheel
+        for module in ("render", "scene", "io", "plot3d", "reference"):
+            assert f"tetvol/{module}.py" in inner, (wheel, module)
+    for source in (REPO / "addon").rglob("*.py"):
+        assert "tetvol.bench" not in source.read_text(encoding="utf-8"), source
+
+
 class MockLayout:
-    """Records UILayout calls, checking each name and property against Blender's RNA (docs/blender.md §4.5)."""
+    """Records UILayout calls, checking each name and property against Blender's RNA, as draw() would fail on a wrong name."""
 
     def __init__(self, calls):
         self.calls = calls
@@ -106,10 +123,21 @@ def _edit_settings(scene):
         item.value, item.color, item.opacity = value, (value, 0.5, 0.2), 0.6
 
 
-def _snapshot(scene, addon):
+def _snapshot(scene, addon, quality=True):
     s = scene.tetvol
-    return (addon.tf_nodes.state(s), s.extinction_scale, s.mode, s.samples, round(s.early_termination, 6),
-            [(i.value, tuple(round(c, 6) for c in i.color), round(i.opacity, 6)) for i in s.isosurfaces])
+    look = (addon.tf_nodes.state(s), s.extinction_scale, s.ambient, s.light_mode,
+            [(round(i.value, 6), tuple(round(c, 6) for c in i.color), round(i.opacity, 6)) for i in s.isosurfaces])
+    return look + ((s.mode, s.samples, round(s.early_termination, 6)) if quality else ())
+
+
+def _quality(scene):
+    s = scene.tetvol
+    return s.mode, s.samples, s.split, s.use_early_termination, round(s.early_termination, 6)
+
+
+def _set_quality(scene):
+    s = scene.tetvol
+    s.mode, s.samples, s.split, s.use_early_termination, s.early_termination = "EXACT", "16", "5", False, 0.9
 
 
 def test_user_preset_round_trip(scene, addon):
@@ -121,9 +149,11 @@ def test_user_preset_round_trip(scene, addon):
     bpy.ops.wm.read_homefile(use_empty=True)
     scene = bpy.context.scene
     scene.render.engine = "TETVOL"
-    assert _snapshot(scene, addon) != before
+    assert _snapshot(scene, addon, quality=False) != before[:5]
+    _set_quality(scene)
     assert bpy.ops.script.execute_preset(filepath=files[0], menu_idname="TETVOL_PT_presets") == {"FINISHED"}
-    assert _snapshot(scene, addon) == before
+    assert _snapshot(scene, addon, quality=False) == before[:5]
+    assert _quality(scene) == ("EXACT", "16", "5", False, 0.9)   # a preset is a look: quality stays
     # the menu's minus button: removes the preset applied last
     assert bpy.ops.tetvol.preset_add(name="Round Trip", remove_active=True) == {"FINISHED"}
     assert not os.path.exists(files[0])
@@ -158,12 +188,43 @@ def test_operator_tooltips_are_one_line():
         assert description and "\n" not in description and "    " not in description, (name, description)
 
 
+BUILTIN_PRESETS = ("Dense Cloud", "Fire", "Isosurface in Haze", "Scientific Viridis", "Thin Smoke")
+
+
 def test_builtin_presets_by_their_names_as_the_docs_call_them(scene, addon):
-    """docs/scripting.md's call, with the names the panel shows (several words, spaces)."""
-    for name in ("Dense Cloud", "Fire", "Isosurface in Haze", "Scientific Viridis", "Thin Smoke"):
+    """docs/scripting.md's call, with the names the panel shows (several words, spaces); none of them
+    touches the quality settings."""
+    _set_quality(scene)
+    for name in BUILTIN_PRESETS:
         path = bpy.utils.preset_find(name, "tetvol/render", display_name=True)
         assert path, name
         assert bpy.ops.script.execute_preset(filepath=path, menu_idname="TETVOL_PT_presets") == {"FINISHED"}
+        assert _quality(scene) == ("EXACT", "16", "5", False, 0.9), name
+
+
+@pytest.mark.parametrize("peak", [5.7, 57.0, 5700.0])
+def test_preset_isosurface_lands_in_this_data_range(scene, addon, vdb, tmp_path, peak):
+    """"Isosurface in Haze" places its surface at the same fraction of any data's range, so a blob
+    peaking at 5.7, 57 or 5700 shows the same surface over the haze."""
+    n = 24
+    x = np.linspace(-1.0, 1.0, n)
+    blob = peak * np.exp(-4.0 * (x[:, None, None] ** 2 + x[None, :, None] ** 2 + x[None, None, :] ** 2))
+    import_volume(write_vdb(vdb, tmp_path / "blob.vdb", blob.astype(np.float32), voxel_size=0.1))
+    centre = (n - 1) * 0.1 / 2
+    add_camera(scene, (centre, centre, centre + 6.0), (centre, centre, centre), kind="ORTHO", ortho_scale=3.0)
+    path = bpy.utils.preset_find("Isosurface in Haze", "tetvol/render", display_name=True)
+    assert bpy.ops.script.execute_preset(filepath=path, menu_idname="TETVOL_PT_presets") == {"FINISHED"}
+    low, high = addon.frame.data_range(scene, bpy.context.evaluated_depsgraph_get())
+    assert (low, high) == pytest.approx((0.0, float(np.float32(blob.max()))))
+    value = scene.tetvol.isosurfaces[0].value
+    assert value == pytest.approx(0.21 * high, rel=1e-5)
+    image = render_exr(scene, tmp_path / "haze.exr")
+    h, w = image.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w]
+    radius = np.hypot((xx + 0.5 - w / 2) * 3.0 / w, (yy + 0.5 - h / 2) * 3.0 / w)
+    surface = np.sqrt(np.log(peak / value) / 4.0)   # where the blob equals the isovalue
+    assert np.all(image[..., 3][radius < surface - 0.1] > 0.99)
+    assert np.all(image[..., 3][(radius > surface + 0.1) & (radius < 1.0)] < 0.9)   # haze, not a cube
 
 
 def test_blend_file_keeps_transfer_function_and_isosurfaces(scene, addon, tmp_path):
@@ -207,3 +268,25 @@ def test_ramp_and_curve_become_a_transfer_function_within_tolerance(scene, addon
     assert np.abs(got[:, :3] - want[:, :3]).max() <= tolerance * 1.05
     assert np.abs(got[:, 3] - want[:, 3]).max() <= tolerance * 1.05 * want[:, 3].max()
     assert len(tf) <= addon.logic.transfer.MAX_POINTS
+
+
+def test_film_and_world_panels_are_offered_for_tetvol(scene, addon):
+    """Film > Transparent and the world's background colour, which the render uses, have panels."""
+    assert addon.ui.TETVOL_PT_film.poll(bpy.context)
+    calls = []
+    fake = type("FakePanel", (), {"layout": MockLayout(calls)})()
+    addon.ui.TETVOL_PT_film.draw(fake, bpy.context)
+    assert calls[0] == "prop"
+    scene.world = bpy.data.worlds.new("World")
+    scene.render.film_transparent = False
+    context = type("Context", (), {"engine": "TETVOL", "world": scene.world, "scene": scene})()
+    assert addon.ui.TETVOL_PT_world.poll(context)
+    calls.clear()
+    addon.ui.TETVOL_PT_world.draw(fake, context)
+    assert calls.count("prop") == 2 and "label" not in calls      # Color and Strength of its Background node
+    tree = scene.world.node_tree
+    tree.links.new(tree.nodes.new("ShaderNodeTexSky").outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    calls.clear()
+    addon.ui.TETVOL_PT_world.draw(fake, context)
+    assert calls.count("prop") == 1 and "label" in calls          # world.color, and why
+    assert "TETVOL" in bpy.types.WORLD_PT_context_world.COMPAT_ENGINES

@@ -50,6 +50,13 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     m_origin = (report.bounds_min + report.bounds_max) * 0.5;
     const double diagonal = length(report.bounds_max - report.bounds_min);
     m_unit = diagonal > 0.0 && std::isfinite(diagonal) ? std::ldexp(1.0, -std::ilogb(diagonal)) : 1.0;
+    // The fractions are the stages' shares of the time on smoke.vdb's 7M-tet mesh (topology 38 %, BVH 33 %,
+    // final faces 24 %); the reordering only a general mesh has is put at the start.
+    auto stage = [&](double fraction) {
+        if (options.progress && options.progress(fraction))
+            fail(ErrorKind::Cancelled, "building the render geometry cancelled");
+    };
+    stage(0.0);
 
     // Tet order: Morton code of the centroid, in the bounding box (or the
     // mesh's own, kept as no table at all).
@@ -77,6 +84,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
         for (int64_t t = 0; t < m; ++t) m_tet_order[t] = keys[t].second;
         m_tet_rank.resize(static_cast<size_t>(m));
         for (int64_t r = 0; r < m; ++r) m_tet_rank[m_tet_order[r]] = static_cast<int32_t>(r);
+        stage(0.15);
     }
 
     // Vertex order: first use along the tet order (or the mesh's own order).
@@ -101,6 +109,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
                 m_vertex_order.push_back(static_cast<int32_t>(p));
             }
     }
+    stage(0.2);
     const int64_t nv = static_cast<int64_t>(m_vertex_order.size());
     m_positions.resize(static_cast<size_t>(nv));
     Vec3f lo_f{3.0e38f, 3.0e38f, 3.0e38f}, hi_f{-3.0e38f, -3.0e38f, -3.0e38f};
@@ -115,6 +124,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     m_lo = lo_f;
     m_hi = hi_f;
     m_scale = std::max(length(hi_f - lo_f), std::numeric_limits<float>::min());
+    stage(0.25);
 
     // Topology: per face, in the rank order of the opposite vertex, the tet
     // beyond it, and per tet the XOR of its vertices (kernels/mesh_view.h).
@@ -141,6 +151,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
         }
     });
 
+    stage(0.55);
     // Boundary faces in outward order, then the BVH over them.
     const std::vector<int32_t>& boundary = mesh.boundary_faces();
     m_faces.resize(boundary.size());
@@ -154,10 +165,13 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
         f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
     }
     m_nodes = build_face_bvh(m_faces, m_positions, 1e-5f * m_scale);
+    stage(0.8);
     link_boundary_faces();
     if (!options.conforming) count_hanging_faces(threads);
+    stage(0.82);
     if (report.inconsistent_neighbors == 0) mark_final_boundary_faces(threads);
     m_owned->release_neighbors();
+    stage(1.0);
     m_seconds = seconds_since(start);
 }
 

@@ -18,6 +18,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -52,6 +53,9 @@ struct GeometryOptions {
     bool reorder = true;     // Morton order of tets, first-use order of vertices
     bool conforming = false; // the maker guarantees no hanging faces (a grid's split): nothing to count
     int threads = 0;
+    // Called on the constructing thread between the stages with the fraction
+    // built (0 to 1); returning true stops the build with ErrorKind::Cancelled.
+    std::function<bool(double)> progress;
 };
 
 class PreparedMesh {
