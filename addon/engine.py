@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The TETVOL render engine: F12, ``bpy.ops.render.render`` and ``blender -b ... -E TETVOL -f/-a``.
+"""The TETVOL render engine: F12, ``bpy.ops.render.render``, ``blender -b ... -E TETVOL -f/-a``, and the
+3D viewport's Rendered mode (``view_update``/``view_draw``, run by ``viewport.ViewportSession``).
 
 Tiles are handed to Blender as they finish (``begin_result``/``end_result``), progress and stats are
 reported between them, and ``test_break`` cancels the frame within a tile. Errors go through
@@ -9,7 +10,7 @@ empty image: an exception escaping ``render()`` is only printed by Blender, and 
 import bpy
 import numpy as np
 
-from . import frame, native, scene_volumes
+from . import frame, native, scene_volumes, viewport
 from .logic import camera as camera_logic
 from .logic import conversion, grids, transfer
 
@@ -46,6 +47,19 @@ class TETVOL_RenderEngine(bpy.types.RenderEngine):
     bl_use_preview = False
     bl_use_postprocess = True
     bl_use_eevee_viewport = True  # the viewport's material preview uses EEVEE
+
+    def view_update(self, context, depsgraph):
+        """The viewport's scene changed: re-read it (main thread); the render runs on the session's thread."""
+        self._viewport_session().update(context, depsgraph)
+
+    def view_draw(self, context, depsgraph):
+        self._viewport_session().draw(self, context, depsgraph)
+
+    def _viewport_session(self):
+        session = getattr(self, "_viewport", None)
+        if session is None:
+            session = self._viewport = viewport.ViewportSession()
+        return session
 
     def update_render_passes(self, scene=None, renderlayer=None):
         self.register_pass(scene, renderlayer, "Combined", 4, "RGBA", "COLOR")
@@ -137,6 +151,7 @@ def register():
 
 
 def unregister():
+    viewport.close_all()
     if _forget_conversions in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_forget_conversions)
     for panel in _panels():

@@ -1,9 +1,11 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""One frame of a scene, from Blender data to pixels: shared by the render engine (F12, ``-f``/``-a``)
-and the render-to-image operator, so both give the same image.
+"""One frame of a scene, from Blender data to pixels: shared by the render engine (F12, ``-f``/``-a``,
+the viewport) and the render-to-image operator, so all give the same image.
 
-:func:`prepare` reads the scene (volumes, imported meshes, camera, lights, settings), converts
-what changed and places every volume with its world matrix in a ``tetvol.Scene``; :func:`render`
+:func:`read` takes from Blender what a frame needs (volumes, imported meshes, camera, lights,
+settings, the transfer function over [0, 1]) into plain data, on the thread that may read Blender
+data; :func:`build` converts what changed and places every volume with its world matrix in a
+``tetvol.Scene``, reading no Blender data (the viewport runs it on its own thread); :func:`render`
 ray-casts it (the core's film takes the samples per pixel, the depth along the camera axis and the
 world colour behind), calling back per finished tile. Rows of the arrays it returns are top-down,
 as in tetvol; Blender's are bottom-up.
@@ -12,9 +14,12 @@ import dataclasses
 import time
 import warnings
 
+import numpy as np
+
 from . import native, scene_volumes, tf_nodes
 from .logic import camera as camera_logic
 from .logic import conversion
+from .logic import transfer
 
 DEFAULT_ISO_COLOR = (0.85, 0.85, 0.85)
 
@@ -29,6 +34,38 @@ class PreparedFrame:
     render_arguments: dict
     stats: dict
     background: tuple | None = None   # linear RGB behind the volume, None: transparent film
+
+
+@dataclasses.dataclass
+class FrameInputs:
+    """What a frame takes from Blender, as plain data: :func:`build` reads nothing else."""
+
+    scene_name: str
+    camera_arguments: dict            # tetvol.Camera keywords
+    width: int
+    height: int
+    sources: list                     # conversion.VolumeSource per volume instance (file reads are deferred)
+    meshes: list                      # scene_volumes.ImportedMesh
+    unit_tf: object                   # tetvol.TransferFunction over [0, 1], mapped onto the data range
+    range_mode: str                   # AUTO or MANUAL
+    manual_range: tuple
+    isosurfaces: list                 # (value, colour, opacity) of the enabled isosurfaces
+    split: int
+    threads: int
+    samples: int
+    render_arguments: dict            # tetvol.render keywords: mode, backend, threads, shading, early_termination
+    background: tuple | None
+    warnings: list
+    cache_limit: int
+    read_seconds: float = 0.0
+
+    def key(self) -> tuple:
+        """What the pixels depend on besides the volumes' data (for the viewport's change test)."""
+        return (repr(self.camera_arguments), self.width, self.height,
+                tuple((s.key, s.matrix_world.tobytes()) for s in self.sources),
+                tuple((id(m.mesh), m.field, np.asarray(m.matrix_world, dtype=np.float64).tobytes()) for m in self.meshes),
+                repr(self.unit_tf.points.tolist()), self.range_mode, self.manual_range, repr(self.isosurfaces),
+                self.split, self.samples, repr(self.render_arguments), self.background)
 
 
 def image_size(scene) -> tuple:
@@ -47,40 +84,83 @@ def cache_limit_bytes() -> int:
     return conversion.megabytes(limit) << 20
 
 
-def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=None, region=None,
-            camera_override=None) -> PreparedFrame:
-    """Everything :func:`render` needs; raises ``SceneError``, ``NativeUnavailable`` or a tetvol error
-    with a message for the artist. ``region`` (x0, y0, x1, y1), pixels from the bottom left: render
-    only that part of the width x height image (the render border). Reads Blender data, writes none
-    (the engine calls it on the render thread)."""
-    tetvol = native.load()
-    settings = scene.tetvol
+def scene_camera_arguments(depsgraph, scene, width: int, height: int, region=None, camera_override=None) -> dict:
+    """tetvol.Camera keywords of the scene camera (or ``camera_override``) for a width x height image,
+    or for its ``region`` (x0, y0, x1, y1) from the bottom left (the render border)."""
     cam = scene_volumes.blender_camera(scene, depsgraph, camera_override)
     try:
-        camera = tetvol.Camera(**camera_logic.tetvol_camera_arguments(cam, width, height, region))
-    except (camera_logic.CameraError, tetvol.errors.InvalidArgumentError) as error:
+        arguments = camera_logic.tetvol_camera_arguments(cam, width, height, region)
+        native.load().Camera(**arguments)
+    except (camera_logic.CameraError, ValueError) as error:
         raise scene_volumes.SceneError(f"camera {cam.name!r}: {error}") from None
+    return arguments
+
+
+def read(depsgraph, scene, width: int, height: int, region=None, camera_override=None,
+         camera_arguments=None) -> FrameInputs:
+    """What a frame of ``scene`` needs from Blender; raises ``SceneError``, ``NativeUnavailable`` or a
+    tetvol error with a message for the artist. ``region`` (x0, y0, x1, y1), pixels from the bottom
+    left: only that part of the width x height image (the render border). ``camera_arguments``: a
+    camera other than the scene's (the viewport's). Reads Blender data, writes none."""
+    tetvol = native.load()
+    settings = scene.tetvol
+    if camera_arguments is None:
+        camera_arguments = scene_camera_arguments(depsgraph, scene, width, height, region, camera_override)
     if region is not None:
         width, height = region[2] - region[0], region[3] - region[1]
-
     start = time.perf_counter()
-    cache = conversion.CACHE
-    cache.limit_bytes = cache_limit_bytes()
     sources = scene_volumes.volume_sources(depsgraph)
     meshes = scene_volumes.imported_meshes(depsgraph)
     if not sources and not meshes:
         raise scene_volumes.SceneError("nothing to render: the scene has no visible Volume object or imported "
                                        "tetrahedral mesh")
-    low, high = _range(settings, cache, sources, meshes)
-    read_seconds = time.perf_counter() - start
+    lights = ()
+    if settings.light_mode == "SUN":
+        lights = tuple(tetvol.DirectionalLight(tuple(d), color, strength)
+                       for d, color, strength in scene_volumes.sun_lights(depsgraph))
+    shading = tetvol.Shading(settings.ambient, settings.diffuse, settings.specular, settings.shininess, lights)
+    arguments = dict(mode=settings.mode.lower(), backend=settings.backend.lower(), threads=settings.threads,
+                     shading=shading,
+                     early_termination=settings.early_termination if settings.use_early_termination else None)
+    notes = []
+    others = scene_volumes.unrendered_objects(depsgraph)
+    if others:
+        listed = ", ".join(repr(name) for name in others[:5]) + (f" and {len(others) - 5} more" if len(others) > 5 else "")
+        notes.append(f"{len(others)} object{'s' if len(others) > 1 else ''} not rendered ({listed}): "
+                     "TetVol renders Volume objects and imported tetrahedral meshes only")
+    background = None
+    if not scene.render.film_transparent:
+        background, note = world_background(scene.world)
+        if note:
+            notes.append(note)
+    return FrameInputs(
+        scene_name=scene.name, camera_arguments=camera_arguments, width=width, height=height, sources=sources,
+        meshes=meshes, unit_tf=tf_nodes.unit_transfer_function(settings), range_mode=settings.range_mode,
+        manual_range=(settings.range_low, settings.range_high),
+        isosurfaces=[(item.value, tuple(item.color), item.opacity) for item in settings.isosurfaces if item.enabled],
+        split=int(settings.split), threads=settings.threads, samples=int(settings.samples),
+        render_arguments=arguments, background=background, warnings=notes, cache_limit=cache_limit_bytes(),
+        read_seconds=time.perf_counter() - start)
 
-    isosurfaces = [tetvol.Isosurface(item.value, tuple(item.color), item.opacity)
-                   for item in settings.isosurfaces if item.enabled]
+
+def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
+    """The frame's ``tetvol.Scene``, converting what the cache lacks; reads no Blender data, so it may
+    run on any thread (the conversion cache serialises conversions)."""
+    tetvol = native.load()
+    camera = tetvol.Camera(**inputs.camera_arguments)
+    start = time.perf_counter()
+    cache = conversion.CACHE
+    cache.limit_bytes = inputs.cache_limit
+    sources, meshes = inputs.sources, inputs.meshes
+    low, high = _range(inputs.range_mode, inputs.manual_range, cache, sources, meshes)
+    read_seconds = inputs.read_seconds + time.perf_counter() - start
+
+    isosurfaces = [tetvol.Isosurface(value, color, opacity) for value, color, opacity in inputs.isosurfaces]
     # A level set's values are distances, not densities: its surfaces are what to see (the zero
     # surface unless isosurfaces are set), never the transfer function's fog over its narrow band.
     level_set_surfaces = isosurfaces or [tetvol.Isosurface(0.0, DEFAULT_ISO_COLOR, 1.0)]
     fog = bool(meshes) or not all(cache.is_level_set(s) for s in sources)
-    tf = tf_nodes.transfer_function(settings, low, high) if fog else None
+    tf = transfer.to_range(inputs.unit_tf, low, high) if fog else None
 
     volumes = tetvol.Scene()
     conversions = []
@@ -89,7 +169,7 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
         source_tf, source_isosurfaces = (None, level_set_surfaces) if cache.is_level_set(source) else \
             (tf, isosurfaces)
         converted = cache.convert(source, source_tf, [iso.value for iso in source_isosurfaces],
-                                  split=int(settings.split), progress=part, cancel=cancel, threads=settings.threads)
+                                  split=inputs.split, progress=part, cancel=cancel, threads=inputs.threads)
         conversions.append(converted)
         if converted.mesh.num_tets:
             volumes.add(converted.mesh, field="value", tf=source_tf, isosurfaces=source_isosurfaces,
@@ -100,15 +180,6 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
     if len(volumes) == 0:
         raise conversion.ConversionError("every volume is empty under the current transfer function and "
                                          "isosurfaces")
-
-    lights = ()
-    if settings.light_mode == "SUN":
-        lights = tuple(tetvol.DirectionalLight(tuple(d), color, strength)
-                       for d, color, strength in scene_volumes.sun_lights(depsgraph))
-    shading = tetvol.Shading(settings.ambient, settings.diffuse, settings.specular, settings.shininess, lights)
-    backend = settings.backend.lower()
-    arguments = dict(mode=settings.mode.lower(), backend=backend, threads=settings.threads, shading=shading,
-                     early_termination=settings.early_termination if settings.use_early_termination else None)
     distinct = {id(v.mesh): v.mesh for v in volumes.volumes}.values()
     stats = {
         "voxels": sum(c.voxels for c in conversions),
@@ -120,27 +191,25 @@ def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=Non
         "objects": [(c.label, c.cached, c.seconds, c.mesh.num_tets) for c in conversions],
         "range": (low, high),
         "tf_points": len(tf) if tf is not None else 0,
-        "warnings": [],
+        "warnings": list(inputs.warnings),
     }
-    others = scene_volumes.unrendered_objects(depsgraph)
-    if others:
-        listed = ", ".join(repr(name) for name in others[:5]) + (f" and {len(others) - 5} more" if len(others) > 5 else "")
-        stats["warnings"].append(f"{len(others)} object{'s' if len(others) > 1 else ''} not rendered ({listed}): "
-                                 "TetVol renders Volume objects and imported tetrahedral meshes only")
-    background = None
-    if not scene.render.film_transparent:
-        background, note = world_background(scene.world)
-        if note:
-            stats["warnings"].append(note)
-    LAST_RANGE[scene.name] = (low, high)
-    return PreparedFrame(volumes, camera, width, height, int(settings.samples), arguments, stats, background)
+    LAST_RANGE[inputs.scene_name] = (low, high)
+    return PreparedFrame(volumes, camera, inputs.width, inputs.height, inputs.samples, dict(inputs.render_arguments),
+                         stats, inputs.background)
 
 
-def _range(settings, cache, sources, meshes) -> tuple:
+def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=None, region=None,
+            camera_override=None) -> PreparedFrame:
+    """:func:`read` then :func:`build`: everything :func:`render` needs (the engine calls it on the
+    render thread)."""
+    return build(read(depsgraph, scene, width, height, region, camera_override), progress, cancel)
+
+
+def _range(mode, manual, cache, sources, meshes) -> tuple:
     """The values the colour ramp and opacity curve span: the manual range, else the rendered data's
     (level sets' distances count only in a scene of level sets alone)."""
-    if settings.range_mode == "MANUAL":
-        low, high = settings.range_low, settings.range_high
+    if mode == "MANUAL":
+        low, high = manual
         if not high > low:
             raise scene_volumes.SceneError(f"the manual data range is empty: High ({high}) must be above Low ({low})")
         return low, high

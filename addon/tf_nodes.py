@@ -18,13 +18,13 @@ CURVE_NODE = "Opacity"
 DEFAULT_COLOURS = ((0.05, 0.1, 0.3), (1.0, 0.85, 0.6))   # the new ramp's two stops; the curve is the diagonal
 
 
-def default_transfer_function(settings, low: float, high: float):
-    """What a new node group would give, for a scene whose group was never made (render() must not
-    create ID data: it may run on the render thread)."""
+def default_transfer_function(settings):
+    """What a new node group would give over [0, 1], for a scene whose group was never made (render()
+    must not create ID data: it may run on the render thread)."""
     c0, c1 = DEFAULT_COLOURS
     return transfer.fit_transfer_function(
         lambda u: tuple(a + u * (b - a) for a, b in zip(c0, c1)), lambda u: u,
-        transfer.RampDescription([0.0, 1.0], False, [0.0, 1.0]), low, high, settings.extinction_scale)
+        transfer.RampDescription([0.0, 1.0], False, [0.0, 1.0]), 0.0, 1.0, settings.extinction_scale)
 
 
 def ensure_tree(settings):
@@ -109,15 +109,16 @@ def state(settings) -> tuple:
 _cache = {}
 
 
-def transfer_function(settings, low: float, high: float):
-    """The tetvol transfer function of ``settings`` over [low, high], fitted within
-    ``logic.transfer.TOLERANCE`` (cached on the ramp, curve, range and scale). Writes nothing but the
-    curve's evaluation table."""
+def unit_transfer_function(settings):
+    """The tetvol transfer function of ``settings`` over the ramp's own positions [0, 1], fitted within
+    ``logic.transfer.TOLERANCE`` (cached on the ramp, curve and density, so that a new data range
+    refits nothing). Reads Blender data (the main or render thread); writes nothing but the curve's
+    evaluation table."""
     pair = nodes(settings)
     if pair is None:
-        return default_transfer_function(settings, low, high)
+        return default_transfer_function(settings)
     ramp, curve = pair
-    key = (state(settings), float(low), float(high), float(settings.extinction_scale))
+    key = (state(settings), float(settings.extinction_scale))
     hit = _cache.get(id(settings.id_data))
     if hit is not None and hit[0] == key:
         return hit[1]
@@ -131,9 +132,14 @@ def transfer_function(settings, low: float, high: float):
         stops=[e.position for e in cr.elements], constant=cr.interpolation == "CONSTANT",
         curve_points=[p.location[0] for p in curve0.points])
     tf = transfer.fit_transfer_function(lambda u: cr.evaluate(u)[:3], lambda u: mapping.evaluate(curve0, u),
-                                        description, low, high, settings.extinction_scale)
+                                        description, 0.0, 1.0, settings.extinction_scale)
     _cache[id(settings.id_data)] = (key, tf)
     return tf
+
+
+def transfer_function(settings, low: float, high: float):
+    """The transfer function of ``settings`` over the data range [low, high]."""
+    return transfer.to_range(unit_transfer_function(settings), low, high)
 
 
 def clear_cache():

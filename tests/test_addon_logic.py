@@ -131,6 +131,30 @@ class TestTransfer:
                                            transfer.RampDescription([0, 1], False, [0, 1]), low, high, scale)
 
 
+    def test_unit_fit_moved_onto_any_range_keeps_the_tolerance(self):
+        """The add-on fits over the ramp's [0, 1] once and moves the points onto each data range: within
+        the tolerance of the ramp over that range, with its ends exactly on low and high."""
+        color = lambda u: (0.5 + 0.5 * math.sin(6 * u), u * u, 0.3)
+        opacity = lambda u: 1 / (1 + math.exp(-12 * (u - 0.5)))
+        unit = transfer.fit_transfer_function(color, opacity, transfer.RampDescription([0, 0.5, 1], False, [0, 1]),
+                                              0.0, 1.0, 2.0)
+        rng = np.random.default_rng(11)
+        for _ in range(50):
+            low = rng.uniform(-1e4, 1e4)
+            high = low + 10 ** rng.uniform(-3, 4)
+            tf = transfer.to_range(unit, low, high)
+            assert tf.points[0, 0] == low and tf.points[-1, 0] == high and len(tf) == len(unit)
+            x = np.linspace(low, high, 2001)
+            u = np.clip((x - low) / (high - low), 0, 1)
+            want = np.array([[*color(v), 2 * opacity(v)] for v in u])
+            got = tf.evaluate(x)
+            assert np.abs(got[:, :3] - want[:, :3]).max() <= transfer.TOLERANCE * 1.05
+            assert np.abs(got[:, 3] - want[:, 3]).max() <= transfer.TOLERANCE * 1.05 * 2.0
+        for low, high, match in ((1.0, 1.0, "empty"), (0.0, math.inf, "finite")):
+            with pytest.raises(transfer.TransferFunctionError, match=match):
+                transfer.to_range(unit, low, high)
+
+
 class FakeTransform:
     def __init__(self, voxel, origin):
         self.voxel, self.origin = np.asarray(voxel, float), np.asarray(origin, float)

@@ -128,19 +128,58 @@ def tetvol_camera_arguments(camera: BlenderCamera, width: int, height: int, regi
         px0, py0, px1, py1 = region
         sx, sy = (x1 - x0) / width, (y1 - y0) / height
         x0, x1, y0, y1 = x0 + px0 * sx, x0 + px1 * sx, y0 + py0 * sy, y0 + py1 * sy
-    eye, forward, up = camera_frame(camera.matrix_world)
+    # An orthographic camera's rays start on its plane; Blender clips them from clip_start on too.
+    return _window_arguments(camera_frame(camera.matrix_world), camera.type == "PERSP", (x0, x1, y0, y1),
+                             float(camera.clip_start), float(camera.clip_end))
+
+
+def _window_arguments(frame, perspective: bool, window: tuple, near: float, far: float) -> dict:
+    """tetvol.Camera keywords for a camera frame (eye, forward, up) and its image window (x0, x1, y0,
+    y1) on the plane at unit distance (perspective) or in view units (orthographic)."""
+    eye, forward, up = frame
+    x0, x1, y0, y1 = window
     half_w, half_h = (x1 - x0) / 2, (y1 - y0) / 2
     larger = 2 * max(half_w, half_h)
     shift = ((x0 + x1) / 2 / larger, (y0 + y1) / 2 / larger)
     arguments = {"eye": eye.tolist(), "target": (eye + forward).tolist(), "up": up.tolist(), "shift": shift}
-    if camera.type == "PERSP":
+    if perspective:
         arguments.update(projection="perspective", fov_y=math.degrees(2 * math.atan(half_h)),
-                         near=max(0.0, float(camera.clip_start)), far=float(camera.clip_end))
+                         near=max(0.0, near), far=far)
     else:
-        # An orthographic camera's rays start on its plane; Blender clips them from clip_start on too.
-        arguments.update(projection="orthographic", height=2 * half_h,
-                         near=float(camera.clip_start), far=float(camera.clip_end))
+        arguments.update(projection="orthographic", height=2 * half_h, near=near, far=far)
     return arguments
+
+
+def viewport_camera_arguments(view_matrix, window_matrix, width: int, height: int) -> dict:
+    """tetvol.Camera keywords for a 3D viewport's region: its view matrix (world to view) and window
+    matrix (view to clip space, OpenGL's convention), as ``RegionView3D`` gives them in every view
+    (perspective, orthographic, and the camera view with its zoom, offset and lens shift, which the
+    window matrix holds); the clipping distances come from the window matrix too."""
+    if width < 1 or height < 1:
+        raise CameraError(f"viewport size must be positive, got {width}x{height}")
+    view = np.asarray(view_matrix, dtype=np.float64)
+    p = np.asarray(window_matrix, dtype=np.float64)
+    if view.shape != (4, 4) or p.shape != (4, 4) or not (np.all(np.isfinite(view)) and np.all(np.isfinite(p))):
+        raise CameraError("the viewport's view and window matrices must be finite 4x4 matrices")
+    try:
+        frame = camera_frame(np.linalg.inv(view))
+    except np.linalg.LinAlgError:
+        raise CameraError("the viewport's view matrix is singular") from None
+    a, c, b, d, e, f = p[0, 0], p[0, 2], p[1, 1], p[1, 2], p[2, 2], p[2, 3]
+    perspective = p[3, 2] != 0.0
+    if not (a != 0.0 and b != 0.0 and e != 0.0):
+        raise CameraError("the viewport's window matrix is degenerate")
+    if perspective:
+        # clip x = (a x + c z) / -z: on the plane z = -1 the region spans (-1 + c) / a .. (1 + c) / a
+        window = ((-1 + c) / a, (1 + c) / a, (-1 + d) / b, (1 + d) / b)
+        near, far = f / (e - 1.0), f / (e + 1.0)
+    else:
+        # clip x = a x + p03
+        window = ((-1 - p[0, 3]) / a, (1 - p[0, 3]) / a, (-1 - p[1, 3]) / b, (1 - p[1, 3]) / b)
+        near, far = (f + 1.0) / e, (f - 1.0) / e
+    if not far > near:
+        raise CameraError(f"the viewport's clipping range is empty (near {near}, far {far})")
+    return _window_arguments(frame, perspective, window, near, far)
 
 
 def project(camera: BlenderCamera, width: int, height: int, point) -> tuple:

@@ -16,6 +16,7 @@ import collections
 import dataclasses
 import hashlib
 import math
+import threading
 import time
 from typing import Callable
 
@@ -133,25 +134,34 @@ class _Entry:
 
 class ConversionCache:
     """Meshes by data key (each with the coverage it was made for) and each key's value range and
-    level-set flag, least recently used first out once the meshes exceed ``limit_bytes``."""
+    level-set flag, least recently used first out once the meshes exceed ``limit_bytes``. Safe to use
+    from several threads (F12's render thread and the viewport's): one lookup or conversion at a time."""
 
     def __init__(self, limit_bytes: int = DEFAULT_CACHE_MEGABYTES << 20):
         self.limit_bytes = int(limit_bytes)
         self._meshes = collections.OrderedDict()  # key -> [_Entry], most recently used last
         self._ranges = {}                           # key -> (low, high, is_level_set)
+        self._lock = threading.RLock()
 
     def clear(self):
-        self._meshes.clear()
-        self._ranges.clear()
+        with self._lock:
+            self._meshes.clear()
+            self._ranges.clear()
 
     @property
     def bytes(self) -> int:
-        return sum(e.bytes for entries in self._meshes.values() for e in entries)
+        with self._lock:
+            return sum(e.bytes for entries in self._meshes.values() for e in entries)
 
     def __len__(self) -> int:
-        return sum(len(entries) for entries in self._meshes.values())
+        with self._lock:
+            return sum(len(entries) for entries in self._meshes.values())
 
     def _describe(self, source: VolumeSource) -> tuple:
+        with self._lock:
+            return self._describe_locked(source)
+
+    def _describe_locked(self, source: VolumeSource) -> tuple:
         hit = self._ranges.get(source.key)
         if hit is None:
             grid = source.grid()
@@ -171,6 +181,10 @@ class ConversionCache:
     def convert(self, source: VolumeSource, tf, isovalues, split: int = 6, progress=None, cancel=None,
                 threads: int = 0) -> Conversion:
         """The source's mesh (field ``value``) keeping at least the cells ``tf`` or ``isovalues`` can see."""
+        with self._lock:
+            return self._convert_locked(source, tf, isovalues, split, progress, cancel, threads)
+
+    def _convert_locked(self, source, tf, isovalues, split, progress, cancel, threads) -> Conversion:
         import tetvol
 
         needed = coverage(split, tf, isovalues)

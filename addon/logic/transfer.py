@@ -81,6 +81,22 @@ def fit_transfer_function(color_at: Callable[[float], Sequence[float]], opacity_
     return tf
 
 
+def to_range(unit_tf, low: float, high: float):
+    """A transfer function fitted over the ramp's positions [0, 1] moved onto the data range [low, high]
+    (the map is linear, so the fit's tolerance holds unchanged; the ends land exactly on low and high)."""
+    import tetvol
+
+    low, high = float(low), float(high)
+    if not (math.isfinite(low) and math.isfinite(high)):
+        raise TransferFunctionError(f"data range [{low}, {high}] is not finite")
+    if not high > low:
+        raise TransferFunctionError(f"data range is empty: high ({high}) must be above low ({low})")
+    points = np.array(unit_tf.points, dtype=np.float64)
+    u = points[:, 0]
+    points[:, 0] = (1.0 - u) * low + u * high
+    return tetvol.TransferFunction(points)
+
+
 def ramp_digest(ramp_state, curve_state, *numbers) -> tuple:
     """A hashable key of everything the transfer function depends on (the add-on rebuilds on change:
     ramp edits do not reach ``depsgraph.updates``)."""

@@ -13,7 +13,7 @@ except ImportError as error:  # pragma: no cover - exercised only by broken inst
         "tetvol's compiled core (tetvol._core) could not be loaded: reinstall the package "
         f"(pip install ./native) for this Python. Cause: {error}") from error
 
-from . import errors
+from . import errors, progressive
 from .camera import Camera
 from .errors import TetvolError
 from .grid import from_grid
@@ -46,6 +46,7 @@ __all__ = [
     "load",
     "load_plot3d",
     "load_series",
+    "progressive",
     "render",
     "save",
     "write_image",

@@ -149,7 +149,7 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import conversion, scene_cost
+    from tetvol.bench import conversion, scene_cost, viewport
     grid = next((r for r in results.get("conversion", []) if r["shape"][0] == 97), None)
     rows = []
     if grid is not None:
@@ -160,7 +160,8 @@ def _scene_floors(results) -> list:
                 f"| render data of a grid-derived mesh | <= 24 B/tet | {grid['bytes_per_tet']:.1f} B/tet (a volume; "
                 f"isosurfaces add the gradients, 12 B per vertex: {12 * grid['points'] / grid['tets']:.1f} B/tet) | "
                 f"{'yes' if grid['bytes_per_tet'] <= 24 else 'no'} |", ""]
-    return rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
+    return (rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
+            + viewport.report(results.get("viewport")))
 
 
 def _floors(results) -> list:

@@ -1,0 +1,261 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The viewport's Rendered mode: its camera against Blender's own projection (bpy_extras.view3d_utils
+on the startup file's 3D view and on synthetic regions with Blender's camera matrices), the session's
+progressive passes through to the full image F12 would give, and the draw path where a GPU context
+exists."""
+import math
+import time
+
+import bpy
+import numpy as np
+import pytest
+from blender_helpers import add_camera, import_volume, write_vdb
+
+
+class Region:
+    def __init__(self, width, height):
+        self.width, self.height = width, height
+
+
+class RegionData:
+    """What view3d_utils and the add-on read of a RegionView3D."""
+
+    def __init__(self, view_matrix, window_matrix, view_perspective="PERSP"):
+        import mathutils
+        self.view_matrix = mathutils.Matrix(view_matrix)
+        self.window_matrix = mathutils.Matrix(window_matrix)
+        self.perspective_matrix = self.window_matrix @ self.view_matrix
+        self.is_perspective = abs(self.window_matrix[3][2]) > 0
+        self.view_perspective = view_perspective
+
+
+def check_rays_against_blender(addon, tetvol, region, rv3d, rng, count=60):
+    """Points along the add-on's pixel rays project, by Blender's location_3d_to_region_2d, onto
+    those pixels' centres (and Blender's ray direction there is the add-on's)."""
+    from bpy_extras import view3d_utils
+    arguments = addon.logic.camera.viewport_camera_arguments(np.array(rv3d.view_matrix),
+                                                             np.array(rv3d.window_matrix), region.width,
+                                                             region.height)
+    camera = tetvol.Camera(**arguments)
+    origins, directions = camera.rays(region.width, region.height)
+    worst = 0.0
+    for _ in range(count):
+        row, col = int(rng.integers(region.height)), int(rng.integers(region.width))
+        t = rng.uniform(max(camera.near, 0.0) + 0.5, 20.0)
+        point = origins[row, col] + t * directions[row, col]
+        x, y = view3d_utils.location_3d_to_region_2d(region, rv3d, point)
+        worst = max(worst, abs(x - (col + 0.5)), abs(y - (region.height - row - 0.5)))
+        blender_direction = np.array(view3d_utils.region_2d_to_vector_3d(region, rv3d, (col + 0.5,
+                                                                                          region.height - row - 0.5)))
+        # mathutils works in float32 and inverts the whole perspective matrix (near 0.01, far 1000 in
+        # the startup view), which leaves about 1e-4 of its own error in the direction.
+        assert np.abs(blender_direction - directions[row, col]).max() < 1e-3
+    assert worst < 1e-2, worst   # hundredths of a pixel: mathutils' float32 on a region 1574 pixels wide
+    return arguments
+
+
+def test_viewport_camera_of_the_startup_3d_view(addon, tetvol):
+    bpy.ops.wm.read_homefile()
+    area = next(a for a in bpy.context.window_manager.windows[0].screen.areas if a.type == "VIEW_3D")
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    rv3d = area.spaces.active.region_3d
+    arguments = check_rays_against_blender(addon, tetvol, region, rv3d, np.random.default_rng(1))
+    assert arguments["projection"] == "perspective"
+    assert arguments["near"] == pytest.approx(area.spaces.active.clip_start, rel=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["PERSP", "ORTHO"])
+def test_viewport_camera_through_blender_camera_matrices(scene, addon, tetvol, kind):
+    """Blender's own projection of a camera (Object.calc_matrix_camera) with random lens, sensor fit,
+    shift and clipping, as the viewport's camera view holds it, zoomed and panned in clip space as
+    the camera view's zoom and offset do."""
+    rng = np.random.default_rng(7 if kind == "PERSP" else 8)
+    for trial in range(6):
+        width, height = int(rng.integers(40, 300)), int(rng.integers(40, 300))
+        cam = add_camera(scene, tuple(rng.uniform(-6, 6, 3)), tuple(rng.uniform(-1, 1, 3)),
+                         lens=float(rng.uniform(15, 120)), kind=kind, ortho_scale=float(rng.uniform(1, 10)),
+                         sensor_fit=str(rng.choice(["AUTO", "HORIZONTAL", "VERTICAL"])),
+                         shift=tuple(rng.uniform(-0.3, 0.3, 2)))
+        cam.data.clip_start, cam.data.clip_end = float(rng.uniform(0.05, 0.5)), float(rng.uniform(50, 500))
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        window = np.array(cam.calc_matrix_camera(depsgraph, x=width, y=height))
+        if trial % 2:
+            zoom, offset = rng.uniform(0.5, 2.0), rng.uniform(-0.4, 0.4, 2)
+            clip_space = np.diag([zoom, zoom, 1.0, 1.0])
+            clip_space[:2, 3] = offset
+            window = clip_space @ window
+        view = np.linalg.inv(np.array(cam.matrix_world))
+        rv3d = RegionData(view, window, view_perspective="CAMERA")
+        arguments = check_rays_against_blender(addon, tetvol, Region(width, height), rv3d, rng)
+        assert arguments["projection"] == ("perspective" if kind == "PERSP" else "orthographic")
+        if kind == "PERSP":
+            assert arguments["near"] == pytest.approx(cam.data.clip_start, rel=1e-4)
+            assert arguments["far"] == pytest.approx(cam.data.clip_end, rel=1e-3)
+
+
+def test_viewport_camera_refuses_degenerate_matrices(addon):
+    camera = addon.logic.camera
+    with pytest.raises(camera.CameraError):
+        camera.viewport_camera_arguments(np.eye(4), np.zeros((4, 4)), 10, 10)
+    with pytest.raises(camera.CameraError):
+        camera.viewport_camera_arguments(np.full((4, 4), np.nan), np.eye(4), 10, 10)
+    with pytest.raises(camera.CameraError):
+        camera.viewport_camera_arguments(np.eye(4), np.eye(4), 0, 10)
+
+
+class FakeEngine:
+    def __init__(self):
+        self.stats, self.redraws = [], 0
+
+    def update_stats(self, a, b):
+        self.stats.append(b)
+
+    def tag_redraw(self):
+        self.redraws += 1
+
+
+class ViewContext:
+    def __init__(self, region, rv3d):
+        self.region, self.region_data = region, rv3d
+
+
+def _camera_view(cam, width, height):
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    window = np.array(cam.calc_matrix_camera(depsgraph, x=width, y=height))
+    return ViewContext(Region(width, height), RegionData(np.linalg.inv(np.array(cam.matrix_world)), window))
+
+
+def _run(session, engine, context, drawn, timeout=60.0):
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    start = time.perf_counter()
+    while True:
+        session.draw(engine, context, depsgraph)
+        if session._runner.idle and drawn and drawn[-1].generation == session._generation:
+            session.draw(engine, context, depsgraph)
+            return
+        assert time.perf_counter() - start < timeout, engine.stats[-3:]
+        time.sleep(0.005)
+
+
+def test_session_refines_to_the_full_render_and_restarts_on_changes(scene, addon, tetvol, vdb, tmp_path,
+                                                                     monkeypatch):
+    """From coarse passes to the image F12's frame gives for the same view; a transfer-function edit
+    (which sends no depsgraph update) and a new view each restart it, with no conversion for either."""
+    from tetvol import progressive
+    published = []   # every finished pass (a draw shows only the newest)
+    original = progressive.render_progressively
+
+    def recording(scene_, camera_for, plan, publish, cancelled, **kwargs):
+        def spy(step, result):
+            published.append(step)
+            publish(step, result)
+        return original(scene_, camera_for, plan, spy, cancelled, **kwargs)
+
+    monkeypatch.setattr(progressive, "render_progressively", recording)
+    n = 12
+    x = np.linspace(0.0, 1.0, n)
+    values = (x[:, None, None] + x[None, :, None] ** 2 + 0.5 * x[None, None, :]).astype(np.float32)
+    import_volume(write_vdb(vdb, tmp_path / "ramp.vdb", values, voxel_size=0.1))
+    cam = add_camera(scene, (0.55, -3.0, 0.9), (0.55, 0.55, 0.55), lens=40.0)
+    scene.tetvol.samples = "4"
+    session = addon.viewport.ViewportSession()
+    drawn = []
+    session._draw_image = lambda engine, sc, region, image: drawn.append(image)
+    engine = FakeEngine()
+    context = _camera_view(cam, 192, 128)
+    try:
+        session.update(context, bpy.context.evaluated_depsgraph_get())
+        _run(session, engine, context, drawn)
+        assert published == progressive.passes(192, 128, 4) and published[0].pixel_size > 1
+        mine = [d for d in drawn if d.generation == session._generation]
+        assert mine[-1].samples == 4 and mine[-1].pixel_size == 1 and mine[-1].rgba.shape == (128, 192, 4)
+        prepared = addon.frame.build(session._inputs)
+        expected = tetvol.render(prepared.scene, prepared.camera, 192, 128, samples=4, background=prepared.background,
+                                 **prepared.render_arguments).rgba
+        assert np.array_equal(mine[-1].rgba, expected)
+        assert any("done" in text for text in engine.stats) and engine.redraws > 0
+
+        # A ramp edit: no view_update, yet the next draw restarts, and nothing is converted again.
+        first_generation = session._generation
+        ramp = scene.tetvol.tf_tree.nodes["Colour"].color_ramp
+        ramp.elements[0].color = (1.0, 0.0, 0.0, 1.0)
+        _run(session, engine, context, drawn)
+        assert session._generation == first_generation + 1
+        assert not addon.frame.build(session._inputs).stats["converted"]
+        assert not np.array_equal(drawn[-1].rgba, expected)
+
+        # Orbit: a new view restarts from a coarse pass.
+        cam.location = (2.5, -2.0, 1.2)
+        bpy.context.view_layer.update()
+        context = _camera_view(cam, 192, 128)
+        before = len(published)
+        _run(session, engine, context, drawn)
+        assert session._generation == first_generation + 2
+        assert published[before].pixel_size > 1 and published[before:] == progressive.passes(192, 128, 4)
+    finally:
+        session.close()
+
+
+def test_session_reports_scene_errors_in_the_header(scene, addon):
+    add_camera(scene, (0, -5, 0), (0, 0, 0))
+    session = addon.viewport.ViewportSession()
+    session._draw_image = lambda *a: None
+    engine = FakeEngine()
+    try:
+        context = _camera_view(scene.camera, 32, 24)
+        session.update(context, bpy.context.evaluated_depsgraph_get())
+        session.draw(engine, context, bpy.context.evaluated_depsgraph_get())
+        assert "nothing to render" in engine.stats[-1]
+    finally:
+        session.close()
+    assert session._runner.stop(timeout=5)
+
+
+def test_draw_path_offscreen(scene, addon, tetvol):
+    import gpu
+    try:
+        offscreen = gpu.types.GPUOffScreen(32, 24)
+    except SystemError as error:
+        pytest.skip(f"headless Blender offers no GPU context here ({error})")
+    session = addon.viewport.ViewportSession()
+    rgba = np.zeros((24, 32, 4), np.float32)
+    rgba[..., 0], rgba[..., 3] = 0.5, 1.0
+    image = addon.viewport.ViewImage(1, 1, 1, rgba)
+
+    class Engine(FakeEngine):
+        def bind_display_space_shader(self, scene):
+            pass
+
+        def unbind_display_space_shader(self):
+            pass
+
+    try:
+        with offscreen.bind():
+            fb = gpu.state.active_framebuffer_get()
+            fb.clear(color=(0.0, 0.0, 0.0, 0.0))
+            with gpu.matrix.push_pop():
+                gpu.matrix.load_matrix(np.eye(4).tolist())
+                gpu.matrix.load_projection_matrix(np.eye(4).tolist())
+                gpu.matrix.translate((-1.0, -1.0))
+                gpu.matrix.scale((2.0 / 32, 2.0 / 24))
+                session._draw_image(Engine(), scene, Region(32, 24), image)
+            pixels = np.array(fb.read_color(0, 0, 32, 24, 4, 0, "FLOAT").to_list())
+        assert np.allclose(pixels[..., 0], 0.5, atol=2e-3) and np.allclose(pixels[..., 3], 1.0, atol=2e-3)
+    finally:
+        session.close()
+        offscreen.free()
+
+
+def test_a_dropped_session_ends_its_thread(scene, addon):
+    import gc
+    import threading
+    session = addon.viewport.ViewportSession()
+    runner = session._runner
+    del session
+    gc.collect()
+    deadline = time.perf_counter() + 5
+    while runner._thread.is_alive() and time.perf_counter() < deadline:
+        time.sleep(0.01)
+    assert not runner._thread.is_alive()
+    assert not [t for t in threading.enumerate() if t.name == "tetvol-viewport" and t.is_alive()
+                and t is runner._thread]
