@@ -58,6 +58,7 @@ class FrameInputs:
     warnings: list
     cache_limit: int
     read_seconds: float = 0.0
+    pixel_size: int = 1               # the viewport's final pixel size (F12 renders every pixel)
 
     def key(self) -> tuple:
         """What the pixels depend on besides the volumes' data (for the viewport's change test)."""
@@ -65,7 +66,7 @@ class FrameInputs:
                 tuple((s.key, s.matrix_world.tobytes()) for s in self.sources),
                 tuple((id(m.mesh), m.field, np.asarray(m.matrix_world, dtype=np.float64).tobytes()) for m in self.meshes),
                 repr(self.unit_tf.points.tolist()), self.range_mode, self.manual_range, repr(self.isosurfaces),
-                self.split, self.samples, repr(self.render_arguments), self.background)
+                self.split, self.samples, repr(self.render_arguments), self.background, self.pixel_size)
 
 
 def image_size(scene) -> tuple:

@@ -62,6 +62,12 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
     split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell", items=(
         ("6", "6", "Six tetrahedra per cell: the smoothest result"),
         ("5", "5", "Five tetrahedra per cell: a sixth fewer, for large volumes")))
+    viewport_pixel_size: EnumProperty(
+        name="Viewport Pixel Size", default="AUTO",
+        description="Size of the pixels the Rendered viewport refines to: larger is faster and coarser", items=(
+            ("AUTO", "Automatic", "The interface's pixel size (2 on a high-resolution display)"),
+            ("1", "1x", "The viewport's own pixels"), ("2", "2x", "Pixels twice as wide"),
+            ("4", "4x", "Pixels four times as wide"), ("8", "8x", "Pixels eight times as wide")))
     backend: EnumProperty(name="Backend", default="CPU", description="Where TetVol renders", items=(
         ("CPU", "CPU", "CPU threads"), ("CUDA", "CUDA", "An NVIDIA GPU")))
     threads: IntProperty(name="Threads", default=0, min=0, max=1024, description="CPU threads (0: all)")

@@ -146,6 +146,7 @@ class TETVOL_PT_quality(_RenderPanel, bpy.types.Panel):
         sub.prop(settings, "early_termination", text="")
         column.prop(settings, "samples")
         column.prop(settings, "split")
+        column.prop(settings, "viewport_pixel_size")
 
 
 class TETVOL_PT_film(_RenderPanel, bpy.types.Panel):

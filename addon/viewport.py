@@ -50,6 +50,13 @@ def _transfer_key(settings) -> tuple:
     return tf_nodes.state(settings), float(settings.extinction_scale)
 
 
+def pixel_size(settings, preferences) -> int:
+    """The viewport's final pixel size: the setting, or the interface's (HiDPI) pixel size."""
+    if settings.viewport_pixel_size == "AUTO":
+        return max(1, int(round(getattr(preferences.system, "pixel_size", 1.0))))
+    return int(settings.viewport_pixel_size)
+
+
 class ViewportSession:
     """One viewport's progressive render: the newest inputs, the runner, the newest image."""
 
@@ -79,7 +86,7 @@ class ViewportSession:
 
     def draw(self, engine, context, depsgraph):
         """``view_draw``: restart on a new view or transfer function, draw the newest image."""
-        settings = depsgraph.scene.tetvol
+        settings = _scene(context, depsgraph).tetvol
         try:
             view = viewport_camera(context)
         except camera_logic.CameraError as error:
@@ -107,10 +114,12 @@ class ViewportSession:
     # --- reading and submitting --------------------------------------------------------------------
 
     def _read(self, context, depsgraph, view=None):
-        scene = depsgraph.scene
+        scene = _scene(context, depsgraph)
         try:
             arguments, width, height = view or viewport_camera(context)
-            inputs = frame.read(depsgraph, scene, width, height, camera_arguments=arguments)
+            import bpy
+            inputs = dataclasses.replace(frame.read(depsgraph, scene, width, height, camera_arguments=arguments),
+                                         pixel_size=pixel_size(scene.tetvol, bpy.context.preferences))
         except (ValueError, OSError, native.NativeUnavailable) as error:
             self._transfer = _transfer_key(scene.tetvol)
             self._set_error(f"TetVol: {error}")
@@ -155,7 +164,7 @@ class ViewportSession:
                 if generation == self._generation:
                     self._error = f"TetVol: {error}"
             return
-        plan = progressive.passes(inputs.width, inputs.height, inputs.samples)
+        plan = progressive.passes(inputs.width, inputs.height, inputs.samples, pixel_size=inputs.pixel_size)
         summary = frame.summary(prepared.stats)
 
         def publish(step, result):
@@ -192,6 +201,11 @@ class ViewportSession:
         finally:
             engine.unbind_display_space_shader()
             gpu.state.blend_set(previous)
+
+
+def _scene(context, depsgraph):
+    """The scene whose settings and ramp the artist edits (the original: its edits are there first)."""
+    return getattr(context, "scene", None) or depsgraph.scene
 
 
 def close_all():

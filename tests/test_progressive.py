@@ -28,10 +28,21 @@ def test_passes_go_from_coarse_to_the_full_view_then_the_samples(width, height, 
     assert sum(p.samples > 1 for p in plan) == (samples > 1)
 
 
+@pytest.mark.parametrize("pixel_size", [1, 2, 3, 8])
+def test_passes_stop_at_the_pixel_size(pixel_size):
+    plan = progressive.passes(640, 360, 4, pixel_size=pixel_size)
+    assert plan[-1] == progressive.Pass(pixel_size, -(-640 // pixel_size), -(-360 // pixel_size), 4)
+    sizes = [p.pixel_size for p in plan]
+    assert min(sizes) == pixel_size and all(s % pixel_size == 0 for s in sizes)
+    assert sizes[:-1] == sorted(sizes[:-1], reverse=True)
+
+
 def test_passes_refuse_bad_sizes():
     for bad in (0, -3, 2.5, True):
         with pytest.raises(InvalidArgumentError):
             progressive.passes(bad, 10)
+        with pytest.raises(InvalidArgumentError):
+            progressive.passes(10, 10, pixel_size=bad)
 
 
 class Recorder:

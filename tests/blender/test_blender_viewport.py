@@ -185,13 +185,22 @@ def test_session_refines_to_the_full_render_and_restarts_on_changes(scene, addon
         assert not np.array_equal(drawn[-1].rgba, expected)
 
         # Orbit: a new view restarts from a coarse pass.
+        # A larger viewport pixel size: the passes stop there.
+        scene.tetvol.viewport_pixel_size = "4"
+        before = len(published)
+        session.update(context, bpy.context.evaluated_depsgraph_get())
+        _run(session, engine, context, drawn)
+        assert published[before:] == progressive.passes(192, 128, 4, pixel_size=4)
+        assert drawn[-1].rgba.shape == (32, 48, 4)
+        first_generation += 1
+
         cam.location = (2.5, -2.0, 1.2)
         bpy.context.view_layer.update()
         context = _camera_view(cam, 192, 128)
         before = len(published)
         _run(session, engine, context, drawn)
         assert session._generation == first_generation + 2
-        assert published[before].pixel_size > 1 and published[before:] == progressive.passes(192, 128, 4)
+        assert published[before:] == progressive.passes(192, 128, 4, pixel_size=4)   # from its first pass again
     finally:
         session.close()
 

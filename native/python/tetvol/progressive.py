@@ -31,21 +31,25 @@ class Pass:
     samples: int
 
 
-def passes(width: int, height: int, samples: int = 1, first_pixels: int = 4096) -> list:
-    """The passes refining a ``width`` x ``height`` view: a power-of-two pixel size giving at most
-    ``first_pixels`` pixels (and at most 64), halved each pass to 1, then ``samples`` per pixel."""
-    for name, value in (("width", width), ("height", height), ("samples", samples), ("first_pixels", first_pixels)):
+def passes(width: int, height: int, samples: int = 1, first_pixels: int = 4096, pixel_size: int = 1) -> list:
+    """The passes refining a ``width`` x ``height`` view: ``pixel_size`` times a power of two giving at
+    most ``first_pixels`` pixels (and at most 64 times ``pixel_size``), halved each pass down to
+    ``pixel_size`` (1: the view's own pixels; larger is faster, as Cycles' viewport pixel size), then
+    ``samples`` per pixel at that size."""
+    for name, value in (("width", width), ("height", height), ("samples", samples), ("first_pixels", first_pixels),
+                        ("pixel_size", pixel_size)):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise InvalidArgumentError(f"passes: {name} must be a positive integer, got {value!r}")
-    size = 1
-    while size < 64 and math.ceil(width / size) * math.ceil(height / size) > first_pixels:
+    size = pixel_size
+    while size < 64 * pixel_size and math.ceil(width / size) * math.ceil(height / size) > first_pixels:
         size *= 2
     plan = []
-    while size >= 1:
+    while size >= pixel_size:
         plan.append(Pass(size, math.ceil(width / size), math.ceil(height / size), 1))
         size //= 2
     if samples > 1:
-        plan.append(Pass(1, width, height, samples))
+        last = plan[-1]
+        plan.append(Pass(pixel_size, last.width, last.height, samples))
     return plan
 
 
