@@ -2,6 +2,7 @@
 """The analytic ground truth of the benchmark against closed forms: a linear field seen along its
 gradient (optical depth and emission integrate in closed form), and its agreement with tetvol on
 a field that a tet mesh represents exactly."""
+import json
 import math
 
 import numpy as np
@@ -51,3 +52,27 @@ def test_benchmark_torus_is_closed_and_rays_reenter():
     camera = tetvol.Camera.perspective(eye=[0.5, -3.9, 1.5], target=[0, 0, -0.05], up=[0, 0, 1], fov_y_deg=42)
     result = tetvol.render(mesh, camera, 48, 48, tf=tetvol.TransferFunction([(-2, 1, 1, 1, 0.5), (2, 1, 1, 1, 0.5)]))
     assert result.stats["reentries"] > 0
+
+
+def test_bench_sections_update_their_part_of_the_report_in_place(tmp_path):
+    """The viewport and discretisation sections, run alone, replace only their own part of
+    performance.md and their entry of performance.json."""
+    from tetvol.bench import discretisation, viewport
+    (tmp_path / "performance.md").write_text("# head\n\nbody\n")
+    (tmp_path / "performance.json").write_text('{"scenes": [1]}')
+    rows = {"size": [640, 360], "tets": 10, "first_pass": [80, 45], "passes": 4, "edit_first_image_seconds": 0.02,
+            "edit_full_image_seconds": 0.5, "edit_runs": 9, "orbit_views_submitted": 100, "orbit_coarse_images": 40,
+            "orbit_coarse_per_second": 13.0, "orbit_coarse_latency_seconds": 0.03}
+    viewport.update_in_place(tmp_path, rows)
+    viewport.update_in_place(tmp_path, {**rows, "edit_first_image_seconds": 0.2})
+    text = (tmp_path / "performance.md").read_text()
+    assert text.startswith("# head\n\nbody\n") and text.count(viewport.BEGIN) == 1
+    assert "| 200 ms | no |" in text and "| 20 ms |" not in text
+    disc = [{"label": "g", "shape": [2, 2, 2], "stride": 1, "trilinear_seconds": 1.0,
+             "splits": {"6": {"tets": 6, "tet_reference_vs_trilinear": 1e-3, "tetvol_vs_trilinear": 1e-3,
+                              "tetvol_vs_tet_reference": 1e-7}}}]
+    discretisation.update_in_place(tmp_path, disc)
+    text = (tmp_path / "performance.md").read_text()
+    assert text.count(discretisation.BEGIN) == 1 and text.count(viewport.BEGIN) == 1 and "1.00e-03" in text
+    data = json.loads((tmp_path / "performance.json").read_text())
+    assert data["scenes"] == [1] and data["viewport"]["edit_first_image_seconds"] == 0.2 and data["discretisation"]

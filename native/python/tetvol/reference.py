@@ -613,3 +613,181 @@ def _reference_surface(surface, per_volume, origin, direction, shading, colour, 
     log_t += math.log(max(1 - opacity, 1e-300))
     depth[ray] = min(depth[ray], t_hit)
     return colour, log_t
+
+
+# --- the trilinear interpolant of a grid ----------------------------------------------------------
+
+def _integration_matrix(order: int):
+    """Gauss–Legendre nodes x and weights w on [0, 1], and S with (S @ g)[i] = the integral of the
+    degree order-1 interpolant of g at the nodes from 0 to x[i] (spectral integration)."""
+    nodes, weights = np.polynomial.legendre.leggauss(order)
+    x, w = 0.5 * (nodes + 1), 0.5 * weights
+    # Lagrange basis in the Legendre basis on [-1, 1]: V c = I, then integrate each column.
+    vander = np.polynomial.legendre.legvander(nodes, order - 1)
+    coefficients = np.linalg.solve(vander, np.eye(order))          # column j: basis polynomial j
+    integrated = np.polynomial.legendre.legint(coefficients, lbnd=-1.0, axis=0)
+    s = 0.5 * np.polynomial.legendre.legval(nodes, integrated).T   # rows: nodes; the 1/2 maps [-1, 1] to [0, 1]
+    return x, w, s
+
+
+def _trilinear(values, cells, local):
+    """The trilinear interpolant in cells (m, 3) at local coordinates (m, ..., 3) in [0, 1]."""
+    i, j, k = (cells[:, a].reshape((-1,) + (1,) * (local.ndim - 2)) for a in range(3))
+    u, v, w = local[..., 0], local[..., 1], local[..., 2]
+    out = 0.0
+    for di in (0, 1):
+        for dj in (0, 1):
+            for dk in (0, 1):
+                weight = (u if di else 1 - u) * (v if dj else 1 - v) * (w if dk else 1 - w)
+                out = out + weight * values[i + di, j + dj, k + dk]
+    return out
+
+
+def render_trilinear(values, index_to_world, camera_json, width, height, tf, stride=1, order=8, chunk=2048,
+                     cuts_per_cell=8):
+    """Premultiplied RGBA (H, W, 4), float64, of the emission–absorption integral through the
+    grid's *trilinear* interpolant: the truth of a VDB as OpenVDB's box sampler and Cycles read it,
+    against which a tet split (or any other renderer) has a discretisation error of its own.
+
+    ``values`` (nx, ny, nz) sit at the grid nodes, ``index_to_world`` maps node indices to the world
+    (as ``tetvol.from_grid`` takes them); the domain is the box of nodes. ``tf``: (K, 5) control
+    points (value, r, g, b, extinction), emission colour times extinction. Each ray is cut at the
+    cells' faces (the field is a cubic along it within a cell) and where the field crosses a
+    control value (found by sign changes on ``cuts_per_cell`` sub-pieces of each cell, then
+    bisection), each piece subdivided to an optical depth of at most 1 and integrated by
+    Gauss–Legendre of ``order`` nodes, the transmittance inside a piece by spectral integration of
+    the extinction at the same nodes. Shares no code with tetvol's renderer or the tet reference
+    above but the camera rays.
+    """
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    if values.ndim != 3 or min(values.shape) < 2:
+        raise ValueError(f"values: expected a 3-D grid of at least 2 nodes per axis, got shape {values.shape}")
+    matrix = np.asarray(index_to_world, dtype=np.float64)
+    inverse = np.linalg.inv(matrix)
+    tf = np.asarray(tf, dtype=np.float64)
+    controls = np.unique(tf[:, 0])
+    o, d, cam = camera_rays(camera_json, width, height, stride)
+    rows, columns = cam["rows"], cam["columns"]
+    # Rays in index space: p(t) = oi + t di, t still the world distance along the ray.
+    oi = o @ inverse[:3, :3].T + inverse[:3, 3]
+    di = d @ inverse[:3, :3].T
+    upper = np.array(values.shape, dtype=np.float64) - 1
+    x_nodes, w_nodes, s_matrix = _integration_matrix(order)
+    rgb = np.zeros((len(o), 3))
+    log_transmittance = np.zeros(len(o))
+    for start in range(0, len(o), chunk):
+        sl = slice(start, min(start + chunk, len(o)))
+        _trilinear_chunk(values, upper, controls, tf, oi[sl], di[sl], x_nodes, w_nodes, s_matrix, cuts_per_cell,
+                         rgb[sl], log_transmittance[sl])
+    alpha = 1 - np.exp(log_transmittance)
+    return np.concatenate([rgb, alpha[:, None]], axis=1).reshape(rows, columns, 4)
+
+
+def _trilinear_chunk(values, upper, controls, tf, o, d, x_nodes, w_nodes, s_matrix, cuts_per_cell, rgb_out,
+                     log_t_out):
+    n = len(o)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv_d = 1.0 / d
+        t_a = (0.0 - o) * inv_d
+        t_b = (upper - o) * inv_d
+    t_near = np.nanmax(np.where(np.isnan(t_a), -np.inf, np.minimum(t_a, t_b)), axis=1)
+    t_far = np.nanmin(np.where(np.isnan(t_a), np.inf, np.maximum(t_a, t_b)), axis=1)
+    # A ray parallel to an axis outside the box never enters.
+    outside = np.any((d == 0) & ((o < 0) | (o > upper)), axis=1)
+    t_near = np.maximum(t_near, 0.0)
+    hit = (t_far > t_near) & ~outside
+    if not hit.any():
+        return
+    rays = np.nonzero(hit)[0]
+    o, d, t_near, t_far = o[rays], d[rays], t_near[rays], t_far[rays]
+    # Every crossing of a node plane inside (t_near, t_far), per ray; NaN where none.
+    crossings = [t_near[:, None], t_far[:, None]]
+    for axis in range(3):
+        planes = np.arange(int(upper[axis]) + 1, dtype=np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (planes[None, :] - o[:, axis, None]) / d[:, axis, None]
+        t = np.where((t > t_near[:, None]) & (t < t_far[:, None]), t, np.nan)
+        crossings.append(t)
+    t_all = np.sort(np.concatenate(crossings, axis=1), axis=1)   # NaN last
+    ta, tb = t_all[:, :-1], t_all[:, 1:]
+    valid = np.isfinite(tb) & (tb > ta)
+    ray = np.repeat(np.arange(len(rays)), valid.sum(1))
+    ta, tb = ta[valid], tb[valid]
+    mid = o[ray] + (0.5 * (ta + tb))[:, None] * d[ray]
+    cell = np.clip(np.floor(mid), 0, upper - 1).astype(np.int64)
+    length = tb - ta
+
+    def field(seg, s):   # the field on segments seg at fractions s (shape (len(seg), k))
+        p = o[ray[seg], None, :] + (ta[seg, None] + s * length[seg, None])[..., None] * d[ray[seg], None, :]
+        return _trilinear(values, cell[seg], np.clip(p - cell[seg, None, :], 0.0, 1.0))
+
+    # Cuts where the field crosses a control value: sign changes on sub-pieces, then bisection.
+    segs = np.arange(len(ta))
+    grid_s = np.linspace(0.0, 1.0, cuts_per_cell + 1)[None, :].repeat(len(ta), 0)
+    f_grid = field(segs, grid_s)
+    pieces_seg, pieces_lo, pieces_hi = [segs], [np.zeros(len(ta))], [np.ones(len(ta))]
+    cut_seg, cut_s = [], []
+    for value in controls:
+        g = f_grid - value
+        change = (g[:, :-1] * g[:, 1:] < 0)
+        seg_c, sub = np.nonzero(change)
+        if not len(seg_c):
+            continue
+        lo, hi = grid_s[seg_c, sub], grid_s[seg_c, sub + 1]
+        g_lo = g[seg_c, sub]
+        for _ in range(52):
+            m = 0.5 * (lo + hi)
+            g_m = field(seg_c, m[:, None])[:, 0] - value
+            left = np.sign(g_m) == np.sign(g_lo)
+            lo, hi = np.where(left, m, lo), np.where(left, hi, m)
+            g_lo = np.where(left, g_m, g_lo)
+        cut_seg.append(seg_c)
+        cut_s.append(0.5 * (lo + hi))
+    if cut_seg:
+        cs, cv = np.concatenate(cut_seg), np.concatenate(cut_s)
+        # Pieces: per segment the sorted cut fractions with 0 and 1.
+        seg_all = np.concatenate([segs, segs, cs])
+        s_all = np.concatenate([np.zeros(len(segs)), np.ones(len(segs)), cv])
+        by = np.lexsort((s_all, seg_all))
+        seg_all, s_all = seg_all[by], s_all[by]
+        same = seg_all[1:] == seg_all[:-1]
+        pieces_seg, pieces_lo, pieces_hi = [seg_all[:-1][same]], [s_all[:-1][same]], [s_all[1:][same]]
+    p_seg, p_lo, p_hi = pieces_seg[0], pieces_lo[0], pieces_hi[0]
+
+    def integrate(p_seg, p_lo, p_hi):
+        s = p_lo[:, None] + (p_hi - p_lo)[:, None] * x_nodes[None, :]
+        f = field(p_seg, s)
+        tau = np.interp(f, tf[:, 0], tf[:, 4])
+        dl = length[p_seg] * (p_hi - p_lo)
+        return f, tau, dl
+
+    f, tau, dl = integrate(p_seg, p_lo, p_hi)
+    depth = dl * (tau @ w_nodes)
+    deep = depth > 1.0
+    if deep.any():   # split those pieces into equal parts of optical depth about 1 or less
+        parts = np.where(deep, np.ceil(depth * 1.5).astype(np.int64), 1)
+        rep = np.repeat(np.arange(len(p_seg)), parts)
+        k = np.arange(parts.sum()) - np.repeat(np.cumsum(parts) - parts, parts)
+        width = (p_hi - p_lo)[rep] / parts[rep]
+        p_seg, p_lo = p_seg[rep], p_lo[rep] + k * width
+        p_hi = p_lo + width
+        f, tau, dl = integrate(p_seg, p_lo, p_hi)
+    colour = np.stack([np.interp(f, tf[:, 0], tf[:, c]) for c in (1, 2, 3)], axis=-1)
+    inside = dl[:, None] * (tau @ s_matrix.T)              # optical depth from the piece start to each node
+    emission = dl[:, None] * np.einsum("j,pj,pjc->pc", w_nodes, tau * np.exp(-inside), colour)
+    piece_log_t = -dl * (tau @ w_nodes)
+    # Front to back along each ray: pieces in order of (ray, segment, fraction).
+    piece_ray = ray[p_seg]
+    order_idx = np.lexsort((p_lo, ta[p_seg], piece_ray))
+    piece_ray, emission, piece_log_t = piece_ray[order_idx], emission[order_idx], piece_log_t[order_idx]
+    csum = np.cumsum(piece_log_t)
+    first = np.r_[True, piece_ray[1:] != piece_ray[:-1]]
+    group_start = np.maximum.accumulate(np.where(first, np.arange(len(piece_ray)), 0))
+    before = csum - piece_log_t - (csum[group_start] - piece_log_t[group_start])
+    contribution = emission * np.exp(before)[:, None]
+    total_rgb = np.zeros((len(rays), 3))
+    np.add.at(total_rgb, piece_ray, contribution)
+    total_log = np.zeros(len(rays))
+    np.add.at(total_log, piece_ray, piece_log_t)
+    rgb_out[rays] = total_rgb
+    log_t_out[rays] = total_log

@@ -2,6 +2,7 @@
 """The benchmark report: performance.md and speed_vs_error.png from the raw results."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 
@@ -149,7 +150,7 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import conversion, scene_cost, viewport
+    from tetvol.bench import conversion, discretisation, scene_cost, viewport
     grid = next((r for r in results.get("conversion", []) if r["shape"][0] == 97), None)
     rows = []
     if grid is not None:
@@ -161,7 +162,7 @@ def _scene_floors(results) -> list:
                 f"isosurfaces add the gradients, 12 B per vertex: {12 * grid['points'] / grid['tets']:.1f} B/tet) | "
                 f"{'yes' if grid['bytes_per_tet'] <= 24 else 'no'} |", ""]
     return (rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
-            + viewport.report(results.get("viewport")))
+            + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", [])))
 
 
 def _floors(results) -> list:
@@ -383,3 +384,22 @@ def _plot(results, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def update_section(out: Path, begin: str, end: str, lines: list, key: str, rows) -> None:
+    """Replace the part of performance.md between the markers ``begin`` and ``end`` (appended where
+    there is none yet) with ``lines``, and performance.json's entry ``key`` with ``rows``: a section
+    measured alone, without rerunning the whole benchmark."""
+    md = out / "performance.md"
+    text = md.read_text() if md.is_file() else ""
+    section = "\n".join(lines)
+    if begin in text and end in text:
+        head, rest = text.split(begin, 1)
+        text = head + section.rstrip("\n") + rest.split(end, 1)[1]
+    else:
+        text = text.rstrip("\n") + "\n\n" + section
+    md.write_text(text)
+    js = out / "performance.json"
+    data = json.loads(js.read_text()) if js.is_file() else {}
+    data[key] = rows
+    js.write_text(json.dumps(data, indent=2))

@@ -141,21 +141,10 @@ def report(rows: dict | None) -> list:
             "", END, ""]
 
 
-def update_in_place(out: Path, rows: dict) -> None:
-    """Replace (or append) this section of performance.md and the ``viewport`` entry of performance.json."""
-    md = out / "performance.md"
-    text = md.read_text() if md.is_file() else ""
-    section = "\n".join(report(rows))
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        text = head + section.rstrip("\n") + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    md.write_text(text)
-    js = out / "performance.json"
-    data = json.loads(js.read_text()) if js.is_file() else {}
-    data["viewport"] = rows
-    js.write_text(json.dumps(data, indent=2))
+def update_in_place(out: Path, rows) -> None:
+    """This section of performance.md and the ``viewport`` entry of performance.json, replaced in place."""
+    from tetvol.bench.report import update_section
+    update_section(out, BEGIN, END, report(rows), "viewport", rows)
 
 
 def main(argv=None) -> int:

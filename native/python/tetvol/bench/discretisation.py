@@ -1,0 +1,116 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The discretisation rows: how far a grid's tet split (5 or 6 tets per cell) is from the grid's own
+truth, its trilinear interpolant (what OpenVDB's samplers and Cycles evaluate), measured with the
+float64 reference of that interpolant (``tetvol.reference.render_trilinear``) against the float64
+reference of the tet mesh (``render_reference``) and against tetvol (exact mode) on the same grid,
+camera and transfer function. The difference between the two references is the split's
+discretisation error alone; tetvol's adds its float32 integration.
+
+Scenes: the smooth test field on 97^3 nodes (also against its analytic field's integral) and
+smoke.vdb, at 256^2 (every 2nd pixel in each direction on the smooth field, every 4th on smoke). Run alone with
+``python -m tetvol.bench.discretisation --out docs``: it updates this section of performance.md
+and performance.json in place.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import tetvol
+from tetvol import reference
+
+SCENES = Path(__file__).resolve().parent / "scenes"
+BEGIN, END = ("<!-- discretisation rows: python -m tetvol.bench.discretisation -->",
+              "<!-- end of discretisation rows -->")
+SIZE = 256
+
+
+def _rmse(a, b) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a, float) - np.asarray(b, float)) ** 2)))
+
+
+def _measure(label, values, m, camera_json, tf, stride, log) -> dict:
+    start = time.perf_counter()
+    truth = reference.render_trilinear(values, m, camera_json, SIZE, SIZE, tf.points, stride=stride)
+    truth_seconds = time.perf_counter() - start
+    cols = reference.sample_pixels(SIZE, stride)
+    row = {"label": label, "shape": list(values.shape), "stride": stride, "trilinear_seconds": truth_seconds,
+           "splits": {}}
+    for split in (6, 5):
+        mesh = tetvol.from_grid(values, m, split=split, active=(tf, []))
+        tets, _ = reference.render_reference(mesh.points, mesh.tets, mesh.point_data["value"], camera_json, SIZE,
+                                             SIZE, tf=tf.points, stride=stride)
+        fast = tetvol.render(mesh, tetvol.Camera.from_json(camera_json), SIZE, SIZE, tf=tf, mode="exact",
+                             early_termination=None).rgba[np.ix_(cols, cols)]
+        row["splits"][str(split)] = {"tets": mesh.num_tets, "tet_reference_vs_trilinear": _rmse(tets, truth),
+                                     "tetvol_vs_trilinear": _rmse(fast, truth), "tetvol_vs_tet_reference":
+                                     _rmse(fast, tets)}
+        log(f"  {label}, split {split}: tets vs trilinear {row['splits'][str(split)]['tet_reference_vs_trilinear']:.2e}")
+    return row
+
+
+def run(args, smooth_grid, smoke_grid, log) -> list:
+    log("discretisation: tet splits against the trilinear interpolant")
+    rows = []
+    spec = json.loads((SCENES / "smooth.json").read_text())
+    values, m = smooth_grid(97)
+    rows.append(_measure("smooth field, 97^3 nodes", values, m, spec["camera"],
+                         tetvol.TransferFunction.from_json(spec["tf"]), 2, log))
+    smoke = json.loads((SCENES / "smoke.json").read_text())
+    dense = smoke_grid(args.data / smoke["file"], smoke["grid"], args.blender_python) if args.data else None
+    if dense is not None:
+        rows.append(_measure("smoke.vdb", np.asarray(dense["values"]), np.asarray(dense["index_to_world"]),
+                             smoke["camera"], tetvol.TransferFunction.from_json(smoke["tf"]), 4, log))
+    return rows
+
+
+def report(rows: list) -> list:
+    if not rows:
+        return []
+    lines = [BEGIN, "## Discretisation: the tet split against the grid's trilinear interpolant", "",
+             "A grid's truth is its trilinear interpolant; 5 or 6 tets per cell approximate it. RMSE over premultiplied "
+             f"RGBA at {SIZE}^2 (every k-th pixel where k > 1) of the float64 tet reference and of tetvol (exact) "
+             "against the float64 reference of the trilinear interpolant, and of tetvol against the tet reference "
+             "(its integration error alone).", "",
+             "| grid | split | tets | tet reference vs trilinear | tetvol vs trilinear | tetvol vs tet reference | k |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for row in rows:
+        for split, r in row["splits"].items():
+            lines.append(f"| {row['label']} | {split} | {r['tets']:,} | {r['tet_reference_vs_trilinear']:.2e} | "
+                         f"{r['tetvol_vs_trilinear']:.2e} | {r['tetvol_vs_tet_reference']:.2e} | {row['stride']} |")
+    machine = next((r.get("machine") for r in rows if r.get("machine")), None)
+    if machine:
+        lines += ["", f"Measured on {machine}."]
+    return lines + ["", END, ""]
+
+
+def update_in_place(out: Path, rows) -> None:
+    """This section of performance.md and the ``discretisation`` entry of performance.json, replaced in place."""
+    from tetvol.bench.report import update_section
+    update_section(out, BEGIN, END, report(rows), "discretisation", rows)
+
+
+def main(argv=None) -> int:
+    from tetvol.bench import machine
+    from tetvol.bench.__main__ import smoke_grid, smooth_grid
+    parser = argparse.ArgumentParser(prog="python -m tetvol.bench.discretisation", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("docs"))
+    parser.add_argument("--data", type=Path, default=Path("..") / "shared" / "data")
+    parser.add_argument("--blender-python", type=Path, default=None)
+    args = parser.parse_args(argv)
+    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
+        args.blender_python = Path(".venv-blender/bin/python")
+    rows = run(args, smooth_grid, smoke_grid, lambda text: print(text, flush=True))
+    info = machine.describe()
+    if rows:
+        rows[0]["machine"] = f"{info['cpu']}, {info['cores']} cores; {info['date']}"
+    update_in_place(args.out, rows)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
