@@ -14,6 +14,7 @@ except ImportError as error:  # pragma: no cover - exercised only by broken inst
         f"(pip install ./native) for this Python. Cause: {error}") from error
 
 from . import errors, progressive
+from .blackbody import blackbody
 from .camera import Camera
 from .errors import TetvolError
 from .grid import from_grid
@@ -41,6 +42,7 @@ __all__ = [
     "TetvolError",
     "TransferFunction",
     "backends",
+    "blackbody",
     "errors",
     "from_grid",
     "load",

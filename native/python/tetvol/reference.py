@@ -301,14 +301,18 @@ def _shade(color, n, view, shading):
 
 
 def render_reference(points, tets, values, camera_json, width, height, tf=None, isosurfaces=(), shading=None,
-                     normals="smooth", order=16, jitter=1e-9, stride=1):
+                     normals="smooth", order=16, jitter=1e-9, stride=1, emission=None):
     """Premultiplied RGBA (H, W, 4) and depth (H, W) in float64; with stride > 1 only every
     stride-th pixel in each direction (starting at stride // 2, see sample_pixels), which
     estimates an image error at a fraction of the cost.
 
     tf: (K, 5) array of (value, r, g, b, extinction) or None. isosurfaces:
     [(value, (r, g, b), opacity)]. shading: (ambient, diffuse, specular,
-    shininess, [(direction, color * intensity), ...]).
+    shininess, [(direction, color * intensity), ...]). emission: None, or
+    (point values g, (J, 4) points (value, r, g, b)): radiance per unit length
+    E(g), piecewise linear in a second point field g of the mesh and clamped
+    at the ends, added to the transfer function's colour times extinction (the
+    extinction stays the transfer function's, zero without one).
     """
     points = np.asarray(points, dtype=np.float64)
     tets = np.asarray(tets, dtype=np.int64)
@@ -332,6 +336,17 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
     ray = ray.astype(np.int64)
     tet = tet.astype(np.int64)
     tf = None if tf is None else np.asarray(tf, dtype=np.float64)
+    if emission is not None:
+        g_values = np.asarray(emission[0], dtype=np.float64)
+        e_points = np.asarray(emission[1], dtype=np.float64)
+        e_tf = np.column_stack([e_points[:, :4], np.zeros(len(e_points))])   # (value, r, g, b, 0): _tf_eval's shape
+        _, _, inv_g, _ = tet_geometry(points, tets, g_values)
+        g0 = _tet_value(points, tets, g_values, inv_g, tet, o[ray] + t0[:, None] * d[ray])
+        g1 = _tet_value(points, tets, g_values, inv_g, tet, o[ray] + t1[:, None] * d[ray])
+        if tf is None:   # emission alone: no extinction, one piece per control value of E
+            tf = np.array([[0.0, 0.0, 0.0, 0.0, 0.0]])
+    else:
+        g0 = g1 = np.zeros(len(seg))
     isos = sorted(isosurfaces, key=lambda iso: iso[0])
 
     # Breakpoints inside each segment, as fractions s in (0, 1), with the
@@ -339,13 +354,22 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
     # crossed by the scalar. A crossing is c in (min, max] of the segment's
     # scalars, tetvol's rule (the isosurface bounds {f >= c}).
     df = f1 - f0
+    dg = g1 - g0
     with np.errstate(divide="ignore", invalid="ignore"):
-        cuts, cut_values = [], []
+        cuts, cut_values, cut_g = [], [], []
         if tf is not None:
             for v in np.unique(tf[:, 0]):
                 s = (v - f0) / df
                 cuts.append(np.where((df != 0) & (s > 0) & (s < 1), s, np.nan))
                 cut_values.append(np.full(len(seg), v))
+                cut_g.append(g0 + s * dg)
+        if emission is not None:
+            # The emission field's control values: g is linear on the segment, so each is one fraction.
+            for v in np.unique(e_tf[:, 0]):
+                s = (v - g0) / dg
+                cuts.append(np.where((dg != 0) & (s > 0) & (s < 1), s, np.nan))
+                cut_values.append(f0 + s * df)
+                cut_g.append(np.full(len(seg), v))
         hits = []
         for index, (value, _, _) in enumerate(isos):
             s = (value - f0) / df
@@ -353,10 +377,13 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
             hits.append(np.where(crossing, np.clip(s, 0, 1), np.nan))
             cuts.append(hits[-1])
             cut_values.append(np.full(len(seg), value))
+            cut_g.append(g0 + hits[-1] * dg)
     cut = np.stack([np.zeros(len(seg))] + cuts + [np.ones(len(seg))], axis=1)
     cut_value = np.stack([f0] + cut_values + [f1], axis=1)
+    cut_gv = np.stack([g0] + cut_g + [g1], axis=1)
     by_s = np.argsort(cut, axis=1, kind="stable")  # NaN (no cut) last
     cut, cut_value = np.take_along_axis(cut, by_s, 1), np.take_along_axis(cut_value, by_s, 1)
+    cut_gv = np.take_along_axis(cut_gv, by_s, 1)
     # Events: volume pieces between consecutive cuts, and surface hits at cuts.
     lo = cut[:, :-1]
     hi = cut[:, 1:]
@@ -366,6 +393,8 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
     s_hi = hi[finite]
     f_lo = cut_value[:, :-1][finite]
     f_hi = cut_value[:, 1:][finite]
+    g_lo = cut_gv[:, :-1][finite]
+    g_hi = cut_gv[:, 1:][finite]
     events_t = []
     events_ray = []
     events_rgb = []
@@ -378,6 +407,11 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
         # tetvol's convention).
         ca = np.where((f_hi < f_lo)[:, None], _tf_eval(tf, f_lo, below=True), _tf_eval(tf, f_lo))
         cb = np.where((f_hi > f_lo)[:, None], _tf_eval(tf, f_hi, below=True), _tf_eval(tf, f_hi))
+        if emission is not None:   # the emission's ends, by the same one-sided rule on g
+            ea = np.where((g_hi < g_lo)[:, None], _tf_eval(e_tf, g_lo, below=True), _tf_eval(e_tf, g_lo))[:, :3]
+            eb = np.where((g_hi > g_lo)[:, None], _tf_eval(e_tf, g_hi, below=True), _tf_eval(e_tf, g_hi))[:, :3]
+        else:
+            ea = eb = np.zeros((len(length), 3))
         # Subdivide each piece until its optical depth is at most 1.
         depth_piece = 0.5 * (ca[:, 3] + cb[:, 3]) * length
         parts = np.maximum(1, np.ceil(depth_piece)).astype(np.int64)
@@ -387,6 +421,8 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
         u1 = (k + 1) / parts[rep]
         c0 = ca[rep] + (cb[rep] - ca[rep]) * u0[:, None]
         c1 = ca[rep] + (cb[rep] - ca[rep]) * u1[:, None]
+        e0 = ea[rep] + (eb[rep] - ea[rep]) * u0[:, None]
+        e1 = ea[rep] + (eb[rep] - ea[rep]) * u1[:, None]
         dl = length[rep] * (u1 - u0)
         nodes, weights = GAUSS[order]
         x = 0.5 * (nodes + 1)  # on [0, 1]
@@ -398,7 +434,8 @@ def render_reference(points, tets, values, camera_json, width, height, tf=None, 
         emit = np.zeros((len(dl), 3))
         for ch in range(3):
             col = c0[:, ch, None] + (c1[:, ch] - c0[:, ch])[:, None] * x
-            emit[:, ch] = dl * np.sum(w * col * tau_x * np.exp(-q), axis=1)
+            extra = e0[:, ch, None] + (e1[:, ch] - e0[:, ch])[:, None] * x
+            emit[:, ch] = dl * np.sum(w * (col * tau_x + extra) * np.exp(-q), axis=1)
         # Keyed by the piece's middle, so a surface at a piece boundary sorts between its neighbours.
         u_mid = 0.5 * (u0 + u1)
         events_t.append(t0[seg_idx][rep] + (t1 - t0)[seg_idx][rep] * (s_lo[rep] + (s_hi - s_lo)[rep] * u_mid))
