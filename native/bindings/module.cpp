@@ -422,15 +422,23 @@ PYBIND11_MODULE(_core, mod) {
     py::class_<Scene>(mod, "Scene")
         .def(py::init<>())
         .def("add", [](Scene& scene, std::shared_ptr<PreparedMesh> mesh, const std::string& field,
-                       DoubleArray tf_points, DoubleArray iso_values, DoubleArray iso_rgba, DoubleArray transform) {
+                       DoubleArray tf_points, DoubleArray iso_values, DoubleArray iso_rgba, DoubleArray transform,
+                       const std::string& emission_field, DoubleArray emission_points) {
             require_shape(tf_points, "tf points", {-1, 5});
             require_shape(iso_values, "isovalues", {-1});
             require_shape(iso_rgba, "isosurface colours", {iso_values.shape(0), 4});
+            require_shape(emission_points, "emission points", {-1, 5});
             TransferFunction tf(tf_points.data(), tf_points.shape(0));
             Isosurfaces iso(iso_values.data(), iso_rgba.data(), iso_values.shape(0));
-            return scene.add(std::move(mesh), field, std::move(tf), std::move(iso), affine_from(transform));
+            Emission emission;
+            if (emission_points.shape(0) > 0) {
+                emission.field = emission_field;
+                emission.radiance = TransferFunction(emission_points.data(), emission_points.shape(0));
+            }
+            return scene.add(std::move(mesh), field, std::move(tf), std::move(iso), affine_from(transform),
+                             std::move(emission));
         }, py::arg("mesh"), py::arg("field"), py::arg("tf_points"), py::arg("iso_values"), py::arg("iso_rgba"),
-           py::arg("transform"))
+           py::arg("transform"), py::arg("emission_field"), py::arg("emission_points"))
         .def("__len__", &Scene::size);
 
     py::class_<FrameSettings>(mod, "FrameSettings")

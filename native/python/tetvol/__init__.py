@@ -16,6 +16,7 @@ except ImportError as error:  # pragma: no cover - exercised only by broken inst
 from . import errors, progressive
 from .blackbody import blackbody
 from .camera import Camera
+from .emission import Emission
 from .errors import TetvolError
 from .grid import from_grid
 from .image import write_image
@@ -31,6 +32,7 @@ __version__ = _core.__version__
 __all__ = [
     "Camera",
     "DirectionalLight",
+    "Emission",
     "Isosurface",
     "MeshReport",
     "MeshSeries",

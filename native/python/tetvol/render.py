@@ -98,7 +98,7 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
            early_termination: float | None = 0.999, normals: str = "smooth", psi_size: int = 512,
            max_steps: int | None = None, tile_size: int | None = None, simd: bool = True,
            thin_polynomial: bool = True, samples: int = 1, depth: str = "ray", background=None,
-           on_tile: Callable[..., None] | None = None) -> RenderResult:
+           on_tile: Callable[..., None] | None = None, emission=None) -> RenderResult:
     """Ray-cast ``scene`` (a :class:`~tetvol.Scene`, or one mesh) through ``camera`` into a
     ``width`` x ``height`` image.
 
@@ -110,7 +110,8 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
     gradients) or ``"flat"`` (per tet). ``samples``: rays per pixel, a square number n^2 on a
     regular sub-pixel grid (box filter). ``depth``: ``"ray"`` (distance along each ray) or
     ``"camera"`` (along the camera's forward axis, as Blender's Z pass). ``background``: colour
-    (r, g, b[, a]) composited behind the image (None: transparent).
+    (r, g, b[, a]) composited behind the image (None: transparent). ``emission`` (for a mesh; a
+    scene's volumes carry theirs): a :class:`~tetvol.Emission` from a second field of the mesh.
     ``progress(fraction)``, ``cancel() -> bool`` and ``on_tile(x, y, width, height, rgba, depth)``
     are called on the calling thread while the frame renders; a cancelled frame returns promptly
     with ``cancelled=True``, and Ctrl-C stops a frame too. Preprocessing of a field is cached on its
@@ -124,9 +125,10 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
     if isinstance(scene, TetMesh):
         mesh = scene
         scene = Scene()
-        scene.add(mesh, field=field, tf=tf, isosurfaces=isosurfaces)
+        scene.add(mesh, field=field, tf=tf, isosurfaces=isosurfaces, emission=emission)
     elif isinstance(scene, Scene):
-        if tf is not None or field is not None or (isinstance(isosurfaces, (tuple, list)) and isosurfaces):
+        if tf is not None or field is not None or emission is not None or (
+                isinstance(isosurfaces, (tuple, list)) and isosurfaces):
             raise InvalidArgumentError("tf, isosurfaces and field belong to each volume of a Scene: pass them to "
                                        "Scene.add")
         mesh = None

@@ -118,6 +118,7 @@ class SceneVolume:
     tf: object
     isosurfaces: tuple
     transform: np.ndarray
+    emission: object = None
 
 
 def isosurface_arrays(isosurfaces) -> tuple:
@@ -152,17 +153,22 @@ class Scene:
         self._native = _core.Scene()
         self._volumes = []
 
-    def add(self, mesh, field: str | None = None, tf=None, isosurfaces=(), transform=None) -> int:
+    def add(self, mesh, field: str | None = None, tf=None, isosurfaces=(), transform=None, emission=None) -> int:
         """Adds ``mesh`` showing ``field`` (None: its first) through ``tf`` (a
         :class:`~tetvol.TransferFunction`, or None for isosurfaces only) and ``isosurfaces``, placed by
-        ``transform``, a 4x4 affine object-to-world matrix (None: the identity). Returns the volume's
-        index."""
+        ``transform``, a 4x4 affine object-to-world matrix (None: the identity); ``emission``
+        (a :class:`~tetvol.Emission`): light from a second point field of the mesh. Returns the
+        volume's index."""
+        from .emission import Emission
         from .mesh import TetMesh
         from .transfer import TransferFunction
         if not isinstance(mesh, TetMesh):
             raise InvalidArgumentError(f"scene volume: mesh must be a TetMesh, got {type(mesh).__name__}")
         if tf is not None and not isinstance(tf, TransferFunction):
             raise InvalidArgumentError(f"scene volume: tf must be a TransferFunction or None, got {type(tf).__name__}")
+        if emission is not None and not isinstance(emission, Emission):
+            raise InvalidArgumentError(f"scene volume: emission must be an Emission or None, got "
+                                       f"{type(emission).__name__}")
         field = mesh.resolve_field(field)
         items, iso_values, iso_rgba = isosurface_arrays(isosurfaces)
         if transform is None:
@@ -177,9 +183,11 @@ class Scene:
                 raise InvalidArgumentError(f"scene volume transform: expected a 4x4 matrix, got shape {matrix.shape}")
         points = tf.points if tf is not None else np.zeros((0, 5))
         index = self._native.add(mesh._native, field, np.ascontiguousarray(points, dtype=np.float64), iso_values,
-                                 iso_rgba, np.ascontiguousarray(matrix))
+                                 iso_rgba, np.ascontiguousarray(matrix),
+                                 emission.field if emission is not None else "",
+                                 emission.native_points() if emission is not None else np.zeros((0, 5)))
         matrix.setflags(write=False)
-        self._volumes.append(SceneVolume(mesh, field, tf, items, matrix))
+        self._volumes.append(SceneVolume(mesh, field, tf, items, matrix, emission))
         return index
 
     @classmethod

@@ -57,6 +57,23 @@ def _sequence(value, name: str) -> list:
     raise InvalidArgumentError(f"{name}: expected a list, got {type(value).__name__} {value!r}")
 
 
+def control_rows(points, what: str, names: tuple) -> list:
+    """Control points as lists of finite floats, ``len(names)`` each; errors name the point
+    (``what`` point i) and the number."""
+    rows = []
+    shape = ", ".join(names)
+    for index, point in enumerate(_sequence(points, f"{what} points")):
+        label = f"{what} point {index}"
+        try:
+            items = _sequence(point, label)
+        except InvalidArgumentError:
+            raise InvalidArgumentError(f"{label}: expected ({shape}), got {point!r}") from None
+        if len(items) != len(names):
+            raise InvalidArgumentError(f"{label}: expected {len(names)} numbers ({shape}), got {len(items)}")
+        rows.append([finite(x, f"{label} {name}") for x, name in zip(items, names)])
+    return rows
+
+
 class TransferFunction:
     """Control points ``(value, r, g, b, extinction)``, kept sorted by value.
 
@@ -68,18 +85,7 @@ class TransferFunction:
     """
 
     def __init__(self, points: Iterable[Sequence[float]]):
-        rows = []
-        for index, point in enumerate(_sequence(points, "transfer function points")):
-            what = f"transfer function point {index}"
-            try:
-                items = _sequence(point, what)
-            except InvalidArgumentError:
-                raise InvalidArgumentError(f"{what}: expected (value, r, g, b, extinction), got {point!r}") from None
-            if len(items) != 5:
-                raise InvalidArgumentError(
-                    f"{what}: expected 5 numbers (value, r, g, b, extinction), got {len(items)}")
-            rows.append([finite(x, f"{what} {field}")
-                         for x, field in zip(items, ("value", "r", "g", "b", "extinction"))])
+        rows = control_rows(points, "transfer function", ("value", "r", "g", "b", "extinction"))
         if not rows:
             raise InvalidArgumentError("a transfer function needs at least one control point")
         rows.sort(key=lambda r: r[0])  # stable: equal values keep their order (a step)

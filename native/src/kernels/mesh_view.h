@@ -64,6 +64,9 @@ struct MeshView {
     // that value (kernels/tet_walk.h), so a segment is constant and a face
     // between tets is the jump it is; the vertex scalars are not read.
     const float* cell_values = nullptr;
+    // An emission field (a second point field, kernels/emission_integral.h): its value per
+    // render vertex in w (the records the frame builds for that field), else null.
+    const Vec4f* emission_verts = nullptr;
     int32_t num_verts = 0;
     const BoundaryFace* faces = nullptr;   // in BVH leaf order
     const int32_t* face_adjacent = nullptr;  // 3 per face: the boundary face across edge (v[j], v[j+1]), or -1

@@ -50,10 +50,21 @@ TETVOL_HD inline float depth_step(float a, float b, float u, float budget) {
 }
 
 // Composites one piece of length `length` holding `n` overlapping media into
-// acc (premultiplied colour and transmittance, front to back).
-TETVOL_HD inline void integrate_overlap_piece(float length, int32_t n, const MediumEnds* media, Radiance& acc) {
+// acc (premultiplied colour and transmittance, front to back). `extra`, when
+// given, is radiance per unit length of its own (an emission field: front in
+// extra[0], back in extra[1]) going linearly along the piece and added to the
+// media's colour times extinction.
+TETVOL_HD inline void integrate_overlap_piece(float length, int32_t n, const MediumEnds* media, Radiance& acc,
+                                              const Vec3f* extra = nullptr) {
     // Emission E(u) = e0 + e1 u + e2 u^2 per channel (units of 1/u: times D).
     float e0[3] = {0, 0, 0}, e1[3] = {0, 0, 0}, e2[3] = {0, 0, 0};
+    if (extra) {
+        const float ef[3] = {extra[0].x, extra[0].y, extra[0].z}, eb[3] = {extra[1].x, extra[1].y, extra[1].z};
+        for (int c = 0; c < 3; ++c) {
+            e0[c] = ef[c] * length;
+            e1[c] = (eb[c] - ef[c]) * length;
+        }
+    }
     float a = 0.0f, b = 0.0f;
     for (int32_t i = 0; i < n; ++i) {
         const Vec4f& f = media[i].front;
@@ -69,7 +80,16 @@ TETVOL_HD inline void integrate_overlap_piece(float length, int32_t n, const Med
             e2[c] += (cb[c] - cf[c]) * (t1 - t0);
         }
     }
-    if (!(a + b > 0.0f)) return;
+    if (!(a + b > 0.0f)) {
+        // No extinction: the emission's own integral, D (E(0) + E(1)) / 2 (the media emit nothing).
+        if (extra) {
+            const float trans = acc.transmittance;
+            acc.r += trans * (e0[0] + 0.5f * e1[0]);
+            acc.g += trans * (e0[1] + 0.5f * e1[1]);
+            acc.b += trans * (e0[2] + 0.5f * e1[2]);
+        }
+        return;
+    }
     a = a < 1e30f ? a : 1e30f;
     b = b < 1e30f ? b : 1e30f;
     constexpr float kNodes[4] = {0.0694318442029737f, 0.3300094782075719f, 0.6699905217924281f,

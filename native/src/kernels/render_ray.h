@@ -21,6 +21,7 @@
 #include "../common/vec.h"
 #include "boundary_query.h"
 #include "camera.h"
+#include "emission_integral.h"
 #include "mesh_view.h"
 #include "ray_frame.h"
 #include "shading.h"
@@ -40,6 +41,9 @@ enum class NormalMode : int32_t { Smooth = 0, Flat = 1 };
 struct RenderParams {
     IntegrationParams integration;
     TfView tf;  // tf.n == 0: no volume, isosurfaces only
+    // An emission field's E(g) (radiance per unit length in rgbt.xyz; w unused), read from
+    // MeshView::emission_verts; n == 0: none (kernels/emission_integral.h).
+    TfView emission;
     IsoView iso;
     ShadingParams shading;
     NormalMode normals = NormalMode::Smooth;
@@ -249,6 +253,20 @@ TETVOL_HD TETVOL_INLINE bool touches_again(int32_t last_iso, float last_t, int32
     return iso == last_iso && t_hit - last_t <= touch;
 }
 
+// The emission field at a step's entry and exit: the walk's face weights on its values
+// (face_value, as the walk takes the first field).
+TETVOL_HD inline void emission_ends(const MeshView& m, const WalkState& w, const WalkExit& x, float& g0, float& g1) {
+    const Vec4f* g = m.emission_verts;
+    float t, f, bary[3];
+    face_point(w.a, w.b, w.c, w.e_ab, w.e_bc, w.e_ca, t, f, bary);
+    g0 = face_value(g[w.a.id].w, g[w.b.id].w, g[w.c.id].w, bary[0], bary[1], bary[2]);
+    const ProjVertex* face[3] = {&w.a, &w.b, &w.c};
+    const int e = x.u_index, e1 = e == 2 ? 0 : e + 1;
+    g1 = face_value(g[w.n.id].w, g[face[e]->id].w, g[face[e1]->id].w, x.w_apex, x.w_u, x.w_v);
+    // A degenerate exit (weights not finite) falls back to the entry, as the walk's f does.
+    if (!(fabsf(x.w_apex) + fabsf(x.w_u) + fabsf(x.w_v) < 1e30f)) g1 = g0;
+}
+
 // Front-to-back compositing along one ray: volume pieces and surface hits.
 template <IntegrationMode Mode>
 struct RayIntegrator {
@@ -262,6 +280,7 @@ struct RayIntegrator {
     bool done = false;
     bool cursor_valid = false;
     TfCursor cursor;
+    TfCursor ecursor;     // the emission field's, with an emission field
     int32_t last_iso = -1;
     float last_iso_t = 0.0f;
     float touch = 0.0f;   // "one point" for a ray touching a surface, in t (see surface)
@@ -281,10 +300,16 @@ struct RayIntegrator {
         last_iso_t = 0.0f;
     }
 
-    TETVOL_HD void integrate_to(float length, float f_end) {
+    TETVOL_HD void integrate_to(float length, float f_end, float g_end) {
         const RenderParams& p = *params;
-        if (p.tf.n > 0) integrate_range<Mode>(p.tf, p.integration.psi, length, f_end, cursor, acc);
+        if (p.tf.n == 0) return;
+        if (p.emission.n > 0)
+            integrate_range_emitting<Mode>(p.tf, p.emission, p.integration.psi, length, f_end, g_end, cursor, ecursor,
+                                           acc);
+        else
+            integrate_range<Mode>(p.tf, p.integration.psi, length, f_end, cursor, acc);
     }
+
 
     TETVOL_HD void surface(const WalkState& w, const WalkExit& x, int32_t iso, float s, float t_hit) {
         // A ray touching the surface at one point (rising to the isovalue at a face, edge or vertex
@@ -314,6 +339,10 @@ struct RayIntegrator {
         // A cell field is constant per tet and jumps at its faces: the cursor moves to this tet's value.
         if (mesh->cell_values && cursor_valid && p.tf.n > 0 && w.f_in != cursor.f)
             cursor = tf_jump(p.tf, cursor, w.f_in);
+        if (p.emission.n > 0) {
+            segment_general(w, x);
+            return;
+        }
         const float t0 = w.t_in, t1 = x.t_out, f1 = x.f_out;
         if (cursor_valid && t0 >= t_near && t1 <= t_far && !any_crossing(w.f_in, f1)) {  // the common case
             if (p.tf.n > 0) {
@@ -331,6 +360,9 @@ struct RayIntegrator {
         const float t0 = w.t_in, t1 = x.t_out, f0 = w.f_in, f1 = x.f_out;
         const float len = t1 - t0;
         const float df = f1 - f0;
+        float g0 = 0.0f, g1 = 0.0f;
+        if (p.emission.n > 0) emission_ends(*mesh, w, x, g0, g1);
+        const float dg = g1 - g0;
         float s_lo = 0.0f, s_hi = 1.0f;
         if (t0 < t_near) s_lo = len > 0.0f ? (t_near - t0) / len : 1.0f;
         if (t1 > t_far) s_hi = len > 0.0f ? (t_far - t0) / len : 0.0f;
@@ -341,6 +373,7 @@ struct RayIntegrator {
         if (p.tf.n > 0) {
             if (s_lo > 0.0f) cursor = tf_locate(p.tf, f0 + s_lo * df);
             else if (!cursor_valid) cursor = tf_locate(p.tf, f0);
+            if (p.emission.n > 0) ecursor = tf_locate(p.emission, s_lo > 0.0f ? g0 + s_lo * dg : g0);
         }
         cursor_valid = true;
         float s_cur = s_lo;
@@ -354,7 +387,7 @@ struct RayIntegrator {
                 if (!crosses_isovalue<Scalar>(f0, f1, c)) continue;
                 const float s = c == f1 ? 1.0f : clamp01((c - f0) / df);
                 if (s < s_lo || s > s_hi) continue;
-                integrate_to(len * (s - s_cur), c);
+                integrate_to(len * (s - s_cur), c, s == 1.0f ? g1 : g0 + s * dg);
                 const float t_hit = s == 1.0f ? t1 : t0 + s * len;
                 surface(w, x, i, s, t_hit);
                 s_cur = s;
@@ -365,7 +398,7 @@ struct RayIntegrator {
             }
         }
         const float f_hi = s_hi == 1.0f ? f1 : f0 + s_hi * df;
-        integrate_to(len * (s_hi - s_cur), f_hi);
+        integrate_to(len * (s_hi - s_cur), f_hi, s_hi == 1.0f ? g1 : g0 + s_hi * dg);
         if (s_hi < 1.0f) cursor_valid = false;
         done = opaque_enough();
     }

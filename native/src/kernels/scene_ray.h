@@ -67,6 +67,7 @@ struct ClusterWalk {
     int32_t last_iso;
     float last_iso_t;
     TfCursor cursor;  // the transfer function's interval the walk's scalar was last on
+    float g_in = 0.0f, g_out = 0.0f;  // the emission field at the step's ends, with one
 
     // Finds the exit of the current tet; false once the walk is over.
     TETVOL_HD bool peek() {
@@ -78,6 +79,7 @@ struct ClusterWalk {
         walk_exit<Scalar>(tracer.walk, x, next);
         tracer.degenerate += x.degenerate ? 1u : 0u;
         ++tracer.steps;
+        if (tracer.params->emission.n > 0) emission_ends(*tracer.mesh, tracer.walk, x, g_in, g_out);
         return true;
     }
     TETVOL_HD bool advance() { return tracer.advance(x, next) && peek(); }
@@ -90,6 +92,14 @@ struct ClusterWalk {
         if (t <= t0 || !(t1 > t0)) return tracer.walk.f_in;
         if (t >= t1) return x.f_out;
         return tracer.walk.f_in + (t - t0) / (t1 - t0) * (x.f_out - tracer.walk.f_in);
+    }
+
+    // The emission field at depth t of the current step, likewise.
+    TETVOL_HD float emission_at(float t) const {
+        const float t0 = tracer.walk.t_in, t1 = x.t_out;
+        if (t <= t0 || !(t1 > t0)) return g_in;
+        if (t >= t1) return g_out;
+        return g_in + (t - t0) / (t1 - t0) * (g_out - g_in);
     }
 };
 
@@ -144,6 +154,28 @@ TETVOL_HD inline float next_span_event(const RenderParams& p, float fa, float fb
             best = s;
             iso = i;
             value = c;
+        }
+    }
+    return best;
+}
+
+// The next place s in [s_from, 1], s > s_after, where a field going from fa to fb meets a control
+// value of `tf` strictly inside the span (an emission field's events); value receives the control
+// value. 2: none.
+TETVOL_HD inline float next_control_event(const TfView& tf, float fa, float fb, float s_after, float s_from,
+                                          float& value) {
+    float best = 2.0f;
+    const float df = fb - fa;
+    if (df == 0.0f) return best;
+    const float inv = 1.0f / df;
+    const float lo = fa < fb ? fa : fb, hi = fa < fb ? fb : fa;
+    for (int32_t i = 0; i < tf.n; ++i) {
+        const float v = tf.values[i];
+        if (!(lo < v && v < hi)) continue;
+        const float s = (v - fa) * inv;
+        if (s > s_after && s >= s_from && s < best) {
+            best = s;
+            value = v;
         }
     }
     return best;
@@ -217,21 +249,25 @@ TETVOL_HD TETVOL_NOINLINE void trace_cluster(const InstanceView* scene, const in
         const float t_hi = t_next < t_far ? t_next : t_far;
         if (t_hi > t_lo) {
             int32_t cover[kMaxOverlap];
-            float fa[kMaxOverlap], fb[kMaxOverlap];
+            float fa[kMaxOverlap], fb[kMaxOverlap], ga[kMaxOverlap], gb[kMaxOverlap];
             int32_t nc = 0;
+            bool emits = false;
             for (int32_t k = 0; k < live; ++k) {
                 const ClusterWalk<Mode>& w = walks[k];
                 if (w.t_in() <= t_lo && w.t_out() >= t_hi && w.t_out() > w.t_in()) {
                     cover[nc] = k;
                     fa[nc] = w.scalar_at(t_lo);
                     fb[nc] = w.scalar_at(t_hi);
+                    ga[nc] = w.emission_at(t_lo);
+                    gb[nc] = w.emission_at(t_hi);
+                    emits = emits || w.tracer.params->emission.n > 0;
                     ++nc;
                 }
             }
             // The common span: no walk's scalar meets a control value or an
             // isovalue in it (each stays on the open interval of its transfer
             // function that it is on): one piece.
-            bool plain = true;
+            bool plain = !emits;   // an emission field takes the event loop (its own control values cut)
             MediumEnds plain_media[kMaxOverlap];
             int32_t plain_n = 0;
             for (int32_t c = 0; c < nc && plain; ++c) {
@@ -256,36 +292,65 @@ TETVOL_HD TETVOL_NOINLINE void trace_cluster(const InstanceView* scene, const in
             }
             // s_last[c]: the last event of walk c already handled (events of
             // several walks at one place are handled one after the other).
-            float s_cur = 0.0f, f_cur[kMaxOverlap], s_last[kMaxOverlap];
+            float s_cur = 0.0f, f_cur[kMaxOverlap], g_cur[kMaxOverlap], s_last[kMaxOverlap];
             for (int32_t c = 0; c < nc; ++c) {
                 f_cur[c] = fa[c];
+                g_cur[c] = ga[c];
                 s_last[c] = -1.0f;
             }
             const float span = t_hi - t_lo;
             while (nc > 0 && !done) {
                 float s_ev = 1.0f, ev_value = 0.0f;
                 int32_t ev_walk = -1, ev_iso = -1;
+                bool ev_emission = false;   // the event is an emission control value (ev_value: g there)
                 for (int32_t c = 0; c < nc; ++c) {
+                    const RenderParams& p = *walks[cover[c]].tracer.params;
                     int32_t iso;
                     float value;
-                    const float s = next_span_event(*walks[cover[c]].tracer.params, fa[c], fb[c], s_last[c], s_cur,
-                                                    iso, value);
+                    const float s = next_span_event(p, fa[c], fb[c], s_last[c], s_cur, iso, value);
                     if (s < s_ev || (s == s_ev && iso >= 0 && ev_iso < 0)) {
                         s_ev = s;
                         ev_walk = c;
                         ev_iso = iso;
                         ev_value = value;
+                        ev_emission = false;
+                    }
+                    if (p.emission.n > 0) {
+                        const float s_g = next_control_event(p.emission, ga[c], gb[c], s_last[c], s_cur, value);
+                        if (s_g < s_ev) {
+                            s_ev = s_g;
+                            ev_walk = c;
+                            ev_iso = -1;
+                            ev_value = value;
+                            ev_emission = true;
+                        }
                     }
                 }
                 // The piece [s_cur, s_ev]: every covering medium is linear on it.
                 MediumEnds media[kMaxOverlap];
                 int32_t nm = 0;
-                float f_ev[kMaxOverlap];
+                float f_ev[kMaxOverlap], g_ev[kMaxOverlap];
+                Vec3f extra[2] = {Vec3f{0, 0, 0}, Vec3f{0, 0, 0}};
+                bool any_extra = false;
                 for (int32_t c = 0; c < nc; ++c) {
                     const RenderParams& p = *walks[cover[c]].tracer.params;
                     // The walk whose value ends the piece lands on it exactly.
-                    const float f1 = c == ev_walk ? ev_value : (s_ev == 1.0f ? fb[c] : fa[c] + s_ev * (fb[c] - fa[c]));
+                    const bool lands = c == ev_walk && s_ev < 2.0f;
+                    const float f1 = lands && !ev_emission ? ev_value
+                                                           : (s_ev == 1.0f ? fb[c] : fa[c] + s_ev * (fb[c] - fa[c]));
+                    const float g1 = lands && ev_emission ? ev_value
+                                                          : (s_ev == 1.0f ? gb[c] : ga[c] + s_ev * (gb[c] - ga[c]));
                     f_ev[c] = f1;
+                    g_ev[c] = g1;
+                    if (p.emission.n > 0) {
+                        const float inside = 0.5f * (g_cur[c] + g1);
+                        const Vec4f ef = tf_on_interval_of(p.emission, inside, g_cur[c]);
+                        const Vec4f eb = tf_on_interval_of(p.emission, inside, g1);
+                        extra[0] = Vec3f{extra[0].x + ef.x, extra[0].y + ef.y, extra[0].z + ef.z};
+                        extra[1] = Vec3f{extra[1].x + eb.x, extra[1].y + eb.y, extra[1].z + eb.z};
+                        any_extra = any_extra || ef.x != 0.0f || ef.y != 0.0f || ef.z != 0.0f || eb.x != 0.0f ||
+                                    eb.y != 0.0f || eb.z != 0.0f;
+                    }
                     if (p.tf.n == 0) continue;
                     const int32_t idx = tf_interval_of(p.tf, 0.5f * (f_cur[c] + f1));
                     const Vec4f front = tf_on_interval(p.tf, idx, f_cur[c]);
@@ -294,13 +359,18 @@ TETVOL_HD TETVOL_NOINLINE void trace_cluster(const InstanceView* scene, const in
                 }
                 if (ev_walk >= 0) s_last[ev_walk] = s_ev;
                 const float length = span * (s_ev - s_cur);
-                if (nm == 1) {
+                if (any_extra) {
+                    integrate_overlap_piece(length, nm, media, acc, extra);
+                } else if (nm == 1) {
                     integrate_piece<Scalar, Mode>(frame_params.integration.psi, length, media[0].front,
                                                   media[0].back, acc);
                 } else if (nm > 1) {
                     integrate_overlap_piece(length, nm, media, acc);
                 }
-                for (int32_t c = 0; c < nc; ++c) f_cur[c] = f_ev[c];
+                for (int32_t c = 0; c < nc; ++c) {
+                    f_cur[c] = f_ev[c];
+                    g_cur[c] = g_ev[c];
+                }
                 if (1.0f - acc.transmittance >= threshold) done = true;
                 if (ev_iso >= 0 && !done) {
                     ClusterWalk<Mode>& w = walks[cover[ev_walk]];

@@ -85,6 +85,8 @@ struct Medium {
 
 bool same_place(const SceneVolume& a, const SceneVolume& b) {
     if (a.mesh != b.mesh || a.field != b.field || a.tf.points() != b.tf.points()) return false;
+    if (a.emission.field != b.emission.field || a.emission.radiance.points() != b.emission.radiance.points())
+        return false;
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 4; ++c)
             if (a.object_to_world.m[r][c] != b.object_to_world.m[r][c]) return false;
@@ -161,6 +163,14 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     check_settings(settings, camera);
     FrameResult result;
     result.backend = choose_backend(settings.backend);
+    bool any_emission = false;
+    for (const SceneVolume& v : scene.volumes()) any_emission = any_emission || !v.emission.radiance.empty();
+    if (any_emission && result.backend == Backend::Cuda) {
+        // The CUDA backend does not read emission fields yet: automatic choice takes the CPU.
+        if (settings.backend == Backend::Cuda)
+            fail(ErrorKind::Device, "backend 'cuda' does not render emission fields yet; use backend 'cpu'");
+        result.backend = Backend::Cpu;
+    }
     const int threads = resolve_thread_count(settings.threads);
     const auto setup_start = Clock::now();
 
@@ -187,7 +197,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
 
     const std::vector<Medium> media = coalesce(scene);
     const int32_t n = static_cast<int32_t>(media.size());
-    std::vector<ShadingTables> tables(static_cast<size_t>(n));
+    std::vector<ShadingTables> tables(static_cast<size_t>(n)), emission_tables(static_cast<size_t>(n));
     std::set<const PreparedMesh*> distinct;
     double bytes = 0.0;
     for (int32_t i = 0; i < n; ++i) {
@@ -205,6 +215,17 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
             for (int c = 0; c < 3; ++c) norm += v.object_to_world.m[r][c] * v.object_to_world.m[r][c];
         tables[i] = make_tables(v.tf, media[i].isosurfaces, field.value_scale,
                                 volume_extinction_cap(length(extent) * std::sqrt(norm)), media[i].count);
+        const PreparedField* emission_field = nullptr;
+        if (!v.emission.radiance.empty()) {
+            emission_field = &mesh.field(v.emission.field, threads, false, &built);
+            result.field_seconds += built;
+            // Coalesced copies in one place emit as many times over (their extinctions add likewise).
+            std::vector<double> radiance = v.emission.radiance.points();
+            for (size_t k = 0; k < radiance.size(); k += 5)
+                for (size_t c = 1; c <= 3; ++c) radiance[k + c] *= media[i].count;
+            emission_tables[i] = make_tables(TransferFunction(radiance.data(), v.emission.radiance.size()),
+                                             Isosurfaces(), emission_field->value_scale, 0.0);
+        }
         if (distinct.insert(&mesh).second) {
             result.tets += mesh.num_tets();
             bytes += mesh.bytes_per_tet() * static_cast<double>(mesh.num_tets());
@@ -212,6 +233,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
 
         InstanceView iv;
         iv.mesh = mesh.view(field);
+        if (emission_field) iv.mesh.emission_verts = emission_field->verts.data();
         iv.frame = make_local_frame(compose(mesh.local_from_object(), v.world_to_object));
         RenderParams& p = iv.params;
         p.integration.mode = settings.mode;
@@ -222,6 +244,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         if (!settings.thin_polynomial) p.integration.psi.thin_depth = -1.0f;
         p.tf = tables[i].tf();
         p.iso = tables[i].iso();
+        if (emission_field) p.emission = emission_tables[i].tf();
         p.shading = settings.shading;
         p.normals = settings.normals;
         p.opacity_threshold = settings.opacity_threshold;

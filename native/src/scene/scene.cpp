@@ -106,13 +106,24 @@ IsoView ShadingTables::iso() const {
 }
 
 int32_t Scene::add(std::shared_ptr<PreparedMesh> mesh, const std::string& field, TransferFunction tf,
-                   Isosurfaces isosurfaces, const Affine3d& object_to_world) {
+                   Isosurfaces isosurfaces, const Affine3d& object_to_world, Emission emission) {
     if (!mesh) fail(ErrorKind::InvalidArgument, "scene volume: no mesh");
     const bool cells = mesh->mesh().require_field(field);  // raises, naming the fields the mesh has
     if (cells && isosurfaces.size() > 0)
         fail(ErrorKind::InvalidArgument, "field '", field, "' is cell data (constant in each tet, jumping at faces): "
              "it has no isosurfaces; average it to the points (TetMesh.cell_data_to_points, or "
              "tetvol.load(..., cell_data=\"points\")) for those");
+    if (!emission.radiance.empty()) {
+        if (tf.empty())
+            fail(ErrorKind::InvalidArgument, "an emission field needs a transfer function on '", field,
+                 "' (its extinction; one of zero extinction for light alone)");
+        if (mesh->mesh().require_field(emission.field))
+            fail(ErrorKind::InvalidArgument, "emission field '", emission.field, "' is cell data: an emission field "
+                 "is a point field (average it to the points with TetMesh.cell_data_to_points)");
+        if (cells)
+            fail(ErrorKind::InvalidArgument, "field '", field, "' is cell data: a volume with an emission field "
+                 "renders point fields only (average it to the points with TetMesh.cell_data_to_points)");
+    }
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 4; ++c)
             if (!std::isfinite(object_to_world.m[r][c]))
@@ -132,6 +143,7 @@ int32_t Scene::add(std::shared_ptr<PreparedMesh> mesh, const std::string& field,
     v.field = field;
     v.tf = std::move(tf);
     v.isosurfaces = std::move(isosurfaces);
+    v.emission = std::move(emission);
     v.object_to_world = object_to_world;
     v.world_to_object = inverse(object_to_world);
     m_volumes.push_back(std::move(v));

@@ -83,11 +83,21 @@ ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurf
 // resolution of its positions; at most 1e37 (float's range, with room).
 double volume_extinction_cap(double size);
 
+// Light of its own from a second point field of the volume's mesh: control
+// points (value, r, g, b) of radiance per unit length, piecewise linear in that
+// field and held at the ends (kernels/emission_integral.h). Kept as a transfer
+// function of zero extinction, so the frame builds its table the same way.
+struct Emission {
+    std::string field;
+    TransferFunction radiance;   // empty: none
+};
+
 struct SceneVolume {
     std::shared_ptr<PreparedMesh> mesh;
     std::string field;
     TransferFunction tf;
     Isosurfaces isosurfaces;
+    Emission emission;
     Affine3d object_to_world;
     Affine3d world_to_object;
 };
@@ -97,7 +107,7 @@ public:
     // Adds a volume and returns its index. object_to_world: the 3 x 4 rows of
     // an affine map (finite, invertible). Raises Error naming what is wrong.
     int32_t add(std::shared_ptr<PreparedMesh> mesh, const std::string& field, TransferFunction tf,
-                Isosurfaces isosurfaces, const Affine3d& object_to_world);
+                Isosurfaces isosurfaces, const Affine3d& object_to_world, Emission emission = {});
 
     const std::vector<SceneVolume>& volumes() const { return m_volumes; }
     int32_t size() const { return static_cast<int32_t>(m_volumes.size()); }

@@ -1,0 +1,68 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Light of a volume's own from a second field: fire's flame or temperature glowing where the smoke
+that absorbs may be thin."""
+from __future__ import annotations
+
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from . import _core
+from ._checks import finite
+from .errors import InvalidArgumentError
+from .transfer import control_rows
+
+
+class Emission:
+    """Radiance per unit length from the point field ``field`` of the volume's mesh: control points
+    ``(value, r, g, b)``, piecewise linear in the field and held at the ends (two points may share a
+    value to make a step), times ``scale``. It adds to the transfer function's colour times
+    extinction; the extinction stays the transfer function's, on the volume's own field (a
+    transfer function of zero extinction gives light alone). Pass it to :meth:`tetvol.Scene.add` or
+    :func:`tetvol.render`. Both fields are linear in each tet, so the exact mode integrates the
+    light in closed form per piece (Gauss–Legendre, exact to float); ``preint`` does the same on the
+    pieces that emit from the field.
+    """
+
+    def __init__(self, field: str, points: Iterable[Sequence[float]], scale: float = 1.0):
+        if not isinstance(field, str) or not field:
+            raise InvalidArgumentError(f"emission field: expected the name of a point field, got {field!r}")
+        factor = finite(scale, "emission scale")
+        if factor < 0:
+            raise InvalidArgumentError(f"emission scale must be >= 0, got {scale!r}")
+        rows = control_rows(points, "emission", ("value", "r", "g", "b"))
+        for index, row in enumerate(rows):
+            if min(row[1:]) < 0:
+                raise InvalidArgumentError(f"emission point {index}: radiance must be >= 0, got {row[1:]}")
+        if not rows:
+            raise InvalidArgumentError("an emission needs at least one control point")
+        rows.sort(key=lambda r: r[0])  # stable: equal values keep their order (a step)
+        self.field = field
+        self.scale = factor
+        self._points = np.array(rows, dtype=np.float64)
+        _core.check_transfer_function(self.native_points())
+
+    @property
+    def points(self) -> np.ndarray:
+        """(K, 4) array of (value, r, g, b), sorted by value, before ``scale``."""
+        return self._points.copy()
+
+    def native_points(self) -> np.ndarray:
+        """(K, 5) rows (value, r, g, b, 0) with ``scale`` applied: the core's table of zero extinction."""
+        out = np.zeros((len(self._points), 5))
+        out[:, :4] = self._points
+        out[:, 1:4] *= self.scale
+        return out
+
+    def evaluate(self, values) -> np.ndarray:
+        """(..., 3) radiance per unit length at the given field values."""
+        v = np.asarray(values, dtype=np.float64)
+        return np.stack([np.interp(v, self._points[:, 0], self._points[:, c]) * self.scale for c in (1, 2, 3)],
+                        axis=-1)
+
+    def __eq__(self, other) -> bool:
+        return (isinstance(other, Emission) and self.field == other.field and self.scale == other.scale
+                and np.array_equal(self._points, other._points))
+
+    def __repr__(self) -> str:
+        return f"Emission({self.field!r}, {self._points.tolist()}, scale={self.scale!r})"

@@ -1,0 +1,158 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Emission from a second field (tetvol.Emission): closed forms on boxes (constant extinction under a
+linear emission field, emission alone), random volumes against the float64 reference in both modes,
+the overlapping-media path against the one-volume path, coalesced duplicates, and bad input."""
+import math
+
+import numpy as np
+import pytest
+
+import tetvol
+from tetvol import reference
+from tetvol.errors import InvalidArgumentError
+
+MODES = ("exact", "preint")
+
+
+def grid_mesh(shape, spacing, fields):
+    """A grid's 6-split with the named point fields given as functions of the points."""
+    m = np.eye(4)
+    m[:3, :3] = np.diag(spacing)
+    base = tetvol.from_grid(np.zeros(shape), m)
+    pts = base.points
+    return tetvol.TetMesh(pts, base.tets, {name: f(pts) for name, f in fields.items()})
+
+
+def along_x_camera(size):
+    centre = size / 2
+    return {"projection": "orthographic", "eye": [-2.0, centre[1], centre[2]], "target": [0.0, centre[1], centre[2]],
+            "up": [0.0, 0.0, 1.0], "height": 0.8 * min(size[1], size[2])}
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("seed", range(5))
+def test_constant_extinction_under_a_linear_emission_field(mode, seed):
+    rng = np.random.default_rng(seed)
+    shape, spacing = tuple(int(n) for n in rng.integers(3, 7, 3)), rng.uniform(0.2, 0.6, 3)
+    size = (np.array(shape) - 1) * spacing
+    g_entry, gamma = rng.uniform(0.5, 2.0), rng.uniform(-0.4, 0.4)
+    mesh = grid_mesh(shape, spacing, {"d": lambda p: np.ones(len(p)), "g": lambda p: g_entry + gamma * p[:, 0]})
+    k, colour, e = rng.uniform(0.1, 3.0), rng.uniform(0, 1, 3), rng.uniform(0, 2, 3)
+    tf = tetvol.TransferFunction([(0.0, *colour, k), (2.0, *colour, k)])
+    lo, hi = -10.0, 10.0
+    emission = tetvol.Emission("g", [(lo, *(e * lo).clip(0)), (0.0, 0, 0, 0), (hi, *(e * hi))])
+    result = tetvol.render(mesh, tetvol.Camera.from_json(along_x_camera(size)), 6, 6, tf=tf, field="d",
+                           emission=emission, mode=mode, early_termination=None)
+    length = size[0]
+    decay = math.exp(-k * length)
+    want = colour * (1 - decay) + e * (g_entry * (1 - decay) / k + gamma * (1 - decay * (1 + k * length)) / k ** 2)
+    assert np.abs(result.rgba[..., :3] - want).max() < 2e-5 * max(1.0, want.max())
+    assert np.abs(result.rgba[..., 3] - (1 - decay)).max() < 2e-6
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_emission_alone_is_its_path_integral(mode):
+    rng = np.random.default_rng(9)
+    for _ in range(5):
+        shape, spacing = tuple(int(n) for n in rng.integers(3, 7, 3)), rng.uniform(0.2, 0.6, 3)
+        size = (np.array(shape) - 1) * spacing
+        g_entry, gamma = rng.uniform(0.5, 2.0), rng.uniform(-0.4, 0.4)
+        mesh = grid_mesh(shape, spacing, {"d": lambda p: np.zeros(len(p)), "g": lambda p: g_entry + gamma * p[:, 0]})
+        e = rng.uniform(0, 2, 3)
+        tf = tetvol.TransferFunction([(0.0, 1, 1, 1, 0.0)])   # no extinction: light alone
+        emission = tetvol.Emission("g", [(0.0, 0, 0, 0), (10.0, *(10 * e))])
+        result = tetvol.render(mesh, tetvol.Camera.from_json(along_x_camera(size)), 5, 5, tf=tf, field="d",
+                               emission=emission, mode=mode)
+        want = e * (g_entry * size[0] + 0.5 * gamma * size[0] ** 2)
+        assert np.abs(result.rgba[..., :3] - want).max() < 2e-5 * max(1.0, want.max())
+        assert np.all(result.rgba[..., 3] == 0.0)
+
+
+def random_fire(rng):
+    shape, spacing = tuple(int(n) for n in rng.integers(4, 8, 3)), rng.uniform(0.2, 0.4, 3)
+    a, b = rng.uniform(1, 3, 3), rng.uniform(0, 6, 3)
+    mesh = grid_mesh(shape, spacing, {
+        "density": lambda p: 0.5 + 0.5 * np.sin(a[0] * p[:, 0] + b[0]) * np.cos(a[1] * p[:, 1] + b[1]),
+        "heat": lambda p: 1.0 + np.cos(a[2] * p[:, 2] + b[2]) + 0.5 * p[:, 0]})
+    tf = tetvol.TransferFunction([(0.0, 0.2, 0.2, 0.3, 0.0), (0.3, 0.4, 0.4, 0.4, 0.4), (0.3, 0.5, 0.5, 0.5, 1.0),
+                                  (1.0, 0.9, 0.9, 0.9, rng.uniform(0.5, 3.0))])
+    heat = mesh.point_data["heat"]
+    knots = np.sort(rng.uniform(heat.min(), heat.max(), 3))
+    emission = tetvol.Emission("heat", [(knots[0], 0, 0, 0), (knots[1], 1.0, 0.3, 0.0), (knots[1], 1.5, 0.6, 0.1),
+                                        (knots[2], 3.0, 2.0, 0.8)], scale=rng.uniform(0.3, 1.5))
+    size = (np.array(shape) - 1) * spacing
+    direction = rng.normal(size=3)
+    direction /= np.linalg.norm(direction)
+    camera = {"projection": "perspective", "eye": (size / 2 + 3 * np.linalg.norm(size) * direction).tolist(),
+              "target": (size / 2).tolist(), "up": [0, 0, 1], "fov_y": 25.0}
+    return mesh, tf, emission, camera
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_fires_against_the_float64_reference(seed):
+    """Random density and heat fields, a transfer function with a step and an emission ramp with a
+    step, random views: both modes within float of the reference (which shares no code)."""
+    mesh, tf, emission, camera = random_fire(np.random.default_rng(40 + seed))
+    want, _ = reference.render_reference(mesh.points, mesh.tets, mesh.point_data["density"], camera, 32, 28,
+                                         tf=tf.points, emission=(mesh.point_data["heat"], emission.native_points()[:, :4]))
+    without = tetvol.render(mesh, tetvol.Camera.from_json(camera), 32, 28, tf=tf, field="density",
+                            early_termination=None).rgba
+    assert np.abs(want - without).max() > 0.05          # the emission shows
+    for mode in MODES:
+        got = tetvol.render(mesh, tetvol.Camera.from_json(camera), 32, 28, tf=tf, field="density", emission=emission,
+                            mode=mode, early_termination=None).rgba
+        assert np.abs(got - want).max() < 2e-5 * max(1.0, want.max()), mode
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_overlapping_media_path_carries_the_emission(seed):
+    """The same fire as two coincident volumes, one absorbing (the density's transfer function) and
+    one emitting (zero extinction, the emission): overlapping media add, so the cluster path gives
+    the one-volume image."""
+    mesh, tf, emission, camera = random_fire(np.random.default_rng(60 + seed))
+    cam = tetvol.Camera.from_json(camera)
+    one = tetvol.render(mesh, cam, 32, 28, tf=tf, field="density", emission=emission, mode="exact",
+                        early_termination=None).rgba
+    dark = tetvol.TransferFunction([(0.0, 0.0, 0.0, 0.0, 0.0)])
+    scene = tetvol.Scene()
+    scene.add(mesh, field="density", tf=tf)
+    scene.add(mesh, field="density", tf=dark, emission=emission)
+    two = tetvol.render(scene, cam, 32, 28, mode="exact", early_termination=None).rgba
+    assert np.abs(one - two).max() < 2e-5 * max(1.0, one.max())
+
+
+def test_coincident_copies_emit_twice():
+    mesh, tf, emission, camera = random_fire(np.random.default_rng(80))
+    cam = tetvol.Camera.from_json(camera)
+    scene = tetvol.Scene()
+    scene.add(mesh, field="density", tf=tf, emission=emission)
+    scene.add(mesh, field="density", tf=tf, emission=emission)
+    twice = tetvol.render(scene, cam, 24, 20, mode="exact", early_termination=None).rgba
+    doubled_tf = tetvol.TransferFunction(tf.points * np.array([1, 1, 1, 1, 2]))
+    doubled = tetvol.Emission(emission.field, emission.points, scale=2 * emission.scale)
+    one = tetvol.render(mesh, cam, 24, 20, tf=doubled_tf, field="density", emission=doubled, mode="exact",
+                        early_termination=None).rgba
+    assert np.abs(twice - one).max() < 2e-5 * max(1.0, one.max())
+
+
+def test_bad_emissions_are_named():
+    mesh, tf, emission, camera = random_fire(np.random.default_rng(81))
+    with pytest.raises(InvalidArgumentError, match="'nope' not found"):
+        tetvol.render(mesh, tetvol.Camera.from_json(camera), 8, 8, tf=tf, field="density",
+                      emission=tetvol.Emission("nope", [(0, 1, 1, 1)]))
+    with pytest.raises(InvalidArgumentError, match="needs a transfer function"):
+        tetvol.render(mesh, tetvol.Camera.from_json(camera), 8, 8, field="density", emission=emission,
+                      isosurfaces=[tetvol.Isosurface(0.5)])
+    for points, match in (([], "at least one"), ([(0, -1, 0, 0)], ">= 0"), ([(0, 1, 1)], "4 numbers"),
+                          ([(math.nan, 1, 1, 1)], "finite")):
+        with pytest.raises(InvalidArgumentError, match=match):
+            tetvol.Emission("heat", points)
+    with pytest.raises(InvalidArgumentError, match="scale"):
+        tetvol.Emission("heat", [(0, 1, 1, 1)], scale=-1)
+    with pytest.raises(InvalidArgumentError, match="Emission"):
+        tetvol.Scene().add(mesh, field="density", tf=tf, emission={"field": "heat"})
+    cells = tetvol.TetMesh(mesh.points, mesh.tets, {"density": mesh.point_data["density"]},
+                           cell_data={"c": np.ones(mesh.num_tets)})
+    with pytest.raises(InvalidArgumentError, match="cell data"):
+        tetvol.render(cells, tetvol.Camera.from_json(camera), 8, 8, tf=tf, field="density",
+                      emission=tetvol.Emission("c", [(0, 1, 1, 1)]))
