@@ -156,3 +156,51 @@ def test_bad_emissions_are_named():
     with pytest.raises(InvalidArgumentError, match="cell data"):
         tetvol.render(cells, tetvol.Camera.from_json(camera), 8, 8, tf=tf, field="density",
                       emission=tetvol.Emission("c", [(0, 1, 1, 1)]))
+
+
+def test_grids_convert_together_and_keep_the_cells_that_glow():
+    """from_grid with further fields: one mesh holding every field at the same nodes; cells the
+    density's transfer function cannot see but the emission lights are kept, and the image equals
+    that of the full split."""
+    rng = np.random.default_rng(5)
+    shape = (9, 8, 10)
+    idx = np.stack(np.meshgrid(*(np.arange(n, dtype=float) for n in shape), indexing="ij"), axis=-1)
+    density = np.where(idx[..., 0] < 4, rng.uniform(0.5, 1.0, shape), 0.0)   # smoke on one side only
+    heat = 1.0 + 0.3 * idx[..., 0] + 0.1 * idx[..., 2]
+    m = np.diag([0.2, 0.2, 0.2, 1.0])
+    tf = tetvol.TransferFunction([(0.0, 0.3, 0.3, 0.3, 0.0), (0.4, 0.4, 0.4, 0.4, 0.0), (1.0, 0.6, 0.6, 0.6, 2.0)])
+    emission = tetvol.Emission("heat", [(2.0, 0, 0, 0), (2.5, 1.0, 0.5, 0.1), (3.0, 0, 0, 0)])   # a band of flame
+    culled = tetvol.from_grid(density, m, active=(tf, []), field="density", fields={"heat": heat}, emission=emission)
+    smoke_only = tetvol.from_grid(density, m, active=(tf, []), field="density")
+    full = tetvol.from_grid(density, m, field="density", fields={"heat": heat})
+    assert set(culled.point_data) == {"density", "heat"}
+    assert smoke_only.num_tets < culled.num_tets < full.num_tets
+    points = culled.points / 0.2
+    assert np.allclose(culled.point_data["heat"], 1.0 + 0.3 * points[:, 0] + 0.1 * points[:, 2])
+    camera = tetvol.Camera.perspective((4.5, -2.5, 1.2), (0.8, 0.7, 0.9), (0, 0, 1), 40.0)
+    a = tetvol.render(culled, camera, 40, 32, tf=tf, field="density", emission=emission, mode="exact",
+                      early_termination=None).rgba
+    b = tetvol.render(full, camera, 40, 32, tf=tf, field="density", emission=emission, mode="exact",
+                      early_termination=None).rgba
+    assert a[..., :3].max() > 0.1 and np.abs(a - b).max() < 1e-5
+
+
+def test_bad_grid_fields_are_named():
+    values = np.zeros((3, 3, 3))
+    with pytest.raises(InvalidArgumentError, match=r"fields\['heat'\]: expected numbers of the values' shape"):
+        tetvol.from_grid(values, fields={"heat": np.zeros((3, 3, 2))})
+    with pytest.raises(InvalidArgumentError, match="distinct"):
+        tetvol.from_grid(values, fields={"value": values})
+    with pytest.raises(InvalidArgumentError, match="not among fields"):
+        tetvol.from_grid(values, emission=tetvol.Emission("heat", [(0, 1, 1, 1)]))
+    bad = np.zeros((3, 3, 3))
+    bad[1, 2, 0] = np.nan
+    with pytest.raises(tetvol.errors.NonFiniteError, match=r"fields\['heat'\]\[1, 2, 0\]"):
+        tetvol.from_grid(values, fields={"heat": bad})
+
+
+def test_emission_support_is_where_it_glows():
+    e = tetvol.Emission("g", [(0.0, 0, 0, 0), (1.0, 1, 0, 0), (2.0, 0, 0, 0), (3.0, 0, 0, 0), (4.0, 0, 1, 0)])
+    assert e.support() == [(0.0, 2.0), (3.0, math.inf)]
+    assert tetvol.Emission("g", [(1.0, 0, 0, 1)]).support() == [(-math.inf, math.inf)]   # held at both ends
+    assert tetvol.Emission("g", [(0.0, 1, 1, 1), (1.0, 1, 1, 1)], scale=0.0).support() == []

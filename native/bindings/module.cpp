@@ -495,7 +495,7 @@ PYBIND11_MODULE(_core, mod) {
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
                             DoubleArray support_hi, DoubleArray isovalues, bool cull, const std::string& field,
-                            int threads, py::object poll) {
+                            int threads, py::object poll, py::list extra_fields) {
         if (values.ndim() != 3)
             fail(ErrorKind::InvalidArgument, "values: expected a 3-D array (nx, ny, nz), got ", values.ndim(),
                  " dimensions");
@@ -512,6 +512,24 @@ PYBIND11_MODULE(_core, mod) {
         activity.support_lo.assign(support_lo.data(), support_lo.data() + support_lo.size());
         activity.support_hi.assign(support_hi.data(), support_hi.data() + support_hi.size());
         activity.isovalues.assign(isovalues.data(), isovalues.data() + isovalues.size());
+        // (name, values of the grid's shape, support lo, support hi) per further field.
+        std::vector<DoubleArray> extra_arrays;
+        std::vector<GridField> extra;
+        for (py::handle item : extra_fields) {
+            const py::tuple t = py::cast<py::tuple>(item);
+            DoubleArray grid = py::cast<DoubleArray>(t[1]);
+            if (grid.ndim() != 3 || grid.shape(0) != nx || grid.shape(1) != ny || grid.shape(2) != nz)
+                fail(ErrorKind::InvalidArgument, "fields['", py::cast<std::string>(t[0]), "']: expected the values' shape (",
+                     nx, ", ", ny, ", ", nz, ")");
+            DoubleArray lo = py::cast<DoubleArray>(t[2]), hi = py::cast<DoubleArray>(t[3]);
+            GridField f;
+            f.name = py::cast<std::string>(t[0]);
+            f.values = grid.data();
+            f.support_lo.assign(lo.data(), lo.data() + lo.size());
+            f.support_hi.assign(hi.data(), hi.data() + hi.size());
+            extra_arrays.push_back(std::move(grid));
+            extra.push_back(std::move(f));
+        }
         std::function<bool(double)> poll_fn = [poll](double fraction) {
             py::gil_scoped_acquire acquire;
             if (PyErr_CheckSignals() != 0) throw py::error_already_set();
@@ -528,7 +546,7 @@ PYBIND11_MODULE(_core, mod) {
         {
             py::gil_scoped_release release;
             GridConversion grid = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, field,
-                                               threads, share(0.0, kGridShare));
+                                               threads, share(0.0, kGridShare), extra);
             total = grid.cells_total;
             kept = grid.cells_kept;
             GeometryOptions geometry;
@@ -541,7 +559,7 @@ PYBIND11_MODULE(_core, mod) {
         return py::make_tuple(mesh, total, kept);
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
        py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("field"), py::arg("threads"),
-       py::arg("poll"));
+       py::arg("poll"), py::arg("extra_fields"));
 
     mod.def("split_cells", [](const std::string& type, Int64Array cells, DoubleArray points) {
         const CellType t = cell_type_from_name(type);

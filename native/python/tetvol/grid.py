@@ -16,7 +16,7 @@ from .transfer import TransferFunction
 
 def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field: str = "value",
               progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None,
-              threads: int = 0) -> TetMesh:
+              threads: int = 0, fields: dict | None = None, emission=None) -> TetMesh:
     """Tetrahedralise a grid of node values.
 
     ``values`` (nx, ny, nz): samples at the grid nodes (for OpenVDB, voxel
@@ -33,6 +33,10 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     the whole grid at the kept nodes, so culling does not change the image.
     The mesh is built from the grid's structure in the core (tets, neighbours
     and boundary from templates, in parallel), with nothing left to validate.
+    ``fields``: further grids of the same shape on the same nodes (a fire's
+    heat beside its density), stored under their names: one conversion, one
+    walk. ``emission`` (a :class:`~tetvol.Emission` on one of them): with
+    ``active=(tf, isovalues)``, cells where its field gives light are kept too.
     """
     grid = np.asarray(values)
     if grid.ndim != 3:
@@ -76,10 +80,33 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
                 progress(fraction)
             return bool(cancel()) if cancel is not None else False
 
+    extra = []
+    names = [field]
+    for name, array in (fields or {}).items():
+        if not isinstance(name, str) or not name or name in names:
+            raise InvalidArgumentError(f"fields: names must be distinct strings other than {field!r}, got {name!r}")
+        other = np.asarray(array)
+        if other.shape != grid.shape or other.dtype.kind not in "fiu":
+            raise InvalidArgumentError(f"fields[{name!r}]: expected numbers of the values' shape {grid.shape}, got "
+                                       f"{other.dtype} of shape {other.shape}")
+        names.append(name)
+        extra.append([name, np.ascontiguousarray(other, dtype=np.float64), np.zeros(0), np.zeros(0)])
+    if emission is not None:
+        from .emission import Emission
+        if not isinstance(emission, Emission):
+            raise InvalidArgumentError(f"emission: expected an Emission, got {type(emission).__name__}")
+        entry = next((e for e in extra if e[0] == emission.field), None)
+        if entry is None:
+            raise InvalidArgumentError(f"emission field {emission.field!r} is not among fields "
+                                       f"({', '.join(map(repr, names[1:])) or 'none given'})")
+        intervals = emission.support()
+        entry[2] = np.array([lo for lo, _ in intervals], dtype=np.float64)
+        entry[3] = np.array([hi for _, hi in intervals], dtype=np.float64)
     native, cells_total, cells_kept = _core.from_grid(grid, matrix, split, mask, support_lo, support_hi, isovalues,
-                                                      cull, field, thread_count(threads), poll)
+                                                      cull, field, thread_count(threads), poll,
+                                                      [tuple(e) for e in extra])
     note = f"grid {grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}: kept {cells_kept:,} of {cells_total:,} cells"
-    return TetMesh._from_native(native, [field], (note,))
+    return TetMesh._from_native(native, names, (note,))
 
 
 def _iso_values(isos: Iterable) -> list:

@@ -165,7 +165,7 @@ constexpr int kBrick = 8;  // cells per brick side
 
 GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m, int split,
                             const GridActivity& activity, const std::string& field, int threads,
-                            const std::function<bool(double)>& poll) {
+                            const std::function<bool(double)>& poll, const std::vector<GridField>& extra) {
     const auto start = std::chrono::steady_clock::now();
     if (split != 5 && split != 6) fail(ErrorKind::InvalidArgument, "split must be 5 or 6, got ", split);
     if (nx < 2 || ny < 2 || nz < 2)
@@ -182,11 +182,16 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     };
 
     const int64_t nodes = nx * ny * nz;
-    {  // Finite values, the first offender named.
+    for (const GridField& f : extra)
+        if (f.name.empty() || f.name == field)
+            fail(ErrorKind::InvalidArgument, "grid field names must be distinct and non-empty, got '", f.name, "'");
+    for (size_t g = 0; g <= extra.size(); ++g) {  // Finite values, the first offender named.
+        const double* grid = g == 0 ? values : extra[g - 1].values;
+        const std::string& name = g == 0 ? field : extra[g - 1].name;
         std::atomic<int64_t> first{std::numeric_limits<int64_t>::max()};
         parallel_for(nodes, threads, 1 << 18, [&](int64_t begin, int64_t end) {
             for (int64_t i = begin; i < end; ++i)
-                if (!std::isfinite(values[i])) {
+                if (!std::isfinite(grid[i])) {
                     int64_t seen = first.load();
                     while (i < seen && !first.compare_exchange_weak(seen, i)) {
                     }
@@ -195,8 +200,8 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         });
         const int64_t i = first.load();
         if (i != std::numeric_limits<int64_t>::max())
-            fail(ErrorKind::NonFinite, "values[", i / (ny * nz), ", ", (i / nz) % ny, ", ", i % nz, "] = ", values[i],
-                 " is not finite");
+            fail(ErrorKind::NonFinite, g == 0 ? std::string("values[") : "fields['" + name + "'][", i / (ny * nz), ", ",
+                 (i / nz) % ny, ", ", i % nz, "] = ", grid[i], " is not finite");
     }
 
     const int64_t cx = nx - 1, cy = ny - 1, cz = nz - 1;
@@ -230,6 +235,17 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
                             kept = lo < activity.support_hi[s] && hi > activity.support_lo[s];
                         for (size_t s = 0; s < activity.isovalues.size() && !kept; ++s)
                             kept = lo <= activity.isovalues[s] && activity.isovalues[s] <= hi;
+                        for (const GridField& f : extra) {  // a further field keeps where it gives light
+                            if (kept || f.support_lo.empty()) continue;
+                            double flo = f.values[corner_node(i, j, k, 0)], fhi = flo;
+                            for (int c = 1; c < 8; ++c) {
+                                const double v = f.values[corner_node(i, j, k, c)];
+                                flo = std::min(flo, v);
+                                fhi = std::max(fhi, v);
+                            }
+                            for (size_t s = 0; s < f.support_lo.size() && !kept; ++s)
+                                kept = flo < f.support_hi[s] && fhi > f.support_lo[s];
+                        }
                     }
                     keep[cell_index(i, j, k)] = kept ? 1 : 0;
                 }
@@ -317,6 +333,12 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     parts.points.resize(static_cast<size_t>(3 * nv));
     std::vector<double>& field_values = parts.fields[field];
     field_values.resize(static_cast<size_t>(nv));
+    std::vector<std::vector<double>*> extra_values;
+    for (const GridField& f : extra) {
+        std::vector<double>& out_values = parts.fields[f.name];
+        out_values.resize(static_cast<size_t>(nv));
+        extra_values.push_back(&out_values);
+    }
     parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
         for (int64_t v = v0; v < v1; ++v) {
             const int64_t n = vertex_node[v];
@@ -327,6 +349,7 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
             p[1] = m[4] * i + m[5] * j + m[6] * k + m[7];
             p[2] = m[8] * i + m[9] * j + m[10] * k + m[11];
             field_values[v] = values[n];
+            for (size_t g = 0; g < extra.size(); ++g) (*extra_values[g])[v] = extra[g].values[n];
         }
     });
 

@@ -41,6 +41,15 @@ struct GridActivity {
     std::vector<double> isovalues;
 };
 
+// A further field sampled on the same nodes (a fire's heat beside its density):
+// stored under `name`; with cull_by_value, a cell is kept too where its range
+// meets one of the open intervals (lo, hi) (where the field gives light).
+struct GridField {
+    std::string name;
+    const double* values = nullptr;
+    std::vector<double> support_lo, support_hi;
+};
+
 struct GridConversion {
     std::unique_ptr<TetMesh> mesh;  // the field under `field`, its full-grid gradients given
     int64_t cells_total = 0;
@@ -53,6 +62,6 @@ struct GridConversion {
 // Error(Cancelled).
 GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* index_to_world,
                             int split, const GridActivity& activity, const std::string& field, int threads,
-                            const std::function<bool(double)>& poll);
+                            const std::function<bool(double)>& poll, const std::vector<GridField>& extra = {});
 
 }  // namespace tetvol
