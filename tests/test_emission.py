@@ -204,3 +204,24 @@ def test_emission_support_is_where_it_glows():
     assert e.support() == [(0.0, 2.0), (3.0, math.inf)]
     assert tetvol.Emission("g", [(1.0, 0, 0, 1)]).support() == [(-math.inf, math.inf)]   # held at both ends
     assert tetvol.Emission("g", [(0.0, 1, 1, 1), (1.0, 1, 1, 1)], scale=0.0).support() == []
+
+
+def test_blackbody_emission_follows_cycles_principled_volume():
+    """Emission.blackbody against its definition (Cycles' Principled Volume: tint * sigma (1 - I + I T^4)
+    * blackbody(T), T = temperature * g), at and between its sample points."""
+    e = tetvol.Emission.blackbody("t", 0.0, 3.0, intensity=0.8, temperature=1000.0, tint=(1.0, 0.9, 0.8))
+    g = np.linspace(0.0, 3.0, 2001)
+    t = 1000.0 * g
+    want = np.array([1.0, 0.9, 0.8]) * ((5.670373e-14 / math.pi) * (0.2 + 0.8 * t ** 4))[:, None] * tetvol.blackbody(t)
+    got = e.evaluate(g)
+    assert np.abs(got - want).max() <= 1e-3 * want.max()
+    nodes = e.points[:, 0]
+    assert np.allclose(e.evaluate(nodes), np.array([1.0, 0.9, 0.8]) * (
+        (5.670373e-14 / math.pi) * (0.2 + 0.8 * (1000.0 * nodes) ** 4))[:, None] * tetvol.blackbody(1000.0 * nodes),
+        rtol=1e-12, atol=0)
+    assert np.allclose(e.evaluate([5.0]), e.evaluate([3.0]))   # held beyond the range
+    for kwargs, match in ((dict(low=1.0, high=1.0), "high > low"), (dict(intensity=2.0), r"\[0, 1\]"),
+                          (dict(temperature=-1.0), ">= 0"), (dict(tint=(1, 1)), "tint")):
+        args = {"low": 0.0, "high": 1.0, **kwargs}
+        with pytest.raises(InvalidArgumentError, match=match):
+            tetvol.Emission.blackbody("t", **args)

@@ -10,7 +10,7 @@ import numpy as np
 from . import _core
 from ._checks import finite
 from .errors import InvalidArgumentError
-from .transfer import control_rows
+from .transfer import _sequence, control_rows
 
 
 class Emission:
@@ -41,6 +41,37 @@ class Emission:
         self.scale = factor
         self._points = np.array(rows, dtype=np.float64)
         _core.check_transfer_function(self.native_points())
+
+    @classmethod
+    def blackbody(cls, field: str, low: float, high: float, intensity: float = 1.0, temperature: float = 1000.0,
+                  tint=(1.0, 1.0, 1.0), points: int = 65) -> "Emission":
+        """The light of Cycles' Principled Volume's blackbody term over the field's values [low, high]:
+        at a value g the temperature is T = ``temperature`` * max(g, 0) kelvin and the radiance
+        ``tint`` * s (1 - I + I T^4) * blackbody(T), s = 5.670373e-14 / pi (Stefan–Boltzmann, in
+        Cycles' units) and I = ``intensity`` (Blackbody Intensity, 0 to 1; 1 is physically accurate),
+        blackbody() as :func:`tetvol.blackbody`. Sampled at ``points`` evenly spaced values and
+        linear between them (held beyond): with 65 points the T^4 ramp is within 4e-4 of its
+        largest value."""
+        from .blackbody import blackbody
+        lo, hi = finite(low, "blackbody low"), finite(high, "blackbody high")
+        if not hi > lo:
+            raise InvalidArgumentError(f"blackbody: the field's range must have high > low, got [{lo}, {hi}]")
+        weight = finite(intensity, "blackbody intensity")
+        if not 0.0 <= weight <= 1.0:
+            raise InvalidArgumentError(f"blackbody intensity must be in [0, 1], got {intensity!r}")
+        kelvin = finite(temperature, "blackbody temperature")
+        if kelvin < 0:
+            raise InvalidArgumentError(f"blackbody temperature must be >= 0, got {temperature!r}")
+        colour = np.array([finite(c, "blackbody tint") for c in _sequence(tint, "blackbody tint")])
+        if colour.shape != (3,) or colour.min() < 0:
+            raise InvalidArgumentError(f"blackbody tint: expected (r, g, b) >= 0, got {tint!r}")
+        if not isinstance(points, int) or points < 2:
+            raise InvalidArgumentError(f"blackbody points: expected an integer >= 2, got {points!r}")
+        values = np.linspace(lo, hi, points)
+        t = kelvin * np.maximum(values, 0.0)
+        radiance = (5.670373e-14 / np.pi) * (1.0 - weight + weight * t ** 4)
+        rgb = colour * radiance[:, None] * blackbody(t)
+        return cls(field, np.column_stack([values, rgb]))
 
     @property
     def points(self) -> np.ndarray:
