@@ -63,7 +63,7 @@ class FrameInputs:
     def key(self) -> tuple:
         """What the pixels depend on besides the volumes' data (for the viewport's change test)."""
         return (repr(self.camera_arguments), self.width, self.height,
-                tuple((s.key, s.matrix_world.tobytes()) for s in self.sources),
+                tuple((s.key, s.matrix_world.tobytes(), repr(s.emission)) for s in self.sources),
                 tuple((id(m.mesh), m.field, np.asarray(m.matrix_world, dtype=np.float64).tobytes()) for m in self.meshes),
                 repr(self.unit_tf.points.tolist()), self.range_mode, self.manual_range, repr(self.isosurfaces),
                 self.split, self.samples, repr(self.render_arguments), self.background, self.pixel_size)
@@ -169,12 +169,19 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
         part = (lambda f, i=index: progress((i + f) / len(sources))) if progress else None
         source_tf, source_isosurfaces = (None, level_set_surfaces) if cache.is_level_set(source) else \
             (tf, isosurfaces)
+        emission = None
+        if source.emission is not None:
+            if source_tf is None:
+                raise scene_volumes.SceneError(f"{source.label}: a level set renders as a surface and cannot give "
+                                               "light; clear its Emission Grid")
+            emission = conversion.emission_for(source.emission, *cache.emission_range(source))
         converted = cache.convert(source, source_tf, [iso.value for iso in source_isosurfaces],
-                                  split=inputs.split, progress=part, cancel=cancel, threads=inputs.threads)
+                                  split=inputs.split, progress=part, cancel=cancel, threads=inputs.threads,
+                                  emission=emission)
         conversions.append(converted)
         if converted.mesh.num_tets:
             volumes.add(converted.mesh, field="value", tf=source_tf, isosurfaces=source_isosurfaces,
-                        transform=source.matrix_world)
+                        transform=source.matrix_world, emission=emission)
     for imported in meshes:
         volumes.add(imported.mesh, field=imported.field, tf=tf, isosurfaces=isosurfaces,
                     transform=imported.matrix_world)

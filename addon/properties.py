@@ -81,6 +81,24 @@ CELL_DATA_ITEMS = (
 class TETVOL_VolumeSettings(bpy.types.PropertyGroup):
     grid: StringProperty(name="Grid", default="",
                          description="Grid to render (empty: density, else the first float grid)")
+    emission_grid: StringProperty(name="Emission Grid", default="",
+                                  description="Grid that gives light of its own, as fire's flame or temperature "
+                                              "(empty: none); the grid above still absorbs")
+    emission_mode: EnumProperty(name="Emission", default="BLACKBODY", description="How the emission grid glows",
+                                items=(
+        ("BLACKBODY", "Blackbody", "As a body at the grid's temperature, as Cycles' Principled Volume"),
+        ("COLOR", "Colour", "A colour, brighter with the grid's value")))
+    blackbody_intensity: FloatProperty(name="Blackbody Intensity", default=1.0, min=0.0, max=1.0, subtype="FACTOR",
+                                       description="1: as bright as a real body at that temperature; lower fades "
+                                                   "towards an even glow")
+    temperature: FloatProperty(name="Temperature", default=1000.0, min=0.0, soft_max=10000.0, subtype="TEMPERATURE",
+                               description="Kelvin at a grid value of 1 (the grid scales it)")
+    blackbody_tint: FloatVectorProperty(name="Tint", subtype="COLOR", size=3, min=0.0, default=(1.0, 1.0, 1.0),
+                                        description="Colour the blackbody light is multiplied by")
+    emission_color: FloatVectorProperty(name="Colour", subtype="COLOR", size=3, min=0.0, default=(1.0, 0.45, 0.1),
+                                        description="Colour of the light")
+    emission_strength: FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=100.0,
+                                     description="Light per Blender unit at a grid value of 1")
 
 
 class TETVOL_ObjectSettings(bpy.types.PropertyGroup):

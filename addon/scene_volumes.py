@@ -102,19 +102,25 @@ def read_volume(obj, matrix_world, vdb, label=None) -> VolumeSource:
         raise SceneError(f"{label}: {error}") from None
     label = f"{label}, grid {name!r}"
     path = bpy.path.abspath(grids.frame_filepath) if grids.frame_filepath else ""
+    emission = emission_settings(original.data, available, label)
 
     def dense(file_path):
         try:
-            d = grid_logic.read_dense(vdb, file_path, name)
+            if emission is None:
+                d, glow = grid_logic.read_dense(vdb, file_path, name), None
+            else:
+                d, glow = grid_logic.read_together(vdb, file_path, [name, emission.grid])
         except grid_logic.GridError as error:
             raise SceneError(f"{label}: {error}") from None
         # The grid transform maps index to the grid's space, which is Blender's object space.
-        return conversion.Grid(d.values, d.index_to_grid, d.is_level_set, d.active_voxels)
+        return conversion.Grid(d.values, d.index_to_grid, d.is_level_set, d.active_voxels,
+                               None if glow is None else glow.values)
 
     if path and len(original.modifiers) == 0 and os.path.isfile(path):
         info = os.stat(path)
-        key = ("file", os.path.realpath(path), info.st_size, info.st_mtime_ns, name)
-        return VolumeSource(label, key, matrix_world, lambda: dense(path))
+        key = ("file", os.path.realpath(path), info.st_size, info.st_mtime_ns, name,
+               emission.grid if emission else None)
+        return VolumeSource(label, key, matrix_world, lambda: dense(path), emission)
     import tempfile
     handle, temporary = tempfile.mkstemp(prefix="evaluated_", suffix=".vdb", dir=cache_folder())
     os.close(handle)
@@ -124,7 +130,24 @@ def read_volume(obj, matrix_world, vdb, label=None) -> VolumeSource:
         grid = dense(temporary)
     finally:
         os.remove(temporary)
-    return VolumeSource.from_grid(label, grid, matrix_world, name)
+    source = VolumeSource.from_grid(label, grid, matrix_world, name)
+    source.emission = emission
+    return source
+
+
+def emission_settings(volume, available, label) -> conversion.EmissionSettings | None:
+    """The Volume's emission grid and how it glows (None without one); the grid must be a float grid
+    of the volume."""
+    s = getattr(volume, "tetvol", None) if volume is not None else None
+    if s is None or not s.emission_grid:
+        return None
+    kinds = dict(available)
+    if kinds.get(s.emission_grid) not in grid_logic.FLOAT_TYPES:
+        listing = ", ".join(f"{n} ({k.lower()})" for n, k in available) or "none"
+        what = "no grid of that name" if s.emission_grid not in kinds else "not a float grid"
+        raise SceneError(f"{label}: emission grid {s.emission_grid!r}: {what}; the volume has: {listing}")
+    return conversion.EmissionSettings(s.emission_grid, s.emission_mode, s.blackbody_intensity, s.temperature,
+                                       tuple(s.blackbody_tint), tuple(s.emission_color), s.emission_strength)
 
 
 def volume_sources(depsgraph) -> list:

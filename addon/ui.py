@@ -202,8 +202,16 @@ class TETVOL_PT_volume(_VolumePanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.layout
         volume = context.volume
-        layout.prop_search(volume.tetvol, "grid", volume, "grids", text="Grid")
+        settings = volume.tetvol
+        layout.prop_search(settings, "grid", volume, "grids", text="Grid")
         layout.label(text="Empty: density, else the first float grid")
+        layout.prop_search(settings, "emission_grid", volume, "grids", text="Emission Grid")
+        if settings.emission_grid:
+            layout.prop(settings, "emission_mode")
+            names = ("blackbody_intensity", "temperature", "blackbody_tint") if settings.emission_mode == "BLACKBODY" \
+                else ("emission_color", "emission_strength")
+            for name in names:
+                layout.prop(settings, name)
 
 
 class TETVOL_PT_volume_transfer_function(_VolumePanel, bpy.types.Panel):

@@ -422,3 +422,28 @@ def test_series_step_for_frame_is_held_at_both_ends():
     assert sequence.step_for_frame(1, 1, 1) == 0
     with pytest.raises(ValueError, match="at least one step"):
         sequence.step_for_frame(1, 1, 0)
+
+
+class TestEmission:
+    def test_colour_emission_is_linear_in_the_grid_and_dark_below_zero(self):
+        s = conversion.EmissionSettings("flame", "COLOR", color=(1.0, 0.5, 0.0), strength=2.0)
+        e = conversion.emission_for(s, -0.5, 1.5)
+        got = e.evaluate([-0.5, 0.0, 0.75, 1.5])
+        assert np.allclose(got, [[0, 0, 0], [0, 0, 0], [1.5, 0.75, 0], [3.0, 1.5, 0]])
+        assert e.field == conversion.EMISSION_FIELD
+
+    def test_blackbody_emission_is_cycles_principled_volume(self):
+        s = conversion.EmissionSettings("temperature", "BLACKBODY", intensity=1.0, temperature=1500.0)
+        e = conversion.emission_for(s, 0.0, 2.0)
+        t = 1500.0 * 1.25
+        want = (5.670373e-14 / math.pi) * t ** 4 * tetvol.blackbody(t)
+        assert np.abs(e.evaluate(1.25) - want).max() < 1e-3 * e.evaluate(2.0).max()
+
+    def test_a_conversion_kept_for_one_glow_covers_a_narrower_one(self):
+        tf = tetvol.TransferFunction([(0.0, 1, 1, 1, 0.0), (1.0, 1, 1, 1, 1.0)])
+        wide = tetvol.Emission("emission", [(0.0, 0, 0, 0), (1.0, 1, 1, 1), (2.0, 0, 0, 0)])
+        narrow = tetvol.Emission("emission", [(0.5, 0, 0, 0), (1.0, 1, 1, 1), (1.5, 0, 0, 0)])
+        kept = conversion.coverage(6, tf, [], wide)
+        assert conversion.covers(kept, conversion.coverage(6, tf, [], narrow))
+        assert not conversion.covers(conversion.coverage(6, tf, [], narrow), kept)
+        assert not conversion.covers(conversion.coverage(6, tf, []), kept)

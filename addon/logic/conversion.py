@@ -37,6 +37,41 @@ class Grid:
     index_to_object: np.ndarray
     is_level_set: bool = False
     active_voxels: int | None = None  # the file's active voxels (values holds its dense, padded box); None: all
+    emission_values: np.ndarray | None = None   # a second grid on the same nodes that gives light, or None
+
+
+@dataclasses.dataclass(frozen=True)
+class EmissionSettings:
+    """How a volume's emission grid gives light (the Volume's TetVol panel): ``BLACKBODY`` as Cycles'
+    Principled Volume (temperature = ``temperature`` kelvin times the grid, ``intensity`` its
+    Blackbody Intensity, ``tint``), or ``COLOR`` (``color`` times ``strength`` times the grid)."""
+
+    grid: str
+    mode: str = "BLACKBODY"
+    intensity: float = 1.0
+    temperature: float = 1000.0
+    tint: tuple = (1.0, 1.0, 1.0)
+    color: tuple = (1.0, 0.5, 0.1)
+    strength: float = 1.0
+
+
+EMISSION_FIELD = "emission"   # the emission grid's name in the converted mesh
+
+
+def emission_for(settings: EmissionSettings, low: float, high: float):
+    """The tetvol.Emission of ``settings`` over the emission grid's value range [low, high]."""
+    import tetvol
+
+    if not high > low:
+        high = low + 1.0
+    if settings.mode == "COLOR":
+        # Radiance colour * strength * g where the grid is positive, none where it is not.
+        top = max(high, 0.0)
+        rgb = [c * settings.strength * top for c in settings.color]
+        points = [(min(low, 0.0), 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (top if top > 0 else 1.0, *rgb)]
+        return tetvol.Emission(EMISSION_FIELD, points)
+    return tetvol.Emission.blackbody(EMISSION_FIELD, low, high, intensity=settings.intensity,
+                                     temperature=settings.temperature, tint=settings.tint)
 
 
 def digest_key(grid: Grid, name: str) -> tuple:
@@ -45,6 +80,9 @@ def digest_key(grid: Grid, name: str) -> tuple:
     h.update(str(grid.values.shape).encode())
     h.update(np.ascontiguousarray(grid.values).data)
     h.update(np.ascontiguousarray(grid.index_to_object, dtype=np.float64).data)
+    if grid.emission_values is not None:
+        h.update(b"emission")
+        h.update(np.ascontiguousarray(grid.emission_values).data)
     return ("data", name, h.hexdigest(), grid.is_level_set)
 
 
@@ -53,11 +91,13 @@ class VolumeSource:
     grid's values), ``matrix_world`` (object to world) and ``read`` (returns the :class:`Grid`; called
     at most once per source, and only when the grid's range or a conversion needs it)."""
 
-    def __init__(self, label: str, key: tuple, matrix_world, read: Callable[[], Grid]):
+    def __init__(self, label: str, key: tuple, matrix_world, read: Callable[[], Grid],
+                 emission: EmissionSettings | None = None):
         self.label = label
         self.key = key
         self.matrix_world = np.asarray(matrix_world, dtype=np.float64)
         self._read = read
+        self.emission = emission
         self._grid = None
 
     @classmethod
@@ -85,11 +125,13 @@ class Coverage:
     split: int
     support: tuple | None
     isovalues: tuple
+    glow: tuple = ()     # open intervals of the emission grid where it gives light
 
 
-def coverage(split: int, tf, isovalues) -> Coverage:
+def coverage(split: int, tf, isovalues, emission=None) -> Coverage:
     support = tuple(tuple(float(x) for x in interval) for interval in tf.support()) if tf is not None else ()
-    return Coverage(int(split), support, tuple(sorted(float(v) for v in isovalues)))
+    glow = tuple(tuple(float(x) for x in interval) for interval in emission.support()) if emission is not None else ()
+    return Coverage(int(split), support, tuple(sorted(float(v) for v in isovalues)), glow)
 
 
 def _inside(value: float, intervals) -> bool:
@@ -102,13 +144,17 @@ def covers(kept: Coverage, needed: Coverage) -> bool:
     A cell meeting an open interval meets any open interval containing it, and a cell holding
     value c meets every open interval around c: so each needed interval must lie in one kept
     interval (kept intervals never touch where the extinction is positive: the transfer function
-    merges those), and each needed isovalue in a kept interval or among the kept isovalues."""
+    merges those), and each needed isovalue in a kept interval or among the kept isovalues; likewise
+    each interval where the emission grid gives light in a kept one."""
     if kept.split != needed.split:
         return False
     if kept.support is None:
         return True
     for lo, hi in needed.support:
         if not any(a <= lo and hi <= b for a, b in kept.support):
+            return False
+    for lo, hi in needed.glow:
+        if not any(a <= lo and hi <= b for a, b in kept.glow):
             return False
     return all(c in kept.isovalues or _inside(c, kept.support) for c in needed.isovalues)
 
@@ -166,28 +212,36 @@ class ConversionCache:
         if hit is None:
             grid = source.grid()
             values = grid.values
-            hit = (float(np.min(values)), float(np.max(values)), bool(grid.is_level_set))
+            glow = grid.emission_values
+            hit = (float(np.min(values)), float(np.max(values)), bool(grid.is_level_set),
+                   None if glow is None else (float(np.min(glow)), float(np.max(glow))))
             self._ranges[source.key] = hit
         return hit
 
+    def emission_range(self, source: VolumeSource) -> tuple | None:
+        """(low, high) of the source's emission grid (None without one), read once per data key."""
+        return self._describe(source)[3]
+
     def value_range(self, source: VolumeSource) -> tuple:
         """(low, high) of the source's values, read once per data key."""
-        low, high, _ = self._describe(source)
+        low, high, _, _ = self._describe(source)
         return low, high
 
     def is_level_set(self, source: VolumeSource) -> bool:
         return self._describe(source)[2]
 
     def convert(self, source: VolumeSource, tf, isovalues, split: int = 6, progress=None, cancel=None,
-                threads: int = 0) -> Conversion:
-        """The source's mesh (field ``value``) keeping at least the cells ``tf`` or ``isovalues`` can see."""
+                threads: int = 0, emission=None) -> Conversion:
+        """The source's mesh (field ``value``, and ``emission`` where the source has an emission grid)
+        keeping at least the cells ``tf`` or ``isovalues`` can see and those ``emission`` (a
+        tetvol.Emission on the emission grid) lights."""
         with self._lock:
-            return self._convert_locked(source, tf, isovalues, split, progress, cancel, threads)
+            return self._convert_locked(source, tf, isovalues, split, progress, cancel, threads, emission)
 
-    def _convert_locked(self, source, tf, isovalues, split, progress, cancel, threads) -> Conversion:
+    def _convert_locked(self, source, tf, isovalues, split, progress, cancel, threads, emission) -> Conversion:
         import tetvol
 
-        needed = coverage(split, tf, isovalues)
+        needed = coverage(split, tf, isovalues, emission)
         start = time.perf_counter()
         entries = self._meshes.get(source.key, [])
         for entry in entries:
@@ -196,8 +250,10 @@ class ConversionCache:
                 return Conversion(source.label, entry.mesh, entry.voxels, time.perf_counter() - start, True)
         grid = source.grid()
         try:
+            fields = {EMISSION_FIELD: grid.emission_values} if grid.emission_values is not None else None
             mesh = tetvol.from_grid(grid.values, grid.index_to_object, split=split, active=(tf, list(isovalues)),
-                                    field="value", progress=progress, cancel=cancel, threads=threads)
+                                    field="value", progress=progress, cancel=cancel, threads=threads, fields=fields,
+                                    emission=emission if fields else None)
         except tetvol.errors.CancelledError:
             raise
         except tetvol.errors.TetvolError as error:

@@ -61,19 +61,46 @@ class DenseGrid:
     active_voxels: int
 
 
-def read_dense(vdb, path: str, name: str) -> DenseGrid:
-    """Read grid ``name`` of the OpenVDB file ``path`` with the OpenVDB module ``vdb``."""
+def _open(vdb, path: str, name: str):
     if not os.path.isfile(path):
         raise GridError(f"OpenVDB file not found: {path}")
     try:
-        grid = vdb.read(path, name)
+        return vdb.read(path, name)
     except Exception as error:
         raise GridError(f"{path}: cannot read grid {name!r} ({type(error).__name__}: {error})") from None
+
+
+def read_together(vdb, path: str, names: list) -> list:
+    """Grids ``names`` of one file read onto one dense box (the union of their active boxes), so their
+    values share nodes (a fire's density and flame); they must share one transform."""
+    boxes, matrices = [], []
+    for name in names:
+        grid = _open(vdb, path, name)
+        try:
+            if int(grid.activeVoxelCount()) == 0:
+                raise GridError(f"{path}: grid {name!r} is empty (no active voxels)")
+            boxes.append(grid.evalActiveVoxelBoundingBox())
+            matrices.append(_index_to_grid(grid, (0, 0, 0)))
+        finally:
+            del grid
+    for name, matrix in zip(names[1:], matrices[1:]):
+        if not np.allclose(matrix, matrices[0], rtol=1e-9, atol=1e-12):
+            raise GridError(f"{path}: grids {names[0]!r} and {name!r} have different voxel transforms; they must "
+                            "share one to be rendered together")
+    lo = tuple(min(b[0][a] for b in boxes) for a in range(3))
+    hi = tuple(max(b[1][a] for b in boxes) for a in range(3))
+    return [read_dense(vdb, path, name, box=(lo, hi)) for name in names]
+
+
+def read_dense(vdb, path: str, name: str, box=None) -> DenseGrid:
+    """Read grid ``name`` of the OpenVDB file ``path`` with the OpenVDB module ``vdb``: its active
+    bounding box, or ``box`` ((i0, j0, k0), (i1, j1, k1)) where several grids share one."""
+    grid = _open(vdb, path, name)
     try:
         count = int(grid.activeVoxelCount())
         if count == 0:
             raise GridError(f"{path}: grid {name!r} is empty (no active voxels)")
-        (i0, j0, k0), (i1, j1, k1) = grid.evalActiveVoxelBoundingBox()
+        (i0, j0, k0), (i1, j1, k1) = box if box is not None else grid.evalActiveVoxelBoundingBox()
         shape = (i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1)
         if shape[0] * shape[1] * shape[2] > MAX_DENSE_VOXELS:
             raise GridError(f"{path}: grid {name!r} has an active bounding box of {shape[0]}x{shape[1]}x{shape[2]} "

@@ -658,3 +658,72 @@ def test_range_from_data_reads_imported_meshes_and_leaves_level_sets_out(scene, 
     s = scene.tetvol
     assert s.range_mode == "MANUAL"
     assert (s.range_low, s.range_high) == pytest.approx((values.min(), values.max()), rel=1e-6)
+
+
+def _fire_vdb(vdb, path, n=8, voxel=0.1):
+    """A density box, and a flame grid lit only in its half x >= n / 2."""
+    grids = []
+    for name, values in (("density", np.full((n, n, n), 0.5, np.float32)),
+                         ("flame", np.where(np.arange(n)[:, None, None] >= n // 2, 1.0, 0.0)
+                          * np.ones((n, n, n), np.float32))):
+        grid = vdb.FloatGrid()
+        grid.copyFromArray(np.ascontiguousarray(values, dtype=np.float32), ijk=(0, 0, 0), tolerance=0)
+        grid.transform = vdb.createLinearTransform(voxelSize=voxel)
+        grid.name = name
+        grids.append(grid)
+    vdb.write(str(path), grids=grids)
+    del grids
+    return path
+
+
+def test_emission_grid_glows_where_the_flame_is(scene, addon, vdb, tmp_path):
+    """A density + flame VDB: with flame as the emission grid (colour mode) the half holding flame
+    glows red and the other half is as without emission; both grids share one conversion."""
+    obj = import_volume(_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    add_camera(scene, (0.35, -5.0, 0.35), (0.35, 0.35, 0.35), kind="ORTHO", ortho_scale=1.2)
+    set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5))
+    s = scene.tetvol
+    s.range_mode, s.range_low, s.range_high, s.extinction_scale = "MANUAL", 0.0, 1.0, 1.0
+    plain = render_exr(scene, tmp_path / "plain.exr")
+    settings = obj.data.tetvol
+    settings.emission_grid, settings.emission_mode = "flame", "COLOR"
+    settings.emission_color, settings.emission_strength = (1.0, 0.0, 0.0), 3.0
+    fire = render_exr(scene, tmp_path / "fire.exr")
+    h, w = fire.shape[:2]
+    # Columns through the flame half (x >= 0.4 in the world; the view spans x in [-0.25, 0.95]).
+    x = -0.25 + (np.arange(w) + 0.5) * 1.2 / w
+    rows = slice(h // 2 - 2, h // 2 + 2)
+    lit, dark = (x > 0.5) & (x < 0.68), (x > 0.0) & (x < 0.25)   # the grid spans x in [0, 0.7]
+    extra = fire[rows][..., 0] - plain[rows][..., 0]
+    assert extra[:, lit].min() > 0.2
+    assert np.abs(extra[:, dark]).max() < 1e-3
+    assert np.abs(fire[..., 1:] - plain[..., 1:]).max() < 1e-3   # red light only; absorption unchanged
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
+    assert len(prepared.scene.volumes) == 1 and "emission" in prepared.scene.volumes[0].mesh.point_data
+
+
+def test_emission_settings_survive_save_and_reload(scene, vdb, tmp_path):
+    obj = import_volume(_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    s = obj.data.tetvol
+    s.emission_grid, s.emission_mode, s.blackbody_intensity, s.temperature = "flame", "BLACKBODY", 0.7, 1800.0
+    s.blackbody_tint = (1.0, 0.8, 0.6)
+    path = str(tmp_path / "fire.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_homefile(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    name = "fire"   # the imported object is named after its file
+    t = bpy.data.objects[name].data.tetvol
+    assert (t.emission_grid, t.emission_mode) == ("flame", "BLACKBODY")
+    assert t.blackbody_intensity == pytest.approx(0.7) and t.temperature == pytest.approx(1800.0)
+    assert tuple(t.blackbody_tint) == pytest.approx((1.0, 0.8, 0.6))
+
+
+def test_missing_emission_grid_names_the_grids_the_volume_has(scene, vdb, tmp_path):
+    obj = import_volume(_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    add_camera(scene, (0.35, -5.0, 0.35), (0.35, 0.35, 0.35))
+    obj.data.tetvol.emission_grid = "temperature"
+    scene.render.filepath = str(tmp_path / "never.png")
+    with pytest.raises(RuntimeError) as info:
+        bpy.ops.render.render(write_still=True)
+    message = str(info.value)
+    assert "emission grid 'temperature'" in message and "density (float)" in message and "flame (float)" in message

@@ -290,3 +290,17 @@ def test_film_and_world_panels_are_offered_for_tetvol(scene, addon):
     addon.ui.TETVOL_PT_world.draw(fake, context)
     assert calls.count("prop") == 1 and "label" in calls          # world.color, and why
     assert "TETVOL" in bpy.types.WORLD_PT_context_world.COMPAT_ENGINES
+
+
+def test_volume_panel_draws_the_emission_settings(scene, addon):
+    volume = bpy.data.volumes.new("Fire")
+    context = type("Context", (), {"engine": "TETVOL", "volume": volume, "scene": scene})()
+    assert addon.ui.TETVOL_PT_volume.poll(context)
+    for mode, expected in (("BLACKBODY", 3), ("COLOR", 2)):
+        volume.tetvol.emission_grid, volume.tetvol.emission_mode = "flame", mode
+        calls = []
+        addon.ui.TETVOL_PT_volume.draw(type("FakePanel", (), {"layout": MockLayout(calls)})(), context)
+        assert calls.count("prop_search") == 2 and calls.count("prop") == 1 + expected
+    for prop in volume.tetvol.bl_rna.properties:
+        if prop.identifier not in ("rna_type", "name"):
+            assert prop.description, prop.identifier
