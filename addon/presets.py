@@ -30,16 +30,23 @@ class TETVOL_PT_presets(PresetPanel, bpy.types.Panel):
     preset_add_operator = "tetvol.preset_add"
 
 
-def settings_data(settings, data_range: tuple) -> dict:
-    """The preset's JSON part: ramp, curve and isosurfaces, each at its fraction of ``data_range``."""
+def settings_data(settings, data_range: tuple, volume=None) -> dict:
+    """The preset's JSON part: ramp, curve and isosurfaces, each at its fraction of ``data_range``, and
+    the emission of ``volume`` (the active Volume) where it has an emission grid."""
     low, high = data_range
-    return {"transfer_function": tf_nodes.to_dict(settings),
+    data = {"transfer_function": tf_nodes.to_dict(settings),
             "isosurfaces": [{"enabled": item.enabled, "color": list(item.color), "opacity": item.opacity,
                              "fraction": preset_logic.isovalue_fraction(item.value, low, high)}
                             for item in settings.isosurfaces]}
+    v = getattr(volume, "tetvol", None)
+    if v is not None and v.emission_grid:
+        data["emission"] = {"grids": [v.emission_grid], "mode": v.emission_mode, "intensity": v.blackbody_intensity,
+                            "temperature": v.temperature, "tint": list(v.blackbody_tint),
+                            "color": list(v.emission_color), "strength": v.emission_strength}
+    return data
 
 
-def apply_data(settings, data: dict, data_range: tuple) -> None:
+def apply_data(settings, data: dict, data_range: tuple, volumes=()) -> None:
     data = preset_logic.validate_data(data)
     low, high = data_range
     tf_nodes.from_dict(settings, data["transfer_function"])
@@ -49,6 +56,28 @@ def apply_data(settings, data: dict, data_range: tuple) -> None:
         item.enabled, item.value = entry["enabled"], preset_logic.isovalue(entry, low, high)
         item.color, item.opacity = entry["color"], entry["opacity"]
     settings.isosurface_index = 0
+    emission = data.get("emission")
+    if emission is None:
+        return
+    for volume in volumes:
+        volume.grids.load()
+        grid = preset_logic.emission_grid([(g.name, g.data_type) for g in volume.grids], emission["grids"])
+        if grid is None:
+            continue
+        v = volume.tetvol
+        v.emission_grid, v.emission_mode = grid, emission["mode"]
+        v.blackbody_intensity, v.temperature, v.blackbody_tint = (emission["intensity"], emission["temperature"],
+                                                                  emission["tint"])
+        v.emission_color, v.emission_strength = emission["color"], emission["strength"]
+
+
+def scene_volumes_data(scene) -> list:
+    """The Volume data of the scene's Volume objects, each once."""
+    seen = {}
+    for obj in scene.objects:
+        if obj.type == "VOLUME" and obj.data is not None:
+            seen[obj.data.name] = obj.data
+    return list(seen.values())
 
 
 def current_range(context) -> tuple:
@@ -68,7 +97,9 @@ class TETVOL_OT_preset_add(AddPresetBase, bpy.types.Operator):
     def add(self, context, filepath):
         settings = context.scene.tetvol
         scalars = {name: getattr(settings, name) for name in preset_logic.SCALAR_SETTINGS}
-        text = preset_logic.preset_text(scalars, settings_data(settings, current_range(context)))
+        active = context.active_object
+        volume = active.data if active is not None and active.type == "VOLUME" else None
+        text = preset_logic.preset_text(scalars, settings_data(settings, current_range(context), volume))
         with open(filepath, "w", encoding="utf-8") as handle:
             handle.write(text)
 
@@ -82,7 +113,8 @@ class TETVOL_OT_preset_apply_data(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            apply_data(context.scene.tetvol, json.loads(self.data), current_range(context))
+            apply_data(context.scene.tetvol, json.loads(self.data), current_range(context),
+                       scene_volumes_data(context.scene))
         except (ValueError, KeyError, TypeError) as error:
             self.report({"ERROR"}, f"TetVol preset: {error}")
             return {"CANCELLED"}

@@ -16,6 +16,11 @@ BASE = {"range_mode": "AUTO", "range_low": 0.0, "range_high": 1.0, "light_mode":
         "diffuse": 0.7, "specular": 0.3, "shininess": 32.0}
 
 
+def fire(intensity, temperature, tint):
+    return {"grids": ["flame", "temperature", "heat"], "mode": "BLACKBODY", "intensity": intensity,
+            "temperature": temperature, "tint": list(tint), "color": [1.0, 0.45, 0.1], "strength": 1.0}
+
+
 def ramp(stops, opacity, interpolation="LINEAR"):
     return {"interpolation": interpolation, "color_mode": "RGB", "hue_interpolation": "NEAR",
             "elements": [[p, [r, g, b, 1.0]] for p, (r, g, b) in stops],
@@ -29,10 +34,16 @@ PRESETS = {
     "Dense Cloud": (dict(extinction_scale=1.5), ramp(
         [(0.0, (0.3, 0.34, 0.42)), (0.35, (0.75, 0.77, 0.82)), (1.0, (1.0, 1.0, 1.0))],
         [(0.0, 0.0), (0.1, 0.4), (1.0, 1.0)]), []),
+    # Fire and Explosion: dark smoke absorbs, the volume's flame or temperature grid glows as a blackbody
+    # (Cycles' Principled Volume); on a volume without such a grid they are smoke.
     "Fire": (dict(extinction_scale=1.2), ramp(
-        [(0.0, (0.05, 0.0, 0.0)), (0.25, (0.8, 0.08, 0.0)), (0.55, (1.0, 0.45, 0.02)), (0.85, (1.0, 0.85, 0.3)),
-         (1.0, (1.0, 1.0, 0.85))],
-        [(0.0, 0.0), (0.2, 0.08), (0.6, 0.45), (1.0, 1.0)]), []),
+        [(0.0, (0.12, 0.1, 0.09)), (1.0, (0.3, 0.27, 0.25))],
+        [(0.0, 0.0), (0.2, 0.08), (0.6, 0.45), (1.0, 1.0)]), [],
+        fire(intensity=1.0, temperature=1500.0, tint=(1.0, 1.0, 1.0))),
+    "Explosion": (dict(extinction_scale=3.0), ramp(
+        [(0.0, (0.05, 0.05, 0.05)), (1.0, (0.2, 0.18, 0.16))],
+        [(0.0, 0.0), (0.1, 0.3), (1.0, 1.0)]), [],
+        fire(intensity=1.0, temperature=2500.0, tint=(1.0, 0.9, 0.8))),
     "Isosurface in Haze": (dict(extinction_scale=0.12, light_mode="HEADLIGHT"), ramp(
         [(0.0, (0.4, 0.55, 0.8)), (1.0, (0.8, 0.9, 1.0))],
         [(0.0, 0.0), (1.0, 1.0)]), [{"enabled": True, "fraction": 0.21, "color": [0.95, 0.7, 0.35], "opacity": 1.0}]),
@@ -46,8 +57,11 @@ PRESETS = {
 def main():
     folder = ROOT / "addon" / "presets" / "tetvol" / "render"
     folder.mkdir(parents=True, exist_ok=True)
-    for name, (scalars, tf, isosurfaces) in PRESETS.items():
-        text = preset_text({**BASE, **scalars}, {"transfer_function": tf, "isosurfaces": isosurfaces})
+    for name, (scalars, tf, isosurfaces, *emission) in PRESETS.items():
+        data = {"transfer_function": tf, "isosurfaces": isosurfaces}
+        if emission:
+            data["emission"] = emission[0]
+        text = preset_text({**BASE, **scalars}, data)
         (folder / (name.replace(" ", "_") + ".py")).write_text(text, encoding="utf-8")
         print("wrote", name)
 

@@ -28,6 +28,12 @@ def isovalue(entry: dict, low: float, high: float) -> float:
     return float(entry["value"])
 
 
+#: The emission a preset may carry: set on every rendered Volume that has one of ``grids`` (the first
+#: it has), left alone on the others; a preset without it leaves every volume's emission as it is.
+EMISSION_NUMBERS = ("intensity", "temperature", "strength")
+EMISSION_COLOURS = ("tint", "color")
+
+
 def preset_text(scalars: dict, data: dict) -> str:
     lines = ["import bpy", "settings = bpy.context.scene.tetvol"]
     for name in SCALAR_SETTINGS:
@@ -61,6 +67,19 @@ def validate_data(data: dict) -> dict:
         _number(x, f"opacity point {i} x"), _number(y, f"opacity point {i} y")
         if handle not in ("AUTO", "AUTO_CLAMPED", "VECTOR"):
             raise ValueError(f"opacity point {i}: unknown handle type {handle!r}")
+    emission = data.get("emission")
+    if emission is not None:
+        if emission.get("mode") not in ("BLACKBODY", "COLOR"):
+            raise ValueError(f"emission mode must be BLACKBODY or COLOR, got {emission.get('mode')!r}")
+        grids = emission.get("grids")
+        if not grids or not all(isinstance(g, str) and g for g in grids):
+            raise ValueError(f"emission grids: expected grid names, got {grids!r}")
+        for name in EMISSION_NUMBERS:
+            if not _number(emission[name], f"emission {name}") >= 0:
+                raise ValueError(f"emission {name} must be >= 0, got {emission[name]}")
+        for name in EMISSION_COLOURS:
+            if len(emission[name]) != 3 or min(_number(c, f"emission {name}") for c in emission[name]) < 0:
+                raise ValueError(f"emission {name}: expected an RGB colour >= 0, got {emission[name]}")
     for i, iso in enumerate(data["isosurfaces"]):
         if ("fraction" in iso) == ("value" in iso):
             raise ValueError(f"isosurface {i}: give its place in the data range (fraction) or its value, not "
@@ -70,3 +89,9 @@ def validate_data(data: dict) -> dict:
         if not 0.0 <= _number(iso["opacity"], f"isosurface {i} opacity") <= 1.0 or len(iso["color"]) != 3:
             raise ValueError(f"isosurface {i}: opacity must be in [0, 1] and colour RGB")
     return data
+
+
+def emission_grid(available: list, wanted: list) -> str | None:
+    """The first of ``wanted`` among the volume's float grids ``available`` ((name, type) pairs)."""
+    floats = {name for name, kind in available if kind in ("FLOAT", "DOUBLE")}
+    return next((name for name in wanted if name in floats), None)

@@ -77,3 +77,19 @@ def camera_arguments(cam, width, height):
         half_h = data.sensor_width / (2 * data.lens)
     return dict(projection="perspective", eye=eye, target=eye + forward, up=up,
                 fov_y=math.degrees(2 * math.atan(half_h)))
+
+
+def write_fire_vdb(vdb, path, n=8, voxel=0.1):
+    """A density box, and a flame grid lit only in its half x >= n / 2."""
+    grids = []
+    for name, values in (("density", np.full((n, n, n), 0.5, np.float32)),
+                         ("flame", np.where(np.arange(n)[:, None, None] >= n // 2, 1.0, 0.0)
+                          * np.ones((n, n, n), np.float32))):
+        grid = vdb.FloatGrid()
+        grid.copyFromArray(np.ascontiguousarray(values, dtype=np.float32), ijk=(0, 0, 0), tolerance=0)
+        grid.transform = vdb.createLinearTransform(voxelSize=voxel)
+        grid.name = name
+        grids.append(grid)
+    vdb.write(str(path), grids=grids)
+    del grids
+    return path

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 import bpy
-from blender_helpers import add_camera, camera_arguments, import_volume, read_image, render_exr, write_vdb
+from blender_helpers import (add_camera, camera_arguments, import_volume, read_image, render_exr, write_fire_vdb,
+                             write_vdb)
 
 
 def set_linear_ramp(scene, c0, c1, opacity=((0.0, 0.0), (1.0, 1.0)), interpolation="LINEAR"):
@@ -660,26 +661,10 @@ def test_range_from_data_reads_imported_meshes_and_leaves_level_sets_out(scene, 
     assert (s.range_low, s.range_high) == pytest.approx((values.min(), values.max()), rel=1e-6)
 
 
-def _fire_vdb(vdb, path, n=8, voxel=0.1):
-    """A density box, and a flame grid lit only in its half x >= n / 2."""
-    grids = []
-    for name, values in (("density", np.full((n, n, n), 0.5, np.float32)),
-                         ("flame", np.where(np.arange(n)[:, None, None] >= n // 2, 1.0, 0.0)
-                          * np.ones((n, n, n), np.float32))):
-        grid = vdb.FloatGrid()
-        grid.copyFromArray(np.ascontiguousarray(values, dtype=np.float32), ijk=(0, 0, 0), tolerance=0)
-        grid.transform = vdb.createLinearTransform(voxelSize=voxel)
-        grid.name = name
-        grids.append(grid)
-    vdb.write(str(path), grids=grids)
-    del grids
-    return path
-
-
 def test_emission_grid_glows_where_the_flame_is(scene, addon, vdb, tmp_path):
     """A density + flame VDB: with flame as the emission grid (colour mode) the half holding flame
     glows red and the other half is as without emission; both grids share one conversion."""
-    obj = import_volume(_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    obj = import_volume(write_fire_vdb(vdb, tmp_path / "fire.vdb"))
     add_camera(scene, (0.35, -5.0, 0.35), (0.35, 0.35, 0.35), kind="ORTHO", ortho_scale=1.2)
     set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5))
     s = scene.tetvol
@@ -703,7 +688,7 @@ def test_emission_grid_glows_where_the_flame_is(scene, addon, vdb, tmp_path):
 
 
 def test_emission_settings_survive_save_and_reload(scene, vdb, tmp_path):
-    obj = import_volume(_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    obj = import_volume(write_fire_vdb(vdb, tmp_path / "fire.vdb"))
     s = obj.data.tetvol
     s.emission_grid, s.emission_mode, s.blackbody_intensity, s.temperature = "flame", "BLACKBODY", 0.7, 1800.0
     s.blackbody_tint = (1.0, 0.8, 0.6)
@@ -719,7 +704,7 @@ def test_emission_settings_survive_save_and_reload(scene, vdb, tmp_path):
 
 
 def test_missing_emission_grid_names_the_grids_the_volume_has(scene, vdb, tmp_path):
-    obj = import_volume(_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    obj = import_volume(write_fire_vdb(vdb, tmp_path / "fire.vdb"))
     add_camera(scene, (0.35, -5.0, 0.35), (0.35, 0.35, 0.35))
     obj.data.tetvol.emission_grid = "temperature"
     scene.render.filepath = str(tmp_path / "never.png")

@@ -8,7 +8,7 @@ import os
 import bpy
 import numpy as np
 import pytest
-from blender_helpers import add_camera, import_volume, render_exr, write_vdb
+from blender_helpers import add_camera, import_volume, render_exr, write_fire_vdb, write_vdb
 from conftest import MODULE, REPO, extension_zip
 
 
@@ -188,7 +188,7 @@ def test_operator_tooltips_are_one_line():
         assert description and "\n" not in description and "    " not in description, (name, description)
 
 
-BUILTIN_PRESETS = ("Dense Cloud", "Fire", "Isosurface in Haze", "Scientific Viridis", "Thin Smoke")
+BUILTIN_PRESETS = ("Dense Cloud", "Explosion", "Fire", "Isosurface in Haze", "Scientific Viridis", "Thin Smoke")
 
 
 def test_builtin_presets_by_their_names_as_the_docs_call_them(scene, addon):
@@ -304,3 +304,31 @@ def test_volume_panel_draws_the_emission_settings(scene, addon):
     for prop in volume.tetvol.bl_rna.properties:
         if prop.identifier not in ("rna_type", "name"):
             assert prop.description, prop.identifier
+
+
+def test_fire_presets_light_the_flame_grid_and_others_leave_it(scene, addon, vdb, tmp_path):
+    """Fire sets every scene volume that has a flame (or temperature, heat) grid to glow as a
+    blackbody; a volume without one is left alone, and a preset without emission changes nothing."""
+    fire = import_volume(write_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    smoke = import_volume(write_vdb(vdb, tmp_path / "smoke.vdb", np.full((4, 4, 4), 0.5, np.float32)))
+
+    def apply(name):
+        path = bpy.utils.preset_find(name, "tetvol/render", display_name=True)
+        assert bpy.ops.script.execute_preset(filepath=path, menu_idname="TETVOL_PT_presets") == {"FINISHED"}
+
+    apply("Fire")
+    f = fire.data.tetvol
+    assert (f.emission_grid, f.emission_mode, f.temperature) == ("flame", "BLACKBODY", 1500.0)
+    assert smoke.data.tetvol.emission_grid == ""
+    f.temperature = 1234.0
+    apply("Thin Smoke")
+    assert (f.emission_grid, f.temperature) == ("flame", 1234.0)
+    apply("Explosion")
+    assert f.temperature == 2500.0
+    # a user preset saved with the fire volume active keeps its emission
+    bpy.context.view_layer.objects.active = fire
+    f.blackbody_intensity = 0.4
+    assert bpy.ops.tetvol.preset_add(name="My Fire") == {"FINISHED"}
+    f.emission_grid, f.blackbody_intensity = "", 1.0
+    apply("My Fire")
+    assert (f.emission_grid, round(f.blackbody_intensity, 6)) == ("flame", 0.4)

@@ -1,0 +1,12 @@
+import bpy
+settings = bpy.context.scene.tetvol
+settings.range_mode = 'AUTO'
+settings.range_low = 0.0
+settings.range_high = 1.0
+settings.extinction_scale = 3.0
+settings.light_mode = 'HEADLIGHT'
+settings.ambient = 0.25
+settings.diffuse = 0.7
+settings.specular = 0.3
+settings.shininess = 32.0
+bpy.ops.tetvol.preset_apply_data(data='{"emission": {"color": [1.0, 0.45, 0.1], "grids": ["flame", "temperature", "heat"], "intensity": 1.0, "mode": "BLACKBODY", "strength": 1.0, "temperature": 2500.0, "tint": [1.0, 0.9, 0.8]}, "isosurfaces": [], "transfer_function": {"color_mode": "RGB", "elements": [[0.0, [0.05, 0.05, 0.05, 1.0]], [1.0, [0.2, 0.18, 0.16, 1.0]]], "hue_interpolation": "NEAR", "interpolation": "LINEAR", "opacity": [[0.0, 0.0, "AUTO"], [0.1, 0.3, "AUTO"], [1.0, 1.0, "AUTO"]]}}')
