@@ -372,6 +372,22 @@ class TestPresets:
             assert other == pytest.approx(2 * value, rel=1e-12, abs=1e-9)
             assert presets.isovalue({"value": value}, 2 * low, 2 * high) == value
 
+    @pytest.mark.parametrize("change,match", [({"mode": "GLOW"}, "mode"), ({"grids": []}, "grids"),
+                                              ({"temperature": -1.0}, "temperature"), ({"tint": [1, 1]}, "tint"),
+                                              ({"strength": float("nan")}, "finite")])
+    def test_a_presets_emission_is_checked(self, change, match):
+        import copy
+        data = copy.deepcopy(self.DATA)
+        data["emission"] = {"grids": ["flame"], "mode": "BLACKBODY", "intensity": 1.0, "temperature": 1500.0,
+                            "tint": [1, 1, 1], "color": [1, 0.5, 0.1], "strength": 1.0, **change}
+        with pytest.raises(ValueError, match=match):
+            presets.validate_data(data)
+
+    def test_emission_grid_is_the_first_wanted_float_grid(self):
+        available = [("density", "FLOAT"), ("velocity", "VECTOR_FLOAT"), ("temperature", "FLOAT"), ("flame", "FLOAT")]
+        assert presets.emission_grid(available, ["flame", "temperature"]) == "flame"
+        assert presets.emission_grid(available, ["velocity", "heat"]) is None
+
     def test_presets_store_a_look_not_the_quality(self):
         for name in ("samples", "mode", "split", "early_termination", "use_early_termination", "backend", "threads"):
             assert name not in presets.SCALAR_SETTINGS
