@@ -76,7 +76,8 @@ TETVOL_HD inline Vec4f tf_on_interval_of(const TfView& tf, float inside, float v
 }
 
 // Integrates `length` over which f goes linearly from cursor.f to f_end and g
-// from ecursor.f to g_end; on return both cursors sit at the ends.
+// from ecursor.f to g_end; on return both cursors' values are the ends (their
+// intervals are not kept: every piece locates its own).
 template <IntegrationMode Mode>
 TETVOL_HD inline void integrate_range_emitting(const TfView& tf, const TfView& emission, const PsiParams& table,
                                                float length, float f_end, float g_end, TfCursor& cursor,
@@ -94,9 +95,12 @@ TETVOL_HD inline void integrate_range_emitting(const TfView& tf, const TfView& e
             const float mid = 0.5f * (s_prev + s);
             const float fa = s_prev == 0.0f ? f0 : f0 + s_prev * df, fb = s == 1.0f ? f_end : f0 + s * df;
             const float ga = s_prev == 0.0f ? g0 : g0 + s_prev * dg, gb = s == 1.0f ? g_end : g0 + s * dg;
-            const Vec4f cf = tf_on_interval_of(tf, f0 + mid * df, fa), cb = tf_on_interval_of(tf, f0 + mid * df, fb);
-            const Vec4f ef = tf_on_interval_of(emission, g0 + mid * dg, ga);
-            const Vec4f eb = tf_on_interval_of(emission, g0 + mid * dg, gb);
+            // One interval per function for the piece: the one holding its middle.
+            const TfCursor in_tf = tf_locate(tf, f0 + mid * df), in_em = tf_locate(emission, g0 + mid * dg);
+            const Vec4f cf = affine4<Scalar>(in_tf.base, in_tf.slope, fa - in_tf.anchor);
+            const Vec4f cb = affine4<Scalar>(in_tf.base, in_tf.slope, fb - in_tf.anchor);
+            const Vec4f ef = affine4<Scalar>(in_em.base, in_em.slope, ga - in_em.anchor);
+            const Vec4f eb = affine4<Scalar>(in_em.base, in_em.slope, gb - in_em.anchor);
             const float piece = length * (s - s_prev);
             if (ef.x == 0.0f && ef.y == 0.0f && ef.z == 0.0f && eb.x == 0.0f && eb.y == 0.0f && eb.z == 0.0f) {
                 integrate_piece<Scalar, Mode>(table, piece, cf, cb, acc);
@@ -110,8 +114,9 @@ TETVOL_HD inline void integrate_range_emitting(const TfView& tf, const TfView& e
         if (s == next_g) next_g = next_control_fraction(emission, g0, g_end, jg);
         s_prev = s;
     }
-    cursor = tf_locate(tf, f_end);
-    ecursor = tf_locate(emission, g_end);
+    // Only the cursors' values are read on this path (each piece finds its own intervals).
+    cursor.f = f_end;
+    ecursor.f = g_end;
 }
 
 }  // namespace tetvol

@@ -373,7 +373,7 @@ struct RayIntegrator {
         if (p.tf.n > 0) {
             if (s_lo > 0.0f) cursor = tf_locate(p.tf, f0 + s_lo * df);
             else if (!cursor_valid) cursor = tf_locate(p.tf, f0);
-            if (p.emission.n > 0) ecursor = tf_locate(p.emission, s_lo > 0.0f ? g0 + s_lo * dg : g0);
+            if (p.emission.n > 0) ecursor.f = s_lo > 0.0f ? g0 + s_lo * dg : g0;   // its value is all it carries
         }
         cursor_valid = true;
         float s_cur = s_lo;

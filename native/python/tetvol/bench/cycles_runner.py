@@ -55,15 +55,19 @@ def dump(vdb_path, grid_name, out):
     del grid
 
 
-def write_grid(values, index_to_world, path):
-    """A FloatGrid 'density' with values[i, j, k] at index (i, j, k) and an affine transform."""
+def write_grid(values, index_to_world, path, extra=None):
+    """A FloatGrid 'density' with values[i, j, k] at index (i, j, k) and an affine transform, and a
+    grid of the same nodes per entry of ``extra`` (name: values)."""
     vdb = openvdb()
-    grid = vdb.FloatGrid()
-    grid.copyFromArray(np.ascontiguousarray(values, dtype=np.float32), ijk=(0, 0, 0), tolerance=0)
-    grid.transform = vdb.createLinearTransform(np.asarray(index_to_world, dtype=np.float64).T.tolist())
-    grid.name = "density"
-    vdb.write(path, grids=[grid])
-    del grid
+    grids = []
+    for name, data in [("density", values)] + list((extra or {}).items()):
+        grid = vdb.FloatGrid()
+        grid.copyFromArray(np.ascontiguousarray(data, dtype=np.float32), ijk=(0, 0, 0), tolerance=0)
+        grid.transform = vdb.createLinearTransform(np.asarray(index_to_world, dtype=np.float64).T.tolist())
+        grid.name = name
+        grids.append(grid)
+    vdb.write(path, grids=grids)
+    del grids
 
 
 def ramp(nodes, points, channel_scale):
@@ -108,9 +112,11 @@ def box_mask(nodes, links, box):
     return mask
 
 
-def volume_material(tf_points, low, high, box=None):
+def volume_material(tf_points, low, high, box=None, blackbody=None):
     """The emission-absorption shader of a piecewise-linear transfer function over [low, high],
-    optionally confined to a world-space box."""
+    optionally confined to a world-space box; ``blackbody`` ({"attribute", "intensity",
+    "temperature"}) adds a Principled Volume of density 0, whose blackbody term alone then runs:
+    light from that grid as Cycles computes it, no scattering or absorption of its own."""
     tf = np.asarray(tf_points, dtype=np.float64)
     u = (tf[:, 0] - low) / (high - low)
     tau_max = max(float(tf[:, 4].max()), 1e-30)
@@ -150,6 +156,18 @@ def volume_material(tf_points, low, high, box=None):
     add = nodes.new("ShaderNodeAddShader")
     links.new(emission.outputs[0], add.inputs[0])
     links.new(absorption.outputs[0], add.inputs[1])
+    if blackbody is not None:
+        principled = nodes.new("ShaderNodeVolumePrincipled")
+        principled.inputs["Density"].default_value = 0.0
+        principled.inputs["Emission Strength"].default_value = 0.0
+        principled.inputs["Blackbody Intensity"].default_value = blackbody["intensity"]
+        principled.inputs["Temperature"].default_value = blackbody["temperature"]
+        principled.inputs["Temperature Attribute"].default_value = blackbody["attribute"]
+        principled.inputs["Density Attribute"].default_value = ""   # density 0 anyway: no lookup
+        both = nodes.new("ShaderNodeAddShader")
+        links.new(add.outputs[0], both.inputs[0])
+        links.new(principled.outputs[0], both.inputs[1])
+        add = both
     links.new(add.outputs[0], out.inputs["Volume"])
     return mat
 
@@ -204,14 +222,16 @@ def run(job):
     vdb_path = job["vdb"]
     if "values" in job:   # the benchmark's own grid: write it as a VDB first
         data = np.load(job["values"])
-        write_grid(data["values"], data["index_to_world"], vdb_path)
+        extra = {k: data[k] for k in data.files if k not in ("values", "index_to_world")}
+        write_grid(data["values"], data["index_to_world"], vdb_path, extra)
     bpy.ops.object.volume_import(filepath=vdb_path, align="WORLD")
     volume = bpy.context.active_object
     # Blender 5.0 turns some files' Y-up grids to Z-up with the object's rotation (smoke.vdb); the
     # benchmark's scenes live in the grid's own space, as tetvol reads them.
     import mathutils
     volume.matrix_world = mathutils.Matrix.Identity(4)
-    volume.data.materials.append(volume_material(job["tf"], job["low"], job["high"], job.get("clip_box")))
+    volume.data.materials.append(volume_material(job["tf"], job["low"], job["high"], job.get("clip_box"),
+                                                 job.get("emission")))
     results = []
     for size in job["sizes"]:
         scene.render.resolution_x = scene.render.resolution_y = size

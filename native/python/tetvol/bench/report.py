@@ -150,7 +150,7 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import conversion, discretisation, scene_cost, viewport
+    from tetvol.bench import conversion, discretisation, fire, scene_cost, viewport
     grid = next((r for r in results.get("conversion", []) if r["shape"][0] == 97), None)
     rows = []
     if grid is not None:
@@ -162,7 +162,8 @@ def _scene_floors(results) -> list:
                 f"isosurfaces add the gradients, 12 B per vertex: {12 * grid['points'] / grid['tets']:.1f} B/tet) | "
                 f"{'yes' if grid['bytes_per_tet'] <= 24 else 'no'} |", ""]
     return (rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
-            + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", [])))
+            + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
+            + fire.report(results.get("fire")))
 
 
 def _floors(results) -> list:
