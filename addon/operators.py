@@ -26,6 +26,21 @@ class TETVOL_OT_tf_init(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class TETVOL_OT_emission_ramp_init(bpy.types.Operator):
+    """Create the colour ramp of this volume's emission"""
+    bl_idname = "tetvol.emission_ramp_init"
+    bl_label = "Create Emission Ramp"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return getattr(context, "volume", None) is not None
+
+    def execute(self, context):
+        tf_nodes.ensure_emission_tree(context.volume.tetvol)
+        return {"FINISHED"}
+
+
 class TETVOL_OT_isosurface_add(bpy.types.Operator):
     """Add an isosurface at the middle of the data range"""
     bl_idname = "tetvol.isosurface_add"
@@ -268,8 +283,9 @@ def menu_import(self, context):
     self.layout.operator(TETVOL_OT_import_mesh.bl_idname, text="Tetrahedral Mesh (TetVol)")
 
 
-classes = (TETVOL_OT_tf_init, TETVOL_OT_tf_single_user, TETVOL_OT_isosurface_add, TETVOL_OT_isosurface_remove, TETVOL_OT_range_from_data,
-           TETVOL_OT_convert, TETVOL_OT_render_image, TETVOL_OT_import_mesh)
+classes = (TETVOL_OT_tf_init, TETVOL_OT_tf_single_user, TETVOL_OT_emission_ramp_init, TETVOL_OT_isosurface_add,
+           TETVOL_OT_isosurface_remove, TETVOL_OT_range_from_data, TETVOL_OT_convert, TETVOL_OT_render_image,
+           TETVOL_OT_import_mesh)
 
 
 def register():

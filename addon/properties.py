@@ -87,7 +87,10 @@ class TETVOL_VolumeSettings(bpy.types.PropertyGroup):
     emission_mode: EnumProperty(name="Emission", default="BLACKBODY", description="How the emission grid glows",
                                 items=(
         ("BLACKBODY", "Blackbody", "As a body at the grid's temperature, as Cycles' Principled Volume"),
-        ("COLOR", "Colour", "A colour, brighter with the grid's value")))
+        ("COLOR", "Colour", "A colour, brighter with the grid's value"),
+        ("RAMP", "Ramp", "A colour ramp over the grid's values, times Strength")))
+    emission_tree: PointerProperty(type=bpy.types.NodeTree, name="Emission Ramp Data",
+                                   description="Hidden node group owning the emission's colour ramp")
     blackbody_intensity: FloatProperty(name="Blackbody Intensity", default=1.0, min=0.0, max=1.0, subtype="FACTOR",
                                        description="1: as bright as a real body at that temperature; lower fades "
                                                    "towards an even glow")
@@ -98,7 +101,8 @@ class TETVOL_VolumeSettings(bpy.types.PropertyGroup):
     emission_color: FloatVectorProperty(name="Colour", subtype="COLOR", size=3, min=0.0, default=(1.0, 0.45, 0.1),
                                         description="Colour of the light")
     emission_strength: FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=100.0,
-                                     description="Light per Blender unit at a grid value of 1")
+                                     description="Light per Blender unit at a grid value of 1 (Colour), or where "
+                                                 "the ramp is white (Ramp)")
 
 
 class TETVOL_ObjectSettings(bpy.types.PropertyGroup):

@@ -146,8 +146,15 @@ def emission_settings(volume, available, label) -> conversion.EmissionSettings |
         listing = ", ".join(f"{n} ({k.lower()})" for n, k in available) or "none"
         what = "no grid of that name" if s.emission_grid not in kinds else "not a float grid"
         raise SceneError(f"{label}: emission grid {s.emission_grid!r}: {what}; the volume has: {listing}")
+    ramp = ()
+    if s.emission_mode == "RAMP":
+        from . import tf_nodes
+        ramp = tf_nodes.unit_emission_points(s)
+        if not ramp:
+            raise SceneError(f"{label}: the emission ramp was never created: press Create Emission Ramp in the "
+                             "Volume's TetVol panel")
     return conversion.EmissionSettings(s.emission_grid, s.emission_mode, s.blackbody_intensity, s.temperature,
-                                       tuple(s.blackbody_tint), tuple(s.emission_color), s.emission_strength)
+                                       tuple(s.blackbody_tint), tuple(s.emission_color), s.emission_strength, ramp)
 
 
 def volume_sources(depsgraph) -> list:

@@ -142,5 +142,43 @@ def transfer_function(settings, low: float, high: float):
     return transfer.to_range(unit_transfer_function(settings), low, high)
 
 
+EMISSION_TREE_NAME = ".TetVol Emission Ramp"
+EMISSION_RAMP_NODE = "Emission"
+
+
+def ensure_emission_tree(volume_settings):
+    """The emission colour ramp node of a Volume's settings, creating its node group if needed (an
+    operator's job: not in draw()). A new ramp goes from black to a flame orange."""
+    tree = volume_settings.emission_tree
+    if tree is None:
+        tree = bpy.data.node_groups.new(EMISSION_TREE_NAME, "ShaderNodeTree")
+        volume_settings.emission_tree = tree
+    node = tree.nodes.get(EMISSION_RAMP_NODE)
+    if node is None:
+        node = tree.nodes.new("ShaderNodeValToRGB")
+        node.name = EMISSION_RAMP_NODE
+        node.color_ramp.elements[0].color = (0.0, 0.0, 0.0, 1.0)
+        node.color_ramp.elements[1].color = (1.0, 0.45, 0.1, 1.0)
+    return node
+
+
+def emission_ramp(volume_settings):
+    tree = volume_settings.emission_tree
+    return tree.nodes.get(EMISSION_RAMP_NODE) if tree is not None else None
+
+
+def unit_emission_points(volume_settings) -> tuple:
+    """The emission ramp as (u, r, g, b) points over u in [0, 1], fitted within the transfer function's
+    tolerance (main thread: it evaluates Blender's ramp); empty without a ramp."""
+    node = emission_ramp(volume_settings)
+    if node is None:
+        return ()
+    cr = node.color_ramp
+    description = transfer.RampDescription(stops=[e.position for e in cr.elements],
+                                           constant=cr.interpolation == "CONSTANT", curve_points=[])
+    fitted = transfer.fit_transfer_function(lambda u: cr.evaluate(u)[:3], lambda u: 0.0, description, 0.0, 1.0, 1.0)
+    return tuple(tuple(float(x) for x in row[:4]) for row in fitted.points)
+
+
 def clear_cache():
     _cache.clear()

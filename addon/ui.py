@@ -208,9 +208,15 @@ class TETVOL_PT_volume(_VolumePanel, bpy.types.Panel):
         layout.prop_search(settings, "emission_grid", volume, "grids", text="Emission Grid")
         if settings.emission_grid:
             layout.prop(settings, "emission_mode")
-            names = ("blackbody_intensity", "temperature", "blackbody_tint") if settings.emission_mode == "BLACKBODY" \
-                else ("emission_color", "emission_strength")
-            for name in names:
+            if settings.emission_mode == "RAMP":
+                node = tf_nodes.emission_ramp(settings)
+                if node is None:
+                    layout.operator("tetvol.emission_ramp_init", icon="ADD")
+                else:
+                    layout.template_color_ramp(node, "color_ramp", expand=True)
+            names = {"BLACKBODY": ("blackbody_intensity", "temperature", "blackbody_tint"),
+                     "COLOR": ("emission_color", "emission_strength"), "RAMP": ("emission_strength",)}
+            for name in names[settings.emission_mode]:
                 layout.prop(settings, name)
 
 

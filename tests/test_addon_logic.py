@@ -455,6 +455,14 @@ class TestEmission:
         want = (5.670373e-14 / math.pi) * t ** 4 * tetvol.blackbody(t)
         assert np.abs(e.evaluate(1.25) - want).max() < 1e-3 * e.evaluate(2.0).max()
 
+    def test_ramp_emission_spans_the_grid_range_times_strength(self):
+        s = conversion.EmissionSettings("flame", "RAMP", strength=3.0, ramp=((0.0, 0, 0, 0), (0.5, 1, 0, 0),
+                                                                              (1.0, 1, 1, 1)))
+        e = conversion.emission_for(s, 2.0, 6.0)
+        assert np.allclose(e.evaluate([2.0, 4.0, 5.0, 6.0]), [[0, 0, 0], [3, 0, 0], [3, 1.5, 1.5], [3, 3, 3]])
+        with pytest.raises(conversion.ConversionError, match="never created"):
+            conversion.emission_for(conversion.EmissionSettings("flame", "RAMP"), 0.0, 1.0)
+
     def test_a_conversion_kept_for_one_glow_covers_a_narrower_one(self):
         tf = tetvol.TransferFunction([(0.0, 1, 1, 1, 0.0), (1.0, 1, 1, 1, 1.0)])
         wide = tetvol.Emission("emission", [(0.0, 0, 0, 0), (1.0, 1, 1, 1), (2.0, 0, 0, 0)])

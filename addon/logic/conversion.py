@@ -44,7 +44,8 @@ class Grid:
 class EmissionSettings:
     """How a volume's emission grid gives light (the Volume's TetVol panel): ``BLACKBODY`` as Cycles'
     Principled Volume (temperature = ``temperature`` kelvin times the grid, ``intensity`` its
-    Blackbody Intensity, ``tint``), or ``COLOR`` (``color`` times ``strength`` times the grid)."""
+    Blackbody Intensity, ``tint``), ``COLOR`` (``color`` times ``strength`` times the grid), or ``RAMP``
+    (``ramp``: (u, r, g, b) points over the grid's range mapped to [0, 1], times ``strength``)."""
 
     grid: str
     mode: str = "BLACKBODY"
@@ -53,6 +54,7 @@ class EmissionSettings:
     tint: tuple = (1.0, 1.0, 1.0)
     color: tuple = (1.0, 0.5, 0.1)
     strength: float = 1.0
+    ramp: tuple = ()
 
 
 EMISSION_FIELD = "emission"   # the emission grid's name in the converted mesh
@@ -64,6 +66,12 @@ def emission_for(settings: EmissionSettings, low: float, high: float):
 
     if not high > low:
         high = low + 1.0
+    if settings.mode == "RAMP":
+        if not settings.ramp:
+            raise ConversionError(f"emission grid {settings.grid!r}: the emission ramp was never created")
+        return tetvol.Emission(EMISSION_FIELD, [((1.0 - u) * low + u * high, r * settings.strength,
+                                                 g * settings.strength, b * settings.strength)
+                                                for u, r, g, b in settings.ramp])
     if settings.mode == "COLOR":
         # Radiance colour * strength * g where the grid is positive, none where it is not.
         top = max(high, 0.0)

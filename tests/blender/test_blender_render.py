@@ -712,3 +712,25 @@ def test_missing_emission_grid_names_the_grids_the_volume_has(scene, vdb, tmp_pa
         bpy.ops.render.render(write_still=True)
     message = str(info.value)
     assert "emission grid 'temperature'" in message and "density (float)" in message and "flame (float)" in message
+
+
+def test_emission_ramp_colours_the_flame(scene, addon, vdb, tmp_path):
+    """Ramp mode: the flame grid's values through a colour ramp (black to green here, times Strength):
+    the lit half glows green, as much as Colour mode with that green at the grid's top value."""
+    obj = import_volume(write_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    add_camera(scene, (0.35, -5.0, 0.35), (0.35, 0.35, 0.35), kind="ORTHO", ortho_scale=1.2)
+    set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5))
+    s = scene.tetvol
+    s.range_mode, s.range_low, s.range_high, s.extinction_scale = "MANUAL", 0.0, 1.0, 1.0
+    v = obj.data.tetvol
+    v.emission_grid, v.emission_mode, v.emission_strength = "flame", "RAMP", 2.0
+    with pytest.raises(RuntimeError, match="emission ramp was never created"):
+        render_exr(scene, tmp_path / "none.exr")
+    with bpy.context.temp_override(volume=obj.data):
+        assert bpy.ops.tetvol.emission_ramp_init() == {"FINISHED"}
+    ramp = v.emission_tree.nodes["Emission"].color_ramp
+    ramp.elements[0].color, ramp.elements[1].color = (0, 0, 0, 1), (0, 1, 0, 1)
+    green = render_exr(scene, tmp_path / "ramp.exr")
+    v.emission_mode, v.emission_color = "COLOR", (0.0, 1.0, 0.0)   # grid 0..1: the same light
+    colour = render_exr(scene, tmp_path / "colour.exr")
+    assert green[..., 1].max() > 0.5 and np.abs(green - colour).max() < 1e-4

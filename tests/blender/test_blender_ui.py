@@ -296,11 +296,16 @@ def test_volume_panel_draws_the_emission_settings(scene, addon):
     volume = bpy.data.volumes.new("Fire")
     context = type("Context", (), {"engine": "TETVOL", "volume": volume, "scene": scene})()
     assert addon.ui.TETVOL_PT_volume.poll(context)
-    for mode, expected in (("BLACKBODY", 3), ("COLOR", 2)):
+    for mode, expected in (("BLACKBODY", 3), ("COLOR", 2), ("RAMP", 1)):
         volume.tetvol.emission_grid, volume.tetvol.emission_mode = "flame", mode
         calls = []
         addon.ui.TETVOL_PT_volume.draw(type("FakePanel", (), {"layout": MockLayout(calls)})(), context)
         assert calls.count("prop_search") == 2 and calls.count("prop") == 1 + expected
+    assert "operator" in calls                      # the ramp is created by a button, not by draw()
+    addon.tf_nodes.ensure_emission_tree(volume.tetvol)
+    calls = []
+    addon.ui.TETVOL_PT_volume.draw(type("FakePanel", (), {"layout": MockLayout(calls)})(), context)
+    assert "template_color_ramp" in calls and "operator" not in calls
     for prop in volume.tetvol.bl_rna.properties:
         if prop.identifier not in ("rna_type", "name"):
             assert prop.description, prop.identifier
