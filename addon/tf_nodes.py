@@ -27,19 +27,25 @@ def default_transfer_function(settings):
         transfer.RampDescription([0.0, 1.0], False, [0.0, 1.0]), 0.0, 1.0, settings.extinction_scale)
 
 
+def _ramp_node(owner, tree_property: str, tree_name: str, node_name: str, colours):
+    """The ColorRamp node ``node_name`` in the node group ``owner.<tree_property>``, creating the group
+    (named ``tree_name``) and the node (its two stops ``colours``) where missing (not in draw())."""
+    tree = getattr(owner, tree_property)
+    if tree is None:
+        tree = bpy.data.node_groups.new(tree_name, "ShaderNodeTree")
+        setattr(owner, tree_property, tree)
+    node = tree.nodes.get(node_name)
+    if node is None:
+        node = tree.nodes.new("ShaderNodeValToRGB")
+        node.name = node_name
+        for element, colour in zip(node.color_ramp.elements, colours):
+            element.color = (*colour, 1.0)
+    return tree, node
+
+
 def ensure_tree(settings):
     """The (ramp node, curve node) of ``settings``, creating the node group if needed (not in draw())."""
-    tree = settings.tf_tree
-    if tree is None:
-        tree = bpy.data.node_groups.new(TREE_NAME, "ShaderNodeTree")
-        settings.tf_tree = tree
-    ramp = tree.nodes.get(RAMP_NODE)
-    if ramp is None:
-        ramp = tree.nodes.new("ShaderNodeValToRGB")
-        ramp.name = RAMP_NODE
-        elements = ramp.color_ramp.elements
-        elements[0].color = (*DEFAULT_COLOURS[0], 1.0)
-        elements[1].color = (*DEFAULT_COLOURS[1], 1.0)
+    tree, ramp = _ramp_node(settings, "tf_tree", TREE_NAME, RAMP_NODE, DEFAULT_COLOURS)
     curve = tree.nodes.get(CURVE_NODE)
     if curve is None:
         curve = tree.nodes.new("ShaderNodeFloatCurve")
@@ -149,17 +155,8 @@ EMISSION_RAMP_NODE = "Emission"
 def ensure_emission_tree(volume_settings):
     """The emission colour ramp node of a Volume's settings, creating its node group if needed (an
     operator's job: not in draw()). A new ramp goes from black to a flame orange."""
-    tree = volume_settings.emission_tree
-    if tree is None:
-        tree = bpy.data.node_groups.new(EMISSION_TREE_NAME, "ShaderNodeTree")
-        volume_settings.emission_tree = tree
-    node = tree.nodes.get(EMISSION_RAMP_NODE)
-    if node is None:
-        node = tree.nodes.new("ShaderNodeValToRGB")
-        node.name = EMISSION_RAMP_NODE
-        node.color_ramp.elements[0].color = (0.0, 0.0, 0.0, 1.0)
-        node.color_ramp.elements[1].color = (1.0, 0.45, 0.1, 1.0)
-    return node
+    return _ramp_node(volume_settings, "emission_tree", EMISSION_TREE_NAME, EMISSION_RAMP_NODE,
+                      ((0.0, 0.0, 0.0), (1.0, 0.45, 0.1)))[1]
 
 
 def emission_ramp(volume_settings):
