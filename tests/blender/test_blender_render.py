@@ -734,3 +734,50 @@ def test_emission_ramp_colours_the_flame(scene, addon, vdb, tmp_path):
     v.emission_mode, v.emission_color = "COLOR", (0.0, 1.0, 0.0)   # grid 0..1: the same light
     colour = render_exr(scene, tmp_path / "colour.exr")
     assert green[..., 1].max() > 0.5 and np.abs(green - colour).max() < 1e-4
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_sun_mode_lights_as_tetvol_does_with_the_scenes_suns(scene, tetvol, vdb, tmp_path, seed):
+    """Sun mode over random suns (one to three; directions, colours and strengths at random, each as
+    Blender makes it, not visible to the camera): the image is tetvol.render's with DirectionalLights
+    made here from each sun's -Z axis, colour and strength."""
+    rng = np.random.default_rng(seed)
+    n, voxel = 14, 0.1
+    x = np.arange(n) * voxel
+    centre = (n - 1) * voxel / 2
+    r = np.sqrt(((x[:, None, None] - centre) ** 2 + (x[None, :, None] - centre) ** 2
+                 + (x[None, None, :] - centre) ** 2))
+    path = write_vdb(vdb, tmp_path / "ball.vdb", (1.0 - r).astype(np.float32), voxel_size=voxel)
+    obj = import_volume(path)
+    cam = add_camera(scene, tuple(centre + np.array([2.5, -3.0, 1.5])), (centre, centre, centre), lens=60.0)
+    s = scene.tetvol
+    s.light_mode, s.ambient, s.diffuse, s.specular, s.shininess = "SUN", 0.1, 0.8, 0.4, 24.0
+    s.extinction_scale = 0.0
+    item = s.isosurfaces.add()
+    item.value, item.color, item.opacity = 0.6, (0.9, 0.7, 0.5), 1.0
+    lights = []
+    for k in range(int(rng.integers(1, 4))):
+        data = bpy.data.lights.new(f"Sun {k}", "SUN")
+        data.color = tuple(rng.uniform(0.3, 1.0, 3))
+        data.energy = float(rng.uniform(0.5, 3.0))
+        sun = bpy.data.objects.new(f"Sun {k}", data)
+        scene.collection.objects.link(sun)
+        sun.rotation_euler = tuple(rng.uniform(-math.pi, math.pi, 3))
+        sun.visible_camera = False
+        lights.append(sun)
+    bpy.context.view_layer.update()
+    image = render_exr(scene, tmp_path / "suns.exr")
+
+    tf = tetvol.TransferFunction([(0.0, 1, 1, 1, 0.0), (1.0, 1, 1, 1, 0.0)])
+    mesh, _, _ = reference_from_vdb(tetvol, vdb, path, obj.matrix_world, tf, isovalues=[0.6])
+    suns = [tetvol.DirectionalLight(tuple(-np.array(sun.matrix_world)[:3, 2]), tuple(sun.data.color), sun.data.energy)
+            for sun in lights]
+    expected = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf, field="value",
+                             isosurfaces=[tetvol.Isosurface(0.6, (0.9, 0.7, 0.5), 1.0)],
+                             shading=tetvol.Shading(0.1, 0.8, 0.4, 24.0, tuple(suns))).rgba
+    headlight = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf, field="value",
+                              isosurfaces=[tetvol.Isosurface(0.6, (0.9, 0.7, 0.5), 1.0)],
+                              shading=tetvol.Shading(0.1, 0.8, 0.4, 24.0)).rgba
+    assert (expected[..., 3] > 0.99).mean() > 0.1
+    assert np.abs(expected - headlight).max() > 0.05     # the suns, not a headlight, light it
+    assert np.abs(image - expected).max() < 1e-5
