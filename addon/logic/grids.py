@@ -72,58 +72,64 @@ def _open(vdb, path: str, name: str):
 
 def read_together(vdb, path: str, names: list) -> list:
     """Grids ``names`` of one file read onto one dense box (the union of their active boxes), so their
-    values share nodes (a fire's density and flame); they must share one transform."""
-    boxes, matrices = [], []
-    for name in names:
-        grid = _open(vdb, path, name)
-        try:
+    values share nodes (a fire's density and flame); they must share one transform. Each grid is
+    read from the file once."""
+    grids = [_open(vdb, path, name) for name in names]
+    try:
+        boxes, matrices = [], []
+        for name, grid in zip(names, grids):
             if int(grid.activeVoxelCount()) == 0:
                 raise GridError(f"{path}: grid {name!r} is empty (no active voxels)")
             boxes.append(grid.evalActiveVoxelBoundingBox())
             matrices.append(_index_to_grid(grid, (0, 0, 0)))
-        finally:
-            del grid
-    for name, matrix in zip(names[1:], matrices[1:]):
-        if not np.allclose(matrix, matrices[0], rtol=1e-9, atol=1e-12):
-            raise GridError(f"{path}: grids {names[0]!r} and {name!r} have different voxel transforms; they must "
-                            "share one to be rendered together")
-    lo = tuple(min(b[0][a] for b in boxes) for a in range(3))
-    hi = tuple(max(b[1][a] for b in boxes) for a in range(3))
-    return [read_dense(vdb, path, name, box=(lo, hi)) for name in names]
+        for name, matrix in zip(names[1:], matrices[1:]):
+            if not np.allclose(matrix, matrices[0], rtol=1e-9, atol=1e-12):
+                raise GridError(f"{path}: grids {names[0]!r} and {name!r} have different voxel transforms; they "
+                                "must share one to be rendered together")
+        lo = tuple(min(b[0][a] for b in boxes) for a in range(3))
+        hi = tuple(max(b[1][a] for b in boxes) for a in range(3))
+        return [_dense(grid, path, name, (lo, hi)) for name, grid in zip(names, grids)]
+    finally:
+        del grids  # OpenVDB 12's nanobind bindings warn about grids still referenced at exit
 
 
-def read_dense(vdb, path: str, name: str, box=None) -> DenseGrid:
-    """Read grid ``name`` of the OpenVDB file ``path`` with the OpenVDB module ``vdb``: its active
-    bounding box, or ``box`` ((i0, j0, k0), (i1, j1, k1)) where several grids share one."""
+def read_dense(vdb, path: str, name: str) -> DenseGrid:
+    """Read grid ``name`` of the OpenVDB file ``path`` with the OpenVDB module ``vdb`` (its active
+    bounding box)."""
     grid = _open(vdb, path, name)
     try:
-        count = int(grid.activeVoxelCount())
-        if count == 0:
-            raise GridError(f"{path}: grid {name!r} is empty (no active voxels)")
-        (i0, j0, k0), (i1, j1, k1) = box if box is not None else grid.evalActiveVoxelBoundingBox()
-        shape = (i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1)
-        if shape[0] * shape[1] * shape[2] > MAX_DENSE_VOXELS:
-            raise GridError(f"{path}: grid {name!r} has an active bounding box of {shape[0]}x{shape[1]}x{shape[2]} "
-                            f"voxels, more than the {MAX_DENSE_VOXELS:,} tetvol reads at once; crop or resample it")
-        value_type = str(grid.valueTypeName)
-        is_vector = value_type.startswith("vec3")
-        background = grid.background
-        dtype = np.float64 if value_type in ("double", "vec3d") else np.float32
-        dense = np.empty(shape + ((3,) if is_vector else ()), dtype=dtype)
-        dense[...] = background
-        grid.copyToArray(dense, ijk=(i0, j0, k0))
-        if is_vector:
-            dense = np.linalg.norm(dense, axis=-1)
-            background = float(np.linalg.norm(np.asarray(background, dtype=np.float64)))
-        background = float(background)
-        grid_class = str(getattr(grid, "gridClass", "")).lower().replace("_", " ")
-        padded = np.full(tuple(n + 2 for n in shape), background, dtype=np.float32)
-        padded[1:-1, 1:-1, 1:-1] = dense
-        if not np.all(np.isfinite(padded)):
-            raise GridError(f"{path}: grid {name!r} has non-finite values")
-        matrix = _index_to_grid(grid, (i0 - 1, j0 - 1, k0 - 1))
+        return _dense(grid, path, name)
     finally:
         del grid  # OpenVDB 12's nanobind bindings warn about grids still referenced at exit
+
+
+def _dense(grid, path: str, name: str, box=None) -> DenseGrid:
+    """An open grid's values on its active bounding box, or on ``box`` ((i0, j0, k0), (i1, j1, k1))."""
+    count = int(grid.activeVoxelCount())
+    if count == 0:
+        raise GridError(f"{path}: grid {name!r} is empty (no active voxels)")
+    (i0, j0, k0), (i1, j1, k1) = box if box is not None else grid.evalActiveVoxelBoundingBox()
+    shape = (i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1)
+    if shape[0] * shape[1] * shape[2] > MAX_DENSE_VOXELS:
+        raise GridError(f"{path}: grid {name!r} has an active bounding box of {shape[0]}x{shape[1]}x{shape[2]} "
+                        f"voxels, more than the {MAX_DENSE_VOXELS:,} tetvol reads at once; crop or resample it")
+    value_type = str(grid.valueTypeName)
+    is_vector = value_type.startswith("vec3")
+    background = grid.background
+    dtype = np.float64 if value_type in ("double", "vec3d") else np.float32
+    dense = np.empty(shape + ((3,) if is_vector else ()), dtype=dtype)
+    dense[...] = background
+    grid.copyToArray(dense, ijk=(i0, j0, k0))
+    if is_vector:
+        dense = np.linalg.norm(dense, axis=-1)
+        background = float(np.linalg.norm(np.asarray(background, dtype=np.float64)))
+    background = float(background)
+    grid_class = str(getattr(grid, "gridClass", "")).lower().replace("_", " ")
+    padded = np.full(tuple(n + 2 for n in shape), background, dtype=np.float32)
+    padded[1:-1, 1:-1, 1:-1] = dense
+    if not np.all(np.isfinite(padded)):
+        raise GridError(f"{path}: grid {name!r} has non-finite values")
+    matrix = _index_to_grid(grid, (i0 - 1, j0 - 1, k0 - 1))
     return DenseGrid(name, padded, matrix, "level set" in grid_class, background, count)
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from . import _core
 from ._checks import finite
 from .errors import InvalidArgumentError
-from .transfer import _sequence, control_rows
+from .transfer import _sequence, control_rows, positive_intervals
 
 
 class Emission:
@@ -94,23 +94,7 @@ class Emission:
     def support(self) -> list:
         """Open intervals ``(lo, hi)`` of the field where the radiance is positive (infinite at a held
         end that glows): the cells a conversion must keep for this light."""
-        v = self._points[:, 0]
-        glow = self._points[:, 1:4].max(axis=1) * self.scale > 0
-        intervals = []
-        if glow[0]:
-            intervals.append([-np.inf, v[0]])
-        for i in range(len(v) - 1):
-            if glow[i] or glow[i + 1]:
-                if intervals and intervals[-1][1] >= v[i]:
-                    intervals[-1][1] = v[i + 1]
-                else:
-                    intervals.append([v[i], v[i + 1]])
-        if glow[-1]:
-            if intervals and intervals[-1][1] >= v[-1]:
-                intervals[-1][1] = np.inf
-            else:
-                intervals.append([v[-1], np.inf])
-        return [tuple(i) for i in intervals if i[1] > i[0]]
+        return positive_intervals(self._points[:, 0], self._points[:, 1:4].max(axis=1) * self.scale)
 
     def __eq__(self, other) -> bool:
         return (isinstance(other, Emission) and self.field == other.field and self.scale == other.scale

@@ -57,6 +57,28 @@ def _sequence(value, name: str) -> list:
     raise InvalidArgumentError(f"{name}: expected a list, got {type(value).__name__} {value!r}")
 
 
+def positive_intervals(values: np.ndarray, weights: np.ndarray) -> list:
+    """Open intervals ``(lo, hi)`` where a piecewise-linear function through (values, weights), held
+    beyond its ends, is positive (weights >= 0); touching intervals merge where it is positive at the
+    point they share."""
+    v, w = values, weights
+    intervals = []
+    if w[0] > 0:
+        intervals.append([-math.inf, v[0]])
+    for i in range(len(v) - 1):
+        if max(w[i], w[i + 1]) > 0 and v[i + 1] > v[i]:
+            intervals.append([v[i], v[i + 1]])
+    if w[-1] > 0:
+        intervals.append([v[-1], math.inf])
+    merged = []
+    for lo, hi in intervals:
+        if merged and lo <= merged[-1][1] and float(np.interp(lo, v, w)) > 0:
+            merged[-1][1] = max(merged[-1][1], hi)
+        else:
+            merged.append([lo, hi])
+    return [(lo, hi) for lo, hi in merged]
+
+
 def control_rows(points, what: str, names: tuple) -> list:
     """Control points as lists of finite floats, ``len(names)`` each; errors name the point
     (``what`` point i) and the number."""
@@ -132,23 +154,7 @@ class TransferFunction:
         Used to drop grid cells that cannot contribute: a cell whose value range
         meets none of them (and straddles no isovalue) is empty space.
         """
-        v, tau = self._points[:, 0], self._points[:, 4]
-        intervals = []
-        if tau[0] > 0:
-            intervals.append([-math.inf, v[0]])
-        for i in range(len(v) - 1):
-            if max(tau[i], tau[i + 1]) > 0 and v[i + 1] > v[i]:
-                intervals.append([v[i], v[i + 1]])
-        if tau[-1] > 0:
-            intervals.append([v[-1], math.inf])
-        merged = []
-        for lo, hi in intervals:
-            # Touching intervals merge when the extinction is positive where they meet.
-            if merged and lo <= merged[-1][1] and float(np.interp(lo, v, tau)) > 0:
-                merged[-1][1] = max(merged[-1][1], hi)
-            else:
-                merged.append([lo, hi])
-        return [(lo, hi) for lo, hi in merged]
+        return positive_intervals(self._points[:, 0], self._points[:, 4])
 
     @classmethod
     def fit(cls, function: Callable[[np.ndarray], np.ndarray], lo: float, hi: float, breaks: Iterable[float] = (),

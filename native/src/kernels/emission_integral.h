@@ -31,15 +31,8 @@ namespace tetvol {
 // 2 when there is none. `j` carries the scan's position between calls (start
 // it with first_control_index).
 TETVOL_HD inline int32_t first_control_index(const TfView& tf, float v0, float v1) {
-    int32_t lo = 0, hi = tf.n;  // rising: first value > v0; falling: last value < v0
-    if (v1 >= v0) {
-        while (lo < hi) {
-            const int32_t mid = (lo + hi) >> 1;
-            if (tf.values[mid] <= v0) lo = mid + 1;
-            else hi = mid;
-        }
-        return lo;
-    }
+    if (v1 >= v0) return tf_interval_of(tf, v0);  // rising: the first value > v0
+    int32_t lo = 0, hi = tf.n;                    // falling: the last value < v0
     while (lo < hi) {
         const int32_t mid = (lo + hi) >> 1;
         if (tf.values[mid] < v0) lo = mid + 1;
@@ -66,13 +59,6 @@ TETVOL_HD inline float next_control_fraction(const TfView& tf, float v0, float v
         }
     }
     return 2.0f;
-}
-
-// A function's value at v on the interval holding `inside` (a value strictly
-// inside the piece, or the piece's value where it is constant).
-TETVOL_HD inline Vec4f tf_on_interval_of(const TfView& tf, float inside, float v) {
-    const TfCursor c = tf_locate(tf, inside);
-    return affine4<Scalar>(c.base, c.slope, v - c.anchor);
 }
 
 // Integrates `length` over which f goes linearly from cursor.f to f_end and g

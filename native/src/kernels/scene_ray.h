@@ -103,62 +103,6 @@ struct ClusterWalk {
     }
 };
 
-// Colour and extinction of a transfer function at f, on the interval number
-// idx (count of control values <= the piece's interior), clamped at the ends.
-TETVOL_HD inline Vec4f tf_on_interval(const TfView& tf, int32_t idx, float f) {
-    TfCursor c;
-    tf_select_interval(tf, idx, c);
-    return affine4<Scalar>(c.base, c.slope, f - c.anchor);
-}
-
-TETVOL_HD inline int32_t tf_interval_of(const TfView& tf, float f) {
-    int32_t lo = 0, hi = tf.n;
-    while (lo < hi) {
-        const int32_t mid = (lo + hi) >> 1;
-        if (tf.values[mid] <= f) lo = mid + 1;
-        else hi = mid;
-    }
-    return lo;
-}
-
-// The next place s in [s_from, 1], s > s_after, of a span where a walk's scalar, going from fa
-// to fb, meets a transfer-function control value (strictly inside the span)
-// or crosses an isovalue (crosses_isovalue, the rule of every path). A piece
-// ending at a control value is evaluated on its own side's interval (its
-// midpoint's), so it takes the transfer function's limit from that side, as
-// integrate_crossing does. iso receives the isosurface
-// index, or -1 for a control value; value the scalar there. 2: none.
-TETVOL_HD inline float next_span_event(const RenderParams& p, float fa, float fb, float s_after, float s_from,
-                                       int32_t& iso, float& value) {
-    float best = 2.0f;
-    iso = -1;
-    value = fb;
-    const float df = fb - fa;
-    if (df == 0.0f) return best;
-    const float inv = 1.0f / df;
-    const float lo = fa < fb ? fa : fb, hi = fa < fb ? fb : fa;
-    for (int32_t i = 0; i < p.tf.n; ++i) {
-        const float v = p.tf.values[i];
-        if (!(lo < v && v < hi)) continue;
-        const float s = (v - fa) * inv;
-        if (s > s_after && s >= s_from && s < best) {
-            best = s;
-            value = v;
-        }
-    }
-    for (int32_t i = 0; i < p.iso.n; ++i) {
-        const float c = p.iso.values[i];
-        if (!crosses_isovalue<Scalar>(fa, fb, c)) continue;
-        const float s = c == fb ? 1.0f : clamp01((c - fa) * inv);
-        if (s > s_after && s >= s_from && (s < best || (s == best && iso < 0))) {
-            best = s;
-            iso = i;
-            value = c;
-        }
-    }
-    return best;
-}
-
 // The next place s in [s_from, 1], s > s_after, where a field going from fa to fb meets a control
 // value of `tf` strictly inside the span (an emission field's events); value receives the control
 // value. 2: none.
@@ -176,6 +120,34 @@ TETVOL_HD inline float next_control_event(const TfView& tf, float fa, float fb, 
         if (s > s_after && s >= s_from && s < best) {
             best = s;
             value = v;
+        }
+    }
+    return best;
+}
+
+// The next place s in [s_from, 1], s > s_after, of a span where a walk's scalar, going from fa
+// to fb, meets a transfer-function control value (strictly inside the span)
+// or crosses an isovalue (crosses_isovalue, the rule of every path). A piece
+// ending at a control value is evaluated on its own side's interval (its
+// midpoint's), so it takes the transfer function's limit from that side, as
+// integrate_crossing does. iso receives the isosurface
+// index, or -1 for a control value; value the scalar there. 2: none.
+TETVOL_HD inline float next_span_event(const RenderParams& p, float fa, float fb, float s_after, float s_from,
+                                       int32_t& iso, float& value) {
+    iso = -1;
+    value = fb;
+    const float df = fb - fa;
+    if (df == 0.0f) return 2.0f;
+    const float inv = 1.0f / df;
+    float best = next_control_event(p.tf, fa, fb, s_after, s_from, value);
+    for (int32_t i = 0; i < p.iso.n; ++i) {
+        const float c = p.iso.values[i];
+        if (!crosses_isovalue<Scalar>(fa, fb, c)) continue;
+        const float s = c == fb ? 1.0f : clamp01((c - fa) * inv);
+        if (s > s_after && s >= s_from && (s < best || (s == best && iso < 0))) {
+            best = s;
+            iso = i;
+            value = c;
         }
     }
     return best;
@@ -344,8 +316,9 @@ TETVOL_HD TETVOL_NOINLINE void trace_cluster(const InstanceView* scene, const in
                     g_ev[c] = g1;
                     if (p.emission.n > 0) {
                         const float inside = 0.5f * (g_cur[c] + g1);
-                        const Vec4f ef = tf_on_interval_of(p.emission, inside, g_cur[c]);
-                        const Vec4f eb = tf_on_interval_of(p.emission, inside, g1);
+                        const int32_t idx = tf_interval_of(p.emission, inside);
+                        const Vec4f ef = tf_on_interval(p.emission, idx, g_cur[c]);
+                        const Vec4f eb = tf_on_interval(p.emission, idx, g1);
                         extra[0] = Vec3f{extra[0].x + ef.x, extra[0].y + ef.y, extra[0].z + ef.z};
                         extra[1] = Vec3f{extra[1].x + eb.x, extra[1].y + eb.y, extra[1].z + eb.z};
                         any_extra = any_extra || ef.x != 0.0f || ef.y != 0.0f || ef.z != 0.0f || eb.x != 0.0f ||

@@ -106,15 +106,28 @@ TETVOL_HD inline Vec4f tf_left_limit(const TfView& tf, int32_t j) {
     return tf.rgbt[j];
 }
 
-TETVOL_HD inline TfCursor tf_locate(const TfView& tf, float f) {
+// The number of control values <= f: the interval holding f.
+TETVOL_HD inline int32_t tf_interval_of(const TfView& tf, float f) {
     int32_t lo = 0, hi = tf.n;  // first index with values[i] > f lies in [lo, hi]
     while (lo < hi) {
         const int32_t mid = (lo + hi) >> 1;
         if (tf.values[mid] <= f) lo = mid + 1;
         else hi = mid;
     }
+    return lo;
+}
+
+// Colour and extinction of a transfer function at f, on the interval number
+// idx (count of control values <= the piece's interior), clamped at the ends.
+TETVOL_HD inline Vec4f tf_on_interval(const TfView& tf, int32_t idx, float f) {
     TfCursor c;
-    tf_select_interval(tf, lo, c);
+    tf_select_interval(tf, idx, c);
+    return affine4<Scalar>(c.base, c.slope, f - c.anchor);
+}
+
+TETVOL_HD inline TfCursor tf_locate(const TfView& tf, float f) {
+    TfCursor c;
+    tf_select_interval(tf, tf_interval_of(tf, f), c);
     c.f = f;
     c.val = affine4<Scalar>(c.base, c.slope, f - c.anchor);
     return c;
