@@ -544,19 +544,23 @@ def test_moving_or_animating_a_volume_converts_nothing(scene, addon, vdb, tmp_pa
     assert np.abs(images[0] - images[2]).max() > 0.05   # it did move
 
 
-def _sphere_level_set(vdb, tmp_path):
-    sphere = vdb.createLevelSetSphere(radius=0.5, center=(0.0, 0.0, 0.0), voxelSize=0.05, halfWidth=3.0)
+def _sphere_level_set(vdb, tmp_path, radius=0.5, voxel=0.05):
+    sphere = vdb.createLevelSetSphere(radius=radius, center=(0.0, 0.0, 0.0), voxelSize=voxel, halfWidth=3.0)
     sphere.name = "surface"
     vdb.write(str(tmp_path / "sphere.vdb"), grids=[sphere])
     del sphere
     return tmp_path / "sphere.vdb"
 
 
-@pytest.mark.parametrize("isovalue", [0.0, -0.06, 0.06])
-def test_level_set_with_isosurfaces_shows_only_the_surfaces(scene, addon, vdb, tmp_path, isovalue):
+@pytest.mark.parametrize("seed", range(5))
+def test_level_set_with_isosurfaces_shows_only_the_surfaces(scene, addon, vdb, tmp_path, seed):
     """A level set's values are distances: with an isosurface set it shows that surface (a disc of
-    radius 0.5 + isovalue), with no fog over the narrow band and no more tets than its surfaces need."""
-    import_volume(_sphere_level_set(vdb, tmp_path))
+    radius r + isovalue), with no fog over the narrow band and no more tets than its surfaces need;
+    random spheres, voxel sizes and isovalues within the band."""
+    rng = np.random.default_rng(seed)
+    sphere_radius, voxel = rng.uniform(0.35, 0.5), rng.uniform(0.04, 0.06)
+    isovalue = 0.0 if seed == 0 else rng.uniform(-1.5, 1.5) * voxel
+    import_volume(_sphere_level_set(vdb, tmp_path, sphere_radius, voxel))
     add_camera(scene, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), kind="ORTHO", ortho_scale=1.6)
     depsgraph = bpy.context.evaluated_depsgraph_get()
     surface_only = addon.frame.prepare(depsgraph, scene, 64, 48).stats["tets"]
@@ -569,9 +573,9 @@ def test_level_set_with_isosurfaces_shows_only_the_surfaces(scene, addon, vdb, t
     h, w = image.shape[:2]
     y, x = np.mgrid[0:h, 0:w]
     radius = np.hypot((x + 0.5 - w / 2) * 1.6 / w, (y + 0.5 - h / 2) * 1.6 / w)
-    edge = 0.5 + isovalue
-    assert np.all(image[..., 3][radius < edge - 0.05] > 0.99)
-    assert np.all(image[..., 3][radius > edge + 0.05] == 0.0)   # the band reaches 0.65: fog would show
+    edge, margin = sphere_radius + isovalue, max(0.05, voxel)
+    assert np.all(image[..., 3][radius < edge - margin] > 0.99)
+    assert np.all(image[..., 3][radius > edge + margin] == 0.0)   # the band reaches 3 voxels out: fog would show
 
 
 def test_level_set_beside_a_fog_volume(scene, addon, vdb, tmp_path):
@@ -613,10 +617,14 @@ def test_world_colour_from_nodes_it_cannot_evaluate_is_named(scene, addon, vdb, 
     world.color = (0.2, 0.3, 0.4)
     tree = world.node_tree
     background = tree.nodes["Background"]
-    background.inputs["Strength"].default_value = 2.0
-    background.inputs["Color"].default_value = (0.5, 0.1, 0.0, 1.0)
-    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
-    assert prepared.background == pytest.approx((1.0, 0.2, 0.0)) and not prepared.stats["warnings"]
+    rng = np.random.default_rng(2)
+    for _ in range(4):
+        colour, strength = rng.uniform(0.0, 1.0, 3), float(rng.uniform(0.0, 5.0))
+        background.inputs["Strength"].default_value = strength
+        background.inputs["Color"].default_value = (*colour, 1.0)
+        prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
+        assert prepared.background == pytest.approx(tuple(colour * strength), rel=1e-6)
+        assert not prepared.stats["warnings"]
     tree.links.new(tree.nodes.new("ShaderNodeTexNoise").outputs["Color"], background.inputs["Color"])
     prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 32, 24)
     assert prepared.background == pytest.approx((0.2, 0.3, 0.4))
