@@ -52,6 +52,7 @@ class FrameInputs:
     isosurfaces: list                 # (value, colour, opacity) of the enabled isosurfaces
     split: int
     threads: int
+    tolerance: float                  # conversion tolerance, a fraction of each volume's value range (0: split)
     samples: int
     render_arguments: dict            # tetvol.render keywords: mode, backend, threads, shading, early_termination
     background: tuple | None
@@ -66,7 +67,8 @@ class FrameInputs:
                 tuple((s.key, s.matrix_world.tobytes(), repr(s.emission)) for s in self.sources),
                 tuple((id(m.mesh), m.field, np.asarray(m.matrix_world, dtype=np.float64).tobytes()) for m in self.meshes),
                 repr(self.unit_tf.points.tolist()), self.range_mode, self.manual_range, repr(self.isosurfaces),
-                self.split, self.samples, repr(self.render_arguments), self.background, self.pixel_size)
+                self.split, self.tolerance, self.samples, repr(self.render_arguments), self.background,
+                self.pixel_size)
 
 
 def image_size(scene) -> tuple:
@@ -139,7 +141,8 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
         meshes=meshes, unit_tf=tf_nodes.unit_transfer_function(settings), range_mode=settings.range_mode,
         manual_range=(settings.range_low, settings.range_high),
         isosurfaces=[(item.value, tuple(item.color), item.opacity) for item in settings.isosurfaces if item.enabled],
-        split=int(settings.split), threads=settings.threads, samples=int(settings.samples),
+        split=int(settings.split), tolerance=float(settings.conversion_tolerance), threads=settings.threads,
+        samples=int(settings.samples),
         render_arguments=arguments, background=background, warnings=notes, cache_limit=cache_limit_bytes(),
         read_seconds=time.perf_counter() - start)
 
@@ -177,7 +180,7 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
             emission = conversion.emission_for(source.emission, *cache.emission_range(source))
         converted = cache.convert(source, source_tf, [iso.value for iso in source_isosurfaces],
                                   split=inputs.split, progress=part, cancel=cancel, threads=inputs.threads,
-                                  emission=emission)
+                                  emission=emission, tolerance=inputs.tolerance)
         conversions.append(converted)
         if converted.mesh.num_tets:
             volumes.add(converted.mesh, field="value", tf=source_tf, isosurfaces=source_isosurfaces,

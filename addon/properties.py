@@ -10,6 +10,8 @@ import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty, StringProperty)
 
+from .logic import conversion as conversion_logic
+
 
 class TETVOL_IsosurfaceItem(bpy.types.PropertyGroup):
     enabled: BoolProperty(name="Enabled", default=True, description="Draw this surface")
@@ -59,9 +61,13 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
     samples: EnumProperty(name="Samples", default="1", description="Rays per pixel, on a regular grid",
                           items=(("1", "1", "One ray per pixel"), ("4", "4", "2x2 rays per pixel"),
                                  ("9", "9", "3x3 rays per pixel"), ("16", "16", "4x4 rays per pixel")))
-    split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell", items=(
+    split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell (at Tolerance 0)", items=(
         ("6", "6", "Six tetrahedra per cell: the smoothest result"),
         ("5", "5", "Five tetrahedra per cell: a sixth fewer, for large volumes")))
+    conversion_tolerance: FloatProperty(
+        name="Tolerance", default=conversion_logic.DEFAULT_TOLERANCE, min=0.0, max=0.1, soft_max=0.01, precision=4,
+        step=0.01, description="Largest error allowed at a voxel, as a fraction of the volume's value range: "
+        "fewer, larger tetrahedra where the grid is close to linear. 0 converts every visible cell (Split)")
     viewport_pixel_size: EnumProperty(
         name="Viewport Pixel Size", default="AUTO",
         description="Size of the pixels the Rendered viewport refines to: larger is faster and coarser", items=(

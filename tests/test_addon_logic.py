@@ -317,6 +317,31 @@ class TestConversionCache:
         tiny = conversion.ConversionCache(limit_bytes=1)   # the mesh in use stays, whatever its size
         assert tiny.convert(self.source(), self.TF, []).mesh.num_tets > 0 and len(tiny) == 1
 
+    def test07_tolerance_is_a_conversion_setting(self):
+        """A tolerance (a fraction of the grid's range) converts adaptively, once per tolerance; the
+        transfer function's coverage rule holds for it too; the split does not matter above 0."""
+        cache = conversion.ConversionCache()
+        big = conversion.VolumeSource.from_grid("object 'S'", conversion.Grid(*self.smooth_grid()), np.eye(4))
+        full = cache.convert(big, self.TF, [])
+        coarse = cache.convert(big, self.TF, [], tolerance=0.01)
+        assert not coarse.cached and coarse.mesh.num_tets < full.mesh.num_tets / 2
+        assert coarse.mesh.report.grid_error > 0 and any("adaptive" in n for n in coarse.mesh.report.notes)
+        assert cache.convert(big, self.TF, [], tolerance=0.01).mesh is coarse.mesh
+        assert cache.convert(big, self.TF, [], tolerance=0.01, split=5).mesh is coarse.mesh
+        narrower = tetvol.TransferFunction([(0, 1, 1, 1, 0), (0.5, 1, 1, 1, 0), (1, 0.2, 0.4, 1, 9)])
+        assert cache.convert(big, narrower, [], tolerance=0.01).cached
+        finer = cache.convert(big, self.TF, [], tolerance=0.001)
+        assert not finer.cached and coarse.mesh.num_tets < finer.mesh.num_tets
+        assert cache.convert(big, self.TF, []).mesh is full.mesh
+        assert not conversion.covers(conversion.coverage(6, self.TF, [], tolerance=0.01),
+                                     conversion.coverage(6, self.TF, []))
+
+    @staticmethod
+    def smooth_grid():
+        x = np.linspace(0, 1, 33)
+        values = np.sin(3 * x[:, None, None]) * np.cos(2 * x[None, :, None]) + 0.3 * x[None, None, :] + 0.5
+        return values, np.eye(4)
+
     def test06_values_are_read_once_per_data_key(self):
         reads = []
         grid = self.grid()

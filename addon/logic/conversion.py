@@ -2,7 +2,7 @@
 """Volumes to tetrahedra, cached so that moving, rotating, duplicating or instancing a volume
 converts nothing.
 
-A conversion depends on the grid's values, the split and the value coverage kept (the cells the
+A conversion depends on the grid's values, the split or the tolerance, and the value coverage kept (the cells the
 transfer function and the isosurfaces can see), never on where the object is: meshes stay in the
 grid's own space (Blender's object space) and each instance places its mesh with its world matrix
 (``tetvol.Scene``). The values are identified without reading them where possible (a file's path,
@@ -23,6 +23,8 @@ from typing import Callable
 import numpy as np
 
 DEFAULT_CACHE_MEGABYTES = 4096
+#: Quality > Tolerance's default, a fraction of a volume's value range (see DEFAULT_TOLERANCE_WHY).
+DEFAULT_TOLERANCE = 0.001
 
 
 class ConversionError(ValueError):
@@ -128,18 +130,24 @@ class VolumeSource:
 @dataclasses.dataclass(frozen=True)
 class Coverage:
     """What a conversion keeps: cells whose value range meets an open ``support`` interval or holds
-    an isovalue, of a grid split into ``split`` tets per cell (``support`` None: every cell)."""
+    an isovalue, of a grid split into ``split`` tets per cell (``support`` None: every cell), or with
+    ``tolerance`` > 0 (a fraction of the grid's range) the adaptive mesh of that tolerance, whose
+    error measure counts only where ``support`` and the isovalues see it."""
 
     split: int
     support: tuple | None
     isovalues: tuple
     glow: tuple = ()     # open intervals of the emission grid where it gives light
+    tolerance: float = 0.0
 
 
-def coverage(split: int, tf, isovalues, emission=None) -> Coverage:
+def coverage(split: int, tf, isovalues, emission=None, tolerance: float = 0.0) -> Coverage:
     support = tuple(tuple(float(x) for x in interval) for interval in tf.support()) if tf is not None else ()
     glow = tuple(tuple(float(x) for x in interval) for interval in emission.support()) if emission is not None else ()
-    return Coverage(int(split), support, tuple(sorted(float(v) for v in isovalues)), glow)
+    tolerance = float(tolerance)
+    # An adaptive mesh refines the 6-split's hierarchy, whatever the split says.
+    return Coverage(6 if tolerance > 0 else int(split), support, tuple(sorted(float(v) for v in isovalues)), glow,
+                    tolerance)
 
 
 def _inside(value: float, intervals) -> bool:
@@ -153,8 +161,10 @@ def covers(kept: Coverage, needed: Coverage) -> bool:
     value c meets every open interval around c: so each needed interval must lie in one kept
     interval (kept intervals never touch where the extinction is positive: the transfer function
     merges those), and each needed isovalue in a kept interval or among the kept isovalues; likewise
-    each interval where the emission grid gives light in a kept one."""
-    if kept.split != needed.split:
+    each interval where the emission grid gives light in a kept one. The same test holds for adaptive
+    meshes of one tolerance: a node's error counts where its interval meets the support or holds an
+    isovalue, so a mesh within the tolerance for the kept coverage is within it for a narrower one."""
+    if kept.split != needed.split or kept.tolerance != needed.tolerance:
         return False
     if kept.support is None:
         return True
@@ -239,17 +249,20 @@ class ConversionCache:
         return self._describe(source)[2]
 
     def convert(self, source: VolumeSource, tf, isovalues, split: int = 6, progress=None, cancel=None,
-                threads: int = 0, emission=None) -> Conversion:
+                threads: int = 0, emission=None, tolerance: float = 0.0) -> Conversion:
         """The source's mesh (field ``value``, and ``emission`` where the source has an emission grid)
         keeping at least the cells ``tf`` or ``isovalues`` can see and those ``emission`` (a
-        tetvol.Emission on the emission grid) lights."""
+        tetvol.Emission on the emission grid) lights; with ``tolerance`` > 0 (a fraction of the
+        grid's value range) the adaptive mesh within that tolerance."""
         with self._lock:
-            return self._convert_locked(source, tf, isovalues, split, progress, cancel, threads, emission)
+            return self._convert_locked(source, tf, isovalues, split, progress, cancel, threads, emission,
+                                        tolerance)
 
-    def _convert_locked(self, source, tf, isovalues, split, progress, cancel, threads, emission) -> Conversion:
+    def _convert_locked(self, source, tf, isovalues, split, progress, cancel, threads, emission,
+                        tolerance) -> Conversion:
         import tetvol
 
-        needed = coverage(split, tf, isovalues, emission)
+        needed = coverage(split, tf, isovalues, emission, tolerance)
         start = time.perf_counter()
         entries = self._meshes.get(source.key, [])
         for entry in entries:
@@ -259,9 +272,12 @@ class ConversionCache:
         grid = source.grid()
         try:
             fields = {EMISSION_FIELD: grid.emission_values} if grid.emission_values is not None else None
-            mesh = tetvol.from_grid(grid.values, grid.index_to_object, split=split, active=(tf, list(isovalues)),
-                                    field="value", progress=progress, cancel=cancel, threads=threads, fields=fields,
-                                    emission=emission if fields else None)
+            low, high = self._describe_locked(source)[:2]
+            absolute = needed.tolerance * (high - low) if needed.tolerance > 0 and high > low else None
+            mesh = tetvol.from_grid(grid.values, grid.index_to_object, split=needed.split,
+                                    active=(tf, list(isovalues)), field="value", progress=progress, cancel=cancel,
+                                    threads=threads, fields=fields, emission=emission if fields else None,
+                                    tolerance=absolute)
         except tetvol.errors.CancelledError:
             raise
         except tetvol.errors.TetvolError as error:

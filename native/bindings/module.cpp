@@ -25,6 +25,7 @@
 #include "../src/kernels/special_functions.h"
 #include "../src/mesh/cell_split.h"
 #include "../src/mesh/gradients.h"
+#include "../src/mesh/grid_bisection.h"
 #include "../src/mesh/grid_to_tets.h"
 #include "../src/mesh/tet_mesh.h"
 #include "../src/render/frame.h"
@@ -495,7 +496,7 @@ PYBIND11_MODULE(_core, mod) {
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
                             DoubleArray support_hi, DoubleArray isovalues, bool cull, const std::string& field,
-                            int threads, py::object poll, py::list extra_fields) {
+                            int threads, py::object poll, py::list extra_fields, DoubleArray tolerances, bool fit) {
         if (values.ndim() != 3)
             fail(ErrorKind::InvalidArgument, "values: expected a 3-D array (nx, ny, nz), got ", values.ndim(),
                  " dimensions");
@@ -543,23 +544,38 @@ PYBIND11_MODULE(_core, mod) {
         };
         std::shared_ptr<PreparedMesh> mesh;
         int64_t total = 0, kept = 0;
+        double max_error = 0.0;
         {
             py::gil_scoped_release release;
-            GridConversion grid = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, field,
-                                               threads, share(0.0, kGridShare), extra);
+            // Tolerances (the main field's, then one per further field) ask for the adaptive conversion.
+            const bool adaptive = tolerances.size() > 0;
+            GridConversion grid;
+            if (adaptive) {
+                GridTolerance tolerance;
+                tolerance.value = tolerances.data()[0];
+                tolerance.extra.assign(tolerances.data() + 1, tolerances.data() + tolerances.size());
+                tolerance.fit = fit;
+                grid = adaptive_grid_to_tets(values.data(), nx, ny, nz, matrix.data(), tolerance, activity, field,
+                                             threads, share(0.0, kGridShare), extra);
+            } else {
+                grid = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, field, threads,
+                                    share(0.0, kGridShare), extra);
+            }
             total = grid.cells_total;
             kept = grid.cells_kept;
+            max_error = grid.max_node_error;
             GeometryOptions geometry;
             geometry.threads = threads;
-            geometry.reorder = false;    // cells and vertices come in Morton bricks already
-            geometry.conforming = true;  // the split's faces match
+            geometry.reorder = false;         // cells, tets and vertices come in Morton order already
+            geometry.conforming = !adaptive;  // the split's faces match; the adaptive mesh's are counted
             geometry.progress = share(kGridShare, 1.0 - kGridShare);
             mesh = std::make_shared<PreparedMesh>(std::move(grid.mesh), geometry);
         }
-        return py::make_tuple(mesh, total, kept);
+        return py::make_tuple(mesh, total, kept, max_error);
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
        py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("field"), py::arg("threads"),
-       py::arg("poll"), py::arg("extra_fields"));
+       py::arg("poll"), py::arg("extra_fields"), py::arg("tolerances") = DoubleArray(),
+       py::arg("fit") = true);
 
     mod.def("split_cells", [](const std::string& type, Int64Array cells, DoubleArray points) {
         const CellType t = cell_type_from_name(type);

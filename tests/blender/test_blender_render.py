@@ -26,9 +26,10 @@ def set_linear_ramp(scene, c0, c1, opacity=((0.0, 0.0), (1.0, 1.0)), interpolati
     curve.update()
 
 
-def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=()):
+def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=(), tolerance=0.0):
     """The grid read straight with OpenVDB, padded by one background voxel (the add-on's documented
-    convention) and converted by tetvol.from_grid."""
+    convention) and converted by tetvol.from_grid (``tolerance``: Quality > Tolerance, a fraction of
+    the padded grid's value range)."""
     grid = vdb.read(str(path), "density")
     (i0, j0, k0), (i1, j1, k1) = grid.evalActiveVoxelBoundingBox()
     dense = np.zeros((i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1), np.float32)
@@ -40,7 +41,9 @@ def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=()):
     index_to_grid[:3, :3] = np.diag(voxel)
     index_to_grid[:3, 3] = origin
     del grid
-    mesh = tetvol.from_grid(padded, np.asarray(matrix_world) @ index_to_grid, active=(tf, list(isovalues)))
+    span = float(padded.max()) - float(padded.min())
+    mesh = tetvol.from_grid(padded, np.asarray(matrix_world) @ index_to_grid, active=(tf, list(isovalues)),
+                            tolerance=tolerance * span or None)
     return mesh, float(padded.min()), float(padded.max())
 
 
@@ -58,7 +61,9 @@ def test_f12_and_operator_match_tetvol_render_on_smoke(scene, tetvol, vdb, smoke
     probe, low, high = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world,
                                           tetvol.TransferFunction([(0, 1, 1, 1, 0), (1, 1, 1, 1, 1)]))
     tf = tetvol.TransferFunction([(low, *c0, 0.0), (high, *c1, 0.4)])
-    mesh, _, _ = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world, tf)
+    tolerance = scene.tetvol.conversion_tolerance
+    assert tolerance > 0  # the default converts adaptively
+    mesh, _, _ = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world, tf, tolerance=tolerance)
     camera = tetvol.Camera(**camera_arguments(cam, 64, 48))
     expected = tetvol.render(mesh, camera, 64, 48, tf=tf, field="value").rgba
     assert expected[..., 3].max() > 0.5 and (expected[..., 3] > 0.01).mean() > 0.1  # the smoke fills the view
@@ -71,6 +76,34 @@ def test_f12_and_operator_match_tetvol_render_on_smoke(scene, tetvol, vdb, smoke
     assert np.abs(pixels.reshape(48, 64, 4)[::-1] - image).max() < 1e-6   # image datablocks are bottom-up
     written = read_image(tmp_path / "op.exr")
     assert np.abs(written - image).max() < 2e-3  # half-float EXR
+
+
+def test_tolerance_zero_is_the_full_split_and_each_tolerance_converts_once(scene, tetvol, vdb, smoke_vdb, tmp_path,
+                                                                            addon):
+    """Quality > Tolerance 0 renders the full split's picture; another tolerance converts once (the
+    cache keys on it) into fewer tets, within the tolerance of the full split's picture."""
+    conversion = addon.logic.conversion
+    obj = import_volume(smoke_vdb)
+    bpy.context.view_layer.update()
+    centre = np.mean([obj.matrix_world @ __import__("mathutils").Vector(c) for c in obj.bound_box], axis=0)
+    cam = add_camera(scene, tuple(centre + np.array([0.0, -190.0, 20.0])), tuple(centre), lens=45.0)
+    set_linear_ramp(scene, (0.2, 0.3, 0.9), (1.0, 0.8, 0.5))
+    scene.tetvol.extinction_scale = 0.4
+    images, tets = {}, {}
+    for tolerance in (0.0, 0.003, 0.0):
+        scene.tetvol.conversion_tolerance = tolerance
+        images.setdefault(tolerance, []).append(render_exr(scene, tmp_path / f"t{tolerance}.exr"))
+        # The meshes the cache holds for this tolerance.
+        tets[tolerance] = sum(entry.mesh.num_tets for entries in conversion.CACHE._meshes.values()
+                              for entry in entries if abs(entry.coverage.tolerance - tolerance) < 1e-6)
+    probe, low, high = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world,
+                                          tetvol.TransferFunction([(0, 1, 1, 1, 0), (1, 1, 1, 1, 1)]))
+    tf = tetvol.TransferFunction([(low, 0.2, 0.3, 0.9, 0.0), (high, 1.0, 0.8, 0.5, 0.4)])
+    mesh, _, _ = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world, tf)
+    expected = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf, field="value").rgba
+    assert np.abs(images[0.0][0] - expected).max() < 1e-5 and np.array_equal(images[0.0][0], images[0.0][1])
+    assert tets[0.0] == mesh.num_tets and 0 < tets[0.003] < 0.7 * tets[0.0]
+    assert 0 < np.abs(images[0.003][0] - images[0.0][0]).max() < 0.05
 
 
 def test_constant_box_closed_form(scene, tetvol, vdb, tmp_path):
@@ -562,6 +595,7 @@ def test_level_set_with_isosurfaces_shows_only_the_surfaces(scene, addon, vdb, t
     isovalue = 0.0 if seed == 0 else rng.uniform(-1.5, 1.5) * voxel
     import_volume(_sphere_level_set(vdb, tmp_path, sphere_radius, voxel))
     add_camera(scene, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), kind="ORTHO", ortho_scale=1.6)
+    scene.tetvol.conversion_tolerance = 0.0  # tets counted on the full split, cell by cell
     depsgraph = bpy.context.evaluated_depsgraph_get()
     surface_only = addon.frame.prepare(depsgraph, scene, 64, 48).stats["tets"]
     item = scene.tetvol.isosurfaces.add()
@@ -777,7 +811,8 @@ def test_sun_mode_lights_as_tetvol_does_with_the_scenes_suns(scene, tetvol, vdb,
     image = render_exr(scene, tmp_path / "suns.exr")
 
     tf = tetvol.TransferFunction([(0.0, 1, 1, 1, 0.0), (1.0, 1, 1, 1, 0.0)])
-    mesh, _, _ = reference_from_vdb(tetvol, vdb, path, obj.matrix_world, tf, isovalues=[0.6])
+    mesh, _, _ = reference_from_vdb(tetvol, vdb, path, obj.matrix_world, tf, isovalues=[0.6],
+                                    tolerance=scene.tetvol.conversion_tolerance)
     suns = [tetvol.DirectionalLight(tuple(-np.array(sun.matrix_world)[:3, 2]), tuple(sun.data.color), sun.data.energy)
             for sun in lights]
     expected = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf, field="value",

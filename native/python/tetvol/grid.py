@@ -16,7 +16,8 @@ from .transfer import TransferFunction
 
 def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field: str = "value",
               progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None,
-              threads: int = 0, fields: dict | None = None, emission=None) -> TetMesh:
+              threads: int = 0, fields: dict | None = None, emission=None, tolerance: float | None = None,
+              fit: bool = True) -> TetMesh:
     """Tetrahedralise a grid of node values.
 
     ``values`` (nx, ny, nz): samples at the grid nodes (for OpenVDB, voxel
@@ -37,6 +38,28 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     heat beside its density), stored under their names: one conversion, one
     walk. ``emission`` (a :class:`~tetvol.Emission` on one of them): with
     ``active=(tf, isovalues)``, cells where its field gives light are kept too.
+
+    ``tolerance`` (in the values' units; None or 0: the full split): an
+    adaptive, conforming mesh instead, the leaves of the longest-edge bisection
+    of the Kuhn (6-split) hierarchy, coarse where the field is close to linear.
+    A tet is bisected while some grid node in it (closed) is off the tet's
+    linear interpolant by more than ``tolerance``, so every grid value is
+    reproduced within it; each further field is held to the same fraction of
+    its own range. With ``active=(tf, isovalues)`` a node's error counts only
+    where it shows: when the closed interval between the grid value and the
+    mesh's value meets an open interval where the extinction is positive, or
+    holds an isovalue (for the emission's field: meets an interval where it
+    gives light); tets whose interpolant is invisible everywhere are dropped.
+    Vertices are grid nodes; with ``fit`` (the default) their values are the
+    least-squares fit of the mesh to every grid node it holds (the
+    interpolant of a curved field errs to one side in each tet, and the fit
+    centres that error; measured on the smooth test field it takes the image's
+    error at 1e-3 of the range from 2.4x the full split's to 0.7x), each node
+    still held within ``tolerance`` by the measure above; ``fit=False`` keeps
+    the grid's values. Gradients are the full grid's as above; the report's
+    notes give the tets, the reduction against the full split and the worst
+    node error measured (also ``report.grid_error``). A cell mask cannot be
+    combined with a tolerance.
     """
     grid = np.asarray(values)
     if grid.ndim != 3:
@@ -53,6 +76,17 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
         raise InvalidArgumentError("index_to_world is singular: the grid would be flat")
     if split not in (5, 6):
         raise InvalidArgumentError(f"split must be 5 or 6, got {split!r}")
+    if tolerance is not None:
+        try:
+            tolerance = float(tolerance)
+        except (TypeError, ValueError):
+            raise InvalidArgumentError(f"tolerance: expected a number, got {tolerance!r}") from None
+        if not math.isfinite(tolerance) or tolerance < 0:
+            raise InvalidArgumentError(f"tolerance must be finite and >= 0, got {tolerance!r}")
+        if tolerance > 0 and split != 6:
+            raise InvalidArgumentError("tolerance needs split=6: the adaptive mesh refines the Kuhn (6-split) "
+                                       "hierarchy")
+    adaptive = bool(tolerance)
 
     mask = None
     support_lo = support_hi = isovalues = np.zeros(0)
@@ -102,11 +136,22 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
         intervals = emission.support()
         entry[2] = np.array([lo for lo, _ in intervals], dtype=np.float64)
         entry[3] = np.array([hi for _, hi in intervals], dtype=np.float64)
-    native, cells_total, cells_kept = _core.from_grid(grid, matrix, split, mask, support_lo, support_hi, isovalues,
-                                                      cull, field, thread_count(threads), poll,
-                                                      [tuple(e) for e in extra])
-    note = f"grid {grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}: kept {cells_kept:,} of {cells_total:,} cells"
-    return TetMesh._from_native(native, names, (note,))
+    tolerances = np.zeros(0)
+    if adaptive:
+        span = float(grid.max() - grid.min())
+        fraction = tolerance / span if span > 0 else 0.0
+        tolerances = np.array([tolerance] + [fraction * float(e[1].max() - e[1].min()) for e in extra])
+    native, cells_total, cells_kept, max_error = _core.from_grid(
+        grid, matrix, split, mask, support_lo, support_hi, isovalues, cull, field, thread_count(threads), poll,
+        [tuple(e) for e in extra], tolerances, bool(fit))
+    shape = f"{grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}"
+    notes = [f"grid {shape}: kept {cells_kept:,} of {cells_total:,} cells"]
+    if adaptive:
+        full = 6 * cells_kept
+        tets = int(native.report["num_tets"])
+        notes.append(f"adaptive (tolerance {tolerance:.3g}): {tets:,} tets, {full / max(tets, 1):.1f}x fewer than the "
+                     f"full split's {full:,}; worst grid node off by {max_error:.3g}")
+    return TetMesh._from_native(native, names, tuple(notes), grid_error=float(max_error))
 
 
 def _iso_values(isos: Iterable) -> list:

@@ -27,6 +27,9 @@ class MeshReport:
     ``inconsistent_neighbors`` (adjacent tets on the same side of their shared
     face: overlapping cells), ``components`` (face-connected parts).
     ``notes`` holds what a file reader skipped or converted.
+    ``grid_error`` (meshes from :func:`tetvol.from_grid`, else None): the
+    largest |grid value - mesh value| over the grid nodes inside the kept
+    tets, 0 for the full split (every node a vertex).
     """
 
     num_points: int
@@ -48,6 +51,7 @@ class MeshReport:
     bounds_min: tuple
     bounds_max: tuple
     notes: tuple = ()
+    grid_error: float | None = None
 
     def as_dict(self) -> dict:
         out = dataclasses.asdict(self)
@@ -183,13 +187,13 @@ class TetMesh:
         self._report = MeshReport(**self._native.report, notes=tuple(notes))
 
     @classmethod
-    def _from_native(cls, native, field_order, notes=()) -> "TetMesh":
+    def _from_native(cls, native, field_order, notes=(), grid_error=None) -> "TetMesh":
         """A mesh the core built and validated itself (tetvol.from_grid)."""
         mesh = cls.__new__(cls)
         mesh._native = native
         mesh._field_order = list(field_order)
         mesh._cell_order = []
-        mesh._report = MeshReport(**native.report, notes=tuple(notes))
+        mesh._report = MeshReport(**native.report, notes=tuple(notes), grid_error=grid_error)
         return mesh
 
     @property

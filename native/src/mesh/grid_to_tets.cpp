@@ -163,11 +163,8 @@ constexpr int kBrick = 8;  // cells per brick side
 
 }  // namespace
 
-GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m, int split,
-                            const GridActivity& activity, const std::string& field, int threads,
-                            const std::function<bool(double)>& poll, const std::vector<GridField>& extra) {
-    const auto start = std::chrono::steady_clock::now();
-    if (split != 5 && split != 6) fail(ErrorKind::InvalidArgument, "split must be 5 or 6, got ", split);
+double check_grid(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m,
+                  const std::string& field, int threads, const std::vector<GridField>& extra) {
     if (nx < 2 || ny < 2 || nz < 2)
         fail(ErrorKind::InvalidArgument, "values: a grid needs at least 2 nodes along each axis, got (", nx, ", ", ny,
              ", ", nz, ")");
@@ -176,11 +173,6 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     const double det_m = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
                          m[2] * (m[4] * m[9] - m[5] * m[8]);
     if (!(det_m != 0.0)) fail(ErrorKind::InvalidArgument, "index_to_world is singular: the grid would be flat");
-    threads = resolve_thread_count(threads);
-    auto stage = [&](double fraction) {
-        if (poll && poll(fraction)) fail(ErrorKind::Cancelled, "grid conversion cancelled");
-    };
-
     const int64_t nodes = nx * ny * nz;
     for (const GridField& f : extra)
         if (f.name.empty() || f.name == field)
@@ -203,6 +195,58 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
             fail(ErrorKind::NonFinite, g == 0 ? std::string("values[") : "fields['" + name + "'][", i / (ny * nz), ", ",
                  (i / nz) % ny, ", ", i % nz, "] = ", grid[i], " is not finite");
     }
+    return det_m;
+}
+
+bool value_range_visible(double lo, double hi, const GridActivity& activity) {
+    for (size_t s = 0; s < activity.support_lo.size(); ++s)
+        if (lo < activity.support_hi[s] && hi > activity.support_lo[s]) return true;
+    for (double iso : activity.isovalues)
+        if (lo <= iso && iso <= hi) return true;
+    return false;
+}
+
+bool field_range_glows(double lo, double hi, const GridField& f) {
+    for (size_t s = 0; s < f.support_lo.size(); ++s)
+        if (lo < f.support_hi[s] && hi > f.support_lo[s]) return true;
+    return false;
+}
+
+bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, const GridActivity& activity,
+                    const std::vector<GridField>& extra, int64_t i, int64_t j, int64_t k) {
+    if (activity.mask) return activity.mask[((i * (ny - 1)) + j) * (nz - 1) + k] != 0;
+    if (!activity.cull_by_value) return true;
+    auto range = [&](const double* grid, double& lo, double& hi) {
+        lo = INFINITY;
+        hi = -INFINITY;
+        for (int c = 0; c < 8; ++c) {
+            const double v = grid[((i + (c >> 2)) * ny + j + ((c >> 1) & 1)) * nz + k + (c & 1)];
+            lo = std::min(lo, v);
+            hi = std::max(hi, v);
+        }
+    };
+    double lo, hi;
+    range(values, lo, hi);
+    if (value_range_visible(lo, hi, activity)) return true;
+    for (const GridField& f : extra) {  // a further field keeps where it gives light
+        if (f.support_lo.empty()) continue;
+        range(f.values, lo, hi);
+        if (field_range_glows(lo, hi, f)) return true;
+    }
+    return false;
+}
+
+GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m, int split,
+                            const GridActivity& activity, const std::string& field, int threads,
+                            const std::function<bool(double)>& poll, const std::vector<GridField>& extra) {
+    const auto start = std::chrono::steady_clock::now();
+    if (split != 5 && split != 6) fail(ErrorKind::InvalidArgument, "split must be 5 or 6, got ", split);
+    threads = resolve_thread_count(threads);
+    const double det_m = check_grid(values, nx, ny, nz, m, field, threads, extra);
+    auto stage = [&](double fraction) {
+        if (poll && poll(fraction)) fail(ErrorKind::Cancelled, "grid conversion cancelled");
+    };
+    const int64_t nodes = nx * ny * nz;
 
     const int64_t cx = nx - 1, cy = ny - 1, cz = nz - 1;
     const int64_t cells = cx * cy * cz;
@@ -220,33 +264,7 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         for (int64_t i = i0; i < i1; ++i)
             for (int64_t j = 0; j < cy; ++j)
                 for (int64_t k = 0; k < cz; ++k) {
-                    bool kept = true;
-                    if (activity.mask) {
-                        kept = activity.mask[cell_index(i, j, k)] != 0;
-                    } else if (activity.cull_by_value) {
-                        double lo = values[corner_node(i, j, k, 0)], hi = lo;
-                        for (int c = 1; c < 8; ++c) {
-                            const double v = values[corner_node(i, j, k, c)];
-                            lo = std::min(lo, v);
-                            hi = std::max(hi, v);
-                        }
-                        kept = false;
-                        for (size_t s = 0; s < activity.support_lo.size() && !kept; ++s)
-                            kept = lo < activity.support_hi[s] && hi > activity.support_lo[s];
-                        for (size_t s = 0; s < activity.isovalues.size() && !kept; ++s)
-                            kept = lo <= activity.isovalues[s] && activity.isovalues[s] <= hi;
-                        for (const GridField& f : extra) {  // a further field keeps where it gives light
-                            if (kept || f.support_lo.empty()) continue;
-                            double flo = f.values[corner_node(i, j, k, 0)], fhi = flo;
-                            for (int c = 1; c < 8; ++c) {
-                                const double v = f.values[corner_node(i, j, k, c)];
-                                flo = std::min(flo, v);
-                                fhi = std::max(fhi, v);
-                            }
-                            for (size_t s = 0; s < f.support_lo.size() && !kept; ++s)
-                                kept = flo < f.support_hi[s] && fhi > f.support_lo[s];
-                        }
-                    }
+                    const bool kept = grid_cell_kept(values, nx, ny, nz, activity, extra, i, j, k);
                     keep[cell_index(i, j, k)] = kept ? 1 : 0;
                 }
     });
@@ -582,6 +600,48 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     stage(0.9);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     out.mesh = std::make_unique<TetMesh>(std::move(parts), seconds);
+    return out;
+}
+
+}  // namespace tetvol
+
+namespace tetvol {
+
+std::vector<double> grid_node_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m,
+                                        const int64_t* nodes, int64_t count, int threads) {
+    const double det_m = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
+                         m[2] * (m[4] * m[9] - m[5] * m[8]);
+    const double a[3][3] = {{m[0], m[1], m[2]}, {m[4], m[5], m[6]}, {m[8], m[9], m[10]}};
+    double inv_t[3][3];  // (A^-1)^T = cofactor(A) / det: grad_x = A^-T grad_i
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+            const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
+            inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
+        }
+    std::vector<double> out(static_cast<size_t>(3 * count), 0.0);
+    parallel_for(count, threads, 1 << 12, [&](int64_t v0, int64_t v1) {
+        for (int64_t v = v0; v < v1; ++v) {
+            const int64_t n = nodes[v];
+            const int64_t i = n / (ny * nz), j = (n / nz) % ny, k = n % nz;
+            double sum[3] = {0, 0, 0}, weight = 0;
+            // The node is corner `c` of each cell around it; each of that
+            // cell's Kuhn tets holding the corner adds its gradient (equal
+            // volumes, so equal weights), as the full split's scatter does.
+            for (int c = 0; c < 8; ++c) {
+                const int64_t ci = i - (c >> 2), cj = j - ((c >> 1) & 1), ck = k - (c & 1);
+                if (ci < 0 || cj < 0 || ck < 0 || ci >= nx - 1 || cj >= ny - 1 || ck >= nz - 1) continue;
+                double f[8];
+                for (int q = 0; q < 8; ++q) f[q] = values[((ci + (q >> 2)) * ny + cj + ((q >> 1) & 1)) * nz + ck + (q & 1)];
+                for (const auto& t : kKuhn) {
+                    if (std::find(t, t + 4, c) == t + 4) continue;
+                    for (int step = 0; step < 3; ++step) sum[step_axis(t[step], t[step + 1])] += f[t[step + 1]] - f[t[step]];
+                    weight += 1;
+                }
+            }
+            for (int r = 0; r < 3; ++r)
+                out[3 * v + r] = (inv_t[r][0] * sum[0] + inv_t[r][1] * sum[1] + inv_t[r][2] * sum[2]) / weight;
+        }
+    });
     return out;
 }
 

@@ -53,7 +53,10 @@ struct GridField {
 struct GridConversion {
     std::unique_ptr<TetMesh> mesh;  // the field under `field`, its full-grid gradients given
     int64_t cells_total = 0;
-    int64_t cells_kept = 0;
+    int64_t cells_kept = 0;          // by the full split's rule (GridActivity), adaptive or not
+    // Adaptive conversions (grid_bisection.h): the largest |grid value - mesh
+    // value| over the grid nodes inside the kept tets, in the values' units.
+    double max_node_error = 0.0;
 };
 
 // values: nx * ny * nz node values in C order (x slowest). index_to_world: 4x4
@@ -63,5 +66,29 @@ struct GridConversion {
 GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* index_to_world,
                             int split, const GridActivity& activity, const std::string& field, int threads,
                             const std::function<bool(double)>& poll, const std::vector<GridField>& extra = {});
+
+// Checks a grid before any conversion: at least 2 nodes per axis, a finite
+// invertible index_to_world, distinct field names, finite values (the first
+// offender named). Returns det(index_to_world's 3x3 part).
+double check_grid(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* index_to_world,
+                  const std::string& field, int threads, const std::vector<GridField>& extra);
+
+// GridActivity's rule for a value range [lo, hi] of the main field: it meets
+// an open interval where the extinction is positive, or holds an isovalue.
+bool value_range_visible(double lo, double hi, const GridActivity& activity);
+// A further field's range meets one of its open intervals (where it gives light).
+bool field_range_glows(double lo, double hi, const GridField& f);
+// Whether the full split keeps cell (i, j, k): the mask, else the rules above
+// over the cell's eight corners, else every cell.
+bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, const GridActivity& activity,
+                    const std::vector<GridField>& extra, int64_t i, int64_t j, int64_t k);
+
+// World-space Green–Gauss gradients of the 6-split (Kuhn) interpolant of the
+// whole grid at the given nodes (C-order node indices): the mean over the
+// Kuhn tets of every cell around each node, what grid_to_tets gives its
+// vertices with split 6 (to rounding: summed in another order).
+std::vector<double> grid_node_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz,
+                                        const double* index_to_world, const int64_t* nodes, int64_t count,
+                                        int threads);
 
 }  // namespace tetvol

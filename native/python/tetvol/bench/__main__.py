@@ -469,11 +469,12 @@ def main(argv=None) -> int:
         scene = run_scene(name, args, log)
         if scene is not None:
             results["scenes"].append(scene)
-    from tetvol.bench import conversion, discretisation, fire, scene_cost, viewport
+    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport
     results["conversion"] = conversion.run(args, smooth_grid, smoke_grid, log)
     results["several_volumes"] = scene_cost.run(args, smooth_grid, log)
     results["viewport"] = viewport.run(args, smoke_grid, log)
     results["discretisation"] = discretisation.run(args, smooth_grid, smoke_grid, log)
+    results["adaptive"] = adaptive.run(args, smooth_grid, smoke_grid, log)
     results["fire"] = fire.run(args, log)
     images = {s["name"]: s.pop("_images") for s in results["scenes"]}
     (args.out / "performance.json").write_text(json.dumps(results, indent=2))

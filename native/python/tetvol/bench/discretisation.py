@@ -13,7 +13,6 @@ and performance.json in place.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -95,21 +94,8 @@ def update_in_place(out: Path, rows) -> None:
 
 
 def main(argv=None) -> int:
-    from tetvol.bench import machine
-    from tetvol.bench.__main__ import smoke_grid, smooth_grid
-    parser = argparse.ArgumentParser(prog="python -m tetvol.bench.discretisation", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", type=Path, default=Path("docs"))
-    parser.add_argument("--data", type=Path, default=Path("..") / "shared" / "data")
-    parser.add_argument("--blender-python", type=Path, default=None)
-    args = parser.parse_args(argv)
-    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
-        args.blender_python = Path(".venv-blender/bin/python")
-    rows = run(args, smooth_grid, smoke_grid, lambda text: print(text, flush=True))
-    info = machine.describe()
-    if rows:
-        rows[0]["machine"] = f"{info['cpu']}, {info['cores']} cores; {info['date']}"
-    update_in_place(args.out, rows)
-    return 0
+    from tetvol.bench.report import run_grid_section
+    return run_grid_section(argv, "python -m tetvol.bench.discretisation", __doc__, run, update_in_place)
 
 
 if __name__ == "__main__":

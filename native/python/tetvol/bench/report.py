@@ -150,7 +150,7 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import conversion, discretisation, fire, scene_cost, viewport
+    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport
     grid = next((r for r in results.get("conversion", []) if r["shape"][0] == 97), None)
     rows = []
     if grid is not None:
@@ -163,6 +163,7 @@ def _scene_floors(results) -> list:
                 f"{'yes' if grid['bytes_per_tet'] <= 24 else 'no'} |", ""]
     return (rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
             + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
+            + adaptive.report(results.get("adaptive", []))
             + fire.report(results.get("fire")))
 
 
@@ -332,8 +333,10 @@ def _plot(results, path: Path) -> None:
     except ImportError:
         return
     scenes = [s for s in results["scenes"] if s["methods"]]
-    columns = min(3, len(scenes)) or 1
-    rows = (len(scenes) + columns - 1) // columns or 1
+    curves = [row for row in results.get("adaptive") or [] if row.get("tolerances")]
+    panels = len(scenes) + len(curves)
+    columns = min(3, panels) or 1
+    rows = (panels + columns - 1) // columns or 1
     fig, axes = plt.subplots(rows, columns, figsize=(5.2 * columns, 4.2 * rows), squeeze=False)
     markers = {"preint-512": "o", "exact": "s", "preint-256, table only": "v", "preint-512, table only": "<",
                "preint-1024, table only": "^", "exact, closed forms only": ">", "preint-512, ERT 0.99": "D",
@@ -378,13 +381,60 @@ def _plot(results, path: Path) -> None:
         ax.set_ylabel("RMSE at 256² vs float64 reference")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=6, loc="best")
-    for index in range(len(scenes), rows * columns):
+    for offset, row in enumerate(curves):
+        # The tolerance curve (tetvol.bench.adaptive): each tolerance's mesh, frame time against its error
+        # against the data's truth; the full split is the point at tolerance 0.
+        index = len(scenes) + offset
+        ax = axes[index // columns][index % columns]
+        entries = [e for e in row["tolerances"] if e.get("fit", True)]
+        for key, label, colour in (("vs_analytic", "against the analytic field", "C3"),
+                                   ("vs_trilinear", "against the trilinear interpolant", "C2"),
+                                   ("vs_full_split", "against the full split", "C0")):
+            points = [(e["frame_seconds"], e[key], e["fraction"]) for e in entries if e.get(key, 0) > 0]
+            if not points:
+                continue
+            ax.loglog([p[0] for p in points], [p[1] for p in points], marker="o", color=colour, label=label)
+            for x, y, fraction in points:
+                ax.annotate(f"{fraction:g}", (x, y), fontsize=6, textcoords="offset points", xytext=(3, 3))
+        full = entries[0]
+        ax.axvline(full["frame_seconds"], color="0.6", linestyle=":", linewidth=1)
+        ax.xaxis.set_minor_formatter(NullFormatter())
+        ax.yaxis.set_minor_formatter(NullFormatter())
+        ax.set_title(f"{row['label']}: tolerance curve (full split {full['tets']:,} tets)", fontsize=9)
+        ax.set_xlabel("time per 512² frame (s), exact")
+        ax.set_ylabel("RMSE at 256²")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=6, loc="best", title="tolerance / range", title_fontsize=6)
+    for index in range(panels, rows * columns):
         axes[index // columns][index % columns].axis("off")
     fig.suptitle(f"Speed against error on {results['machine']['cpu']}, {results['machine']['cores']} cores",
                  fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def run_grid_section(argv, prog: str, doc: str, run, update_in_place) -> int:
+    """A benchmark section over the grid scenes, run alone: ``run(args, smooth_grid, smoke_grid, log)``
+    measures (--data: the shared data folder; --blender-python: the bpy environment, to read the VDB),
+    the first row is stamped with the machine, and ``update_in_place(out, rows)`` writes its part."""
+    import argparse
+
+    from tetvol.bench import machine
+    from tetvol.bench.__main__ import smoke_grid, smooth_grid
+    parser = argparse.ArgumentParser(prog=prog, description=doc.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("docs"))
+    parser.add_argument("--data", type=Path, default=Path("..") / "shared" / "data")
+    parser.add_argument("--blender-python", type=Path, default=None)
+    args = parser.parse_args(argv)
+    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
+        args.blender_python = Path(".venv-blender/bin/python")
+    rows = run(args, smooth_grid, smoke_grid, lambda text: print(text, flush=True))
+    info = machine.describe()
+    if rows:
+        rows[0]["machine"] = f"{info['cpu']}, {info['cores']} cores; {info['date']}"
+    update_in_place(args.out, rows)
+    return 0
 
 
 def update_section(out: Path, begin: str, end: str, lines: list, key: str, rows) -> None:

@@ -1,0 +1,170 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The tolerance curve: ``tetvol.from_grid(..., tolerance=)`` against the full 6-split, on the smooth
+test field (97^3 nodes, every node kept) and on smoke.vdb (cells the transfer function shows,
+``active=(tf, [])``, as the add-on converts). For each tolerance (a fraction of the field's range;
+0 is the full split): tets, conversion time, bytes per tet, the worst grid node's error, the time of
+a 512^2 frame (exact mode, median of 3 after one warm-up) and the RMSE of the 256^2 image (every k-th
+pixel) against the float64 reference of the grid's trilinear interpolant (the data's own truth,
+``tetvol.reference.render_trilinear``), against the full split's own image (what the tolerance
+changes), and on the smooth field against the integral over the analytic field itself.
+
+Run alone with ``python -m tetvol.bench.adaptive --out docs``: it updates this section of
+performance.md, performance.json's ``adaptive`` entry, and redraws speed_vs_error.png from
+performance.json with the tolerance curves added.
+"""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import tetvol
+from tetvol import reference
+
+SCENES = Path(__file__).resolve().parent / "scenes"
+BEGIN, END = ("<!-- adaptive rows: python -m tetvol.bench.adaptive -->", "<!-- end of adaptive rows -->")
+SIZE, FRAME = 256, 512
+FRACTIONS = (0.0, 1e-4, 3e-4, 1e-3, 2e-3, 3e-3, 1e-2)
+# (fraction, fit): every fraction with the least-squares vertex values, and one with the grid's own
+# values (fit=False), to show what the fit buys.
+VARIANTS = [(f, True) for f in FRACTIONS] + [(1e-3, False)]
+
+
+def _rmse(a, b) -> float:
+    return float(np.sqrt(np.mean((np.asarray(a, float) - np.asarray(b, float)) ** 2)))
+
+
+def _median_frame(mesh, camera, tf) -> float:
+    tetvol.render(mesh, camera, FRAME, FRAME, tf=tf, mode="exact")
+    runs = []
+    for _ in range(3):
+        start = time.perf_counter()
+        tetvol.render(mesh, camera, FRAME, FRAME, tf=tf, mode="exact")
+        runs.append(time.perf_counter() - start)
+    return float(np.median(runs))
+
+
+def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -> dict:
+    camera = tetvol.Camera.from_json(camera_json)
+    cols = reference.sample_pixels(SIZE, stride)
+    start = time.perf_counter()
+    truth = reference.render_trilinear(values, m, camera_json, SIZE, SIZE, tf.points, stride=stride)
+    row = {"label": label, "shape": list(values.shape), "stride": stride,
+           "trilinear_seconds": time.perf_counter() - start, "range": float(values.max() - values.min()),
+           "tolerances": []}
+    exact_truth = analytic(camera_json, tf, SIZE, stride) if analytic else None
+    full_image = None
+    for fraction, fit in VARIANTS:
+        tolerance = fraction * row["range"]
+        seconds = []
+        for _ in range(2):
+            start = time.perf_counter()
+            mesh = tetvol.from_grid(values, m, active=active, tolerance=tolerance or None, fit=fit)
+            seconds.append(time.perf_counter() - start)
+        image = tetvol.render(mesh, camera, SIZE, SIZE, tf=tf, mode="exact", early_termination=None).rgba
+        image = image[np.ix_(cols, cols)]
+        if full_image is None:
+            full_image = image
+        entry = {"fraction": fraction, "fit": fit, "tolerance": tolerance, "tets": mesh.num_tets,
+                 "points": int(mesh.points.shape[0]), "convert_seconds": min(seconds),
+                 "bytes_per_tet": mesh.bytes_per_tet, "frame_seconds": _median_frame(mesh, camera, tf),
+                 "hanging_faces": mesh.report.hanging_faces,
+                 "max_node_error": mesh.report.grid_error, "vs_trilinear": _rmse(image, truth),
+                 "vs_full_split": _rmse(image, full_image)}
+        if exact_truth is not None:
+            entry["vs_analytic"] = _rmse(image, exact_truth)
+        row["tolerances"].append(entry)
+        values_note = "" if fit else ", grid values"
+        log(f"  {label}, tolerance {fraction:g} of the range{values_note}: {entry['tets']:,} tets, convert "
+            f"{entry['convert_seconds']:.2f} s, frame {entry['frame_seconds']:.3f} s, vs trilinear "
+            f"{entry['vs_trilinear']:.2e}, vs full split {entry['vs_full_split']:.2e}"
+            + (f", vs analytic {entry['vs_analytic']:.2e}" if "vs_analytic" in entry else ""))
+    return row
+
+
+def run(args, smooth_grid, smoke_grid, log) -> list:
+    from tetvol.bench import analytic
+    from tetvol.bench.__main__ import smooth_field
+    log("adaptive conversion: the tolerance curve")
+    rows = []
+    spec = json.loads((SCENES / "smooth.json").read_text())
+    values, m = smooth_grid(97)
+
+    def smooth_truth(camera_json, tf, size, stride):
+        return analytic.render_analytic(smooth_field, (-1, -1, -1), (1, 1, 1), camera_json, size, tf.points,
+                                        stride, steps=4096)
+
+    rows.append(_measure("smooth field, 97^3 nodes", values, m, spec["camera"],
+                         tetvol.TransferFunction.from_json(spec["tf"]), None, 2, smooth_truth, log))
+    smoke = json.loads((SCENES / "smoke.json").read_text())
+    dense = smoke_grid(args.data / smoke["file"], smoke["grid"], args.blender_python) if args.data else None
+    if dense is not None:
+        tf = tetvol.TransferFunction.from_json(smoke["tf"])
+        rows.append(_measure("smoke.vdb", np.asarray(dense["values"]), np.asarray(dense["index_to_world"]),
+                             smoke["camera"], tf, (tf, []), 4, None, log))
+    return rows
+
+
+def report(rows: list) -> list:
+    if not rows:
+        return []
+    lines = [BEGIN, "## Adaptive conversion: the tolerance curve", "",
+             "`tetvol.from_grid(values, m, tolerance=t)`: the leaves of the Kuhn hierarchy's longest-edge bisection, "
+             "refined while a grid node in a tet is off its linear interpolant by more than t (docs/method.md, "
+             "Adaptive grid conversion). t as a fraction of the field's range; 0 is the full 6-split. Frame: 512^2, "
+             "exact mode, median of 3. Errors: RMSE of the premultiplied RGBA at 256^2 (every k-th pixel) against "
+             "the float64 reference of the grid's trilinear interpolant, against the full split's image, and on the "
+             "smooth field against the integral over the analytic field.", "",
+             "| grid | tolerance | tets | fewer | convert (s) | B/tet | worst node | frame (s) | vs trilinear | "
+             "vs full split | vs analytic | k |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for row in rows:
+        full = row["tolerances"][0]["tets"]
+        for e in row["tolerances"]:
+            analytic = f"{e['vs_analytic']:.2e}" if "vs_analytic" in e else ""
+            variant = "" if e.get("fit", True) else ", fit=False"
+            lines.append(f"| {row['label']} | {e['fraction']:g}{variant} | {e['tets']:,} | {full / e['tets']:.1f}x | "
+                         f"{e['convert_seconds']:.2f} | {e['bytes_per_tet']:.1f} | {e['max_node_error']:.2e} | "
+                         f"{e['frame_seconds']:.3f} | {e['vs_trilinear']:.2e} | {e['vs_full_split']:.2e} | "
+                         f"{analytic} | {row['stride']} |")
+    floor = _floor(rows[0])
+    if floor:
+        lines += ["", floor]
+    machine = next((r.get("machine") for r in rows if r.get("machine")), None)
+    if machine:
+        lines += ["", f"Measured on {machine}."]
+    return lines + ["", END, ""]
+
+
+def _floor(row) -> str:
+    """The issue's floor on the smooth field: at 1e-3 of the range, at most 1/4 of the full split's tets
+    with an RMSE against the analytic field within 1.5x the full split's."""
+    full = row["tolerances"][0]
+    at = next((e for e in row["tolerances"] if e["fraction"] == 1e-3 and e.get("fit", True)), None)
+    if at is None or "vs_analytic" not in at:
+        return ""
+    tets, ratio = at["tets"] / full["tets"], at["vs_analytic"] / full["vs_analytic"]
+    verdict = "met" if tets <= 0.25 and ratio <= 1.5 else "NOT met"
+    return (f"Floor (smooth field, tolerance 1e-3 of the range): {tets:.3f} of the full split's tets (floor 0.25), "
+            f"RMSE against the analytic field {ratio:.2f}x the full split's (floor 1.5x): {verdict}.")
+
+
+def update_in_place(out: Path, rows) -> None:
+    """This section of performance.md and performance.json's ``adaptive`` entry, replaced in place;
+    speed_vs_error.png redrawn from performance.json with the tolerance curves."""
+    from tetvol.bench import report as bench_report
+    bench_report.update_section(out, BEGIN, END, report(rows), "adaptive", rows)
+    results = json.loads((out / "performance.json").read_text())
+    if results.get("scenes"):
+        bench_report._plot(results, out / "speed_vs_error.png")
+
+
+def main(argv=None) -> int:
+    from tetvol.bench.report import run_grid_section
+    return run_grid_section(argv, "python -m tetvol.bench.adaptive", __doc__, run, update_in_place)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
