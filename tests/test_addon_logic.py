@@ -336,6 +336,10 @@ class TestConversionCache:
         assert not conversion.covers(conversion.coverage(6, self.TF, [], tolerance=0.01),
                                      conversion.coverage(6, self.TF, []))
 
+    def test08_the_benchmark_measures_the_default_tolerance(self):
+        from tetvol.bench.adaptive import DEFAULT_FRACTION
+        assert conversion.DEFAULT_TOLERANCE == DEFAULT_FRACTION
+
     @staticmethod
     def smooth_grid():
         x = np.linspace(0, 1, 33)

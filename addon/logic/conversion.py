@@ -23,7 +23,11 @@ from typing import Callable
 import numpy as np
 
 DEFAULT_CACHE_MEGABYTES = 4096
-#: Quality > Tolerance's default, a fraction of a volume's value range (see DEFAULT_TOLERANCE_WHY).
+#: Quality > Tolerance's default, a fraction of a volume's value range. Measured (docs/performance.md,
+#: Adaptive conversion): on smoke.vdb it halves the tets and the memory and speeds frames up, with the
+#: error against the grid's trilinear truth 1.78e-3 instead of the full split's 1.54e-3 (below what
+#: 8 bits show); on smooth data it keeps a fifth of the tets with a smaller error than the full
+#: split's. The price is the conversion, about 4x the full split's on smoke.vdb.
 DEFAULT_TOLERANCE = 0.001
 
 

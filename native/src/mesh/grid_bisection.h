@@ -11,13 +11,14 @@
 // made conforming by bisecting the tets that hold a hanging vertex, and that
 // closure ends after a bounded number of rounds. Every vertex is a grid node
 // (bisection stops at the cells' own Kuhn tets), so the mesh interpolates the
-// grid exactly at its vertices, and its tets come in six shapes (three
-// similarity classes), none of them slivers.
+// grid at its vertices (before the fit, grid_bisection.cpp), and its tets
+// come in a bounded number of shapes, none of them slivers.
 //
 // Conformity is checked here, not assumed: a leaf is bisected while one of
 // its edges has a mesh vertex at its midpoint, the first place a neighbour's
 // finer tets put a vertex on a shared face; the render geometry then counts
-// hanging faces anyway (the tests require none).
+// hanging faces anyway (the tests require none). The choice of scheme and
+// what it measured: docs/method.md, Adaptive grid conversion.
 #pragma once
 
 #include <vector>

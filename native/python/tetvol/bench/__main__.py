@@ -59,6 +59,20 @@ def smoke_grid(path: Path, grid: str, blender_python: Path | None):
 CYCLES_RUNNER = Path(__file__).resolve().parent / "cycles_runner.py"
 
 
+def set_cycles_arguments(args) -> None:
+    """The Cycles runs every comparison uses: Blender 5.0's default volume integration (null
+    scattering, unbiased) and its optional ray marching at the voxel step and at a quarter of it;
+    sample counts for the 256^2 error and the 512^2 timing (median of 5 after a first)."""
+    args.error_size = 256
+    args.cycles_configs = (
+        {"biased": False, "step_rate": 1.0, "error_samples": (4, 16, 64, 256), "time_samples": (4, 16, 64)},
+        {"biased": True, "step_rate": 1.0, "error_samples": (4, 16, 64), "time_samples": (4, 16)},
+        {"biased": True, "step_rate": 0.25, "error_samples": (4, 16), "time_samples": (4,)},
+    )
+    args.cycles_sizes = (512,)
+    args.cycles_repeats = 5
+
+
 def smooth_grid(n: int) -> tuple:
     axis = np.linspace(-1.0, 1.0, n)
     x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
@@ -430,16 +444,8 @@ def main(argv=None) -> int:
     args.vtk_sizes_partial = (512, 1024)   # the comparison issue's floor is at 1024^2
     args.vtk_repeats = 5
     args.cycles_scenes = ("smooth_1m", "smoke")
-    # Blender 5.0's default volume integration (null scattering, unbiased) and its optional ray marching
-    # at the voxel step and at a quarter of it; sample counts for the 256^2 error and the 512^2 timing.
-    args.cycles_configs = (
-        {"biased": False, "step_rate": 1.0, "error_samples": (4, 16, 64, 256), "time_samples": (4, 16, 64)},
-        {"biased": True, "step_rate": 1.0, "error_samples": (4, 16, 64), "time_samples": (4, 16)},
-        {"biased": True, "step_rate": 0.25, "error_samples": (4, 16), "time_samples": (4,)},
-    )
-    args.cycles_sizes = (512,)
+    set_cycles_arguments(args)
     args.conversion_grids = (97, 129)   # the scenes issue's grids (nodes per axis)
-    args.cycles_repeats = 5
     names = ["bluntfin", "post", "smoke", "torus", "smooth_100k", "smooth_1m", "smooth_5m"]
     if args.quick:
         names = ["bluntfin", "smooth_1m"]

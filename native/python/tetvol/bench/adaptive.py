@@ -26,6 +26,8 @@ from tetvol import reference
 SCENES = Path(__file__).resolve().parent / "scenes"
 BEGIN, END = ("<!-- adaptive rows: python -m tetvol.bench.adaptive -->", "<!-- end of adaptive rows -->")
 SIZE, FRAME = 256, 512
+#: The add-on's default tolerance (addon/logic/conversion.py DEFAULT_TOLERANCE; a test keeps them equal).
+DEFAULT_FRACTION = 1e-3
 FRACTIONS = (0.0, 1e-4, 3e-4, 1e-3, 2e-3, 3e-3, 1e-2)
 # (fraction, fit): every fraction with the least-squares vertex values, and one with the grid's own
 # values (fit=False), to show what the fit buys.
@@ -36,14 +38,16 @@ def _rmse(a, b) -> float:
     return float(np.sqrt(np.mean((np.asarray(a, float) - np.asarray(b, float)) ** 2)))
 
 
-def _median_frame(mesh, camera, tf) -> float:
-    tetvol.render(mesh, camera, FRAME, FRAME, tf=tf, mode="exact")
+def _median_frame(mesh, camera, tf) -> tuple:
+    """(median seconds of 3 after one warm-up, tet steps) of the 512^2 frame; the steps do not vary
+    with the machine's speed, which on this virtual machine does by tens of percent."""
+    steps = tetvol.render(mesh, camera, FRAME, FRAME, tf=tf, mode="exact").stats["tet_steps"]
     runs = []
     for _ in range(3):
         start = time.perf_counter()
         tetvol.render(mesh, camera, FRAME, FRAME, tf=tf, mode="exact")
         runs.append(time.perf_counter() - start)
-    return float(np.median(runs))
+    return float(np.median(runs)), int(steps)
 
 
 def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -> dict:
@@ -67,9 +71,10 @@ def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -
         image = image[np.ix_(cols, cols)]
         if full_image is None:
             full_image = image
+        frame_seconds, steps = _median_frame(mesh, camera, tf)
         entry = {"fraction": fraction, "fit": fit, "tolerance": tolerance, "tets": mesh.num_tets,
                  "points": int(mesh.points.shape[0]), "convert_seconds": min(seconds),
-                 "bytes_per_tet": mesh.bytes_per_tet, "frame_seconds": _median_frame(mesh, camera, tf),
+                 "bytes_per_tet": mesh.bytes_per_tet, "frame_seconds": frame_seconds, "tet_steps": steps,
                  "hanging_faces": mesh.report.hanging_faces,
                  "max_node_error": mesh.report.grid_error, "vs_trilinear": _rmse(image, truth),
                  "vs_full_split": _rmse(image, full_image)}
@@ -112,14 +117,16 @@ def report(rows: list) -> list:
         return []
     lines = [BEGIN, "## Adaptive conversion: the tolerance curve", "",
              "`tetvol.from_grid(values, m, tolerance=t)`: the leaves of the Kuhn hierarchy's longest-edge bisection, "
-             "refined while a grid node in a tet is off its linear interpolant by more than t (docs/method.md, "
-             "Adaptive grid conversion). t as a fraction of the field's range; 0 is the full 6-split. Frame: 512^2, "
-             "exact mode, median of 3. Errors: RMSE of the premultiplied RGBA at 256^2 (every k-th pixel) against "
+             "refined while a grid node in a tet is off its linear interpolant by more than t "
+             "(docs/method.md, Adaptive grid conversion). t as a fraction of the field's range; 0 is the full "
+             "6-split. Frame: 512^2, "
+             "exact mode, median of 3, and its tet steps (which do not vary with the machine). Errors: RMSE of the "
+             "premultiplied RGBA at 256^2 (every k-th pixel) against "
              "the float64 reference of the grid's trilinear interpolant, against the full split's image, and on the "
              "smooth field against the integral over the analytic field.", "",
-             "| grid | tolerance | tets | fewer | convert (s) | B/tet | worst node | frame (s) | vs trilinear | "
-             "vs full split | vs analytic | k |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| grid | tolerance | tets | fewer | convert (s) | B/tet | worst node | frame (s) | tet steps | "
+             "vs trilinear | vs full split | vs analytic | k |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for row in rows:
         full = row["tolerances"][0]["tets"]
         for e in row["tolerances"]:
@@ -127,7 +134,8 @@ def report(rows: list) -> list:
             variant = "" if e.get("fit", True) else ", fit=False"
             lines.append(f"| {row['label']} | {e['fraction']:g}{variant} | {e['tets']:,} | {full / e['tets']:.1f}x | "
                          f"{e['convert_seconds']:.2f} | {e['bytes_per_tet']:.1f} | {e['max_node_error']:.2e} | "
-                         f"{e['frame_seconds']:.3f} | {e['vs_trilinear']:.2e} | {e['vs_full_split']:.2e} | "
+                         f"{e['frame_seconds']:.3f} | {e.get('tet_steps', 0) / 1e6:.1f} M | "
+                         f"{e['vs_trilinear']:.2e} | {e['vs_full_split']:.2e} | "
                          f"{analytic} | {row['stride']} |")
     floor = _floor(rows[0])
     if floor:

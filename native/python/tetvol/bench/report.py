@@ -249,7 +249,8 @@ def _comparison_floors(results) -> list:
             continue
         name, f5 = mine
         ratio = frame["median_seconds"] / f5["median_seconds"]
-        against = "the analytic truth" if key == "error_analytic" else "the float64 reference"
+        against = "the analytic truth" if key == "error_analytic" else \
+            "the float64 reference of tetvol's own mesh, not the grid's trilinear truth (see Discretisation)"
         rows.append(f"| {s['label']}: tetvol reaches Cycles' best error ({best['method']}, {best['samples']} spp, RMSE "
                     f"{best[key]['rmse']:.1e} against {against}) in under a tenth of its time (512^2) | 10x | "
                     f"{'at least ' if lower_bound else ''}{ratio:.0f}x (tetvol {name}: {_ms(f5['median_seconds'])} ms, "
@@ -382,29 +383,28 @@ def _plot(results, path: Path) -> None:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=6, loc="best")
     for offset, row in enumerate(curves):
-        # The tolerance curve (tetvol.bench.adaptive): each tolerance's mesh, frame time against its error
-        # against the data's truth; the full split is the point at tolerance 0.
+        # The tolerance curve (tetvol.bench.adaptive): each tolerance's mesh, the tet steps of its 512^2
+        # frame (its cost, which unlike the time does not vary with the machine) against its error; the
+        # full split is the point at tolerance 0.
         index = len(scenes) + offset
         ax = axes[index // columns][index % columns]
-        entries = [e for e in row["tolerances"] if e.get("fit", True)]
+        entries = [e for e in row["tolerances"] if e.get("fit", True) and e.get("tet_steps")]
         for key, label, colour in (("vs_analytic", "against the analytic field", "C3"),
                                    ("vs_trilinear", "against the trilinear interpolant", "C2"),
                                    ("vs_full_split", "against the full split", "C0")):
-            points = [(e["frame_seconds"], e[key], e["fraction"]) for e in entries if e.get(key, 0) > 0]
+            points = [(e["tet_steps"] / 1e6, e[key], e["fraction"]) for e in entries if e.get(key, 0) > 0]
             if not points:
                 continue
             ax.loglog([p[0] for p in points], [p[1] for p in points], marker="o", color=colour, label=label)
             for x, y, fraction in points:
                 ax.annotate(f"{fraction:g}", (x, y), fontsize=6, textcoords="offset points", xytext=(3, 3))
-        full = entries[0]
-        ax.axvline(full["frame_seconds"], color="0.6", linestyle=":", linewidth=1)
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.yaxis.set_minor_formatter(NullFormatter())
-        ax.set_title(f"{row['label']}: tolerance curve (full split {full['tets']:,} tets)", fontsize=9)
-        ax.set_xlabel("time per 512² frame (s), exact")
+        if entries:
+            ax.axvline(entries[0]["tet_steps"] / 1e6, color="0.6", linestyle=":", linewidth=1)
+        ax.set_title(f"{row['label']}: tolerance curve (full split {row['tolerances'][0]['tets']:,} tets)", fontsize=9)
+        ax.set_xlabel("tet steps per 512² frame (millions)")
         ax.set_ylabel("RMSE at 256²")
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=6, loc="best", title="tolerance / range", title_fontsize=6)
+        ax.legend(fontsize=6, loc="best", title="labels: tolerance / range", title_fontsize=6)
     for index in range(panels, rows * columns):
         axes[index // columns][index % columns].axis("off")
     fig.suptitle(f"Speed against error on {results['machine']['cpu']}, {results['machine']['cores']} cores",
