@@ -26,6 +26,7 @@ from tetvol import reference
 SCENES = Path(__file__).resolve().parent / "scenes"
 BEGIN, END = ("<!-- adaptive rows: python -m tetvol.bench.adaptive -->", "<!-- end of adaptive rows -->")
 SIZE, FRAME = 256, 512
+REFERENCE_STRIDE = 8  # pixels of the float64 reference of each mesh (its integration error): a few seconds each
 #: The add-on's default tolerance (addon/logic/conversion.py DEFAULT_TOLERANCE; a test keeps them equal).
 DEFAULT_FRACTION = 1e-3
 FRACTIONS = (0.0, 1e-4, 3e-4, 1e-3, 2e-3, 3e-3, 1e-2)
@@ -67,8 +68,11 @@ def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -
             start = time.perf_counter()
             mesh = tetvol.from_grid(values, m, active=active, tolerance=tolerance or None, fit=fit)
             seconds.append(time.perf_counter() - start)
-        image = tetvol.render(mesh, camera, SIZE, SIZE, tf=tf, mode="exact", early_termination=None).rgba
-        image = image[np.ix_(cols, cols)]
+        whole = tetvol.render(mesh, camera, SIZE, SIZE, tf=tf, mode="exact", early_termination=None).rgba
+        image = whole[np.ix_(cols, cols)]
+        own, _ = reference.render_reference(mesh.points, mesh.tets, mesh.point_data["value"], camera_json, SIZE,
+                                            SIZE, tf=tf.points, stride=REFERENCE_STRIDE)
+        coarse = reference.sample_pixels(SIZE, REFERENCE_STRIDE)
         if full_image is None:
             full_image = image
         frame_seconds, steps = _median_frame(mesh, camera, tf)
@@ -77,6 +81,7 @@ def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -
                  "bytes_per_tet": mesh.bytes_per_tet, "frame_seconds": frame_seconds, "tet_steps": steps,
                  "hanging_faces": mesh.report.hanging_faces,
                  "max_node_error": mesh.report.grid_error, "vs_trilinear": _rmse(image, truth),
+                 "vs_own_reference": _rmse(whole[np.ix_(coarse, coarse)], own),
                  "vs_full_split": _rmse(image, full_image)}
         if exact_truth is not None:
             entry["vs_analytic"] = _rmse(image, exact_truth)
@@ -123,10 +128,11 @@ def report(rows: list) -> list:
              "exact mode, median of 3, and its tet steps (which do not vary with the machine). Errors: RMSE of the "
              "premultiplied RGBA at 256^2 (every k-th pixel) against "
              "the float64 reference of the grid's trilinear interpolant, against the full split's image, and on the "
-             "smooth field against the integral over the analytic field.", "",
+             "smooth field against the integral over the analytic field; integration: against the float64 reference "
+             f"of the same mesh (every {REFERENCE_STRIDE}th pixel), tetvol's own error.", "",
              "| grid | tolerance | tets | fewer | convert (s) | B/tet | worst node | frame (s) | tet steps | "
-             "vs trilinear | vs full split | vs analytic | k |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "vs trilinear | vs full split | vs analytic | integration | k |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for row in rows:
         full = row["tolerances"][0]["tets"]
         for e in row["tolerances"]:
@@ -136,7 +142,7 @@ def report(rows: list) -> list:
                          f"{e['convert_seconds']:.2f} | {e['bytes_per_tet']:.1f} | {e['max_node_error']:.2e} | "
                          f"{e['frame_seconds']:.3f} | {e.get('tet_steps', 0) / 1e6:.1f} M | "
                          f"{e['vs_trilinear']:.2e} | {e['vs_full_split']:.2e} | "
-                         f"{analytic} | {row['stride']} |")
+                         f"{analytic} | {e.get('vs_own_reference', float('nan')):.1e} | {row['stride']} |")
     floor = _floor(rows[0])
     if floor:
         lines += ["", floor]
