@@ -120,33 +120,48 @@ bool for_nodes_in(const BisectionTet& t, Visit&& visit) {
     return true;
 }
 
-// The grid nodes the mesh holds, by node index: the four vertices of one tet
-// holding the node and their barycentric weights there (vertex -1: a node no
-// kept tet holds). The mesh's value at node s is
-// sum_f weight[4s + f] * x[vertex[4s + f]].
+// The grid nodes the mesh holds, as rows of the fit: rows 0 .. nv-1 are the
+// vertices' own nodes (the mesh's value there is x[v]); the rows after them
+// the other nodes held, each with the four vertices of one tet holding it
+// and their barycentric weights there (value sum_f weight * x[vertex]).
+// Only those other nodes take memory (56 bytes each), not the whole grid.
 struct NodeSamples {
+    const std::vector<int64_t>* vertex_node = nullptr;
+    std::vector<int64_t> node;
     std::vector<int32_t> vertex;
     std::vector<double> weight;
-    int64_t size() const { return static_cast<int64_t>(vertex.size() / 4); }
-    bool held(int64_t s) const { return vertex[4 * s] >= 0; }
-    void swap(NodeSamples& other) {
-        vertex.swap(other.vertex);
-        weight.swap(other.weight);
-    }
+    int64_t vertices() const { return static_cast<int64_t>(vertex_node->size()); }
+    int64_t size() const { return vertices() + static_cast<int64_t>(node.size()); }
+    int64_t node_of(int64_t s) const { return s < vertices() ? (*vertex_node)[s] : node[s - vertices()]; }
     double at(int64_t s, const std::vector<double>& x) const {
-        const int32_t* v = &vertex[4 * s];
-        const double* w = &weight[4 * s];
+        const int64_t nv = vertices();
+        if (s < nv) return x[s];
+        const int32_t* v = &vertex[4 * (s - nv)];
+        const double* w = &weight[4 * (s - nv)];
         return w[0] * x[v[0]] + w[1] * x[v[1]] + w[2] * x[v[2]] + w[3] * x[v[3]];
     }
-    // out = A x: the mesh's values at the nodes (0 where none is held).
+    // Calls add(v, w) for each vertex v and weight w of row s.
+    template <typename Add>
+    void for_row(int64_t s, Add&& add) const {
+        const int64_t nv = vertices();
+        if (s < nv) {
+            add(static_cast<int32_t>(s), 1.0);
+            return;
+        }
+        for (int f = 0; f < 4; ++f) add(vertex[4 * (s - nv) + f], weight[4 * (s - nv) + f]);
+    }
+    // out = A x: the mesh's values at the rows.
     void gather(const std::vector<double>& x, std::vector<double>& out, int threads) const {
         out.resize(static_cast<size_t>(size()));
         parallel_for(size(), threads, 1 << 14, [&](int64_t s0, int64_t s1) {
-            for (int64_t s = s0; s < s1; ++s) out[s] = held(s) ? at(s, x) : 0.0;
+            for (int64_t s = s0; s < s1; ++s) out[s] = at(s, x);
         });
     }
-    // out = A^T r, each thread into its own buffer, then summed.
-    void scatter(const std::vector<double>& r, std::vector<double>& out, size_t nv, int threads) const {
+    // out = A^T (r .* r_scale) with r_scale 1 (or the weights squared when `squared`), each thread
+    // into its own buffer over a fixed range of rows, then summed: the same sums in the same order
+    // whatever the timing.
+    void scatter(const std::vector<double>& r, std::vector<double>& out, size_t nv, int threads,
+                 bool squared = false) const {
         const int parts = std::max(1, threads);
         std::vector<std::vector<double>> partial(static_cast<size_t>(parts), std::vector<double>(nv, 0.0));
         const int64_t n = size(), per = (n + parts - 1) / parts;
@@ -154,8 +169,7 @@ struct NodeSamples {
             for (int64_t p = p0; p < p1; ++p) {
                 std::vector<double>& acc = partial[p];
                 for (int64_t s = p * per; s < std::min(n, (p + 1) * per); ++s)
-                    if (held(s))
-                        for (int f = 0; f < 4; ++f) acc[vertex[4 * s + f]] += weight[4 * s + f] * r[s];
+                    for_row(s, [&](int32_t v, double w) { acc[v] += (squared ? w * w : w) * r[s]; });
             }
         });
         out.assign(nv, 0.0);
@@ -169,8 +183,7 @@ struct NodeSamples {
         std::mutex mutex;
         parallel_for(size(), threads, 1 << 14, [&](int64_t s0, int64_t s1) {
             double local = 0.0;
-            for (int64_t s = s0; s < s1; ++s)
-                if (held(s)) local = std::max(local, std::abs(grid[s] - at(s, x)));
+            for (int64_t s = s0; s < s1; ++s) local = std::max(local, std::abs(grid[node_of(s)] - at(s, x)));
             std::lock_guard<std::mutex> lock(mutex);
             worst = std::max(worst, local);
         });
@@ -200,20 +213,17 @@ void fit_values(const NodeSamples& samples, const double* grid, std::vector<doub
     const int64_t ns = samples.size();
     if (nv == 0 || ns == 0) return;
     const std::vector<double> x0 = x;
-    const double* b = grid;  // samples are indexed by grid node
+    std::vector<double> b(static_cast<size_t>(ns));
+    for (int64_t s = 0; s < ns; ++s) b[s] = grid[samples.node_of(s)];
     std::vector<double> scale(nv, 0.0);
     {
-        std::vector<double> ones(static_cast<size_t>(ns), 1.0), w2(samples.weight.size());
-        NodeSamples squared;
-        squared.vertex = samples.vertex;
-        for (size_t i = 0; i < w2.size(); ++i) w2[i] = samples.weight[i] * samples.weight[i];
-        squared.weight.swap(w2);
-        squared.scatter(ones, scale, nv, threads);
+        const std::vector<double> ones(static_cast<size_t>(ns), 1.0);
+        samples.scatter(ones, scale, nv, threads, true);  // each column's squared norm
         for (double& c : scale) c = c > 0 ? 1.0 / std::sqrt(c) : 0.0;
     }
     std::vector<double> r, q, sv, p(nv), dp(nv), y(nv, 0.0);
     samples.gather(x0, r, threads);
-    for (int64_t s = 0; s < ns; ++s) r[s] = samples.held(s) ? b[s] - r[s] : 0.0;
+    for (int64_t s = 0; s < ns; ++s) r[s] = b[s] - r[s];
     samples.scatter(r, sv, nv, threads);
     for (size_t v = 0; v < nv; ++v) sv[v] *= scale[v];
     p = sv;
@@ -252,7 +262,6 @@ void fit_values(const NodeSamples& samples, const double* grid, std::vector<doub
         parallel_for(ns, threads, 1 << 15, [&](int64_t s0, int64_t s1) {
             std::vector<int64_t> local;
             for (int64_t s = s0; s < s1; ++s) {
-                if (!samples.held(s)) continue;
                 const double u = samples.at(s, x);
                 if (std::abs(u - b[s]) > tol && counts(u, b[s])) local.push_back(s);
             }
@@ -260,7 +269,7 @@ void fit_values(const NodeSamples& samples, const double* grid, std::vector<doub
             over.insert(over.end(), local.begin(), local.end());
         });
         for (int64_t s : over)
-            for (int f = 0; f < 4; ++f) shrink[samples.vertex[4 * s + f]] = 1;
+            samples.for_row(s, [&](int32_t v, double) { shrink[v] = 1; });
         const bool any = !over.empty();
         if (!any) return;
         if (round > 64)
@@ -613,37 +622,47 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
     // weights of one such tet (the first in order: its owner, found first in
     // parallel), what the values are fitted to and measured on.
     NodeSamples samples;
+    samples.vertex_node = &vertex_node;
     {
+        // The other nodes: each owned by the first kept tet in order holding it (found in
+        // parallel by an atomic minimum), counted per tet, then written in that order. A unit
+        // cell's own tets hold only their vertices and are skipped.
         const int64_t kept_count = static_cast<int64_t>(order.size());
-        const int64_t nv_count = static_cast<int64_t>(vertex_node.size());
         std::vector<std::atomic<int32_t>> owner(static_cast<size_t>(nx * ny * nz));
         parallel_for(nx * ny * nz, threads, 1 << 16, [&](int64_t n0, int64_t n1) {
             for (int64_t n = n0; n < n1; ++n)
                 owner[n].store(std::numeric_limits<int32_t>::max(), std::memory_order_relaxed);
         });
-        // A unit cell's own tets hold only their vertices, whose weights are
-        // (1, 0, 0, 0) in any tet: written directly, once per vertex below.
+        auto others_in = [&](int64_t r, auto&& visit) {
+            const BisectionTet& t = leaves[order[r].second];
+            if (!refinable(t)) return;
+            for_nodes_in(t, [&](int64_t i, int64_t j, int64_t k) {
+                const int64_t n = hierarchy.node(i, j, k);
+                if (vertex[n] < 0) visit(n, i, j, k);
+                return true;
+            });
+        };
         parallel_for(kept_count, threads, 1024, [&](int64_t r0, int64_t r1) {
             for (int64_t r = r0; r < r1; ++r)
-                if (refinable(leaves[order[r].second]))
-                for_nodes_in(leaves[order[r].second], [&](int64_t i, int64_t j, int64_t k) {
-                    std::atomic<int32_t>& o = owner[hierarchy.node(i, j, k)];
+                others_in(r, [&](int64_t n, int64_t, int64_t, int64_t) {
+                    std::atomic<int32_t>& o = owner[n];
                     int32_t seen = o.load(std::memory_order_relaxed);
                     while (r < seen &&
                            !o.compare_exchange_weak(seen, static_cast<int32_t>(r), std::memory_order_relaxed)) {
                     }
-                    return true;
                 });
         });
-        samples.vertex.assign(static_cast<size_t>(4 * nx * ny * nz), -1);
-        samples.weight.assign(static_cast<size_t>(4 * nx * ny * nz), 0.0);
-        parallel_for(nv_count, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
-            for (int64_t v = v0; v < v1; ++v) {
-                const int64_t n = vertex_node[v];
-                for (int f = 0; f < 4; ++f) samples.vertex[4 * n + f] = static_cast<int32_t>(v);
-                samples.weight[4 * n] = 1.0;
-            }
+        std::vector<int64_t> first(static_cast<size_t>(kept_count + 1), 0);
+        parallel_for(kept_count, threads, 1024, [&](int64_t r0, int64_t r1) {
+            for (int64_t r = r0; r < r1; ++r)
+                others_in(r, [&](int64_t n, int64_t, int64_t, int64_t) {
+                    first[r + 1] += owner[n].load(std::memory_order_relaxed) == r;
+                });
         });
+        for (int64_t r = 0; r < kept_count; ++r) first[r + 1] += first[r];
+        samples.node.resize(static_cast<size_t>(first[kept_count]));
+        samples.vertex.resize(4 * samples.node.size());
+        samples.weight.resize(4 * samples.node.size());
         parallel_for(kept_count, threads, 1024, [&](int64_t r0, int64_t r1) {
             for (int64_t r = r0; r < r1; ++r) {
                 const BisectionTet& t = leaves[order[r].second];
@@ -651,14 +670,15 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                 const TetPlanes planes(t);
                 int32_t ids[4];
                 for (int f = 0; f < 4; ++f) ids[f] = vertex[hierarchy.node(t.v[f])];
-                for_nodes_in(t, [&](int64_t i, int64_t j, int64_t k) {
-                    const int64_t n = hierarchy.node(i, j, k);
-                    if (vertex[n] >= 0 || owner[n].load(std::memory_order_relaxed) != r) return true;
+                int64_t row = first[r];
+                others_in(r, [&](int64_t n, int64_t i, int64_t j, int64_t k) {
+                    if (owner[n].load(std::memory_order_relaxed) != r) return;
+                    samples.node[row] = n;
                     for (int f = 0; f < 4; ++f) {
-                        samples.vertex[4 * n + f] = ids[f];
-                        samples.weight[4 * n + f] = planes.barycentric(f, i, j, k);
+                        samples.vertex[4 * row + f] = ids[f];
+                        samples.weight[4 * row + f] = planes.barycentric(f, i, j, k);
                     }
-                    return true;
+                    ++row;
                 });
             }
         });
@@ -697,7 +717,9 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
         if (g == 0) worst = samples.worst_error(grid, x, threads);
         stage(0.66 + 0.08 * double(g + 1) / double(extra.size() + 1));
     }
-    NodeSamples().swap(samples);
+    std::vector<int64_t>().swap(samples.node);
+    std::vector<int32_t>().swap(samples.vertex);
+    std::vector<double>().swap(samples.weight);
     std::map<std::string, std::vector<double>> gradients;
     gradients[field] = grid_node_gradients(values, nx, ny, nz, m, vertex_node.data(), nv, threads);
     stage(0.75);
