@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Render a volume with TetVol from a background Blender script.
 
-It writes its own OpenVDB file (three smoky blobs, with Blender's bundled OpenVDB module), imports
-it as a Volume object, sets a camera, picks a built-in render preset, adds an isosurface, renders
-through the TETVOL engine (the F12 pipeline) and writes a PNG.
+It writes its own OpenVDB file (three smoky blobs, the smallest burning: a 'density' and a 'flame'
+grid, with Blender's bundled OpenVDB module), imports it as a Volume object, sets a camera,
+picks a built-in render preset (Fire makes the flame grid glow as a blackbody), adds an isosurface,
+renders through the TETVOL engine (the F12 pipeline) and writes a PNG.
 
     blender -b --python scripts/blender_demo.py -- --out demo.png           # extension installed
     python scripts/blender_demo.py --install tetvol-0.1.0-linux_x64.zip --out demo.png   # bpy module
@@ -43,7 +44,8 @@ def enable_extension(zip_path):
 
 
 def write_blobs(path, n=64):
-    """Three Gaussian blobs on a faint wave, as a FloatGrid 'density' of n^3 voxels of 1/32."""
+    """Three Gaussian blobs on a faint wave, as a FloatGrid 'density' of n^3 voxels of 1/32, and a
+    FloatGrid 'flame' (0 to 2: 3000 K under the Fire preset's 1500 K per unit) around the smallest."""
     if hasattr(bpy.utils, "expose_bundled_modules"):
         bpy.utils.expose_bundled_modules()
     try:
@@ -56,11 +58,15 @@ def write_blobs(path, n=64):
                + 0.8 * np.exp(-((x + 0.4) ** 2 + (y - 0.3) ** 2 + (z + 0.25) ** 2) / 0.05)
                + 0.6 * np.exp(-((x + 0.1) ** 2 + (y + 0.45) ** 2 + (z + 0.45) ** 2) / 0.03))
     density += 0.12 * (1 + np.sin(5 * x) * np.sin(4 * y) * np.cos(3 * z)) * np.exp(-2.5 * (x * x + y * y + z * z))
-    grid = vdb.FloatGrid()
-    grid.copyFromArray(density.astype(np.float32), ijk=(-n // 2, -n // 2, -n // 2), tolerance=1e-3)
-    grid.transform = vdb.createLinearTransform(voxelSize=2.0 / (n - 1))
-    grid.name = "density"
-    vdb.write(path, grids=[grid])
+    flame = 2.0 * np.exp(-((x + 0.1) ** 2 + (y + 0.45) ** 2 + (z + 0.45) ** 2) / 0.05)
+    grids = []
+    for name, values in (("density", density), ("flame", flame)):
+        grid = vdb.FloatGrid()
+        grid.copyFromArray(values.astype(np.float32), ijk=(-n // 2, -n // 2, -n // 2), tolerance=1e-3)
+        grid.transform = vdb.createLinearTransform(voxelSize=2.0 / (n - 1))
+        grid.name = name
+        grids.append(grid)
+    vdb.write(path, grids=grids)
 
 
 def main():
