@@ -27,7 +27,7 @@ DEFAULT_CACHE_MEGABYTES = 4096
 #: Adaptive conversion): on smoke.vdb it halves the tets and the memory and speeds frames up, with the
 #: error against the grid's trilinear truth 1.78e-3 instead of the full split's 1.54e-3 (below what
 #: 8 bits show); on smooth data it keeps a fifth of the tets with a smaller error than the full
-#: split's. The price is the conversion, about 4x the full split's on smoke.vdb (5.2 s against 1.2 s).
+#: split's. The price is the conversion, 4 to 5x the full split's on smoke.vdb (5.7 s against 1.1 s).
 DEFAULT_TOLERANCE = 0.001
 
 

@@ -279,6 +279,15 @@ void fit_values(const NodeSamples& samples, const double* grid, std::vector<doub
     }
 }
 
+// Whether a node's error between values u and v counts, for the main field
+// (further null) or a further one: the measure in grid_bisection.h.
+bool error_shows(const GridActivity& activity, const GridField* further, double u, double v) {
+    if (!activity.cull_by_value) return true;
+    const double lo = std::min(u, v), hi = std::max(u, v);
+    if (!further) return value_range_visible(lo, hi, activity);
+    return further->support_lo.empty() || field_range_glows(lo, hi, *further);
+}
+
 // The linear interpolant of a grid on a tet, at its vertices' values.
 struct TetInterpolant {
     double f0, g[3];
@@ -344,7 +353,6 @@ public:
     // Whether some grid node in the tet is over its tolerance (the measure in
     // grid_bisection.h).
     bool over_tolerance(const BisectionTet& t) const {
-        const bool where_visible = m_activity.cull_by_value;
         // The refinement edge's midpoint first, where a tet too coarse is most often off; the
         // interpolant there is the mean of the edge's ends, so a tet to bisect costs nothing more.
         {
@@ -353,9 +361,7 @@ public:
             const int64_t mid = node((t.v[0][0] + t.v[k][0]) / 2, (t.v[0][1] + t.v[k][1]) / 2,
                                      (t.v[0][2] + t.v[k][2]) / 2);
             const double u = 0.5 * (m_values[a] + m_values[b]), v = m_values[mid];
-            if (std::abs(v - u) > m_tolerance.value &&
-                (!where_visible || value_range_visible(std::min(u, v), std::max(u, v), m_activity)))
-                return true;
+            if (std::abs(v - u) > m_tolerance.value && error_shows(m_activity, nullptr, u, v)) return true;
         }
         const TetInterpolant main = interpolant(t, m_values);
         TetInterpolant further[8];
@@ -365,14 +371,10 @@ public:
         auto within = [&](int64_t i, int64_t j, int64_t k) {
             const int64_t n = node(i, j, k);
             const double v = m_values[n], u = main.at(i, j, k);
-            if (std::abs(v - u) > m_tolerance.value &&
-                (!where_visible || value_range_visible(std::min(u, v), std::max(u, v), m_activity)))
-                return false;
+            if (std::abs(v - u) > m_tolerance.value && error_shows(m_activity, nullptr, u, v)) return false;
             for (size_t g = 0; g < count; ++g) {
                 const double gv = m_extra[g].values[n], gu = further[g].at(i, j, k);
-                if (std::abs(gv - gu) > m_tolerance.extra[g] &&
-                    (!where_visible || m_extra[g].support_lo.empty() ||
-                     field_range_glows(std::min(gu, gv), std::max(gu, gv), m_extra[g])))
+                if (std::abs(gv - gu) > m_tolerance.extra[g] && error_shows(m_activity, &m_extra[g], gu, gv))
                     return false;
             }
             return true;
@@ -384,7 +386,7 @@ public:
     // somewhere, an isosurface, or light from a further field.
     bool visible(const BisectionTet& t) const {
         if (!m_activity.cull_by_value) return true;
-        auto range = [&](const double* grid, double& lo, double& hi) {
+        return nodes_seen(m_values, m_activity, m_extra, [&](const double* grid, double& lo, double& hi) {
             lo = INFINITY;
             hi = -INFINITY;
             for (int i = 0; i < 4; ++i) {
@@ -392,16 +394,7 @@ public:
                 lo = std::min(lo, v);
                 hi = std::max(hi, v);
             }
-        };
-        double lo, hi;
-        range(m_values, lo, hi);
-        if (value_range_visible(lo, hi, m_activity)) return true;
-        for (const GridField& f : m_extra) {
-            if (f.support_lo.empty()) continue;
-            range(f.values, lo, hi);
-            if (field_range_glows(lo, hi, f)) return true;
-        }
-        return false;
+        });
     }
 
 private:
@@ -707,12 +700,8 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
         x.resize(static_cast<size_t>(nv));
         for (int64_t v = 0; v < nv; ++v) x[v] = grid[vertex_node[v]];
         const double tol = g == 0 ? tolerance.value : tolerance.extra[g - 1];
-        auto counts = [&](double a, double b) {  // the measure: where this field's error can show
-            if (!activity.cull_by_value) return true;
-            if (g == 0) return value_range_visible(std::min(a, b), std::max(a, b), activity);
-            const GridField& f = extra[g - 1];
-            return f.support_lo.empty() || field_range_glows(std::min(a, b), std::max(a, b), f);
-        };
+        const GridField* further = g == 0 ? nullptr : &extra[g - 1];
+        auto counts = [&](double a, double b) { return error_shows(activity, further, a, b); };
         if (tolerance.fit) fit_values(samples, grid, x, tol, counts, threads);
         if (g == 0) worst = samples.worst_error(grid, x, threads);
         stage(0.66 + 0.08 * double(g + 1) / double(extra.size() + 1));

@@ -216,7 +216,7 @@ bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, co
                     const std::vector<GridField>& extra, int64_t i, int64_t j, int64_t k) {
     if (activity.mask) return activity.mask[((i * (ny - 1)) + j) * (nz - 1) + k] != 0;
     if (!activity.cull_by_value) return true;
-    auto range = [&](const double* grid, double& lo, double& hi) {
+    return nodes_seen(values, activity, extra, [&](const double* grid, double& lo, double& hi) {
         lo = INFINITY;
         hi = -INFINITY;
         for (int c = 0; c < 8; ++c) {
@@ -224,16 +224,7 @@ bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, co
             lo = std::min(lo, v);
             hi = std::max(hi, v);
         }
-    };
-    double lo, hi;
-    range(values, lo, hi);
-    if (value_range_visible(lo, hi, activity)) return true;
-    for (const GridField& f : extra) {  // a further field keeps where it gives light
-        if (f.support_lo.empty()) continue;
-        range(f.values, lo, hi);
-        if (field_range_glows(lo, hi, f)) return true;
-    }
-    return false;
+    });
 }
 
 GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m, int split,

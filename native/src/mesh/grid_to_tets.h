@@ -78,6 +78,22 @@ double check_grid(const double* values, int64_t nx, int64_t ny, int64_t nz, cons
 bool value_range_visible(double lo, double hi, const GridActivity& activity);
 // A further field's range meets one of its open intervals (where it gives light).
 bool field_range_glows(double lo, double hi, const GridField& f);
+// The rules above over a set of nodes (a cell's corners, a tet's vertices):
+// range_of(grid, lo, hi) gives a grid's range over them.
+template <typename RangeOf>
+bool nodes_seen(const double* values, const GridActivity& activity, const std::vector<GridField>& extra,
+                RangeOf&& range_of) {
+    double lo, hi;
+    range_of(values, lo, hi);
+    if (value_range_visible(lo, hi, activity)) return true;
+    for (const GridField& f : extra) {  // a further field keeps where it gives light
+        if (f.support_lo.empty()) continue;
+        range_of(f.values, lo, hi);
+        if (field_range_glows(lo, hi, f)) return true;
+    }
+    return false;
+}
+
 // Whether the full split keeps cell (i, j, k): the mask, else the rules above
 // over the cell's eight corners, else every cell.
 bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, const GridActivity& activity,

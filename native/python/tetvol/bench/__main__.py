@@ -80,6 +80,24 @@ def smooth_grid(n: int) -> tuple:
     return smooth_field(x, y, z), np.array([[h, 0, 0, -1], [0, h, 0, -1], [0, 0, h, -1], [0, 0, 0, 1.0]])
 
 
+def smooth_scene(smooth_grid, n: int) -> tuple:
+    """(values, index_to_world, camera JSON, transfer function) of the smooth test field on n^3 nodes."""
+    spec = json.loads((SCENES / "smooth.json").read_text())
+    values, m = smooth_grid(n)
+    return values, m, spec["camera"], tetvol.TransferFunction.from_json(spec["tf"])
+
+
+def smoke_scene(args, smoke_grid) -> tuple | None:
+    """(values, index_to_world, camera JSON, transfer function, the dense grid's file) of smoke.vdb's
+    dense grid (read as smoke_grid reads it), or None without the data or Blender's Python."""
+    smoke = json.loads((SCENES / "smoke.json").read_text())
+    dense = smoke_grid(args.data / smoke["file"], smoke["grid"], args.blender_python) if args.data else None
+    if dense is None:
+        return None
+    return (np.asarray(dense["values"]), np.asarray(dense["index_to_world"]), smoke["camera"],
+            tetvol.TransferFunction.from_json(smoke["tf"]), dense)
+
+
 def load_scene(name: str, data_dir: Path | None, blender_python: Path | None = None):
     """(label, mesh, field, camera JSON, transfer function, build seconds) of a benchmark scene."""
     if name.startswith("smooth"):

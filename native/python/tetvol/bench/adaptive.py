@@ -23,7 +23,6 @@ import numpy as np
 import tetvol
 from tetvol import reference
 
-SCENES = Path(__file__).resolve().parent / "scenes"
 BEGIN, END = ("<!-- adaptive rows: python -m tetvol.bench.adaptive -->", "<!-- end of adaptive rows -->")
 SIZE, FRAME = 256, 512
 REFERENCE_STRIDE = 8  # pixels of the float64 reference of each mesh (its integration error): a few seconds each
@@ -39,19 +38,8 @@ def _rmse(a, b) -> float:
     return float(np.sqrt(np.mean((np.asarray(a, float) - np.asarray(b, float)) ** 2)))
 
 
-def _median_frame(mesh, camera, tf) -> tuple:
-    """(median seconds of 3 after one warm-up, tet steps) of the 512^2 frame; the steps do not vary
-    with the machine's speed, which on this virtual machine does by tens of percent."""
-    steps = tetvol.render(mesh, camera, FRAME, FRAME, tf=tf, mode="exact").stats["tet_steps"]
-    runs = []
-    for _ in range(3):
-        start = time.perf_counter()
-        tetvol.render(mesh, camera, FRAME, FRAME, tf=tf, mode="exact")
-        runs.append(time.perf_counter() - start)
-    return float(np.median(runs)), int(steps)
-
-
 def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -> dict:
+    from tetvol.bench.__main__ import time_frames
     camera = tetvol.Camera.from_json(camera_json)
     cols = reference.sample_pixels(SIZE, stride)
     start = time.perf_counter()
@@ -75,10 +63,11 @@ def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -
         coarse = reference.sample_pixels(SIZE, REFERENCE_STRIDE)
         if full_image is None:
             full_image = image
-        frame_seconds, steps = _median_frame(mesh, camera, tf)
+        # The tet steps do not vary with the machine's speed, which on this virtual machine does by tens of percent.
+        frame = time_frames(mesh, camera, FRAME, 3, tf=tf, mode="exact")
         entry = {"fraction": fraction, "fit": fit, "tolerance": tolerance, "tets": mesh.num_tets,
                  "points": int(mesh.points.shape[0]), "convert_seconds": min(seconds),
-                 "bytes_per_tet": mesh.bytes_per_tet, "frame_seconds": frame_seconds, "tet_steps": steps,
+                 "bytes_per_tet": mesh.bytes_per_tet, "frame_seconds": frame["median_seconds"], "tet_steps": frame["tet_steps"],
                  "hanging_faces": mesh.report.hanging_faces,
                  "max_node_error": mesh.report.grid_error, "vs_trilinear": _rmse(image, truth),
                  "vs_own_reference": _rmse(whole[np.ix_(coarse, coarse)], own),
@@ -98,22 +87,19 @@ def run(args, smooth_grid, smoke_grid, log) -> list:
     from tetvol.bench import analytic
     from tetvol.bench.__main__ import smooth_field
     log("adaptive conversion: the tolerance curve")
+    from tetvol.bench.__main__ import smoke_scene, smooth_scene
     rows = []
-    spec = json.loads((SCENES / "smooth.json").read_text())
-    values, m = smooth_grid(97)
+    values, m, camera_json, tf = smooth_scene(smooth_grid, 97)
 
     def smooth_truth(camera_json, tf, size, stride):
         return analytic.render_analytic(smooth_field, (-1, -1, -1), (1, 1, 1), camera_json, size, tf.points,
                                         stride, steps=4096)
 
-    rows.append(_measure("smooth field, 97^3 nodes", values, m, spec["camera"],
-                         tetvol.TransferFunction.from_json(spec["tf"]), None, 2, smooth_truth, log))
-    smoke = json.loads((SCENES / "smoke.json").read_text())
-    dense = smoke_grid(args.data / smoke["file"], smoke["grid"], args.blender_python) if args.data else None
-    if dense is not None:
-        tf = tetvol.TransferFunction.from_json(smoke["tf"])
-        rows.append(_measure("smoke.vdb", np.asarray(dense["values"]), np.asarray(dense["index_to_world"]),
-                             smoke["camera"], tf, (tf, []), 4, None, log))
+    rows.append(_measure("smooth field, 97^3 nodes", values, m, camera_json, tf, None, 2, smooth_truth, log))
+    smoke = smoke_scene(args, smoke_grid)
+    if smoke is not None:
+        values, m, camera_json, tf, _ = smoke
+        rows.append(_measure("smoke.vdb", values, m, camera_json, tf, (tf, []), 4, None, log))
     return rows
 
 

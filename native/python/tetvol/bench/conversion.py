@@ -60,13 +60,13 @@ def run(args, smooth_grid, smoke_grid, log) -> list:
     for n in args.conversion_grids:
         values, m = smooth_grid(n)
         rows.append(measure(f"smooth field, {n}^3 nodes", values, m, spec["camera"], tf, None, args.threads, log))
-    smoke = json.loads((SCENES / "smoke.json").read_text())
-    dense = smoke_grid(args.data / smoke["file"], smoke["grid"], args.blender_python) if args.data else None
-    if dense is not None:
-        smoke_tf = tetvol.TransferFunction.from_json(smoke["tf"])
+    from tetvol.bench.__main__ import smoke_scene
+    smoke = smoke_scene(args, smoke_grid)
+    if smoke is not None:
+        values, m, camera_json, smoke_tf, dense = smoke
         read = float(dense["read_seconds"]) if "read_seconds" in dense else None
-        rows.append(measure("smoke.vdb (culled to the TF)", dense["values"], dense["index_to_world"],
-                            smoke["camera"], smoke_tf, (smoke_tf, []), args.threads, log, read_seconds=read))
+        rows.append(measure("smoke.vdb (culled to the TF)", values, m, camera_json, smoke_tf, (smoke_tf, []),
+                            args.threads, log, read_seconds=read))
     return rows
 
 

@@ -13,7 +13,6 @@ and performance.json in place.
 """
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -22,7 +21,6 @@ import numpy as np
 import tetvol
 from tetvol import reference
 
-SCENES = Path(__file__).resolve().parent / "scenes"
 BEGIN, END = ("<!-- discretisation rows: python -m tetvol.bench.discretisation -->",
               "<!-- end of discretisation rows -->")
 SIZE = 256
@@ -32,19 +30,10 @@ def _rmse(a, b) -> float:
     return float(np.sqrt(np.mean((np.asarray(a, float) - np.asarray(b, float)) ** 2)))
 
 
-def _median_frame(mesh, camera, tf, mode, size=512, repeats=5) -> float:
-    tetvol.render(mesh, camera, size, size, tf=tf, mode=mode)
-    runs = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        tetvol.render(mesh, camera, size, size, tf=tf, mode=mode)
-        runs.append(time.perf_counter() - start)
-    return float(np.median(runs))
-
-
 def _against_truth(values, m, camera_json, tf, truth, stride, log) -> list:
     """tetvol on the full split and on the adaptive mesh of the add-on's default tolerance, both modes:
     the 512^2 frame (median of 5) and the 256^2 error against the trilinear truth."""
+    from tetvol.bench.__main__ import time_frames
     from tetvol.bench.adaptive import DEFAULT_FRACTION
     camera = tetvol.Camera.from_json(camera_json)
     cols = reference.sample_pixels(SIZE, stride)
@@ -54,7 +43,8 @@ def _against_truth(values, m, camera_json, tf, truth, stride, log) -> list:
         for mode in ("preint", "exact"):
             image = tetvol.render(mesh, camera, SIZE, SIZE, tf=tf, mode=mode).rgba[np.ix_(cols, cols)]
             entry = {"tolerance": fraction, "mode": mode, "tets": mesh.num_tets,
-                     "frame_seconds": _median_frame(mesh, camera, tf, mode), "vs_trilinear": _rmse(image, truth)}
+                     "frame_seconds": time_frames(mesh, camera, 512, 5, tf=tf, mode=mode)["median_seconds"],
+                     "vs_trilinear": _rmse(image, truth)}
             out.append(entry)
             log(f"  tetvol {mode}, tolerance {fraction:g}: {entry['frame_seconds'] * 1e3:.0f} ms at 512^2, "
                 f"{entry['vs_trilinear']:.2e} against the trilinear truth")
@@ -101,16 +91,11 @@ def _measure(label, values, m, camera_json, tf, stride, log, args=None) -> dict:
 
 def run(args, smooth_grid, smoke_grid, log) -> list:
     log("discretisation: tet splits against the trilinear interpolant")
-    rows = []
-    spec = json.loads((SCENES / "smooth.json").read_text())
-    values, m = smooth_grid(97)
-    rows.append(_measure("smooth field, 97^3 nodes", values, m, spec["camera"],
-                         tetvol.TransferFunction.from_json(spec["tf"]), 2, log))
-    smoke = json.loads((SCENES / "smoke.json").read_text())
-    dense = smoke_grid(args.data / smoke["file"], smoke["grid"], args.blender_python) if args.data else None
-    if dense is not None:
-        rows.append(_measure("smoke.vdb", np.asarray(dense["values"]), np.asarray(dense["index_to_world"]),
-                             smoke["camera"], tetvol.TransferFunction.from_json(smoke["tf"]), 4, log, args))
+    from tetvol.bench.__main__ import smoke_scene, smooth_scene
+    rows = [_measure("smooth field, 97^3 nodes", *smooth_scene(smooth_grid, 97), 2, log)]
+    smoke = smoke_scene(args, smoke_grid)
+    if smoke is not None:
+        rows.append(_measure("smoke.vdb", *smoke[:4], 4, log, args))
     return rows
 
 
