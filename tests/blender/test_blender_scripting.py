@@ -33,3 +33,7 @@ def test_script_renders_in_background_blender(tmp_path):
     centre = pixels[40:80, 50:110, :3].mean()
     corner = pixels[:10, :10, :3].mean()
     assert centre > corner + 0.1   # the lit volume in the middle, the dark world at the edge
+    # The Fire preset lights the file's flame grid (around the lower-left blob): red over blue there,
+    # grey smoke elsewhere (the demo showed plain smoke when its file had no flame grid).
+    glow, smoke = pixels[78:96, 50:72, :3].mean(axis=(0, 1)), pixels[40:80, 50:110, :3].mean(axis=(0, 1))
+    assert glow[0] > glow[2] + 0.08 and abs(smoke[0] - smoke[2]) < glow[0] - glow[2]
