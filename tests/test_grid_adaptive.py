@@ -154,21 +154,18 @@ def chord_cases(rng, count):
             yield "diagonal plane", normal, d / np.linalg.norm(d), False
 
 
-@pytest.mark.parametrize("mode, tol", [("exact", 1e-5), ("preint", 2e-4)])
-def test02_watertight_constant_extinction_chords(mode, tol):
-    """Constant extinction over adaptive meshes of non-constant fields: each ray's opacity is that of
-    its exact chord through the box, on 24 planes x 23 rays (along grid lines, through vertices and in
-    face planes); a crack or an overlap at a non-conforming face would show."""
-    rng = np.random.default_rng(1717 if mode == "exact" else 1718)
-    for case, (kind, normal, d, on_lines) in enumerate(chord_cases(rng, 24)):
+def check_watertight_chords(rng, count, convert, mode, tol):
+    """Constant extinction over meshes `convert(values, m, case)` makes of random curved fields: each
+    ray's opacity is that of its exact chord through the box, on `count` planes x 23 rays (along grid
+    lines, through vertices and in face planes); a crack or an overlap at a face would show."""
+    for case, (kind, normal, d, on_lines) in enumerate(chord_cases(rng, count)):
         shape = tuple(int(n) for n in rng.integers(5, 18, 3))
         h = float(np.exp(rng.uniform(np.log(0.05), np.log(3.0))))
         offset = rng.uniform(-2, 2, 3)
         m = np.diag([h, h, h, 1.0])
         m[:3, 3] = offset
         values = random_field(rng, shape)
-        mesh = tetvol.from_grid(values, m, tolerance=float(rng.uniform(0.01, 0.1)) * float(np.ptp(values)))
-        assert mesh.num_tets < 6 * np.prod(np.array(shape) - 1)
+        mesh = convert(values, m, case)
         lo, hi = offset, offset + h * (np.array(shape) - 1)
         tau = 0.9 / (h * max(shape))
         tf = linear_tf(float(values.min()) - 1, float(values.max()) + 1, tau, tau)
@@ -188,6 +185,19 @@ def test02_watertight_constant_extinction_chords(mode, tol):
         assert (length[~ambiguous] > 0).sum() >= 3
         error = np.abs(result.rgba[0, :, 3] - alpha)[~ambiguous]
         assert error.max() < tol, (case, kind, shape, result.rgba[0, :, 3], alpha)
+
+
+@pytest.mark.parametrize("mode, tol", [("exact", 1e-5), ("preint", 2e-4)])
+def test02_watertight_constant_extinction_chords(mode, tol):
+    """Adaptive meshes (check_watertight_chords); a non-conforming face would show."""
+    rng = np.random.default_rng(1717 if mode == "exact" else 1718)
+
+    def convert(values, m, case):
+        mesh = tetvol.from_grid(values, m, tolerance=float(rng.uniform(0.01, 0.1)) * float(np.ptp(values)))
+        assert mesh.num_tets < 6 * np.prod(np.array(values.shape) - 1)
+        return mesh
+
+    check_watertight_chords(rng, 24, convert, mode, tol)
 
 
 def test03_linear_fields_convert_to_the_coarsest_mesh():
@@ -216,17 +226,18 @@ def test03_linear_fields_convert_to_the_coarsest_mesh():
         assert curved.num_tets > mesh.num_tets
 
 
-def test04_tolerance_zero_is_the_full_split():
+def test04_no_tolerance_is_the_full_split():
+    """tolerance=None is the full split (tolerance 0, the grid's trilinear interpolant on the full
+    split's tets, is tests/test_grid_trilinear.py's)."""
     rng = np.random.default_rng(1704)
     for _ in range(4):
         shape, values, m = random_case(rng, 3, 12)
         tf = tetvol.TransferFunction([(-0.5, 1, 1, 1, 0.0), (0.5, 1, 1, 1, 3.0)])
         for active in (None, (tf, [0.2])):
             full = tetvol.from_grid(values, m, active=active)
-            for zero in (0, 0.0, None):
-                again = tetvol.from_grid(values, m, active=active, tolerance=zero)
-                assert np.array_equal(again.tets, full.tets) and np.array_equal(again.points, full.points)
-                assert again.report.grid_error == 0.0
+            again = tetvol.from_grid(values, m, active=active, tolerance=None)
+            assert np.array_equal(again.tets, full.tets) and np.array_equal(again.points, full.points)
+            assert again.report.grid_error == 0.0
 
 
 def support_or_iso(a, b, intervals, isovalues):

@@ -496,7 +496,8 @@ PYBIND11_MODULE(_core, mod) {
 
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
                             DoubleArray support_hi, DoubleArray isovalues, bool cull, const std::string& field,
-                            int threads, py::object poll, py::list extra_fields, DoubleArray tolerances, bool fit) {
+                            int threads, py::object poll, py::list extra_fields, DoubleArray tolerances, bool fit,
+                            bool trilinear) {
         if (values.ndim() != 3)
             fail(ErrorKind::InvalidArgument, "values: expected a 3-D array (nx, ny, nz), got ", values.ndim(),
                  " dimensions");
@@ -559,7 +560,7 @@ PYBIND11_MODULE(_core, mod) {
                                              threads, share(0.0, kGridShare), extra);
             } else {
                 grid = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, field, threads,
-                                    share(0.0, kGridShare), extra);
+                                    share(0.0, kGridShare), extra, trilinear);
             }
             total = grid.cells_total;
             kept = grid.cells_kept;
@@ -575,7 +576,7 @@ PYBIND11_MODULE(_core, mod) {
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
        py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("field"), py::arg("threads"),
        py::arg("poll"), py::arg("extra_fields"), py::arg("tolerances") = DoubleArray(),
-       py::arg("fit") = true);
+       py::arg("fit") = true, py::arg("trilinear") = false);
 
     mod.def("split_cells", [](const std::string& type, Int64Array cells, DoubleArray points) {
         const CellType t = cell_type_from_name(type);

@@ -87,6 +87,7 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
             raise InvalidArgumentError("tolerance needs split=6: the adaptive mesh refines the Kuhn (6-split) "
                                        "hierarchy")
     adaptive = bool(tolerance)
+    trilinear = tolerance == 0
 
     mask = None
     support_lo = support_hi = isovalues = np.zeros(0)
@@ -143,7 +144,7 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
         tolerances = np.array([tolerance] + [fraction * float(e[1].max() - e[1].min()) for e in extra])
     native, cells_total, cells_kept, max_error = _core.from_grid(
         grid, matrix, split, mask, support_lo, support_hi, isovalues, cull, field, thread_count(threads), poll,
-        [tuple(e) for e in extra], tolerances, bool(fit))
+        [tuple(e) for e in extra], tolerances, bool(fit), trilinear)
     shape = f"{grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}"
     notes = [f"grid {shape}: kept {cells_kept:,} of {cells_total:,} cells"]
     if adaptive:

@@ -57,6 +57,8 @@ TETVOL_HD TETVOL_INLINE int32_t mask_to_int(bool m) { return m ? 1 : 0; }
 TETVOL_HD TETVOL_INLINE int32_t shift_right(int32_t x, int s) { return x >> s; }
 TETVOL_HD TETVOL_INLINE int32_t bit_and(int32_t x, int32_t y) { return x & y; }
 TETVOL_HD TETVOL_INLINE int32_t add_mask(int32_t x, bool m) { return x + (m ? 1 : 0); }  // x + 1 where m
+// x / d for 0 <= x < 2^31 and 0 < d < 2^20 (a tet's grid cell from its index).
+TETVOL_HD TETVOL_INLINE int32_t divide_index(int32_t x, int32_t d) { return x / d; }
 
 // 2^n for integer n in [-126, 127].
 TETVOL_HD TETVOL_INLINE float exp2_int(int32_t n) {

@@ -109,6 +109,16 @@ inline I8 bit_and(I8 a, I8 b) { return I8{_mm256_and_si256(a.v, b.v)}; }
 inline I8 add_mask(I8 x, M8 m) { return I8{_mm256_sub_epi32(x.v, _mm256_castps_si256(m.v))}; }  // a true lane is -1
 inline I8 mask_to_int(M8 m) { return I8{_mm256_and_si256(_mm256_castps_si256(m.v), _mm256_set1_epi32(1))}; }
 inline I8 truncate_to_int(F8 x) { return I8{_mm256_cvttps_epi32(x.v)}; }
+// x / d for 0 <= x < 2^31 and 0 < d < 2^20, exactly: (x + 1/2) / d in double
+// lies at least 1/(2d) from an integer, far beyond its rounding.
+inline I8 divide_index(I8 x, int32_t d) {
+    const __m256d inv = _mm256_set1_pd(1.0 / d), half = _mm256_set1_pd(0.5);
+    const __m128i lo = _mm256_cvttpd_epi32(
+        _mm256_mul_pd(_mm256_add_pd(_mm256_cvtepi32_pd(_mm256_castsi256_si128(x.v)), half), inv));
+    const __m128i hi = _mm256_cvttpd_epi32(
+        _mm256_mul_pd(_mm256_add_pd(_mm256_cvtepi32_pd(_mm256_extracti128_si256(x.v, 1)), half), inv));
+    return I8{_mm256_inserti128_si256(_mm256_castsi128_si256(lo), hi, 1)};
+}
 inline F8 to_float(I8 x) { return F8{_mm256_cvtepi32_ps(x.v)}; }
 inline F8 exp2_int(I8 n) {
     return F8{_mm256_castsi256_ps(_mm256_slli_epi32(_mm256_add_epi32(n.v, _mm256_set1_epi32(127)), 23))};

@@ -117,6 +117,7 @@ template <class B> inline PairI<B> bit_and(PairI<B> a, PairI<B> b) { return {bit
 template <class B> inline PairI<B> add_mask(PairI<B> x, PairM<B> m) { return {add_mask(x.lo, m.lo), add_mask(x.hi, m.hi)}; }
 template <class B> inline PairI<B> mask_to_int(PairM<B> m) { return {mask_to_int(m.lo), mask_to_int(m.hi)}; }
 template <class B> inline PairI<B> truncate_to_int(PairF<B> x) { return {truncate_to_int(x.lo), truncate_to_int(x.hi)}; }
+template <class B> inline PairI<B> divide_index(PairI<B> x, int32_t d) { return {divide_index(x.lo, d), divide_index(x.hi, d)}; }
 template <class B> inline PairF<B> to_float(PairI<B> x) { return {to_float(x.lo), to_float(x.hi)}; }
 template <class B> inline PairF<B> exp2_int(PairI<B> n) { return {exp2_int(n.lo), exp2_int(n.hi)}; }
 

@@ -67,6 +67,16 @@ struct MeshView {
     // An emission field (a second point field, kernels/emission_integral.h): its value per
     // render vertex in w (the records the frame builds for that field), else null.
     const Vec4f* emission_verts = nullptr;
+    // A grid's own trilinear interpolant (kernels/trilinear_segment.h): tets
+    // [0, trilinear_tets) lie in grid cells, tets_per_cell consecutive ones per
+    // cell, cell_bubble[t / tets_per_cell] holds the cell's coefficients of xy,
+    // yz, xz, xyz in its parity frame (emission_cell_bubble: the emission
+    // field's), and a vertex's index & 7 is its grid parity. 16 B per cell;
+    // trilinear_tets 0: every tet is linear.
+    const Vec4f* cell_bubble = nullptr;
+    const Vec4f* emission_cell_bubble = nullptr;
+    int32_t trilinear_tets = 0;
+    int32_t tets_per_cell = 0;
     int32_t num_verts = 0;
     const BoundaryFace* faces = nullptr;   // in BVH leaf order
     const int32_t* face_adjacent = nullptr;  // 3 per face: the boundary face across edge (v[j], v[j+1]), or -1

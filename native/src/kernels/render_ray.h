@@ -26,6 +26,7 @@
 #include "ray_frame.h"
 #include "shading.h"
 #include "tet_walk.h"
+#include "trilinear_segment.h"
 #include "volume_integral.h"
 
 namespace tetvol {
@@ -284,6 +285,9 @@ struct RayIntegrator {
     int32_t last_iso = -1;
     float last_iso_t = 0.0f;
     float touch = 0.0f;   // "one point" for a ray touching a surface, in t (see surface)
+    // The cursors' values are the grid's trilinear field where the last step
+    // ended (segment_trilinear), to be carried into the next step.
+    bool trilinear_carry = false;
 
     TETVOL_HD void reset(const MeshView& m, const RenderParams& p, Vec3f d, float tn, float tf, float ts) {
         mesh = &m;
@@ -298,6 +302,7 @@ struct RayIntegrator {
         cursor_valid = false;
         last_iso = -1;
         last_iso_t = 0.0f;
+        trilinear_carry = false;
     }
 
     TETVOL_HD void integrate_to(float length, float f_end, float g_end) {
@@ -325,6 +330,15 @@ struct RayIntegrator {
 
     TETVOL_HD TETVOL_INLINE bool opaque_enough() const { return 1.0f - acc.transmittance >= params->opacity_threshold; }
 
+    // The part of the step from depth t0 to t1 inside the clip range, as fractions [s_lo, s_hi] of it.
+    TETVOL_HD void clip_fractions(float t0, float t1, float& s_lo, float& s_hi) const {
+        const float len = t1 - t0;
+        s_lo = 0.0f;
+        s_hi = 1.0f;
+        if (t0 < t_near) s_lo = len > 0.0f ? (t_near - t0) / len : 1.0f;
+        if (t1 > t_far) s_hi = len > 0.0f ? (t_far - t0) / len : 0.0f;
+    }
+
     // Whether the step from f0 to f1 crosses any isovalue (crosses_isovalue).
     TETVOL_HD TETVOL_INLINE bool any_crossing(float f0, float f1) const {
         const RenderParams& p = *params;
@@ -336,9 +350,16 @@ struct RayIntegrator {
     // The step from w's entry to exit x.
     TETVOL_HD TETVOL_INLINE void segment(const WalkState& w, const WalkExit& x) {
         const RenderParams& p = *params;
-        // A cell field is constant per tet and jumps at its faces: the cursor moves to this tet's value.
-        if (mesh->cell_values && cursor_valid && p.tf.n > 0 && w.f_in != cursor.f)
+        if (w.tet < mesh->trilinear_tets) {
+            segment_trilinear(w, x);
+            return;
+        }
+        // A cell field is constant per tet and jumps at its faces, and a linear
+        // tet beside a grid's trilinear cell may start off its field: the
+        // cursor moves to this tet's value.
+        if ((mesh->cell_values || mesh->trilinear_tets > 0) && cursor_valid && p.tf.n > 0 && w.f_in != cursor.f)
             cursor = tf_jump(p.tf, cursor, w.f_in);
+        trilinear_carry = false;
         if (p.emission.n > 0) {
             segment_general(w, x);
             return;
@@ -354,6 +375,221 @@ struct RayIntegrator {
         segment_general(w, x);
     }
 
+    // A step through a tet cut from a grid cell, along the cell's trilinear
+    // interpolant, a cubic in the step's fraction s (kernels/trilinear_segment.h).
+    TETVOL_HD TETVOL_NOINLINE void segment_trilinear(const WalkState& w, const WalkExit& x) {
+        const MeshView& m = *mesh;
+        const RenderParams& p = *params;
+        const float t0 = w.t_in, t1 = x.t_out;
+        const float len = t1 - t0;
+        // Corner moments at the entry (over A, B, C) and the exit (over N, U, V:
+        // the next step's entry in the same order, so a step inside one cell
+        // starts where the last one ended, bit for bit).
+        float t_entry, f_entry, bary[3];
+        face_point(w.a, w.b, w.c, w.e_ab, w.e_bc, w.e_ca, t_entry, f_entry, bary);
+        const ProjVertex* face[3] = {&w.a, &w.b, &w.c};
+        const int e = x.u_index, e1 = e == 2 ? 0 : e + 1;
+        CornerMoments in, out;
+        in.add(w.a.id, bary[0]);
+        in.add(w.b.id, bary[1]);
+        in.add(w.c.id, bary[2]);
+        if (fabsf(x.w_apex) + fabsf(x.w_u) + fabsf(x.w_v) < 1e30f) {
+            out.add(w.n.id, x.w_apex);
+            out.add(face[e]->id, x.w_u);
+            out.add(face[e1]->id, x.w_v);
+        } else {
+            out = in;  // a degenerate exit falls back to the entry, as the walk's f does
+        }
+        const int32_t cell = divide_index(w.tet, m.tets_per_cell);
+        const Vec4f d = m.cell_bubble[cell];
+        const bool carried = trilinear_carry && cursor_valid;
+        const float f_start = carried ? cursor.f : w.f_in + bubble_at<Scalar>(d, in);
+        const float f_end = x.f_out + bubble_at<Scalar>(d, out);
+        const Cubic fc = step_cubic<Scalar>(d, in, out, w.f_in, x.f_out, f_start, f_end);
+        const bool emits = p.emission.n > 0;
+        Cubic gc;
+        float g_end = 0.0f;
+        if (emits) {
+            float g0, g1;
+            emission_ends(m, w, x, g0, g1);
+            const Vec4f dg = m.emission_cell_bubble[cell];
+            const float g_start = carried ? ecursor.f : g0 + bubble_at<Scalar>(dg, in);
+            g_end = g1 + bubble_at<Scalar>(dg, out);
+            gc = step_cubic<Scalar>(dg, in, out, g0, g1, g_start, g_end);
+        }
+        // Entering from a linear stretch (or the mesh's boundary) the cursors
+        // sit on the linear field's value: move them onto the trilinear one.
+        if (cursor_valid && !carried && p.tf.n > 0) {
+            cursor = tf_jump(p.tf, cursor, f_start);
+            if (emits) ecursor = tf_jump(p.emission, ecursor, gc.c0);
+        }
+        // The common case: inside the clip range, and the cubic's bounds stay on
+        // the cursors' intervals and meet no isovalue.
+        if (cursor_valid && t0 >= t_near && t1 <= t_far) {
+            float lo, hi;
+            fc.bounds01(lo, hi);
+            bool plain = p.tf.n == 0 || (cursor.lo <= lo && hi < cursor.hi);
+            for (int32_t q = 0; q < p.iso.n && plain; ++q) plain = !(lo <= p.iso.values[q] && p.iso.values[q] <= hi);
+            if (plain && emits) {
+                float glo, ghi;
+                gc.bounds01(glo, ghi);
+                plain = ecursor.lo <= glo && ghi < ecursor.hi;
+            }
+            if (plain) {
+                if (p.tf.n > 0) {
+                    CubicPieceInput piece;
+                    piece.tf = function_piece(cursor);
+                    piece.f = fc;
+                    piece.emits = emits;
+                    if (emits) {
+                        piece.emission = function_piece(ecursor);
+                        piece.g = gc;
+                    }
+                    integrate_cubic_piece(piece, 1.0f, len, acc);
+                    cursor.val = affine4<Scalar>(cursor.base, cursor.slope, f_end - cursor.anchor);
+                }
+                cursor.f = f_end;
+                ecursor.f = g_end;
+                trilinear_carry = true;
+                done = opaque_enough();
+                return;
+            }
+        }
+        trilinear_general(w, x, fc, emits ? &gc : nullptr, f_end, g_end);
+    }
+
+    // A trilinear step that is clipped, turns across a control value or an
+    // isovalue, or starts a component: cut at the cubics' turning points, then
+    // on each monotone part at every control value and isovalue met.
+    TETVOL_HD TETVOL_NOINLINE void trilinear_general(const WalkState& w, const WalkExit& x, const Cubic& fc,
+                                                     const Cubic* gc, float f_end, float g_end) {
+        const RenderParams& p = *params;
+        const float t0 = w.t_in, t1 = x.t_out;
+        const float len = t1 - t0;
+        float s_lo, s_hi;
+        clip_fractions(t0, t1, s_lo, s_hi);
+        if (!(s_lo < s_hi) && !(s_lo == 0.0f && s_hi == 1.0f)) {
+            cursor_valid = false;
+            trilinear_carry = false;
+            return;
+        }
+        // Part boundaries: the clip range's ends and the turning points inside it.
+        float cuts[6];
+        int32_t nc = 0;
+        cuts[nc++] = s_lo;
+        float turns[4];
+        int32_t nt = cubic_turning_points(fc, turns);
+        if (gc) {
+            float more[2];
+            const int32_t ng = cubic_turning_points(*gc, more);
+            for (int32_t i = 0; i < ng; ++i) turns[nt++] = more[i];
+        }
+        for (int32_t i = 1; i < nt; ++i)  // insertion sort of at most four
+            for (int32_t j = i; j > 0 && turns[j - 1] > turns[j]; --j) {
+                const float tmp = turns[j];
+                turns[j] = turns[j - 1];
+                turns[j - 1] = tmp;
+            }
+        for (int32_t i = 0; i < nt; ++i)
+            if (turns[i] > cuts[nc - 1] && turns[i] < s_hi) cuts[nc++] = turns[i];
+        cuts[nc++] = s_hi;
+        auto f_at = [&](float s) { return s == 0.0f ? fc.c0 : (s == 1.0f ? f_end : fc(s)); };
+        auto g_at = [&](float s) { return s == 0.0f ? gc->c0 : (s == 1.0f ? g_end : (*gc)(s)); };
+        const TfView& tf = p.tf;
+        const TfView& em = p.emission;
+        for (int32_t part = 0; part + 1 < nc; ++part) {
+            const float sa = cuts[part], sb = cuts[part + 1];
+            const float fa = f_at(sa), fb = f_at(sb);
+            const float ga = gc ? g_at(sa) : 0.0f, gb = gc ? g_at(sb) : 0.0f;
+            // The next control value of each function and the next isovalue
+            // crossed, in the direction of travel (each met at most once here).
+            int32_t jf = tf.n > 0 ? first_control_index(tf, fa, fb) : 0;
+            int32_t jg = gc ? first_control_index(em, ga, gb) : 0;
+            const bool rising = fb > fa;
+            int32_t jq = 0;
+            if (p.iso.n > 0) {  // rising: the first c > fa; falling: the last c <= fa
+                jq = 0;
+                while (jq < p.iso.n && p.iso.values[jq] <= fa) ++jq;
+                if (!rising) --jq;
+            }
+            auto next_control = [&](const TfView& f, const Cubic& c, float va, float vb, int32_t& j) {
+                // A control value strictly inside (va, vb) in the direction of travel: where the cubic meets it.
+                if (vb > va && j < f.n && f.values[j] < vb) return cubic_root(c, f.values[j], sa, sb, va, vb);
+                if (vb < va && j >= 0 && f.values[j] > vb) return cubic_root(c, f.values[j], sa, sb, va, vb);
+                return 2.0f;
+            };
+            auto next_iso = [&]() {
+                if (p.iso.n == 0 || fb == fa) return 2.0f;
+                if (jq < 0 || jq >= p.iso.n) return 2.0f;
+                const float c = p.iso.values[jq];
+                if (!crosses_isovalue<Scalar>(fa, fb, c)) return 2.0f;
+                return cubic_root(fc, c, sa, sb, fa, fb);
+            };
+            float s_f = tf.n > 0 ? next_control(tf, fc, fa, fb, jf) : 2.0f;
+            float s_g = gc ? next_control(em, *gc, ga, gb, jg) : 2.0f;
+            float s_q = next_iso();
+            float s_cur = sa;
+            for (int32_t guard = 0; guard < 4 * (tf.n + em.n + p.iso.n) + 8; ++guard) {
+                float s_ev = s_f < s_g ? s_f : s_g;
+                s_ev = s_q < s_ev ? s_q : s_ev;
+                const bool last = !(s_ev <= sb);
+                if (last) s_ev = sb;
+                if (s_ev > s_cur && tf.n > 0) {
+                    // One interval per function for the piece: the one holding its middle.
+                    const float mid = 0.5f * (s_cur + s_ev);
+                    CubicPieceInput piece;
+                    piece.tf = function_piece(tf, tf_interval_of(tf, fc(mid)));
+                    piece.f = fc.shifted(s_cur);
+                    if (gc) {
+                        piece.emits = true;
+                        piece.emission = function_piece(em, tf_interval_of(em, (*gc)(mid)));
+                        piece.g = gc->shifted(s_cur);
+                    }
+                    integrate_cubic_piece(piece, s_ev - s_cur, len, acc);
+                    if (opaque_enough()) {
+                        done = true;
+                        return;
+                    }
+                }
+                s_cur = s_ev > s_cur ? s_ev : s_cur;
+                if (last) break;
+                if (s_ev == s_q) {
+                    const int32_t i = jq;
+                    surface(w, x, i, s_ev, s_ev == 1.0f ? t1 : t0 + s_ev * len);
+                    if (opaque_enough()) {
+                        done = true;
+                        return;
+                    }
+                    jq += rising ? 1 : -1;
+                    s_q = next_iso();
+                }
+                if (s_ev == s_f) {
+                    const float v = tf.values[jf];
+                    if (rising) while (jf < tf.n && tf.values[jf] == v) ++jf;
+                    else while (jf >= 0 && tf.values[jf] == v) --jf;
+                    s_f = next_control(tf, fc, fa, fb, jf);
+                }
+                if (gc && s_ev == s_g) {
+                    const float v = em.values[jg];
+                    if (gb > ga) while (jg < em.n && em.values[jg] == v) ++jg;
+                    else while (jg >= 0 && em.values[jg] == v) --jg;
+                    s_g = next_control(em, *gc, ga, gb, jg);
+                }
+            }
+        }
+        const float f_hi = s_hi == 1.0f ? f_end : fc(s_hi);
+        if (tf.n > 0) {
+            cursor = tf_locate(tf, f_hi);
+            if (gc) ecursor = tf_locate(em, s_hi == 1.0f ? g_end : (*gc)(s_hi));
+        } else {
+            cursor.f = f_hi;
+            if (gc) ecursor.f = s_hi == 1.0f ? g_end : (*gc)(s_hi);
+        }
+        cursor_valid = s_hi == 1.0f;
+        trilinear_carry = cursor_valid;
+        done = opaque_enough();
+    }
+
     // A step that is clipped, crosses an isovalue or starts a component.
     TETVOL_HD TETVOL_NOINLINE void segment_general(const WalkState& w, const WalkExit& x) {
         const RenderParams& p = *params;
@@ -363,9 +599,8 @@ struct RayIntegrator {
         float g0 = 0.0f, g1 = 0.0f;
         if (p.emission.n > 0) emission_ends(*mesh, w, x, g0, g1);
         const float dg = g1 - g0;
-        float s_lo = 0.0f, s_hi = 1.0f;
-        if (t0 < t_near) s_lo = len > 0.0f ? (t_near - t0) / len : 1.0f;
-        if (t1 > t_far) s_hi = len > 0.0f ? (t_far - t0) / len : 0.0f;
+        float s_lo, s_hi;
+        clip_fractions(t0, t1, s_lo, s_hi);
         if (!(s_lo < s_hi) && !(s_lo == 0.0f && s_hi == 1.0f)) {
             cursor_valid = false;
             return;
@@ -544,6 +779,7 @@ struct RayTracer {
         walk_begin_at_boundary(m, frame, hit, walk);
         component_entry = walk.t_in;
         // The field may jump between components: locate the cursor afresh.
+        integ.trilinear_carry = false;
         integ.cursor_valid = params->tf.n > 0 && walk.t_in >= integ.t_near;
         if (integ.cursor_valid) integ.cursor = tf_locate(params->tf, walk.f_in);
         ++reentries;
@@ -551,10 +787,12 @@ struct RayTracer {
     }
 
     // Whether the ray is in the plain middle of its walk: past the near clip
-    // with a valid transfer-function cursor (what the CPU's eight-wide step
-    // takes over; everything else stays with this scalar tracer).
+    // with a valid transfer-function cursor, and in a grid's trilinear cells
+    // with the field's value carried from the last step (what the CPU's
+    // eight-wide step takes over; everything else stays with this scalar tracer).
     TETVOL_HD bool in_stride() const {
-        return active && !integ.done && walk.t_in >= integ.t_near && (integ.cursor_valid || params->tf.n == 0);
+        return active && !integ.done && walk.t_in >= integ.t_near && (integ.cursor_valid || params->tf.n == 0) &&
+               (walk.tet >= mesh->trilinear_tets || integ.trilinear_carry);
     }
 
     // Adds this ray's walk to the counters (max_steps: this walk's steps).

@@ -161,6 +161,33 @@ TemplateGradient template_gradient(const int (&t)[4]) {
 
 constexpr int kBrick = 8;  // cells per brick side
 
+// Renumbers the vertices so that each one's index is 8 times its rank among
+// the vertices of its grid parity, plus that parity ((i & 1) << 2 | (j & 1) << 1 |
+// (k & 1)): a kernel then reads a vertex's corner in any of its cells from its
+// index alone (kernels/trilinear_segment.h). A cell has one corner of each
+// parity, so the eight ranks advance together and first-use order is kept to
+// within a few places; indices left over where a parity has fewer vertices
+// are copies of vertex 0, which no tet uses.
+void number_by_parity(std::vector<int64_t>& vertex_node, std::vector<int32_t>& vertex, int64_t ny, int64_t nz) {
+    auto parity = [&](int64_t n) {
+        return static_cast<int>((((n / (ny * nz)) & 1) << 2) | ((((n / nz) % ny) & 1) << 1) | ((n % nz) & 1));
+    };
+    int64_t count[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    for (int64_t n : vertex_node) ++count[parity(n)];
+    const int64_t most = *std::max_element(count, count + 8);
+    if (8 * most > std::numeric_limits<int32_t>::max())
+        fail(ErrorKind::InvalidArgument, "the grid uses more than 2^31 - 1 nodes");
+    std::vector<int64_t> renumbered(static_cast<size_t>(8 * most), vertex_node.empty() ? 0 : vertex_node[0]);
+    int64_t next[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    for (int64_t n : vertex_node) {
+        const int p = parity(n);
+        const int64_t id = 8 * next[p]++ + p;
+        renumbered[id] = n;
+        vertex[n] = static_cast<int32_t>(id);
+    }
+    vertex_node.swap(renumbered);
+}
+
 }  // namespace
 
 double check_grid(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m,
@@ -229,7 +256,8 @@ bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, co
 
 GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m, int split,
                             const GridActivity& activity, const std::string& field, int threads,
-                            const std::function<bool(double)>& poll, const std::vector<GridField>& extra) {
+                            const std::function<bool(double)>& poll, const std::vector<GridField>& extra,
+                            bool trilinear) {
     const auto start = std::chrono::steady_clock::now();
     if (split != 5 && split != 6) fail(ErrorKind::InvalidArgument, "split must be 5 or 6, got ", split);
     threads = resolve_thread_count(threads);
@@ -335,6 +363,8 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         }
         if ((r & 0xfffff) == 0xfffff) stage(0.2 + 0.1 * r / kept_cells);
     }
+    const int64_t used_vertices = static_cast<int64_t>(vertex_node.size());
+    if (trilinear) number_by_parity(vertex_node, vertex, ny, nz);
     const int64_t nv = static_cast<int64_t>(vertex_node.size());
     stage(0.3);
 
@@ -347,6 +377,10 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         std::vector<double>& out_values = parts.fields[f.name];
         out_values.resize(static_cast<size_t>(nv));
         extra_values.push_back(&out_values);
+    }
+    if (trilinear) {
+        parts.grid_cells.tets_per_cell = split == 6 ? 6 : 5;
+        parts.grid_cells.num_cells = kept_cells;
     }
     parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
         for (int64_t v = v0; v < v1; ++v) {
@@ -527,7 +561,8 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
 
     // The report: what construction would have found.
     MeshReport& report = parts.report;
-    report.num_points = report.used_points = nv;
+    report.num_points = nv;
+    report.used_points = used_vertices;
     report.num_tets = num_tets;
     report.boundary_faces = static_cast<int64_t>(parts.boundary.size());
     report.interior_faces = (4 * num_tets - report.boundary_faces) / 2;

@@ -62,10 +62,12 @@ struct GridConversion {
 // values: nx * ny * nz node values in C order (x slowest). index_to_world: 4x4
 // row-major affine matrix applied to (i, j, k, 1), finite and invertible.
 // poll(fraction) is called now and then; returning true stops with
-// Error(Cancelled).
+// Error(Cancelled). trilinear: the mesh renders the grid's own trilinear
+// interpolant inside each cell (TetMesh::grid_cells), else the tets' linear one.
 GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* index_to_world,
                             int split, const GridActivity& activity, const std::string& field, int threads,
-                            const std::function<bool(double)>& poll, const std::vector<GridField>& extra = {});
+                            const std::function<bool(double)>& poll, const std::vector<GridField>& extra = {},
+                            bool trilinear = false);
 
 // Checks a grid before any conversion: at least 2 nodes per axis, a finite
 // invertible index_to_world, distinct field names, finite values (the first

@@ -187,6 +187,7 @@ TetMesh::TetMesh(TetMeshParts parts, double construction_seconds)
       m_fields(std::move(parts.fields)),
       m_gradients(std::move(parts.gradients)),
       m_report(parts.report),
+      m_grid_cells(std::move(parts.grid_cells)),
       m_construction_seconds(construction_seconds) {}
 
 const std::vector<double>* TetMesh::given_gradients(const std::string& name) const {

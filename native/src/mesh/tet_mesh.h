@@ -54,6 +54,18 @@ struct MeshOptions {
 
 class Canceller;
 
+// Tets cut from the cells of a regular grid whose field is to be rendered as
+// the grid's own trilinear interpolant (kernels/trilinear_segment.h): tets
+// [0, num_cells * tets_per_cell) come in runs of tets_per_cell per cell, the
+// vertices of each run being that cell's corners, and point p's grid node has
+// the parity p & 7, bits (i & 1) << 2 | (j & 1) << 1 | (k & 1): its corner in
+// the parity frame of every cell it belongs to. (Points no tet uses fill the
+// numbering; render vertices keep it.)
+struct GridCells {
+    int32_t tets_per_cell = 0;  // 0: the tets' own linear interpolant
+    int64_t num_cells = 0;
+};
+
 // A mesh whose maker guarantees everything construction would check or fix
 // (grid_to_tets builds one from a grid's structure): positively oriented tets
 // of distinct, used vertices, their face references and sorted boundary, and
@@ -66,6 +78,7 @@ struct TetMeshParts {
     std::map<std::string, std::vector<double>> fields;
     std::map<std::string, std::vector<double>> gradients;
     MeshReport report;
+    GridCells grid_cells;
 };
 
 class TetMesh {
@@ -109,6 +122,8 @@ public:
     MeshReport& report() { return m_report; }
     // Boundary faces as face references (tet << 2 | face), sorted.
     const std::vector<int32_t>& boundary_faces() const { return m_boundary; }
+    // The grid cells the tets were cut from, when the field is the grid's trilinear interpolant.
+    const GridCells& grid_cells() const { return m_grid_cells; }
 
     double construction_seconds() const { return m_construction_seconds; }
     // Bytes held by the arrays above (points, tets, adjacency, boundary, fields, gradients).
@@ -138,6 +153,7 @@ private:
     std::map<std::string, std::vector<double>> m_gradients;
     std::map<std::string, std::vector<double>> m_cell_fields;
     MeshReport m_report;
+    GridCells m_grid_cells;
     double m_construction_seconds = 0.0;
 };
 

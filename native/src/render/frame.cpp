@@ -163,12 +163,17 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     check_settings(settings, camera);
     FrameResult result;
     result.backend = choose_backend(settings.backend);
-    bool any_emission = false;
-    for (const SceneVolume& v : scene.volumes()) any_emission = any_emission || !v.emission.radiance.empty();
-    if (any_emission && result.backend == Backend::Cuda) {
-        // The CUDA backend does not read emission fields yet: automatic choice takes the CPU.
+    bool any_emission = false, any_trilinear = false;
+    for (const SceneVolume& v : scene.volumes()) {
+        any_emission = any_emission || !v.emission.radiance.empty();
+        any_trilinear = any_trilinear || v.mesh->mesh().grid_cells().tets_per_cell > 0;
+    }
+    if ((any_emission || any_trilinear) && result.backend == Backend::Cuda) {
+        // The CUDA backend reads neither emission fields nor a grid's trilinear cells yet: automatic
+        // choice takes the CPU.
         if (settings.backend == Backend::Cuda)
-            fail(ErrorKind::Device, "backend 'cuda' does not render emission fields yet; use backend 'cpu'");
+            fail(ErrorKind::Device, "backend 'cuda' does not render ",
+                 any_emission ? "emission fields" : "grids by their trilinear interpolant", " yet; use backend 'cpu'");
         result.backend = Backend::Cpu;
     }
     const int threads = resolve_thread_count(settings.threads);
@@ -233,7 +238,10 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
 
         InstanceView iv;
         iv.mesh = mesh.view(field);
-        if (emission_field) iv.mesh.emission_verts = emission_field->verts.data();
+        if (emission_field) {
+            iv.mesh.emission_verts = emission_field->verts.data();
+            iv.mesh.emission_cell_bubble = emission_field->cell_bubble.empty() ? nullptr : emission_field->cell_bubble.data();
+        }
         iv.frame = make_local_frame(compose(mesh.local_from_object(), v.world_to_object));
         RenderParams& p = iv.params;
         p.integration.mode = settings.mode;

@@ -62,6 +62,11 @@ struct Packet {
     int current = 0;
     RadianceT<L> acc;
     TfCursorT<L> cursor;
+    // A grid's trilinear cells: the field's value where the last step ended
+    // (the cursor's position, which the linear step does not need to keep),
+    // and whether that step was a trilinear one, which carries it.
+    F tri_f;
+    M tri_carry;
     F t_far;
     I steps, degenerate;
     M active;
@@ -100,6 +105,8 @@ struct Packet {
         set_lane(cursor.anchor, k, c.anchor);
         set_vec4(cursor.base, k, c.base);
         set_vec4(cursor.slope, k, c.slope);
+        set_lane(tri_f, k, c.f);
+        set_lane(tri_carry, k, tracer.integ.trilinear_carry);
         set_lane(t_far, k, tracer.integ.t_far);
         set_lane(steps, k, static_cast<int32_t>(tracer.steps));
         set_lane(degenerate, k, static_cast<int32_t>(tracer.degenerate));
@@ -133,11 +140,14 @@ struct Packet {
         c.anchor = lane(cursor.anchor, k);
         c.base = get_vec4(cursor.base, k);
         c.slope = get_vec4(cursor.slope, k);
-        // The packet does not keep the cursor's position: in stride it is
-        // always the entry scalar, and the colour there follows from it
-        // exactly as the scalar tracer computes it.
-        c.f = w.f_in;
+        // The packet does not keep the cursor's position on a linear mesh: in
+        // stride it is always the entry scalar, and the colour there follows
+        // from it exactly as the scalar tracer computes it. In a grid's
+        // trilinear cells it is the trilinear field's value, carried.
+        const bool trilinear = tracer.mesh->trilinear_tets > 0;
+        c.f = trilinear ? lane(tri_f, k) : w.f_in;
         c.val = affine4<Scalar>(c.base, c.slope, c.f - c.anchor);
+        if (trilinear) tracer.integ.trilinear_carry = (bits(tri_carry) >> k) & 1;
         tracer.steps = static_cast<uint32_t>(lane(steps, k));
         tracer.degenerate = static_cast<uint32_t>(lane(degenerate, k));
         set_lane(active, k, false);
@@ -169,6 +179,50 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     // cap, or crossing an isovalue.
     M event = (x.t_out >= pk.t_far) | !(pk.steps < I(p.max_steps));
     for (int32_t q = 0; q < p.iso.n; ++q) event = event | crosses_isovalue<L>(s.f_in, x.f_out, F(p.iso.values[q]));
+    // A grid's trilinear cells (kernels/trilinear_segment.h): the step's cubic;
+    // a lane whose bounds leave the cursor's interval or hold an isovalue, or
+    // that enters a trilinear cell from a linear tet or the other way round,
+    // is the scalar tracer's.
+    const bool trilinear_mesh = m.trilinear_tets > 0;
+    M tri = act & F(0.0f) != F(0.0f);
+    CubicT<L> cubic;
+    F f_end(0.0f);
+    if (trilinear_mesh) {
+        tri = act & (s.tet < I(m.trilinear_tets));
+        const F sum = s.e_ab + s.e_bc + s.e_ca;
+        const F inv = F(1.0f) / sum;
+        const M proper_in = sum != F(0.0f);
+        CornerMomentsT<L> in, out;
+        in.add(s.a.id, select(proper_in, s.e_bc * inv, F(1.0f)));
+        in.add(s.b.id, select(proper_in, s.e_ca * inv, F(0.0f)));
+        in.add(s.c.id, select(proper_in, s.e_ab * inv, F(0.0f)));
+        out.add(s.n.id, x.w_apex);
+        out.add(next.b.id, x.w_u);
+        out.add(next.c.id, x.w_v);
+        const M proper_out = abs_lanes(x.w_apex) + abs_lanes(x.w_u) + abs_lanes(x.w_v) < F(1e30f);
+        out.x = select(proper_out, out.x, in.x);
+        out.y = select(proper_out, out.y, in.y);
+        out.z = select(proper_out, out.z, in.z);
+        out.xy = select(proper_out, out.xy, in.xy);
+        out.yz = select(proper_out, out.yz, in.yz);
+        out.xz = select(proper_out, out.xz, in.xz);
+        out.xyz = select(proper_out, out.xyz, in.xyz);
+        const I cell = divide_index(select(tri, s.tet, I(0)), m.tets_per_cell);
+        F d4[4];
+        load4(reinterpret_cast<const float*>(m.cell_bubble), cell, d4);
+        const Vec4T<L> d{d4[0], d4[1], d4[2], d4[3]};
+        f_end = x.f_out + bubble_at<L>(d, out);
+        cubic = step_cubic<L>(d, in, out, s.f_in, x.f_out, pk.tri_f, f_end);
+        F lo, hi;
+        cubic.bounds01(lo, hi);
+        M plain = act;
+        if (p.tf.n > 0) plain = (pk.cursor.lo <= lo) & (hi < pk.cursor.hi);
+        for (int32_t q = 0; q < p.iso.n; ++q) {
+            const F c(p.iso.values[q]);
+            plain = and_not(plain, (lo <= c) & (c <= hi));
+        }
+        event = event | (tri & !(plain & pk.tri_carry)) | and_not(act & (pk.tri_f != s.f_in), tri);
+    }
     event = event & act;
     const M go = and_not(act, event);
     // Lanes the scalar tracer takes over leave now, with their state as it was
@@ -179,15 +233,36 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         const F len = x.t_out - s.t_in;
         // (A cell field has f_in = f_out, so this also says its jump at the entry face stays on the interval.)
         const M inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
-        const M fast = go & inside;
+        const M fast = and_not(go & inside, tri);
         // The colour and extinction at entry are recomputed rather than
         // carried: the same bits the scalar tracer keeps in its cursor, and
         // four loads, stores and selects fewer per step.
         const Vec4T<L> front = affine4<L>(cur.base, cur.slope, s.f_in - cur.anchor);
         const Vec4T<L> back = affine4<L>(cur.base, cur.slope, x.f_out - cur.anchor);
         integrate_piece<L, Mode>(p.integration.psi, select(fast, len, F(0.0f)), front, back, pk.acc);
+        if (trilinear_mesh) {
+            // Trilinear steps: thin ones in lanes, the others through the scalar rule, lane by lane.
+            const FunctionPieceT<L> piece = function_piece<L>(cur);
+            F t[4];
+            const F total = cubic_extinction<L>(piece, cubic, F(1.0f), len, t);
+            const M on = go & tri & (len > F(0.0f));
+            const M thin = total <= F(0.25f);
+            integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin);
+            for (int thick = bits(and_not(on, thin)); thick; thick &= thick - 1) {
+                const int k = __builtin_ctz(thick);
+                CubicPieceInput one;
+                one.tf = FunctionPiece{get_vec4(piece.base, k), get_vec4(piece.slope, k), lane(piece.anchor, k)};
+                one.f = Cubic{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
+                Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
+                integrate_cubic_piece(one, 1.0f, lane(len, k), r);
+                set_lane(pk.acc.r, k, r.r);
+                set_lane(pk.acc.g, k, r.g);
+                set_lane(pk.acc.b, k, r.b);
+                set_lane(pk.acc.transmittance, k, r.transmittance);
+            }
+        }
         // Lanes whose scalar crosses a control value: the scalar piece loop.
-        int crossing = bits(and_not(go, inside));
+        int crossing = bits(and_not(and_not(go, inside), tri));
         while (crossing) {
             const int k = __builtin_ctz(crossing);
             crossing &= crossing - 1;
@@ -216,6 +291,10 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             set_lane(pk.acc.b, k, r.b);
             set_lane(pk.acc.transmittance, k, r.transmittance);
         }
+    }
+    if (trilinear_mesh) {
+        pk.tri_f = select(go, select(tri, f_end, x.f_out), pk.tri_f);
+        pk.tri_carry = select(go, tri, pk.tri_carry);
     }
     const M done = go & ((F(1.0f) - pk.acc.transmittance) >= F(p.opacity_threshold));
     const M move = and_not(go, done);

@@ -58,6 +58,10 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     };
     stage(0.0);
 
+    // A grid's cells come in runs of tets per cell (TetMesh::grid_cells), which the render order keeps.
+    const GridCells& cells = mesh.grid_cells();
+    if (cells.tets_per_cell > 0 && options.reorder)
+        fail(ErrorKind::Internal, "a mesh of grid cells must keep its tet order");
     // Tet order: Morton code of the centroid, in the bounding box (or the
     // mesh's own, kept as no table at all).
     if (options.reorder && m > 1) {
@@ -100,6 +104,10 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
                     m_vertex_order.push_back(p);
                 }
             }
+    } else if (cells.tets_per_cell > 0) {
+        // A grid's cells: the numbering carries each vertex's parity (GridCells), unused points included.
+        m_vertex_order.resize(static_cast<size_t>(n));
+        for (int64_t p = 0; p < n; ++p) m_point_to_vertex[p] = m_vertex_order[p] = static_cast<int32_t>(p);
     } else {
         std::vector<uint8_t> used(static_cast<size_t>(n), 0);
         for (int32_t p : tets) used[p] = 1;
@@ -121,6 +129,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
         hi_f = Vec3f{std::max(hi_f.x, q.x), std::max(hi_f.y, q.y), std::max(hi_f.z, q.z)};
     }
     if (nv == 0) lo_f = hi_f = Vec3f{0, 0, 0};
+    m_tets_per_cell = cells.tets_per_cell;
     m_lo = lo_f;
     m_hi = hi_f;
     m_scale = std::max(length(hi_f - lo_f), std::numeric_limits<float>::min());
@@ -331,6 +340,7 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
                 out.verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>(values[m_vertex_order[v]] * scale)};
             }
         });
+        if (m_tets_per_cell > 0) build_cell_bubble(values, scale, threads, out.cell_bubble);
         slot = std::move(prepared);
     }
     PreparedField& field = *slot;
@@ -362,6 +372,30 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
         if (seconds) *seconds = spent;
     }
     return field;
+}
+
+// Each grid cell's coefficients of xy, yz, xz and xyz in its parity frame
+// (kernels/trilinear_segment.h): its corners, found through its tets, are
+// indexed by their parity c = 4 x + 2 y + z, which is their coordinate there.
+void PreparedMesh::build_cell_bubble(const std::vector<double>& values, double scale, int threads,
+                                     std::vector<Vec4f>& out) const {
+    const GridCells& cells = m_mesh.grid_cells();
+    const std::vector<int32_t>& tets = m_mesh.tets();
+    const int64_t per = cells.tets_per_cell;
+    out.resize(static_cast<size_t>(cells.num_cells));
+    parallel_for(cells.num_cells, threads, 1 << 14, [&](int64_t begin, int64_t end) {
+        for (int64_t c = begin; c < end; ++c) {
+            double f[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+            for (int64_t t = c * per; t < (c + 1) * per; ++t)
+                for (int i = 0; i < 4; ++i) {
+                    const int32_t p = tets[4 * static_cast<size_t>(t) + i];
+                    f[p & 7] = values[p] * scale;
+                }
+            out[c] = Vec4f{static_cast<float>(f[6] - f[4] - f[2] + f[0]), static_cast<float>(f[3] - f[2] - f[1] + f[0]),
+                           static_cast<float>(f[5] - f[4] - f[1] + f[0]),
+                           static_cast<float>(f[7] - f[6] - f[5] - f[3] + f[4] + f[2] + f[1] - f[0])};
+        }
+    });
 }
 
 // A cell field: vertex records with positions only (the walk does not read
@@ -459,6 +493,11 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     v.grads = grads ? grads->data() : nullptr;
     v.num_verts = static_cast<int32_t>(field.verts.size());
     v.cell_values = field.cells.empty() ? nullptr : field.cells.data();
+    if (!field.cell_bubble.empty()) {
+        v.cell_bubble = field.cell_bubble.data();
+        v.tets_per_cell = m_tets_per_cell;
+        v.trilinear_tets = static_cast<int32_t>(field.cell_bubble.size()) * m_tets_per_cell;
+    }
     v.faces = m_faces.data();
     v.face_adjacent = m_face_adjacent.data();
     v.num_faces = static_cast<int32_t>(m_faces.size());
@@ -534,12 +573,14 @@ size_t PreparedMesh::memory_bytes() {
     std::lock_guard<std::mutex> lock(m_field_mutex);
     for (const auto& field : m_fields)
         bytes += field.second->verts.size() * sizeof(Vec4f) + field.second->cells.size() * sizeof(float) +
+                 field.second->cell_bubble.size() * sizeof(Vec4f) +
                  (field.second->grads_owner ? field.second->grads_owner->size() * sizeof(Vec3f) : 0);
     return bytes;
 }
 
 double PreparedMesh::bytes_per_tet() {
-    // One field as a frame reads it: its vertices, and its gradients once built.
+    // One field as a frame reads it: its vertices, and its gradients once built;
+    // a grid's trilinear cells add their coefficients.
     bool gradients = false;
     {
         std::lock_guard<std::mutex> lock(m_field_mutex);
@@ -549,7 +590,8 @@ double PreparedMesh::bytes_per_tet() {
     const double bytes = static_cast<double>(m_next.size() + m_vertex_xor.size()) * sizeof(int32_t) +
                          static_cast<double>(m_positions.size()) * (sizeof(Vec4f) + (gradients ? sizeof(Vec3f) : 0)) +
                          static_cast<double>(m_faces.size()) * (sizeof(BoundaryFace) + 3 * sizeof(int32_t)) +
-                         static_cast<double>(m_nodes.size()) * sizeof(BvhNode);
+                         static_cast<double>(m_nodes.size()) * sizeof(BvhNode) +
+                         static_cast<double>(m_mesh.grid_cells().num_cells) * sizeof(Vec4f);
     return bytes / m;
 }
 

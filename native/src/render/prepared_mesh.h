@@ -35,6 +35,10 @@ namespace tetvol {
 struct PreparedField {
     std::vector<Vec4f> verts;  // local position, scalar times value_scale (0 for a cell field)
     std::vector<float> cells;  // a cell field: per render tet, value times value_scale; else empty
+    // A grid's trilinear interpolant (TetMesh::grid_cells): per cell, the
+    // coefficients of xy, yz, xz and xyz in its parity frame (kernels/trilinear_segment.h),
+    // times value_scale; else empty.
+    std::vector<Vec4f> cell_bubble;
     // Green–Gauss vertex gradients, scaled (only their directions matter):
     // built the first time a frame shades isosurfaces with smooth normals,
     // the only reader, so a field rendered as a volume alone never holds
@@ -111,6 +115,8 @@ public:
 
 private:
     const PreparedField& cell_field(const std::string& name, int threads, bool with_gradients, double* seconds);
+    void build_cell_bubble(const std::vector<double>& values, double scale, int threads,
+                           std::vector<Vec4f>& out) const;
     void link_boundary_faces();
     void count_hanging_faces(int threads);
     void mark_final_boundary_faces(int threads);
@@ -131,6 +137,7 @@ private:
     std::vector<int32_t> m_vertex_order;
     std::vector<int32_t> m_tet_rank;          // mesh tet -> render tet
     std::vector<int32_t> m_point_to_vertex;  // mesh point -> render vertex, -1 if unused
+    int32_t m_tets_per_cell = 0;             // grid-cell meshes: tets per cell (render order is the mesh's)
     int64_t m_hanging_faces = 0;
     int64_t m_final_faces = 0;
     double m_seconds = 0.0;
