@@ -667,62 +667,282 @@ def _integration_matrix(order: int):
     return x, w, s
 
 
-def _trilinear(values, cells, local):
-    """The trilinear interpolant in cells (m, 3) at local coordinates (m, ..., 3) in [0, 1]."""
-    i, j, k = (cells[:, a].reshape((-1,) + (1,) * (local.ndim - 2)) for a in range(3))
-    u, v, w = local[..., 0], local[..., 1], local[..., 2]
-    out = 0.0
-    for di in (0, 1):
-        for dj in (0, 1):
-            for dk in (0, 1):
-                weight = (u if di else 1 - u) * (v if dj else 1 - v) * (w if dk else 1 - w)
-                out = out + weight * values[i + di, j + dj, k + dk]
+# The split templates of tetvol.from_grid (native/src/mesh/grid_to_tets.cpp: kKuhn, kFiveEven,
+# kFiveOdd), corners numbered c = 4 di + 2 dj + dk. The 5-split takes the odd templates in the cells
+# with (i + j + k) odd.
+_KUHN = ((0, 4, 6, 7), (0, 4, 5, 7), (0, 2, 6, 7), (0, 2, 3, 7), (0, 1, 5, 7), (0, 1, 3, 7))
+_FIVE_EVEN = ((0, 6, 5, 3), (4, 0, 6, 5), (2, 0, 6, 3), (1, 0, 5, 3), (7, 6, 5, 3))
+_FIVE_ODD = ((4, 2, 1, 7), (0, 4, 2, 1), (6, 4, 2, 7), (5, 4, 1, 7), (3, 2, 1, 7))
+_CORNER_OFFSETS = np.array([((c >> 2) & 1, (c >> 1) & 1, c & 1) for c in range(8)], dtype=np.int64)
+
+
+def _split_templates(split: int):
+    """Per cell parity (0 even, 1 odd): the split's tets as corner numbers (T, 4), the inverses of
+    their edge matrices in index space (T, 3, 3; rows of the edge matrix v_k - v_0) and their index
+    volumes (T,)."""
+    if split == 6:
+        sets = (_KUHN, _KUHN)
+    elif split == 5:
+        sets = (_FIVE_EVEN, _FIVE_ODD)
+    else:
+        raise ValueError(f"split: expected 5 or 6 (tetvol.from_grid's splits), got {split!r}")
+    out = []
+    for templates in sets:
+        tets = np.array(templates, dtype=np.int64)
+        corners = _CORNER_OFFSETS[tets].astype(np.float64)   # (T, 4, 3)
+        edges = corners[:, 1:] - corners[:, :1]
+        out.append((tets, np.linalg.inv(edges), np.abs(np.linalg.det(edges)) / 6))
     return out
 
 
-def render_trilinear(values, index_to_world, camera_json, width, height, tf, stride=1, order=8, chunk=2048,
-                     cuts_per_cell=8):
-    """Premultiplied RGBA (H, W, 4), float64, of the emission–absorption integral through the
-    grid's *trilinear* interpolant: the truth of a VDB as OpenVDB's box sampler and Cycles read it,
-    against which a tet split (or any other renderer) has a discretisation error of its own.
+def grid_green_gauss(values, index_to_world, split: int = 6) -> np.ndarray:
+    """Green–Gauss gradients (nx, ny, nz, 3), in world units, at the nodes of a grid split into
+    tets as ``tetvol.from_grid(values, index_to_world, split=split)`` splits every cell: at each
+    node the volume-weighted mean of the gradients of the split's tets around it (what
+    ``green_gauss`` gives over those tets, computed on the grid)."""
+    values = np.asarray(values, dtype=np.float64)
+    inverse = np.linalg.inv(np.asarray(index_to_world, dtype=np.float64))[:3, :3]
+    nx, ny, nz = values.shape
+    box = (slice(0, nx - 1), slice(0, ny - 1), slice(0, nz - 1))
+
+    def at(c):   # the cells' corner c, as a view of the node array
+        di, dj, dk = _CORNER_OFFSETS[c]
+        return (slice(di, di + nx - 1), slice(dj, dj + ny - 1), slice(dk, dk + nz - 1))
+
+    acc = np.zeros(values.shape + (3,))
+    weight_sum = np.zeros(values.shape)
+    templates = _split_templates(split)
+    if split == 5:
+        i, j, k = np.ogrid[box]
+        odd = ((i + j + k) & 1).astype(np.float64)
+        masks = (1.0 - odd, odd)
+    else:
+        masks = (np.ones((nx - 1, ny - 1, nz - 1)),)
+    for (tets, inv, volume), mask in zip(templates, masks):
+        for q in range(len(tets)):
+            df = np.stack([values[at(tets[q, m])] - values[at(tets[q, 0])] for m in (1, 2, 3)], axis=-1)
+            weight = volume[q] * mask
+            weighted = (df @ inv[q].T) * weight[..., None]   # edges @ g = df
+            for c in tets[q]:
+                acc[at(c)] += weighted
+                weight_sum[at(c)] += weight
+    return (acc / weight_sum[..., None]) @ inverse
+
+
+def _lerp(a, b, t):
+    """a + t (b - a), exactly a at t = 0, exactly b at t = 1 and exactly a where a == b."""
+    return np.where(t <= 0.5, a + t * (b - a), b - (1.0 - t) * (b - a))
+
+
+def _trilinear_at(corners, local):
+    """The trilinear interpolant of a cell's corner values (8 arrays, corner c = 4 di + 2 dj + dk) at
+    local coordinates (n, 3) in [0, 1], by nested interpolation along x, then y, then z: exactly
+    the common value on a face, edge or corner whose nodes share it (and in a cell whose corners do),
+    and on a shared face the same bits from either cell."""
+    u, v, w = local[:, 0], local[:, 1], local[:, 2]
+    x = [_lerp(corners[c], corners[4 + c], u) for c in range(4)]          # (dj, dk) = 00, 01, 10, 11
+    y = [_lerp(x[0], x[2], v), _lerp(x[1], x[3], v)]                      # dk = 0, 1
+    return _lerp(y[0], y[1], w)
+
+
+def _snap(local, eps=1e-10):
+    """Local coordinates of a point on a cell's face: within eps of 0 or 1 made exactly 0 or 1."""
+    local = np.clip(local, 0.0, 1.0)
+    return np.where(local < eps, 0.0, np.where(local > 1.0 - eps, 1.0, local))
+
+
+def _horner(coefficients, s):
+    """The cubics a0 + a1 s + a2 s^2 + a3 s^3 with coefficients (n, 4) at s (n,) or (n, k)."""
+    a = coefficients if s.ndim == 1 else coefficients[:, None, :]
+    return ((a[..., 3] * s + a[..., 2]) * s + a[..., 1]) * s + a[..., 0]
+
+
+def _critical_points(coefficients):
+    """The roots (n, 2) in (0, 1) of each cubic's derivative where it changes sign there (NaN where
+    none): the points that cut the cubic into monotone pieces. Stable quadratic formula, then two
+    Newton steps."""
+    big_a, big_b, big_c = 3 * coefficients[:, 3], 2 * coefficients[:, 2], coefficients[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        disc = big_b * big_b - 4 * big_a * big_c
+        root = np.sqrt(np.maximum(disc, 0.0))
+        q = -0.5 * (big_b + np.where(big_b >= 0, root, -root))
+        # disc == 0 is a double root: the derivative keeps its sign, the cubic is monotone through it.
+        r1 = np.where((disc > 0) & (big_a != 0), q / big_a, np.nan)
+        r2 = np.where((disc > 0) & (q != 0), big_c / q, np.nan)
+        roots = np.stack([r1, r2], axis=1)
+        for _ in range(2):
+            slope = big_c[:, None] + roots * (big_b[:, None] + roots * big_a[:, None])
+            curvature = big_b[:, None] + 2 * big_a[:, None] * roots
+            better = roots - slope / curvature
+            roots = np.where(np.isfinite(better) & (better > 0) & (better < 1), better, roots)
+    return np.where((roots > 0) & (roots < 1), roots, np.nan)
+
+
+class _Cubics:
+    """A field's cubics along the ray's segments in cells (s in [0, 1] across each segment), with
+    its values at the segments' ends (shared: a segment's end value is the next segment's start
+    value, bit for bit, so a value met at a cell face counts once) and its monotone pieces."""
+
+    def __init__(self, grid, cell, q0, q1, step, ray):
+        corners = [grid[cell[:, 0] + di, cell[:, 1] + dj, cell[:, 2] + dk] for di, dj, dk in _CORNER_OFFSETS]
+        f000, f001, f010, f011, f100, f101, f110, f111 = corners
+        c1, c2, c3 = f100 - f000, f010 - f000, f001 - f000
+        c4 = f110 - f100 - f010 + f000                  # uv
+        c5 = f101 - f100 - f001 + f000                  # uw
+        c6 = f011 - f010 - f001 + f000                  # vw
+        c7 = f111 - f110 - f101 - f011 + f100 + f010 + f001 - f000
+        u0, v0, w0 = q0[:, 0], q0[:, 1], q0[:, 2]
+        eu, ev, ew = step[:, 0], step[:, 1], step[:, 2]
+        a1 = (c1 * eu + c2 * ev + c3 * ew + c4 * (u0 * ev + eu * v0) + c5 * (u0 * ew + eu * w0)
+              + c6 * (v0 * ew + ev * w0) + c7 * (eu * v0 * w0 + u0 * ev * w0 + u0 * v0 * ew))
+        a2 = c4 * eu * ev + c5 * eu * ew + c6 * ev * ew + c7 * (eu * ev * w0 + eu * v0 * ew + u0 * ev * ew)
+        a3 = c7 * eu * ev * ew
+        start = _trilinear_at(corners, _snap(q0))
+        end = _trilinear_at(corners, _snap(q1))
+        same_ray = ray[1:] == ray[:-1]
+        end[:-1] = np.where(same_ray, start[1:], end[:-1])
+        self.corners = corners
+        self.coefficients = np.stack([start, a1, a2, a3], axis=1)
+        # Monotone pieces: breakpoints (n, 4) sorted, NaN last, and the field there.
+        crit = _critical_points(self.coefficients)
+        s = np.concatenate([np.zeros((len(start), 1)), crit, np.ones((len(start), 1))], axis=1)
+        f = np.concatenate([start[:, None], _horner(self.coefficients, np.nan_to_num(crit)), end[:, None]], axis=1)
+        by = np.argsort(s, axis=1)
+        self.s = np.take_along_axis(s, by, 1)
+        self.f = np.take_along_axis(f, by, 1)
+        self.valid = np.isfinite(self.s[:, 1:]) & (self.s[:, 1:] > self.s[:, :-1])
+
+    def crossings(self, value):
+        """Where the field passes between < value and >= value, on each monotone piece (the rule of
+        crosses_isovalue, kernels/render_ray.h): (segment, fraction s) found by bisection to float64,
+        s the first point of {f >= value} on a rising piece, the last on a falling one."""
+        g = self.f - value
+        low, high = g[:, :-1], g[:, 1:]
+        up = self.valid & (low < 0) & (high >= 0)
+        down = self.valid & (high < 0) & (low >= 0)
+        seg, k = np.nonzero(up | down)
+        if not len(seg):
+            return seg, np.zeros(0)
+        lo, hi, rising = self.s[seg, k], self.s[seg, k + 1], up[seg, k]
+        coefficients = self.coefficients[seg]
+        for _ in range(60):
+            m = 0.5 * (lo + hi)
+            at_or_above = _horner(coefficients, m) >= value
+            to_hi = at_or_above == rising     # the boundary point lies in [lo, m]
+            lo, hi = np.where(to_hi, lo, m), np.where(to_hi, m, hi)
+        return seg, np.where(rising, hi, lo)
+
+    def gradient(self, seg, local):
+        """The trilinear interpolant's gradient in index space at local coordinates (n, 3) of the
+        segments' cells."""
+        c = [x[seg] for x in self.corners]
+        u, v, w = local[:, 0], local[:, 1], local[:, 2]
+        du = ((1 - v) * (1 - w) * (c[4] - c[0]) + (1 - v) * w * (c[5] - c[1]) + v * (1 - w) * (c[6] - c[2])
+              + v * w * (c[7] - c[3]))
+        dv = ((1 - u) * (1 - w) * (c[2] - c[0]) + (1 - u) * w * (c[3] - c[1]) + u * (1 - w) * (c[6] - c[4])
+              + u * w * (c[7] - c[5]))
+        dw = ((1 - u) * (1 - v) * (c[1] - c[0]) + (1 - u) * v * (c[3] - c[2]) + u * (1 - v) * (c[5] - c[4])
+              + u * v * (c[7] - c[6]))
+        return np.stack([du, dv, dw], axis=1)
+
+
+def _isosurface_rows(isosurfaces):
+    rows = []
+    for iso in isosurfaces:
+        if hasattr(iso, "value"):   # tetvol.Isosurface
+            iso = (iso.value, iso.color, iso.opacity)
+        value, colour, opacity = iso
+        rows.append((float(value), np.asarray(colour, dtype=np.float64).reshape(3), float(opacity)))
+    return sorted(rows, key=lambda row: row[0])
+
+
+def render_trilinear(values, index_to_world, camera_json, width, height, tf=None, stride=1, order=8, chunk=2048,
+                     cuts_per_cell=None, isosurfaces=(), shading=None, normals="smooth", split=6, emission=None,
+                     return_depth=False):
+    """Premultiplied RGBA (H, W, 4), float64, of the emission–absorption integral and isosurfaces
+    of the grid's *trilinear* interpolant: the truth of a VDB as OpenVDB's box sampler and Cycles
+    read it, against which a tet split (or any other renderer) has a discretisation error of its
+    own. With ``return_depth=True``, (rgba, depth) as ``render_reference`` returns them: depth (H, W)
+    the distance along the ray to its first isosurface hit, inf where none.
 
     ``values`` (nx, ny, nz) sit at the grid nodes, ``index_to_world`` maps node indices to the world
     (as ``tetvol.from_grid`` takes them); the domain is the box of nodes. ``tf``: (K, 5) control
-    points (value, r, g, b, extinction), emission colour times extinction. Each ray is cut at the
-    cells' faces (the field is a cubic along it within a cell) and where the field crosses a
-    control value (found by sign changes on ``cuts_per_cell`` sub-pieces of each cell, then
-    bisection), each piece subdivided to an optical depth of at most 1 and integrated by
-    Gauss–Legendre of ``order`` nodes, the transmittance inside a piece by spectral integration of
-    the extinction at the same nodes. Shares no code with tetvol's renderer or the tet reference
-    above but the camera rays.
+    points (value, r, g, b, extinction), emission colour times extinction, or None (no medium).
+    ``isosurfaces``: [(value, (r, g, b), opacity)] (or tetvol.Isosurface), ``shading`` as in
+    ``render_reference`` ((ambient, diffuse, specular, shininess, [(direction, colour * intensity)]),
+    a headlight without lights). ``emission``: None, or (g, (J, 4) points (value, r, g, b)) with g
+    a second grid of the same shape: radiance per unit length E(g) of g's own trilinear
+    interpolant, piecewise linear and held at the ends, added to C tau; the extinction stays the
+    transfer function's (zero without one).
+
+    Each ray, in index space, is cut at the node planes; within a cell each field is a cubic along
+    it, cut at its critical points into monotone pieces. A piece crosses a value c where the field
+    goes from < c to >= c or from >= c to < c (the isosurface is the boundary of {f >= c}, as in
+    tetvol: a plateau at c shows no surface inside it, a ray touching c at one point meets it once,
+    the second of two hits of one isovalue within 2^-20 of the grid's size being dropped), located
+    by bisection to float64; values at the cells' faces are shared by the two segments meeting
+    there. The integral is cut at every crossing of a transfer-function control value by the field,
+    of an emission control value by g and at every isosurface hit; each piece is subdivided to an
+    optical depth of at most 1 and integrated by Gauss–Legendre of ``order`` nodes, the
+    transmittance inside a piece by spectral integration of the extinction at the same nodes, and
+    surfaces composite front to back between the pieces.
+
+    Hit normals: ``"smooth"`` interpolates the Green–Gauss vertex gradients of the grid's linear
+    split (``split`` 6 or 5, tetvol.from_grid's; ``grid_green_gauss``) with the barycentric
+    coordinates of the hit in the split's tet that holds it, falling back to that tet's own gradient
+    where they vanish (as tetvol does); ``"flat"`` takes that tet's gradient; ``"trilinear"`` the
+    trilinear interpolant's own gradient at the hit. Either falls back to the view direction.
+    ``cuts_per_cell`` is accepted for compatibility and unused (control values are found on the
+    monotone pieces). Shares no code with tetvol's renderer or the tet reference above but the
+    camera rays and the shading formula.
     """
     values = np.ascontiguousarray(values, dtype=np.float64)
     if values.ndim != 3 or min(values.shape) < 2:
         raise ValueError(f"values: expected a 3-D grid of at least 2 nodes per axis, got shape {values.shape}")
+    if normals not in ("smooth", "flat", "trilinear"):
+        raise ValueError(f"normals: expected 'smooth', 'flat' or 'trilinear', got {normals!r}")
     matrix = np.asarray(index_to_world, dtype=np.float64)
     inverse = np.linalg.inv(matrix)
-    tf = np.asarray(tf, dtype=np.float64)
-    controls = np.unique(tf[:, 0])
+    ctx = {"values": values, "upper": np.array(values.shape, dtype=np.float64) - 1,
+           "tf": None if tf is None else np.asarray(tf, dtype=np.float64), "isos": _isosurface_rows(isosurfaces),
+           "shading": shading or (0.2, 0.7, 0.3, 32.0, []), "normals": normals, "split": split,
+           "inverse": inverse[:3, :3]}
+    ctx["templates"] = _split_templates(split)
+    ctx["controls"] = np.unique(ctx["tf"][:, 0]) if ctx["tf"] is not None else np.zeros(0)
+    if emission is not None:
+        g = np.ascontiguousarray(emission[0], dtype=np.float64)
+        if g.shape != values.shape:
+            raise ValueError(f"emission: its grid has shape {g.shape}, the values {values.shape}")
+        points = np.atleast_2d(np.asarray(emission[1], dtype=np.float64))[:, :4]   # (value, r, g, b)[, 0]
+        points = points[np.argsort(points[:, 0], kind="stable")]
+        ctx["emission"] = (g, points, np.unique(points[:, 0]))
+    else:
+        ctx["emission"] = None
+    if ctx["isos"] and normals == "smooth":
+        ctx["green_gauss"] = grid_green_gauss(values, matrix, split)
+    box = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)]) * ctx["upper"]
+    world_box = box @ matrix[:3, :3].T + matrix[:3, 3]
+    ctx["again"] = 2.0**-20 * np.linalg.norm(world_box.max(0) - world_box.min(0))
     o, d, cam = camera_rays(camera_json, width, height, stride)
     rows, columns = cam["rows"], cam["columns"]
     # Rays in index space: p(t) = oi + t di, t still the world distance along the ray.
     oi = o @ inverse[:3, :3].T + inverse[:3, 3]
     di = d @ inverse[:3, :3].T
-    upper = np.array(values.shape, dtype=np.float64) - 1
-    x_nodes, w_nodes, s_matrix = _integration_matrix(order)
+    ctx["x_nodes"], ctx["w_nodes"], ctx["s_matrix"] = _integration_matrix(order)
     rgb = np.zeros((len(o), 3))
     log_transmittance = np.zeros(len(o))
+    depth = np.full(len(o), np.inf)
     for start in range(0, len(o), chunk):
         sl = slice(start, min(start + chunk, len(o)))
-        _trilinear_chunk(values, upper, controls, tf, oi[sl], di[sl], x_nodes, w_nodes, s_matrix, cuts_per_cell,
-                         rgb[sl], log_transmittance[sl])
+        _trilinear_chunk(ctx, oi[sl], di[sl], d[sl], rgb[sl], log_transmittance[sl], depth[sl])
     alpha = 1 - np.exp(log_transmittance)
-    return np.concatenate([rgb, alpha[:, None]], axis=1).reshape(rows, columns, 4)
+    rgba = np.concatenate([rgb, alpha[:, None]], axis=1).reshape(rows, columns, 4)
+    return (rgba, depth.reshape(rows, columns)) if return_depth else rgba
 
 
-def _trilinear_chunk(values, upper, controls, tf, o, d, x_nodes, w_nodes, s_matrix, cuts_per_cell, rgb_out,
-                     log_t_out):
-    n = len(o)
+def _trilinear_chunk(ctx, o, d, world_d, rgb_out, log_t_out, depth_out):
+    values, upper, tf, isos = ctx["values"], ctx["upper"], ctx["tf"], ctx["isos"]
+    x_nodes, w_nodes, s_matrix = ctx["x_nodes"], ctx["w_nodes"], ctx["s_matrix"]
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_d = 1.0 / d
         t_a = (0.0 - o) * inv_d
@@ -736,7 +956,7 @@ def _trilinear_chunk(values, upper, controls, tf, o, d, x_nodes, w_nodes, s_matr
     if not hit.any():
         return
     rays = np.nonzero(hit)[0]
-    o, d, t_near, t_far = o[rays], d[rays], t_near[rays], t_far[rays]
+    o, d, t_near, t_far, world_d = o[rays], d[rays], t_near[rays], t_far[rays], world_d[rays]
     # Every crossing of a node plane inside (t_near, t_far), per ray; NaN where none.
     crossings = [t_near[:, None], t_far[:, None]]
     for axis in range(3):
@@ -753,78 +973,153 @@ def _trilinear_chunk(values, upper, controls, tf, o, d, x_nodes, w_nodes, s_matr
     mid = o[ray] + (0.5 * (ta + tb))[:, None] * d[ray]
     cell = np.clip(np.floor(mid), 0, upper - 1).astype(np.int64)
     length = tb - ta
+    # Local coordinates in the cell at the segment's ends, and their change across it.
+    q0 = o[ray] + ta[:, None] * d[ray] - cell
+    q1 = o[ray] + tb[:, None] * d[ray] - cell
+    step = length[:, None] * d[ray]
+    field = _Cubics(values, cell, q0, q1, step, ray)
+    light = None
+    if ctx["emission"] is not None:
+        g_grid, e_points, e_controls = ctx["emission"]
+        light = _Cubics(g_grid, cell, q0, q1, step, ray)
 
-    def field(seg, s):   # the field on segments seg at fractions s (shape (len(seg), k))
-        p = o[ray[seg], None, :] + (ta[seg, None] + s * length[seg, None])[..., None] * d[ray[seg], None, :]
-        return _trilinear(values, cell[seg], np.clip(p - cell[seg, None, :], 0.0, 1.0))
-
-    # Cuts where the field crosses a control value: sign changes on sub-pieces, then bisection.
-    segs = np.arange(len(ta))
-    grid_s = np.linspace(0.0, 1.0, cuts_per_cell + 1)[None, :].repeat(len(ta), 0)
-    f_grid = field(segs, grid_s)
-    pieces_seg, pieces_lo, pieces_hi = [segs], [np.zeros(len(ta))], [np.ones(len(ta))]
+    # Cuts: control values of either function crossed by its field, and isosurface hits.
     cut_seg, cut_s = [], []
-    for value in controls:
-        g = f_grid - value
-        change = (g[:, :-1] * g[:, 1:] < 0)
-        seg_c, sub = np.nonzero(change)
-        if not len(seg_c):
-            continue
-        lo, hi = grid_s[seg_c, sub], grid_s[seg_c, sub + 1]
-        g_lo = g[seg_c, sub]
-        for _ in range(52):
-            m = 0.5 * (lo + hi)
-            g_m = field(seg_c, m[:, None])[:, 0] - value
-            left = np.sign(g_m) == np.sign(g_lo)
-            lo, hi = np.where(left, m, lo), np.where(left, hi, m)
-            g_lo = np.where(left, g_m, g_lo)
+    for value in ctx["controls"]:
+        seg_c, s_c = field.crossings(value)
         cut_seg.append(seg_c)
-        cut_s.append(0.5 * (lo + hi))
-    if cut_seg:
-        cs, cv = np.concatenate(cut_seg), np.concatenate(cut_s)
-        # Pieces: per segment the sorted cut fractions with 0 and 1.
-        seg_all = np.concatenate([segs, segs, cs])
-        s_all = np.concatenate([np.zeros(len(segs)), np.ones(len(segs)), cv])
+        cut_s.append(s_c)
+    if light is not None:
+        for value in e_controls:
+            seg_c, s_c = light.crossings(value)
+            cut_seg.append(seg_c)
+            cut_s.append(s_c)
+    surfaces = []   # (segment, s, index) of the hits kept
+    for index, (value, _, _) in enumerate(isos):
+        seg_h, s_h = field.crossings(value)
+        cut_seg.append(seg_h)
+        cut_s.append(s_h)
+        # A ray touching the surface at one point (at a face, or at a critical point inside a cell)
+        # meets it once: the second of two hits within 2^-20 of the grid's size is dropped.
+        t_h, r_h = ta[seg_h] + s_h * length[seg_h], ray[seg_h]
+        by = np.lexsort((t_h, r_h))
+        seg_h, s_h, t_h, r_h = seg_h[by], s_h[by], t_h[by], r_h[by]
+        again = np.r_[False, (r_h[1:] == r_h[:-1]) & (t_h[1:] - t_h[:-1] <= ctx["again"])][:len(seg_h)]
+        surfaces.append((seg_h[~again], s_h[~again], np.full((~again).sum(), index)))
+
+    events_ray, events_key_t, events_key_s, events_kind, events_rgb, events_log = [], [], [], [], [], []
+    segs = np.arange(len(ta))
+    if tf is not None or light is not None:
+        seg_all = np.concatenate([segs, segs] + cut_seg)
+        s_all = np.concatenate([np.zeros(len(segs)), np.ones(len(segs))] + cut_s)
         by = np.lexsort((s_all, seg_all))
         seg_all, s_all = seg_all[by], s_all[by]
         same = seg_all[1:] == seg_all[:-1]
-        pieces_seg, pieces_lo, pieces_hi = [seg_all[:-1][same]], [s_all[:-1][same]], [s_all[1:][same]]
-    p_seg, p_lo, p_hi = pieces_seg[0], pieces_lo[0], pieces_hi[0]
+        p_seg, p_lo, p_hi = seg_all[:-1][same], s_all[:-1][same], s_all[1:][same]
 
-    def integrate(p_seg, p_lo, p_hi):
-        s = p_lo[:, None] + (p_hi - p_lo)[:, None] * x_nodes[None, :]
-        f = field(p_seg, s)
-        tau = np.interp(f, tf[:, 0], tf[:, 4])
-        dl = length[p_seg] * (p_hi - p_lo)
-        return f, tau, dl
+        def integrate(p_seg, p_lo, p_hi):
+            s = p_lo[:, None] + (p_hi - p_lo)[:, None] * x_nodes[None, :]
+            f = _horner(field.coefficients[p_seg], s)
+            tau = np.interp(f, tf[:, 0], tf[:, 4]) if tf is not None else np.zeros_like(f)
+            dl = length[p_seg] * (p_hi - p_lo)
+            return s, f, tau, dl
 
-    f, tau, dl = integrate(p_seg, p_lo, p_hi)
-    depth = dl * (tau @ w_nodes)
-    deep = depth > 1.0
-    if deep.any():   # split those pieces into equal parts of optical depth about 1 or less
-        parts = np.where(deep, np.ceil(depth * 1.5).astype(np.int64), 1)
-        rep = np.repeat(np.arange(len(p_seg)), parts)
-        k = np.arange(parts.sum()) - np.repeat(np.cumsum(parts) - parts, parts)
-        width = (p_hi - p_lo)[rep] / parts[rep]
-        p_seg, p_lo = p_seg[rep], p_lo[rep] + k * width
-        p_hi = p_lo + width
-        f, tau, dl = integrate(p_seg, p_lo, p_hi)
-    colour = np.stack([np.interp(f, tf[:, 0], tf[:, c]) for c in (1, 2, 3)], axis=-1)
-    inside = dl[:, None] * (tau @ s_matrix.T)              # optical depth from the piece start to each node
-    emission = dl[:, None] * np.einsum("j,pj,pjc->pc", w_nodes, tau * np.exp(-inside), colour)
-    piece_log_t = -dl * (tau @ w_nodes)
-    # Front to back along each ray: pieces in order of (ray, segment, fraction).
-    piece_ray = ray[p_seg]
-    order_idx = np.lexsort((p_lo, ta[p_seg], piece_ray))
-    piece_ray, emission, piece_log_t = piece_ray[order_idx], emission[order_idx], piece_log_t[order_idx]
-    csum = np.cumsum(piece_log_t)
-    first = np.r_[True, piece_ray[1:] != piece_ray[:-1]]
-    group_start = np.maximum.accumulate(np.where(first, np.arange(len(piece_ray)), 0))
-    before = csum - piece_log_t - (csum[group_start] - piece_log_t[group_start])
-    contribution = emission * np.exp(before)[:, None]
-    total_rgb = np.zeros((len(rays), 3))
-    np.add.at(total_rgb, piece_ray, contribution)
-    total_log = np.zeros(len(rays))
-    np.add.at(total_log, piece_ray, piece_log_t)
-    rgb_out[rays] = total_rgb
-    log_t_out[rays] = total_log
+        s, f, tau, dl = integrate(p_seg, p_lo, p_hi)
+        depth = dl * (tau @ w_nodes)
+        deep = depth > 1.0
+        if deep.any():   # split those pieces into equal parts of optical depth about 1 or less
+            parts = np.where(deep, np.ceil(depth * 1.5).astype(np.int64), 1)
+            rep = np.repeat(np.arange(len(p_seg)), parts)
+            k = np.arange(parts.sum()) - np.repeat(np.cumsum(parts) - parts, parts)
+            width = (p_hi - p_lo)[rep] / parts[rep]
+            p_seg, p_lo = p_seg[rep], p_lo[rep] + k * width
+            p_hi = p_lo + width
+            s, f, tau, dl = integrate(p_seg, p_lo, p_hi)
+        inside = dl[:, None] * (tau @ s_matrix.T)              # optical depth from the piece start to each node
+        if tf is not None:
+            colour = np.stack([np.interp(f, tf[:, 0], tf[:, c]) for c in (1, 2, 3)], axis=-1)
+            emitted = dl[:, None] * np.einsum("j,pj,pjc->pc", w_nodes, tau * np.exp(-inside), colour)
+        else:
+            emitted = np.zeros((len(p_seg), 3))
+        if light is not None:
+            g = _horner(light.coefficients[p_seg], s)
+            radiance = np.stack([np.interp(g, e_points[:, 0], e_points[:, c]) for c in (1, 2, 3)], axis=-1)
+            emitted = emitted + dl[:, None] * np.einsum("j,pj,pjc->pc", w_nodes, np.exp(-inside), radiance)
+        events_ray.append(ray[p_seg])
+        events_key_t.append(ta[p_seg])
+        events_key_s.append(p_lo)
+        events_kind.append(np.ones(len(p_seg), dtype=np.int64))
+        events_rgb.append(emitted)
+        events_log.append(-dl * (tau @ w_nodes))
+    for seg_h, s_h, index in surfaces:
+        if not len(seg_h):
+            continue
+        value, colour, opacity = isos[index[0]]
+        t_h, r_h = ta[seg_h] + s_h * length[seg_h], ray[seg_h]
+        local = np.clip(q0[seg_h] + s_h[:, None] * step[seg_h], 0.0, 1.0)
+        n = _hit_normals(ctx, field, seg_h, cell[seg_h], local)
+        norm = np.linalg.norm(n, axis=1, keepdims=True)
+        direction = world_d[r_h]
+        n = np.where(norm > 0, n / np.where(norm > 0, norm, 1), -direction)
+        shaded = _shade(np.broadcast_to(colour, (len(seg_h), 3)), n, -direction, ctx["shading"])
+        events_ray.append(r_h)
+        events_key_t.append(ta[seg_h])
+        events_key_s.append(s_h)
+        events_kind.append(np.zeros(len(seg_h), dtype=np.int64))   # before a piece starting at the hit
+        events_rgb.append(shaded * opacity)
+        events_log.append(np.full(len(seg_h), math.log(max(1 - opacity, 1e-300))))
+        depth_out_rays = np.full(len(rays), np.inf)
+        np.minimum.at(depth_out_rays, r_h, t_h)
+        depth_out[rays] = np.minimum(depth_out[rays], depth_out_rays)
+    if not events_ray:
+        return
+    er = np.concatenate(events_ray)
+    order_idx = np.lexsort((np.concatenate(events_kind), np.concatenate(events_key_s), np.concatenate(events_key_t),
+                            er))
+    er = er[order_idx]
+    ergb, elog = np.concatenate(events_rgb)[order_idx], np.concatenate(events_log)[order_idx]
+    # Front to back along each ray: the transmittance before each event, a cumulative sum per ray
+    # (in a table of rays by rank, so one ray's sum does not carry the rounding of the ones before).
+    counts = np.bincount(er, minlength=len(rays))
+    rank = np.arange(len(er)) - np.repeat(np.cumsum(counts) - counts, counts)
+    table = np.zeros((len(rays), counts.max() + 1))
+    table[er, rank + 1] = elog
+    before = np.cumsum(table, axis=1)[er, rank]
+    contribution = ergb * np.exp(before)[:, None]
+    rgb_out[rays] = np.stack([np.bincount(er, weights=contribution[:, c], minlength=len(rays)) for c in range(3)],
+                             axis=1)
+    log_t_out[rays] = np.bincount(er, weights=elog, minlength=len(rays))
+
+
+def _hit_normals(ctx, field, seg, cell, local):
+    """World-space gradients at hits (segments seg, cells (n, 3), local coordinates (n, 3))."""
+    inverse = ctx["inverse"]
+    if ctx["normals"] == "trilinear":
+        return field.gradient(seg, local) @ inverse
+    parity = (cell.sum(axis=1) & 1) if ctx["split"] == 5 else np.zeros(len(cell), dtype=np.int64)
+    n = np.zeros((len(cell), 3))
+    for p, (tets, inv, _) in enumerate(ctx["templates"]):
+        pick = np.nonzero(parity == p)[0]
+        if not len(pick):
+            continue
+        x = local[pick]
+        # Barycentric coordinates of the hit in each of the cell's tets; it lies in the one whose
+        # smallest coordinate is largest (>= 0 up to rounding).
+        base = _CORNER_OFFSETS[tets[:, 0]].astype(np.float64)          # (T, 3)
+        lam123 = np.einsum("htj,tji->hti", x[:, None, :] - base[None], inv)
+        lam = np.concatenate([1 - lam123.sum(axis=2, keepdims=True), lam123], axis=2)   # (h, T, 4)
+        q = np.argmax(lam.min(axis=2), axis=1)
+        lam = lam[np.arange(len(pick)), q]                              # (h, 4)
+        corner_ids = tets[q]                                            # (h, 4)
+        nodes = cell[pick, None, :] + _CORNER_OFFSETS[corner_ids]       # (h, 4, 3)
+        f = np.stack([field.corners[c][seg[pick]] for c in range(8)], axis=1)   # (h, 8)
+        fv = np.take_along_axis(f, corner_ids, axis=1)
+        flat = np.einsum("hij,hj->hi", inv[q], fv[:, 1:] - fv[:, :1]) @ inverse   # edges @ g = df
+        if ctx["normals"] == "smooth":
+            gg = ctx["green_gauss"][nodes[..., 0], nodes[..., 1], nodes[..., 2]]   # (h, 4, 3)
+            smooth = np.einsum("hk,hkj->hj", lam, gg)
+            weak = np.linalg.norm(smooth, axis=1) <= 1e-15
+            n[pick] = np.where(weak[:, None], flat, smooth)
+        else:
+            n[pick] = flat
+    return n
