@@ -42,8 +42,7 @@ def camera_towards(rng, points, distance=2.4, fov=35.0):
 
 
 def reference_image(values, m, camera, size, tf):
-    # Fine sub-pieces for the control-value crossings: the cubic can meet one twice inside a cell.
-    return reference.render_trilinear(values, m, camera, size, size, tf.points, cuts_per_cell=48, order=12)
+    return reference.render_trilinear(values, m, camera, size, size, tf.points, order=12)
 
 
 @pytest.mark.parametrize("seed", range(8))
@@ -256,3 +255,67 @@ def test08_packets_render_the_scalar_tracers_bits():
             assert np.array_equal(scalar.rgba, packets.rgba)
             assert np.array_equal(scalar.depth, packets.depth)
             assert scalar.rgba[..., 3].max() > 0.1
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test09_isosurfaces_in_fog_against_the_trilinear_reference(seed):
+    """Isosurfaces (one to three, random opacities) inside a random transfer function's fog, shaded
+    with smooth normals (the split's Green–Gauss gradients blended in the tet holding the hit) under
+    random lights: colour and depth within float of the float64 trilinear reference."""
+    rng = np.random.default_rng(9900 + seed)
+    shape, values, m = random_case(rng, 5, 11, seed % 2 == 1)
+    split = 6 if seed % 3 else 5
+    lo, hi = float(values.min()), float(values.max())
+    tf = random_tf(rng, lo, hi)
+    isos = [tetvol.Isosurface(float(c), color=tuple(rng.uniform(0.2, 1.0, 3)), opacity=float(rng.uniform(0.3, 0.9)))
+            for c in np.sort(rng.uniform(lo + 0.2 * (hi - lo), hi - 0.2 * (hi - lo), int(rng.integers(1, 4))))]
+    lights = [tetvol.DirectionalLight(direction=tuple(rng.normal(size=3)), color=tuple(rng.uniform(0.3, 1.0, 3)))
+              for _ in range(int(rng.integers(0, 3)))]
+    shading = tetvol.Shading(lights=tuple(lights))
+    mesh = tetvol.from_grid(values, m, split=split, active=(tf, isos), tolerance=0)
+    camera = camera_towards(rng, mesh.points[np.unique(mesh.tets)], distance=1.6)
+    size = 32
+    want, want_depth = reference.render_trilinear(values, m, camera, size, size, tf.points, isosurfaces=isos,
+                                                  shading=shading_tuple(shading), split=split, return_depth=True)
+    got = tetvol.render(mesh, tetvol.Camera.from_json(camera), size, size, tf=tf, isosurfaces=isos, shading=shading,
+                        early_termination=None)
+    hit = np.isfinite(want_depth)
+    assert hit.sum() > 30
+    # A ray that only grazes a surface may meet it on one side of rounding and not the other: a few.
+    off = np.abs(got.rgba - want).max(axis=-1) > 1e-4
+    assert off.sum() <= 2
+    assert np.abs(got.rgba - want)[~off].max() < 2e-5
+    same = hit & np.isfinite(got.depth) & ~off
+    assert np.abs(got.depth[same] - want_depth[same]).max() < 1e-5 * np.linalg.norm(np.ptp(mesh.points, axis=0))
+
+
+def shading_tuple(shading):
+    """A tetvol.Shading in the float64 references' form (ambient, diffuse, specular, shininess, lights)."""
+    lights = [(np.asarray(l.direction, float), np.asarray(l.color, float)) for l in shading.lights]
+    return (shading.ambient, shading.diffuse, shading.specular, shading.shininess, lights)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test10_fire_against_the_trilinear_reference(seed):
+    """A density grid that absorbs and a heat grid that emits (a ramp with a step), both rendered by
+    their own trilinear interpolants: within float of the float64 reference, both modes."""
+    rng = np.random.default_rng(9950 + seed)
+    shape, density, m = random_case(rng, 5, 11, seed % 2 == 0)
+    heat = random_field(rng, shape)
+    tf = random_tf(rng, float(density.min()), float(density.max()))
+    g_lo, g_hi = float(heat.min()), float(heat.max())
+    mid = 0.5 * (g_lo + g_hi)
+    emission = tetvol.Emission("heat", [(g_lo, 0.0, 0.0, 0.0), (mid, 0.4, 0.1, 0.0), (mid, 1.5, 0.6, 0.1),
+                                        (g_hi, 2.5, 1.6, 0.4)], scale=float(rng.uniform(0.5, 2.0)))
+    mesh = tetvol.from_grid(density, m, field="density", fields={"heat": heat}, emission=emission,
+                            active=(tf, []), tolerance=0, split=5 + seed % 2)
+    camera = camera_towards(rng, mesh.points[np.unique(mesh.tets)], distance=1.8)
+    want = reference.render_trilinear(density, m, camera, 28, 28, tf.points,
+                                      emission=(heat, emission.native_points()[:, :4]))
+    without = reference_image(density, m, camera, 28, tf)
+    assert np.abs(want - without).max() > 0.05
+    for mode in ("exact", "preint"):
+        got = tetvol.render(mesh, tetvol.Camera.from_json(camera), 28, 28, tf=tf, field="density", emission=emission,
+                            mode=mode, early_termination=None).rgba
+        assert rmse(got, want) < 1e-6 * max(1.0, want.max()), mode
+        assert np.abs(got - want).max() < 2e-5 * max(1.0, want.max()), mode

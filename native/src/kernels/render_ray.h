@@ -419,9 +419,10 @@ struct RayIntegrator {
         }
         // Entering from a linear stretch (or the mesh's boundary) the cursors
         // sit on the linear field's value: move them onto the trilinear one.
+        // (The linear emission path keeps only the emission cursor's value: locate its interval.)
         if (cursor_valid && !carried && p.tf.n > 0) {
             cursor = tf_jump(p.tf, cursor, f_start);
-            if (emits) ecursor = tf_jump(p.emission, ecursor, gc.c0);
+            if (emits) ecursor = tf_locate(p.emission, gc.c0);
         }
         // The common case: inside the clip range, and the cubic's bounds stay on
         // the cursors' intervals and meet no isovalue.
