@@ -52,7 +52,7 @@ class FrameInputs:
     isosurfaces: list                 # (value, colour, opacity) of the enabled isosurfaces
     split: int
     threads: int
-    tolerance: float                  # conversion tolerance, a fraction of each volume's value range (0: split)
+    tolerance: float | None           # conversion.quality_tolerance of Quality > Voxels (and Tolerance)
     samples: int
     render_arguments: dict            # tetvol.render keywords: mode, backend, threads, shading, early_termination
     background: tuple | None
@@ -141,7 +141,9 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
         meshes=meshes, unit_tf=tf_nodes.unit_transfer_function(settings), range_mode=settings.range_mode,
         manual_range=(settings.range_low, settings.range_high),
         isosurfaces=[(item.value, tuple(item.color), item.opacity) for item in settings.isosurfaces if item.enabled],
-        split=int(settings.split), tolerance=float(settings.conversion_tolerance), threads=settings.threads,
+        split=int(settings.split),
+        tolerance=conversion.quality_tolerance(settings.voxel_quality, settings.conversion_tolerance),
+        threads=settings.threads,
         samples=int(settings.samples),
         render_arguments=arguments, background=background, warnings=notes, cache_limit=cache_limit_bytes(),
         read_seconds=time.perf_counter() - start)

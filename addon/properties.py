@@ -61,13 +61,23 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
     samples: EnumProperty(name="Samples", default="1", description="Rays per pixel, on a regular grid",
                           items=(("1", "1", "One ray per pixel"), ("4", "4", "2x2 rays per pixel"),
                                  ("9", "9", "3x3 rays per pixel"), ("16", "16", "4x4 rays per pixel")))
-    split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell (at Tolerance 0)", items=(
-        ("6", "6", "Six tetrahedra per cell: the smoothest result"),
+    voxel_quality: EnumProperty(
+        name="Voxels", default=conversion_logic.DEFAULT_QUALITY,
+        description="How faithfully volumes follow their voxels' smooth (trilinear) blend, the one Cycles renders",
+        items=(
+            ("DRAFT", "Draft", "Fastest: voxels blended linearly inside tetrahedra, slightly off Cycles' blend "
+             "(smoke.vdb: 1.5e-3 off, a 512x512 frame in 0.22 s)"),
+            ("FINAL", "Final", "The voxels' own smooth blend, as Cycles samples it, to float precision "
+             "(smoke.vdb: 1e-7 off, 0.36 s); converts as fast as Draft"),
+            ("COARSE", "Coarse", "Fewer, larger tetrahedra where the voxels are nearly linear, each voxel value "
+             "kept within Tolerance (linear blend; converting takes 4 to 5 times longer)")))
+    split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell (Draft and Final)", items=(
+        ("6", "6", "Six tetrahedra per cell: the smoothest Draft"),
         ("5", "5", "Five tetrahedra per cell: a sixth fewer, for large volumes")))
     conversion_tolerance: FloatProperty(
-        name="Tolerance", default=conversion_logic.DEFAULT_TOLERANCE, min=0.0, max=0.1, soft_max=0.01, precision=4,
-        step=0.01, description="Largest error allowed at a voxel, as a fraction of the volume's value range: "
-        "fewer, larger tetrahedra where the grid is close to linear. 0 converts every visible cell (Split)")
+        name="Tolerance", default=conversion_logic.DEFAULT_TOLERANCE, min=0.0001, max=0.1, soft_max=0.01,
+        precision=4, step=0.01, description="Coarse voxels: the largest error allowed at a voxel, as a fraction "
+        "of the volume's value range; larger is fewer, larger tetrahedra")
     viewport_pixel_size: EnumProperty(
         name="Viewport Pixel Size", default="AUTO",
         description="Size of the pixels the Rendered viewport refines to: larger is faster and coarser", items=(

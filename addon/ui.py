@@ -145,9 +145,12 @@ class TETVOL_PT_quality(_RenderPanel, bpy.types.Panel):
         sub.enabled = settings.use_early_termination
         sub.prop(settings, "early_termination", text="")
         column.prop(settings, "samples")
-        column.prop(settings, "conversion_tolerance")
+        column.prop(settings, "voxel_quality")
         row = column.row()
-        row.active = settings.conversion_tolerance == 0  # an adaptive mesh refines the 6-split's hierarchy
+        row.active = settings.voxel_quality == "COARSE"
+        row.prop(settings, "conversion_tolerance")
+        row = column.row()
+        row.active = settings.voxel_quality != "COARSE"  # an adaptive mesh refines the 6-split's hierarchy
         row.prop(settings, "split")
         column.prop(settings, "viewport_pixel_size")
 

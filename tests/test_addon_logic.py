@@ -336,6 +336,27 @@ class TestConversionCache:
         assert not conversion.covers(conversion.coverage(6, self.TF, [], tolerance=0.01),
                                      conversion.coverage(6, self.TF, []))
 
+    def test07b_voxel_quality_picks_the_representation(self):
+        """Quality > Voxels: Draft the linear split, Final the same tets with the trilinear
+        interpolation (converted once, not covered by Draft's mesh), Coarse the adaptive mesh at
+        Tolerance; a bad choice or a Coarse tolerance of 0 is refused."""
+        assert conversion.quality_tolerance("DRAFT") is None
+        assert conversion.quality_tolerance("FINAL", 0.02) == 0.0
+        assert conversion.quality_tolerance("COARSE", 0.02) == 0.02
+        for bad in (("BEST", 0.001), ("COARSE", 0.0)):
+            with pytest.raises(ValueError):
+                conversion.quality_tolerance(*bad)
+        cache = conversion.ConversionCache()
+        big = conversion.VolumeSource.from_grid("object 'S'", conversion.Grid(*self.smooth_grid()), np.eye(4))
+        draft = cache.convert(big, self.TF, [], tolerance=None)
+        final = cache.convert(big, self.TF, [], tolerance=0.0)
+        assert not final.cached and final.mesh.num_tets == draft.mesh.num_tets
+        assert final.mesh.trilinear_cells > 0 and draft.mesh.trilinear_cells == 0
+        assert cache.convert(big, self.TF, [], tolerance=0.0).mesh is final.mesh
+        assert cache.convert(big, self.TF, [], tolerance=None).mesh is draft.mesh
+        assert cache.convert(big, self.TF, [], tolerance=0.0, split=5).mesh.num_tets < final.mesh.num_tets
+        assert conversion.DEFAULT_QUALITY == "FINAL"
+
     def test08_the_benchmark_measures_the_default_tolerance(self):
         from tetvol.bench.adaptive import DEFAULT_FRACTION
         assert conversion.DEFAULT_TOLERANCE == DEFAULT_FRACTION

@@ -23,12 +23,35 @@ from typing import Callable
 import numpy as np
 
 DEFAULT_CACHE_MEGABYTES = 4096
-#: Quality > Tolerance's default, a fraction of a volume's value range. Measured (docs/performance.md,
-#: Adaptive conversion): on smoke.vdb it halves the tets and the memory and speeds frames up, with the
-#: error against the grid's trilinear truth 1.78e-3 instead of the full split's 1.54e-3 (below what
-#: 8 bits show); on smooth data it keeps a fifth of the tets with a smaller error than the full
-#: split's. The price is the conversion, 4 to 5x the full split's on smoke.vdb (5.7 s against 1.1 s).
+#: Quality > Voxels: how a volume's voxels become what TetVol renders (docs/performance.md,
+#: Discretisation, measures each against the voxels' trilinear interpolation, the truth Cycles and
+#: OpenVDB sample). DRAFT: the full split's tets with their own linear blend; FINAL: the same tets
+#: rendering each voxel's trilinear interpolation exactly (float precision, about 1.6 times a Draft
+#: frame); COARSE: the adaptive mesh within Tolerance of the voxel values at the voxels (fewer tets
+#: where the grid is nearly linear, a longer conversion). FINAL is the default: the truth, converted
+#: as fast as Draft.
+QUALITIES = ("DRAFT", "FINAL", "COARSE")
+DEFAULT_QUALITY = "FINAL"
+#: Quality > Tolerance's default for COARSE, a fraction of a volume's value range (docs/performance.md,
+#: Adaptive conversion: on smooth data a fifth of the tets with a smaller error than the full split's;
+#: on smoke.vdb half the tets at a slightly larger error, and a conversion 4 to 5 times as long).
 DEFAULT_TOLERANCE = 0.001
+
+
+def quality_tolerance(quality: str, tolerance: float = DEFAULT_TOLERANCE) -> float | None:
+    """The conversion's tolerance for a Quality > Voxels choice: None (the tets' linear blend), 0
+    (the trilinear interpolation exactly) or ``tolerance`` > 0 (the adaptive mesh, a fraction of the
+    value range)."""
+    if quality not in QUALITIES:
+        raise ValueError(f"voxel quality must be one of {', '.join(QUALITIES)}, got {quality!r}")
+    if quality == "DRAFT":
+        return None
+    if quality == "FINAL":
+        return 0.0
+    tolerance = float(tolerance)
+    if not tolerance > 0:
+        raise ValueError("Coarse needs a tolerance above 0")
+    return tolerance
 
 
 class ConversionError(ValueError):
@@ -134,23 +157,25 @@ class VolumeSource:
 @dataclasses.dataclass(frozen=True)
 class Coverage:
     """What a conversion keeps: cells whose value range meets an open ``support`` interval or holds
-    an isovalue, of a grid split into ``split`` tets per cell (``support`` None: every cell), or with
-    ``tolerance`` > 0 (a fraction of the grid's range) the adaptive mesh of that tolerance, whose
-    error measure counts only where ``support`` and the isovalues see it."""
+    an isovalue, of a grid split into ``split`` tets per cell (``support`` None: every cell), rendered
+    as ``tolerance`` says (quality_tolerance: None the tets' linear blend, 0 the trilinear
+    interpolation, > 0 the adaptive mesh of that tolerance as a fraction of the grid's range, whose
+    error measure counts only where ``support`` and the isovalues see it)."""
 
     split: int
     support: tuple | None
     isovalues: tuple
     glow: tuple = ()     # open intervals of the emission grid where it gives light
-    tolerance: float = 0.0
+    tolerance: float | None = None
 
 
-def coverage(split: int, tf, isovalues, emission=None, tolerance: float = 0.0) -> Coverage:
+def coverage(split: int, tf, isovalues, emission=None, tolerance: float | None = None) -> Coverage:
     support = tuple(tuple(float(x) for x in interval) for interval in tf.support()) if tf is not None else ()
     glow = tuple(tuple(float(x) for x in interval) for interval in emission.support()) if emission is not None else ()
-    tolerance = float(tolerance)
+    tolerance = None if tolerance is None else float(tolerance)
     # An adaptive mesh refines the 6-split's hierarchy, whatever the split says.
-    return Coverage(6 if tolerance > 0 else int(split), support, tuple(sorted(float(v) for v in isovalues)), glow,
+    adaptive = tolerance is not None and tolerance > 0
+    return Coverage(6 if adaptive else int(split), support, tuple(sorted(float(v) for v in isovalues)), glow,
                     tolerance)
 
 
@@ -253,11 +278,12 @@ class ConversionCache:
         return self._describe(source)[2]
 
     def convert(self, source: VolumeSource, tf, isovalues, split: int = 6, progress=None, cancel=None,
-                threads: int = 0, emission=None, tolerance: float = 0.0) -> Conversion:
+                threads: int = 0, emission=None, tolerance: float | None = None) -> Conversion:
         """The source's mesh (field ``value``, and ``emission`` where the source has an emission grid)
         keeping at least the cells ``tf`` or ``isovalues`` can see and those ``emission`` (a
-        tetvol.Emission on the emission grid) lights; with ``tolerance`` > 0 (a fraction of the
-        grid's value range) the adaptive mesh within that tolerance."""
+        tetvol.Emission on the emission grid) lights; ``tolerance`` as quality_tolerance gives it
+        (None: the tets' linear blend; 0: the trilinear interpolation; > 0, a fraction of the grid's
+        value range: the adaptive mesh within that tolerance)."""
         with self._lock:
             return self._convert_locked(source, tf, isovalues, split, progress, cancel, threads, emission,
                                         tolerance)
@@ -277,7 +303,9 @@ class ConversionCache:
         try:
             fields = {EMISSION_FIELD: grid.emission_values} if grid.emission_values is not None else None
             low, high = self._describe_locked(source)[:2]
-            absolute = needed.tolerance * (high - low) if needed.tolerance > 0 and high > low else None
+            absolute = needed.tolerance
+            if absolute is not None and absolute > 0:  # the adaptive mesh: a fraction of the range
+                absolute = absolute * (high - low) if high > low else None
             mesh = tetvol.from_grid(grid.values, grid.index_to_object, split=needed.split,
                                     active=(tf, list(isovalues)), field="value", progress=progress, cancel=cancel,
                                     threads=threads, fields=fields, emission=emission if fields else None,

@@ -380,6 +380,7 @@ PYBIND11_MODULE(_core, mod) {
         .def_property_readonly("construction_seconds", [](const PreparedMesh& m) { return m.mesh().construction_seconds(); })
         .def_property_readonly("geometry_seconds", &PreparedMesh::geometry_seconds)
         .def_property_readonly("bytes_per_tet", &PreparedMesh::bytes_per_tet)
+        .def_property_readonly("trilinear_cells", [](const PreparedMesh& m) { return m.mesh().grid_cells().num_cells; })
         .def_property_readonly("memory_bytes", &PreparedMesh::memory_bytes)
         .def("prepare_field", [](PreparedMesh& m, const std::string& name, int threads) {
             py::gil_scoped_release release;

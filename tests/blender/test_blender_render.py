@@ -26,10 +26,11 @@ def set_linear_ramp(scene, c0, c1, opacity=((0.0, 0.0), (1.0, 1.0)), interpolati
     curve.update()
 
 
-def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=(), tolerance=0.0):
+def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=(), tolerance=None):
     """The grid read straight with OpenVDB, padded by one background voxel (the add-on's documented
-    convention) and converted by tetvol.from_grid (``tolerance``: Quality > Tolerance, a fraction of
-    the padded grid's value range)."""
+    convention) and converted by tetvol.from_grid (``tolerance`` as the add-on's
+    conversion.quality_tolerance gives it: None the tets' linear blend, 0 the trilinear
+    interpolation, > 0 the adaptive mesh, a fraction of the padded grid's value range)."""
     grid = vdb.read(str(path), "density")
     (i0, j0, k0), (i1, j1, k1) = grid.evalActiveVoxelBoundingBox()
     dense = np.zeros((i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1), np.float32)
@@ -43,7 +44,7 @@ def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=(), tolera
     del grid
     span = float(padded.max()) - float(padded.min())
     mesh = tetvol.from_grid(padded, np.asarray(matrix_world) @ index_to_grid, active=(tf, list(isovalues)),
-                            tolerance=tolerance * span or None)
+                            tolerance=tolerance * span if tolerance else tolerance)
     return mesh, float(padded.min()), float(padded.max())
 
 
@@ -61,9 +62,9 @@ def test_f12_and_operator_match_tetvol_render_on_smoke(scene, tetvol, vdb, smoke
     probe, low, high = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world,
                                           tetvol.TransferFunction([(0, 1, 1, 1, 0), (1, 1, 1, 1, 1)]))
     tf = tetvol.TransferFunction([(low, *c0, 0.0), (high, *c1, 0.4)])
-    tolerance = scene.tetvol.conversion_tolerance
-    assert tolerance > 0  # the default converts adaptively
-    mesh, _, _ = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world, tf, tolerance=tolerance)
+    assert scene.tetvol.voxel_quality == "FINAL"  # the default renders the voxels' trilinear interpolation
+    mesh, _, _ = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world, tf, tolerance=0.0)
+    assert mesh.trilinear_cells > 0
     camera = tetvol.Camera(**camera_arguments(cam, 64, 48))
     expected = tetvol.render(mesh, camera, 64, 48, tf=tf, field="value").rgba
     assert expected[..., 3].max() > 0.5 and (expected[..., 3] > 0.01).mean() > 0.1  # the smoke fills the view
@@ -78,10 +79,10 @@ def test_f12_and_operator_match_tetvol_render_on_smoke(scene, tetvol, vdb, smoke
     assert np.abs(written - image).max() < 2e-3  # half-float EXR
 
 
-def test_tolerance_zero_is_the_full_split_and_each_tolerance_converts_once(scene, tetvol, vdb, smoke_vdb, tmp_path,
-                                                                            addon):
-    """Quality > Tolerance 0 renders the full split's picture; another tolerance converts once (the
-    cache keys on it) into fewer tets, within the tolerance of the full split's picture."""
+def test_voxel_qualities_convert_once_each(scene, tetvol, vdb, smoke_vdb, tmp_path, addon):
+    """Quality > Voxels: Draft renders the full split's linear picture, Final the same tets with the
+    voxels' trilinear interpolation, Coarse (at a tolerance) fewer tets within that tolerance; each
+    converts once (the cache keys on it) and renders what tetvol.from_grid makes of the grid."""
     conversion = addon.logic.conversion
     obj = import_volume(smoke_vdb)
     bpy.context.view_layer.update()
@@ -89,21 +90,28 @@ def test_tolerance_zero_is_the_full_split_and_each_tolerance_converts_once(scene
     cam = add_camera(scene, tuple(centre + np.array([0.0, -190.0, 20.0])), tuple(centre), lens=45.0)
     set_linear_ramp(scene, (0.2, 0.3, 0.9), (1.0, 0.8, 0.5))
     scene.tetvol.extinction_scale = 0.4
+    scene.tetvol.conversion_tolerance = 0.003
     images, tets = {}, {}
-    for tolerance in (0.0, 0.003, 0.0):
-        scene.tetvol.conversion_tolerance = tolerance
-        images.setdefault(tolerance, []).append(render_exr(scene, tmp_path / f"t{tolerance}.exr"))
-        # The meshes the cache holds for this tolerance.
-        tets[tolerance] = sum(entry.mesh.num_tets for entries in conversion.CACHE._meshes.values()
-                              for entry in entries if abs(entry.coverage.tolerance - tolerance) < 1e-6)
+    for quality in ("DRAFT", "FINAL", "COARSE", "DRAFT", "FINAL"):
+        scene.tetvol.voxel_quality = quality
+        images.setdefault(quality, []).append(render_exr(scene, tmp_path / f"{quality}.exr"))
+        wanted = conversion.quality_tolerance(quality, scene.tetvol.conversion_tolerance)
+        # The meshes the cache holds for this quality.
+        tets[quality] = sum(entry.mesh.num_tets for entries in conversion.CACHE._meshes.values()
+                            for entry in entries if entry.coverage.tolerance == wanted)
     probe, low, high = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world,
                                           tetvol.TransferFunction([(0, 1, 1, 1, 0), (1, 1, 1, 1, 1)]))
     tf = tetvol.TransferFunction([(low, 0.2, 0.3, 0.9, 0.0), (high, 1.0, 0.8, 0.5, 0.4)])
-    mesh, _, _ = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world, tf)
-    expected = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf, field="value").rgba
-    assert np.abs(images[0.0][0] - expected).max() < 1e-5 and np.array_equal(images[0.0][0], images[0.0][1])
-    assert tets[0.0] == mesh.num_tets and 0 < tets[0.003] < 0.7 * tets[0.0]
-    assert 0 < np.abs(images[0.003][0] - images[0.0][0]).max() < 0.05
+    camera = tetvol.Camera(**camera_arguments(cam, 64, 48))
+    for quality, tolerance in (("DRAFT", None), ("FINAL", 0.0), ("COARSE", 0.003)):
+        mesh, _, _ = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world, tf, tolerance=tolerance)
+        expected = tetvol.render(mesh, camera, 64, 48, tf=tf, field="value").rgba
+        assert np.abs(images[quality][0] - expected).max() < 1e-5, quality
+        assert tets[quality] == mesh.num_tets, quality
+    for quality in ("DRAFT", "FINAL"):
+        assert np.array_equal(images[quality][0], images[quality][1])
+    assert tets["FINAL"] == tets["DRAFT"] and 0 < tets["COARSE"] < 0.7 * tets["DRAFT"]
+    assert 0 < np.abs(images["FINAL"][0] - images["DRAFT"][0]).max() < 0.05
 
 
 def test_constant_box_closed_form(scene, tetvol, vdb, tmp_path):
@@ -595,7 +603,7 @@ def test_level_set_with_isosurfaces_shows_only_the_surfaces(scene, addon, vdb, t
     isovalue = 0.0 if seed == 0 else rng.uniform(-1.5, 1.5) * voxel
     import_volume(_sphere_level_set(vdb, tmp_path, sphere_radius, voxel))
     add_camera(scene, (0.0, 0.0, 5.0), (0.0, 0.0, 0.0), kind="ORTHO", ortho_scale=1.6)
-    scene.tetvol.conversion_tolerance = 0.0  # tets counted on the full split, cell by cell
+    scene.tetvol.voxel_quality = "DRAFT"  # tets counted on the full split, cell by cell
     depsgraph = bpy.context.evaluated_depsgraph_get()
     surface_only = addon.frame.prepare(depsgraph, scene, 64, 48).stats["tets"]
     item = scene.tetvol.isosurfaces.add()
@@ -779,7 +787,7 @@ def test_emission_ramp_colours_the_flame(scene, addon, vdb, tmp_path):
 
 
 @pytest.mark.parametrize("seed", range(4))
-def test_sun_mode_lights_as_tetvol_does_with_the_scenes_suns(scene, tetvol, vdb, tmp_path, seed):
+def test_sun_mode_lights_as_tetvol_does_with_the_scenes_suns(scene, tetvol, vdb, tmp_path, seed, addon):
     """Sun mode over random suns (one to three; directions, colours and strengths at random, each as
     Blender makes it, not visible to the camera): the image is tetvol.render's with DirectionalLights
     made here from each sun's -Z axis, colour and strength."""
@@ -812,7 +820,8 @@ def test_sun_mode_lights_as_tetvol_does_with_the_scenes_suns(scene, tetvol, vdb,
 
     tf = tetvol.TransferFunction([(0.0, 1, 1, 1, 0.0), (1.0, 1, 1, 1, 0.0)])
     mesh, _, _ = reference_from_vdb(tetvol, vdb, path, obj.matrix_world, tf, isovalues=[0.6],
-                                    tolerance=scene.tetvol.conversion_tolerance)
+                                    tolerance=addon.logic.conversion.quality_tolerance(
+                                        scene.tetvol.voxel_quality, scene.tetvol.conversion_tolerance))
     suns = [tetvol.DirectionalLight(tuple(-np.array(sun.matrix_world)[:3, 2]), tuple(sun.data.color), sun.data.energy)
             for sun in lights]
     expected = tetvol.render(mesh, tetvol.Camera(**camera_arguments(cam, 64, 48)), 64, 48, tf=tf, field="value",

@@ -39,27 +39,28 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     walk. ``emission`` (a :class:`~tetvol.Emission` on one of them): with
     ``active=(tf, isovalues)``, cells where its field gives light are kept too.
 
-    ``tolerance`` (in the values' units; None or 0: the full split): an
-    adaptive, conforming mesh instead, the leaves of the longest-edge bisection
-    of the Kuhn (6-split) hierarchy, coarse where the field is close to linear.
-    A tet is bisected while some grid node in it (closed) is off the tet's
-    linear interpolant by more than ``tolerance``, so every grid value is
-    reproduced within it; each further field is held to the same fraction of
-    its own range. With ``active=(tf, isovalues)`` a node's error counts only
-    where it shows: when the closed interval between the grid value and the
-    mesh's value meets an open interval where the extinction is positive, or
-    holds an isovalue (for the emission's field: meets an interval where it
-    gives light); tets whose interpolant is invisible everywhere are dropped.
-    Vertices are grid nodes; with ``fit`` (the default) their values are the
-    least-squares fit of the mesh to every grid node it holds (the
-    interpolant of a curved field errs to one side in each tet, and the fit
-    centres that error; measured on the smooth test field it takes the image's
-    error at 1e-3 of the range from 2.4x the full split's to 0.7x), each node
-    still held within ``tolerance`` by the measure above; ``fit=False`` keeps
-    the grid's values. Gradients are the full grid's as above; the report's
-    notes give the tets, the reduction against the full split and the worst
-    node error measured (also ``report.grid_error``). A cell mask cannot be
-    combined with a tolerance.
+    ``tolerance`` (in the values' units) says how closely the mesh renders the grid's own truth, its
+    trilinear interpolant (what OpenVDB's samplers and Cycles read). None: the tets' linear
+    interpolant, which departs from it inside every curved voxel. 0: the trilinear interpolant itself
+    in every kept cell, a cubic along each step through the full split's tets (float precision
+    against a float64 reference, for about 1.6 times the linear frame's time); the report's notes
+    say how many cells.
+
+    ``tolerance`` > 0: an adaptive, conforming mesh instead, the leaves of the longest-edge bisection
+    of the Kuhn (6-split) hierarchy, coarse where the field is close to linear, every tet linear. A
+    tet is bisected while some grid node in it (closed) is off the tet's linear interpolant by more
+    than ``tolerance`` (the trilinear interpolant between the nodes is not measured yet), so every
+    grid value is reproduced within it; each further field is held to the same fraction of its own
+    range. With ``active=(tf, isovalues)`` a node's error counts only where it shows: when the
+    closed interval between the grid value and the mesh's value meets an open interval where the
+    extinction is positive, or holds an isovalue (for the emission's field: meets an interval where
+    it gives light); tets whose interpolant is invisible everywhere are dropped. Vertices are grid
+    nodes; with ``fit`` (the default) their values are the least-squares fit of the mesh to every
+    grid node it holds (the interpolant of a curved field errs to one side in each tet, and the fit
+    centres that error), each node still held within ``tolerance`` by the measure above;
+    ``fit=False`` keeps the grid's values. Gradients are the full grid's as above; the report's
+    notes give the tets, the reduction against the full split and the worst node error measured
+    (also ``report.grid_error``). A cell mask cannot be combined with a tolerance > 0.
     """
     grid = np.asarray(values)
     if grid.ndim != 3:
@@ -147,6 +148,9 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
         [tuple(e) for e in extra], tolerances, bool(fit), trilinear)
     shape = f"{grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}"
     notes = [f"grid {shape}: kept {cells_kept:,} of {cells_total:,} cells"]
+    if trilinear:
+        cells = int(native.trilinear_cells)
+        notes.append(f"trilinear: the {cells:,} cells render the grid's trilinear interpolant")
     if adaptive:
         full = 6 * cells_kept
         tets = int(native.report["num_tets"])

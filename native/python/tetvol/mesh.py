@@ -279,6 +279,11 @@ class TetMesh:
         return self._native.bytes_per_tet
 
     @property
+    def trilinear_cells(self) -> int:
+        """Grid cells rendered by their trilinear interpolant (``from_grid(..., tolerance=)``; 0 otherwise)."""
+        return int(self._native.trilinear_cells)
+
+    @property
     def memory_bytes(self) -> int:
         """Host memory this mesh holds: the validated arrays, the render arrays and the fields prepared
         so far."""
