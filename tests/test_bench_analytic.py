@@ -76,3 +76,37 @@ def test_bench_sections_update_their_part_of_the_report_in_place(tmp_path):
     assert text.count(discretisation.BEGIN) == 1 and text.count(viewport.BEGIN) == 1 and "1.00e-03" in text
     data = json.loads((tmp_path / "performance.json").read_text())
     assert data["scenes"] == [1] and data["viewport"]["edit_first_image_seconds"] == 0.2 and data["discretisation"]
+
+
+def test_voxels_section_states_the_floors_from_its_rows(tmp_path):
+    """The voxel-data section, run alone, replaces only its part of the report, and says whether
+    each floor is met from its own rows: the fastest tetvol row within Cycles' error against a third
+    (best error) or a quarter (ray marching, step 1, 4 spp) of Cycles' time."""
+    from tetvol.bench import voxels
+    (tmp_path / "performance.md").write_text("# head\n")
+    (tmp_path / "performance.json").write_text("{}")
+
+    def tet(fraction, seconds, rmse):
+        return {"fraction": fraction, "configuration": voxels._what(fraction), "tolerance": fraction, "tets": 10,
+                "points": 4, "trilinear_cells": 0, "grid_error": 0.0, "bytes_per_tet": 25.0,
+                "convert_seconds": seconds / 2, "convert_runs": [seconds / 2], "first_seconds": seconds / 2,
+                "frame_seconds": seconds / 3, "frame_min_seconds": seconds / 3, "frame_max_seconds": seconds / 3,
+                "tet_steps": 100, "steal_fraction": None, "error": {"rmse": rmse}, "time_seconds": seconds}
+
+    def cycles(method, biased, step, samples, seconds, rmse):
+        return {"method": method, "biased": biased, "step_rate": step, "samples": samples,
+                "median_seconds": seconds, "first_seconds": seconds, "error": {"rmse": rmse}}
+
+    row = {"name": "smoke", "label": "smoke.vdb", "shape": [3, 3, 3], "stride": 4, "range": 1.0, "truth_seconds": 1.0,
+           "camera": {}, "tf": [], "tetvol": [tet(None, 0.5, 1.5e-3), tet(0.0, 0.9, 1e-7)],
+           "cycles": {"runs": [cycles("ray marching, step rate 1", True, 1.0, 4, 2.0, 2.4e-4),
+                               cycles("ray marching, step rate 0.25", True, 0.25, 4, 6.0, 7e-5)]}}
+    result = {"machine": "test", "quick": False, "size": 256, "frame": 512, "conversions": 3, "frames": 5,
+              "cycles_repeats": 5, "sets": [row]}
+    voxels.update_in_place(tmp_path, result)
+    text = (tmp_path / "performance.md").read_text()
+    assert text.startswith("# head\n") and text.count(voxels.BEGIN) == 1
+    verdicts = [met for _, met in voxels._comparisons(row)]
+    assert verdicts == [True, False]   # 0.9 s <= 6 / 3; 0.9 s > 2 / 4
+    assert "NOT met" in text and ": met" in text
+    assert json.loads((tmp_path / "performance.json").read_text())["voxels"]["sets"][0]["name"] == "smoke"

@@ -302,9 +302,12 @@ def cycles_method(run) -> str:
     return f"ray marching, step rate {run['step_rate']:g}" if run["biased"] else "null scattering"
 
 
-def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> dict:
+def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images, grid=None) -> dict:
     """Blender Cycles on the CPU (tetvol.bench.cycles_runner in the bpy environment) rendering the
-    same field as an OpenVDB volume with tetvol's emission-absorption model."""
+    same field as an OpenVDB volume with tetvol's emission-absorption model. ``grid``: the caller's
+    own volume instead of the named scene's, {"values", "index_to_world"} and optionally "fields"
+    (further grids on the same nodes, by name), "clip_box" (world (lo, hi)) and "emission"
+    (cycles_runner's {"attribute", "intensity", "temperature"}), written to a VDB in the run's folder."""
     import subprocess
     import tempfile
     if args.blender_python is None:
@@ -314,7 +317,12 @@ def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images) -> di
     points = tf.points
     job = {"tf": points.tolist(), "low": float(points[0, 0]), "high": float(points[-1, 0]), "camera": camera_json,
            "out": str(work)}
-    if name.startswith("smooth"):
+    if grid is not None:
+        np.savez(work / "grid.npz", values=grid["values"], index_to_world=grid["index_to_world"],
+                 **grid.get("fields", {}))
+        job.update(vdb=str(work / "grid.vdb"), values=str(work / "grid.npz"))
+        job.update({key: grid[key] for key in ("clip_box", "emission") if grid.get(key) is not None})
+    elif name.startswith("smooth"):
         spec = json.loads((SCENES / "smooth.json").read_text())
         values, m = smooth_grid(spec["grids"][name.split("_")[1]])
         np.savez(work / "grid.npz", values=values, index_to_world=m)
@@ -493,13 +501,14 @@ def main(argv=None) -> int:
         scene = run_scene(name, args, log)
         if scene is not None:
             results["scenes"].append(scene)
-    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport
+    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport, voxels
     results["conversion"] = conversion.run(args, smooth_grid, smoke_grid, log)
     results["several_volumes"] = scene_cost.run(args, smooth_grid, log)
     results["viewport"] = viewport.run(args, smoke_grid, log)
     results["discretisation"] = discretisation.run(args, smooth_grid, smoke_grid, log)
     results["adaptive"] = adaptive.run(args, smooth_grid, smoke_grid, log)
     results["fire"] = fire.run(args, log)
+    results["voxels"] = voxels.run(args, smoke_grid, log)
     images = {s["name"]: s.pop("_images") for s in results["scenes"]}
     (args.out / "performance.json").write_text(json.dumps(results, indent=2))
     from tetvol.bench import report

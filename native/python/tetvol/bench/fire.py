@@ -97,7 +97,8 @@ def run(args, log) -> dict | None:
         work = Path(work)
         np.savez(work / "grid.npz", values=density, index_to_world=m, temperature=temperature)
         job = {"vdb": str(work / "fire.vdb"), "values": str(work / "grid.npz"), "tf": TF,
-               "low": float(density.min()), "high": float(density.max()), "camera": CAMERA, "sizes": [SIZE],
+               # The colour ramps span the transfer function's own ends (Blender clamps ramp positions to [0, 1])
+               "low": float(TF[0][0]), "high": float(TF[-1][0]), "camera": CAMERA, "sizes": [SIZE],
                "configs": [{"biased": False, "samples": [16, 64, 256]}], "repeats": 2, "out": str(work),
                "emission": {"attribute": "temperature", **BLACKBODY},
                # Cycles samples a grid half a voxel beyond its outermost nodes, where the tets end

@@ -146,11 +146,14 @@ def write(results: dict, out: Path) -> None:
               "(`montage.txt` lists each row).", "", "![the images side by side](montage.png)", ""]
     (out / "performance.md").write_text("\n".join(lines))
     _plot(results, out / "speed_vs_error.png")
+    if (results.get("voxels") or {}).get("sets"):
+        from tetvol.bench import voxels
+        voxels.plot(results["voxels"], out / voxels.PLOT)
 
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport
+    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport, voxels
     grid = next((r for r in results.get("conversion", []) if r["shape"][0] == 97), None)
     rows = []
     if grid is not None:
@@ -164,7 +167,7 @@ def _scene_floors(results) -> list:
     return (rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
             + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
             + adaptive.report(results.get("adaptive", []))
-            + fire.report(results.get("fire")))
+            + fire.report(results.get("fire")) + voxels.report(results.get("voxels")))
 
 
 def _floors(results) -> list:
