@@ -127,7 +127,7 @@ static Exploded exploded_grid(int n) {
     for (double& v : values) v = std::uniform_real_distribution<double>(0, 1)(gen);
     const double m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     const GridConversion grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, "f", 0, nullptr);
-    const std::vector<int32_t>& tets = grid.mesh->tets();
+    const UninitializedVector<int32_t>& tets = grid.mesh->tets();
     const std::vector<double>& points = grid.mesh->points();
     const std::vector<double>& node_values = grid.mesh->field("f");
     Exploded out;
@@ -150,7 +150,7 @@ static Exploded exploded_grid(int n) {
 
 static void duplicate_detection_does_not_depend_on_hash_collisions() {
     const Exploded e = exploded_grid(7);
-    std::vector<int32_t> reference_tets;
+    UninitializedVector<int32_t> reference_tets;
     MeshReport reference;
     for (int bits : {64, 12, 3, 1, 0}) {
         std::map<std::string, std::vector<double>> fields{{"f", e.values}, {"g", e.values}};

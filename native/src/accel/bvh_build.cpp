@@ -16,7 +16,7 @@ struct FaceBox {
 
 struct Builder {
     std::vector<BoundaryFace>& faces;
-    const std::vector<Vec3f>& positions;
+    const Vec3f* positions;
     float pad;
     std::vector<FaceBox> boxes;
     std::vector<int32_t> order;
@@ -76,7 +76,7 @@ struct Builder {
 
 }  // namespace
 
-std::vector<BvhNode> build_face_bvh(std::vector<BoundaryFace>& faces, const std::vector<Vec3f>& positions, float pad) {
+std::vector<BvhNode> build_face_bvh(std::vector<BoundaryFace>& faces, const Vec3f* positions, float pad) {
     Builder b{faces, positions, pad, {}, {}, {}};
     const int32_t n = static_cast<int32_t>(faces.size());
     if (n == 0) return {};

@@ -16,6 +16,6 @@ constexpr int kBvhLeafSize = 4;
 // Reorders `faces` into leaf order and returns the nodes. positions: local
 // vertex positions. Boxes are padded by `pad` so the float slab test stays
 // conservative.
-std::vector<BvhNode> build_face_bvh(std::vector<BoundaryFace>& faces, const std::vector<Vec3f>& positions, float pad);
+std::vector<BvhNode> build_face_bvh(std::vector<BoundaryFace>& faces, const Vec3f* positions, float pad);
 
 }  // namespace tetvol

@@ -35,7 +35,7 @@ inline void sorted_face(const int32_t* tet, int face, int32_t& a, int32_t& b, in
 }  // namespace
 
 void compute_adjacency(const int32_t* tets, int64_t num_tets, int64_t num_points, int threads,
-                       std::vector<int32_t>& neighbors, std::vector<int32_t>& boundary, Canceller* cancel) {
+                       UninitializedVector<int32_t>& neighbors, std::vector<int32_t>& boundary, Canceller* cancel) {
     Canceller never(nullptr);
     Canceller& stop = cancel ? *cancel : never;
     const char* stage = "finding the face neighbours of the tets";

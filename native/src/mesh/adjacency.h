@@ -8,6 +8,8 @@
 #include <cstdint>
 #include <vector>
 
+#include "../common/uninitialized_vector.h"
+
 namespace tetvol {
 
 class Canceller;
@@ -17,6 +19,7 @@ class Canceller;
 // references. Throws Error(NonManifold) naming the face and its tets when more
 // than two tets share a face; Error(Cancelled) when `cancel` says stop.
 void compute_adjacency(const int32_t* tets, int64_t num_tets, int64_t num_points, int threads,
-                       std::vector<int32_t>& neighbors, std::vector<int32_t>& boundary, Canceller* cancel = nullptr);
+                       UninitializedVector<int32_t>& neighbors, std::vector<int32_t>& boundary,
+                       Canceller* cancel = nullptr);
 
 }  // namespace tetvol

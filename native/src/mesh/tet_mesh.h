@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "../common/uninitialized_vector.h"
 #include "../common/vec.h"
 
 namespace tetvol {
@@ -60,8 +61,8 @@ class Canceller;
 // a report that says so.
 struct TetMeshParts {
     std::vector<double> points;
-    std::vector<int32_t> tets;
-    std::vector<int32_t> neighbors;
+    UninitializedVector<int32_t> tets;
+    UninitializedVector<int32_t> neighbors;
     std::vector<int32_t> boundary;
     std::map<std::string, std::vector<double>> fields;
     std::map<std::string, std::vector<double>> gradients;
@@ -89,12 +90,12 @@ public:
     int64_t num_points() const { return static_cast<int64_t>(m_points.size() / 3); }
     int64_t num_tets() const { return static_cast<int64_t>(m_tets.size() / 4); }
     const std::vector<double>& points() const { return m_points; }
-    const std::vector<int32_t>& tets() const { return m_tets; }
+    const UninitializedVector<int32_t>& tets() const { return m_tets; }
     // neighbors()[4*t + k]: face reference across face k of tet t, or kNoNeighbor.
     // Held until the render arrays are built from it (PreparedMesh, which
     // holds the same adjacency in its own form and can give it back).
-    const std::vector<int32_t>& neighbors() const { return m_neighbors; }
-    void release_neighbors() { std::vector<int32_t>().swap(m_neighbors); }
+    const UninitializedVector<int32_t>& neighbors() const { return m_neighbors; }
+    void release_neighbors() { UninitializedVector<int32_t>().swap(m_neighbors); }
     const std::map<std::string, std::vector<double>>& fields() const { return m_fields; }
     // A point field; raises naming the mesh's fields (of both kinds) if there is none of that name.
     const std::vector<double>& field(const std::string& name) const;
@@ -130,8 +131,8 @@ private:
     void count_used_points(Canceller& cancel);
 
     std::vector<double> m_points;
-    std::vector<int32_t> m_tets;
-    std::vector<int32_t> m_neighbors;
+    UninitializedVector<int32_t> m_tets;
+    UninitializedVector<int32_t> m_neighbors;
     std::vector<int32_t> m_boundary;
     std::vector<uint8_t> m_flat;  // 1 for zero-volume tets
     std::map<std::string, std::vector<double>> m_fields;

@@ -46,7 +46,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     const int64_t m = mesh.num_tets();
     const int64_t n = mesh.num_points();
     const std::vector<double>& points = mesh.points();
-    const std::vector<int32_t>& tets = mesh.tets();
+    const UninitializedVector<int32_t>& tets = mesh.tets();
     m_origin = (report.bounds_min + report.bounds_max) * 0.5;
     const double diagonal = length(report.bounds_max - report.bounds_min);
     m_unit = diagonal > 0.0 && std::isfinite(diagonal) ? std::ldexp(1.0, -std::ilogb(diagonal)) : 1.0;
@@ -128,7 +128,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
 
     // Topology: per face, in the rank order of the opposite vertex, the tet
     // beyond it, and per tet the XOR of its vertices (kernels/mesh_view.h).
-    const std::vector<int32_t>& neighbors = mesh.neighbors();
+    const UninitializedVector<int32_t>& neighbors = mesh.neighbors();
     m_next.resize(static_cast<size_t>(4 * m));
     m_vertex_xor.resize(static_cast<size_t>(m));
     // Without reordering (and every point used) render and mesh numbering are one.
@@ -164,7 +164,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
         for (int j = 0; j < 3; ++j) f.v[j] = ids[tet_face_vertex(k, j)];
         f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
     }
-    m_nodes = build_face_bvh(m_faces, m_positions, 1e-5f * m_scale);
+    m_nodes = build_face_bvh(m_faces, m_positions.data(), 1e-5f * m_scale);
     stage(0.8);
     link_boundary_faces();
     if (!options.conforming) count_hanging_faces(threads);
@@ -413,7 +413,7 @@ const DeviceMesh& PreparedMesh::device_field(const std::string& name, const Mesh
 
 std::vector<int32_t> PreparedMesh::mesh_neighbors(int threads) const {
     const int64_t m = num_tets();
-    const std::vector<int32_t>& tets = m_mesh.tets();
+    const UninitializedVector<int32_t>& tets = m_mesh.tets();
     std::vector<int32_t> out(static_cast<size_t>(4 * m));
     parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
         for (int64_t t = begin; t < end; ++t) {
@@ -483,7 +483,7 @@ int32_t PreparedMesh::locate(const Vec3d& point, int threads) const {
     if (point.x < lo.x || point.y < lo.y || point.z < lo.z || point.x > hi.x || point.y > hi.y || point.z > hi.z)
         return -1;
     const std::vector<double>& points = m_mesh.points();
-    const std::vector<int32_t>& tets = m_mesh.tets();
+    const UninitializedVector<int32_t>& tets = m_mesh.tets();
     // Best = largest smallest barycentric coordinate (the most interior tet).
     std::mutex best_mutex;
     double best_score = -1e-9;

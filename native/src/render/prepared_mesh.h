@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "../common/affine.h"
+#include "../common/uninitialized_vector.h"
 #include "../cuda/device_mesh.h"
 #include "../kernels/mesh_view.h"
 #include "../mesh/tet_mesh.h"
@@ -107,7 +108,7 @@ public:
         return m_tet_order.empty() ? static_cast<int32_t>(render) : m_tet_order[render];
     }
     int32_t render_tet(int64_t mesh) const { return m_tet_rank.empty() ? static_cast<int32_t>(mesh) : m_tet_rank[mesh]; }
-    const std::vector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
+    const UninitializedVector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
 
 private:
     const PreparedField& cell_field(const std::string& name, int threads, bool with_gradients, double* seconds);
@@ -121,16 +122,16 @@ private:
     double m_unit = 1.0;  // local = (object - origin) * m_unit
     Vec3f m_lo{0, 0, 0}, m_hi{0, 0, 0};
     float m_scale = 1.0f;
-    std::vector<int32_t> m_next;        // 4 per render tet, by slot (kernels/mesh_view.h)
-    std::vector<int32_t> m_vertex_xor;  // 1 per render tet
-    std::vector<Vec3f> m_positions;
+    UninitializedVector<int32_t> m_next;        // 4 per render tet, by slot (kernels/mesh_view.h)
+    UninitializedVector<int32_t> m_vertex_xor;  // 1 per render tet
+    UninitializedVector<Vec3f> m_positions;
     std::vector<BoundaryFace> m_faces;
     std::vector<BvhNode> m_nodes;
     std::vector<int32_t> m_face_adjacent;  // 3 per boundary face
     std::vector<int32_t> m_tet_order;
-    std::vector<int32_t> m_vertex_order;
+    UninitializedVector<int32_t> m_vertex_order;
     std::vector<int32_t> m_tet_rank;          // mesh tet -> render tet
-    std::vector<int32_t> m_point_to_vertex;  // mesh point -> render vertex, -1 if unused
+    UninitializedVector<int32_t> m_point_to_vertex;  // mesh point -> render vertex, -1 if unused
     int64_t m_hanging_faces = 0;
     int64_t m_final_faces = 0;
     double m_seconds = 0.0;
