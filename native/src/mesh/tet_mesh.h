@@ -93,9 +93,15 @@ public:
     const UninitializedVector<int32_t>& tets() const { return m_tets; }
     // neighbors()[4*t + k]: face reference across face k of tet t, or kNoNeighbor.
     // Held until the render arrays are built from it (PreparedMesh, which
-    // holds the same adjacency in its own form and can give it back).
+    // holds the same adjacency in its own form and can give it back): it is
+    // released, or taken to be rewritten in place.
     const UninitializedVector<int32_t>& neighbors() const { return m_neighbors; }
     void release_neighbors() { UninitializedVector<int32_t>().swap(m_neighbors); }
+    UninitializedVector<int32_t> take_neighbors() {
+        UninitializedVector<int32_t> taken;
+        taken.swap(m_neighbors);
+        return taken;
+    }
     const std::map<std::string, std::vector<double>>& fields() const { return m_fields; }
     // A point field; raises naming the mesh's fields (of both kinds) if there is none of that name.
     const std::vector<double>& field(const std::string& name) const;

@@ -88,10 +88,17 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     }
 
     // Vertex order: first use along the tet order (or the mesh's own order).
-    m_point_to_vertex.assign(static_cast<size_t>(n), -1);
-    m_vertex_order.clear();
-    m_vertex_order.reserve(static_cast<size_t>(report.used_points));
-    if (options.reorder) {
+    if (!options.reorder && report.used_points == n) {
+        // Every point used (a grid's mesh): the mesh's own numbering.
+        m_point_to_vertex.resize(static_cast<size_t>(n));
+        m_vertex_order.resize(static_cast<size_t>(n));
+        parallel_for(n, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+            for (int64_t p = begin; p < end; ++p)
+                m_point_to_vertex[p] = m_vertex_order[p] = static_cast<int32_t>(p);
+        });
+    } else if (options.reorder) {
+        m_point_to_vertex.assign(static_cast<size_t>(n), -1);
+        m_vertex_order.reserve(static_cast<size_t>(report.used_points));
         for (int64_t r = 0; r < m; ++r)
             for (int i = 0; i < 4; ++i) {
                 const int32_t p = tets[4 * mesh_tet(r) + i];
@@ -101,6 +108,8 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
                 }
             }
     } else {
+        m_point_to_vertex.assign(static_cast<size_t>(n), -1);
+        m_vertex_order.reserve(static_cast<size_t>(report.used_points));
         std::vector<uint8_t> used(static_cast<size_t>(n), 0);
         for (int32_t p : tets) used[p] = 1;
         for (int64_t p = 0; p < n; ++p)
@@ -113,13 +122,20 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     const int64_t nv = static_cast<int64_t>(m_vertex_order.size());
     m_positions.resize(static_cast<size_t>(nv));
     Vec3f lo_f{3.0e38f, 3.0e38f, 3.0e38f}, hi_f{-3.0e38f, -3.0e38f, -3.0e38f};
-    for (int64_t v = 0; v < nv; ++v) {
-        const double* p = &points[3 * m_vertex_order[v]];
-        const Vec3f q = to_float((Vec3d{p[0], p[1], p[2]} - m_origin) * m_unit);
-        m_positions[v] = q;
-        lo_f = Vec3f{std::min(lo_f.x, q.x), std::min(lo_f.y, q.y), std::min(lo_f.z, q.z)};
-        hi_f = Vec3f{std::max(hi_f.x, q.x), std::max(hi_f.y, q.y), std::max(hi_f.z, q.z)};
-    }
+    std::mutex bounds_mutex;
+    parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+        Vec3f lo{3.0e38f, 3.0e38f, 3.0e38f}, hi{-3.0e38f, -3.0e38f, -3.0e38f};
+        for (int64_t v = begin; v < end; ++v) {
+            const double* p = &points[3 * m_vertex_order[v]];
+            const Vec3f q = to_float((Vec3d{p[0], p[1], p[2]} - m_origin) * m_unit);
+            m_positions[v] = q;
+            lo = Vec3f{std::min(lo.x, q.x), std::min(lo.y, q.y), std::min(lo.z, q.z)};
+            hi = Vec3f{std::max(hi.x, q.x), std::max(hi.y, q.y), std::max(hi.z, q.z)};
+        }
+        std::lock_guard<std::mutex> lock(bounds_mutex);  // min and max: the same in any order
+        lo_f = Vec3f{std::min(lo_f.x, lo.x), std::min(lo_f.y, lo.y), std::min(lo_f.z, lo.z)};
+        hi_f = Vec3f{std::max(hi_f.x, hi.x), std::max(hi_f.y, hi.y), std::max(hi_f.z, hi.z)};
+    });
     if (nv == 0) lo_f = hi_f = Vec3f{0, 0, 0};
     m_lo = lo_f;
     m_hi = hi_f;
@@ -128,8 +144,14 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
 
     // Topology: per face, in the rank order of the opposite vertex, the tet
     // beyond it, and per tet the XOR of its vertices (kernels/mesh_view.h).
-    const UninitializedVector<int32_t>& neighbors = mesh.neighbors();
-    m_next.resize(static_cast<size_t>(4 * m));
+    // Without reordering render tet r is mesh tet r and its four entries are
+    // read before they are written: the mesh's adjacency becomes m_next in
+    // place, no second array to fault in and the first to free.
+    if (options.reorder)
+        m_next.resize(static_cast<size_t>(4 * m));
+    else
+        m_next = m_owned->take_neighbors();
+    const int32_t* neighbors = options.reorder ? mesh.neighbors().data() : m_next.data();
     m_vertex_xor.resize(static_cast<size_t>(m));
     // Without reordering (and every point used) render and mesh numbering are one.
     const bool same_numbering = !options.reorder && static_cast<int64_t>(m_vertex_order.size()) == n;
@@ -142,12 +164,11 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
             else
                 tet_vertices(r, ids);
             m_vertex_xor[r] = ids[0] ^ ids[1] ^ ids[2] ^ ids[3];
-            for (int k = 0; k < 4; ++k) {
-                const int32_t ref = neighbors[4 * t + k];
-                int32_t other = kNoNeighbor;
-                if (ref != kNoNeighbor) other = render_tet(face_ref_tet(ref));
-                m_next[4 * r + vertex_rank(ids, k)] = other;
-            }
+            int32_t refs[4];
+            for (int k = 0; k < 4; ++k) refs[k] = neighbors[4 * t + k];
+            for (int k = 0; k < 4; ++k)
+                m_next[4 * r + vertex_rank(ids, k)] =
+                    refs[k] == kNoNeighbor ? kNoNeighbor : render_tet(face_ref_tet(refs[k]));
         }
     });
 
@@ -155,15 +176,17 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     // Boundary faces in outward order, then the BVH over them.
     const std::vector<int32_t>& boundary = mesh.boundary_faces();
     m_faces.resize(boundary.size());
-    for (size_t i = 0; i < boundary.size(); ++i) {
-        const int32_t r = render_tet(face_ref_tet(boundary[i]));
-        const int k = face_ref_face(boundary[i]);
-        int32_t ids[4];
-        tet_vertices(r, ids);
-        BoundaryFace& f = m_faces[i];
-        for (int j = 0; j < 3; ++j) f.v[j] = ids[tet_face_vertex(k, j)];
-        f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
-    }
+    parallel_for(static_cast<int64_t>(boundary.size()), threads, 1 << 14, [&](int64_t begin, int64_t end) {
+        for (int64_t i = begin; i < end; ++i) {
+            const int32_t r = render_tet(face_ref_tet(boundary[i]));
+            const int k = face_ref_face(boundary[i]);
+            int32_t ids[4];
+            tet_vertices(r, ids);
+            BoundaryFace& f = m_faces[i];
+            for (int j = 0; j < 3; ++j) f.v[j] = ids[tet_face_vertex(k, j)];
+            f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
+        }
+    });
     m_nodes = build_face_bvh(m_faces, m_positions.data(), 1e-5f * m_scale);
     stage(0.8);
     link_boundary_faces();
