@@ -11,6 +11,7 @@
 #include "../common/errors.h"
 #include "../common/morton.h"
 #include "../common/parallel.h"
+#include "../common/uninitialized_vector.h"
 #include "../common/union_find.h"
 #include "tet_topology.h"
 
@@ -318,24 +319,87 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     });
     stage(0.2);
 
-    // Vertices by first use along the cells.
-    std::vector<int32_t> vertex(static_cast<size_t>(nodes), -1);
-    std::vector<int64_t> vertex_node;
-    vertex_node.reserve(static_cast<size_t>(std::min<int64_t>(nodes, 8 * kept_cells)));
-    for (int64_t r = 0; r < kept_cells; ++r) {
-        const int64_t c = kept_cell[r];
-        const int64_t i = c / (cy * cz), j = (c / cz) % cy, k = c % cz;
-        for (int q = 0; q < 8; ++q) {
-            int32_t& id = vertex[corner_node(i, j, k, q)];
-            if (id >= 0) continue;
-            if (vertex_node.size() >= static_cast<size_t>(std::numeric_limits<int32_t>::max()))
-                fail(ErrorKind::InvalidArgument, "the grid uses more than 2^31 - 1 nodes");
-            id = static_cast<int32_t>(vertex_node.size());
-            vertex_node.push_back(corner_node(i, j, k, q));
+    // Vertices by first use along the cells, numbered as a serial pass over
+    // the ranks and each cell's corners would number them: a node's first
+    // user is the kept cell of smallest rank around it, and each brick (a run
+    // of ranks) numbers the nodes it uses first, in rank and corner order,
+    // from the count of the bricks before it. Rounds of about 2^20 nodes or
+    // cells poll between them, at least as often as the serial pass did
+    // (every 2^20 kept cells).
+    constexpr int64_t kRound = 1 << 20;
+    auto in_rounds = [&](int64_t n, int64_t round, double from, double to, auto&& body) {
+        for (int64_t begin = 0; begin < n; begin += round) {
+            const int64_t end = std::min(n, begin + round);
+            body(begin, end);
+            if (end < n) stage(from + (to - from) * double(end) / double(n));
         }
-        if ((r & 0xfffff) == 0xfffff) stage(0.2 + 0.1 * r / kept_cells);
-    }
-    const int64_t nv = static_cast<int64_t>(vertex_node.size());
+    };
+    UninitializedVector<int32_t> first_user(static_cast<size_t>(nodes));  // a rank, or -1: no kept cell
+    UninitializedVector<int32_t> vertex(static_cast<size_t>(nodes));      // a vertex, or -1: unused
+    in_rounds(nx, std::max<int64_t>(1, kRound / (ny * nz)), 0.2, 0.22, [&](int64_t i0, int64_t i1) {
+        parallel_for(i1 - i0, threads, 1, [&](int64_t a, int64_t b) {
+            for (int64_t i = i0 + a; i < i0 + b; ++i)
+                for (int64_t j = 0; j < ny; ++j) {
+                    // The rows of cells around the nodes (i, j, *); as unsigned a rank
+                    // of -1 (not kept) is the largest, so a minimum of -1 says none.
+                    const uint32_t* rows[4] = {};
+                    int count = 0;
+                    for (int64_t ci = std::max<int64_t>(i - 1, 0); ci <= std::min(i, cx - 1); ++ci)
+                        for (int64_t cj = std::max<int64_t>(j - 1, 0); cj <= std::min(j, cy - 1); ++cj)
+                            rows[count++] = reinterpret_cast<const uint32_t*>(&cell_rank[cell_index(ci, cj, 0)]);
+                    int32_t* first_row = &first_user[node(i, j, 0)];
+                    int32_t* vertex_row = &vertex[node(i, j, 0)];
+                    for (int64_t k = 0; k < nz; ++k) {
+                        uint32_t first = std::numeric_limits<uint32_t>::max();
+                        for (int row = 0; row < count; ++row) {
+                            if (k > 0) first = std::min(first, rows[row][k - 1]);
+                            if (k < cz) first = std::min(first, rows[row][k]);
+                        }
+                        first_row[k] = static_cast<int32_t>(first);
+                        vertex_row[k] = -1;
+                    }
+                }
+        });
+    });
+    int64_t corner_step[8];  // node index offset of each corner
+    for (int q = 0; q < 8; ++q) corner_step[q] = corner_node(0, 0, 0, q);
+    auto for_first_uses = [&](int64_t brick, auto&& visit) {
+        int64_t r = brick_start[brick];
+        for_brick_cells(brick, [&](int64_t i, int64_t j, int64_t k) {
+            if (!keep[cell_index(i, j, k)]) return;
+            const int64_t base = node(i, j, k);
+            for (int q = 0; q < 8; ++q)
+                if (first_user[base + corner_step[q]] == r) visit(base + corner_step[q]);
+            ++r;
+        });
+    };
+    std::vector<int64_t> brick_first(static_cast<size_t>(nb + 1), 0);  // each brick's first vertex
+    UninitializedVector<int64_t> vertex_node(static_cast<size_t>(std::min<int64_t>(nodes, 8 * kept_cells)));
+    const int64_t bricks_per_round = kRound / (kBrick * kBrick * kBrick);
+    in_rounds(nb, bricks_per_round, 0.22, 0.3, [&](int64_t b0, int64_t b1) {
+        parallel_for(b1 - b0, threads, 16, [&](int64_t a, int64_t b) {
+            for (int64_t brick = b0 + a; brick < b0 + b; ++brick) {
+                int64_t count = 0;
+                for_first_uses(brick, [&](int64_t) { ++count; });
+                brick_first[brick + 1] = count;
+            }
+        });
+        for (int64_t brick = b0; brick < b1; ++brick) brick_first[brick + 1] += brick_first[brick];
+        if (brick_first[b1] > std::numeric_limits<int32_t>::max())
+            fail(ErrorKind::InvalidArgument, "the grid uses more than 2^31 - 1 nodes");
+        parallel_for(b1 - b0, threads, 16, [&](int64_t a, int64_t b) {
+            for (int64_t brick = b0 + a; brick < b0 + b; ++brick) {
+                int64_t id = brick_first[brick];
+                for_first_uses(brick, [&](int64_t n) {
+                    vertex[n] = static_cast<int32_t>(id);
+                    vertex_node[id++] = n;
+                });
+            }
+        });
+    });
+    const int64_t nv = brick_first[nb];
+    vertex_node.resize(static_cast<size_t>(nv));
+    UninitializedVector<int32_t>().swap(first_user);
     stage(0.3);
 
     TetMeshParts parts;
