@@ -596,18 +596,27 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     report.boundary_faces = static_cast<int64_t>(parts.boundary.size());
     report.interior_faces = (4 * num_tets - report.boundary_faces) / 2;
     {
-        UnionFind cells_uf(kept_cells);
-        for (int64_t r = 0; r < kept_cells; ++r) {
-            const int64_t c = kept_cell[r];
-            const int64_t i = c / (cy * cz), j = (c / cz) % cy, k = c % cz;
-            if (i + 1 < cx && cell_rank[cell_index(i + 1, j, k)] >= 0)
-                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i + 1, j, k)]);
-            if (j + 1 < cy && cell_rank[cell_index(i, j + 1, k)] >= 0)
-                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j + 1, k)]);
-            if (k + 1 < cz && cell_rank[cell_index(i, j, k + 1)] >= 0)
-                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j, k + 1)]);
-        }
-        for (int64_t r = 0; r < kept_cells; ++r) report.components += cells_uf.find(static_cast<int32_t>(r)) == r;
+        ConcurrentUnionFind cells_uf(kept_cells);
+        parallel_for(kept_cells, threads, 1 << 16, [&](int64_t r0, int64_t r1) { cells_uf.init(r0, r1); });
+        parallel_for(kept_cells, threads, 1 << 14, [&](int64_t r0, int64_t r1) {
+            for (int64_t r = r0; r < r1; ++r) {
+                const int64_t c = kept_cell[r];
+                const int64_t i = c / (cy * cz), j = (c / cz) % cy, k = c % cz;
+                if (i + 1 < cx && cell_rank[cell_index(i + 1, j, k)] >= 0)
+                    cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i + 1, j, k)]);
+                if (j + 1 < cy && cell_rank[cell_index(i, j + 1, k)] >= 0)
+                    cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j + 1, k)]);
+                if (k + 1 < cz && cell_rank[cell_index(i, j, k + 1)] >= 0)
+                    cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j, k + 1)]);
+            }
+        });
+        std::atomic<int64_t> components{0};
+        parallel_for(kept_cells, threads, 1 << 16, [&](int64_t r0, int64_t r1) {
+            int64_t roots = 0;
+            for (int64_t r = r0; r < r1; ++r) roots += cells_uf.find(static_cast<int32_t>(r)) == r;
+            components += roots;
+        });
+        report.components = components.load();
     }
     {
         // Each template's quality in the world, for the cells that use it.
