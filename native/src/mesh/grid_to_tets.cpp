@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <mutex>
 
 #include "../common/errors.h"
 #include "../common/morton.h"
@@ -435,7 +436,8 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     TemplateGradient tg[2][6];
     for (int parity = 0; parity < 2; ++parity)
         for (int q = 0; q < nt; ++q) tg[parity][q] = template_gradient(templates.tets[parity][q]);
-    std::vector<double> acc(static_cast<size_t>(4 * nv), 0.0);
+    UninitializedVector<double> acc(static_cast<size_t>(4 * nv));
+    parallel_for(4 * nv, threads, 1 << 16, [&](int64_t a0, int64_t a1) { std::fill(&acc[a0], &acc[a1 - 1] + 1, 0.0); });
     std::vector<int64_t> of_colour[8];
     for (int64_t b = 0; b < nb; ++b) {
         const int64_t id = bricks[b].second;
@@ -520,7 +522,7 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
             }
         });
     }
-    acc = std::vector<double>();
+    UninitializedVector<double>().swap(acc);
     stage(0.5);
 
     // Tets and their neighbours, by cell rank.
@@ -652,11 +654,18 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     }
     {
         Vec3d lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
-        for (int64_t v = 0; v < nv; ++v) {
-            const double* p = &parts.points[3 * v];
-            lo = Vec3d{std::min(lo.x, p[0]), std::min(lo.y, p[1]), std::min(lo.z, p[2])};
-            hi = Vec3d{std::max(hi.x, p[0]), std::max(hi.y, p[1]), std::max(hi.z, p[2])};
-        }
+        std::mutex bounds_mutex;
+        parallel_for(nv, threads, 1 << 16, [&](int64_t v0, int64_t v1) {
+            Vec3d chunk_lo{INFINITY, INFINITY, INFINITY}, chunk_hi{-INFINITY, -INFINITY, -INFINITY};
+            for (int64_t v = v0; v < v1; ++v) {
+                const double* p = &parts.points[3 * v];
+                chunk_lo = Vec3d{std::min(chunk_lo.x, p[0]), std::min(chunk_lo.y, p[1]), std::min(chunk_lo.z, p[2])};
+                chunk_hi = Vec3d{std::max(chunk_hi.x, p[0]), std::max(chunk_hi.y, p[1]), std::max(chunk_hi.z, p[2])};
+            }
+            std::lock_guard<std::mutex> lock(bounds_mutex);  // min and max: the same in any order
+            lo = Vec3d{std::min(lo.x, chunk_lo.x), std::min(lo.y, chunk_lo.y), std::min(lo.z, chunk_lo.z)};
+            hi = Vec3d{std::max(hi.x, chunk_hi.x), std::max(hi.y, chunk_hi.y), std::max(hi.z, chunk_hi.z)};
+        });
         if (nv == 0) lo = hi = Vec3d{0, 0, 0};
         report.bounds_min = lo;
         report.bounds_max = hi;
