@@ -154,3 +154,28 @@ def test09_structure_agrees_with_the_general_build(split, seed):
     assert a.min_quality == pytest.approx(b.min_quality, rel=1e-12)
     assert np.allclose(a.bounds_min, b.bounds_min) and np.allclose(a.bounds_max, b.bounds_max)
     assert np.all(volumes(mesh) > 0)
+
+
+@pytest.mark.parametrize("split", [5, 6])
+def test10_numbering_and_components_on_a_large_grid(split):
+    """On a grid large enough for every pass to split across threads and the first-use rounds to poll
+    between rounds (over 2^20 nodes and cells), vertices are numbered by first use along the kept cells
+    in rank order, each cell's corners in corner order, as a serial pass numbers them; the components
+    are the mask's face-connected ones (scipy's labelling)."""
+    from scipy import ndimage
+    rng = np.random.default_rng(7)
+    shape = (121, 101, 90)
+    active = rng.uniform(size=tuple(n - 1 for n in shape)) < 0.35  # above percolation: one large part, many small
+    mesh = tetvol.from_grid(np.zeros(shape), np.eye(4), split=split, active=active)
+    assert mesh.report.components == ndimage.label(active)[1]
+    # The vertices of each kept cell (its tets are consecutive, cells in rank order) by corner index
+    # 4 di + 2 dj + dk, the identity map giving the nodes' indices.
+    ids = mesh.tets.reshape(-1, 4 * split)
+    nodes = np.rint(mesh.points[ids]).astype(np.int64)
+    offset = nodes - nodes.min(axis=1, keepdims=True)
+    corner = 4 * offset[..., 0] + 2 * offset[..., 1] + offset[..., 2]
+    by_corner = np.full((len(ids), 8), -1)
+    by_corner[np.arange(len(ids))[:, None], corner] = ids
+    assert np.all(by_corner >= 0)
+    vertices, first = np.unique(by_corner.ravel(), return_index=True)
+    assert np.array_equal(vertices[np.argsort(first)], np.arange(mesh.num_points))
