@@ -4,7 +4,9 @@
 // grid, renders a scene of it and checks it against closed forms, and checks the
 // orientation test's antisymmetry and psi's two evaluations against each other;
 // and the hooks that have no Python face: duplicate detection under hash
-// collisions, cancellation of mesh construction, thread requests.
+// collisions, cancellation of mesh construction, thread requests; and that the
+// parallel fold gives the serial one's.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <random>
@@ -248,6 +250,25 @@ static void thread_requests_are_capped_and_checked() {
     }
 }
 
+// The parallel fold gives the serial one's (the first of equal minima, 0
+// before -0 here) on any number of threads.
+static void parallel_reduce_is_the_serial_fold() {
+    std::vector<double> values(300000, -0.0);
+    values[0] = 0.0;
+    for (size_t i = 1; i < values.size(); i += 7) values[i] = 1.0 + double(i);
+    auto smaller = [](double a, double b) { return std::min(a, b); };
+    for (int threads : {1, 2, 0}) {
+        const double lo = parallel_reduce(static_cast<int64_t>(values.size()), threads, 1000, INFINITY,
+                                          [&](int64_t begin, int64_t end) {
+                                              double l = INFINITY;
+                                              for (int64_t i = begin; i < end; ++i) l = std::min(l, values[i]);
+                                              return l;
+                                          },
+                                          smaller);
+        EXPECT(lo == 0.0 && !std::signbit(lo), "parallel_reduce on %d threads gave %g, not the serial +0", threads, lo);
+    }
+}
+
 int main() {
     constant_box_renders_its_closed_form();
     orientation_is_antisymmetric();
@@ -256,6 +277,7 @@ int main() {
     coincident_points_do_not_depend_on_hash_collisions();
     mesh_construction_is_cancellable();
     thread_requests_are_capped_and_checked();
+    parallel_reduce_is_the_serial_fold();
     std::printf("%s (%d failures)\n", failures ? "FAILED" : "OK", failures);
     return failures ? 1 : 0;
 }

@@ -85,4 +85,21 @@ void parallel_for(int64_t n, int threads, int64_t grain, Body&& body) {
     if (failure) std::rethrow_exception(failure);
 }
 
+// Folds [0, n) to one value in parallel: chunk(begin, end) gives the value
+// of each chunk of `grain` items, and join(a, b) folds those in chunk order,
+// so the result is the serial pass's wherever join is associative (std::min
+// and std::max are, keeping the first of equal values such as -0 and 0).
+template <typename T, typename Chunk, typename Join>
+T parallel_reduce(int64_t n, int threads, int64_t grain, T init, Chunk&& chunk, Join&& join) {
+    grain = std::max<int64_t>(grain, 1);
+    const int64_t chunks = n > 0 ? (n + grain - 1) / grain : 0;
+    std::vector<T> values(static_cast<size_t>(chunks), init);
+    parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
+        for (int64_t c = c0; c < c1; ++c) values[c] = chunk(c * grain, std::min(n, (c + 1) * grain));
+    });
+    T result = init;
+    for (const T& value : values) result = join(result, value);
+    return result;
+}
+
 }  // namespace tetvol

@@ -7,7 +7,6 @@
 #include <cmath>
 #include <cstdint>
 #include <limits>
-#include <mutex>
 
 #include "../common/errors.h"
 #include "../common/morton.h"
@@ -653,19 +652,22 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         }
     }
     {
-        Vec3d lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
-        std::mutex bounds_mutex;
-        parallel_for(nv, threads, 1 << 16, [&](int64_t v0, int64_t v1) {
-            Vec3d chunk_lo{INFINITY, INFINITY, INFINITY}, chunk_hi{-INFINITY, -INFINITY, -INFINITY};
+        using Box = std::pair<Vec3d, Vec3d>;  // lo, hi
+        auto join = [](const Box& a, const Box& b) {
+            const Vec3d &l = a.first, &h = a.second, &bl = b.first, &bh = b.second;
+            return Box{Vec3d{std::min(l.x, bl.x), std::min(l.y, bl.y), std::min(l.z, bl.z)},
+                       Vec3d{std::max(h.x, bh.x), std::max(h.y, bh.y), std::max(h.z, bh.z)}};
+        };
+        const Box empty{Vec3d{INFINITY, INFINITY, INFINITY}, Vec3d{-INFINITY, -INFINITY, -INFINITY}};
+        const Box bounds = parallel_reduce(nv, threads, 1 << 16, empty, [&](int64_t v0, int64_t v1) {
+            Box box = empty;
             for (int64_t v = v0; v < v1; ++v) {
-                const double* p = &parts.points[3 * v];
-                chunk_lo = Vec3d{std::min(chunk_lo.x, p[0]), std::min(chunk_lo.y, p[1]), std::min(chunk_lo.z, p[2])};
-                chunk_hi = Vec3d{std::max(chunk_hi.x, p[0]), std::max(chunk_hi.y, p[1]), std::max(chunk_hi.z, p[2])};
+                const Vec3d p{parts.points[3 * v], parts.points[3 * v + 1], parts.points[3 * v + 2]};
+                box = join(box, Box{p, p});
             }
-            std::lock_guard<std::mutex> lock(bounds_mutex);  // min and max: the same in any order
-            lo = Vec3d{std::min(lo.x, chunk_lo.x), std::min(lo.y, chunk_lo.y), std::min(lo.z, chunk_lo.z)};
-            hi = Vec3d{std::max(hi.x, chunk_hi.x), std::max(hi.y, chunk_hi.y), std::max(hi.z, chunk_hi.z)};
-        });
+            return box;
+        }, join);
+        Vec3d lo = bounds.first, hi = bounds.second;
         if (nv == 0) lo = hi = Vec3d{0, 0, 0};
         report.bounds_min = lo;
         report.bounds_max = hi;

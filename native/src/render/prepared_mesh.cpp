@@ -121,21 +121,25 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     stage(0.2);
     const int64_t nv = static_cast<int64_t>(m_vertex_order.size());
     m_positions.resize(static_cast<size_t>(nv));
-    Vec3f lo_f{3.0e38f, 3.0e38f, 3.0e38f}, hi_f{-3.0e38f, -3.0e38f, -3.0e38f};
-    std::mutex bounds_mutex;
-    parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
-        Vec3f lo{3.0e38f, 3.0e38f, 3.0e38f}, hi{-3.0e38f, -3.0e38f, -3.0e38f};
+    struct Box {
+        Vec3f lo, hi;
+    };
+    auto join = [](const Box& a, const Box& b) {
+        return Box{Vec3f{std::min(a.lo.x, b.lo.x), std::min(a.lo.y, b.lo.y), std::min(a.lo.z, b.lo.z)},
+                   Vec3f{std::max(a.hi.x, b.hi.x), std::max(a.hi.y, b.hi.y), std::max(a.hi.z, b.hi.z)}};
+    };
+    const Box empty{Vec3f{3.0e38f, 3.0e38f, 3.0e38f}, Vec3f{-3.0e38f, -3.0e38f, -3.0e38f}};
+    const Box bounds = parallel_reduce(nv, threads, 1 << 16, empty, [&](int64_t begin, int64_t end) {
+        Box box = empty;
         for (int64_t v = begin; v < end; ++v) {
             const double* p = &points[3 * m_vertex_order[v]];
             const Vec3f q = to_float((Vec3d{p[0], p[1], p[2]} - m_origin) * m_unit);
             m_positions[v] = q;
-            lo = Vec3f{std::min(lo.x, q.x), std::min(lo.y, q.y), std::min(lo.z, q.z)};
-            hi = Vec3f{std::max(hi.x, q.x), std::max(hi.y, q.y), std::max(hi.z, q.z)};
+            box = join(box, Box{q, q});
         }
-        std::lock_guard<std::mutex> lock(bounds_mutex);  // min and max: the same in any order
-        lo_f = Vec3f{std::min(lo_f.x, lo.x), std::min(lo_f.y, lo.y), std::min(lo_f.z, lo.z)};
-        hi_f = Vec3f{std::max(hi_f.x, hi.x), std::max(hi_f.y, hi.y), std::max(hi_f.z, hi.z)};
-    });
+        return box;
+    }, join);
+    Vec3f lo_f = bounds.lo, hi_f = bounds.hi;
     if (nv == 0) lo_f = hi_f = Vec3f{0, 0, 0};
     m_lo = lo_f;
     m_hi = hi_f;
@@ -320,13 +324,19 @@ void PreparedMesh::count_hanging_faces(int threads) {
 // The range of the n values value(i) (used vertices', or tets') and the power of two that keeps them in
 // float range (PreparedField::value_scale).
 template <class Value>
-static void set_value_range(PreparedField& field, int64_t n, Value value) {
-    double lo = n > 0 ? std::numeric_limits<double>::infinity() : 0.0;
-    double hi = n > 0 ? -std::numeric_limits<double>::infinity() : 0.0;
-    for (int64_t i = 0; i < n; ++i) {
-        lo = std::min(lo, value(i));
-        hi = std::max(hi, value(i));
-    }
+static void set_value_range(PreparedField& field, int64_t n, int threads, Value value) {
+    using Range = std::pair<double, double>;
+    auto join = [](const Range& a, const Range& b) {
+        return Range{std::min(a.first, b.first), std::max(a.second, b.second)};
+    };
+    const Range empty{std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()};
+    auto chunk = [&](int64_t begin, int64_t end) {
+        Range r = empty;
+        for (int64_t i = begin; i < end; ++i) r = join(r, Range{value(i), value(i)});
+        return r;
+    };
+    const Range range = n == 0 ? Range{0.0, 0.0} : parallel_reduce(n, threads, 1 << 16, empty, chunk, join);
+    const double lo = range.first, hi = range.second;
     field.min_value = lo;
     field.max_value = hi;
     field.value_scale = float_safe_scale(std::max(std::abs(lo), std::abs(hi)));
@@ -345,7 +355,7 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
         built = true;
         auto prepared = std::make_unique<PreparedField>();
         prepared->verts.resize(static_cast<size_t>(nv));
-        set_value_range(*prepared, nv, [&](int64_t v) { return values[m_vertex_order[v]]; });
+        set_value_range(*prepared, nv, threads, [&](int64_t v) { return values[m_vertex_order[v]]; });
         const double scale = prepared->value_scale;
         PreparedField& out = *prepared;
         parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
@@ -365,17 +375,23 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
                   : vertex_gradients(m_mesh.points().data(), m_mesh.num_points(), m_mesh.tets().data(),
                                      m_mesh.num_tets(), values.data(), threads);
         const std::vector<double>& grads = given ? *given : computed;
-        double largest = 0.0;
-        for (int64_t v = 0; v < nv; ++v) {
-            const double* g = &grads[3 * m_vertex_order[v]];
-            largest = std::max({largest, std::abs(g[0]), std::abs(g[1]), std::abs(g[2])});
-        }
+        auto larger = [](double a, double b) { return std::max(a, b); };
+        const double largest = parallel_reduce(nv, threads, 1 << 16, 0.0, [&](int64_t begin, int64_t end) {
+            double l = 0.0;
+            for (int64_t v = begin; v < end; ++v) {
+                const double* g = &grads[3 * m_vertex_order[v]];
+                l = std::max({l, std::abs(g[0]), std::abs(g[1]), std::abs(g[2])});
+            }
+            return l;
+        }, larger);
         const double grad_scale = float_safe_scale(largest);
         auto out = std::make_unique<std::vector<Vec3f>>(static_cast<size_t>(nv));
-        for (int64_t v = 0; v < nv; ++v) {
-            const double* g = &grads[3 * m_vertex_order[v]];
-            (*out)[v] = to_float(Vec3d{g[0], g[1], g[2]} * grad_scale);
-        }
+        parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+            for (int64_t v = begin; v < end; ++v) {
+                const double* g = &grads[3 * m_vertex_order[v]];
+                (*out)[v] = to_float(Vec3d{g[0], g[1], g[2]} * grad_scale);
+            }
+        });
         field.grads.store(out.get(), std::memory_order_release);
         field.grads_owner = std::move(out);
     }
@@ -400,7 +416,7 @@ const PreparedField& PreparedMesh::cell_field(const std::string& name, int threa
     const std::vector<double>& values = *m_mesh.cell_field(name);
     const int64_t nv = num_verts(), nt = num_tets();
     auto prepared = std::make_unique<PreparedField>();
-    set_value_range(*prepared, nt, [&](int64_t t) { return values[t]; });
+    set_value_range(*prepared, nt, threads, [&](int64_t t) { return values[t]; });
     const double scale = prepared->value_scale;
     PreparedField& out = *prepared;
     out.verts.resize(static_cast<size_t>(nv));
