@@ -5,15 +5,18 @@
 // orientation test's antisymmetry and psi's two evaluations against each other;
 // and the hooks that have no Python face: duplicate detection under hash
 // collisions, cancellation of mesh construction, thread requests; and that the
-// parallel fold gives the serial one's.
+// parallel fold and BVH build give their serial versions'.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <functional>
 #include <random>
 #include <set>
 #include <thread>
 #include <vector>
 
+#include "accel/bvh_build.h"
 #include "common/errors.h"
 #include "common/parallel.h"
 #include "kernels/psi.h"
@@ -269,6 +272,101 @@ static void parallel_reduce_is_the_serial_fold() {
     }
 }
 
+// The old serial BVH build (depth-first, a node's faces ordered about its
+// median by std::nth_element): the parallel build must give its tree.
+static std::vector<BvhNode> serial_face_bvh(std::vector<BoundaryFace>& faces, const std::vector<Vec3f>& positions,
+                                            float pad) {
+    struct Box {
+        float lo[3], hi[3], c[3];
+    };
+    const int32_t n = static_cast<int32_t>(faces.size());
+    std::vector<Box> boxes(n);
+    std::vector<int32_t> order(n);
+    for (int32_t i = 0; i < n; ++i) {
+        for (int a = 0; a < 3; ++a) {
+            const float x[3] = {(&positions[faces[i].v[0]].x)[a], (&positions[faces[i].v[1]].x)[a],
+                                (&positions[faces[i].v[2]].x)[a]};
+            boxes[i].lo[a] = std::min({x[0], x[1], x[2]});
+            boxes[i].hi[a] = std::max({x[0], x[1], x[2]});
+            boxes[i].c[a] = (x[0] + x[1] + x[2]) / 3;
+        }
+        order[i] = i;
+    }
+    std::vector<BvhNode> nodes;
+    std::function<int32_t(int32_t, int32_t)> build = [&](int32_t begin, int32_t end) {
+        const int32_t index = static_cast<int32_t>(nodes.size());
+        nodes.emplace_back();
+        BvhNode node;
+        float clo[3] = {3.0e38f, 3.0e38f, 3.0e38f}, chi[3] = {-3.0e38f, -3.0e38f, -3.0e38f};
+        for (int a = 0; a < 3; ++a) {
+            node.lo[a] = 3.0e38f;
+            node.hi[a] = -3.0e38f;
+        }
+        for (int32_t i = begin; i < end; ++i)
+            for (int a = 0; a < 3; ++a) {
+                node.lo[a] = std::min(node.lo[a], boxes[order[i]].lo[a]);
+                node.hi[a] = std::max(node.hi[a], boxes[order[i]].hi[a]);
+                clo[a] = std::min(clo[a], boxes[order[i]].c[a]);
+                chi[a] = std::max(chi[a], boxes[order[i]].c[a]);
+            }
+        for (int a = 0; a < 3; ++a) {
+            node.lo[a] -= pad;
+            node.hi[a] += pad;
+        }
+        if (end - begin <= kBvhLeafSize) {
+            node.index = begin;
+            node.count = end - begin;
+            nodes[index] = node;
+            return index;
+        }
+        int axis = 0;
+        for (int a = 1; a < 3; ++a)
+            if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
+        const int32_t mid = begin + (end - begin) / 2;
+        std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end, [&](int32_t x, int32_t y) {
+            return boxes[x].c[axis] != boxes[y].c[axis] ? boxes[x].c[axis] < boxes[y].c[axis] : x < y;
+        });
+        build(begin, mid);
+        node.index = build(mid, end);
+        node.count = -axis;
+        nodes[index] = node;
+        return index;
+    };
+    build(0, n);
+    std::vector<BoundaryFace> sorted(n);
+    for (int32_t i = 0; i < n; ++i) sorted[i] = faces[order[i]];
+    faces.swap(sorted);
+    return nodes;
+}
+
+static void bvh_is_the_serial_build() {
+    // Faces on a coarse lattice of points, so that many centroids tie and the
+    // index decides; counts that make uneven halves.
+    std::mt19937 rng(11);
+    std::vector<Vec3f> positions;
+    for (int i = 0; i < 4000; ++i)
+        positions.push_back(Vec3f{float(rng() % 23), float(rng() % 17) * 0.5f, float(rng() % 9) * 3.0f});
+    for (int n : {1, 5, 9, 1000, 150001}) {
+        std::vector<BoundaryFace> faces(static_cast<size_t>(n));
+        for (BoundaryFace& f : faces) {
+            for (int j = 0; j < 3; ++j) f.v[j] = static_cast<int32_t>(rng() % positions.size());
+            f.face_ref = static_cast<int32_t>(rng());
+        }
+        std::vector<BoundaryFace> expected_faces = faces;
+        const std::vector<BvhNode> expected = serial_face_bvh(expected_faces, positions, 0.01f);
+        for (int threads : {1, 2, 0}) {
+            UninitializedVector<BoundaryFace> built_faces(faces.begin(), faces.end());
+            const std::vector<BvhNode> built = build_face_bvh(built_faces, positions.data(), 0.01f, threads);
+            const bool same_nodes = built.size() == expected.size() &&
+                                    std::memcmp(built.data(), expected.data(), built.size() * sizeof(BvhNode)) == 0;
+            const bool same_faces =
+                std::memcmp(built_faces.data(), expected_faces.data(), n * sizeof(BoundaryFace)) == 0;
+            EXPECT(same_nodes && same_faces, "BVH of %d faces on %d threads: nodes %s, faces %s", n, threads,
+                   same_nodes ? "same" : "differ", same_faces ? "same" : "differ");
+        }
+    }
+}
+
 int main() {
     constant_box_renders_its_closed_form();
     orientation_is_antisymmetric();
@@ -278,6 +376,7 @@ int main() {
     mesh_construction_is_cancellable();
     thread_requests_are_capped_and_checked();
     parallel_reduce_is_the_serial_fold();
+    bvh_is_the_serial_build();
     std::printf("%s (%d failures)\n", failures ? "FAILED" : "OK", failures);
     return failures ? 1 : 0;
 }

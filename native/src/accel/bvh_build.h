@@ -7,6 +7,7 @@
 
 #include <vector>
 
+#include "../common/uninitialized_vector.h"
 #include "../kernels/mesh_view.h"
 
 namespace tetvol {
@@ -15,7 +16,8 @@ constexpr int kBvhLeafSize = 4;
 
 // Reorders `faces` into leaf order and returns the nodes. positions: local
 // vertex positions. Boxes are padded by `pad` so the float slab test stays
-// conservative.
-std::vector<BvhNode> build_face_bvh(std::vector<BoundaryFace>& faces, const Vec3f* positions, float pad);
+// conservative. The result does not depend on `threads`.
+std::vector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& faces, const Vec3f* positions, float pad,
+                                    int threads);
 
 }  // namespace tetvol

@@ -191,7 +191,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
             f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
         }
     });
-    m_nodes = build_face_bvh(m_faces, m_positions.data(), 1e-5f * m_scale);
+    m_nodes = build_face_bvh(m_faces, m_positions.data(), 1e-5f * m_scale, threads);
     stage(0.8);
     link_boundary_faces();
     if (!options.conforming) count_hanging_faces(threads);

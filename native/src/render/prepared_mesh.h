@@ -125,7 +125,7 @@ private:
     UninitializedVector<int32_t> m_next;        // 4 per render tet, by slot (kernels/mesh_view.h)
     UninitializedVector<int32_t> m_vertex_xor;  // 1 per render tet
     UninitializedVector<Vec3f> m_positions;
-    std::vector<BoundaryFace> m_faces;
+    UninitializedVector<BoundaryFace> m_faces;
     std::vector<BvhNode> m_nodes;
     std::vector<int32_t> m_face_adjacent;  // 3 per boundary face
     std::vector<int32_t> m_tet_order;
