@@ -5,7 +5,7 @@
 // orientation test's antisymmetry and psi's two evaluations against each other;
 // and the hooks that have no Python face: duplicate detection under hash
 // collisions, cancellation of mesh construction, thread requests; and that the
-// parallel fold and BVH build give their serial versions'.
+// parallel sort, fold, BVH build and face links give their serial versions'.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -253,6 +253,25 @@ static void thread_requests_are_capped_and_checked() {
     }
 }
 
+// The parallel sort gives std::sort's order where no two elements are
+// equivalent, on any number of threads.
+static void parallel_sort_is_std_sort() {
+    std::mt19937_64 rng(5);
+    for (int64_t n : {int64_t(10), int64_t(1 << 16) + 7, int64_t(300001)}) {
+        std::vector<std::pair<uint64_t, int32_t>> data(static_cast<size_t>(n));
+        for (int64_t i = 0; i < n; ++i) data[i] = {rng() % 1000, static_cast<int32_t>(i)};  // keys repeat, pairs do not
+        std::shuffle(data.begin(), data.end(), rng);
+        std::vector<std::pair<uint64_t, int32_t>> expected = data;
+        std::sort(expected.begin(), expected.end());
+        for (int threads : {1, 2, 0}) {
+            std::vector<std::pair<uint64_t, int32_t>> sorted = data;
+            parallel_sort(sorted.data(), n, threads, std::less<std::pair<uint64_t, int32_t>>());
+            EXPECT(sorted == expected, "parallel_sort of %lld on %d threads is not std::sort's",
+                   static_cast<long long>(n), threads);
+        }
+    }
+}
+
 // The parallel fold gives the serial one's (the first of equal minima, 0
 // before -0 here) on any number of threads.
 static void parallel_reduce_is_the_serial_fold() {
@@ -367,6 +386,50 @@ static void bvh_is_the_serial_build() {
     }
 }
 
+// Face links on a boundary with non-manifold edges everywhere (a checkerboard
+// of cells meeting along edges): in each run of one vertex pair the first
+// edge links to the second's face, every other edge to the previous one's,
+// as the serial pairing of sorted edges gave.
+static void face_links_are_the_serial_pairing() {
+    const int n = 31;
+    std::vector<double> values(n * n * n, 1.0);
+    std::vector<uint8_t> mask((n - 1) * (n - 1) * (n - 1));
+    for (int i = 0; i < n - 1; ++i)
+        for (int j = 0; j < n - 1; ++j)
+            for (int k = 0; k < n - 1; ++k) mask[(i * (n - 1) + j) * (n - 1) + k] = (i + j + k) % 2;
+    GridActivity activity;
+    activity.mask = mask.data();
+    const double m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    GeometryOptions options;
+    options.reorder = false;
+    options.conforming = true;
+    PreparedMesh mesh(grid_to_tets(values.data(), n, n, n, m, 6, activity, "f", 0, nullptr).mesh, options);
+    const MeshView view = mesh.view(mesh.field("f", 0));
+    const int64_t nf = view.num_faces;
+    std::vector<std::pair<uint64_t, int32_t>> edges;
+    for (int64_t f = 0; f < nf; ++f)
+        for (int j = 0; j < 3; ++j) {
+            const uint32_t a = static_cast<uint32_t>(view.faces[f].v[j]);
+            const uint32_t b = static_cast<uint32_t>(view.faces[f].v[(j + 1) % 3]);
+            const uint64_t key = a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
+            edges.push_back({key, static_cast<int32_t>(3 * f + j)});
+        }
+    std::sort(edges.begin(), edges.end());
+    std::vector<int32_t> expected(static_cast<size_t>(3 * nf), -1);
+    for (size_t i = 0; i + 1 < edges.size(); ++i) {
+        if (edges[i].first != edges[i + 1].first) continue;
+        const int32_t e0 = edges[i].second, e1 = edges[i + 1].second;
+        if (expected[e0] < 0) expected[e0] = e1 / 3;
+        if (expected[e1] < 0) expected[e1] = e0 / 3;
+    }
+    int64_t shared_by_four = 0;
+    for (size_t i = 0; i + 3 < edges.size(); ++i) shared_by_four += edges[i].first == edges[i + 3].first;
+    EXPECT(nf > 100000 && shared_by_four > 1000, "%lld faces, %lld edges of four faces", static_cast<long long>(nf),
+           static_cast<long long>(shared_by_four));
+    EXPECT(std::equal(expected.begin(), expected.end(), view.face_adjacent),
+           "face links differ from the serial pairing");
+}
+
 int main() {
     constant_box_renders_its_closed_form();
     orientation_is_antisymmetric();
@@ -376,7 +439,9 @@ int main() {
     mesh_construction_is_cancellable();
     thread_requests_are_capped_and_checked();
     parallel_reduce_is_the_serial_fold();
+    parallel_sort_is_std_sort();
     bvh_is_the_serial_build();
+    face_links_are_the_serial_pairing();
     std::printf("%s (%d failures)\n", failures ? "FAILED" : "OK", failures);
     return failures ? 1 : 0;
 }

@@ -10,6 +10,7 @@
 #include <atomic>
 #include <cstdint>
 #include <exception>
+#include <memory>
 #include <mutex>
 #include <thread>
 #include <vector>
@@ -100,6 +101,70 @@ T parallel_reduce(int64_t n, int threads, int64_t grain, T init, Chunk&& chunk, 
     T result = init;
     for (const T& value : values) result = join(result, value);
     return result;
+}
+
+// Sorts data[0, n) by `less` in parallel: blocks sorted by std::sort, then
+// rounds of pairwise merges, each merge cut between the threads at the
+// output positions' co-ranks. Where no two elements are equivalent the
+// result is std::sort's whatever the threads (equivalent ones may come in
+// another order). Merging goes through a second buffer of n elements.
+template <typename T, typename Less>
+void parallel_sort(T* data, int64_t n, int threads, Less less) {
+    threads = resolve_thread_count(threads);
+    constexpr int64_t kSmallest = 1 << 15;  // elements a block is worth
+    int64_t blocks = 1;  // a power of two, about two per thread so that the block sorts balance
+    if (threads > 1)
+        while (blocks < 2 * threads && n / (2 * blocks) >= kSmallest) blocks *= 2;
+    if (blocks == 1) {
+        std::sort(data, data + n, less);
+        return;
+    }
+    const int64_t width = (n + blocks - 1) / blocks;
+    parallel_for(blocks, threads, 1, [&](int64_t b0, int64_t b1) {
+        for (int64_t b = b0; b < b1; ++b)
+            std::sort(data + std::min(n, b * width), data + std::min(n, (b + 1) * width), less);
+    });
+    std::unique_ptr<T[]> buffer(new T[static_cast<size_t>(n)]);
+    T* from = data;
+    T* to = buffer.get();
+    // How many of the first k outputs of merging a[0, na) and b[0, nb) come
+    // from a (ties: a's first, as std::merge takes them).
+    auto co_rank = [&](const T* a, int64_t na, const T* b, int64_t nb, int64_t k) {
+        int64_t lo = std::max<int64_t>(0, k - nb), hi = std::min(k, na);
+        while (lo < hi) {
+            const int64_t i = lo + (hi - lo) / 2, j = k - i;
+            if (j > 0 && i < na && !less(b[j - 1], a[i]))
+                lo = i + 1;
+            else
+                hi = i;
+        }
+        return lo;
+    };
+    const int64_t piece = std::max<int64_t>(kSmallest, (n + 4 * threads - 1) / (4 * threads));
+    for (int64_t run = width; run < n; run *= 2) {
+        // Pieces of about `piece` outputs; a merge's pieces share its two runs.
+        struct Piece {
+            int64_t start, k0, k1;  // the pair's first element; its outputs [k0, k1)
+        };
+        std::vector<Piece> pieces;
+        for (int64_t start = 0; start < n; start += 2 * run)
+            for (int64_t k = 0, len = std::min(n, start + 2 * run) - start; k < len; k += piece)
+                pieces.push_back(Piece{start, k, std::min(len, k + piece)});
+        parallel_for(static_cast<int64_t>(pieces.size()), threads, 1, [&](int64_t p0, int64_t p1) {
+            for (int64_t p = p0; p < p1; ++p) {
+                const Piece& c = pieces[p];
+                const T* a = from + c.start;
+                const int64_t na = std::min(run, n - c.start);
+                const T* b = a + na;
+                const int64_t nb = std::min(run, n - c.start - na);
+                const int64_t i0 = co_rank(a, na, b, nb, c.k0), i1 = co_rank(a, na, b, nb, c.k1);
+                std::merge(a + i0, a + i1, b + (c.k0 - i0), b + (c.k1 - i1), to + c.start + c.k0, less);
+            }
+        });
+        std::swap(from, to);
+    }
+    if (from != data)
+        parallel_for(n, threads, 1 << 16, [&](int64_t i0, int64_t i1) { std::copy(from + i0, from + i1, data + i0); });
 }
 
 }  // namespace tetvol

@@ -193,7 +193,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     });
     m_nodes = build_face_bvh(m_faces, m_positions.data(), 1e-5f * m_scale, threads);
     stage(0.8);
-    link_boundary_faces();
+    link_boundary_faces(threads);
     if (!options.conforming) count_hanging_faces(threads);
     stage(0.82);
     if (report.inconsistent_neighbors == 0) mark_final_boundary_faces(threads);
@@ -256,29 +256,42 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
     }
 }
 
-void PreparedMesh::link_boundary_faces() {
+void PreparedMesh::link_boundary_faces(int threads) {
     // Boundary faces across each edge, for the entry query's walk from the
     // previous ray's face (kernels/boundary_query.h). Edges are matched by
     // their sorted vertex pair; where more than two faces share an edge (a
     // non-manifold boundary) the link is only one of them, which is fine
-    // for a hint.
+    // for a hint: in each run of one pair (by edge index) the first edge
+    // links to the second's face, every other edge to the previous one's.
+    struct Edge {
+        uint64_t key;  // the vertex pair
+        int32_t edge;  // 3 face + j
+    };
     const int64_t nf = static_cast<int64_t>(m_faces.size());
-    std::vector<std::pair<uint64_t, int32_t>> edges(static_cast<size_t>(3 * nf));
-    for (int64_t f = 0; f < nf; ++f)
-        for (int j = 0; j < 3; ++j) {
-            const uint32_t a = static_cast<uint32_t>(m_faces[f].v[j]);
-            const uint32_t b = static_cast<uint32_t>(m_faces[f].v[j == 2 ? 0 : j + 1]);
-            const uint64_t key = a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
-            edges[3 * f + j] = {key, static_cast<int32_t>(3 * f + j)};
+    UninitializedVector<Edge> edges(static_cast<size_t>(3 * nf));
+    parallel_for(nf, threads, 1 << 14, [&](int64_t begin, int64_t end) {
+        for (int64_t f = begin; f < end; ++f)
+            for (int j = 0; j < 3; ++j) {
+                const uint32_t a = static_cast<uint32_t>(m_faces[f].v[j]);
+                const uint32_t b = static_cast<uint32_t>(m_faces[f].v[j == 2 ? 0 : j + 1]);
+                const uint64_t key = a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
+                edges[3 * f + j] = Edge{key, static_cast<int32_t>(3 * f + j)};
+            }
+    });
+    parallel_sort(edges.data(), 3 * nf, threads,
+                  [](const Edge& x, const Edge& y) { return x.key != y.key ? x.key < y.key : x.edge < y.edge; });
+    m_face_adjacent.resize(static_cast<size_t>(3 * nf));
+    parallel_for(3 * nf, threads, 1 << 15, [&](int64_t begin, int64_t end) {
+        for (int64_t i = begin; i < end; ++i) {
+            const uint64_t key = edges[i].key;
+            int32_t link = -1;
+            if (i > 0 && edges[i - 1].key == key)
+                link = edges[i - 1].edge / 3;
+            else if (i + 1 < 3 * nf && edges[i + 1].key == key)
+                link = edges[i + 1].edge / 3;
+            m_face_adjacent[edges[i].edge] = link;
         }
-    std::sort(edges.begin(), edges.end());
-    m_face_adjacent.assign(static_cast<size_t>(3 * nf), -1);
-    for (size_t i = 0; i + 1 < edges.size(); ++i) {
-        if (edges[i].first != edges[i + 1].first) continue;
-        const int32_t e0 = edges[i].second, e1 = edges[i + 1].second;
-        if (m_face_adjacent[e0] < 0) m_face_adjacent[e0] = e1 / 3;
-        if (m_face_adjacent[e1] < 0) m_face_adjacent[e1] = e0 / 3;
-    }
+    });
 }
 
 void PreparedMesh::count_hanging_faces(int threads) {

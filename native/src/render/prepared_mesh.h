@@ -112,7 +112,7 @@ public:
 
 private:
     const PreparedField& cell_field(const std::string& name, int threads, bool with_gradients, double* seconds);
-    void link_boundary_faces();
+    void link_boundary_faces(int threads);
     void count_hanging_faces(int threads);
     void mark_final_boundary_faces(int threads);
 
@@ -127,7 +127,7 @@ private:
     UninitializedVector<Vec3f> m_positions;
     UninitializedVector<BoundaryFace> m_faces;
     std::vector<BvhNode> m_nodes;
-    std::vector<int32_t> m_face_adjacent;  // 3 per boundary face
+    UninitializedVector<int32_t> m_face_adjacent;  // 3 per boundary face
     std::vector<int32_t> m_tet_order;
     UninitializedVector<int32_t> m_vertex_order;
     std::vector<int32_t> m_tet_rank;          // mesh tet -> render tet
