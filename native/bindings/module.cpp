@@ -119,12 +119,12 @@ std::shared_ptr<PreparedMesh> make_mesh(DoubleArray points, Int64Array tets, py:
                  " values, got ", values.ndim(), " dimensions");
         cell_map[name] = std::vector<double>(values.data(), values.data() + values.shape(0));
     }
-    std::map<std::string, std::vector<double>> gradient_map;
+    std::map<std::string, UninitializedVector<double>> gradient_map;
     for (auto item : gradients) {
         const std::string name = py::cast<std::string>(item.first);
         DoubleArray g = py::cast<DoubleArray>(item.second);
         require_shape(g, ("point_gradients['" + name + "']").c_str(), {n, 3});
-        gradient_map[name] = std::vector<double>(g.data(), g.data() + 3 * n);
+        gradient_map[name] = UninitializedVector<double>(g.data(), g.data() + 3 * n);
     }
     const int64_t* tet_data = tets.data();
     const int64_t m = tets.shape(0);
@@ -402,8 +402,8 @@ PYBIND11_MODULE(_core, mod) {
             const TetMesh& m = pm.mesh();
             const auto& values = m.field(name);
             std::vector<double> g;
-            if (const std::vector<double>* given = m.given_gradients(name)) {
-                g = *given;
+            if (const UninitializedVector<double>* given = m.given_gradients(name)) {
+                g.assign(given->begin(), given->end());
             } else {
                 py::gil_scoped_release release;
                 g = vertex_gradients(m.points().data(), m.num_points(), m.tets().data(), m.num_tets(), values.data(),

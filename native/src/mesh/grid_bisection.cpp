@@ -709,7 +709,7 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
     std::vector<int64_t>().swap(samples.node);
     std::vector<int32_t>().swap(samples.vertex);
     std::vector<double>().swap(samples.weight);
-    std::map<std::string, std::vector<double>> gradients;
+    std::map<std::string, UninitializedVector<double>> gradients;
     gradients[field] = grid_node_gradients(values, nx, ny, nz, m, vertex_node.data(), nv, threads);
     stage(0.75);
 

@@ -509,12 +509,15 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
                 const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
                 inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
             }
-        std::vector<double>& grads = parts.gradients[field];
-        grads.assign(static_cast<size_t>(3 * nv), 0.0);
+        UninitializedVector<double>& grads = parts.gradients[field];
+        grads.resize(static_cast<size_t>(3 * nv));
         parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
             for (int64_t v = v0; v < v1; ++v) {
                 const double* s = &acc[4 * v];
-                if (!(s[3] > 0)) continue;
+                if (!(s[3] > 0)) {
+                    grads[3 * v] = grads[3 * v + 1] = grads[3 * v + 2] = 0.0;
+                    continue;
+                }
                 const double gi[3] = {s[0] / s[3], s[1] / s[3], s[2] / s[3]};
                 for (int r = 0; r < 3; ++r)
                     grads[3 * v + r] = inv_t[r][0] * gi[0] + inv_t[r][1] * gi[1] + inv_t[r][2] * gi[2];
@@ -682,8 +685,8 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
 
 namespace tetvol {
 
-std::vector<double> grid_node_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m,
-                                        const int64_t* nodes, int64_t count, int threads) {
+UninitializedVector<double> grid_node_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz,
+                                                const double* m, const int64_t* nodes, int64_t count, int threads) {
     const double det_m = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
                          m[2] * (m[4] * m[9] - m[5] * m[8]);
     const double a[3][3] = {{m[0], m[1], m[2]}, {m[4], m[5], m[6]}, {m[8], m[9], m[10]}};
@@ -693,7 +696,7 @@ std::vector<double> grid_node_gradients(const double* values, int64_t nx, int64_
             const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
             inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
         }
-    std::vector<double> out(static_cast<size_t>(3 * count), 0.0);
+    UninitializedVector<double> out(static_cast<size_t>(3 * count));  // each written below
     parallel_for(count, threads, 1 << 12, [&](int64_t v0, int64_t v1) {
         for (int64_t v = v0; v < v1; ++v) {
             const int64_t n = nodes[v];

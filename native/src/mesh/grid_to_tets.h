@@ -103,8 +103,8 @@ bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, co
 // whole grid at the given nodes (C-order node indices): the mean over the
 // Kuhn tets of every cell around each node, what grid_to_tets gives its
 // vertices with split 6 (to rounding: summed in another order).
-std::vector<double> grid_node_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz,
-                                        const double* index_to_world, const int64_t* nodes, int64_t count,
-                                        int threads);
+UninitializedVector<double> grid_node_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz,
+                                                const double* index_to_world, const int64_t* nodes, int64_t count,
+                                                int threads);
 
 }  // namespace tetvol

@@ -146,7 +146,7 @@ double tet_det(const double* p0, const double* p1, const double* p2, const doubl
 
 TetMesh::TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_tets,
                  std::map<std::string, std::vector<double>> fields, const MeshOptions& options,
-                 std::map<std::string, std::vector<double>> gradients,
+                 std::map<std::string, UninitializedVector<double>> gradients,
                  std::map<std::string, std::vector<double>> cell_fields)
     : m_points(std::move(points)),
       m_fields(std::move(fields)),
@@ -189,7 +189,7 @@ TetMesh::TetMesh(TetMeshParts parts, double construction_seconds)
       m_report(parts.report),
       m_construction_seconds(construction_seconds) {}
 
-const std::vector<double>* TetMesh::given_gradients(const std::string& name) const {
+const UninitializedVector<double>* TetMesh::given_gradients(const std::string& name) const {
     auto it = m_gradients.find(name);
     return it == m_gradients.end() ? nullptr : &it->second;
 }

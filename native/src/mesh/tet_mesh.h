@@ -65,7 +65,7 @@ struct TetMeshParts {
     UninitializedVector<int32_t> neighbors;
     std::vector<int32_t> boundary;
     std::map<std::string, std::vector<double>> fields;
-    std::map<std::string, std::vector<double>> gradients;
+    std::map<std::string, UninitializedVector<double>> gradients;
     MeshReport report;
 };
 
@@ -81,7 +81,7 @@ public:
     // cell field, not both.
     TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_tets,
             std::map<std::string, std::vector<double>> fields, const MeshOptions& options,
-            std::map<std::string, std::vector<double>> gradients = {},
+            std::map<std::string, UninitializedVector<double>> gradients = {},
             std::map<std::string, std::vector<double>> cell_fields = {});
 
     // Takes parts as they are (see TetMeshParts); construction_seconds: the maker's time.
@@ -111,7 +111,7 @@ public:
     // Raises unless `name` is a point or a cell field; returns whether it is a cell field.
     bool require_field(const std::string& name) const;
     // Precomputed vertex gradients of a field, or nullptr.
-    const std::vector<double>* given_gradients(const std::string& name) const;
+    const UninitializedVector<double>* given_gradients(const std::string& name) const;
     const MeshReport& report() const { return m_report; }
     MeshReport& report() { return m_report; }
     // Boundary faces as face references (tet << 2 | face), sorted.
@@ -142,7 +142,7 @@ private:
     std::vector<int32_t> m_boundary;
     std::vector<uint8_t> m_flat;  // 1 for zero-volume tets
     std::map<std::string, std::vector<double>> m_fields;
-    std::map<std::string, std::vector<double>> m_gradients;
+    std::map<std::string, UninitializedVector<double>> m_gradients;
     std::map<std::string, std::vector<double>> m_cell_fields;
     MeshReport m_report;
     double m_construction_seconds = 0.0;

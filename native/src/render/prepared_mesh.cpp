@@ -382,12 +382,12 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
     PreparedField& field = *slot;
     if (with_gradients && !field.grads.load(std::memory_order_acquire)) {
         built = true;
-        const std::vector<double>* given = m_mesh.given_gradients(name);
+        const UninitializedVector<double>* given = m_mesh.given_gradients(name);
         const std::vector<double> computed =
             given ? std::vector<double>()
                   : vertex_gradients(m_mesh.points().data(), m_mesh.num_points(), m_mesh.tets().data(),
                                      m_mesh.num_tets(), values.data(), threads);
-        const std::vector<double>& grads = given ? *given : computed;
+        const double* grads = given ? given->data() : computed.data();
         auto larger = [](double a, double b) { return std::max(a, b); };
         const double largest = parallel_reduce(nv, threads, 1 << 16, 0.0, [&](int64_t begin, int64_t end) {
             double l = 0.0;
