@@ -398,7 +398,7 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
             return l;
         }, larger);
         const double grad_scale = float_safe_scale(largest);
-        auto out = std::make_unique<std::vector<Vec3f>>(static_cast<size_t>(nv));
+        auto out = std::make_unique<UninitializedVector<Vec3f>>(static_cast<size_t>(nv));
         parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
             for (int64_t v = begin; v < end; ++v) {
                 const double* g = &grads[3 * m_vertex_order[v]];
@@ -507,7 +507,7 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     v.vertex_xor = m_vertex_xor.data();
     v.num_tets = static_cast<int32_t>(m_vertex_xor.size());
     v.verts = field.verts.data();
-    const std::vector<Vec3f>* grads = field.grads.load(std::memory_order_acquire);
+    const UninitializedVector<Vec3f>* grads = field.grads.load(std::memory_order_acquire);
     v.grads = grads ? grads->data() : nullptr;
     v.num_verts = static_cast<int32_t>(field.verts.size());
     v.cell_values = field.cells.empty() ? nullptr : field.cells.data();

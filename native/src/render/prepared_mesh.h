@@ -34,14 +34,14 @@
 namespace tetvol {
 
 struct PreparedField {
-    std::vector<Vec4f> verts;  // local position, scalar times value_scale (0 for a cell field)
-    std::vector<float> cells;  // a cell field: per render tet, value times value_scale; else empty
+    UninitializedVector<Vec4f> verts;  // local position, scalar times value_scale (0 for a cell field)
+    UninitializedVector<float> cells;  // a cell field: per render tet, value times value_scale; else empty
     // Green–Gauss vertex gradients, scaled (only their directions matter):
     // built the first time a frame shades isosurfaces with smooth normals,
     // the only reader, so a field rendered as a volume alone never holds
     // them. Published once, never changed after.
-    std::atomic<const std::vector<Vec3f>*> grads{nullptr};
-    std::unique_ptr<const std::vector<Vec3f>> grads_owner;
+    std::atomic<const UninitializedVector<Vec3f>*> grads{nullptr};
+    std::unique_ptr<const UninitializedVector<Vec3f>> grads_owner;
     // A power of two, 1 unless the field's values would leave the float range
     // (or lose their precision below it); the frame scales transfer-function
     // and isosurface values alike.
