@@ -251,7 +251,7 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     };
 
     // Kept cells.
-    std::vector<uint8_t> keep(static_cast<size_t>(cells), 0);
+    UninitializedVector<uint8_t> keep(static_cast<size_t>(cells));
     parallel_for(cx, threads, 1, [&](int64_t i0, int64_t i1) {
         for (int64_t i = i0; i < i1; ++i)
             for (int64_t j = 0; j < cy; ++j)
@@ -304,14 +304,17 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     if (kept_cells * nt > kMaxTets)
         fail(ErrorKind::InvalidArgument, "the grid would make ", kept_cells * nt, " tets, more than the limit of ",
              kMaxTets, "; crop or resample it");
-    std::vector<int32_t> cell_rank(static_cast<size_t>(cells), -1);
-    std::vector<int64_t> kept_cell(static_cast<size_t>(kept_cells));
+    UninitializedVector<int32_t> cell_rank(static_cast<size_t>(cells));  // a rank, or -1: not kept
+    UninitializedVector<int64_t> kept_cell(static_cast<size_t>(kept_cells));
     parallel_for(nb, threads, 16, [&](int64_t b0, int64_t b1) {
         for (int64_t b = b0; b < b1; ++b) {
             int64_t r = brick_start[b];
             for_brick_cells(b, [&](int64_t i, int64_t j, int64_t k) {
                 const int64_t c = cell_index(i, j, k);
-                if (!keep[c]) return;
+                if (!keep[c]) {
+                    cell_rank[c] = -1;
+                    return;
+                }
                 cell_rank[c] = static_cast<int32_t>(r);
                 kept_cell[r++] = c;
             });

@@ -211,9 +211,11 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
     // which is why meshes with overlaps are left out.)
     const double tol_scale = 1e-6 * m_scale;
     const float pad = 1e-5f * m_scale;  // the BVH boxes' padding (see the constructor)
-    std::vector<uint8_t> final_face(m_faces.size(), 0);
+    // This pass reads no m_next, and each face marks only its own slot.
+    std::atomic<int64_t> final_faces{0};
     parallel_for(static_cast<int64_t>(m_faces.size()), threads, 256, [&](int64_t begin, int64_t end) {
         std::vector<int32_t> stack;
+        int64_t finals = 0;
         for (int64_t i = begin; i < end; ++i) {
             const BoundaryFace& f = m_faces[i];
             const Vec3f pa = m_positions[f.v[0]], pb = m_positions[f.v[1]], pc = m_positions[f.v[2]];
@@ -245,15 +247,13 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
                     stack.push_back(node.index);
                 }
             }
-            final_face[i] = supporting ? 1 : 0;
+            if (!supporting) continue;
+            m_next[4 * face_ref_tet(f.face_ref) + face_ref_face(f.face_ref)] = kBoundaryFinal;
+            ++finals;
         }
+        final_faces += finals;
     });
-    for (size_t i = 0; i < m_faces.size(); ++i) {
-        if (!final_face[i]) continue;
-        const int32_t ref = m_faces[i].face_ref;
-        m_next[4 * face_ref_tet(ref) + face_ref_face(ref)] = kBoundaryFinal;
-        ++m_final_faces;
-    }
+    m_final_faces = final_faces.load();
 }
 
 void PreparedMesh::link_boundary_faces(int threads) {
