@@ -439,7 +439,8 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     for (int parity = 0; parity < 2; ++parity)
         for (int q = 0; q < nt; ++q) tg[parity][q] = template_gradient(templates.tets[parity][q]);
     UninitializedVector<double> acc(static_cast<size_t>(4 * nv));
-    parallel_for(4 * nv, threads, 1 << 16, [&](int64_t a0, int64_t a1) { std::fill(&acc[a0], &acc[a1 - 1] + 1, 0.0); });
+    parallel_for(4 * nv, threads, 1 << 16,
+                 [&](int64_t a0, int64_t a1) { std::fill(acc.data() + a0, acc.data() + a1, 0.0); });
     std::vector<int64_t> of_colour[8];
     for (int64_t b = 0; b < nb; ++b) {
         const int64_t id = bricks[b].second;

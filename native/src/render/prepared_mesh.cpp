@@ -150,7 +150,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     // beyond it, and per tet the XOR of its vertices (kernels/mesh_view.h).
     // Without reordering render tet r is mesh tet r and its four entries are
     // read before they are written: the mesh's adjacency becomes m_next in
-    // place, no second array to fault in and the first to free.
+    // place, with no second array to fault in and none to free after.
     if (options.reorder)
         m_next.resize(static_cast<size_t>(4 * m));
     else
