@@ -375,7 +375,7 @@ static void bvh_is_the_serial_build() {
         const std::vector<BvhNode> expected = serial_face_bvh(expected_faces, positions, 0.01f);
         for (int threads : {1, 2, 0}) {
             UninitializedVector<BoundaryFace> built_faces(faces.begin(), faces.end());
-            const std::vector<BvhNode> built = build_face_bvh(built_faces, positions.data(), 0.01f, threads);
+            const UninitializedVector<BvhNode> built = build_face_bvh(built_faces, positions.data(), 0.01f, threads);
             const bool same_nodes = built.size() == expected.size() &&
                                     std::memcmp(built.data(), expected.data(), built.size() * sizeof(BvhNode)) == 0;
             const bool same_faces =

@@ -32,7 +32,7 @@ struct Builder {
     float pad;
     UninitializedVector<FaceBox> boxes;
     UninitializedVector<int32_t> order;
-    std::vector<BvhNode> nodes;
+    UninitializedVector<BvhNode> nodes;  // each written once, by split
 
     // The union of faces' boxes, and of their centroids.
     struct Bounds {
@@ -121,8 +121,8 @@ struct Builder {
 
 }  // namespace
 
-std::vector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& faces, const Vec3f* positions, float pad,
-                                    int threads) {
+UninitializedVector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& faces, const Vec3f* positions,
+                                            float pad, int threads) {
     Builder b{pad, {}, {}, {}};
     const int32_t n = static_cast<int32_t>(faces.size());
     if (n == 0) return {};

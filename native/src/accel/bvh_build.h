@@ -17,7 +17,7 @@ constexpr int kBvhLeafSize = 4;
 // Reorders `faces` into leaf order and returns the nodes. positions: local
 // vertex positions. Boxes are padded by `pad` so the float slab test stays
 // conservative. The result does not depend on `threads`.
-std::vector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& faces, const Vec3f* positions, float pad,
-                                    int threads);
+UninitializedVector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& faces, const Vec3f* positions,
+                                            float pad, int threads);
 
 }  // namespace tetvol

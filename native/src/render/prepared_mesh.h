@@ -126,7 +126,7 @@ private:
     UninitializedVector<int32_t> m_vertex_xor;  // 1 per render tet
     UninitializedVector<Vec3f> m_positions;
     UninitializedVector<BoundaryFace> m_faces;
-    std::vector<BvhNode> m_nodes;
+    UninitializedVector<BvhNode> m_nodes;
     UninitializedVector<int32_t> m_face_adjacent;  // 3 per boundary face
     std::vector<int32_t> m_tet_order;
     UninitializedVector<int32_t> m_vertex_order;
