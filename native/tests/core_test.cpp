@@ -4,14 +4,19 @@
 // grid, renders a scene of it and checks it against closed forms, and checks the
 // orientation test's antisymmetry and psi's two evaluations against each other;
 // and the hooks that have no Python face: duplicate detection under hash
-// collisions, cancellation of mesh construction, thread requests.
+// collisions, cancellation of mesh construction, thread requests; and that the
+// parallel sort, fold, BVH build and face links give their serial versions'.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
+#include <functional>
 #include <random>
 #include <set>
 #include <thread>
 #include <vector>
 
+#include "accel/bvh_build.h"
 #include "common/errors.h"
 #include "common/parallel.h"
 #include "kernels/psi.h"
@@ -127,7 +132,7 @@ static Exploded exploded_grid(int n) {
     for (double& v : values) v = std::uniform_real_distribution<double>(0, 1)(gen);
     const double m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
     const GridConversion grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, "f", 0, nullptr);
-    const std::vector<int32_t>& tets = grid.mesh->tets();
+    const UninitializedVector<int32_t>& tets = grid.mesh->tets();
     const std::vector<double>& points = grid.mesh->points();
     const std::vector<double>& node_values = grid.mesh->field("f");
     Exploded out;
@@ -150,7 +155,7 @@ static Exploded exploded_grid(int n) {
 
 static void duplicate_detection_does_not_depend_on_hash_collisions() {
     const Exploded e = exploded_grid(7);
-    std::vector<int32_t> reference_tets;
+    UninitializedVector<int32_t> reference_tets;
     MeshReport reference;
     for (int bits : {64, 12, 3, 1, 0}) {
         std::map<std::string, std::vector<double>> fields{{"f", e.values}, {"g", e.values}};
@@ -248,6 +253,183 @@ static void thread_requests_are_capped_and_checked() {
     }
 }
 
+// The parallel sort gives std::sort's order where no two elements are
+// equivalent, on any number of threads.
+static void parallel_sort_is_std_sort() {
+    std::mt19937_64 rng(5);
+    for (int64_t n : {int64_t(10), int64_t(1 << 16) + 7, int64_t(300001)}) {
+        std::vector<std::pair<uint64_t, int32_t>> data(static_cast<size_t>(n));
+        for (int64_t i = 0; i < n; ++i) data[i] = {rng() % 1000, static_cast<int32_t>(i)};  // keys repeat, pairs do not
+        std::shuffle(data.begin(), data.end(), rng);
+        std::vector<std::pair<uint64_t, int32_t>> expected = data;
+        std::sort(expected.begin(), expected.end());
+        for (int threads : {1, 2, 0}) {
+            std::vector<std::pair<uint64_t, int32_t>> sorted = data;
+            parallel_sort(sorted.data(), n, threads, std::less<std::pair<uint64_t, int32_t>>());
+            EXPECT(sorted == expected, "parallel_sort of %lld on %d threads is not std::sort's",
+                   static_cast<long long>(n), threads);
+        }
+    }
+}
+
+// The parallel fold gives the serial one's (the first of equal minima, 0
+// before -0 here) on any number of threads.
+static void parallel_reduce_is_the_serial_fold() {
+    std::vector<double> values(300000, -0.0);
+    values[0] = 0.0;
+    for (size_t i = 1; i < values.size(); i += 7) values[i] = 1.0 + double(i);
+    auto smaller = [](double a, double b) { return std::min(a, b); };
+    for (int threads : {1, 2, 0}) {
+        const double lo = parallel_reduce(static_cast<int64_t>(values.size()), threads, 1000, INFINITY,
+                                          [&](int64_t begin, int64_t end) {
+                                              double l = INFINITY;
+                                              for (int64_t i = begin; i < end; ++i) l = std::min(l, values[i]);
+                                              return l;
+                                          },
+                                          smaller);
+        EXPECT(lo == 0.0 && !std::signbit(lo), "parallel_reduce on %d threads gave %g, not the serial +0", threads, lo);
+    }
+}
+
+// The old serial BVH build (depth-first, a node's faces ordered about its
+// median by std::nth_element): the parallel build must give its tree.
+static std::vector<BvhNode> serial_face_bvh(std::vector<BoundaryFace>& faces, const std::vector<Vec3f>& positions,
+                                            float pad) {
+    struct Box {
+        float lo[3], hi[3], c[3];
+    };
+    const int32_t n = static_cast<int32_t>(faces.size());
+    std::vector<Box> boxes(n);
+    std::vector<int32_t> order(n);
+    for (int32_t i = 0; i < n; ++i) {
+        for (int a = 0; a < 3; ++a) {
+            const float x[3] = {(&positions[faces[i].v[0]].x)[a], (&positions[faces[i].v[1]].x)[a],
+                                (&positions[faces[i].v[2]].x)[a]};
+            boxes[i].lo[a] = std::min({x[0], x[1], x[2]});
+            boxes[i].hi[a] = std::max({x[0], x[1], x[2]});
+            boxes[i].c[a] = (x[0] + x[1] + x[2]) / 3;
+        }
+        order[i] = i;
+    }
+    std::vector<BvhNode> nodes;
+    std::function<int32_t(int32_t, int32_t)> build = [&](int32_t begin, int32_t end) {
+        const int32_t index = static_cast<int32_t>(nodes.size());
+        nodes.emplace_back();
+        BvhNode node;
+        float clo[3] = {3.0e38f, 3.0e38f, 3.0e38f}, chi[3] = {-3.0e38f, -3.0e38f, -3.0e38f};
+        for (int a = 0; a < 3; ++a) {
+            node.lo[a] = 3.0e38f;
+            node.hi[a] = -3.0e38f;
+        }
+        for (int32_t i = begin; i < end; ++i)
+            for (int a = 0; a < 3; ++a) {
+                node.lo[a] = std::min(node.lo[a], boxes[order[i]].lo[a]);
+                node.hi[a] = std::max(node.hi[a], boxes[order[i]].hi[a]);
+                clo[a] = std::min(clo[a], boxes[order[i]].c[a]);
+                chi[a] = std::max(chi[a], boxes[order[i]].c[a]);
+            }
+        for (int a = 0; a < 3; ++a) {
+            node.lo[a] -= pad;
+            node.hi[a] += pad;
+        }
+        if (end - begin <= kBvhLeafSize) {
+            node.index = begin;
+            node.count = end - begin;
+            nodes[index] = node;
+            return index;
+        }
+        int axis = 0;
+        for (int a = 1; a < 3; ++a)
+            if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
+        const int32_t mid = begin + (end - begin) / 2;
+        std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end, [&](int32_t x, int32_t y) {
+            return boxes[x].c[axis] != boxes[y].c[axis] ? boxes[x].c[axis] < boxes[y].c[axis] : x < y;
+        });
+        build(begin, mid);
+        node.index = build(mid, end);
+        node.count = -axis;
+        nodes[index] = node;
+        return index;
+    };
+    build(0, n);
+    std::vector<BoundaryFace> sorted(n);
+    for (int32_t i = 0; i < n; ++i) sorted[i] = faces[order[i]];
+    faces.swap(sorted);
+    return nodes;
+}
+
+static void bvh_is_the_serial_build() {
+    // Faces on a coarse lattice of points, so that many centroids tie and the
+    // index decides; counts that make uneven halves.
+    std::mt19937 rng(11);
+    std::vector<Vec3f> positions;
+    for (int i = 0; i < 4000; ++i)
+        positions.push_back(Vec3f{float(rng() % 23), float(rng() % 17) * 0.5f, float(rng() % 9) * 3.0f});
+    for (int n : {1, 5, 9, 1000, 150001}) {
+        std::vector<BoundaryFace> faces(static_cast<size_t>(n));
+        for (BoundaryFace& f : faces) {
+            for (int j = 0; j < 3; ++j) f.v[j] = static_cast<int32_t>(rng() % positions.size());
+            f.face_ref = static_cast<int32_t>(rng());
+        }
+        std::vector<BoundaryFace> expected_faces = faces;
+        const std::vector<BvhNode> expected = serial_face_bvh(expected_faces, positions, 0.01f);
+        for (int threads : {1, 2, 0}) {
+            UninitializedVector<BoundaryFace> built_faces(faces.begin(), faces.end());
+            const UninitializedVector<BvhNode> built = build_face_bvh(built_faces, positions.data(), 0.01f, threads);
+            const bool same_nodes = built.size() == expected.size() &&
+                                    std::memcmp(built.data(), expected.data(), built.size() * sizeof(BvhNode)) == 0;
+            const bool same_faces =
+                std::memcmp(built_faces.data(), expected_faces.data(), n * sizeof(BoundaryFace)) == 0;
+            EXPECT(same_nodes && same_faces, "BVH of %d faces on %d threads: nodes %s, faces %s", n, threads,
+                   same_nodes ? "same" : "differ", same_faces ? "same" : "differ");
+        }
+    }
+}
+
+// Face links on a boundary with non-manifold edges everywhere (a checkerboard
+// of cells meeting along edges): in each run of one vertex pair the first
+// edge links to the second's face, every other edge to the previous one's,
+// as the serial pairing of sorted edges gave.
+static void face_links_are_the_serial_pairing() {
+    const int n = 31;
+    std::vector<double> values(n * n * n, 1.0);
+    std::vector<uint8_t> mask((n - 1) * (n - 1) * (n - 1));
+    for (int i = 0; i < n - 1; ++i)
+        for (int j = 0; j < n - 1; ++j)
+            for (int k = 0; k < n - 1; ++k) mask[(i * (n - 1) + j) * (n - 1) + k] = (i + j + k) % 2;
+    GridActivity activity;
+    activity.mask = mask.data();
+    const double m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    GeometryOptions options;
+    options.reorder = false;
+    options.conforming = true;
+    PreparedMesh mesh(grid_to_tets(values.data(), n, n, n, m, 6, activity, "f", 0, nullptr).mesh, options);
+    const MeshView view = mesh.view(mesh.field("f", 0));
+    const int64_t nf = view.num_faces;
+    std::vector<std::pair<uint64_t, int32_t>> edges;
+    for (int64_t f = 0; f < nf; ++f)
+        for (int j = 0; j < 3; ++j) {
+            const uint32_t a = static_cast<uint32_t>(view.faces[f].v[j]);
+            const uint32_t b = static_cast<uint32_t>(view.faces[f].v[(j + 1) % 3]);
+            const uint64_t key = a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
+            edges.push_back({key, static_cast<int32_t>(3 * f + j)});
+        }
+    std::sort(edges.begin(), edges.end());
+    std::vector<int32_t> expected(static_cast<size_t>(3 * nf), -1);
+    for (size_t i = 0; i + 1 < edges.size(); ++i) {
+        if (edges[i].first != edges[i + 1].first) continue;
+        const int32_t e0 = edges[i].second, e1 = edges[i + 1].second;
+        if (expected[e0] < 0) expected[e0] = e1 / 3;
+        if (expected[e1] < 0) expected[e1] = e0 / 3;
+    }
+    int64_t shared_by_four = 0;
+    for (size_t i = 0; i + 3 < edges.size(); ++i) shared_by_four += edges[i].first == edges[i + 3].first;
+    EXPECT(nf > 100000 && shared_by_four > 1000, "%lld faces, %lld edges of four faces", static_cast<long long>(nf),
+           static_cast<long long>(shared_by_four));
+    EXPECT(std::equal(expected.begin(), expected.end(), view.face_adjacent),
+           "face links differ from the serial pairing");
+}
+
 int main() {
     constant_box_renders_its_closed_form();
     orientation_is_antisymmetric();
@@ -256,6 +438,10 @@ int main() {
     coincident_points_do_not_depend_on_hash_collisions();
     mesh_construction_is_cancellable();
     thread_requests_are_capped_and_checked();
+    parallel_reduce_is_the_serial_fold();
+    parallel_sort_is_std_sort();
+    bvh_is_the_serial_build();
+    face_links_are_the_serial_pairing();
     std::printf("%s (%d failures)\n", failures ? "FAILED" : "OK", failures);
     return failures ? 1 : 0;
 }

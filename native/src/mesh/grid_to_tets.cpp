@@ -2,6 +2,7 @@
 #include "grid_to_tets.h"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -11,6 +12,7 @@
 #include "../common/errors.h"
 #include "../common/morton.h"
 #include "../common/parallel.h"
+#include "../common/uninitialized_vector.h"
 #include "../common/union_find.h"
 #include "tet_topology.h"
 
@@ -168,23 +170,39 @@ constexpr int kBrick = 8;  // cells per brick side
 // parity, so the eight ranks advance together and first-use order is kept to
 // within a few places; indices left over where a parity has fewer vertices
 // are copies of vertex 0, which no tet uses.
-void number_by_parity(std::vector<int64_t>& vertex_node, std::vector<int32_t>& vertex, int64_t ny, int64_t nz) {
+void number_by_parity(UninitializedVector<int64_t>& vertex_node, UninitializedVector<int32_t>& vertex, int64_t ny,
+                      int64_t nz, int threads) {
     auto parity = [&](int64_t n) {
         return static_cast<int>((((n / (ny * nz)) & 1) << 2) | ((((n / nz) % ny) & 1) << 1) | ((n % nz) & 1));
     };
-    int64_t count[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-    for (int64_t n : vertex_node) ++count[parity(n)];
-    const int64_t most = *std::max_element(count, count + 8);
+    // Each chunk counts its vertices of each parity; their prefix sums are each chunk's first rank.
+    const int64_t n = static_cast<int64_t>(vertex_node.size()), chunk = 1 << 16;
+    const int64_t chunks = (n + chunk - 1) / chunk;
+    std::vector<std::array<int64_t, 8>> first(static_cast<size_t>(chunks + 1), std::array<int64_t, 8>{});
+    parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
+        for (int64_t c = c0; c < c1; ++c)
+            for (int64_t v = c * chunk; v < std::min(n, (c + 1) * chunk); ++v) ++first[c + 1][parity(vertex_node[v])];
+    });
+    for (int64_t c = 0; c < chunks; ++c)
+        for (int p = 0; p < 8; ++p) first[c + 1][p] += first[c][p];
+    const int64_t most = *std::max_element(first[chunks].begin(), first[chunks].end());
     if (8 * most > std::numeric_limits<int32_t>::max())
         fail(ErrorKind::InvalidArgument, "the grid uses more than 2^31 - 1 nodes");
-    std::vector<int64_t> renumbered(static_cast<size_t>(8 * most), vertex_node.empty() ? 0 : vertex_node[0]);
-    int64_t next[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-    for (int64_t n : vertex_node) {
-        const int p = parity(n);
-        const int64_t id = 8 * next[p]++ + p;
-        renumbered[id] = n;
-        vertex[n] = static_cast<int32_t>(id);
-    }
+    UninitializedVector<int64_t> renumbered(static_cast<size_t>(8 * most));
+    parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
+        for (int64_t c = c0; c < c1; ++c) {
+            std::array<int64_t, 8> next = first[c];
+            for (int64_t v = c * chunk; v < std::min(n, (c + 1) * chunk); ++v) {
+                const int64_t node = vertex_node[v];
+                const int p = parity(node);
+                const int64_t id = 8 * next[p]++ + p;
+                renumbered[id] = node;
+                vertex[node] = static_cast<int32_t>(id);
+            }
+        }
+    });
+    for (int p = 0; p < 8; ++p)  // the indices a parity leaves over: copies of vertex 0, used by no tet
+        for (int64_t k = first[chunks][p]; k < most; ++k) renumbered[8 * k + p] = n > 0 ? vertex_node[0] : 0;
     vertex_node.swap(renumbered);
 }
 
@@ -278,7 +296,7 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     };
 
     // Kept cells.
-    std::vector<uint8_t> keep(static_cast<size_t>(cells), 0);
+    UninitializedVector<uint8_t> keep(static_cast<size_t>(cells));
     parallel_for(cx, threads, 1, [&](int64_t i0, int64_t i1) {
         for (int64_t i = i0; i < i1; ++i)
             for (int64_t j = 0; j < cy; ++j)
@@ -331,14 +349,17 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     if (kept_cells * nt > kMaxTets)
         fail(ErrorKind::InvalidArgument, "the grid would make ", kept_cells * nt, " tets, more than the limit of ",
              kMaxTets, "; crop or resample it");
-    std::vector<int32_t> cell_rank(static_cast<size_t>(cells), -1);
-    std::vector<int64_t> kept_cell(static_cast<size_t>(kept_cells));
+    UninitializedVector<int32_t> cell_rank(static_cast<size_t>(cells));  // a rank, or -1: not kept
+    UninitializedVector<int64_t> kept_cell(static_cast<size_t>(kept_cells));
     parallel_for(nb, threads, 16, [&](int64_t b0, int64_t b1) {
         for (int64_t b = b0; b < b1; ++b) {
             int64_t r = brick_start[b];
             for_brick_cells(b, [&](int64_t i, int64_t j, int64_t k) {
                 const int64_t c = cell_index(i, j, k);
-                if (!keep[c]) return;
+                if (!keep[c]) {
+                    cell_rank[c] = -1;
+                    return;
+                }
                 cell_rank[c] = static_cast<int32_t>(r);
                 kept_cell[r++] = c;
             });
@@ -346,25 +367,88 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     });
     stage(0.2);
 
-    // Vertices by first use along the cells.
-    std::vector<int32_t> vertex(static_cast<size_t>(nodes), -1);
-    std::vector<int64_t> vertex_node;
-    vertex_node.reserve(static_cast<size_t>(std::min<int64_t>(nodes, 8 * kept_cells)));
-    for (int64_t r = 0; r < kept_cells; ++r) {
-        const int64_t c = kept_cell[r];
-        const int64_t i = c / (cy * cz), j = (c / cz) % cy, k = c % cz;
-        for (int q = 0; q < 8; ++q) {
-            int32_t& id = vertex[corner_node(i, j, k, q)];
-            if (id >= 0) continue;
-            if (vertex_node.size() >= static_cast<size_t>(std::numeric_limits<int32_t>::max()))
-                fail(ErrorKind::InvalidArgument, "the grid uses more than 2^31 - 1 nodes");
-            id = static_cast<int32_t>(vertex_node.size());
-            vertex_node.push_back(corner_node(i, j, k, q));
+    // Vertices by first use along the cells, numbered as a serial pass over
+    // the ranks and each cell's corners would number them: a node's first
+    // user is the kept cell of smallest rank around it, and each brick (a run
+    // of ranks) numbers the nodes it uses first, in rank and corner order,
+    // from the count of the bricks before it. Rounds of about 2^20 nodes or
+    // cells poll between them, at least as often as the serial pass did
+    // (every 2^20 kept cells).
+    constexpr int64_t kRound = 1 << 20;
+    auto in_rounds = [&](int64_t n, int64_t round, double from, double to, auto&& body) {
+        for (int64_t begin = 0; begin < n; begin += round) {
+            const int64_t end = std::min(n, begin + round);
+            body(begin, end);
+            if (end < n) stage(from + (to - from) * double(end) / double(n));
         }
-        if ((r & 0xfffff) == 0xfffff) stage(0.2 + 0.1 * r / kept_cells);
-    }
-    const int64_t used_vertices = static_cast<int64_t>(vertex_node.size());
-    if (trilinear) number_by_parity(vertex_node, vertex, ny, nz);
+    };
+    UninitializedVector<int32_t> first_user(static_cast<size_t>(nodes));  // a rank, or -1: no kept cell
+    UninitializedVector<int32_t> vertex(static_cast<size_t>(nodes));      // a vertex, or -1: unused
+    in_rounds(nx, std::max<int64_t>(1, kRound / (ny * nz)), 0.2, 0.22, [&](int64_t i0, int64_t i1) {
+        parallel_for(i1 - i0, threads, 1, [&](int64_t a, int64_t b) {
+            for (int64_t i = i0 + a; i < i0 + b; ++i)
+                for (int64_t j = 0; j < ny; ++j) {
+                    // The rows of cells around the nodes (i, j, *); as unsigned a rank
+                    // of -1 (not kept) is the largest, so a minimum of -1 says none.
+                    const uint32_t* rows[4] = {};
+                    int count = 0;
+                    for (int64_t ci = std::max<int64_t>(i - 1, 0); ci <= std::min(i, cx - 1); ++ci)
+                        for (int64_t cj = std::max<int64_t>(j - 1, 0); cj <= std::min(j, cy - 1); ++cj)
+                            rows[count++] = reinterpret_cast<const uint32_t*>(&cell_rank[cell_index(ci, cj, 0)]);
+                    int32_t* first_row = &first_user[node(i, j, 0)];
+                    int32_t* vertex_row = &vertex[node(i, j, 0)];
+                    for (int64_t k = 0; k < nz; ++k) {
+                        uint32_t first = std::numeric_limits<uint32_t>::max();
+                        for (int row = 0; row < count; ++row) {
+                            if (k > 0) first = std::min(first, rows[row][k - 1]);
+                            if (k < cz) first = std::min(first, rows[row][k]);
+                        }
+                        first_row[k] = static_cast<int32_t>(first);
+                        vertex_row[k] = -1;
+                    }
+                }
+        });
+    });
+    int64_t corner_step[8];  // node index offset of each corner
+    for (int q = 0; q < 8; ++q) corner_step[q] = corner_node(0, 0, 0, q);
+    auto for_first_uses = [&](int64_t brick, auto&& visit) {
+        int64_t r = brick_start[brick];
+        for_brick_cells(brick, [&](int64_t i, int64_t j, int64_t k) {
+            if (!keep[cell_index(i, j, k)]) return;
+            const int64_t base = node(i, j, k);
+            for (int q = 0; q < 8; ++q)
+                if (first_user[base + corner_step[q]] == r) visit(base + corner_step[q]);
+            ++r;
+        });
+    };
+    std::vector<int64_t> brick_first(static_cast<size_t>(nb + 1), 0);  // each brick's first vertex
+    UninitializedVector<int64_t> vertex_node(static_cast<size_t>(std::min<int64_t>(nodes, 8 * kept_cells)));
+    const int64_t bricks_per_round = kRound / (kBrick * kBrick * kBrick);
+    in_rounds(nb, bricks_per_round, 0.22, 0.3, [&](int64_t b0, int64_t b1) {
+        parallel_for(b1 - b0, threads, 16, [&](int64_t a, int64_t b) {
+            for (int64_t brick = b0 + a; brick < b0 + b; ++brick) {
+                int64_t count = 0;
+                for_first_uses(brick, [&](int64_t) { ++count; });
+                brick_first[brick + 1] = count;
+            }
+        });
+        for (int64_t brick = b0; brick < b1; ++brick) brick_first[brick + 1] += brick_first[brick];
+        if (brick_first[b1] > std::numeric_limits<int32_t>::max())
+            fail(ErrorKind::InvalidArgument, "the grid uses more than 2^31 - 1 nodes");
+        parallel_for(b1 - b0, threads, 16, [&](int64_t a, int64_t b) {
+            for (int64_t brick = b0 + a; brick < b0 + b; ++brick) {
+                int64_t id = brick_first[brick];
+                for_first_uses(brick, [&](int64_t n) {
+                    vertex[n] = static_cast<int32_t>(id);
+                    vertex_node[id++] = n;
+                });
+            }
+        });
+    });
+    const int64_t used_vertices = brick_first[nb];
+    vertex_node.resize(static_cast<size_t>(used_vertices));
+    UninitializedVector<int32_t>().swap(first_user);
+    if (trilinear) number_by_parity(vertex_node, vertex, ny, nz, threads);
     const int64_t nv = static_cast<int64_t>(vertex_node.size());
     stage(0.3);
 
@@ -405,7 +489,9 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     TemplateGradient tg[2][6];
     for (int parity = 0; parity < 2; ++parity)
         for (int q = 0; q < nt; ++q) tg[parity][q] = template_gradient(templates.tets[parity][q]);
-    std::vector<double> acc(static_cast<size_t>(4 * nv), 0.0);
+    UninitializedVector<double> acc(static_cast<size_t>(4 * nv));
+    parallel_for(4 * nv, threads, 1 << 16,
+                 [&](int64_t a0, int64_t a1) { std::fill(acc.data() + a0, acc.data() + a1, 0.0); });
     std::vector<int64_t> of_colour[8];
     for (int64_t b = 0; b < nb; ++b) {
         const int64_t id = bricks[b].second;
@@ -478,19 +564,22 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
                 const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
                 inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
             }
-        std::vector<double>& grads = parts.gradients[field];
-        grads.assign(static_cast<size_t>(3 * nv), 0.0);
+        UninitializedVector<double>& grads = parts.gradients[field];
+        grads.resize(static_cast<size_t>(3 * nv));
         parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
             for (int64_t v = v0; v < v1; ++v) {
                 const double* s = &acc[4 * v];
-                if (!(s[3] > 0)) continue;
+                if (!(s[3] > 0)) {
+                    grads[3 * v] = grads[3 * v + 1] = grads[3 * v + 2] = 0.0;
+                    continue;
+                }
                 const double gi[3] = {s[0] / s[3], s[1] / s[3], s[2] / s[3]};
                 for (int r = 0; r < 3; ++r)
                     grads[3 * v + r] = inv_t[r][0] * gi[0] + inv_t[r][1] * gi[1] + inv_t[r][2] * gi[2];
             }
         });
     }
-    acc = std::vector<double>();
+    UninitializedVector<double>().swap(acc);
     stage(0.5);
 
     // Tets and their neighbours, by cell rank.
@@ -567,18 +656,27 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     report.boundary_faces = static_cast<int64_t>(parts.boundary.size());
     report.interior_faces = (4 * num_tets - report.boundary_faces) / 2;
     {
-        UnionFind cells_uf(kept_cells);
-        for (int64_t r = 0; r < kept_cells; ++r) {
-            const int64_t c = kept_cell[r];
-            const int64_t i = c / (cy * cz), j = (c / cz) % cy, k = c % cz;
-            if (i + 1 < cx && cell_rank[cell_index(i + 1, j, k)] >= 0)
-                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i + 1, j, k)]);
-            if (j + 1 < cy && cell_rank[cell_index(i, j + 1, k)] >= 0)
-                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j + 1, k)]);
-            if (k + 1 < cz && cell_rank[cell_index(i, j, k + 1)] >= 0)
-                cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j, k + 1)]);
-        }
-        for (int64_t r = 0; r < kept_cells; ++r) report.components += cells_uf.find(static_cast<int32_t>(r)) == r;
+        ConcurrentUnionFind cells_uf(kept_cells);
+        parallel_for(kept_cells, threads, 1 << 16, [&](int64_t r0, int64_t r1) { cells_uf.init(r0, r1); });
+        parallel_for(kept_cells, threads, 1 << 14, [&](int64_t r0, int64_t r1) {
+            for (int64_t r = r0; r < r1; ++r) {
+                const int64_t c = kept_cell[r];
+                const int64_t i = c / (cy * cz), j = (c / cz) % cy, k = c % cz;
+                if (i + 1 < cx && cell_rank[cell_index(i + 1, j, k)] >= 0)
+                    cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i + 1, j, k)]);
+                if (j + 1 < cy && cell_rank[cell_index(i, j + 1, k)] >= 0)
+                    cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j + 1, k)]);
+                if (k + 1 < cz && cell_rank[cell_index(i, j, k + 1)] >= 0)
+                    cells_uf.unite(static_cast<int32_t>(r), cell_rank[cell_index(i, j, k + 1)]);
+            }
+        });
+        std::atomic<int64_t> components{0};
+        parallel_for(kept_cells, threads, 1 << 16, [&](int64_t r0, int64_t r1) {
+            int64_t roots = 0;
+            for (int64_t r = r0; r < r1; ++r) roots += cells_uf.find(static_cast<int32_t>(r)) == r;
+            components += roots;
+        });
+        report.components = components.load();
     }
     {
         // Each template's quality in the world, for the cells that use it.
@@ -613,12 +711,22 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         }
     }
     {
-        Vec3d lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
-        for (int64_t v = 0; v < nv; ++v) {
-            const double* p = &parts.points[3 * v];
-            lo = Vec3d{std::min(lo.x, p[0]), std::min(lo.y, p[1]), std::min(lo.z, p[2])};
-            hi = Vec3d{std::max(hi.x, p[0]), std::max(hi.y, p[1]), std::max(hi.z, p[2])};
-        }
+        using Box = std::pair<Vec3d, Vec3d>;  // lo, hi
+        auto join = [](const Box& a, const Box& b) {
+            const Vec3d &l = a.first, &h = a.second, &bl = b.first, &bh = b.second;
+            return Box{Vec3d{std::min(l.x, bl.x), std::min(l.y, bl.y), std::min(l.z, bl.z)},
+                       Vec3d{std::max(h.x, bh.x), std::max(h.y, bh.y), std::max(h.z, bh.z)}};
+        };
+        const Box empty{Vec3d{INFINITY, INFINITY, INFINITY}, Vec3d{-INFINITY, -INFINITY, -INFINITY}};
+        const Box bounds = parallel_reduce(nv, threads, 1 << 16, empty, [&](int64_t v0, int64_t v1) {
+            Box box = empty;
+            for (int64_t v = v0; v < v1; ++v) {
+                const Vec3d p{parts.points[3 * v], parts.points[3 * v + 1], parts.points[3 * v + 2]};
+                box = join(box, Box{p, p});
+            }
+            return box;
+        }, join);
+        Vec3d lo = bounds.first, hi = bounds.second;
         if (nv == 0) lo = hi = Vec3d{0, 0, 0};
         report.bounds_min = lo;
         report.bounds_max = hi;
@@ -633,8 +741,8 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
 
 namespace tetvol {
 
-std::vector<double> grid_node_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m,
-                                        const int64_t* nodes, int64_t count, int threads) {
+UninitializedVector<double> grid_node_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz,
+                                                const double* m, const int64_t* nodes, int64_t count, int threads) {
     const double det_m = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
                          m[2] * (m[4] * m[9] - m[5] * m[8]);
     const double a[3][3] = {{m[0], m[1], m[2]}, {m[4], m[5], m[6]}, {m[8], m[9], m[10]}};
@@ -644,7 +752,7 @@ std::vector<double> grid_node_gradients(const double* values, int64_t nx, int64_
             const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
             inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
         }
-    std::vector<double> out(static_cast<size_t>(3 * count), 0.0);
+    UninitializedVector<double> out(static_cast<size_t>(3 * count));  // each written below
     parallel_for(count, threads, 1 << 12, [&](int64_t v0, int64_t v1) {
         for (int64_t v = v0; v < v1; ++v) {
             const int64_t n = nodes[v];

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "../common/uninitialized_vector.h"
 #include "../common/vec.h"
 
 namespace tetvol {
@@ -72,11 +73,11 @@ struct GridCells {
 // a report that says so.
 struct TetMeshParts {
     std::vector<double> points;
-    std::vector<int32_t> tets;
-    std::vector<int32_t> neighbors;
+    UninitializedVector<int32_t> tets;
+    UninitializedVector<int32_t> neighbors;
     std::vector<int32_t> boundary;
     std::map<std::string, std::vector<double>> fields;
-    std::map<std::string, std::vector<double>> gradients;
+    std::map<std::string, UninitializedVector<double>> gradients;
     MeshReport report;
     GridCells grid_cells;
 };
@@ -93,7 +94,7 @@ public:
     // cell field, not both.
     TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_tets,
             std::map<std::string, std::vector<double>> fields, const MeshOptions& options,
-            std::map<std::string, std::vector<double>> gradients = {},
+            std::map<std::string, UninitializedVector<double>> gradients = {},
             std::map<std::string, std::vector<double>> cell_fields = {});
 
     // Takes parts as they are (see TetMeshParts); construction_seconds: the maker's time.
@@ -102,12 +103,18 @@ public:
     int64_t num_points() const { return static_cast<int64_t>(m_points.size() / 3); }
     int64_t num_tets() const { return static_cast<int64_t>(m_tets.size() / 4); }
     const std::vector<double>& points() const { return m_points; }
-    const std::vector<int32_t>& tets() const { return m_tets; }
+    const UninitializedVector<int32_t>& tets() const { return m_tets; }
     // neighbors()[4*t + k]: face reference across face k of tet t, or kNoNeighbor.
     // Held until the render arrays are built from it (PreparedMesh, which
-    // holds the same adjacency in its own form and can give it back).
-    const std::vector<int32_t>& neighbors() const { return m_neighbors; }
-    void release_neighbors() { std::vector<int32_t>().swap(m_neighbors); }
+    // holds the same adjacency in its own form and can give it back): it is
+    // released, or taken to be rewritten in place.
+    const UninitializedVector<int32_t>& neighbors() const { return m_neighbors; }
+    void release_neighbors() { UninitializedVector<int32_t>().swap(m_neighbors); }
+    UninitializedVector<int32_t> take_neighbors() {
+        UninitializedVector<int32_t> taken;
+        taken.swap(m_neighbors);
+        return taken;
+    }
     const std::map<std::string, std::vector<double>>& fields() const { return m_fields; }
     // A point field; raises naming the mesh's fields (of both kinds) if there is none of that name.
     const std::vector<double>& field(const std::string& name) const;
@@ -117,7 +124,7 @@ public:
     // Raises unless `name` is a point or a cell field; returns whether it is a cell field.
     bool require_field(const std::string& name) const;
     // Precomputed vertex gradients of a field, or nullptr.
-    const std::vector<double>* given_gradients(const std::string& name) const;
+    const UninitializedVector<double>* given_gradients(const std::string& name) const;
     const MeshReport& report() const { return m_report; }
     MeshReport& report() { return m_report; }
     // Boundary faces as face references (tet << 2 | face), sorted.
@@ -145,12 +152,12 @@ private:
     void count_used_points(Canceller& cancel);
 
     std::vector<double> m_points;
-    std::vector<int32_t> m_tets;
-    std::vector<int32_t> m_neighbors;
+    UninitializedVector<int32_t> m_tets;
+    UninitializedVector<int32_t> m_neighbors;
     std::vector<int32_t> m_boundary;
     std::vector<uint8_t> m_flat;  // 1 for zero-volume tets
     std::map<std::string, std::vector<double>> m_fields;
-    std::map<std::string, std::vector<double>> m_gradients;
+    std::map<std::string, UninitializedVector<double>> m_gradients;
     std::map<std::string, std::vector<double>> m_cell_fields;
     MeshReport m_report;
     GridCells m_grid_cells;

@@ -46,7 +46,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     const int64_t m = mesh.num_tets();
     const int64_t n = mesh.num_points();
     const std::vector<double>& points = mesh.points();
-    const std::vector<int32_t>& tets = mesh.tets();
+    const UninitializedVector<int32_t>& tets = mesh.tets();
     m_origin = (report.bounds_min + report.bounds_max) * 0.5;
     const double diagonal = length(report.bounds_max - report.bounds_min);
     m_unit = diagonal > 0.0 && std::isfinite(diagonal) ? std::ldexp(1.0, -std::ilogb(diagonal)) : 1.0;
@@ -92,10 +92,18 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     }
 
     // Vertex order: first use along the tet order (or the mesh's own order).
-    m_point_to_vertex.assign(static_cast<size_t>(n), -1);
-    m_vertex_order.clear();
-    m_vertex_order.reserve(static_cast<size_t>(report.used_points));
-    if (options.reorder) {
+    if (!options.reorder && (report.used_points == n || cells.tets_per_cell > 0)) {
+        // Every point used (a grid's mesh), or a grid's trilinear cells, whose numbering carries each
+        // vertex's parity (GridCells; the few fill points no tet uses included): the mesh's own numbering.
+        m_point_to_vertex.resize(static_cast<size_t>(n));
+        m_vertex_order.resize(static_cast<size_t>(n));
+        parallel_for(n, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+            for (int64_t p = begin; p < end; ++p)
+                m_point_to_vertex[p] = m_vertex_order[p] = static_cast<int32_t>(p);
+        });
+    } else if (options.reorder) {
+        m_point_to_vertex.assign(static_cast<size_t>(n), -1);
+        m_vertex_order.reserve(static_cast<size_t>(report.used_points));
         for (int64_t r = 0; r < m; ++r)
             for (int i = 0; i < 4; ++i) {
                 const int32_t p = tets[4 * mesh_tet(r) + i];
@@ -104,11 +112,9 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
                     m_vertex_order.push_back(p);
                 }
             }
-    } else if (cells.tets_per_cell > 0) {
-        // A grid's cells: the numbering carries each vertex's parity (GridCells), unused points included.
-        m_vertex_order.resize(static_cast<size_t>(n));
-        for (int64_t p = 0; p < n; ++p) m_point_to_vertex[p] = m_vertex_order[p] = static_cast<int32_t>(p);
     } else {
+        m_point_to_vertex.assign(static_cast<size_t>(n), -1);
+        m_vertex_order.reserve(static_cast<size_t>(report.used_points));
         std::vector<uint8_t> used(static_cast<size_t>(n), 0);
         for (int32_t p : tets) used[p] = 1;
         for (int64_t p = 0; p < n; ++p)
@@ -120,14 +126,25 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     stage(0.2);
     const int64_t nv = static_cast<int64_t>(m_vertex_order.size());
     m_positions.resize(static_cast<size_t>(nv));
-    Vec3f lo_f{3.0e38f, 3.0e38f, 3.0e38f}, hi_f{-3.0e38f, -3.0e38f, -3.0e38f};
-    for (int64_t v = 0; v < nv; ++v) {
-        const double* p = &points[3 * m_vertex_order[v]];
-        const Vec3f q = to_float((Vec3d{p[0], p[1], p[2]} - m_origin) * m_unit);
-        m_positions[v] = q;
-        lo_f = Vec3f{std::min(lo_f.x, q.x), std::min(lo_f.y, q.y), std::min(lo_f.z, q.z)};
-        hi_f = Vec3f{std::max(hi_f.x, q.x), std::max(hi_f.y, q.y), std::max(hi_f.z, q.z)};
-    }
+    struct Box {
+        Vec3f lo, hi;
+    };
+    auto join = [](const Box& a, const Box& b) {
+        return Box{Vec3f{std::min(a.lo.x, b.lo.x), std::min(a.lo.y, b.lo.y), std::min(a.lo.z, b.lo.z)},
+                   Vec3f{std::max(a.hi.x, b.hi.x), std::max(a.hi.y, b.hi.y), std::max(a.hi.z, b.hi.z)}};
+    };
+    const Box empty{Vec3f{3.0e38f, 3.0e38f, 3.0e38f}, Vec3f{-3.0e38f, -3.0e38f, -3.0e38f}};
+    const Box bounds = parallel_reduce(nv, threads, 1 << 16, empty, [&](int64_t begin, int64_t end) {
+        Box box = empty;
+        for (int64_t v = begin; v < end; ++v) {
+            const double* p = &points[3 * m_vertex_order[v]];
+            const Vec3f q = to_float((Vec3d{p[0], p[1], p[2]} - m_origin) * m_unit);
+            m_positions[v] = q;
+            box = join(box, Box{q, q});
+        }
+        return box;
+    }, join);
+    Vec3f lo_f = bounds.lo, hi_f = bounds.hi;
     if (nv == 0) lo_f = hi_f = Vec3f{0, 0, 0};
     m_tets_per_cell = cells.tets_per_cell;
     m_lo = lo_f;
@@ -137,8 +154,14 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
 
     // Topology: per face, in the rank order of the opposite vertex, the tet
     // beyond it, and per tet the XOR of its vertices (kernels/mesh_view.h).
-    const std::vector<int32_t>& neighbors = mesh.neighbors();
-    m_next.resize(static_cast<size_t>(4 * m));
+    // Without reordering render tet r is mesh tet r and its four entries are
+    // read before they are written: the mesh's adjacency becomes m_next in
+    // place, with no second array to fault in and none to free after.
+    if (options.reorder)
+        m_next.resize(static_cast<size_t>(4 * m));
+    else
+        m_next = m_owned->take_neighbors();
+    const int32_t* neighbors = options.reorder ? mesh.neighbors().data() : m_next.data();
     m_vertex_xor.resize(static_cast<size_t>(m));
     // Without reordering (and every point used) render and mesh numbering are one.
     const bool same_numbering = !options.reorder && static_cast<int64_t>(m_vertex_order.size()) == n;
@@ -151,12 +174,11 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
             else
                 tet_vertices(r, ids);
             m_vertex_xor[r] = ids[0] ^ ids[1] ^ ids[2] ^ ids[3];
-            for (int k = 0; k < 4; ++k) {
-                const int32_t ref = neighbors[4 * t + k];
-                int32_t other = kNoNeighbor;
-                if (ref != kNoNeighbor) other = render_tet(face_ref_tet(ref));
-                m_next[4 * r + vertex_rank(ids, k)] = other;
-            }
+            int32_t refs[4];
+            for (int k = 0; k < 4; ++k) refs[k] = neighbors[4 * t + k];
+            for (int k = 0; k < 4; ++k)
+                m_next[4 * r + vertex_rank(ids, k)] =
+                    refs[k] == kNoNeighbor ? kNoNeighbor : render_tet(face_ref_tet(refs[k]));
         }
     });
 
@@ -164,18 +186,20 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     // Boundary faces in outward order, then the BVH over them.
     const std::vector<int32_t>& boundary = mesh.boundary_faces();
     m_faces.resize(boundary.size());
-    for (size_t i = 0; i < boundary.size(); ++i) {
-        const int32_t r = render_tet(face_ref_tet(boundary[i]));
-        const int k = face_ref_face(boundary[i]);
-        int32_t ids[4];
-        tet_vertices(r, ids);
-        BoundaryFace& f = m_faces[i];
-        for (int j = 0; j < 3; ++j) f.v[j] = ids[tet_face_vertex(k, j)];
-        f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
-    }
-    m_nodes = build_face_bvh(m_faces, m_positions, 1e-5f * m_scale);
+    parallel_for(static_cast<int64_t>(boundary.size()), threads, 1 << 14, [&](int64_t begin, int64_t end) {
+        for (int64_t i = begin; i < end; ++i) {
+            const int32_t r = render_tet(face_ref_tet(boundary[i]));
+            const int k = face_ref_face(boundary[i]);
+            int32_t ids[4];
+            tet_vertices(r, ids);
+            BoundaryFace& f = m_faces[i];
+            for (int j = 0; j < 3; ++j) f.v[j] = ids[tet_face_vertex(k, j)];
+            f.face_ref = pack_face_ref(r, vertex_rank(ids, k));
+        }
+    });
+    m_nodes = build_face_bvh(m_faces, m_positions.data(), 1e-5f * m_scale, threads);
     stage(0.8);
-    link_boundary_faces();
+    link_boundary_faces(threads);
     if (!options.conforming) count_hanging_faces(threads);
     stage(0.82);
     if (report.inconsistent_neighbors == 0) mark_final_boundary_faces(threads);
@@ -193,9 +217,11 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
     // which is why meshes with overlaps are left out.)
     const double tol_scale = 1e-6 * m_scale;
     const float pad = 1e-5f * m_scale;  // the BVH boxes' padding (see the constructor)
-    std::vector<uint8_t> final_face(m_faces.size(), 0);
+    // This pass reads no m_next, and each face marks only its own slot.
+    std::atomic<int64_t> final_faces{0};
     parallel_for(static_cast<int64_t>(m_faces.size()), threads, 256, [&](int64_t begin, int64_t end) {
         std::vector<int32_t> stack;
+        int64_t finals = 0;
         for (int64_t i = begin; i < end; ++i) {
             const BoundaryFace& f = m_faces[i];
             const Vec3f pa = m_positions[f.v[0]], pb = m_positions[f.v[1]], pc = m_positions[f.v[2]];
@@ -227,40 +253,51 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
                     stack.push_back(node.index);
                 }
             }
-            final_face[i] = supporting ? 1 : 0;
+            if (!supporting) continue;
+            m_next[4 * face_ref_tet(f.face_ref) + face_ref_face(f.face_ref)] = kBoundaryFinal;
+            ++finals;
         }
+        final_faces += finals;
     });
-    for (size_t i = 0; i < m_faces.size(); ++i) {
-        if (!final_face[i]) continue;
-        const int32_t ref = m_faces[i].face_ref;
-        m_next[4 * face_ref_tet(ref) + face_ref_face(ref)] = kBoundaryFinal;
-        ++m_final_faces;
-    }
+    m_final_faces = final_faces.load();
 }
 
-void PreparedMesh::link_boundary_faces() {
+void PreparedMesh::link_boundary_faces(int threads) {
     // Boundary faces across each edge, for the entry query's walk from the
     // previous ray's face (kernels/boundary_query.h). Edges are matched by
     // their sorted vertex pair; where more than two faces share an edge (a
     // non-manifold boundary) the link is only one of them, which is fine
-    // for a hint.
+    // for a hint: in each run of one pair (by edge index) the first edge
+    // links to the second's face, every other edge to the previous one's.
+    struct Edge {
+        uint64_t key;  // the vertex pair
+        int32_t edge;  // 3 face + j
+    };
     const int64_t nf = static_cast<int64_t>(m_faces.size());
-    std::vector<std::pair<uint64_t, int32_t>> edges(static_cast<size_t>(3 * nf));
-    for (int64_t f = 0; f < nf; ++f)
-        for (int j = 0; j < 3; ++j) {
-            const uint32_t a = static_cast<uint32_t>(m_faces[f].v[j]);
-            const uint32_t b = static_cast<uint32_t>(m_faces[f].v[j == 2 ? 0 : j + 1]);
-            const uint64_t key = a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
-            edges[3 * f + j] = {key, static_cast<int32_t>(3 * f + j)};
+    UninitializedVector<Edge> edges(static_cast<size_t>(3 * nf));
+    parallel_for(nf, threads, 1 << 14, [&](int64_t begin, int64_t end) {
+        for (int64_t f = begin; f < end; ++f)
+            for (int j = 0; j < 3; ++j) {
+                const uint32_t a = static_cast<uint32_t>(m_faces[f].v[j]);
+                const uint32_t b = static_cast<uint32_t>(m_faces[f].v[j == 2 ? 0 : j + 1]);
+                const uint64_t key = a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
+                edges[3 * f + j] = Edge{key, static_cast<int32_t>(3 * f + j)};
+            }
+    });
+    parallel_sort(edges.data(), 3 * nf, threads,
+                  [](const Edge& x, const Edge& y) { return x.key != y.key ? x.key < y.key : x.edge < y.edge; });
+    m_face_adjacent.resize(static_cast<size_t>(3 * nf));
+    parallel_for(3 * nf, threads, 1 << 15, [&](int64_t begin, int64_t end) {
+        for (int64_t i = begin; i < end; ++i) {
+            const uint64_t key = edges[i].key;
+            int32_t link = -1;
+            if (i > 0 && edges[i - 1].key == key)
+                link = edges[i - 1].edge / 3;
+            else if (i + 1 < 3 * nf && edges[i + 1].key == key)
+                link = edges[i + 1].edge / 3;
+            m_face_adjacent[edges[i].edge] = link;
         }
-    std::sort(edges.begin(), edges.end());
-    m_face_adjacent.assign(static_cast<size_t>(3 * nf), -1);
-    for (size_t i = 0; i + 1 < edges.size(); ++i) {
-        if (edges[i].first != edges[i + 1].first) continue;
-        const int32_t e0 = edges[i].second, e1 = edges[i + 1].second;
-        if (m_face_adjacent[e0] < 0) m_face_adjacent[e0] = e1 / 3;
-        if (m_face_adjacent[e1] < 0) m_face_adjacent[e1] = e0 / 3;
-    }
+    });
 }
 
 void PreparedMesh::count_hanging_faces(int threads) {
@@ -306,13 +343,19 @@ void PreparedMesh::count_hanging_faces(int threads) {
 // The range of the n values value(i) (used vertices', or tets') and the power of two that keeps them in
 // float range (PreparedField::value_scale).
 template <class Value>
-static void set_value_range(PreparedField& field, int64_t n, Value value) {
-    double lo = n > 0 ? std::numeric_limits<double>::infinity() : 0.0;
-    double hi = n > 0 ? -std::numeric_limits<double>::infinity() : 0.0;
-    for (int64_t i = 0; i < n; ++i) {
-        lo = std::min(lo, value(i));
-        hi = std::max(hi, value(i));
-    }
+static void set_value_range(PreparedField& field, int64_t n, int threads, Value value) {
+    using Range = std::pair<double, double>;
+    auto join = [](const Range& a, const Range& b) {
+        return Range{std::min(a.first, b.first), std::max(a.second, b.second)};
+    };
+    const Range empty{std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()};
+    auto chunk = [&](int64_t begin, int64_t end) {
+        Range r = empty;
+        for (int64_t i = begin; i < end; ++i) r = join(r, Range{value(i), value(i)});
+        return r;
+    };
+    const Range range = n == 0 ? Range{0.0, 0.0} : parallel_reduce(n, threads, 1 << 16, empty, chunk, join);
+    const double lo = range.first, hi = range.second;
     field.min_value = lo;
     field.max_value = hi;
     field.value_scale = float_safe_scale(std::max(std::abs(lo), std::abs(hi)));
@@ -331,7 +374,7 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
         built = true;
         auto prepared = std::make_unique<PreparedField>();
         prepared->verts.resize(static_cast<size_t>(nv));
-        set_value_range(*prepared, nv, [&](int64_t v) { return values[m_vertex_order[v]]; });
+        set_value_range(*prepared, nv, threads, [&](int64_t v) { return values[m_vertex_order[v]]; });
         const double scale = prepared->value_scale;
         PreparedField& out = *prepared;
         parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
@@ -346,23 +389,29 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
     PreparedField& field = *slot;
     if (with_gradients && !field.grads.load(std::memory_order_acquire)) {
         built = true;
-        const std::vector<double>* given = m_mesh.given_gradients(name);
+        const UninitializedVector<double>* given = m_mesh.given_gradients(name);
         const std::vector<double> computed =
             given ? std::vector<double>()
                   : vertex_gradients(m_mesh.points().data(), m_mesh.num_points(), m_mesh.tets().data(),
                                      m_mesh.num_tets(), values.data(), threads);
-        const std::vector<double>& grads = given ? *given : computed;
-        double largest = 0.0;
-        for (int64_t v = 0; v < nv; ++v) {
-            const double* g = &grads[3 * m_vertex_order[v]];
-            largest = std::max({largest, std::abs(g[0]), std::abs(g[1]), std::abs(g[2])});
-        }
+        const double* grads = given ? given->data() : computed.data();
+        auto larger = [](double a, double b) { return std::max(a, b); };
+        const double largest = parallel_reduce(nv, threads, 1 << 16, 0.0, [&](int64_t begin, int64_t end) {
+            double l = 0.0;
+            for (int64_t v = begin; v < end; ++v) {
+                const double* g = &grads[3 * m_vertex_order[v]];
+                l = std::max({l, std::abs(g[0]), std::abs(g[1]), std::abs(g[2])});
+            }
+            return l;
+        }, larger);
         const double grad_scale = float_safe_scale(largest);
-        auto out = std::make_unique<std::vector<Vec3f>>(static_cast<size_t>(nv));
-        for (int64_t v = 0; v < nv; ++v) {
-            const double* g = &grads[3 * m_vertex_order[v]];
-            (*out)[v] = to_float(Vec3d{g[0], g[1], g[2]} * grad_scale);
-        }
+        auto out = std::make_unique<UninitializedVector<Vec3f>>(static_cast<size_t>(nv));
+        parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+            for (int64_t v = begin; v < end; ++v) {
+                const double* g = &grads[3 * m_vertex_order[v]];
+                (*out)[v] = to_float(Vec3d{g[0], g[1], g[2]} * grad_scale);
+            }
+        });
         field.grads.store(out.get(), std::memory_order_release);
         field.grads_owner = std::move(out);
     }
@@ -378,9 +427,9 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
 // (kernels/trilinear_segment.h): its corners, found through its tets, are
 // indexed by their parity c = 4 x + 2 y + z, which is their coordinate there.
 void PreparedMesh::build_cell_bubble(const std::vector<double>& values, double scale, int threads,
-                                     std::vector<Vec4f>& out) const {
+                                     UninitializedVector<Vec4f>& out) const {
     const GridCells& cells = m_mesh.grid_cells();
-    const std::vector<int32_t>& tets = m_mesh.tets();
+    const auto& tets = m_mesh.tets();
     const int64_t per = cells.tets_per_cell;
     out.resize(static_cast<size_t>(cells.num_cells));
     parallel_for(cells.num_cells, threads, 1 << 14, [&](int64_t begin, int64_t end) {
@@ -411,7 +460,7 @@ const PreparedField& PreparedMesh::cell_field(const std::string& name, int threa
     const std::vector<double>& values = *m_mesh.cell_field(name);
     const int64_t nv = num_verts(), nt = num_tets();
     auto prepared = std::make_unique<PreparedField>();
-    set_value_range(*prepared, nt, [&](int64_t t) { return values[t]; });
+    set_value_range(*prepared, nt, threads, [&](int64_t t) { return values[t]; });
     const double scale = prepared->value_scale;
     PreparedField& out = *prepared;
     out.verts.resize(static_cast<size_t>(nv));
@@ -447,7 +496,7 @@ const DeviceMesh& PreparedMesh::device_field(const std::string& name, const Mesh
 
 std::vector<int32_t> PreparedMesh::mesh_neighbors(int threads) const {
     const int64_t m = num_tets();
-    const std::vector<int32_t>& tets = m_mesh.tets();
+    const UninitializedVector<int32_t>& tets = m_mesh.tets();
     std::vector<int32_t> out(static_cast<size_t>(4 * m));
     parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
         for (int64_t t = begin; t < end; ++t) {
@@ -489,7 +538,7 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     v.vertex_xor = m_vertex_xor.data();
     v.num_tets = static_cast<int32_t>(m_vertex_xor.size());
     v.verts = field.verts.data();
-    const std::vector<Vec3f>* grads = field.grads.load(std::memory_order_acquire);
+    const UninitializedVector<Vec3f>* grads = field.grads.load(std::memory_order_acquire);
     v.grads = grads ? grads->data() : nullptr;
     v.num_verts = static_cast<int32_t>(field.verts.size());
     v.cell_values = field.cells.empty() ? nullptr : field.cells.data();
@@ -522,7 +571,7 @@ int32_t PreparedMesh::locate(const Vec3d& point, int threads) const {
     if (point.x < lo.x || point.y < lo.y || point.z < lo.z || point.x > hi.x || point.y > hi.y || point.z > hi.z)
         return -1;
     const std::vector<double>& points = m_mesh.points();
-    const std::vector<int32_t>& tets = m_mesh.tets();
+    const UninitializedVector<int32_t>& tets = m_mesh.tets();
     // Best = largest smallest barycentric coordinate (the most interior tet).
     std::mutex best_mutex;
     double best_score = -1e-9;

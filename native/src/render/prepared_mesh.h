@@ -26,6 +26,7 @@
 #include <vector>
 
 #include "../common/affine.h"
+#include "../common/uninitialized_vector.h"
 #include "../cuda/device_mesh.h"
 #include "../kernels/mesh_view.h"
 #include "../mesh/tet_mesh.h"
@@ -33,18 +34,18 @@
 namespace tetvol {
 
 struct PreparedField {
-    std::vector<Vec4f> verts;  // local position, scalar times value_scale (0 for a cell field)
-    std::vector<float> cells;  // a cell field: per render tet, value times value_scale; else empty
+    UninitializedVector<Vec4f> verts;  // local position, scalar times value_scale (0 for a cell field)
+    UninitializedVector<float> cells;  // a cell field: per render tet, value times value_scale; else empty
     // A grid's trilinear interpolant (TetMesh::grid_cells): per cell, the
     // coefficients of xy, yz, xz and xyz in its parity frame (kernels/trilinear_segment.h),
     // times value_scale; else empty.
-    std::vector<Vec4f> cell_bubble;
+    UninitializedVector<Vec4f> cell_bubble;
     // Green–Gauss vertex gradients, scaled (only their directions matter):
     // built the first time a frame shades isosurfaces with smooth normals,
     // the only reader, so a field rendered as a volume alone never holds
     // them. Published once, never changed after.
-    std::atomic<const std::vector<Vec3f>*> grads{nullptr};
-    std::unique_ptr<const std::vector<Vec3f>> grads_owner;
+    std::atomic<const UninitializedVector<Vec3f>*> grads{nullptr};
+    std::unique_ptr<const UninitializedVector<Vec3f>> grads_owner;
     // A power of two, 1 unless the field's values would leave the float range
     // (or lose their precision below it); the frame scales transfer-function
     // and isosurface values alike.
@@ -111,13 +112,13 @@ public:
         return m_tet_order.empty() ? static_cast<int32_t>(render) : m_tet_order[render];
     }
     int32_t render_tet(int64_t mesh) const { return m_tet_rank.empty() ? static_cast<int32_t>(mesh) : m_tet_rank[mesh]; }
-    const std::vector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
+    const UninitializedVector<int32_t>& vertex_order() const { return m_vertex_order; }  // render vertex -> mesh point
 
 private:
     const PreparedField& cell_field(const std::string& name, int threads, bool with_gradients, double* seconds);
     void build_cell_bubble(const std::vector<double>& values, double scale, int threads,
-                           std::vector<Vec4f>& out) const;
-    void link_boundary_faces();
+                           UninitializedVector<Vec4f>& out) const;
+    void link_boundary_faces(int threads);
     void count_hanging_faces(int threads);
     void mark_final_boundary_faces(int threads);
 
@@ -127,16 +128,16 @@ private:
     double m_unit = 1.0;  // local = (object - origin) * m_unit
     Vec3f m_lo{0, 0, 0}, m_hi{0, 0, 0};
     float m_scale = 1.0f;
-    std::vector<int32_t> m_next;        // 4 per render tet, by slot (kernels/mesh_view.h)
-    std::vector<int32_t> m_vertex_xor;  // 1 per render tet
-    std::vector<Vec3f> m_positions;
-    std::vector<BoundaryFace> m_faces;
-    std::vector<BvhNode> m_nodes;
-    std::vector<int32_t> m_face_adjacent;  // 3 per boundary face
+    UninitializedVector<int32_t> m_next;        // 4 per render tet, by slot (kernels/mesh_view.h)
+    UninitializedVector<int32_t> m_vertex_xor;  // 1 per render tet
+    UninitializedVector<Vec3f> m_positions;
+    UninitializedVector<BoundaryFace> m_faces;
+    UninitializedVector<BvhNode> m_nodes;
+    UninitializedVector<int32_t> m_face_adjacent;  // 3 per boundary face
     std::vector<int32_t> m_tet_order;
-    std::vector<int32_t> m_vertex_order;
+    UninitializedVector<int32_t> m_vertex_order;
     std::vector<int32_t> m_tet_rank;          // mesh tet -> render tet
-    std::vector<int32_t> m_point_to_vertex;  // mesh point -> render vertex, -1 if unused
+    UninitializedVector<int32_t> m_point_to_vertex;  // mesh point -> render vertex, -1 if unused
     int32_t m_tets_per_cell = 0;             // grid-cell meshes: tets per cell (render order is the mesh's)
     int64_t m_hanging_faces = 0;
     int64_t m_final_faces = 0;
