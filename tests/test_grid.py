@@ -179,3 +179,25 @@ def test10_numbering_and_components_on_a_large_grid(split):
     assert np.all(by_corner >= 0)
     vertices, first = np.unique(by_corner.ravel(), return_index=True)
     assert np.array_equal(vertices[np.argsort(first)], np.arange(mesh.num_points))
+
+
+def test_grid_gradients_wait_for_their_first_reader():
+    """A full split's Green–Gauss gradients are computed on first use, from the grid the mesh keeps
+    for them (freed then: the mesh's memory trades 12 bytes per grid node for 24 per vertex), a
+    frame with isosurfaces gets them, and they are the same whether a frame or vertex_gradients()
+    asks first, on both splits and a mirrored map."""
+    rng = np.random.default_rng(4242)
+    for split in (5, 6):
+        values = rng.random((9, 8, 10))
+        m = np.diag([0.5, -0.4, 0.3, 1.0])
+        first = tetvol.from_grid(values, m, split=split)
+        second = tetvol.from_grid(values, m, split=split)
+        camera = tetvol.Camera.perspective(eye=[6, -5, 4], target=[2, -1.5, 1.3], up=[0, 0, 1], fov_y_deg=40)
+        iso = [tetvol.Isosurface(0.5, color=(1, 1, 1), opacity=1.0)]
+        image = tetvol.render(first, camera, 24, 24, isosurfaces=iso).rgba
+        assert image[..., 3].max() > 0.5
+        before = second.memory_bytes
+        grads = second.vertex_gradients()                          # asked directly first
+        assert second.memory_bytes - before == 24 * second.num_points - 12 * values.size
+        assert np.array_equal(grads, first.vertex_gradients())     # asked by the frame first
+        assert np.array_equal(tetvol.render(second, camera, 24, 24, isosurfaces=iso).rgba, image)

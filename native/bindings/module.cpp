@@ -403,7 +403,12 @@ PYBIND11_MODULE(_core, mod) {
             const TetMesh& m = pm.mesh();
             const auto& values = m.field(name);
             std::vector<double> g;
-            if (const UninitializedVector<double>* given = m.given_gradients(name)) {
+            const UninitializedVector<double>* given;
+            {
+                py::gil_scoped_release release;  // a grid's gradients may be computed here (LazyGradients)
+                given = m.given_gradients(name, threads);
+            }
+            if (given) {
                 g.assign(given->begin(), given->end());
             } else {
                 py::gil_scoped_release release;

@@ -163,6 +163,152 @@ TemplateGradient template_gradient(const int (&t)[4]) {
 
 constexpr int kBrick = 8;  // cells per brick side
 
+// A grid's cells in bricks of 8^3, bricks in Morton order and cells within a brick in Morton order:
+// the order cells are ranked in (so consecutive ranks are near in space) and the order the gradient
+// scatter visits them.
+struct Bricks {
+    int64_t cx, cy, cz, bx, by, bz;
+    std::vector<std::pair<uint64_t, int64_t>> order;  // (Morton code, brick id) in Morton order
+    int local[kBrick * kBrick * kBrick][3];
+
+    Bricks(int64_t cells_x, int64_t cells_y, int64_t cells_z)
+        : cx(cells_x), cy(cells_y), cz(cells_z), bx((cx + kBrick - 1) / kBrick), by((cy + kBrick - 1) / kBrick),
+          bz((cz + kBrick - 1) / kBrick), order(static_cast<size_t>(bx * by * bz)) {
+        for (int64_t b = 0; b < bx * by * bz; ++b) {
+            const int64_t i = b / (by * bz), j = (b / bz) % by, k = b % bz;
+            order[b] = {morton3(i, j, k), b};
+        }
+        std::sort(order.begin(), order.end());
+        for (int code = 0; code < kBrick * kBrick * kBrick; ++code) {
+            int c[3] = {0, 0, 0};
+            for (int bit = 0; bit < 3; ++bit)
+                for (int axis = 0; axis < 3; ++axis) c[axis] |= ((code >> (3 * bit + axis)) & 1) << bit;
+            local[code][0] = c[0];
+            local[code][1] = c[1];
+            local[code][2] = c[2];
+        }
+    }
+    int64_t size() const { return static_cast<int64_t>(order.size()); }
+    // Calls body(i, j, k) for the cells of the brick at `position` in Morton order, in their order.
+    template <class Body>
+    void for_cells(int64_t position, Body&& body) const {
+        const int64_t b = order[position].second;
+        const int64_t i0 = (b / (by * bz)) * kBrick, j0 = ((b / bz) % by) * kBrick, k0 = (b % bz) * kBrick;
+        for (const auto& l : local) {
+            const int64_t i = i0 + l[0], j = j0 + l[1], k = k0 + l[2];
+            if (i < cx && j < cy && k < cz) body(i, j, k);
+        }
+    }
+};
+
+// Green–Gauss vertex gradients (world units, 3 per vertex) of the 5- or 6-split's interpolant over
+// every cell of the grid, kept or not, so that culling never changes the shading: scattered from
+// each cell's tets to its used corners (vertex[node] >= 0), brick by brick in the cells' order (so
+// the corners' vertices are near in memory), bricks in eight colours of the parities of their
+// coordinates, one colour at a time, so that no two threads add to one node.
+UninitializedVector<double> scatter_gradients(const double* values, int64_t nx, int64_t ny, int64_t nz,
+                                              const double* m, double det_m, int split, const int32_t* vertex,
+                                              int64_t nv, int threads) {
+    const int64_t cx = nx - 1, cy = ny - 1, cz = nz - 1;
+    const int nt = split == 6 ? 6 : 5;
+    const Bricks bricks(cx, cy, cz);
+    auto corner_node = [&](int64_t i, int64_t j, int64_t k, int c) {
+        return ((i + (c >> 2)) * ny + j + ((c >> 1) & 1)) * nz + k + (c & 1);
+    };
+    const Templates templates = make_templates(split, det_m);
+    TemplateGradient tg[2][6];
+    for (int parity = 0; parity < 2; ++parity)
+        for (int q = 0; q < nt; ++q) tg[parity][q] = template_gradient(templates.tets[parity][q]);
+    UninitializedVector<double> acc(static_cast<size_t>(4 * nv));
+    parallel_for(4 * nv, threads, 1 << 16,
+                 [&](int64_t a0, int64_t a1) { std::fill(acc.data() + a0, acc.data() + a1, 0.0); });
+    std::vector<int64_t> of_colour[8];
+    for (int64_t b = 0; b < bricks.size(); ++b) {
+        const int64_t id = bricks.order[b].second, by = bricks.by, bz = bricks.bz;
+        of_colour[((id / (by * bz)) & 1) * 4 + (((id / bz) % by) & 1) * 2 + ((id % bz) & 1)].push_back(b);
+    }
+    for (const std::vector<int64_t>& colour : of_colour) {
+        parallel_for(static_cast<int64_t>(colour.size()), threads, 1, [&](int64_t c0, int64_t c1) {
+            for (int64_t c = c0; c < c1; ++c)
+                bricks.for_cells(colour[c], [&](int64_t i, int64_t j, int64_t k) {
+                    int32_t ids[8];
+                    double f[8];
+                    bool any = false;
+                    for (int c = 0; c < 8; ++c) {
+                        const int64_t nd = corner_node(i, j, k, c);
+                        ids[c] = vertex[nd];
+                        f[c] = values[nd];
+                        any = any || ids[c] >= 0;
+                    }
+                    if (!any) return;
+                    if (split == 6) {
+                        // Kuhn tets have equal volumes, and in index space each
+                        // gradient component is one difference along its path;
+                        // summed per corner here, one addition per used corner.
+                        double sum[8][3] = {};
+                        for (int q = 0; q < 6; ++q) {
+                            const int* c = kKuhn[q];
+                            double gi[3];
+                            for (int step = 0; step < 3; ++step)
+                                gi[step_axis(c[step], c[step + 1])] = f[c[step + 1]] - f[c[step]];
+                            for (int v = 0; v < 4; ++v)
+                                for (int r = 0; r < 3; ++r) sum[c[v]][r] += gi[r];
+                        }
+                        for (int c = 0; c < 8; ++c) {
+                            if (ids[c] < 0) continue;
+                            double* a = &acc[4 * static_cast<size_t>(ids[c])];
+                            a[0] += sum[c][0];
+                            a[1] += sum[c][1];
+                            a[2] += sum[c][2];
+                            a[3] += kKuhnTetsAtCorner[c];
+                        }
+                        return;
+                    }
+                    const int parity = static_cast<int>((i + j + k) & 1);
+                    for (int q = 0; q < nt; ++q) {
+                        const int* t = templates.tets[parity][q];
+                        const TemplateGradient& g = tg[parity][q];
+                        const double df[3] = {f[t[1]] - f[t[0]], f[t[2]] - f[t[0]], f[t[3]] - f[t[0]]};
+                        double gi[3];
+                        for (int r = 0; r < 3; ++r)
+                            gi[r] = g.inv[r][0] * df[0] + g.inv[r][1] * df[1] + g.inv[r][2] * df[2];
+                        for (int v = 0; v < 4; ++v) {
+                            const int32_t id = ids[t[v]];
+                            if (id < 0) continue;
+                            double* a = &acc[4 * static_cast<size_t>(id)];
+                            a[0] += g.volume * gi[0];
+                            a[1] += g.volume * gi[1];
+                            a[2] += g.volume * gi[2];
+                            a[3] += g.volume;
+                        }
+                    }
+                });
+        });
+    }
+    // Index space to world: x = A i + b, so grad_x = A^-T grad_i.
+    const double a[3][3] = {{m[0], m[1], m[2]}, {m[4], m[5], m[6]}, {m[8], m[9], m[10]}};
+    double inv_t[3][3];  // (A^-1)^T = cofactor(A) / det
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) {
+            const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
+            inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
+        }
+    UninitializedVector<double> grads(static_cast<size_t>(3 * nv));
+    parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
+        for (int64_t v = v0; v < v1; ++v) {
+            const double* s = &acc[4 * v];
+            if (!(s[3] > 0)) {
+                grads[3 * v] = grads[3 * v + 1] = grads[3 * v + 2] = 0.0;
+                continue;
+            }
+            const double gi[3] = {s[0] / s[3], s[1] / s[3], s[2] / s[3]};
+            for (int r = 0; r < 3; ++r)
+                grads[3 * v + r] = inv_t[r][0] * gi[0] + inv_t[r][1] * gi[1] + inv_t[r][2] * gi[2];
+        }
+    });
+    return grads;
+}
+
 // Renumbers the vertices so that each one's index is 8 times its rank among
 // the vertices of its grid parity, plus that parity ((i & 1) << 2 | (j & 1) << 1 |
 // (k & 1)): a kernel then reads a vertex's corner in any of its cells from its
@@ -309,31 +455,9 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
 
     // Cell ranks: bricks of 8^3 cells in Morton order, cells within a brick in
     // Morton order.
-    const int64_t bx = (cx + kBrick - 1) / kBrick, by = (cy + kBrick - 1) / kBrick, bz = (cz + kBrick - 1) / kBrick;
-    std::vector<std::pair<uint64_t, int64_t>> bricks(static_cast<size_t>(bx * by * bz));
-    for (int64_t b = 0; b < bx * by * bz; ++b) {
-        const int64_t i = b / (by * bz), j = (b / bz) % by, k = b % bz;
-        bricks[b] = {morton3(i, j, k), b};
-    }
-    std::sort(bricks.begin(), bricks.end());
-    int local[kBrick * kBrick * kBrick][3];
-    for (int code = 0; code < kBrick * kBrick * kBrick; ++code) {
-        int c[3] = {0, 0, 0};
-        for (int bit = 0; bit < 3; ++bit)
-            for (int axis = 0; axis < 3; ++axis) c[axis] |= ((code >> (3 * bit + axis)) & 1) << bit;
-        local[code][0] = c[0];
-        local[code][1] = c[1];
-        local[code][2] = c[2];
-    }
-    auto for_brick_cells = [&](int64_t brick, auto&& body) {
-        const int64_t b = bricks[brick].second;
-        const int64_t i0 = (b / (by * bz)) * kBrick, j0 = ((b / bz) % by) * kBrick, k0 = (b % bz) * kBrick;
-        for (const auto& l : local) {
-            const int64_t i = i0 + l[0], j = j0 + l[1], k = k0 + l[2];
-            if (i < cx && j < cy && k < cz) body(i, j, k);
-        }
-    };
-    const int64_t nb = static_cast<int64_t>(bricks.size());
+    const Bricks bricks(cx, cy, cz);
+    auto for_brick_cells = [&](int64_t brick, auto&& body) { bricks.for_cells(brick, body); };
+    const int64_t nb = bricks.size();
     std::vector<int64_t> brick_start(static_cast<size_t>(nb + 1), 0);
     parallel_for(nb, threads, 16, [&](int64_t b0, int64_t b1) {
         for (int64_t b = b0; b < b1; ++b) {
@@ -480,106 +604,11 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         }
     });
 
-    // Green–Gauss gradients over every cell of the grid, scattered from each
-    // cell's tets to its used corners, brick by brick in the cells' order (so
-    // the corners' vertices are near in memory); bricks in eight colours of
-    // the parities of their coordinates, one colour at a time, so no two
-    // threads add to one node.
+    // Green–Gauss gradients over every cell of the grid (scatter_gradients) are only read by
+    // isosurface shading: the mesh computes them on first use from a copy of the grid and the
+    // node-to-vertex map (given_gradients), which it frees then (on smoke.vdb the scatter is a
+    // quarter of the conversion).
     const Templates templates = make_templates(split, det_m);
-    TemplateGradient tg[2][6];
-    for (int parity = 0; parity < 2; ++parity)
-        for (int q = 0; q < nt; ++q) tg[parity][q] = template_gradient(templates.tets[parity][q]);
-    UninitializedVector<double> acc(static_cast<size_t>(4 * nv));
-    parallel_for(4 * nv, threads, 1 << 16,
-                 [&](int64_t a0, int64_t a1) { std::fill(acc.data() + a0, acc.data() + a1, 0.0); });
-    std::vector<int64_t> of_colour[8];
-    for (int64_t b = 0; b < nb; ++b) {
-        const int64_t id = bricks[b].second;
-        of_colour[((id / (by * bz)) & 1) * 4 + (((id / bz) % by) & 1) * 2 + ((id % bz) & 1)].push_back(b);
-    }
-    for (const std::vector<int64_t>& colour : of_colour) {
-        parallel_for(static_cast<int64_t>(colour.size()), threads, 1, [&](int64_t c0, int64_t c1) {
-            for (int64_t c = c0; c < c1; ++c)
-                for_brick_cells(colour[c], [&](int64_t i, int64_t j, int64_t k) {
-                        int32_t ids[8];
-                        double f[8];
-                        bool any = false;
-                        for (int c = 0; c < 8; ++c) {
-                            const int64_t nd = corner_node(i, j, k, c);
-                            ids[c] = vertex[nd];
-                            f[c] = values[nd];
-                            any = any || ids[c] >= 0;
-                        }
-                        if (!any) return;
-                        if (split == 6) {
-                            // Kuhn tets have equal volumes, and in index space each
-                            // gradient component is one difference along its path;
-                            // summed per corner here, one addition per used corner.
-                            double sum[8][3] = {};
-                            for (int q = 0; q < 6; ++q) {
-                                const int* c = kKuhn[q];
-                                double gi[3];
-                                for (int step = 0; step < 3; ++step)
-                                    gi[step_axis(c[step], c[step + 1])] = f[c[step + 1]] - f[c[step]];
-                                for (int v = 0; v < 4; ++v)
-                                    for (int r = 0; r < 3; ++r) sum[c[v]][r] += gi[r];
-                            }
-                            for (int c = 0; c < 8; ++c) {
-                                if (ids[c] < 0) continue;
-                                double* a = &acc[4 * static_cast<size_t>(ids[c])];
-                                a[0] += sum[c][0];
-                                a[1] += sum[c][1];
-                                a[2] += sum[c][2];
-                                a[3] += kKuhnTetsAtCorner[c];
-                            }
-                            return;
-                        }
-                        const int parity = static_cast<int>((i + j + k) & 1);
-                        for (int q = 0; q < nt; ++q) {
-                            const int* t = templates.tets[parity][q];
-                            const TemplateGradient& g = tg[parity][q];
-                            const double df[3] = {f[t[1]] - f[t[0]], f[t[2]] - f[t[0]], f[t[3]] - f[t[0]]};
-                            double gi[3];
-                            for (int r = 0; r < 3; ++r)
-                                gi[r] = g.inv[r][0] * df[0] + g.inv[r][1] * df[1] + g.inv[r][2] * df[2];
-                            for (int v = 0; v < 4; ++v) {
-                                const int32_t id = ids[t[v]];
-                                if (id < 0) continue;
-                                double* a = &acc[4 * static_cast<size_t>(id)];
-                                a[0] += g.volume * gi[0];
-                                a[1] += g.volume * gi[1];
-                                a[2] += g.volume * gi[2];
-                                a[3] += g.volume;
-                            }
-                        }
-                });
-        });
-    }
-    {
-        // Index space to world: x = A i + b, so grad_x = A^-T grad_i.
-        const double a[3][3] = {{m[0], m[1], m[2]}, {m[4], m[5], m[6]}, {m[8], m[9], m[10]}};
-        double inv_t[3][3];  // (A^-1)^T = cofactor(A) / det
-        for (int r = 0; r < 3; ++r)
-            for (int c = 0; c < 3; ++c) {
-                const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
-                inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
-            }
-        UninitializedVector<double>& grads = parts.gradients[field];
-        grads.resize(static_cast<size_t>(3 * nv));
-        parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
-            for (int64_t v = v0; v < v1; ++v) {
-                const double* s = &acc[4 * v];
-                if (!(s[3] > 0)) {
-                    grads[3 * v] = grads[3 * v + 1] = grads[3 * v + 2] = 0.0;
-                    continue;
-                }
-                const double gi[3] = {s[0] / s[3], s[1] / s[3], s[2] / s[3]};
-                for (int r = 0; r < 3; ++r)
-                    grads[3 * v + r] = inv_t[r][0] * gi[0] + inv_t[r][1] * gi[1] + inv_t[r][2] * gi[2];
-            }
-        });
-    }
-    UninitializedVector<double>().swap(acc);
     stage(0.5);
 
     // Tets and their neighbours, by cell rank.
@@ -623,6 +652,22 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         }
     });
     stage(0.8);
+    {
+        auto grid = std::make_shared<UninitializedVector<double>>(static_cast<size_t>(nodes));
+        parallel_for(nodes, threads, 1 << 18, [&](int64_t n0, int64_t n1) {
+            std::copy(values + n0, values + n1, grid->data() + n0);
+        });
+        auto vertex_of_node = std::make_shared<UninitializedVector<int32_t>>(std::move(vertex));
+        std::array<double, 16> matrix;
+        std::copy(m, m + 16, matrix.begin());
+        LazyGradients& lazy = parts.lazy_gradients;
+        lazy.field = field;
+        lazy.bytes = nodes * (sizeof(double) + sizeof(int32_t));
+        lazy.compute = [grid, vertex_of_node, nx, ny, nz, matrix, det_m, split, nv](int threads_now) {
+            return scatter_gradients(grid->data(), nx, ny, nz, matrix.data(), det_m, split, vertex_of_node->data(),
+                                     nv, threads_now);
+        };
+    }
 
     // The boundary: faces without a neighbour, in order.
     {

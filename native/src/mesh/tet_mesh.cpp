@@ -188,11 +188,18 @@ TetMesh::TetMesh(TetMeshParts parts, double construction_seconds)
       m_gradients(std::move(parts.gradients)),
       m_report(parts.report),
       m_grid_cells(std::move(parts.grid_cells)),
+      m_lazy_gradients(std::move(parts.lazy_gradients)),
       m_construction_seconds(construction_seconds) {}
 
-const UninitializedVector<double>* TetMesh::given_gradients(const std::string& name) const {
+const UninitializedVector<double>* TetMesh::given_gradients(const std::string& name, int threads) const {
+    std::lock_guard<std::mutex> lock(m_gradient_mutex);
     auto it = m_gradients.find(name);
-    return it == m_gradients.end() ? nullptr : &it->second;
+    if (it != m_gradients.end()) return &it->second;
+    if (!m_lazy_gradients.compute || m_lazy_gradients.field != name) return nullptr;
+    UninitializedVector<double>& out = m_gradients[name];  // a map's elements stay where they are
+    out = m_lazy_gradients.compute(threads);
+    m_lazy_gradients = LazyGradients();  // what it held is freed
+    return &out;
 }
 
 const std::vector<double>& TetMesh::field(const std::string& name) const {
@@ -650,7 +657,9 @@ size_t TetMesh::memory_bytes() const {
     size_t bytes = m_points.size() * sizeof(double) + m_tets.size() * sizeof(int32_t) +
                    m_neighbors.size() * sizeof(int32_t) + m_boundary.size() * sizeof(int32_t) + m_flat.size();
     for (const auto& field : m_fields) bytes += field.second.size() * sizeof(double);
+    std::lock_guard<std::mutex> lock(m_gradient_mutex);
     for (const auto& gradient : m_gradients) bytes += gradient.second.size() * sizeof(double);
+    bytes += m_lazy_gradients.bytes;
     for (const auto& field : m_cell_fields) bytes += field.second.size() * sizeof(double);
     return bytes;
 }

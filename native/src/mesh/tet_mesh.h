@@ -12,6 +12,7 @@
 #include <cstdint>
 #include <functional>
 #include <map>
+#include <mutex>
 #include <string>
 #include <vector>
 
@@ -62,6 +63,16 @@ class Canceller;
 // the parity p & 7, bits (i & 1) << 2 | (j & 1) << 1 | (k & 1): its corner in
 // the parity frame of every cell it belongs to. (Points no tet uses fill the
 // numbering; render vertices keep it.)
+// Vertex gradients of one field that their maker leaves to be computed on
+// first use (isosurface shading reads them, a volume rendered alone never
+// does): grid_to_tets keeps what its scatter needs, `bytes` of it, freed once
+// they are computed.
+struct LazyGradients {
+    std::string field;
+    std::function<UninitializedVector<double>(int threads)> compute;
+    size_t bytes = 0;
+};
+
 struct GridCells {
     int32_t tets_per_cell = 0;  // 0: the tets' own linear interpolant
     int64_t num_cells = 0;
@@ -80,6 +91,7 @@ struct TetMeshParts {
     std::map<std::string, UninitializedVector<double>> gradients;
     MeshReport report;
     GridCells grid_cells;
+    LazyGradients lazy_gradients;
 };
 
 class TetMesh {
@@ -123,8 +135,9 @@ public:
     const std::vector<double>* cell_field(const std::string& name) const;
     // Raises unless `name` is a point or a cell field; returns whether it is a cell field.
     bool require_field(const std::string& name) const;
-    // Precomputed vertex gradients of a field, or nullptr.
-    const UninitializedVector<double>* given_gradients(const std::string& name) const;
+    // Precomputed vertex gradients of a field, or nullptr; lazy ones (LazyGradients)
+    // are computed here on the first call, on `threads`, and kept.
+    const UninitializedVector<double>* given_gradients(const std::string& name, int threads = 0) const;
     const MeshReport& report() const { return m_report; }
     MeshReport& report() { return m_report; }
     // Boundary faces as face references (tet << 2 | face), sorted.
@@ -157,7 +170,9 @@ private:
     std::vector<int32_t> m_boundary;
     std::vector<uint8_t> m_flat;  // 1 for zero-volume tets
     std::map<std::string, std::vector<double>> m_fields;
-    std::map<std::string, UninitializedVector<double>> m_gradients;
+    mutable std::map<std::string, UninitializedVector<double>> m_gradients;  // lazy ones added on first use
+    mutable LazyGradients m_lazy_gradients;
+    mutable std::mutex m_gradient_mutex;
     std::map<std::string, std::vector<double>> m_cell_fields;
     MeshReport m_report;
     GridCells m_grid_cells;

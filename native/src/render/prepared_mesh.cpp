@@ -389,7 +389,7 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
     PreparedField& field = *slot;
     if (with_gradients && !field.grads.load(std::memory_order_acquire)) {
         built = true;
-        const UninitializedVector<double>* given = m_mesh.given_gradients(name);
+        const UninitializedVector<double>* given = m_mesh.given_gradients(name, threads);
         const std::vector<double> computed =
             given ? std::vector<double>()
                   : vertex_gradients(m_mesh.points().data(), m_mesh.num_points(), m_mesh.tets().data(),
