@@ -430,8 +430,67 @@ static void face_links_are_the_serial_pairing() {
            "face links differ from the serial pairing");
 }
 
+// A grid's trilinear cells given cell by cell (GridCells::tet_cell and cell_points, the form of
+// meshes whose trilinear cells are scattered among coarser tets) render as the full split's runs do,
+// bit for bit, with the packets and without.
+static void cell_records_render_as_runs() {
+    const int n = 7;
+    std::mt19937 gen(11);
+    std::uniform_real_distribution<double> u(0.0, 1.0);
+    std::vector<double> values(n * n * n);
+    for (double& v : values) v = u(gen);
+    const double h = 1.0 / (n - 1);
+    const double m[16] = {h, 0, 0, 0, 0, h, 0, 0, 0, 0, -h, 0, 0, 0, 0, 1};
+    const double tf_points[15] = {0.0, 0.2, 0.3, 0.9, 0.0, 0.5, 0.9, 0.5, 0.1, 3.0, 1.0, 1.0, 1.0, 0.4, 1.0};
+    std::vector<std::vector<float>> images;
+    for (int form = 0; form < 2; ++form) {
+        GridConversion grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, "f", 0, nullptr, {}, true);
+        GridCells& cells = grid.mesh->grid_cells();
+        if (form == 1) {
+            const int64_t per = cells.tets_per_cell;
+            cells.tet_cell.resize(static_cast<size_t>(grid.mesh->num_tets()));
+            cells.cell_points.assign(static_cast<size_t>(8 * cells.num_cells), -1);
+            for (int64_t t = 0; t < grid.mesh->num_tets(); ++t) {
+                cells.tet_cell[t] = static_cast<int32_t>(t / per);
+                for (int i = 0; i < 4; ++i) {
+                    const int32_t p = grid.mesh->tets()[4 * t + i];
+                    cells.cell_points[8 * (t / per) + (p & 7)] = p;
+                }
+            }
+            cells.tets_per_cell = 0;
+        }
+        GeometryOptions geometry;
+        geometry.reorder = false;
+        auto prepared = std::make_shared<PreparedMesh>(std::move(grid.mesh), geometry);
+        Scene scene;
+        scene.add(prepared, "f", TransferFunction(tf_points, 3), Isosurfaces(), Affine3d{});
+        for (bool simd : {false, true}) {
+            CameraView camera;
+            camera.projection = Projection::Perspective;
+            camera.eye = Vec3d{1.9, 1.4, 1.2};
+            const Vec3d forward = normalize(Vec3d{0.5, 0.5, -0.5} - camera.eye);
+            camera.forward = forward;
+            camera.right = normalize(cross(forward, Vec3d{0, 0, 1}));
+            camera.up = cross(camera.right, forward);
+            camera.x0 = camera.y0 = -0.5;
+            camera.x1 = camera.y1 = 0.5;
+            FrameSettings settings;
+            settings.simd = simd;
+            settings.opacity_threshold = 2.0f;
+            FrameBuffers out(24, 24);
+            render_frame(scene, camera, settings, out, nullptr);
+            images.emplace_back(out.rgba(), out.rgba() + 4 * 24 * 24);
+        }
+    }
+    float largest = 0.0f;
+    for (float v : images[0]) largest = std::max(largest, v);
+    EXPECT(largest > 0.1f, "the grid shows (largest %g)", largest);
+    for (size_t k = 1; k < images.size(); ++k) EXPECT(images[k] == images[0], "image %zu differs", k);
+}
+
 int main() {
     constant_box_renders_its_closed_form();
+    cell_records_render_as_runs();
     orientation_is_antisymmetric();
     psi_closed_form_matches_quadrature();
     duplicate_detection_does_not_depend_on_hash_collisions();

@@ -68,13 +68,16 @@ struct MeshView {
     // render vertex in w (the records the frame builds for that field), else null.
     const Vec4f* emission_verts = nullptr;
     // A grid's own trilinear interpolant (kernels/trilinear_segment.h): tets
-    // [0, trilinear_tets) lie in grid cells, tets_per_cell consecutive ones per
-    // cell, cell_bubble[t / tets_per_cell] holds the cell's coefficients of xy,
-    // yz, xz, xyz in its parity frame (emission_cell_bubble: the emission
-    // field's), and a vertex's index & 7 is its grid parity. 16 B per cell;
-    // trilinear_tets 0: every tet is linear.
+    // [0, trilinear_tets) take their field from a cell's record in
+    // cell_bubble, its coefficients of xy, yz, xz, xyz in the cell's parity
+    // frame (emission_cell_bubble: the emission field's), the record of tet t
+    // being tet_cell[t], or t / tets_per_cell where tet_cell is null (the
+    // full split's runs); a tet in no trilinear cell has a record of zeros. A
+    // vertex's index & 7 is its grid parity. 16 B per cell, and 4 B per tet
+    // with tet_cell; trilinear_tets 0: every tet is linear.
     const Vec4f* cell_bubble = nullptr;
     const Vec4f* emission_cell_bubble = nullptr;
+    const int32_t* tet_cell = nullptr;
     int32_t trilinear_tets = 0;
     int32_t tets_per_cell = 0;
     int32_t num_verts = 0;

@@ -400,7 +400,7 @@ struct RayIntegrator {
         } else {
             out = in;  // a degenerate exit falls back to the entry, as the walk's f does
         }
-        const int32_t cell = divide_index(w.tet, m.tets_per_cell);
+        const int32_t cell = m.tet_cell ? m.tet_cell[w.tet] : divide_index(w.tet, m.tets_per_cell);
         const Vec4f d = m.cell_bubble[cell];
         const bool carried = trilinear_carry && cursor_valid;
         const float f_start = carried ? cursor.f : w.f_in + bubble_at<Scalar>(d, in);

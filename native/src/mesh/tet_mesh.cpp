@@ -655,7 +655,8 @@ void TetMesh::count_used_points(Canceller& cancel) {
 
 size_t TetMesh::memory_bytes() const {
     size_t bytes = m_points.size() * sizeof(double) + m_tets.size() * sizeof(int32_t) +
-                   m_neighbors.size() * sizeof(int32_t) + m_boundary.size() * sizeof(int32_t) + m_flat.size();
+                   m_neighbors.size() * sizeof(int32_t) + m_boundary.size() * sizeof(int32_t) + m_flat.size() +
+                   (m_grid_cells.tet_cell.size() + m_grid_cells.cell_points.size()) * sizeof(int32_t);
     for (const auto& field : m_fields) bytes += field.second.size() * sizeof(double);
     std::lock_guard<std::mutex> lock(m_gradient_mutex);
     for (const auto& gradient : m_gradients) bytes += gradient.second.size() * sizeof(double);

@@ -56,13 +56,6 @@ struct MeshOptions {
 
 class Canceller;
 
-// Tets cut from the cells of a regular grid whose field is to be rendered as
-// the grid's own trilinear interpolant (kernels/trilinear_segment.h): tets
-// [0, num_cells * tets_per_cell) come in runs of tets_per_cell per cell, the
-// vertices of each run being that cell's corners, and point p's grid node has
-// the parity p & 7, bits (i & 1) << 2 | (j & 1) << 1 | (k & 1): its corner in
-// the parity frame of every cell it belongs to. (Points no tet uses fill the
-// numbering; render vertices keep it.)
 // Vertex gradients of one field that their maker leaves to be computed on
 // first use (isosurface shading reads them, a volume rendered alone never
 // does): grid_to_tets keeps what its scatter needs, `bytes` of it, freed once
@@ -73,9 +66,22 @@ struct LazyGradients {
     size_t bytes = 0;
 };
 
+// Tets cut from the cells of a regular grid whose field is to be rendered as
+// the grid's own trilinear interpolant (kernels/trilinear_segment.h). Either
+// tets [0, num_cells * tets_per_cell) come in runs of tets_per_cell per cell,
+// the vertices of each run being that cell's corners (the full split), or
+// tet_cell gives each tet its cell, num_cells for a tet in no trilinear cell
+// (linear), and cell_points each cell's eight corners by parity (a mesh whose
+// trilinear cells are scattered among coarser tets). Point p's grid node has
+// the parity p & 7, bits (i & 1) << 2 | (j & 1) << 1 | (k & 1): its corner in
+// the parity frame of every cell it belongs to. (Points no tet uses fill the
+// numbering; render vertices keep it.)
 struct GridCells {
-    int32_t tets_per_cell = 0;  // 0: the tets' own linear interpolant
+    int32_t tets_per_cell = 0;          // runs of this many tets per cell; 0: tet_cell, or none
     int64_t num_cells = 0;
+    std::vector<int32_t> tet_cell;      // per tet, its cell or num_cells (linear); empty with runs
+    std::vector<int32_t> cell_points;   // 8 per cell: cell_points[8 c + parity]; empty with runs
+    bool trilinear() const { return tets_per_cell > 0 || !tet_cell.empty(); }
 };
 
 // A mesh whose maker guarantees everything construction would check or fix
@@ -144,6 +150,7 @@ public:
     const std::vector<int32_t>& boundary_faces() const { return m_boundary; }
     // The grid cells the tets were cut from, when the field is the grid's trilinear interpolant.
     const GridCells& grid_cells() const { return m_grid_cells; }
+    GridCells& grid_cells() { return m_grid_cells; }
 
     double construction_seconds() const { return m_construction_seconds; }
     // Bytes held by the arrays above (points, tets, adjacency, boundary, fields, gradients).

@@ -166,7 +166,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     bool any_emission = false, any_trilinear = false;
     for (const SceneVolume& v : scene.volumes()) {
         any_emission = any_emission || !v.emission.radiance.empty();
-        any_trilinear = any_trilinear || v.mesh->mesh().grid_cells().tets_per_cell > 0;
+        any_trilinear = any_trilinear || v.mesh->mesh().grid_cells().trilinear();
     }
     if ((any_emission || any_trilinear) && result.backend == Backend::Cuda) {
         // The CUDA backend reads neither emission fields nor a grid's trilinear cells yet: automatic

@@ -207,7 +207,8 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         out.yz = select(proper_out, out.yz, in.yz);
         out.xz = select(proper_out, out.xz, in.xz);
         out.xyz = select(proper_out, out.xyz, in.xyz);
-        const I cell = divide_index(select(tri, s.tet, I(0)), m.tets_per_cell);
+        const I cell = m.tet_cell ? load_int(m.tet_cell, select(tri, s.tet, I(0)))
+                                  : divide_index(select(tri, s.tet, I(0)), m.tets_per_cell);
         F d4[4];
         load4(reinterpret_cast<const float*>(m.cell_bubble), cell, d4);
         const Vec4T<L> d{d4[0], d4[1], d4[2], d4[3]};

@@ -60,7 +60,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
 
     // A grid's cells come in runs of tets per cell (TetMesh::grid_cells), which the render order keeps.
     const GridCells& cells = mesh.grid_cells();
-    if (cells.tets_per_cell > 0 && options.reorder)
+    if (cells.trilinear() && options.reorder)
         fail(ErrorKind::Internal, "a mesh of grid cells must keep its tet order");
     // Tet order: Morton code of the centroid, in the bounding box (or the
     // mesh's own, kept as no table at all).
@@ -92,7 +92,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     }
 
     // Vertex order: first use along the tet order (or the mesh's own order).
-    if (!options.reorder && (report.used_points == n || cells.tets_per_cell > 0)) {
+    if (!options.reorder && (report.used_points == n || cells.trilinear())) {
         // Every point used (a grid's mesh), or a grid's trilinear cells, whose numbering carries each
         // vertex's parity (GridCells; the few fill points no tet uses included): the mesh's own numbering.
         m_point_to_vertex.resize(static_cast<size_t>(n));
@@ -383,7 +383,7 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
                 out.verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>(values[m_vertex_order[v]] * scale)};
             }
         });
-        if (m_tets_per_cell > 0) build_cell_bubble(values, scale, threads, out.cell_bubble);
+        if (m_mesh.grid_cells().trilinear()) build_cell_bubble(values, scale, threads, out.cell_bubble);
         slot = std::move(prepared);
     }
     PreparedField& field = *slot;
@@ -431,15 +431,21 @@ void PreparedMesh::build_cell_bubble(const std::vector<double>& values, double s
     const GridCells& cells = m_mesh.grid_cells();
     const auto& tets = m_mesh.tets();
     const int64_t per = cells.tets_per_cell;
-    out.resize(static_cast<size_t>(cells.num_cells));
+    // With tet_cell, a last record of zeros for the tets in no trilinear cell.
+    out.resize(static_cast<size_t>(cells.num_cells + (per > 0 ? 0 : 1)));
+    out.back() = Vec4f{0, 0, 0, 0};
     parallel_for(cells.num_cells, threads, 1 << 14, [&](int64_t begin, int64_t end) {
         for (int64_t c = begin; c < end; ++c) {
             double f[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-            for (int64_t t = c * per; t < (c + 1) * per; ++t)
-                for (int i = 0; i < 4; ++i) {
-                    const int32_t p = tets[4 * static_cast<size_t>(t) + i];
-                    f[p & 7] = values[p] * scale;
-                }
+            if (per > 0) {
+                for (int64_t t = c * per; t < (c + 1) * per; ++t)
+                    for (int i = 0; i < 4; ++i) {
+                        const int32_t p = tets[4 * static_cast<size_t>(t) + i];
+                        f[p & 7] = values[p] * scale;
+                    }
+            } else {
+                for (int q = 0; q < 8; ++q) f[q] = values[cells.cell_points[8 * c + q]] * scale;
+            }
             out[c] = Vec4f{static_cast<float>(f[6] - f[4] - f[2] + f[0]), static_cast<float>(f[3] - f[2] - f[1] + f[0]),
                            static_cast<float>(f[5] - f[4] - f[1] + f[0]),
                            static_cast<float>(f[7] - f[6] - f[5] - f[3] + f[4] + f[2] + f[1] - f[0])};
@@ -543,9 +549,11 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     v.num_verts = static_cast<int32_t>(field.verts.size());
     v.cell_values = field.cells.empty() ? nullptr : field.cells.data();
     if (!field.cell_bubble.empty()) {
+        const GridCells& cells = m_mesh.grid_cells();
         v.cell_bubble = field.cell_bubble.data();
         v.tets_per_cell = m_tets_per_cell;
-        v.trilinear_tets = static_cast<int32_t>(field.cell_bubble.size()) * m_tets_per_cell;
+        v.tet_cell = cells.tet_cell.empty() ? nullptr : cells.tet_cell.data();
+        v.trilinear_tets = v.tet_cell ? v.num_tets : static_cast<int32_t>(cells.num_cells) * m_tets_per_cell;
     }
     v.faces = m_faces.data();
     v.face_adjacent = m_face_adjacent.data();
@@ -640,7 +648,8 @@ double PreparedMesh::bytes_per_tet() {
                          static_cast<double>(m_positions.size()) * (sizeof(Vec4f) + (gradients ? sizeof(Vec3f) : 0)) +
                          static_cast<double>(m_faces.size()) * (sizeof(BoundaryFace) + 3 * sizeof(int32_t)) +
                          static_cast<double>(m_nodes.size()) * sizeof(BvhNode) +
-                         static_cast<double>(m_mesh.grid_cells().num_cells) * sizeof(Vec4f);
+                         static_cast<double>(m_mesh.grid_cells().num_cells) * sizeof(Vec4f) +
+                         static_cast<double>(m_mesh.grid_cells().tet_cell.size()) * sizeof(int32_t);
     return bytes / m;
 }
 
