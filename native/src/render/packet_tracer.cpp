@@ -67,6 +67,7 @@ struct Packet {
     // and whether that step was a trilinear one, which carries it.
     F tri_f;
     M tri_carry;
+    CornerMomentsT<L> tri_in;  // the entry's moments: the last step's exit's, or the scalar tracer's entry's
     F t_far;
     I steps, degenerate;
     M active;
@@ -107,6 +108,22 @@ struct Packet {
         set_vec4(cursor.slope, k, c.slope);
         set_lane(tri_f, k, c.f);
         set_lane(tri_carry, k, tracer.integ.trilinear_carry);
+        if (tracer.mesh->trilinear_tets > 0) {
+            // The same weights and order as the exit that led here, so the same bits.
+            float t, f, bary[3];
+            face_point(w.a, w.b, w.c, w.e_ab, w.e_bc, w.e_ca, t, f, bary);
+            CornerMoments in;
+            in.add(w.a.id, bary[0]);
+            in.add(w.b.id, bary[1]);
+            in.add(w.c.id, bary[2]);
+            set_lane(tri_in.x, k, in.x);
+            set_lane(tri_in.y, k, in.y);
+            set_lane(tri_in.z, k, in.z);
+            set_lane(tri_in.xy, k, in.xy);
+            set_lane(tri_in.yz, k, in.yz);
+            set_lane(tri_in.xz, k, in.xz);
+            set_lane(tri_in.xyz, k, in.xyz);
+        }
         set_lane(t_far, k, tracer.integ.t_far);
         set_lane(steps, k, static_cast<int32_t>(tracer.steps));
         set_lane(degenerate, k, static_cast<int32_t>(tracer.degenerate));
@@ -186,16 +203,12 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     const bool trilinear_mesh = m.trilinear_tets > 0;
     M tri = act & F(0.0f) != F(0.0f);
     CubicT<L> cubic;
+    CornerMomentsT<L> tri_out;  // the exit's moments, the next step's entry's
     F f_end(0.0f);
     if (trilinear_mesh) {
         tri = act & (s.tet < I(m.trilinear_tets));
-        const F sum = s.e_ab + s.e_bc + s.e_ca;
-        const F inv = F(1.0f) / sum;
-        const M proper_in = sum != F(0.0f);
-        CornerMomentsT<L> in, out;
-        in.add(s.a.id, select(proper_in, s.e_bc * inv, F(1.0f)));
-        in.add(s.b.id, select(proper_in, s.e_ca * inv, F(0.0f)));
-        in.add(s.c.id, select(proper_in, s.e_ab * inv, F(0.0f)));
+        const CornerMomentsT<L>& in = pk.tri_in;
+        CornerMomentsT<L> out;
         out.add(s.n.id, x.w_apex);
         out.add(next.b.id, x.w_u);
         out.add(next.c.id, x.w_v);
@@ -207,6 +220,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         out.yz = select(proper_out, out.yz, in.yz);
         out.xz = select(proper_out, out.xz, in.xz);
         out.xyz = select(proper_out, out.xyz, in.xyz);
+        tri_out = out;
         const I cell = m.tet_cell ? load_int(m.tet_cell, select(tri, s.tet, I(0)))
                                   : divide_index(select(tri, s.tet, I(0)), m.tets_per_cell);
         F d4[4];
@@ -296,6 +310,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     if (trilinear_mesh) {
         pk.tri_f = select(go, select(tri, f_end, x.f_out), pk.tri_f);
         pk.tri_carry = select(go, tri, pk.tri_carry);
+        pk.tri_in = tri_out;
     }
     const M done = go & ((F(1.0f) - pk.acc.transmittance) >= F(p.opacity_threshold));
     const M move = and_not(go, done);
