@@ -109,4 +109,6 @@ def test_voxels_section_states_the_floors_from_its_rows(tmp_path):
     verdicts = [met for _, met in voxels._comparisons(row)]
     assert verdicts == [True, False]   # 0.9 s <= 6 / 3; 0.9 s > 2 / 4
     assert "NOT met" in text and ": met" in text
+    targets = voxels.target_rows(result)    # the headline targets table's rows, against the trilinear truth
+    assert len(targets) == 2 and targets[0].endswith("| yes |") and targets[1].endswith("| no |")
     assert json.loads((tmp_path / "performance.json").read_text())["voxels"]["sets"][0]["name"] == "smoke"

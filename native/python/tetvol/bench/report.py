@@ -226,7 +226,13 @@ def _comparison_floors(results) -> list:
             ratio = e10["median_seconds"] / p10["median_seconds"]
             rows.append(f"| 1M tets, 1024^2: exact within 2x of preint | 2x | {ratio:.2f}x | "
                         f"{'yes' if ratio <= 2 else 'no'} |")
+    from tetvol.bench import voxels
+    # Voxel data is compared against its trilinear truth (the voxels section), not a tet mesh's reference.
+    by_truth = voxels.target_rows(results.get("voxels"))
+    rows += by_truth
     for s in results["scenes"]:
+        if by_truth and s["name"] == "smoke":
+            continue
         cycles = _cycles_rows(s)
         key = "error_analytic" if s.get("analytic") else "error"
         scored = [r for r in cycles if isinstance(r.get(key), dict)]

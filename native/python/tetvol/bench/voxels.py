@@ -297,6 +297,21 @@ def _comparisons(row) -> list:
     return out
 
 
+def target_rows(result) -> list:
+    """The targets table's rows for smoke.vdb (issue 23's floors), against the trilinear truth: the
+    fastest tetvol row (conversion + first frame) within Cycles' best timed error against a third of
+    Cycles' time for it, and within ray marching's error at step rate 1, 4 spp, against a quarter."""
+    row = next((r for r in (result or {}).get("sets", []) if r["name"] == "smoke"), None)
+    if row is None:
+        return []
+    out = []
+    for (text, met), share in zip(_comparisons(row), (3, 4)):
+        what = ("Cycles' best timed error" if share == 3 else "the error of Cycles' ray marching at step rate 1, 4 spp")
+        out.append(f"| smoke.vdb, against its trilinear truth: tetvol reaches {what} in under 1/{share} of Cycles' time, "
+                   f"conversion included (512^2) | {share}x | {text} | {'–' if met is None else ('yes' if met else 'no')} |")
+    return out
+
+
 def report(result) -> list:
     if not result or not result.get("sets"):
         return []
