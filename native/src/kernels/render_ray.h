@@ -429,8 +429,16 @@ struct RayIntegrator {
         if (cursor_valid && t0 >= t_near && t1 <= t_far) {
             float lo, hi;
             fc.bounds01(lo, hi);
-            bool plain = p.tf.n == 0 || (cursor.lo <= lo && hi < cursor.hi);
-            for (int32_t q = 0; q < p.iso.n && plain; ++q) plain = !(lo <= p.iso.values[q] && p.iso.values[q] <= hi);
+            auto stays = [&](float l, float h) {
+                bool on = p.tf.n == 0 || (cursor.lo <= l && h < cursor.hi);
+                for (int32_t q = 0; q < p.iso.n && on; ++q) on = !(l <= p.iso.values[q] && p.iso.values[q] <= h);
+                return on;
+            };
+            bool plain = stays(lo, hi);
+            if (!plain) {  // the hull is wide: the cubic's own range (the packet step's rule too)
+                cubic_range01<Scalar>(fc, f_end, lo, hi);
+                plain = stays(lo, hi);
+            }
             if (plain && emits) {
                 float glo, ghi;
                 gc.bounds01(glo, ghi);

@@ -70,6 +70,38 @@ struct CubicT {
 };
 using Cubic = CubicT<Scalar>;
 
+// The range of the cubic on [0, 1] itself, where bounds01's hull is too wide
+// to say a step stays on one interval (a cell of values >= 0 never dips below
+// 0, while its hull may): its ends (c0 and `end`, the step's own end values)
+// and its turning points inside. Branch-free, so lanes and a single ray give
+// the same bits.
+template <class L>
+TETVOL_HD TETVOL_INLINE void cubic_range01(const CubicT<L>& p, typename L::F end, typename L::F& lo,
+                                           typename L::F& hi) {
+    using F = typename L::F;
+    using M = typename L::M;
+    const F zero(0.0f), one(1.0f);
+    const F a = F(3.0f) * p.c3, b = F(2.0f) * p.c2, c = p.c1;  // the derivative a s^2 + b s + c
+    const F disc = b * b - F(4.0f) * a * c;
+    const M quadratic = (a != zero) & (disc >= zero);
+    const F root = sqrt_lanes(select(quadratic, disc, zero));
+    const F q = F(-0.5f) * (b + select(b < zero, -root, root));
+    const M q_nonzero = q != zero;
+    const F r1 = select(quadratic, q / select(quadratic, a, one), F(2.0f));
+    const F r2 = select(quadratic & q_nonzero, c / select(q_nonzero, q, one), F(2.0f));
+    const M linear = (a == zero) & (b != zero);
+    const F r3 = select(linear, -c / select(linear, b, one), F(2.0f));
+    lo = min_lanes(p.c0, end);
+    hi = max_lanes(p.c0, end);
+    const F rs[3] = {r1, r2, r3};
+    for (int k = 0; k < 3; ++k) {
+        const M inside = (rs[k] > zero) & (rs[k] < one);
+        const F v = p(select(inside, rs[k], zero));
+        lo = select(inside, min_lanes(lo, v), lo);
+        hi = select(inside, max_lanes(hi, v), hi);
+    }
+}
+
 // The monomials x, y, z, xy, yz, xz, xyz of a point in the parity frame: the
 // sums of its simplex's corners' monomials weighted by its barycentric
 // coordinates (a corner's own coordinates are its parity, bits 2, 1, 0 of its

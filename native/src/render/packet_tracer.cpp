@@ -228,13 +228,21 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         const Vec4T<L> d{d4[0], d4[1], d4[2], d4[3]};
         f_end = x.f_out + bubble_at<L>(d, out);
         cubic = step_cubic<L>(d, in, out, s.f_in, x.f_out, pk.tri_f, f_end);
+        auto stays = [&](const F& lo, const F& hi) {
+            M on = act;
+            if (p.tf.n > 0) on = (pk.cursor.lo <= lo) & (hi < pk.cursor.hi);
+            for (int32_t q = 0; q < p.iso.n; ++q) {
+                const F c(p.iso.values[q]);
+                on = and_not(on, (lo <= c) & (c <= hi));
+            }
+            return on;
+        };
         F lo, hi;
         cubic.bounds01(lo, hi);
-        M plain = act;
-        if (p.tf.n > 0) plain = (pk.cursor.lo <= lo) & (hi < pk.cursor.hi);
-        for (int32_t q = 0; q < p.iso.n; ++q) {
-            const F c(p.iso.values[q]);
-            plain = and_not(plain, (lo <= c) & (c <= hi));
+        M plain = stays(lo, hi);
+        if (any(and_not(tri, plain))) {  // where the hull is wide, the cubic's own range (as the scalar tracer)
+            cubic_range01<L>(cubic, f_end, lo, hi);
+            plain = plain | stays(lo, hi);
         }
         event = event | (tri & !(plain & pk.tri_carry)) | and_not(act & (pk.tri_f != s.f_in), tri);
     }
