@@ -163,6 +163,32 @@ def data_sets(args, smoke_grid, names, log) -> list:
     return out
 
 
+def _status_kib(key: str):
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith(key + ":"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def _reset_peak_memory():
+    """Resets this process's peak resident memory (Linux: /proc/self/clear_refs 5) and returns the
+    resident memory now, or None where that cannot be done."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        return None
+    return _status_kib("VmRSS")
+
+
+def _peak_memory():
+    """This process's peak resident memory since the last reset (VmHWM), or None."""
+    return _status_kib("VmHWM")
+
+
 def _every(stride: int) -> str:
     return "every pixel" if stride == 1 else f"one pixel in {stride} x {stride}"
 
@@ -192,18 +218,23 @@ def _measure(data, settings, args, log) -> dict:
     options = dict(tf=tf, mode="preint", early_termination=None, **data["render"])
     for fraction in FRACTIONS:
         tolerance = None if fraction is None else fraction * row["range"]
-        seconds = []
+        seconds, peaks = [], []
         for _ in range(settings["conversions"]):
             mesh = None   # the previous conversion's mesh is freed first
+            before = _reset_peak_memory()
             start = time.perf_counter()
             mesh = tetvol.from_grid(values, m, active=(tf, []), tolerance=tolerance, **data["convert"])
             seconds.append(time.perf_counter() - start)
+            peak = _peak_memory()
+            if before is not None and peak is not None:
+                peaks.append(peak - before)
         frame = time_frames(mesh, camera, frame_size, settings["frames"], **options)   # the mesh's first frames
         image = tetvol.render(mesh, camera, size, size, **options).rgba[np.ix_(cols, cols)]
         entry = {"fraction": fraction, "configuration": _what(fraction), "tolerance": tolerance,
                  "tets": mesh.num_tets, "points": mesh.num_points,
                  "trilinear_cells": int(getattr(mesh, "trilinear_cells", 0) or 0),
                  "grid_error": mesh.report.grid_error, "bytes_per_tet": frame["bytes_per_tet"],
+                 "memory_bytes": int(mesh.memory_bytes), "conversion_peak_bytes": max(peaks) if peaks else None,
                  "convert_seconds": statistics.median(seconds), "convert_runs": seconds,
                  "first_seconds": frame["first_seconds"], "frame_seconds": frame["median_seconds"],
                  "frame_min_seconds": frame["min_seconds"], "frame_max_seconds": frame["max_seconds"],
@@ -323,7 +354,9 @@ def report(result) -> list:
              f"{size}^2 (every k-th pixel in each direction) against it. tetvol: `from_grid(values, m, "
              "active=(tf, []), tolerance=t)` with t None (the linear split), 0 (the trilinear interpolant, "
              "docs/method.md, Trilinear cells) and the adaptive linear mesh at a fraction of the value range; "
-             f"conversion (median of {result['conversions']}), the new mesh's first {frame}^2 frame (its field "
+             f"conversion (median of {result['conversions']}; the mesh's memory and the process's peak resident "
+             "memory above its start during the conversion, the grid given as float64), the new mesh's first "
+             f"{frame}^2 frame (its field "
              f"set-up included) and its steady frame (median of {result['frames']}), preint, no early termination. "
              "tetvol's time is conversion + first frame, from the grid to its first pixels, as each Cycles render "
              f"syncs its volume anew. Cycles: Blender {_blender(result)}, CPU, the emission-absorption shader of "
@@ -333,14 +366,17 @@ def report(result) -> list:
         lines += [f"### {row['label']}", "",
                   f"{' x '.join(map(str, row['shape']))} nodes, value range {row['range']:.3g}; truth at "
                   f"{_every(row['stride'])}, {row['truth_seconds']:.0f} s.", "",
-                  f"| renderer | configuration | tets | B/tet | convert (s) | first frame (s) | frame (s) | time (s) | "
-                  "RMSE vs trilinear |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  f"| renderer | configuration | tets | B/tet | mesh (MiB) | conversion peak (MiB) | convert (s) | "
+                  "first frame (s) | frame (s) | time (s) | RMSE vs trilinear |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for e in row["tetvol"]:
+            mib = lambda b: f"{b / 2 ** 20:.0f}" if b else ""
             lines.append(f"| tetvol | {e['configuration']} | {e['tets']:,} | {e['bytes_per_tet']:.1f} | "
+                         f"{mib(e.get('memory_bytes'))} | {mib(e.get('conversion_peak_bytes'))} | "
                          f"{e['convert_seconds']:.2f} | {e['first_seconds']:.3f} | {e['frame_seconds']:.3f} | "
                          f"{e['time_seconds']:.2f} | {e['error']['rmse']:.2e} |")
         for method, samples, seconds, first, error in _cycles_points(row):
-            lines.append(f"| Cycles | {method}, {samples} spp | | | | {first:.2f} | {seconds:.2f} | {seconds:.2f} | "
+            lines.append(f"| Cycles | {method}, {samples} spp | | | | | | {first:.2f} | {seconds:.2f} | {seconds:.2f} | "
                          f"{error:.2e} |")
         cycles = row.get("cycles")
         if isinstance(cycles, dict) and cycles.get("error") and not cycles.get("runs"):
