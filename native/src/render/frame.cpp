@@ -194,7 +194,17 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     PsiTable psi;
     bool any_tf = false;
     for (const SceneVolume& v : scene.volumes()) any_tf = any_tf || !v.tf.empty();
-    if (settings.mode == IntegrationMode::PreIntegrated && any_tf) {
+    // One volume whose every tet renders a grid's trilinear cells (kernels/trilinear_segment.h) never
+    // reads the table (several may meet in the cluster walk, which integrates pieces with psi): a
+    // frame's first of them in a process spares its build.
+    const bool all_trilinear = [&] {
+        if (scene.size() != 1) return false;
+        const TetMesh& mesh = scene.volumes()[0].mesh->mesh();
+        const GridCells& cells = mesh.grid_cells();
+        return !cells.tet_cell.empty() ||
+               (cells.tets_per_cell > 0 && cells.num_cells * cells.tets_per_cell == mesh.num_tets());
+    }();
+    if (settings.mode == IntegrationMode::PreIntegrated && any_tf && !all_trilinear) {
         const auto start = Clock::now();
         psi = psi_table(settings.psi_size, threads);
         result.psi_seconds = seconds_since(start);
