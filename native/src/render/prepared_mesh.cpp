@@ -438,9 +438,13 @@ void PreparedMesh::build_cell_bubble(const std::vector<double>& values, double s
         for (int64_t c = begin; c < end; ++c) {
             double f[8] = {0, 0, 0, 0, 0, 0, 0, 0};
             if (per > 0) {
-                for (int64_t t = c * per; t < (c + 1) * per; ++t)
+                // Four of the Kuhn split's six tets (templates 0, 2, 4, 5) hold the eight corners; the
+                // 5-split needs all five.
+                constexpr int kKuhnCover[4] = {0, 2, 4, 5}, kAll[5] = {0, 1, 2, 3, 4};
+                const int* which = per == 6 ? kKuhnCover : kAll;
+                for (int q = 0; q < (per == 6 ? 4 : 5); ++q)
                     for (int i = 0; i < 4; ++i) {
-                        const int32_t p = tets[4 * static_cast<size_t>(t) + i];
+                        const int32_t p = tets[4 * static_cast<size_t>(c * per + which[q]) + i];
                         f[p & 7] = values[p] * scale;
                     }
             } else {
