@@ -112,3 +112,15 @@ def test_voxels_section_states_the_floors_from_its_rows(tmp_path):
     targets = voxels.target_rows(result)    # the headline targets table's rows, against the trilinear truth
     assert len(targets) == 2 and targets[0].endswith("| yes |") and targets[1].endswith("| no |")
     assert json.loads((tmp_path / "performance.json").read_text())["voxels"]["sets"][0]["name"] == "smoke"
+
+
+def test_f12_section_reports_each_quality(tmp_path):
+    """The Blender F12 section writes one row per Quality > Voxels choice, its ratio the first F12
+    against the median of the next ones, into its own part of the report."""
+    from tetvol.bench import f12
+    rows = {"blender": "5.0.1", "size": 512, "machine": "test",
+            "qualities": {"FINAL": {"first_seconds": 0.8, "again_seconds": [0.4, 0.5, 0.45], "sequence_seconds": [0.7, 0.8]},
+                          "DRAFT": {"first_seconds": 0.6, "again_seconds": [0.3, 0.3, 0.3], "sequence_seconds": [0.5]}}}
+    f12.update_in_place(tmp_path, rows)
+    text = (tmp_path / "performance.md").read_text()
+    assert text.count(f12.BEGIN) == 1 and "| 0.80 | 0.45 | 1.78 | 0.75 |" in text and "| 0.60 | 0.30 | 2.00 | 0.50 |" in text

@@ -501,7 +501,7 @@ def main(argv=None) -> int:
         scene = run_scene(name, args, log)
         if scene is not None:
             results["scenes"].append(scene)
-    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport, voxels
+    from tetvol.bench import adaptive, conversion, discretisation, f12, fire, scene_cost, viewport, voxels
     results["conversion"] = conversion.run(args, smooth_grid, smoke_grid, log)
     results["several_volumes"] = scene_cost.run(args, smooth_grid, log)
     results["viewport"] = viewport.run(args, smoke_grid, log)
@@ -509,6 +509,8 @@ def main(argv=None) -> int:
     results["adaptive"] = adaptive.run(args, smooth_grid, smoke_grid, log)
     results["fire"] = fire.run(args, log)
     results["voxels"] = voxels.run(args, smoke_grid, log)
+    args.extension_dir = Path("build") / "extension"
+    results["f12"] = f12.run(args, log)
     images = {s["name"]: s.pop("_images") for s in results["scenes"]}
     (args.out / "performance.json").write_text(json.dumps(results, indent=2))
     from tetvol.bench import report

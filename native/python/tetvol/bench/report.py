@@ -153,7 +153,7 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport, voxels
+    from tetvol.bench import adaptive, conversion, discretisation, f12, fire, scene_cost, viewport, voxels
     grid = next((r for r in results.get("conversion", []) if r["shape"][0] == 97), None)
     rows = []
     if grid is not None:
@@ -167,7 +167,8 @@ def _scene_floors(results) -> list:
     return (rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
             + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
             + adaptive.report(results.get("adaptive", []))
-            + fire.report(results.get("fire")) + voxels.report(results.get("voxels")))
+            + fire.report(results.get("fire")) + voxels.report(results.get("voxels"))
+            + f12.report(results.get("f12")))
 
 
 def _floors(results) -> list:
