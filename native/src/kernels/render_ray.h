@@ -268,6 +268,116 @@ TETVOL_HD inline void emission_ends(const MeshView& m, const WalkState& w, const
     if (!(fabsf(x.w_apex) + fabsf(x.w_u) + fabsf(x.w_v) < 1e30f)) g1 = g0;
 }
 
+// A trilinear step over [s_lo, s_hi] of its length `len` (kernels/trilinear_segment.h), cut where the
+// field's cubic fc (and the emission field's gc, if any) turns, so that each part is monotone, and on
+// each part at every control value of the transfer function (and of the emission) and every isovalue
+// its range meets; each piece takes the interval holding its middle. surface(i, s) composites
+// isosurface i met at fraction s (after the volume before it) and says whether the ray is now opaque
+// enough to stop. Returns false when it stopped early (surface, or the opacity threshold reached).
+// The scalar tracer and the packet step (for a lane whose step meets a control value only) take this
+// one rule, so their images agree bit for bit.
+template <class Surface>
+TETVOL_HD inline bool integrate_trilinear_cut(const TfView& tf, const TfView& em, int32_t iso_n,
+                                              const float* iso_values, const Cubic& fc, const Cubic* gc, float f_end,
+                                              float g_end, float len, float s_lo, float s_hi,
+                                              float opacity_threshold, Radiance& acc, Surface&& surface) {
+    // Part boundaries: the clip range's ends and the turning points inside it.
+    float cuts[6];
+    int32_t nc = 0;
+    cuts[nc++] = s_lo;
+    float turns[4];
+    int32_t nt = cubic_turning_points(fc, turns);
+    if (gc) {
+        float more[2];
+        const int32_t ng = cubic_turning_points(*gc, more);
+        for (int32_t i = 0; i < ng; ++i) turns[nt++] = more[i];
+    }
+    for (int32_t i = 1; i < nt; ++i)  // insertion sort of at most four
+        for (int32_t j = i; j > 0 && turns[j - 1] > turns[j]; --j) {
+            const float tmp = turns[j];
+            turns[j] = turns[j - 1];
+            turns[j - 1] = tmp;
+        }
+    for (int32_t i = 0; i < nt; ++i)
+        if (turns[i] > cuts[nc - 1] && turns[i] < s_hi) cuts[nc++] = turns[i];
+    cuts[nc++] = s_hi;
+    auto f_at = [&](float s) { return s == 0.0f ? fc.c0 : (s == 1.0f ? f_end : fc(s)); };
+    auto g_at = [&](float s) { return s == 0.0f ? gc->c0 : (s == 1.0f ? g_end : (*gc)(s)); };
+    for (int32_t part = 0; part + 1 < nc; ++part) {
+        const float sa = cuts[part], sb = cuts[part + 1];
+        const float fa = f_at(sa), fb = f_at(sb);
+        const float ga = gc ? g_at(sa) : 0.0f, gb = gc ? g_at(sb) : 0.0f;
+        // The next control value of each function and the next isovalue
+        // crossed, in the direction of travel (each met at most once here).
+        int32_t jf = tf.n > 0 ? first_control_index(tf, fa, fb) : 0;
+        int32_t jg = gc ? first_control_index(em, ga, gb) : 0;
+        const bool rising = fb > fa;
+        int32_t jq = 0;
+        if (iso_n > 0) {  // rising: the first c > fa; falling: the last c <= fa
+            jq = 0;
+            while (jq < iso_n && iso_values[jq] <= fa) ++jq;
+            if (!rising) --jq;
+        }
+        auto next_control = [&](const TfView& f, const Cubic& c, float va, float vb, int32_t& j) {
+            // A control value strictly inside (va, vb) in the direction of travel: where the cubic meets it.
+            if (vb > va && j < f.n && f.values[j] < vb) return cubic_root(c, f.values[j], sa, sb, va, vb);
+            if (vb < va && j >= 0 && f.values[j] > vb) return cubic_root(c, f.values[j], sa, sb, va, vb);
+            return 2.0f;
+        };
+        auto next_iso = [&]() {
+            if (iso_n == 0 || fb == fa) return 2.0f;
+            if (jq < 0 || jq >= iso_n) return 2.0f;
+            const float c = iso_values[jq];
+            if (!crosses_isovalue<Scalar>(fa, fb, c)) return 2.0f;
+            return cubic_root(fc, c, sa, sb, fa, fb);
+        };
+        float s_f = tf.n > 0 ? next_control(tf, fc, fa, fb, jf) : 2.0f;
+        float s_g = gc ? next_control(em, *gc, ga, gb, jg) : 2.0f;
+        float s_q = next_iso();
+        float s_cur = sa;
+        for (int32_t guard = 0; guard < 4 * (tf.n + em.n + iso_n) + 8; ++guard) {
+            float s_ev = s_f < s_g ? s_f : s_g;
+            s_ev = s_q < s_ev ? s_q : s_ev;
+            const bool last = !(s_ev <= sb);
+            if (last) s_ev = sb;
+            if (s_ev > s_cur && tf.n > 0) {
+                // One interval per function for the piece: the one holding its middle.
+                const float mid = 0.5f * (s_cur + s_ev);
+                CubicPieceInput piece;
+                piece.tf = function_piece(tf, tf_interval_of(tf, fc(mid)));
+                piece.f = fc.shifted(s_cur);
+                if (gc) {
+                    piece.emits = true;
+                    piece.emission = function_piece(em, tf_interval_of(em, (*gc)(mid)));
+                    piece.g = gc->shifted(s_cur);
+                }
+                integrate_cubic_piece(piece, s_ev - s_cur, len, acc);
+                if (1.0f - acc.transmittance >= opacity_threshold) return false;
+            }
+            s_cur = s_ev > s_cur ? s_ev : s_cur;
+            if (last) break;
+            if (s_ev == s_q) {
+                if (surface(jq, s_ev)) return false;
+                jq += rising ? 1 : -1;
+                s_q = next_iso();
+            }
+            if (s_ev == s_f) {
+                const float v = tf.values[jf];
+                if (rising) while (jf < tf.n && tf.values[jf] == v) ++jf;
+                else while (jf >= 0 && tf.values[jf] == v) --jf;
+                s_f = next_control(tf, fc, fa, fb, jf);
+            }
+            if (gc && s_ev == s_g) {
+                const float v = em.values[jg];
+                if (gb > ga) while (jg < em.n && em.values[jg] == v) ++jg;
+                else while (jg >= 0 && em.values[jg] == v) --jg;
+                s_g = next_control(em, *gc, ga, gb, jg);
+            }
+        }
+    }
+    return true;
+}
+
 // Front-to-back compositing along one ray: volume pieces and surface hits.
 template <IntegrationMode Mode>
 struct RayIntegrator {
@@ -482,110 +592,18 @@ struct RayIntegrator {
             trilinear_carry = false;
             return;
         }
-        // Part boundaries: the clip range's ends and the turning points inside it.
-        float cuts[6];
-        int32_t nc = 0;
-        cuts[nc++] = s_lo;
-        float turns[4];
-        int32_t nt = cubic_turning_points(fc, turns);
-        if (gc) {
-            float more[2];
-            const int32_t ng = cubic_turning_points(*gc, more);
-            for (int32_t i = 0; i < ng; ++i) turns[nt++] = more[i];
+        const bool stopped = !integrate_trilinear_cut(
+            p.tf, p.emission, p.iso.n, p.iso.values, fc, gc, f_end, g_end, len, s_lo, s_hi, p.opacity_threshold,
+            acc, [&](int32_t iso, float s) {
+                surface(w, x, iso, s, s == 1.0f ? t1 : t0 + s * len);
+                return opaque_enough();
+            });
+        if (stopped) {
+            done = true;
+            return;
         }
-        for (int32_t i = 1; i < nt; ++i)  // insertion sort of at most four
-            for (int32_t j = i; j > 0 && turns[j - 1] > turns[j]; --j) {
-                const float tmp = turns[j];
-                turns[j] = turns[j - 1];
-                turns[j - 1] = tmp;
-            }
-        for (int32_t i = 0; i < nt; ++i)
-            if (turns[i] > cuts[nc - 1] && turns[i] < s_hi) cuts[nc++] = turns[i];
-        cuts[nc++] = s_hi;
-        auto f_at = [&](float s) { return s == 0.0f ? fc.c0 : (s == 1.0f ? f_end : fc(s)); };
-        auto g_at = [&](float s) { return s == 0.0f ? gc->c0 : (s == 1.0f ? g_end : (*gc)(s)); };
         const TfView& tf = p.tf;
         const TfView& em = p.emission;
-        for (int32_t part = 0; part + 1 < nc; ++part) {
-            const float sa = cuts[part], sb = cuts[part + 1];
-            const float fa = f_at(sa), fb = f_at(sb);
-            const float ga = gc ? g_at(sa) : 0.0f, gb = gc ? g_at(sb) : 0.0f;
-            // The next control value of each function and the next isovalue
-            // crossed, in the direction of travel (each met at most once here).
-            int32_t jf = tf.n > 0 ? first_control_index(tf, fa, fb) : 0;
-            int32_t jg = gc ? first_control_index(em, ga, gb) : 0;
-            const bool rising = fb > fa;
-            int32_t jq = 0;
-            if (p.iso.n > 0) {  // rising: the first c > fa; falling: the last c <= fa
-                jq = 0;
-                while (jq < p.iso.n && p.iso.values[jq] <= fa) ++jq;
-                if (!rising) --jq;
-            }
-            auto next_control = [&](const TfView& f, const Cubic& c, float va, float vb, int32_t& j) {
-                // A control value strictly inside (va, vb) in the direction of travel: where the cubic meets it.
-                if (vb > va && j < f.n && f.values[j] < vb) return cubic_root(c, f.values[j], sa, sb, va, vb);
-                if (vb < va && j >= 0 && f.values[j] > vb) return cubic_root(c, f.values[j], sa, sb, va, vb);
-                return 2.0f;
-            };
-            auto next_iso = [&]() {
-                if (p.iso.n == 0 || fb == fa) return 2.0f;
-                if (jq < 0 || jq >= p.iso.n) return 2.0f;
-                const float c = p.iso.values[jq];
-                if (!crosses_isovalue<Scalar>(fa, fb, c)) return 2.0f;
-                return cubic_root(fc, c, sa, sb, fa, fb);
-            };
-            float s_f = tf.n > 0 ? next_control(tf, fc, fa, fb, jf) : 2.0f;
-            float s_g = gc ? next_control(em, *gc, ga, gb, jg) : 2.0f;
-            float s_q = next_iso();
-            float s_cur = sa;
-            for (int32_t guard = 0; guard < 4 * (tf.n + em.n + p.iso.n) + 8; ++guard) {
-                float s_ev = s_f < s_g ? s_f : s_g;
-                s_ev = s_q < s_ev ? s_q : s_ev;
-                const bool last = !(s_ev <= sb);
-                if (last) s_ev = sb;
-                if (s_ev > s_cur && tf.n > 0) {
-                    // One interval per function for the piece: the one holding its middle.
-                    const float mid = 0.5f * (s_cur + s_ev);
-                    CubicPieceInput piece;
-                    piece.tf = function_piece(tf, tf_interval_of(tf, fc(mid)));
-                    piece.f = fc.shifted(s_cur);
-                    if (gc) {
-                        piece.emits = true;
-                        piece.emission = function_piece(em, tf_interval_of(em, (*gc)(mid)));
-                        piece.g = gc->shifted(s_cur);
-                    }
-                    integrate_cubic_piece(piece, s_ev - s_cur, len, acc);
-                    if (opaque_enough()) {
-                        done = true;
-                        return;
-                    }
-                }
-                s_cur = s_ev > s_cur ? s_ev : s_cur;
-                if (last) break;
-                if (s_ev == s_q) {
-                    const int32_t i = jq;
-                    surface(w, x, i, s_ev, s_ev == 1.0f ? t1 : t0 + s_ev * len);
-                    if (opaque_enough()) {
-                        done = true;
-                        return;
-                    }
-                    jq += rising ? 1 : -1;
-                    s_q = next_iso();
-                }
-                if (s_ev == s_f) {
-                    const float v = tf.values[jf];
-                    if (rising) while (jf < tf.n && tf.values[jf] == v) ++jf;
-                    else while (jf >= 0 && tf.values[jf] == v) --jf;
-                    s_f = next_control(tf, fc, fa, fb, jf);
-                }
-                if (gc && s_ev == s_g) {
-                    const float v = em.values[jg];
-                    if (gb > ga) while (jg < em.n && em.values[jg] == v) ++jg;
-                    else while (jg >= 0 && em.values[jg] == v) --jg;
-                    s_g = next_control(em, *gc, ga, gb, jg);
-                }
-            }
-        }
         const float f_hi = s_hi == 1.0f ? f_end : fc(s_hi);
         if (tf.n > 0) {
             cursor = tf_locate(tf, f_hi);

@@ -204,6 +204,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     M tri = act & F(0.0f) != F(0.0f);
     CubicT<L> cubic;
     CornerMomentsT<L> tri_out;  // the exit's moments, the next step's entry's
+    M tri_crossing = act & F(0.0f) != F(0.0f);
     F f_end(0.0f);
     if (trilinear_mesh) {
         tri = act & (s.tet < I(m.trilinear_tets));
@@ -228,23 +229,29 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         const Vec4T<L> d{d4[0], d4[1], d4[2], d4[3]};
         f_end = x.f_out + bubble_at<L>(d, out);
         cubic = step_cubic<L>(d, in, out, s.f_in, x.f_out, pk.tri_f, f_end);
-        auto stays = [&](const F& lo, const F& hi) {
-            M on = act;
-            if (p.tf.n > 0) on = (pk.cursor.lo <= lo) & (hi < pk.cursor.hi);
+        // Whether the step's range stays on the cursor's interval, and whether it holds an isovalue.
+        auto on_interval = [&](const F& lo, const F& hi) {
+            return p.tf.n > 0 ? M((pk.cursor.lo <= lo) & (hi < pk.cursor.hi)) : act;
+        };
+        auto holds_isovalue = [&](const F& lo, const F& hi) {
+            M in = act & F(0.0f) != F(0.0f);
             for (int32_t q = 0; q < p.iso.n; ++q) {
                 const F c(p.iso.values[q]);
-                on = and_not(on, (lo <= c) & (c <= hi));
+                in = in | ((lo <= c) & (c <= hi));
             }
-            return on;
+            return in;
         };
         F lo, hi;
         cubic.bounds01(lo, hi);
-        M plain = stays(lo, hi);
-        if (any(and_not(tri, plain))) {  // where the hull is wide, the cubic's own range (as the scalar tracer)
+        M stays = on_interval(lo, hi), iso_in = holds_isovalue(lo, hi);
+        if (any(tri & (iso_in | !stays))) {  // where the hull is wide, the cubic's own range (as the scalar tracer)
             cubic_range01<L>(cubic, f_end, lo, hi);
-            plain = plain | stays(lo, hi);
+            const M hull_plain = stays & !iso_in;
+            stays = select(hull_plain, stays, on_interval(lo, hi));
+            iso_in = select(hull_plain, iso_in, holds_isovalue(lo, hi));
         }
-        event = event | (tri & !(plain & pk.tri_carry)) | and_not(act & (pk.tri_f != s.f_in), tri);
+        tri_crossing = tri & !stays & !iso_in;  // cut at control values inside the packet, by the scalar rule
+        event = event | (tri & (iso_in | !pk.tri_carry)) | and_not(act & (pk.tri_f != s.f_in), tri);
     }
     event = event & act;
     const M go = and_not(act, event);
@@ -268,9 +275,28 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             const FunctionPieceT<L> piece = function_piece<L>(cur);
             F t[4];
             const F total = cubic_extinction<L>(piece, cubic, F(1.0f), len, t);
-            const M on = go & tri & (len > F(0.0f));
+            const M on = and_not(go & tri & (len > F(0.0f)), tri_crossing);
             const M thin = total <= F(0.25f);
             integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin);
+            for (int crossing = bits(go & tri_crossing); crossing; crossing &= crossing - 1) {
+                const int k = __builtin_ctz(crossing);
+                const Cubic fc{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
+                const float end = lane(f_end, k);
+                Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
+                integrate_trilinear_cut(p.tf, p.emission, 0, nullptr, fc, nullptr, end, 0.0f, lane(len, k), 0.0f,
+                                        1.0f, p.opacity_threshold, r, [](int32_t, float) { return false; });
+                const TfCursor c = tf_locate(p.tf, end);
+                set_lane(cur.idx, k, c.idx);
+                set_lane(cur.lo, k, c.lo);
+                set_lane(cur.hi, k, c.hi);
+                set_lane(cur.anchor, k, c.anchor);
+                set_vec4(cur.base, k, c.base);
+                set_vec4(cur.slope, k, c.slope);
+                set_lane(pk.acc.r, k, r.r);
+                set_lane(pk.acc.g, k, r.g);
+                set_lane(pk.acc.b, k, r.b);
+                set_lane(pk.acc.transmittance, k, r.transmittance);
+            }
             for (int thick = bits(and_not(on, thin)); thick; thick &= thick - 1) {
                 const int k = __builtin_ctz(thick);
                 CubicPieceInput one;
