@@ -814,12 +814,10 @@ struct RayTracer {
     }
 
     // Whether the ray is in the plain middle of its walk: past the near clip
-    // with a valid transfer-function cursor, and in a grid's trilinear cells
-    // with the field's value carried from the last step (what the CPU's
-    // eight-wide step takes over; everything else stays with this scalar tracer).
+    // with a valid transfer-function cursor (what the CPU's eight-wide step
+    // takes over; everything else stays with this scalar tracer).
     TETVOL_HD bool in_stride() const {
-        return active && !integ.done && walk.t_in >= integ.t_near && (integ.cursor_valid || params->tf.n == 0) &&
-               (walk.tet >= mesh->trilinear_tets || integ.trilinear_carry);
+        return active && !integ.done && walk.t_in >= integ.t_near && (integ.cursor_valid || params->tf.n == 0);
     }
 
     // Adds this ray's walk to the counters (max_steps: this walk's steps).

@@ -228,7 +228,14 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         load4(reinterpret_cast<const float*>(m.cell_bubble), cell, d4);
         const Vec4T<L> d{d4[0], d4[1], d4[2], d4[3]};
         f_end = x.f_out + bubble_at<L>(d, out);
-        cubic = step_cubic<L>(d, in, out, s.f_in, x.f_out, pk.tri_f, f_end);
+        // The field's value where the step starts: carried from the last trilinear step, else (the
+        // ray's first step in this volume, or its first after a linear tet) the cell's own there,
+        // which must then lie on the cursor's interval (the scalar tracer's tf_jump keeps it so).
+        const F f_start = select(pk.tri_carry, pk.tri_f, s.f_in + bubble_at<L>(d, in));
+        const M jumps = p.tf.n > 0 ? M(and_not(tri, pk.tri_carry) & !((pk.cursor.lo <= f_start) &
+                                                                      (f_start < pk.cursor.hi)))
+                                   : act & F(0.0f) != F(0.0f);
+        cubic = step_cubic<L>(d, in, out, s.f_in, x.f_out, f_start, f_end);
         // Whether the step's range stays on the cursor's interval, and whether it holds an isovalue.
         auto on_interval = [&](const F& lo, const F& hi) {
             return p.tf.n > 0 ? M((pk.cursor.lo <= lo) & (hi < pk.cursor.hi)) : act;
@@ -251,7 +258,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             iso_in = select(hull_plain, iso_in, holds_isovalue(lo, hi));
         }
         tri_crossing = tri & !stays & !iso_in;  // cut at control values inside the packet, by the scalar rule
-        event = event | (tri & (iso_in | !pk.tri_carry)) | and_not(act & (pk.tri_f != s.f_in), tri);
+        event = event | (tri & iso_in) | jumps | and_not(act & (pk.tri_f != s.f_in), tri);
     }
     event = event & act;
     const M go = and_not(act, event);
