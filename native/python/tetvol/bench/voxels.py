@@ -249,6 +249,11 @@ def _measure(data, settings, args, log) -> dict:
     if getattr(args, "no_cycles", False):
         row["cycles"] = {"error": "skipped (--no-cycles)"}
         return row
+    reused = _earlier_cycles(getattr(args, "reuse_cycles", None), row)
+    if reused is not None:
+        log(f"  Cycles: the runs of {args.reuse_cycles} (same data set, camera, transfer function and sizes)")
+        row["cycles"] = reused
+        return row
     cycles_args = copy.copy(args)
     set_cycles_arguments(cycles_args)
     cycles_args.error_size, cycles_args.cycles_sizes = size, (frame_size,)
@@ -256,6 +261,21 @@ def _measure(data, settings, args, log) -> dict:
     row["cycles"] = run_cycles(data["name"], camera_json, tf, truth, None, cols, cycles_args, log, {},
                                grid=data["cycles_grid"])
     return row
+
+
+def _earlier_cycles(path, row):
+    """Cycles' runs of an earlier run of this section (a performance.json) for the same data set, shape,
+    camera, transfer function and stride, so that tetvol's rows can be measured again alone (Cycles is
+    nine tenths of the section's time); None where there are none."""
+    if path is None:
+        return None
+    import json
+    earlier = json.loads(Path(path).read_text()).get("voxels") or {}
+    for old in earlier.get("sets", []):
+        same = all(old.get(k) == row[k] for k in ("name", "shape", "camera", "tf", "stride"))
+        if same and isinstance(old.get("cycles"), dict) and old["cycles"].get("runs"):
+            return old["cycles"]
+    return None
 
 
 def run(args, smoke_grid, log) -> dict | None:
@@ -472,6 +492,9 @@ def main(argv=None) -> int:
     parser.add_argument("--sets", type=lambda text: [s.strip() for s in text.split(",") if s.strip()],
                         default=list(SETS), help=f"comma-separated data sets (default {','.join(SETS)})")
     parser.add_argument("--no-cycles", action="store_true")
+    parser.add_argument("--reuse-cycles", type=Path, default=None, metavar="PERFORMANCE_JSON",
+                        help="take Cycles' runs from an earlier run of this section where its data set, camera, "
+                             "transfer function and sizes are this run's (tetvol's rows measured again alone)")
     args = parser.parse_args(argv)
     unknown = [s for s in args.sets if s not in SETS]
     if unknown:
