@@ -55,9 +55,9 @@ def test_benchmark_torus_is_closed_and_rays_reenter():
 
 
 def test_bench_sections_update_their_part_of_the_report_in_place(tmp_path):
-    """The viewport and discretisation sections, run alone, replace only their own part of
-    performance.md and their entry of performance.json."""
-    from tetvol.bench import discretisation, viewport
+    """The viewport, discretisation and conversion sections, run alone, replace only their own part
+    of performance.md and their entry of performance.json."""
+    from tetvol.bench import conversion, discretisation, viewport
     (tmp_path / "performance.md").write_text("# head\n\nbody\n")
     (tmp_path / "performance.json").write_text('{"scenes": [1]}')
     rows = {"size": [640, 360], "tets": 10, "first_pass": [80, 45], "passes": 4, "edit_first_image_seconds": 0.02,
@@ -74,8 +74,18 @@ def test_bench_sections_update_their_part_of_the_report_in_place(tmp_path):
     discretisation.update_in_place(tmp_path, disc)
     text = (tmp_path / "performance.md").read_text()
     assert text.count(discretisation.BEGIN) == 1 and text.count(viewport.BEGIN) == 1 and "1.00e-03" in text
+    grid = {"label": "smooth field, 97^3 nodes", "shape": [97, 97, 97], "tets": 10, "points": 4,
+            "convert_seconds": 0.3, "convert_runs": [0.3], "field_seconds": 0.01, "frame_seconds": 0.2,
+            "frame_runs": [0.2], "first_frame_seconds": 0.25, "ratio": 1.55, "bytes_per_tet": 23.7,
+            "memory_mib": 1.0, "tets_per_second": 33.0, "tet_steps": 5}
+    conversion.update_in_place(tmp_path, [grid])
+    conversion.update_in_place(tmp_path, [{**grid, "ratio": 2.5}])
+    text = (tmp_path / "performance.md").read_text()
+    assert text.count(conversion.BEGIN) == 1 and text.count(viewport.BEGIN) == 1
+    assert "| <= 2x | 2.50x" in text and "2.50x (0.300 + 0.010 s against 0.200 s) | no |" in text
     data = json.loads((tmp_path / "performance.json").read_text())
     assert data["scenes"] == [1] and data["viewport"]["edit_first_image_seconds"] == 0.2 and data["discretisation"]
+    assert data["conversion"][0]["ratio"] == 2.5
 
 
 def test_voxels_section_states_the_floors_from_its_rows(tmp_path):

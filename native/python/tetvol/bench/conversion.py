@@ -7,7 +7,11 @@ For each grid: ``tetvol.from_grid`` (median of three conversions), the first fra
 512^2 frame (median of five, the scene's camera and transfer function, pre-integrated, no early
 termination), their ratio, and the render data per tet and the mesh's whole memory. For smoke.vdb
 also the file read (Blender's OpenVDB module, to a dense array as the add-on reads it) and the
-first 512^2 frame, which with the conversion make the time from file to pixels."""
+first 512^2 frame, which with the conversion make the time from file to pixels.
+
+Run alone with ``python -m tetvol.bench.conversion --out docs`` (``--data``, ``--blender-python`` as
+for the other grid sections): it updates this section of performance.md (the targets of grid
+conversion and the conversion table) and performance.json's ``conversion`` entry."""
 from __future__ import annotations
 
 import json
@@ -18,6 +22,9 @@ from pathlib import Path
 import tetvol
 
 SCENES = Path(__file__).resolve().parent / "scenes"
+BEGIN, END = "<!-- conversion rows: python -m tetvol.bench.conversion -->", "<!-- end of conversion rows -->"
+#: The grids of the scenes issue (nodes per axis), where the caller names none.
+GRIDS = (97, 129)
 
 
 def measure(label, values, index_to_world, camera_json, tf, active, threads, log, read_seconds=None) -> dict:
@@ -57,17 +64,39 @@ def run(args, smooth_grid, smoke_grid, log) -> list:
     tf = tetvol.TransferFunction.from_json(spec["tf"])
     rows = []
     log("conversion beside a frame")
-    for n in args.conversion_grids:
+    threads = getattr(args, "threads", 0)
+    for n in getattr(args, "conversion_grids", GRIDS):
         values, m = smooth_grid(n)
-        rows.append(measure(f"smooth field, {n}^3 nodes", values, m, spec["camera"], tf, None, args.threads, log))
+        rows.append(measure(f"smooth field, {n}^3 nodes", values, m, spec["camera"], tf, None, threads, log))
     from tetvol.bench.__main__ import smoke_scene
     smoke = smoke_scene(args, smoke_grid)
     if smoke is not None:
         values, m, camera_json, smoke_tf, dense = smoke
         read = float(dense["read_seconds"]) if "read_seconds" in dense else None
         rows.append(measure("smoke.vdb (culled to the TF)", values, m, camera_json, smoke_tf, (smoke_tf, []),
-                            args.threads, log, read_seconds=read))
+                            threads, log, read_seconds=read))
     return rows
+
+
+def section(rows: list) -> list:
+    """Markdown lines of the targets of grid conversion and the conversion table, between the markers."""
+    if not rows:
+        return []
+    return [BEGIN, *targets(rows), *report(rows), END, ""]
+
+
+def targets(rows: list) -> list:
+    """The targets table of grid conversion: the 97^3 grid's conversion against a frame, and its render data."""
+    grid = next((r for r in rows if r["shape"][0] == 97), None)
+    if grid is None:
+        return []
+    return ["## Targets of grid conversion", "", "| target | floor | measured | met |", "|---|---|---|---|",
+            f"| 97^3 grid: from_grid plus the first frame's field set-up, against one steady 512^2 frame | <= 2x | "
+            f"{grid['ratio']:.2f}x ({grid['convert_seconds']:.3f} + {grid['field_seconds']:.3f} s against "
+            f"{grid['frame_seconds']:.3f} s) | {'yes' if grid['ratio'] <= 2 else 'no'} |",
+            f"| render data of a grid-derived mesh | <= 24 B/tet | {grid['bytes_per_tet']:.1f} B/tet (a volume; "
+            f"isosurfaces add the gradients, 12 B per vertex: {12 * grid['points'] / grid['tets']:.1f} B/tet) | "
+            f"{'yes' if grid['bytes_per_tet'] <= 24 else 'no'} |", ""]
 
 
 def report(rows: list) -> list:
@@ -93,3 +122,18 @@ def report(rows: list) -> list:
                   f"array), conversion {r['convert_runs'][0]:.2f} s, field set-up {r['field_seconds']:.3f} s, first "
                   f"512^2 frame {r['first_frame_seconds']:.2f} s: **{r['end_to_end_seconds']:.2f} s**."]
     return lines + [""]
+
+
+def update_in_place(out: Path, rows) -> None:
+    """This section of performance.md and the ``conversion`` entry of performance.json, replaced in place."""
+    from tetvol.bench.report import update_section
+    update_section(out, BEGIN, END, section(rows)[:-1], "conversion", rows)
+
+
+def main(argv=None) -> int:
+    from tetvol.bench.report import run_grid_section
+    return run_grid_section(argv, "python -m tetvol.bench.conversion", __doc__, run, update_in_place)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

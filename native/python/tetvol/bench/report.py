@@ -154,17 +154,7 @@ def write(results: dict, out: Path) -> None:
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
     from tetvol.bench import adaptive, conversion, discretisation, f12, fire, scene_cost, viewport, voxels
-    grid = next((r for r in results.get("conversion", []) if r["shape"][0] == 97), None)
-    rows = []
-    if grid is not None:
-        rows = ["## Targets of grid conversion", "", "| target | floor | measured | met |", "|---|---|---|---|",
-                f"| 97^3 grid: from_grid plus the first frame's field set-up, against one steady 512^2 frame | <= 2x | "
-                f"{grid['ratio']:.2f}x ({grid['convert_seconds']:.3f} + {grid['field_seconds']:.3f} s against "
-                f"{grid['frame_seconds']:.3f} s) | {'yes' if grid['ratio'] <= 2 else 'no'} |",
-                f"| render data of a grid-derived mesh | <= 24 B/tet | {grid['bytes_per_tet']:.1f} B/tet (a volume; "
-                f"isosurfaces add the gradients, 12 B per vertex: {12 * grid['points'] / grid['tets']:.1f} B/tet) | "
-                f"{'yes' if grid['bytes_per_tet'] <= 24 else 'no'} |", ""]
-    return (rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
+    return (conversion.section(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
             + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
             + adaptive.report(results.get("adaptive", []))
             + fire.report(results.get("fire")) + voxels.report(results.get("voxels"))

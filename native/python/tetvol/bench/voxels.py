@@ -252,7 +252,7 @@ def _measure(data, settings, args, log) -> dict:
     reused = _earlier_cycles(getattr(args, "reuse_cycles", None), row)
     if reused is not None:
         log(f"  Cycles: the runs of {args.reuse_cycles} (same data set, camera, transfer function and sizes)")
-        row["cycles"] = reused
+        row["cycles"] = dict(reused, measured=reused.get("measured") or _earlier_machine(args.reuse_cycles))
         return row
     cycles_args = copy.copy(args)
     set_cycles_arguments(cycles_args)
@@ -276,6 +276,12 @@ def _earlier_cycles(path, row):
         if same and isinstance(old.get("cycles"), dict) and old["cycles"].get("runs"):
             return old["cycles"]
     return None
+
+
+def _earlier_machine(path) -> str | None:
+    """The machine and date of an earlier run of this section."""
+    import json
+    return (json.loads(Path(path).read_text()).get("voxels") or {}).get("machine")
 
 
 def run(args, smoke_grid, log) -> dict | None:
@@ -401,6 +407,9 @@ def report(result) -> list:
         cycles = row.get("cycles")
         if isinstance(cycles, dict) and cycles.get("error") and not cycles.get("runs"):
             lines += ["", f"Cycles: {str(cycles['error']).strip().splitlines()[-1]}"]
+        if isinstance(cycles, dict) and cycles.get("measured"):
+            lines += ["", f"Cycles' rows are those of an earlier run of this section ({cycles['measured']}; the same "
+                      "data, camera, transfer function and sizes); tetvol's rows were measured again alone."]
         comparisons = _comparisons(row)
         if comparisons:
             floors = row["name"] == "smoke"
