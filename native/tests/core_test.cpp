@@ -19,6 +19,7 @@
 #include "accel/bvh_build.h"
 #include "common/errors.h"
 #include "common/parallel.h"
+#include "kernels/boundary_query.h"
 #include "kernels/psi.h"
 #include "kernels/ray_frame.h"
 #include "mesh/grid_to_tets.h"
@@ -488,6 +489,141 @@ static void cell_records_render_as_runs() {
     for (size_t k = 1; k < images.size(); ++k) EXPECT(images[k] == images[0], "image %zu differs", k);
 }
 
+// The wide BVH holds every boundary face in exactly one leaf slot, each slot's
+// box holds its faces, and the entry query over it finds what testing every
+// boundary face finds: the nearest inward crossing past the bounds, the lower
+// face on a tie. On grids culled at random (holes, cavities, several
+// components), for rays from outside and inside, along the axes and through
+// grid vertices, first entries and re-entries.
+static void entry_query_is_the_nearest_of_all_faces() {
+    std::mt19937 rng(29);
+    const double m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    int checked = 0, wrong = 0, coverage_errors = 0;
+    for (int trial = 0; trial < 6; ++trial) {
+        const int n = 6 + trial * 2;
+        std::vector<double> values(static_cast<size_t>(n) * n * n, 1.0);
+        std::vector<uint8_t> mask(static_cast<size_t>(n - 1) * (n - 1) * (n - 1));
+        for (auto& cell : mask) cell = (rng() % 100) < 45 ? 1 : 0;
+        GridActivity activity;
+        activity.mask = mask.data();
+        GeometryOptions options;
+        options.conforming = true;
+        PreparedMesh mesh(grid_to_tets(values.data(), n, n, n, m, trial % 2 ? 5 : 6, activity, "f", 0, nullptr).mesh,
+                          options);
+        const MeshView view = mesh.view(mesh.field("f", 0));
+        if (view.num_faces == 0) continue;
+        // Coverage: each face in one leaf slot, inside that slot's box.
+        std::vector<int> seen(static_cast<size_t>(view.num_faces), 0);
+        for (int32_t w = 0; w < view.num_nodes; ++w) {
+            const BvhWideNode& node = view.nodes[w];
+            for (int i = 0; i < 4; ++i) {
+                if (node.count[i] <= 0) continue;
+                for (int32_t f = node.child[i]; f < node.child[i] + node.count[i]; ++f) {
+                    ++seen[f];
+                    for (int j = 0; j < 3; ++j) {
+                        const Vec4f p = view.verts[view.faces[f].v[j]];
+                        const float xyz[3] = {p.x, p.y, p.z};
+                        for (int a = 0; a < 3; ++a)
+                            if (!(xyz[a] >= node.lo[a][i] && xyz[a] <= node.hi[a][i])) ++coverage_errors;
+                    }
+                }
+            }
+        }
+        for (int v : seen) coverage_errors += v != 1;
+        std::uniform_real_distribution<float> unit(0.0f, 1.0f);
+        const Vec3f lo = view.bounds_lo, hi = view.bounds_hi;
+        for (int ray = 0; ray < 400; ++ray) {
+            Vec3f o{lo.x + (hi.x - lo.x) * (1.6f * unit(rng) - 0.3f), lo.y + (hi.y - lo.y) * (1.6f * unit(rng) - 0.3f),
+                    lo.z + (hi.z - lo.z) * (1.6f * unit(rng) - 0.3f)};
+            Vec3f d{unit(rng) - 0.5f, unit(rng) - 0.5f, unit(rng) - 0.5f};
+            if (ray % 4 == 1) {  // along an axis, from a grid vertex's line
+                const int a = static_cast<int>(rng() % 3);
+                d = Vec3f{a == 0 ? 1.0f : 0.0f, a == 1 ? 1.0f : 0.0f, a == 2 ? 1.0f : 0.0f};
+                if (rng() % 2) d = d * -1.0f;
+                const Vec4f p = view.verts[rng() % view.num_verts];
+                o = Vec3f{p.x, p.y, p.z} - d * 3.0f;
+            } else if (ray % 4 == 2) {  // through a vertex
+                const Vec4f p = view.verts[rng() % view.num_verts];
+                d = Vec3f{p.x, p.y, p.z} - o;
+            }
+            const float len = length(d);
+            if (!(len > 0.0f)) continue;
+            const RayFrame r = make_ray_frame(o, d * (1.0f / len));
+            // A first entry (no lower bound), then re-entries past each crossing found.
+            float t_after = -3.0e38f;
+            for (int hop = 0; hop < 6; ++hop) {
+                EntryHit hit;
+                uint32_t tests = 0;
+                const bool found = find_entry(view, r, -3.0e38f, t_after, 0.0f, -1, hit, tests);
+                bool best_found = false;
+                EntryHit best;
+                for (int32_t f = 0; f < view.num_faces; ++f) {
+                    EntryHit h;
+                    if (!entry_face_test(view, r, f, h) || !(h.t > t_after)) continue;
+                    if (!best_found || h.t < best.t || (h.t == best.t && f < best.face)) {
+                        best = h;
+                        best_found = true;
+                    }
+                }
+                ++checked;
+                if (found != best_found || (found && (hit.face != best.face || hit.t != best.t))) ++wrong;
+                if (!found) break;
+                t_after = hit.t;
+            }
+        }
+    }
+    EXPECT(coverage_errors == 0, "wide BVH: %d faces outside their slot's box or not in exactly one leaf",
+           coverage_errors);
+    EXPECT(checked > 1000 && wrong == 0, "entry query: %d of %d answers differ from the nearest of all faces", wrong,
+           checked);
+}
+
+// The wide node's slab tests as the CPU runs them (SSE) and as the portable
+// loop (the CUDA build's) give the same hits and entry distances, bit for bit:
+// random boxes, empty and flat slots, rays along axes (infinite inverse
+// directions, NaNs where an origin lies on a slab plane) and bounds either side.
+static void wide_node_tests_agree() {
+    std::mt19937 rng(31);
+    std::uniform_real_distribution<float> coord(-4.0f, 4.0f);
+    int differ = 0, hit_slots = 0;
+    for (int trial = 0; trial < 20000; ++trial) {
+        alignas(32) BvhWideNode node;
+        for (int i = 0; i < 4; ++i) {
+            for (int a = 0; a < 3; ++a) {
+                float x = std::round(coord(rng)), y = std::round(coord(rng));  // on planes the origins share
+                if (rng() % 4 == 0) y = x;                                     // flat slots
+                node.lo[a][i] = std::min(x, y);
+                node.hi[a][i] = std::max(x, y);
+            }
+            node.count[i] = static_cast<int32_t>(rng() % 3) - 1;
+            node.child[i] = 0;
+            if (node.count[i] < 0)
+                for (int a = 0; a < 3; ++a) {
+                    node.lo[a][i] = 3.0e38f;
+                    node.hi[a][i] = -3.0e38f;
+                }
+        }
+        RayBox ray;
+        ray.o = Vec3f{std::round(coord(rng)), std::round(coord(rng)), coord(rng)};
+        Vec3f d{coord(rng), coord(rng), coord(rng)};
+        const int aim = static_cast<int>(rng() % 4);  // most rays towards a slot's centre
+        if (trial % 4 != 0 && node.count[aim] >= 0)
+            d = Vec3f{0.5f * (node.lo[0][aim] + node.hi[0][aim]), 0.5f * (node.lo[1][aim] + node.hi[1][aim]),
+                      0.5f * (node.lo[2][aim] + node.hi[2][aim])} - ray.o;
+        if (trial % 3 == 0) d.x = 0.0f;
+        if (trial % 5 == 0) d.y = 0.0f;
+        ray.inv_d = Vec3f{1.0f / d.x, 1.0f / d.y, 1.0f / d.z};
+        const float t_lo = trial % 2 ? -3.0e38f : coord(rng), t_hi = trial % 7 ? 3.0e38f : t_lo + 2.0f;
+        float a[4], b[4];
+        const uint32_t ha = wide_node_hits(node, ray, t_lo, t_hi, a);
+        const uint32_t hb = wide_node_hits_portable(node, ray, t_lo, t_hi, b);
+        differ += ha != hb || std::memcmp(a, b, sizeof a) != 0;
+        hit_slots += __builtin_popcount(ha);
+    }
+    EXPECT(differ == 0 && hit_slots > 5000, "wide node tests: %d of 20000 differ between SSE and portable (%d hits)",
+           differ, hit_slots);
+}
+
 int main() {
     constant_box_renders_its_closed_form();
     cell_records_render_as_runs();
@@ -501,6 +637,8 @@ int main() {
     parallel_sort_is_std_sort();
     bvh_is_the_serial_build();
     face_links_are_the_serial_pairing();
+    entry_query_is_the_nearest_of_all_faces();
+    wide_node_tests_agree();
     std::printf("%s (%d failures)\n", failures ? "FAILED" : "OK", failures);
     return failures ? 1 : 0;
 }

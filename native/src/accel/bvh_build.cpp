@@ -184,4 +184,60 @@ UninitializedVector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& f
     return std::move(b.nodes);
 }
 
+UninitializedVector<BvhWideNode> widen_bvh(const UninitializedVector<BvhNode>& nodes) {
+    UninitializedVector<BvhWideNode> wide;
+    if (nodes.empty()) return wide;
+    wide.reserve(nodes.size() / 2 + 1);
+    auto set_slot = [](BvhWideNode& w, int i, const BvhNode& b) {
+        for (int a = 0; a < 3; ++a) {
+            w.lo[a][i] = b.lo[a];
+            w.hi[a][i] = b.hi[a];
+        }
+    };
+    // Writes the wide node over binary node `b`'s children (b itself where it is a leaf, the root
+    // alone); returns its index. Depth below the binary tree's (at most 63), so recursion is bounded.
+    auto build = [&](auto&& self, int32_t b) -> int32_t {
+        int32_t slots[4];
+        int n = 0;
+        if (nodes[b].count > 0) {
+            slots[n++] = b;
+        } else {
+            for (const int32_t c : {b + 1, nodes[b].index}) {
+                if (nodes[c].count > 0) {
+                    slots[n++] = c;
+                } else {
+                    slots[n++] = c + 1;
+                    slots[n++] = nodes[c].index;
+                }
+            }
+        }
+        const int32_t index = static_cast<int32_t>(wide.size());
+        wide.push_back(BvhWideNode{});
+        BvhWideNode w;
+        for (int i = 0; i < 4; ++i) {
+            for (int a = 0; a < 3; ++a) {
+                w.lo[a][i] = 3.0e38f;
+                w.hi[a][i] = -3.0e38f;
+            }
+            w.child[i] = -1;
+            w.count[i] = -1;
+        }
+        for (int i = 0; i < n; ++i) {
+            const BvhNode& c = nodes[slots[i]];
+            set_slot(w, i, c);
+            if (c.count > 0) {
+                w.child[i] = c.index;
+                w.count[i] = c.count;
+            } else {
+                w.child[i] = self(self, slots[i]);
+                w.count[i] = 0;
+            }
+        }
+        wide[index] = w;
+        return index;
+    };
+    build(build, 0);
+    return wide;
+}
+
 }  // namespace tetvol

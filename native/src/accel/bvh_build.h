@@ -1,8 +1,8 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
-// Builds the BVH over boundary faces that kernels/boundary_query.h traverses:
-// median splits on the longest axis of the face centroids, at most
-// kBvhLeafSize faces per leaf, nodes in depth-first order.
+// Builds the BVH over boundary faces: median splits on the longest axis of
+// the face centroids, at most kBvhLeafSize faces per leaf, nodes in
+// depth-first order; then the four-wide form kernels/boundary_query.h reads.
 #pragma once
 
 #include <vector>
@@ -19,5 +19,11 @@ constexpr int kBvhLeafSize = 4;
 // conservative. The result does not depend on `threads`.
 UninitializedVector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& faces, const Vec3f* positions,
                                             float pad, int threads);
+
+// The same tree four-wide (kernels/mesh_view.h, BvhWideNode): each wide node
+// holds a binary node's children, or their children where they are interior,
+// so it has two to four slots; depth first, root first. Same boxes, same
+// leaves, about a third of the nodes.
+UninitializedVector<BvhWideNode> widen_bvh(const UninitializedVector<BvhNode>& nodes);
 
 }  // namespace tetvol

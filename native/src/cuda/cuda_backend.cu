@@ -149,7 +149,7 @@ public:
         view.cell_values = cells.get<float>();
         view.faces = faces.get<BoundaryFace>();
         view.face_adjacent = adjacent.get<int32_t>();
-        view.nodes = nodes.get<BvhNode>();
+        view.nodes = nodes.get<BvhWideNode>();
     }
 
     size_t bytes() const {

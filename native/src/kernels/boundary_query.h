@@ -12,6 +12,9 @@
 #pragma once
 
 #include <cstdint>
+#if defined(__SSE2__) && !defined(__CUDA_ARCH__)
+#include <emmintrin.h>
+#endif
 
 #include "mesh_view.h"
 #include "ray_frame.h"
@@ -86,35 +89,76 @@ struct RayBox {
     Vec3f inv_d;
 };
 
-// Slab test, conservative: the far distance grows by 3 ulps of itself (pbrt's
+// Slab tests of a wide node's four boxes against the ray over [t_lo, t_hi],
+// conservative: each far distance grows by 3 ulps of itself (pbrt's
 // 1 + 2 gamma(3) bound on the rounding of the slab distances) and NaNs from
-// 0 * inf leave an axis unconstrained.
-TETVOL_HD inline bool box_overlaps(const BvhNode& node, const RayBox& ray, float t_lo, float t_hi) {
+// 0 * inf leave an axis unconstrained. Returns the slots hit as bits (empty
+// slots never) and each slot's entry distance in t_near.
+TETVOL_HD inline uint32_t wide_node_hits_portable(const BvhWideNode& node, const RayBox& ray, float t_lo, float t_hi,
+                                                  float t_near[4]) {
     const float o[3] = {ray.o.x, ray.o.y, ray.o.z};
     const float inv[3] = {ray.inv_d.x, ray.inv_d.y, ray.inv_d.z};
-    for (int a = 0; a < 3; ++a) {
-        float t_near = (node.lo[a] - o[a]) * inv[a];
-        float t_far = (node.hi[a] - o[a]) * inv[a];
-        if (t_near > t_far) {
-            const float tmp = t_near;
-            t_near = t_far;
-            t_far = tmp;
-        }
-        // Scaling (not adding |t_far| eps) keeps infinities of axis-parallel rays infinite.
-        t_far *= t_far > 0.0f ? 1.0f + 6.0f * 5.96046448e-8f : 1.0f - 6.0f * 5.96046448e-8f;
-        t_lo = t_near > t_lo ? t_near : t_lo;
-        t_hi = t_far < t_hi ? t_far : t_hi;
-        if (t_lo > t_hi) return false;
+    float lo[4], hi[4];
+    for (int i = 0; i < 4; ++i) {
+        lo[i] = t_lo;
+        hi[i] = t_hi;
     }
-    return true;
+    for (int a = 0; a < 3; ++a)
+        for (int i = 0; i < 4; ++i) {
+            const float t0 = (node.lo[a][i] - o[a]) * inv[a];
+            const float t1 = (node.hi[a][i] - o[a]) * inv[a];
+            const float near_t = t0 > t1 ? t1 : t0;
+            float far_t = t0 > t1 ? t0 : t1;
+            // Scaling (not adding |far| eps) keeps infinities of axis-parallel rays infinite.
+            far_t *= far_t > 0.0f ? 1.0f + 6.0f * 5.96046448e-8f : 1.0f - 6.0f * 5.96046448e-8f;
+            lo[i] = near_t > lo[i] ? near_t : lo[i];
+            hi[i] = far_t < hi[i] ? far_t : hi[i];
+        }
+    uint32_t hits = 0;
+    for (int i = 0; i < 4; ++i) {
+        t_near[i] = lo[i];
+        hits |= (lo[i] <= hi[i] && node.count[i] >= 0) ? 1u << i : 0u;
+    }
+    return hits;
+}
+
+// The same, four-wide in SSE on the CPU (bit for bit: core test
+// wide_node_tests_agree): min(t1, t0) is t0 > t1 ? t1 : t0 and max(t0, t1) is
+// t0 > t1 ? t0 : t1, NaNs included, as are the bounds' max and min.
+TETVOL_HD inline uint32_t wide_node_hits(const BvhWideNode& node, const RayBox& ray, float t_lo, float t_hi,
+                                         float t_near[4]) {
+#if defined(__SSE2__) && !defined(__CUDA_ARCH__)
+    const float o[3] = {ray.o.x, ray.o.y, ray.o.z};
+    const float inv[3] = {ray.inv_d.x, ray.inv_d.y, ray.inv_d.z};
+    __m128 lo4 = _mm_set1_ps(t_lo), hi4 = _mm_set1_ps(t_hi);
+    const __m128 grow = _mm_set1_ps(1.0f + 6.0f * 5.96046448e-8f), shrink = _mm_set1_ps(1.0f - 6.0f * 5.96046448e-8f);
+    for (int a = 0; a < 3; ++a) {
+        const __m128 oa = _mm_set1_ps(o[a]), ia = _mm_set1_ps(inv[a]);
+        const __m128 t0 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(node.lo[a]), oa), ia);
+        const __m128 t1 = _mm_mul_ps(_mm_sub_ps(_mm_load_ps(node.hi[a]), oa), ia);
+        const __m128 near_t = _mm_min_ps(t1, t0);
+        __m128 far_t = _mm_max_ps(t0, t1);
+        const __m128 positive = _mm_cmpgt_ps(far_t, _mm_setzero_ps());
+        far_t = _mm_mul_ps(far_t, _mm_or_ps(_mm_and_ps(positive, grow), _mm_andnot_ps(positive, shrink)));
+        lo4 = _mm_max_ps(near_t, lo4);
+        hi4 = _mm_min_ps(far_t, hi4);
+    }
+    _mm_storeu_ps(t_near, lo4);
+    const __m128i used = _mm_cmpgt_epi32(_mm_load_si128(reinterpret_cast<const __m128i*>(node.count)),
+                                         _mm_set1_epi32(-1));
+    return static_cast<uint32_t>(_mm_movemask_ps(_mm_and_ps(_mm_cmple_ps(lo4, hi4), _mm_castsi128_ps(used))));
+#else
+    return wide_node_hits_portable(node, ray, t_lo, t_hi, t_near);
+#endif
 }
 
 // Nearest inward boundary crossing with depth >= t_min and > t_after (the
 // second bound keeps a re-entry from finding the face the ray last entered
-// through). Ties go to the lower face index so the answer is deterministic.
-// `hint` is a face to test first (the previous ray's entry, or -1): when it is
-// crossed, its depth bounds the search from the start. tests counts face
-// tests, for statistics.
+// through). Ties go to the lower face index so the answer is deterministic
+// (the traversal order only decides how soon it is found). `hint` is a face
+// to test first (the previous ray's entry, or -1): when it is crossed, its
+// depth bounds the search from the start. tests counts face tests, for
+// statistics.
 TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_min, float t_after, float slack,
                                  int32_t hint, EntryHit& best, uint32_t& tests) {
     if (m.num_nodes == 0) return false;
@@ -131,15 +175,31 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
     RayBox box;
     box.o = r.o;
     box.inv_d = Vec3f{1.0f / r.dir.x, 1.0f / r.dir.y, 1.0f / r.dir.z};
-    int32_t stack[64];
+    // Wide nodes to visit, each with its box's entry distance, nearest on top.
+    // A visit pushes at most three more than it pops, over a depth of at most
+    // 32 (the binary tree's 63, two levels a node).
+    constexpr int kStack = 100;
+    int32_t stack_node[kStack];
+    float stack_t[kStack];
     int top = 0;
-    stack[top++] = 0;
+    stack_node[top] = 0;
+    stack_t[top++] = -3.0e38f;
     while (top > 0) {
-        const int32_t index = stack[--top];
-        const BvhNode& node = m.nodes[index];
-        if (!box_overlaps(node, box, lo_bound, best_t + slack)) continue;
-        if (node.count > 0) {
-            for (int32_t f = node.index; f < node.index + node.count; ++f) {
+        --top;
+        if (stack_t[top] > best_t + slack) continue;  // a nearer crossing was found since it was pushed
+        const BvhWideNode& node = m.nodes[stack_node[top]];
+        float t_near[4];
+        const uint32_t hits = wide_node_hits(node, box, lo_bound, best_t + slack, t_near);
+        // Leaves at once; then the inner nodes hit, pushed farthest first.
+        int32_t inner[4];
+        int n_inner = 0;
+        for (int i = 0; i < 4; ++i) {
+            if (!((hits >> i) & 1u)) continue;
+            if (node.count[i] == 0) {
+                inner[n_inner++] = i;
+                continue;
+            }
+            for (int32_t f = node.child[i]; f < node.child[i] + node.count[i]; ++f) {
                 EntryHit hit;
                 ++tests;
                 if (f == hint || !entry_face_test(m, r, f, hit)) continue;
@@ -151,19 +211,18 @@ TETVOL_HD inline bool find_entry(const MeshView& m, const RayFrame& r, float t_m
                     if (m.convex) return true;  // the only inward crossing
                 }
             }
-        } else {
-            const int axis = -node.count;
-            const float dir = axis == 0 ? r.dir.x : (axis == 1 ? r.dir.y : r.dir.z);
-            const int32_t first = index + 1, second = node.index;
-            // Push the far child first so the near one is visited next.
-            if (top + 2 > 64) continue;  // cannot happen for a tree of depth < 63
-            if (dir >= 0.0f) {
-                stack[top++] = second;
-                stack[top++] = first;
-            } else {
-                stack[top++] = first;
-                stack[top++] = second;
+        }
+        for (int j = 1; j < n_inner; ++j)  // by entry distance, farthest first
+            for (int k = j; k > 0 && t_near[inner[k - 1]] < t_near[inner[k]]; --k) {
+                const int tmp = inner[k];
+                inner[k] = inner[k - 1];
+                inner[k - 1] = tmp;
             }
+        for (int j = 0; j < n_inner; ++j) {
+            const int i = inner[j];
+            if (t_near[i] > best_t + slack || top >= kStack) continue;  // (the stack cannot fill: see above)
+            stack_node[top] = node.child[i];
+            stack_t[top++] = t_near[i];
         }
     }
     return found;

@@ -45,12 +45,24 @@ struct BoundaryFace {
 
 // Bounding-volume hierarchy node over boundary faces, depth-first layout: an
 // interior node's first child follows it, `index` is the second child; a leaf
-// (count > 0) holds faces [index, index + count).
+// (count > 0) holds faces [index, index + count). The build's form
+// (accel/bvh_build.h); the renderer reads the wide form below.
 struct alignas(32) BvhNode {
     float lo[3];
     int32_t index;
     float hi[3];
     int32_t count;  // > 0: leaf; <= 0: interior, split axis = -count
+};
+
+// The boundary BVH four-wide: the binary tree two levels at a time, a node's
+// (up to) four child boxes side by side, so that its four slab tests run
+// together. Slot i: count[i] > 0 a leaf, faces [child[i], child[i] + count[i]);
+// count[i] == 0 the wide node child[i]; count[i] < 0 empty.
+struct alignas(32) BvhWideNode {
+    float lo[3][4];
+    float hi[3][4];
+    int32_t child[4];
+    int32_t count[4];
 };
 
 struct MeshView {
@@ -84,7 +96,7 @@ struct MeshView {
     const BoundaryFace* faces = nullptr;   // in BVH leaf order
     const int32_t* face_adjacent = nullptr;  // 3 per face: the boundary face across edge (v[j], v[j+1]), or -1
     int32_t num_faces = 0;
-    const BvhNode* nodes = nullptr;
+    const BvhWideNode* nodes = nullptr;     // the boundary BVH, root first
     int32_t num_nodes = 0;
     Vec3f bounds_lo{0, 0, 0};              // local bounding box of the used vertices
     Vec3f bounds_hi{0, 0, 0};

@@ -198,11 +198,13 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
         }
     });
     m_nodes = build_face_bvh(m_faces, m_positions.data(), 1e-5f * m_scale, threads);
+    m_wide_nodes = widen_bvh(m_nodes);
     stage(0.8);
     link_boundary_faces(threads);
     if (!options.conforming) count_hanging_faces(threads);
     stage(0.82);
     if (report.inconsistent_neighbors == 0) mark_final_boundary_faces(threads);
+    m_nodes = UninitializedVector<BvhNode>();  // only the wide tree is read from here on
     m_owned->release_neighbors();
     stage(1.0);
     m_seconds = seconds_since(start);
@@ -314,8 +316,8 @@ void PreparedMesh::count_hanging_faces(int threads) {
     view.num_verts = static_cast<int32_t>(verts.size());
     view.faces = m_faces.data();
     view.num_faces = static_cast<int32_t>(m_faces.size());
-    view.nodes = m_nodes.data();
-    view.num_nodes = static_cast<int32_t>(m_nodes.size());
+    view.nodes = m_wide_nodes.data();
+    view.num_nodes = static_cast<int32_t>(m_wide_nodes.size());
     std::atomic<int64_t> hanging{0};
     parallel_for(static_cast<int64_t>(m_faces.size()), threads, 1024, [&](int64_t begin, int64_t end) {
         int64_t local = 0;
@@ -562,8 +564,8 @@ MeshView PreparedMesh::view(const PreparedField& field) const {
     v.faces = m_faces.data();
     v.face_adjacent = m_face_adjacent.data();
     v.num_faces = static_cast<int32_t>(m_faces.size());
-    v.nodes = m_nodes.data();
-    v.num_nodes = static_cast<int32_t>(m_nodes.size());
+    v.nodes = m_wide_nodes.data();
+    v.num_nodes = static_cast<int32_t>(m_wide_nodes.size());
     v.bounds_lo = m_lo;
     v.bounds_hi = m_hi;
     v.scale = m_scale;
@@ -628,7 +630,7 @@ int32_t PreparedMesh::locate(const Vec3d& point, int threads) const {
 size_t PreparedMesh::memory_bytes() {
     size_t bytes = m_mesh.memory_bytes() + (m_next.size() + m_vertex_xor.size()) * sizeof(int32_t) +
                    m_positions.size() * sizeof(Vec3f) +
-                   m_faces.size() * sizeof(BoundaryFace) + m_nodes.size() * sizeof(BvhNode) +
+                   m_faces.size() * sizeof(BoundaryFace) + m_wide_nodes.size() * sizeof(BvhWideNode) +
                    (m_face_adjacent.size() + m_tet_order.size() + m_vertex_order.size() + m_tet_rank.size() +
                     m_point_to_vertex.size()) * sizeof(int32_t);
     std::lock_guard<std::mutex> lock(m_field_mutex);
@@ -651,7 +653,7 @@ double PreparedMesh::bytes_per_tet() {
     const double bytes = static_cast<double>(m_next.size() + m_vertex_xor.size()) * sizeof(int32_t) +
                          static_cast<double>(m_positions.size()) * (sizeof(Vec4f) + (gradients ? sizeof(Vec3f) : 0)) +
                          static_cast<double>(m_faces.size()) * (sizeof(BoundaryFace) + 3 * sizeof(int32_t)) +
-                         static_cast<double>(m_nodes.size()) * sizeof(BvhNode) +
+                         static_cast<double>(m_wide_nodes.size()) * sizeof(BvhWideNode) +
                          static_cast<double>(m_mesh.grid_cells().num_cells) * sizeof(Vec4f) +
                          static_cast<double>(m_mesh.grid_cells().tet_cell.size()) * sizeof(int32_t);
     return bytes / m;

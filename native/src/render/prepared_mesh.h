@@ -132,7 +132,8 @@ private:
     UninitializedVector<int32_t> m_vertex_xor;  // 1 per render tet
     UninitializedVector<Vec3f> m_positions;
     UninitializedVector<BoundaryFace> m_faces;
-    UninitializedVector<BvhNode> m_nodes;
+    UninitializedVector<BvhNode> m_nodes;           // the binary BVH, for the final faces' pass only
+    UninitializedVector<BvhWideNode> m_wide_nodes;  // the BVH the walk's entry queries read
     UninitializedVector<int32_t> m_face_adjacent;  // 3 per boundary face
     std::vector<int32_t> m_tet_order;
     UninitializedVector<int32_t> m_vertex_order;
