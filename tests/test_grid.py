@@ -201,3 +201,44 @@ def test_grid_gradients_wait_for_their_first_reader():
         assert second.memory_bytes - before == 24 * second.num_points - 12 * values.size
         assert np.array_equal(grads, first.vertex_gradients())     # asked by the frame first
         assert np.array_equal(tetvol.render(second, camera, 24, 24, isosurfaces=iso).rgba, image)
+
+
+@pytest.mark.parametrize("tolerance", [None, 0.0, 0.05])
+def test11_memory_budget_stops_before_building(tolerance):
+    """A conversion whose mesh would take more than max_memory stops with a MemoryBudgetError naming the
+    grid, the tets, the kept cells and the budget, before it builds anything; under the budget (or
+    with none) the same grid converts. The estimate counts the cells culling keeps, not the grid's."""
+    rng = np.random.default_rng(5)
+    values = rng.random((20, 18, 16))
+    values[:, :, 8:] = 0.0   # half the grid invisible under the transfer function below
+    tf = tetvol.TransferFunction([[0.0, 1, 1, 1, 0.0], [0.2, 1, 1, 1, 0.0], [1.0, 1, 1, 1, 3.0]])
+    kept = tetvol.from_grid(values, np.eye(4), active=(tf, []), max_memory=0)
+    cells = int(kept.report.notes[0].split("kept ")[1].split(" of")[0].replace(",", ""))
+    estimate = tetvol.grid.estimated_bytes(values.size, 6 * cells)
+    assert estimate < tetvol.grid.estimated_bytes(values.size, 6 * 19 * 17 * 15)   # culling counts
+    with pytest.raises(errors.MemoryBudgetError) as caught:
+        tetvol.from_grid(values, np.eye(4), active=(tf, []), tolerance=tolerance,
+                         max_memory=estimate - 1)
+    text = str(caught.value)
+    assert "grid 20x18x16" in text and f"{6 * cells} tets from" in text and "memory budget" in text
+    assert isinstance(caught.value, MemoryError) and isinstance(caught.value, errors.TetvolError)
+    mesh = tetvol.from_grid(values, np.eye(4), active=(tf, []), tolerance=tolerance,
+                            max_memory=estimate)
+    assert mesh.num_tets > 0
+    with pytest.raises(errors.InvalidArgumentError, match="max_memory"):
+        tetvol.from_grid(values, np.eye(4), max_memory=-1)
+
+
+def test12_default_budget_is_the_memory_available(monkeypatch):
+    """By default the budget is the memory available now (known on this machine): with less available
+    than a grid's mesh needs, the default conversion is refused; max_memory=0 lifts the budget."""
+    available = tetvol.grid.available_memory()
+    assert available is not None and available > 2**20
+    values = np.random.default_rng(2).random((12, 12, 12))
+    need = tetvol.grid.estimated_bytes(values.size, 6 * 11 ** 3)
+    monkeypatch.setattr(tetvol.grid, "available_memory", lambda: need - 1)
+    with pytest.raises(errors.MemoryBudgetError, match="grid 12x12x12"):
+        tetvol.from_grid(values, np.eye(4))
+    assert tetvol.from_grid(values, np.eye(4), max_memory=0).num_tets == 6 * 11 ** 3
+    monkeypatch.setattr(tetvol.grid, "available_memory", lambda: need)
+    assert tetvol.from_grid(values, np.eye(4)).num_tets == 6 * 11 ** 3

@@ -321,6 +321,7 @@ PYBIND11_MODULE(_core, mod) {
                 case ErrorKind::UnsupportedCell: name = "UnsupportedCellError"; break;
                 case ErrorKind::Cancelled: name = "CancelledError"; break;
                 case ErrorKind::Device: name = "BackendUnavailableError"; break;
+                case ErrorKind::OverBudget: name = "MemoryBudgetError"; break;
                 case ErrorKind::Internal: name = "InternalError"; break;
             }
             try {
@@ -500,10 +501,12 @@ PYBIND11_MODULE(_core, mod) {
         TransferFunction(points.data(), points.shape(0));
     }, py::arg("points"));
 
+    mod.attr("GRID_BYTES_PER_TET") = kGridBytesPerTet;
+    mod.attr("GRID_BYTES_PER_NODE") = kGridBytesPerNode;
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
                             DoubleArray support_hi, DoubleArray isovalues, bool cull, const std::string& field,
                             int threads, py::object poll, py::list extra_fields, DoubleArray tolerances, bool fit,
-                            bool trilinear) {
+                            bool trilinear, int64_t max_bytes) {
         if (values.ndim() != 3)
             fail(ErrorKind::InvalidArgument, "values: expected a 3-D array (nx, ny, nz), got ", values.ndim(),
                  " dimensions");
@@ -558,6 +561,11 @@ PYBIND11_MODULE(_core, mod) {
             const bool adaptive = tolerances.size() > 0;
             GridConversion grid;
             if (adaptive) {
+                // Its mesh is at most the full split's of the cells that split keeps (an estimate: it may
+                // keep a coarse tet over cells the split drops), so that is what the budget is held to.
+                if (max_bytes > 0)
+                    check_grid_budget(nx, ny, nz, 0, 6 * count_kept_cells(values.data(), nx, ny, nz, activity, extra,
+                                                                             threads), max_bytes);
                 GridTolerance tolerance;
                 tolerance.value = tolerances.data()[0];
                 tolerance.extra.assign(tolerances.data() + 1, tolerances.data() + tolerances.size());
@@ -566,7 +574,7 @@ PYBIND11_MODULE(_core, mod) {
                                              threads, share(0.0, kGridShare), extra);
             } else {
                 grid = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, field, threads,
-                                    share(0.0, kGridShare), extra, trilinear);
+                                    share(0.0, kGridShare), extra, trilinear, max_bytes);
             }
             total = grid.cells_total;
             kept = grid.cells_kept;
@@ -582,7 +590,7 @@ PYBIND11_MODULE(_core, mod) {
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
        py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("field"), py::arg("threads"),
        py::arg("poll"), py::arg("extra_fields"), py::arg("tolerances") = DoubleArray(),
-       py::arg("fit") = true, py::arg("trilinear") = false);
+       py::arg("fit") = true, py::arg("trilinear") = false, py::arg("max_bytes") = int64_t(0));
 
     mod.def("split_cells", [](const std::string& type, Int64Array cells, DoubleArray points) {
         const CellType t = cell_type_from_name(type);

@@ -51,6 +51,10 @@ class CancelledError(TetvolError):
     """Work stopped because the caller asked it to."""
 
 
+class MemoryBudgetError(TetvolError, MemoryError):
+    """The work would take more memory than its budget (``max_memory``); nothing was allocated for it."""
+
+
 class InternalError(TetvolError, RuntimeError):
     """A bug in tetvol: an internal invariant failed."""
 
@@ -72,6 +76,7 @@ __all__ = [
     "FileFormatError",
     "BackendUnavailableError",
     "CancelledError",
+    "MemoryBudgetError",
     "InternalError",
     "IncompleteImageWarning",
 ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from typing import Callable, Iterable
 
 import numpy as np
@@ -17,7 +18,7 @@ from .transfer import TransferFunction
 def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field: str = "value",
               progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None,
               threads: int = 0, fields: dict | None = None, emission=None, tolerance: float | None = None,
-              fit: bool = True) -> TetMesh:
+              fit: bool = True, max_memory: int | None = None) -> TetMesh:
     """Tetrahedralise a grid of node values.
 
     ``values`` (nx, ny, nz): samples at the grid nodes (for OpenVDB, voxel
@@ -43,7 +44,7 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     trilinear interpolant (what OpenVDB's samplers and Cycles read). None: the tets' linear
     interpolant, which departs from it inside every curved voxel. 0: the trilinear interpolant itself
     in every kept cell, a cubic along each step through the full split's tets (float precision
-    against a float64 reference, for about 1.6 times the linear frame's time); the report's notes
+    against a float64 reference, for about 1.5 times the linear frame's time); the report's notes
     say how many cells.
 
     ``tolerance`` > 0: an adaptive, conforming mesh instead, the leaves of the longest-edge bisection
@@ -61,6 +62,13 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     ``fit=False`` keeps the grid's values. Gradients are the full grid's as above; the report's
     notes give the tets, the reduction against the full split and the worst node error measured
     (also ``report.grid_error``). A cell mask cannot be combined with a tolerance > 0.
+
+    ``max_memory`` (bytes) is the conversion's budget: once the kept cells are counted, and before
+    any tet is made, a conversion whose mesh would take more (estimated from its tets and the
+    grid's nodes: ``tetvol.grid.estimated_bytes``) stops with
+    :class:`tetvol.errors.MemoryBudgetError`, naming the grid, the estimate and the budget, instead
+    of exhausting the machine. None (the default): the memory available now
+    (``available_memory``); 0: no budget.
     """
     grid = np.asarray(values)
     if grid.ndim != 3:
@@ -89,6 +97,15 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
                                        "hierarchy")
     adaptive = bool(tolerance)
     trilinear = tolerance == 0
+    if max_memory is None:
+        max_bytes = available_memory() or 0
+    else:
+        try:
+            max_bytes = int(max_memory)
+        except (TypeError, ValueError):
+            raise InvalidArgumentError(f"max_memory: expected a number of bytes, got {max_memory!r}") from None
+        if max_bytes < 0:
+            raise InvalidArgumentError(f"max_memory must be >= 0 bytes (0: no budget), got {max_memory!r}")
 
     mask = None
     support_lo = support_hi = isovalues = np.zeros(0)
@@ -145,7 +162,7 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
         tolerances = np.array([tolerance] + [fraction * float(e[1].max() - e[1].min()) for e in extra])
     native, cells_total, cells_kept, max_error = _core.from_grid(
         grid, matrix, split, mask, support_lo, support_hi, isovalues, cull, field, thread_count(threads), poll,
-        [tuple(e) for e in extra], tolerances, bool(fit), trilinear)
+        [tuple(e) for e in extra], tolerances, bool(fit), trilinear, max_bytes)
     shape = f"{grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}"
     notes = [f"grid {shape}: kept {cells_kept:,} of {cells_total:,} cells"]
     if trilinear:
@@ -157,6 +174,30 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
         notes.append(f"adaptive (tolerance {tolerance:.3g}): {tets:,} tets, {full / max(tets, 1):.1f}x fewer than the "
                      f"full split's {full:,}; worst grid node off by {max_error:.3g}")
     return TetMesh._from_native(native, names, tuple(notes), grid_error=float(max_error))
+
+
+def estimated_bytes(nodes: int, tets: int) -> int:
+    """The memory a grid conversion is estimated to hold at its peak: ``_core.GRID_BYTES_PER_TET`` a
+    tet (the mesh and its render data, measured) and ``_core.GRID_BYTES_PER_NODE`` a grid node (the
+    copy kept for gradients); what ``max_memory`` is held to."""
+    return int(tets) * _core.GRID_BYTES_PER_TET + int(nodes) * _core.GRID_BYTES_PER_NODE
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation now: Linux's MemAvailable (free memory and the
+    caches it can reclaim), else three quarters of the physical memory (``os.sysconf``); None where
+    neither is known."""
+    try:
+        with open("/proc/meminfo") as info:
+            for line in info:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") * 3 // 4)
+    except (AttributeError, ValueError, OSError):
+        return None
 
 
 def _iso_values(isos: Iterable) -> list:

@@ -20,6 +20,7 @@ enum class ErrorKind {
     UnsupportedCell,  // a cell type the splitter cannot handle
     Cancelled,        // the caller asked to stop
     Device,           // no usable GPU for an explicit request, or a GPU call failed
+    OverBudget,       // the work would take more memory than its budget
     Internal,         // a bug: an invariant of the library failed
 };
 

@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <limits>
 
 #include "../common/errors.h"
@@ -418,10 +419,35 @@ bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, co
     });
 }
 
+void check_grid_budget(int64_t nx, int64_t ny, int64_t nz, int64_t kept, int64_t tets, int64_t max_bytes) {
+    const int64_t bytes = tets * kGridBytesPerTet + nx * ny * nz * kGridBytesPerNode;
+    if (max_bytes <= 0 || bytes <= max_bytes) return;
+    auto gib = [](int64_t b) {
+        char text[32];
+        std::snprintf(text, sizeof text, "%.1f GiB", static_cast<double>(b) / double(int64_t(1) << 30));
+        return std::string(text);
+    };
+    fail(ErrorKind::OverBudget, "grid ", nx, "x", ny, "x", nz, ": its mesh would take about ", gib(bytes), " (", tets,
+         " tets from ", kept, " kept cells), more than the memory budget of ", gib(max_bytes),
+         "; crop or resample the grid, show less of it, or raise the budget (max_memory)");
+}
+
+int64_t count_kept_cells(const double* values, int64_t nx, int64_t ny, int64_t nz, const GridActivity& activity,
+                         const std::vector<GridField>& extra, int threads) {
+    const int64_t cx = nx - 1, cy = ny - 1, cz = nz - 1;
+    return parallel_reduce(cx, resolve_thread_count(threads), 1, int64_t(0), [&](int64_t i0, int64_t i1) {
+        int64_t n = 0;
+        for (int64_t i = i0; i < i1; ++i)
+            for (int64_t j = 0; j < cy; ++j)
+                for (int64_t k = 0; k < cz; ++k) n += grid_cell_kept(values, nx, ny, nz, activity, extra, i, j, k);
+        return n;
+    }, [](int64_t a, int64_t b) { return a + b; });
+}
+
 GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m, int split,
                             const GridActivity& activity, const std::string& field, int threads,
                             const std::function<bool(double)>& poll, const std::vector<GridField>& extra,
-                            bool trilinear) {
+                            bool trilinear, int64_t max_bytes) {
     const auto start = std::chrono::steady_clock::now();
     if (split != 5 && split != 6) fail(ErrorKind::InvalidArgument, "split must be 5 or 6, got ", split);
     threads = resolve_thread_count(threads);
@@ -473,6 +499,7 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     if (kept_cells * nt > kMaxTets)
         fail(ErrorKind::InvalidArgument, "the grid would make ", kept_cells * nt, " tets, more than the limit of ",
              kMaxTets, "; crop or resample it");
+    check_grid_budget(nx, ny, nz, kept_cells, kept_cells * nt, max_bytes);
     UninitializedVector<int32_t> cell_rank(static_cast<size_t>(cells));  // a rank, or -1: not kept
     UninitializedVector<int64_t> kept_cell(static_cast<size_t>(kept_cells));
     parallel_for(nb, threads, 16, [&](int64_t b0, int64_t b1) {

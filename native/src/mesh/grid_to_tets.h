@@ -64,10 +64,25 @@ struct GridConversion {
 // poll(fraction) is called now and then; returning true stops with
 // Error(Cancelled). trilinear: the mesh renders the grid's own trilinear
 // interpolant inside each cell (TetMesh::grid_cells), else the tets' linear one.
+// max_bytes > 0: the memory budget (check_grid_budget), checked once the kept
+// cells are counted, before the tets are made.
 GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* index_to_world,
                             int split, const GridActivity& activity, const std::string& field, int threads,
                             const std::function<bool(double)>& poll, const std::vector<GridField>& extra = {},
-                            bool trilinear = false);
+                            bool trilinear = false, int64_t max_bytes = 0);
+
+// The memory a conversion is estimated to hold at its peak, from what it keeps: a tet's share of the mesh
+// and its render data (measured: 51-56 bytes a tet on a dense 97^3 grid and on smoke.vdb culled, with
+// the tets' vertex records, neighbours, boundary and the render geometry) and a grid node's (the copy
+// kept for gradients on first use: a double and an index). The grid given is the caller's and not counted.
+constexpr int64_t kGridBytesPerTet = 56;
+constexpr int64_t kGridBytesPerNode = 12;
+// Fails with Error(OverBudget) where a grid of nx * ny * nz nodes making `tets` tets from `kept` cells
+// would take more than max_bytes (> 0; 0: no budget), naming the grid, the estimate and the budget.
+void check_grid_budget(int64_t nx, int64_t ny, int64_t nz, int64_t kept, int64_t tets, int64_t max_bytes);
+// The cells the full split keeps (grid_cell_kept), counted in parallel.
+int64_t count_kept_cells(const double* values, int64_t nx, int64_t ny, int64_t nz, const GridActivity& activity,
+                         const std::vector<GridField>& extra, int threads);
 
 // Checks a grid before any conversion: at least 2 nodes per axis, a finite
 // invertible index_to_world, distinct field names, finite values (the first
