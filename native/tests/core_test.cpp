@@ -292,8 +292,10 @@ static void parallel_reduce_is_the_serial_fold() {
     }
 }
 
-// The old serial BVH build (depth-first, a node's faces ordered about its
-// median by std::nth_element): the parallel build must give its tree.
+// The serial BVH build (depth first; a node's faces partitioned about the
+// middle of their centroids' longest axis, or ordered about their median by
+// std::nth_element where that leaves a side empty or from depth 28): the
+// parallel build must give its tree.
 static std::vector<BvhNode> serial_face_bvh(std::vector<BoundaryFace>& faces, const std::vector<Vec3f>& positions,
                                             float pad) {
     struct Box {
@@ -313,7 +315,7 @@ static std::vector<BvhNode> serial_face_bvh(std::vector<BoundaryFace>& faces, co
         order[i] = i;
     }
     std::vector<BvhNode> nodes;
-    std::function<int32_t(int32_t, int32_t)> build = [&](int32_t begin, int32_t end) {
+    std::function<int32_t(int32_t, int32_t, int)> build = [&](int32_t begin, int32_t end, int depth) {
         const int32_t index = static_cast<int32_t>(nodes.size());
         nodes.emplace_back();
         BvhNode node;
@@ -342,17 +344,28 @@ static std::vector<BvhNode> serial_face_bvh(std::vector<BoundaryFace>& faces, co
         int axis = 0;
         for (int a = 1; a < 3; ++a)
             if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
-        const int32_t mid = begin + (end - begin) / 2;
-        std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end, [&](int32_t x, int32_t y) {
-            return boxes[x].c[axis] != boxes[y].c[axis] ? boxes[x].c[axis] < boxes[y].c[axis] : x < y;
-        });
-        build(begin, mid);
-        node.index = build(mid, end);
+        int32_t mid = end;
+        if (depth < 28 && chi[axis] > clo[axis]) {
+            const float middle = 0.5f * (clo[axis] + chi[axis]);
+            mid = static_cast<int32_t>(std::partition(order.begin() + begin, order.begin() + end,
+                                                      [&](int32_t f) { return boxes[f].c[axis] < middle; }) -
+                                       order.begin());
+        }
+        if (mid == begin || mid == end) {
+            mid = begin + (end - begin) / 2;
+            std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end,
+                             [&](int32_t x, int32_t y) {
+                                 return boxes[x].c[axis] != boxes[y].c[axis] ? boxes[x].c[axis] < boxes[y].c[axis]
+                                                                           : x < y;
+                             });
+        }
+        build(begin, mid, depth + 1);
+        node.index = build(mid, end, depth + 1);
         node.count = -axis;
         nodes[index] = node;
         return index;
     };
-    build(0, n);
+    build(0, n, 0);
     std::vector<BoundaryFace> sorted(n);
     for (int32_t i = 0; i < n; ++i) sorted[i] = faces[order[i]];
     faces.swap(sorted);

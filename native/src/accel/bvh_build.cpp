@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cstdint>
 #include <utility>
+#include <vector>
 
 #include "../common/parallel.h"
 #include "../common/uninitialized_vector.h"
@@ -18,104 +19,116 @@ struct FaceBox {
     float lo[3], hi[3], centroid[3];
 };
 
-// Nodes of a subtree over n faces and over n + 1: the split is at the middle,
-// so the layout is a function of the count alone, and halving two
-// consecutive counts gives two consecutive counts again (one call per level).
-std::pair<int64_t, int64_t> subtree_nodes(int64_t n) {
-    if (n <= kBvhLeafSize) return {1, n + 1 <= kBvhLeafSize ? 1 : 3};
-    const auto [half, half_plus_one] = subtree_nodes(n / 2);
-    if (n % 2 == 0) return {1 + 2 * half, 1 + half + half_plus_one};
-    return {1 + half + half_plus_one, 1 + 2 * half_plus_one};
-}
+// From this depth on nodes split at the median (so the tree stays within the
+// traversal's stack whatever the faces: 2^31 faces take 31 median levels).
+constexpr int kMiddleDepth = 28;
+
+struct Box {
+    float lo[3], hi[3];
+    static Box empty() {
+        Box b;
+        for (int a = 0; a < 3; ++a) {
+            b.lo[a] = 3.0e38f;
+            b.hi[a] = -3.0e38f;
+        }
+        return b;
+    }
+    void extend(const float plo[3], const float phi[3]) {
+        for (int a = 0; a < 3; ++a) {
+            lo[a] = std::min(lo[a], plo[a]);
+            hi[a] = std::max(hi[a], phi[a]);
+        }
+    }
+};
+
+// The node written for faces [begin, end) and, for an interior node, where its faces split.
+struct Split {
+    BvhNode node;
+    int32_t mid;  // end for a leaf
+};
 
 struct Builder {
     float pad;
     UninitializedVector<FaceBox> boxes;
     UninitializedVector<int32_t> order;
-    UninitializedVector<BvhNode> nodes;  // each written once, by split
 
-    // The union of faces' boxes, and of their centroids.
     struct Bounds {
-        float lo[3], hi[3], clo[3], chi[3];
+        Box box, centroids;
     };
-    static Bounds empty() {
-        Bounds b;
-        for (int a = 0; a < 3; ++a) {
-            b.lo[a] = b.clo[a] = 3.0e38f;
-            b.hi[a] = b.chi[a] = -3.0e38f;
-        }
-        return b;
-    }
     static Bounds join(Bounds b, const Bounds& o) {
-        for (int a = 0; a < 3; ++a) {
-            b.lo[a] = std::min(b.lo[a], o.lo[a]);
-            b.hi[a] = std::max(b.hi[a], o.hi[a]);
-            b.clo[a] = std::min(b.clo[a], o.clo[a]);
-            b.chi[a] = std::max(b.chi[a], o.chi[a]);
-        }
+        b.box.extend(o.box.lo, o.box.hi);
+        b.centroids.extend(o.centroids.lo, o.centroids.hi);
         return b;
     }
-    // Over the faces [begin, end).
     Bounds extend(int64_t begin, int64_t end) const {
-        Bounds b = empty();
+        Bounds b{Box::empty(), Box::empty()};
         for (int64_t i = begin; i < end; ++i) {
             const FaceBox& f = boxes[order[i]];
-            for (int a = 0; a < 3; ++a) {
-                b.lo[a] = std::min(b.lo[a], f.lo[a]);
-                b.hi[a] = std::max(b.hi[a], f.hi[a]);
-                b.clo[a] = std::min(b.clo[a], f.centroid[a]);
-                b.chi[a] = std::max(b.chi[a], f.centroid[a]);
-            }
+            b.box.extend(f.lo, f.hi);
+            b.centroids.extend(f.centroid, f.centroid);
         }
         return b;
     }
 
-    // The same, the boxes padded, on `threads` threads for the top nodes.
-    void bounds(int32_t begin, int32_t end, int threads, float lo[3], float hi[3], float clo[3], float chi[3]) const {
+    // Over faces [begin, end) the node's box and its split, on the longest
+    // axis of the faces' centroids: at the middle of their range (a partition,
+    // cheaper than a median's selection, and it follows where the surface is),
+    // else, where that leaves a side empty or from kMiddleDepth on, at their
+    // median (the lower face first on ties). The faces are reordered about the
+    // split. Only the bounds run in parallel, by exact min and max, so no
+    // split depends on `threads`.
+    Split split(int32_t begin, int32_t end, int depth, int threads) {
+        Split out;
+        BvhNode& node = out.node;
         auto chunk = [&](int64_t first, int64_t last) { return extend(begin + first, begin + last); };
-        const Bounds b =
-            threads <= 1 ? extend(begin, end) : parallel_reduce(end - begin, threads, 1 << 15, empty(), chunk, join);
+        const Bounds bounds = threads <= 1 ? extend(begin, end)
+                                           : parallel_reduce(end - begin, threads, 1 << 15,
+                                                             Bounds{Box::empty(), Box::empty()}, chunk, join);
         for (int a = 0; a < 3; ++a) {
-            lo[a] = b.lo[a] - pad;
-            hi[a] = b.hi[a] + pad;
-            clo[a] = b.clo[a];
-            chi[a] = b.chi[a];
+            node.lo[a] = bounds.box.lo[a] - pad;
+            node.hi[a] = bounds.box.hi[a] + pad;
         }
-    }
-
-    // Writes node `index` over faces [begin, end) and, unless it is a leaf,
-    // orders them about its split, leaving its second child's index to the
-    // caller; returns the split (end for a leaf).
-    int32_t split(int32_t begin, int32_t end, int32_t index, int threads) {
-        BvhNode node;
-        float clo[3], chi[3];
-        bounds(begin, end, threads, node.lo, node.hi, clo, chi);
         if (end - begin <= kBvhLeafSize) {
             node.index = begin;
             node.count = end - begin;
-            nodes[index] = node;
-            return end;
+            out.mid = end;
+            return out;
         }
+        const float* clo = bounds.centroids.lo;
+        const float* chi = bounds.centroids.hi;
         int axis = 0;
         for (int a = 1; a < 3; ++a)
             if (chi[a] - clo[a] > chi[axis] - clo[axis]) axis = a;
-        const int32_t mid = begin + (end - begin) / 2;
-        std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end, [&](int32_t x, int32_t y) {
-            const float cx = boxes[x].centroid[axis], cy = boxes[y].centroid[axis];
-            return cx != cy ? cx < cy : x < y;
-        });
+        int32_t mid = end;
+        if (depth < kMiddleDepth && chi[axis] > clo[axis]) {
+            const float middle = 0.5f * (clo[axis] + chi[axis]);
+            mid = static_cast<int32_t>(std::partition(order.begin() + begin, order.begin() + end,
+                                                      [&](int32_t f) { return boxes[f].centroid[axis] < middle; }) -
+                                       order.begin());
+        }
+        if (mid == begin || mid == end) {
+            mid = begin + (end - begin) / 2;
+            std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end,
+                             [&](int32_t x, int32_t y) {
+                                 const float cx = boxes[x].centroid[axis], cy = boxes[y].centroid[axis];
+                                 return cx != cy ? cx < cy : x < y;
+                             });
+        }
         node.count = -axis;
-        nodes[index] = node;
-        return mid;
+        out.mid = mid;
+        return out;
     }
 
-    // The subtree over [begin, end) from node `index` on, depth first; returns its node count.
-    int32_t build(int32_t begin, int32_t end, int32_t index) {
-        const int32_t mid = split(begin, end, index, 1);
-        if (mid == end) return 1;
-        const int32_t left = build(begin, mid, index + 1);
-        nodes[index].index = index + 1 + left;
-        return 1 + left + build(mid, end, index + 1 + left);
+    // The subtree over [begin, end) appended to `nodes` depth first; its
+    // second children's indices count from nodes' start.
+    void build(int32_t begin, int32_t end, int depth, std::vector<BvhNode>& nodes) {
+        const Split s = split(begin, end, depth, 1);
+        const size_t index = nodes.size();
+        nodes.push_back(s.node);
+        if (s.mid == end) return;
+        build(begin, s.mid, depth + 1, nodes);
+        nodes[index].index = static_cast<int32_t>(nodes.size());
+        build(s.mid, end, depth + 1, nodes);
     }
 };
 
@@ -123,7 +136,7 @@ struct Builder {
 
 UninitializedVector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& faces, const Vec3f* positions,
                                             float pad, int threads) {
-    Builder b{pad, {}, {}, {}};
+    Builder b{pad, {}, {}};
     const int32_t n = static_cast<int32_t>(faces.size());
     if (n == 0) return {};
     threads = resolve_thread_count(threads);
@@ -145,43 +158,89 @@ UninitializedVector<BvhNode> build_face_bvh(UninitializedVector<BoundaryFace>& f
             b.order[i] = static_cast<int32_t>(i);
         }
     });
-    b.nodes.resize(static_cast<size_t>(subtree_nodes(n).first));
-    // The top levels one level at a time, each level's nodes in parallel (the
-    // root's bounds too), until there are subtrees enough to balance the
-    // threads; then those subtrees in parallel. Every node sees its faces in
-    // the order the serial depth-first build gives them, so the tree and the
-    // face order are that build's.
-    struct Subtree {
-        int32_t begin, end, index;
+    // The top levels one level at a time, each level's nodes in parallel
+    // (the root's bounds too), until there are subtrees enough to balance the
+    // threads (a middle split's halves are uneven); then those subtrees in
+    // parallel, each into its own nodes; then all in depth-first order. Every split is the serial build's, so the tree and the face
+    // order do not depend on the threads.
+    struct Top {
+        int32_t begin, end, depth;
+        BvhNode node;
+        int32_t first = -1, second = -1;  // children in `tops`, for an interior top node
+        int32_t subtree = -1;             // else its subtree's index in `subtrees`
     };
-    std::vector<Subtree> level{{0, n, 0}};
-    while (!level.empty() && static_cast<int64_t>(level.size()) < 8 * int64_t(threads)) {
+    std::vector<Top> tops{{0, n, 0, BvhNode{}}};
+    std::vector<int32_t> level{0};
+    std::vector<int32_t> leaves;  // tops built as subtrees
+    while (!level.empty()) {
+        if (static_cast<int64_t>(level.size() + leaves.size()) >= 8 * int64_t(threads)) {
+            leaves.insert(leaves.end(), level.begin(), level.end());
+            break;
+        }
         const int64_t count = static_cast<int64_t>(level.size());
         const int inner = std::max<int>(1, threads / static_cast<int>(count));
-        std::vector<Subtree> next(static_cast<size_t>(2 * count), Subtree{0, 0, -1});
+        std::vector<Split> splits(static_cast<size_t>(count));
         parallel_for(count, threads, 1, [&](int64_t first, int64_t last) {
             for (int64_t s = first; s < last; ++s) {
-                const Subtree t = level[s];
-                const int32_t mid = b.split(t.begin, t.end, t.index, inner);
-                if (mid == t.end) continue;
-                const int32_t second = t.index + 1 + static_cast<int32_t>(subtree_nodes(mid - t.begin).first);
-                b.nodes[t.index].index = second;
-                next[2 * s] = Subtree{t.begin, mid, t.index + 1};
-                next[2 * s + 1] = Subtree{mid, t.end, second};
+                const Top& t = tops[level[s]];
+                splits[s] = b.split(t.begin, t.end, t.depth, inner);
             }
         });
-        next.erase(std::remove_if(next.begin(), next.end(), [](const Subtree& t) { return t.index < 0; }), next.end());
+        std::vector<int32_t> next;
+        for (int64_t s = 0; s < count; ++s) {
+            const int32_t id = level[s];
+            tops[id].node = splits[s].node;
+            const Top t = tops[id];
+            if (splits[s].mid == t.end) continue;  // a leaf
+            const int32_t first = static_cast<int32_t>(tops.size());
+            tops.push_back(Top{t.begin, splits[s].mid, t.depth + 1, BvhNode{}});
+            tops.push_back(Top{splits[s].mid, t.end, t.depth + 1, BvhNode{}});
+            tops[id].first = first;
+            tops[id].second = first + 1;
+            next.push_back(first);
+            next.push_back(first + 1);
+        }
         level.swap(next);
     }
-    parallel_for(static_cast<int64_t>(level.size()), threads, 1, [&](int64_t first, int64_t last) {
-        for (int64_t s = first; s < last; ++s) b.build(level[s].begin, level[s].end, level[s].index);
+    std::vector<std::vector<BvhNode>> subtrees(leaves.size());
+    for (size_t s = 0; s < leaves.size(); ++s) tops[leaves[s]].subtree = static_cast<int32_t>(s);
+    parallel_for(static_cast<int64_t>(leaves.size()), threads, 1, [&](int64_t first, int64_t last) {
+        for (int64_t s = first; s < last; ++s) {
+            const Top& t = tops[leaves[s]];
+            b.build(t.begin, t.end, t.depth, subtrees[s]);
+        }
     });
+    size_t total = 0;
+    for (const Top& t : tops) total += t.subtree >= 0 ? subtrees[t.subtree].size() : (t.first >= 0 ? 1 : 0);
+    // Tops that split into no subtree and no children are leaves of the top levels.
+    for (const Top& t : tops) total += (t.subtree < 0 && t.first < 0) ? 1 : 0;
+    UninitializedVector<BvhNode> nodes(total);
+    size_t written = 0;
+    auto emit = [&](auto&& self, int32_t id) -> void {
+        const Top& t = tops[id];
+        if (t.subtree >= 0) {
+            const std::vector<BvhNode>& sub = subtrees[t.subtree];
+            const int32_t offset = static_cast<int32_t>(written);
+            for (BvhNode node : sub) {
+                if (node.count <= 0) node.index += offset;
+                nodes[written++] = node;
+            }
+            return;
+        }
+        const size_t index = written++;
+        nodes[index] = t.node;
+        if (t.first < 0) return;
+        self(self, t.first);
+        nodes[index].index = static_cast<int32_t>(written);
+        self(self, t.second);
+    };
+    emit(emit, 0);
     UninitializedVector<BoundaryFace> sorted(n);
     parallel_for(n, threads, 1 << 14, [&](int64_t first, int64_t last) {
         for (int64_t i = first; i < last; ++i) sorted[i] = faces[b.order[i]];
     });
     faces.swap(sorted);
-    return std::move(b.nodes);
+    return nodes;
 }
 
 UninitializedVector<BvhWideNode> widen_bvh(const UninitializedVector<BvhNode>& nodes) {

@@ -1,8 +1,9 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 //
-// Builds the BVH over boundary faces: median splits on the longest axis of
-// the face centroids, at most kBvhLeafSize faces per leaf, nodes in
-// depth-first order; then the four-wide form kernels/boundary_query.h reads.
+// Builds the BVH over boundary faces: splits at the middle of the longest
+// axis of the face centroids (the median where that fails), at most
+// kBvhLeafSize faces per leaf, nodes in depth-first order; then the
+// four-wide form kernels/boundary_query.h reads.
 #pragma once
 
 #include <vector>
