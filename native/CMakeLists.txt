@@ -42,6 +42,7 @@ add_library(tetvol_core STATIC
   src/mesh/cell_split.cpp
   src/mesh/gradients.cpp
   src/mesh/grid_bisection.cpp
+  src/mesh/grid_hierarchy.cpp
   src/mesh/grid_to_tets.cpp
   src/mesh/tet_mesh.cpp
   src/accel/bvh_build.cpp

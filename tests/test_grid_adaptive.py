@@ -1,10 +1,17 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Adaptive grid conversion (``from_grid(..., tolerance=)``, issue 17): every grid value reproduced
-within the tolerance (checked by locating each node in the mesh, in Python), conformity (no hanging
-faces, the box's volume and surface), watertight chords under constant extinction on rays along grid
-lines, through vertices and in face planes, the coarsest mesh for linear fields, tolerance 0 as the
-full split, the transfer function's measure, further fields, gradients, and bad input. Every class
-over many random grids, fields, maps and tolerances."""
+"""Adaptive grid conversion (``from_grid(..., tolerance=t)`` for t > 0, issue 23): the leaves of the
+Kuhn hierarchy's longest-edge bisection, each rendering its own linear interpolant or, at the finest
+level, its cell's trilinear one, so that the rendered field is within t of the grid's trilinear
+interpolant wherever the difference can show.
+
+Checked over many random grids, fields, maps and tolerances, each class able to fail: the rendered
+field at random points located in the mesh (linear in linear tets, trilinear in trilinear ones)
+against the trilinear interpolant, only where it shows; the mesh (tets, neighbours, boundary,
+report) as the general build makes it of the same tets; watertight chords under constant
+extinction; linear fields at the coarsest mesh; one curved spot refining only around it;
+isosurface depths against an independent root search of the trilinear interpolant; images against
+the float64 trilinear reference within what the tolerance predicts; fires; gradients; progress,
+cancellation and bad input."""
 import numpy as np
 import pytest
 
@@ -38,6 +45,12 @@ def random_field(rng, shape):
     return f + 0.2 * np.sin(rng.uniform(2, 9) * i + rng.uniform(0, 6) * j)
 
 
+def random_case(rng, lo, hi, mirror=None):
+    """A random grid shape (lo to hi - 1 nodes per axis), field on it and map."""
+    shape = tuple(int(n) for n in rng.integers(lo, hi, 3))
+    return shape, random_field(rng, shape), random_map(rng, mirror)
+
+
 def node_coordinates(mesh, m):
     """Each vertex's grid index (i, j, k): the vertices are grid nodes."""
     inv = np.linalg.inv(m)
@@ -47,89 +60,143 @@ def node_coordinates(mesh, m):
     return rounded.astype(np.int64)
 
 
-def interpolate_at_nodes(mesh, m, shape, field="value"):
-    """The mesh's interpolant of ``field`` at every grid node (NaN where no tet holds the node), found
-    by locating the nodes of each tet's integer bounding box in it; tets with equal box sizes are
-    done together. Asserts that the tets holding one node agree on its value."""
-    idx = node_coordinates(mesh, m)
-    f = mesh.point_data[field]
-    p = idx[mesh.tets]                      # (T, 4, 3)
-    lo, hi = p.min(axis=1), p.max(axis=1)
-    out = np.full(shape, np.nan)
-    extents = hi - lo
-    for extent in np.unique(extents, axis=0):
-        group = np.where(np.all(extents == extent, axis=1))[0]
-        offsets = np.stack(np.meshgrid(*[np.arange(e + 1) for e in extent], indexing="ij"), -1).reshape(-1, 3)
-        nodes = lo[group][:, None, :] + offsets[None]            # (G, B, 3)
-        edges = (p[group, 1:] - p[group, :1]).transpose(0, 2, 1).astype(float)  # columns: v_r - v_0
-        rel = (nodes - p[group, :1]).astype(float)               # (G, B, 3)
-        lam = np.linalg.solve(edges[:, None], rel[..., None])[..., 0]   # (G, B, 3)
-        lam = np.concatenate([1 - lam.sum(-1, keepdims=True), lam], -1)
-        inside = np.all(lam >= -1e-9, axis=-1)
-        value = np.einsum("gbv,gv->gb", lam, f[mesh.tets[group]])
-        g, b = np.nonzero(inside)
-        n = nodes[g, b]
-        seen = out[n[:, 0], n[:, 1], n[:, 2]]
-        both = ~np.isnan(seen)
-        assert np.allclose(seen[both], value[g, b][both], rtol=0, atol=1e-9 * (1 + np.abs(f).max()))
-        out[n[:, 0], n[:, 1], n[:, 2]] = value[g, b]
-    return out
-
-
-def random_case(rng, lo, hi, mirror=None):
-    """A random grid shape (lo to hi - 1 nodes per axis), field on it and map."""
-    shape = tuple(int(n) for n in rng.integers(lo, hi, 3))
-    return shape, random_field(rng, shape), random_map(rng, mirror)
-
-
 def volumes(mesh):
     q = mesh.points[mesh.tets]
     return np.linalg.det(q[:, 1:] - q[:, :1]) / 6
 
 
-def boundary_area(mesh):
-    faces = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
-    neighbors = mesh.neighbors
-    t, k = np.nonzero(neighbors < 0)
-    tri = mesh.points[mesh.tets[t][np.arange(len(t))[:, None], faces[k]]]
-    return 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+def trilinear_at(values, points):
+    """The grid's trilinear interpolant at index-space points (n, 3), float64."""
+    upper = np.array(values.shape) - 1
+    cell = np.clip(np.floor(points).astype(np.int64), 0, upper - 1)
+    u = points - cell
+    f = np.zeros(len(points))
+    for c in range(8):
+        d = np.array([c >> 2, (c >> 1) & 1, c & 1])
+        w = np.prod(np.where(d == 1, u, 1 - u), axis=1)
+        f += w * values[cell[:, 0] + d[0], cell[:, 1] + d[1], cell[:, 2] + d[2]]
+    return f
 
 
-def random_instances(seed, count):
+def rendered_at(mesh, m, points, field="value"):
+    """(tet, value) at index-space points (n, 3): the kept tet holding each point (-1: none) and the
+    field the renderer sees there, the tet's linear interpolant of its vertex values or, in a tet
+    rendering a trilinear cell (mesh.tet_cells), the trilinear interpolant of that cell's corners'
+    values (mesh.cell_points)."""
+    idx = node_coordinates(mesh, m).astype(float)
+    f = np.asarray(mesh.point_data[field])
+    corners = idx[mesh.tets]                                     # (T, 4, 3)
+    inverse = np.linalg.inv((corners[:, 1:] - corners[:, :1]).transpose(0, 2, 1))
+    cells, cell_points = mesh.tet_cells, mesh.cell_points
+    tet = np.full(len(points), -1)
+    value = np.full(len(points), np.nan)
+    for s in range(0, len(points), 128):
+        q = points[s:s + 128]
+        lam = np.einsum("tij,ptj->pti", inverse, q[:, None, :] - corners[None, :, 0, :])
+        lam = np.concatenate([1 - lam.sum(-1, keepdims=True), lam], -1)   # (P, T, 4)
+        inside = np.all(lam >= -1e-12, axis=-1)
+        for r in np.nonzero(inside.any(axis=1))[0]:
+            t = int(np.argmax(inside[r]))
+            tet[s + r] = t
+            if cells[t] < 0:
+                value[s + r] = lam[r, t] @ f[mesh.tets[t]]
+                continue
+            points8 = cell_points[cells[t]]                          # by parity
+            at = idx[points8]
+            origin = at.min(axis=0)
+            u = q[r] - origin
+            weights = np.prod(np.where(at - origin > 0.5, u, 1 - u), axis=1)
+            value[s + r] = weights @ f[points8]
+    return tet, value
+
+
+def shows(a, b, support, isovalues):
+    """Whether the closed interval between a and b meets an open interval of `support` or holds an isovalue."""
+    lo, hi = min(a, b), max(a, b)
+    return any(lo < h and hi > l for l, h in support) or any(lo <= c <= hi for c in isovalues)
+
+
+def random_activity(rng, values, kind):
+    """None, a transfer function seeing the upper part of the range, or that and an isovalue below it:
+    (active, support intervals, isovalues, tf)."""
+    if kind == 0:
+        return None, [(-np.inf, np.inf)], [], None
+    lo, hi = np.quantile(values, np.sort(rng.uniform(0.2, 0.7, 2)))
+    tf = tetvol.TransferFunction([(lo, 1, 0.5, 0.2, 0.0), (hi, 1, 0.5, 0.2, 2.0), (values.max() + 1, 1, 1, 1, 2.0)])
+    isovalues = [float(np.quantile(values, rng.uniform(0.05, 0.2)))] if kind == 2 else []
+    return (tf, isovalues), tf.support(), isovalues, tf
+
+
+def random_instances(seed, count, lo=4, hi=15):
     rng = np.random.default_rng(seed)
     for case in range(count):
-        shape = tuple(int(n) for n in rng.integers(3, 19, 3))
-        m = random_map(rng, mirror=case % 3 == 1)
-        values = random_field(rng, shape)
-        fraction = float(np.exp(rng.uniform(np.log(1e-4), np.log(0.3))))
-        yield rng, shape, m, values, fraction * float(np.ptp(values))
+        shape, values, m = random_case(rng, lo, hi, mirror=case % 2 == 1)
+        fraction = float(np.exp(rng.uniform(np.log(1e-3), np.log(0.2))))
+        yield case, rng, shape, m, values, fraction * float(np.ptp(values))
 
 
-def test01_every_grid_value_within_the_tolerance_and_conforming():
-    """30 random grids, maps and tolerances: each node located in the mesh is off by at most the
-    tolerance (and the report's worst error is that maximum), every node is covered, no hanging faces,
-    one component, positive volumes summing to the box's, and the boundary is the box's surface."""
-    adaptive_cases = 0
-    for rng, shape, m, values, tol in random_instances(1700, 30):
-        mesh = tetvol.from_grid(values, m, tolerance=tol)
-        at_nodes = interpolate_at_nodes(mesh, m, shape)
-        assert not np.isnan(at_nodes).any(), "a grid node outside every tet"
-        error = np.abs(at_nodes - values)
-        assert error.max() <= tol * (1 + 1e-9) + 1e-12, (shape, tol, error.max())
-        assert mesh.report.grid_error == pytest.approx(error.max(), rel=1e-9, abs=1e-12)
-        r = mesh.report
-        assert r.hanging_faces == 0 and r.inconsistent_neighbors == 0 and r.inverted_tets == 0
-        assert r.components == 1 and r.duplicate_points == 0
-        v = volumes(mesh)
-        box = abs(np.linalg.det(m[:3, :3])) * np.prod(np.array(shape) - 1)
-        assert np.all(v > 0) and v.sum() == pytest.approx(box, rel=1e-9)
-        a = m[:3, :3] * (np.array(shape) - 1)  # the box's edge vectors as columns
-        surface = 2 * sum(np.linalg.norm(np.cross(a[:, x], a[:, y])) for x, y in ((0, 1), (1, 2), (0, 2)))
-        assert boundary_area(mesh) == pytest.approx(surface, rel=1e-9)
+def test01_rendered_field_within_the_tolerance_of_the_trilinear_interpolant():
+    """36 random grids, maps, tolerances, with and without a transfer function and isovalue: at 1500
+    random points located in the mesh, the field the renderer sees is within the tolerance of the
+    grid's trilinear interpolant, or the interval between them meets no extinction and holds no
+    isovalue. Tets rendering a cell's interpolant carry the grid's own values at its corners, every
+    vertex index & 7 is its node's parity, and the report's error is within the tolerance."""
+    adaptive = trilinear = 0
+    for case, rng, shape, m, values, tol in random_instances(2301, 36):
+        active, support, isovalues, _ = random_activity(rng, values, case % 3)
+        mesh = tetvol.from_grid(values, m, tolerance=tol, active=active)
+        points = rng.uniform(0, 1, (1500, 3)) * (np.array(shape) - 1)
+        tet, value = rendered_at(mesh, m, points)
+        truth = trilinear_at(values, points)
+        located = tet >= 0
+        if active is None:
+            assert located.all()
+        assert located.sum() > 100
+        for a, b in zip(value[located], truth[located]):
+            if abs(a - b) > tol * (1 + 1e-9) + 1e-12:
+                assert not shows(a, b, support, isovalues), (case, shape, tol, a, b)
+        ijk = node_coordinates(mesh, m)
+        used = np.unique(mesh.tets)
+        parity = (ijk[:, 0] & 1) << 2 | (ijk[:, 1] & 1) << 1 | (ijk[:, 2] & 1)
+        assert np.array_equal(parity[used], used & 7)
+        f = mesh.point_data["value"]
+        grid_at = values[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+        assert np.array_equal(f[used], grid_at[used])
+        cell_points = mesh.cell_points
+        assert np.array_equal(parity[cell_points], np.broadcast_to(np.arange(8), cell_points.shape))
+        assert np.array_equal(f[cell_points], grid_at[cell_points])
+        for t in np.nonzero(mesh.tet_cells >= 0)[0]:  # a trilinear tet's vertices are its cell's corners
+            assert set(mesh.tets[t]) <= set(cell_points[mesh.tet_cells[t]])
+        assert 0 <= mesh.report.grid_error <= tol
         full = 6 * np.prod(np.array(shape) - 1)
-        adaptive_cases += mesh.num_tets < full
-        assert any("adaptive (tolerance" in n for n in r.notes)
-    assert adaptive_cases >= 20  # the instances exercise coarse tets, not only the full split
+        adaptive += mesh.num_tets < full
+        trilinear += mesh.trilinear_cells > 0
+        assert any("adaptive (tolerance" in n for n in mesh.report.notes)
+    assert adaptive >= 20 and trilinear >= 10  # coarse tets and trilinear cells both exercised
+
+
+def test02_the_mesh_is_what_the_general_build_makes_of_its_tets():
+    """30 random cases: the adaptive mesh's neighbours, boundary and report are what the general
+    (validating) construction finds in the same points and tets: conforming, no hanging faces, no
+    flat or inverted tets; without culling the tets fill the box and are one component."""
+    for case, rng, shape, m, values, tol in random_instances(2302, 30, 3, 19):
+        active, _, _, _ = random_activity(rng, values, case % 3)
+        mesh = tetvol.from_grid(values, m, tolerance=tol, active=active)
+        general = tetvol.TetMesh(mesh.points, mesh.tets, mesh.point_data)
+        assert np.array_equal(mesh.neighbors, general.neighbors), case
+        assert np.array_equal(np.sort(mesh._native.boundary_faces), np.sort(general._native.boundary_faces))
+        a, b = mesh.report, general.report
+        for name in ("num_points", "num_tets", "used_points", "boundary_faces", "interior_faces", "components",
+                     "inverted_tets", "zero_volume_tets", "sliver_tets", "hanging_faces", "inconsistent_neighbors",
+                     "duplicate_points"):
+            assert getattr(a, name) == getattr(b, name), (case, name)
+        assert b.hanging_faces == 0 and b.inconsistent_neighbors == 0 and b.inverted_tets == 0
+        assert a.min_quality == pytest.approx(b.min_quality, rel=1e-9)
+        v = volumes(mesh)
+        assert np.all(v > 0)
+        if active is None:
+            box = abs(np.linalg.det(m[:3, :3])) * np.prod(np.array(shape) - 1)
+            assert v.sum() == pytest.approx(box, rel=1e-9) and a.components == 1
 
 
 def chord_cases(rng, count):
@@ -188,147 +255,231 @@ def check_watertight_chords(rng, count, convert, mode, tol):
 
 
 @pytest.mark.parametrize("mode, tol", [("exact", 1e-5), ("preint", 2e-4)])
-def test02_watertight_constant_extinction_chords(mode, tol):
-    """Adaptive meshes (check_watertight_chords); a non-conforming face would show."""
-    rng = np.random.default_rng(1717 if mode == "exact" else 1718)
+def test03_watertight_constant_extinction_chords(mode, tol):
+    """Adaptive meshes with linear and trilinear tets side by side (check_watertight_chords); a
+    non-conforming face would show."""
+    rng = np.random.default_rng(2303 if mode == "exact" else 2304)
+
+    mixed = []
 
     def convert(values, m, case):
-        mesh = tetvol.from_grid(values, m, tolerance=float(rng.uniform(0.01, 0.1)) * float(np.ptp(values)))
-        assert mesh.num_tets < 6 * np.prod(np.array(values.shape) - 1)
+        mesh = tetvol.from_grid(values, m, tolerance=float(np.exp(rng.uniform(np.log(0.003), np.log(0.1))))
+                                * float(np.ptp(values)))
+        mixed.append(mesh.num_tets < 6 * np.prod(np.array(values.shape) - 1) and mesh.trilinear_cells > 0)
         return mesh
 
     check_watertight_chords(rng, 24, convert, mode, tol)
+    assert sum(mixed) >= 12  # coarse linear tets beside trilinear ones
 
 
-def test03_linear_fields_convert_to_the_coarsest_mesh():
-    """A linear field needs no refinement: on 2^L + 1 nodes per axis, the root cube's six tets; on any
-    box, the same tets as an unbounded tolerance (only the box's boundary is cut), and every node
-    exact; a curved field on the same box needs more."""
-    rng = np.random.default_rng(1703)
+def test04_linear_fields_convert_to_the_coarsest_mesh():
+    """A linear field needs no refinement, whatever the tolerance: on 2^L + 1 nodes per axis the root
+    cube's six tets, on any box the tets an unbounded tolerance gives (only the box's boundary is
+    cut), no trilinear cell, every value exact; the same field made curved needs more."""
+    rng = np.random.default_rng(2305)
     for case in range(12):
-        if case < 4:
-            shape = (2 ** (case + 1) + 1,) * 3
-        else:
-            shape = tuple(int(n) for n in rng.integers(3, 30, 3))
+        shape = (2 ** (case + 1) + 1,) * 3 if case < 4 else tuple(int(n) for n in rng.integers(3, 30, 3))
         m = random_map(rng, mirror=case % 2 == 0)
         i, j, k = np.meshgrid(*[np.arange(n, dtype=float) for n in shape], indexing="ij")
-        a = rng.normal(size=4)
+        a = rng.integers(-8, 9, 4) / 4.0  # exactly representable: the interpolant is exact
         values = a[0] * i + a[1] * j + a[2] * k + a[3]
-        tol = 1e-9 * float(np.ptp(values))
+        tol = 1e-9 * max(float(np.ptp(values)), 1.0)
         mesh = tetvol.from_grid(values, m, tolerance=tol)
         coarsest = tetvol.from_grid(values, m, tolerance=1e30)
-        assert mesh.num_tets == coarsest.num_tets
+        assert mesh.num_tets == coarsest.num_tets and mesh.trilinear_cells == 0
         if case < 4:
             assert mesh.num_tets == 6
-        at_nodes = interpolate_at_nodes(mesh, m, shape)
-        assert np.abs(at_nodes - values).max() <= tol
-        curved = tetvol.from_grid(values + 0.3 * np.ptp(values) * np.sin(i / 2.0), m, tolerance=1e-3 * np.ptp(values))
+        points = rng.uniform(0, 1, (400, 3)) * (np.array(shape) - 1)
+        _, value = rendered_at(mesh, m, points)
+        assert np.abs(value - trilinear_at(values, points)).max() <= 1e-9 * (1 + np.abs(values).max())
+        curved = tetvol.from_grid(values + 0.3 * max(np.ptp(values), 1.0) * np.sin(i / 2.0), m,
+                                  tolerance=1e-3 * max(np.ptp(values), 1.0))
         assert curved.num_tets > mesh.num_tets
 
 
-def test04_no_tolerance_is_the_full_split():
-    """tolerance=None is the full split (tolerance 0, the grid's trilinear interpolant on the full
-    split's tets, is tests/test_grid_trilinear.py's)."""
-    rng = np.random.default_rng(1704)
-    for _ in range(4):
-        shape, values, m = random_case(rng, 3, 12)
-        tf = tetvol.TransferFunction([(-0.5, 1, 1, 1, 0.0), (0.5, 1, 1, 1, 3.0)])
-        for active in (None, (tf, [0.2])):
-            full = tetvol.from_grid(values, m, active=active)
-            again = tetvol.from_grid(values, m, active=active, tolerance=None)
-            assert np.array_equal(again.tets, full.tets) and np.array_equal(again.points, full.points)
-            assert again.report.grid_error == 0.0
+def test05_one_curved_spot_refines_only_around_it():
+    """A linear field with one node raised (its eight cells curved): the mesh differs from the linear
+    field's only near that node, the cells rendered trilinearly are among those eight, and the
+    field is within the tolerance there (test01's measure)."""
+    rng = np.random.default_rng(2306)
+    for case in range(10):
+        n = int(rng.integers(9, 33))
+        shape = (n, n + int(rng.integers(0, 4)), n - int(rng.integers(0, 4)))
+        m = random_map(rng, mirror=case % 2 == 1)
+        i, j, k = np.meshgrid(*[np.arange(s, dtype=float) for s in shape], indexing="ij")
+        a = rng.integers(-8, 9, 4) / 4.0
+        base = a[0] * i + a[1] * j + a[2] * k + a[3]
+        spot = tuple(int(rng.integers(1, s - 1)) for s in shape)
+        bumped = base.copy()
+        bumped[spot] += 1.0
+        tol = float(rng.uniform(0.01, 0.3))
+        plain = tetvol.from_grid(base, m, tolerance=tol)
+        mesh = tetvol.from_grid(bumped, m, tolerance=tol)
+        assert mesh.num_tets > plain.num_tets and mesh.trilinear_cells >= 1
+        key = lambda msh: {tuple(sorted(map(tuple, node_coordinates(msh, m)[t]))) for t in msh.tets}
+        changed = key(mesh) - key(plain)
+        ijk = node_coordinates(mesh, m)
+        # Tets not in the plain mesh grade away from the spot: each within twice its own size of it
+        # (the closure bisects neighbours of a bisected tet's size, not farther), and few.
+        for t in changed:
+            v = np.array(t)
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            distance = np.maximum(0, np.maximum(lo - spot, np.array(spot) - hi)).max()
+            assert distance <= 2 * (hi - lo).max(), (case, shape, spot, t)
+        assert len(changed) < 2000
+        corner_sets = [ijk[mesh.cell_points[c]] for c in range(mesh.trilinear_cells)]
+        for corners in corner_sets:
+            lo = corners.min(axis=0)
+            assert np.all(lo <= spot) and np.all(lo + 1 >= spot), (lo, spot)
+        points = np.array(spot) + rng.uniform(-1.5, 1.5, (600, 3))
+        points = np.clip(points, 0, np.array(shape) - 1)
+        _, value = rendered_at(mesh, m, points)
+        assert np.abs(value - trilinear_at(bumped, points)).max() <= tol * (1 + 1e-9)
 
 
-def support_or_iso(a, b, intervals, isovalues):
-    """Whether the closed interval [a, b] meets an open interval of positive extinction or holds an isovalue."""
-    return any(a < hi and b > lo for lo, hi in intervals) or any(a <= c <= b for c in isovalues)
+def test06_isosurface_depths_are_the_trilinear_roots():
+    """Isosurfaces of adaptive meshes at random tolerances (the tets whose range widened by their
+    deviation holds the isovalue render their cells' interpolant, so no surface is stepped over at a
+    linear face beside a trilinear one): the first crossing along each ray against an independent
+    float64 root search of the trilinear interpolant (dense samples, then bisection); a ray whose
+    samples miss a near-tangent crossing may disagree, a handful at most."""
+    from test_grid_trilinear import camera_towards, trilinear_first_crossing
+    rng = np.random.default_rng(2307)
+    for case in range(9):
+        shape, values, m = random_case(rng, 5, 11, case % 2 == 1)
+        c = float(np.quantile(values, rng.uniform(0.3, 0.7)))
+        tol = float(np.exp(rng.uniform(np.log(0.005), np.log(0.2)))) * float(np.ptp(values))
+        active = (None, [c]) if case % 3 else (linear_tf(float(values.min()), float(values.max()), 0.0, 0.5), [c])
+        mesh = tetvol.from_grid(values, m, active=active, tolerance=tol)
+        assert mesh.num_tets < 6 * np.prod(np.array(shape) - 1) or mesh.trilinear_cells > 0
+        size = 24
+        camera = camera_towards(rng, mesh.points[np.unique(mesh.tets)], distance=1.4)
+        result = tetvol.render(mesh, tetvol.Camera.from_json(camera), size, size,
+                               isosurfaces=[tetvol.Isosurface(c, color=(1, 1, 1), opacity=1.0)])
+        depth = trilinear_first_crossing(values, m, camera, size, c, samples_per_cell=200)
+        hit, expected = np.isfinite(result.depth), np.isfinite(depth)
+        assert np.count_nonzero(hit != expected) <= 1, case
+        both = hit & expected
+        assert both.sum() >= 10
+        scale = np.linalg.norm(np.ptp(mesh.points, axis=0))
+        assert np.abs(result.depth[both] - depth[both]).max() < 5e-6 * scale, case
 
 
-def test05_transfer_function_measure():
-    """active=(tf, isovalues): every node held by a kept tet is within the tolerance, or the interval
-    between its value and the mesh's meets no extinction and holds no isovalue (the measure the
-    docstring states); the kept tets' interpolant is visible; invisible regions stay coarse."""
-    rng = np.random.default_rng(1705)
-    for case in range(12):
-        shape, values, m = random_case(rng, 6, 20)
-        lo, hi = np.quantile(values, [0.3, 0.6])
-        tf = tetvol.TransferFunction([(lo, 1, 0.5, 0.2, 0.0), (hi, 1, 0.5, 0.2, 2.0), (values.max() + 1, 1, 1, 1, 2.0)])
-        isovalues = [float(np.quantile(values, 0.1))] if case % 2 else []
-        tol = float(rng.uniform(0.002, 0.05)) * float(np.ptp(values))
-        mesh = tetvol.from_grid(values, m, active=(tf, isovalues), tolerance=tol)
-        plain = tetvol.from_grid(values, m, tolerance=tol)
-        assert mesh.num_tets < plain.num_tets
-        at_nodes = interpolate_at_nodes(mesh, m, shape)
-        held = ~np.isnan(at_nodes)
-        u, v = at_nodes[held], values[held]
-        support = tf.support()
-        for a, b in zip(u, v):
-            if abs(a - b) > tol * (1 + 1e-9):
-                assert not support_or_iso(min(a, b), max(a, b), support, isovalues), (a, b, tol)
-        # Kept where the grid's values are visible; the fitted values are within the tolerance of them.
-        f = mesh.point_data["value"][mesh.tets]
-        assert all(support_or_iso(t.min() - tol, t.max() + tol, support, isovalues) for t in f)
-        assert mesh.report.hanging_faces == 0 and mesh.report.inconsistent_neighbors == 0
+def lipschitz(points, column):
+    """The largest slope of a piecewise-linear table's column (value, ...), and its largest value."""
+    points = np.asarray(points, float)
+    x, y = points[:, 0], points[:, column]
+    slopes = np.abs(np.diff(y)) / np.maximum(np.diff(x), 1e-300)
+    return float(slopes.max(initial=0.0)), float(np.abs(y).max())
 
 
-def test06_gradients_are_the_full_grids():
+def image_bound(values, m, camera_json, size, stride, tf_points, tol, emission=None):
+    """Per pixel, what a field within tol of the truth (where it shows) can change in the image: with
+    the extinction tau and the radiance E = C tau of the transfer function Lipschitz in the field
+    (constants L_tau, L_E), along a chord of length l the opacity moves by at most L_tau tol l and
+    the colour by tol l (L_E + E_max L_tau l / 2) (|exp(-a) - exp(-b)| <= |a - b|); an emission
+    field (g, its points, its tolerance) adds its own L l tol_g."""
+    o, d, _ = reference.camera_rays(camera_json, size, size, stride)
+    inv = np.linalg.inv(m)
+    oi, di = o @ inv[:3, :3].T + inv[:3, 3], d @ inv[:3, :3].T
+    _, _, length = box_chord(oi, di, np.zeros(3), np.array(values.shape, float) - 1)
+    # box_chord's parameter is the ray's (unit world direction): the chord in world units.
+    l_tau, _ = lipschitz(tf_points, 4)
+    x = np.linspace(tf_points[0][0], tf_points[-1][0], 20001)
+    radiance = np.interp(x, tf_points[:, 0], tf_points[:, 4])[:, None] * np.stack(
+        [np.interp(x, tf_points[:, 0], tf_points[:, c]) for c in (1, 2, 3)], -1)
+    l_e = float(np.abs(np.diff(radiance, axis=0)).max() / (x[1] - x[0])) * 1.01
+    e_max = float(radiance.max())
+    colour = tol * length * (l_e + e_max * l_tau * length / 2)
+    if emission is not None:
+        g_points, g_tol = emission
+        l_g = max(lipschitz(g_points, c)[0] for c in (1, 2, 3))
+        e_max += max(lipschitz(g_points, c)[1] for c in (1, 2, 3))
+        colour = (tol * l_e + g_tol * l_g) * length + e_max * tol * l_tau * length ** 2 / 2
+    alpha = tol * l_tau * length
+    return np.stack([colour, colour, colour, alpha], -1)  # (rays, 4), rows of the image in order
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test07_images_against_the_float64_trilinear_reference(seed):
+    """Random grids, maps, transfer functions and tolerances: every pixel within what the tolerance
+    bounds (image_bound, plus float integration) of the float64 reference of the trilinear
+    interpolant, in both modes, and the error falls with the tolerance."""
+    from test_grid_trilinear import camera_towards, random_tf
+    rng = np.random.default_rng(2310 + seed)
+    shape, values, m = random_case(rng, 6, 13, seed % 2 == 1)
+    tf = random_tf(rng, float(values.min()), float(values.max()))
+    active = (tf, []) if seed % 2 == 0 else None
+    size = 32
+    corners = np.array([[a, b, c] for a in (0, 1) for b in (0, 1) for c in (0, 1)]) * (np.array(shape) - 1)
+    camera = camera_towards(rng, corners @ m[:3, :3].T + m[:3, 3])
+    truth = reference.render_trilinear(values, m, camera, size, size, tf.points, order=12)
+    errors_seen = []
+    for fraction in (1e-3, 1e-2, 1e-1):
+        tol = fraction * float(np.ptp(values))
+        mesh = tetvol.from_grid(values, m, active=active, tolerance=tol)
+        bound = image_bound(values, m, camera, size, 1, np.asarray(tf.points), tol).reshape(size, size, 4)
+        for mode in ("exact", "preint"):
+            image = tetvol.render(mesh, tetvol.Camera.from_json(camera), size, size, tf=tf, mode=mode,
+                                  early_termination=None).rgba
+            assert np.all(np.abs(image - truth) <= bound + 2e-5), (seed, fraction, mode)
+        errors_seen.append(float(np.sqrt(np.mean((image - truth) ** 2))))
+    assert errors_seen[0] <= errors_seen[2] + 1e-6
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test08_fires_against_the_float64_trilinear_reference(seed):
+    """A density that absorbs and a heat that emits (a ramp with a step) in one adaptive mesh, the heat
+    held to the same fraction of its range: the heat field at random points within its tolerance of
+    its trilinear interpolant where it glows, and the image within the bound both fields' tolerances
+    give of the trilinear reference's."""
+    from test_grid_trilinear import camera_towards, random_tf
+    rng = np.random.default_rng(2320 + seed)
+    shape, density, m = random_case(rng, 5, 11, seed % 2 == 0)
+    heat = 300 * random_field(rng, shape)
+    tf = random_tf(rng, float(density.min()), float(density.max()))
+    g_lo, g_hi = float(heat.min()), float(heat.max())
+    mid = 0.5 * (g_lo + g_hi)
+    emission = tetvol.Emission("heat", [(g_lo, 0.0, 0.0, 0.0), (mid, 0.4, 0.1, 0.0), (mid + 1e-9 * (g_hi - g_lo), 1.5, 0.6, 0.1),
+                                        (g_hi, 2.5, 1.6, 0.4)], scale=float(rng.uniform(0.5, 2.0)))
+    fraction = float(np.exp(rng.uniform(np.log(3e-3), np.log(0.05))))
+    tol, heat_tol = fraction * float(np.ptp(density)), fraction * float(np.ptp(heat))
+    mesh = tetvol.from_grid(density, m, field="density", fields={"heat": heat}, emission=emission,
+                            active=(tf, []), tolerance=tol)
+    points = rng.uniform(0, 1, (1500, 3)) * (np.array(shape) - 1)
+    tet, value = rendered_at(mesh, m, points, field="heat")
+    truth = trilinear_at(heat, points)
+    glow = emission.support()
+    for a, b in zip(value[tet >= 0], truth[tet >= 0]):
+        if abs(a - b) > heat_tol * (1 + 1e-9):
+            assert not shows(a, b, glow, []), (a, b, heat_tol)
+    size = 28
+    camera = camera_towards(rng, mesh.points[np.unique(mesh.tets)], distance=1.8)
+    points_e = emission.native_points()[:, :4]
+    want = reference.render_trilinear(density, m, camera, size, size, tf.points, emission=(heat, points_e))
+    bound = image_bound(density, m, camera, size, 1, np.asarray(tf.points), tol,
+                        emission=(points_e, heat_tol)).reshape(size, size, 4)
+    for mode in ("exact", "preint"):
+        got = tetvol.render(mesh, tetvol.Camera.from_json(camera), size, size, tf=tf, field="density",
+                            emission=emission, mode=mode, early_termination=None).rgba
+        assert np.all(np.abs(got - want) <= bound + 2e-5 * max(1.0, want.max())), mode
+
+
+def test09_gradients_are_the_full_grids():
     """Shading gradients at the adaptive mesh's vertices are the full split's at the same nodes."""
-    rng = np.random.default_rng(1706)
+    rng = np.random.default_rng(2309)
     for _ in range(5):
         shape, values, m = random_case(rng, 4, 14, mirror=True)
         full = tetvol.from_grid(values, m)
         mesh = tetvol.from_grid(values, m, tolerance=0.02 * np.ptp(values))
         idx_full, idx = node_coordinates(full, m), node_coordinates(mesh, m)
         by_node = {tuple(p): g for p, g in zip(idx_full, full.vertex_gradients())}
-        expected = np.array([by_node[tuple(p)] for p in idx])
-        assert np.allclose(mesh.vertex_gradients(), expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+        used = np.unique(mesh.tets)
+        expected = np.array([by_node[tuple(p)] for p in idx[used]])
+        assert np.allclose(mesh.vertex_gradients()[used], expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 
 
-def test07_further_fields_within_their_share_of_the_tolerance():
-    """A fire's heat beside its density: the heat is reproduced within the same fraction of its own
-    range, and the emission keeps the tets where it glows."""
-    rng = np.random.default_rng(1707)
-    for _ in range(6):
-        shape = tuple(int(n) for n in rng.integers(5, 16, 3))
-        density, heat = random_field(rng, shape), 300 * random_field(rng, shape)
-        m = random_map(rng)
-        fraction = float(rng.uniform(0.003, 0.05))
-        mesh = tetvol.from_grid(density, m, fields={"heat": heat}, tolerance=fraction * np.ptp(density))
-        at_nodes = interpolate_at_nodes(mesh, m, shape, field="heat")
-        assert np.abs(at_nodes - heat).max() <= fraction * np.ptp(heat) * (1 + 1e-9)
-        dens_at = interpolate_at_nodes(mesh, m, shape)
-        assert np.abs(dens_at - density).max() <= fraction * np.ptp(density) * (1 + 1e-9)
-        # The emission's glow keeps tets whose density is invisible.
-        tf = tetvol.TransferFunction([(density.max() + 1, 1, 1, 1, 0.0), (density.max() + 2, 1, 1, 1, 1.0)])
-        glow = tetvol.Emission("heat", [(np.quantile(heat, 0.5), 0, 0, 0), (heat.max(), 1, 0.5, 0.1)])
-        lit = tetvol.from_grid(density, m, fields={"heat": heat}, emission=glow, active=(tf, []),
-                               tolerance=fraction * np.ptp(density))
-        assert lit.num_tets > 0
-        h = lit.point_data["heat"][lit.tets]
-        # Kept on the grid's values; the fitted ones are within the heat's tolerance of them.
-        assert np.all(h.max(axis=1) > np.quantile(heat, 0.5) - fraction * np.ptp(heat) * (1 + 1e-9))
-
-
-def test08_renders_as_the_float64_reference_sees_it():
-    """The walk over adaptive meshes: exact mode against the float64 reference on the same mesh."""
-    rng = np.random.default_rng(1708)
-    for _ in range(3):
-        shape, values, m = random_case(rng, 8, 16)
-        mesh = tetvol.from_grid(values, m, tolerance=0.01 * np.ptp(values))
-        lo, hi = mesh.points.min(axis=0), mesh.points.max(axis=0)
-        centre = 0.5 * (lo + hi)
-        eye = centre + 2.5 * float(np.linalg.norm(hi - lo)) * np.array([0.6, -0.7, 0.4])
-        camera = tetvol.Camera.perspective(eye, centre, [0, 0, 1], 35)
-        tf = tetvol.TransferFunction([(values.min(), 0.2, 0.4, 1, 0.5 / np.linalg.norm(hi - lo)),
-                                      (values.max(), 1, 0.6, 0.1, 4.0 / np.linalg.norm(hi - lo))])
-        fast = tetvol.render(mesh, camera, 32, 32, tf=tf, mode="exact", early_termination=None).rgba
-        ref, _ = reference.render_reference(mesh.points, mesh.tets, mesh.point_data["value"], camera.to_json(), 32,
-                                            32, tf=tf.points)
-        assert np.abs(fast - ref).max() < 2e-5
-
-
-def test09_bad_tolerances_and_combinations():
+def test10_bad_tolerances_and_combinations():
     values = np.random.default_rng(0).random((5, 5, 5))
     for bad, match in ((-1.0, "tolerance must be finite and >= 0"), (float("nan"), "tolerance must be finite"),
                        (float("inf"), "tolerance must be finite"), ("fine", "tolerance: expected a number")):
@@ -344,8 +495,8 @@ def test09_bad_tolerances_and_combinations():
         tetvol.from_grid(bad, np.eye(4), tolerance=0.1)
 
 
-def test10_progress_and_cancel():
-    values = random_field(np.random.default_rng(1710), (60, 60, 60))
+def test11_progress_and_cancel():
+    values = random_field(np.random.default_rng(2311), (60, 60, 60))
     seen = []
     tetvol.from_grid(values, np.eye(4), tolerance=1e-3 * np.ptp(values), progress=seen.append)
     assert seen == sorted(seen) and seen[-1] == 1.0 and len(seen) >= 8

@@ -381,6 +381,35 @@ PYBIND11_MODULE(_core, mod) {
         .def_property_readonly("geometry_seconds", &PreparedMesh::geometry_seconds)
         .def_property_readonly("bytes_per_tet", &PreparedMesh::bytes_per_tet)
         .def_property_readonly("trilinear_cells", [](const PreparedMesh& m) { return m.mesh().grid_cells().num_cells; })
+        .def_property_readonly("tet_cells", [](const PreparedMesh& m) {
+            // Per tet, the trilinear cell whose interpolant it renders (an index into cell_points), or -1.
+            const GridCells& cells = m.mesh().grid_cells();
+            const int64_t nt = m.mesh().num_tets();
+            py::array_t<int32_t> out(nt);
+            int32_t* o = out.mutable_data();
+            for (int64_t t = 0; t < nt; ++t) {
+                int64_t c = -1;
+                if (!cells.tet_cell.empty()) c = cells.tet_cell[t] < cells.num_cells ? cells.tet_cell[t] : -1;
+                else if (cells.tets_per_cell > 0 && t < cells.num_cells * cells.tets_per_cell) c = t / cells.tets_per_cell;
+                o[t] = static_cast<int32_t>(c);
+            }
+            return out;
+        })
+        .def_property_readonly("cell_points", [](const PreparedMesh& m) {
+            // Per trilinear cell, its eight corners' points by grid parity ((i & 1) << 2 | (j & 1) << 1 | (k & 1)).
+            const GridCells& cells = m.mesh().grid_cells();
+            py::array_t<int32_t> out({cells.num_cells, int64_t(8)});
+            int32_t* o = out.mutable_data();
+            if (!cells.cell_points.empty()) {
+                std::copy(cells.cell_points.begin(), cells.cell_points.end(), o);
+            } else {
+                const auto& tets = m.mesh().tets();
+                for (int64_t c = 0; c < cells.num_cells; ++c)
+                    for (int64_t t = c * cells.tets_per_cell; t < (c + 1) * cells.tets_per_cell; ++t)
+                        for (int i = 0; i < 4; ++i) o[8 * c + (tets[4 * t + i] & 7)] = tets[4 * t + i];
+            }
+            return out;
+        })
         .def_property_readonly("memory_bytes", &PreparedMesh::memory_bytes)
         .def("prepare_field", [](PreparedMesh& m, const std::string& name, int threads) {
             py::gil_scoped_release release;
@@ -550,7 +579,7 @@ PYBIND11_MODULE(_core, mod) {
             return [&poll_fn, lo, width](double f) { return poll_fn(lo + width * f); };
         };
         std::shared_ptr<PreparedMesh> mesh;
-        int64_t total = 0, kept = 0;
+        int64_t total = 0, kept = 0, trilinear_tets = 0;
         double max_error = 0.0;
         {
             py::gil_scoped_release release;
@@ -571,14 +600,15 @@ PYBIND11_MODULE(_core, mod) {
             total = grid.cells_total;
             kept = grid.cells_kept;
             max_error = grid.max_node_error;
+            trilinear_tets = grid.trilinear_tets;
             GeometryOptions geometry;
             geometry.threads = threads;
             geometry.reorder = false;         // cells, tets and vertices come in Morton order already
-            geometry.conforming = !adaptive;  // the split's faces match; the adaptive mesh's are counted
+            geometry.conforming = true;  // the split's faces match by its templates, the adaptive mesh's by closure
             geometry.progress = share(kGridShare, 1.0 - kGridShare);
             mesh = std::make_shared<PreparedMesh>(std::move(grid.mesh), geometry);
         }
-        return py::make_tuple(mesh, total, kept, max_error);
+        return py::make_tuple(mesh, total, kept, max_error, trilinear_tets);
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
        py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("field"), py::arg("threads"),
        py::arg("poll"), py::arg("extra_fields"), py::arg("tolerances") = DoubleArray(),

@@ -47,20 +47,21 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     say how many cells.
 
     ``tolerance`` > 0: an adaptive, conforming mesh instead, the leaves of the longest-edge bisection
-    of the Kuhn (6-split) hierarchy, coarse where the field is close to linear, every tet linear. A
-    tet is bisected while some grid node in it (closed) is off the tet's linear interpolant by more
-    than ``tolerance`` (the trilinear interpolant between the nodes is not measured yet), so every
-    grid value is reproduced within it; each further field is held to the same fraction of its own
-    range. With ``active=(tf, isovalues)`` a node's error counts only where it shows: when the
-    closed interval between the grid value and the mesh's value meets an open interval where the
-    extinction is positive, or holds an isovalue (for the emission's field: meets an interval where
-    it gives light); tets whose interpolant is invisible everywhere are dropped. Vertices are grid
-    nodes; with ``fit`` (the default) their values are the least-squares fit of the mesh to every
-    grid node it holds (the interpolant of a curved field errs to one side in each tet, and the fit
-    centres that error), each node still held within ``tolerance`` by the measure above;
-    ``fit=False`` keeps the grid's values. Gradients are the full grid's as above; the report's
-    notes give the tets, the reduction against the full split and the worst node error measured
-    (also ``report.grid_error``). A cell mask cannot be combined with a tolerance > 0.
+    of the Kuhn (6-split) hierarchy, coarse where the grid's trilinear interpolant is close to linear,
+    that renders the grid's truth within ``tolerance``: each tet is bisected while its linear
+    interpolant is off the trilinear interpolant by more than ``tolerance`` somewhere inside it
+    (bounded at the corners of the cells it covers, where a trilinear minus a linear function takes
+    its extremes), and a cell's own Kuhn tet still over it renders the cell's trilinear interpolant.
+    Each further field is held to the same fraction of its own range. With ``active=(tf,
+    isovalues)`` an error counts only where it can show: where the interval between the mesh's value
+    and the truth meets an open interval where the extinction is positive, or holds an isovalue (for
+    the emission's field: meets an interval where it gives light); tets whose interpolant is
+    invisible everywhere are dropped. Around isosurfaces every tet is trilinear or exact, so
+    isosurfaces are the trilinear interpolant's. Vertices are grid nodes carrying the grid's values
+    (``fit`` is accepted and not used by this scheme). Gradients
+    are the full grid's as above; the report's notes give the tets, how many render trilinear cells,
+    the reduction against the full split and the largest deviation counted in a linear tet (also
+    ``report.grid_error``, at most ``tolerance``). A cell mask cannot be combined with a tolerance > 0.
     """
     grid = np.asarray(values)
     if grid.ndim != 3:
@@ -143,7 +144,7 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
         span = float(grid.max() - grid.min())
         fraction = tolerance / span if span > 0 else 0.0
         tolerances = np.array([tolerance] + [fraction * float(e[1].max() - e[1].min()) for e in extra])
-    native, cells_total, cells_kept, max_error = _core.from_grid(
+    native, cells_total, cells_kept, max_error, trilinear_tets = _core.from_grid(
         grid, matrix, split, mask, support_lo, support_hi, isovalues, cull, field, thread_count(threads), poll,
         [tuple(e) for e in extra], tolerances, bool(fit), trilinear)
     shape = f"{grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}"
@@ -154,8 +155,10 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     if adaptive:
         full = 6 * cells_kept
         tets = int(native.report["num_tets"])
+        cells = int(native.trilinear_cells)
         notes.append(f"adaptive (tolerance {tolerance:.3g}): {tets:,} tets, {full / max(tets, 1):.1f}x fewer than the "
-                     f"full split's {full:,}; worst grid node off by {max_error:.3g}")
+                     f"full split's {full:,}; {int(trilinear_tets):,} of them render the trilinear interpolant of "
+                     f"{cells:,} cells, the others their linear one, off it by at most {max_error:.3g}")
     return TetMesh._from_native(native, names, tuple(notes), grid_error=float(max_error))
 
 

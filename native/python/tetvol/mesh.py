@@ -284,6 +284,18 @@ class TetMesh:
         return int(self._native.trilinear_cells)
 
     @property
+    def tet_cells(self) -> np.ndarray:
+        """Per tet, the grid cell (a row of ``cell_points``) whose trilinear interpolant it renders, or -1
+        for a tet rendered by its own linear interpolant (``from_grid``; all -1 for other meshes)."""
+        return self._native.tet_cells
+
+    @property
+    def cell_points(self) -> np.ndarray:
+        """(trilinear_cells, 8): each trilinear cell's corners as points, by the corner's grid parity
+        ``(i & 1) << 2 | (j & 1) << 1 | (k & 1)``."""
+        return self._native.cell_points
+
+    @property
     def memory_bytes(self) -> int:
         """Host memory this mesh holds: the validated arrays, the render arrays and the fields prepared
         so far."""

@@ -309,7 +309,9 @@ UninitializedVector<double> scatter_gradients(const double* values, int64_t nx, 
     return grads;
 }
 
-// Renumbers the vertices so that each one's index is 8 times its rank among
+}  // namespace
+
+// (grid_to_tets.h) Each vertex's index is 8 times its rank among
 // the vertices of its grid parity, plus that parity ((i & 1) << 2 | (j & 1) << 1 |
 // (k & 1)): a kernel then reads a vertex's corner in any of its cells from its
 // index alone (kernels/trilinear_segment.h). A cell has one corner of each
@@ -352,7 +354,6 @@ void number_by_parity(UninitializedVector<int64_t>& vertex_node, UninitializedVe
     vertex_node.swap(renumbered);
 }
 
-}  // namespace
 
 double check_grid(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m,
                   const std::string& field, int threads, const std::vector<GridField>& extra) {
@@ -589,6 +590,7 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     if (trilinear) {
         parts.grid_cells.tets_per_cell = split == 6 ? 6 : 5;
         parts.grid_cells.num_cells = kept_cells;
+        out.trilinear_tets = kept_cells * parts.grid_cells.tets_per_cell;
     }
     parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
         for (int64_t v = v0; v < v1; ++v) {

@@ -54,9 +54,11 @@ struct GridConversion {
     std::unique_ptr<TetMesh> mesh;  // the field under `field`, its full-grid gradients given
     int64_t cells_total = 0;
     int64_t cells_kept = 0;          // by the full split's rule (GridActivity), adaptive or not
-    // Adaptive conversions (grid_bisection.h): the largest |grid value - mesh
-    // value| over the grid nodes inside the kept tets, in the values' units.
+    // Adaptive conversions (grid_bisection.h): the largest deviation from the
+    // grid's trilinear interpolant the measure counted in a tet it left linear
+    // (its bound over the corners of the tet's cells), in the values' units.
     double max_node_error = 0.0;
+    int64_t trilinear_tets = 0;      // tets rendering their cell's trilinear interpolant
 };
 
 // values: nx * ny * nz node values in C order (x slowest). index_to_world: 4x4
@@ -100,6 +102,14 @@ bool nodes_seen(const double* values, const GridActivity& activity, const std::v
 // over the cell's eight corners, else every cell.
 bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, const GridActivity& activity,
                     const std::vector<GridField>& extra, int64_t i, int64_t j, int64_t k);
+
+// Renumbers vertices by grid parity: vertex_node (each vertex's C-order node, in the order to keep)
+// becomes 8 times each vertex's rank among the vertices of its parity ((i & 1) << 2 | (j & 1) << 1 |
+// (k & 1)) plus that parity, with copies of vertex 0's node where a parity has fewer vertices (used
+// by no tet), and vertex[node] each listed node's new index (GridCells: a kernel reads a vertex's
+// corner in its cell from its index alone).
+void number_by_parity(UninitializedVector<int64_t>& vertex_node, UninitializedVector<int32_t>& vertex, int64_t ny,
+                      int64_t nz, int threads);
 
 // World-space Green–Gauss gradients of the 6-split (Kuhn) interpolant of the
 // whole grid at the given nodes (C-order node indices): the mean over the
