@@ -34,6 +34,7 @@ struct HTet {
     int32_t p[3];
     int16_t cls;
     int8_t m;
+    int8_t inside = 0;  // known to lie in the box (its parent did)
 };
 
 // Its vertices (node coordinates).
@@ -99,6 +100,7 @@ inline HTet child_of(const HierarchyClass& c, const HTet& t, int i) {
     for (int a = 0; a < 3; ++a) k.p[a] = t.p[a] + c.child_delta[i][a] * half;
     k.cls = c.child_class[i];
     k.m = static_cast<int8_t>(t.m + c.child_dm[i]);
+    k.inside = t.inside;  // a child lies in its parent
     return k;
 }
 
@@ -166,6 +168,12 @@ public:
     }
     // No volume in common with the grid's box (separated along one of the nine directions).
     bool outside(const Verts& v) const {
+        // The box's own planes first (most tets outside are so), then the other directions.
+        for (int a = 0; a < 3; ++a) {
+            const int32_t lo = std::min({v.v[0][a], v.v[1][a], v.v[2][a], v.v[3][a]});
+            const int32_t hi = std::max({v.v[0][a], v.v[1][a], v.v[2][a], v.v[3][a]});
+            if (hi <= 0 || lo >= m_last[a]) return true;
+        }
         int32_t lo[kDirections], hi[kDirections];
         extents(v, lo, hi);
         for (int d = 0; d < kDirections; ++d)
@@ -337,7 +345,7 @@ void Refinement::build_lists() {
         for (size_t q = 0; q < m_tables.classes.size(); ++q) {
             const HierarchyClass& c = m_tables.classes[q];
             const int32_t centre = 64;  // node coordinates of a stand-in centre
-            HTet t{{2 * centre, 2 * centre, 2 * centre}, static_cast<int16_t>(q), static_cast<int8_t>(m)};
+            HTet t{{2 * centre, 2 * centre, 2 * centre}, static_cast<int16_t>(q), static_cast<int8_t>(m), 1};
             const Shape s = shape_of(c, t, verts_of(c, t));
             std::vector<std::pair<int64_t, std::array<int, 3>>> found;
             for_measured_rows(s.lo, s.hi, [&](int64_t i, int64_t j, int64_t k0, int64_t k1) {
@@ -409,25 +417,28 @@ void Refinement::process(const HTet& start, Local& local, std::vector<HTet>* nex
     auto& stack = local.stack;
     stack.assign(1, start);
     while (!stack.empty()) {
-        const HTet t = stack.back();
+        HTet t = stack.back();
         stack.pop_back();
         const HierarchyClass& c = m_tables.classes[t.cls];
-        // Away from the box's boundary the tet is inside it and its centre a node of the box.
-        const bool deep1 = deep(t, 1);
-        bool in = deep1;
+        // A tet in the box has its centre there too (a node of the box); one not yet known to be is
+        // checked, and where it is, so are its descendants (child_of passes the flag on).
+        bool in = t.inside != 0;
         Verts s;
-        if (!deep1) {
+        bool have_verts = false;
+        if (!in) {
             s = verts_of(c, t);
+            have_verts = true;
             in = inside(s);
             if (!in && outside(s)) continue;  // dropped
+            if (in) t.inside = 1;
         }
         const int32_t centre[3] = {t.p[0] >> 1, t.p[1] >> 1, t.p[2] >> 1};
-        bool split = !deep1 && !in_box(centre);
+        bool split = !in && !in_box(centre);
         if (!split) {
             const int64_t n = node(centre);
             split = m_split[n].load(std::memory_order_relaxed) != 0;
             if (!split) {
-                if (deep1) s = verts_of(c, t);
+                if (!have_verts) s = verts_of(c, t);
                 if (!in || over_tolerance(c, t, s, local.worst)) {
                     uint8_t expected = 0;
                     if (m_split[n].compare_exchange_strong(expected, 1, std::memory_order_relaxed))
@@ -715,19 +726,24 @@ uint8_t Refinement::finest_over(const int64_t corners[8], int key, uint8_t tets,
             const int pos = __builtin_ctz(bits);
             const HierarchyClass& c = m_tables.classes[m_tables.first[key] + pos];
             // Each corner's departure from the tet's interpolant (zero at its vertices).
-            double r[8], worst = 0.0;
-            for (int q = 0; q < 8; ++q) {
-                r[q] = d[0] * c.residual[q][0] + d[1] * c.residual[q][1] + d[2] * c.residual[q][2] +
-                       d[3] * c.residual[q][3];
-                worst = std::max(worst, std::abs(r[q]));
+            // The departure is zero at the tet's own vertices: the other four corners.
+            double r[4], worst = 0.0;
+            for (int o = 0; o < 4; ++o) {
+                const double* row = c.residual[c.other[o]];
+                r[o] = d[0] * row[0] + d[1] * row[1] + d[2] * row[2] + d[3] * row[3];
+                worst = std::max(worst, std::abs(r[o]));
             }
             bool trilinear = false;
             if (worst > tolerance) {
                 // Where it shows: the range of the corners' values and the tet's (value - departure).
                 double vlo = INFINITY, vhi = -INFINITY;
                 for (int q = 0; q < 8; ++q) {
-                    vlo = std::min({vlo, f[q], f[q] - r[q]});
-                    vhi = std::max({vhi, f[q], f[q] - r[q]});
+                    vlo = std::min(vlo, f[q]);
+                    vhi = std::max(vhi, f[q]);
+                }
+                for (int o = 0; o < 4; ++o) {
+                    vlo = std::min(vlo, f[c.other[o]] - r[o]);
+                    vhi = std::max(vhi, f[c.other[o]] - r[o]);
                 }
                 trilinear = error_shows(m_activity, further, vlo, vhi);
             }
@@ -1083,16 +1099,8 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
     };
     // The slot of Maubach face f in the stored order (vertices 2 and 3 swapped where the class is
     // negatively oriented in the world).
-    std::vector<std::array<int8_t, 4>> slots(nclasses);
-    for (size_t q = 0; q < nclasses; ++q) {
-        const bool swapped = (tables.classes[q].positive != 0) == mirrored;
-        for (int f = 0; f < 4; ++f) slots[q][f] = static_cast<int8_t>(swapped && f >= 2 ? 5 - f : f);
-    }
-    const HierarchyClass* classes = tables.classes.data();
-    auto slot = [&](const HierarchyClass& c, int f) {
-        return int(slots[static_cast<size_t>(tables.first[c.key] + c.pos)][f]);
-    };
-    (void)classes;
+    const int mirrored_index = mirrored ? 1 : 0;
+    auto slot = [&](const HierarchyClass& c, int f) { return int(c.slot[mirrored_index][f]); };
     std::atomic<bool> nonconforming{false};
     // Tet r's neighbour across face f, anywhere: the twin and its descendants or ancestors walked in
     // coordinates, every vertex and centre checked against the box.
@@ -1130,115 +1138,139 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
             return;
         }
     };
-    parallel_for(nb, threads, 4, [&](int64_t b0, int64_t b1) {
-        for (int64_t b = b0; b < b1; ++b) {
-            int64_t r = brick_leaves[b];
-            auto put = [&](const HierarchyClass& c, const int64_t vn[4], int32_t record) {
-                int32_t ids[4];
-                for (int q = 0; q < 4; ++q) ids[q] = vertex[vn[q]];
-                if ((c.positive != 0) == mirrored) std::swap(ids[2], ids[3]);
-                for (int q = 0; q < 4; ++q) parts.tets[4 * r + q] = ids[q];
-                cells.tet_cell[r] = record;
-            };
-            int64_t rec = brick_cells[b];
-            bricks.for_positions(b, [&](int64_t i, int64_t j, int64_t k) {
-                const int64_t n = i * sx + j * sy + k;
-                const uint8_t bits = node_leaves[n];
-                Diamond d;
-                if (bits && node_diamond(i, j, k, d)) {
-                    // Twins and their children lie within 2h of the centre.
-                    const bool deep2 = hierarchy.deep(d.t, 2);
-                    for (uint8_t e = bits; e; e &= static_cast<uint8_t>(e - 1)) {
-                        const int pos = __builtin_ctz(e);
-                        d.t.cls = static_cast<int16_t>(tables.first[d.key] + pos);
-                        const HierarchyClass& c = tables.classes[d.t.cls];
-                        const std::array<int64_t, 4>& step = vertex_step[d.t.cls];
-                        int64_t vn[4];
-                        for (int q = 0; q < 4; ++q) vn[q] = n + step[q] * d.half;
-                        put(c, vn, static_cast<int32_t>(num_cells));
-                        for (int f = 0; f < 4; ++f) {
-                            if (!deep2) {
-                                general_face(c, d.t, f, r);
-                                continue;
-                            }
-                            const int16_t xcls = c.twin_class[f];
-                            const HierarchyClass& xc = tables.classes[xcls];
-                            const int64_t xn = n + twin_step[d.t.cls][f] * d.half;
-                            // The twin exists where its parent's centre (its newest vertex) is split.
-                            if (!(d.t.m == levels && xc.type == 0) && !split_at(xn + vertex_step[xcls][xc.newest] * d.half))
-                                continue;  // a coarser tet beyond writes this face
-                            if (split_at(xn)) {
-                                // Finer tets beyond: the twin's child holding the face, and on (all in the box).
-                                HTet x = twin_of(c, d.t, f);
-                                int xf = c.twin_face[f];
-                                for (;;) {
-                                    const HierarchyClass& pc = tables.classes[x.cls];
-                                    if (xf != 0 && xf != pc.tag) {  // the face holds the refinement edge
-                                        nonconforming = true;
+    {
+        // Raw arrays for the hot loop (the vectors' data behind references cost a load each use).
+        const HierarchyClass* classes = tables.classes.data();
+        const std::array<int64_t, 4>* vstep = vertex_step.data();
+        const std::array<int64_t, 4>* tstep = twin_step.data();
+        const std::array<CellTwin, 4>* ctwin = cell_twin.data();
+        const uint8_t* nleaves = node_leaves.data();
+        const int32_t* nfirst = node_first.data();
+        const uint8_t* cleaves = cell_leaves.data();
+        const uint8_t* ctri = cell_trilinear.data();
+        const int32_t* cfirst = cell_first.data();
+        const int32_t* vx = vertex.data();
+        int32_t* tets_out = parts.tets.data();
+        int32_t* across = parts.neighbors.data();
+        int32_t* tet_cell = cells.tet_cell.data();
+        int32_t* cell_points = cells.cell_points.data();
+        const int16_t* key_first = tables.first;
+        auto flag = [split_flags](int64_t n) { return split_flags[n].load(std::memory_order_relaxed) != 0; };
+        parallel_for(nb, threads, 4, [&](int64_t b0, int64_t b1) {
+            for (int64_t b = b0; b < b1; ++b) {
+                int64_t r = brick_leaves[b];
+                auto put = [&](const HierarchyClass& c, const int64_t vn[4], int32_t record) {
+                    int32_t ids[4] = {vx[vn[0]], vx[vn[1]], vx[vn[2]], vx[vn[3]]};
+                    if ((c.positive != 0) == mirrored) std::swap(ids[2], ids[3]);
+                    int32_t* out = tets_out + 4 * r;
+                    out[0] = ids[0];
+                    out[1] = ids[1];
+                    out[2] = ids[2];
+                    out[3] = ids[3];
+                    tet_cell[r] = record;
+                };
+                int64_t rec = brick_cells[b];
+                bricks.for_positions(b, [&](int64_t i, int64_t j, int64_t k) {
+                    const int64_t n = i * sx + j * sy + k;
+                    const uint8_t bits = nleaves[n];
+                    Diamond d;
+                    if (bits && node_diamond(i, j, k, d)) {
+                        // Twins and their children lie within 2h of the centre.
+                        const bool deep2 = hierarchy.deep(d.t, 2);
+                        const int64_t half = d.half;
+                        for (uint8_t e = bits; e; e &= static_cast<uint8_t>(e - 1)) {
+                            const int pos = __builtin_ctz(e);
+                            const int cls = key_first[d.key] + pos;
+                            d.t.cls = static_cast<int16_t>(cls);
+                            const HierarchyClass& c = classes[cls];
+                            const std::array<int64_t, 4>& step = vstep[cls];
+                            const int64_t vn[4] = {n + step[0] * half, n + step[1] * half, n + step[2] * half,
+                                                   n + step[3] * half};
+                            put(c, vn, static_cast<int32_t>(num_cells));
+                            for (int f = 0; f < 4; ++f) {
+                                if (!deep2) {
+                                    general_face(c, d.t, f, r);
+                                    continue;
+                                }
+                                const int xcls = c.twin_class[f];
+                                const HierarchyClass& xc = classes[xcls];
+                                const int64_t xn = n + tstep[cls][f] * half;
+                                // The twin exists where its parent's centre (its newest vertex) is split.
+                                if (!(d.t.m == levels && xc.type == 0) && !flag(xn + vstep[xcls][xc.newest] * half))
+                                    continue;  // a coarser tet beyond writes this face
+                                if (flag(xn)) {
+                                    // Finer tets beyond: the twin's child holding the face, and on (all in the box).
+                                    HTet x = twin_of(c, d.t, f);
+                                    int xf = c.twin_face[f];
+                                    for (;;) {
+                                        const HierarchyClass& pc = classes[x.cls];
+                                        if (xf != 0 && xf != pc.tag) {  // the face holds the refinement edge
+                                            nonconforming = true;
+                                            break;
+                                        }
+                                        const int child = xf == pc.tag ? 0 : 1;
+                                        xf = pc.tag;
+                                        x = child_of(pc, x, child);
+                                        if (x.m > 0 && flag((x.p[0] >> 1) * sx + (x.p[1] >> 1) * sy + (x.p[2] >> 1))) continue;
+                                        const HierarchyClass& kc = classes[x.cls];
+                                        int32_t other;
+                                        if (leaf_index(kc, x, other)) {
+                                            across[4 * r + slot(c, f)] = pack_face_ref(other, slot(kc, xf));
+                                            across[4 * int64_t(other) + slot(kc, xf)] = pack_face_ref(int32_t(r), slot(c, f));
+                                        }
                                         break;
                                     }
-                                    const int child = xf == pc.tag ? 0 : 1;
-                                    xf = pc.tag;
-                                    x = child_of(pc, x, child);
-                                    if (x.m > 0 && split_at((x.p[0] >> 1) * sx + (x.p[1] >> 1) * sy + (x.p[2] >> 1))) continue;
-                                    const HierarchyClass& kc = tables.classes[x.cls];
-                                    int32_t other;
-                                    if (leaf_index(kc, x, other)) {
-                                        parts.neighbors[4 * r + slot(c, f)] = pack_face_ref(other, slot(kc, xf));
-                                        parts.neighbors[4 * int64_t(other) + slot(kc, xf)] = pack_face_ref(int32_t(r), slot(c, f));
-                                    }
-                                    break;
+                                    continue;
                                 }
-                                continue;
+                                int32_t other;
+                                if (index_in(nleaves[xn], nfirst[xn], xc.pos, other))
+                                    across[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
                             }
+                            ++r;
+                        }
+                    }
+                    if (i >= cx || j >= cy || k >= cz) return;
+                    const int64_t ci = i * csx + j * csy + k;
+                    const uint8_t cbits = cleaves[ci], tbits = ctri[ci];
+                    if (!cbits) return;
+                    const int32_t record = tbits ? static_cast<int32_t>(rec) : static_cast<int32_t>(num_cells);
+                    if (tbits) {
+                        for (int q = 0; q < 8; ++q) {
+                            const int32_t id = vx[n + corner_step[q]];
+                            cell_points[8 * rec + (id & 7)] = id;
+                        }
+                        ++rec;
+                    }
+                    // A cell's key: its coordinates' parities (odd set all three, bits 1 the parities).
+                    const int ckey = 7 | int((i & 1) | (j & 1) << 1 | (k & 1) << 2) << 3;
+                    const int64_t cell_at[3] = {i, j, k};
+                    const bool rim = i == 0 || j == 0 || k == 0 || i == cx - 1 || j == cy - 1 || k == cz - 1;
+                    for (uint8_t e = cbits; e; e &= static_cast<uint8_t>(e - 1)) {
+                        const int pos = __builtin_ctz(e);
+                        const int cls = key_first[ckey] + pos;
+                        const HierarchyClass& c = classes[cls];
+                        const int64_t vn[4] = {n + corner_step[c.corner[0]], n + corner_step[c.corner[1]],
+                                               n + corner_step[c.corner[2]], n + corner_step[c.corner[3]]};
+                        put(c, vn, ((tbits >> pos) & 1) ? record : static_cast<int32_t>(num_cells));
+                        // The twin across each face is a cell's tet too: this cell's or the next one's.
+                        for (int f = 0; f < 4; ++f) {
+                            const CellTwin& w = ctwin[cls][f];
+                            if (rim && w.axis >= 0 &&
+                                (cell_at[w.axis] + w.dir < 0 || cell_at[w.axis] + w.dir >= cell_count[w.axis]))
+                                continue;  // the box's boundary
+                            const HierarchyClass& xc = classes[c.twin_class[f]];
+                            const int64_t xn = n + w.node_step, xci = ci + w.cell_step;
+                            if (levels > 0 && !flag(xn + corner_step[xc.corner[xc.newest]])) continue;  // coarser beyond
                             int32_t other;
-                            if (index_in(node_leaves[xn], node_first[xn], xc.pos, other))
-                                parts.neighbors[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
+                            if (index_in(cleaves[xci], cfirst[xci], xc.pos, other))
+                                across[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
                         }
                         ++r;
                     }
-                }
-                if (i >= cx || j >= cy || k >= cz) return;
-                const int64_t ci = cell_index(i, j, k);
-                const uint8_t cbits = cell_leaves[ci], tbits = cell_trilinear[ci];
-                if (!cbits) return;
-                const int32_t record = tbits ? static_cast<int32_t>(rec) : static_cast<int32_t>(num_cells);
-                if (tbits) {
-                    for (int q = 0; q < 8; ++q) {
-                        const int32_t id = vertex[n + corner_step[q]];
-                        cells.cell_points[8 * rec + (id & 7)] = id;
-                    }
-                    ++rec;
-                }
-                const int32_t cp[3] = {int32_t(2 * i + 1), int32_t(2 * j + 1), int32_t(2 * k + 1)};
-                int cm;
-                const int ckey = diamond_key(cp, cm);
-                const int64_t cell_at[3] = {i, j, k};
-                for (uint8_t e = cbits; e; e &= static_cast<uint8_t>(e - 1)) {
-                    const int pos = __builtin_ctz(e);
-                    const int16_t cls = static_cast<int16_t>(tables.first[ckey] + pos);
-                    const HierarchyClass& c = tables.classes[cls];
-                    int64_t vn[4];
-                    for (int q = 0; q < 4; ++q) vn[q] = n + corner_step[c.corner[q]];
-                    put(c, vn, ((tbits >> pos) & 1) ? record : static_cast<int32_t>(num_cells));
-                    // The twin across each face is a cell's tet too: this cell's or the next one's.
-                    for (int f = 0; f < 4; ++f) {
-                        const CellTwin& w = cell_twin[cls][f];
-                        if (w.axis >= 0 && (cell_at[w.axis] + w.dir < 0 || cell_at[w.axis] + w.dir >= cell_count[w.axis]))
-                            continue;  // the box's boundary
-                        const int16_t xcls = c.twin_class[f];
-                        const HierarchyClass& xc = tables.classes[xcls];
-                        const int64_t xn = n + w.node_step, xci = ci + w.cell_step;
-                        if (levels > 0 && !split_at(xn + corner_step[xc.corner[xc.newest]])) continue;  // coarser beyond
-                        int32_t other;
-                        if (index_in(cell_leaves[xci], cell_first[xci], xc.pos, other))
-                            parts.neighbors[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
-                    }
-                    ++r;
-                }
-            });
-        }
-    });
+                });
+            }
+        });
+    }
     if (nonconforming) fail(ErrorKind::Internal, "grid bisection: the leaves do not conform");
     UninitializedVector<uint8_t>().swap(node_leaves);
     UninitializedVector<uint8_t>().swap(cell_leaves);

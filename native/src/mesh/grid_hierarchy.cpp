@@ -125,6 +125,10 @@ HierarchyTables build() {
                            e[0][2] * (e[1][0] * e[2][1] - e[1][1] * e[2][0]);
         if (det == 0) fail(ErrorKind::Internal, "grid hierarchy: a flat class");
         c.positive = det > 0;
+        for (int mirrored = 0; mirrored < 2; ++mirrored) {
+            const bool swapped = c.positive == mirrored;
+            for (int f = 0; f < 4; ++f) c.slot[mirrored][f] = static_cast<int8_t>(swapped && f >= 2 ? 5 - f : f);
+        }
         // inverse = adjugate / det, so that g = inverse * df solves e g = df.
         for (int r = 0; r < 3; ++r)
             for (int cc = 0; cc < 3; ++cc) {
@@ -150,6 +154,8 @@ HierarchyTables build() {
             const double dc = ec[0][0] * (ec[1][1] * ec[2][2] - ec[1][2] * ec[2][1]) -
                               ec[0][1] * (ec[1][0] * ec[2][2] - ec[1][2] * ec[2][0]) +
                               ec[0][2] * (ec[1][0] * ec[2][1] - ec[1][1] * ec[2][0]);
+            for (int q = 0, o = 0; q < 8; ++q)
+                if (q != c.corner[0] && q != c.corner[1] && q != c.corner[2] && q != c.corner[3]) c.other[o++] = static_cast<int8_t>(q);
             for (int q = 0; q < 8; ++q) {
                 const int u[3] = {q >> 2, (q >> 1) & 1, q & 1};
                 // lambda_1..3 solve sum_r lambda_r ec[r] = u - corner_0 (Cramer), lambda_0 the rest.

@@ -51,6 +51,10 @@ struct HierarchyClass {
     int8_t newest;         // the vertex its parent's bisection made (the parent's centre)
     int8_t type;           // 0: cube diamond (6 tets), 1: face (4), 2: edge (8)
     int8_t positive;       // the offsets' determinant is positive
+    // Face f's slot in the stored vertex order, [mirrored][f]: positively oriented in the world, the
+    // tet keeps its order (mirrored: the index-to-world map's determinant negative) or swaps its
+    // vertices 2 and 3.
+    int8_t slot[2][4];
     int16_t key;           // its diamond's key
     int8_t pos;            // its place among its diamond's tets
     // Children (bisect's first and second): centre + (h / 2) * child_delta, class child_class, scale
@@ -73,6 +77,7 @@ struct HierarchyClass {
     // sum over the monomials of its coefficient times residual[q][m].
     int8_t corner[4];
     double residual[8][4];
+    int8_t other[4];       // the cube's corners that are not its vertices
 };
 
 struct HierarchyTables {
