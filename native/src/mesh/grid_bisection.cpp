@@ -279,10 +279,10 @@ private:
     const std::vector<GridField>& m_extra;
     const HierarchyTables& m_tables;
     int32_t m_box_lo[kDirections], m_box_hi[kDirections];
-    mutable std::vector<std::atomic<uint8_t>> m_split;
+    mutable UninitializedVector<std::atomic<uint8_t>> m_split;
     // Per node, the tets of its diamond (bits by pos) processed and left whole: to bisect after
     // all if the diamond is split later (by a mate over the tolerance, or to close a finer one).
-    mutable std::vector<std::atomic<uint8_t>> m_done;
+    mutable UninitializedVector<std::atomic<uint8_t>> m_done;
     double m_worst = 0.0;
 };
 
@@ -549,7 +549,7 @@ void Refinement::refine(int threads, const std::function<void(double)>& stage) {
         const double at = 0.4 + 0.1 * (1.0 - std::pow(0.5, round + 1));
         fresh = run(std::move(items), at, at);
     }
-    std::vector<std::atomic<uint8_t>>().swap(m_done);
+    UninitializedVector<std::atomic<uint8_t>>().swap(m_done);
 }
 
 template <bool kMain>
@@ -884,8 +884,8 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
     auto split_at = [&](int64_t n) { return split_flags[n].load(std::memory_order_relaxed) != 0; };
     UninitializedVector<uint8_t> node_leaves(static_cast<size_t>(nodes));
     UninitializedVector<uint8_t> cell_leaves(static_cast<size_t>(cx * cy * cz)), cell_trilinear(static_cast<size_t>(cx * cy * cz));
-    std::vector<std::atomic<uint8_t>> used(static_cast<size_t>(nodes));      // a kept leaf's vertex
-    std::vector<std::atomic<uint8_t>> corner(static_cast<size_t>(nodes));    // a trilinear cell's corner
+    UninitializedVector<std::atomic<uint8_t>> used(static_cast<size_t>(nodes));      // a kept leaf's vertex
+    UninitializedVector<std::atomic<uint8_t>> corner(static_cast<size_t>(nodes));    // a trilinear cell's corner
     parallel_for(nodes, threads, 1 << 16, [&](int64_t n0, int64_t n1) {
         for (int64_t n = n0; n < n1; ++n) {
             used[n].store(0, std::memory_order_relaxed);
@@ -1044,8 +1044,8 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
         });
         used_by_tets = by_tets.load();
     }
-    std::vector<std::atomic<uint8_t>>().swap(used);
-    std::vector<std::atomic<uint8_t>>().swap(corner);
+    UninitializedVector<std::atomic<uint8_t>>().swap(used);
+    UninitializedVector<std::atomic<uint8_t>>().swap(corner);
     number_by_parity(vertex_node, vertex, ny, nz, threads);
     const int64_t nv = static_cast<int64_t>(vertex_node.size());
     stage(0.65);

@@ -79,8 +79,8 @@ struct LazyGradients {
 struct GridCells {
     int32_t tets_per_cell = 0;          // runs of this many tets per cell; 0: tet_cell, or none
     int64_t num_cells = 0;
-    std::vector<int32_t> tet_cell;      // per tet, its cell or num_cells (linear); empty with runs
-    std::vector<int32_t> cell_points;   // 8 per cell: cell_points[8 c + parity]; empty with runs
+    UninitializedVector<int32_t> tet_cell;     // per tet, its cell or num_cells (linear); empty with runs
+    UninitializedVector<int32_t> cell_points;  // 8 per cell: cell_points[8 c + parity]; empty with runs
     bool trilinear() const { return tets_per_cell > 0 || !tet_cell.empty(); }
 };
 
