@@ -1112,8 +1112,19 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
             const HierarchyClass& xc = tables.classes[x.cls];
             const Verts xs = verts_of(xc, x);
             const bool in = hierarchy.inside(xs);
-            if ((!in && hierarchy.outside(xs)) || !hierarchy.exists(xc, x, xs)) return;
-            if (hierarchy.split_centre(x)) {
+            if (in) {
+                // In the box: a kept leaf, or split (finer beyond), or else not there for this tet.
+                int32_t other;
+                if (leaf_index(xc, x, other)) {
+                    parts.neighbors[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, xf));
+                    if (finer) parts.neighbors[4 * int64_t(other) + slot(xc, xf)] = pack_face_ref(int32_t(r), slot(c, f));
+                    return;
+                }
+                if (!hierarchy.split_centre(x)) return;
+            } else if (hierarchy.outside(xs) || !hierarchy.exists(xc, x, xs)) {
+                return;
+            }
+            {  // split (a tet crossing the box's boundary always is)
                 // The face is one child's (it cannot hold the refinement edge).
                 if (xf != 0 && xf != xc.tag) {
                     nonconforming = true;
@@ -1124,18 +1135,7 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                 x = child_of(xc, x, child);
                 xf = k;
                 finer = true;
-                continue;
             }
-            if (!in) {
-                nonconforming = true;
-                return;
-            }
-            int32_t other;
-            if (leaf_index(xc, x, other)) {
-                parts.neighbors[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, xf));
-                if (finer) parts.neighbors[4 * int64_t(other) + slot(xc, xf)] = pack_face_ref(int32_t(r), slot(c, f));
-            }
-            return;
         }
     };
     {
@@ -1192,12 +1192,18 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                                     general_face(c, d.t, f, r);
                                     continue;
                                 }
+                                // The twin: a kept leaf (this tet writes its own side), or split (the
+                                // finer tets beyond: this tet writes both sides), or else it does not
+                                // exist (the coarser tet beyond writes both) or is dropped (boundary).
+                                // A split centre has every tet of its diamond in the box existing.
                                 const int xcls = c.twin_class[f];
                                 const HierarchyClass& xc = classes[xcls];
                                 const int64_t xn = n + tstep[cls][f] * half;
-                                // The twin exists where its parent's centre (its newest vertex) is split.
-                                if (!(d.t.m == levels && xc.type == 0) && !flag(xn + vstep[xcls][xc.newest] * half))
-                                    continue;  // a coarser tet beyond writes this face
+                                int32_t other;
+                                if (index_in(nleaves[xn], nfirst[xn], xc.pos, other)) {
+                                    across[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
+                                    continue;
+                                }
                                 if (flag(xn)) {
                                     // Finer tets beyond: the twin's child holding the face, and on (all in the box).
                                     HTet x = twin_of(c, d.t, f);
@@ -1222,9 +1228,6 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                                     }
                                     continue;
                                 }
-                                int32_t other;
-                                if (index_in(nleaves[xn], nfirst[xn], xc.pos, other))
-                                    across[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
                             }
                             ++r;
                         }
@@ -1258,9 +1261,10 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                             if (rim && w.axis >= 0 &&
                                 (cell_at[w.axis] + w.dir < 0 || cell_at[w.axis] + w.dir >= cell_count[w.axis]))
                                 continue;  // the box's boundary
+                            // A kept twin writes this side; else a coarser tet beyond writes both, or
+                            // there is none (dropped): cells are never split.
                             const HierarchyClass& xc = classes[c.twin_class[f]];
-                            const int64_t xn = n + w.node_step, xci = ci + w.cell_step;
-                            if (levels > 0 && !flag(xn + corner_step[xc.corner[xc.newest]])) continue;  // coarser beyond
+                            const int64_t xci = ci + w.cell_step;
                             int32_t other;
                             if (index_in(cleaves[xci], cfirst[xci], xc.pos, other))
                                 across[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
@@ -1413,7 +1417,9 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
 
     GridConversion out;
     out.cells_total = cx * cy * cz;
-    {
+    if (!activity.cull_by_value) {
+        out.cells_kept = out.cells_total;  // the full split keeps every cell
+    } else {
         std::atomic<int64_t> kept{0};
         parallel_for(cx, threads, 1, [&](int64_t i0, int64_t i1) {
             int64_t local = 0;
