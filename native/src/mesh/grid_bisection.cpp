@@ -153,6 +153,11 @@ public:
             m_box_hi[d] = hi;
         }
         build_lists();
+        m_vstep.resize(m_tables.classes.size());
+        for (size_t q = 0; q < m_tables.classes.size(); ++q)
+            for (int i = 0; i < 4; ++i)
+                m_vstep[q][i] = (m_tables.classes[q].off[i][0] * ny + m_tables.classes[q].off[i][1]) * nz +
+                                m_tables.classes[q].off[i][2];
     }
 
     const HierarchyTables& tables() const { return m_tables; }
@@ -222,7 +227,8 @@ public:
 
     // The measure of grid_bisection.h on a tet inside the box that can be bisected.
     // worst: raised to the largest error it counted where it returns false (the main field's).
-    bool over_tolerance(const HierarchyClass& c, const HTet& t, const Verts& v, double& worst) const;
+    // s: t's vertices where the caller has them (have), else made here when needed.
+    bool over_tolerance(const HierarchyClass& c, const HTet& t, int64_t centre, Verts& s, bool& have, double& worst) const;
     // The main field's range over the corners of the cell whose lowest corner is node n and of its
     // face neighbours in the grid.
     void widened_range(int64_t n, double& lo, double& hi) const;
@@ -255,6 +261,7 @@ private:
         int8_t at[3];
     };
     std::vector<Listed> m_listed;
+    std::vector<std::array<int64_t, 4>> m_vstep;  // per class, its vertices' node steps from the centre, unit h / 2
     int32_t m_list_first[kListed + 1][336], m_list_count[kListed + 1][336];
     void build_lists();
     struct Local {
@@ -268,7 +275,7 @@ private:
     void mark_split(int64_t n, Local& local) const;
     template <bool kMain>
     bool field_over(const double* grid, const GridField* further, double tolerance, const HierarchyClass& c,
-                    const HTet& t, const Verts& s, double& worst) const;
+                    const HTet& t, int64_t centre, Verts& s, bool& have, double& worst) const;
 
     const double* m_values;
     int64_t m_n[3];
@@ -438,8 +445,7 @@ void Refinement::process(const HTet& start, Local& local, std::vector<HTet>* nex
             const int64_t n = node(centre);
             split = m_split[n].load(std::memory_order_relaxed) != 0;
             if (!split) {
-                if (!have_verts) s = verts_of(c, t);
-                if (!in || over_tolerance(c, t, s, local.worst)) {
+                if (!in || over_tolerance(c, t, n, s, have_verts, local.worst)) {
                     uint8_t expected = 0;
                     if (m_split[n].compare_exchange_strong(expected, 1, std::memory_order_relaxed))
                         mark_split(n, local);
@@ -554,16 +560,24 @@ void Refinement::refine(int threads, const std::function<void(double)>& stage) {
 
 template <bool kMain>
 bool Refinement::field_over(const double* grid, const GridField* further, double tolerance, const HierarchyClass& c,
-                            const HTet& t, const Verts& s, double& worst) const {
+                            const HTet& t, int64_t centre, Verts& s, bool& have, double& worst) const {
     double f[4];
-    for (int i = 0; i < 4; ++i) f[i] = grid[node(s.v[i])];
+    {
+        const int64_t half = int64_t(1) << (t.m - 1);
+        const std::array<int64_t, 4>& step = m_vstep[t.cls];
+        for (int i = 0; i < 4; ++i) f[i] = grid[centre + step[i] * half];
+    }
+    auto need_verts = [&]() {
+        if (!have) s = verts_of(c, t);
+        have = true;
+    };
     const double scale = 1.0 / (0.5 * double(int64_t(1) << t.m));
     const double df[3] = {f[1] - f[0], f[2] - f[0], f[3] - f[0]};
     double g[3];
     for (int r = 0; r < 3; ++r)
         g[r] = (c.inverse[r][0] * df[0] + c.inverse[r][1] * df[1] + c.inverse[r][2] * df[2]) * scale;
-    const int32_t* o = s.v[0];
-    auto value_at = [&](int64_t i, int64_t j, int64_t k) {
+    auto value_at = [&](int64_t i, int64_t j, int64_t k) {  // (after need_verts)
+        const int32_t* o = s.v[0];
         return f[0] + g[0] * double(i - o[0]) + g[1] * double(j - o[1]) + g[2] * double(k - o[2]);
     };
     // Isosurfaces: a tet whose range widened by its deviation holds an isovalue renders its cells'
@@ -602,7 +616,7 @@ bool Refinement::field_over(const double* grid, const GridField* further, double
     // Every corner of every cell the tet has volume in (for_measured_rows).
     const int32_t mid[3] = {t.p[0] >> 1, t.p[1] >> 1, t.p[2] >> 1};
     if (t.m <= kListed) {
-        const int64_t base = node(mid);
+        const int64_t base = centre;
         const Listed* list = m_listed.data() + m_list_first[t.m][t.cls];
         const int32_t count = m_list_count[t.m][t.cls];
         for (int32_t e = 0; e < count; ++e) {
@@ -615,6 +629,7 @@ bool Refinement::field_over(const double* grid, const GridField* further, double
         }
     } else {
         const int64_t sx = m_n[1] * m_n[2], sy = m_n[2];
+        need_verts();
         const Shape shape = shape_of(c, t, s);
         const bool within = for_measured_rows(shape.lo, shape.hi, [&](int64_t i, int64_t j, int64_t k0, int64_t k1) {
             const double* row = grid + i * sx + j * sy;
@@ -632,6 +647,7 @@ bool Refinement::field_over(const double* grid, const GridField* further, double
     }
     if (suspects_overflow) return true;
     if (kMain && !m_activity.isovalues.empty() && deviation > iso_zero) {
+        need_verts();
         const Shape grown = shape_of(c, t, s);
         const int64_t sx = m_n[1] * m_n[2], sy = m_n[2];
         double vlo = INFINITY, vhi = -INFINITY;
@@ -646,6 +662,7 @@ bool Refinement::field_over(const double* grid, const GridField* further, double
         if (!clear) return true;
     }
     if (suspect_count == 0) return false;
+    need_verts();
     const Shape shape = shape_of(c, t, s);
     const int32_t* lo = shape.lo;
     const int32_t* hi = shape.hi;  // many invisible errors over the tolerance: bisect rather than check each
@@ -679,11 +696,13 @@ bool Refinement::field_over(const double* grid, const GridField* further, double
     return false;
 }
 
-bool Refinement::over_tolerance(const HierarchyClass& c, const HTet& t, const Verts& s, double& worst) const {
+bool Refinement::over_tolerance(const HierarchyClass& c, const HTet& t, int64_t centre, Verts& s, bool& have,
+                                double& worst) const {
     double main = 0.0, ignored = 0.0;
-    if (field_over<true>(m_values, nullptr, m_tolerance.value, c, t, s, main)) return true;
+    if (field_over<true>(m_values, nullptr, m_tolerance.value, c, t, centre, s, have, main)) return true;
     for (size_t g = 0; g < m_extra.size(); ++g)
-        if (field_over<false>(m_extra[g].values, &m_extra[g], m_tolerance.extra[g], c, t, s, ignored)) return true;
+        if (field_over<false>(m_extra[g].values, &m_extra[g], m_tolerance.extra[g], c, t, centre, s, have, ignored))
+            return true;
     worst = std::max(worst, main);
     return false;
 }
@@ -1305,27 +1324,24 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
         }
     });
 
-    // The boundary: faces without a neighbour, in order.
+    // The boundary: faces without a neighbour, in order (each chunk's found in one read, then joined).
     {
         const int64_t chunk = 1 << 16;
         const int64_t chunks = (num_tets + chunk - 1) / chunk;
-        std::vector<int64_t> offset(static_cast<size_t>(chunks + 1), 0);
+        std::vector<std::vector<int32_t>> found(static_cast<size_t>(chunks));
+        const int32_t* across = parts.neighbors.data();
         parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
             for (int64_t c = c0; c < c1; ++c) {
-                int64_t count = 0;
+                std::vector<int32_t>& out = found[c];
                 for (int64_t f = 4 * c * chunk; f < 4 * std::min(num_tets, (c + 1) * chunk); ++f)
-                    count += parts.neighbors[f] == kNoNeighbor;
-                offset[c + 1] = count;
+                    if (across[f] == kNoNeighbor) out.push_back(static_cast<int32_t>(f));
             }
         });
-        for (int64_t c = 0; c < chunks; ++c) offset[c + 1] += offset[c];
+        std::vector<int64_t> offset(static_cast<size_t>(chunks + 1), 0);
+        for (int64_t c = 0; c < chunks; ++c) offset[c + 1] = offset[c] + static_cast<int64_t>(found[c].size());
         parts.boundary.resize(static_cast<size_t>(offset[chunks]));
         parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
-            for (int64_t c = c0; c < c1; ++c) {
-                int64_t o = offset[c];
-                for (int64_t f = 4 * c * chunk; f < 4 * std::min(num_tets, (c + 1) * chunk); ++f)
-                    if (parts.neighbors[f] == kNoNeighbor) parts.boundary[o++] = static_cast<int32_t>(f);
-            }
+            for (int64_t c = c0; c < c1; ++c) std::copy(found[c].begin(), found[c].end(), parts.boundary.begin() + offset[c]);
         });
     }
 
