@@ -899,6 +899,25 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                 }
             cell_twin[q][f] = w;
         }
+    // Per class and face, what the neighbours' pass reads: the twin's centre node step (unit h / 2)
+    // or, for a cell's tet, the twin cell's index step and offset, the twin's place in its diamond,
+    // and both faces' slots in the stored vertex order.
+    struct Face {
+        int64_t node_step, cell_step;
+        int8_t axis, dir, pos, slot, twin_slot;
+    };
+    std::vector<std::array<Face, 4>> face_table(nclasses);
+    {
+        const int mi = det_m < 0 ? 1 : 0;
+        for (size_t q = 0; q < nclasses; ++q)
+            for (int f = 0; f < 4; ++f) {
+                const HierarchyClass& c = tables.classes[q];
+                const HierarchyClass& x = tables.classes[c.twin_class[f]];
+                face_table[q][f] = Face{twin_step[q][f], cell_twin[q][f].cell_step, static_cast<int8_t>(cell_twin[q][f].axis),
+                                        static_cast<int8_t>(cell_twin[q][f].dir), x.pos, c.slot[mi][f],
+                                        x.slot[mi][c.twin_face[f]]};
+            }
+    }
     const std::atomic<uint8_t>* split_flags = hierarchy.split_flags();
     auto split_at = [&](int64_t n) { return split_flags[n].load(std::memory_order_relaxed) != 0; };
     UninitializedVector<uint8_t> node_leaves(static_cast<size_t>(nodes));
@@ -1162,7 +1181,7 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
         const HierarchyClass* classes = tables.classes.data();
         const std::array<int64_t, 4>* vstep = vertex_step.data();
         const std::array<int64_t, 4>* tstep = twin_step.data();
-        const std::array<CellTwin, 4>* ctwin = cell_twin.data();
+        const std::array<Face, 4>* faces = face_table.data();
         const uint8_t* nleaves = node_leaves.data();
         const int32_t* nfirst = node_first.data();
         const uint8_t* cleaves = cell_leaves.data();
@@ -1215,12 +1234,11 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                                 // finer tets beyond: this tet writes both sides), or else it does not
                                 // exist (the coarser tet beyond writes both) or is dropped (boundary).
                                 // A split centre has every tet of its diamond in the box existing.
-                                const int xcls = c.twin_class[f];
-                                const HierarchyClass& xc = classes[xcls];
-                                const int64_t xn = n + tstep[cls][f] * half;
+                                const Face& face = faces[cls][f];
+                                const int64_t xn = n + face.node_step * half;
                                 int32_t other;
-                                if (index_in(nleaves[xn], nfirst[xn], xc.pos, other)) {
-                                    across[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
+                                if (index_in(nleaves[xn], nfirst[xn], face.pos, other)) {
+                                    across[4 * r + face.slot] = pack_face_ref(other, face.twin_slot);
                                     continue;
                                 }
                                 if (flag(xn)) {
@@ -1276,17 +1294,16 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                         put(c, vn, ((tbits >> pos) & 1) ? record : static_cast<int32_t>(num_cells));
                         // The twin across each face is a cell's tet too: this cell's or the next one's.
                         for (int f = 0; f < 4; ++f) {
-                            const CellTwin& w = ctwin[cls][f];
-                            if (rim && w.axis >= 0 &&
-                                (cell_at[w.axis] + w.dir < 0 || cell_at[w.axis] + w.dir >= cell_count[w.axis]))
+                            const Face& face = faces[cls][f];
+                            if (rim && face.axis >= 0 &&
+                                (cell_at[face.axis] + face.dir < 0 || cell_at[face.axis] + face.dir >= cell_count[face.axis]))
                                 continue;  // the box's boundary
                             // A kept twin writes this side; else a coarser tet beyond writes both, or
                             // there is none (dropped): cells are never split.
-                            const HierarchyClass& xc = classes[c.twin_class[f]];
-                            const int64_t xci = ci + w.cell_step;
+                            const int64_t xci = ci + face.cell_step;
                             int32_t other;
-                            if (index_in(cleaves[xci], cfirst[xci], xc.pos, other))
-                                across[4 * r + slot(c, f)] = pack_face_ref(other, slot(xc, c.twin_face[f]));
+                            if (index_in(cleaves[xci], cfirst[xci], face.pos, other))
+                                across[4 * r + face.slot] = pack_face_ref(other, face.twin_slot);
                         }
                         ++r;
                     }
