@@ -955,6 +955,20 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
     };
     std::mutex quality_mutex;
     std::vector<uint8_t> class_used(nclasses, 0);
+    // A cell's tets that exist, by which of its corners (bit 4 x + 2 y + z) are split, per cell parity.
+    std::array<std::array<uint8_t, 256>, 8> cell_exist;
+    for (int parity = 0; parity < 8; ++parity) {
+        const int key = 7 | parity << 3;
+        for (unsigned mask = 0; mask < 256; ++mask) {
+            uint8_t bits = 0;
+            for (int pos = 0; pos < tables.count[key]; ++pos) {
+                const HierarchyClass& c = tables.classes[tables.first[key] + pos];
+                if ((mask >> c.corner[c.newest]) & 1) bits |= static_cast<uint8_t>(1u << pos);
+            }
+            cell_exist[parity][mask] = bits;
+        }
+    }
+    const bool cull = activity.cull_by_value;
     double accepted = hierarchy.accepted_error();
     int64_t all_trilinear_tets = 0;
     parallel_for(nb, threads, 4, [&](int64_t b0, int64_t b1) {
@@ -980,7 +994,7 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                         }
                         int64_t vn[4];
                         for (int q = 0; q < 4; ++q) vn[q] = n + step[q] * d.half;
-                        if (!hierarchy.range_visible(vn, 4)) continue;
+                        if (cull && !hierarchy.range_visible(vn, 4)) continue;
                         bits |= static_cast<uint8_t>(1u << pos);
                         seen[d.t.cls] = 1;
                         for (int q = 0; q < 4; ++q) used[vn[q]].store(1, std::memory_order_relaxed);
@@ -992,14 +1006,14 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                 int64_t cn[8];
                 for (int q = 0; q < 8; ++q) cn[q] = n + corner_step[q];
                 // The cell's tets that exist: all (the roots) on a grid of one cell, else those whose
-                // parent's centre (a corner) is split.
-                const int32_t cp[3] = {int32_t(2 * i + 1), int32_t(2 * j + 1), int32_t(2 * k + 1)};
-                int cm;
-                const int ckey = diamond_key(cp, cm);
-                uint8_t exist = 0;
-                for (int pos = 0; pos < 6; ++pos) {
-                    const HierarchyClass& c = tables.classes[tables.first[ckey] + pos];
-                    if (levels == 0 || split_at(cn[c.corner[c.newest]])) exist |= static_cast<uint8_t>(1u << pos);
+                // parent's centre (a corner) is split, read off its corners' flags.
+                const int parity = int((i & 1) | (j & 1) << 1 | (k & 1) << 2);
+                const int ckey = 7 | parity << 3;  // (diamond_key of the cell's centre)
+                uint8_t exist = 0x3f;
+                if (levels > 0) {
+                    unsigned corners_split = 0;
+                    for (int q = 0; q < 8; ++q) corners_split |= unsigned(split_at(cn[q])) << q;
+                    exist = cell_exist[parity][corners_split];
                 }
                 uint8_t cbits = 0, tbits = 0;
                 if (exist) {
@@ -1012,7 +1026,7 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
                         int64_t vn[4];
                         for (int q = 0; q < 4; ++q) vn[q] = cn[c.corner[q]];
                         const bool trilinear = (over >> pos) & 1;
-                        if (!(trilinear ? cell_visible : hierarchy.range_visible(vn, 4))) continue;
+                        if (cull && !(trilinear ? cell_visible : hierarchy.range_visible(vn, 4))) continue;
                         cbits |= static_cast<uint8_t>(1u << pos);
                         if (trilinear) tbits |= static_cast<uint8_t>(1u << pos);
                         seen[cls] = 1;
@@ -1180,7 +1194,6 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
         // Raw arrays for the hot loop (the vectors' data behind references cost a load each use).
         const HierarchyClass* classes = tables.classes.data();
         const std::array<int64_t, 4>* vstep = vertex_step.data();
-        const std::array<int64_t, 4>* tstep = twin_step.data();
         const std::array<Face, 4>* faces = face_table.data();
         const uint8_t* nleaves = node_leaves.data();
         const int32_t* nfirst = node_first.data();
