@@ -15,8 +15,8 @@ OpenVDB's samplers and Cycles read) rendered in float64 by ``tetvol.reference.re
 
 tetvol's rows: ``from_grid(values, m, active=(tf, []), tolerance=t)`` (with the fire's temperature and
 emission) for t = None (the linear split: the tets' linear interpolant), 0 (the trilinear
-interpolant itself, docs/method.md, Trilinear cells) and the adaptive linear mesh at 1e-3 and 1e-2 of
-the value range (docs/method.md, Adaptive grid conversion): conversion (median of 3), the first 512^2
+interpolant itself, docs/method.md, Trilinear cells) and the adaptive mesh at 1e-3 and 1e-2 of the
+value range (docs/method.md, Adaptive grid conversion): conversion (median of 3), the first 512^2
 frame of the new mesh (its per-field set-up included) and the steady one (median of 5; both preint,
 no early termination, so that the timed frame is the measured image), tets, bytes per tet, and the
 RMSE over premultiplied RGBA at 256^2 against the truth. tetvol's time is conversion + first frame:
@@ -307,7 +307,7 @@ def report(result) -> list:
              f"with the fire's emission grid as its own trilinear interpolant; RMSE over premultiplied RGBA at "
              f"{size}^2 (every k-th pixel in each direction) against it. tetvol: `from_grid(values, m, "
              "active=(tf, []), tolerance=t)` with t None (the linear split), 0 (the trilinear interpolant, "
-             "docs/method.md, Trilinear cells) and the adaptive linear mesh at a fraction of the value range; "
+             "docs/method.md, Trilinear cells) and the adaptive mesh at a fraction of the value range; "
              f"conversion (median of {result['conversions']}), the new mesh's first {frame}^2 frame (its field "
              f"set-up included) and its steady frame (median of {result['frames']}), preint, no early termination. "
              "tetvol's time is conversion + first frame, from the grid to its first pixels, as each Cycles render "
