@@ -67,6 +67,7 @@ struct Packet {
     // and whether that step was a trilinear one, which carries it.
     F tri_f;
     M tri_carry;
+    CornerMomentsT<L> tri_in;  // the entry's moments: the last step's exit's, or the scalar tracer's entry's
     F t_far;
     I steps, degenerate;
     M active;
@@ -107,6 +108,22 @@ struct Packet {
         set_vec4(cursor.slope, k, c.slope);
         set_lane(tri_f, k, c.f);
         set_lane(tri_carry, k, tracer.integ.trilinear_carry);
+        if (tracer.mesh->trilinear_tets > 0) {
+            // The same weights and order as the exit that led here, so the same bits.
+            float t, f, bary[3];
+            face_point(w.a, w.b, w.c, w.e_ab, w.e_bc, w.e_ca, t, f, bary);
+            CornerMoments in;
+            in.add(w.a.id, bary[0]);
+            in.add(w.b.id, bary[1]);
+            in.add(w.c.id, bary[2]);
+            set_lane(tri_in.x, k, in.x);
+            set_lane(tri_in.y, k, in.y);
+            set_lane(tri_in.z, k, in.z);
+            set_lane(tri_in.xy, k, in.xy);
+            set_lane(tri_in.yz, k, in.yz);
+            set_lane(tri_in.xz, k, in.xz);
+            set_lane(tri_in.xyz, k, in.xyz);
+        }
         set_lane(t_far, k, tracer.integ.t_far);
         set_lane(steps, k, static_cast<int32_t>(tracer.steps));
         set_lane(degenerate, k, static_cast<int32_t>(tracer.degenerate));
@@ -186,16 +203,13 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     const bool trilinear_mesh = m.trilinear_tets > 0;
     M tri = act & F(0.0f) != F(0.0f);
     CubicT<L> cubic;
+    CornerMomentsT<L> tri_out;  // the exit's moments, the next step's entry's
+    M tri_crossing = act & F(0.0f) != F(0.0f);
     F f_end(0.0f);
     if (trilinear_mesh) {
         tri = act & (s.tet < I(m.trilinear_tets));
-        const F sum = s.e_ab + s.e_bc + s.e_ca;
-        const F inv = F(1.0f) / sum;
-        const M proper_in = sum != F(0.0f);
-        CornerMomentsT<L> in, out;
-        in.add(s.a.id, select(proper_in, s.e_bc * inv, F(1.0f)));
-        in.add(s.b.id, select(proper_in, s.e_ca * inv, F(0.0f)));
-        in.add(s.c.id, select(proper_in, s.e_ab * inv, F(0.0f)));
+        const CornerMomentsT<L>& in = pk.tri_in;
+        CornerMomentsT<L> out;
         out.add(s.n.id, x.w_apex);
         out.add(next.b.id, x.w_u);
         out.add(next.c.id, x.w_v);
@@ -207,22 +221,44 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         out.yz = select(proper_out, out.yz, in.yz);
         out.xz = select(proper_out, out.xz, in.xz);
         out.xyz = select(proper_out, out.xyz, in.xyz);
+        tri_out = out;
         const I cell = m.tet_cell ? load_int(m.tet_cell, select(tri, s.tet, I(0)))
                                   : divide_index(select(tri, s.tet, I(0)), m.tets_per_cell);
         F d4[4];
         load4(reinterpret_cast<const float*>(m.cell_bubble), cell, d4);
         const Vec4T<L> d{d4[0], d4[1], d4[2], d4[3]};
         f_end = x.f_out + bubble_at<L>(d, out);
-        cubic = step_cubic<L>(d, in, out, s.f_in, x.f_out, pk.tri_f, f_end);
+        // The field's value where the step starts: carried from the last trilinear step, else (the
+        // ray's first step in this volume, or its first after a linear tet) the cell's own there,
+        // which must then lie on the cursor's interval (the scalar tracer's tf_jump keeps it so).
+        const F f_start = select(pk.tri_carry, pk.tri_f, s.f_in + bubble_at<L>(d, in));
+        const M jumps = p.tf.n > 0 ? M(and_not(tri, pk.tri_carry) & !((pk.cursor.lo <= f_start) &
+                                                                      (f_start < pk.cursor.hi)))
+                                   : act & F(0.0f) != F(0.0f);
+        cubic = step_cubic<L>(d, in, out, s.f_in, x.f_out, f_start, f_end);
+        // Whether the step's range stays on the cursor's interval, and whether it holds an isovalue.
+        auto on_interval = [&](const F& lo, const F& hi) {
+            return p.tf.n > 0 ? M((pk.cursor.lo <= lo) & (hi < pk.cursor.hi)) : act;
+        };
+        auto holds_isovalue = [&](const F& lo, const F& hi) {
+            M in = act & F(0.0f) != F(0.0f);
+            for (int32_t q = 0; q < p.iso.n; ++q) {
+                const F c(p.iso.values[q]);
+                in = in | ((lo <= c) & (c <= hi));
+            }
+            return in;
+        };
         F lo, hi;
         cubic.bounds01(lo, hi);
-        M plain = act;
-        if (p.tf.n > 0) plain = (pk.cursor.lo <= lo) & (hi < pk.cursor.hi);
-        for (int32_t q = 0; q < p.iso.n; ++q) {
-            const F c(p.iso.values[q]);
-            plain = and_not(plain, (lo <= c) & (c <= hi));
+        M stays = on_interval(lo, hi), iso_in = holds_isovalue(lo, hi);
+        if (any(tri & (iso_in | !stays))) {  // where the hull is wide, the cubic's own range (as the scalar tracer)
+            cubic_range01<L>(cubic, f_end, lo, hi);
+            const M hull_plain = stays & !iso_in;
+            stays = select(hull_plain, stays, on_interval(lo, hi));
+            iso_in = select(hull_plain, iso_in, holds_isovalue(lo, hi));
         }
-        event = event | (tri & !(plain & pk.tri_carry)) | and_not(act & (pk.tri_f != s.f_in), tri);
+        tri_crossing = tri & !stays & !iso_in;  // cut at control values inside the packet, by the scalar rule
+        event = event | (tri & iso_in) | jumps | and_not(act & (pk.tri_f != s.f_in), tri);
     }
     event = event & act;
     const M go = and_not(act, event);
@@ -246,9 +282,28 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             const FunctionPieceT<L> piece = function_piece<L>(cur);
             F t[4];
             const F total = cubic_extinction<L>(piece, cubic, F(1.0f), len, t);
-            const M on = go & tri & (len > F(0.0f));
+            const M on = and_not(go & tri & (len > F(0.0f)), tri_crossing);
             const M thin = total <= F(0.25f);
             integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin);
+            for (int crossing = bits(go & tri_crossing); crossing; crossing &= crossing - 1) {
+                const int k = __builtin_ctz(crossing);
+                const Cubic fc{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
+                const float end = lane(f_end, k);
+                Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
+                integrate_trilinear_cut(p.tf, p.emission, 0, nullptr, fc, nullptr, end, 0.0f, lane(len, k), 0.0f,
+                                        1.0f, p.opacity_threshold, r, [](int32_t, float) { return false; });
+                const TfCursor c = tf_locate(p.tf, end);
+                set_lane(cur.idx, k, c.idx);
+                set_lane(cur.lo, k, c.lo);
+                set_lane(cur.hi, k, c.hi);
+                set_lane(cur.anchor, k, c.anchor);
+                set_vec4(cur.base, k, c.base);
+                set_vec4(cur.slope, k, c.slope);
+                set_lane(pk.acc.r, k, r.r);
+                set_lane(pk.acc.g, k, r.g);
+                set_lane(pk.acc.b, k, r.b);
+                set_lane(pk.acc.transmittance, k, r.transmittance);
+            }
             for (int thick = bits(and_not(on, thin)); thick; thick &= thick - 1) {
                 const int k = __builtin_ctz(thick);
                 CubicPieceInput one;
@@ -296,6 +351,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     if (trilinear_mesh) {
         pk.tri_f = select(go, select(tri, f_end, x.f_out), pk.tri_f);
         pk.tri_carry = select(go, tri, pk.tri_carry);
+        pk.tri_in = tri_out;
     }
     const M done = go & ((F(1.0f) - pk.acc.transmittance) >= F(p.opacity_threshold));
     const M move = and_not(go, done);

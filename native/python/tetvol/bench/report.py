@@ -153,7 +153,7 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import adaptive, conversion, discretisation, fire, scene_cost, viewport, voxels
+    from tetvol.bench import adaptive, conversion, discretisation, f12, fire, scene_cost, viewport, voxels
     grid = next((r for r in results.get("conversion", []) if r["shape"][0] == 97), None)
     rows = []
     if grid is not None:
@@ -167,7 +167,8 @@ def _scene_floors(results) -> list:
     return (rows + conversion.report(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
             + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
             + adaptive.report(results.get("adaptive", []))
-            + fire.report(results.get("fire")) + voxels.report(results.get("voxels")))
+            + fire.report(results.get("fire")) + voxels.report(results.get("voxels"))
+            + f12.report(results.get("f12")))
 
 
 def _floors(results) -> list:
@@ -226,7 +227,13 @@ def _comparison_floors(results) -> list:
             ratio = e10["median_seconds"] / p10["median_seconds"]
             rows.append(f"| 1M tets, 1024^2: exact within 2x of preint | 2x | {ratio:.2f}x | "
                         f"{'yes' if ratio <= 2 else 'no'} |")
+    from tetvol.bench import voxels
+    # Voxel data is compared against its trilinear truth (the voxels section), not a tet mesh's reference.
+    by_truth = voxels.target_rows(results.get("voxels"))
+    rows += by_truth
     for s in results["scenes"]:
+        if by_truth and s["name"] == "smoke":
+            continue
         cycles = _cycles_rows(s)
         key = "error_analytic" if s.get("analytic") else "error"
         scored = [r for r in cycles if isinstance(r.get(key), dict)]
