@@ -69,15 +69,16 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
              "(smoke.vdb: 1.5e-3 off, a 512x512 frame in 0.22 s)"),
             ("FINAL", "Final", "The voxels' own smooth blend, as Cycles samples it, to float precision "
              "(smoke.vdb: 1e-7 off, 0.36 s); converts as fast as Draft"),
-            ("COARSE", "Coarse", "Fewer, larger tetrahedra where the voxels are nearly linear, each voxel value "
-             "kept within Tolerance (linear blend; converting takes 4 to 5 times longer)")))
+            ("COARSE", "Coarse", "Fewer, larger tetrahedra where the voxels are nearly linear and the voxels' own "
+             "blend elsewhere, within Tolerance of it (smoke.vdb at 0.001: 1.2e-4 off, 0.31 s; converts in "
+             "1.5 times Final's time)")))
     split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell (Draft and Final)", items=(
         ("6", "6", "Six tetrahedra per cell: the smoothest Draft"),
         ("5", "5", "Five tetrahedra per cell: a sixth fewer, for large volumes")))
     conversion_tolerance: FloatProperty(
         name="Tolerance", default=conversion_logic.DEFAULT_TOLERANCE, min=0.0001, max=0.1, soft_max=0.01,
-        precision=4, step=0.01, description="Coarse voxels: the largest error allowed at a voxel, as a fraction "
-        "of the volume's value range; larger is fewer, larger tetrahedra")
+        precision=4, step=0.01, description="Coarse voxels: the largest departure allowed from the voxels' own "
+        "blend, as a fraction of the volume's value range; larger is fewer, larger tetrahedra")
     viewport_pixel_size: EnumProperty(
         name="Viewport Pixel Size", default="AUTO",
         description="Size of the pixels the Rendered viewport refines to: larger is faster and coarser", items=(
