@@ -71,7 +71,7 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
              "(smoke.vdb: 1e-7 off, 0.36 s); converts as fast as Draft"),
             ("COARSE", "Coarse", "Fewer, larger tetrahedra where the voxels are nearly linear and the voxels' own "
              "blend elsewhere, within Tolerance of it (smoke.vdb at 0.001: 1.2e-4 off, 0.31 s; converts in "
-             "1.5 times Final's time)")))
+             "1.5 to 2 times Final's time)")))
     split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell (Draft and Final)", items=(
         ("6", "6", "Six tetrahedra per cell: the smoothest Draft"),
         ("5", "5", "Five tetrahedra per cell: a sixth fewer, for large volumes")))
