@@ -388,7 +388,9 @@ def _plot(results, path: Path) -> None:
         # full split is the point at tolerance 0.
         index = len(scenes) + offset
         ax = axes[index // columns][index % columns]
-        entries = [e for e in row["tolerances"] if e.get("fit", True) and e.get("tet_steps")]
+        # (The linear meshes: the full split and the adaptive ones; the trilinear full split is the
+        # discretisation's point, and the previous scheme's fit=False variant is left out.)
+        entries = [e for e in row["tolerances"] if e.get("fit", True) and not e.get("trilinear") and e.get("tet_steps")]
         for key, label, colour in (("vs_analytic", "against the analytic field", "C3"),
                                    ("vs_trilinear", "against the trilinear interpolant", "C2"),
                                    ("vs_full_split", "against the full split", "C0")):
