@@ -303,6 +303,27 @@ class TestConversionCache:
         assert not conversion.covers(kept, conversion.Coverage(6, (), (0.3,)))  # on the open end
         assert not conversion.covers(kept, conversion.Coverage(6, (), (0.2,)))
 
+    def test04b_adaptive_coverage_of_isovalues(self):
+        """An adaptive mesh makes the tets around an isosurface trilinear only for the isovalues it was
+        converted with: another isovalue, even inside the kept support or with everything kept, needs
+        a conversion of its own; the kept isovalues and none are covered as for the splits."""
+        rng = np.random.default_rng(404)
+        for _ in range(50):
+            tolerance = float(rng.uniform(1e-4, 0.1))
+            lo, hi = sorted(rng.uniform(-1, 1, 2))
+            isos = tuple(sorted(float(c) for c in rng.uniform(lo, hi, int(rng.integers(1, 3)))))
+            other = float(rng.uniform(lo, hi))
+            for support in (((lo, hi),), None):
+                kept = conversion.Coverage(6, support, isos, (), tolerance)
+                assert conversion.covers(kept, conversion.Coverage(6, ((lo, hi),), isos, (), tolerance))
+                assert conversion.covers(kept, conversion.Coverage(6, ((lo, hi),), (), (), tolerance))
+                assert conversion.covers(kept, conversion.Coverage(6, ((lo, hi),), isos[:1], (), tolerance))
+                assert not conversion.covers(kept, conversion.Coverage(6, ((lo, hi),), isos + (other,), (), tolerance))
+                # The splits (no tolerance, or 0) keep the support rule: an isovalue inside a kept interval is covered.
+                for split_tolerance in (None, 0.0):
+                    split_kept = conversion.Coverage(6, support, isos, (), split_tolerance)
+                    assert conversion.covers(split_kept, conversion.Coverage(6, (), (other,), (), split_tolerance))
+
     def test05_cache_is_bounded_least_recently_used_first(self):
         probe = conversion.ConversionCache()
         size = probe.convert(self.source(), self.TF, []).mesh.memory_bytes

@@ -192,8 +192,13 @@ def covers(kept: Coverage, needed: Coverage) -> bool:
     merges those), and each needed isovalue in a kept interval or among the kept isovalues; likewise
     each interval where the emission grid gives light in a kept one. The same test holds for adaptive
     meshes of one tolerance: a node's error counts where its interval meets the support or holds an
-    isovalue, so a mesh within the tolerance for the kept coverage is within it for a narrower one."""
+    isovalue, so a mesh within the tolerance for the kept coverage is within it for a narrower one.
+    An adaptive mesh's isosurfaces, though, are the trilinear interpolant's only for the isovalues it
+    was converted with (the tets around them render the cells' interpolant, tetvol.from_grid), so
+    each needed isovalue must be among the kept ones."""
     if kept.split != needed.split or kept.tolerance != needed.tolerance:
+        return False
+    if kept.tolerance is not None and kept.tolerance > 0 and not all(c in kept.isovalues for c in needed.isovalues):
         return False
     if kept.support is None:
         return True
