@@ -27,9 +27,11 @@ class MeshReport:
     ``inconsistent_neighbors`` (adjacent tets on the same side of their shared
     face: overlapping cells), ``components`` (face-connected parts).
     ``notes`` holds what a file reader skipped or converted.
-    ``grid_error`` (meshes from :func:`tetvol.from_grid`, else None): the
-    largest |grid value - mesh value| over the grid nodes inside the kept
-    tets, 0 for the full split (every node a vertex).
+    ``grid_error`` (meshes from :func:`tetvol.from_grid`, else None): for an
+    adaptive mesh (``tolerance`` > 0), the largest deviation from the grid's
+    trilinear interpolant that the measure counted in a tet left linear (at
+    most the tolerance; tets rendering their cell's trilinear interpolant
+    have none); 0 for the full split (every node a vertex).
     """
 
     num_points: int
