@@ -8,7 +8,7 @@ Checked over many random grids, fields, maps and tolerances, each class able to 
 field at random points located in the mesh (linear in linear tets, trilinear in trilinear ones)
 against the trilinear interpolant, only where it shows; the mesh (tets, neighbours, boundary,
 report) as the general build makes it of the same tets; watertight chords under constant
-extinction; linear fields at the coarsest mesh; one curved spot refining only around it;
+extinction; linear fields at the coarsest mesh; one curved spot, and one curved voxel at a grid corner, refining only around it;
 isosurface depths against an independent root search of the trilinear interpolant; images against
 the float64 trilinear reference within what the tolerance predicts; fires; gradients; progress,
 cancellation and bad input."""
@@ -332,6 +332,44 @@ def test05_one_curved_spot_refines_only_around_it():
             lo = corners.min(axis=0)
             assert np.all(lo <= spot) and np.all(lo + 1 >= spot), (lo, spot)
         points = np.array(spot) + rng.uniform(-1.5, 1.5, (600, 3))
+        points = np.clip(points, 0, np.array(shape) - 1)
+        _, value = rendered_at(mesh, m, points)
+        assert np.abs(value - trilinear_at(bumped, points)).max() <= tol * (1 + 1e-9)
+
+
+def test05b_one_curved_voxel_refines_only_around_it():
+    """A linear field with one of the grid's corner nodes raised: exactly one cell is curved. The mesh
+    differs from the linear field's only near that cell (graded as in test05), that cell is the one
+    rendered trilinearly, and the field is within the tolerance in and around it."""
+    rng = np.random.default_rng(2316)
+    for case in range(12):
+        shape = tuple(int(n) for n in rng.integers(6, 30, 3))
+        m = random_map(rng, mirror=case % 2 == 0)
+        i, j, k = np.meshgrid(*[np.arange(s, dtype=float) for s in shape], indexing="ij")
+        a = rng.integers(-8, 9, 4) / 4.0
+        base = a[0] * i + a[1] * j + a[2] * k + a[3]
+        spot = tuple(int(rng.integers(0, 2)) * (s - 1) for s in shape)  # a corner of the grid
+        cell = np.array([min(c, s - 2) for c, s in zip(spot, shape)])  # its one cell's lowest corner
+        bumped = base.copy()
+        bumped[spot] += float(rng.choice([-1.0, 1.0])) * float(rng.uniform(0.5, 2.0))
+        tol = float(rng.uniform(0.005, 0.2))
+        plain = tetvol.from_grid(base, m, tolerance=tol)
+        mesh = tetvol.from_grid(bumped, m, tolerance=tol)
+        assert mesh.num_tets > plain.num_tets, case
+        key = lambda msh: {tuple(sorted(map(tuple, node_coordinates(msh, m)[t]))) for t in msh.tets}
+        changed = key(mesh) - key(plain)
+        for t in changed:
+            v = np.array(t)
+            lo, hi = v.min(axis=0), v.max(axis=0)
+            distance = np.maximum(0, np.maximum(lo - (cell + 1), cell - hi)).max()
+            assert distance <= 2 * (hi - lo).max(), (case, shape, spot, t)
+        assert len(changed) < 2000
+        ijk = node_coordinates(mesh, m)
+        # The bump (at least 0.5, over any tolerance here) is the measure's bound at that corner for
+        # every tet of the cell: the cell renders its trilinear interpolant, and no other cell does.
+        assert mesh.trilinear_cells == 1, case
+        assert np.array_equal(ijk[mesh.cell_points[0]].min(axis=0), cell), (case, spot)
+        points = cell + rng.uniform(-1.0, 2.0, (600, 3))
         points = np.clip(points, 0, np.array(shape) - 1)
         _, value = rendered_at(mesh, m, points)
         assert np.abs(value - trilinear_at(bumped, points)).max() <= tol * (1 + 1e-9)
