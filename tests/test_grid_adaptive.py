@@ -7,11 +7,11 @@ interpolant wherever the difference can show.
 Checked over many random grids, fields, maps and tolerances, each class able to fail: the rendered
 field at random points located in the mesh (linear in linear tets, trilinear in trilinear ones)
 against the trilinear interpolant, only where it shows; the mesh (tets, neighbours, boundary,
-report) as the general build makes it of the same tets; watertight chords under constant
-extinction; linear fields at the coarsest mesh; one curved spot, and one curved voxel at a grid corner, refining only around it;
-isosurface depths against an independent root search of the trilinear interpolant; images against
-the float64 trilinear reference within what the tolerance predicts; fires; gradients; progress,
-cancellation and bad input."""
+report) as the general build makes it of the same tets; watertight chords under constant extinction;
+linear fields at the coarsest mesh; one curved spot, and one curved voxel at a grid corner, refining
+only around it; isosurface depths against an independent root search of the trilinear interpolant;
+images against the float64 trilinear reference within what the tolerance predicts; fires; gradients;
+progress, cancellation and bad input."""
 import numpy as np
 import pytest
 
