@@ -27,9 +27,11 @@ class MeshReport:
     ``inconsistent_neighbors`` (adjacent tets on the same side of their shared
     face: overlapping cells), ``components`` (face-connected parts).
     ``notes`` holds what a file reader skipped or converted.
-    ``grid_error`` (meshes from :func:`tetvol.from_grid`, else None): the
-    largest |grid value - mesh value| over the grid nodes inside the kept
-    tets, 0 for the full split (every node a vertex).
+    ``grid_error`` (meshes from :func:`tetvol.from_grid`, else None): for an
+    adaptive mesh (``tolerance`` > 0), the largest deviation from the grid's
+    trilinear interpolant that the measure counted in a tet left linear (at
+    most the tolerance; tets rendering their cell's trilinear interpolant
+    have none); 0 for the full split (every node a vertex).
     """
 
     num_points: int
@@ -282,6 +284,18 @@ class TetMesh:
     def trilinear_cells(self) -> int:
         """Grid cells rendered by their trilinear interpolant (``from_grid(..., tolerance=)``; 0 otherwise)."""
         return int(self._native.trilinear_cells)
+
+    @property
+    def tet_cells(self) -> np.ndarray:
+        """Per tet, the grid cell (a row of ``cell_points``) whose trilinear interpolant it renders, or -1
+        for a tet rendered by its own linear interpolant (``from_grid``; all -1 for other meshes)."""
+        return self._native.tet_cells
+
+    @property
+    def cell_points(self) -> np.ndarray:
+        """(trilinear_cells, 8): each trilinear cell's corners as points, by the corner's grid parity
+        ``(i & 1) << 2 | (j & 1) << 1 | (k & 1)``."""
+        return self._native.cell_points
 
     @property
     def memory_bytes(self) -> int:
