@@ -544,3 +544,15 @@ def test11_progress_and_cancel():
             tetvol.from_grid(values, np.eye(4), tolerance=1e-3 * np.ptp(values), progress=seen.append,
                              cancel=lambda: bool(seen) and seen[-1] >= after)
         assert seen[-1] >= after
+
+
+def test_fit_no_longer_applies_and_says_so():
+    """fit= (the earlier scheme's least-squares vertex values) warns and changes nothing: the mesh
+    keeps the grid's values."""
+    values = np.random.default_rng(3).random((6, 6, 6))
+    plain = tetvol.from_grid(values, np.eye(4), tolerance=0.05)
+    for fit in (True, False):
+        with pytest.warns(DeprecationWarning, match="fit= no longer applies"):
+            mesh = tetvol.from_grid(values, np.eye(4), tolerance=0.05, fit=fit)
+        assert np.array_equal(mesh.tets, plain.tets) and np.array_equal(mesh.point_data["value"],
+                                                                        plain.point_data["value"])

@@ -534,7 +534,7 @@ PYBIND11_MODULE(_core, mod) {
     mod.attr("GRID_BYTES_PER_NODE") = kGridBytesPerNode;
     mod.def("from_grid", [](DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
                             DoubleArray support_hi, DoubleArray isovalues, bool cull, const std::string& field,
-                            int threads, py::object poll, py::list extra_fields, DoubleArray tolerances, bool fit,
+                            int threads, py::object poll, py::list extra_fields, DoubleArray tolerances,
                             bool trilinear, int64_t max_bytes) {
         if (values.ndim() != 3)
             fail(ErrorKind::InvalidArgument, "values: expected a 3-D array (nx, ny, nz), got ", values.ndim(),
@@ -598,7 +598,6 @@ PYBIND11_MODULE(_core, mod) {
                 GridTolerance tolerance;
                 tolerance.value = tolerances.data()[0];
                 tolerance.extra.assign(tolerances.data() + 1, tolerances.data() + tolerances.size());
-                tolerance.fit = fit;
                 grid = adaptive_grid_to_tets(values.data(), nx, ny, nz, matrix.data(), tolerance, activity, field,
                                              threads, share(0.0, kGridShare), extra);
             } else {
@@ -620,7 +619,7 @@ PYBIND11_MODULE(_core, mod) {
     }, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"), py::arg("support_lo"),
        py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("field"), py::arg("threads"),
        py::arg("poll"), py::arg("extra_fields"), py::arg("tolerances") = DoubleArray(),
-       py::arg("fit") = true, py::arg("trilinear") = false, py::arg("max_bytes") = int64_t(0));
+       py::arg("trilinear") = false, py::arg("max_bytes") = int64_t(0));
 
     mod.def("split_cells", [](const std::string& type, Int64Array cells, DoubleArray points) {
         const CellType t = cell_type_from_name(type);

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from typing import Callable, Iterable
 
 import numpy as np
@@ -18,7 +19,7 @@ from .transfer import TransferFunction
 def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field: str = "value",
               progress: Callable[[float], None] | None = None, cancel: Callable[[], bool] | None = None,
               threads: int = 0, fields: dict | None = None, emission=None, tolerance: float | None = None,
-              fit: bool = True, max_memory: int | None = None) -> TetMesh:
+              fit: bool | None = None, max_memory: int | None = None) -> TetMesh:
     """Tetrahedralise a grid of node values.
 
     ``values`` (nx, ny, nz): samples at the grid nodes (for OpenVDB, voxel
@@ -59,8 +60,8 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     the emission's field: meets an interval where it gives light); tets whose interpolant is
     invisible everywhere are dropped. Around isosurfaces every tet is trilinear or exact, so
     isosurfaces are the trilinear interpolant's. Vertices are grid nodes carrying the grid's values
-    (``fit`` is accepted and not used by this scheme). Gradients
-    are the full grid's as above; the report's notes give the tets, how many render trilinear cells,
+    (``fit``, the least-squares vertex values of the earlier node measure, no longer applies: giving
+    it warns and changes nothing). Gradients are the full grid's as above; the report's notes give the tets, how many render trilinear cells,
     the reduction against the full split and the largest deviation counted in a linear tet (also
     ``report.grid_error``, at most ``tolerance``). A cell mask cannot be combined with a tolerance > 0.
 
@@ -98,6 +99,10 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
                                        "hierarchy")
     adaptive = bool(tolerance)
     trilinear = tolerance == 0
+    if fit is not None:
+        warnings.warn("from_grid: fit= no longer applies (the adaptive mesh keeps the grid's own values, "
+                      "its error held against the trilinear interpolant); it is ignored", DeprecationWarning,
+                      stacklevel=2)
     if max_memory is None:
         max_bytes = available_memory() or 0
     else:
@@ -163,7 +168,7 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
         tolerances = np.array([tolerance] + [fraction * float(e[1].max() - e[1].min()) for e in extra])
     native, cells_total, cells_kept, max_error, trilinear_tets = _core.from_grid(
         grid, matrix, split, mask, support_lo, support_hi, isovalues, cull, field, thread_count(threads), poll,
-        [tuple(e) for e in extra], tolerances, bool(fit), trilinear, max_bytes)
+        [tuple(e) for e in extra], tolerances, trilinear, max_bytes)
     shape = f"{grid.shape[0]}x{grid.shape[1]}x{grid.shape[2]}"
     notes = [f"grid {shape}: kept {cells_kept:,} of {cells_total:,} cells"]
     if trilinear:

@@ -26,7 +26,6 @@ namespace tetvol {
 struct GridTolerance {
     double value = 0.0;          // the main field's, in its units, > 0
     std::vector<double> extra;   // one per further field, >= 0, in that field's units
-    bool fit = true;             // least-squares vertex values: not done in this scheme, the grid's are kept
 };
 
 // The measure. Inside a cell the trilinear interpolant minus a linear function
