@@ -175,7 +175,16 @@ def _status_kib(key: str):
 
 def _reset_peak_memory():
     """Resets this process's peak resident memory (Linux: /proc/self/clear_refs 5) and returns the
-    resident memory now, or None where that cannot be done."""
+    resident memory now, or None where that cannot be done. Memory freed earlier goes back to the
+    system first (glibc's malloc_trim), so that a conversion reusing it still counts it: without,
+    a later conversion in the process can show no growth at all."""
+    import ctypes
+    import gc
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
     try:
         with open("/proc/self/clear_refs", "w") as f:
             f.write("5")
