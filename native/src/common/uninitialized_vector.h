@@ -8,12 +8,8 @@
 // Only for arrays that a pass then writes whole.
 #pragma once
 
-#include <cstdlib>
 #include <memory>
 #include <new>
-#if defined(__linux__)
-#include <sys/mman.h>
-#endif
 #include <type_traits>
 #include <utility>
 #include <vector>
@@ -29,34 +25,6 @@ struct DefaultInitAllocator : std::allocator<T> {
     DefaultInitAllocator() = default;
     template <class U>
     DefaultInitAllocator(const DefaultInitAllocator<U>&) noexcept {}
-
-    // Arrays of 4 MiB and more on 2 MiB boundaries, marked for transparent huge pages where Linux
-    // offers them on request: a 2 MiB page faults in once instead of 512 times, and the walk's random
-    // reads over the tets miss the TLB far less.
-    static constexpr size_t kHugePage = size_t(1) << 21;
-    static constexpr size_t kHugeFrom = size_t(1) << 22;
-    T* allocate(size_t n) {
-        const size_t bytes = n * sizeof(T);
-#if defined(__linux__)
-        if (bytes >= kHugeFrom && alignof(T) <= kHugePage) {
-            const size_t rounded = (bytes + kHugePage - 1) & ~(kHugePage - 1);
-            void* p = std::aligned_alloc(kHugePage, rounded);
-            if (!p) throw std::bad_alloc();
-            madvise(p, rounded, MADV_HUGEPAGE);  // advice only: a refusal changes nothing
-            return static_cast<T*>(p);
-        }
-#endif
-        return std::allocator<T>::allocate(n);
-    }
-    void deallocate(T* p, size_t n) noexcept {
-#if defined(__linux__)
-        if (n * sizeof(T) >= kHugeFrom && alignof(T) <= kHugePage) {
-            std::free(p);
-            return;
-        }
-#endif
-        std::allocator<T>::deallocate(p, n);
-    }
 
     template <class U>
     void construct(U* p) noexcept(std::is_nothrow_default_constructible<U>::value) {
