@@ -66,12 +66,12 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
         description="How faithfully volumes follow their voxels' smooth (trilinear) blend, the one Cycles renders",
         items=(
             ("DRAFT", "Draft", "Fastest: voxels blended linearly inside tetrahedra, slightly off Cycles' blend "
-             "(smoke.vdb: 1.5e-3 off, a 512x512 frame in 0.22 s)"),
+             "(smoke.vdb: 1.5e-3 off, a 512x512 frame in 0.18 s)"),
             ("FINAL", "Final", "The voxels' own smooth blend, as Cycles samples it, to float precision "
-             "(smoke.vdb: 1e-7 off, 0.36 s); converts as fast as Draft"),
+             "(smoke.vdb: 1e-7 off, 0.29 s); converts as fast as Draft"),
             ("COARSE", "Coarse", "Fewer, larger tetrahedra where the voxels are nearly linear and the voxels' own "
-             "blend elsewhere, within Tolerance of it (smoke.vdb at 0.001: 1.2e-4 off, 0.31 s; converts in "
-             "1.5 to 2 times Final's time)")))
+             "blend elsewhere, within Tolerance of it (smoke.vdb at 0.001: 1.2e-4 off, 0.28 s; converts in "
+             "about twice Final's time)")))
     split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell (Draft and Final)", items=(
         ("6", "6", "Six tetrahedra per cell: the smoothest Draft"),
         ("5", "5", "Five tetrahedra per cell: a sixth fewer, for large volumes")))

@@ -45,7 +45,7 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     trilinear interpolant (what OpenVDB's samplers and Cycles read). None: the tets' linear
     interpolant, which departs from it inside every curved voxel. 0: the trilinear interpolant itself
     in every kept cell, a cubic along each step through the full split's tets (float precision
-    against a float64 reference, for about 1.5 times the linear frame's time); the report's notes
+    against a float64 reference, for about 1.6 times the linear frame's time); the report's notes
     say how many cells.
 
     ``tolerance`` > 0: an adaptive, conforming mesh instead, the leaves of the longest-edge bisection
