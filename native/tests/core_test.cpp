@@ -637,6 +637,53 @@ static void wide_node_tests_agree() {
            differ, hit_slots);
 }
 
+// A boundary face is marked final exactly when no boundary vertex lies in
+// front of its plane (beyond the pass's tolerance): the brute-force test over
+// every boundary vertex agrees with the marking on randomly culled grids and
+// on a whole (convex) box.
+static void final_faces_are_the_supporting_ones() {
+    std::mt19937 rng(37);
+    const double m[16] = {1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1};
+    int differ = 0, finals = 0, faces = 0;
+    for (int trial = 0; trial < 5; ++trial) {
+        const int n = 5 + trial;
+        std::vector<double> values(static_cast<size_t>(n) * n * n, 1.0);
+        std::vector<uint8_t> mask(static_cast<size_t>(n - 1) * (n - 1) * (n - 1), 1);
+        if (trial > 0)
+            for (auto& cell : mask) cell = (rng() % 100) < 70 ? 1 : 0;
+        GridActivity activity;
+        activity.mask = mask.data();
+        GeometryOptions options;
+        options.conforming = true;
+        PreparedMesh mesh(grid_to_tets(values.data(), n, n, n, m, 6, activity, "f", 0, nullptr).mesh, options);
+        const MeshView view = mesh.view(mesh.field("f", 0));
+        const float scale = view.scale;
+        for (int32_t f = 0; f < view.num_faces; ++f) {
+            const BoundaryFace& face = view.faces[f];
+            const Vec4f pa = view.verts[face.v[0]], pb = view.verts[face.v[1]], pc = view.verts[face.v[2]];
+            const double ax = pa.x, ay = pa.y, az = pa.z;
+            const double ux = pb.x - ax, uy = pb.y - ay, uz = pb.z - az, vx = pc.x - ax, vy = pc.y - ay,
+                         vz = pc.z - az;
+            const double nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
+            const double norm = std::sqrt(nx * nx + ny * ny + nz * nz);
+            const double offset = nx * ax + ny * ay + nz * az, tol = 1e-6 * scale * norm;
+            bool supporting = norm > 0.0;
+            for (int32_t g = 0; g < view.num_faces && supporting; ++g)
+                for (int j = 0; j < 3; ++j) {
+                    const Vec4f p = view.verts[view.faces[g].v[j]];
+                    if (nx * p.x + ny * p.y + nz * p.z > offset + tol) supporting = false;
+                }
+            const int32_t tet = face_ref_tet(face.face_ref), slot = face_ref_face(face.face_ref);
+            const bool marked = view.next[4 * tet + slot] == kBoundaryFinal;
+            differ += marked != supporting;
+            finals += marked;
+            ++faces;
+        }
+    }
+    EXPECT(differ == 0 && finals > 0 && finals < faces, "final faces: %d of %d differ from the brute force (%d final)",
+           differ, faces, finals);
+}
+
 int main() {
     constant_box_renders_its_closed_form();
     cell_records_render_as_runs();
@@ -652,6 +699,7 @@ int main() {
     face_links_are_the_serial_pairing();
     entry_query_is_the_nearest_of_all_faces();
     wide_node_tests_agree();
+    final_faces_are_the_supporting_ones();
     std::printf("%s (%d failures)\n", failures ? "FAILED" : "OK", failures);
     return failures ? 1 : 0;
 }

@@ -219,6 +219,54 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
     // which is why meshes with overlaps are left out.)
     const double tol_scale = 1e-6 * m_scale;
     const float pad = 1e-5f * m_scale;  // the BVH boxes' padding (see the constructor)
+    // Most faces of a bumpy surface are not final, and one of the boundary's
+    // extreme vertices along the 26 directions of a cube's faces, edges and
+    // corners usually shows it at once, before the BVH is walked: a shortcut
+    // only (a face is final exactly when no boundary vertex lies in front).
+    constexpr int kDirections = 26;
+    struct Extremes {
+        float value[kDirections];
+        int32_t vertex[kDirections];
+    };
+    float dirs[kDirections][3];
+    for (int d = 0; d < kDirections; ++d) {
+        const int code = d < 13 ? d : d + 1;  // 0 .. 26 without 13, the zero vector
+        dirs[d][0] = static_cast<float>(code / 9 - 1);
+        dirs[d][1] = static_cast<float>((code / 3) % 3 - 1);
+        dirs[d][2] = static_cast<float>(code % 3 - 1);
+    }
+    Extremes none;
+    for (int d = 0; d < kDirections; ++d) {
+        none.value[d] = -std::numeric_limits<float>::infinity();
+        none.vertex[d] = -1;
+    }
+    // Over the faces' first vertices: every boundary vertex is some face's
+    // first or close to one, and the extremes need not be exact.
+    const Extremes extremes = parallel_reduce(
+        static_cast<int64_t>(m_faces.size()), threads, 1 << 14, none,
+        [&](int64_t begin, int64_t end) {
+            Extremes e = none;
+            for (int64_t i = begin; i < end; ++i) {
+                const int32_t v = m_faces[i].v[0];
+                const Vec3f p = m_positions[v];
+                for (int d = 0; d < kDirections; ++d) {
+                    const float value = dirs[d][0] * p.x + dirs[d][1] * p.y + dirs[d][2] * p.z;
+                    if (value > e.value[d]) {
+                        e.value[d] = value;
+                        e.vertex[d] = v;
+                    }
+                }
+            }
+            return e;
+        },
+        [&](Extremes a, const Extremes& b) {
+            for (int d = 0; d < kDirections; ++d)
+                if (b.value[d] > a.value[d]) {
+                    a.value[d] = b.value[d];
+                    a.vertex[d] = b.vertex[d];
+                }
+            return a;
+        });
     // This pass reads no m_next, and each face marks only its own slot.
     std::atomic<int64_t> final_faces{0};
     parallel_for(static_cast<int64_t>(m_faces.size()), threads, 256, [&](int64_t begin, int64_t end) {
@@ -235,6 +283,12 @@ void PreparedMesh::mark_final_boundary_faces(int threads) {
             const double tol = tol_scale * norm;
             const double box_tol = tol + pad * (std::abs(n.x) + std::abs(n.y) + std::abs(n.z));
             bool supporting = true;
+            for (int d = 0; d < kDirections && supporting; ++d) {
+                if (extremes.vertex[d] < 0) continue;
+                const Vec3f p = m_positions[extremes.vertex[d]];
+                if (n.x * p.x + n.y * p.y + n.z * p.z > offset + tol) supporting = false;
+            }
+            if (!supporting) continue;
             stack.assign(1, 0);
             while (supporting && !stack.empty()) {
                 const BvhNode& node = m_nodes[stack.back()];
@@ -275,19 +329,34 @@ void PreparedMesh::link_boundary_faces(int threads) {
         uint64_t key;  // the vertex pair
         int32_t edge;  // 3 face + j
     };
+    // The edges in (pair, edge index) order without a comparison sort: bucketed
+    // by their lower vertex (a counting sort, in edge order), then each
+    // bucket, a vertex's few boundary edges, by the higher one, stably.
     const int64_t nf = static_cast<int64_t>(m_faces.size());
-    UninitializedVector<Edge> edges(static_cast<size_t>(3 * nf));
-    parallel_for(nf, threads, 1 << 14, [&](int64_t begin, int64_t end) {
-        for (int64_t f = begin; f < end; ++f)
-            for (int j = 0; j < 3; ++j) {
-                const uint32_t a = static_cast<uint32_t>(m_faces[f].v[j]);
-                const uint32_t b = static_cast<uint32_t>(m_faces[f].v[j == 2 ? 0 : j + 1]);
-                const uint64_t key = a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
-                edges[3 * f + j] = Edge{key, static_cast<int32_t>(3 * f + j)};
-            }
+    const int64_t ne = 3 * nf;
+    auto pair_of = [&](int64_t e) {  // edge e = 3 face + j runs from v[j] to v[j + 1]
+        const BoundaryFace& f = m_faces[e / 3];
+        const int j = static_cast<int>(e % 3);
+        const uint32_t a = static_cast<uint32_t>(f.v[j]), b = static_cast<uint32_t>(f.v[j == 2 ? 0 : j + 1]);
+        return a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
+    };
+    const size_t nv = m_positions.size();
+    std::vector<int64_t> first(nv + 1, 0);
+    for (int64_t e = 0; e < ne; ++e) ++first[(pair_of(e) >> 32) + 1];
+    for (size_t v = 0; v < nv; ++v) first[v + 1] += first[v];
+    UninitializedVector<Edge> edges(static_cast<size_t>(ne));
+    {
+        std::vector<int64_t> next(first.begin(), first.end() - 1);
+        for (int64_t e = 0; e < ne; ++e) {
+            const uint64_t key = pair_of(e);
+            edges[next[key >> 32]++] = Edge{key, static_cast<int32_t>(e)};
+        }
+    }
+    parallel_for(static_cast<int64_t>(nv), threads, 1 << 14, [&](int64_t v0, int64_t v1) {
+        for (int64_t v = v0; v < v1; ++v)  // insertion sort: stable, and the buckets are small
+            for (int64_t i = first[v] + 1; i < first[v + 1]; ++i)
+                for (int64_t j = i; j > first[v] && edges[j - 1].key > edges[j].key; --j) std::swap(edges[j - 1], edges[j]);
     });
-    parallel_sort(edges.data(), 3 * nf, threads,
-                  [](const Edge& x, const Edge& y) { return x.key != y.key ? x.key < y.key : x.edge < y.edge; });
     m_face_adjacent.resize(static_cast<size_t>(3 * nf));
     parallel_for(3 * nf, threads, 1 << 15, [&](int64_t begin, int64_t end) {
         for (int64_t i = begin; i < end; ++i) {
