@@ -26,11 +26,9 @@ def set_linear_ramp(scene, c0, c1, opacity=((0.0, 0.0), (1.0, 1.0)), interpolati
     curve.update()
 
 
-def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=(), tolerance=None):
+def grid_from_vdb(vdb, path, matrix_world):
     """The grid read straight with OpenVDB, padded by one background voxel (the add-on's documented
-    convention) and converted by tetvol.from_grid (``tolerance`` as the add-on's
-    conversion.quality_tolerance gives it: None the tets' linear blend, 0 the trilinear
-    interpolation, > 0 the adaptive mesh, a fraction of the padded grid's value range)."""
+    convention): (values, index_to_world)."""
     grid = vdb.read(str(path), "density")
     (i0, j0, k0), (i1, j1, k1) = grid.evalActiveVoxelBoundingBox()
     dense = np.zeros((i1 - i0 + 1, j1 - j0 + 1, k1 - k0 + 1), np.float32)
@@ -41,9 +39,16 @@ def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=(), tolera
     index_to_grid = np.eye(4)
     index_to_grid[:3, :3] = np.diag(voxel)
     index_to_grid[:3, 3] = origin
-    del grid
+    return padded, np.asarray(matrix_world) @ index_to_grid
+
+
+def reference_from_vdb(tetvol, vdb, path, matrix_world, tf, isovalues=(), tolerance=None):
+    """grid_from_vdb's grid converted by tetvol.from_grid (``tolerance`` as the add-on's
+    conversion.quality_tolerance gives it: None the tets' linear blend, 0 the trilinear
+    interpolation, > 0 the adaptive mesh, a fraction of the padded grid's value range)."""
+    padded, index_to_world = grid_from_vdb(vdb, path, matrix_world)
     span = float(padded.max()) - float(padded.min())
-    mesh = tetvol.from_grid(padded, np.asarray(matrix_world) @ index_to_grid, active=(tf, list(isovalues)),
+    mesh = tetvol.from_grid(padded, index_to_world, active=(tf, list(isovalues)),
                             tolerance=tolerance * span if tolerance else tolerance)
     return mesh, float(padded.min()), float(padded.max())
 
@@ -112,6 +117,14 @@ def test_voxel_qualities_convert_once_each(scene, tetvol, vdb, smoke_vdb, tmp_pa
         assert np.array_equal(images[quality][0], images[quality][1])
     assert tets["FINAL"] == tets["DRAFT"] and 0 < tets["COARSE"] < 0.7 * tets["DRAFT"]
     assert 0 < np.abs(images["FINAL"][0] - images["DRAFT"][0]).max() < 0.05
+    # What an artist gets, against the data's own truth: the float64 trilinear reference of the grid.
+    values, index_to_world = grid_from_vdb(vdb, smoke_vdb, obj.matrix_world)
+    import importlib
+    reference = importlib.import_module(tetvol.__name__ + ".reference")
+    truth = reference.render_trilinear(values, index_to_world, camera.to_json(), 64, 48, tf.points)
+    rmse = {q: float(np.sqrt(np.mean((images[q][0] - truth) ** 2))) for q in ("DRAFT", "FINAL", "COARSE")}
+    print("F12 RMSE against the trilinear truth:", rmse)
+    assert rmse["FINAL"] < 1e-5 and rmse["DRAFT"] > 10 * rmse["FINAL"], rmse
 
 
 def test_constant_box_closed_form(scene, tetvol, vdb, tmp_path):
