@@ -590,16 +590,11 @@ PYBIND11_MODULE(_core, mod) {
             const bool adaptive = tolerances.size() > 0;
             GridConversion grid;
             if (adaptive) {
-                // Its mesh is at most the full split's of the cells that split keeps (an estimate: it may
-                // keep a coarse tet over cells the split drops), so that is what the budget is held to.
-                if (max_bytes > 0)
-                    check_grid_budget(nx, ny, nz, 0, 6 * count_kept_cells(values.data(), nx, ny, nz, activity, extra,
-                                                                             threads), max_bytes);
                 GridTolerance tolerance;
                 tolerance.value = tolerances.data()[0];
                 tolerance.extra.assign(tolerances.data() + 1, tolerances.data() + tolerances.size());
                 grid = adaptive_grid_to_tets(values.data(), nx, ny, nz, matrix.data(), tolerance, activity, field,
-                                             threads, share(0.0, kGridShare), extra);
+                                             threads, share(0.0, kGridShare), extra, max_bytes);
             } else {
                 grid = grid_to_tets(values.data(), nx, ny, nz, matrix.data(), split, activity, field, threads,
                                     share(0.0, kGridShare), extra, trilinear, max_bytes);

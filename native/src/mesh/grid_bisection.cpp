@@ -196,6 +196,17 @@ public:
         return !in_box(v) || m_split[node(v)].load(std::memory_order_relaxed) != 0;
     }
     bool split_at(int64_t n) const { return m_split[n].load(std::memory_order_relaxed) != 0; }
+    // The diamond centred at grid node n (in doubled coordinates, its level set), and its key.
+    HTet diamond_at(int64_t n, int& key) const {
+        HTet t;
+        t.p[0] = static_cast<int32_t>(2 * (n / (m_n[1] * m_n[2])));
+        t.p[1] = static_cast<int32_t>(2 * ((n / m_n[2]) % m_n[1]));
+        t.p[2] = static_cast<int32_t>(2 * (n % m_n[2]));
+        int m;
+        key = diamond_key(t.p, m);
+        t.m = static_cast<int8_t>(m);
+        return t;
+    }
     // Whether every point within reach * h of t's centre (in doubled coordinates) is in the box: then
     // so are t's vertices (reach 1) and its twins' and their children's (reach 2).
     bool deep(const HTet& t, int reach) const {
@@ -390,13 +401,8 @@ void Refinement::mark_split(int64_t n, Local& local) const {
     while (!local.closing.empty()) {
         const int64_t at = local.closing.back();
         local.closing.pop_back();
-        HTet t;
-        t.p[0] = static_cast<int32_t>(2 * (at / (m_n[1] * m_n[2])));
-        t.p[1] = static_cast<int32_t>(2 * ((at / m_n[2]) % m_n[1]));
-        t.p[2] = static_cast<int32_t>(2 * (at % m_n[2]));
-        int m;
-        const int key = diamond_key(t.p, m);
-        t.m = static_cast<int8_t>(m);
+        int key;
+        HTet t = diamond_at(at, key);
         const bool deep1 = deep(t, 1);
         for (int pos = 0; pos < m_tables.count[key]; ++pos) {
             t.cls = static_cast<int16_t>(m_tables.first[key] + pos);
@@ -532,13 +538,8 @@ void Refinement::refine(int threads, const std::function<void(double)>& stage) {
                 const int64_t n = fresh[i];
                 const uint8_t bits = m_done[n].exchange(0, std::memory_order_relaxed);
                 if (!bits) continue;
-                HTet t;
-                t.p[0] = static_cast<int32_t>(2 * (n / (m_n[1] * m_n[2])));
-                t.p[1] = static_cast<int32_t>(2 * ((n / m_n[2]) % m_n[1]));
-                t.p[2] = static_cast<int32_t>(2 * (n % m_n[2]));
-                int m;
-                const int key = diamond_key(t.p, m);
-                t.m = static_cast<int8_t>(m);
+                int key;
+                HTet t = diamond_at(n, key);
                 for (int pos = 0; pos < m_tables.count[key]; ++pos)
                     if (bits & (1u << pos)) {
                         t.cls = static_cast<int16_t>(m_tables.first[key] + pos);
@@ -829,7 +830,7 @@ struct NodeBricks {
 GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* m,
                                      const GridTolerance& tolerance, const GridActivity& activity,
                                      const std::string& field, int threads, const std::function<bool(double)>& poll,
-                                     const std::vector<GridField>& extra) {
+                                     const std::vector<GridField>& extra, int64_t max_bytes) {
     const auto start = std::chrono::steady_clock::now();
     threads = resolve_thread_count(threads);
     const double det_m = check_grid(values, nx, ny, nz, m, field, threads, extra);
@@ -852,6 +853,13 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
         if (poll && poll(fraction)) fail(ErrorKind::Cancelled, "grid conversion cancelled");
     };
     stage(0.0);
+    // The full split's count (the report's), which also bounds the mesh for the budget: the adaptive
+    // mesh is at most the full split of the cells that split keeps (an estimate: it may keep a coarse
+    // tet over cells the split drops).
+    const int64_t cells_kept = activity.cull_by_value
+                                   ? count_kept_cells(values, nx, ny, nz, activity, extra, threads)
+                                   : (nx - 1) * (ny - 1) * (nz - 1);
+    check_grid_budget(nx, ny, nz, cells_kept, 6 * cells_kept, max_bytes);
     const HierarchyTables& tables = hierarchy_tables();
     int levels = 0;  // the root cube has 2^levels cells per side
     while ((int64_t(1) << levels) < std::max({nx, ny, nz}) - 1) ++levels;
@@ -1408,41 +1416,15 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
         for (size_t q = 0; q < tables.classes.size(); ++q) {
             if (!class_used[q]) continue;
             const HierarchyClass& c = tables.classes[q];
-            double p[4][3];
+            double off[4][3];
             for (int v = 0; v < 4; ++v)
-                for (int r = 0; r < 3; ++r)
-                    p[v][r] = m[4 * r] * c.off[v][0] + m[4 * r + 1] * c.off[v][1] + m[4 * r + 2] * c.off[v][2];
-            double longest = 0.0;
-            for (int a = 0; a < 4; ++a)
-                for (int b = a + 1; b < 4; ++b) {
-                    const double dx = p[a][0] - p[b][0], dy = p[a][1] - p[b][1], dz = p[a][2] - p[b][2];
-                    longest = std::max(longest, dx * dx + dy * dy + dz * dz);
-                }
-            const double quality =
-                6.0 * std::sqrt(2.0) * std::abs(tet_det(p[0], p[1], p[2], p[3])) / 6.0 / (longest * std::sqrt(longest));
+                for (int r = 0; r < 3; ++r) off[v][r] = c.off[v][r];
+            const double quality = grid_tet_quality(m, off);
             report.min_quality = std::min(report.min_quality, quality);
             if (quality < 1e-4) report.sliver_tets += 1;
         }
     }
-    {
-        using Box = std::pair<Vec3d, Vec3d>;
-        auto join = [](const Box& a, const Box& b) {
-            const Vec3d &l = a.first, &h = a.second, &bl = b.first, &bh = b.second;
-            return Box{Vec3d{std::min(l.x, bl.x), std::min(l.y, bl.y), std::min(l.z, bl.z)},
-                       Vec3d{std::max(h.x, bh.x), std::max(h.y, bh.y), std::max(h.z, bh.z)}};
-        };
-        const Box empty{Vec3d{INFINITY, INFINITY, INFINITY}, Vec3d{-INFINITY, -INFINITY, -INFINITY}};
-        const Box bounds = parallel_reduce(nv, threads, 1 << 16, empty, [&](int64_t v0, int64_t v1) {
-            Box box = empty;
-            for (int64_t v = v0; v < v1; ++v) {
-                const Vec3d p{parts.points[3 * v], parts.points[3 * v + 1], parts.points[3 * v + 2]};
-                box = join(box, Box{p, p});
-            }
-            return box;
-        }, join);
-        report.bounds_min = nv ? bounds.first : Vec3d{0, 0, 0};
-        report.bounds_max = nv ? bounds.second : Vec3d{0, 0, 0};
-    }
+    set_point_bounds(parts.points, nv, threads, report);
 
     // Shading gradients: the full grid's at the vertices, on first use.
     {
@@ -1463,19 +1445,7 @@ GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t n
 
     GridConversion out;
     out.cells_total = cx * cy * cz;
-    if (!activity.cull_by_value) {
-        out.cells_kept = out.cells_total;  // the full split keeps every cell
-    } else {
-        std::atomic<int64_t> kept{0};
-        parallel_for(cx, threads, 1, [&](int64_t i0, int64_t i1) {
-            int64_t local = 0;
-            for (int64_t i = i0; i < i1; ++i)
-                for (int64_t j = 0; j < cy; ++j)
-                    for (int64_t k = 0; k < cz; ++k) local += grid_cell_kept(values, nx, ny, nz, activity, extra, i, j, k);
-            kept += local;
-        });
-        out.cells_kept = kept.load();
-    }
+    out.cells_kept = cells_kept;
     out.max_node_error = accepted;
     out.trilinear_tets = all_trilinear_tets;
     stage(0.9);

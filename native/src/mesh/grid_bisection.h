@@ -59,6 +59,7 @@ struct GridTolerance {
 GridConversion adaptive_grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_t nz,
                                      const double* index_to_world, const GridTolerance& tolerance,
                                      const GridActivity& activity, const std::string& field, int threads,
-                                     const std::function<bool(double)>& poll, const std::vector<GridField>& extra = {});
+                                     const std::function<bool(double)>& poll, const std::vector<GridField>& extra = {},
+                                     int64_t max_bytes = 0);
 
 }  // namespace tetvol

@@ -420,6 +420,39 @@ bool grid_cell_kept(const double* values, int64_t nx, int64_t ny, int64_t nz, co
     });
 }
 
+void set_point_bounds(const std::vector<double>& points, int64_t nv, int threads, MeshReport& report) {
+    using Box = std::pair<Vec3d, Vec3d>;  // lo, hi
+    auto join = [](const Box& a, const Box& b) {
+        const Vec3d &l = a.first, &h = a.second, &bl = b.first, &bh = b.second;
+        return Box{Vec3d{std::min(l.x, bl.x), std::min(l.y, bl.y), std::min(l.z, bl.z)},
+                   Vec3d{std::max(h.x, bh.x), std::max(h.y, bh.y), std::max(h.z, bh.z)}};
+    };
+    const Box empty{Vec3d{INFINITY, INFINITY, INFINITY}, Vec3d{-INFINITY, -INFINITY, -INFINITY}};
+    const Box bounds = parallel_reduce(nv, threads, 1 << 16, empty, [&](int64_t v0, int64_t v1) {
+        Box box = empty;
+        for (int64_t v = v0; v < v1; ++v) {
+            const Vec3d p{points[3 * v], points[3 * v + 1], points[3 * v + 2]};
+            box = join(box, Box{p, p});
+        }
+        return box;
+    }, join);
+    report.bounds_min = nv ? bounds.first : Vec3d{0, 0, 0};
+    report.bounds_max = nv ? bounds.second : Vec3d{0, 0, 0};
+}
+
+double grid_tet_quality(const double* m, const double off[4][3]) {
+    double p[4][3];
+    for (int v = 0; v < 4; ++v)
+        for (int r = 0; r < 3; ++r) p[v][r] = m[4 * r] * off[v][0] + m[4 * r + 1] * off[v][1] + m[4 * r + 2] * off[v][2];
+    double longest = 0.0;
+    for (int a = 0; a < 4; ++a)
+        for (int b = a + 1; b < 4; ++b) {
+            const double dx = p[a][0] - p[b][0], dy = p[a][1] - p[b][1], dz = p[a][2] - p[b][2];
+            longest = std::max(longest, dx * dx + dy * dy + dz * dz);
+        }
+    return 6.0 * std::sqrt(2.0) * std::abs(tet_det(p[0], p[1], p[2], p[3])) / 6.0 / (longest * std::sqrt(longest));
+}
+
 void check_grid_budget(int64_t nx, int64_t ny, int64_t nz, int64_t kept, int64_t tets, int64_t max_bytes) {
     const int64_t bytes = tets * kGridBytesPerTet + nx * ny * nz * kGridBytesPerNode;
     if (max_bytes <= 0 || bytes <= max_bytes) return;
@@ -766,45 +799,20 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
         for (int parity = 0; parity < 2; ++parity) {
             if (cells_of_parity[parity] == 0) continue;
             for (int q = 0; q < nt; ++q) {
-                double p[4][3];
+                double off[4][3];
                 for (int v = 0; v < 4; ++v) {
                     const Vec3d o = corner_offset(templates.tets[parity][q][v]);
-                    for (int r = 0; r < 3; ++r) p[v][r] = m[4 * r] * o.x + m[4 * r + 1] * o.y + m[4 * r + 2] * o.z;
+                    off[v][0] = o.x;
+                    off[v][1] = o.y;
+                    off[v][2] = o.z;
                 }
-                double longest = 0.0;
-                for (int a = 0; a < 4; ++a)
-                    for (int b = a + 1; b < 4; ++b) {
-                        const double dx = p[a][0] - p[b][0], dy = p[a][1] - p[b][1], dz = p[a][2] - p[b][2];
-                        longest = std::max(longest, dx * dx + dy * dy + dz * dz);
-                    }
-                const double quality =
-                    6.0 * std::sqrt(2.0) * std::abs(tet_det(p[0], p[1], p[2], p[3])) / 6.0 / (longest * std::sqrt(longest));
+                const double quality = grid_tet_quality(m, off);
                 report.min_quality = std::min(report.min_quality, quality);
                 if (quality < 1e-4) report.sliver_tets += cells_of_parity[parity];
             }
         }
     }
-    {
-        using Box = std::pair<Vec3d, Vec3d>;  // lo, hi
-        auto join = [](const Box& a, const Box& b) {
-            const Vec3d &l = a.first, &h = a.second, &bl = b.first, &bh = b.second;
-            return Box{Vec3d{std::min(l.x, bl.x), std::min(l.y, bl.y), std::min(l.z, bl.z)},
-                       Vec3d{std::max(h.x, bh.x), std::max(h.y, bh.y), std::max(h.z, bh.z)}};
-        };
-        const Box empty{Vec3d{INFINITY, INFINITY, INFINITY}, Vec3d{-INFINITY, -INFINITY, -INFINITY}};
-        const Box bounds = parallel_reduce(nv, threads, 1 << 16, empty, [&](int64_t v0, int64_t v1) {
-            Box box = empty;
-            for (int64_t v = v0; v < v1; ++v) {
-                const Vec3d p{parts.points[3 * v], parts.points[3 * v + 1], parts.points[3 * v + 2]};
-                box = join(box, Box{p, p});
-            }
-            return box;
-        }, join);
-        Vec3d lo = bounds.first, hi = bounds.second;
-        if (nv == 0) lo = hi = Vec3d{0, 0, 0};
-        report.bounds_min = lo;
-        report.bounds_max = hi;
-    }
+    set_point_bounds(parts.points, nv, threads, report);
     stage(0.9);
     const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     out.mesh = std::make_unique<TetMesh>(std::move(parts), seconds);

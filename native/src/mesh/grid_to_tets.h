@@ -82,6 +82,11 @@ constexpr int64_t kGridBytesPerNode = 12;
 // Fails with Error(OverBudget) where a grid of nx * ny * nz nodes making `tets` tets from `kept` cells
 // would take more than max_bytes (> 0; 0: no budget), naming the grid, the estimate and the budget.
 void check_grid_budget(int64_t nx, int64_t ny, int64_t nz, int64_t kept, int64_t tets, int64_t max_bytes);
+// The shared parts of the grid conversions' reports: the box of nv points (x, y, z each in
+// `points`; zeros for none), and the quality of a tet whose corners are index-space offsets mapped
+// by index_to_world's 3x3 part (6 sqrt 2 |volume| over the longest edge cubed: 1 for a regular tet).
+void set_point_bounds(const std::vector<double>& points, int64_t nv, int threads, MeshReport& report);
+double grid_tet_quality(const double* index_to_world, const double off[4][3]);
 // The cells the full split keeps (grid_cell_kept), counted in parallel.
 int64_t count_kept_cells(const double* values, int64_t nx, int64_t ny, int64_t nz, const GridActivity& activity,
                          const std::vector<GridField>& extra, int threads);

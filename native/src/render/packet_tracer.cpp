@@ -49,6 +49,30 @@ Vec4f get_vec4(const V4& lanes, int k) {
     return Vec4f{lane(lanes.x, k), lane(lanes.y, k), lane(lanes.z, k), lane(lanes.w, k)};
 }
 
+template <class L>
+Radiance get_radiance(const RadianceT<L>& acc, int k) {
+    return Radiance{lane(acc.r, k), lane(acc.g, k), lane(acc.b, k), lane(acc.transmittance, k)};
+}
+
+template <class L>
+void set_radiance(RadianceT<L>& acc, int k, const Radiance& r) {
+    set_lane(acc.r, k, r.r);
+    set_lane(acc.g, k, r.g);
+    set_lane(acc.b, k, r.b);
+    set_lane(acc.transmittance, k, r.transmittance);
+}
+
+// A cursor's interval in lane k (its index, bounds and the interval's affine pieces; not its value).
+template <class L>
+void set_interval(TfCursorT<L>& cursor, int k, const TfCursor& c) {
+    set_lane(cursor.idx, k, c.idx);
+    set_lane(cursor.lo, k, c.lo);
+    set_lane(cursor.hi, k, c.hi);
+    set_lane(cursor.anchor, k, c.anchor);
+    set_vec4(cursor.base, k, c.base);
+    set_vec4(cursor.slope, k, c.slope);
+}
+
 // L::width rays in SoA form, and each lane's scalar tracer, which holds what
 // the packet does not: parameters, clip distances, counters, isosurface state.
 template <class L, IntegrationMode Mode>
@@ -94,18 +118,9 @@ struct Packet {
         set_lane(walk.e_ca, k, w.e_ca);
         set_lane(walk.t_in, k, w.t_in);
         set_lane(walk.f_in, k, w.f_in);
-        const Radiance& r = tracer.integ.acc;
-        set_lane(acc.r, k, r.r);
-        set_lane(acc.g, k, r.g);
-        set_lane(acc.b, k, r.b);
-        set_lane(acc.transmittance, k, r.transmittance);
+        set_radiance(acc, k, tracer.integ.acc);
         const TfCursor& c = tracer.integ.cursor;
-        set_lane(cursor.idx, k, c.idx);
-        set_lane(cursor.lo, k, c.lo);
-        set_lane(cursor.hi, k, c.hi);
-        set_lane(cursor.anchor, k, c.anchor);
-        set_vec4(cursor.base, k, c.base);
-        set_vec4(cursor.slope, k, c.slope);
+        set_interval(cursor, k, c);
         set_lane(tri_f, k, c.f);
         set_lane(tri_carry, k, tracer.integ.trilinear_carry);
         if (tracer.mesh->trilinear_tets > 0) {
@@ -145,11 +160,7 @@ struct Packet {
         w.e_ca = lane(walk.e_ca, k);
         w.t_in = lane(walk.t_in, k);
         w.f_in = lane(walk.f_in, k);
-        Radiance& r = tracer.integ.acc;
-        r.r = lane(acc.r, k);
-        r.g = lane(acc.g, k);
-        r.b = lane(acc.b, k);
-        r.transmittance = lane(acc.transmittance, k);
+        tracer.integ.acc = get_radiance(acc, k);
         TfCursor& c = tracer.integ.cursor;
         c.idx = lane(cursor.idx, k);
         c.lo = lane(cursor.lo, k);
@@ -289,32 +300,20 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
                 const int k = __builtin_ctz(crossing);
                 const Cubic fc{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
                 const float end = lane(f_end, k);
-                Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
+                Radiance r = get_radiance(pk.acc, k);
                 integrate_trilinear_cut(p.tf, p.emission, 0, nullptr, fc, nullptr, end, 0.0f, lane(len, k), 0.0f,
                                         1.0f, p.opacity_threshold, r, [](int32_t, float) { return false; });
-                const TfCursor c = tf_locate(p.tf, end);
-                set_lane(cur.idx, k, c.idx);
-                set_lane(cur.lo, k, c.lo);
-                set_lane(cur.hi, k, c.hi);
-                set_lane(cur.anchor, k, c.anchor);
-                set_vec4(cur.base, k, c.base);
-                set_vec4(cur.slope, k, c.slope);
-                set_lane(pk.acc.r, k, r.r);
-                set_lane(pk.acc.g, k, r.g);
-                set_lane(pk.acc.b, k, r.b);
-                set_lane(pk.acc.transmittance, k, r.transmittance);
+                set_interval(cur, k, tf_locate(p.tf, end));
+                set_radiance(pk.acc, k, r);
             }
             for (int thick = bits(and_not(on, thin)); thick; thick &= thick - 1) {
                 const int k = __builtin_ctz(thick);
                 CubicPieceInput one;
                 one.tf = FunctionPiece{get_vec4(piece.base, k), get_vec4(piece.slope, k), lane(piece.anchor, k)};
                 one.f = Cubic{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
-                Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
+                Radiance r = get_radiance(pk.acc, k);
                 integrate_cubic_piece(one, 1.0f, lane(len, k), r);
-                set_lane(pk.acc.r, k, r.r);
-                set_lane(pk.acc.g, k, r.g);
-                set_lane(pk.acc.b, k, r.b);
-                set_lane(pk.acc.transmittance, k, r.transmittance);
+                set_radiance(pk.acc, k, r);
             }
         }
         // Lanes whose scalar crosses a control value: the scalar piece loop.
@@ -325,7 +324,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             // integrate_crossing starts from the cursor's index, value and
             // colour and sets the whole interval anew.
             TfCursor c;
-            Radiance r{lane(pk.acc.r, k), lane(pk.acc.g, k), lane(pk.acc.b, k), lane(pk.acc.transmittance, k)};
+            Radiance r = get_radiance(pk.acc, k);
             if (m.cell_values) {
                 // A cell field jumped to another interval at the entry face (tf_jump, as the scalar tracer).
                 c = tf_locate(p.tf, lane(s.f_in, k));
@@ -336,16 +335,8 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
                 c.val = get_vec4(front, k);
                 integrate_crossing<Mode>(p.tf, p.integration.psi, lane(len, k), lane(x.f_out, k), c, r);
             }
-            set_lane(cur.idx, k, c.idx);
-            set_lane(cur.lo, k, c.lo);
-            set_lane(cur.hi, k, c.hi);
-            set_lane(cur.anchor, k, c.anchor);
-            set_vec4(cur.base, k, c.base);
-            set_vec4(cur.slope, k, c.slope);
-            set_lane(pk.acc.r, k, r.r);
-            set_lane(pk.acc.g, k, r.g);
-            set_lane(pk.acc.b, k, r.b);
-            set_lane(pk.acc.transmittance, k, r.transmittance);
+            set_interval(cur, k, c);
+            set_radiance(pk.acc, k, r);
         }
     }
     if (trilinear_mesh) {
