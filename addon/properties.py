@@ -66,11 +66,11 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
         description="How faithfully volumes follow their voxels' smooth (trilinear) blend, the one Cycles renders",
         items=(
             ("DRAFT", "Draft", "Fastest: voxels blended linearly inside tetrahedra, slightly off Cycles' blend "
-             "(smoke.vdb: 1.5e-3 off, a 512x512 frame in 0.18 s)"),
+             "(smoke.vdb: 1.5e-3 off, a 512x512 frame in 0.19 s)"),
             ("FINAL", "Final", "The voxels' own smooth blend, as Cycles samples it, to float precision "
              "(smoke.vdb: 1e-7 off, 0.29 s); converts as fast as Draft"),
             ("COARSE", "Coarse", "Fewer, larger tetrahedra where the voxels are nearly linear and the voxels' own "
-             "blend elsewhere, within Tolerance of it (smoke.vdb at 0.001: 1.2e-4 off, 0.28 s; converts in "
+             "blend elsewhere, within Tolerance of it (smoke.vdb at 0.001: 1.2e-4 off, 0.27 s; converts in "
              "about twice Final's time)")))
     split: EnumProperty(name="Split", default="6", description="Tetrahedra per voxel cell (Draft and Final)", items=(
         ("6", "6", "Six tetrahedra per cell: the smoothest Draft"),
