@@ -209,22 +209,23 @@ def test11_memory_budget_stops_before_building(tolerance):
     grid, the tets, the kept cells and the budget, before it builds anything; under the budget (or
     with none) the same grid converts. The estimate counts the cells culling keeps, not the grid's."""
     rng = np.random.default_rng(5)
-    values = rng.random((20, 18, 16))
-    values[:, :, 8:] = 0.0   # half the grid invisible under the transfer function below
     tf = tetvol.TransferFunction([[0.0, 1, 1, 1, 0.0], [0.2, 1, 1, 1, 0.0], [1.0, 1, 1, 1, 3.0]])
-    kept = tetvol.from_grid(values, np.eye(4), active=(tf, []), max_memory=0)
-    cells = int(kept.report.notes[0].split("kept ")[1].split(" of")[0].replace(",", ""))
-    estimate = tetvol.grid.estimated_bytes(values.size, 6 * cells)
-    assert estimate < tetvol.grid.estimated_bytes(values.size, 6 * 19 * 17 * 15)   # culling counts
-    with pytest.raises(errors.MemoryBudgetError) as caught:
-        tetvol.from_grid(values, np.eye(4), active=(tf, []), tolerance=tolerance,
-                         max_memory=estimate - 1)
-    text = str(caught.value)
-    assert "grid 20x18x16" in text and f"{6 * cells} tets from" in text and "memory budget" in text
-    assert isinstance(caught.value, MemoryError) and isinstance(caught.value, errors.TetvolError)
-    mesh = tetvol.from_grid(values, np.eye(4), active=(tf, []), tolerance=tolerance,
-                            max_memory=estimate)
-    assert mesh.num_tets > 0
+    for case in range(4):
+        shape = tuple(int(n) for n in rng.integers(6, 21, 3))
+        values = rng.random(shape)
+        values[:, :, : shape[2] // 2] *= rng.uniform(0.0, 0.2)  # part of the grid invisible under tf
+        kept = tetvol.from_grid(values, np.eye(4), active=(tf, []), max_memory=0)
+        cells = int(kept.report.notes[0].split("kept ")[1].split(" of")[0].replace(",", ""))
+        estimate = tetvol.grid.estimated_bytes(values.size, 6 * cells)
+        assert estimate < tetvol.grid.estimated_bytes(values.size, 6 * np.prod(np.array(shape) - 1))  # culling counts
+        with pytest.raises(errors.MemoryBudgetError) as caught:
+            tetvol.from_grid(values, np.eye(4), active=(tf, []), tolerance=tolerance, max_memory=estimate - 1)
+        text = str(caught.value)
+        assert f"grid {shape[0]}x{shape[1]}x{shape[2]}" in text and f"{6 * cells} tets from" in text, text
+        assert "memory budget" in text
+        assert isinstance(caught.value, MemoryError) and isinstance(caught.value, errors.TetvolError)
+        mesh = tetvol.from_grid(values, np.eye(4), active=(tf, []), tolerance=tolerance, max_memory=estimate)
+        assert mesh.num_tets > 0, case
     with pytest.raises(errors.InvalidArgumentError, match="max_memory"):
         tetvol.from_grid(values, np.eye(4), max_memory=-1)
 
