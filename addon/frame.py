@@ -193,7 +193,7 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
     if len(volumes) == 0:
         raise conversion.ConversionError("every volume is empty under the current transfer function and "
                                          "isosurfaces")
-    distinct = {id(v.mesh): v.mesh for v in volumes.volumes}.values()
+    distinct = volumes.meshes
     stats = {
         "voxels": sum(c.voxels for c in conversions),
         "tets": sum(m.num_tets for m in distinct),

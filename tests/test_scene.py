@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import tetvol
+from closed_forms import box_chord
 from meshes import delaunay_mesh, grid_mesh, torus_mesh
 from tetvol import reference
 
@@ -310,3 +311,105 @@ def test09_scene_from_json_and_the_command_line(tmp_path):
                           "--out", str(out)], capture_output=True, text=True)
     assert run.returncode == 2 and "Traceback" not in run.stderr and len(run.stderr.strip().splitlines()) == 1
     assert "volume 1" in run.stderr and "4x4" in run.stderr
+
+
+def _random_instances(rng, count, region):
+    """Random rigid maps times a uniform scale in [0.3, 0.8], half of them mirrored, with translations
+    in [0, region)^3: placed independently, so some overlap."""
+    out = []
+    for _ in range(count):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        if (np.linalg.det(q) > 0) == (rng.uniform() < 0.5):
+            q[:, 0] = -q[:, 0]
+        m = np.eye(4)
+        m[:3, :3] = q * rng.uniform(0.3, 0.8)
+        m[:3, 3] = rng.uniform(0, region, 3)
+        out.append(m)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("projection", ["perspective", "orthographic"])
+def test10_many_instances_against_closed_form_chords(seed, projection):
+    """Hundreds of random instances (rotated, scaled, mirrored, some overlapping) of a unit cube of
+    one constant medium, in small tiles so that each tile holds many: every pixel's optical depth is
+    the extinction times the sum of the ray's chords through the cubes, in float64, whichever path
+    the ray took (one volume's loops, or the scene tracer where volumes overlap or line up)."""
+    rng = np.random.default_rng(seed)
+    cube = tetvol.from_grid(np.ones((2, 2, 2)), np.eye(4))
+    sigma, color = 0.9, np.array([0.2, 0.5, 0.9])
+    tf = tetvol.TransferFunction([(0.0, *color, sigma), (2.0, *color, sigma)])
+    region = 9.0
+    instances = _random_instances(rng, 400, region)
+    scene = tetvol.Scene()
+    for m in instances:
+        scene.add(cube, tf=tf, transform=m)
+    c = region / 2
+    eye = np.array([c, c, c]) + np.array([-2.2, -1.7, 1.3]) * region + rng.uniform(-1, 1, 3)
+    if projection == "perspective":
+        camera = tetvol.Camera.perspective(eye, [c, c, c], [0, 0, 1], 30)
+    else:
+        camera = tetvol.Camera.orthographic(eye, [c, c, c], [0, 0, 1], 1.3 * region)
+    width, height = 44, 36
+    result = render(scene, camera, size=(width, height), tile_size=16, mode="exact")
+    o, d = camera.rays(width, height)
+    depth = np.zeros((height, width))
+    for m in instances:
+        inverse = np.linalg.inv(m)
+        lo_t, hi_t, _ = box_chord(o @ inverse[:3, :3].T + inverse[:3, 3], d @ inverse[:3, :3].T, 0.0, 1.0)
+        if projection == "perspective":
+            lo_t = np.maximum(lo_t, 0.0)
+        depth += np.where(hi_t > lo_t, hi_t - lo_t, 0.0)  # d is a unit world direction: t is world length
+    alpha = -np.expm1(-sigma * depth)
+    assert (alpha > 0.05).mean() > 0.3 and result.stats["dropped_volumes"] == 0
+    assert np.abs(result.rgba[..., 3] - alpha).max() < 2e-5
+    assert np.abs(result.rgba[..., :3] - alpha[..., None] * color).max() < 2e-5
+
+
+def test11_a_large_scene_cancels_while_it_is_planned():
+    """Cancelling before any tile: the frame returns cancelled, with nothing drawn, from the
+    planning of a scene of many instances (polled every 1,024 volumes)."""
+    cube = tetvol.from_grid(np.ones((2, 2, 2)), np.eye(4))
+    scene = tetvol.Scene()
+    for k in range(3000):
+        m = np.eye(4)
+        m[:3, 3] = [2.0 * (k % 15), 2.0 * (k // 15 % 15), 2.0 * (k // 225)]
+        scene.add(cube, tf=TF, transform=m)
+    camera = tetvol.Camera.perspective([-20, -25, 20], [15, 15, 14], [0, 0, 1], 40)
+    fractions = []
+    result = tetvol.render(scene, camera, 32, 24, progress=fractions.append, cancel=lambda: True)
+    assert result.cancelled and result.stats["tiles_done"] == 0
+    assert fractions == [0.0] and not result.rgba.any()
+    assert tetvol.render(scene, camera, 32, 24).rgba[..., 3].max() > 0.5
+
+
+def test12_add_instances_is_add_many_times():
+    """Scene.add_instances renders bit for bit as the same volumes added one by one, indexes them the
+    same way, and a bad matrix is named by its position and leaves the scene as it was."""
+    rng = np.random.default_rng(7)
+    mesh = grid_mesh(3, smooth, lo=-1, hi=1)
+    maps = np.stack(_random_instances(rng, 40, 6.0))
+    one_by_one, batched = tetvol.Scene(), tetvol.Scene()
+    one_by_one.add(mesh, tf=TF)
+    for m in maps:
+        one_by_one.add(mesh, tf=TF, isosurfaces=ISOS, transform=m)
+    batched.add(mesh, tf=TF)
+    assert batched.add_instances(mesh, maps, tf=TF, isosurfaces=ISOS) == range(1, 41)
+    assert len(batched) == 41 and batched.meshes == [mesh] and len(batched.volumes) == 41
+    assert np.array_equal(batched.volume(17).transform, maps[16]) and batched.volume(17).isosurfaces == ISOS
+    camera = tetvol.Camera.perspective([-8, -9, 7], [3, 3, 3], [0, 0, 1], 40)
+    a, b = render(one_by_one, camera, tile_size=16), render(batched, camera, tile_size=16)
+    assert a.rgba[..., 3].max() > 0.3 and np.array_equal(a.rgba, b.rgba) and np.array_equal(a.depth, b.depth)
+    bad = maps.copy()
+    bad[23, 3] = [0, 0, 1, 1]
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="instance 23: transform: the last row"):
+        batched.add_instances(mesh, bad, tf=TF)
+    bad = maps.copy()
+    bad[5, :3, :3] = 0
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="instance 5: .*singular"):
+        batched.add_instances(mesh, bad, tf=TF)
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match=r"shape \(n, 4, 4\)"):
+        batched.add_instances(mesh, maps[0], tf=TF)
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="volume index"):
+        batched.volume(41)
+    assert len(batched) == 41 and len(batched._native) == 41

@@ -195,14 +195,7 @@ CameraView camera_from(const py::dict& camera) {
 
 Affine3d affine_from(DoubleArray matrix) {
     require_shape(matrix, "transform", {4, 4});
-    const double* m = matrix.data();
-    if (m[12] != 0.0 || m[13] != 0.0 || m[14] != 0.0 || m[15] != 1.0)
-        fail(ErrorKind::InvalidArgument, "transform: the last row must be (0, 0, 0, 1) (an affine map), got (", m[12],
-             ", ", m[13], ", ", m[14], ", ", m[15], ")");
-    Affine3d a;
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 4; ++c) a.m[r][c] = m[4 * r + c];
-    return a;
+    return affine_from_4x4(matrix.data());
 }
 
 // A numpy view of memory owned by the frame's buffers (kept alive by `owner`).
@@ -476,6 +469,26 @@ PYBIND11_MODULE(_core, mod) {
                              std::move(emission));
         }, py::arg("mesh"), py::arg("field"), py::arg("tf_points"), py::arg("iso_values"), py::arg("iso_rgba"),
            py::arg("transform"), py::arg("emission_field"), py::arg("emission_points"))
+        .def("add_instances", [](Scene& scene, std::shared_ptr<PreparedMesh> mesh, const std::string& field,
+                                 DoubleArray tf_points, DoubleArray iso_values, DoubleArray iso_rgba,
+                                 DoubleArray transforms, const std::string& emission_field,
+                                 DoubleArray emission_points) {
+            require_shape(tf_points, "tf points", {-1, 5});
+            require_shape(iso_values, "isovalues", {-1});
+            require_shape(iso_rgba, "isosurface colours", {iso_values.shape(0), 4});
+            require_shape(emission_points, "emission points", {-1, 5});
+            require_shape(transforms, "transforms", {-1, 4, 4});
+            const TransferFunction tf(tf_points.data(), tf_points.shape(0));
+            const Isosurfaces iso(iso_values.data(), iso_rgba.data(), iso_values.shape(0));
+            Emission emission;
+            if (emission_points.shape(0) > 0) {
+                emission.field = emission_field;
+                emission.radiance = TransferFunction(emission_points.data(), emission_points.shape(0));
+            }
+            return scene.add_instances(std::move(mesh), field, tf, iso, transforms.data(), transforms.shape(0),
+                                       emission);
+        }, py::arg("mesh"), py::arg("field"), py::arg("tf_points"), py::arg("iso_values"), py::arg("iso_rgba"),
+           py::arg("transforms"), py::arg("emission_field"), py::arg("emission_points"))
         .def("__len__", &Scene::size);
 
     py::class_<FrameSettings>(mod, "FrameSettings")

@@ -189,10 +189,10 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
     stats["mode"] = mode
     stats["width"], stats["height"] = width, height
     stats["samples"] = count
-    meshes = {id(v.mesh): v.mesh for v in scene.volumes}.values()
+    meshes = scene.meshes
     stats["preprocessing_seconds"] = sum(m.preprocessing_seconds for m in meshes) + stats["field_seconds"]
     if mesh is not None:
-        stats["field"] = scene.volumes[0].field
+        stats["field"] = scene.volume(0).field
     seconds = stats["render_seconds"]
     stats["tet_steps_per_second"] = stats["tet_steps"] / seconds if seconds > 0 else 0.0
     if stats["dropped_volumes"]:

@@ -151,14 +151,15 @@ class Scene:
     def __init__(self):
         from . import _core
         self._native = _core.Scene()
-        self._volumes = []
+        # Runs of volumes added together: (first index, mesh, field, tf, isosurfaces, transforms
+        # (count, 4, 4), emission). One run per add or add_instances call, so a scene of a million
+        # instances holds a few arrays, not a million records.
+        self._runs = []
+        self._count = 0
 
-    def add(self, mesh, field: str | None = None, tf=None, isosurfaces=(), transform=None, emission=None) -> int:
-        """Adds ``mesh`` showing ``field`` (None: its first) through ``tf`` (a
-        :class:`~tetvol.TransferFunction`, or None for isosurfaces only) and ``isosurfaces``, placed by
-        ``transform``, a 4x4 affine object-to-world matrix (None: the identity); ``emission``
-        (a :class:`~tetvol.Emission`): light from a second point field of the mesh. Returns the
-        volume's index."""
+    def _media(self, mesh, field, tf, isosurfaces, emission) -> tuple:
+        """The checked parts a volume's instances share: (field, isosurfaces, their arrays, tf points,
+        emission field, emission points)."""
         from .emission import Emission
         from .mesh import TetMesh
         from .transfer import TransferFunction
@@ -171,6 +172,19 @@ class Scene:
                                        f"{type(emission).__name__}")
         field = mesh.resolve_field(field)
         items, iso_values, iso_rgba = isosurface_arrays(isosurfaces)
+        points = tf.points if tf is not None else np.zeros((0, 5))
+        return (field, items, iso_values, iso_rgba, np.ascontiguousarray(points, dtype=np.float64),
+                emission.field if emission is not None else "",
+                emission.native_points() if emission is not None else np.zeros((0, 5)))
+
+    def add(self, mesh, field: str | None = None, tf=None, isosurfaces=(), transform=None, emission=None) -> int:
+        """Adds ``mesh`` showing ``field`` (None: its first) through ``tf`` (a
+        :class:`~tetvol.TransferFunction`, or None for isosurfaces only) and ``isosurfaces``, placed by
+        ``transform``, a 4x4 affine object-to-world matrix (None: the identity); ``emission``
+        (a :class:`~tetvol.Emission`): light from a second point field of the mesh. Returns the
+        volume's index."""
+        field, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
+            mesh, field, tf, isosurfaces, emission)
         if transform is None:
             matrix = np.eye(4)
         else:
@@ -181,14 +195,49 @@ class Scene:
                                            f"{transform!r}") from None
             if matrix.shape != (4, 4):
                 raise InvalidArgumentError(f"scene volume transform: expected a 4x4 matrix, got shape {matrix.shape}")
-        points = tf.points if tf is not None else np.zeros((0, 5))
-        index = self._native.add(mesh._native, field, np.ascontiguousarray(points, dtype=np.float64), iso_values,
-                                 iso_rgba, np.ascontiguousarray(matrix),
-                                 emission.field if emission is not None else "",
-                                 emission.native_points() if emission is not None else np.zeros((0, 5)))
-        matrix.setflags(write=False)
-        self._volumes.append(SceneVolume(mesh, field, tf, items, matrix, emission))
+        index = self._native.add(mesh._native, field, points, iso_values, iso_rgba, np.ascontiguousarray(matrix),
+                                 emission_field, emission_points)
+        self._append_run(index, mesh, field, tf, items, matrix[None], emission)
         return index
+
+    def add_instances(self, mesh, transforms, field: str | None = None, tf=None, isosurfaces=(),
+                      emission=None) -> range:
+        """Adds one volume many times (a particle-like scene, an array of copies), placed by each of
+        ``transforms``, an (n, 4, 4) stack of object-to-world matrices; the rest as for :meth:`add`,
+        shared by all. The same as n calls of :meth:`add`, in one step (a million instances in about
+        a second). Returns the range of the new volumes' indices; a bad matrix is named by its
+        position, and then none is added."""
+        field, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
+            mesh, field, tf, isosurfaces, emission)
+        try:
+            matrices = np.array(transforms, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InvalidArgumentError("scene instances: transforms must be an (n, 4, 4) array of numbers") from None
+        if matrices.ndim != 3 or matrices.shape[1:] != (4, 4):
+            raise InvalidArgumentError(f"scene instances: transforms must have shape (n, 4, 4), got {matrices.shape}")
+        matrices = np.ascontiguousarray(matrices)
+        first = self._native.add_instances(mesh._native, field, points, iso_values, iso_rgba, matrices,
+                                           emission_field, emission_points)
+        self._append_run(first, mesh, field, tf, items, matrices, emission)
+        return range(first, first + len(matrices))
+
+    def _append_run(self, first, mesh, field, tf, items, matrices, emission) -> None:
+        matrices.setflags(write=False)
+        self._runs.append((first, mesh, field, tf, items, matrices, emission))
+        self._count = first + len(matrices)
+
+    @property
+    def meshes(self) -> list:
+        """The distinct meshes of the scene's volumes, in the order they were first added."""
+        return list({id(run[1]): run[1] for run in self._runs}.values())
+
+    def volume(self, index: int) -> SceneVolume:
+        """The volume with this index (as :meth:`add` returned it)."""
+        if not isinstance(index, (int, np.integer)) or not 0 <= index < self._count:
+            raise InvalidArgumentError(f"scene volume index must be in [0, {self._count}), got {index!r}")
+        firsts = [run[0] for run in self._runs]
+        first, mesh, field, tf, items, matrices, emission = self._runs[int(np.searchsorted(firsts, index, "right")) - 1]
+        return SceneVolume(mesh, field, tf, items, matrices[index - first], emission)
 
     @classmethod
     def from_json(cls, source, threads: int = 0) -> "Scene":
@@ -249,10 +298,11 @@ class Scene:
     @property
     def volumes(self) -> list:
         """The volumes, in the order they were added."""
-        return list(self._volumes)
+        return [SceneVolume(mesh, field, tf, items, m, emission)
+                for first, mesh, field, tf, items, matrices, emission in self._runs for m in matrices]
 
     def __len__(self) -> int:
-        return len(self._volumes)
+        return self._count
 
     def __repr__(self) -> str:
-        return f"Scene({len(self._volumes)} volumes)"
+        return f"Scene({self._count} volumes)"

@@ -5,11 +5,15 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
+#include <deque>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <set>
 #include <sstream>
 #include <string>
+#include <unordered_map>
 
 #include <unistd.h>
 
@@ -93,19 +97,95 @@ bool same_place(const SceneVolume& a, const SceneVolume& b) {
     return true;
 }
 
-std::vector<Medium> coalesce(const Scene& scene) {
-    std::vector<Medium> out;
+// Mixes x into the hash h (the boost hash_combine step, on 64 bits).
+inline void hash_mix(size_t& h, size_t x) { h ^= x + 0x9e3779b97f4a7c15ull + (h << 6) + (h >> 2); }
+
+// A hash of what same_place compares, so that coalescing is linear in the
+// scene's volumes (a particle-like scene has many thousands of instances).
+size_t place_hash(const SceneVolume& v) {
+    size_t h = std::hash<const void*>()(v.mesh.get());
+    auto mix = [&h](size_t x) { hash_mix(h, x); };
+    mix(std::hash<std::string>()(v.field));
+    mix(std::hash<std::string>()(v.emission.field));
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 4; ++c) mix(std::hash<double>()(v.object_to_world.m[r][c]));
+    for (double x : v.tf.points()) mix(std::hash<double>()(x));
+    for (double x : v.emission.radiance.points()) mix(std::hash<double>()(x));
+    return h;
+}
+
+// Returns false when `cancelled` (polled now and then) says stop. Media are
+// found by hash in an open-addressing table (a scene of a million instances is
+// a million media: node-based maps spend more on allocating than on hashing).
+bool coalesce(const Scene& scene, const std::function<bool(size_t)>& cancelled, std::vector<Medium>& out) {
+    const size_t count = scene.volumes().size();
+    size_t capacity = 16;
+    while (capacity < 2 * count) capacity *= 2;
+    std::vector<int32_t> slot(capacity, -1);  // a medium's index in `out`, or -1
+    std::vector<size_t> hashes;
+    out.reserve(count);
+    hashes.reserve(count);
+    size_t visited = 0;
     for (const SceneVolume& v : scene.volumes()) {
-        auto it = std::find_if(out.begin(), out.end(), [&](const Medium& m) { return same_place(*m.volume, v); });
-        if (it == out.end()) {
+        if (cancelled(visited++)) return false;
+        const size_t h = place_hash(v);
+        size_t at = h & (capacity - 1);
+        while (slot[at] >= 0 && !(hashes[slot[at]] == h && same_place(*out[slot[at]].volume, v)))
+            at = (at + 1) & (capacity - 1);
+        if (slot[at] < 0) {
+            slot[at] = static_cast<int32_t>(out.size());
+            hashes.push_back(h);
             out.push_back(Medium{&v, 1, v.isosurfaces});
         } else {
-            ++it->count;
-            it->isosurfaces = Isosurfaces::concatenate(it->isosurfaces, v.isosurfaces);
+            Medium& m = out[slot[at]];
+            ++m.count;
+            m.isosurfaces = Isosurfaces::concatenate(m.isosurfaces, v.isosurfaces);
         }
     }
-    return out;
+    return true;
 }
+
+// Tables by what they are made of: media with one transfer function (or
+// emission), isosurfaces, field scale, extinction cap and multiplicity share
+// one (the instances of a volume, however many).
+class TableCache {
+public:
+    const ShadingTables& get(const TransferFunction& tf, const Isosurfaces& iso, double value_scale,
+                             double max_extinction, double extinction_scale) {
+        size_t h = std::hash<double>()(value_scale);
+        auto mix = [&h](size_t x) { hash_mix(h, x); };
+        mix(std::hash<double>()(max_extinction));
+        mix(std::hash<double>()(extinction_scale));
+        for (double x : tf.points()) mix(std::hash<double>()(x));
+        for (double x : iso.values()) mix(std::hash<double>()(x));
+        auto range = m_index.equal_range(h);
+        for (auto it = range.first; it != range.second; ++it) {
+            const Entry& e = m_entries[it->second];
+            if (e.value_scale == value_scale && e.max_extinction == max_extinction &&
+                e.extinction_scale == extinction_scale && e.tf.points() == tf.points() &&
+                e.iso.values() == iso.values() && same_colors(e.iso, iso))
+                return e.tables;
+        }
+        m_entries.push_back(Entry{tf, iso, value_scale, max_extinction, extinction_scale,
+                                  make_tables(tf, iso, value_scale, max_extinction, extinction_scale)});
+        m_index.emplace(h, m_entries.size() - 1);
+        return m_entries.back().tables;
+    }
+
+private:
+    struct Entry {
+        TransferFunction tf;
+        Isosurfaces iso;
+        double value_scale, max_extinction, extinction_scale;
+        ShadingTables tables;
+    };
+    static bool same_colors(const Isosurfaces& a, const Isosurfaces& b) {
+        const auto &x = a.color_opacity(), &y = b.color_opacity();
+        return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(Vec4f)) == 0;
+    }
+    std::deque<Entry> m_entries;  // stable addresses: views point into the tables
+    std::unordered_multimap<size_t, size_t> m_index;
+};
 
 Backend choose_backend(Backend requested) {
     if (requested == Backend::Cpu) return Backend::Cpu;
@@ -210,26 +290,55 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         result.psi_seconds = seconds_since(start);
     }
 
-    const std::vector<Medium> media = coalesce(scene);
+    // Planning polls for cancel too: a scene of many instances takes a while to plan.
+    auto planning_cancelled = [&, polled = false](size_t i) mutable {
+        if (polled) return true;
+        if (!poll || i % 1024 != 1023) return false;
+        polled = poll(0.0, {});
+        return polled;
+    };
+    auto cancelled_frame = [&] {
+        result.stats.cancelled = true;
+        return result;
+    };
+    std::vector<Medium> media;
+    if (!coalesce(scene, planning_cancelled, media)) return cancelled_frame();
     const int32_t n = static_cast<int32_t>(media.size());
-    std::vector<ShadingTables> tables(static_cast<size_t>(n)), emission_tables(static_cast<size_t>(n));
+    TableCache tables;
     std::set<const PreparedMesh*> distinct;
     double bytes = 0.0;
+    plan.volumes.reserve(static_cast<size_t>(n));
+    // The last field looked up: instances of one volume come one after another.
+    struct {
+        const PreparedMesh* mesh = nullptr;
+        const std::string* name = nullptr;
+        bool gradients = false;
+        const PreparedField* field = nullptr;
+    } last;
     for (int32_t i = 0; i < n; ++i) {
+        if (planning_cancelled(static_cast<size_t>(i))) return cancelled_frame();
         const SceneVolume& v = *media[i].volume;
         PreparedMesh& mesh = *v.mesh;
         // Gradients only for what reads them: isosurfaces with smooth normals.
         const bool gradients = media[i].isosurfaces.size() > 0 && settings.normals == NormalMode::Smooth;
         double built = 0.0;
-        const PreparedField& field = mesh.field(v.field, threads, gradients, &built);
+        if (last.mesh != &mesh || *last.name != v.field || last.gradients != gradients) {
+            last.field = &mesh.field(v.field, threads, gradients, &built);
+            last.mesh = &mesh;
+            last.name = &v.field;
+            last.gradients = gradients;
+        }
+        const PreparedField& field = *last.field;
         result.field_seconds += built;
         // The volume's world size: its box's diagonal through the linear part's norm (an upper bound).
         const Vec3d extent = mesh.mesh().report().bounds_max - mesh.mesh().report().bounds_min;
         double norm = 0.0;
         for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) norm += v.object_to_world.m[r][c] * v.object_to_world.m[r][c];
-        tables[i] = make_tables(v.tf, media[i].isosurfaces, field.value_scale,
-                                volume_extinction_cap(length(extent) * std::sqrt(norm)), media[i].count);
+        const ShadingTables& media_tables =
+            tables.get(v.tf, media[i].isosurfaces, field.value_scale,
+                       volume_extinction_cap(length(extent) * std::sqrt(norm)), media[i].count);
+        const ShadingTables* emission_tables = nullptr;
         const PreparedField* emission_field = nullptr;
         if (!v.emission.radiance.empty()) {
             emission_field = &mesh.field(v.emission.field, threads, false, &built);
@@ -238,8 +347,8 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
             std::vector<double> radiance = v.emission.radiance.points();
             for (size_t k = 0; k < radiance.size(); k += 5)
                 for (size_t c = 1; c <= 3; ++c) radiance[k + c] *= media[i].count;
-            emission_tables[i] = make_tables(TransferFunction(radiance.data(), v.emission.radiance.size()),
-                                             Isosurfaces(), emission_field->value_scale, 0.0);
+            emission_tables = &tables.get(TransferFunction(radiance.data(), v.emission.radiance.size()),
+                                          Isosurfaces(), emission_field->value_scale, 0.0, 1.0);
         }
         if (distinct.insert(&mesh).second) {
             result.tets += mesh.num_tets();
@@ -260,9 +369,9 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
             p.integration.psi.n = settings.psi_size;
         }
         if (!settings.thin_polynomial) p.integration.psi.thin_depth = -1.0f;
-        p.tf = tables[i].tf();
-        p.iso = tables[i].iso();
-        if (emission_field) p.emission = emission_tables[i].tf();
+        p.tf = media_tables.tf();
+        p.iso = media_tables.iso();
+        if (emission_tables) p.emission = emission_tables->tf();
         p.shading = settings.shading;
         p.normals = settings.normals;
         p.opacity_threshold = settings.opacity_threshold;

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <exception>
+#include <limits>
 #include <mutex>
 #include <thread>
 #include <vector>
@@ -48,68 +49,156 @@ void render_volume(const FramePlan& plan, const InstanceView& v, TileSamples& sa
         render_volume_scalar<IntegrationMode::PreIntegrated>(plan, v, samples, counters);
 }
 
-bool overlaps(const TileRect& a, const TileRect& b) {
-    return a.x < b.x + b.width && b.x < a.x + a.width && a.y < b.y + b.height && b.y < a.y + a.height;
+// The volumes whose screen bounds meet each tile, in volume order: tile t's
+// are items[start[t], start[t + 1]). Built once per frame, in time linear in
+// the volumes and the tiles each covers (a scene of many small instances
+// lists each in a tile or two).
+struct TileVolumes {
+    std::vector<int64_t> start;
+    std::vector<int32_t> items;
+};
+
+TileVolumes volumes_per_tile(const FramePlan& plan, int ts, int tiles_x, int tiles_y) {
+    TileVolumes out;
+    out.start.assign(static_cast<size_t>(tiles_x) * tiles_y + 1, 0);
+    auto each_tile = [&](const TileRect& r, auto&& visit) {
+        if (r.width <= 0 || r.height <= 0) return;
+        const int x1 = std::min(tiles_x - 1, (r.x + r.width - 1) / ts), y1 = std::min(tiles_y - 1, (r.y + r.height - 1) / ts);
+        for (int ty = r.y / ts; ty <= y1; ++ty)
+            for (int tx = r.x / ts; tx <= x1; ++tx) visit(static_cast<size_t>(ty) * tiles_x + tx);
+    };
+    for (const TileRect& r : plan.screen) each_tile(r, [&](size_t t) { ++out.start[t + 1]; });
+    for (size_t t = 1; t < out.start.size(); ++t) out.start[t] += out.start[t - 1];
+    out.items.resize(static_cast<size_t>(out.start.back()));
+    std::vector<int64_t> fill(out.start.begin(), out.start.end() - 1);
+    for (int32_t v = 0; v < static_cast<int32_t>(plan.screen.size()); ++v)
+        each_tile(plan.screen[v], [&](size_t t) { out.items[static_cast<size_t>(fill[t]++)] = v; });
+    return out;
 }
 
+// Beyond this many volumes in a tile, each ray looks only at those whose
+// screen bounds meet its block of kBlock x kBlock pixels.
+constexpr int32_t kScanAll = 8;
+constexpr int32_t kBlock = 8;
+
 // A tile where several volumes may show: each sample goes to the one volume
-// its ray meets, or through the scene tracer when it meets several.
+// its ray meets, or through the scene tracer when it meets several. Samples
+// that meet one volume are traced per volume afterwards (its packets and
+// entry hints run over neighbouring rays).
+// Returns false when the frame was cancelled before the tile was done.
 template <IntegrationMode Mode>
-void render_tile_volumes(const FramePlan& plan, const TileRect& tile, const std::vector<int32_t>& candidates,
+bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int32_t* candidates, int32_t nc,
                          bool packets, RayCounters& counters) {
     const CameraView& cam = plan.camera;
-    const int32_t nc = static_cast<int32_t>(candidates.size());
-    std::vector<std::vector<int32_t>> alone(static_cast<size_t>(nc));
+    // Candidates by pixel block (positions in `candidates`, ascending), when there are many.
+    const bool blocked = nc > kScanAll;
+    const int32_t blocks_x = (tile.width + kBlock - 1) / kBlock, blocks_y = (tile.height + kBlock - 1) / kBlock;
+    std::vector<int32_t> block_start, block_items;
+    if (blocked) {
+        block_start.assign(static_cast<size_t>(blocks_x) * blocks_y + 1, 0);
+        auto each_block = [&](int32_t c, auto&& visit) {
+            const TileRect& r = plan.screen[candidates[c]];
+            const int32_t x0 = std::max(r.x, tile.x) - tile.x, y0 = std::max(r.y, tile.y) - tile.y;
+            const int32_t x1 = std::min(r.x + r.width, tile.x + tile.width) - tile.x;
+            const int32_t y1 = std::min(r.y + r.height, tile.y + tile.height) - tile.y;
+            if (x1 <= x0 || y1 <= y0) return;
+            for (int32_t by = y0 / kBlock; by <= (y1 - 1) / kBlock; ++by)
+                for (int32_t bx = x0 / kBlock; bx <= (x1 - 1) / kBlock; ++bx)
+                    visit(static_cast<size_t>(by) * blocks_x + bx);
+        };
+        for (int32_t c = 0; c < nc; ++c) each_block(c, [&](size_t b) { ++block_start[b + 1]; });
+        for (size_t b = 1; b < block_start.size(); ++b) block_start[b] += block_start[b - 1];
+        block_items.resize(static_cast<size_t>(block_start.back()));
+        std::vector<int32_t> fill(block_start.begin(), block_start.end() - 1);
+        for (int32_t c = 0; c < nc; ++c) each_block(c, [&](size_t b) { block_items[fill[b]++] = c; });
+    }
     std::vector<RayHint> hints(static_cast<size_t>(nc));
+    std::vector<std::pair<int32_t, int32_t>> alone;  // (candidate, sample index in the tile)
+    std::vector<int32_t> met, met_volumes;
+    std::vector<RayHint> met_hints;
     TileSamples all(plan, tile);
+    const int32_t n = plan.film.samples_per_axis;
     int64_t pixel;
     Vec3d origin, dir;
     int32_t index = -1;
     while (all.next_ray(pixel, origin, dir)) {
-        ++index;
-        int32_t met = -1, count = 0;
-        for (int32_t c = 0; c < nc && count < 2; ++c) {
+        if (++index % 64 == 0 && plan.cancelled()) return false;
+        const int32_t* list = candidates;
+        int32_t count = nc;
+        bool positions = false;  // list holds positions in `candidates`, not the positions themselves
+        if (blocked) {
+            const int32_t b = ((all.sy / n - tile.y) / kBlock) * blocks_x + (all.sx / n - tile.x) / kBlock;
+            list = block_items.data() + block_start[b];
+            count = block_start[b + 1] - block_start[b];
+            positions = true;
+        }
+        met.clear();
+        for (int32_t k = 0; k < count; ++k) {
+            const int32_t c = positions ? list[k] : k;
             double lo, hi;
             if (volume_interval(plan.volumes[candidates[c]], cam.projection, origin, dir, cam.near_dist, cam.far_dist,
-                                lo, hi)) {
-                met = c;
-                ++count;
-            }
+                                lo, hi))
+                met.push_back(c);
         }
-        if (count == 1) {
-            alone[met].push_back(index);
-        } else if (count > 1) {
+        if (met.size() == 1) {
+            alone.emplace_back(met[0], index);
+        } else if (met.size() > 1) {
+            // The scene tracer over the volumes met, with their hints (carried between rays).
+            met_volumes.clear();
+            met_hints.clear();
+            for (int32_t c : met) {
+                met_volumes.push_back(candidates[c]);
+                met_hints.push_back(hints[c]);
+            }
             PixelOut out;
-            trace_scene_ray<Mode>(plan.volumes.data(), candidates.data(), nc, cam.projection, origin, dir,
-                                  cam.near_dist, cam.far_dist, out, counters, hints.data());
+            trace_scene_ray<Mode>(plan.volumes.data(), met_volumes.data(), static_cast<int32_t>(met.size()),
+                                  cam.projection, origin, dir, cam.near_dist, cam.far_dist, out, counters,
+                                  met_hints.data());
+            for (size_t k = 0; k < met.size(); ++k) hints[met[k]] = met_hints[k];
             write_sample(plan, pixel, out, to_float(dir));
         }
     }
-    for (int32_t c = 0; c < nc; ++c) {
-        if (alone[c].empty()) continue;
-        TileSamples samples(plan, tile, alone[c].data(), static_cast<int32_t>(alone[c].size()));
+    std::sort(alone.begin(), alone.end());
+    std::vector<int32_t> samples_of;
+    for (size_t i = 0; i < alone.size();) {
+        const int32_t c = alone[i].first;
+        samples_of.clear();
+        for (; i < alone.size() && alone[i].first == c; ++i) samples_of.push_back(alone[i].second);
+        if (plan.cancelled()) return false;
+        TileSamples samples(plan, tile, samples_of.data(), static_cast<int32_t>(samples_of.size()));
         render_volume(plan, plan.volumes[candidates[c]], samples, packets, counters);
     }
+    return true;
 }
 
-void render_tile(const FramePlan& plan, const TileRect& tile, bool packets, std::vector<int32_t>& candidates,
+// Returns false when the frame was cancelled inside the tile: its pixels are
+// cleared again, as those of tiles not reached.
+bool render_tile(const FramePlan& plan, const TileRect& tile, bool packets, const int32_t* candidates, int32_t nc,
                  RayCounters& counters) {
-    candidates.clear();
-    for (int32_t v = 0; v < static_cast<int32_t>(plan.volumes.size()); ++v)
-        if (overlaps(plan.screen[v], tile)) candidates.push_back(v);
-    if (candidates.size() == 1) {
+    if (nc == 1) {
         TileSamples samples(plan, tile);
         render_volume(plan, plan.volumes[candidates[0]], samples, packets, counters);
-    } else if (candidates.size() > 1) {
-        if (plan.mode == IntegrationMode::Exact)
-            render_tile_volumes<IntegrationMode::Exact>(plan, tile, candidates, packets, counters);
-        else
-            render_tile_volumes<IntegrationMode::PreIntegrated>(plan, tile, candidates, packets, counters);
+    } else if (nc > 1) {
+        const bool done = plan.mode == IntegrationMode::Exact
+                              ? render_tile_volumes<IntegrationMode::Exact>(plan, tile, candidates, nc, packets, counters)
+                              : render_tile_volumes<IntegrationMode::PreIntegrated>(plan, tile, candidates, nc, packets,
+                                                                                    counters);
+        if (!done) {
+            for (int32_t y = tile.y; y < tile.y + tile.height; ++y) {
+                const int64_t row = static_cast<int64_t>(y) * plan.camera.width;
+                std::fill(plan.rgba + 4 * (row + tile.x), plan.rgba + 4 * (row + tile.x + tile.width), 0.0f);
+                if (plan.depth)
+                    std::fill(plan.depth + row + tile.x, plan.depth + row + tile.x + tile.width,
+                              std::numeric_limits<float>::infinity());
+            }
+            return false;
+        }
     }
     if (plan.film.has_background)
         for (int32_t y = tile.y; y < tile.y + tile.height; ++y)
             for (int32_t x = tile.x; x < tile.x + tile.width; ++x)
                 film_finish(plan.film, plan.rgba + 4 * (static_cast<int64_t>(y) * plan.camera.width + x));
+    return true;
 }
 
 }  // namespace
@@ -198,11 +287,17 @@ FrameStats render_cpu(FramePlan& plan) {
         std::sort(keyed.begin(), keyed.end());
         for (size_t i = 0; i < keyed.size(); ++i) tile_order[i] = keyed[i].second;
     }
+    const TileVolumes tile_volumes = volumes_per_tile(plan, ts, tiles_x, tiles_y);
     const int64_t n = plan.film.samples_per_axis;
     stats.rays = static_cast<int64_t>(cam.width) * cam.height * n * n;
 
     std::atomic<int64_t> next_tile{0};
     std::atomic<bool> cancel{false};
+    plan.cancel = &cancel;
+    struct Forget {  // the flag lives only as long as this loop
+        FramePlan& plan;
+        ~Forget() { plan.cancel = nullptr; }
+    } forget{plan};
     std::mutex mutex;
     std::condition_variable wake;
     std::vector<TileRect> finished;
@@ -215,7 +310,6 @@ FrameStats render_cpu(FramePlan& plan) {
         // Counted on the worker's own stack and merged at the end, so that
         // threads do not write to shared cache lines once per ray.
         RayCounters local;
-        std::vector<int32_t> candidates;
         try {
             for (;;) {
                 if (cancel.load(std::memory_order_relaxed)) break;
@@ -225,7 +319,10 @@ FrameStats render_cpu(FramePlan& plan) {
                 const int tx = static_cast<int>(t % tiles_x), ty = static_cast<int>(t / tiles_x);
                 const TileRect tile{tx * ts, ty * ts, std::min(ts, cam.width - tx * ts),
                                     std::min(ts, cam.height - ty * ts)};
-                render_tile(plan, tile, packets, candidates, local);
+                const int64_t first = tile_volumes.start[static_cast<size_t>(t)];
+                if (!render_tile(plan, tile, packets, tile_volumes.items.data() + first,
+                                 static_cast<int32_t>(tile_volumes.start[static_cast<size_t>(t) + 1] - first), local))
+                    break;
                 std::lock_guard<std::mutex> lock(mutex);
                 finished.push_back(tile);
                 ++tiles_done;

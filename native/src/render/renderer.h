@@ -12,6 +12,7 @@
 // that meets several takes the scene tracer (kernels/scene_ray.h).
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <functional>
 #include <string>
@@ -74,6 +75,9 @@ struct FramePlan {
     float* rgba = nullptr;   // height * width * 4, premultiplied linear RGBA, cleared to 0
     float* depth = nullptr;  // height * width, cleared to +inf
     FramePoll poll;
+    // Set once the frame is cancelled (render_cpu's flag): long tiles look at it between rays.
+    const std::atomic<bool>* cancel = nullptr;
+    bool cancelled() const { return cancel && cancel->load(std::memory_order_relaxed); }
 };
 
 // The samples of one tile that one loop traces, in row order of the tile's

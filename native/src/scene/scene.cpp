@@ -1,6 +1,8 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #include "scene.h"
 
+#include <limits>
+
 #include <algorithm>
 #include <cmath>
 #include <numeric>
@@ -52,8 +54,8 @@ Isosurfaces::Isosurfaces(const double* values, const double* rgba, int64_t n) {
 }
 
 double volume_extinction_cap(double size) {
-    const double cap = size > 0.0 && std::isfinite(size) ? 1e30 / size : 1e30;
-    return std::min(cap, 1e37);
+    const double cap = std::min(size > 0.0 && std::isfinite(size) ? 1e30 / size : 1e30, 1e37);
+    return std::exp2(std::floor(std::log2(cap)));
 }
 
 Isosurfaces Isosurfaces::concatenate(const Isosurfaces& a, const Isosurfaces& b) {
@@ -105,8 +107,21 @@ IsoView ShadingTables::iso() const {
     return v;
 }
 
-int32_t Scene::add(std::shared_ptr<PreparedMesh> mesh, const std::string& field, TransferFunction tf,
-                   Isosurfaces isosurfaces, const Affine3d& object_to_world, Emission emission) {
+Affine3d affine_from_4x4(const double* m) {
+    if (m[12] != 0.0 || m[13] != 0.0 || m[14] != 0.0 || m[15] != 1.0)
+        fail(ErrorKind::InvalidArgument, "transform: the last row must be (0, 0, 0, 1) (an affine map), got (", m[12],
+             ", ", m[13], ", ", m[14], ", ", m[15], ")");
+    Affine3d a;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 4; ++c) a.m[r][c] = m[4 * r + c];
+    return a;
+}
+
+namespace {
+
+// What a volume's mesh, field, media and isosurfaces must satisfy, whatever its placement.
+void check_media(const std::shared_ptr<PreparedMesh>& mesh, const std::string& field, const TransferFunction& tf,
+                 const Isosurfaces& isosurfaces, const Emission& emission) {
     if (!mesh) fail(ErrorKind::InvalidArgument, "scene volume: no mesh");
     const bool cells = mesh->mesh().require_field(field);  // raises, naming the fields the mesh has
     if (cells && isosurfaces.size() > 0)
@@ -124,6 +139,10 @@ int32_t Scene::add(std::shared_ptr<PreparedMesh> mesh, const std::string& field,
             fail(ErrorKind::InvalidArgument, "field '", field, "' is cell data: a volume with an emission field "
                  "renders point fields only (average it to the points with TetMesh.cell_data_to_points)");
     }
+}
+
+// An object-to-world map a volume can be placed by: finite, and invertible.
+void check_placement(const Affine3d& object_to_world) {
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 4; ++c)
             if (!std::isfinite(object_to_world.m[r][c]))
@@ -138,16 +157,40 @@ int32_t Scene::add(std::shared_ptr<PreparedMesh> mesh, const std::string& field,
     if (!(std::abs(det) > 1e-12 * norm * norm * norm))
         fail(ErrorKind::InvalidArgument, "scene volume transform is singular (determinant ", det,
              "): it would flatten the volume");
-    SceneVolume v;
-    v.mesh = std::move(mesh);
-    v.field = field;
-    v.tf = std::move(tf);
-    v.isosurfaces = std::move(isosurfaces);
-    v.emission = std::move(emission);
-    v.object_to_world = object_to_world;
-    v.world_to_object = inverse(object_to_world);
-    m_volumes.push_back(std::move(v));
+}
+
+}  // namespace
+
+int32_t Scene::add(std::shared_ptr<PreparedMesh> mesh, const std::string& field, TransferFunction tf,
+                   Isosurfaces isosurfaces, const Affine3d& object_to_world, Emission emission) {
+    check_media(mesh, field, tf, isosurfaces, emission);
+    check_placement(object_to_world);
+    m_volumes.push_back(SceneVolume{std::move(mesh), field, std::move(tf), std::move(isosurfaces),
+                                    std::move(emission), object_to_world, inverse(object_to_world)});
     return static_cast<int32_t>(m_volumes.size() - 1);
+}
+
+int32_t Scene::add_instances(std::shared_ptr<PreparedMesh> mesh, const std::string& field, const TransferFunction& tf,
+                             const Isosurfaces& isosurfaces, const double* matrices, int64_t count,
+                             const Emission& emission) {
+    check_media(mesh, field, tf, isosurfaces, emission);
+    if (count < 0 || static_cast<int64_t>(m_volumes.size()) + count > std::numeric_limits<int32_t>::max())
+        fail(ErrorKind::InvalidArgument, "a scene holds fewer than 2^31 volumes; ", count, " more were asked for");
+    // All maps are checked before any volume is added, so a bad one leaves the scene as it was.
+    std::vector<Affine3d> maps(static_cast<size_t>(count));
+    for (int64_t k = 0; k < count; ++k) {
+        try {
+            maps[static_cast<size_t>(k)] = affine_from_4x4(matrices + 16 * k);
+            check_placement(maps[static_cast<size_t>(k)]);
+        } catch (const Error& e) {
+            fail(e.kind(), "instance ", k, ": ", e.what());
+        }
+    }
+    const int32_t first = static_cast<int32_t>(m_volumes.size());
+    m_volumes.reserve(m_volumes.size() + static_cast<size_t>(count));
+    for (const Affine3d& m : maps)
+        m_volumes.push_back(SceneVolume{mesh, field, tf, isosurfaces, emission, m, inverse(m)});
+    return first;
 }
 
 }  // namespace tetvol

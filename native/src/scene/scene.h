@@ -81,6 +81,8 @@ ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurf
 // box's diagonal) is opaque for every purpose: an optical depth of 1e30 over
 // the whole volume, still 1e23 over a ten-millionth of it, the float
 // resolution of its positions; at most 1e37 (float's range, with room).
+// Rounded down to a power of two, so that volumes of about one size (the
+// instances of a scene) share their tables.
 double volume_extinction_cap(double size);
 
 // Light of its own from a second point field of the volume's mesh: control
@@ -102,12 +104,23 @@ struct SceneVolume {
     Affine3d world_to_object;
 };
 
+// The affine map of a 4 x 4 matrix (row-major) whose last row is (0, 0, 0, 1);
+// raises Error(InvalidArgument) naming that row otherwise.
+Affine3d affine_from_4x4(const double* m);
+
 class Scene {
 public:
     // Adds a volume and returns its index. object_to_world: the 3 x 4 rows of
     // an affine map (finite, invertible). Raises Error naming what is wrong.
     int32_t add(std::shared_ptr<PreparedMesh> mesh, const std::string& field, TransferFunction tf,
                 Isosurfaces isosurfaces, const Affine3d& object_to_world, Emission emission = {});
+
+    // Adds `count` instances of one volume, placed by the 4 x 4 object-to-world
+    // matrices (row-major, count * 16 doubles); returns the first one's index.
+    // Raises Error naming the instance whose map is bad; the scene is then unchanged.
+    int32_t add_instances(std::shared_ptr<PreparedMesh> mesh, const std::string& field, const TransferFunction& tf,
+                          const Isosurfaces& isosurfaces, const double* matrices, int64_t count,
+                          const Emission& emission = {});
 
     const std::vector<SceneVolume>& volumes() const { return m_volumes; }
     int32_t size() const { return static_cast<int32_t>(m_volumes.size()); }

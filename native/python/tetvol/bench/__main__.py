@@ -501,9 +501,11 @@ def main(argv=None) -> int:
         scene = run_scene(name, args, log)
         if scene is not None:
             results["scenes"].append(scene)
-    from tetvol.bench import adaptive, conversion, discretisation, f12, fire, scene_cost, viewport, voxels
+    from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, scene_cost, viewport,
+                              voxels)
     results["conversion"] = conversion.run(args, smooth_grid, smoke_grid, log)
     results["several_volumes"] = scene_cost.run(args, smooth_grid, log)
+    results["instances"] = instances.run(args, log)
     results["viewport"] = viewport.run(args, smoke_grid, log)
     results["discretisation"] = discretisation.run(args, smooth_grid, smoke_grid, log)
     results["adaptive"] = adaptive.run(args, smooth_grid, smoke_grid, log)

@@ -153,8 +153,9 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import adaptive, conversion, discretisation, f12, fire, scene_cost, viewport, voxels
+    from tetvol.bench import adaptive, conversion, discretisation, f12, fire, instances, scene_cost, viewport, voxels
     return (conversion.section(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
+            + instances.report(results.get("instances"))
             + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
             + adaptive.report(results.get("adaptive", []))
             + fire.report(results.get("fire")) + voxels.report(results.get("voxels"))
