@@ -92,6 +92,18 @@ TETVOL_HD TETVOL_INLINE RayFrameT<L> make_duff_frame(const Vec3T<L>& o, const Ve
     r.w = Vec3T<L>{b, sign + d.y * d.y * a, -d.y};
     return r;
 }
+// Which side of a mesh's structured planes a ray lying in one is put on, as
+// bits: bit i (axis planes x_i = c) and bit 3 + 2 p + s (the diagonal planes
+// of the pair p = (0, 1), (1, 2), (0, 2), s = 0 for x_i - x_j, 1 for
+// x_i + x_j) set means the side of decreasing x_i (of decreasing x_i -+ x_j)
+// rather than increasing. A mesh in a scene sets them so that the side is a
+// rule of the world, not of its own frame (make_local_frame): then instances
+// that touch, mirrored or not, cover a shared plane exactly once.
+using PlaneSides = uint32_t;
+TETVOL_HD constexpr int diagonal_side_bit(int i, int j, bool plus) {
+    return 3 + 2 * (i == 0 ? (j == 1 ? 0 : 2) : 1) + (plus ? 1 : 0);
+}
+
 // The ray's frame. Where d lies in a plane of a structured mesh, exactly
 // (in float), the frame keeps the plane's vertices on one projected line
 // (see the top of this file): d = +-e_k gives u, w = the other two axes; a
@@ -99,9 +111,11 @@ TETVOL_HD TETVOL_INLINE RayFrameT<L> make_duff_frame(const Vec3T<L>& o, const Ve
 // e_j) / sqrt 2. In each case u = w x d, exact in the first two. Every other
 // direction gets Duff's frame. The choice of signs puts a ray perturbed
 // along u, then w, on the side of increasing x_i of every axis plane
-// x_i = c it lies in (and of x_i -+ x_j where w is that diagonal); the
-// float64 reference (tetvol.bench.reference) shifts its rays the same way.
-TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f d) {
+// x_i = c it lies in (and of x_i -+ x_j where w is that diagonal), or of
+// decreasing where `sides` says so (negating u and w, or along an axis
+// choosing which of the two is u, keeps the frame right-handed); the
+// float64 reference (tetvol.reference) shifts its rays the same way.
+TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f d, PlaneSides sides = 0) {
     const float c[3] = {d.x, d.y, d.z};
     const int zeros = (c[0] == 0.0f) + (c[1] == 0.0f) + (c[2] == 0.0f);
     Vec3f w{0.0f, 0.0f, 0.0f}, u{0.0f, 0.0f, 0.0f};
@@ -109,20 +123,32 @@ TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f d) {
         // Along axis k: (e_i, e_j, e_k) is right-handed for i = k + 1, j = k + 2.
         const int k = c[0] != 0.0f ? 0 : (c[1] != 0.0f ? 1 : 2);
         const int i = k == 2 ? 0 : k + 1, j = i == 2 ? 0 : i + 1;
+        // The perturbation's signs along e_i and e_j; (s_i e_i) x (s_j e_j) = s_i s_j e_k must be
+        // the direction's sign, else e_j's multiple is u and e_i's is w.
+        const float si = (sides >> i) & 1u ? -1.0f : 1.0f, sj = (sides >> j) & 1u ? -1.0f : 1.0f;
+        const bool i_first = (si * sj > 0.0f) == (c[k] > 0.0f);
         float* uu = &u.x;
         float* ww = &w.x;
-        uu[c[k] > 0.0f ? i : j] = 1.0f;
-        ww[c[k] > 0.0f ? j : i] = 1.0f;
+        uu[i_first ? i : j] = i_first ? si : sj;
+        ww[i_first ? j : i] = i_first ? sj : si;
     } else if (zeros == 1) {
+        int i;
         if (c[0] == 0.0f) {
+            i = 0;
             w = Vec3f{1.0f, 0.0f, 0.0f};
             u = Vec3f{0.0f, -d.z, d.y};
         } else if (c[1] == 0.0f) {
+            i = 1;
             w = Vec3f{0.0f, 1.0f, 0.0f};
             u = Vec3f{d.z, 0.0f, -d.x};
         } else {
+            i = 2;
             w = Vec3f{0.0f, 0.0f, 1.0f};
             u = Vec3f{-d.y, d.x, 0.0f};
+        }
+        if ((sides >> i) & 1u) {
+            w = Vec3f{-w.x, -w.y, -w.z};
+            u = Vec3f{-u.x, -u.y, -u.z};
         }
     } else if (zeros == 0 && (fabsf(c[0]) == fabsf(c[1]) || fabsf(c[1]) == fabsf(c[2]) || fabsf(c[0]) == fabsf(c[2]))) {
         const int i = fabsf(c[0]) == fabsf(c[1]) ? 0 : (fabsf(c[1]) == fabsf(c[2]) ? 1 : 0);
@@ -131,6 +157,10 @@ TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f d) {
         float* ww = &w.x;
         ww[i] = s;
         ww[j] = (c[i] == c[j]) ? -s : s;  // w . d = 0
+        if ((sides >> diagonal_side_bit(i, j, c[i] != c[j])) & 1u) {
+            ww[i] = -ww[i];
+            ww[j] = -ww[j];
+        }
         u = Vec3f{sub_rn(mul_rn(w.y, d.z), mul_rn(w.z, d.y)), sub_rn(mul_rn(w.z, d.x), mul_rn(w.x, d.z)),
                   sub_rn(mul_rn(w.x, d.y), mul_rn(w.y, d.x))};
     } else {
@@ -150,8 +180,8 @@ TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f d) {
 // depths come out in units of t because the depth axis is the unit direction
 // divided by the speed. The (u, w) plane, and so every orientation test, is
 // that of the unit direction.
-TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f unit_dir, float speed) {
-    RayFrame r = make_ray_frame(o, unit_dir);
+TETVOL_HD inline RayFrame make_ray_frame(Vec3f o, Vec3f unit_dir, float speed, PlaneSides sides) {
+    RayFrame r = make_ray_frame(o, unit_dir, sides);
     if (speed != 1.0f) {
         const float inv = 1.0f / speed;
         r.d = Vec3f{unit_dir.x * inv, unit_dir.y * inv, unit_dir.z * inv};

@@ -92,6 +92,7 @@ TETVOL_HD inline void pixel_out(const Radiance& acc, float depth, PixelOut& out,
 struct LocalRay {
     Vec3d origin, dir, unit;
     double speed;
+    PlaneSides sides;  // the frame's (LocalFrame::sides)
 };
 
 // The map from the world into a mesh's local frame, and, when it is a
@@ -99,9 +100,16 @@ struct LocalRay {
 // (0 otherwise). A unit ray through a similarity whose scale is a power of two
 // (every mesh's own frame, a volume scaled by 2^k) keeps its direction's bits,
 // so the walk is bit for bit the unscaled one.
+//
+// `sides`: a ray lying in a structured plane of the mesh (kernels/ray_frame.h)
+// goes to the side its world normal points to when that normal's first
+// component (x, then y, then z, ignoring rounding-size ones) is positive: the
+// side of increasing world x_i for an axis plane of the world, whichever
+// way the mesh is turned or mirrored.
 struct LocalFrame {
     Affine3d world_to_local;
     double uniform_speed = 0.0;
+    PlaneSides sides = 0;
 
     TETVOL_HD LocalRay ray(const Vec3d& origin, const Vec3d& dir) const {
         LocalRay r;
@@ -109,13 +117,39 @@ struct LocalFrame {
         r.dir = world_to_local.vector(dir);
         r.speed = uniform_speed > 0.0 ? uniform_speed : length(r.dir);
         r.unit = r.dir * (1.0 / r.speed);
+        r.sides = sides;
         return r;
     }
 };
 
+// Whether the world normal L^T n of the local plane normal n (L: the linear
+// part of world_to_local) points to decreasing x (then y, then z) in the world.
+inline bool world_side_is_negative(const Affine3d& world_to_local, const double n[3]) {
+    double w[3], size = 0.0;
+    for (int c = 0; c < 3; ++c) {
+        w[c] = n[0] * world_to_local.m[0][c] + n[1] * world_to_local.m[1][c] + n[2] * world_to_local.m[2][c];
+        size = fmax(size, fabs(w[c]));
+    }
+    for (int c = 0; c < 3; ++c)
+        if (fabs(w[c]) > 1e-9 * size) return w[c] < 0.0;
+    return false;
+}
+
 inline LocalFrame make_local_frame(const Affine3d& world_to_local) {
     LocalFrame f;
     f.world_to_local = world_to_local;
+    for (int i = 0; i < 3; ++i) {
+        double n[3] = {0.0, 0.0, 0.0};
+        n[i] = 1.0;
+        if (world_side_is_negative(world_to_local, n)) f.sides |= 1u << i;
+        for (int j = i + 1; j < 3; ++j)
+            for (int plus = 0; plus < 2; ++plus) {
+                double diag[3] = {0.0, 0.0, 0.0};
+                diag[i] = 1.0;
+                diag[j] = plus ? 1.0 : -1.0;
+                if (world_side_is_negative(world_to_local, diag)) f.sides |= 1u << diagonal_side_bit(i, j, plus);
+            }
+    }
     // L L^T = s^2 I within rounding: a similarity of scale s.
     const double(*m)[4] = world_to_local.m;
     double gram[3][3];
@@ -734,7 +768,7 @@ struct RayTracer {
         const double t_shift = shift == shift ? shift : (eye_inside ? 0.0 : (t_enter > t_start ? t_enter : t_start));
         const Vec3d o_shifted = ray.origin + ray.dir * t_shift;
         const float speed = static_cast<float>(ray.speed);
-        frame = make_ray_frame(to_float(o_shifted), to_float(ray.unit), speed);
+        frame = make_ray_frame(to_float(o_shifted), to_float(ray.unit), speed, ray.sides);
         const float t_min = projection == Projection::Perspective ? static_cast<float>(-t_shift) : -3.0e38f;
         slack = 4e-6f * m.scale / speed;
         integ.touch = 0x1p-20f * m.scale / speed;
