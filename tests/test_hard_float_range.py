@@ -7,6 +7,7 @@ import pytest
 
 import tetvol
 from meshes import grid_mesh
+from tetvol import reference
 
 BASE_TF = [(-1.0, 0.2, 0.4, 0.9, 0.4), (0.0, 0.9, 0.6, 0.2, 1.5), (1.0, 1.0, 0.9, 0.8, 0.7)]
 CAMERA = tetvol.Camera.perspective([2.4, -2.1, 1.7], [0.5, 0.5, 0.5], [0, 0, 1], 40)
@@ -94,3 +95,54 @@ def test04_coordinates_at_any_scale(exponent, projection):
     hit = np.isfinite(expected.depth)
     assert np.array_equal(hit, np.isfinite(result.depth))
     assert np.allclose(result.depth[hit], expected.depth[hit] * s, rtol=1e-5)
+
+
+def offset_cases(rng, count):
+    """(base, spread) pairs: a field's variation `spread` on top of `base`, |base| up to 1e8 times
+    the spread, both at random magnitudes and signs."""
+    for _ in range(count):
+        spread = 10.0 ** rng.uniform(-3, 3)
+        yield rng.choice([-1.0, 1.0]) * spread * 10.0 ** rng.uniform(1.5, 8), spread
+
+
+@pytest.mark.parametrize("mode, tol", [("exact", 1e-5), ("preint", 2e-4)])
+def test05_fields_far_from_zero_keep_their_resolution(mode, tol):
+    """base + spread * f (pressures about 1e5, depths, temperatures in kelvin), the transfer function
+    and isovalues moved alike: the image of f itself, and the float64 reference's, for bases up to
+    1e8 times the spread (stored in float32 without an offset, 1e6 + [0, 2] erred by 4e-2)."""
+    rng = np.random.default_rng(25)
+    iso = (0.25, (0.9, 0.9, 0.3), 0.6)
+    expected = tetvol.render(grid_mesh(6, field), CAMERA, 24, 20, tf=scaled_tf(),
+                             isosurfaces=[tetvol.Isosurface(*iso)], mode=mode, early_termination=None)
+    assert expected.rgba[..., 3].max() > 0.3
+    for base, spread in offset_cases(rng, 10):
+        mesh = grid_mesh(6, lambda x, y, z: base + spread * field(x, y, z))
+        tf = tetvol.TransferFunction([(base + spread * v, r, g, b, t) for v, r, g, b, t in BASE_TF])
+        isos = [tetvol.Isosurface(base + spread * iso[0], iso[1], iso[2])]
+        result = tetvol.render(mesh, CAMERA, 24, 20, tf=tf, isosurfaces=isos, mode=mode, early_termination=None)
+        assert np.abs(result.rgba - expected.rgba).max() < tol, (base, spread)
+        assert np.array_equal(np.isfinite(result.depth), np.isfinite(expected.depth))
+    # Against the float64 reference, which shares nothing with the fast path, on one of them.
+    base, spread = 3.7e7, 0.5
+    mesh = grid_mesh(5, lambda x, y, z: base + spread * field(x, y, z))
+    tf = tetvol.TransferFunction([(base + spread * v, r, g, b, t) for v, r, g, b, t in BASE_TF])
+    result = tetvol.render(mesh, CAMERA, 16, 12, tf=tf, mode=mode, early_termination=None)
+    rgba, _ = reference.render_reference(mesh.points, mesh.tets, mesh.point_data["value"], CAMERA.to_json(), 16, 12,
+                                         tf=tf.points)
+    assert rgba[..., 3].max() > 0.3 and np.abs(result.rgba - rgba).max() < tol
+
+
+def test06_cell_fields_far_from_zero_keep_their_resolution():
+    """The same for a cell field: a value per tet on top of a large base, the transfer function moved
+    alike, equals the image of the values alone."""
+    rng = np.random.default_rng(26)
+    mesh = grid_mesh(5, field)
+    cells = rng.uniform(-1.0, 1.0, mesh.num_tets)
+    plain = tetvol.TetMesh(mesh.points, mesh.tets, cell_data={"c": cells})
+    expected = tetvol.render(plain, CAMERA, 20, 16, tf=scaled_tf(), mode="exact", early_termination=None)
+    assert expected.rgba[..., 3].max() > 0.3
+    for base, spread in offset_cases(rng, 6):
+        shifted = tetvol.TetMesh(mesh.points, mesh.tets, cell_data={"c": base + spread * cells})
+        tf = tetvol.TransferFunction([(base + spread * v, r, g, b, t) for v, r, g, b, t in BASE_TF])
+        result = tetvol.render(shifted, CAMERA, 20, 16, tf=tf, mode="exact", early_termination=None)
+        assert np.abs(result.rgba - expected.rgba).max() < 1e-5, (base, spread)

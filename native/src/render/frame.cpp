@@ -150,10 +150,11 @@ bool coalesce(const Scene& scene, const std::function<bool(size_t)>& cancelled, 
 // one (the instances of a volume, however many).
 class TableCache {
 public:
-    const ShadingTables& get(const TransferFunction& tf, const Isosurfaces& iso, double value_scale,
-                             double max_extinction, double extinction_scale) {
+    const ShadingTables& get(const TransferFunction& tf, const Isosurfaces& iso, double value_offset,
+                             double value_scale, double max_extinction, double extinction_scale) {
         size_t h = std::hash<double>()(value_scale);
         auto mix = [&h](size_t x) { hash_mix(h, x); };
+        mix(std::hash<double>()(value_offset));
         mix(std::hash<double>()(max_extinction));
         mix(std::hash<double>()(extinction_scale));
         for (double x : tf.points()) mix(std::hash<double>()(x));
@@ -161,13 +162,13 @@ public:
         auto range = m_index.equal_range(h);
         for (auto it = range.first; it != range.second; ++it) {
             const Entry& e = m_entries[it->second];
-            if (e.value_scale == value_scale && e.max_extinction == max_extinction &&
+            if (e.value_offset == value_offset && e.value_scale == value_scale && e.max_extinction == max_extinction &&
                 e.extinction_scale == extinction_scale && e.tf.points() == tf.points() &&
                 e.iso.values() == iso.values() && same_colors(e.iso, iso))
                 return e.tables;
         }
-        m_entries.push_back(Entry{tf, iso, value_scale, max_extinction, extinction_scale,
-                                  make_tables(tf, iso, value_scale, max_extinction, extinction_scale)});
+        m_entries.push_back(Entry{tf, iso, value_offset, value_scale, max_extinction, extinction_scale,
+                                  make_tables(tf, iso, value_offset, value_scale, max_extinction, extinction_scale)});
         m_index.emplace(h, m_entries.size() - 1);
         return m_entries.back().tables;
     }
@@ -176,7 +177,7 @@ private:
     struct Entry {
         TransferFunction tf;
         Isosurfaces iso;
-        double value_scale, max_extinction, extinction_scale;
+        double value_offset, value_scale, max_extinction, extinction_scale;
         ShadingTables tables;
     };
     static bool same_colors(const Isosurfaces& a, const Isosurfaces& b) {
@@ -336,7 +337,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         for (int r = 0; r < 3; ++r)
             for (int c = 0; c < 3; ++c) norm += v.object_to_world.m[r][c] * v.object_to_world.m[r][c];
         const ShadingTables& media_tables =
-            tables.get(v.tf, media[i].isosurfaces, field.value_scale,
+            tables.get(v.tf, media[i].isosurfaces, field.value_offset, field.value_scale,
                        volume_extinction_cap(length(extent) * std::sqrt(norm)), media[i].count);
         const ShadingTables* emission_tables = nullptr;
         const PreparedField* emission_field = nullptr;
@@ -348,7 +349,8 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
             for (size_t k = 0; k < radiance.size(); k += 5)
                 for (size_t c = 1; c <= 3; ++c) radiance[k + c] *= media[i].count;
             emission_tables = &tables.get(TransferFunction(radiance.data(), v.emission.radiance.size()),
-                                          Isosurfaces(), emission_field->value_scale, 0.0, 1.0);
+                                          Isosurfaces(), emission_field->value_offset, emission_field->value_scale,
+                                          0.0, 1.0);
         }
         if (distinct.insert(&mesh).second) {
             result.tets += mesh.num_tets();

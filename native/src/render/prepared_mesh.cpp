@@ -411,8 +411,8 @@ void PreparedMesh::count_hanging_faces(int threads) {
     m_hanging_faces = hanging;
 }
 
-// The range of the n values value(i) (used vertices', or tets') and the power of two that keeps them in
-// float range (PreparedField::value_scale).
+// The range of the n values value(i) (used vertices', or tets'), the offset they are stored relative
+// to and the power of two that keeps them in float range (PreparedField::value_offset, value_scale).
 template <class Value>
 static void set_value_range(PreparedField& field, int64_t n, int threads, Value value) {
     using Range = std::pair<double, double>;
@@ -429,7 +429,12 @@ static void set_value_range(PreparedField& field, int64_t n, int threads, Value 
     const double lo = range.first, hi = range.second;
     field.min_value = lo;
     field.max_value = hi;
-    field.value_scale = float_safe_scale(std::max(std::abs(lo), std::abs(hi)));
+    // Values far from zero against their spread (pressures about 1e5, depths, a constant) are stored
+    // relative to their mid-range, so that a value's float resolution is the spread's, not the
+    // magnitude's: 1e6 + [0, 2] in float steps by 0.06, relative to its middle by 1e-7.
+    const double mid = 0.5 * (lo + hi);
+    field.value_offset = std::isfinite(mid) && std::abs(mid) > 2.0 * (hi - lo) ? mid : 0.0;
+    field.value_scale = float_safe_scale(std::max(std::abs(lo - field.value_offset), std::abs(hi - field.value_offset)));
 }
 
 const PreparedField& PreparedMesh::field(const std::string& name, int threads, bool with_gradients, double* seconds) {
@@ -446,12 +451,12 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
         auto prepared = std::make_unique<PreparedField>();
         prepared->verts.resize(static_cast<size_t>(nv));
         set_value_range(*prepared, nv, threads, [&](int64_t v) { return values[m_vertex_order[v]]; });
-        const double scale = prepared->value_scale;
+        const double scale = prepared->value_scale, offset = prepared->value_offset;
         PreparedField& out = *prepared;
         parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
             for (int64_t v = begin; v < end; ++v) {
                 const Vec3f& p = m_positions[v];
-                out.verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>(values[m_vertex_order[v]] * scale)};
+                out.verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>((values[m_vertex_order[v]] - offset) * scale)};
             }
         });
         if (m_mesh.grid_cells().trilinear()) build_cell_bubble(values, scale, threads, out.cell_bubble);
@@ -542,7 +547,7 @@ const PreparedField& PreparedMesh::cell_field(const std::string& name, int threa
     const int64_t nv = num_verts(), nt = num_tets();
     auto prepared = std::make_unique<PreparedField>();
     set_value_range(*prepared, nt, threads, [&](int64_t t) { return values[t]; });
-    const double scale = prepared->value_scale;
+    const double scale = prepared->value_scale, offset = prepared->value_offset;
     PreparedField& out = *prepared;
     out.verts.resize(static_cast<size_t>(nv));
     out.cells.resize(static_cast<size_t>(nt));
@@ -550,7 +555,7 @@ const PreparedField& PreparedMesh::cell_field(const std::string& name, int threa
         for (int64_t v = begin; v < end; ++v) out.verts[v] = Vec4f{m_positions[v].x, m_positions[v].y, m_positions[v].z, 0.0f};
     });
     parallel_for(nt, threads, 1 << 16, [&](int64_t begin, int64_t end) {
-        for (int64_t t = begin; t < end; ++t) out.cells[t] = static_cast<float>(values[mesh_tet(t)] * scale);
+        for (int64_t t = begin; t < end; ++t) out.cells[t] = static_cast<float>((values[mesh_tet(t)] - offset) * scale);
     });
     out.seconds = seconds_since(start);
     if (seconds) *seconds = out.seconds;

@@ -34,8 +34,9 @@
 namespace tetvol {
 
 struct PreparedField {
-    UninitializedVector<Vec4f> verts;  // local position, scalar times value_scale (0 for a cell field)
-    UninitializedVector<float> cells;  // a cell field: per render tet, value times value_scale; else empty
+    // The field is stored as (value - value_offset) * value_scale, in float.
+    UninitializedVector<Vec4f> verts;  // local position, the stored scalar (0 for a cell field)
+    UninitializedVector<float> cells;  // a cell field: per render tet, the stored value; else empty
     // A grid's trilinear interpolant (TetMesh::grid_cells): per cell, the
     // coefficients of xy, yz, xz and xyz in its parity frame (kernels/trilinear_segment.h),
     // times value_scale; else empty.
@@ -46,9 +47,11 @@ struct PreparedField {
     // them. Published once, never changed after.
     std::atomic<const UninitializedVector<Vec3f>*> grads{nullptr};
     std::unique_ptr<const UninitializedVector<Vec3f>> grads_owner;
-    // A power of two, 1 unless the field's values would leave the float range
-    // (or lose their precision below it); the frame scales transfer-function
-    // and isosurface values alike.
+    // The mid-range of the values where it is more than twice their
+    // spread (else 0), and a power of two, 1 unless the values less the
+    // offset would leave the float range (or lose their precision below it);
+    // the frame maps transfer-function and isosurface values alike.
+    double value_offset = 0.0;
     double value_scale = 1.0;
     double min_value = 0.0, max_value = 0.0;
     double seconds = 0.0;

@@ -66,14 +66,14 @@ Isosurfaces Isosurfaces::concatenate(const Isosurfaces& a, const Isosurfaces& b)
     return Isosurfaces(values.data(), rgba.data(), static_cast<int64_t>(values.size()));
 }
 
-ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale,
-                          double max_extinction, double extinction_scale) {
+ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_offset,
+                          double value_scale, double max_extinction, double extinction_scale) {
     ShadingTables t;
     const int32_t k = tf.size();
     const std::vector<double>& points = tf.points();
     for (int32_t i = 0; i < k; ++i) {
         const double* p = &points[5 * i];
-        t.tf_values.push_back(to_kernel_float(p[0] * value_scale));
+        t.tf_values.push_back(to_kernel_float((p[0] - value_offset) * value_scale));
         t.tf_rgbt.push_back(Vec4f{static_cast<float>(p[1]), static_cast<float>(p[2]), static_cast<float>(p[3]),
                                   static_cast<float>(std::min(p[4] * extinction_scale, max_extinction))});
     }
@@ -84,7 +84,7 @@ ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurf
         t.tf_inv_width.push_back(w > 0.0f ? 1.0f / w : 0.0f);
     }
     for (int32_t i = 0; i < isosurfaces.size(); ++i) {
-        t.iso_values.push_back(to_kernel_float(isosurfaces.values()[i] * value_scale));
+        t.iso_values.push_back(to_kernel_float((isosurfaces.values()[i] - value_offset) * value_scale));
         t.iso_color_opacity.push_back(isosurfaces.color_opacity()[i]);
     }
     return t;

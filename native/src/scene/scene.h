@@ -70,12 +70,13 @@ private:
 };
 
 // The tables of tf and isosurfaces for a field whose values the renderer
-// stores multiplied by value_scale, extinctions times extinction_scale.
+// stores as (value - value_offset) * value_scale (PreparedField), extinctions
+// times extinction_scale.
 // Extinctions above max_extinction are opaque for every purpose in the volume
 // at hand and are clamped to it, so that no product with a length overflows
 // (see volume_extinction_cap).
-ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_scale,
-                          double max_extinction, double extinction_scale = 1.0);
+ShadingTables make_tables(const TransferFunction& tf, const Isosurfaces& isosurfaces, double value_offset,
+                          double value_scale, double max_extinction, double extinction_scale = 1.0);
 
 // The extinction beyond which a volume of world size `size` (its bounding
 // box's diagonal) is opaque for every purpose: an optical depth of 1e30 over
