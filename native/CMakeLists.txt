@@ -38,6 +38,7 @@ set(CMAKE_POSITION_INDEPENDENT_CODE ON)
 # The core: plain C++17, no Python, no OpenImageIO/OpenVDB/TBB (Blender loads
 # its own copies of those into the same process).
 add_library(tetvol_core STATIC
+  src/common/affine.cpp
   src/mesh/adjacency.cpp
   src/mesh/cell_split.cpp
   src/mesh/gradients.cpp

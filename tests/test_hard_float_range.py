@@ -7,7 +7,7 @@ import pytest
 
 import tetvol
 from meshes import grid_mesh
-from tetvol import reference
+from tetvol import errors, reference
 
 BASE_TF = [(-1.0, 0.2, 0.4, 0.9, 0.4), (0.0, 0.9, 0.6, 0.2, 1.5), (1.0, 1.0, 0.9, 0.8, 0.7)]
 CAMERA = tetvol.Camera.perspective([2.4, -2.1, 1.7], [0.5, 0.5, 0.5], [0, 0, 1], 40)
@@ -146,3 +146,54 @@ def test06_cell_fields_far_from_zero_keep_their_resolution():
         tf = tetvol.TransferFunction([(base + spread * v, r, g, b, t) for v, r, g, b, t in BASE_TF])
         result = tetvol.render(shifted, CAMERA, 20, 16, tf=tf, mode="exact", early_termination=None)
         assert np.abs(result.rgba - expected.rgba).max() < 1e-5, (base, spread)
+
+
+@pytest.mark.parametrize("exponent", [37, 38, 39, 100, 200, 300, -33, -36, -38, -45, -100, -300])
+def test07_coordinates_beyond_float32_are_refused_by_name(exponent):
+    """A scene too large or too small for float32 rays (box diagonal outside [1e-32, 1e37]) is an
+    error naming the volume, its size and the range, placed by its points or by its transform;
+    before, 1e38 rendered empty, 1e-38 partly, and 1e200 failed with 'up is parallel'."""
+    s = 10.0 ** exponent
+    camera = tetvol.Camera.perspective(np.array([2.4, -2.1, 1.7]) * s, np.array([0.5, 0.5, 0.5]) * s, [0, 0, 1], 40)
+    big = grid_mesh(4, field, lo=0.0, hi=s)
+    with pytest.raises(errors.InvalidArgumentError, match=r"volume 0: its world size .* outside .* 1e-32 to 1e\+37"):
+        tetvol.render(big, camera, 8, 8, tf=scaled_tf(extinction_scale=1 / s))
+    scene = tetvol.Scene()
+    scene.add(grid_mesh(4, field), tf=scaled_tf())
+    scene.add(grid_mesh(4, field), tf=scaled_tf(extinction_scale=1 / s), transform=np.diag([s, s, s, 1.0]))
+    with pytest.raises(errors.InvalidArgumentError, match="volume 1: its world size"):
+        tetvol.render(scene, CAMERA, 8, 8)
+
+
+def test08_an_eye_too_far_away_is_refused_by_name():
+    with pytest.raises(errors.InvalidArgumentError, match=r"volume 0 is .* world units from the camera's eye"):
+        tetvol.render(grid_mesh(4, field), tetvol.Camera.perspective([3e38, 0, 0], [0.5, 0.5, 0.5], [0, 0, 1], 1e-30),
+                      8, 8, tf=scaled_tf())
+
+
+@pytest.mark.parametrize("exponent", [-300, -200, -45, 45, 200, 300])
+def test09_meshes_of_any_size_keep_their_tets_and_render_once_placed(exponent):
+    """Points at 1e-300 (or 1e300) keep every tet (their volumes were 0 in double, so every tet was
+    dropped as flat), and the mesh placed at unit size by its transform renders as the unit mesh;
+    from_grid likewise, where its index_to_world was called singular."""
+    s = 10.0 ** exponent
+    unit = grid_mesh(5, field)
+    expected = tetvol.render(unit, CAMERA, 20, 16, tf=scaled_tf(), mode="exact", early_termination=None)
+    tiny = tetvol.TetMesh(unit.points * s, unit.tets, unit.point_data)
+    assert tiny.num_tets == unit.num_tets and tiny.report.zero_volume_tets == 0
+    x = np.linspace(0.0, 1.0, 5)
+    grid = tetvol.from_grid(field(*np.meshgrid(x, x, x, indexing="ij")), np.diag([0.25 * s] * 3 + [1.0]))
+    assert grid.num_tets == unit.num_tets
+    for mesh in (tiny, grid):
+        scene = tetvol.Scene()
+        scene.add(mesh, tf=scaled_tf(), transform=np.diag([1 / s, 1 / s, 1 / s, 1.0]))
+        result = tetvol.render(scene, CAMERA, 20, 16, mode="exact", early_termination=None)
+        assert np.abs(result.rgba - expected.rgba).max() < 2e-5
+
+
+def test10_a_mesh_with_no_volume_is_refused_with_the_reason():
+    flat = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [0.5, 0.5, 0.0]], dtype=float)
+    with pytest.raises(errors.InvalidArgumentError, match=r"every one of the 2 tets has zero volume \(2 flat"):
+        tetvol.TetMesh(flat, [[0, 1, 2, 4], [1, 2, 3, 4]], {"v": np.zeros(5)})
+    with pytest.raises(errors.InvalidArgumentError, match=r"zero volume \(0 flat, 1 collapsed"):
+        tetvol.TetMesh(np.zeros((4, 3)), [[0, 1, 2, 3]], {"v": np.zeros(4)})

@@ -154,12 +154,15 @@ def test05_collapsed_tets_follow_the_definition(rng):
 def test06_coincident_points_with_different_values_build_fast():
     # 80,000 points at one position, all with other values: 19 s when each point was compared with
     # the earlier ones at its position.
+    # (Each mesh also holds one proper tet elsewhere: a mesh whose every tet is flat is refused.)
+    proper = np.array([[10.0, 0, 0], [11, 0, 0], [10, 1, 0], [10, 0, 1]])
     n = 80000
     start = time.perf_counter()
-    mesh = tetvol.TetMesh(np.zeros((n, 3)), np.arange(n).reshape(-1, 4), {"f": np.arange(float(n))})
+    mesh = tetvol.TetMesh(np.concatenate([np.zeros((n, 3)), proper]), np.arange(n + 4).reshape(-1, 4),
+                          {"f": np.arange(float(n + 4))})
     assert time.perf_counter() - start < 3.0 * SLOWER
     r = mesh.report
-    assert (r.duplicate_points, r.conflicting_duplicates, r.num_tets) == (0, n - 1, 0)
+    assert (r.duplicate_points, r.conflicting_duplicates, r.num_tets) == (0, n - 1, 1)
     assert r.zero_volume_tets == r.removed_flat_tets == n // 4
     # And a mix: 400,000 points at 64 positions with values from 10, in pairs of equal points so
     # that every tet collapses when merged.
@@ -169,7 +172,9 @@ def test06_coincident_points_with_different_values_build_fast():
     values = np.repeat(rng.integers(0, 10, n // 2) * 1.0, 2)
     order = rng.permutation(n)
     start = time.perf_counter()
-    r = tetvol.TetMesh(points[order], np.argsort(order).reshape(-1, 4), {"f": values[order]}).report
+    r = tetvol.TetMesh(np.concatenate([points[order], proper]),
+                       np.concatenate([np.argsort(order), np.arange(n, n + 4)]).reshape(-1, 4),
+                       {"f": np.concatenate([values[order], np.zeros(4)])}).report
     assert time.perf_counter() - start < 5.0 * SLOWER
     assert (r.duplicate_points, r.conflicting_duplicates, r.collapsed_tets) == (n - 640, 64 * 9, n // 4)
 
@@ -177,13 +182,17 @@ def test06_coincident_points_with_different_values_build_fast():
 def test07_flat_regions_are_removed_and_oriented_in_linear_time(rng):
     # A grid squashed flat: every tet is flat and reached from the boundary. Peeling one layer a
     # time, with an adjacency each, took eight times a normal construction at this size.
+    # Such a mesh is refused once its flat tets are found (nothing would be left to render).
     points, tets, values = grid_arrays(50, rng)
-    normal = tetvol.TetMesh(points, tets, {"f": values})
+    start = time.perf_counter()
+    tetvol.TetMesh(points, tets, {"f": values})
+    normal = time.perf_counter() - start
     flat_points = points.copy()
     flat_points[:, 2] = 0.0
-    flat = tetvol.TetMesh(flat_points, tets, {"f": values})
-    assert flat.num_tets == 0 and flat.report.removed_flat_tets == len(tets)
-    assert flat._native.construction_seconds < 3 * normal._native.construction_seconds + 0.05
+    start = time.perf_counter()
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match=f"every one of the {len(tets)} tets has zero volume"):
+        tetvol.TetMesh(flat_points, tets, {"f": values})
+    assert time.perf_counter() - start < 3 * normal + 0.05
     # The interior squashed onto one plane: flat tets enclosed by proper ones, kept and oriented
     # consistently with their neighbours whatever the order of the tets.
     inner = np.all((points > 0) & (points < 49), axis=1)

@@ -195,7 +195,7 @@ CameraView camera_from(const py::dict& camera) {
 
 Affine3d affine_from(DoubleArray matrix) {
     require_shape(matrix, "transform", {4, 4});
-    return affine_from_4x4(matrix.data());
+    return checked_affine(matrix.data(), "scene volume transform");
 }
 
 // A numpy view of memory owned by the frame's buffers (kept alive by `owner`).

@@ -185,6 +185,7 @@ static void duplicate_detection_does_not_depend_on_hash_collisions() {
 static void coincident_points_do_not_depend_on_hash_collisions() {
     // One position (0 and -0 alike), values from a small set: one run of
     // positions whose value hashes collide when truncated.
+    // (And one proper tet elsewhere: a mesh whose every tet collapses is refused.)
     const int n = 4000;
     std::vector<double> points(3 * n), values(n);
     std::vector<int64_t> tets(n);
@@ -194,11 +195,17 @@ static void coincident_points_do_not_depend_on_hash_collisions() {
         values[i] = (i / 2 * 7) % 37;
         tets[i] = i;  // each tet has two pairs of equal values: all collapse when merged
     }
+    const double proper[12] = {10, 0, 0, 11, 0, 0, 10, 1, 0, 10, 0, 1};
+    for (int i = 0; i < 4; ++i) {
+        points.insert(points.end(), proper + 3 * i, proper + 3 * i + 3);
+        values.push_back(0.0);
+        tets.push_back(n + i);
+    }
     long long reference[3] = {0, 0, 0};
     for (int bits : {64, 2, 0}) {
         MeshOptions options;
         options.duplicate_hash_bits = bits;
-        TetMesh mesh(points, tets.data(), n / 4, {{"f", values}}, options);
+        TetMesh mesh(points, tets.data(), n / 4 + 1, {{"f", values}}, options);
         const MeshReport& r = mesh.report();
         const long long got[3] = {r.duplicate_points, r.conflicting_duplicates, r.collapsed_tets};
         if (bits == 64) std::copy(got, got + 3, reference);

@@ -34,8 +34,9 @@ class Camera:
             forward = self.target - self.eye
         if not np.all(np.isfinite(forward)):
             raise InvalidArgumentError("camera: eye and target are too far apart to give a direction")
-        if not np.linalg.norm(forward) > 0:
+        if not np.any(forward):
             raise InvalidArgumentError("camera: eye and target are the same point")
+        forward = forward / np.max(np.abs(forward))  # first, so that its norm cannot overflow or underflow
         forward = forward / np.linalg.norm(forward)
         if not np.any(self.up):
             raise InvalidArgumentError("camera up: must not be the zero vector")

@@ -81,10 +81,7 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     matrix = np.eye(4) if index_to_world is None else np.asarray(index_to_world, dtype=np.float64)
     if matrix.shape != (4, 4):
         raise InvalidArgumentError(f"index_to_world: expected a 4x4 matrix, got shape {matrix.shape}")
-    if not np.all(np.isfinite(matrix)):
-        raise InvalidArgumentError("index_to_world has non-finite entries")
-    if abs(np.linalg.det(matrix[:3, :3])) == 0:
-        raise InvalidArgumentError("index_to_world is singular: the grid would be flat")
+    # Its entries, invertibility and last row: the core's one rule of affine maps (checked_affine).
     if split not in (5, 6):
         raise InvalidArgumentError(f"split must be 5 or 6, got {split!r}")
     if tolerance is not None:

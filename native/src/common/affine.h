@@ -36,8 +36,36 @@ struct Affine3d {
     }
 };
 
-// The inverse map; the caller checks that the determinant is not zero.
-TETVOL_HD inline Affine3d inverse(const Affine3d& a) {
+// The power of two nearest above the largest entry of the linear part (1 for
+// a zero map): dividing by it is exact, and keeps products of three entries
+// in range for maps of any size (1e-300 or 1e300 per unit).
+TETVOL_HD inline double linear_size(const Affine3d& a) {
+    double largest = 0.0;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) largest = fmax(largest, fabs(a.m[r][c]));
+    if (!(largest > 0.0) || !(largest <= 1.7976931348623157e308)) return 1.0;  // zero, inf or NaN
+    return ldexp(1.0, ilogb(largest) + 1);
+}
+
+// The determinant of the linear part divided by linear_size cubed: in
+// (-1, 1), scale-free, near 0 for a map that flattens space.
+TETVOL_HD inline double relative_determinant(const Affine3d& a) {
+    const double s = 1.0 / linear_size(a);
+    Affine3d n;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) n.m[r][c] = a.m[r][c] * s;
+    return n.determinant();
+}
+
+// The inverse map; the caller checks that the map is invertible. Computed on
+// the linear part divided by linear_size (exactly), so that it neither
+// underflows nor overflows however small or large the map: for maps of
+// ordinary size the bits are those of the plain formula.
+TETVOL_HD inline Affine3d inverse(const Affine3d& a_in) {
+    const double size = linear_size(a_in), s = 1.0 / size;
+    Affine3d a = a_in;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) a.m[r][c] *= s;
     const double(*m)[4] = a.m;
     const double inv_det = 1.0 / a.determinant();
     Affine3d r;
@@ -50,10 +78,21 @@ TETVOL_HD inline Affine3d inverse(const Affine3d& a) {
     r.m[2][0] = (m[1][0] * m[2][1] - m[1][1] * m[2][0]) * inv_det;
     r.m[2][1] = (m[0][1] * m[2][0] - m[0][0] * m[2][1]) * inv_det;
     r.m[2][2] = (m[0][0] * m[1][1] - m[0][1] * m[1][0]) * inv_det;
+    // The inverse of the scaled part, divided by the scale: the inverse of the map's.
     for (int i = 0; i < 3; ++i)
-        r.m[i][3] = -(r.m[i][0] * m[0][3] + r.m[i][1] * m[1][3] + r.m[i][2] * m[2][3]);
+        for (int j = 0; j < 3; ++j) r.m[i][j] *= s;
+    const double(*t)[4] = a_in.m;
+    for (int i = 0; i < 3; ++i)
+        r.m[i][3] = -(r.m[i][0] * t[0][3] + r.m[i][1] * t[1][3] + r.m[i][2] * t[2][3]);
     return r;
 }
+
+// The affine map of the rows of a 4 x 4 matrix (row-major), checked as every
+// entry point needs it: finite entries, an invertible linear part (relative
+// determinant above 1e-12: beyond that the map flattens what float can
+// resolve), and a last row of (0, 0, 0, 1). Raises Error(InvalidArgument)
+// naming `what` and the rule broken (common/affine.cpp).
+Affine3d checked_affine(const double* rows, const char* what);
 
 // a after b: (a * b)(p) = a(b(p)).
 TETVOL_HD inline Affine3d compose(const Affine3d& a, const Affine3d& b) {

@@ -71,6 +71,14 @@ TETVOL_HD inline Vec3d cross(Vec3d a, Vec3d b) {
     return {a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x};
 }
 TETVOL_HD inline double length(Vec3d a) { return sqrt(dot(a, a)); }
+// |a| for any finite a: scaled by its largest component first, so that the
+// squares neither overflow (1e300) nor underflow (1e-300).
+TETVOL_HD inline double stable_length(Vec3d a) {
+    const double m = fmax(fmax(fabs(a.x), fabs(a.y)), fabs(a.z));
+    if (!(m > 0.0) || !(m <= 1.7976931348623157e308)) return m;
+    const double s = 1.0 / m;
+    return m * length(Vec3d{a.x * s, a.y * s, a.z * s});
+}
 TETVOL_HD inline Vec3d normalize(Vec3d a) { return a * (1.0 / length(a)); }
 TETVOL_HD inline Vec3f to_float(Vec3d a) {
     return {static_cast<float>(a.x), static_cast<float>(a.y), static_cast<float>(a.z)};

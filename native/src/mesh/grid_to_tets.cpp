@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <limits>
 
+#include "../common/affine.h"
 #include "../common/errors.h"
 #include "../common/morton.h"
 #include "../common/parallel.h"
@@ -286,13 +287,21 @@ UninitializedVector<double> scatter_gradients(const double* values, int64_t nx, 
                 });
         });
     }
-    // Index space to world: x = A i + b, so grad_x = A^-T grad_i.
-    const double a[3][3] = {{m[0], m[1], m[2]}, {m[4], m[5], m[6]}, {m[8], m[9], m[10]}};
+    // Index space to world: x = A i + b, so grad_x = A^-T grad_i. A is divided by its size (a power
+    // of two, common/affine.h) first, so that a grid of any spacing keeps its cofactors and
+    // determinant in range; for ordinary spacings the bits are those of A itself.
+    Affine3d map;
+    for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 4; ++c) map.m[r][c] = m[4 * r + c];
+    const double size = linear_size(map), unit = 1.0 / size;
+    const double a[3][3] = {{m[0] * unit, m[1] * unit, m[2] * unit}, {m[4] * unit, m[5] * unit, m[6] * unit},
+                            {m[8] * unit, m[9] * unit, m[10] * unit}};
+    const double det_a = relative_determinant(map);
     double inv_t[3][3];  // (A^-1)^T = cofactor(A) / det
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 3; ++c) {
             const int r1 = (r + 1) % 3, r2 = (r + 2) % 3, c1 = (c + 1) % 3, c2 = (c + 2) % 3;
-            inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_m;
+            inv_t[r][c] = (a[r1][c1] * a[r2][c2] - a[r1][c2] * a[r2][c1]) / det_a * unit;
         }
     UninitializedVector<double> grads(static_cast<size_t>(3 * nv));
     parallel_for(nv, threads, 1 << 15, [&](int64_t v0, int64_t v1) {
@@ -361,11 +370,7 @@ double check_grid(const double* values, int64_t nx, int64_t ny, int64_t nz, cons
     if (nx < 2 || ny < 2 || nz < 2)
         fail(ErrorKind::InvalidArgument, "values: a grid needs at least 2 nodes along each axis, got (", nx, ", ", ny,
              ", ", nz, ")");
-    for (int i = 0; i < 16; ++i)
-        if (!std::isfinite(m[i])) fail(ErrorKind::NonFinite, "index_to_world has a non-finite entry ", m[i]);
-    const double det_m = m[0] * (m[5] * m[10] - m[6] * m[9]) - m[1] * (m[4] * m[10] - m[6] * m[8]) +
-                         m[2] * (m[4] * m[9] - m[5] * m[8]);
-    if (!(det_m != 0.0)) fail(ErrorKind::InvalidArgument, "index_to_world is singular: the grid would be flat");
+    const double det_m = relative_determinant(checked_affine(m, "index_to_world"));
     const int64_t nodes = nx * ny * nz;
     for (const GridField& f : extra)
         if (f.name.empty() || f.name == field)

@@ -92,8 +92,9 @@ int64_t count_kept_cells(const double* values, int64_t nx, int64_t ny, int64_t n
                          const std::vector<GridField>& extra, int threads);
 
 // Checks a grid before any conversion: at least 2 nodes per axis, a finite
-// invertible index_to_world, distinct field names, finite values (the first
-// offender named). Returns det(index_to_world's 3x3 part).
+// index_to_world as checked_affine checks it, distinct field names, finite
+// values (the first offender named). Returns index_to_world's
+// relative_determinant (common/affine.h): its sign is the map's orientation.
 double check_grid(const double* values, int64_t nx, int64_t ny, int64_t nz, const double* index_to_world,
                   const std::string& field, int threads, const std::vector<GridField>& extra);
 

@@ -29,14 +29,32 @@ namespace {
 constexpr double kFlatQuality = 1e-12;
 constexpr double kSliverQuality = 1e-4;
 
-double max_edge_length_cubed(const double* p[4]) {
-    double longest = 0.0;
-    for (int i = 0; i < 4; ++i)
-        for (int j = i + 1; j < 4; ++j) {
-            const double dx = p[i][0] - p[j][0], dy = p[i][1] - p[j][1], dz = p[i][2] - p[j][2];
-            longest = std::max(longest, dx * dx + dy * dy + dz * dz);
+// A tet's shape measure 6 sqrt(2) V / Lmax^3 (1 for the regular tet, 0 when
+// flat) and the sign of its orientation, on the tet moved to its first vertex
+// and divided by the power of two above its largest coordinate difference:
+// the same number at any size, where the plain products would underflow for
+// tets of 1e-300 or overflow for 1e300.
+struct TetShape {
+    double quality;
+    bool negative;
+};
+
+TetShape tet_shape(const double* p[4]) {
+    double d[4][3], largest = 0.0;
+    for (int i = 1; i < 4; ++i)
+        for (int a = 0; a < 3; ++a) {
+            d[i][a] = p[i][a] - p[0][a];
+            largest = std::max(largest, std::abs(d[i][a]));
         }
-    return longest * std::sqrt(longest);
+    if (!(largest > 0.0) || !std::isfinite(largest)) return TetShape{0.0, false};
+    const double unit = std::ldexp(1.0, -std::ilogb(largest) - 1);
+    for (int i = 1; i < 4; ++i)
+        for (int a = 0; a < 3; ++a) d[i][a] *= unit;
+    const Vec3d a{d[1][0], d[1][1], d[1][2]}, b{d[2][0], d[2][1], d[2][2]}, c{d[3][0], d[3][1], d[3][2]};
+    const double det = dot(a, cross(b, c));
+    double longest = std::max({dot(a, a), dot(b, b), dot(c, c), dot(b - a, b - a), dot(c - a, c - a), dot(c - b, c - b)});
+    const double cube = longest * std::sqrt(longest);
+    return TetShape{cube > 0.0 ? std::sqrt(2.0) * std::abs(det) / cube : 0.0, det < 0.0};
 }
 
 // The ordered vertex triple that tet t induces on its face k.
@@ -170,6 +188,10 @@ TetMesh::TetMesh(std::vector<double> points, const int64_t* tets, int64_t num_te
     compute_adjacency(m_tets.data(), this->num_tets(), num_points(), options.threads, m_neighbors, m_boundary,
                       &cancel);
     remove_flat_boundary_tets(options.threads, cancel);
+    if (num_tets > 0 && this->num_tets() == 0 && m_report.zero_volume_tets + m_report.collapsed_tets > 0)
+        fail(ErrorKind::InvalidArgument, "tets: every one of the ", num_tets, " tets has zero volume (",
+             m_report.zero_volume_tets, " flat, ", m_report.collapsed_tets, " collapsed by merged points): the points ",
+             "lie in a plane, a line or a point, and there is nothing to render");
     orient_flat_tets(cancel);
     m_report.num_tets = this->num_tets();
     count_components(cancel);
@@ -459,9 +481,8 @@ void TetMesh::orient_tets(int threads, Canceller& cancel) {
             int32_t* tet = &m_tets[4 * t];
             const double* p[4];
             for (int i = 0; i < 4; ++i) p[i] = &m_points[3 * tet[i]];
-            const double det = tet_det(p[0], p[1], p[2], p[3]);
-            const double scale = max_edge_length_cubed(p);
-            const double quality = scale > 0 ? std::sqrt(2.0) * std::abs(det) / scale : 0.0;
+            const TetShape shape = tet_shape(p);
+            const double quality = shape.quality;
             local_min = std::min(local_min, quality);
             if (quality <= kFlatQuality) {
                 m_flat[t] = 1;
@@ -469,7 +490,7 @@ void TetMesh::orient_tets(int threads, Canceller& cancel) {
                 continue;
             }
             if (quality < kSliverQuality) ++local_slivers;
-            if (det < 0) {
+            if (shape.negative) {
                 std::swap(tet[2], tet[3]);
                 ++local_inverted;
             }

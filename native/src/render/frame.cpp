@@ -188,6 +188,43 @@ private:
     std::unordered_multimap<size_t, size_t> m_index;
 };
 
+// What float32 rays resolve: depths and extinctions per world unit are float,
+// so a volume's world size (its box's diagonal) and its distance from the eye
+// must lie well inside float's range. Measured on a cube of side s: right
+// from s = 1e-36 to 1e38; at 1e-37 the extinctions that show it reach the
+// float cap (1e37 per unit), at 2e38 depths overflow. The bounds keep a
+// factor of ten to ten thousand from those.
+constexpr double kSmallestWorldSize = 1e-32, kLargestWorldSize = 1e37;
+
+// The volume's world size (the diagonal of its box's image's bounding box, which bounds every
+// chord); raises Error naming volume `index` when that or its distance from the eye is outside
+// what float32 rays resolve.
+double world_size(const SceneVolume& v, int32_t index, const CameraView& camera) {
+    if (v.mesh->num_tets() == 0) return 0.0;
+    const MeshReport& report = v.mesh->mesh().report();
+    Vec3d lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
+    double farthest = 0.0;
+    for (int corner = 0; corner < 8; ++corner) {
+        const Vec3d p{corner & 1 ? report.bounds_max.x : report.bounds_min.x,
+                      corner & 2 ? report.bounds_max.y : report.bounds_min.y,
+                      corner & 4 ? report.bounds_max.z : report.bounds_min.z};
+        const Vec3d w = v.object_to_world.point(p);
+        lo = Vec3d{std::min(lo.x, w.x), std::min(lo.y, w.y), std::min(lo.z, w.z)};
+        hi = Vec3d{std::max(hi.x, w.x), std::max(hi.y, w.y), std::max(hi.z, w.z)};
+        farthest = std::max(farthest, stable_length(w - camera.eye));
+    }
+    const double size = stable_length(hi - lo);
+    if (!(size >= kSmallestWorldSize && size <= kLargestWorldSize))
+        fail(ErrorKind::InvalidArgument, "volume ", index, ": its world size (box diagonal) ", size,
+             " is outside what the renderer's float32 rays resolve, ", kSmallestWorldSize, " to ", kLargestWorldSize,
+             " world units; scale the scene into that range (extinctions per unit length inversely)");
+    if (!(farthest <= kLargestWorldSize))
+        fail(ErrorKind::InvalidArgument, "volume ", index, " is ", farthest, " world units from the camera's eye, "
+             "beyond the ", kLargestWorldSize, " that the renderer's float32 ray depths resolve; move the eye closer "
+             "or scale the scene down");
+    return size;
+}
+
 Backend choose_backend(Backend requested) {
     if (requested == Backend::Cpu) return Backend::Cpu;
     const CudaStatus status = cuda_status();
@@ -331,14 +368,9 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         }
         const PreparedField& field = *last.field;
         result.field_seconds += built;
-        // The volume's world size: its box's diagonal through the linear part's norm (an upper bound).
-        const Vec3d extent = mesh.mesh().report().bounds_max - mesh.mesh().report().bounds_min;
-        double norm = 0.0;
-        for (int r = 0; r < 3; ++r)
-            for (int c = 0; c < 3; ++c) norm += v.object_to_world.m[r][c] * v.object_to_world.m[r][c];
-        const ShadingTables& media_tables =
-            tables.get(v.tf, media[i].isosurfaces, field.value_offset, field.value_scale,
-                       volume_extinction_cap(length(extent) * std::sqrt(norm)), media[i].count);
+        const double size = world_size(v, static_cast<int32_t>(media[i].volume - scene.volumes().data()), camera);
+        const ShadingTables& media_tables = tables.get(v.tf, media[i].isosurfaces, field.value_offset,
+                                                       field.value_scale, volume_extinction_cap(size), media[i].count);
         const ShadingTables* emission_tables = nullptr;
         const PreparedField* emission_field = nullptr;
         if (!v.emission.radiance.empty()) {

@@ -48,7 +48,7 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     const std::vector<double>& points = mesh.points();
     const UninitializedVector<int32_t>& tets = mesh.tets();
     m_origin = (report.bounds_min + report.bounds_max) * 0.5;
-    const double diagonal = length(report.bounds_max - report.bounds_min);
+    const double diagonal = stable_length(report.bounds_max - report.bounds_min);
     m_unit = diagonal > 0.0 && std::isfinite(diagonal) ? std::ldexp(1.0, -std::ilogb(diagonal)) : 1.0;
     // The fractions are the stages' shares of the time on smoke.vdb's 7M-tet mesh (topology 38 %, BVH 33 %,
     // final faces 24 %); the reordering only a general mesh has is put at the start.

@@ -1,10 +1,9 @@
 // SPDX-License-Identifier: GPL-3.0-or-later
 #include "scene.h"
 
-#include <limits>
-
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numeric>
 
 #include "../common/errors.h"
@@ -107,16 +106,6 @@ IsoView ShadingTables::iso() const {
     return v;
 }
 
-Affine3d affine_from_4x4(const double* m) {
-    if (m[12] != 0.0 || m[13] != 0.0 || m[14] != 0.0 || m[15] != 1.0)
-        fail(ErrorKind::InvalidArgument, "transform: the last row must be (0, 0, 0, 1) (an affine map), got (", m[12],
-             ", ", m[13], ", ", m[14], ", ", m[15], ")");
-    Affine3d a;
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 4; ++c) a.m[r][c] = m[4 * r + c];
-    return a;
-}
-
 namespace {
 
 // What a volume's mesh, field, media and isosurfaces must satisfy, whatever its placement.
@@ -141,22 +130,12 @@ void check_media(const std::shared_ptr<PreparedMesh>& mesh, const std::string& f
     }
 }
 
-// An object-to-world map a volume can be placed by: finite, and invertible.
+// An object-to-world map a volume can be placed by: the one rule of affine maps (common/affine.h).
 void check_placement(const Affine3d& object_to_world) {
+    double rows[16] = {0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1};
     for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 4; ++c)
-            if (!std::isfinite(object_to_world.m[r][c]))
-                fail(ErrorKind::InvalidArgument, "scene volume transform: entry [", r, "][", c, "] = ",
-                     object_to_world.m[r][c], " is not finite");
-    // Singular (or nearly so, relative to the size of the map) maps flatten the
-    // volume: the rays could not be taken back into its frame.
-    const double det = object_to_world.determinant();
-    double norm = 0.0;
-    for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) norm = std::max(norm, std::abs(object_to_world.m[r][c]));
-    if (!(std::abs(det) > 1e-12 * norm * norm * norm))
-        fail(ErrorKind::InvalidArgument, "scene volume transform is singular (determinant ", det,
-             "): it would flatten the volume");
+        for (int c = 0; c < 4; ++c) rows[4 * r + c] = object_to_world.m[r][c];
+    checked_affine(rows, "scene volume transform");
 }
 
 }  // namespace
@@ -180,8 +159,7 @@ int32_t Scene::add_instances(std::shared_ptr<PreparedMesh> mesh, const std::stri
     std::vector<Affine3d> maps(static_cast<size_t>(count));
     for (int64_t k = 0; k < count; ++k) {
         try {
-            maps[static_cast<size_t>(k)] = affine_from_4x4(matrices + 16 * k);
-            check_placement(maps[static_cast<size_t>(k)]);
+            maps[static_cast<size_t>(k)] = checked_affine(matrices + 16 * k, "transform");
         } catch (const Error& e) {
             fail(e.kind(), "instance ", k, ": ", e.what());
         }

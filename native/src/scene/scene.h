@@ -105,10 +105,6 @@ struct SceneVolume {
     Affine3d world_to_object;
 };
 
-// The affine map of a 4 x 4 matrix (row-major) whose last row is (0, 0, 0, 1);
-// raises Error(InvalidArgument) naming that row otherwise.
-Affine3d affine_from_4x4(const double* m);
-
 class Scene {
 public:
     // Adds a volume and returns its index. object_to_world: the 3 x 4 rows of
