@@ -97,3 +97,39 @@ def test03_reproducers(mode):
         result = tetvol.render(mesh, camera, 1, 1, tf=tf, mode=mode, early_termination=None)
         expected = color * -np.expm1(-tau * 4.0)
         assert result.rgba[0, 0, 0] == pytest.approx(expected, rel=REL_TOL)
+
+
+@pytest.mark.parametrize("mode", ["exact", "preint"])
+@pytest.mark.parametrize("kind", ["linear split", "trilinear cells", "two media"])
+def test05_alpha_of_a_thin_medium_is_relative(mode, kind):
+    """Optical depths from 1e-12 to 1e-4 over the chord (tau 3e-8 over a few units, issue 25): alpha
+    within 1e-5 relative of 1 - exp(-tau L), not 0 or twice its value (a float32 transmittance near
+    1 holds nothing below 6e-8 of it). Linear tets, a grid's trilinear cells and two overlapping
+    copies of a medium (the scene tracer), in the packet and the scalar loops."""
+    rng = np.random.default_rng({"linear split": 1, "trilinear cells": 2, "two media": 3}[kind])
+    for _ in range(6):
+        n, h, offset, split, _, _ = random_case(rng)
+        depth = 10 ** rng.uniform(-12, -4)
+        tau = depth / (h * (n - 1))
+        x = [offset[a] + h * np.arange(n) for a in range(3)]
+        values = np.full((n, n, n), 0.5)
+        m = np.array([[h, 0, 0, offset[0]], [0, h, 0, offset[1]], [0, 0, h, offset[2]], [0, 0, 0, 1.0]])
+        mesh = tetvol.from_grid(values, m, split=6 if kind == "trilinear cells" else split,
+                                tolerance=0 if kind == "trilinear cells" else None)
+        lo, hi = np.array([a[0] for a in x]), np.array([a[-1] for a in x])
+        camera = random_view(rng, lo, hi)
+        scene = tetvol.Scene()
+        copies = 2 if kind == "two media" else 1
+        for k in range(copies):
+            shift = np.eye(4)
+            shift[0, 3] = 1e-6 * h * k  # not the same place: walked together, not merged
+            scene.add(mesh, tf=linear_tf(0.0, 1.0, tau, tau, (0.6, 0.5, 0.4), (0.6, 0.5, 0.4)), transform=shift)
+        o, d = camera.rays(SIZE, SIZE)
+        _, _, length = box_chord(o, d, lo, hi)
+        long = length > 0.3 * (hi - lo).max()
+        assert long.sum() > 10
+        expected = -np.expm1(-copies * tau * length)
+        for simd in (True, False):
+            alpha = tetvol.render(scene, camera, SIZE, SIZE, mode=mode, early_termination=None, simd=simd).rgba[..., 3]
+            rel = np.abs(alpha[long] - expected[long]) / expected[long]
+            assert rel.max() < 1e-5, (kind, mode, simd, depth, rel.max())

@@ -613,3 +613,41 @@ def test33_cli_meshio_chatter_stays_out_of_the_error_line(scene):
     out = run_cli("info", "junk.msh", cwd=scene)
     assert out.returncode == 2 and len(out.stderr.splitlines()) == 1, out.stderr
     assert out.stdout == "" and "junk.msh: meshio could not read it" in out.stderr
+
+
+def _residue_cases(tmp_path, mesh):
+    """The raw exceptions issue 25 found at tetvol entry points, each with the tetvol error's text."""
+    return [
+        (lambda: tetvol.save(mesh, tmp_path / "missing" / "m.vtu"), r"m\.vtu: folder .*missing does not exist"),
+        (lambda: tetvol.save(mesh, tmp_path / "missing" / "m.npz"), r"m\.npz: folder .*missing does not exist"),
+        (lambda: tetvol.load("mesh\x00.vtu"), "contains a NUL byte"),
+        (lambda: tetvol.load(tmp_path / "a.x", q="q\x00.q"), "contains a NUL byte"),
+        (lambda: tetvol.write_image(tmp_path / "x.png", np.full((2, 2, 4), "a")), "rgba: .* got strings"),
+        (lambda: tetvol.write_image(tmp_path / "x.exr", np.zeros((2, 2, 4)), depth=np.full((2, 2), "z")),
+         "depth: .* got strings"),
+        (lambda: tetvol.Scene().add(mesh, transform=np.eye(4) * (1 + 1j)), "transform: .* got complex numbers"),
+        (lambda: tetvol.Scene().add_instances(mesh, np.eye(4)[None] + 0j), "transforms: .* got complex numbers"),
+        (lambda: tetvol.from_grid(np.ones((3, 3, 3)), np.eye(4) + 0j), "index_to_world: .* got complex numbers"),
+        (lambda: tetvol.from_grid(np.ones((3, 3, 3)), np.eye(4), tolerance=True), "tolerance: expected a number"),
+        (lambda: tetvol.from_grid(np.ones((3, 3, 3)), np.eye(4), tolerance="0.01"), "tolerance: expected a number"),
+        (lambda: tetvol.from_grid(np.ones((3, 3, 3)), np.eye(4), max_memory="1e9"), "max_memory: expected a number"),
+        (lambda: tetvol.Emission("e", [(0, 1e300, 1, 1), (1, 1, 1, 1)]), "emission point 0: radiance 1e\\+300"),
+        (lambda: tetvol.Emission("e", [(0, 1e30, 1, 1)], scale=1e10), "emission point 0: .* times scale 1e\\+10"),
+    ]
+
+
+def test34_residues_of_round_three_are_tetvol_errors(tmp_path, mesh):
+    """Each entry point refuses what it cannot take with a tetvol error naming it (no meshio
+    FileNotFoundError, no ValueError for a NUL byte, no TypeError for strings, no silently dropped
+    imaginary part, no boolean or string tolerance, no 'transfer function' for an emission)."""
+    (tmp_path / "a.x").write_bytes(b"\0" * 64)  # a grid file for the solution file's check to be reached
+    for call, message in _residue_cases(tmp_path, mesh):
+        with pytest.raises(errors.TetvolError, match=message):
+            call()
+    tetvol.save(mesh, tmp_path / "m.vtu")  # the folder exists: written
+    assert tetvol.load(tmp_path / "m.vtu").num_tets == mesh.num_tets
+    if os.geteuid() != 0:  # root writes anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        with pytest.raises(errors.InvalidArgumentError, match="cannot be written"):
+            tetvol.save(mesh, locked / "m.npz")

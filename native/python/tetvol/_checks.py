@@ -59,6 +59,20 @@ def flag(value, name: str) -> bool:
     return bool(value)
 
 
+def real_array(value, name: str, what: str = "an array of numbers") -> np.ndarray:
+    """``value`` as a float64 array: integers or floats, not booleans, strings or complex numbers
+    (whose imaginary part a conversion would drop)."""
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError):  # ragged nesting, or an object NumPy cannot read
+        raise InvalidArgumentError(f"{name}: expected {what}, got {value!r}") from None
+    if array.dtype.kind not in "fiu":
+        kind = {"c": "complex numbers", "b": "booleans", "U": "strings", "S": "bytes"}.get(array.dtype.kind,
+                                                                                         f"dtype {array.dtype}")
+        raise InvalidArgumentError(f"{name}: expected {what}, got {kind}")
+    return array.astype(np.float64)
+
+
 def finite_vector(value, name: str, length: int) -> np.ndarray:
     """``length`` finite numbers (a list, tuple or array) as float64."""
     what = f"{name}: expected {length} finite numbers, got {value!r}"
@@ -78,9 +92,12 @@ def finite_vector(value, name: str, length: int) -> np.ndarray:
 
 def path_argument(value, name: str) -> Path:
     try:
-        return Path(os.fspath(value))
+        path = Path(os.fspath(value))
     except TypeError:
         raise InvalidArgumentError(f"{name}: expected a file path, got {value!r}") from None
+    if "\x00" in str(path):  # the system calls refuse it (Python's ValueError)
+        raise InvalidArgumentError(f"{name}: the path {str(path)!r} contains a NUL byte")
+    return path
 
 
 def regular_file(path: Path, error=InvalidArgumentError, role: str = "") -> Path:

@@ -36,6 +36,10 @@ class Emission:
                 raise InvalidArgumentError(f"emission point {index}: radiance must be >= 0, got {row[1:]}")
         if not rows:
             raise InvalidArgumentError("an emission needs at least one control point")
+        for index, row in enumerate(rows):
+            if max(row[1:]) * factor > 3e38:
+                raise InvalidArgumentError(f"emission point {index}: radiance {max(row[1:]):g} times scale {factor:g} "
+                                           f"is beyond 3e38, what the renderer's float32 holds")
         rows.sort(key=lambda r: r[0])  # stable: equal values keep their order (a step)
         self.field = field
         self.scale = factor

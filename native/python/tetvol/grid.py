@@ -10,7 +10,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from . import _core
-from ._checks import thread_count
+from ._checks import real, real_array, thread_count
 from .errors import InvalidArgumentError
 from .mesh import TetMesh
 from .transfer import TransferFunction
@@ -78,17 +78,14 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     if grid.dtype.kind not in "fiu":
         raise InvalidArgumentError(f"values: expected numbers, got dtype {grid.dtype}")
     grid = np.ascontiguousarray(grid, dtype=np.float64)
-    matrix = np.eye(4) if index_to_world is None else np.asarray(index_to_world, dtype=np.float64)
+    matrix = np.eye(4) if index_to_world is None else real_array(index_to_world, "index_to_world", "a 4x4 matrix")
     if matrix.shape != (4, 4):
         raise InvalidArgumentError(f"index_to_world: expected a 4x4 matrix, got shape {matrix.shape}")
     # Its entries, invertibility and last row: the core's one rule of affine maps (checked_affine).
     if split not in (5, 6):
         raise InvalidArgumentError(f"split must be 5 or 6, got {split!r}")
     if tolerance is not None:
-        try:
-            tolerance = float(tolerance)
-        except (TypeError, ValueError):
-            raise InvalidArgumentError(f"tolerance: expected a number, got {tolerance!r}") from None
+        tolerance = real(tolerance, "tolerance")  # a number: not True, not '0.01'
         if not math.isfinite(tolerance) or tolerance < 0:
             raise InvalidArgumentError(f"tolerance must be finite and >= 0, got {tolerance!r}")
         if tolerance > 0 and split != 6:
@@ -103,12 +100,10 @@ def from_grid(values, index_to_world=None, split: int = 6, active=None, *, field
     if max_memory is None:
         max_bytes = available_memory() or 0
     else:
-        try:
-            max_bytes = int(max_memory)
-        except (TypeError, ValueError):
-            raise InvalidArgumentError(f"max_memory: expected a number of bytes, got {max_memory!r}") from None
-        if max_bytes < 0:
+        budget = real(max_memory, "max_memory")
+        if not math.isfinite(budget) or budget < 0:
             raise InvalidArgumentError(f"max_memory must be >= 0 bytes (0: no budget), got {max_memory!r}")
+        max_bytes = int(budget)
 
     mask = None
     support_lo = support_hi = isovalues = np.zeros(0)

@@ -6,11 +6,10 @@ the OpenImageIO wheel. The native core links no image library.
 """
 from __future__ import annotations
 
-import os
-from pathlib import Path
 
 import numpy as np
 
+from ._checks import path_argument, real_array
 from .errors import InvalidArgumentError
 
 
@@ -42,8 +41,8 @@ def write_image(path, rgba, *, depth=None, exr_type: str = "half") -> None:
     ``.exr``: linear premultiplied, ``exr_type`` "half" or "float", with an
     optional depth channel Z. ``.png``: 8-bit, sRGB-encoded, straight alpha.
     """
-    path = Path(os.fspath(path))
-    rgba = np.asarray(rgba)
+    path = path_argument(path, "path")
+    rgba = real_array(rgba, "rgba", "an (H, W, 4) array of numbers")
     if rgba.ndim != 3 or rgba.shape[2] != 4:
         raise InvalidArgumentError(f"rgba: expected an array of shape (H, W, 4), got {rgba.shape}")
     if not np.all(np.isfinite(rgba)):
@@ -61,7 +60,7 @@ def write_image(path, rgba, *, depth=None, exr_type: str = "half") -> None:
         channels = ["R", "G", "B", "A"]
         data = np.asarray(rgba, dtype=np.float32)
         if depth is not None:
-            z = np.asarray(depth, dtype=np.float32)
+            z = real_array(depth, "depth", "an (H, W) array of numbers").astype(np.float32)
             if z.shape != (height, width):
                 raise InvalidArgumentError(f"depth: expected shape {(height, width)}, got {z.shape}")
             data = np.concatenate([data, z[..., None]], axis=-1)

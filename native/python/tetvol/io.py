@@ -96,13 +96,18 @@ def save(mesh: TetMesh, path) -> None:
     if suffix != ".npz" and suffix not in WRITE_FORMATS:
         raise InvalidArgumentError(f"{path}: cannot write '{suffix or path.name}' files: use .npz or one of "
                                    f"{', '.join(WRITE_FORMATS)} (other formats lose the tets or the fields)")
+    if not path.parent.is_dir():
+        raise InvalidArgumentError(f"{path}: folder {path.parent} does not exist")
     if suffix == ".npz":
         fields = {name: np.asarray(values) for name, values in mesh.point_data.items()}
         reserved = {"points", "tets"} & set(fields)
         if reserved or any(name.startswith(NPZ_CELL_PREFIX) for name in fields):
             raise InvalidArgumentError(f"field names {sorted(reserved) or sorted(fields)} clash with the .npz layout")
         fields.update({NPZ_CELL_PREFIX + name: np.asarray(values) for name, values in mesh.cell_data.items()})
-        np.savez_compressed(path, points=mesh.points, tets=mesh.tets, **fields)
+        try:
+            np.savez_compressed(path, points=mesh.points, tets=mesh.tets, **fields)
+        except OSError as error:
+            raise InvalidArgumentError(f"{path}: cannot be written ({error.strerror or error})") from None
         return
     meshio = _import_meshio()
     out = meshio.Mesh(np.asarray(mesh.points), [("tetra", np.asarray(mesh.tets))],
@@ -110,8 +115,8 @@ def save(mesh: TetMesh, path) -> None:
                       cell_data={k: [np.asarray(v)] for k, v in mesh.cell_data.items()})
     try:
         out.write(path, file_format=WRITE_FORMATS[suffix])
-    except OSError:
-        raise
+    except OSError as error:
+        raise InvalidArgumentError(f"{path}: cannot be written ({error.strerror or error})") from None
     except Exception as error:  # meshio's writers raise many types (a missing h5py for .xdmf, say)
         raise FileFormatError(f"{path}: meshio could not write it ({type(error).__name__}: {error})") from None
 

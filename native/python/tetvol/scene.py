@@ -8,6 +8,7 @@ import os
 
 import numpy as np
 
+from ._checks import real_array
 from .errors import InvalidArgumentError, TetvolError
 
 
@@ -188,11 +189,7 @@ class Scene:
         if transform is None:
             matrix = np.eye(4)
         else:
-            try:
-                matrix = np.array(transform, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise InvalidArgumentError(f"scene volume transform: expected a 4x4 matrix of numbers, got "
-                                           f"{transform!r}") from None
+            matrix = real_array(transform, "scene volume transform", "a 4x4 matrix of numbers")
             if matrix.shape != (4, 4):
                 raise InvalidArgumentError(f"scene volume transform: expected a 4x4 matrix, got shape {matrix.shape}")
         index = self._native.add(mesh._native, field, points, iso_values, iso_rgba, np.ascontiguousarray(matrix),
@@ -209,10 +206,7 @@ class Scene:
         position, and then none is added."""
         field, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
             mesh, field, tf, isosurfaces, emission)
-        try:
-            matrices = np.array(transforms, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise InvalidArgumentError("scene instances: transforms must be an (n, 4, 4) array of numbers") from None
+        matrices = real_array(transforms, "scene instances: transforms", "an (n, 4, 4) array of numbers")
         if matrices.ndim != 3 or matrices.shape[1:] != (4, 4):
             raise InvalidArgumentError(f"scene instances: transforms must have shape (n, 4, 4), got {matrices.shape}")
         matrices = np.ascontiguousarray(matrices)

@@ -110,6 +110,7 @@ TETVOL_HD inline void integrate_overlap_piece(float length, int32_t n, const Med
         acc.g += trans * static_cast<float>(sum[1]);
         acc.b += trans * static_cast<float>(sum[2]);
         acc.transmittance = trans * exp_thin(-0.5f * (a + b));
+        acc.optical_depth += 0.5f * (a + b);
         return;
     }
     float u = 0.0f;
@@ -130,6 +131,7 @@ TETVOL_HD inline void integrate_overlap_piece(float length, int32_t n, const Med
     acc.g += trans * static_cast<float>(sum[1]);
     acc.b += trans * static_cast<float>(sum[2]);
     acc.transmittance = trans * expf(-0.5f * (a + b));
+    acc.optical_depth += 0.5f * (a + b);
 }
 
 }  // namespace tetvol

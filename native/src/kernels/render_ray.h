@@ -77,7 +77,8 @@ TETVOL_HD inline void pixel_out(const Radiance& acc, float depth, PixelOut& out,
     out.rgba[0] = acc.r;
     out.rgba[1] = acc.g;
     out.rgba[2] = acc.b;
-    out.rgba[3] = 1.0f - acc.transmittance;
+    // Nearly transparent: from the optical depth (RadianceT::optical_depth), where 1 - T has no digits left.
+    out.rgba[3] = acc.transmittance > 0.999f ? -expm1f(-acc.optical_depth) : 1.0f - acc.transmittance;
     out.depth = depth;
     for (int k = 0; k < 4; ++k)
         if (!(out.rgba[k] == out.rgba[k])) {
@@ -267,6 +268,7 @@ TETVOL_HD inline void composite_surface(const ShadingParams& shading, const Vec4
     acc.g += t * co.w * c.y;
     acc.b += t * co.w * c.z;
     acc.transmittance = t * (1.0f - co.w);
+    acc.optical_depth += -log1pf(-co.w);
 }
 
 // Whether a step whose scalar goes from f0 to f1 crosses the isovalue c: c in

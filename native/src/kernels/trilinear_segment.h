@@ -288,6 +288,7 @@ TETVOL_HD TETVOL_INLINE void integrate_thin_cubic(const FunctionPieceT<L>& tf, c
     acc.g = select(on, acc.g + trans * span * sum_g, acc.g);
     acc.b = select(on, acc.b + trans * span * sum_b, acc.b);
     acc.transmittance = select(on, trans * exp_thin(-total), trans);
+    acc.optical_depth = select(on, acc.optical_depth + total, acc.optical_depth);
 }
 
 // What one piece of a trilinear step carries: the transfer function's interval
@@ -360,6 +361,7 @@ TETVOL_HD inline void integrate_cubic_piece(const CubicPieceInput& in, float wid
     acc.g += trans * scale * sum[1];
     acc.b += trans * scale * sum[2];
     acc.transmittance = trans * exp_nonpositive(-total);
+    acc.optical_depth += total;
 }
 
 }  // namespace tetvol

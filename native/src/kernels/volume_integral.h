@@ -51,6 +51,10 @@ template <class L>
 struct RadianceT {
     typename L::F r{0.0f}, g{0.0f}, b{0.0f};
     typename L::F transmittance{1.0f};
+    // The optical depth so far (an isosurface adds -log(1 - opacity)): a nearly transparent ray's
+    // alpha comes from it, as -expm1(-depth), which a float transmittance near 1 cannot give
+    // (an alpha of 1e-7 is 0 or 1.2e-7 as 1 - T).
+    typename L::F optical_depth{0.0f};
 };
 using Radiance = RadianceT<Scalar>;
 
@@ -212,6 +216,7 @@ TETVOL_HD TETVOL_INLINE void integrate_piece(const PsiParams& table, typename L:
     acc.g = select(on, acc.g + t * (cf.y * wf + cb.y * wb), acc.g);
     acc.b = select(on, acc.b + t * (cf.z * wf + cb.z * wb), acc.b);
     acc.transmittance = select(on, t * zeta, t);
+    acc.optical_depth = select(on, acc.optical_depth - half, acc.optical_depth);
 }
 
 // The part of integrate_range that crosses control values (not inlined: it

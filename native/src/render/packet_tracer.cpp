@@ -51,7 +51,8 @@ Vec4f get_vec4(const V4& lanes, int k) {
 
 template <class L>
 Radiance get_radiance(const RadianceT<L>& acc, int k) {
-    return Radiance{lane(acc.r, k), lane(acc.g, k), lane(acc.b, k), lane(acc.transmittance, k)};
+    return Radiance{lane(acc.r, k), lane(acc.g, k), lane(acc.b, k), lane(acc.transmittance, k),
+                    lane(acc.optical_depth, k)};
 }
 
 template <class L>
@@ -60,6 +61,7 @@ void set_radiance(RadianceT<L>& acc, int k, const Radiance& r) {
     set_lane(acc.g, k, r.g);
     set_lane(acc.b, k, r.b);
     set_lane(acc.transmittance, k, r.transmittance);
+    set_lane(acc.optical_depth, k, r.optical_depth);
 }
 
 // A cursor's interval in lane k (its index, bounds and the interval's affine pieces; not its value).
