@@ -211,3 +211,45 @@ def test05_reproducers():
         _, _, across = box_chord(o[0] * [1, 1, 0] + [0, 0, 2], dirs[0], lo, hi)  # the row crosses the square
         assert (across > 0).sum() > 40 and np.array_equal(length, across if inside else 0 * across)
         assert np.abs(result.rgba[0, :, 3] + np.expm1(-0.3 * length)).max() < EXACT_TOL
+
+
+@pytest.mark.parametrize("mode, tol", [("exact", EXACT_TOL), ("preint", PREINT_TOL)])
+def test06_perspective_rays_in_boundary_face_planes(mode, tol):
+    """Perspective rays from an eye in a boundary face plane (issue 25, defect 3): the row of pixels
+    through the eye in that plane sees the whole chord in a bottom face's plane and nothing in a
+    top face's, never a part of either, as orthographic rays do (the issue's eye (-5, 2, 4) along
+    the top face of [0, 4]^3 read 0.705 0.002 0.027 ... there), on 24 planes x 23 rays."""
+    rng = np.random.default_rng(606)
+    seen_inside = 0
+    for k in range(24):
+        split = (5, 6)[k % 2]
+        n, h, offset = random_box(rng, split)
+        mesh, lo, hi = box_grid(n, h, offset, lambda x, y, z: np.full_like(x, 0.5), split=split)
+        tau = 0.7 / h
+        tf = linear_tf(0.0, 1.0, tau, tau, (0.9, 0.5, 0.2), (0.9, 0.5, 0.2))
+        axis, side = k % 3, (k // 3) % 2
+        normal = np.eye(3)[axis]
+        size = (hi - lo).max()
+        d = in_plane_direction(rng, normal)
+        d[axis] = 0.0
+        target = lo + rng.uniform(0.2, 0.8, 3) * (hi - lo)
+        target[axis] = (lo, hi)[side][axis]
+        eye = target - rng.uniform(2.0, 4.0) * size * d / np.linalg.norm(d)
+        eye[axis] = target[axis]
+        camera = tetvol.Camera.perspective(eye, target, normal, 3.0)  # 23:3, about the box's width
+        result = tetvol.render(mesh, camera, WIDTH, 3, tf=tf, mode=mode, early_termination=None)
+        o, dirs = camera.rays(WIDTH, 3)
+        assert (dirs[1, :, axis] == 0).all()
+        t0, t1, length = box_chord(o[1], dirs[1], lo, hi)
+        length = np.where(length > 0, t1 - np.maximum(t0, 0.0), 0.0)
+        if side == 1:
+            assert np.all(length == 0)
+        alpha = -np.expm1(-tau * length)
+        assert np.abs(result.rgba[1, :, 3] - alpha).max() < tol, (k, split, axis, side, result.rgba[1, :, 3], alpha)
+        seen_inside += int((length > 0).sum())
+    assert seen_inside > 100
+    # The issue's reproducer: eye (-5, 2, 4) looking along the top face z = 4 of [0, 4]^3.
+    mesh, lo, hi = box_grid(5, 1.0, (0, 0, 0), lambda x, y, z: np.full_like(x, 2.0), split=6)
+    camera = tetvol.Camera.perspective([-5.0, 2.0, 4.0], [2.0, 2.0, 4.0], [0, 0, 1], 40)
+    row = tetvol.render(mesh, camera, 9, 9, tf=linear_tf(0.0, 4.0, 0.3, 0.3), mode=mode, early_termination=None)
+    assert (camera.rays(9, 9)[1][4, :, 2] == 0).all() and np.all(row.rgba[4] == 0) and row.rgba[5, :, 3].min() > 0.3
