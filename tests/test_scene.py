@@ -413,3 +413,73 @@ def test12_add_instances_is_add_many_times():
     with pytest.raises(tetvol.errors.InvalidArgumentError, match="volume index"):
         batched.volume(41)
     assert len(batched) == 41 and len(batched._native) == 41
+
+
+def test13_media_that_cannot_show_are_left_out_when_planned():
+    """A volume with no extinction over its field's range, no isosurface in it and no light from its
+    emission field is left out of the frame (stats["invisible_volumes"]), and the image is the other
+    volume's alone, bit for bit; one extinction at an interior control point, one isosurface or
+    one glowing emission value in range keeps it, and it shows."""
+    x = np.linspace(0.0, 1.0, 5)
+    gx, gy, gz = np.meshgrid(x, x, x, indexing="ij")
+    mesh = tetvol.from_grid(0.2 + 0.6 * gx, np.diag([0.25, 0.25, 0.25, 1.0]), fields={"glow": gy})
+    visible = tetvol.TransferFunction([(0.0, 0.3, 0.6, 0.9, 1.0), (1.0, 0.9, 0.6, 0.3, 1.0)])
+    behind = np.eye(4)
+    behind[:3, 3] = [0.3, 0.4, -0.5]
+    camera = tetvol.Camera.perspective([0.5, 0.5, 3.5], [0.5, 0.5, 0.0], [0, 1, 0], 40)
+    alone = tetvol.Scene()
+    alone.add(mesh, tf=visible)
+    expected = render(alone, camera)
+    zero = [(0.0, 1, 1, 1, 0.0), (1.0, 1, 1, 1, 0.0), (1.2, 1, 1, 1, 5.0)]  # extinction only beyond the range
+    cases = [  # (tf points, isosurfaces, emission, invisible)
+        (zero, (), None, True),
+        ([(0.0, 1, 1, 1, 2.0), (0.1, 1, 1, 1, 0.0), (1.0, 1, 1, 1, 0.0)], (), None, True),  # held end: 0 over [0.2, 0.8]
+        ([(0.4, 1, 1, 1, 0.0), (0.5, 1, 1, 1, 3.0), (0.6, 1, 1, 1, 0.0)], (), None, False),  # an interior peak
+        ([(0.8, 1, 1, 1, 0.0), (0.8, 1, 1, 1, 2.0)], (), None, False),  # a jump at the range's end
+        (None, (tetvol.Isosurface(0.9, (1, 1, 1), 1.0),), None, True),
+        (None, (tetvol.Isosurface(0.5, (1, 1, 1), 1.0),), None, False),
+        (zero, (), tetvol.Emission("glow", [(0.0, 0, 0, 0), (1.5, 0, 0, 0), (2.0, 5, 5, 5)]), True),  # dark on [0, 1]
+        (zero, (), tetvol.Emission("glow", [(1.5, 5, 5, 5), (2.0, 0, 0, 0)]), False),  # held below 1.5: glows
+        (zero, (), tetvol.Emission("glow", [(0.0, 0, 0, 0), (0.5, 4, 2, 1), (1.0, 0, 0, 0)]), False),
+    ]
+    for points, isos, emission, invisible in cases:
+        scene = tetvol.Scene()
+        scene.add(mesh, tf=visible)
+        scene.add(mesh, tf=None if points is None else tetvol.TransferFunction(points), isosurfaces=isos,
+                  transform=behind, emission=emission)
+        result = render(scene, camera)
+        assert result.stats["invisible_volumes"] == int(invisible), (points, isos, emission)
+        assert np.array_equal(result.rgba, expected.rgba) == invisible, (points, isos)
+        if invisible:
+            assert np.array_equal(result.depth, expected.depth)
+
+
+@pytest.mark.parametrize("mode", ["exact", "preint"])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test14_volumes_one_behind_another_in_packets(mode, seed):
+    """Three to six volumes in a row along the view (random turns and media, isosurfaces, some rows
+    overlapping), so that most rays meet several one after another: those rays run each volume's
+    packet loop with the radiance carried, bit for bit the scalar scene tracer's image (simd=False),
+    and against the float64 reference."""
+    rng = np.random.default_rng(1400 + seed)
+    mesh = grid_mesh(4, smooth, lo=-1, hi=1)
+    tfs = [TF, tetvol.TransferFunction([(-1.0, 0.9, 0.2, 0.1, 0.8), (0.0, 0.3, 0.9, 0.4, 0.0), (1.0, 0.2, 0.3, 1.0, 1.5)])]
+    scene, volumes = tetvol.Scene(), []
+    for k in range(int(rng.integers(3, 7))):
+        m = random_affine(rng, (0.5, 0.8))
+        m[:3, 3] = [rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), -3.5 * k]  # a row along -z, boxes apart
+        tf = tfs[k % 2]
+        isos = ISOS[:1] if k % 3 == 0 else ()
+        scene.add(mesh, tf=tf, isosurfaces=isos, transform=m)
+        volumes.append(_reference_volume(tetvol.TetMesh(mesh.points, mesh.tets, mesh.point_data), m, tf, isos))
+    camera = tetvol.Camera.perspective([0.2, 0.1, 6.0], [0.0, 0.0, -5.0], [0, 1, 0], 30)
+    packets = render(scene, camera, size=(24, 20), mode=mode)
+    scalar = render(scene, camera, size=(24, 20), mode=mode, simd=False)
+    assert np.array_equal(packets.rgba, scalar.rgba) and np.array_equal(packets.depth, scalar.depth)
+    if packets.stats["simd"]:
+        assert packets.stats["packet_tet_steps"] > 0.5 * packets.stats["tet_steps"]
+    assert scalar.stats["packet_tet_steps"] == 0
+    rgba, depth = reference.render_reference_scene(volumes, camera.to_json(), 24, 20)
+    assert rgba[..., 3].max() > 0.5
+    assert np.abs(packets.rgba - rgba).max() < (5e-5 if mode == "exact" else 2e-4)
+    assert np.array_equal(np.isfinite(depth), np.isfinite(packets.depth))

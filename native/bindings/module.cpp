@@ -216,6 +216,7 @@ py::dict stats_dict(const FrameResult& r) {
     d["face_tests"] = stats.face_tests;
     d["nan_pixels"] = stats.nan_pixels;
     d["dropped_volumes"] = stats.dropped_volumes;
+    d["invisible_volumes"] = stats.invisible_volumes;
     d["tiles_done"] = stats.tiles_done;
     d["tiles_total"] = stats.tiles_total;
     d["cancelled"] = stats.cancelled;
@@ -226,6 +227,7 @@ py::dict stats_dict(const FrameResult& r) {
     d["field_seconds"] = r.field_seconds;
     d["threads"] = stats.threads;
     d["simd"] = stats.simd;
+    d["packet_tet_steps"] = stats.packet_tet_steps;
     d["volumes"] = r.volumes;
     d["num_tets"] = r.tets;
     d["bytes_per_tet"] = r.bytes_per_tet;

@@ -63,6 +63,7 @@ struct RayCounters {
     uint64_t face_tests = 0;
     uint64_t nan_pixels = 0;
     uint64_t dropped_volumes = 0;
+    uint64_t packet_steps = 0;  // ray steps the CPU packet tracer took (a packet step of k live lanes counts k)
     uint32_t max_steps = 0;
 };
 

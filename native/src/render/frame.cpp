@@ -225,6 +225,43 @@ double world_size(const SceneVolume& v, int32_t index, const CameraView& camera)
     return size;
 }
 
+// The value of channel c of a piecewise-linear function of control points
+// (value, four channels) at x, held beyond its ends.
+double control_channel_at(const std::vector<double>& p, int c, double x) {
+    const size_t n = p.size() / 5;
+    if (x <= p[0]) return p[c];
+    if (x >= p[5 * (n - 1)]) return p[5 * (n - 1) + c];
+    size_t j = 1;
+    while (p[5 * j] <= x) ++j;  // p[5 (j - 1)] <= x < p[5 j]
+    const double* a = &p[5 * (j - 1)];
+    const double* b = &p[5 * j];
+    return a[c] + (x - a[0]) / (b[0] - a[0]) * (b[c] - a[c]);
+}
+
+// The largest value of channel c over [lo, hi]: at the ends or at a control point between (at a
+// jump, both of its sides).
+double largest_over(const TransferFunction& f, int c, double lo, double hi) {
+    const std::vector<double>& p = f.points();
+    double m = std::max(control_channel_at(p, c, lo), control_channel_at(p, c, hi));
+    for (size_t k = 0; k < p.size(); k += 5)
+        if (p[k] >= lo && p[k] <= hi) m = std::max(m, p[k + c]);
+    return m;
+}
+
+// Whether a medium whose field spans [lo, hi] can change a pixel: extinction somewhere in that
+// range, or an isosurface of some opacity in it. (Emission is asked apart: its field is another.)
+bool absorbs_or_has_surfaces(const TransferFunction& tf, const Isosurfaces& iso, double lo, double hi) {
+    if (!tf.empty() && largest_over(tf, 4, lo, hi) > 0.0) return true;
+    for (int32_t k = 0; k < iso.size(); ++k)
+        if (iso.values()[k] >= lo && iso.values()[k] <= hi && iso.color_opacity()[k].w > 0.0f) return true;
+    return false;
+}
+
+bool emits_over(const TransferFunction& radiance, double lo, double hi) {
+    return !radiance.empty() && (largest_over(radiance, 1, lo, hi) > 0.0 || largest_over(radiance, 2, lo, hi) > 0.0 ||
+                                 largest_over(radiance, 3, lo, hi) > 0.0);
+}
+
 Backend choose_backend(Backend requested) {
     if (requested == Backend::Cpu) return Backend::Cpu;
     const CudaStatus status = cuda_status();
@@ -346,6 +383,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     std::set<const PreparedMesh*> distinct;
     double bytes = 0.0;
     plan.volumes.reserve(static_cast<size_t>(n));
+    int32_t shown = 0;  // media kept so far, moved to the front of `media`
     // The last field looked up: instances of one volume come one after another.
     struct {
         const PreparedMesh* mesh = nullptr;
@@ -369,6 +407,20 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         const PreparedField& field = *last.field;
         result.field_seconds += built;
         const double size = world_size(v, static_cast<int32_t>(media[i].volume - scene.volumes().data()), camera);
+        // Media that cannot show (no extinction, surface or light over their fields' ranges) are left out here,
+        // not walked by every ray that meets their box.
+        if (!absorbs_or_has_surfaces(v.tf, media[i].isosurfaces, field.min_value, field.max_value)) {
+            bool emits = false;
+            if (!v.emission.radiance.empty()) {
+                const PreparedField& g = mesh.field(v.emission.field, threads, false, &built);
+                result.field_seconds += built;
+                emits = emits_over(v.emission.radiance, g.min_value, g.max_value);
+            }
+            if (!emits) {
+                ++result.stats.invisible_volumes;
+                continue;
+            }
+        }
         const ShadingTables& media_tables = tables.get(v.tf, media[i].isosurfaces, field.value_offset,
                                                        field.value_scale, volume_extinction_cap(size), media[i].count);
         const ShadingTables* emission_tables = nullptr;
@@ -422,18 +474,21 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
             }
         }
         plan.volumes.push_back(iv);
+        media[shown++] = media[i];
     }
+    media.resize(shown);
     result.volumes = scene.size();
     result.bytes_per_tet = result.tets > 0 ? bytes / static_cast<double>(result.tets) : 0.0;
     plan.screen = screen_bounds(plan.volumes, camera);
     const double setup_seconds = seconds_since(setup_start);
 
     const bool eye_inside = result.stats.eye_inside;
+    const int64_t invisible = result.stats.invisible_volumes;
     if (result.backend == Backend::Cuda) {
-        std::vector<const DeviceMesh*> device(static_cast<size_t>(n));
+        std::vector<const DeviceMesh*> device(media.size());
         size_t device_bytes = 0;
         std::set<const DeviceMesh*> counted;
-        for (int32_t i = 0; i < n; ++i) {
+        for (size_t i = 0; i < media.size(); ++i) {
             const SceneVolume& v = *media[i].volume;
             double seconds = 0.0;
             size_t b = 0;
@@ -448,6 +503,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         result.stats = render_cpu(plan);
     }
     result.stats.eye_inside = eye_inside;
+    result.stats.invisible_volumes = invisible;
     result.stats.setup_seconds += setup_seconds - result.field_seconds;
     return result;
 }

@@ -98,6 +98,7 @@ struct Packet {
     I steps, degenerate;
     M active;
     int64_t pixel[W];
+    int32_t position[W];  // the lane's sample's place in its TileSamples (for its carry)
     RayTracer<Mode> ray[W];
 
     // Loads lane k from its scalar tracer ray[k].
@@ -368,10 +369,8 @@ void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileS
     // Idle lanes still run the step's loads: give them a valid tet.
     std::memset(static_cast<void*>(pk.walks), 0, sizeof(pk.walks));
     pk.active = typename L::F(0.0f) != typename L::F(0.0f);
-    auto write = [&](int64_t pixel, const RayTracer<Mode>& tracer) {
-        PixelOut out;
-        tracer.finish(out, counters);
-        write_sample(plan, pixel, out, tracer.integ.dir);
+    auto write = [&](int k, int64_t pixel, const RayTracer<Mode>& tracer) {
+        finish_sample(plan, rays, pk.position[k], pixel, tracer, tracer.integ.dir, counters);
     };
     // Runs lane k's ray in its scalar tracer until it is in stride (then it
     // joins the packet) or done. Tracers stay in place: a copy of one is a
@@ -384,7 +383,7 @@ void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileS
             pk.insert(k, pixel);
             return true;
         }
-        write(pixel, tracer);
+        write(k, pixel, tracer);
         return false;
     };
     auto fill = [&](int k) {
@@ -393,19 +392,23 @@ void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileS
         while (rays.next_ray(pixel, origin, dir)) {
             pk.ray[k].begin(view, params, cam.projection, volume.frame.ray(origin, dir), to_float(dir), cam.near_dist,
                             cam.far_dist, rays.hint);
+            pk.position[k] = rays.position();
+            carry_in(rays, pk.position[k], pk.ray[k]);
             if (settle(k, pixel)) return;
         }
     };
     for (int k = 0; k < W; ++k) fill(k);
     while (any(pk.active)) {
+        const int live = __builtin_popcount(bits(pk.active));
         const StepOutcome<L> out = packet_step<L, Mode>(pk, view, params);
+        counters.packet_steps += static_cast<uint64_t>(live - __builtin_popcount(bits(out.handover)));  // lanes that stepped
         int finished = bits(out.finished);
         while (finished) {
             const int k = __builtin_ctz(finished);
             finished &= finished - 1;
             RayTracer<Mode>& tracer = pk.extract(k);
             tracer.active = false;
-            write(pk.pixel[k], tracer);
+            write(k, pk.pixel[k], tracer);
             fill(k);
         }
         int handover = bits(out.handover | out.reenter);

@@ -31,11 +31,15 @@ void render_volume_scalar(const FramePlan& plan, const InstanceView& v, TileSamp
     int64_t pixel;
     Vec3d origin, dir;
     while (samples.next_ray(pixel, origin, dir)) {
-        PixelOut out;
         const Vec3f view_dir = to_float(dir);
-        trace_ray<Mode>(v.mesh, v.params, cam.projection, v.frame.ray(origin, dir), view_dir, cam.near_dist,
-                        cam.far_dist, out, counters, samples.hint);
-        write_sample(plan, pixel, out, view_dir);
+        RayTracer<Mode> tracer;
+        const bool go = tracer.begin(v.mesh, v.params, cam.projection, v.frame.ray(origin, dir), view_dir,
+                                     cam.near_dist, cam.far_dist, samples.hint);
+        carry_in(samples, samples.position(), tracer);
+        if (go)
+            while (tracer.active && tracer.step()) {
+            }
+        finish_sample(plan, samples, samples.position(), pixel, tracer, view_dir, counters);
     }
 }
 
@@ -114,8 +118,22 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
     }
     std::vector<RayHint> hints(static_cast<size_t>(nc));
     std::vector<std::pair<int32_t, int32_t>> alone;  // (candidate, sample index in the tile)
-    std::vector<int32_t> met, met_volumes;
+    struct Met {
+        double lo, hi;
+        int32_t c;  // position in `candidates`
+    };
+    std::vector<Met> met, by_depth;
+    std::vector<int32_t> met_volumes;
     std::vector<RayHint> met_hints;
+    // Rays that meet several volumes none of whose boxes overlap along them: a sequence of volumes in
+    // depth order (positions in `candidates`, order[first, first + count)), traced one volume at a time
+    // in that volume's loops (its packets) with the radiance carried between, as the scene tracer
+    // would trace them one after another, but in lanes.
+    struct Sequence {
+        int32_t index, first, count;
+    };
+    std::vector<Sequence> sequences;
+    std::vector<int32_t> order;
     TileSamples all(plan, tile);
     const int32_t n = plan.film.samples_per_axis;
     int64_t pixel;
@@ -138,26 +156,38 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
             double lo, hi;
             if (volume_interval(plan.volumes[candidates[c]], cam.projection, origin, dir, cam.near_dist, cam.far_dist,
                                 lo, hi))
-                met.push_back(c);
+                met.push_back(Met{lo, hi, c});
         }
         if (met.size() == 1) {
-            alone.emplace_back(met[0], index);
-        } else if (met.size() > 1) {
-            // The scene tracer over the volumes met, with their hints (carried between rays).
-            met_volumes.clear();
-            met_hints.clear();
-            for (int32_t c : met) {
-                met_volumes.push_back(candidates[c]);
-                met_hints.push_back(hints[c]);
-            }
-            PixelOut out;
-            trace_scene_ray<Mode>(plan.volumes.data(), met_volumes.data(), static_cast<int32_t>(met.size()),
-                                  cam.projection, origin, dir, cam.near_dist, cam.far_dist, out, counters,
-                                  met_hints.data());
-            for (size_t k = 0; k < met.size(); ++k) hints[met[k]] = met_hints[k];
-            write_sample(plan, pixel, out, to_float(dir));
+            alone.emplace_back(met[0].c, index);
+            continue;
         }
+        if (met.empty()) continue;
+        // Disjoint along the ray (each box ends before the next begins: the scene tracer's clusters of one),
+        // and no more than the scene tracer walks: a sequence.
+        by_depth.assign(met.begin(), met.end());
+        std::stable_sort(by_depth.begin(), by_depth.end(), [](const Met& x, const Met& y) { return x.lo < y.lo; });
+        bool disjoint = by_depth.size() <= static_cast<size_t>(kMaxRayVolumes);
+        for (size_t k = 1; k < by_depth.size() && disjoint; ++k) disjoint = by_depth[k - 1].hi < by_depth[k].lo;
+        if (disjoint) {
+            sequences.push_back(Sequence{index, static_cast<int32_t>(order.size()), static_cast<int32_t>(met.size())});
+            for (const Met& m : by_depth) order.push_back(m.c);
+            continue;
+        }
+        // The scene tracer over the volumes met, with their hints (carried between rays).
+        met_volumes.clear();
+        met_hints.clear();
+        for (const Met& m : met) {
+            met_volumes.push_back(candidates[m.c]);
+            met_hints.push_back(hints[m.c]);
+        }
+        PixelOut out;
+        trace_scene_ray<Mode>(plan.volumes.data(), met_volumes.data(), static_cast<int32_t>(met.size()), cam.projection,
+                              origin, dir, cam.near_dist, cam.far_dist, out, counters, met_hints.data());
+        for (size_t k = 0; k < met.size(); ++k) hints[met[k].c] = met_hints[k];
+        write_sample(plan, pixel, out, to_float(dir));
     }
+    // Rays that meet one volume, per volume.
     std::sort(alone.begin(), alone.end());
     std::vector<int32_t> samples_of;
     for (size_t i = 0; i < alone.size();) {
@@ -167,6 +197,37 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
         if (plan.cancelled()) return false;
         TileSamples samples(plan, tile, samples_of.data(), static_cast<int32_t>(samples_of.size()));
         render_volume(plan, plan.volumes[candidates[c]], samples, packets, counters);
+    }
+    // The sequences, a depth at a time: the k-th volume of every sequence that has one, per volume.
+    std::vector<RayCarry> carried(sequences.size());
+    std::vector<std::pair<int32_t, int32_t>> at_depth;  // (candidate, sequence)
+    std::vector<RayCarry> carry_of;
+    std::vector<uint8_t> last_of;
+    for (int32_t k = 0;; ++k) {
+        at_depth.clear();
+        for (int32_t q = 0; q < static_cast<int32_t>(sequences.size()); ++q)
+            if (k < sequences[q].count) at_depth.emplace_back(order[sequences[q].first + k], q);
+        if (at_depth.empty()) break;
+        std::sort(at_depth.begin(), at_depth.end());  // by volume, then in sample order (sequences are)
+        for (size_t i = 0; i < at_depth.size();) {
+            const int32_t c = at_depth[i].first;
+            const size_t run = i;
+            samples_of.clear();
+            carry_of.clear();
+            last_of.clear();
+            for (; i < at_depth.size() && at_depth[i].first == c; ++i) {
+                const Sequence& q = sequences[at_depth[i].second];
+                samples_of.push_back(q.index);
+                carry_of.push_back(carried[at_depth[i].second]);
+                last_of.push_back(k + 1 == q.count);
+            }
+            if (plan.cancelled()) return false;
+            TileSamples samples(plan, tile, samples_of.data(), static_cast<int32_t>(samples_of.size()));
+            samples.carry = carry_of.data();
+            samples.last = last_of.data();
+            render_volume(plan, plan.volumes[candidates[c]], samples, packets, counters);
+            for (size_t j = run; j < i; ++j) carried[at_depth[j].second] = carry_of[j - run];
+        }
     }
     return true;
 }
@@ -266,7 +327,6 @@ FrameStats render_cpu(FramePlan& plan) {
     bool packets = plan.simd && packet_tracer_available();
     for (const InstanceView& v : plan.volumes)
         packets = packets && v.mesh.num_tets < (1 << 28) && v.mesh.num_verts < (1 << 29);
-    stats.simd = packets;
 
     const int ts = plan.tile_size > 0 ? plan.tile_size : kDefaultTileSize;
     const int tiles_x = (cam.width + ts - 1) / ts;
@@ -384,6 +444,7 @@ FrameStats render_cpu(FramePlan& plan) {
 
     stats.tiles_done = tiles_done;
     stats.cancelled = cancel.load() && tiles_done < tiles_total;
+    uint64_t packet_steps = 0;
     for (const RayCounters& c : counters) {
         stats.tet_steps += static_cast<int64_t>(c.steps);
         stats.reentries += static_cast<int64_t>(c.reentries);
@@ -392,8 +453,11 @@ FrameStats render_cpu(FramePlan& plan) {
         stats.face_tests += static_cast<int64_t>(c.face_tests);
         stats.nan_pixels += static_cast<int64_t>(c.nan_pixels);
         stats.dropped_volumes += static_cast<int64_t>(c.dropped_volumes);
+        packet_steps += c.packet_steps;
         stats.max_steps_per_ray = std::max<int64_t>(stats.max_steps_per_ray, c.max_steps);
     }
+    stats.simd = packet_steps > 0;  // what ran, not what could have
+    stats.packet_tet_steps = static_cast<int64_t>(packet_steps);
     if (failure) std::rethrow_exception(failure);
     if (poll_failure) std::rethrow_exception(poll_failure);
     return stats;

@@ -38,6 +38,9 @@ struct FrameStats {
     int64_t face_tests = 0;
     int64_t nan_pixels = 0;
     int64_t dropped_volumes = 0;  // volumes left out of a ray that met too many (kernels/scene_ray.h)
+    // Volumes that cannot show (no extinction, isosurface or light over their fields' ranges), left out
+    // when the frame was planned (render/frame.cpp).
+    int64_t invisible_volumes = 0;
     int64_t tiles_done = 0;
     int64_t tiles_total = 0;
     bool cancelled = false;
@@ -46,7 +49,8 @@ struct FrameStats {
     double setup_seconds = 0.0;   // eye location, psi table, screen bounds, uploads
     double kernel_seconds = 0.0;  // device time of the kernels (CUDA backend; events around them)
     int threads = 0;
-    bool simd = false;  // the eight-wide CPU step ran
+    bool simd = false;  // the eight-wide CPU step ran (at least one packet step)
+    int64_t packet_tet_steps = 0;  // of tet_steps, those taken in packets
 };
 
 // Square tiles of 64 pixels: on the 1M-tet benchmark frame (512^2, two
@@ -80,6 +84,14 @@ struct FramePlan {
     bool cancelled() const { return cancel && cancel->load(std::memory_order_relaxed); }
 };
 
+// What a ray carries from one volume to the next when it meets several one
+// after another (render/renderer.cpp): the radiance composited so far and its
+// first hit's depth.
+struct RayCarry {
+    Radiance acc;
+    float depth = INFINITY;
+};
+
 // The samples of one tile that one loop traces, in row order of the tile's
 // sample grid (kernels/film.h): all of them, or those listed. The entry hint
 // carries from ray to ray and from row to row (kernels/render_ray.h).
@@ -88,10 +100,18 @@ struct TileSamples {
     const TileRect& tile;
     const int32_t* list;  // sample indices within the tile, or nullptr: all
     int32_t count;
+    // With a list: per listed sample, the radiance its ray carries in, and whether this volume is its
+    // last (then the film gets it; else its carry is updated for the next volume). nullptr: rays start
+    // fresh and end in the film.
+    RayCarry* carry = nullptr;
+    const uint8_t* last = nullptr;
     RayHint hint;
     int32_t next = 0;
     int32_t sx = 0, sy = 0;  // the current sample, in the frame's sample grid
     int64_t row = -1;
+
+    // The place in the list of the sample next_ray gave last.
+    int32_t position() const { return next - 1; }
 
     TileSamples(const FramePlan& p, const TileRect& t, const int32_t* indices = nullptr, int32_t n = -1);
 
@@ -124,6 +144,30 @@ struct TileSamples {
 inline void write_sample(const FramePlan& plan, int64_t pixel, const PixelOut& out, const Vec3f& dir) {
     film_add(plan.film, plan.rgba + 4 * pixel, plan.depth ? plan.depth + pixel : nullptr, out.rgba,
              film_depth(plan.camera, plan.film, out.depth, dir));
+}
+
+// A tracer just begun takes on what its ray carries in from the volumes before
+// (as the scene tracer does): a ray already opaque enough takes no step.
+template <IntegrationMode Mode>
+inline void carry_in(const TileSamples& samples, int32_t position, RayTracer<Mode>& tracer) {
+    if (!samples.carry) return;
+    tracer.integ.acc = samples.carry[position].acc;
+    tracer.integ.depth = samples.carry[position].depth;
+    if (tracer.integ.opaque_enough()) tracer.active = false;
+}
+
+// A sample whose ray is done with this volume: to the film, or into its carry when a volume follows.
+template <IntegrationMode Mode>
+inline void finish_sample(const FramePlan& plan, const TileSamples& samples, int32_t position, int64_t pixel,
+                          const RayTracer<Mode>& tracer, const Vec3f& dir, RayCounters& counters) {
+    if (samples.carry && !samples.last[position]) {
+        tracer.count(counters);
+        samples.carry[position] = RayCarry{tracer.integ.acc, tracer.integ.depth};
+        return;
+    }
+    PixelOut out;
+    tracer.finish(out, counters);
+    write_sample(plan, pixel, out, dir);
 }
 
 // The pixels of every volume's screen bounds (conservative: the whole image
