@@ -122,10 +122,15 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
         lights = tuple(tetvol.DirectionalLight(tuple(d), color, strength)
                        for d, color, strength in scene_volumes.sun_lights(depsgraph))
     shading = tetvol.Shading(settings.ambient, settings.diffuse, settings.specular, settings.shininess, lights)
-    arguments = dict(mode=settings.mode.lower(), backend=settings.backend.lower(), threads=settings.threads,
-                     shading=shading,
-                     early_termination=settings.early_termination if settings.use_early_termination else None)
     notes = []
+    backend = settings.backend.lower()
+    if backend == "cuda":
+        available, reason = native.cuda_status()
+        if not available:  # a .blend saved where a GPU was: render anyway, and say so
+            notes.append(f"backend CUDA cannot run here ({reason}): rendering on the CPU")
+            backend = "cpu"
+    arguments = dict(mode=settings.mode.lower(), backend=backend, threads=settings.threads, shading=shading,
+                     early_termination=settings.early_termination if settings.use_early_termination else None)
     others = scene_volumes.unrendered_objects(depsgraph)
     if others:
         listed = ", ".join(repr(name) for name in others[:5]) + (f" and {len(others) - 5} more" if len(others) > 5 else "")
@@ -194,14 +199,23 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
         raise conversion.ConversionError("every volume is empty under the current transfer function and "
                                          "isosurfaces")
     distinct = volumes.meshes
+    # Instances of one volume share its conversion: counted once, as one row with their number.
+    by_mesh = {}
+    for c in conversions:
+        row = by_mesh.setdefault(id(c.mesh), [c.label.split(" (instance ", 1)[0], 0, True, 0.0, c.mesh.num_tets,
+                                              c.voxels])
+        row[1] += 1
+        row[2] = row[2] and c.cached
+        row[3] += 0.0 if c.cached else c.seconds
     stats = {
-        "voxels": sum(c.voxels for c in conversions),
+        "voxels": sum(row[5] for row in by_mesh.values()),
         "tets": sum(m.num_tets for m in distinct),
         "megabytes": sum(m.num_tets * m.bytes_per_tet for m in distinct) / 1e6,
         "read_seconds": read_seconds,
         "convert_seconds": sum(c.seconds for c in conversions if not c.cached),
         "converted": any(not c.cached for c in conversions),
-        "objects": [(c.label, c.cached, c.seconds, c.mesh.num_tets) for c in conversions],
+        # (label, instances, cached, seconds converting, tets) per distinct conversion
+        "objects": [tuple(row[:5]) for row in by_mesh.values()],
         "range": (low, high),
         "tf_points": len(tf) if tf is not None else 0,
         "warnings": list(inputs.warnings),
@@ -284,9 +298,10 @@ def render(frame: PreparedFrame, on_tile=None, progress=None, cancel=None):
 def summary(stats: dict, render_stats: dict | None = None) -> str:
     """One line for the panel and the render stats: per volume object, converted or cached."""
     parts = []
-    for label, cached, seconds, tets in stats.get("objects", ()):
-        name = label.split(",")[0].removeprefix("object ")
-        parts.append(f"{name}: " + ("cached" if cached else f"converted in {seconds:.2f} s") + f" ({tets:,} tets)")
+    for label, instances, cached, seconds, tets in stats.get("objects", ()):
+        name = label.removeprefix("object ")
+        parts.append(f"{name}: " + ("cached" if cached else f"converted in {seconds:.2f} s") + f" ({tets:,} tets"
+                     + (f", {instances} instances" if instances > 1 else "") + ")")
     text = "; ".join(parts) + "; " if parts else ""
     if parts:
         text += f"{stats['voxels']:,} active voxels, "

@@ -16,7 +16,7 @@ from bl_operators.presets import AddPresetBase
 from bl_ui.utils import PresetPanel
 from bpy.props import StringProperty
 
-from . import frame, tf_nodes
+from . import frame, scene_volumes, tf_nodes
 from .logic import presets as preset_logic
 
 PRESET_SUBDIR = "tetvol/render"
@@ -58,6 +58,10 @@ def apply_data(settings, data: dict, data_range: tuple, volumes=()) -> None:
     settings.isosurface_index = 0
     emission = data.get("emission")
     if emission is None:
+        # A preset without light turns the volumes' light off, so that switching from Fire to a smoke
+        # preset does not leave the flame glowing.
+        for volume in volumes:
+            volume.tetvol.emission_grid = ""
         return
     for volume in volumes:
         volume.grids.load()
@@ -69,15 +73,6 @@ def apply_data(settings, data: dict, data_range: tuple, volumes=()) -> None:
         v.blackbody_intensity, v.temperature, v.blackbody_tint = (emission["intensity"], emission["temperature"],
                                                                   emission["tint"])
         v.emission_color, v.emission_strength = emission["color"], emission["strength"]
-
-
-def scene_volumes_data(scene) -> list:
-    """The Volume data of the scene's Volume objects, each once."""
-    seen = {}
-    for obj in scene.objects:
-        if obj.type == "VOLUME" and obj.data is not None:
-            seen[obj.data.name] = obj.data
-    return list(seen.values())
 
 
 def current_range(context) -> tuple:
@@ -114,7 +109,7 @@ class TETVOL_OT_preset_apply_data(bpy.types.Operator):
     def execute(self, context):
         try:
             apply_data(context.scene.tetvol, json.loads(self.data), current_range(context),
-                       scene_volumes_data(context.scene))
+                       scene_volumes.volume_data(context.scene))
         except (ValueError, KeyError, TypeError) as error:
             self.report({"ERROR"}, f"TetVol preset: {error}")
             return {"CANCELLED"}

@@ -157,6 +157,15 @@ def emission_settings(volume, available, label) -> conversion.EmissionSettings |
                                        tuple(s.blackbody_tint), tuple(s.emission_color), s.emission_strength, ramp)
 
 
+def volume_data(scene) -> list:
+    """The Volume data of the scene's Volume objects, each once."""
+    seen = {}
+    for obj in scene.objects:
+        if obj.type == "VOLUME" and obj.data is not None:
+            seen[obj.data.name] = obj.data
+    return list(seen.values())
+
+
 def volume_sources(depsgraph) -> list:
     vdb = None
     sources = []

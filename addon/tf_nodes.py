@@ -164,6 +164,16 @@ def emission_ramp(volume_settings):
     return tree.nodes.get(EMISSION_RAMP_NODE) if tree is not None else None
 
 
+def emission_state(volume_settings) -> tuple:
+    """Everything a Volume's emission ramp holds, hashable (its edits reach no depsgraph update)."""
+    node = emission_ramp(volume_settings)
+    if node is None:
+        return ()
+    cr = node.color_ramp
+    return (cr.interpolation, cr.color_mode, cr.hue_interpolation,
+            tuple((e.position, tuple(e.color)) for e in cr.elements))
+
+
 def unit_emission_points(volume_settings) -> tuple:
     """The emission ramp as (u, r, g, b) points over u in [0, 1], fitted within the transfer function's
     tolerance (main thread: it evaluates Blender's ramp); empty without a ramp."""

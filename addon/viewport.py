@@ -22,7 +22,7 @@ import weakref
 
 import numpy as np
 
-from . import frame, native, tf_nodes
+from . import frame, native, scene_volumes, tf_nodes
 from .logic import camera as camera_logic
 
 #: Sessions alive, closed when the add-on is disabled.
@@ -46,8 +46,13 @@ def viewport_camera(context) -> tuple:
     return arguments, width, height
 
 
-def _transfer_key(settings) -> tuple:
-    return tf_nodes.state(settings), float(settings.extinction_scale)
+def _transfer_key(scene) -> tuple:
+    """What the image depends on that sends no depsgraph update: the transfer function's ramp and
+    curve, and the emission ramps of the scene's volumes."""
+    settings = scene.tetvol
+    emission = tuple((volume.name, tf_nodes.emission_state(volume.tetvol))
+                     for volume in scene_volumes.volume_data(scene) if volume.tetvol.emission_grid)
+    return tf_nodes.state(settings), float(settings.extinction_scale), emission
 
 
 def pixel_size(settings, preferences) -> int:
@@ -86,14 +91,14 @@ class ViewportSession:
 
     def draw(self, engine, context, depsgraph):
         """``view_draw``: restart on a new view or transfer function, draw the newest image."""
-        settings = _scene(context, depsgraph).tetvol
+        scene = _scene(context, depsgraph)
         try:
             view = viewport_camera(context)
         except camera_logic.CameraError as error:
             self._set_error(f"TetVol: {error}")
             view = None
         if view is not None:
-            if self._inputs is None or _transfer_key(settings) != self._transfer:
+            if self._inputs is None or _transfer_key(scene) != self._transfer:
                 self._read(context, depsgraph, view)
             elif (repr(view[0]), view[1], view[2]) != (repr(self._inputs.camera_arguments), self._inputs.width,
                                                        self._inputs.height):
@@ -121,10 +126,10 @@ class ViewportSession:
             inputs = dataclasses.replace(frame.read(depsgraph, scene, width, height, camera_arguments=arguments),
                                          pixel_size=pixel_size(scene.tetvol, bpy.context.preferences))
         except (ValueError, OSError, native.NativeUnavailable) as error:
-            self._transfer = _transfer_key(scene.tetvol)
+            self._transfer = _transfer_key(scene)
             self._set_error(f"TetVol: {error}")
             return
-        self._transfer = _transfer_key(scene.tetvol)
+        self._transfer = _transfer_key(scene)
         self._submit(inputs)
 
     def _set_error(self, message):
@@ -166,6 +171,9 @@ class ViewportSession:
             return
         plan = progressive.passes(inputs.width, inputs.height, inputs.samples, pixel_size=inputs.pixel_size)
         summary = frame.summary(prepared.stats)
+        warnings = prepared.stats.get("warnings", ())
+        if warnings:  # what F12 reports as warnings, here in the header
+            summary += "; " + "; ".join(warnings)
 
         def publish(step, result):
             with self._lock:
@@ -178,8 +186,16 @@ class ViewportSession:
                     f"refining ({step.width}x{step.height}{f', {step.samples} samples' if step.samples > 1 else ''})")
 
         status(f"TetVol: {summary}; rendering")
-        progressive.render_progressively(prepared.scene, lambda step: prepared.camera, plan, publish, cancelled,
-                                         background=prepared.background, **prepared.render_arguments)
+        try:
+            progressive.render_progressively(prepared.scene, lambda step: prepared.camera, plan, publish, cancelled,
+                                             background=prepared.background, **prepared.render_arguments)
+        except tetvol.errors.CancelledError:
+            return
+        except (ValueError, OSError, RuntimeError, tetvol.errors.TetvolError) as error:
+            # A render that cannot run (a backend, memory): said in the header, not "rendering" forever.
+            with self._lock:
+                if generation == self._generation:
+                    self._error = f"TetVol: {error}"
 
     # --- drawing ----------------------------------------------------------------------------------
 

@@ -29,7 +29,7 @@ def isovalue(entry: dict, low: float, high: float) -> float:
 
 
 #: The emission a preset may carry: set on every rendered Volume that has one of ``grids`` (the first
-#: it has), left alone on the others; a preset without it leaves every volume's emission as it is.
+#: it has), left alone on the others; a preset without it turns every volume's emission off.
 EMISSION_NUMBERS = ("intensity", "temperature", "strength")
 EMISSION_COLOURS = ("tint", "color")
 

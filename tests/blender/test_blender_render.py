@@ -540,6 +540,16 @@ def test_instances_share_one_conversion_and_hidden_objects_stay_out(scene, addon
     render_exr(scene, tmp_path / "a.exr")
     assert "converted" in addon.frame.LAST_STATS[scene.name]
     assert len(addon.logic.conversion.CACHE) == 1   # both instances show one conversion
+    # The stats: one readable row for both, their voxels counted once (as many as one instance shows).
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 16, 12)
+    (label, instances, cached, seconds, tets), = prepared.stats["objects"]
+    assert (label, instances, tets) == ("object 'blob'", 2, prepared.stats["tets"])
+    summary = addon.frame.summary(prepared.stats)
+    assert summary.startswith("'blob': cached (") and "2 instances)" in summary and "(instance" not in summary
+    bpy.data.objects["Instance 3.0"].hide_render = True
+    one = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 16, 12).stats
+    assert one["voxels"] == prepared.stats["voxels"] > 0 and one["objects"][0][1] == 1
+    bpy.data.objects["Instance 3.0"].hide_render = False
     render_exr(scene, tmp_path / "b.exr")
     assert "conversion cached" in addon.frame.LAST_STATS[scene.name]
     # hidden from renders: the Render to Image operator (viewport depsgraph) leaves it out too
@@ -569,7 +579,8 @@ def test_volume_duplicated_in_place_is_twice_as_dense(scene, addon, vdb, tmp_pat
         assert np.abs(double - single).max() < 1e-5
         assert len(addon.logic.conversion.CACHE) == 1
         stats = addon.frame.LAST_STATS[scene.name]
-        assert stats.count("': cached") == 2 and "converted in" not in stats   # per object
+        # one row for the conversion both show, with their number
+        assert stats.count("': cached") == 1 and "2 instances" in stats and "converted in" not in stats
         scene.collection.objects.unlink(copy)
 
 
@@ -846,3 +857,19 @@ def test_sun_mode_lights_as_tetvol_does_with_the_scenes_suns(scene, tetvol, vdb,
     assert (expected[..., 3] > 0.99).mean() > 0.1
     assert np.abs(expected - headlight).max() > 0.05     # the suns, not a headlight, light it
     assert np.abs(image - expected).max() < 1e-5
+
+
+def test_a_saved_cuda_backend_falls_back_to_the_cpu(scene, addon, vdb, tmp_path):
+    """A .blend saved with the CUDA backend on a machine without one renders on the CPU, with a
+    warning that says so (F12 and the viewport read the same frame)."""
+    available, _ = addon.native.cuda_status()
+    if available:
+        pytest.skip("this machine runs CUDA: nothing to fall back from")
+    smoke_box(vdb, tmp_path)
+    add_camera(scene, (0.45, -3.0, 0.6), (0.45, 0.45, 0.45), lens=40.0)
+    cpu = render_exr(scene, tmp_path / "cpu.exr")
+    scene.tetvol.backend = "CUDA"
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 16, 12)
+    assert prepared.render_arguments["backend"] == "cpu"
+    assert any("backend CUDA cannot run here" in w and "CPU" in w for w in prepared.stats["warnings"])
+    assert np.array_equal(render_exr(scene, tmp_path / "cuda.exr"), cpu)

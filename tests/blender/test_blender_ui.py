@@ -313,7 +313,8 @@ def test_volume_panel_draws_the_emission_settings(scene, addon):
 
 def test_fire_presets_light_the_flame_grid_and_others_leave_it(scene, addon, vdb, tmp_path):
     """Fire sets every scene volume that has a flame (or temperature, heat) grid to glow as a
-    blackbody; a volume without one is left alone, and a preset without emission changes nothing."""
+    blackbody; a volume without one is left alone, and a preset without emission turns the glow off
+    (switching from Fire to a smoke preset left the flame glowing), keeping its settings."""
     fire = import_volume(write_fire_vdb(vdb, tmp_path / "fire.vdb"))
     smoke = import_volume(write_vdb(vdb, tmp_path / "smoke.vdb", np.full((4, 4, 4), 0.5, np.float32)))
 
@@ -327,7 +328,7 @@ def test_fire_presets_light_the_flame_grid_and_others_leave_it(scene, addon, vdb
     assert smoke.data.tetvol.emission_grid == ""
     f.temperature = 1234.0
     apply("Thin Smoke")
-    assert (f.emission_grid, f.temperature) == ("flame", 1234.0)
+    assert (f.emission_grid, f.temperature) == ("", 1234.0)
     apply("Explosion")
     assert f.temperature == 2500.0
     # a user preset saved with the fire volume active keeps its emission

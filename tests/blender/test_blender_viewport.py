@@ -268,3 +268,69 @@ def test_a_dropped_session_ends_its_thread(scene, addon):
     assert not runner._thread.is_alive()
     assert not [t for t in threading.enumerate() if t.name == "tetvol-viewport" and t.is_alive()
                 and t is runner._thread]
+
+
+def _session_on(scene, addon, cam, width=64, height=48):
+    session = addon.viewport.ViewportSession()
+    drawn = []
+    session._draw_image = lambda engine, sc, region, image: drawn.append(image)
+    return session, drawn, FakeEngine(), _camera_view(cam, width, height)
+
+
+def test_session_shows_render_errors_and_the_frame_warnings_in_the_header(scene, addon, vdb, tmp_path, monkeypatch):
+    """A render that fails (a backend, memory) is said in the header, not 'rendering' forever; the
+    frame's warnings (here: the CUDA backend saved where there is none) are shown there too."""
+    from tetvol import errors, progressive
+    n = 8
+    import_volume(write_vdb(vdb, tmp_path / "box.vdb", np.full((n, n, n), 0.5, np.float32), voxel_size=0.1))
+    cam = add_camera(scene, (0.35, -3.0, 0.35), (0.35, 0.35, 0.35))
+
+    def failing(*args, **kwargs):
+        raise errors.BackendUnavailableError("the device went away")
+
+    monkeypatch.setattr(progressive, "render_progressively", failing)
+    session, drawn, engine, context = _session_on(scene, addon, cam)
+    try:
+        session.update(context, bpy.context.evaluated_depsgraph_get())
+        start = time.perf_counter()
+        while not session._runner.idle and time.perf_counter() - start < 30:
+            time.sleep(0.01)
+        session.draw(engine, context, bpy.context.evaluated_depsgraph_get())
+        assert engine.stats[-1] == "TetVol: the device went away"
+    finally:
+        session.close()
+    monkeypatch.undo()
+    if addon.native.cuda_status()[0]:
+        return
+    scene.tetvol.backend = "CUDA"
+    session, drawn, engine, context = _session_on(scene, addon, cam)
+    try:
+        session.update(context, bpy.context.evaluated_depsgraph_get())
+        _run(session, engine, context, drawn)
+        assert "backend CUDA cannot run here" in engine.stats[-1] and "done" in engine.stats[-1]
+    finally:
+        session.close()
+
+
+def test_emission_ramp_edits_restart_the_session(scene, addon, vdb, tmp_path):
+    """An edit of a Volume's emission ramp sends no depsgraph update, yet the next draw restarts the
+    render (as a transfer-function edit does), and the flame's colour changes."""
+    from blender_helpers import write_fire_vdb
+    obj = import_volume(write_fire_vdb(vdb, tmp_path / "fire.vdb"))
+    cam = add_camera(scene, (0.35, -5.0, 0.35), (0.35, 0.35, 0.35))
+    settings = obj.data.tetvol
+    settings.emission_grid, settings.emission_mode, settings.emission_strength = "flame", "RAMP", 3.0
+    ramp = addon.tf_nodes.ensure_emission_tree(settings).color_ramp
+    bpy.context.view_layer.update()
+    session, drawn, engine, context = _session_on(scene, addon, cam)
+    try:
+        session.update(context, bpy.context.evaluated_depsgraph_get())
+        _run(session, engine, context, drawn)
+        first, before = session._generation, drawn[-1].rgba
+        ramp.elements[-1].color = (0.0, 0.2, 1.0, 1.0)   # the flame turns blue
+        _run(session, engine, context, drawn)
+        assert session._generation == first + 1
+        after = drawn[-1].rgba
+        assert after[..., 2].max() > before[..., 2].max() + 0.05 and after[..., 0].max() < before[..., 0].max()
+    finally:
+        session.close()
