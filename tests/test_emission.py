@@ -225,3 +225,23 @@ def test_blackbody_emission_follows_cycles_principled_volume():
         args = {"low": 0.0, "high": 1.0, **kwargs}
         with pytest.raises(InvalidArgumentError, match=match):
             tetvol.Emission.blackbody("t", **args)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_packets_render_fires_bit_for_bit_as_the_scalar_tracer(seed):
+    """Random fires in the packet tracer (lanes on dark steps, the scalar rule per lane where a step
+    glows or crosses a control value): the scalar tracer's image bit for bit (simd=False), with
+    isosurfaces, clipping and early termination among them, and most steps taken in packets."""
+    rng = np.random.default_rng(90 + seed)
+    mesh, tf, emission, camera = random_fire(rng)
+    cam = tetvol.Camera.from_json(camera)
+    kwargs = dict(tf=tf, field="density", emission=emission, early_termination=[None, 0.9][seed % 2])
+    if seed % 3 == 1:
+        d = mesh.point_data["density"]
+        kwargs["isosurfaces"] = [tetvol.Isosurface(float(np.quantile(d, 0.6)), (0.9, 0.8, 0.3), 0.5)]
+    for mode in MODES:
+        packets = tetvol.render(mesh, cam, 32, 28, mode=mode, **kwargs)
+        scalar = tetvol.render(mesh, cam, 32, 28, mode=mode, simd=False, **kwargs)
+        assert np.array_equal(packets.rgba, scalar.rgba) and np.array_equal(packets.depth, scalar.depth), mode
+        if packets.stats["simd"]:
+            assert packets.stats["packet_tet_steps"] > 0.5 * packets.stats["tet_steps"]

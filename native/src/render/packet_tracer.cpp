@@ -94,6 +94,10 @@ struct Packet {
     F tri_f;
     M tri_carry;
     CornerMomentsT<L> tri_in;  // the entry's moments: the last step's exit's, or the scalar tracer's entry's
+    // An emission field (kernels/emission_integral.h): its value at the entry, and the interval of its
+    // function E holding it (the packet's own bookkeeping: the scalar tracer locates E per piece).
+    F g_in;
+    TfCursorT<L> ecursor;
     F t_far;
     I steps, degenerate;
     M active;
@@ -141,6 +145,18 @@ struct Packet {
             set_lane(tri_in.yz, k, in.yz);
             set_lane(tri_in.xz, k, in.xz);
             set_lane(tri_in.xyz, k, in.xyz);
+        }
+        const RenderParams& p = *tracer.params;
+        if (p.emission.n > 0) {
+            // The value the scalar tracer's next step would take at this entry (emission_ends), and the
+            // intervals holding both fields' values (its cursor's interval is not kept on this path).
+            const Vec4f* g = tracer.mesh->emission_verts;
+            float t, f, bary[3];
+            face_point(w.a, w.b, w.c, w.e_ab, w.e_bc, w.e_ca, t, f, bary);
+            const float g0 = face_value(g[w.a.id].w, g[w.b.id].w, g[w.c.id].w, bary[0], bary[1], bary[2]);
+            set_lane(g_in, k, g0);
+            set_interval(ecursor, k, tf_locate(p.emission, g0));
+            set_interval(cursor, k, tf_locate(p.tf, w.f_in));
         }
         set_lane(t_far, k, tracer.integ.t_far);
         set_lane(steps, k, static_cast<int32_t>(tracer.steps));
@@ -206,6 +222,17 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     const M act = pk.active;
     const M degenerate = act & x.degenerate;
     if (any(degenerate)) pk.degenerate = pk.degenerate + select(degenerate, I(1), I(0));
+    // An emission field's value at the exit, as the scalar tracer's emission_ends takes it (the entry's
+    // is the last exit's, the same weights in the same order).
+    const bool emits = p.emission.n > 0;
+    F g_out(0.0f);
+    if (emits) {
+        const float* g = reinterpret_cast<const float*>(m.emission_verts) + 3;
+        const F gn = load_float(g, s.n.id * I(4)), gu = load_float(g, next.b.id * I(4));
+        const F gv = load_float(g, next.c.id * I(4));
+        const M proper = abs_lanes(x.w_apex) + abs_lanes(x.w_u) + abs_lanes(x.w_v) < F(1e30f);
+        g_out = select(proper, face_value(gn, gu, gv, x.w_apex, x.w_u, x.w_v), pk.g_in);
+    }
     // Steps the packet does not take: clipped at the far distance, at the step
     // cap, or crossing an isovalue.
     M event = (x.t_out >= pk.t_far) | !(pk.steps < I(p.max_steps));
@@ -283,7 +310,23 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         TfCursorT<L>& cur = pk.cursor;
         const F len = x.t_out - s.t_in;
         // (A cell field has f_in = f_out, so this also says its jump at the entry face stays on the interval.)
-        const M inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
+        M inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
+        M glowing = act & F(0.0f) != F(0.0f);
+        Vec4T<L> ef, eb;
+        if (emits) {
+            // Both fields on one interval each: the scalar tracer's one piece (emission_integral.h), which
+            // without light at either end is integrate_piece's, else integrate_overlap_piece's (thin ones
+            // in lanes below); any other step goes through the scalar rule.
+            TfCursorT<L>& ec = pk.ecursor;
+            ef = affine4<L>(ec.base, ec.slope, pk.g_in - ec.anchor);
+            eb = affine4<L>(ec.base, ec.slope, g_out - ec.anchor);
+            const F zero(0.0f);
+            inside = inside & (ec.lo <= g_out) & (g_out < ec.hi);
+            const M dark = (ef.x == zero) & (ef.y == zero) & (ef.z == zero) & (eb.x == zero) & (eb.y == zero) &
+                           (eb.z == zero);
+            glowing = go & inside & !dark;
+            inside = inside & dark;
+        }
         const M fast = and_not(go & inside, tri);
         // The colour and extinction at entry are recomputed rather than
         // carried: the same bits the scalar tracer keeps in its cursor, and
@@ -319,8 +362,27 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
                 set_radiance(pk.acc, k, r);
             }
         }
+        // Glowing steps on one interval of each field: thin ones in lanes; the others, and every other lane,
+        // take the scalar tracer's rule for the step, and the packet locates both fields' intervals at the exit.
+        M slow_lanes = and_not(go, inside);
+        if (emits && any(glowing)) {
+            const M thin = integrate_emitting_thin<L>(len, front, back, ef, eb, pk.acc, glowing);
+            slow_lanes = and_not(slow_lanes, glowing & thin);
+        }
+        for (int slow = emits ? bits(slow_lanes) : 0; slow; slow &= slow - 1) {
+            const int k = __builtin_ctz(slow);
+            TfCursor c, e;
+            c.f = lane(s.f_in, k);
+            e.f = lane(pk.g_in, k);
+            Radiance r = get_radiance(pk.acc, k);
+            integrate_range_emitting<Mode>(p.tf, p.emission, p.integration.psi, lane(len, k), lane(x.f_out, k),
+                                           lane(g_out, k), c, e, r);
+            set_radiance(pk.acc, k, r);
+            set_interval(cur, k, tf_locate(p.tf, lane(x.f_out, k)));
+            set_interval(pk.ecursor, k, tf_locate(p.emission, lane(g_out, k)));
+        }
         // Lanes whose scalar crosses a control value: the scalar piece loop.
-        int crossing = bits(and_not(and_not(go, inside), tri));
+        int crossing = emits ? 0 : bits(and_not(and_not(go, inside), tri));
         while (crossing) {
             const int k = __builtin_ctz(crossing);
             crossing &= crossing - 1;
@@ -342,6 +404,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             set_radiance(pk.acc, k, r);
         }
     }
+    if (emits) pk.g_in = select(go, g_out, pk.g_in);
     if (trilinear_mesh) {
         pk.tri_f = select(go, select(tri, f_end, x.f_out), pk.tri_f);
         pk.tri_carry = select(go, tri, pk.tri_carry);

@@ -89,7 +89,7 @@ def run(args, log) -> dict | None:
         out["tetvol"][mode] = {"seconds": statistics.median(r.stats["wall_seconds"] for r in runs),
                                "rmse": _rmse(runs[-1].rgba[np.ix_(cols, cols)], truth)}
         log(f"  tetvol {mode}: {out['tetvol'][mode]['seconds'] * 1e3:.0f} ms, RMSE {out['tetvol'][mode]['rmse']:.1e}")
-    # The same frame without the emission: the eight-ray packets run it (the emission path is scalar).
+    # The same frame without the emission: what the light costs.
     plain = [tetvol.render(mesh, camera, SIZE, SIZE, tf=tf, field="density", mode="exact", early_termination=None)
              for _ in range(6)][1:]
     out["tetvol"]["no emission"] = {"seconds": statistics.median(r.stats["wall_seconds"] for r in plain)}
@@ -158,8 +158,11 @@ def report(rows: dict | None) -> list:
         lines.append(f"| Cycles {r['samples']} spp | {r['seconds']:.2f} | {r['rmse']:.1e} |")
     lines += ["", f"Cycles' lowest error here is at {best['samples']} spp, in {best['seconds']:.2f} s; tetvol exact "
               f"takes {t['exact']['seconds']:.3f} s at an error {best['rmse'] / max(t['exact']['rmse'], 1e-30):.0f}x "
-              "lower against this reference. A volume with an emission field runs on the scalar tracer (the "
-              "eight-ray packets do not read the second field yet), hence its time against the smoke alone.", "",
+              "lower against this reference. With the emission field the packet tracer carries the second field's "
+              "value and its light's interval in lanes: dark steps are the smoke's, thin glowing ones are "
+              "integrated in lanes (the scalar rule's operations, bit for bit), and only steps that cross a "
+              "control value or are thick take the scalar rule, lane by lane; its time against the smoke alone "
+              "is what the light costs.", "",
               "![tetvol exact, then Cycles](fire.png)", "", END, ""]
     return lines
 
