@@ -245,3 +245,31 @@ def test_packets_render_fires_bit_for_bit_as_the_scalar_tracer(seed):
         assert np.array_equal(packets.rgba, scalar.rgba) and np.array_equal(packets.depth, scalar.depth), mode
         if packets.stats["simd"]:
             assert packets.stats["packet_tet_steps"] > 0.5 * packets.stats["tet_steps"]
+
+
+@pytest.mark.parametrize("tolerance", [0.0, 0.02])
+@pytest.mark.parametrize("seed", range(3))
+def test_packets_render_grid_fires_bit_for_bit_as_the_scalar_tracer(seed, tolerance):
+    """A grid fire by its trilinear interpolant (tolerance 0: every cell; 0.02: coarse linear tets and
+    trilinear cells side by side) in the packet tracer: the scalar tracer's image bit for bit."""
+    rng = np.random.default_rng(300 + seed)
+    n = int(rng.integers(6, 12))
+    x = np.linspace(0.0, 1.0, n)
+    X, Y, Z = np.meshgrid(x, x, x, indexing="ij")
+    c = rng.uniform(0.3, 0.7, 3)
+    r2 = (X - c[0]) ** 2 + (Y - c[1]) ** 2 + (Z - c[2]) ** 2
+    density = np.exp(-r2 / 0.15) * (1 + 0.3 * np.sin(7 * X) * np.cos(5 * Y))
+    heat = np.exp(-r2 / 0.05) * rng.uniform(0.5, 1.5)
+    tf = tetvol.TransferFunction([(0.0, 0.1, 0.1, 0.1, 0.0), (0.4, 0.3, 0.3, 0.3, 2.0), (1.5, 0.6, 0.5, 0.4, 4.0)])
+    emission = tetvol.Emission("heat", [(0.0, 0, 0, 0), (0.3, 2.0, 0.5, 0.1), (0.6, 6.0, 3.0, 0.5), (1.2, 9, 8, 6)])
+    m = np.diag([1.0 / (n - 1)] * 3 + [1.0])
+    mesh = tetvol.from_grid(density, m, fields={"heat": heat}, emission=emission, tolerance=tolerance)
+    cam = tetvol.Camera.perspective(list(rng.uniform(-1.5, 2.5, 2)) + [2.8], [0.5, 0.5, 0.5], [0, 0, 1], 35)
+    for mode in MODES:
+        kwargs = dict(tf=tf, emission=emission, mode=mode, early_termination=None)
+        packets = tetvol.render(mesh, cam, 28, 24, **kwargs)
+        scalar = tetvol.render(mesh, cam, 28, 24, simd=False, **kwargs)
+        assert packets.rgba[..., :3].max() > 0.05
+        assert np.array_equal(packets.rgba, scalar.rgba), (mode, np.abs(packets.rgba - scalar.rgba).max())
+        if packets.stats["simd"]:
+            assert packets.stats["packet_tet_steps"] > 0.5 * packets.stats["tet_steps"]

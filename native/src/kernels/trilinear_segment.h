@@ -364,4 +364,53 @@ TETVOL_HD inline void integrate_cubic_piece(const CubicPieceInput& in, float wid
     acc.optical_depth += total;
 }
 
+// integrate_cubic_piece for a whole step (width 1) with an emission field, in
+// lanes, where the step is one sub-piece (its extinction's bound gives an
+// optical depth of at most 1/2, nearly every step): the same operations in the
+// same order, so each lane gets the scalar function's bits (the packet
+// tracer's glowing trilinear steps). Composites where `on`; returns the lanes
+// it took, the caller takes the scalar function for the others.
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::M integrate_cubic_emitting(const FunctionPieceT<L>& tf, const CubicT<L>& f,
+                                                               const FunctionPieceT<L>& em, const CubicT<L>& g,
+                                                               typename L::F length, RadianceT<L>& acc,
+                                                               typename L::M on) {
+    using F = typename L::F;
+    using M = typename L::M;
+    const F one(1.0f), zero(0.0f);
+    F t[4];
+    const F total = cubic_extinction<L>(tf, f, one, length, t);
+    const CubicT<L> tau_r{t[0], t[1] * one, t[2] * one * one, t[3] * one * one * one};
+    F lo, hi;
+    tau_r.bounds01(lo, hi);
+    const F rate = hi * one * length;
+    const M single = on & (length > zero) & (rate * F(2.0f) <= one);  // ceil(2 rate) <= 1: one sub-piece
+    if (!any(single)) return single;
+    F sum_r(0.0f), sum_g(0.0f), sum_b(0.0f);
+    for (int q = 0; q < 4; ++q) {
+        const F r = zero + one * F(gauss4_node(q));
+        const F fv = f(r) - tf.anchor;
+        const F tau = max_lanes(tf.base.w + tf.slope.w * fv, zero);
+        const F gv = g(r) - em.anchor;
+        const F e_r = (tf.base.x + tf.slope.x * fv) * tau + (em.base.x + em.slope.x * gv);
+        const F e_g = (tf.base.y + tf.slope.y * fv) * tau + (em.base.y + em.slope.y * gv);
+        const F e_b = (tf.base.z + tf.slope.z * fv) * tau + (em.base.z + em.slope.z * gv);
+        const F depth = max_lanes(length * r * (t[0] + r * (F(0.5f) * t[1] + r * (F(1.0f / 3.0f) * t[2] +
+                                                                                r * (F(0.25f) * t[3])))),
+                                  zero);
+        const F w = F(gauss4_weight(q)) * exp_nonpositive(-depth);
+        sum_r = sum_r + w * e_r;
+        sum_g = sum_g + w * e_g;
+        sum_b = sum_b + w * e_b;
+    }
+    const F trans = acc.transmittance;
+    const F scale = one * length;
+    acc.r = select(single, acc.r + trans * scale * sum_r, acc.r);
+    acc.g = select(single, acc.g + trans * scale * sum_g, acc.g);
+    acc.b = select(single, acc.b + trans * scale * sum_b, acc.b);
+    acc.transmittance = select(single, trans * exp_nonpositive(-total), trans);
+    acc.optical_depth = select(single, acc.optical_depth + total, acc.optical_depth);
+    return single;
+}
+
 }  // namespace tetvol

@@ -98,6 +98,7 @@ struct Packet {
     // function E holding it (the packet's own bookkeeping: the scalar tracer locates E per piece).
     F g_in;
     TfCursorT<L> ecursor;
+    F g_tri;  // in a grid's trilinear cells: the emission field's trilinear value, carried as tri_f is
     F t_far;
     I steps, degenerate;
     M active;
@@ -155,8 +156,12 @@ struct Packet {
             face_point(w.a, w.b, w.c, w.e_ab, w.e_bc, w.e_ca, t, f, bary);
             const float g0 = face_value(g[w.a.id].w, g[w.b.id].w, g[w.c.id].w, bary[0], bary[1], bary[2]);
             set_lane(g_in, k, g0);
-            set_interval(ecursor, k, tf_locate(p.emission, g0));
-            set_interval(cursor, k, tf_locate(p.tf, w.f_in));
+            // In trilinear cells the scalar tracer keeps both cursors (and carries the emission's value);
+            // on linear tets it locates per piece, and the packet takes the entry's intervals.
+            const bool in_cell = w.tet < tracer.mesh->trilinear_tets && tracer.integ.trilinear_carry;
+            set_lane(g_tri, k, tracer.integ.ecursor.f);
+            set_interval(ecursor, k, tf_locate(p.emission, in_cell ? tracer.integ.ecursor.f : g0));
+            if (w.tet >= tracer.mesh->trilinear_tets) set_interval(cursor, k, tf_locate(p.tf, w.f_in));
         }
         set_lane(t_far, k, tracer.integ.t_far);
         set_lane(steps, k, static_cast<int32_t>(tracer.steps));
@@ -195,6 +200,8 @@ struct Packet {
         c.f = trilinear ? lane(tri_f, k) : w.f_in;
         c.val = affine4<Scalar>(c.base, c.slope, c.f - c.anchor);
         if (trilinear) tracer.integ.trilinear_carry = (bits(tri_carry) >> k) & 1;
+        if (trilinear && tracer.params->emission.n > 0 && tracer.integ.trilinear_carry)
+            tracer.integ.ecursor = tf_locate(tracer.params->emission, lane(g_tri, k));
         tracer.steps = static_cast<uint32_t>(lane(steps, k));
         tracer.degenerate = static_cast<uint32_t>(lane(degenerate, k));
         set_lane(active, k, false);
@@ -246,7 +253,8 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     CubicT<L> cubic;
     CornerMomentsT<L> tri_out;  // the exit's moments, the next step's entry's
     M tri_crossing = act & F(0.0f) != F(0.0f);
-    F f_end(0.0f);
+    F f_end(0.0f), g_end(0.0f);
+    CubicT<L> gcubic;  // the emission field's, with one
     if (trilinear_mesh) {
         tri = act & (s.tet < I(m.trilinear_tets));
         const CornerMomentsT<L>& in = pk.tri_in;
@@ -298,6 +306,20 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             stays = select(hull_plain, stays, on_interval(lo, hi));
             iso_in = select(hull_plain, iso_in, holds_isovalue(lo, hi));
         }
+        if (emits) {
+            // The emission field's cubic, as the scalar tracer's segment_trilinear makes it; its hull must stay
+            // on the emission's interval too. A lane's first step into trilinear cells is the scalar tracer's.
+            F e4[4];
+            load4(reinterpret_cast<const float*>(m.emission_cell_bubble), cell, e4);
+            const Vec4T<L> dg{e4[0], e4[1], e4[2], e4[3]};
+            const F g_start = select(pk.tri_carry, pk.g_tri, pk.g_in + bubble_at<L>(dg, in));
+            g_end = g_out + bubble_at<L>(dg, out);
+            gcubic = step_cubic<L>(dg, in, out, pk.g_in, g_out, g_start, g_end);
+            F glo, ghi;
+            gcubic.bounds01(glo, ghi);
+            stays = stays & (pk.ecursor.lo <= glo) & (ghi < pk.ecursor.hi);
+            event = event | and_not(tri, pk.tri_carry);
+        }
         tri_crossing = tri & !stays & !iso_in;  // cut at control values inside the packet, by the scalar rule
         event = event | (tri & iso_in) | jumps | and_not(act & (pk.tri_f != s.f_in), tri);
     }
@@ -324,7 +346,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             inside = inside & (ec.lo <= g_out) & (g_out < ec.hi);
             const M dark = (ef.x == zero) & (ef.y == zero) & (ef.z == zero) & (eb.x == zero) & (eb.y == zero) &
                            (eb.z == zero);
-            glowing = go & inside & !dark;
+            glowing = and_not(go & inside & !dark, tri);
             inside = inside & dark;
         }
         const M fast = and_not(go & inside, tri);
@@ -340,23 +362,37 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             F t[4];
             const F total = cubic_extinction<L>(piece, cubic, F(1.0f), len, t);
             const M on = and_not(go & tri & (len > F(0.0f)), tri_crossing);
-            const M thin = total <= F(0.25f);
+            const M thin = emits ? M(act & F(0.0f) != F(0.0f)) : M(total <= F(0.25f));  // a glowing piece is never
             integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin);
             for (int crossing = bits(go & tri_crossing); crossing; crossing &= crossing - 1) {
                 const int k = __builtin_ctz(crossing);
                 const Cubic fc{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
-                const float end = lane(f_end, k);
+                const float end = lane(f_end, k), g = lane(g_end, k);
+                const Cubic gc{lane(gcubic.c0, k), lane(gcubic.c1, k), lane(gcubic.c2, k), lane(gcubic.c3, k)};
                 Radiance r = get_radiance(pk.acc, k);
-                integrate_trilinear_cut(p.tf, p.emission, 0, nullptr, fc, nullptr, end, 0.0f, lane(len, k), 0.0f,
-                                        1.0f, p.opacity_threshold, r, [](int32_t, float) { return false; });
+                integrate_trilinear_cut(p.tf, p.emission, 0, nullptr, fc, emits ? &gc : nullptr, end, g, lane(len, k),
+                                        0.0f, 1.0f, p.opacity_threshold, r, [](int32_t, float) { return false; });
                 set_interval(cur, k, tf_locate(p.tf, end));
+                if (emits) set_interval(pk.ecursor, k, tf_locate(p.emission, g));
                 set_radiance(pk.acc, k, r);
             }
-            for (int thick = bits(and_not(on, thin)); thick; thick &= thick - 1) {
+            M thick_lanes = and_not(on, thin);
+            if (emits && any(thick_lanes)) {  // glowing steps of one sub-piece in lanes (integrate_cubic_emitting)
+                const FunctionPieceT<L> light = function_piece<L>(pk.ecursor);
+                thick_lanes = and_not(thick_lanes, integrate_cubic_emitting<L>(piece, cubic, light, gcubic, len,
+                                                                               pk.acc, thick_lanes));
+            }
+            for (int thick = bits(thick_lanes); thick; thick &= thick - 1) {
                 const int k = __builtin_ctz(thick);
                 CubicPieceInput one;
                 one.tf = FunctionPiece{get_vec4(piece.base, k), get_vec4(piece.slope, k), lane(piece.anchor, k)};
                 one.f = Cubic{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
+                if (emits) {
+                    one.emits = true;
+                    one.emission = FunctionPiece{get_vec4(pk.ecursor.base, k), get_vec4(pk.ecursor.slope, k),
+                                                 lane(pk.ecursor.anchor, k)};
+                    one.g = Cubic{lane(gcubic.c0, k), lane(gcubic.c1, k), lane(gcubic.c2, k), lane(gcubic.c3, k)};
+                }
                 Radiance r = get_radiance(pk.acc, k);
                 integrate_cubic_piece(one, 1.0f, lane(len, k), r);
                 set_radiance(pk.acc, k, r);
@@ -364,7 +400,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         }
         // Glowing steps on one interval of each field: thin ones in lanes; the others, and every other lane,
         // take the scalar tracer's rule for the step, and the packet locates both fields' intervals at the exit.
-        M slow_lanes = and_not(go, inside);
+        M slow_lanes = and_not(and_not(go, inside), tri);
         if (emits && any(glowing)) {
             const M thin = integrate_emitting_thin<L>(len, front, back, ef, eb, pk.acc, glowing);
             slow_lanes = and_not(slow_lanes, glowing & thin);
@@ -404,7 +440,10 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             set_radiance(pk.acc, k, r);
         }
     }
-    if (emits) pk.g_in = select(go, g_out, pk.g_in);
+    if (emits) {
+        pk.g_in = select(go, g_out, pk.g_in);
+        if (trilinear_mesh) pk.g_tri = select(go & tri, g_end, pk.g_tri);
+    }
     if (trilinear_mesh) {
         pk.tri_f = select(go, select(tri, f_end, x.f_out), pk.tri_f);
         pk.tri_carry = select(go, tri, pk.tri_carry);

@@ -45,8 +45,7 @@ void render_volume_scalar(const FramePlan& plan, const InstanceView& v, TileSamp
 
 void render_volume(const FramePlan& plan, const InstanceView& v, TileSamples& samples, bool packets,
                    RayCounters& counters) {
-    // An emission field renders in packets on linear tets; in a grid's trilinear cells on the scalar path.
-    if (packets && (v.params.emission.n == 0 || v.mesh.trilinear_tets == 0))
+    if (packets)
         render_volume_packet(plan, v, samples, counters);
     else if (plan.mode == IntegrationMode::Exact)
         render_volume_scalar<IntegrationMode::Exact>(plan, v, samples, counters);
