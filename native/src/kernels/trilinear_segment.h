@@ -259,6 +259,21 @@ TETVOL_HD TETVOL_INLINE float gauss4_node(int q) {
 }
 TETVOL_HD TETVOL_INLINE float gauss4_weight(int q) { return q == 0 || q == 3 ? 0.1739274225687269f : 0.3260725774312731f; }
 
+// Composites, where `on`, a piece of length `span` (in t) whose quadrature sums
+// are s_r, s_g, s_b (per unit of the piece) and whose transmittance is
+// `through`, of optical depth `total`.
+template <class L>
+TETVOL_HD TETVOL_INLINE void composite_cubic_piece(typename L::F span, typename L::F s_r, typename L::F s_g,
+                                                   typename L::F s_b, typename L::F through, typename L::F total,
+                                                   RadianceT<L>& acc, typename L::M on) {
+    const typename L::F trans = acc.transmittance;
+    acc.r = select(on, acc.r + trans * span * s_r, acc.r);
+    acc.g = select(on, acc.g + trans * span * s_g, acc.g);
+    acc.b = select(on, acc.b + trans * span * s_b, acc.b);
+    acc.transmittance = select(on, trans * through, trans);
+    acc.optical_depth = select(on, acc.optical_depth + total, acc.optical_depth);
+}
+
 // A thin piece (optical depth `total` <= 1/4, from cubic_extinction) without
 // an emission field, composited where `on`: 4-point Gauss–Legendre, the
 // transmittance at each node by the thin-segment exponential of the exact
@@ -282,13 +297,7 @@ TETVOL_HD TETVOL_INLINE void integrate_thin_cubic(const FunctionPieceT<L>& tf, c
         sum_g = sum_g + w * (tf.base.y + tf.slope.y * v);
         sum_b = sum_b + w * (tf.base.z + tf.slope.z * v);
     }
-    const F trans = acc.transmittance;
-    const F span = width * length;
-    acc.r = select(on, acc.r + trans * span * sum_r, acc.r);
-    acc.g = select(on, acc.g + trans * span * sum_g, acc.g);
-    acc.b = select(on, acc.b + trans * span * sum_b, acc.b);
-    acc.transmittance = select(on, trans * exp_thin(-total), trans);
-    acc.optical_depth = select(on, acc.optical_depth + total, acc.optical_depth);
+    composite_cubic_piece<L>(width * length, sum_r, sum_g, sum_b, exp_thin(-total), total, acc, on);
 }
 
 // What one piece of a trilinear step carries: the transfer function's interval
@@ -403,13 +412,7 @@ TETVOL_HD TETVOL_INLINE typename L::M integrate_cubic_emitting(const FunctionPie
         sum_g = sum_g + w * e_g;
         sum_b = sum_b + w * e_b;
     }
-    const F trans = acc.transmittance;
-    const F scale = one * length;
-    acc.r = select(single, acc.r + trans * scale * sum_r, acc.r);
-    acc.g = select(single, acc.g + trans * scale * sum_g, acc.g);
-    acc.b = select(single, acc.b + trans * scale * sum_b, acc.b);
-    acc.transmittance = select(single, trans * exp_nonpositive(-total), trans);
-    acc.optical_depth = select(single, acc.optical_depth + total, acc.optical_depth);
+    composite_cubic_piece<L>(one * length, sum_r, sum_g, sum_b, exp_nonpositive(-total), total, acc, single);
     return single;
 }
 
