@@ -174,7 +174,7 @@ inline void spill_lanes(I8 v, uint32_t at[8]) {
 // transposed so that out[c] holds column c of every lane's row: eight 16-byte
 // loads and a transpose, much cheaper than four gathers on processors whose
 // gathers are microcoded.
-inline void load4_transposed(const float* base, I8 index, __m256 out[4]) {
+TETVOL_INLINE void load4_transposed(const float* base, I8 index, __m256 out[4]) {
     alignas(32) uint32_t at[8];
     spill_lanes(index, at);
     __m256 r[4];
@@ -188,7 +188,7 @@ inline void load4_transposed(const float* base, I8 index, __m256 out[4]) {
     out[2] = _mm256_shuffle_ps(t2, t3, _MM_SHUFFLE(1, 0, 1, 0));
     out[3] = _mm256_shuffle_ps(t2, t3, _MM_SHUFFLE(3, 2, 3, 2));
 }
-inline void load4(const float* base, I8 index, F8 out[4]) {
+TETVOL_INLINE void load4(const float* base, I8 index, F8 out[4]) {
     __m256 v[4];
     load4_transposed(base, index, v);
     for (int c = 0; c < 4; ++c) out[c] = F8{v[c]};

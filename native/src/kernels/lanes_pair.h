@@ -141,7 +141,7 @@ template <class B> inline PairF<B> to_float(PairD<B> x) { return {to_float(x.lo)
 
 // Loads, per half.
 template <class B>
-inline void load4(const float* base, PairI<B> index, PairF<B> out[4]) {
+TETVOL_INLINE void load4(const float* base, PairI<B> index, PairF<B> out[4]) {
     typename B::F lo[4], hi[4];
     load4(base, index.lo, lo);
     load4(base, index.hi, hi);

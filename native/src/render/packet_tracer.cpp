@@ -217,7 +217,9 @@ struct StepOutcome {
     typename L::M reenter;   // the ray left the mesh and needs a re-entry query
 };
 
-template <class L, IntegrationMode Mode>
+// Emits: the volume has an emission field (a separate instantiation: the emission lanes cost the
+// other volumes' steps registers even where their branches are not taken, 6 % on the smoke frame).
+template <class L, IntegrationMode Mode, bool Emits>
 StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderParams& p) {
     using F = typename L::F;
     using I = typename L::I;
@@ -231,7 +233,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     if (any(degenerate)) pk.degenerate = pk.degenerate + select(degenerate, I(1), I(0));
     // An emission field's value at the exit, as the scalar tracer's emission_ends takes it (the entry's
     // is the last exit's, the same weights in the same order).
-    const bool emits = p.emission.n > 0;
+    constexpr bool emits = Emits;
     F g_out(0.0f);
     if (emits) {
         const float* g = reinterpret_cast<const float*>(m.emission_verts) + 3;
@@ -461,7 +463,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     return out;
 }
 
-template <class L, IntegrationMode Mode>
+template <class L, IntegrationMode Mode, bool Emits>
 void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileSamples& rays, RayCounters& counters) {
     constexpr int W = L::width;
     const CameraView& cam = plan.camera;
@@ -502,7 +504,7 @@ void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileS
     for (int k = 0; k < W; ++k) fill(k);
     while (any(pk.active)) {
         const int live = __builtin_popcount(bits(pk.active));
-        const StepOutcome<L> out = packet_step<L, Mode>(pk, view, params);
+        const StepOutcome<L> out = packet_step<L, Mode, Emits>(pk, view, params);
         counters.packet_steps += static_cast<uint64_t>(live - __builtin_popcount(bits(out.handover)));  // lanes that stepped
         int finished = bits(out.finished);
         while (finished) {
@@ -539,9 +541,12 @@ bool packet_tracer_available() { return __builtin_cpu_supports("avx2"); }
 
 void render_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples, RayCounters& counters) {
     if (plan.mode == IntegrationMode::Exact)
-        render_volume_impl<PacketLanes, IntegrationMode::Exact>(plan, v, samples, counters);
+        v.params.emission.n > 0 ? render_volume_impl<PacketLanes, IntegrationMode::Exact, true>(plan, v, samples, counters)
+                                : render_volume_impl<PacketLanes, IntegrationMode::Exact, false>(plan, v, samples, counters);
+    else if (v.params.emission.n > 0)
+        render_volume_impl<PacketLanes, IntegrationMode::PreIntegrated, true>(plan, v, samples, counters);
     else
-        render_volume_impl<PacketLanes, IntegrationMode::PreIntegrated>(plan, v, samples, counters);
+        render_volume_impl<PacketLanes, IntegrationMode::PreIntegrated, false>(plan, v, samples, counters);
 }
 
 }  // namespace tetvol
