@@ -193,7 +193,10 @@ def test12_json_round_trips(tmp_path):
 
 
 def test13_empty_render_and_nothing_to_draw(mesh):
-    assert np.all(tetvol.render(mesh, CAMERA, 8, 8).rgba == 0)
+    # A mesh with neither a transfer function nor isosurfaces is a mistake, said so (issue 27: it was a
+    # silent transparent image); a view that misses the mesh is an empty image.
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="nothing to draw; give the mesh a transfer function"):
+        tetvol.render(mesh, CAMERA, 8, 8)
     away = tetvol.Camera.perspective([5, 5, 5], [10, 10, 10], [0, 0, 1], 30)
     assert np.all(tetvol.render(mesh, away, 8, 8, tf=TF).rgba == 0)
 

@@ -102,7 +102,8 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
     """Ray-cast ``scene`` (a :class:`~tetvol.Scene`, or one mesh) through ``camera`` into a
     ``width`` x ``height`` image.
 
-    For a mesh, ``tf`` maps the field to colour and extinction (None: isosurfaces only) and
+    For a mesh, ``tf`` maps the field to colour and extinction (None: isosurfaces only; neither is an
+    error) and
     ``isosurfaces`` are composited in depth order with the volume; a scene carries these per volume
     (:meth:`Scene.add`). ``mode``: ``"preint"`` (psi table of ``psi_size``^2 entries, kept for the
     sizes used last) or ``"exact"`` (closed form, no table). ``early_termination``: stop a ray once
@@ -126,6 +127,10 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
         mesh = scene
         scene = Scene()
         scene.add(mesh, field=field, tf=tf, isosurfaces=isosurfaces, emission=emission)
+        if tf is None and not scene.volume(0).isosurfaces:
+            # (It would be a transparent image, which looks like a failure rather than a choice.)
+            raise InvalidArgumentError("render: nothing to draw; give the mesh a transfer function (tf=), "
+                                       "isosurfaces= or both")
     elif isinstance(scene, Scene):
         if tf is not None or field is not None or emission is not None or (
                 isinstance(isosurfaces, (tuple, list)) and isosurfaces):
