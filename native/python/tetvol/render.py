@@ -103,8 +103,7 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
     ``width`` x ``height`` image.
 
     For a mesh, ``tf`` maps the field to colour and extinction (None: isosurfaces only; neither is an
-    error) and
-    ``isosurfaces`` are composited in depth order with the volume; a scene carries these per volume
+    error) and ``isosurfaces`` are composited in depth order with the volume; a scene carries these per volume
     (:meth:`Scene.add`). ``mode``: ``"preint"`` (psi table of ``psi_size``^2 entries, kept for the
     sizes used last) or ``"exact"`` (closed form, no table). ``early_termination``: stop a ray once
     its opacity reaches this value (None: never). ``normals``: ``"smooth"`` (Green–Gauss vertex
