@@ -291,13 +291,19 @@ TETVOL_HD TETVOL_INLINE bool touches_again(int32_t last_iso, float last_t, int32
     return iso == last_iso && t_hit - last_t <= touch;
 }
 
-// The emission field at a step's entry and exit: the walk's face weights on its values
+// The emission field at a walk's entry: its face weights on the field's values
 // (face_value, as the walk takes the first field).
-TETVOL_HD inline void emission_ends(const MeshView& m, const WalkState& w, const WalkExit& x, float& g0, float& g1) {
+TETVOL_HD inline float emission_at_entry(const MeshView& m, const WalkState& w) {
     const Vec4f* g = m.emission_verts;
     float t, f, bary[3];
     face_point(w.a, w.b, w.c, w.e_ab, w.e_bc, w.e_ca, t, f, bary);
-    g0 = face_value(g[w.a.id].w, g[w.b.id].w, g[w.c.id].w, bary[0], bary[1], bary[2]);
+    return face_value(g[w.a.id].w, g[w.b.id].w, g[w.c.id].w, bary[0], bary[1], bary[2]);
+}
+
+// The emission field at a step's entry and exit.
+TETVOL_HD inline void emission_ends(const MeshView& m, const WalkState& w, const WalkExit& x, float& g0, float& g1) {
+    const Vec4f* g = m.emission_verts;
+    g0 = emission_at_entry(m, w);
     const ProjVertex* face[3] = {&w.a, &w.b, &w.c};
     const int e = x.u_index, e1 = e == 2 ? 0 : e + 1;
     g1 = face_value(g[w.n.id].w, g[face[e]->id].w, g[face[e1]->id].w, x.w_apex, x.w_u, x.w_v);
@@ -872,17 +878,5 @@ struct RayTracer {
         pixel_out(integ.acc, integ.depth, out, counters);
     }
 };
-
-// Traces one ray to completion.
-template <IntegrationMode Mode>
-TETVOL_HD inline void trace_ray(const MeshView& m, const RenderParams& p, Projection projection, const LocalRay& ray,
-                                Vec3f view_dir, double near_dist, double far_dist, PixelOut& out,
-                                RayCounters& counters, RayHint& hint) {
-    RayTracer<Mode> tracer;
-    if (tracer.begin(m, p, projection, ray, view_dir, near_dist, far_dist, hint))
-        while (tracer.step()) {
-        }
-    tracer.finish(out, counters);
-}
 
 }  // namespace tetvol

@@ -151,10 +151,7 @@ struct Packet {
         if (p.emission.n > 0) {
             // The value the scalar tracer's next step would take at this entry (emission_ends), and the
             // intervals holding both fields' values (its cursor's interval is not kept on this path).
-            const Vec4f* g = tracer.mesh->emission_verts;
-            float t, f, bary[3];
-            face_point(w.a, w.b, w.c, w.e_ab, w.e_bc, w.e_ca, t, f, bary);
-            const float g0 = face_value(g[w.a.id].w, g[w.b.id].w, g[w.c.id].w, bary[0], bary[1], bary[2]);
+            const float g0 = emission_at_entry(*tracer.mesh, w);
             set_lane(g_in, k, g0);
             // In trilinear cells the scalar tracer keeps both cursors (and carries the emission's value);
             // on linear tets it locates per piece, and the packet takes the entry's intervals.

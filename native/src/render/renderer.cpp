@@ -53,31 +53,46 @@ void render_volume(const FramePlan& plan, const InstanceView& v, TileSamples& sa
         render_volume_scalar<IntegrationMode::PreIntegrated>(plan, v, samples, counters);
 }
 
-// The volumes whose screen bounds meet each tile, in volume order: tile t's
-// are items[start[t], start[t + 1]). Built once per frame, in time linear in
-// the volumes and the tiles each covers (a scene of many small instances
-// lists each in a tile or two).
-struct TileVolumes {
+// Items listed per bin, in item order: bin b's are items[start[b], start[b + 1])
+// (a counting sort). for_each_bin(i, visit) calls visit(b) for each bin item i
+// falls in.
+struct Bins {
     std::vector<int64_t> start;
     std::vector<int32_t> items;
 };
 
-TileVolumes volumes_per_tile(const FramePlan& plan, int ts, int tiles_x, int tiles_y) {
-    TileVolumes out;
-    out.start.assign(static_cast<size_t>(tiles_x) * tiles_y + 1, 0);
-    auto each_tile = [&](const TileRect& r, auto&& visit) {
-        if (r.width <= 0 || r.height <= 0) return;
-        const int x1 = std::min(tiles_x - 1, (r.x + r.width - 1) / ts), y1 = std::min(tiles_y - 1, (r.y + r.height - 1) / ts);
-        for (int ty = r.y / ts; ty <= y1; ++ty)
-            for (int tx = r.x / ts; tx <= x1; ++tx) visit(static_cast<size_t>(ty) * tiles_x + tx);
-    };
-    for (const TileRect& r : plan.screen) each_tile(r, [&](size_t t) { ++out.start[t + 1]; });
-    for (size_t t = 1; t < out.start.size(); ++t) out.start[t] += out.start[t - 1];
+template <class ForEachBin>
+Bins bin_items(int32_t n_items, size_t n_bins, ForEachBin for_each_bin) {
+    Bins out;
+    out.start.assign(n_bins + 1, 0);
+    for (int32_t i = 0; i < n_items; ++i) for_each_bin(i, [&](size_t b) { ++out.start[b + 1]; });
+    for (size_t b = 1; b < out.start.size(); ++b) out.start[b] += out.start[b - 1];
     out.items.resize(static_cast<size_t>(out.start.back()));
     std::vector<int64_t> fill(out.start.begin(), out.start.end() - 1);
-    for (int32_t v = 0; v < static_cast<int32_t>(plan.screen.size()); ++v)
-        each_tile(plan.screen[v], [&](size_t t) { out.items[static_cast<size_t>(fill[t]++)] = v; });
+    for (int32_t i = 0; i < n_items; ++i)
+        for_each_bin(i, [&](size_t b) { out.items[static_cast<size_t>(fill[b]++)] = i; });
     return out;
+}
+
+// visit(cell index) for each cell of a grid of `cell`-pixel squares laid over
+// `area` (row-major, `columns` wide) that the pixels of `r` meet.
+template <class Visit>
+void cells_met(const TileRect& r, const TileRect& area, int32_t cell, int32_t columns, Visit visit) {
+    const int32_t x0 = std::max(r.x, area.x) - area.x, y0 = std::max(r.y, area.y) - area.y;
+    const int32_t x1 = std::min(r.x + r.width, area.x + area.width) - area.x;
+    const int32_t y1 = std::min(r.y + r.height, area.y + area.height) - area.y;
+    if (x1 <= x0 || y1 <= y0) return;
+    for (int32_t cy = y0 / cell; cy <= (y1 - 1) / cell; ++cy)
+        for (int32_t cx = x0 / cell; cx <= (x1 - 1) / cell; ++cx) visit(static_cast<size_t>(cy) * columns + cx);
+}
+
+// The volumes whose screen bounds meet each tile, in volume order. Built once
+// per frame, in time linear in the volumes and the tiles each covers (a scene
+// of many small instances lists each in a tile or two).
+Bins volumes_per_tile(const FramePlan& plan, int ts, int tiles_x, int tiles_y) {
+    const TileRect image{0, 0, plan.camera.width, plan.camera.height};
+    return bin_items(static_cast<int32_t>(plan.screen.size()), static_cast<size_t>(tiles_x) * tiles_y,
+                     [&](int32_t v, auto&& visit) { cells_met(plan.screen[v], image, ts, tiles_x, visit); });
 }
 
 // Beyond this many volumes in a tile, each ray looks only at those whose
@@ -85,10 +100,10 @@ TileVolumes volumes_per_tile(const FramePlan& plan, int ts, int tiles_x, int til
 constexpr int32_t kScanAll = 8;
 constexpr int32_t kBlock = 8;
 
-// A tile where several volumes may show: each sample goes to the one volume
-// its ray meets, or through the scene tracer when it meets several. Samples
-// that meet one volume are traced per volume afterwards (its packets and
-// entry hints run over neighbouring rays).
+// A tile where several volumes may show: each sample's ray traces the
+// volumes it meets, one after another in their loops (its packets and entry
+// hints running over neighbouring rays) where their boxes do not overlap along
+// it, else through the scene tracer.
 // Returns false when the frame was cancelled before the tile was done.
 template <IntegrationMode Mode>
 bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int32_t* candidates, int32_t nc,
@@ -97,27 +112,12 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
     // Candidates by pixel block (positions in `candidates`, ascending), when there are many.
     const bool blocked = nc > kScanAll;
     const int32_t blocks_x = (tile.width + kBlock - 1) / kBlock, blocks_y = (tile.height + kBlock - 1) / kBlock;
-    std::vector<int32_t> block_start, block_items;
-    if (blocked) {
-        block_start.assign(static_cast<size_t>(blocks_x) * blocks_y + 1, 0);
-        auto each_block = [&](int32_t c, auto&& visit) {
-            const TileRect& r = plan.screen[candidates[c]];
-            const int32_t x0 = std::max(r.x, tile.x) - tile.x, y0 = std::max(r.y, tile.y) - tile.y;
-            const int32_t x1 = std::min(r.x + r.width, tile.x + tile.width) - tile.x;
-            const int32_t y1 = std::min(r.y + r.height, tile.y + tile.height) - tile.y;
-            if (x1 <= x0 || y1 <= y0) return;
-            for (int32_t by = y0 / kBlock; by <= (y1 - 1) / kBlock; ++by)
-                for (int32_t bx = x0 / kBlock; bx <= (x1 - 1) / kBlock; ++bx)
-                    visit(static_cast<size_t>(by) * blocks_x + bx);
-        };
-        for (int32_t c = 0; c < nc; ++c) each_block(c, [&](size_t b) { ++block_start[b + 1]; });
-        for (size_t b = 1; b < block_start.size(); ++b) block_start[b] += block_start[b - 1];
-        block_items.resize(static_cast<size_t>(block_start.back()));
-        std::vector<int32_t> fill(block_start.begin(), block_start.end() - 1);
-        for (int32_t c = 0; c < nc; ++c) each_block(c, [&](size_t b) { block_items[fill[b]++] = c; });
-    }
+    Bins blocks;  // candidates (positions in `candidates`) by pixel block of the tile
+    if (blocked)
+        blocks = bin_items(nc, static_cast<size_t>(blocks_x) * blocks_y, [&](int32_t c, auto&& visit) {
+            cells_met(plan.screen[candidates[c]], tile, kBlock, blocks_x, visit);
+        });
     std::vector<RayHint> hints(static_cast<size_t>(nc));
-    std::vector<std::pair<int32_t, int32_t>> alone;  // (candidate, sample index in the tile)
     struct Met {
         double lo, hi;
         int32_t c;  // position in `candidates`
@@ -125,10 +125,10 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
     std::vector<Met> met, by_depth;
     std::vector<int32_t> met_volumes;
     std::vector<RayHint> met_hints;
-    // Rays that meet several volumes none of whose boxes overlap along them: a sequence of volumes in
-    // depth order (positions in `candidates`, order[first, first + count)), traced one volume at a time
-    // in that volume's loops (its packets) with the radiance carried between, as the scene tracer
-    // would trace them one after another, but in lanes.
+    // Rays that meet volumes none of whose boxes overlap along them (one volume, or several one after
+    // another): a sequence of volumes in depth order (positions in `candidates`, order[first, first +
+    // count)), traced one volume at a time in that volume's loops (its packets) with the radiance
+    // carried between, as the scene tracer would trace them one after another, but in lanes.
     struct Sequence {
         int32_t index, first, count;
     };
@@ -146,8 +146,8 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
         bool positions = false;  // list holds positions in `candidates`, not the positions themselves
         if (blocked) {
             const int32_t b = ((all.sy / n - tile.y) / kBlock) * blocks_x + (all.sx / n - tile.x) / kBlock;
-            list = block_items.data() + block_start[b];
-            count = block_start[b + 1] - block_start[b];
+            list = blocks.items.data() + blocks.start[b];
+            count = static_cast<int32_t>(blocks.start[b + 1] - blocks.start[b]);
             positions = true;
         }
         met.clear();
@@ -157,10 +157,6 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
             if (volume_interval(plan.volumes[candidates[c]], cam.projection, origin, dir, cam.near_dist, cam.far_dist,
                                 lo, hi))
                 met.push_back(Met{lo, hi, c});
-        }
-        if (met.size() == 1) {
-            alone.emplace_back(met[0].c, index);
-            continue;
         }
         if (met.empty()) continue;
         // Disjoint along the ray (each box ends before the next begins: the scene tracer's clusters of one),
@@ -187,18 +183,8 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
         for (size_t k = 0; k < met.size(); ++k) hints[met[k].c] = met_hints[k];
         write_sample(plan, pixel, out, to_float(dir));
     }
-    // Rays that meet one volume, per volume.
-    std::sort(alone.begin(), alone.end());
-    std::vector<int32_t> samples_of;
-    for (size_t i = 0; i < alone.size();) {
-        const int32_t c = alone[i].first;
-        samples_of.clear();
-        for (; i < alone.size() && alone[i].first == c; ++i) samples_of.push_back(alone[i].second);
-        if (plan.cancelled()) return false;
-        TileSamples samples(plan, tile, samples_of.data(), static_cast<int32_t>(samples_of.size()));
-        render_volume(plan, plan.volumes[candidates[c]], samples, packets, counters);
-    }
     // The sequences, a depth at a time: the k-th volume of every sequence that has one, per volume.
+    std::vector<int32_t> samples_of;
     std::vector<RayCarry> carried(sequences.size());
     std::vector<std::pair<int32_t, int32_t>> at_depth;  // (candidate, sequence)
     std::vector<RayCarry> carry_of;
@@ -347,7 +333,7 @@ FrameStats render_cpu(FramePlan& plan) {
         std::sort(keyed.begin(), keyed.end());
         for (size_t i = 0; i < keyed.size(); ++i) tile_order[i] = keyed[i].second;
     }
-    const TileVolumes tile_volumes = volumes_per_tile(plan, ts, tiles_x, tiles_y);
+    const Bins tile_volumes = volumes_per_tile(plan, ts, tiles_x, tiles_y);
     const int64_t n = plan.film.samples_per_axis;
     stats.rays = static_cast<int64_t>(cam.width) * cam.height * n * n;
 
