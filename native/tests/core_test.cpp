@@ -5,7 +5,8 @@
 // orientation test's antisymmetry and psi's two evaluations against each other;
 // and the hooks that have no Python face: duplicate detection under hash
 // collisions, cancellation of mesh construction, thread requests; and that the
-// parallel sort, fold, BVH build and face links give their serial versions'.
+// parallel sort, fold, BVH build and face links give their serial versions';
+// and the emission field's segment rule against a float64 quadrature.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -20,6 +21,7 @@
 #include "common/errors.h"
 #include "common/parallel.h"
 #include "kernels/boundary_query.h"
+#include "kernels/emission_integral.h"
 #include "kernels/psi.h"
 #include "kernels/ray_frame.h"
 #include "mesh/grid_to_tets.h"
@@ -117,6 +119,172 @@ static void psi_closed_form_matches_quadrature() {
             worst = std::max(worst, std::fabs(got - ref));
         }
     EXPECT(worst < 1e-6, "worst %g", worst);
+}
+
+// A piecewise-linear function of random control points in [0, 1]: sorted, some
+// values repeated (jumps) and some neighbours equal (plateaus).
+struct TestFunction {
+    std::vector<float> values, inv_width;
+    std::vector<Vec4f> rgbt;
+    TfView view() const { return TfView{static_cast<int32_t>(values.size()), values.data(), rgbt.data(), inv_width.data()}; }
+    // The function at f on interval idx (count of values <= the point), clamped at the ends, in double.
+    void on_interval(int32_t idx, double f, double out[4]) const {
+        const int32_t n = static_cast<int32_t>(values.size());
+        const Vec4f* a = &rgbt[idx <= 0 ? 0 : idx - 1];
+        const Vec4f* b = &rgbt[idx >= n ? n - 1 : idx];
+        double w = 0.0;
+        if (idx > 0 && idx < n && values[idx] > values[idx - 1])
+            w = (f - values[idx - 1]) / (static_cast<double>(values[idx]) - values[idx - 1]);
+        out[0] = a->x + w * (b->x - a->x);
+        out[1] = a->y + w * (b->y - a->y);
+        out[2] = a->z + w * (b->z - a->z);
+        out[3] = a->w + w * (b->w - a->w);
+    }
+    int32_t interval(double f) const {
+        int32_t idx = 0;
+        while (idx < static_cast<int32_t>(values.size()) && values[idx] <= f) ++idx;
+        return idx;
+    }
+};
+
+static TestFunction random_function(std::mt19937& gen, int n, float extinction, bool glows) {
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    TestFunction fn;
+    for (int i = 0; i < n; ++i) fn.values.push_back(u(gen));
+    std::sort(fn.values.begin(), fn.values.end());
+    for (int i = 1; i < n; ++i)
+        if (gen() % 5 == 0) fn.values[i] = fn.values[i - 1];  // a jump
+    for (int i = 0; i < n; ++i) {
+        if (i > 0 && gen() % 4 == 0) {
+            fn.rgbt.push_back(fn.rgbt.back());  // a plateau
+            continue;
+        }
+        const bool dark = !glows || gen() % 3 == 0;
+        fn.rgbt.push_back(Vec4f{dark ? 0.0f : 3 * u(gen), dark ? 0.0f : 2 * u(gen), dark ? 0.0f : u(gen),
+                                extinction * u(gen)});
+    }
+    for (int i = 0; i + 1 < n; ++i) {
+        const float w = fn.values[i + 1] - fn.values[i];
+        fn.inv_width.push_back(w > 0.0f ? 1.0f / w : 0.0f);
+    }
+    return fn;
+}
+
+static void emission_intervals_are_the_search() {
+    std::mt19937 gen(41);
+    std::uniform_real_distribution<float> u(-0.2f, 1.2f);
+    int wrong = 0;
+    for (int trial = 0; trial < 400; ++trial) {
+        const TestFunction fn = random_function(gen, 1 + static_cast<int>(gen() % 40), 1.0f, true);
+        const TfView tf = fn.view();
+        for (int k = 0; k < 50; ++k) {
+            // Control values themselves as well as values between them.
+            const float f = k % 3 == 0 ? tf.values[gen() % tf.n] : u(gen);
+            const int32_t want = tf_interval_of(tf, f);
+            const int32_t guess = static_cast<int32_t>(gen() % (tf.n + 5)) - 2;
+            wrong += tf_interval_near(tf, f, guess) != want;
+            wrong += tf_interval_walk(tf, f, std::min(std::max(guess, 0), tf.n)) != want;
+            const float v1 = u(gen);
+            int32_t last_below = -1;  // the last value < f, where a falling scan starts
+            for (int32_t i = 0; i < tf.n; ++i)
+                if (tf.values[i] < f) last_below = i;
+            wrong += first_control_index(tf, f, v1, want) != (v1 >= f ? want : last_below);
+        }
+    }
+    EXPECT(wrong == 0, "%d intervals differ from the binary search", wrong);
+}
+
+// The emission rule on random steps (both functions crossing many control
+// values, jumps and plateaus, thin and thick pieces) against the integral in
+// double: radiance int_0^D (C tau + E) T dx by the midpoint rule on 200,000 steps.
+static void emission_segments_match_quadrature() {
+    std::mt19937 gen(43);
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    double worst = 0.0;
+    for (int trial = 0; trial < 60; ++trial) {
+        const TestFunction tfn = random_function(gen, 2 + static_cast<int>(gen() % 6), trial % 3 == 0 ? 0.3f : 6.0f, true);
+        const TestFunction efn = random_function(gen, 2 + static_cast<int>(gen() % 60), 0.0f, true);
+        const float length = 0.05f + 1.5f * u(gen);
+        const float f0 = u(gen), f1 = trial % 7 == 0 ? f0 : u(gen), g0 = u(gen), g1 = u(gen);
+        TfCursor c{}, e{};
+        c.f = f0;
+        e.f = g0;
+        Radiance got;
+        integrate_range_emitting<IntegrationMode::Exact>(tfn.view(), efn.view(), PsiParams{}, length, f1, g1, c, e, got);
+        // In double: cut at every control value either function crosses; on each piece colour,
+        // extinction and emission are linear, the depth is exact, and 8 x 5-point Gauss-Legendre
+        // takes the radiance to far below float rounding.
+        const double df = static_cast<double>(f1) - f0, dg = static_cast<double>(g1) - g0;
+        std::vector<double> cuts = {0.0, 1.0};
+        for (float v : tfn.values)
+            if (df != 0.0 && (v - f0) / df > 0.0 && (v - f0) / df < 1.0) cuts.push_back((v - f0) / df);
+        for (float v : efn.values)
+            if (dg != 0.0 && (v - g0) / dg > 0.0 && (v - g0) / dg < 1.0) cuts.push_back((v - g0) / dg);
+        std::sort(cuts.begin(), cuts.end());
+        const double gx[5] = {-0.906179845938664, -0.538469310105683, 0.0, 0.538469310105683, 0.906179845938664};
+        const double gw[5] = {0.236926885056189, 0.478628670499366, 0.568888888888889, 0.478628670499366,
+                              0.236926885056189};
+        double rgb[3] = {0, 0, 0}, depth = 0.0;
+        for (size_t q = 0; q + 1 < cuts.size(); ++q) {
+            const double sa = cuts[q], sb = cuts[q + 1];
+            if (!(sb > sa)) continue;
+            const int32_t kf = tfn.interval(f0 + 0.5 * (sa + sb) * df), kg = efn.interval(g0 + 0.5 * (sa + sb) * dg);
+            auto medium_at = [&](double s, double out[4]) { tfn.on_interval(kf, f0 + s * df, out); };
+            double ta[4], tb[4];
+            medium_at(sa, ta);
+            medium_at(sb, tb);
+            const double w = (sb - sa) * length;  // the piece's length
+            auto depth_to = [&](double x) {  // depth from sa to sa + x (a length), tau linear
+                return ta[3] * x + 0.5 * (tb[3] - ta[3]) / w * x * x;
+            };
+            for (int sub = 0; sub < 8; ++sub) {
+                const double xa = w * sub / 8, xb = w * (sub + 1) / 8;
+                for (int g = 0; g < 5; ++g) {
+                    const double x = 0.5 * (xa + xb) + 0.5 * (xb - xa) * gx[g];
+                    const double s = sa + x / length;
+                    double m[4], e[4];
+                    medium_at(s, m);
+                    efn.on_interval(kg, g0 + s * dg, e);
+                    const double t = std::exp(-(depth + depth_to(x)));
+                    for (int k = 0; k < 3; ++k) rgb[k] += 0.5 * (xb - xa) * gw[g] * (m[k] * m[3] + e[k]) * t;
+                }
+            }
+            depth += depth_to(w);
+        }
+        const double want[4] = {rgb[0], rgb[1], rgb[2], std::exp(-depth)};
+        const double have[4] = {got.r, got.g, got.b, got.transmittance};
+        for (int k = 0; k < 4; ++k) worst = std::max(worst, std::fabs(have[k] - want[k]) / (1.0 + std::fabs(want[k])));
+        const TfCursor end_f = tf_locate(tfn.view(), f1), end_g = tf_locate(efn.view(), g1);
+        EXPECT(c.idx == end_f.idx && e.idx == end_g.idx && c.f == f1 && e.f == g1, "trial %d: cursors not at the ends",
+               trial);
+    }
+    EXPECT(worst < 2e-5, "worst relative difference %g", worst);
+}
+
+// A thin glowing piece in closed form (psi and the transmittance's first
+// moment) against integrate_overlap_piece's Gauss-Legendre rule.
+static void thin_emission_closed_form_matches_quadrature() {
+    std::mt19937 gen(47);
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    double worst = 0.0;
+    int thick = 0;
+    for (int trial = 0; trial < 20000; ++trial) {
+        const float depth = trial % 2 ? 0.499f * u(gen) : std::pow(10.0f, -8.0f + 7.7f * u(gen));
+        const float share = trial % 50 == 0 ? 0.0f : trial % 50 == 1 ? 1.0f : u(gen);
+        const float length = 0.01f + u(gen);
+        const Vec4f cf{u(gen), u(gen), u(gen), depth * share / length}, cb{u(gen), u(gen), u(gen), depth * (1 - share) / length};
+        const Vec4f ef{5 * u(gen), u(gen), trial % 3 ? u(gen) : 0.0f, 0.0f}, eb{5 * u(gen), u(gen), u(gen), 0.0f};
+        Radiance closed{0.1f, 0.2f, 0.3f, 0.9f, 0.1f}, quadrature = closed;
+        thick += !integrate_emitting_thin<Scalar>(length, cf, cb, ef, eb, closed, true);
+        const MediumEnds medium{cf, cb};
+        const Vec3f extra[2] = {Vec3f{ef.x, ef.y, ef.z}, Vec3f{eb.x, eb.y, eb.z}};
+        integrate_overlap_piece(length, 1, &medium, quadrature, extra);
+        const double pairs[4][2] = {{closed.r, quadrature.r}, {closed.g, quadrature.g}, {closed.b, quadrature.b},
+                                    {closed.transmittance, quadrature.transmittance}};
+        for (const auto& p : pairs) worst = std::max(worst, std::fabs(p[0] - p[1]) / (std::fabs(p[1]) + 1e-30));
+    }
+    EXPECT(thick == 0, "%d thin pieces not taken as thin", thick);
+    EXPECT(worst < 1e-6, "worst relative difference %g", worst);
 }
 
 // A 6-tet-per-cell grid with every tet given its own four points (copies of
@@ -696,6 +864,9 @@ int main() {
     cell_records_render_as_runs();
     orientation_is_antisymmetric();
     psi_closed_form_matches_quadrature();
+    emission_intervals_are_the_search();
+    emission_segments_match_quadrature();
+    thin_emission_closed_form_matches_quadrature();
     duplicate_detection_does_not_depend_on_hash_collisions();
     coincident_points_do_not_depend_on_hash_collisions();
     mesh_construction_is_cancellable();

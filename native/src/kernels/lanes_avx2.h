@@ -224,7 +224,7 @@ inline void load_pair(const int32_t* base, I8 index, I8& first, I8& second) {
 
 // base[index[k]] for each lane k: eight scalar loads inserted in place
 // (hardware gathers are microcoded on the processors this targets).
-inline I8 load_int(const int32_t* base, I8 index) {
+TETVOL_INLINE I8 load_int(const int32_t* base, I8 index) {
     alignas(32) uint32_t at[8];
     spill_lanes(index, at);
     __m128i lo = _mm_cvtsi32_si128(base[at[0]]), hi = _mm_cvtsi32_si128(base[at[4]]);
@@ -238,7 +238,7 @@ inline I8 load_int(const int32_t* base, I8 index) {
 }
 
 // The same for a float array: its bits loaded as integers (a load, not a conversion).
-inline F8 load_float(const float* base, I8 index) {
+TETVOL_INLINE F8 load_float(const float* base, I8 index) {
     return F8{_mm256_castsi256_ps(load_int(reinterpret_cast<const int32_t*>(base), index).v)};
 }
 

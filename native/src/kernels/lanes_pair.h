@@ -153,11 +153,11 @@ inline void load_pair(const int32_t* base, PairI<B> index, PairI<B>& first, Pair
     load_pair(base, index.hi, first.hi, second.hi);
 }
 template <class B>
-inline PairI<B> load_int(const int32_t* base, PairI<B> index) {
+TETVOL_INLINE PairI<B> load_int(const int32_t* base, PairI<B> index) {
     return PairI<B>{load_int(base, index.lo), load_int(base, index.hi)};
 }
 template <class B>
-inline PairF<B> load_float(const float* base, PairI<B> index) {
+TETVOL_INLINE PairF<B> load_float(const float* base, PairI<B> index) {
     return PairF<B>{load_float(base, index.lo), load_float(base, index.hi)};
 }
 template <class B>

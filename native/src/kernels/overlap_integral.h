@@ -134,52 +134,34 @@ TETVOL_HD inline void integrate_overlap_piece(float length, int32_t n, const Med
     acc.optical_depth += 0.5f * (a + b);
 }
 
-// integrate_overlap_piece for one medium and an emission field, in lanes,
-// where the piece is thin (optical depth A + B <= 1/2, or none): the same
-// operations in the same order, so each lane gets the scalar function's bits
-// (the packet tracer's glowing steps; its caller checks `thin` and takes the
-// scalar function for the other lanes). Composites where `on`.
+// One medium and an emission field on a thin piece (optical depth A + B <=
+// 1/2), in lanes: the medium's own light by partial pre-integration, C_f (1 -
+// psi) + C_b (psi - zeta) (thin_weights, as integrate_piece), and the field's,
+// linear from E_f to E_b, as D (E_f (psi - m) + E_b m) with m = int_0^1 u T du
+// (emission_back_thin): the same integral as integrate_overlap_piece's, in
+// closed form, a third of its operations. Composites where `on` and returns
+// the thin lanes; the caller integrates the others with integrate_overlap_piece.
 template <class L>
 TETVOL_HD TETVOL_INLINE typename L::M integrate_emitting_thin(typename L::F length, const Vec4T<L>& cf,
                                                               const Vec4T<L>& cb, const Vec4T<L>& ef,
                                                               const Vec4T<L>& eb, RadianceT<L>& acc, typename L::M on) {
     using F = typename L::F;
-    using D = typename L::D;
-    const F zero(0.0f);
-    const F t0 = cf.w * length, t1 = cb.w * length;
-    const F fc[3] = {cf.x, cf.y, cf.z}, bc[3] = {cb.x, cb.y, cb.z};
-    const F fe[3] = {ef.x, ef.y, ef.z}, be[3] = {eb.x, eb.y, eb.z};
-    F e0[3], e1[3], e2[3];
-    for (int c = 0; c < 3; ++c) {
-        e0[c] = fe[c] * length + fc[c] * t0;
-        e1[c] = (be[c] - fe[c]) * length + (fc[c] * (t1 - t0) + (bc[c] - fc[c]) * t0);
-        e2[c] = zero + (bc[c] - fc[c]) * (t1 - t0);
-    }
-    F a = zero + t0, b = zero + t1;
-    const typename L::M absorbs = a + b > zero;
-    a = min_lanes(a, F(1e30f));
-    b = min_lanes(b, F(1e30f));
-    const typename L::M thin = !absorbs | (a + b <= F(0.5f));
-    const F trans = acc.transmittance;
-    // No extinction: the emission's own integral, D (E(0) + E(1)) / 2.
-    const typename L::M clear = on & !absorbs;
-    // Thin: 4-point Gauss-Legendre, T by the thin-segment exponential, the sums in double.
-    constexpr float kNodes[4] = {0.0694318442029737f, 0.3300094782075719f, 0.6699905217924281f,
-                                 0.9305681557970263f};  // as integrate_overlap_piece's
-    constexpr float kWeights[4] = {0.1739274225687269f, 0.3260725774312731f, 0.3260725774312731f,
-                                   0.1739274225687269f};
-    D sum[3] = {D(0.0), D(0.0), D(0.0)};
-    for (int q = 0; q < 4; ++q) {
-        const F x(kNodes[q]);
-        const F w = F(kWeights[q]) * exp_thin(-(a * x + F(0.5f) * (b - a) * x * x));
-        for (int c = 0; c < 3; ++c) sum[c] = sum[c] + to_double(w * (e0[c] + x * (e1[c] + x * e2[c])));
-    }
-    const typename L::M lit = on & absorbs & thin;
-    acc.r = select(clear, acc.r + trans * (e0[0] + F(0.5f) * e1[0]), select(lit, acc.r + trans * to_float(sum[0]), acc.r));
-    acc.g = select(clear, acc.g + trans * (e0[1] + F(0.5f) * e1[1]), select(lit, acc.g + trans * to_float(sum[1]), acc.g));
-    acc.b = select(clear, acc.b + trans * (e0[2] + F(0.5f) * e1[2]), select(lit, acc.b + trans * to_float(sum[2]), acc.b));
-    acc.transmittance = select(lit, trans * exp_thin(-F(0.5f) * (a + b)), trans);
-    acc.optical_depth = select(lit, acc.optical_depth + F(0.5f) * (a + b), acc.optical_depth);
+    const F a = min_lanes(cf.w * length, F(1e30f)), b = min_lanes(cb.w * length, F(1e30f));
+    const F depth = a + b;
+    const typename L::M thin = depth <= F(special_fit::psi_thin_depth);
+    const F half = F(-0.5f) * depth;
+    F zeta, wf, wb;
+    thin_weights<F>(a, b, half, zeta, wf, wb);
+    const F back = emission_back_thin(a, b);
+    const F front = (F(1.0f) - wf) - back;
+    const F eff = length * front, efb = length * back;
+    const typename L::M lit = on & thin;
+    const F t = acc.transmittance;
+    acc.r = select(lit, acc.r + t * ((cf.x * wf + cb.x * wb) + (ef.x * eff + eb.x * efb)), acc.r);
+    acc.g = select(lit, acc.g + t * ((cf.y * wf + cb.y * wb) + (ef.y * eff + eb.y * efb)), acc.g);
+    acc.b = select(lit, acc.b + t * ((cf.z * wf + cb.z * wb) + (ef.z * eff + eb.z * efb)), acc.b);
+    acc.transmittance = select(lit, t * zeta, t);
+    acc.optical_depth = select(lit, acc.optical_depth - half, acc.optical_depth);
     return thin;
 }
 

@@ -98,6 +98,22 @@ TETVOL_HD TETVOL_INLINE F one_minus_psi_thin(F a, F b) {
     return q0 + b * (q1 + b * (q2 + b * (q3 + b * F(-psi_thin_c04))));
 }
 
+// The first moment of a thin segment's transmittance, int_0^1 u T(u) du with
+// T(u) = e^-(a u + (b - a) u^2 / 2) (a + b <= 1/2): the weight of an emission
+// field's back value on the segment (psi minus it weighs the front value). A
+// polynomial of total degree 4 fitted by tools/fit_special_functions.py, within
+// 1.6e-8 of the moment (about 1/2) in double.
+template <class F>
+TETVOL_HD TETVOL_INLINE F emission_back_thin(F a, F b) {
+    using namespace special_fit;
+    const F q0 = F(emission_back_c00) +
+                 a * (F(emission_back_c10) + a * (F(emission_back_c20) + a * (F(emission_back_c30) + a * F(emission_back_c40))));
+    const F q1 = F(emission_back_c01) + a * (F(emission_back_c11) + a * (F(emission_back_c21) + a * F(emission_back_c31)));
+    const F q2 = F(emission_back_c02) + a * (F(emission_back_c12) + a * F(emission_back_c22));
+    const F q3 = F(emission_back_c03) + a * F(emission_back_c13);
+    return q0 + b * (q1 + b * (q2 + b * (q3 + b * F(emission_back_c04))));
+}
+
 template <class F>
 TETVOL_HD TETVOL_INLINE F psi_thin(F a, F b) {
     return F(1.0f) - one_minus_psi_thin(a, b);

@@ -433,8 +433,8 @@ struct RayIntegrator {
     float depth = INFINITY;
     bool done = false;
     bool cursor_valid = false;
-    TfCursor cursor;
-    TfCursor ecursor;     // the emission field's, with an emission field
+    TfCursor cursor{};
+    TfCursor ecursor{};    // the emission field's, with an emission field
     int32_t last_iso = -1;
     float last_iso_t = 0.0f;
     float touch = 0.0f;   // "one point" for a ray touching a surface, in t (see surface)

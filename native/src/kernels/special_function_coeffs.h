@@ -3,7 +3,8 @@
 // Chebyshev coefficients (Clenshaw order: c0 first). Max relative error of the fit
 // in double: erfcx 4.3e-09, dawson A 1.5e-08, dawson B 3.3e-08, dawson asymptotic 3.1e-09, exp 2.0e-08;
 // error of psi_thin in double 1.6e-08 (of psi - 1 below a depth of 1e-3: 3.7e-08 relative),
-// relative error of exp_thin and of its terms beyond the constant (e^x - 1) 4.7e-09.
+// relative error of exp_thin and of its terms beyond the constant (e^x - 1) 4.7e-09;
+// error of emission_back_thin in double 1.6e-08.
 #pragma once
 
 #include "../common/host_device.h"
@@ -125,6 +126,23 @@ constexpr float exp_thin_c2 = 4.999995232e-01f;
 constexpr float exp_thin_c3 = 1.666511297e-01f;
 constexpr float exp_thin_c4 = 4.149100184e-02f;
 constexpr float exp_thin_c5 = 7.514301222e-03f;
+
+// int_0^1 u e^-(a u + (b - a) u^2 / 2) du = sum c_ij a^i b^j for a, b >= 0, a + b <= 0.5.
+constexpr float emission_back_c00 = 5.000000000e-01f;
+constexpr float emission_back_c10 = -2.083333284e-01f;
+constexpr float emission_back_c01 = -1.250000000e-01f;
+constexpr float emission_back_c20 = 4.583065584e-02f;
+constexpr float emission_back_c11 = 5.833095685e-02f;
+constexpr float emission_back_c02 = 2.083169296e-02f;
+constexpr float emission_back_c30 = -6.894315593e-03f;
+constexpr float emission_back_c21 = -1.372017618e-02f;
+constexpr float emission_back_c12 = -1.001940016e-02f;
+constexpr float emission_back_c03 = -2.591656754e-03f;
+constexpr float emission_back_c40 = 7.221070118e-04f;
+constexpr float emission_back_c31 = 1.983051188e-03f;
+constexpr float emission_back_c22 = 2.229324076e-03f;
+constexpr float emission_back_c13 = 1.169394935e-03f;
+constexpr float emission_back_c04 = 2.312189172e-04f;
 
 }  // namespace special_fit
 }  // namespace tetvol

@@ -214,6 +214,57 @@ struct StepOutcome {
     typename L::M reenter;   // the ray left the mesh and needs a re-entry query
 };
 
+// Glowing steps that cross a control value of either function, or are thick: the scalar rule's pieces
+// (EmittingPieces), taken one per lane at a time and integrated in lanes, the thick ones lane by lane;
+// each lane's cursors end where the scalar rule leaves them.
+template <class L, IntegrationMode Mode>
+TETVOL_NOINLINE void integrate_emitting_lanes(const RenderParams& p, typename L::F len, typename L::F f0,
+                                              typename L::F f1, typename L::F g0, typename L::F g1,
+                                              typename L::M lanes, Packet<L, Mode>& pk) {
+    using F = typename L::F;
+    EmittingPieces pieces[L::width];
+    const int all = bits(lanes);
+    for (int rest = all; rest; rest &= rest - 1) {
+        const int k = __builtin_ctz(rest);
+        pieces[k].start(p.tf, p.emission, lane(len, k), lane(f0, k), lane(f1, k), lane(g0, k), lane(g1, k),
+                        lane(pk.cursor.idx, k), lane(pk.ecursor.idx, k));
+    }
+    EmittingPiece one[L::width];
+    for (int live = all; live;) {
+        F length(0.0f), flag(0.0f);
+        Vec4T<L> cf{flag, flag, flag, flag}, cb = cf, ef = cf, eb = cf;
+        for (int rest = live; rest; rest &= rest - 1) {
+            const int k = __builtin_ctz(rest);
+            if (!pieces[k].next(one[k])) {
+                live &= ~(1 << k);
+                continue;
+            }
+            set_lane(flag, k, 1.0f);
+            set_lane(length, k, one[k].length);
+            set_vec4(cf, k, one[k].cf);
+            set_vec4(cb, k, one[k].cb);
+            set_vec4(ef, k, one[k].ef);
+            set_vec4(eb, k, one[k].eb);
+        }
+        if (!live) break;
+        const typename L::M thick =
+            integrate_emitting_piece<L, Mode>(p.integration.psi, length, cf, cb, ef, eb, pk.acc, flag > F(0.0f));
+        for (int rest = bits(thick); rest; rest &= rest - 1) {
+            const int k = __builtin_ctz(rest);
+            Radiance r = get_radiance(pk.acc, k);
+            integrate_emitting_thick(one[k], r);
+            set_radiance(pk.acc, k, r);
+        }
+    }
+    for (int rest = all; rest; rest &= rest - 1) {
+        const int k = __builtin_ctz(rest);
+        TfCursor c, e;
+        pieces[k].finish(c, e);
+        set_interval(pk.cursor, k, c);
+        set_interval(pk.ecursor, k, e);
+    }
+}
+
 // Emits: the volume has an emission field (a separate instantiation: the emission lanes cost the
 // other volumes' steps registers even where their branches are not taken, 6 % on the smoke frame).
 template <class L, IntegrationMode Mode, bool Emits>
@@ -226,6 +277,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     WalkExitT<L> x;
     walk_exit<L>(s, x, next);
     const M act = pk.active;
+    const M no_lanes = F(0.0f) != F(0.0f);
     const M degenerate = act & x.degenerate;
     if (any(degenerate)) pk.degenerate = pk.degenerate + select(degenerate, I(1), I(0));
     // An emission field's value at the exit, as the scalar tracer's emission_ends takes it (the entry's
@@ -248,10 +300,10 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     // that enters a trilinear cell from a linear tet or the other way round,
     // is the scalar tracer's.
     const bool trilinear_mesh = m.trilinear_tets > 0;
-    M tri = act & F(0.0f) != F(0.0f);
+    M tri = no_lanes;
     CubicT<L> cubic;
     CornerMomentsT<L> tri_out;  // the exit's moments, the next step's entry's
-    M tri_crossing = act & F(0.0f) != F(0.0f);
+    M tri_crossing = no_lanes;
     F f_end(0.0f), g_end(0.0f);
     CubicT<L> gcubic;  // the emission field's, with one
     if (trilinear_mesh) {
@@ -282,14 +334,14 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         const F f_start = select(pk.tri_carry, pk.tri_f, s.f_in + bubble_at<L>(d, in));
         const M jumps = p.tf.n > 0 ? M(and_not(tri, pk.tri_carry) & !((pk.cursor.lo <= f_start) &
                                                                       (f_start < pk.cursor.hi)))
-                                   : act & F(0.0f) != F(0.0f);
+                                   : no_lanes;
         cubic = step_cubic<L>(d, in, out, s.f_in, x.f_out, f_start, f_end);
         // Whether the step's range stays on the cursor's interval, and whether it holds an isovalue.
         auto on_interval = [&](const F& lo, const F& hi) {
             return p.tf.n > 0 ? M((pk.cursor.lo <= lo) & (hi < pk.cursor.hi)) : act;
         };
         auto holds_isovalue = [&](const F& lo, const F& hi) {
-            M in = act & F(0.0f) != F(0.0f);
+            M in = no_lanes;
             for (int32_t q = 0; q < p.iso.n; ++q) {
                 const F c(p.iso.values[q]);
                 in = in | ((lo <= c) & (c <= hi));
@@ -332,36 +384,33 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         const F len = x.t_out - s.t_in;
         // (A cell field has f_in = f_out, so this also says its jump at the entry face stays on the interval.)
         M inside = (cur.lo <= x.f_out) & (x.f_out < cur.hi);
-        M glowing = act & F(0.0f) != F(0.0f);
-        Vec4T<L> ef, eb;
-        if (emits) {
-            // Both fields on one interval each: the scalar tracer's one piece (emission_integral.h), which
-            // without light at either end is integrate_piece's, else integrate_overlap_piece's (thin ones
-            // in lanes below); any other step goes through the scalar rule.
-            TfCursorT<L>& ec = pk.ecursor;
-            ef = affine4<L>(ec.base, ec.slope, pk.g_in - ec.anchor);
-            eb = affine4<L>(ec.base, ec.slope, g_out - ec.anchor);
-            const F zero(0.0f);
-            inside = inside & (ec.lo <= g_out) & (g_out < ec.hi);
-            const M dark = (ef.x == zero) & (ef.y == zero) & (ef.z == zero) & (eb.x == zero) & (eb.y == zero) &
-                           (eb.z == zero);
-            glowing = and_not(go & inside & !dark, tri);
-            inside = inside & dark;
-        }
-        const M fast = and_not(go & inside, tri);
         // The colour and extinction at entry are recomputed rather than
         // carried: the same bits the scalar tracer keeps in its cursor, and
         // four loads, stores and selects fewer per step.
         const Vec4T<L> front = affine4<L>(cur.base, cur.slope, s.f_in - cur.anchor);
         const Vec4T<L> back = affine4<L>(cur.base, cur.slope, x.f_out - cur.anchor);
-        integrate_piece<L, Mode>(p.integration.psi, select(fast, len, F(0.0f)), front, back, pk.acc);
+        M thick_glowing = no_lanes;
+        if (emits) {
+            // Both fields on one interval each: the step is one piece of the scalar tracer's rule
+            // (integrate_emitting_piece), thin ones in lanes; a thick glowing one, and any step that crosses
+            // a control value of either function, goes through the rule's pieces below.
+            TfCursorT<L>& ec = pk.ecursor;
+            const Vec4T<L> ef = affine4<L>(ec.base, ec.slope, pk.g_in - ec.anchor);
+            const Vec4T<L> eb = affine4<L>(ec.base, ec.slope, g_out - ec.anchor);
+            inside = inside & (ec.lo <= g_out) & (g_out < ec.hi);
+            thick_glowing = integrate_emitting_piece<L, Mode>(p.integration.psi, len, front, back, ef, eb, pk.acc,
+                                                              and_not(go & inside, tri));
+        } else {
+            integrate_piece<L, Mode>(p.integration.psi, select(and_not(go & inside, tri), len, F(0.0f)), front, back,
+                                     pk.acc);
+        }
         if (trilinear_mesh) {
             // Trilinear steps: thin ones in lanes, the others through the scalar rule, lane by lane.
             const FunctionPieceT<L> piece = function_piece<L>(cur);
             F t[4];
             const F total = cubic_extinction<L>(piece, cubic, F(1.0f), len, t);
             const M on = and_not(go & tri & (len > F(0.0f)), tri_crossing);
-            const M thin = emits ? M(act & F(0.0f) != F(0.0f)) : M(total <= F(0.25f));  // a glowing piece is never
+            const M thin = emits ? no_lanes : M(total <= F(0.25f));  // a glowing piece is never
             integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin);
             for (int crossing = bits(go & tri_crossing); crossing; crossing &= crossing - 1) {
                 const int k = __builtin_ctz(crossing);
@@ -397,24 +446,12 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
                 set_radiance(pk.acc, k, r);
             }
         }
-        // Glowing steps on one interval of each field: thin ones in lanes; the others, and every other lane,
-        // take the scalar tracer's rule for the step, and the packet locates both fields' intervals at the exit.
-        M slow_lanes = and_not(and_not(go, inside), tri);
-        if (emits && any(glowing)) {
-            const M thin = integrate_emitting_thin<L>(len, front, back, ef, eb, pk.acc, glowing);
-            slow_lanes = and_not(slow_lanes, glowing & thin);
-        }
-        for (int slow = emits ? bits(slow_lanes) : 0; slow; slow &= slow - 1) {
-            const int k = __builtin_ctz(slow);
-            TfCursor c, e;
-            c.f = lane(s.f_in, k);
-            e.f = lane(pk.g_in, k);
-            Radiance r = get_radiance(pk.acc, k);
-            integrate_range_emitting<Mode>(p.tf, p.emission, p.integration.psi, lane(len, k), lane(x.f_out, k),
-                                           lane(g_out, k), c, e, r);
-            set_radiance(pk.acc, k, r);
-            set_interval(cur, k, tf_locate(p.tf, lane(x.f_out, k)));
-            set_interval(pk.ecursor, k, tf_locate(p.emission, lane(g_out, k)));
+        // With an emission field, steps that cross a control value of either function or are thick and
+        // glow: the scalar tracer's rule, its pieces in lanes, which leaves both fields' intervals at the exit.
+        if (emits) {
+            const M slow_lanes = and_not(and_not(go, inside), tri) | thick_glowing;
+            if (any(slow_lanes))
+                integrate_emitting_lanes<L, Mode>(p, len, s.f_in, x.f_out, pk.g_in, g_out, slow_lanes, pk);
         }
         // Lanes whose scalar crosses a control value: the scalar piece loop.
         int crossing = emits ? 0 : bits(and_not(and_not(go, inside), tri));

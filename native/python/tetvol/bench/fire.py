@@ -89,10 +89,17 @@ def run(args, log) -> dict | None:
         out["tetvol"][mode] = {"seconds": statistics.median(r.stats["wall_seconds"] for r in runs),
                                "rmse": _rmse(runs[-1].rgba[np.ix_(cols, cols)], truth)}
         log(f"  tetvol {mode}: {out['tetvol'][mode]['seconds'] * 1e3:.0f} ms, RMSE {out['tetvol'][mode]['rmse']:.1e}")
-    # The same frame without the emission: what the light costs.
-    plain = [tetvol.render(mesh, camera, SIZE, SIZE, tf=tf, field="density", mode="exact", early_termination=None)
-             for _ in range(6)][1:]
-    out["tetvol"]["no emission"] = {"seconds": statistics.median(r.stats["wall_seconds"] for r in plain)}
+    # The same frame without the emission: what the light costs, as the ratio of medians of frames taken in
+    # turns with and without it (so that a change in the machine's speed touches both alike).
+    lit, plain = [], []
+    for _ in range(7):
+        for emitted, runs in ((emission, lit), (None, plain)):
+            runs.append(tetvol.render(mesh, camera, SIZE, SIZE, tf=tf, field="density", emission=emitted,
+                                      mode="exact", early_termination=None).stats["wall_seconds"])
+    out["tetvol"]["no emission"] = {"seconds": statistics.median(plain[1:]),
+                                    "light_cost": statistics.median(lit[1:]) / statistics.median(plain[1:])}
+    log(f"  tetvol exact without the emission: {out['tetvol']['no emission']['seconds'] * 1e3:.0f} ms; "
+        f"with it {out['tetvol']['no emission']['light_cost']:.2f}x")
     with tempfile.TemporaryDirectory(prefix="tetvol-fire-") as work:
         work = Path(work)
         np.savez(work / "grid.npz", values=density, index_to_world=m, temperature=temperature)
@@ -159,10 +166,12 @@ def report(rows: dict | None) -> list:
     lines += ["", f"Cycles' lowest error here is at {best['samples']} spp, in {best['seconds']:.2f} s; tetvol exact "
               f"takes {t['exact']['seconds']:.3f} s at an error {best['rmse'] / max(t['exact']['rmse'], 1e-30):.0f}x "
               "lower against this reference. With the emission field the packet tracer carries the second field's "
-              "value and its light's interval in lanes: dark steps are the smoke's, thin glowing ones are "
-              "integrated in lanes (the scalar rule's operations, bit for bit), and only steps that cross a "
-              "control value or are thick take the scalar rule, lane by lane; its time against the smoke alone "
-              "is what the light costs.", "",
+              "value and its light's interval in lanes: a step on one interval of each function is one piece, "
+              "integrated in lanes (thin ones in closed form, as the scalar rule, bit for bit), and a step that "
+              "crosses a control value of either function is cut lane by lane and its pieces integrated in lanes "
+              "(docs/method.md, The volume integral); its time against the smoke alone is what the light costs"
+              + (f": {t['no emission']['light_cost']:.2f}x (frames in turns with and without the emission; "
+                 "issue 24's floor is 1.5x)." if "light_cost" in t.get("no emission", {}) else "."), "",
               "![tetvol exact, then Cycles](fire.png)", "", END, ""]
     return lines
 
