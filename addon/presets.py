@@ -41,9 +41,51 @@ def settings_data(settings, data_range: tuple, volume=None) -> dict:
     v = getattr(volume, "tetvol", None)
     if v is not None and v.emission_grid:
         data["emission"] = {"grids": [v.emission_grid], "mode": v.emission_mode, "intensity": v.blackbody_intensity,
-                            "temperature": v.temperature, "tint": list(v.blackbody_tint),
-                            "color": list(v.emission_color), "strength": v.emission_strength}
+                            "temperature": v.temperature, "units": v.temperature_units,
+                            "tint": list(v.blackbody_tint), "color": list(v.emission_color),
+                            "strength": v.emission_strength}
     return data
+
+
+def apply_look_emission(volume, emission, look: str) -> None:
+    """Gives ``volume`` a look's emission (``emission``: the preset's entry, None for none) and records
+    ``look`` (its JSON) as applied, so that the look reaches a volume once: at the preset, or when the
+    volume first appears in the scene after it (:func:`give_new_volumes_the_look`)."""
+    v = volume.tetvol
+    v.look_applied = look
+    if emission is None:
+        # A preset without light turns the volumes' light off, so that switching from Fire to a smoke
+        # preset does not leave the flame glowing.
+        v.emission_grid = ""
+        return
+    volume.grids.load()
+    grid = preset_logic.emission_grid([(g.name, g.data_type) for g in volume.grids], emission["grids"])
+    if grid is None:
+        return
+    v.emission_grid, v.emission_mode = grid, emission["mode"]
+    v.blackbody_intensity, v.temperature, v.blackbody_tint = (emission["intensity"], emission["temperature"],
+                                                              emission["tint"])
+    v.temperature_units = emission.get("units", "SCALED")   # presets written before the setting scaled the grid
+    v.emission_color, v.emission_strength = emission["color"], emission["strength"]
+
+
+@bpy.app.handlers.persistent
+def give_new_volumes_the_look(scene, depsgraph=None):
+    """A Volume imported after a preset with emission (Fire before the VDB) gets the preset's emission
+    as the volumes present at the preset did; runs after each depsgraph update, and touches only
+    volumes that have not had the scene's look."""
+    look = scene.tetvol.look_emission if scene is not None else ""
+    if not look:
+        return
+    pending = [v for v in scene_volumes.volume_data(scene) if v.tetvol.look_applied != look]
+    if not pending:
+        return
+    try:
+        emission = preset_logic.validate_emission(json.loads(look))
+    except (ValueError, KeyError, TypeError):
+        return   # a look written by hand that does not parse: the preset already said so when applied
+    for volume in pending:
+        apply_look_emission(volume, emission, look)
 
 
 def apply_data(settings, data: dict, data_range: tuple, volumes=()) -> None:
@@ -57,22 +99,10 @@ def apply_data(settings, data: dict, data_range: tuple, volumes=()) -> None:
         item.color, item.opacity = entry["color"], entry["opacity"]
     settings.isosurface_index = 0
     emission = data.get("emission")
-    if emission is None:
-        # A preset without light turns the volumes' light off, so that switching from Fire to a smoke
-        # preset does not leave the flame glowing.
-        for volume in volumes:
-            volume.tetvol.emission_grid = ""
-        return
+    look = json.dumps(emission, sort_keys=True) if emission is not None else ""
+    settings.look_emission = look
     for volume in volumes:
-        volume.grids.load()
-        grid = preset_logic.emission_grid([(g.name, g.data_type) for g in volume.grids], emission["grids"])
-        if grid is None:
-            continue
-        v = volume.tetvol
-        v.emission_grid, v.emission_mode = grid, emission["mode"]
-        v.blackbody_intensity, v.temperature, v.blackbody_tint = (emission["intensity"], emission["temperature"],
-                                                                  emission["tint"])
-        v.emission_color, v.emission_strength = emission["color"], emission["strength"]
+        apply_look_emission(volume, emission, look)
 
 
 def current_range(context) -> tuple:
@@ -133,6 +163,7 @@ def _install_presets_for_old_blender():
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
+    bpy.app.handlers.depsgraph_update_post.append(give_new_volumes_the_look)
     if hasattr(bpy.utils, "register_preset_path"):
         bpy.utils.register_preset_path(PRESET_ROOT)
     else:
@@ -140,6 +171,8 @@ def register():
 
 
 def unregister():
+    if give_new_volumes_the_look in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.remove(give_new_volumes_the_look)
     if hasattr(bpy.utils, "unregister_preset_path"):
         bpy.utils.unregister_preset_path(PRESET_ROOT)
     for cls in reversed(classes):

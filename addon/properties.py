@@ -36,6 +36,9 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
                                                 "falls to 37 % over 1 / Density Blender units")
     isosurfaces: CollectionProperty(type=TETVOL_IsosurfaceItem)
     isosurface_index: IntProperty(name="Active Isosurface", default=0)
+    look_emission: StringProperty(name="Look's Emission", default="", options={"HIDDEN"},
+                                  description="The emission of the render preset applied last (JSON; empty: "
+                                              "none), given to volumes that appear after it")
 
     light_mode: EnumProperty(name="Light", default="HEADLIGHT", description="What lights the isosurfaces",
                              items=(
@@ -111,12 +114,21 @@ class TETVOL_VolumeSettings(bpy.types.PropertyGroup):
     blackbody_intensity: FloatProperty(name="Blackbody Intensity", default=1.0, min=0.0, max=1.0, subtype="FACTOR",
                                        description="1: as bright as a real body at that temperature; lower fades "
                                                    "towards an even glow")
+    temperature_units: EnumProperty(name="Temperature Grid", default="AUTO",
+                                    description="What the emission grid's values are", items=(
+        ("AUTO", "Automatic", "Kelvin where the grid's largest value exceeds 100 (a grid in kelvin), else a scale "
+                              "of Temperature (a normalised grid)"),
+        ("SCALED", "Scaled", "The grid times Temperature, as Cycles' Principled Volume (Blender's flame grid runs "
+                             "from 0 to 1)"),
+        ("KELVIN", "Kelvin", "The grid's values are kelvin; Temperature is not used")))
     temperature: FloatProperty(name="Temperature", default=1000.0, min=0.0, soft_max=10000.0, subtype="TEMPERATURE",
-                               description="Kelvin at a grid value of 1 (the grid scales it)")
+                               description="Kelvin at a grid value of 1 (the grid scales it), for a scaled grid")
     blackbody_tint: FloatVectorProperty(name="Tint", subtype="COLOR", size=3, min=0.0, default=(1.0, 1.0, 1.0),
                                         description="Colour the blackbody light is multiplied by")
     emission_color: FloatVectorProperty(name="Colour", subtype="COLOR", size=3, min=0.0, default=(1.0, 0.45, 0.1),
                                         description="Colour of the light")
+    look_applied: StringProperty(name="Look Applied", default="", options={"HIDDEN"},
+                                 description="The scene's preset emission this volume was given last (JSON)")
     emission_strength: FloatProperty(name="Strength", default=1.0, min=0.0, soft_max=100.0,
                                      description="Light per Blender unit at a grid value of 1 (Colour), or where "
                                                  "the ramp is white (Ramp)")

@@ -154,7 +154,8 @@ def emission_settings(volume, available, label) -> conversion.EmissionSettings |
             raise SceneError(f"{label}: the emission ramp was never created: press Create Emission Ramp in the "
                              "Volume's TetVol panel")
     return conversion.EmissionSettings(s.emission_grid, s.emission_mode, s.blackbody_intensity, s.temperature,
-                                       tuple(s.blackbody_tint), tuple(s.emission_color), s.emission_strength, ramp)
+                                       tuple(s.blackbody_tint), tuple(s.emission_color), s.emission_strength, ramp,
+                                       s.temperature_units)
 
 
 def volume_data(scene) -> list:

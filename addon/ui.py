@@ -220,7 +220,7 @@ class TETVOL_PT_volume(_VolumePanel, bpy.types.Panel):
                     layout.operator("tetvol.emission_ramp_init", icon="ADD")
                 else:
                     layout.template_color_ramp(node, "color_ramp", expand=True)
-            names = {"BLACKBODY": ("blackbody_intensity", "temperature", "blackbody_tint"),
+            names = {"BLACKBODY": ("blackbody_intensity", "temperature_units", "temperature", "blackbody_tint"),
                      "COLOR": ("emission_color", "emission_strength"), "RAMP": ("emission_strength",)}
             for name in names[settings.emission_mode]:
                 layout.prop(settings, name)

@@ -3,8 +3,9 @@
 
 It writes its own OpenVDB file (three smoky blobs, the smallest burning: a 'density' and a 'flame'
 grid, with Blender's bundled OpenVDB module), imports it as a Volume object, sets a camera,
-picks a built-in render preset (Fire makes the flame grid glow as a blackbody), adds an isosurface,
-renders through the TETVOL engine (the F12 pipeline) and writes a PNG.
+picks a built-in render preset (Dense Cloud: grey smoke; Fire: dark smoke whose flame glows), lights
+the flame grid as a blackbody where the preset did not, adds an isosurface, renders through the
+TETVOL engine (the F12 pipeline) and writes a PNG.
 
     blender -b --python scripts/blender_demo.py -- --out demo.png           # extension installed
     python scripts/blender_demo.py --install tetvol-0.1.0-linux_x64.zip --out demo.png   # bpy module
@@ -45,7 +46,8 @@ def enable_extension(zip_path):
 
 def write_blobs(path, n=64):
     """Three Gaussian blobs on a faint wave, as a FloatGrid 'density' of n^3 voxels of 1/32, and a
-    FloatGrid 'flame' (0 to 2: 3000 K under the Fire preset's 1500 K per unit) around the smallest."""
+    FloatGrid 'flame' (0 to 1, as Blender's own flame grid: 3000 K at its peak, 3000 K per unit) around
+    the smallest."""
     if hasattr(bpy.utils, "expose_bundled_modules"):
         bpy.utils.expose_bundled_modules()
     try:
@@ -58,7 +60,7 @@ def write_blobs(path, n=64):
                + 0.8 * np.exp(-((x + 0.4) ** 2 + (y - 0.3) ** 2 + (z + 0.25) ** 2) / 0.05)
                + 0.6 * np.exp(-((x + 0.1) ** 2 + (y + 0.45) ** 2 + (z + 0.45) ** 2) / 0.03))
     density += 0.12 * (1 + np.sin(5 * x) * np.sin(4 * y) * np.cos(3 * z)) * np.exp(-2.5 * (x * x + y * y + z * z))
-    flame = 2.0 * np.exp(-((x + 0.1) ** 2 + (y + 0.45) ** 2 + (z + 0.45) ** 2) / 0.05)
+    flame = np.exp(-((x + 0.1) ** 2 + (y + 0.45) ** 2 + (z + 0.45) ** 2) / 0.05)
     grids = []
     for name, values in (("density", density), ("flame", flame)):
         grid = vdb.FloatGrid()
@@ -79,11 +81,12 @@ def main():
     scene.render.engine = "TETVOL"
     scene.view_settings.view_transform = "Standard"   # transfer-function colours as they are
     scene.world = bpy.data.worlds.new("World")         # its colour shows behind the volume
-    scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.012, 0.014, 0.02, 1.0)
+    scene.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.16, 0.19, 0.25, 1.0)
 
     vdb_path = os.path.join(tempfile.mkdtemp(prefix="tetvol-demo-"), "blobs.vdb")
     write_blobs(vdb_path)
     bpy.ops.object.volume_import(filepath=vdb_path, align="WORLD")
+    volume = bpy.context.active_object.data
 
     camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
     scene.collection.objects.link(camera)
@@ -96,8 +99,12 @@ def main():
     if preset is None:
         sys.exit(f"no TetVol preset named {args.preset!r}")
     bpy.ops.script.execute_preset(filepath=preset, menu_idname="TETVOL_PT_presets")
+    light = volume.tetvol   # the Volume's own settings: which grid glows, and how
+    if not light.emission_grid:
+        light.emission_grid, light.emission_mode, light.temperature_units = "flame", "BLACKBODY", "SCALED"
+        light.temperature = 3000.0
     settings = scene.tetvol
-    settings.extinction_scale = 4.0
+    settings.extinction_scale = 8.0
     settings.samples = "4"
     iso = settings.isosurfaces.add()
     iso.value, iso.color, iso.opacity = 0.78, (0.95, 0.85, 0.55), 1.0

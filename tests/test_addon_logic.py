@@ -526,6 +526,27 @@ class TestEmission:
         want = (5.670373e-14 / math.pi) * t ** 4 * tetvol.blackbody(t)
         assert np.abs(e.evaluate(1.25) - want).max() < 1e-3 * e.evaluate(2.0).max()
 
+    @pytest.mark.parametrize("units, high, kelvin", [("SCALED", 2.0, 1500.0), ("SCALED", 1800.0, 1500.0),
+                                                      ("KELVIN", 2.0, 1.0), ("KELVIN", 1800.0, 1.0),
+                                                      ("AUTO", 2.0, 1500.0), ("AUTO", 100.0, 1500.0),
+                                                      ("AUTO", 100.5, 1.0), ("AUTO", 1800.0, 1.0)])
+    def test_a_temperature_grid_in_kelvin_is_not_scaled_again(self, units, high, kelvin):
+        """Temperature Grid: a normalised grid (Blender's flame, 0 to 1) times Temperature; a grid in kelvin
+        as it is; AUTO takes a grid whose largest value exceeds 100 to be in kelvin."""
+        s = conversion.EmissionSettings("temperature", "BLACKBODY", temperature=1500.0, units=units)
+        assert conversion.kelvin_per_unit(s, high) == kelvin
+        e = conversion.emission_for(s, 0.0, high)
+        want = conversion.emission_for(conversion.EmissionSettings("t", "BLACKBODY", temperature=kelvin), 0.0, high)
+        assert np.array_equal(e.evaluate(0.75 * high), want.evaluate(0.75 * high))
+
+    def test_a_preset_emission_names_its_units(self):
+        entry = {"grids": ["flame"], "mode": "BLACKBODY", "intensity": 1.0, "temperature": 3000.0, "strength": 1.0,
+                 "tint": [1, 1, 1], "color": [1, 0.5, 0.1]}
+        assert presets.validate_emission(dict(entry)) == entry          # written before the setting: SCALED
+        assert presets.validate_emission(dict(entry, units="AUTO"))["units"] == "AUTO"
+        with pytest.raises(ValueError, match="emission units must be one of AUTO, SCALED, KELVIN"):
+            presets.validate_emission(dict(entry, units="CELSIUS"))
+
     def test_ramp_emission_spans_the_grid_range_times_strength(self):
         s = conversion.EmissionSettings("flame", "RAMP", strength=3.0, ramp=((0.0, 0, 0, 0), (0.5, 1, 0, 0),
                                                                               (1.0, 1, 1, 1)))

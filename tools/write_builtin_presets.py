@@ -17,8 +17,11 @@ BASE = {"range_mode": "AUTO", "range_low": 0.0, "range_high": 1.0, "light_mode":
 
 
 def fire(intensity, temperature, tint):
+    """A blackbody on the volume's flame, temperature or heat grid: ``temperature`` kelvin per unit of a
+    normalised grid (Blender's flame runs from 0 to 1), a grid in kelvin as it is (units AUTO)."""
     return {"grids": ["flame", "temperature", "heat"], "mode": "BLACKBODY", "intensity": intensity,
-            "temperature": temperature, "tint": list(tint), "color": [1.0, 0.45, 0.1], "strength": 1.0}
+            "temperature": temperature, "units": "AUTO", "tint": list(tint), "color": [1.0, 0.45, 0.1],
+            "strength": 1.0}
 
 
 def ramp(stops, opacity, interpolation="LINEAR"):
@@ -34,16 +37,17 @@ PRESETS = {
     "Dense Cloud": (dict(extinction_scale=1.5), ramp(
         [(0.0, (0.3, 0.34, 0.42)), (0.35, (0.75, 0.77, 0.82)), (1.0, (1.0, 1.0, 1.0))],
         [(0.0, 0.0), (0.1, 0.4), (1.0, 1.0)]), []),
-    # Fire and Explosion: dark smoke absorbs, the volume's flame or temperature grid glows as a blackbody
-    # (Cycles' Principled Volume); on a volume without such a grid they are smoke.
+    # Fire and Explosion: dark smoke absorbs (its ramp nearly black, so that the smoke's own glow does not
+    # drown the flame's), the volume's flame or temperature grid glows as a blackbody (Cycles' Principled
+    # Volume); on a volume without such a grid they are smoke.
     "Fire": (dict(extinction_scale=1.2), ramp(
-        [(0.0, (0.12, 0.1, 0.09)), (1.0, (0.3, 0.27, 0.25))],
+        [(0.0, (0.004, 0.0036, 0.0032)), (1.0, (0.012, 0.011, 0.01))],
         [(0.0, 0.0), (0.2, 0.08), (0.6, 0.45), (1.0, 1.0)]), [],
-        fire(intensity=1.0, temperature=1500.0, tint=(1.0, 1.0, 1.0))),
-    "Explosion": (dict(extinction_scale=3.0), ramp(
-        [(0.0, (0.05, 0.05, 0.05)), (1.0, (0.2, 0.18, 0.16))],
-        [(0.0, 0.0), (0.1, 0.3), (1.0, 1.0)]), [],
-        fire(intensity=1.0, temperature=2500.0, tint=(1.0, 0.9, 0.8))),
+        fire(intensity=1.0, temperature=3000.0, tint=(1.0, 1.0, 1.0))),
+    "Explosion": (dict(extinction_scale=1.2), ramp(
+        [(0.0, (0.002, 0.002, 0.002)), (1.0, (0.008, 0.0072, 0.0064))],
+        [(0.0, 0.0), (0.15, 0.2), (1.0, 1.0)]), [],
+        fire(intensity=1.0, temperature=4000.0, tint=(1.0, 0.9, 0.8))),
     "Isosurface in Haze": (dict(extinction_scale=0.12, light_mode="HEADLIGHT"), ramp(
         [(0.0, (0.4, 0.55, 0.8)), (1.0, (0.8, 0.9, 1.0))],
         [(0.0, 0.0), (1.0, 1.0)]), [{"enabled": True, "fraction": 0.21, "color": [0.95, 0.7, 0.35], "opacity": 1.0}]),

@@ -73,8 +73,10 @@ class Grid:
 class EmissionSettings:
     """How a volume's emission grid gives light (the Volume's TetVol panel): ``BLACKBODY`` as Cycles'
     Principled Volume (temperature = ``temperature`` kelvin times the grid, ``intensity`` its
-    Blackbody Intensity, ``tint``), ``COLOR`` (``color`` times ``strength`` times the grid), or ``RAMP``
-    (``ramp``: (u, r, g, b) points over the grid's range mapped to [0, 1], times ``strength``)."""
+    Blackbody Intensity, ``tint``; with ``units`` ``KELVIN`` the grid is the temperature itself, and
+    ``AUTO`` takes it so where its largest value exceeds ``KELVIN_ABOVE``), ``COLOR`` (``color`` times
+    ``strength`` times the grid), or ``RAMP`` (``ramp``: (u, r, g, b) points over the grid's range mapped
+    to [0, 1], times ``strength``)."""
 
     grid: str
     mode: str = "BLACKBODY"
@@ -84,6 +86,20 @@ class EmissionSettings:
     color: tuple = (1.0, 0.5, 0.1)
     strength: float = 1.0
     ramp: tuple = ()
+    units: str = "SCALED"
+
+
+#: A temperature grid whose largest value exceeds this is taken to be in kelvin (``units`` AUTO): a
+#: normalised grid (Blender's flame, 0 to 1; its temperature, a few units) stays far below it, and a
+#: grid in kelvin above it (a flame is 1000 K and more, room temperature near 300 K).
+KELVIN_ABOVE = 100.0
+
+
+def kelvin_per_unit(settings: EmissionSettings, high: float) -> float:
+    """Kelvin per unit of the emission grid, whose largest value is ``high``."""
+    if settings.units == "KELVIN" or (settings.units == "AUTO" and high > KELVIN_ABOVE):
+        return 1.0
+    return settings.temperature
 
 
 EMISSION_FIELD = "emission"   # the emission grid's name in the converted mesh
@@ -108,7 +124,7 @@ def emission_for(settings: EmissionSettings, low: float, high: float):
         points = [(min(low, 0.0), 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.0), (top if top > 0 else 1.0, *rgb)]
         return tetvol.Emission(EMISSION_FIELD, points)
     return tetvol.Emission.blackbody(EMISSION_FIELD, low, high, intensity=settings.intensity,
-                                     temperature=settings.temperature, tint=settings.tint)
+                                     temperature=kelvin_per_unit(settings, high), tint=settings.tint)
 
 
 def digest_key(grid: Grid, name: str) -> tuple:

@@ -67,19 +67,8 @@ def validate_data(data: dict) -> dict:
         _number(x, f"opacity point {i} x"), _number(y, f"opacity point {i} y")
         if handle not in ("AUTO", "AUTO_CLAMPED", "VECTOR"):
             raise ValueError(f"opacity point {i}: unknown handle type {handle!r}")
-    emission = data.get("emission")
-    if emission is not None:
-        if emission.get("mode") not in ("BLACKBODY", "COLOR"):
-            raise ValueError(f"emission mode must be BLACKBODY or COLOR, got {emission.get('mode')!r}")
-        grids = emission.get("grids")
-        if not grids or not all(isinstance(g, str) and g for g in grids):
-            raise ValueError(f"emission grids: expected grid names, got {grids!r}")
-        for name in EMISSION_NUMBERS:
-            if not _number(emission[name], f"emission {name}") >= 0:
-                raise ValueError(f"emission {name} must be >= 0, got {emission[name]}")
-        for name in EMISSION_COLOURS:
-            if len(emission[name]) != 3 or min(_number(c, f"emission {name}") for c in emission[name]) < 0:
-                raise ValueError(f"emission {name}: expected an RGB colour >= 0, got {emission[name]}")
+    if data.get("emission") is not None:
+        validate_emission(data["emission"])
     for i, iso in enumerate(data["isosurfaces"]):
         if ("fraction" in iso) == ("value" in iso):
             raise ValueError(f"isosurface {i}: give its place in the data range (fraction) or its value, not "
@@ -89,6 +78,28 @@ def validate_data(data: dict) -> dict:
         if not 0.0 <= _number(iso["opacity"], f"isosurface {i} opacity") <= 1.0 or len(iso["color"]) != 3:
             raise ValueError(f"isosurface {i}: opacity must be in [0, 1] and colour RGB")
     return data
+
+
+#: What a preset's blackbody takes the emission grid to be (the Volume's Temperature Grid setting).
+TEMPERATURE_UNITS = ("AUTO", "SCALED", "KELVIN")
+
+
+def validate_emission(emission: dict) -> dict:
+    """Check a preset's emission entry; raises ValueError naming the bad entry."""
+    if emission.get("mode") not in ("BLACKBODY", "COLOR"):
+        raise ValueError(f"emission mode must be BLACKBODY or COLOR, got {emission.get('mode')!r}")
+    grids = emission.get("grids")
+    if not grids or not all(isinstance(g, str) and g for g in grids):
+        raise ValueError(f"emission grids: expected grid names, got {grids!r}")
+    for name in EMISSION_NUMBERS:
+        if not _number(emission[name], f"emission {name}") >= 0:
+            raise ValueError(f"emission {name} must be >= 0, got {emission[name]}")
+    for name in EMISSION_COLOURS:
+        if len(emission[name]) != 3 or min(_number(c, f"emission {name}") for c in emission[name]) < 0:
+            raise ValueError(f"emission {name}: expected an RGB colour >= 0, got {emission[name]}")
+    if emission.get("units", "SCALED") not in TEMPERATURE_UNITS:
+        raise ValueError(f"emission units must be one of {', '.join(TEMPERATURE_UNITS)}, got {emission['units']!r}")
+    return emission
 
 
 def emission_grid(available: list, wanted: list) -> str | None:

@@ -79,12 +79,10 @@ def camera_arguments(cam, width, height):
                 fov_y=math.degrees(2 * math.atan(half_h)))
 
 
-def write_fire_vdb(vdb, path, n=8, voxel=0.1):
-    """A density box, and a flame grid lit only in its half x >= n / 2."""
+def write_grids(vdb, path, named, voxel):
+    """FloatGrids from dense arrays ((name, values) pairs), element [0, 0, 0] at index 0, in one file."""
     grids = []
-    for name, values in (("density", np.full((n, n, n), 0.5, np.float32)),
-                         ("flame", np.where(np.arange(n)[:, None, None] >= n // 2, 1.0, 0.0)
-                          * np.ones((n, n, n), np.float32))):
+    for name, values in named:
         grid = vdb.FloatGrid()
         grid.copyFromArray(np.ascontiguousarray(values, dtype=np.float32), ijk=(0, 0, 0), tolerance=0)
         grid.transform = vdb.createLinearTransform(voxelSize=voxel)
@@ -93,3 +91,42 @@ def write_fire_vdb(vdb, path, n=8, voxel=0.1):
     vdb.write(str(path), grids=grids)
     del grids
     return path
+
+
+def write_fire_vdb(vdb, path, n=8, voxel=0.1):
+    """A density box, and a flame grid lit only in its half x >= n / 2."""
+    return write_grids(vdb, path, (("density", np.full((n, n, n), 0.5, np.float32)),
+                                   ("flame", np.where(np.arange(n)[:, None, None] >= n // 2, 1.0, 0.0)
+                                    * np.ones((n, n, n), np.float32))), voxel)
+
+
+def write_plume_vdb(vdb, path, n=32, kelvin=False):
+    """The generated fire of the benchmark (tetvol.bench.fire) on n^3 nodes spanning [0, 2]^3: a swaying
+    plume of smoke whose density falls off from its axis, and a hot core near its base; grids density,
+    and flame (its heat scaled to 0 to 1), or with ``kelvin`` temperature in kelvin (300 to 2000)."""
+    h = 2.0 / (n - 1)
+    x = np.linspace(-1.0, 1.0, n)
+    X, Y, Z = np.meshgrid(x, x, np.linspace(0.0, 2.0, n), indexing="ij")
+    r2 = (X - 0.15 * np.sin(3.0 * Z)) ** 2 + Y ** 2
+    width = 0.18 + 0.25 * Z
+    density = 2.0 * np.exp(-r2 / width ** 2) * (1.0 - np.exp(-4.0 * Z)) * np.exp(-0.4 * Z)
+    density = np.maximum(density * (1.0 + 0.25 * np.sin(7 * X + 3 * Z) * np.cos(6 * Y - 2 * Z)), 0.0)
+    heat = np.exp(-r2 / (0.6 * width) ** 2) * np.exp(-1.6 * Z) * (1.0 - np.exp(-8.0 * Z))
+    flame = heat / heat.max()
+    grid = ("temperature", 300.0 + 1700.0 * flame) if kelvin else ("flame", flame)
+    return write_grids(vdb, path, (("density", density), grid), h)
+
+
+def fire_coloured_share(rgba, covered=0.05, visible=0.01):
+    """Of the pixels the volume covers (alpha above ``covered``), the share that reads as fire: hue 0 to
+    50 degrees, saturation at least 0.5 and a brightest channel of at least ``visible`` (HSV of the
+    premultiplied colour, as it shows over black; a glow of 1e-6 has a hue but cannot be seen)."""
+    rgb = np.clip(np.asarray(rgba, float)[..., :3], 0.0, 1.0)
+    top, low = rgb.max(-1), rgb.min(-1)
+    saturation = np.where(top > 0, (top - low) / np.maximum(top, 1e-12), 0.0)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    # Hue of red-dominant colours between red (0) and yellow (60): 60 (g - b) / (max - min).
+    hue = np.where((r >= g) & (r >= b) & (top > low), 60.0 * (g - b) / np.maximum(top - low, 1e-12), -1.0)
+    fire = (hue >= 0.0) & (hue <= 50.0) & (saturation >= 0.5) & (top >= visible)
+    mask = np.asarray(rgba)[..., 3] > covered
+    return float(fire[mask].mean()) if mask.any() else 0.0

@@ -30,10 +30,11 @@ def test_script_renders_in_background_blender(tmp_path):
     import numpy as np
     pixels = np.asarray(oiio.ImageBuf(str(out)).get_pixels(oiio.FLOAT))
     assert pixels.shape == (120, 160, 4)
-    centre = pixels[40:80, 50:110, :3].mean()
-    corner = pixels[:10, :10, :3].mean()
-    assert centre > corner + 0.1   # the lit volume in the middle, the dark world at the edge
-    # The Fire preset lights the file's flame grid (around the lower-left blob): red over blue there,
-    # grey smoke elsewhere (the demo showed plain smoke when its file had no flame grid).
-    glow, smoke = pixels[78:96, 50:72, :3].mean(axis=(0, 1)), pixels[40:80, 50:110, :3].mean(axis=(0, 1))
-    assert glow[0] > glow[2] + 0.08 and abs(smoke[0] - smoke[2]) < glow[0] - glow[2]
+    # The Fire preset: dark smoke (the world behind the blobs darkened), a lit isosurface, and the flame
+    # grid glowing around the lower-left blob: red over blue there (the demo showed plain smoke when its
+    # file had no flame grid; the smoke's own glow once drowned the flame).
+    grey = pixels[..., :3].mean(-1)
+    corner, middle = grey[:10, :10].mean(), grey[40:80, 60:100]
+    assert middle.min() < corner - 0.2 and middle.max() > corner
+    glow = pixels[78:96, 50:72, :3].mean(axis=(0, 1))
+    assert glow[0] > glow[2] + 0.05

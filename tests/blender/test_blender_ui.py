@@ -296,7 +296,7 @@ def test_volume_panel_draws_the_emission_settings(scene, addon):
     volume = bpy.data.volumes.new("Fire")
     context = type("Context", (), {"engine": "TETVOL", "volume": volume, "scene": scene})()
     assert addon.ui.TETVOL_PT_volume.poll(context)
-    for mode, expected in (("BLACKBODY", 3), ("COLOR", 2), ("RAMP", 1)):
+    for mode, expected in (("BLACKBODY", 4), ("COLOR", 2), ("RAMP", 1)):
         volume.tetvol.emission_grid, volume.tetvol.emission_mode = "flame", mode
         calls = []
         addon.ui.TETVOL_PT_volume.draw(type("FakePanel", (), {"layout": MockLayout(calls)})(), context)
@@ -324,13 +324,13 @@ def test_fire_presets_light_the_flame_grid_and_others_leave_it(scene, addon, vdb
 
     apply("Fire")
     f = fire.data.tetvol
-    assert (f.emission_grid, f.emission_mode, f.temperature) == ("flame", "BLACKBODY", 1500.0)
+    assert (f.emission_grid, f.emission_mode, f.temperature, f.temperature_units) == ("flame", "BLACKBODY", 3000.0, "AUTO")
     assert smoke.data.tetvol.emission_grid == ""
     f.temperature = 1234.0
     apply("Thin Smoke")
     assert (f.emission_grid, f.temperature) == ("", 1234.0)
     apply("Explosion")
-    assert f.temperature == 2500.0
+    assert f.temperature == 4000.0
     # a user preset saved with the fire volume active keeps its emission
     bpy.context.view_layer.objects.active = fire
     f.blackbody_intensity = 0.4
