@@ -143,7 +143,8 @@ def test04_the_point_average_is_volume_weighted():
 
 def test05_tetra10_file_with_cell_data(tmp_path):
     """Quadratic tets with a cell stress and a vector cell field, beside boundary triangles: split
-    cells carry their values, vectors become magnitudes, with cell_data="points" both are averaged."""
+    cells carry their values, a vector its magnitude and its components, with cell_data="points" all
+    are averaged."""
     corners = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 1]], dtype=float)
     cells, points = [], list(corners)
     edges = {}
@@ -164,12 +165,14 @@ def test05_tetra10_file_with_cell_data(tmp_path):
     path = tmp_path / "fea.vtu"
     write_quietly(data, path)
     mesh = tetvol.load(path)
-    assert mesh.cell_field_names == ["stress", "velocity"]
+    components = ["velocity:0", "velocity:1", "velocity:2"]
+    assert mesh.cell_field_names == ["stress", "velocity"] + components
     assert np.array_equal(mesh.cell_data["stress"], np.repeat(stress, 8))
     assert np.allclose(mesh.cell_data["velocity"], np.repeat([5.0, 2.0], 8))
     assert any("cell data 'velocity' has 3 components" in note for note in mesh.report.notes)
     averaged = tetvol.load(path, cell_data="points")
-    assert averaged.field_names == ["stress", "velocity"] and averaged.cell_field_names == []
+    assert averaged.field_names == ["stress", "velocity"] + components and averaged.cell_field_names == []
+    assert np.array_equal(mesh.cell_data["velocity:2"], np.repeat(velocity[:, 2], 8))
     values = averaged.point_data["stress"]
     assert np.isclose(values[0], 3.0) and np.isclose(values[4], 7.0)
     assert np.all((values >= 3.0 - 1e-12) & (values <= 7.0 + 1e-12)) and 3.5 < values[1] < 6.5

@@ -234,3 +234,60 @@ def test11_post_vtk(data_dir):
     assert mesh.num_tets == 8750 and mesh.num_points == 2288
     assert "Pressure" in mesh.field_names
     assert mesh.report.components >= 1
+
+
+def test12_vectors_and_tensors_keep_their_components(tmp_path, rng):
+    """A vector or tensor array loads as its magnitude under its own name and each component as
+    name:i (row-major for a tensor), point and cell data alike; name:magnitude names the magnitude,
+    and a component renders as the scalar field it is."""
+    mesh = delaunay_mesh(rng, 60)
+    n, m = mesh.num_points, mesh.num_tets
+    velocity = rng.normal(size=(n, 3))
+    stress = rng.normal(size=(m, 3, 3))   # written as 9 components (meshio's XML writer takes (m, 9))
+    path = tmp_path / "fea.vtu"
+    meshio.Mesh(mesh.points, [("tetra", mesh.tets)], point_data={"velocity": velocity},
+                cell_data={"stress": [stress.reshape(m, 9)]}).write(path)
+    loaded = tetvol.load(path)
+    assert loaded.field_names == ["velocity", "velocity:0", "velocity:1", "velocity:2"]
+    assert loaded.cell_field_names == ["stress"] + [f"stress:{i}" for i in range(9)]
+    order = _point_order(mesh.points, loaded.points)
+    assert np.allclose(loaded.point_data["velocity"], np.linalg.norm(velocity, axis=1)[order])
+    for i in range(3):
+        assert np.array_equal(loaded.point_data[f"velocity:{i}"], velocity[order, i])
+    cells = _tet_order(loaded, mesh.points[mesh.tets])
+    for i in range(9):
+        assert np.array_equal(loaded.cell_data[f"stress:{i}"], stress.reshape(m, 9)[cells, i])
+    assert np.allclose(loaded.cell_data["stress"], np.linalg.norm(stress.reshape(m, 9), axis=1)[cells])
+    assert loaded.resolve_field("velocity:magnitude") == "velocity"
+    assert any("'velocity:0' to 'velocity:2' its components" in note for note in loaded.report.notes)
+    camera = tetvol.Camera.perspective([3.0, -2.5, 2.0], [0.0, 0.0, 0.0], [0, 0, 1], 40)
+    alone = tetvol.TetMesh(loaded.points, loaded.tets, {"vy": loaded.point_data["velocity:1"]})
+    tf = tetvol.TransferFunction([(-2, 0.1, 0.2, 0.9, 0.5), (2, 0.9, 0.5, 0.1, 3.0)])
+    assert np.array_equal(tetvol.render(loaded, camera, 24, 20, tf=tf, field="velocity:1").rgba,
+                          tetvol.render(alone, camera, 24, 20, tf=tf).rgba)
+
+
+def _point_order(original, loaded):
+    """For each loaded point, the index of the original point at the same place."""
+    lookup = {tuple(p): i for i, p in enumerate(np.asarray(original))}
+    return np.array([lookup[tuple(p)] for p in np.asarray(loaded)])
+
+
+def _tet_order(loaded, original_corners):
+    """For each loaded tet, the index of the original tet with the same corners."""
+    lookup = {tuple(sorted(map(tuple, c))): i for i, c in enumerate(original_corners)}
+    corners = loaded.points[loaded.tets]
+    return np.array([lookup[tuple(sorted(map(tuple, c)))] for c in corners])
+
+
+def test13_a_component_name_taken_by_another_array_is_noted(tmp_path, rng):
+    """A scalar named like another array's component ('v:0' beside a vector 'v') is not overwritten
+    silently: the second of the two is skipped with a note."""
+    mesh = delaunay_mesh(rng, 30)
+    n = mesh.num_points
+    path = tmp_path / "clash.vtu"
+    vector, scalar = rng.normal(size=(n, 3)), rng.normal(size=n)
+    meshio.Mesh(mesh.points, [("tetra", mesh.tets)], point_data={"v": vector, "v:0": scalar}).write(path)
+    loaded = tetvol.load(path)
+    assert loaded.field_names.count("v:0") == 1
+    assert any("'v:0': another array has that name" in note for note in loaded.report.notes)

@@ -251,8 +251,12 @@ def test06_random_field_dictionaries_through_the_files(work, suffix, fields):
     if mesh is not None:
         for name in fields:  # loses nothing: each field is read, or the report says why not
             assert name in mesh.field_names or any(f"'{name}'" in note for note in mesh.report.notes), name
-        for name in mesh.field_names:  # and a field read kept its values
-            source = np.asarray(fields[name], dtype=np.float64)
+        for name in mesh.field_names:  # and a field read kept its values (a vector: magnitude, name:i)
+            whole, _, component = name.rpartition(":") if name not in fields else (name, "", "")
+            source = np.asarray(fields[whole], dtype=np.float64)
             expected = source.reshape(len(POINTS), -1)
-            expected = expected[:, 0] if expected.shape[1] == 1 else np.hypot.reduce(expected, axis=1)
+            if component:
+                expected = expected[:, int(component)]
+            else:
+                expected = expected[:, 0] if expected.shape[1] == 1 else np.hypot.reduce(expected, axis=1)
             assert np.allclose(mesh.point_data[name], expected, rtol=1e-6), name

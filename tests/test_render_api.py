@@ -144,7 +144,8 @@ def test09_backends():
     (dict(normals="bumpy"), "normals"),
     (dict(psi_size=1), "psi_size"),
     (dict(backend="opencl"), "backend must be"),
-    (dict(tf="red"), "TransferFunction"),
+    (dict(tf=42), "tf must be a TransferFunction, a colormap name or None"),
+    (dict(tf="no such map"), "not a colormap the cmap package knows"),   # a string names a colormap
     (dict(isosurfaces=[0.5]), "Isosurface objects"),
     (dict(threads=-1), "threads"),
     (dict(max_steps=0), "max_steps"),

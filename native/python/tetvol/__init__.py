@@ -19,7 +19,7 @@ from .camera import Camera
 from .emission import Emission
 from .errors import TetvolError
 from .grid import from_grid
-from .image import write_image
+from .image import draw_legend, legend, write_image
 from .io import load, load_plot3d, save
 from .mesh import MeshReport, TetMesh
 from .render import RenderResult, backends, render
@@ -45,8 +45,10 @@ __all__ = [
     "TransferFunction",
     "backends",
     "blackbody",
+    "draw_legend",
     "errors",
     "from_grid",
+    "legend",
     "load",
     "load_plot3d",
     "load_series",

@@ -106,9 +106,15 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--field", help="point or cell field to render (default: the first point field)")
     render.add_argument("--cell-data", choices=("cells", "points"), default="cells",
                         help="a file's cell data as cell fields, or averaged to the points (for isosurfaces)")
-    render.add_argument("--tf", help="transfer function JSON: {\"points\": [[value, r, g, b, extinction], ...]}")
+    render.add_argument("--tf", help="transfer function JSON: {\"points\": [[value, r, g, b, extinction], ...]}, "
+                                     "or a colormap's name (viridis, coolwarm, 'Cool to Warm', ...) over the "
+                                     "field's range (or --range)")
+    render.add_argument("--range", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                        help="the values a colormap named by --tf spans (default: the field's range)")
     render.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
                         help="isosurface at VALUE with colour and opacity (repeatable)")
+    render.add_argument("--legend", action="store_true",
+                        help="draw the transfer function's colour legend at the image's right edge")
     _frame_options(render)
 
     scene = sub.add_parser("scene", help="render a scene of several volumes (a JSON file) to an image")
@@ -153,11 +159,21 @@ def _render(args) -> int:
 
     _check_outputs(args)
     camera = Camera.from_json(Path(args.camera))
-    tf = TransferFunction.from_json(Path(args.tf)) if args.tf else None
-    if tf is None and not args.iso:
+    if not args.tf and not args.iso:
         raise _UsageError("tetvol render: nothing to draw; give --tf, --iso or both")
+    # A file or JSON text is a transfer function; any other word names a colormap.
+    colormap = bool(args.tf) and not Path(args.tf).exists() and not args.tf.lstrip().startswith("{")
+    if args.range is not None and not colormap:
+        raise _UsageError("tetvol render: --range applies to a colormap named by --tf")
+    tf = TransferFunction.from_json(Path(args.tf)) if args.tf and not colormap else None
     mesh = load(args.mesh, q=args.q, function=args.function, cell_data=args.cell_data, threads=args.threads)
-    return _frame(args, mesh, camera, dict(tf=tf, isosurfaces=args.iso, field=args.field))
+    if colormap:
+        from .scene import colormap_for
+        tf = colormap_for(mesh, mesh.resolve_field(args.field), args.tf, args.range)
+    if args.legend and tf is None:
+        raise _UsageError("tetvol render: --legend needs a transfer function (--tf)")
+    legend = (tf, mesh.resolve_field(args.field)) if args.legend else None
+    return _frame(args, mesh, camera, dict(tf=tf, isosurfaces=args.iso, field=args.field), legend)
 
 
 def _scene(args) -> int:
@@ -177,8 +193,9 @@ def _scene(args) -> int:
     return _frame(args, scene, camera, {})
 
 
-def _frame(args, scene, camera, content: dict) -> int:
-    """Renders a mesh or a scene with the frame options and writes the image (and stats)."""
+def _frame(args, scene, camera, content: dict, legend=None) -> int:
+    """Renders a mesh or a scene with the frame options and writes the image (and stats), with the
+    colour legend of ``legend`` = (transfer function, title) drawn into it."""
     from .image import write_image
     from .render import render
     from .scene import Shading
@@ -188,7 +205,11 @@ def _frame(args, scene, camera, content: dict) -> int:
     result = render(scene, camera, width, height, mode=args.mode, backend=args.backend, threads=args.threads,
                     shading=shading, early_termination=args.early_termination, normals=args.normals,
                     psi_size=args.psi_size, samples=args.samples, **content)
-    write_image(args.out, result.rgba, depth=result.depth if args.out.lower().endswith(".exr") else None)
+    rgba = result.rgba
+    if legend is not None:
+        from .image import draw_legend
+        rgba = draw_legend(rgba, legend[0], title=legend[1])
+    write_image(args.out, rgba, depth=result.depth if args.out.lower().endswith(".exr") else None)
     stats = result.stats
     print(f"{args.out}: {width}x{height}, {stats['tet_steps']:,} tet steps in {stats['render_seconds']:.3f} s "
           f"({stats['tet_steps_per_second'] / 1e6:.1f} M steps/s, {stats['threads']} threads)")

@@ -354,9 +354,11 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     tets = np.concatenate(parts)
     fields = {}
     for name, values in data.point_data.items():
-        values = _scalar_field(meshio, "point data", str(name), values, notes)
-        if values is not None:
-            fields[str(name)] = values
+        for key, array in _field_arrays(meshio, "point data", str(name), values, notes).items():
+            if key in fields:   # a scalar named as another array's component ('v:0' beside a vector 'v')
+                notes.append(f"skipped point data '{key}': another array has that name")
+                continue
+            fields[key] = array
     cell_fields = {}
     for name, per_block in data.cell_data.items():
         name = str(name)
@@ -369,42 +371,49 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
             notes.append(f"skipped cell data '{name}': not one array of one shape per cell block")
             continue
         values = np.concatenate([b[parent] for b, (_, parent) in zip(blocks, origins)])
-        values = _scalar_field(meshio, "cell data", name, values, notes)
-        if values is None:
-            continue
-        if name in fields:
-            notes.append(f"skipped cell data '{name}': a point field has that name")
-            continue
-        cell_fields[name] = values
+        for key, array in _field_arrays(meshio, "cell data", name, values, notes).items():
+            if key in fields or key in cell_fields:
+                notes.append(f"skipped cell data '{key}': {'a point field' if key in fields else 'another array'} "
+                             "has that name")
+                continue
+            cell_fields[key] = array
     return _mesh(path, points, tets, fields, threads=threads, notes=notes, cell_data=cell_fields)
 
 
-def _scalar_field(meshio, kind: str, name: str, values, notes: list):
-    """A file's point or cell array as one float per entry (vectors as magnitudes), or None with a
-    note on why it is not a field."""
+def _field_arrays(meshio, kind: str, name: str, values, notes: list) -> dict:
+    """A file's point or cell array as fields of one float per entry: a scalar as itself; a vector
+    or tensor as its magnitude (Euclidean, Frobenius) under its own name and each component as
+    ``name:i`` (row-major for a tensor), as ParaView lists them; {} with a note on why it is none."""
     try:
         values = np.asarray(values)
     except (TypeError, ValueError):
         notes.append(f"skipped {kind} '{name}': not an array")
-        return None
+        return {}
     if values.dtype.kind not in "fiu":
         notes.append(f"skipped {kind} '{name}' of dtype {values.dtype}")
-        return None
+        return {}
     reason = _bookkeeping(meshio, name, values)
     if reason:
         notes.append(f"skipped {kind} '{name}' ({reason}, not a scalar field)")
-        return None
+        return {}
+    if values.ndim == 3:   # a tensor per entry
+        values = values.reshape(len(values), -1)
     if values.ndim == 2 and values.shape[1] == 1:
         values = values[:, 0]
     if values.ndim > 2 or (values.ndim == 2 and values.shape[1] == 0):
-        notes.append(f"skipped {kind} '{name}' of shape {values.shape} (neither a scalar nor a vector)")
-        return None
-    if values.ndim == 2:
-        components = values.astype(np.float64)
-        with np.errstate(over="ignore"):
-            values = np.hypot.reduce(components, axis=1)  # a norm whose squares cannot overflow
-        if np.any(np.isinf(values) & np.all(np.isfinite(components), axis=1)):
-            notes.append(f"skipped {kind} '{name}': its magnitude exceeds the float64 range")
-            return None
-        notes.append(f"{kind} '{name}' has {components.shape[1]} components: using its magnitude")
-    return values
+        notes.append(f"skipped {kind} '{name}' of shape {values.shape} (neither a scalar, a vector nor a tensor)")
+        return {}
+    if values.ndim == 1:
+        return {name: values}
+    components = values.astype(np.float64)
+    count = components.shape[1]
+    out = {f"{name}:{i}": np.ascontiguousarray(components[:, i]) for i in range(count)}
+    with np.errstate(over="ignore"):
+        magnitude = np.hypot.reduce(components, axis=1)  # a norm whose squares cannot overflow
+    if np.any(np.isinf(magnitude) & np.all(np.isfinite(components), axis=1)):
+        notes.append(f"skipped {kind} '{name}': its magnitude exceeds the float64 range (its components "
+                     f"'{name}:0' to '{name}:{count - 1}' are kept)")
+        return out
+    notes.append(f"{kind} '{name}' has {count} components: '{name}' is its magnitude, '{name}:0' to "
+                 f"'{name}:{count - 1}' its components")
+    return {name: magnitude, **out}

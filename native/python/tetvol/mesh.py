@@ -225,6 +225,12 @@ class TetMesh:
         """Cell fields: name -> (M,) values, one per tet of ``tets``."""
         return {name: self._native.cell_field(name) for name in self._cell_order}
 
+    def field_values(self, name: str) -> np.ndarray:
+        """The values of one point field (N,) or cell field (M,), by name."""
+        if name in self._cell_order:
+            return self._native.cell_field(name)
+        return self._native.field(self.resolve_field(name))
+
     @property
     def cell_field_names(self) -> list:
         return list(self._cell_order)
@@ -309,16 +315,31 @@ class TetMesh:
         return self._native.construction_seconds + self._native.geometry_seconds
 
     def resolve_field(self, field: str | None) -> str:
-        """The field a render uses: the one named (a point or a cell field), else the first point
-        field, else the first cell field."""
+        """The field a render uses: the one named (a point or a cell field; a vector's or tensor's
+        ``name:i`` is its component i and ``name:magnitude`` or ``name`` its magnitude), else the first point
+        field that varies, else the first cell field that varies, else the first field (a file's
+        first array is often a constant, as the LOX post's density of 1, which renders as an even fog)."""
         if field is None:
-            if not self._field_order and not self._cell_order:
+            names = self._field_order + self._cell_order
+            if not names:
                 raise InvalidArgumentError("the mesh has no point or cell data to render")
-            return (self._field_order or self._cell_order)[0]
+            return next((name for name in names if self._varies(name)), names[0])
         if field not in self._field_order and field not in self._cell_order:
+            whole = field.removesuffix(":magnitude")   # a vector's magnitude is stored under its own name
+            if whole != field and f"{whole}:0" in self._field_order + self._cell_order:
+                return self.resolve_field(whole)
             known = ", ".join(self._field_order + [f"{name} (cells)" for name in self._cell_order]) or "none"
             raise InvalidArgumentError(f"field {field!r} not found; the mesh has: {known}")
         return field
+
+    def _varies(self, name: str) -> bool:
+        """Whether a field takes more than one finite value (kept: fields do not change)."""
+        cache = self.__dict__.setdefault("_varies_cache", {})
+        if name not in cache:
+            values = self.field_values(name)
+            finite = values[np.isfinite(values)]
+            cache[name] = finite.size > 0 and bool(finite.min() < finite.max())
+        return cache[name]
 
     def tet_gradients(self, field: str | None = None, threads: int = 0) -> np.ndarray:
         """(M, 3) gradient of the linear interpolant in each tet (zero in flat tets)."""

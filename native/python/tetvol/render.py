@@ -60,6 +60,15 @@ class RenderResult:
     stats: dict
     cancelled: bool = False
 
+    def _repr_png_(self) -> bytes | None:
+        """The image in a Jupyter notebook: PNG bytes (8-bit sRGB), or None (the text form) without
+        OpenImageIO."""
+        from .image import png_bytes
+        try:
+            return png_bytes(self.rgba)
+        except (InvalidArgumentError, OSError):
+            return None
+
 
 def default_max_steps(num_tets: int) -> int:
     """Per-ray step cap: generous for any sane mesh, small enough that a looping ray cannot hang a frame."""
@@ -102,8 +111,10 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
     """Ray-cast ``scene`` (a :class:`~tetvol.Scene`, or one mesh) through ``camera`` into a
     ``width`` x ``height`` image.
 
-    For a mesh, ``tf`` maps the field to colour and extinction (None: isosurfaces only; neither is an
-    error) and ``isosurfaces`` are composited in depth order with the volume; a scene carries these per volume
+    For a mesh, ``tf`` maps the field (None: its first that varies) to colour and extinction: a
+    :class:`~tetvol.TransferFunction`, or a colormap's name (``"viridis"``, ``"Cool to Warm"``: the
+    colormap over the field's range, :func:`~tetvol.scene.colormap_for`); None: isosurfaces only,
+    neither is an error. ``isosurfaces`` are composited in depth order with the volume; a scene carries these per volume
     (:meth:`Scene.add`). ``mode``: ``"preint"`` (psi table of ``psi_size``^2 entries, kept for the
     sizes used last) or ``"exact"`` (closed form, no table). ``early_termination``: stop a ray once
     its opacity reaches this value (None: never). ``normals``: ``"smooth"`` (Green–Gauss vertex

@@ -109,6 +109,20 @@ class Shading:
         return params, lights
 
 
+def colormap_for(mesh, field: str, name: str, range=None):
+    """The transfer function a colormap name gives ``field`` of ``mesh`` with nothing else said: the
+    colormap over ``range`` (default: the field's finite range), opacity rising linearly across it to
+    an extinction of 3 over the mesh's bounding-box diagonal (a ray across the whole mesh through its
+    densest values keeps about 5 % of the light behind it)."""
+    from .transfer import TransferFunction
+    report = mesh.report
+    diagonal = float(np.linalg.norm(np.subtract(report.bounds_max, report.bounds_min)))
+    density = 3.0 / diagonal if diagonal > 0 else 1.0
+    if range is not None:
+        return TransferFunction.from_colormap(name, range, density=density)
+    return TransferFunction.from_colormap(name, values=mesh.field_values(field), density=density)
+
+
 @dataclasses.dataclass(frozen=True)
 class SceneVolume:
     """One volume of a :class:`Scene`: ``mesh`` (shared, in its own frame) showing ``field`` through
@@ -159,32 +173,36 @@ class Scene:
         self._count = 0
 
     def _media(self, mesh, field, tf, isosurfaces, emission) -> tuple:
-        """The checked parts a volume's instances share: (field, isosurfaces, their arrays, tf points,
-        emission field, emission points)."""
+        """The checked parts a volume's instances share: (field, tf (a colormap name made a
+        TransferFunction), isosurfaces, their arrays, tf points, emission field, emission points)."""
         from .emission import Emission
         from .mesh import TetMesh
         from .transfer import TransferFunction
         if not isinstance(mesh, TetMesh):
             raise InvalidArgumentError(f"scene volume: mesh must be a TetMesh, got {type(mesh).__name__}")
+        if isinstance(tf, str):
+            tf = colormap_for(mesh, mesh.resolve_field(field), tf)
         if tf is not None and not isinstance(tf, TransferFunction):
-            raise InvalidArgumentError(f"scene volume: tf must be a TransferFunction or None, got {type(tf).__name__}")
+            raise InvalidArgumentError(f"scene volume: tf must be a TransferFunction, a colormap name or None, got "
+                                       f"{type(tf).__name__}")
         if emission is not None and not isinstance(emission, Emission):
             raise InvalidArgumentError(f"scene volume: emission must be an Emission or None, got "
                                        f"{type(emission).__name__}")
         field = mesh.resolve_field(field)
         items, iso_values, iso_rgba = isosurface_arrays(isosurfaces)
         points = tf.points if tf is not None else np.zeros((0, 5))
-        return (field, items, iso_values, iso_rgba, np.ascontiguousarray(points, dtype=np.float64),
+        return (field, tf, items, iso_values, iso_rgba, np.ascontiguousarray(points, dtype=np.float64),
                 emission.field if emission is not None else "",
                 emission.native_points() if emission is not None else np.zeros((0, 5)))
 
     def add(self, mesh, field: str | None = None, tf=None, isosurfaces=(), transform=None, emission=None) -> int:
-        """Adds ``mesh`` showing ``field`` (None: its first) through ``tf`` (a
-        :class:`~tetvol.TransferFunction`, or None for isosurfaces only) and ``isosurfaces``, placed by
+        """Adds ``mesh`` showing ``field`` (None: its first that varies) through ``tf`` (a
+        :class:`~tetvol.TransferFunction`; a colormap name, which :func:`colormap_for` spans over
+        the field's range; or None for isosurfaces only) and ``isosurfaces``, placed by
         ``transform``, a 4x4 affine object-to-world matrix (None: the identity); ``emission``
         (a :class:`~tetvol.Emission`): light from a second point field of the mesh. Returns the
         volume's index."""
-        field, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
+        field, tf, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
             mesh, field, tf, isosurfaces, emission)
         if transform is None:
             matrix = np.eye(4)
@@ -204,7 +222,7 @@ class Scene:
         shared by all. The same as n calls of :meth:`add`, in one step (a million instances in about
         a second). Returns the range of the new volumes' indices; a bad matrix is named by its
         position, and then none is added."""
-        field, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
+        field, tf, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
             mesh, field, tf, isosurfaces, emission)
         matrices = real_array(transforms, "scene instances: transforms", "an (n, 4, 4) array of numbers")
         if matrices.ndim != 3 or matrices.shape[1:] != (4, 4):

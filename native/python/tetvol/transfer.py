@@ -96,6 +96,87 @@ def control_rows(points, what: str, names: tuple) -> list:
     return rows
 
 
+#: ParaView's names for the colormaps the cmap package holds under other names.
+PARAVIEW_COLORMAPS = {"cool to warm": "paraview:coolwarm"}
+
+
+def _colormap_colours(colormap, samples: int) -> np.ndarray:
+    """(samples, 3) sRGB colours evenly along a colormap (a name or a cmap.Colormap)."""
+    try:
+        import cmap
+    except ImportError:
+        raise InvalidArgumentError("colormaps by name need the cmap package: pip install cmap") from None
+    import warnings
+    if isinstance(colormap, str):
+        name = colormap.strip()
+        key = name.lower().removesuffix(" (matplotlib)")
+        name = PARAVIEW_COLORMAPS.get(key, key if key != name.lower() else name)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")   # a bare name several collections share: cmap takes one
+                colormap = cmap.Colormap(name)
+        except (ValueError, KeyError, TypeError):
+            import difflib
+            names = sorted({k.split(":")[-1] for k in cmap.Catalog().unique_keys()})
+            close = difflib.get_close_matches(key.replace(" ", "_"), names, n=5)
+            hint = f"; similar: {', '.join(close)}" if close else "; e.g. viridis, coolwarm, 'Cool to Warm', inferno"
+            raise InvalidArgumentError(f"colormap {colormap!r}: not a colormap the cmap package knows{hint}") from None
+    elif not isinstance(colormap, cmap.Colormap):
+        raise InvalidArgumentError(f"from_colormap: expected a colormap name or a cmap.Colormap, got "
+                                   f"{type(colormap).__name__}")
+    return np.asarray(colormap.lut(samples), dtype=np.float64)[:, :3]
+
+
+def _colormap_range(range, values, percentiles) -> tuple:
+    if (range is None) == (values is None):
+        raise InvalidArgumentError("from_colormap: give range=(low, high) or values= (not both)")
+    if range is not None:
+        if percentiles is not None:
+            raise InvalidArgumentError("from_colormap: percentiles apply to values=, not to a range")
+        pair = _sequence(range, "from_colormap range")
+        if len(pair) != 2:
+            raise InvalidArgumentError(f"from_colormap: range must be (low, high), got {range!r}")
+        low, high = (finite(v, "from_colormap range") for v in pair)
+        if not high > low:
+            raise InvalidArgumentError(f"from_colormap: range must have low < high, got ({low}, {high})")
+        return low, high
+    data = np.asarray(values, dtype=np.float64).ravel()
+    data = data[np.isfinite(data)]
+    if data.size == 0:
+        raise InvalidArgumentError("from_colormap: values has no finite number to take a range from")
+    if percentiles is None:
+        low, high = float(data.min()), float(data.max())
+    else:
+        pair = _sequence(percentiles, "from_colormap percentiles")
+        if len(pair) != 2 or not 0 <= finite(pair[0], "percentile") < finite(pair[1], "percentile") <= 100:
+            raise InvalidArgumentError(f"from_colormap: percentiles must be (p_low, p_high) with "
+                                       f"0 <= p_low < p_high <= 100, got {percentiles!r}")
+        low, high = (float(v) for v in np.percentile(data, [float(pair[0]), float(pair[1])]))
+    if not high > low:   # a constant field: one colour, over a range around it
+        pad = max(abs(low), 1.0) * 0.5
+        low, high = low - pad, high + pad
+    return low, high
+
+
+def _opacity_weights(opacity, u: np.ndarray) -> np.ndarray:
+    """Opacity in [0, 1] at fractions u of the range."""
+    if isinstance(opacity, str):
+        if opacity == "linear":
+            return u.copy()
+        if opacity == "flat":
+            return np.ones_like(u)
+        raise InvalidArgumentError(f"from_colormap: opacity must be 'linear', 'flat' or (fraction, opacity) "
+                                   f"points, got {opacity!r}")
+    rows = control_rows(opacity, "from_colormap opacity", ("fraction", "opacity"))
+    if len(rows) < 1:
+        raise InvalidArgumentError("from_colormap: opacity needs at least one (fraction, opacity) point")
+    rows.sort(key=lambda r: r[0])
+    x, y = np.array(rows).T
+    if (y < 0).any() or (y > 1).any():
+        raise InvalidArgumentError(f"from_colormap: opacities must be in [0, 1], got {y.tolist()}")
+    return np.interp(u, x, y)
+
+
 class TransferFunction:
     """Control points ``(value, r, g, b, extinction)``, kept sorted by value.
 
@@ -253,6 +334,39 @@ class TransferFunction:
             out.append([a, *fa])
         out.append([hi, *left[-1]])
         return cls(out)
+
+    @classmethod
+    def from_colormap(cls, colormap, range=None, *, values=None, percentiles=None, opacity="linear",
+                      density: float = 1.0, samples: int = 32) -> "TransferFunction":
+        """A transfer function from a colormap scientists know, by name through the ``cmap`` package:
+        matplotlib's (``"viridis"``, ``"coolwarm"``), ParaView's (``"Cool to Warm"``), colorcet's
+        (``"colorcet:fire"``) and the others it catalogues, or a ``cmap.Colormap``.
+
+        The colormap spans ``range`` = (low, high) of the field, or the finite ``values`` given (their
+        minimum and maximum, or with ``percentiles`` = (p_low, p_high) those percentiles: a few
+        outliers then do not squeeze the colours). ``opacity``: ``"linear"`` (extinction 0 at low
+        rising to ``density`` at high), ``"flat"`` (``density`` everywhere) or (fraction, opacity)
+        points, fractions of the range and opacities in [0, 1], scaled by ``density``: extinction
+        per world unit at opacity 1. ``samples`` control points are taken along the colormap, its
+        colours converted from sRGB to the linear radiance tetvol renders (so an opaque region shows
+        the colormap's own colour in an sRGB image); more points follow the colormap more closely and
+        cost rays a little time where they cross them.
+        """
+        low, high = _colormap_range(range, values, percentiles)
+        density = finite(density, "from_colormap density")
+        if density < 0:
+            raise InvalidArgumentError(f"from_colormap: density must be >= 0, got {density}")
+        samples = integer(samples, "from_colormap samples")
+        if not 2 <= samples <= 1024:
+            raise InvalidArgumentError(f"from_colormap: samples must be in [2, 1024], got {samples}")
+        rgb = _colormap_colours(colormap, samples)
+        u = np.linspace(0.0, 1.0, samples)
+        weights = _opacity_weights(opacity, u)
+        from .image import srgb_to_linear
+        at = low + u * (high - low)
+        at[-1] = high   # the range's ends exactly
+        rows = np.column_stack([at, srgb_to_linear(rgb), density * weights])
+        return cls(rows)
 
     def to_json(self) -> dict:
         return {"points": self._points.tolist()}
