@@ -291,3 +291,30 @@ def test13_a_component_name_taken_by_another_array_is_noted(tmp_path, rng):
     loaded = tetvol.load(path)
     assert loaded.field_names.count("v:0") == 1
     assert any("'v:0': another array has that name" in note for note in loaded.report.notes)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test14_an_array_with_nan_or_inf_is_skipped_and_the_rest_kept(tmp_path, seed):
+    """A file with NaN or inf in some arrays loads (it was refused whole): those arrays are skipped
+    with a note naming the array, how many entries are bad and the first; the others are kept."""
+    rng = np.random.default_rng(70 + seed)
+    mesh = delaunay_mesh(rng, 40)
+    n, m = mesh.num_points, mesh.num_tets
+    good, bad, vector, cells = (rng.normal(size=n), rng.normal(size=n), rng.normal(size=(n, 3)),
+                                rng.normal(size=m))
+    bad_points = np.sort(rng.choice(n, int(rng.integers(1, 6)), replace=False))
+    bad[bad_points] = rng.choice([np.nan, np.inf, -np.inf], len(bad_points))
+    vector[bad_points[-1], int(rng.integers(3))] = np.nan
+    bad_cell = int(rng.integers(m))
+    cells[bad_cell] = np.inf
+    path = tmp_path / "holes.vtu"
+    meshio.Mesh(mesh.points, [("tetra", mesh.tets)], point_data={"good": good, "bad": bad, "vector": vector},
+                cell_data={"cells": [cells]}).write(path)
+    loaded = tetvol.load(path)
+    assert loaded.field_names == ["good"] and loaded.cell_field_names == []
+    notes = " | ".join(loaded.report.notes)
+    assert (f"skipped point data 'bad': {len(bad_points)} of its {n} points are not finite (NaN or inf; the first "
+            f"is point {bad_points[0]})") in notes
+    assert f"skipped point data 'vector': 1 of its {n} points are not finite" in notes
+    assert f"skipped cell data 'cells': 1 of its cells are not finite (NaN or inf; the first is cell {bad_cell} " \
+           "of the tetra cells)" in notes

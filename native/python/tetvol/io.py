@@ -354,6 +354,11 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     tets = np.concatenate(parts)
     fields = {}
     for name, values in data.point_data.items():
+        bad = _not_finite(values)
+        if bad is not None:
+            notes.append(f"skipped point data '{name}': {bad[0]:,} of its {len(values):,} points are not finite (NaN or "
+                         f"inf; the first is point {bad[1]}); the other arrays are kept")
+            continue
         for key, array in _field_arrays(meshio, "point data", str(name), values, notes).items():
             if key in fields:   # a scalar named as another array's component ('v:0' beside a vector 'v')
                 notes.append(f"skipped point data '{key}': another array has that name")
@@ -370,6 +375,14 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
         except (TypeError, ValueError, IndexError):
             notes.append(f"skipped cell data '{name}': not one array of one shape per cell block")
             continue
+        where = [(data.cells[i].type, _not_finite(b)) for b, (i, _) in zip(blocks, origins)]
+        bad = [(kind, found) for kind, found in where if found is not None]
+        if bad:
+            count = sum(found[0] for _, found in bad)
+            kind, (_, first) = bad[0]
+            notes.append(f"skipped cell data '{name}': {count:,} of its cells are not finite (NaN or inf; the first "
+                         f"is cell {first} of the {kind} cells); the other arrays are kept")
+            continue
         values = np.concatenate([b[parent] for b, (_, parent) in zip(blocks, origins)])
         for key, array in _field_arrays(meshio, "cell data", name, values, notes).items():
             if key in fields or key in cell_fields:
@@ -378,6 +391,21 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
                 continue
             cell_fields[key] = array
     return _mesh(path, points, tets, fields, threads=threads, notes=notes, cell_data=cell_fields)
+
+
+def _not_finite(values):
+    """(count, first index) of the entries of a float array with a NaN or inf in them, else None
+    (None too for what is not a float array: the field rules say what that is)."""
+    try:
+        values = np.asarray(values)
+    except (TypeError, ValueError):
+        return None
+    if values.dtype.kind != "f" or values.ndim == 0:
+        return None
+    good = np.isfinite(values).reshape(len(values), -1).all(axis=1)
+    if good.all():
+        return None
+    return int((~good).sum()), int(np.argmin(good))
 
 
 def _field_arrays(meshio, kind: str, name: str, values, notes: list) -> dict:
