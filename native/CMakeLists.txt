@@ -45,6 +45,7 @@ add_library(tetvol_core STATIC
   src/mesh/grid_bisection.cpp
   src/mesh/grid_hierarchy.cpp
   src/mesh/grid_to_tets.cpp
+  src/mesh/point_location.cpp
   src/mesh/tet_mesh.cpp
   src/accel/bvh_build.cpp
   src/render/frame.cpp

@@ -202,3 +202,41 @@ def test_the_cli_draws_a_legend(tmp_path):
     a, b = (np.asarray(oiio.ImageBuf(str(tmp_path / f)).get_pixels(oiio.FLOAT)) for f in ("a.exr", "b.exr"))
     differs = np.any(a != b, axis=-1)
     assert differs[:, 100:].any() and not differs[:, :80].any()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_probe_returns_the_field_where_the_points_are(seed):
+    """mesh.probe: a linear field (which the tets interpolate exactly) is returned as it is at random
+    points inside, NaN (or the given value) outside; on a random Delaunay mesh the tet found holds the
+    point, as the brute-force locate says; a cell field gives its tet's value."""
+    rng = np.random.default_rng(400 + seed)
+    a = rng.normal(size=4)
+    mesh = grid_mesh(int(rng.integers(3, 9)), lambda x, y, z: a[0] + a[1] * x + a[2] * y + a[3] * z)
+    inside = rng.uniform(0.0, 1.0, (500, 3))
+    want = a[0] + inside @ a[1:]
+    assert np.allclose(mesh.probe(inside), want, atol=1e-12)
+    assert np.isclose(mesh.probe(inside[0]), want[0], atol=1e-12)           # one point: one value
+    out = rng.uniform(1.01, 2.0, (50, 3)) * rng.choice([-1, 1], (50, 3))
+    assert np.isnan(mesh.probe(out)).all() and (mesh.probe(out, outside=-7.0) == -7.0).all()
+    assert np.allclose(mesh.probe(mesh.points), mesh.point_data["value"], atol=1e-12)   # at the vertices
+
+    from meshes import delaunay_mesh
+    cloud = delaunay_mesh(rng, 80)
+    values = rng.normal(size=cloud.num_tets)
+    cells = tetvol.TetMesh(cloud.points, cloud.tets, cloud.point_data, cell_data={"c": values})
+    sample = rng.uniform(-1.0, 1.0, (40, 3))
+    got = cells.probe(sample, "c")
+    for point, value in zip(sample, got):
+        tet = cells.locate(point)
+        assert (np.isnan(value) and tet < 0) or value == values[tet]
+
+
+def test_probe_checks_its_points():
+    mesh = grid_mesh(3, lambda x, y, z: x)
+    with pytest.raises(InvalidArgumentError, match=r"expected an array of shape \(n, 3\)"):
+        mesh.probe(np.zeros((4, 2)))
+    with pytest.raises(InvalidArgumentError, match="probe points"):
+        mesh.probe("here")
+    with pytest.raises(InvalidArgumentError, match="field 'nope' not found"):
+        mesh.probe([0.5, 0.5, 0.5], "nope")
+    assert np.isnan(mesh.probe([np.nan, 0.5, 0.5]))

@@ -104,11 +104,15 @@ def test03_quadratic_tets_split_into_eight(tmp_path, rng):
     assert total_volume(mesh) == pytest.approx(total_volume(linear))
 
 
-def test04_unsupported_cells_are_named_with_their_count(tmp_path):
+def test04_unsupported_cells_are_named_with_their_count(tmp_path, monkeypatch):
+    """Cells meshio's path cannot split are named with their count and the way around (VTK's reader,
+    which tests/test_vtk_files.py shows reading them)."""
     points = np.random.default_rng(0).uniform(size=(20, 3))
     path = tmp_path / "hex20.vtu"
     meshio.write(path, meshio.Mesh(points, [("hexahedron20", np.arange(20).reshape(1, 20))]))
-    with pytest.raises(errors.UnsupportedCellError, match=r"cannot split 1 hexahedron20 cells into tetrahedra"):
+    monkeypatch.setattr(tetvol.vtk_files, "available", lambda: False)
+    with pytest.raises(errors.UnsupportedCellError, match=r"cannot split 1 hexahedron20 cells into tetrahedra.*"
+                                                          r"VTK's own reader may read it: pip install tetvol\[vtk\]"):
         tetvol.load(path)
 
 

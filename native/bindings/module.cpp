@@ -27,6 +27,7 @@
 #include "../src/mesh/gradients.h"
 #include "../src/mesh/grid_bisection.h"
 #include "../src/mesh/grid_to_tets.h"
+#include "../src/mesh/point_location.h"
 #include "../src/mesh/tet_mesh.h"
 #include "../src/render/frame.h"
 #include "../src/render/prepared_mesh.h"
@@ -449,7 +450,32 @@ PYBIND11_MODULE(_core, mod) {
             py::gil_scoped_release release;
             const int32_t r = m.locate(p, threads);
             return r < 0 ? -1 : m.mesh_tet(r);
-        }, py::arg("point"), py::arg("threads") = 0);
+        }, py::arg("point"), py::arg("threads") = 0)
+        .def("locate_points", [](const PreparedMesh& m, DoubleArray points, int threads) {
+            require_shape(points, "points", {-1, 3});
+            // Ctrl-C stops it, as mesh construction (the handler's exception is raised here).
+            std::exception_ptr interrupted;
+            Canceller cancel([&interrupted] {
+                py::gil_scoped_acquire acquire;
+                if (PyErr_CheckSignals() == 0) return false;
+                interrupted = std::make_exception_ptr(py::error_already_set());
+                return true;
+            });
+            PointLocation found;
+            try {
+                py::gil_scoped_release release;
+                found = locate_points(m.mesh(), points.data(), points.shape(0), threads, cancel);
+            } catch (const Error& e) {
+                if (interrupted && e.kind() == ErrorKind::Cancelled) std::rethrow_exception(interrupted);
+                throw;
+            }
+            const int64_t n = points.shape(0);
+            py::array_t<int32_t> tets(n);
+            std::copy(found.tet.begin(), found.tet.end(), tets.mutable_data());
+            DoubleArray weights({n, int64_t(4)});
+            std::copy(found.weights.begin(), found.weights.end(), weights.mutable_data());
+            return py::make_tuple(tets, weights);
+        }, py::arg("points"), py::arg("threads") = 0);
 
     py::class_<Scene>(mod, "Scene")
         .def(py::init<>())

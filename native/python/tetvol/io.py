@@ -9,7 +9,11 @@
   function files: ``load("grid.xyz", q="solution.q", function="extra.f")``
   (:mod:`tetvol.plot3d`: layouts, and the derived quantities offered);
 * ``.npz`` with ``points`` (N, 3), ``tets`` (M, 4), one (N,) array per point
-  field and one (M,) array ``cell_data/<name>`` per cell field.
+  field and one (M,) array ``cell_data/<name>`` per cell field;
+* with the ``vtk`` package installed (``pip install tetvol[vtk]``), VTK's own
+  readers (:mod:`tetvol.vtk_files`): image data (``.vti``, as a grid), ``.vts``,
+  ``.vtr``, multi-block ``.vtm``/``.vtmb``, parallel ``.pvtu``/``.pvts``/``.pvtr``,
+  and the ``.vtu``/``.vtk`` files meshio fails on.
 """
 from __future__ import annotations
 
@@ -24,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import _core
+from . import _core, vtk_files
 from ._checks import path_argument, regular_file, thread_count
 from .errors import FileFormatError, InvalidArgumentError, TetvolError, UnsupportedCellError
 from .mesh import TetMesh
@@ -56,12 +60,32 @@ def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int 
             raise InvalidArgumentError(f"{given} is a PLOT3D {'solution' if q is not None else 'function'} "
                                        f"file, but {path} is a {suffix} file, not a PLOT3D grid")
         return load_plot3d(path, q, function=function, threads=threads)
-    if path.suffix.lower() == ".npz":
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
         mesh = _load_npz(path, threads)
-    elif path.suffix.lower() in PLOT3D_GRID_SUFFIXES:
+    elif suffix in PLOT3D_GRID_SUFFIXES:
         return load_plot3d(path, None, threads=threads)
+    elif suffix in vtk_files.VTK_ONLY_SUFFIXES:
+        if not vtk_files.available():
+            raise FileFormatError(f"{path}: {suffix} files are read by VTK's own readers: pip install tetvol[vtk] "
+                                  "(the vtk package)")
+        mesh = vtk_files.load_vtk(path, threads)
+    elif suffix in vtk_files.VTK_SUFFIXES and vtk_files.available():
+        try:   # meshio first (its notes and splits are the tested path), VTK where meshio cannot
+            mesh = _load_meshio(path, threads)
+        except (FileFormatError, UnsupportedCellError) as meshio_error:
+            try:
+                mesh = vtk_files.load_vtk(path, threads)
+            except FileFormatError as vtk_error:
+                raise FileFormatError(f"{meshio_error}; VTK's reader: {vtk_error}") from None
+            mesh._with_notes([f"read by VTK's reader (meshio could not: {meshio_error})"])
     else:
-        mesh = _load_meshio(path, threads)
+        try:
+            mesh = _load_meshio(path, threads)
+        except (FileFormatError, UnsupportedCellError) as error:
+            if suffix in vtk_files.VTK_SUFFIXES:
+                raise type(error)(f"{error}; VTK's own reader may read it: pip install tetvol[vtk]") from None
+            raise
     return mesh.cell_data_to_points(threads=threads) if cell_data == "points" and mesh.cell_field_names else mesh
 
 
@@ -285,7 +309,7 @@ _ID_NAMES = ("GlobalNodeId", "GlobalNodeIds", "GlobalIds", "PedigreeNodeId", "Pe
 def _bookkeeping(meshio, name: str, values: np.ndarray) -> str | None:
     """Why the point or cell array ``name`` is not a field, or None if it is one."""
     prefix, colon, _ = name.partition(":")
-    if colon and prefix in {t for types in meshio.extension_to_filetypes.values() for t in types}:
+    if colon and meshio is not None and prefix in {t for types in meshio.extension_to_filetypes.values() for t in types}:
         return f"{prefix} bookkeeping"
     if len(name) > 3 and name.startswith("vtk") and name[3].isupper():
         return "VTK bookkeeping"

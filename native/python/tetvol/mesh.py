@@ -8,7 +8,7 @@ from typing import Mapping
 import numpy as np
 
 from . import _core
-from ._checks import finite_vector, flag, thread_count
+from ._checks import finite_vector, flag, real, real_array, thread_count
 from .errors import InvalidArgumentError
 
 
@@ -198,6 +198,11 @@ class TetMesh:
         mesh._report = MeshReport(**native.report, notes=tuple(notes), grid_error=grid_error)
         return mesh
 
+    def _with_notes(self, notes) -> "TetMesh":
+        """This mesh, its report's notes followed by ``notes`` (a reader's, for a mesh built otherwise)."""
+        self._report = dataclasses.replace(self._report, notes=self._report.notes + _notes(notes))
+        return self
+
     @property
     def points(self) -> np.ndarray:
         return self._native.points
@@ -355,6 +360,29 @@ class TetMesh:
         # A NaN coordinate fails every inside test in a way the walk does not expect: refused here.
         point = finite_vector(point, "locate point", 3)
         return self._native.locate(point.tolist(), thread_count(threads))
+
+    def probe(self, points, field: str | None = None, *, outside: float = np.nan, threads: int = 0) -> np.ndarray:
+        """The field's values at ``points`` ((n, 3), or one point), as the renderer sees it: a point
+        field interpolated linearly in the tet holding each point, a cell field its tet's value;
+        ``outside`` (NaN by default) where a point lies in no tet. ``field``: as for render (None:
+        the first that varies)."""
+        name = self.resolve_field(field)
+        single = np.ndim(points) == 1
+        where = real_array(np.atleast_2d(points) if single else points, "probe points", "an (n, 3) array of numbers")
+        if where.ndim != 2 or where.shape[1] != 3:
+            raise InvalidArgumentError(f"probe points: expected an array of shape (n, 3), got {where.shape}")
+        outside = real(outside, "probe outside")
+        tets, weights = self._native.locate_points(np.ascontiguousarray(where, dtype=np.float64),
+                                                   thread_count(threads))
+        values = self.field_values(name)
+        found = tets >= 0
+        out = np.full(len(where), outside, dtype=np.float64)
+        if name in self._cell_order:
+            out[found] = values[tets[found]]
+        else:
+            corners = self._native.tets[tets[found]]
+            out[found] = np.einsum("ij,ij->i", weights[found], values[corners])
+        return out[0] if single else out
 
     def __repr__(self) -> str:
         fields = ", ".join(self._field_order + [f"{name} (cells)" for name in self._cell_order]) or "no fields"

@@ -1,0 +1,276 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Reading VTK's files with VTK's own readers, where the ``vtk`` package is installed (an optional
+dependency: ``pip install tetvol[vtk]``; about 600 MB, so the Blender extension does not bundle it).
+
+* Image data (``.vti``, and legacy ``STRUCTURED_POINTS``) is a grid: it converts through
+  :func:`tetvol.from_grid`, as a VDB grid does, its first point array that varies the grid's field
+  and the others further fields.
+* Every other dataset (``.vtu``, ``.vts``, ``.vtr``, ``.pvtu``/``.pvts``/``.pvtr``, multi-block
+  ``.vtm``/``.vtmb``, legacy ``.vtk`` of any dataset type) is split into tets by VTK
+  (vtkDataSetTriangleFilter: linear and quadratic cells, prisms, polyhedra), the blocks of a
+  multi-block file appended with coincident points merged; cell data follows each cell's tets.
+* Arrays follow the same rules as the meshio path (:func:`tetvol.io.load`): vectors and tensors as
+  magnitude plus ``name:i``, bookkeeping and non-numeric arrays skipped, an array with NaN or inf
+  skipped with a note; field data is ignored.
+
+:func:`tetvol.io.load` reads with VTK the formats meshio cannot (``.vti``, ``.vts``, ``.vtr``, the
+parallel and multi-block files), and a ``.vtu``/``.vtk`` file that meshio fails on (string field
+data, cells it does not know, LZ4 compression, structured legacy grids).
+
+VTK's readers can abort the process on a corrupted file (a C++ abort, not an exception), so they run
+in a child process (``python -m tetvol.vtk_files FILE OUT.npz``) that hands back arrays: a file VTK
+crashes on is an error here, never the end of an artist's session.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import FileFormatError
+
+#: Formats only VTK's readers take here (meshio reads .vtu and .vtk itself).
+VTK_ONLY_SUFFIXES = (".vti", ".vts", ".vtr", ".vtm", ".vtmb", ".pvtu", ".pvts", ".pvtr", ".pvti")
+#: Formats VTK's readers take.
+VTK_SUFFIXES = VTK_ONLY_SUFFIXES + (".vtu", ".vtk")
+
+
+def available() -> bool:
+    try:
+        import vtkmodules.vtkIOXML  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _quiet_errors():
+    """VTK reports reader errors to its output window (stderr); collect them instead, so that a
+    command line prints one line: returns (the window, a callable giving what it collected)."""
+    from vtkmodules.vtkCommonCore import vtkFileOutputWindow, vtkOutputWindow
+    log = tempfile.NamedTemporaryFile(prefix="tetvol-vtk-", suffix=".log", delete=False)
+    log.close()
+    window = vtkFileOutputWindow()
+    window.SetFileName(log.name)
+    window.SetFlush(True)
+    previous = vtkOutputWindow.GetInstance()
+    vtkOutputWindow.SetInstance(window)
+
+    def collected() -> str:
+        vtkOutputWindow.SetInstance(previous)
+        with contextlib.suppress(OSError):
+            text = Path(log.name).read_text(errors="replace")
+            os.unlink(log.name)
+            return " ".join(line.strip() for line in text.splitlines() if "ERROR" in line or "rror" in line)[:500]
+        return ""
+    return collected
+
+
+def _read(path: Path):
+    """The dataset (or multi-block) a VTK file holds."""
+    from vtkmodules.vtkIOLegacy import vtkGenericDataObjectReader
+    from vtkmodules.vtkIOXML import vtkXMLGenericDataObjectReader
+    import vtkmodules.vtkIOParallelXML  # noqa: F401  (registers the parallel XML readers)
+    collected = _quiet_errors()
+    try:
+        reader = vtkGenericDataObjectReader() if path.suffix.lower() == ".vtk" else vtkXMLGenericDataObjectReader()
+        reader.SetFileName(str(path))
+        if path.suffix.lower() == ".vtk":
+            reader.ReadAllScalarsOn()
+            reader.ReadAllVectorsOn()
+            reader.ReadAllTensorsOn()
+            reader.ReadAllFieldsOn()
+        reader.Update()
+        data = reader.GetOutputDataObject(0)
+    finally:
+        said = collected()
+    if data is None or (hasattr(data, "GetNumberOfPoints") and data.GetNumberOfPoints() == 0
+                        and not data.IsA("vtkMultiBlockDataSet")):
+        raise FileFormatError(f"{path}: VTK could not read it" + (f" ({said})" if said else ""))
+    return data
+
+
+def _arrays(attributes, kind: str, notes: list, field_arrays) -> dict:
+    """A VTK point or cell attribute set as tetvol fields (field_arrays: tetvol.io's rules)."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from .io import _not_finite
+    out = {}
+    for i in range(attributes.GetNumberOfArrays()):
+        array = attributes.GetArray(i)   # None for a string or other non-numeric array
+        name = attributes.GetArrayName(i) or f"array {i}"
+        if array is None:
+            notes.append(f"skipped {kind} '{name}': not numbers")
+            continue
+        values = vtk_to_numpy(array)
+        bad = _not_finite(values)
+        if bad is not None:
+            unit = "points" if kind == "point data" else "cells"
+            notes.append(f"skipped {kind} '{name}': {bad[0]:,} of its {len(values):,} {unit} are not finite (NaN or "
+                         f"inf; the first is {unit[:-1]} {bad[1]}); the other arrays are kept")
+            continue
+        for key, values in field_arrays(None, kind, name, values, notes).items():
+            if key in out:
+                notes.append(f"skipped {kind} '{key}': another array has that name")
+                continue
+            out[key] = values
+    return out
+
+
+def _image_arrays(path: Path, image, notes: list) -> dict:
+    """Image data as grids of node values (nx, ny, nz) and its index-to-world matrix."""
+    from .io import _field_arrays
+    dims = image.GetDimensions()
+    if min(dims) < 2:
+        raise FileFormatError(f"{path}: image data of {dims[0]} x {dims[1]} x {dims[2]} points has no volume cells")
+    fields = _arrays(image.GetPointData(), "point data", notes, _field_arrays)
+    if image.GetCellData().GetNumberOfArrays():
+        notes.append(f"skipped the cell data of image data ({image.GetCellData().GetNumberOfArrays()} arrays): "
+                     "a grid's values are at its points")
+    if not fields:
+        raise FileFormatError(f"{path}: image data with no numeric point array to render")
+    m = np.eye(4)
+    direction = np.array([[image.GetDirectionMatrix().GetElement(r, c) for c in range(3)] for r in range(3)])
+    m[:3, :3] = direction @ np.diag(image.GetSpacing())
+    m[:3, 3] = image.GetOrigin()
+    grids = {name: np.ascontiguousarray(values.reshape(dims[2], dims[1], dims[0]).transpose(2, 1, 0))
+             for name, values in fields.items()}
+    return {"kind": "grid", "matrix": m, "grids": grids}
+
+
+def _tet_arrays(path: Path, data, notes: list) -> dict:
+    """Any other dataset (or multi-block) split into tets by VTK: points, tets, point and cell fields."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkCommonCore import vtkVersion
+    from vtkmodules.vtkCommonDataModel import VTK_TETRA
+    from vtkmodules.vtkFiltersCore import vtkAppendFilter
+    from vtkmodules.vtkFiltersGeneral import vtkDataSetTriangleFilter
+    from .io import _field_arrays
+    if data.IsA("vtkCompositeDataSet"):
+        append = vtkAppendFilter()
+        append.MergePointsOn()   # blocks joined where their points coincide
+        iterator = data.NewIterator()
+        iterator.InitTraversal()
+        blocks = 0
+        while not iterator.IsDoneWithTraversal():
+            block = iterator.GetCurrentDataObject()
+            if block is not None and block.IsA("vtkDataSet") and block.GetNumberOfCells():
+                append.AddInputData(block)
+                blocks += 1
+            iterator.GoToNextItem()
+        if not blocks:
+            raise FileFormatError(f"{path}: a multi-block file with no dataset of cells")
+        append.Update()
+        data = append.GetOutput()
+        notes.append(f"joined {blocks} blocks (coincident points merged)")
+    if not data.IsA("vtkDataSet") or data.GetNumberOfCells() == 0:
+        raise FileFormatError(f"{path}: no cells to render ({data.GetClassName()})")
+    cells_in = data.GetNumberOfCells()
+    split = vtkDataSetTriangleFilter()
+    split.TetrahedraOnlyOn()   # volume cells only: surfaces, lines and points are dropped
+    split.SetInputData(data)
+    split.Update()
+    grid = split.GetOutput()
+    if grid.GetNumberOfCells() == 0:
+        raise FileFormatError(f"{path}: no volume cells (its {cells_in:,} cells are surfaces, lines or points; "
+                              "render volumes, not surfaces)")
+    newer = (vtkVersion.GetVTKMajorVersion(), vtkVersion.GetVTKMinorVersion()) >= (9, 6)   # renamed in 9.6
+    types = vtk_to_numpy(grid.GetCellTypes() if newer else grid.GetCellTypesArray())
+    if (types != VTK_TETRA).any():
+        raise FileFormatError(f"{path}: VTK's split left cells that are not tets")
+    notes.append(f"split {cells_in:,} cells into {grid.GetNumberOfCells():,} tets (VTK's reader and "
+                 "vtkDataSetTriangleFilter)")
+    fields = _arrays(grid.GetPointData(), "point data", notes, _field_arrays)
+    cells = {}
+    for key, values in _arrays(grid.GetCellData(), "cell data", notes, _field_arrays).items():
+        if key in fields:
+            notes.append(f"skipped cell data '{key}': a point field has that name")
+            continue
+        cells[key] = values
+    return {"kind": "tets", "points": vtk_to_numpy(grid.GetPoints().GetData()).astype(np.float64),
+            "tets": vtk_to_numpy(grid.GetCells().GetConnectivityArray()).reshape(-1, 4).astype(np.int64),
+            "fields": fields, "cells": cells}
+
+
+def extract(path: Path) -> dict:
+    """What a VTK file holds as arrays (in the child process): a grid or tets, with the notes."""
+    notes = []
+    data = _read(path)
+    out = _image_arrays(path, data, notes) if data.IsA("vtkImageData") else _tet_arrays(path, data, notes)
+    out["notes"] = notes
+    return out
+
+
+def _write_result(result: dict, out: Path) -> None:
+    members = {"meta": np.frombuffer(json.dumps({"kind": result["kind"], "notes": result["notes"],
+                                                 "error": result.get("error")}).encode(), np.uint8)}
+    for group in ("grids", "fields", "cells"):
+        for i, (name, values) in enumerate(result.get(group, {}).items()):
+            members[f"{group}/{i}"] = values
+            members[f"{group}/{i}/name"] = np.frombuffer(name.encode(), np.uint8)
+    for key in ("matrix", "points", "tets"):
+        if key in result:
+            members[key] = result[key]
+    np.savez(out, **members)
+
+
+def _read_result(path: Path) -> dict:
+    with np.load(path) as z:
+        meta = json.loads(bytes(z["meta"]).decode())
+        result = dict(meta)
+        for group in ("grids", "fields", "cells"):
+            count = sum(1 for k in z.files if k.startswith(group + "/") and not k.endswith("/name"))
+            result[group] = {bytes(z[f"{group}/{i}/name"]).decode(): z[f"{group}/{i}"] for i in range(count)}
+        for key in ("matrix", "points", "tets"):
+            if key in z.files:
+                result[key] = z[key]
+    return result
+
+
+def _child_command(path: Path, out: Path) -> list:
+    return [sys.executable, "-m", "tetvol.vtk_files", str(path), str(out)]
+
+
+def load_vtk(path: Path, threads: int = 0):
+    """A TetMesh of what a VTK file holds (see the module docstring), VTK running in a child process."""
+    from .grid import from_grid
+    from .io import _mesh
+    with tempfile.TemporaryDirectory(prefix="tetvol-vtk-") as folder:
+        out = Path(folder) / "result.npz"
+        run = subprocess.run(_child_command(path, out), capture_output=True, text=True, errors="replace")
+        if not out.is_file():
+            how = f"stopped by signal {-run.returncode}" if run.returncode < 0 else f"exited with status {run.returncode}"
+            said = " ".join(run.stderr.split())[-300:]
+            raise FileFormatError(f"{path}: VTK's reader failed on it ({how}{'; ' + said if said else ''})")
+        result = _read_result(out)
+    if result.get("error"):
+        raise FileFormatError(result["error"])
+    notes = result["notes"]
+    if result["kind"] == "grid":
+        grids = result["grids"]
+        names = list(grids)
+        first = next((n for n in names if np.ptp(grids[n]) > 0), names[0])
+        others = {n: grids[n] for n in names if n != first}
+        return from_grid(grids[first], result["matrix"], field=first, fields=others or None,
+                         threads=threads)._with_notes(notes)
+    return _mesh(path, result["points"], result["tets"], result["fields"], threads=threads, notes=notes,
+                 cell_data=result["cells"])
+
+
+def _child(argv) -> int:
+    """``python -m tetvol.vtk_files FILE OUT.npz``: VTK reads FILE and the arrays go to OUT."""
+    path, out = Path(argv[0]), Path(argv[1])
+    try:
+        result = extract(path)
+    except FileFormatError as error:
+        result = {"kind": "error", "notes": [], "error": str(error)}
+    _write_result(result, out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_child(sys.argv[1:]))
