@@ -41,7 +41,7 @@ def _rmse(a, b) -> float:
 
 
 def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -> dict:
-    from tetvol.bench.__main__ import time_frames
+    from tetvol.bench.common import time_frames
     camera = tetvol.Camera.from_json(camera_json)
     cols = reference.sample_pixels(SIZE, stride)
     start = time.perf_counter()
@@ -97,9 +97,9 @@ def _measure(label, values, m, camera_json, tf, active, stride, analytic, log) -
 
 def run(args, smooth_grid, smoke_grid, log) -> list:
     from tetvol.bench import analytic
-    from tetvol.bench.__main__ import smooth_field
+    from tetvol.bench.common import smooth_field
     log("adaptive conversion: the tolerance curve")
-    from tetvol.bench.__main__ import smoke_scene, smooth_scene
+    from tetvol.bench.common import smoke_scene, smooth_scene
     rows = []
     values, m, camera_json, tf = smooth_scene(smooth_grid, 97)
 

@@ -68,7 +68,7 @@ def run(args, smooth_grid, smoke_grid, log) -> list:
     for n in getattr(args, "conversion_grids", GRIDS):
         values, m = smooth_grid(n)
         rows.append(measure(f"smooth field, {n}^3 nodes", values, m, spec["camera"], tf, None, threads, log))
-    from tetvol.bench.__main__ import smoke_scene
+    from tetvol.bench.common import smoke_scene
     smoke = smoke_scene(args, smoke_grid)
     if smoke is not None:
         values, m, camera_json, smoke_tf, dense = smoke

@@ -63,7 +63,7 @@ def _measure(label, values, m, camera_json, tf, stride, log) -> dict:
 
 def run(args, smooth_grid, smoke_grid, log) -> list:
     log("discretisation: tet splits against the trilinear interpolant")
-    from tetvol.bench.__main__ import smoke_scene, smooth_scene
+    from tetvol.bench.common import smoke_scene, smooth_scene
     rows = [_measure("smooth field, 97^3 nodes", *smooth_scene(smooth_grid, 97), 2, log)]
     smoke = smoke_scene(args, smoke_grid)
     if smoke is not None:

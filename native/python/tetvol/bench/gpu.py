@@ -20,7 +20,7 @@ import numpy as np
 
 import tetvol
 
-from .__main__ import load_scene
+from .common import load_scene
 from .machine import describe
 
 SCENES = ("bluntfin", "smooth_1m", "smooth_5m")

@@ -424,7 +424,7 @@ def run_grid_section(argv, prog: str, doc: str, run, update_in_place) -> int:
     import argparse
 
     from tetvol.bench import machine
-    from tetvol.bench.__main__ import smoke_grid, smooth_grid
+    from tetvol.bench.common import smoke_grid, smooth_grid
     parser = argparse.ArgumentParser(prog=prog, description=doc.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--data", type=Path, default=Path("..") / "shared" / "data")

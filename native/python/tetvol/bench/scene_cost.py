@@ -142,7 +142,7 @@ def main(argv=None) -> int:
     import argparse
 
     from tetvol.bench import machine
-    from tetvol.bench.__main__ import smooth_grid
+    from tetvol.bench.common import smooth_grid
     from tetvol.bench.report import update_section
     parser = argparse.ArgumentParser(prog="python -m tetvol.bench.scene_cost", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs"))

@@ -149,7 +149,7 @@ def update_in_place(out: Path, rows) -> None:
 
 def main(argv=None) -> int:
     from tetvol.bench import machine
-    from tetvol.bench.__main__ import smoke_grid
+    from tetvol.bench.common import smoke_grid
     parser = argparse.ArgumentParser(prog="python -m tetvol.bench.viewport", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--data", type=Path, default=Path("..") / "shared" / "data")

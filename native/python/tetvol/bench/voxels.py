@@ -127,7 +127,7 @@ def data_sets(args, smoke_grid, names, log) -> list:
     stride, from_grid's and render's extra arguments, the truth's emission and Cycles' grid (None: the
     scene's own file)."""
     from tetvol.bench import fire
-    from tetvol.bench.__main__ import smoke_scene
+    from tetvol.bench.common import smoke_scene
     out = []
     for name in names:
         if name == "smoke":
@@ -211,7 +211,7 @@ def _what(fraction) -> str:
 
 
 def _measure(data, settings, args, log) -> dict:
-    from tetvol.bench.__main__ import error_metrics, run_cycles, set_cycles_arguments, time_frames
+    from tetvol.bench.common import error_metrics, run_cycles, set_cycles_arguments, time_frames
     values, m, camera_json, tf = data["values"], data["index_to_world"], data["camera"], data["tf"]
     size, frame_size = settings["size"], settings["frame"]
     stride = STRIDES[data["name"]] if size == FULL["size"] else max(1, STRIDES[data["name"]] // 2)
@@ -498,7 +498,7 @@ def update_in_place(out: Path, result) -> None:
 
 
 def main(argv=None) -> int:
-    from tetvol.bench.__main__ import smoke_grid
+    from tetvol.bench.common import smoke_grid
     parser = argparse.ArgumentParser(prog="python -m tetvol.bench.voxels", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--data", type=Path, default=None,
