@@ -146,6 +146,7 @@ def _forget_conversions(*_):
 def register():
     bpy.utils.register_class(TETVOL_RenderEngine)
     bpy.app.handlers.load_post.append(_forget_conversions)
+    bpy.app.handlers.depsgraph_update_post.append(scene_volumes.note_geometry_updates)
     for panel in _panels():
         panel.COMPAT_ENGINES.add(TETVOL_RenderEngine.bl_idname)
 
@@ -154,6 +155,8 @@ def unregister():
     viewport.close_all()
     if _forget_conversions in bpy.app.handlers.load_post:
         bpy.app.handlers.load_post.remove(_forget_conversions)
+    if scene_volumes.note_geometry_updates in bpy.app.handlers.depsgraph_update_post:
+        bpy.app.handlers.depsgraph_update_post.remove(scene_volumes.note_geometry_updates)
     for panel in _panels():
         panel.COMPAT_ENGINES.discard(TETVOL_RenderEngine.bl_idname)
     bpy.utils.unregister_class(TETVOL_RenderEngine)

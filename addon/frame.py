@@ -100,7 +100,7 @@ def scene_camera_arguments(depsgraph, scene, width: int, height: int, region=Non
 
 
 def read(depsgraph, scene, width: int, height: int, region=None, camera_override=None,
-         camera_arguments=None) -> FrameInputs:
+         camera_arguments=None, reuse_evaluated: bool = False) -> FrameInputs:
     """What a frame of ``scene`` needs from Blender; raises ``SceneError``, ``NativeUnavailable`` or a
     tetvol error with a message for the artist. ``region`` (x0, y0, x1, y1), pixels from the bottom
     left: only that part of the width x height image (the render border). ``camera_arguments``: a
@@ -112,7 +112,7 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
     if region is not None:
         width, height = region[2] - region[0], region[3] - region[1]
     start = time.perf_counter()
-    sources = scene_volumes.volume_sources(depsgraph)
+    sources = scene_volumes.volume_sources(depsgraph, reuse_evaluated)
     meshes = scene_volumes.imported_meshes(depsgraph)
     if not sources and not meshes:
         raise scene_volumes.SceneError("nothing to render: the scene has no visible Volume object or imported "

@@ -80,12 +80,45 @@ def _volume_objects(depsgraph):
             yield obj, np.array(instance.matrix_world, dtype=np.float64), instance_label(instance)
 
 
-def read_volume(obj, matrix_world, vdb, label=None) -> VolumeSource:
+# Evaluated volumes (modifiers, Geometry Nodes) are saved to a .vdb and read back, tens of
+# milliseconds on the main thread: each is kept, by its original object, with the state it was read
+# in (the object's and its data's geometry updates seen so far, the frame, viewport or render), and
+# read again only when that state changes, not at every scene update (a camera move, a ramp edit)
+# nor once per instance.
+_geometry_updates = {}   # ("object", session_uid) or ("data", volume name) -> updates seen
+_evaluated = {}          # original object's session_uid -> (state, grid, source key)
+
+
+@bpy.app.handlers.persistent
+def note_geometry_updates(scene, depsgraph):
+    """depsgraph_update_post: count the geometry updates of Volume objects and Volume data."""
+    for update in depsgraph.updates:
+        if not update.is_updated_geometry:
+            continue
+        item = update.id
+        if isinstance(item, bpy.types.Object) and item.type == "VOLUME":
+            key = ("object", item.original.session_uid)
+        elif isinstance(item, bpy.types.Volume):
+            key = ("data", item.original.name)
+        else:
+            continue
+        _geometry_updates[key] = _geometry_updates.get(key, 0) + 1
+
+
+def _evaluated_state(obj, state, name, emission) -> tuple:
+    original = obj.original
+    data = original.data.name if original.data is not None else ""
+    return (_geometry_updates.get(("object", original.session_uid), 0), _geometry_updates.get(("data", data), 0),
+            data, state, name, emission.grid if emission else None)
+
+
+def read_volume(obj, matrix_world, vdb, label=None, state=None) -> VolumeSource:
     """The chosen grid of the evaluated Volume object ``obj``, placed by ``matrix_world``.
 
     A volume read from its file without modifiers is named by the file (path, size, modification
     time) and the grid, so a cached conversion is found without reading a voxel; any other is saved
-    from its evaluated grids and named by a digest of its values."""
+    from its evaluated grids and named by a digest of its values, and kept while ``state`` (the
+    depsgraph's frame and mode; None: not kept) and the object's geometry stay as they were."""
     volume = obj.data
     grids = volume.grids
     original = obj.original
@@ -121,17 +154,25 @@ def read_volume(obj, matrix_world, vdb, label=None) -> VolumeSource:
         key = ("file", os.path.realpath(path), info.st_size, info.st_mtime_ns, name,
                emission.grid if emission else None)
         return VolumeSource(label, key, matrix_world, lambda: dense(path), emission)
-    import tempfile
-    handle, temporary = tempfile.mkstemp(prefix="evaluated_", suffix=".vdb", dir=cache_folder())
-    os.close(handle)
-    try:
-        if not grids.save(temporary):
-            raise SceneError(f"{label}: could not save the evaluated grids to {temporary}")
-        grid = dense(temporary)
-    finally:
-        os.remove(temporary)
-    source = VolumeSource.from_grid(label, grid, matrix_world, name)
-    source.emission = emission
+    key = _evaluated_state(obj, state, name, emission) if state is not None else None
+    kept = _evaluated.get(original.session_uid) if key is not None else None
+    if kept is not None and kept[0] == key:
+        grid, source_key = kept[1], kept[2]
+    else:
+        import tempfile
+        handle, temporary = tempfile.mkstemp(prefix="evaluated_", suffix=".vdb", dir=cache_folder())
+        os.close(handle)
+        try:
+            if not grids.save(temporary):
+                raise SceneError(f"{label}: could not save the evaluated grids to {temporary}")
+            grid = dense(temporary)
+        finally:
+            os.remove(temporary)
+        source_key = conversion.digest_key(grid, name)
+        if key is not None:
+            _evaluated[original.session_uid] = (key, grid, source_key)
+    source = VolumeSource(label, source_key, matrix_world, lambda: grid, emission)
+    source._grid = grid
     return source
 
 
@@ -167,12 +208,20 @@ def volume_data(scene) -> list:
     return list(seen.values())
 
 
-def volume_sources(depsgraph) -> list:
+def volume_sources(depsgraph, reuse_evaluated: bool = False) -> list:
+    """The frame's volumes. ``reuse_evaluated`` (the viewport, whose depsgraph reports each update):
+    an evaluated volume read before is kept while its geometry and the frame stay as they were; a
+    final render reads every one afresh (its depsgraph is new, so its updates say nothing)."""
     vdb = None
     sources = []
+    state = None
+    if reuse_evaluated:
+        note_geometry_updates(None, depsgraph)   # this update's, before the handler may run
+        scene = depsgraph.scene
+        state = (scene.frame_current, scene.frame_subframe, depsgraph.mode)
     for obj, matrix_world, label in _volume_objects(depsgraph):
         vdb = vdb or openvdb_module()
-        sources.append(read_volume(obj, matrix_world, vdb, label))
+        sources.append(read_volume(obj, matrix_world, vdb, label, state))
     return sources
 
 
@@ -242,6 +291,8 @@ _imported_cache = {}  # (path, mtime, field) -> (mesh, field, range)
 
 def clear_cache():
     _imported_cache.clear()
+    _evaluated.clear()
+    _geometry_updates.clear()
 
 
 def load_tet_mesh(path: str, field: str = "", solution: str = "", function: str = "", cell_data: str = "CELLS"):

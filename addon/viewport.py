@@ -123,7 +123,8 @@ class ViewportSession:
         try:
             arguments, width, height = view or viewport_camera(context)
             import bpy
-            inputs = dataclasses.replace(frame.read(depsgraph, scene, width, height, camera_arguments=arguments),
+            inputs = dataclasses.replace(frame.read(depsgraph, scene, width, height, camera_arguments=arguments,
+                                                    reuse_evaluated=True),
                                          pixel_size=pixel_size(scene.tetvol, bpy.context.preferences))
         except (ValueError, OSError, native.NativeUnavailable) as error:
             self._transfer = _transfer_key(scene)

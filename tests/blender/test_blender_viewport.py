@@ -334,3 +334,53 @@ def test_emission_ramp_edits_restart_the_session(scene, addon, vdb, tmp_path):
         assert after[..., 2].max() > before[..., 2].max() + 0.05 and after[..., 0].max() < before[..., 0].max()
     finally:
         session.close()
+
+
+def gn_volume_cube(scene, density):
+    """A Volume object whose grid exists only in memory: a Geometry Nodes Volume Cube."""
+    tree = bpy.data.node_groups.new("VolCube", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    cube = tree.nodes.new("GeometryNodeVolumeCube")
+    cube.inputs["Density"].default_value = density
+    for axis in "XYZ":
+        cube.inputs[f"Resolution {axis}"].default_value = 8
+    tree.links.new(cube.outputs[0], tree.nodes.new("NodeGroupOutput").inputs[0])
+    obj = bpy.data.objects.new("GN Volume", bpy.data.volumes.new("GN Volume"))
+    scene.collection.objects.link(obj)
+    obj.modifiers.new("GN", "NODES").node_group = tree
+    return obj, cube
+
+
+def test_viewport_reads_an_evaluated_volume_again_only_when_it_changes(scene, addon, monkeypatch):
+    """A modifier's volume is saved and read back on the main thread: the viewport keeps it while its
+    geometry and the frame are unchanged (a camera move, a ramp edit, another object's change), reads
+    it again when its modifier changes, and a final render always reads it afresh."""
+    obj, cube = gn_volume_cube(scene, 1.0)
+    add_camera(scene, (0.0, -4.0, 1.0), (0.0, 0.0, 0.0))
+    other = bpy.data.objects.new("Empty", None)
+    scene.collection.objects.link(other)
+    reads = []
+    original = addon.scene_volumes.grid_logic.read_dense
+    monkeypatch.setattr(addon.scene_volumes.grid_logic, "read_dense",
+                        lambda *args: reads.append(1) or original(*args))
+
+    def viewport_read():
+        bpy.context.view_layer.update()
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        inputs = addon.frame.read(depsgraph, scene, 32, 24, reuse_evaluated=True)
+        return inputs, float(np.max(inputs.sources[0].grid().values))
+
+    _, peak = viewport_read()
+    assert len(reads) == 1 and peak == pytest.approx(1.0)
+    scene.camera.location.x += 0.3
+    other.location.z += 1.0
+    scene.tetvol.extinction_scale = 2.0
+    _, peak = viewport_read()
+    assert len(reads) == 1 and peak == pytest.approx(1.0)        # kept
+    cube.inputs["Density"].default_value = 2.5
+    _, peak = viewport_read()
+    assert len(reads) == 2 and peak == pytest.approx(2.5)        # the modifier changed: read again
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    addon.frame.read(depsgraph, scene, 32, 24)
+    assert len(reads) == 3                                        # not kept outside the viewport
