@@ -141,11 +141,19 @@ def test_the_cli_takes_a_colormap_name(tmp_path):
     assert run.returncode == 0, run.stderr
     run = cli("--tf", "viridis", "--range", "0", "1", "--out", str(tmp_path / "b.png"))
     assert run.returncode == 0, run.stderr
+    run = cli("--tf", "viridis", "--percentiles", "5", "95", "--out", str(tmp_path / "p.exr"))
+    assert run.returncode == 0, run.stderr
+    run = cli("--tf", "viridis", "--percentiles", "5", "95", "--range", "0", "1", "--out", str(tmp_path / "q.png"))
+    assert run.returncode == 2 and "not both" in run.stderr
+    assert cli("--tf", "viridis", "--out", str(tmp_path / "v.exr")).returncode == 0
+    import OpenImageIO as oiio
+    full, clipped = (np.asarray(oiio.ImageBuf(str(tmp_path / f)).get_pixels(oiio.FLOAT)) for f in ("v.exr", "p.exr"))
+    assert np.abs(full[..., :4] - clipped[..., :4]).max() > 0.01   # the same colormap over a narrower range (RGBA; Z aside)
     run = cli("--tf", "virdis", "--out", str(tmp_path / "c.png"))
     assert run.returncode == 2 and run.stderr.count("\n") == 1 and "similar: viridis" in run.stderr
     (tmp_path / "tf.json").write_text(json.dumps({"points": [[0, 1, 1, 1, 1]]}))
     run = cli("--tf", str(tmp_path / "tf.json"), "--range", "0", "1", "--out", str(tmp_path / "d.png"))
-    assert run.returncode == 2 and "--range applies to a colormap" in run.stderr
+    assert run.returncode == 2 and "--range and --percentiles apply to a colormap" in run.stderr
 
 
 @pytest.mark.parametrize("name, height, ticks", [("viridis", 256, 5), ("Cool to Warm", 100, 2), ("inferno", 600, 11)])

@@ -111,6 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "field's range (or --range)")
     render.add_argument("--range", type=float, nargs=2, metavar=("LOW", "HIGH"),
                         help="the values a colormap named by --tf spans (default: the field's range)")
+    render.add_argument("--percentiles", type=float, nargs=2, metavar=("P_LOW", "P_HIGH"),
+                        help="a colormap named by --tf spans these percentiles of the field's values "
+                             "(e.g. 1 99: a few outliers do not squeeze the colours)")
     render.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
                         help="isosurface at VALUE with colour and opacity (repeatable)")
     render.add_argument("--legend", action="store_true",
@@ -163,13 +166,15 @@ def _render(args) -> int:
         raise _UsageError("tetvol render: nothing to draw; give --tf, --iso or both")
     # A file or JSON text is a transfer function; any other word names a colormap.
     colormap = bool(args.tf) and not Path(args.tf).exists() and not args.tf.lstrip().startswith("{")
-    if args.range is not None and not colormap:
-        raise _UsageError("tetvol render: --range applies to a colormap named by --tf")
+    if (args.range is not None or args.percentiles is not None) and not colormap:
+        raise _UsageError("tetvol render: --range and --percentiles apply to a colormap named by --tf")
+    if args.range is not None and args.percentiles is not None:
+        raise _UsageError("tetvol render: give --range or --percentiles, not both")
     tf = TransferFunction.from_json(Path(args.tf)) if args.tf and not colormap else None
     mesh = load(args.mesh, q=args.q, function=args.function, cell_data=args.cell_data, threads=args.threads)
     if colormap:
         from .scene import colormap_for
-        tf = colormap_for(mesh, mesh.resolve_field(args.field), args.tf, args.range)
+        tf = colormap_for(mesh, mesh.resolve_field(args.field), args.tf, args.range, args.percentiles)
     if args.legend and tf is None:
         raise _UsageError("tetvol render: --legend needs a transfer function (--tf)")
     legend = (tf, mesh.resolve_field(args.field)) if args.legend else None

@@ -109,9 +109,10 @@ class Shading:
         return params, lights
 
 
-def colormap_for(mesh, field: str, name: str, range=None):
+def colormap_for(mesh, field: str, name: str, range=None, percentiles=None):
     """The transfer function a colormap name gives ``field`` of ``mesh`` with nothing else said: the
-    colormap over ``range`` (default: the field's finite range), opacity rising linearly across it to
+    colormap over ``range`` (default: the field's finite range, or those ``percentiles`` of its
+    values), opacity rising linearly across it to
     an extinction of 3 over the mesh's bounding-box diagonal (a ray across the whole mesh through its
     densest values keeps about 5 % of the light behind it)."""
     from .transfer import TransferFunction
@@ -120,7 +121,8 @@ def colormap_for(mesh, field: str, name: str, range=None):
     density = 3.0 / diagonal if diagonal > 0 else 1.0
     if range is not None:
         return TransferFunction.from_colormap(name, range, density=density)
-    return TransferFunction.from_colormap(name, values=mesh.field_values(field), density=density)
+    return TransferFunction.from_colormap(name, values=mesh.field_values(field), percentiles=percentiles,
+                                          density=density)
 
 
 @dataclasses.dataclass(frozen=True)
