@@ -378,16 +378,7 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     tets = np.concatenate(parts)
     fields = {}
     for name, values in data.point_data.items():
-        bad = _not_finite(values)
-        if bad is not None:
-            notes.append(f"skipped point data '{name}': {bad[0]:,} of its {len(values):,} points are not finite (NaN or "
-                         f"inf; the first is point {bad[1]}); the other arrays are kept")
-            continue
-        for key, array in _field_arrays(meshio, "point data", str(name), values, notes).items():
-            if key in fields:   # a scalar named as another array's component ('v:0' beside a vector 'v')
-                notes.append(f"skipped point data '{key}': another array has that name")
-                continue
-            fields[key] = array
+        add_arrays(fields, meshio, "point data", str(name), values, notes)
     cell_fields = {}
     for name, per_block in data.cell_data.items():
         name = str(name)
@@ -408,12 +399,7 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
                          f"is cell {first} of the {kind} cells); the other arrays are kept")
             continue
         values = np.concatenate([b[parent] for b, (_, parent) in zip(blocks, origins)])
-        for key, array in _field_arrays(meshio, "cell data", name, values, notes).items():
-            if key in fields or key in cell_fields:
-                notes.append(f"skipped cell data '{key}': {'a point field' if key in fields else 'another array'} "
-                             "has that name")
-                continue
-            cell_fields[key] = array
+        add_arrays(cell_fields, meshio, "cell data", name, values, notes, taken=fields, checked=True)
     return _mesh(path, points, tets, fields, threads=threads, notes=notes, cell_data=cell_fields)
 
 
@@ -430,6 +416,24 @@ def _not_finite(values):
     if good.all():
         return None
     return int((~good).sum()), int(np.argmin(good))
+
+
+def add_arrays(into: dict, meshio, kind: str, name: str, values, notes: list, taken=(), checked=False) -> None:
+    """A file's array into ``into`` as fields (:func:`_field_arrays`' rules), or a note on why not:
+    NaN or inf in it (unless ``checked``: the caller has looked and named the place better), or a name
+    ``into`` or ``taken`` (the point fields, for cell data) already has ('v:0' beside a vector 'v')."""
+    bad = None if checked else _not_finite(values)
+    if bad is not None:
+        unit = "points" if kind == "point data" else "cells"
+        notes.append(f"skipped {kind} '{name}': {bad[0]:,} of its {len(values):,} {unit} are not finite (NaN or "
+                     f"inf; the first is {unit[:-1]} {bad[1]}); the other arrays are kept")
+        return
+    for key, array in _field_arrays(meshio, kind, name, values, notes).items():
+        if key in into or key in taken:
+            notes.append(f"skipped {kind} '{key}': {'a point field' if key in taken else 'another array'} has that "
+                         "name")
+            continue
+        into[key] = array
 
 
 def _field_arrays(meshio, kind: str, name: str, values, notes: list) -> dict:

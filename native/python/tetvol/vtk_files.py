@@ -23,9 +23,7 @@ crashes on is an error here, never the end of an artist's session.
 """
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -49,56 +47,30 @@ def available() -> bool:
     return True
 
 
-def _quiet_errors():
-    """VTK reports reader errors to its output window (stderr); collect them instead, so that a
-    command line prints one line: returns (the window, a callable giving what it collected)."""
-    from vtkmodules.vtkCommonCore import vtkFileOutputWindow, vtkOutputWindow
-    log = tempfile.NamedTemporaryFile(prefix="tetvol-vtk-", suffix=".log", delete=False)
-    log.close()
-    window = vtkFileOutputWindow()
-    window.SetFileName(log.name)
-    window.SetFlush(True)
-    previous = vtkOutputWindow.GetInstance()
-    vtkOutputWindow.SetInstance(window)
-
-    def collected() -> str:
-        vtkOutputWindow.SetInstance(previous)
-        with contextlib.suppress(OSError):
-            text = Path(log.name).read_text(errors="replace")
-            os.unlink(log.name)
-            return " ".join(line.strip() for line in text.splitlines() if "ERROR" in line or "rror" in line)[:500]
-        return ""
-    return collected
-
-
 def _read(path: Path):
     """The dataset (or multi-block) a VTK file holds."""
     from vtkmodules.vtkIOLegacy import vtkGenericDataObjectReader
     from vtkmodules.vtkIOXML import vtkXMLGenericDataObjectReader
     import vtkmodules.vtkIOParallelXML  # noqa: F401  (registers the parallel XML readers)
-    collected = _quiet_errors()
-    try:
-        reader = vtkGenericDataObjectReader() if path.suffix.lower() == ".vtk" else vtkXMLGenericDataObjectReader()
-        reader.SetFileName(str(path))
-        if path.suffix.lower() == ".vtk":
-            reader.ReadAllScalarsOn()
-            reader.ReadAllVectorsOn()
-            reader.ReadAllTensorsOn()
-            reader.ReadAllFieldsOn()
-        reader.Update()
-        data = reader.GetOutputDataObject(0)
-    finally:
-        said = collected()
+    reader = vtkGenericDataObjectReader() if path.suffix.lower() == ".vtk" else vtkXMLGenericDataObjectReader()
+    reader.SetFileName(str(path))
+    if path.suffix.lower() == ".vtk":
+        reader.ReadAllScalarsOn()
+        reader.ReadAllVectorsOn()
+        reader.ReadAllTensorsOn()
+        reader.ReadAllFieldsOn()
+    reader.Update()   # what VTK says goes to the child's stderr, which load_vtk quotes
+    data = reader.GetOutputDataObject(0)
     if data is None or (hasattr(data, "GetNumberOfPoints") and data.GetNumberOfPoints() == 0
                         and not data.IsA("vtkMultiBlockDataSet")):
-        raise FileFormatError(f"{path}: VTK could not read it" + (f" ({said})" if said else ""))
+        raise FileFormatError(f"{path}: VTK could not read it")
     return data
 
 
-def _arrays(attributes, kind: str, notes: list, field_arrays) -> dict:
-    """A VTK point or cell attribute set as tetvol fields (field_arrays: tetvol.io's rules)."""
+def _arrays(attributes, kind: str, notes: list, taken=()) -> dict:
+    """A VTK point or cell attribute set as tetvol fields, by tetvol.io's rules (add_arrays)."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
-    from .io import _not_finite
+    from .io import add_arrays
     out = {}
     for i in range(attributes.GetNumberOfArrays()):
         array = attributes.GetArray(i)   # None for a string or other non-numeric array
@@ -106,28 +78,16 @@ def _arrays(attributes, kind: str, notes: list, field_arrays) -> dict:
         if array is None:
             notes.append(f"skipped {kind} '{name}': not numbers")
             continue
-        values = vtk_to_numpy(array)
-        bad = _not_finite(values)
-        if bad is not None:
-            unit = "points" if kind == "point data" else "cells"
-            notes.append(f"skipped {kind} '{name}': {bad[0]:,} of its {len(values):,} {unit} are not finite (NaN or "
-                         f"inf; the first is {unit[:-1]} {bad[1]}); the other arrays are kept")
-            continue
-        for key, values in field_arrays(None, kind, name, values, notes).items():
-            if key in out:
-                notes.append(f"skipped {kind} '{key}': another array has that name")
-                continue
-            out[key] = values
+        add_arrays(out, None, kind, name, vtk_to_numpy(array), notes, taken=taken)
     return out
 
 
 def _image_arrays(path: Path, image, notes: list) -> dict:
     """Image data as grids of node values (nx, ny, nz) and its index-to-world matrix."""
-    from .io import _field_arrays
     dims = image.GetDimensions()
     if min(dims) < 2:
         raise FileFormatError(f"{path}: image data of {dims[0]} x {dims[1]} x {dims[2]} points has no volume cells")
-    fields = _arrays(image.GetPointData(), "point data", notes, _field_arrays)
+    fields = _arrays(image.GetPointData(), "point data", notes)
     if image.GetCellData().GetNumberOfArrays():
         notes.append(f"skipped the cell data of image data ({image.GetCellData().GetNumberOfArrays()} arrays): "
                      "a grid's values are at its points")
@@ -149,7 +109,6 @@ def _tet_arrays(path: Path, data, notes: list) -> dict:
     from vtkmodules.vtkCommonDataModel import VTK_TETRA
     from vtkmodules.vtkFiltersCore import vtkAppendFilter
     from vtkmodules.vtkFiltersGeneral import vtkDataSetTriangleFilter
-    from .io import _field_arrays
     if data.IsA("vtkCompositeDataSet"):
         append = vtkAppendFilter()
         append.MergePointsOn()   # blocks joined where their points coincide
@@ -184,13 +143,8 @@ def _tet_arrays(path: Path, data, notes: list) -> dict:
         raise FileFormatError(f"{path}: VTK's split left cells that are not tets")
     notes.append(f"split {cells_in:,} cells into {grid.GetNumberOfCells():,} tets (VTK's reader and "
                  "vtkDataSetTriangleFilter)")
-    fields = _arrays(grid.GetPointData(), "point data", notes, _field_arrays)
-    cells = {}
-    for key, values in _arrays(grid.GetCellData(), "cell data", notes, _field_arrays).items():
-        if key in fields:
-            notes.append(f"skipped cell data '{key}': a point field has that name")
-            continue
-        cells[key] = values
+    fields = _arrays(grid.GetPointData(), "point data", notes)
+    cells = _arrays(grid.GetCellData(), "cell data", notes, taken=fields)
     return {"kind": "tets", "points": vtk_to_numpy(grid.GetPoints().GetData()).astype(np.float64),
             "tets": vtk_to_numpy(grid.GetCells().GetConnectivityArray()).reshape(-1, 4).astype(np.int64),
             "fields": fields, "cells": cells}
@@ -242,13 +196,13 @@ def load_vtk(path: Path, threads: int = 0):
     with tempfile.TemporaryDirectory(prefix="tetvol-vtk-") as folder:
         out = Path(folder) / "result.npz"
         run = subprocess.run(_child_command(path, out), capture_output=True, text=True, errors="replace")
+        said = " ".join(run.stderr.split())[-300:]   # VTK's own messages
         if not out.is_file():
             how = f"stopped by signal {-run.returncode}" if run.returncode < 0 else f"exited with status {run.returncode}"
-            said = " ".join(run.stderr.split())[-300:]
             raise FileFormatError(f"{path}: VTK's reader failed on it ({how}{'; ' + said if said else ''})")
         result = _read_result(out)
     if result.get("error"):
-        raise FileFormatError(result["error"])
+        raise FileFormatError(result["error"] + (f" (VTK said: {said})" if said else ""))
     notes = result["notes"]
     if result["kind"] == "grid":
         grids = result["grids"]
