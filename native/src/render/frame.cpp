@@ -182,7 +182,8 @@ private:
     };
     static bool same_colors(const Isosurfaces& a, const Isosurfaces& b) {
         const auto &x = a.color_opacity(), &y = b.color_opacity();
-        return x.size() == y.size() && std::memcmp(x.data(), y.data(), x.size() * sizeof(Vec4f)) == 0;
+        // (memcmp of two empty vectors would read null pointers: undefined, whatever the length)
+        return x.size() == y.size() && (x.empty() || std::memcmp(x.data(), y.data(), x.size() * sizeof(Vec4f)) == 0);
     }
     std::deque<Entry> m_entries;  // stable addresses: views point into the tables
     std::unordered_multimap<size_t, size_t> m_index;
