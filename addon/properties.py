@@ -23,6 +23,8 @@ class TETVOL_IsosurfaceItem(bpy.types.PropertyGroup):
 
 
 class TETVOL_RenderSettings(bpy.types.PropertyGroup):
+    data_version: IntProperty(name="Data Version", default=0, options={"HIDDEN"},
+                              description="The TetVol data version these settings were saved with (0: older)")
     tf_tree: PointerProperty(type=bpy.types.NodeTree, name="Transfer Function Data",
                              description="Hidden node group owning the colour ramp and the opacity curve")
     range_mode: EnumProperty(name="Data Range", default="AUTO",
@@ -99,6 +101,8 @@ CELL_DATA_ITEMS = (
 
 
 class TETVOL_VolumeSettings(bpy.types.PropertyGroup):
+    data_version: IntProperty(name="Data Version", default=0, options={"HIDDEN"},
+                              description="The TetVol data version these settings were saved with (0: older)")
     grid: StringProperty(name="Grid", default="",
                          description="Grid to render (empty: density, else the first float grid)")
     emission_grid: StringProperty(name="Emission Grid", default="",
@@ -135,6 +139,8 @@ class TETVOL_VolumeSettings(bpy.types.PropertyGroup):
 
 
 class TETVOL_ObjectSettings(bpy.types.PropertyGroup):
+    data_version: IntProperty(name="Data Version", default=0, options={"HIDDEN"},
+                              description="The TetVol data version these settings were saved with (0: older)")
     mesh_path: StringProperty(name="Mesh File", subtype="FILE_PATH", default="",
                               description="Tetrahedral mesh file this object renders (set by Import)")
     field: StringProperty(name="Field", default="", description="Point field of the mesh to render")

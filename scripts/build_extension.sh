@@ -10,8 +10,9 @@ PLATFORM_TAG=manylinux_2_34_x86_64   # what `auditwheel show` reports for a buil
 rm -rf build/wheelhouse && mkdir -p build/wheelhouse wheels build/extension
 
 # The extension ships the API and the add-on's needs only: the benchmark (tetvol.bench, with its
-# Cycles runner and VTK peer) stays in the developers' install.
-LEAN=(-C 'wheel.exclude=tetvol/bench/**')
+# Cycles runner and VTK peer) and the float64 reference renderer (tetvol.reference, the tests'
+# oracle) stay in the developers' install (pip install ./native).
+LEAN=(-C 'wheel.exclude=tetvol/bench/**' -C 'wheel.exclude=tetvol/reference.py')
 .venv/bin/python -m pip wheel --quiet --disable-pip-version-check --no-build-isolation --no-deps ./native -w build/wheelhouse "${LEAN[@]}"
 
 find_python313() {

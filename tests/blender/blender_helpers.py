@@ -130,3 +130,15 @@ def fire_coloured_share(rgba, covered=0.05, visible=0.01):
     fire = (hue >= 0.0) & (hue <= 50.0) & (saturation >= 0.5) & (top >= visible)
     mask = np.asarray(rgba)[..., 3] > covered
     return float(fire[mask].mean()) if mask.any() else 0.0
+
+
+def reference_module():
+    """tetvol's float64 reference renderer, from the source tree: the extension leaves it out (an
+    artist's install needs no oracle), and it imports numpy alone."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[2] / "native" / "python" / "tetvol" / "reference.py"
+    spec = importlib.util.spec_from_file_location("tetvol_reference", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

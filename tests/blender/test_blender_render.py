@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 import bpy
-from blender_helpers import (add_camera, camera_arguments, import_volume, read_image, render_exr, write_fire_vdb,
-                             write_vdb)
+from blender_helpers import (add_camera, camera_arguments, import_volume, read_image, reference_module, render_exr,
+                             write_fire_vdb, write_vdb)
 
 
 def set_linear_ramp(scene, c0, c1, opacity=((0.0, 0.0), (1.0, 1.0)), interpolation="LINEAR"):
@@ -119,8 +119,7 @@ def test_voxel_qualities_convert_once_each(scene, tetvol, vdb, smoke_vdb, tmp_pa
     assert 0 < np.abs(images["FINAL"][0] - images["DRAFT"][0]).max() < 0.05
     # What an artist gets, against the data's own truth: the float64 trilinear reference of the grid.
     values, index_to_world = grid_from_vdb(vdb, smoke_vdb, obj.matrix_world)
-    import importlib
-    reference = importlib.import_module(tetvol.__name__ + ".reference")
+    reference = reference_module()
     truth = reference.render_trilinear(values, index_to_world, camera.to_json(), 64, 48, tf.points)
     rmse = {q: float(np.sqrt(np.mean((images[q][0] - truth) ** 2))) for q in ("DRAFT", "FINAL", "COARSE")}
     print("F12 RMSE against the trilinear truth:", rmse)

@@ -34,7 +34,8 @@ def test_blender_validates_manifest_and_zip(addon):
 
 
 def test_extension_ships_the_api_and_addon_without_the_benchmark(addon):
-    """The wheels in the zip hold tetvol's API (the float64 reference included) but not tetvol.bench."""
+    """The wheels in the zip hold tetvol's API but neither tetvol.bench nor the float64 reference (what an
+    artist installs runs no benchmark and needs no oracle; pip install ./native keeps both)."""
     import io
     import zipfile
     archive = zipfile.ZipFile(extension_zip())
@@ -42,8 +43,8 @@ def test_extension_ships_the_api_and_addon_without_the_benchmark(addon):
     assert len(wheels) == 2
     for wheel in wheels:
         inner = zipfile.ZipFile(io.BytesIO(archive.read(wheel))).namelist()
-        assert not [n for n in inner if n.startswith("tetvol/bench")], wheel
-        for module in ("render", "scene", "io", "plot3d", "reference"):
+        assert not [n for n in inner if n.startswith(("tetvol/bench", "tetvol/reference"))], wheel
+        for module in ("render", "scene", "io", "plot3d", "grid", "emission"):
             assert f"tetvol/{module}.py" in inner, (wheel, module)
     for source in (REPO / "addon").rglob("*.py"):
         assert "tetvol.bench" not in source.read_text(encoding="utf-8"), source

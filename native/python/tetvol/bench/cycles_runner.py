@@ -23,7 +23,10 @@ import statistics
 import sys
 import time
 
-import bpy
+try:
+    import bpy
+except ImportError:  # importable anywhere (the package's import test); it runs only with Blender's Python
+    bpy = None
 import numpy as np
 
 
@@ -280,6 +283,8 @@ def peak_resident_mib():
 
 
 if __name__ == "__main__":
+    if bpy is None:
+        sys.exit("cycles_runner: run it with a Python that has bpy (Blender's, or the bpy module)")
     argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
     if argv and argv[0] == "dump":
         dump(argv[1], argv[2], argv[3])

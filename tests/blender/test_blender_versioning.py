@@ -1,0 +1,70 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Saved files survive the add-on's versions: settings saved by this version read back as saved and
+stamped with its data version, and a property renamed by a versioning step keeps its saved value."""
+import bpy
+
+
+def _volume_object(name):
+    volume = bpy.data.volumes.new(name)
+    obj = bpy.data.objects.new(name, volume)
+    bpy.context.scene.collection.objects.link(obj)
+    return volume
+
+
+def _save_and_open(path):
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    return bpy.context.scene
+
+
+def test_settings_saved_by_this_version_read_back_as_saved(scene, addon, tmp_path):
+    s = scene.tetvol
+    s.extinction_scale, s.voxel_quality, s.range_mode, s.range_high, s.ambient = 7.25, "COARSE", "MANUAL", 3.5, 0.4
+    item = s.isosurfaces.add()
+    item.value, item.color = 0.75, (0.1, 0.2, 0.3)
+    volume = _volume_object("plume")
+    volume.tetvol.emission_grid, volume.tetvol.temperature_units, volume.tetvol.temperature = "flame", "KELVIN", 2500
+    mesh_object = bpy.data.objects.new("imported", None)
+    scene.collection.objects.link(mesh_object)
+    mesh_object.tetvol.mesh_path, mesh_object.tetvol.cell_data = "/data/mesh.vtu", "POINTS"
+
+    loaded = _save_and_open(tmp_path / "saved.blend")
+    s = loaded.tetvol
+    assert (s.extinction_scale, s.voxel_quality, s.range_mode, s.range_high) == (7.25, "COARSE", "MANUAL", 3.5)
+    assert abs(s.ambient - 0.4) < 1e-6 and len(s.isosurfaces) == 1 and abs(s.isosurfaces[0].value - 0.75) < 1e-6
+    v = bpy.data.volumes["plume"].tetvol
+    assert (v.emission_grid, v.temperature_units, v.temperature) == ("flame", "KELVIN", 2500)
+    o = bpy.data.objects["imported"].tetvol
+    assert (o.mesh_path, o.cell_data) == ("/data/mesh.vtu", "POINTS")
+    version = addon.logic.versioning.VERSION
+    assert s.data_version == v.data_version == o.data_version == version
+    assert s.tf_tree is not None   # the transfer function's node group came back with the file
+
+
+def test_a_renamed_property_keeps_the_value_saved_under_its_old_name(scene, addon, tmp_path, monkeypatch, capsys):
+    logic = addon.logic.versioning
+    assert "extinction_scale" not in scene.bl_system_properties_get()["tetvol"].keys()   # never set: the default
+    # What an older add-on would have stored (Blender 5.0 keeps bpy.props values in the system properties).
+    scene.bl_system_properties_get()["tetvol"]["density_of_an_older_version"] = 6.5
+    volume = _volume_object("smoke")
+    volume.tetvol.grid = "density"
+    volume.bl_system_properties_get()["tetvol"]["glow_of_an_older_version"] = "heat"
+    path = tmp_path / "older.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))   # stamped with this version
+    # The next version renames both (as a real rename would add a step and raise VERSION).
+    newer = logic.VERSION + 1
+    monkeypatch.setattr(logic, "VERSION", newer)
+    monkeypatch.setattr(logic, "STEPS", logic.STEPS + [
+        logic.Step(newer, "scene", {"density_of_an_older_version": "extinction_scale"}),
+        logic.Step(newer, "volume", {"glow_of_an_older_version": "emission_grid"})])
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    loaded = bpy.context.scene
+    assert loaded.tetvol.extinction_scale == 6.5
+    assert "density_of_an_older_version" not in loaded.bl_system_properties_get()["tetvol"].keys()
+    assert bpy.data.volumes["smoke"].tetvol.emission_grid == "heat"
+    assert bpy.data.volumes["smoke"].tetvol.grid == "density"
+    assert "is now 'extinction_scale'" in capsys.readouterr().out
+    # Saved again, the file carries the newer version, and opening it changes nothing more.
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    assert bpy.context.scene.tetvol.data_version == newer and bpy.context.scene.tetvol.extinction_scale == 6.5
