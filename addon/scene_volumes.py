@@ -140,14 +140,14 @@ def read_volume(obj, matrix_world, vdb, label=None, state=None) -> VolumeSource:
     def dense(file_path):
         try:
             if emission is None:
-                d, glow = grid_logic.read_dense(vdb, file_path, name), None
+                d, emission_grid = grid_logic.read_dense(vdb, file_path, name), None
             else:
-                d, glow = grid_logic.read_together(vdb, file_path, [name, emission.grid])
+                d, emission_grid = grid_logic.read_together(vdb, file_path, [name, emission.grid])
         except grid_logic.GridError as error:
             raise SceneError(f"{label}: {error}") from None
         # The grid transform maps index to the grid's space, which is Blender's object space.
         return conversion.Grid(d.values, d.index_to_grid, d.is_level_set, d.active_voxels,
-                               None if glow is None else glow.values)
+                               None if emission_grid is None else emission_grid.values)
 
     if path and len(original.modifiers) == 0 and os.path.isfile(path):
         info = os.stat(path)

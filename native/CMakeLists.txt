@@ -49,6 +49,7 @@ add_library(tetvol_core STATIC
   src/mesh/tet_mesh.cpp
   src/accel/bvh_build.cpp
   src/render/frame.cpp
+  src/render/mesh_pipelines.cpp
   src/render/prepared_mesh.cpp
   src/render/packet_tracer.cpp
   src/render/psi_table.cpp
@@ -118,7 +119,8 @@ if(TETVOL_BUILD_PYTHON)
   # NO_EXTRAS: pybind11 would strip the module in Release; keeping its
   # symbols lets profilers and crash reports name the core's functions. (Its
   # other extra, LTO, would only touch the thin bindings.)
-  pybind11_add_module(_core MODULE NO_EXTRAS bindings/module.cpp)
+  pybind11_add_module(_core MODULE NO_EXTRAS bindings/module.cpp bindings/convert.cpp bindings/bind_mesh.cpp
+                    bindings/bind_scene.cpp bindings/bind_frame.cpp bindings/bind_grid.cpp bindings/bind_numerics.cpp)
   target_link_libraries(_core PRIVATE tetvol_core)
   target_compile_definitions(_core PRIVATE TETVOL_VERSION="${PROJECT_VERSION}")
   install(TARGETS _core LIBRARY DESTINATION tetvol)

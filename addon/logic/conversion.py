@@ -181,17 +181,19 @@ class Coverage:
     split: int
     support: tuple | None
     isovalues: tuple
-    glow: tuple = ()     # open intervals of the emission grid where it gives light
+    emission_support: tuple = ()   # open intervals of the emission grid where it gives light
     tolerance: float | None = None
 
 
 def coverage(split: int, tf, isovalues, emission=None, tolerance: float | None = None) -> Coverage:
     support = tuple(tuple(float(x) for x in interval) for interval in tf.support()) if tf is not None else ()
-    glow = tuple(tuple(float(x) for x in interval) for interval in emission.support()) if emission is not None else ()
+    emission_support = (tuple(tuple(float(x) for x in interval) for interval in emission.support())
+                        if emission is not None else ())
     tolerance = None if tolerance is None else float(tolerance)
     # An adaptive mesh refines the 6-split's hierarchy, whatever the split says.
     adaptive = tolerance is not None and tolerance > 0
-    return Coverage(6 if adaptive else int(split), support, tuple(sorted(float(v) for v in isovalues)), glow,
+    return Coverage(6 if adaptive else int(split), support, tuple(sorted(float(v) for v in isovalues)),
+                    emission_support,
                     tolerance)
 
 
@@ -221,8 +223,8 @@ def covers(kept: Coverage, needed: Coverage) -> bool:
     for lo, hi in needed.support:
         if not any(a <= lo and hi <= b for a, b in kept.support):
             return False
-    for lo, hi in needed.glow:
-        if not any(a <= lo and hi <= b for a, b in kept.glow):
+    for lo, hi in needed.emission_support:
+        if not any(a <= lo and hi <= b for a, b in kept.emission_support):
             return False
     return all(c in kept.isovalues or _inside(c, kept.support) for c in needed.isovalues)
 
@@ -280,9 +282,9 @@ class ConversionCache:
         if hit is None:
             grid = source.grid()
             values = grid.values
-            glow = grid.emission_values
+            emission_values = grid.emission_values
             hit = (float(np.min(values)), float(np.max(values)), bool(grid.is_level_set),
-                   None if glow is None else (float(np.min(glow)), float(np.max(glow))))
+                   None if emission_values is None else (float(np.min(emission_values)), float(np.max(emission_values))))
             self._ranges[source.key] = hit
         return hit
 

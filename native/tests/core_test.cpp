@@ -6,7 +6,8 @@
 // and the hooks that have no Python face: duplicate detection under hash
 // collisions, cancellation of mesh construction, thread requests; and that the
 // parallel sort, fold, BVH build and face links give their serial versions';
-// and the emission field's segment rule against a float64 quadrature.
+// and the emission field's segment rule against a float64 quadrature; and the
+// two mesh pipelines the bindings call (build_mesh, convert_grid).
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -27,6 +28,7 @@
 #include "mesh/grid_to_tets.h"
 #include "mesh/tet_mesh.h"
 #include "render/frame.h"
+#include "render/mesh_pipelines.h"
 #include "render/prepared_mesh.h"
 #include "render/psi_table.h"
 #include "scene/scene.h"
@@ -859,6 +861,79 @@ static void final_faces_are_the_supporting_ones() {
            differ, faces, finals);
 }
 
+// The pipelines the bindings call: build_mesh is TetMesh plus its render
+// geometry, cancellable through both stages; convert_grid picks the full split
+// without tolerances (its trilinear cells where asked) and the adaptive
+// conversion with them, and reports progress rising to 1 through both stages.
+static void mesh_pipelines_are_the_stages_they_join() {
+    const Exploded e = exploded_grid(6);
+    MeshArrays arrays;
+    arrays.points = e.points;
+    arrays.tets = e.tets.data();
+    arrays.num_tets = static_cast<int64_t>(e.tets.size() / 4);
+    arrays.fields = {{"f", e.values}};
+    const std::shared_ptr<PreparedMesh> built = build_mesh(arrays, 0, true, nullptr);
+    TetMesh direct(e.points, e.tets.data(), arrays.num_tets, {{"f", e.values}}, MeshOptions{});
+    EXPECT(built->mesh().num_tets() == direct.num_tets() && built->num_tets() == direct.num_tets(),
+           "build_mesh: %lld tets, TetMesh %lld", static_cast<long long>(built->mesh().num_tets()),
+           static_cast<long long>(direct.num_tets()));
+    EXPECT(built->mesh().report().duplicate_points == direct.report().duplicate_points &&
+               built->mesh().report().duplicate_points > 0,
+           "build_mesh's report is not TetMesh's (duplicates %lld)",
+           static_cast<long long>(built->mesh().report().duplicate_points));
+    int polls = 0;
+    bool cancelled = false;
+    try {
+        build_mesh(arrays, 0, true, [&polls] { return ++polls >= 1; });
+    } catch (const Error& error) {
+        cancelled = error.kind() == ErrorKind::Cancelled;
+    }
+    EXPECT(cancelled && polls == 1, "build_mesh went on after its poll said stop (%d polls)", polls);
+
+    const int64_t n = 9;
+    std::vector<double> values(static_cast<size_t>(n * n * n));
+    for (int64_t i = 0; i < n; ++i)
+        for (int64_t j = 0; j < n; ++j)
+            for (int64_t k = 0; k < n; ++k)
+                values[static_cast<size_t>((i * n + j) * n + k)] = 0.5 * i - 0.25 * j + 0.125 * k;  // linear
+    const double m[16] = {0.1, 0, 0, 0, 0, 0.1, 0, 0, 0, 0, 0.1, 0, 0, 0, 0, 1};
+    GridRequest r;
+    r.values = values.data();
+    r.nx = r.ny = r.nz = n;
+    r.index_to_world = m;
+    r.field = "f";
+    std::vector<double> fractions;
+    r.progress = [&fractions](double f) {
+        fractions.push_back(f);
+        return false;
+    };
+    const ConvertedGrid split = convert_grid(r);
+    const int64_t cells = (n - 1) * (n - 1) * (n - 1);
+    EXPECT(split.mesh->mesh().num_tets() == 6 * cells && split.cells_kept == cells && split.trilinear_tets == 0,
+           "full split: %lld tets of %lld cells", static_cast<long long>(split.mesh->mesh().num_tets()),
+           static_cast<long long>(cells));
+    EXPECT(!fractions.empty() && fractions.back() == 1.0 && std::is_sorted(fractions.begin(), fractions.end()),
+           "progress did not rise to 1 (%zu calls)", fractions.size());
+    r.trilinear = true;
+    const ConvertedGrid cubic = convert_grid(r);
+    EXPECT(cubic.trilinear_tets == 6 * cells && cubic.mesh->mesh().grid_cells().num_cells == cells,
+           "trilinear split: %lld trilinear tets", static_cast<long long>(cubic.trilinear_tets));
+    r.trilinear = false;
+    r.tolerances = {1e-3};
+    const ConvertedGrid adaptive = convert_grid(r);
+    EXPECT(adaptive.mesh->mesh().num_tets() < split.mesh->mesh().num_tets() && adaptive.trilinear_tets == 0,
+           "adaptive on a linear field: %lld tets (split %lld)", static_cast<long long>(adaptive.mesh->mesh().num_tets()),
+           static_cast<long long>(split.mesh->mesh().num_tets()));
+    r.progress = [](double f) { return f > 0.0; };
+    cancelled = false;
+    try {
+        convert_grid(r);
+    } catch (const Error& error) {
+        cancelled = error.kind() == ErrorKind::Cancelled;
+    }
+    EXPECT(cancelled, "convert_grid went on after its progress said stop");
+}
+
 int main() {
     constant_box_renders_its_closed_form();
     cell_records_render_as_runs();
@@ -870,6 +945,7 @@ int main() {
     duplicate_detection_does_not_depend_on_hash_collisions();
     coincident_points_do_not_depend_on_hash_collisions();
     mesh_construction_is_cancellable();
+    mesh_pipelines_are_the_stages_they_join();
     thread_requests_are_capped_and_checked();
     parallel_reduce_is_the_serial_fold();
     parallel_sort_is_std_sort();

@@ -18,6 +18,7 @@
 #include "../common/parallel.h"
 #include "../common/union_find.h"
 #include "adjacency.h"
+#include "gradients.h"
 #include "tet_topology.h"
 
 namespace tetvol {
@@ -222,6 +223,31 @@ const UninitializedVector<double>* TetMesh::given_gradients(const std::string& n
     out = m_lazy_gradients.compute(threads);
     m_lazy_gradients = LazyGradients();  // what it held is freed
     return &out;
+}
+
+std::vector<double> TetMesh::field_gradients(const std::string& name, int threads) const {
+    const std::vector<double>& values = field(name);
+    if (const UninitializedVector<double>* given = given_gradients(name, threads))
+        return std::vector<double>(given->begin(), given->end());
+    return vertex_gradients(m_points.data(), num_points(), m_tets.data(), num_tets(), values.data(), threads);
+}
+
+int64_t GridCells::cell_of(int64_t tet) const {
+    if (!tet_cell.empty()) return tet_cell[tet] < num_cells ? tet_cell[tet] : -1;
+    if (tets_per_cell > 0 && tet < num_cells * tets_per_cell) return tet / tets_per_cell;
+    return -1;
+}
+
+void GridCells::corner_points(const UninitializedVector<int32_t>& tets, int32_t* out) const {
+    if (!cell_points.empty()) {
+        std::copy(cell_points.begin(), cell_points.end(), out);
+        return;
+    }
+    // In runs (the full split), a tet's vertices are corners of its cell, numbered so that an index's
+    // low three bits are its parity (grid_to_tets).
+    for (int64_t c = 0; c < num_cells; ++c)
+        for (int64_t t = c * tets_per_cell; t < (c + 1) * tets_per_cell; ++t)
+            for (int i = 0; i < 4; ++i) out[8 * c + (tets[4 * t + i] & 7)] = tets[4 * t + i];
 }
 
 const std::vector<double>& TetMesh::field(const std::string& name) const {

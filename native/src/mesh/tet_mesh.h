@@ -16,30 +16,37 @@
 #include <string>
 #include <vector>
 
+#include "../common/field_list.h"
 #include "../common/uninitialized_vector.h"
 #include "../common/vec.h"
 
 namespace tetvol {
 
+// What construction found and did, each field once (common/field_list.h): the bindings export them
+// by name.
+#define TETVOL_MESH_REPORT(X)                                                                              \
+    X(int64_t, num_points, 0, false)                                                                      \
+    X(int64_t, num_tets, 0, false)                                                                        \
+    X(int64_t, used_points, 0, false) /* points referenced by at least one tet */                         \
+    X(int64_t, duplicate_points, 0, false) /* same position and values as an earlier point: merged */     \
+    X(int64_t, conflicting_duplicates, 0, false) /* same position, different values: kept apart */        \
+    X(int64_t, collapsed_tets, 0, false) /* tets left with a repeated vertex by merging: dropped */        \
+    X(int64_t, zero_volume_tets, 0, false) /* flat within rounding; zero weight in gradients */            \
+    X(int64_t, removed_flat_tets, 0, false) /* flat tets lying in the boundary surface: dropped */         \
+    X(int64_t, sliver_tets, 0, false) /* quality below 1e-4 (not flat) */                                 \
+    X(int64_t, inverted_tets, 0, false) /* negative orientation: two vertices swapped */                  \
+    X(int64_t, interior_faces, 0, false)                                                                  \
+    X(int64_t, boundary_faces, 0, false)                                                                  \
+    X(int64_t, hanging_faces, 0, false) /* boundary faces lying against another boundary face */          \
+    X(int64_t, inconsistent_neighbors, 0, false) /* adjacent tets that overlap (both orient the face alike) */ \
+    X(int64_t, components, 0, false) /* face-connected components */                                      \
+    X(double, min_quality, 0.0, false) /* 6*sqrt(2)*V / Lmax^3: 1 for a regular tet */                    \
+    X(Vec3d, bounds_min, (Vec3d{0, 0, 0}), false)                                                         \
+    X(Vec3d, bounds_max, (Vec3d{0, 0, 0}), false)
+
 struct MeshReport {
-    int64_t num_points = 0;
-    int64_t num_tets = 0;
-    int64_t used_points = 0;             // points referenced by at least one tet
-    int64_t duplicate_points = 0;        // same position and values as an earlier point: merged
-    int64_t conflicting_duplicates = 0;  // same position, different values: kept apart
-    int64_t collapsed_tets = 0;          // tets left with a repeated vertex by merging: dropped
-    int64_t zero_volume_tets = 0;        // flat within rounding; zero weight in gradients
-    int64_t removed_flat_tets = 0;       // flat tets lying in the boundary surface: dropped
-    int64_t sliver_tets = 0;             // quality below 1e-4 (not flat)
-    int64_t inverted_tets = 0;           // negative orientation: two vertices swapped
-    int64_t interior_faces = 0;
-    int64_t boundary_faces = 0;
-    int64_t hanging_faces = 0;           // boundary faces lying against another boundary face
-    int64_t inconsistent_neighbors = 0;  // adjacent tets that overlap (both orient the face alike)
-    int64_t components = 0;              // face-connected components
-    double min_quality = 0.0;            // 6*sqrt(2)*V / Lmax^3: 1 for a regular tet
-    Vec3d bounds_min{0, 0, 0};
-    Vec3d bounds_max{0, 0, 0};
+    TETVOL_DECLARE_FIELDS(TETVOL_MESH_REPORT)
+    TETVOL_VISIT_FIELDS(TETVOL_MESH_REPORT)
 };
 
 struct MeshOptions {
@@ -82,6 +89,11 @@ struct GridCells {
     UninitializedVector<int32_t> tet_cell;     // per tet, its cell or num_cells (linear); empty with runs
     UninitializedVector<int32_t> cell_points;  // 8 per cell: cell_points[8 c + parity]; empty with runs
     bool trilinear() const { return tets_per_cell > 0 || !tet_cell.empty(); }
+    // The cell whose interpolant tet t renders, or -1 where it is linear.
+    int64_t cell_of(int64_t tet) const;
+    // The cells' corners' points, 8 per cell by parity, into out (8 * num_cells), from the tets where
+    // they come in runs.
+    void corner_points(const UninitializedVector<int32_t>& tets, int32_t* out) const;
 };
 
 // A mesh whose maker guarantees everything construction would check or fix
@@ -144,6 +156,9 @@ public:
     // Precomputed vertex gradients of a field, or nullptr; lazy ones (LazyGradients)
     // are computed here on the first call, on `threads`, and kept.
     const UninitializedVector<double>* given_gradients(const std::string& name, int threads = 0) const;
+    // A point field's vertex gradients (3 per point): the maker's where given, else the Green–Gauss
+    // estimate over this mesh.
+    std::vector<double> field_gradients(const std::string& name, int threads = 0) const;
     const MeshReport& report() const { return m_report; }
     MeshReport& report() { return m_report; }
     // Boundary faces as face references (tet << 2 | face), sorted.

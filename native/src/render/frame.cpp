@@ -363,7 +363,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     if (settings.mode == IntegrationMode::PreIntegrated && any_tf && !all_trilinear) {
         const auto start = Clock::now();
         psi = psi_table(settings.psi_size, threads);
-        result.psi_seconds = seconds_since(start);
+        result.psi_table_seconds = seconds_since(start);
     }
 
     // Planning polls for cancel too: a scene of many instances takes a while to plan.
@@ -438,7 +438,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
                                           0.0, 1.0);
         }
         if (distinct.insert(&mesh).second) {
-            result.tets += mesh.num_tets();
+            result.num_tets += mesh.num_tets();
             bytes += mesh.bytes_per_tet() * static_cast<double>(mesh.num_tets());
         }
 
@@ -479,7 +479,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     }
     media.resize(shown);
     result.volumes = scene.size();
-    result.bytes_per_tet = result.tets > 0 ? bytes / static_cast<double>(result.tets) : 0.0;
+    result.bytes_per_tet = result.num_tets > 0 ? bytes / static_cast<double>(result.num_tets) : 0.0;
     plan.screen = screen_bounds(plan.volumes, camera);
     const double setup_seconds = seconds_since(setup_start);
 
@@ -498,7 +498,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
             if (counted.insert(device[i]).second) device_bytes += b;
         }
         result.device_bytes_per_tet =
-            result.tets > 0 ? static_cast<double>(device_bytes) / static_cast<double>(result.tets) : 0.0;
+            result.num_tets > 0 ? static_cast<double>(device_bytes) / static_cast<double>(result.num_tets) : 0.0;
         result.stats = render_frame_cuda(plan, device);
     } else {
         result.stats = render_cpu(plan);

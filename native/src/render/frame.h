@@ -38,16 +38,22 @@ struct FrameSettings {
 // ray cannot hang a frame.
 int32_t default_max_steps(int64_t num_tets);
 
+// A rendered frame's account: its stats, then, each field once (common/field_list.h), what the
+// frame rendered and prepared.
+#define TETVOL_FRAME_RESULT(X)                                                                            \
+    X(Backend, backend, Backend::Cpu, false) /* the one that ran */                                      \
+    X(int32_t, volumes, 0, false)                                                                         \
+    X(int64_t, num_tets, 0, false) /* over the scene's distinct meshes */                               \
+    X(double, bytes_per_tet, 0.0, false) /* render data of those meshes per tet */                      \
+    X(double, field_seconds, 0.0, false) /* fields prepared for this frame (0 when all were cached) */  \
+    X(double, psi_table_seconds, 0.0, false)                                                              \
+    X(double, upload_seconds, 0.0, true) /* fields copied to the GPU for this frame */                  \
+    X(double, device_bytes_per_tet, 0.0, true)
+
 struct FrameResult {
     FrameStats stats;
-    Backend backend = Backend::Cpu;  // the one that ran
-    int32_t volumes = 0;
-    int64_t tets = 0;                // over the scene's distinct meshes
-    double bytes_per_tet = 0.0;      // render data of those meshes per tet
-    double field_seconds = 0.0;      // fields prepared for this frame (0 when all were cached)
-    double psi_seconds = 0.0;
-    double upload_seconds = 0.0;     // fields copied to the GPU for this frame
-    double device_bytes_per_tet = 0.0;
+    TETVOL_DECLARE_FIELDS(TETVOL_FRAME_RESULT)
+    TETVOL_VISIT_FIELDS(TETVOL_FRAME_RESULT)
 };
 
 // A frame's output: premultiplied linear RGBA (height x width x 4) and depth

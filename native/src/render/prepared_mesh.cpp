@@ -409,6 +409,7 @@ void PreparedMesh::count_hanging_faces(int threads) {
         hanging += local;
     });
     m_hanging_faces = hanging;
+    m_owned->report().hanging_faces = hanging;  // the report says what the render geometry found
 }
 
 // The range of the n values value(i) (used vertices', or tets'), the offset they are stored relative

@@ -18,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "../common/field_list.h"
 #include "../kernels/camera.h"
 #include "../kernels/film.h"
 #include "../kernels/scene_ray.h"
@@ -28,29 +29,35 @@ struct TileRect {
     int32_t x, y, width, height;
 };
 
+// What a frame measured, each field once (common/field_list.h): the bindings export them by name.
+#define TETVOL_FRAME_STATS(X)                                                                              \
+    X(int64_t, rays, 0, false)                                                                            \
+    X(int64_t, tet_steps, 0, false)                                                                       \
+    X(int64_t, max_steps_per_ray, 0, false)                                                               \
+    X(int64_t, reentries, 0, false)                                                                       \
+    X(int64_t, step_cap_hits, 0, false)                                                                   \
+    X(int64_t, degenerate_steps, 0, false)                                                                \
+    X(int64_t, face_tests, 0, false)                                                                      \
+    X(int64_t, nan_pixels, 0, false)                                                                      \
+    /* volumes left out of a ray that met too many (kernels/scene_ray.h) */                               \
+    X(int64_t, dropped_volumes, 0, false)                                                                 \
+    /* volumes that cannot show (no extinction, isosurface or light over their fields' ranges), left out  \
+       when the frame was planned (render/frame.cpp) */                                                   \
+    X(int64_t, invisible_volumes, 0, false)                                                               \
+    X(int64_t, tiles_done, 0, false)                                                                      \
+    X(int64_t, tiles_total, 0, false)                                                                     \
+    X(bool, cancelled, false, false)                                                                      \
+    X(bool, eye_inside, false, false) /* the eye lies inside some volume */                               \
+    X(double, render_seconds, 0.0, false)                                                                 \
+    X(double, setup_seconds, 0.0, false) /* eye location, psi table, screen bounds, uploads */            \
+    X(double, kernel_seconds, 0.0, true) /* device time of the kernels (events around them) */            \
+    X(int, threads, 0, false)                                                                             \
+    X(bool, simd, false, false) /* the eight-wide CPU step ran (at least one packet step) */              \
+    X(int64_t, packet_tet_steps, 0, false) /* of tet_steps, those taken in packets */
+
 struct FrameStats {
-    int64_t rays = 0;
-    int64_t tet_steps = 0;
-    int64_t max_steps_per_ray = 0;
-    int64_t reentries = 0;
-    int64_t step_cap_hits = 0;
-    int64_t degenerate_steps = 0;
-    int64_t face_tests = 0;
-    int64_t nan_pixels = 0;
-    int64_t dropped_volumes = 0;  // volumes left out of a ray that met too many (kernels/scene_ray.h)
-    // Volumes that cannot show (no extinction, isosurface or light over their fields' ranges), left out
-    // when the frame was planned (render/frame.cpp).
-    int64_t invisible_volumes = 0;
-    int64_t tiles_done = 0;
-    int64_t tiles_total = 0;
-    bool cancelled = false;
-    bool eye_inside = false;      // the eye lies inside some volume
-    double render_seconds = 0.0;
-    double setup_seconds = 0.0;   // eye location, psi table, screen bounds, uploads
-    double kernel_seconds = 0.0;  // device time of the kernels (CUDA backend; events around them)
-    int threads = 0;
-    bool simd = false;  // the eight-wide CPU step ran (at least one packet step)
-    int64_t packet_tet_steps = 0;  // of tet_steps, those taken in packets
+    TETVOL_DECLARE_FIELDS(TETVOL_FRAME_STATS)
+    TETVOL_VISIT_FIELDS(TETVOL_FRAME_STATS)
 };
 
 // Square tiles of 64 pixels: on the 1M-tet benchmark frame (512^2, two
