@@ -89,7 +89,13 @@ void bind_frame(py::module_& mod) {
         .def_readwrite("thin_polynomial", &FrameSettings::thin_polynomial)
         .def_property("normals", [](const FrameSettings& s) { return s.normals == NormalMode::Flat ? "flat" : "smooth"; },
                       [](FrameSettings& s, const std::string& v) { s.normals = normals_from(v); })
-        .def_readwrite("opacity_threshold", &FrameSettings::opacity_threshold)
+        .def_property("early_termination", [](const FrameSettings& s) -> py::object {
+                          if (s.early_termination > 1.0f) return py::none();
+                          return py::float_(s.early_termination);
+                      },
+                      [](FrameSettings& s, py::object v) {  // None: rays run to their end
+                          s.early_termination = v.is_none() ? kNoEarlyTermination : py::cast<float>(v);
+                      })
         .def_readwrite("max_steps", &FrameSettings::max_steps)
         .def_readwrite("threads", &FrameSettings::threads)
         .def_readwrite("tile_size", &FrameSettings::tile_size)

@@ -82,7 +82,7 @@ static void constant_box_renders_its_closed_form() {
         FrameSettings settings;
         settings.mode = mode;
         settings.psi_size = 256;
-        settings.opacity_threshold = 2.0f;
+        settings.early_termination = kNoEarlyTermination;
         FrameBuffers out(8, 8);
         const FrameResult result = render_frame(scene, camera, settings, out, nullptr);
         const float alpha = 1.0f - std::exp(-2.0f);
@@ -667,7 +667,7 @@ static void cell_records_render_as_runs() {
             camera.x1 = camera.y1 = 0.5;
             FrameSettings settings;
             settings.simd = simd;
-            settings.opacity_threshold = 2.0f;
+            settings.early_termination = kNoEarlyTermination;
             FrameBuffers out(24, 24);
             render_frame(scene, camera, settings, out, nullptr);
             images.emplace_back(out.rgba(), out.rgba() + 4 * 24 * 24);

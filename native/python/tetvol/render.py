@@ -171,7 +171,7 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
     settings.depth_along_axis = _choice(depth, "depth", DEPTHS) == "camera"
     settings.set_background(None if background is None else _background(background))
     if early_termination is None:
-        settings.opacity_threshold = 2.0
+        settings.early_termination = None
     else:
         try:
             threshold = float(early_termination)
@@ -180,7 +180,7 @@ def render(scene: Scene | TetMesh, camera: Camera, width: int, height: int, tf: 
                                        f"{early_termination!r}") from None
         if not 0.0 < threshold <= 1.0:
             raise InvalidArgumentError(f"early_termination must be in (0, 1] or None, got {early_termination!r}")
-        settings.opacity_threshold = threshold
+        settings.early_termination = threshold
     shading = Shading() if shading is None else shading
     if not isinstance(shading, Shading):
         raise InvalidArgumentError(f"shading must be a Shading, got {type(shading).__name__}")

@@ -39,6 +39,9 @@ struct IsoView {
 
 enum class NormalMode : int32_t { Smooth = 0, Flat = 1 };
 
+// An early-termination threshold no ray's opacity reaches: every ray runs to its end.
+constexpr float kNoEarlyTermination = 2.0f;
+
 struct RenderParams {
     IntegrationParams integration;
     TfView tf;  // tf.n == 0: no volume, isosurfaces only
@@ -48,7 +51,7 @@ struct RenderParams {
     IsoView iso;
     ShadingParams shading;
     NormalMode normals = NormalMode::Smooth;
-    float opacity_threshold = 1.0f;  // stop once alpha >= this; > 1 never stops early
+    float early_termination = 1.0f;  // a ray stops once its opacity reaches this (kNoEarlyTermination: never)
     int32_t max_steps = 100000;      // per ray, over all the components it visits
     int32_t eye_tet = -1;            // perspective camera inside the mesh: the tet holding the eye
     int32_t eye_tet_verts[4] = {-1, -1, -1, -1};  // its vertices, positively oriented
@@ -323,7 +326,7 @@ template <class Surface>
 TETVOL_HD inline bool integrate_trilinear_cut(const TfView& tf, const TfView& em, int32_t iso_n,
                                               const float* iso_values, const Cubic& fc, const Cubic* gc, float f_end,
                                               float g_end, float len, float s_lo, float s_hi,
-                                              float opacity_threshold, Radiance& acc, Surface&& surface) {
+                                              float early_termination, Radiance& acc, Surface&& surface) {
     // Part boundaries: the clip range's ends and the turning points inside it.
     float cuts[6];
     int32_t nc = 0;
@@ -395,7 +398,7 @@ TETVOL_HD inline bool integrate_trilinear_cut(const TfView& tf, const TfView& em
                     piece.g = gc->shifted(s_cur);
                 }
                 integrate_cubic_piece(piece, s_ev - s_cur, len, acc);
-                if (1.0f - acc.transmittance >= opacity_threshold) return false;
+                if (1.0f - acc.transmittance >= early_termination) return false;
             }
             s_cur = s_ev > s_cur ? s_ev : s_cur;
             if (last) break;
@@ -481,7 +484,7 @@ struct RayIntegrator {
         if (depth == INFINITY) depth = t_hit + t_shift;
     }
 
-    TETVOL_HD TETVOL_INLINE bool opaque_enough() const { return 1.0f - acc.transmittance >= params->opacity_threshold; }
+    TETVOL_HD TETVOL_INLINE bool opaque_enough() const { return 1.0f - acc.transmittance >= params->early_termination; }
 
     // The part of the step from depth t0 to t1 inside the clip range, as fractions [s_lo, s_hi] of it.
     TETVOL_HD void clip_fractions(float t0, float t1, float& s_lo, float& s_hi) const {
@@ -636,7 +639,7 @@ struct RayIntegrator {
             return;
         }
         const bool stopped = !integrate_trilinear_cut(
-            p.tf, p.emission, p.iso.n, p.iso.values, fc, gc, f_end, g_end, len, s_lo, s_hi, p.opacity_threshold,
+            p.tf, p.emission, p.iso.n, p.iso.values, fc, gc, f_end, g_end, len, s_lo, s_hi, p.early_termination,
             acc, [&](int32_t iso, float s) {
                 surface(w, x, iso, s, s == 1.0f ? t1 : t0 + s * len);
                 return opaque_enough();

@@ -168,7 +168,7 @@ TETVOL_HD TETVOL_NOINLINE void trace_cluster(const InstanceView* scene, const in
     const Vec3f view_dir = to_float(dir);
     // Frame-wide settings, the same in every volume.
     const RenderParams& frame_params = scene[candidates[hits[0].slot]].params;
-    const float threshold = frame_params.opacity_threshold;
+    const float threshold = frame_params.early_termination;
     ClusterWalk<Mode> walks[kMaxOverlap];
     int32_t slots[kMaxOverlap];  // which cluster member each walk is
     int32_t live = 0, pending = 0;
@@ -414,7 +414,7 @@ TETVOL_HD inline void trace_scene_ray(const InstanceView* scene, const int32_t* 
     Radiance acc;
     float depth = INFINITY;
     uint32_t ray_steps = 0;
-    for (int32_t i = 0; i < n && 1.0f - acc.transmittance < scene[candidates[hits[i].slot]].params.opacity_threshold;) {
+    for (int32_t i = 0; i < n && 1.0f - acc.transmittance < scene[candidates[hits[i].slot]].params.early_termination;) {
         int32_t j = i + 1;
         double end = hits[i].hi;
         while (j < n && hits[j].lo <= end) {

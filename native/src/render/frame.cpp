@@ -55,8 +55,8 @@ void check_settings(const FrameSettings& s, const CameraView& cam) {
     if (s.film.samples_per_axis < 1 || s.film.samples_per_axis > 16)
         fail(ErrorKind::InvalidArgument, "samples per pixel must be n x n with n in [1, 16], got n = ",
              s.film.samples_per_axis);
-    if (!(s.opacity_threshold > 0.0f))
-        fail(ErrorKind::InvalidArgument, "early termination threshold must be > 0, got ", s.opacity_threshold);
+    if (!(s.early_termination > 0.0f))
+        fail(ErrorKind::InvalidArgument, "early termination threshold must be > 0, got ", s.early_termination);
     if (s.max_steps < 0 || s.max_steps > std::numeric_limits<int32_t>::max())
         fail(ErrorKind::InvalidArgument, "max_steps must be in [1, 2^31) (0: the default), got ", s.max_steps);
     if (s.threads < 0) fail(ErrorKind::InvalidArgument, "threads must be >= 0 (0: all cores), got ", s.threads);
@@ -461,7 +461,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         if (emission_tables) p.emission = emission_tables->tf();
         p.shading = settings.shading;
         p.normals = settings.normals;
-        p.opacity_threshold = settings.opacity_threshold;
+        p.early_termination = settings.early_termination;
         p.max_steps = settings.max_steps > 0 ? static_cast<int32_t>(settings.max_steps)
                                              : default_max_steps(mesh.num_tets());
         p.normal_to_world = normal_matrix(v.world_to_object);

@@ -25,7 +25,7 @@ struct FrameSettings {
     bool thin_polynomial = true;     // thin segments take the fitted polynomials (kernels/psi.h)
     ShadingParams shading;
     NormalMode normals = NormalMode::Smooth;
-    float opacity_threshold = 0.999f;  // a ray stops once its opacity reaches this; > 1: never
+    float early_termination = 0.999f;  // a ray stops once its opacity reaches this (kNoEarlyTermination: never)
     int64_t max_steps = 0;             // per ray and volume; 0: default_max_steps of each volume's mesh
     int threads = 0;                   // 0: all cores
     int tile_size = 0;                 // pixels per side; 0: kDefaultTileSize

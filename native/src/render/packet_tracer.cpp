@@ -419,7 +419,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
                 const Cubic gc{lane(gcubic.c0, k), lane(gcubic.c1, k), lane(gcubic.c2, k), lane(gcubic.c3, k)};
                 Radiance r = get_radiance(pk.acc, k);
                 integrate_trilinear_cut(p.tf, p.emission, 0, nullptr, fc, emits ? &gc : nullptr, end, g, lane(len, k),
-                                        0.0f, 1.0f, p.opacity_threshold, r, [](int32_t, float) { return false; });
+                                        0.0f, 1.0f, p.early_termination, r, [](int32_t, float) { return false; });
                 set_interval(cur, k, tf_locate(p.tf, end));
                 if (emits) set_interval(pk.ecursor, k, tf_locate(p.emission, g));
                 set_radiance(pk.acc, k, r);
@@ -485,7 +485,7 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
         pk.tri_carry = select(go, tri, pk.tri_carry);
         pk.tri_in = tri_out;
     }
-    const M done = go & ((F(1.0f) - pk.acc.transmittance) >= F(p.opacity_threshold));
+    const M done = go & ((F(1.0f) - pk.acc.transmittance) >= F(p.early_termination));
     const M move = and_not(go, done);
     const AdvanceResultT<L> adv = walk_advance<L>(m, pk.frame, x, s, next, move);
     pk.current ^= 1;
