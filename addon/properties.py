@@ -33,9 +33,14 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
         ("MANUAL", "Manual", "The range set below")))
     range_low: FloatProperty(name="Low", default=0.0, description="Value at the ramp's left end")
     range_high: FloatProperty(name="High", default=1.0, description="Value at the ramp's right end")
-    extinction_scale: FloatProperty(name="Density", default=1.0, min=0.0, soft_max=100.0,
-                                    description="How thick the volume is where the opacity curve is 1: light "
-                                                "falls to 37 % over 1 / Density Blender units")
+    density: FloatProperty(name="Density", default=1.0, min=0.0, soft_max=100.0,
+                           description="How thick the volume is where the opacity curve is 1: light falls to "
+                                       "37 % over 1 / Density Blender units")
+    # Density's name before data version 2: presets and scripts written then set it (it stores nothing;
+    # a file saved then is renamed by addon/logic/versioning.py).
+    extinction_scale: FloatProperty(name="Density", options={"HIDDEN", "SKIP_SAVE"}, min=0.0,
+                                    get=lambda self: self.density, set=lambda self, value: setattr(self, "density", value),
+                                    description="Old name of Density")
     isosurfaces: CollectionProperty(type=TETVOL_IsosurfaceItem)
     isosurface_index: IntProperty(name="Active Isosurface", default=0)
     look_emission: StringProperty(name="Look's Emission", default="", options={"HIDDEN"},

@@ -24,7 +24,7 @@ def default_transfer_function(settings):
     c0, c1 = DEFAULT_COLOURS
     return transfer.fit_transfer_function(
         lambda u: tuple(a + u * (b - a) for a, b in zip(c0, c1)), lambda u: u,
-        transfer.RampDescription([0.0, 1.0], False, [0.0, 1.0]), 0.0, 1.0, settings.extinction_scale)
+        transfer.RampDescription([0.0, 1.0], False, [0.0, 1.0]), 0.0, 1.0, settings.density)
 
 
 def _ramp_node(owner, tree_property: str, tree_name: str, node_name: str, colours):
@@ -124,7 +124,7 @@ def unit_transfer_function(settings):
     if pair is None:
         return default_transfer_function(settings)
     ramp, curve = pair
-    key = (state(settings), float(settings.extinction_scale))
+    key = (state(settings), float(settings.density))
     hit = _cache.get(id(settings.id_data))
     if hit is not None and hit[0] == key:
         return hit[1]
@@ -138,7 +138,7 @@ def unit_transfer_function(settings):
         stops=[e.position for e in cr.elements], constant=cr.interpolation == "CONSTANT",
         curve_points=[p.location[0] for p in curve0.points])
     tf = transfer.fit_transfer_function(lambda u: cr.evaluate(u)[:3], lambda u: mapping.evaluate(curve0, u),
-                                        description, 0.0, 1.0, settings.extinction_scale)
+                                        description, 0.0, 1.0, settings.density)
     _cache[id(settings.id_data)] = (key, tf)
     return tf
 

@@ -44,7 +44,7 @@ def draw_transfer_function(layout, settings):
     layout.template_color_ramp(ramp, "color_ramp", expand=True)
     layout.label(text="Opacity")
     layout.template_curve_mapping(curve, "mapping")
-    layout.prop(settings, "extinction_scale")
+    layout.prop(settings, "density")
     layout.prop(settings, "range_mode")
     row = layout.row(align=True)
     row.enabled = settings.range_mode == "MANUAL"

@@ -52,7 +52,7 @@ def _transfer_key(scene) -> tuple:
     settings = scene.tetvol
     emission = tuple((volume.name, tf_nodes.emission_state(volume.tetvol))
                      for volume in scene_volumes.volume_data(scene) if volume.tetvol.emission_grid)
-    return tf_nodes.state(settings), float(settings.extinction_scale), emission
+    return tf_nodes.state(settings), float(settings.density), emission
 
 
 def pixel_size(settings, preferences) -> int:

@@ -104,7 +104,7 @@ def main():
         light.emission_grid, light.emission_mode, light.temperature_units = "flame", "BLACKBODY", "SCALED"
         light.temperature = 3000.0
     settings = scene.tetvol
-    settings.extinction_scale = 8.0
+    settings.density = 8.0
     settings.samples = "4"
     iso = settings.isosurfaces.add()
     iso.value, iso.color, iso.opacity = 0.78, (0.95, 0.85, 0.55), 1.0

@@ -567,27 +567,31 @@ class TestEmission:
 
 def test_versioning_renames_what_older_files_saved_and_nothing_else():
     from addon.logic import versioning
-    steps = [versioning.Step(2, "scene", {"density": "extinction_scale"}),
+    steps = [versioning.Step(2, "scene", {"thickness": "density"}),
              versioning.Step(3, "scene", {"quality": "voxel_quality"}, convert={"voxel_quality": lambda v: v + 10}),
              versioning.Step(3, "volume", {"glow": "emission_grid"})]
-    old = {"density": 4.0, "quality": 1, "other": "kept"}   # saved before versioning (no data_version)
+    old = {"thickness": 4.0, "quality": 1, "other": "kept"}   # saved before versioning (no data_version)
     done = versioning.upgrade("scene", old, steps, version=3)
-    assert old == {"extinction_scale": 4.0, "voxel_quality": 11, "other": "kept"} and len(done) == 2
+    assert old == {"density": 4.0, "voxel_quality": 11, "other": "kept"} and len(done) == 2
     # Steps up to the stored version have run already: a file of version 2 gets step 3 only.
-    v2 = {"data_version": 2, "density": 1.0, "quality": 0}
+    v2 = {"data_version": 2, "thickness": 1.0, "quality": 0}
     versioning.upgrade("scene", v2, steps, version=3)
-    assert v2 == {"data_version": 2, "density": 1.0, "voxel_quality": 10}
+    assert v2 == {"data_version": 2, "thickness": 1.0, "voxel_quality": 10}
     # Idempotent, and owners apart: the volume's rename does not touch a scene.
     again = dict(old)
     assert versioning.upgrade("scene", again, steps, version=3) == [] and again == old
     # A value already under the new name wins; the old one is dropped.
-    both = {"density": 2.0, "extinction_scale": 5.0}
+    both = {"thickness": 2.0, "density": 5.0}
     assert "dropped" in versioning.upgrade("scene", both, steps, version=3)[0]
-    assert both == {"extinction_scale": 5.0}
+    assert both == {"density": 5.0}
     # Settings from a newer add-on are left alone, with a line that says so.
-    newer = {"data_version": 9, "density": 1.0}
+    newer = {"data_version": 9, "thickness": 1.0}
     assert "newer" in versioning.upgrade("scene", newer, steps, version=3)[0] and newer == {"data_version": 9,
-                                                                                           "density": 1.0}
+                                                                                           "thickness": 1.0}
+    # This version's own steps: a file of data version 1 has its Density under the old name.
+    saved = {"data_version": 1, "extinction_scale": 2.5}
+    versioning.upgrade("scene", saved)
+    assert saved == {"data_version": 1, "density": 2.5}
     versioning.stamp(old)
     assert versioning.stored_version(old) == versioning.VERSION
     with pytest.raises(ValueError, match="owner"):
@@ -597,21 +601,27 @@ def test_versioning_renames_what_older_files_saved_and_nothing_else():
 
 
 def test_versioning_steps_name_properties_the_addon_has():
-    """Every step's new names are properties of this version's groups, its old names are not, and the
-    steps' versions rise to VERSION."""
+    """Every step's new names are properties of this version's groups, its old names are not (or only
+    as aliases that store nothing: a property with a getter, for scripts and presets written before),
+    and the steps' versions rise to VERSION."""
     import ast
     import pathlib
     from addon.logic import versioning
     tree = ast.parse((pathlib.Path(__file__).parents[1] / "addon" / "properties.py").read_text(encoding="utf-8"))
     groups = {"scene": "TETVOL_RenderSettings", "volume": "TETVOL_VolumeSettings", "object": "TETVOL_ObjectSettings"}
-    names = {}
+    names, aliases = {}, {}
     for node in tree.body:
         if isinstance(node, ast.ClassDef):
-            names[node.name] = {n.target.id for n in node.body if isinstance(n, ast.AnnAssign)}
+            fields = [n for n in node.body if isinstance(n, ast.AnnAssign)]
+            names[node.name] = {n.target.id for n in fields}
+            aliases[node.name] = {n.target.id for n in fields if isinstance(n.annotation, ast.Call)
+                                  and any(k.arg == "get" for k in n.annotation.keywords)}
     for owner, cls in groups.items():
         assert versioning.VERSION_KEY in names[cls], cls
     for step in versioning.STEPS:
         assert step.version <= versioning.VERSION
         for old, new in step.renames.items():
-            assert new in names[groups[step.owner]] and old not in names[groups[step.owner]], (step, old, new)
+            group = groups[step.owner]
+            assert new in names[group] and new not in aliases[group], (step, new)
+            assert old not in names[group] or old in aliases[group], (step, old)
     assert all(a.version <= b.version for a, b in zip(versioning.STEPS, versioning.STEPS[1:]))

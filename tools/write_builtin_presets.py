@@ -31,27 +31,27 @@ def ramp(stops, opacity, interpolation="LINEAR"):
 
 
 PRESETS = {
-    "Thin Smoke": (dict(extinction_scale=0.35), ramp(
+    "Thin Smoke": (dict(density=0.35), ramp(
         [(0.0, (0.55, 0.6, 0.7)), (1.0, (0.95, 0.95, 1.0))],
         [(0.0, 0.0), (0.5, 0.35), (1.0, 1.0)]), []),
-    "Dense Cloud": (dict(extinction_scale=1.5), ramp(
+    "Dense Cloud": (dict(density=1.5), ramp(
         [(0.0, (0.3, 0.34, 0.42)), (0.35, (0.75, 0.77, 0.82)), (1.0, (1.0, 1.0, 1.0))],
         [(0.0, 0.0), (0.1, 0.4), (1.0, 1.0)]), []),
     # Fire and Explosion: dark smoke absorbs (its ramp nearly black, so that the smoke's own glow does not
     # drown the flame's), the volume's flame or temperature grid glows as a blackbody (Cycles' Principled
     # Volume); on a volume without such a grid they are smoke.
-    "Fire": (dict(extinction_scale=1.2), ramp(
+    "Fire": (dict(density=1.2), ramp(
         [(0.0, (0.004, 0.0036, 0.0032)), (1.0, (0.012, 0.011, 0.01))],
         [(0.0, 0.0), (0.2, 0.08), (0.6, 0.45), (1.0, 1.0)]), [],
         fire(intensity=1.0, temperature=3000.0, tint=(1.0, 1.0, 1.0))),
-    "Explosion": (dict(extinction_scale=1.2), ramp(
+    "Explosion": (dict(density=1.2), ramp(
         [(0.0, (0.002, 0.002, 0.002)), (1.0, (0.008, 0.0072, 0.0064))],
         [(0.0, 0.0), (0.15, 0.2), (1.0, 1.0)]), [],
         fire(intensity=1.0, temperature=4000.0, tint=(1.0, 0.9, 0.8))),
-    "Isosurface in Haze": (dict(extinction_scale=0.12, light_mode="HEADLIGHT"), ramp(
+    "Isosurface in Haze": (dict(density=0.12, light_mode="HEADLIGHT"), ramp(
         [(0.0, (0.4, 0.55, 0.8)), (1.0, (0.8, 0.9, 1.0))],
         [(0.0, 0.0), (1.0, 1.0)]), [{"enabled": True, "fraction": 0.21, "color": [0.95, 0.7, 0.35], "opacity": 1.0}]),
-    "Scientific Viridis": (dict(extinction_scale=0.8), ramp(
+    "Scientific Viridis": (dict(density=0.8), ramp(
         [(0.0, (0.267, 0.005, 0.329)), (0.25, (0.229, 0.322, 0.546)), (0.5, (0.128, 0.567, 0.551)),
          (0.75, (0.369, 0.789, 0.383)), (1.0, (0.993, 0.906, 0.144))],
         [(0.0, 0.0), (1.0, 1.0)]), []),

@@ -10,7 +10,7 @@ import math
 #: Settings a preset stores besides the ramp, curve and isosurfaces: the look (range, density, lights and
 #: shading). Quality (integration, early termination, samples, split) and the backend are the artist's
 #: choice for the render at hand, and applying a look leaves them as they are.
-SCALAR_SETTINGS = ("range_mode", "range_low", "range_high", "extinction_scale", "light_mode", "ambient",
+SCALAR_SETTINGS = ("range_mode", "range_low", "range_high", "density", "light_mode", "ambient",
                    "diffuse", "specular", "shininess")
 
 

@@ -3,7 +3,7 @@
 
 The artist edits a colour ramp (position 0..1 -> RGB) and an opacity curve (0..1 -> 0..1); the data
 range [low, high] maps scalars onto positions, and the extinction is the curve times
-``extinction_scale`` (per Blender unit). :func:`fit_transfer_function` samples both through the
+``density`` (per Blender unit). :func:`fit_transfer_function` samples both through the
 callables it is given (Blender's ``ColorRamp.evaluate`` and ``CurveMapping.evaluate`` in the
 add-on) and fits control points with ``tetvol.TransferFunction.fit`` until every colour channel is
 within :data:`TOLERANCE` of the ramp and the extinction within :data:`TOLERANCE` times its maximum.
@@ -41,13 +41,13 @@ class RampDescription:
 
 
 def fit_transfer_function(color_at: Callable[[float], Sequence[float]], opacity_at: Callable[[float], float],
-                          ramp: RampDescription, low: float, high: float, extinction_scale: float,
+                          ramp: RampDescription, low: float, high: float, density: float,
                           tolerance: float = TOLERANCE):
     """A ``tetvol.TransferFunction`` following ``color_at(u)`` (RGB) and ``opacity_at(u)``, where
     u = (value - low) / (high - low) is clamped to [0, 1]."""
     import tetvol
 
-    low, high, scale = float(low), float(high), float(extinction_scale)
+    low, high, scale = float(low), float(high), float(density)
     if not (math.isfinite(low) and math.isfinite(high)):
         raise TransferFunctionError(f"data range [{low}, {high}] is not finite")
     if not high > low:

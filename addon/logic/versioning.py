@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Callable, MutableMapping
 
 # The data version this add-on writes. Raise it with each Step, to that Step's version.
-VERSION = 1
+VERSION = 2
 
 # Where each kind of settings lives in Blender (what the steps' `owner` names).
 OWNERS = ("scene", "volume", "object")
@@ -44,9 +44,11 @@ class Step:
             raise ValueError(f"versioning step {self.version}: conversions for {sorted(unknown)} that no rename makes")
 
 
-# None yet: version 1 is the first versioned data, and files saved before it (data version 0) hold
-# the same names.
-STEPS: list = []
+# Version 1 is the first versioned data (files saved before it, data version 0, hold its names).
+STEPS: list = [
+    # 2: the scene's extinction_scale is density, the name its panel always showed.
+    Step(2, "scene", {"extinction_scale": "density"}),
+]
 
 
 def stored_version(settings: MutableMapping) -> int:

@@ -61,7 +61,7 @@ def test_f12_and_operator_match_tetvol_render_on_smoke(scene, tetvol, vdb, smoke
     cam = add_camera(scene, tuple(centre + np.array([30.0, -170.0, 25.0])), tuple(centre), lens=45.0)
     c0, c1 = (0.2, 0.3, 0.9), (1.0, 0.8, 0.5)
     set_linear_ramp(scene, c0, c1)
-    scene.tetvol.extinction_scale = 0.4
+    scene.tetvol.density = 0.4
     image = render_exr(scene, tmp_path / "smoke.exr")
 
     probe, low, high = reference_from_vdb(tetvol, vdb, smoke_vdb, obj.matrix_world,
@@ -94,7 +94,7 @@ def test_voxel_qualities_convert_once_each(scene, tetvol, vdb, smoke_vdb, tmp_pa
     centre = np.mean([obj.matrix_world @ __import__("mathutils").Vector(c) for c in obj.bound_box], axis=0)
     cam = add_camera(scene, tuple(centre + np.array([0.0, -190.0, 20.0])), tuple(centre), lens=45.0)
     set_linear_ramp(scene, (0.2, 0.3, 0.9), (1.0, 0.8, 0.5))
-    scene.tetvol.extinction_scale = 0.4
+    scene.tetvol.density = 0.4
     scene.tetvol.conversion_tolerance = 0.003
     images, tets = {}, {}
     for quality in ("DRAFT", "FINAL", "COARSE", "DRAFT", "FINAL"):
@@ -135,7 +135,7 @@ def test_constant_box_closed_form(scene, tetvol, vdb, tmp_path):
     centre = (n - 1) * voxel / 2
     add_camera(scene, (centre, centre, 5.0), (centre, centre, 0.0), kind="ORTHO", ortho_scale=0.5)
     set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5), opacity=((0.0, 1.0), (1.0, 1.0)))
-    scene.tetvol.extinction_scale = k
+    scene.tetvol.density = k
     image = render_exr(scene, tmp_path / "box.exr")
     expected_alpha = 1 - math.exp(-k * (n + 1) * voxel)
     assert np.abs(image[..., 3] - expected_alpha).max() < 1e-5
@@ -159,7 +159,7 @@ def test_curve_points_moved_without_update_render_the_new_curve(scene, vdb, tmp_
     centre = (n - 1) * voxel / 2
     add_camera(scene, (centre, centre, 5.0), (centre, centre, 0.0), kind="ORTHO", ortho_scale=0.5)
     set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5), opacity=((0.0, 1.0), (1.0, 1.0)))
-    scene.tetvol.extinction_scale = k
+    scene.tetvol.density = k
     scene.tetvol.range_mode = "MANUAL"
     scene.tetvol.range_low, scene.tetvol.range_high = 0.0, 1.0
     full = render_exr(scene, tmp_path / "full.exr")[..., 3].mean()
@@ -219,7 +219,7 @@ def test_depth_is_along_the_camera_axis(scene, addon, tetvol, vdb, tmp_path):
     add_camera(scene, (centre, centre, 4.0), (centre, centre, 0.0), lens=200.0)
     item = scene.tetvol.isosurfaces.add()
     item.value = 2.1 - 0.55
-    scene.tetvol.extinction_scale = 0.0
+    scene.tetvol.density = 0.0
     width, height = 64, 48
     prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, width, height)
     rgba, depth, _, _ = addon.frame.render(prepared)
@@ -241,7 +241,7 @@ def test_sun_lights_light_the_volume_whatever_their_camera_visibility(scene, vdb
     add_camera(scene, (centre - 4.0, centre, centre), (centre, centre, centre), lens=120.0)
     item = scene.tetvol.isosurfaces.add()
     item.value = 0.5
-    scene.tetvol.extinction_scale = 0.0
+    scene.tetvol.density = 0.0
     scene.tetvol.ambient = 0.0
     headlight = render_exr(scene, tmp_path / "head.exr")
     light = bpy.data.lights.new("Sun", "SUN")
@@ -273,7 +273,7 @@ def test_vdb_sequence_advances_with_the_frame(scene, vdb, tmp_path):
     add_camera(scene, (0.35, 0.35, 3.0), (0.35, 0.35, 0.0), kind="ORTHO", ortho_scale=0.4)
     s = scene.tetvol
     s.range_mode, s.range_low, s.range_high = "MANUAL", 0.0, 1.0
-    s.extinction_scale = 3.0
+    s.density = 3.0
     scene.frame_start, scene.frame_end = 1, 3
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_depth = "32"
@@ -306,7 +306,7 @@ def test_imported_tet_mesh_renders_like_tetvol(scene, tetvol, tmp_path):
     centre = points.mean(axis=0)
     cam = add_camera(scene, tuple(centre + np.array([0.0, -12.0, 4.0])), tuple(centre), lens=40.0)
     set_linear_ramp(scene, (0.1, 0.4, 0.9), (1.0, 0.5, 0.1))
-    scene.tetvol.extinction_scale = 0.8
+    scene.tetvol.density = 0.8
     image = render_exr(scene, tmp_path / "post.exr")
     mesh = tetvol.TetMesh(points, source.tets, {"value": values})
     tf = tetvol.TransferFunction([(lo, 0.1, 0.4, 0.9, 0.0), (hi, 1.0, 0.5, 0.1, 0.8)])
@@ -330,7 +330,7 @@ def test_imported_plot3d_grid_finds_its_solution_and_renders_a_derived_field(sce
     centre = 0.5 * (source.points.min(axis=0) + source.points.max(axis=0))
     cam = add_camera(scene, tuple(centre + np.array([0.0, -30.0, 12.0])), tuple(centre), lens=40.0)
     set_linear_ramp(scene, (0.1, 0.4, 0.9), (1.0, 0.5, 0.1))
-    scene.tetvol.extinction_scale = 0.3
+    scene.tetvol.density = 0.3
     image = render_exr(scene, tmp_path / "fin.exr")
     lo, hi = float(values.min()), float(values.max())
     tf = tetvol.TransferFunction([(lo, 0.1, 0.4, 0.9, 0.0), (hi, 1.0, 0.5, 0.1, 0.3)])
@@ -356,7 +356,7 @@ def test_imported_series_follows_the_frame(scene, tetvol, tmp_path):
     set_linear_ramp(scene, (1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
     scene.tetvol.range_mode = "MANUAL"
     scene.tetvol.range_low, scene.tetvol.range_high = 0.0, 1.0
-    scene.tetvol.extinction_scale = 2.0
+    scene.tetvol.density = 2.0
     alphas = []
     for frame in (1, 2, 3, 5):
         scene.frame_set(frame)
@@ -442,7 +442,7 @@ def test_geometry_nodes_volume_is_rendered(scene, tmp_path):
     obj.modifiers.new("GN", "NODES").node_group = tree
     add_camera(scene, (0.0, 0.0, 4.0), (0.0, 0.0, 0.0), kind="ORTHO", ortho_scale=0.4)
     s = scene.tetvol
-    s.range_mode, s.range_low, s.range_high, s.extinction_scale = "MANUAL", 0.0, 1.0, 1.0
+    s.range_mode, s.range_low, s.range_high, s.density = "MANUAL", 0.0, 1.0, 1.0
     image = render_exr(scene, tmp_path / "gn.exr")
     # Over the cube's 16 voxel centres, 15 spacings of 1/15 at density 1, plus one spacing at each end
     # falling linearly to the zero padding: 16 spacings in all, extinction = density (diagonal curve).
@@ -460,7 +460,7 @@ def smoke_box(vdb, tmp_path, n=10):
 def test_render_border_matches_the_same_pixels_of_the_full_frame(scene, vdb, tmp_path):
     smoke_box(vdb, tmp_path)
     add_camera(scene, (0.45, -3.0, 0.6), (0.45, 0.45, 0.45), lens=40.0)
-    scene.tetvol.extinction_scale = 3.0
+    scene.tetvol.density = 3.0
     full = render_exr(scene, tmp_path / "full.exr")
     scene.render.use_border = True
     scene.render.border_min_x, scene.render.border_max_x = 0.25, 0.755
@@ -483,7 +483,7 @@ def test_render_border_matches_the_same_pixels_of_the_full_frame(scene, vdb, tmp
 def test_animated_camera_renders_from_the_evaluated_position(scene, vdb, tmp_path):
     smoke_box(vdb, tmp_path)
     cam = add_camera(scene, (0.45, -3.0, 0.45), (0.45, 0.45, 0.45), kind="ORTHO", ortho_scale=2.0)
-    scene.tetvol.extinction_scale = 3.0
+    scene.tetvol.density = 3.0
     for frame, x in ((1, 0.45), (2, 1.05)):
         cam.location.x = x
         cam.keyframe_insert("location", frame=frame)
@@ -564,9 +564,9 @@ def test_volume_duplicated_in_place_is_twice_as_dense(scene, addon, vdb, tmp_pat
     duplicate and a full copy (its own Volume datablock, the same file) convert nothing new."""
     obj = smoke_box(vdb, tmp_path)
     add_camera(scene, (0.45, -3.0, 0.6), (0.45, 0.45, 0.45), lens=40.0)
-    scene.tetvol.extinction_scale = 2.0
+    scene.tetvol.density = 2.0
     single = render_exr(scene, tmp_path / "single.exr")
-    scene.tetvol.extinction_scale = 1.0
+    scene.tetvol.density = 1.0
     for linked in (True, False):
         copy = obj.copy()
         if not linked:
@@ -741,7 +741,7 @@ def test_emission_grid_glows_where_the_flame_is(scene, addon, vdb, tmp_path):
     add_camera(scene, (0.35, -5.0, 0.35), (0.35, 0.35, 0.35), kind="ORTHO", ortho_scale=1.2)
     set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5))
     s = scene.tetvol
-    s.range_mode, s.range_low, s.range_high, s.extinction_scale = "MANUAL", 0.0, 1.0, 1.0
+    s.range_mode, s.range_low, s.range_high, s.density = "MANUAL", 0.0, 1.0, 1.0
     plain = render_exr(scene, tmp_path / "plain.exr")
     settings = obj.data.tetvol
     settings.emission_grid, settings.emission_mode = "flame", "COLOR"
@@ -794,7 +794,7 @@ def test_emission_ramp_colours_the_flame(scene, addon, vdb, tmp_path):
     add_camera(scene, (0.35, -5.0, 0.35), (0.35, 0.35, 0.35), kind="ORTHO", ortho_scale=1.2)
     set_linear_ramp(scene, (0.5, 0.5, 0.5), (0.5, 0.5, 0.5))
     s = scene.tetvol
-    s.range_mode, s.range_low, s.range_high, s.extinction_scale = "MANUAL", 0.0, 1.0, 1.0
+    s.range_mode, s.range_low, s.range_high, s.density = "MANUAL", 0.0, 1.0, 1.0
     v = obj.data.tetvol
     v.emission_grid, v.emission_mode, v.emission_strength = "flame", "RAMP", 2.0
     with pytest.raises(RuntimeError, match="emission ramp was never created"):
@@ -825,7 +825,7 @@ def test_sun_mode_lights_as_tetvol_does_with_the_scenes_suns(scene, tetvol, vdb,
     cam = add_camera(scene, tuple(centre + np.array([2.5, -3.0, 1.5])), (centre, centre, centre), lens=60.0)
     s = scene.tetvol
     s.light_mode, s.ambient, s.diffuse, s.specular, s.shininess = "SUN", 0.1, 0.8, 0.4, 24.0
-    s.extinction_scale = 0.0
+    s.density = 0.0
     item = s.isosurfaces.add()
     item.value, item.color, item.opacity = 0.6, (0.9, 0.7, 0.5), 1.0
     lights = []

@@ -118,7 +118,7 @@ def _edit_settings(scene):
     points = s.tf_tree.nodes["Opacity"].mapping.curves[0].points
     points.new(0.6, 0.2)
     s.tf_tree.nodes["Opacity"].mapping.update()
-    s.extinction_scale, s.mode, s.samples, s.early_termination = 3.5, "EXACT", "4", 0.95
+    s.density, s.mode, s.samples, s.early_termination = 3.5, "EXACT", "4", 0.95
     for value in (0.25, 0.75):
         item = s.isosurfaces.add()
         item.value, item.color, item.opacity = value, (value, 0.5, 0.2), 0.6
@@ -126,7 +126,7 @@ def _edit_settings(scene):
 
 def _snapshot(scene, addon, quality=True):
     s = scene.tetvol
-    look = (addon.tf_nodes.state(s), s.extinction_scale, s.ambient, s.light_mode,
+    look = (addon.tf_nodes.state(s), s.density, s.ambient, s.light_mode,
             [(round(i.value, 6), tuple(round(c, 6) for c in i.color), round(i.opacity, 6)) for i in s.isosurfaces])
     return look + ((s.mode, s.samples, round(s.early_termination, 6)) if quality else ())
 
@@ -255,7 +255,7 @@ def test_ramp_and_curve_become_a_transfer_function_within_tolerance(scene, addon
     points.new(0.35, 0.9).handle_type = "AUTO"
     points.new(0.7, 0.1).handle_type = "VECTOR"
     mapping.update()
-    s.extinction_scale = 2.5
+    s.density = 2.5
     low, high = -3.0, 5.0
     tf = addon.tf_nodes.transfer_function(s, low, high)
     mapping.initialize()

@@ -19,7 +19,7 @@ def _save_and_open(path):
 
 def test_settings_saved_by_this_version_read_back_as_saved(scene, addon, tmp_path):
     s = scene.tetvol
-    s.extinction_scale, s.voxel_quality, s.range_mode, s.range_high, s.ambient = 7.25, "COARSE", "MANUAL", 3.5, 0.4
+    s.density, s.voxel_quality, s.range_mode, s.range_high, s.ambient = 7.25, "COARSE", "MANUAL", 3.5, 0.4
     item = s.isosurfaces.add()
     item.value, item.color = 0.75, (0.1, 0.2, 0.3)
     volume = _volume_object("plume")
@@ -30,7 +30,7 @@ def test_settings_saved_by_this_version_read_back_as_saved(scene, addon, tmp_pat
 
     loaded = _save_and_open(tmp_path / "saved.blend")
     s = loaded.tetvol
-    assert (s.extinction_scale, s.voxel_quality, s.range_mode, s.range_high) == (7.25, "COARSE", "MANUAL", 3.5)
+    assert (s.density, s.voxel_quality, s.range_mode, s.range_high) == (7.25, "COARSE", "MANUAL", 3.5)
     assert abs(s.ambient - 0.4) < 1e-6 and len(s.isosurfaces) == 1 and abs(s.isosurfaces[0].value - 0.75) < 1e-6
     v = bpy.data.volumes["plume"].tetvol
     assert (v.emission_grid, v.temperature_units, v.temperature) == ("flame", "KELVIN", 2500)
@@ -43,7 +43,7 @@ def test_settings_saved_by_this_version_read_back_as_saved(scene, addon, tmp_pat
 
 def test_a_renamed_property_keeps_the_value_saved_under_its_old_name(scene, addon, tmp_path, monkeypatch, capsys):
     logic = addon.logic.versioning
-    assert "extinction_scale" not in scene.bl_system_properties_get()["tetvol"].keys()   # never set: the default
+    assert "density" not in scene.bl_system_properties_get()["tetvol"].keys()   # never set: the default
     # What an older add-on would have stored (Blender 5.0 keeps bpy.props values in the system properties).
     scene.bl_system_properties_get()["tetvol"]["density_of_an_older_version"] = 6.5
     volume = _volume_object("smoke")
@@ -55,16 +55,32 @@ def test_a_renamed_property_keeps_the_value_saved_under_its_old_name(scene, addo
     newer = logic.VERSION + 1
     monkeypatch.setattr(logic, "VERSION", newer)
     monkeypatch.setattr(logic, "STEPS", logic.STEPS + [
-        logic.Step(newer, "scene", {"density_of_an_older_version": "extinction_scale"}),
+        logic.Step(newer, "scene", {"density_of_an_older_version": "density"}),
         logic.Step(newer, "volume", {"glow_of_an_older_version": "emission_grid"})])
     bpy.ops.wm.open_mainfile(filepath=str(path))
     loaded = bpy.context.scene
-    assert loaded.tetvol.extinction_scale == 6.5
+    assert loaded.tetvol.density == 6.5
     assert "density_of_an_older_version" not in loaded.bl_system_properties_get()["tetvol"].keys()
     assert bpy.data.volumes["smoke"].tetvol.emission_grid == "heat"
     assert bpy.data.volumes["smoke"].tetvol.grid == "density"
-    assert "is now 'extinction_scale'" in capsys.readouterr().out
+    assert "is now 'density'" in capsys.readouterr().out
     # Saved again, the file carries the newer version, and opening it changes nothing more.
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     bpy.ops.wm.open_mainfile(filepath=str(path))
-    assert bpy.context.scene.tetvol.data_version == newer and bpy.context.scene.tetvol.extinction_scale == 6.5
+    assert bpy.context.scene.tetvol.data_version == newer and bpy.context.scene.tetvol.density == 6.5
+
+
+def test_density_saved_as_extinction_scale_by_data_version_1_comes_back(scene, addon, tmp_path, monkeypatch):
+    """Version 2 renamed the scene's extinction_scale (the panel's Density) to density: a file saved by
+    version 1 holds the value under the old name, and scripts and presets of then set the old name."""
+    logic = addon.logic.versioning
+    scene.bl_system_properties_get()["tetvol"]["extinction_scale"] = 4.25   # what version 1 stored
+    path = tmp_path / "version1.blend"
+    monkeypatch.setattr(logic, "VERSION", 1)   # saved by version 1
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    monkeypatch.undo()
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    s = bpy.context.scene.tetvol
+    assert s.density == 4.25 and "extinction_scale" not in bpy.context.scene.bl_system_properties_get()["tetvol"]
+    s.extinction_scale = 0.5   # a preset of version 1
+    assert s.density == 0.5 and s.extinction_scale == 0.5

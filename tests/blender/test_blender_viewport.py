@@ -375,7 +375,7 @@ def test_viewport_reads_an_evaluated_volume_again_only_when_it_changes(scene, ad
     assert len(reads) == 1 and peak == pytest.approx(1.0)
     scene.camera.location.x += 0.3
     other.location.z += 1.0
-    scene.tetvol.extinction_scale = 2.0
+    scene.tetvol.density = 2.0
     _, peak = viewport_read()
     assert len(reads) == 1 and peak == pytest.approx(1.0)        # kept
     cube.inputs["Density"].default_value = 2.5
