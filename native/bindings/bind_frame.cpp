@@ -37,7 +37,13 @@ py::dict stats_dict(const FrameResult& r) {
 // Without it the frame still stops for Ctrl-C (a pending KeyboardInterrupt).
 py::tuple render_binding(const Scene& scene, const py::dict& camera, int32_t width, int32_t height,
                          const FrameSettings& settings, py::object poll) {
-    const CameraView cam = camera_from(camera);
+    CameraView cam = camera_from(camera);
+    DoubleArray rays;  // a ray list's rays (6 per pixel), held while the frame renders
+    if (cam.projection == Projection::Rays) {
+        rays = py::cast<DoubleArray>(camera["rays"]);
+        require_shape(rays, "camera rays", {static_cast<py::ssize_t>(width) * height, 6});
+        cam.rays = rays.data();
+    }
     auto buffers = std::make_shared<FrameBuffers>(width, height);
     py::capsule owner(new std::shared_ptr<FrameBuffers>(buffers),
                       [](void* p) { delete static_cast<std::shared_ptr<FrameBuffers>*>(p); });

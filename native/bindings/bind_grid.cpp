@@ -30,7 +30,7 @@ std::vector<double> values_of(const DoubleArray& a) { return std::vector<double>
 
 py::tuple from_grid(DoubleArray values, DoubleArray matrix, int split, py::object mask, DoubleArray support_lo,
                     DoubleArray support_hi, DoubleArray isovalues, bool cull, const std::string& field, int threads,
-                    py::object poll, py::list extra_fields, DoubleArray tolerances, bool trilinear, int64_t max_bytes) {
+                    py::object poll, py::list fields, DoubleArray tolerances, bool trilinear, int64_t max_bytes) {
     if (values.ndim() != 3)
         fail(ErrorKind::InvalidArgument, "values: expected a 3-D array (nx, ny, nz), got ", values.ndim(),
              " dimensions");
@@ -55,7 +55,7 @@ py::tuple from_grid(DoubleArray values, DoubleArray matrix, int split, py::objec
     r.field = field;
     // (name, values of the grid's shape, support lo, support hi) per further field.
     std::vector<DoubleArray> extra_arrays;
-    for (py::handle item : extra_fields) {
+    for (py::handle item : fields) {
         const py::tuple t = py::cast<py::tuple>(item);
         DoubleArray grid = py::cast<DoubleArray>(t[1]);
         if (grid.ndim() != 3 || grid.shape(0) != r.nx || grid.shape(1) != r.ny || grid.shape(2) != r.nz)
@@ -93,7 +93,7 @@ void bind_grid(py::module_& mod) {
     mod.attr("GRID_BYTES_PER_NODE") = kGridBytesPerNode;
     mod.def("from_grid", &from_grid, py::arg("values"), py::arg("index_to_world"), py::arg("split"), py::arg("mask"),
             py::arg("support_lo"), py::arg("support_hi"), py::arg("isovalues"), py::arg("cull"), py::arg("field"),
-            py::arg("threads"), py::arg("poll"), py::arg("extra_fields"), py::arg("tolerances") = DoubleArray(),
+            py::arg("threads"), py::arg("poll"), py::arg("fields"), py::arg("tolerances") = DoubleArray(),
             py::arg("trilinear") = false, py::arg("max_bytes") = int64_t(0));
     mod.def("split_cells", [](const std::string& type, Int64Array cells, DoubleArray points) {
         const CellType t = cell_type_from_name(type);

@@ -67,6 +67,11 @@ DoubleArray xyz_rows(const std::vector<double>& values, int64_t rows) {
 }  // namespace
 
 void bind_mesh(py::module_& mod) {
+    // Per-point values prepared for one mesh (PreparedMesh::prepare_values), opaque to Python.
+    py::class_<PreparedField, std::shared_ptr<PreparedField>>(mod, "PreparedValues")
+        .def_property_readonly("range", [](const PreparedField& f) { return py::make_tuple(f.min_value, f.max_value); })
+        .def_property_readonly("seconds", [](const PreparedField& f) { return f.seconds; });
+
     py::class_<PreparedMesh, std::shared_ptr<PreparedMesh>>(mod, "TetMesh")
         .def(py::init(&make_mesh), py::arg("points"), py::arg("tets"), py::arg("fields"), py::arg("threads") = 0,
              py::arg("reorder") = true, py::arg("gradients") = py::dict(), py::arg("cell_fields") = py::dict())
@@ -141,6 +146,12 @@ void bind_mesh(py::module_& mod) {
             const PreparedField& f = m.field(name, threads, !m.mesh().require_field(name));
             return py::make_tuple(f.seconds, f.min_value, f.max_value);
         }, py::arg("name"), py::arg("threads") = 0)
+        .def("prepare_values", [](const PreparedMesh& m, DoubleArray values, int threads) {
+            require_shape(values, "point values", {m.mesh().num_points()});
+            std::vector<double> v(values.data(), values.data() + values.size());
+            py::gil_scoped_release release;
+            return std::const_pointer_cast<PreparedField>(m.prepare_values(v, threads));
+        }, py::arg("values"), py::arg("threads") = 0)
         .def("tet_gradients", [](const PreparedMesh& pm, const std::string& name, int threads) {
             const TetMesh& m = pm.mesh();
             const auto& values = m.field(name);

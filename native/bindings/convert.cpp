@@ -33,9 +33,16 @@ Vec3d vec3_from(const py::handle& h, const char* name) {
 CameraView camera_from(const py::dict& camera) {
     CameraView cam;
     const std::string projection = py::cast<std::string>(camera["projection"]);
+    if (projection == "rays") {  // a ray list: the rays are the caller's to attach (they must outlive the frame)
+        cam.projection = Projection::Rays;
+        cam.near_dist = py::cast<double>(camera["near"]);
+        cam.far_dist = py::cast<double>(camera["far"]);
+        return cam;
+    }
     if (projection == "perspective") cam.projection = Projection::Perspective;
     else if (projection == "orthographic") cam.projection = Projection::Orthographic;
-    else fail(ErrorKind::InvalidArgument, "camera projection must be 'perspective' or 'orthographic', got '", projection, "'");
+    else fail(ErrorKind::InvalidArgument, "camera projection must be 'perspective', 'orthographic' or 'rays', got '",
+              projection, "'");
     cam.eye = vec3_from(camera["eye"], "camera eye");
     cam.forward = vec3_from(camera["forward"], "camera forward");
     cam.right = vec3_from(camera["right"], "camera right");

@@ -94,6 +94,40 @@ static void constant_box_renders_its_closed_form() {
         EXPECT(result.stats.step_cap_hits == 0 && result.stats.tet_steps > 64, "steps %lld",
                static_cast<long long>(result.stats.tet_steps));
     }
+    // A ray list: each pixel its own segment, ending where its vector ends (inside the box, outside,
+    // or starting inside), whatever the tile; alpha is 1 - exp(-2 L), L the segment's length in the box.
+    std::mt19937 gen(11);
+    std::uniform_real_distribution<double> unit(0.0, 1.0);
+    const int w = 70, hgt = 3;  // more than one tile along a row
+    std::vector<double> rays(6 * w * hgt), inside(w * hgt);
+    for (int i = 0; i < w * hgt; ++i) {
+        const Vec3d a{unit(gen), unit(gen), i % 3 == 0 ? -1.0 : unit(gen)};
+        const Vec3d b{unit(gen), unit(gen), i % 5 == 0 ? 2.0 : unit(gen)};
+        double lo = 0.0, hi = 1.0;  // the part of a + t (b - a), t in [0, 1], inside the unit cube
+        const double ao[3] = {a.x, a.y, a.z}, d[3] = {b.x - a.x, b.y - a.y, b.z - a.z};
+        for (int k = 0; k < 3; ++k) {
+            if (d[k] == 0.0) continue;
+            double t0 = (0.0 - ao[k]) / d[k], t1 = (1.0 - ao[k]) / d[k];
+            if (t0 > t1) std::swap(t0, t1);
+            lo = std::max(lo, t0);
+            hi = std::min(hi, t1);
+        }
+        inside[i] = std::max(0.0, hi - lo) * std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        const double r[6] = {a.x, a.y, a.z, d[0], d[1], d[2]};
+        std::copy(r, r + 6, &rays[6 * i]);
+    }
+    CameraView list;
+    list.projection = Projection::Rays;
+    list.rays = rays.data();
+    FrameSettings settings;
+    settings.early_termination = kNoEarlyTermination;
+    settings.mode = IntegrationMode::Exact;
+    FrameBuffers out(w, hgt);
+    render_frame(scene, list, settings, out, nullptr);
+    double worst = 0.0;
+    for (int i = 0; i < w * hgt; ++i)
+        worst = std::max(worst, std::fabs(out.rgba()[4 * i + 3] - (1.0 - std::exp(-2.0 * inside[i]))));
+    EXPECT(worst < 2e-6, "ray list: alpha off by %g", worst);
 }
 
 static void orientation_is_antisymmetric() {

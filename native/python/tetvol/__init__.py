@@ -21,6 +21,7 @@ from .errors import TetvolError
 from .grid import from_grid
 from .image import draw_legend, legend, write_image
 from .io import load, load_plot3d, save
+from .lighting import AreaLight, LitMedium, PointLight, SpotLight, SunLight, single_scattering
 from .mesh import MeshReport, TetMesh
 from .render import RenderResult, backends, render
 from .scene import DirectionalLight, Isosurface, Scene, SceneVolume, Shading
@@ -30,16 +31,21 @@ from .transfer import TransferFunction
 __version__ = _core.__version__
 
 __all__ = [
+    "AreaLight",
     "Camera",
     "DirectionalLight",
     "Emission",
     "Isosurface",
+    "LitMedium",
     "MeshReport",
     "MeshSeries",
+    "PointLight",
     "RenderResult",
     "Scene",
     "SceneVolume",
     "Shading",
+    "SpotLight",
+    "SunLight",
     "TetMesh",
     "TetvolError",
     "TransferFunction",
@@ -55,5 +61,6 @@ __all__ = [
     "progressive",
     "render",
     "save",
+    "single_scattering",
     "write_image",
 ]

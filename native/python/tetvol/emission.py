@@ -21,10 +21,12 @@ class Emission:
     transfer function of zero extinction gives light alone). Pass it to :meth:`tetvol.Scene.add` or
     :func:`tetvol.render`. Both fields are linear in each tet, so the exact mode integrates the
     light in closed form per piece (Gauss–Legendre, exact to float); ``preint`` does the same on the
-    pieces that emit from the field.
+    pieces that emit from the field. ``values`` (one per point of the mesh it is rendered with) gives
+    the field's values instead of a point field of the mesh, ``field`` then only naming it: light that
+    changes while the mesh stays, as :func:`tetvol.single_scattering`'s light cache.
     """
 
-    def __init__(self, field: str, points: Iterable[Sequence[float]], scale: float = 1.0):
+    def __init__(self, field: str, points: Iterable[Sequence[float]], scale: float = 1.0, *, values=None):
         if not isinstance(field, str) or not field:
             raise InvalidArgumentError(f"emission field: expected the name of a point field, got {field!r}")
         factor = finite(scale, "emission scale")
@@ -41,6 +43,17 @@ class Emission:
                 raise InvalidArgumentError(f"emission point {index}: radiance {max(row[1:]):g} times scale {factor:g} "
                                            f"is beyond 3e38, what the renderer's float32 holds")
         rows.sort(key=lambda r: r[0])  # stable: equal values keep their order (a step)
+        if values is not None:
+            values = np.array(values, dtype=np.float64)   # a copy: the caller's array may change
+            if values.ndim != 1:
+                raise InvalidArgumentError(f"emission '{field}': values must be one per point of the mesh (a 1-D "
+                                           f"array), got shape {values.shape}")
+            if not np.isfinite(values).all():
+                bad = int(np.flatnonzero(~np.isfinite(values))[0])
+                raise InvalidArgumentError(f"emission '{field}': value {values[bad]} at point {bad} is not finite")
+            values.setflags(write=False)
+        self.values = values
+        self._prepared = (None, None)   # (mesh's native object, its prepared values): the last mesh used
         self.field = field
         self.scale = factor
         self._points = np.array(rows, dtype=np.float64)
@@ -82,6 +95,20 @@ class Emission:
         """(K, 4) array of (value, r, g, b), sorted by value, before ``scale``."""
         return self._points.copy()
 
+    def prepared_for(self, mesh):
+        """The values (when given) prepared for ``mesh``, as the core renders them, once per mesh; None
+        without values (the mesh's point field ``field`` is the emission's)."""
+        if self.values is None:
+            return None
+        native, prepared = self._prepared
+        if native is not mesh._native:
+            if len(self.values) != mesh.num_points:
+                raise InvalidArgumentError(f"emission '{self.field}': {len(self.values):,} values for a mesh of "
+                                           f"{mesh.num_points:,} points")
+            prepared = mesh._native.prepare_values(self.values)
+            self._prepared = (mesh._native, prepared)
+        return prepared
+
     def native_points(self) -> np.ndarray:
         """(K, 5) rows (value, r, g, b, 0) with ``scale`` applied: the core's table of zero extinction."""
         out = np.zeros((len(self._points), 5))
@@ -101,8 +128,12 @@ class Emission:
         return positive_intervals(self._points[:, 0], self._points[:, 1:4].max(axis=1) * self.scale)
 
     def __eq__(self, other) -> bool:
-        return (isinstance(other, Emission) and self.field == other.field and self.scale == other.scale
-                and np.array_equal(self._points, other._points))
+        if not isinstance(other, Emission):
+            return False
+        same_values = (self.values is None) == (other.values is None) and (
+            self.values is None or np.array_equal(self.values, other.values))
+        return (self.field == other.field and self.scale == other.scale and np.array_equal(self._points, other._points)
+                and same_values)
 
     def __repr__(self) -> str:
         return f"Emission({self.field!r}, {self._points.tolist()}, scale={self.scale!r})"

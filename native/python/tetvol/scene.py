@@ -176,7 +176,8 @@ class Scene:
 
     def _media(self, mesh, field, tf, isosurfaces, emission) -> tuple:
         """The checked parts a volume's instances share: (field, tf (a colormap name made a
-        TransferFunction), isosurfaces, their arrays, tf points, emission field, emission points)."""
+        TransferFunction), isosurfaces, their arrays, tf points, emission field, emission points, the emission's
+        values prepared for the mesh or None)."""
         from .emission import Emission
         from .mesh import TetMesh
         from .transfer import TransferFunction
@@ -195,7 +196,8 @@ class Scene:
         points = tf.points if tf is not None else np.zeros((0, 5))
         return (field, tf, items, iso_values, iso_rgba, np.ascontiguousarray(points, dtype=np.float64),
                 emission.field if emission is not None else "",
-                emission.native_points() if emission is not None else np.zeros((0, 5)))
+                emission.native_points() if emission is not None else np.zeros((0, 5)),
+                emission.prepared_for(mesh) if emission is not None else None)
 
     def add(self, mesh, field: str | None = None, tf=None, isosurfaces=(), transform=None, emission=None) -> int:
         """Adds ``mesh`` showing ``field`` (None: its first that varies) through ``tf`` (a
@@ -204,8 +206,8 @@ class Scene:
         ``transform``, a 4x4 affine object-to-world matrix (None: the identity); ``emission``
         (a :class:`~tetvol.Emission`): light from a second point field of the mesh. Returns the
         volume's index."""
-        field, tf, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
-            mesh, field, tf, isosurfaces, emission)
+        field, tf, items, iso_values, iso_rgba, points, emission_field, emission_points, emission_values = \
+            self._media(mesh, field, tf, isosurfaces, emission)
         if transform is None:
             matrix = np.eye(4)
         else:
@@ -213,7 +215,7 @@ class Scene:
             if matrix.shape != (4, 4):
                 raise InvalidArgumentError(f"scene volume transform: expected a 4x4 matrix, got shape {matrix.shape}")
         index = self._native.add(mesh._native, field, points, iso_values, iso_rgba, np.ascontiguousarray(matrix),
-                                 emission_field, emission_points)
+                                 emission_field, emission_points, emission_values)
         self._append_run(index, mesh, field, tf, items, matrix[None], emission)
         return index
 
@@ -224,14 +226,14 @@ class Scene:
         shared by all. The same as n calls of :meth:`add`, in one step (a million instances in about
         a second). Returns the range of the new volumes' indices; a bad matrix is named by its
         position, and then none is added."""
-        field, tf, items, iso_values, iso_rgba, points, emission_field, emission_points = self._media(
-            mesh, field, tf, isosurfaces, emission)
+        field, tf, items, iso_values, iso_rgba, points, emission_field, emission_points, emission_values = \
+            self._media(mesh, field, tf, isosurfaces, emission)
         matrices = real_array(transforms, "scene instances: transforms", "an (n, 4, 4) array of numbers")
         if matrices.ndim != 3 or matrices.shape[1:] != (4, 4):
             raise InvalidArgumentError(f"scene instances: transforms must have shape (n, 4, 4), got {matrices.shape}")
         matrices = np.ascontiguousarray(matrices)
         first = self._native.add_instances(mesh._native, field, points, iso_values, iso_rgba, matrices,
-                                           emission_field, emission_points)
+                                           emission_field, emission_points, emission_values)
         self._append_run(first, mesh, field, tf, items, matrices, emission)
         return range(first, first + len(matrices))
 

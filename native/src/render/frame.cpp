@@ -70,6 +70,8 @@ void check_settings(const FrameSettings& s, const CameraView& cam) {
         !std::isfinite(cam.x0) || !std::isfinite(cam.x1) || !std::isfinite(cam.y0) || !std::isfinite(cam.y1) ||
         !(cam.x1 > cam.x0) || !(cam.y1 > cam.y0))
         fail(ErrorKind::InvalidArgument, "camera: eye, axes and image window must be finite, the window not empty");
+    if (cam.projection == Projection::Rays && (cam.rays == nullptr || s.film.samples_per_axis != 1))
+        fail(ErrorKind::InvalidArgument, "a ray list needs its rays and one sample per pixel (each pixel is a ray)");
     if (!(cam.far_dist > cam.near_dist))
         fail(ErrorKind::InvalidArgument, "camera clip range must satisfy near < far, got near = ", cam.near_dist,
              ", far = ", cam.far_dist);
@@ -89,7 +91,8 @@ struct Medium {
 
 bool same_place(const SceneVolume& a, const SceneVolume& b) {
     if (a.mesh != b.mesh || a.field != b.field || a.tf.points() != b.tf.points()) return false;
-    if (a.emission.field != b.emission.field || a.emission.radiance.points() != b.emission.radiance.points())
+    if (a.emission.field != b.emission.field || a.emission.values != b.emission.values ||
+        a.emission.radiance.points() != b.emission.radiance.points())
         return false;
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 4; ++c)
@@ -107,6 +110,7 @@ size_t place_hash(const SceneVolume& v) {
     auto mix = [&h](size_t x) { hash_mix(h, x); };
     mix(std::hash<std::string>()(v.field));
     mix(std::hash<std::string>()(v.emission.field));
+    mix(std::hash<const void*>()(v.emission.values.get()));
     for (int r = 0; r < 3; ++r)
         for (int c = 0; c < 4; ++c) mix(std::hash<double>()(v.object_to_world.m[r][c]));
     for (double x : v.tf.points()) mix(std::hash<double>()(x));
@@ -219,7 +223,7 @@ double world_size(const SceneVolume& v, int32_t index, const CameraView& camera)
         fail(ErrorKind::InvalidArgument, "volume ", index, ": its world size (box diagonal) ", size,
              " is outside what the renderer's float32 rays resolve, ", kSmallestWorldSize, " to ", kLargestWorldSize,
              " world units; scale the scene into that range (extinctions per unit length inversely)");
-    if (!(farthest <= kLargestWorldSize))
+    if (!(farthest <= kLargestWorldSize) && camera.projection != Projection::Rays)   // a ray list has no eye
         fail(ErrorKind::InvalidArgument, "volume ", index, " is ", farthest, " world units from the camera's eye, "
              "beyond the ", kLargestWorldSize, " that the renderer's float32 ray depths resolve; move the eye closer "
              "or scale the scene down");
@@ -324,6 +328,11 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         any_emission = any_emission || !v.emission.radiance.empty();
         any_trilinear = any_trilinear || v.mesh->mesh().grid_cells().trilinear();
     }
+    if (camera.projection == Projection::Rays && result.backend == Backend::Cuda) {
+        // Ray lists stay in host memory: the CPU traces them.
+        if (settings.backend == Backend::Cuda) fail(ErrorKind::Device, "backend 'cuda' does not trace ray lists; use 'cpu'");
+        result.backend = Backend::Cpu;
+    }
     if ((any_emission || any_trilinear) && result.backend == Backend::Cuda) {
         // The CUDA backend reads neither emission fields nor a grid's trilinear cells yet: automatic
         // choice takes the CPU.
@@ -396,6 +405,14 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         if (planning_cancelled(static_cast<size_t>(i))) return cancelled_frame();
         const SceneVolume& v = *media[i].volume;
         PreparedMesh& mesh = *v.mesh;
+        // The emission's field: given with the volume (a light cache), else the mesh's.
+        auto emission_field_of = [&](const SceneVolume& w, double* seconds) -> const PreparedField& {
+            if (w.emission.values) {
+                *seconds = 0.0;
+                return *w.emission.values;
+            }
+            return w.mesh->field(w.emission.field, threads, false, seconds);
+        };
         // Gradients only for what reads them: isosurfaces with smooth normals.
         const bool gradients = media[i].isosurfaces.size() > 0 && settings.normals == NormalMode::Smooth;
         double built = 0.0;
@@ -413,7 +430,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         if (!absorbs_or_has_surfaces(v.tf, media[i].isosurfaces, field.min_value, field.max_value)) {
             bool emits = false;
             if (!v.emission.radiance.empty()) {
-                const PreparedField& g = mesh.field(v.emission.field, threads, false, &built);
+                const PreparedField& g = emission_field_of(v, &built);
                 result.field_seconds += built;
                 emits = emits_over(v.emission.radiance, g.min_value, g.max_value);
             }
@@ -427,7 +444,7 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         const ShadingTables* emission_tables = nullptr;
         const PreparedField* emission_field = nullptr;
         if (!v.emission.radiance.empty()) {
-            emission_field = &mesh.field(v.emission.field, threads, false, &built);
+            emission_field = &emission_field_of(v, &built);
             result.field_seconds += built;
             // Coalesced copies in one place emit as many times over (their extinctions add likewise).
             std::vector<double> radiance = v.emission.radiance.points();

@@ -529,7 +529,7 @@ void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileS
         Vec3d origin, dir;
         while (rays.next_ray(pixel, origin, dir)) {
             pk.ray[k].begin(view, params, cam.projection, volume.frame.ray(origin, dir), to_float(dir), cam.near_dist,
-                            cam.far_dist, rays.hint);
+                            ray_far(cam, pixel), rays.hint);
             pk.position[k] = rays.position();
             carry_in(rays, pk.position[k], pk.ray[k]);
             if (settle(k, pixel)) return;

@@ -438,6 +438,37 @@ static void set_value_range(PreparedField& field, int64_t n, int threads, Value 
     field.value_scale = float_safe_scale(std::max(std::abs(lo - field.value_offset), std::abs(hi - field.value_offset)));
 }
 
+std::unique_ptr<PreparedField> PreparedMesh::build_point_field(const std::vector<double>& values, int threads) const {
+    const int64_t nv = num_verts();
+    auto prepared = std::make_unique<PreparedField>();
+    prepared->verts.resize(static_cast<size_t>(nv));
+    set_value_range(*prepared, nv, threads, [&](int64_t v) { return values[m_vertex_order[v]]; });
+    const double scale = prepared->value_scale, offset = prepared->value_offset;
+    PreparedField& out = *prepared;
+    parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+        for (int64_t v = begin; v < end; ++v) {
+            const Vec3f& p = m_positions[v];
+            out.verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>((values[m_vertex_order[v]] - offset) * scale)};
+        }
+    });
+    if (m_mesh.grid_cells().trilinear()) build_cell_bubble(values, scale, threads, out.cell_bubble);
+    return prepared;
+}
+
+std::shared_ptr<const PreparedField> PreparedMesh::prepare_values(const std::vector<double>& values,
+                                                                  int threads) const {
+    if (static_cast<int64_t>(values.size()) != m_mesh.num_points())
+        fail(ErrorKind::InvalidArgument, "point values: expected one per point of the mesh (", m_mesh.num_points(),
+             "), got ", values.size());
+    for (size_t i = 0; i < values.size(); ++i)
+        if (!std::isfinite(values[i]))
+            fail(ErrorKind::NonFinite, "point values: value ", values[i], " at point ", i, " is not finite");
+    const auto start = Clock::now();
+    std::shared_ptr<PreparedField> out = build_point_field(values, threads);
+    out->seconds = seconds_since(start);
+    return out;
+}
+
 const PreparedField& PreparedMesh::field(const std::string& name, int threads, bool with_gradients, double* seconds) {
     std::lock_guard<std::mutex> lock(m_field_mutex);
     const auto start = Clock::now();
@@ -449,19 +480,7 @@ const PreparedField& PreparedMesh::field(const std::string& name, int threads, b
     bool built = false;
     if (!slot) {
         built = true;
-        auto prepared = std::make_unique<PreparedField>();
-        prepared->verts.resize(static_cast<size_t>(nv));
-        set_value_range(*prepared, nv, threads, [&](int64_t v) { return values[m_vertex_order[v]]; });
-        const double scale = prepared->value_scale, offset = prepared->value_offset;
-        PreparedField& out = *prepared;
-        parallel_for(nv, threads, 1 << 16, [&](int64_t begin, int64_t end) {
-            for (int64_t v = begin; v < end; ++v) {
-                const Vec3f& p = m_positions[v];
-                out.verts[v] = Vec4f{p.x, p.y, p.z, static_cast<float>((values[m_vertex_order[v]] - offset) * scale)};
-            }
-        });
-        if (m_mesh.grid_cells().trilinear()) build_cell_bubble(values, scale, threads, out.cell_bubble);
-        slot = std::move(prepared);
+        slot = build_point_field(values, threads);
     }
     PreparedField& field = *slot;
     if (with_gradients && !field.grads.load(std::memory_order_acquire)) {

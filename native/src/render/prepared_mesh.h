@@ -81,6 +81,10 @@ public:
     const PreparedField& field(const std::string& name, int threads, bool with_gradients = false,
                                double* seconds = nullptr);
     MeshView view(const PreparedField& field) const;
+    // Per-point values (one per point of mesh(), in its order) prepared as a field is, but not kept
+    // by the mesh: a light cache that changes with the lights (Emission::values). Raises
+    // Error(InvalidArgument) for the wrong count and Error(NonFinite) naming a value that is not.
+    std::shared_ptr<const PreparedField> prepare_values(const std::vector<double>& values, int threads) const;
 
     // The field's arrays in GPU memory (`view` is the host view of `field`),
     // uploaded on first use; uploaded_seconds is the upload's time, 0 when
@@ -119,6 +123,8 @@ public:
 
 private:
     const PreparedField& cell_field(const std::string& name, int threads, bool with_gradients, double* seconds);
+    // A point field's render records (and a grid's cell coefficients) from per-point values.
+    std::unique_ptr<PreparedField> build_point_field(const std::vector<double>& values, int threads) const;
     void build_cell_bubble(const std::vector<double>& values, double scale, int threads,
                            UninitializedVector<Vec4f>& out) const;
     void link_boundary_faces(int threads);

@@ -34,7 +34,7 @@ void render_volume_scalar(const FramePlan& plan, const InstanceView& v, TileSamp
         const Vec3f view_dir = to_float(dir);
         RayTracer<Mode> tracer;
         const bool go = tracer.begin(v.mesh, v.params, cam.projection, v.frame.ray(origin, dir), view_dir,
-                                     cam.near_dist, cam.far_dist, samples.hint);
+                                     cam.near_dist, ray_far(cam, pixel), samples.hint);
         carry_in(samples, samples.position(), tracer);
         if (go)
             while (tracer.active && tracer.step()) {
@@ -141,6 +141,7 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
     int32_t index = -1;
     while (all.next_ray(pixel, origin, dir)) {
         if (++index % 64 == 0 && plan.cancelled()) return false;
+        const double far = ray_far(cam, pixel);
         const int32_t* list = candidates;
         int32_t count = nc;
         bool positions = false;  // list holds positions in `candidates`, not the positions themselves
@@ -154,7 +155,7 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
         for (int32_t k = 0; k < count; ++k) {
             const int32_t c = positions ? list[k] : k;
             double lo, hi;
-            if (volume_interval(plan.volumes[candidates[c]], cam.projection, origin, dir, cam.near_dist, cam.far_dist,
+            if (volume_interval(plan.volumes[candidates[c]], cam.projection, origin, dir, cam.near_dist, far,
                                 lo, hi))
                 met.push_back(Met{lo, hi, c});
         }
@@ -179,7 +180,7 @@ bool render_tile_volumes(const FramePlan& plan, const TileRect& tile, const int3
         }
         PixelOut out;
         trace_scene_ray<Mode>(plan.volumes.data(), met_volumes.data(), static_cast<int32_t>(met.size()), cam.projection,
-                              origin, dir, cam.near_dist, cam.far_dist, out, counters, met_hints.data());
+                              origin, dir, cam.near_dist, far, out, counters, met_hints.data());
         for (size_t k = 0; k < met.size(); ++k) hints[met[k].c] = met_hints[k];
         write_sample(plan, pixel, out, to_float(dir));
     }
@@ -266,7 +267,7 @@ std::vector<TileRect> screen_bounds(const std::vector<InstanceView>& volumes, co
         const double pad = 1e-4 * v.mesh.scale;  // ray_box_interval's padding
         const Vec3f lo = v.mesh.bounds_lo, hi = v.mesh.bounds_hi;
         double x_min = INFINITY, x_max = -INFINITY, y_min = INFINITY, y_max = -INFINITY;
-        bool behind = false;
+        bool behind = cam.projection == Projection::Rays;  // a ray list's rays go anywhere: every tile may meet it
         for (int corner = 0; corner < 8 && !behind; ++corner) {
             const Vec3d local{(corner & 1 ? hi.x + pad : lo.x - pad), (corner & 2 ? hi.y + pad : lo.y - pad),
                               (corner & 4 ? hi.z + pad : lo.z - pad)};

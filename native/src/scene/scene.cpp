@@ -121,9 +121,14 @@ void check_media(const std::shared_ptr<PreparedMesh>& mesh, const std::string& f
         if (tf.empty())
             fail(ErrorKind::InvalidArgument, "an emission field needs a transfer function on '", field,
                  "' (its extinction; one of zero extinction for light alone)");
-        if (mesh->mesh().require_field(emission.field))
+        if (emission.values) {
+            if (emission.values_mesh != mesh.get())
+                fail(ErrorKind::InvalidArgument, "emission '", emission.field, "': its values were prepared for "
+                     "another mesh than the volume's");
+        } else if (mesh->mesh().require_field(emission.field)) {
             fail(ErrorKind::InvalidArgument, "emission field '", emission.field, "' is cell data: an emission field "
                  "is a point field (average it to the points with TetMesh.cell_data_to_points)");
+        }
         if (cells)
             fail(ErrorKind::InvalidArgument, "field '", field, "' is cell data: a volume with an emission field "
                  "renders point fields only (average it to the points with TetMesh.cell_data_to_points)");

@@ -93,6 +93,11 @@ double volume_extinction_cap(double size);
 struct Emission {
     std::string field;
     TransferFunction radiance;   // empty: none
+    // The field's values given rather than read from the mesh: prepared for the volume's mesh by
+    // PreparedMesh::prepare_values (a light cache, which changes with the lights while the mesh
+    // stays); `field` then only names it. Null: the mesh's point field `field`.
+    std::shared_ptr<const PreparedField> values;
+    const PreparedMesh* values_mesh = nullptr;  // the mesh `values` was prepared for
 };
 
 struct SceneVolume {

@@ -1,0 +1,359 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Lit smoke: single scattering from lights with volumetric shadows, noise-free.
+
+A medium of extinction tau (its transfer function's) that scatters the fraction ``albedo`` of what
+it stops, lit by lights of irradiance E_l arriving along the direction w_l, sends towards the eye,
+per unit length,
+
+    J(x) = albedo tau(x) sum_l E_l(x) T_l(x) p(w_l . w_o(x)),
+
+T_l the transmittance from the light to x through every volume of the scene that absorbs, p the
+Henyey–Greenstein phase function of anisotropy g (0: the same in every direction, > 0: forward, as
+smoke in backlight glows) and w_o the direction from x to the eye. J is computed at every point of
+the volume's mesh (the light cache: each T_l by the renderer's own watertight walk, from the light to
+the point, one ray per point and light), is linear in each tet like an emission field, and the
+renderer integrates it exactly with the medium's extinction (:class:`tetvol.Emission` with values).
+The world adds an ambient term, albedo tau(x) times the world's average radiance, unshadowed, as the
+transfer function's colour.
+
+Units are Blender's (Cycles'): a sun's strength is its irradiance (W/m^2); a point or spot light of
+power P has the radiant intensity P / (4 pi) W/sr; an area light of power P emits the radiance
+P / (pi A) from its front side. The lights' colours are mixed: the cache holds one value per point
+(the luminance of J) and the light's hue is J's average, exact when the lights share a colour (a key
+light of any colour with a world of another is exact: the world is apart). A light cache depends on
+the eye only through the phase function: with g = 0 it holds for every camera.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _core
+from ._checks import finite
+from .errors import InvalidArgumentError
+
+#: Rec. 709 luminance weights of linear RGB (Blender's default scene-linear space).
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def _vector(value, name: str, unit: bool = False) -> np.ndarray:
+    try:
+        v = np.array(value, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        raise InvalidArgumentError(f"{name}: expected three numbers, got {value!r}") from None
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise InvalidArgumentError(f"{name}: expected three finite numbers, got {value!r}")
+    if unit:
+        length = float(np.linalg.norm(v))
+        if not length > 0:
+            raise InvalidArgumentError(f"{name}: expected a direction (not zero), got {value!r}")
+        v = v / length
+    return v
+
+
+def _colour(value, name: str) -> np.ndarray:
+    c = _vector(value, name)
+    if c.min() < 0:
+        raise InvalidArgumentError(f"{name}: expected (r, g, b) >= 0, got {value!r}")
+    return c
+
+
+def _non_negative(value, name: str) -> float:
+    v = finite(value, name)
+    if v < 0:
+        raise InvalidArgumentError(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class SunLight:
+    """Parallel light travelling along ``direction`` (Blender: the sun object's -Z axis), of irradiance
+    ``strength`` (W/m^2, Blender's Strength) times ``color``."""
+    direction: tuple
+    strength: float = 1.0
+    color: tuple = (1.0, 1.0, 1.0)
+
+    def __post_init__(self):
+        object.__setattr__(self, "direction", tuple(_vector(self.direction, "sun direction", unit=True)))
+        object.__setattr__(self, "strength", _non_negative(self.strength, "sun strength"))
+        object.__setattr__(self, "color", tuple(_colour(self.color, "sun color")))
+
+
+@dataclass(frozen=True)
+class PointLight:
+    """Light from ``position`` in every direction, of power ``power`` (W, Blender's Power: radiant
+    intensity power / (4 pi)) times ``color``."""
+    position: tuple
+    power: float = 1000.0
+    color: tuple = (1.0, 1.0, 1.0)
+
+    def __post_init__(self):
+        object.__setattr__(self, "position", tuple(_vector(self.position, "point light position")))
+        object.__setattr__(self, "power", _non_negative(self.power, "point light power"))
+        object.__setattr__(self, "color", tuple(_colour(self.color, "point light color")))
+
+
+@dataclass(frozen=True)
+class SpotLight:
+    """A point light limited to a cone around ``direction``: ``spot_size`` its full angle (radians),
+    ``blend`` (0 to 1) the share of the cone over which it fades out (Blender's Spot Size and Blend)."""
+    position: tuple
+    direction: tuple
+    power: float = 1000.0
+    color: tuple = (1.0, 1.0, 1.0)
+    spot_size: float = math.radians(45.0)
+    blend: float = 0.15
+
+    def __post_init__(self):
+        object.__setattr__(self, "position", tuple(_vector(self.position, "spot light position")))
+        object.__setattr__(self, "direction", tuple(_vector(self.direction, "spot light direction", unit=True)))
+        object.__setattr__(self, "power", _non_negative(self.power, "spot light power"))
+        object.__setattr__(self, "color", tuple(_colour(self.color, "spot light color")))
+        size = finite(self.spot_size, "spot size")
+        if not 0 < size <= math.pi:
+            raise InvalidArgumentError(f"spot size must be in (0, pi] radians, got {self.spot_size!r}")
+        blend = finite(self.blend, "spot blend")
+        if not 0 <= blend <= 1:
+            raise InvalidArgumentError(f"spot blend must be in [0, 1], got {self.blend!r}")
+        object.__setattr__(self, "spot_size", size)
+        object.__setattr__(self, "blend", blend)
+
+
+@dataclass(frozen=True)
+class AreaLight:
+    """A rectangle of ``size_x`` by ``size_y`` centred at ``position`` in the plane of the unit axes
+    ``axis_x`` and ``axis_y``, shining from its front (along -(axis_x x axis_y), Blender's -Z), of
+    power ``power`` (W) times ``color``; sampled at ``samples`` x ``samples`` points."""
+    position: tuple
+    axis_x: tuple = (1.0, 0.0, 0.0)
+    axis_y: tuple = (0.0, 1.0, 0.0)
+    size_x: float = 1.0
+    size_y: float = 1.0
+    power: float = 1000.0
+    color: tuple = (1.0, 1.0, 1.0)
+    samples: int = 3
+
+    def __post_init__(self):
+        object.__setattr__(self, "position", tuple(_vector(self.position, "area light position")))
+        ax = _vector(self.axis_x, "area light axis_x", unit=True)
+        ay = _vector(self.axis_y, "area light axis_y", unit=True)
+        if abs(float(ax @ ay)) > 1e-6:
+            raise InvalidArgumentError("area light: axis_x and axis_y must be perpendicular")
+        object.__setattr__(self, "axis_x", tuple(ax))
+        object.__setattr__(self, "axis_y", tuple(ay))
+        for name in ("size_x", "size_y"):
+            v = finite(getattr(self, name), f"area light {name}")
+            if not v > 0:
+                raise InvalidArgumentError(f"area light {name} must be > 0, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, v)
+        object.__setattr__(self, "power", _non_negative(self.power, "area light power"))
+        object.__setattr__(self, "color", tuple(_colour(self.color, "area light color")))
+        if not isinstance(self.samples, (int, np.integer)) or not 1 <= self.samples <= 16:
+            raise InvalidArgumentError(f"area light samples must be an integer in [1, 16], got {self.samples!r}")
+
+
+LIGHTS = (SunLight, PointLight, SpotLight, AreaLight)
+
+
+def henyey_greenstein(cos_theta, g: float) -> np.ndarray:
+    """The Henyey–Greenstein phase function (per steradian, integrating to 1 over the sphere) at the
+    cosine of the angle between the light's direction of travel and the scattered direction."""
+    c = np.asarray(cos_theta, dtype=np.float64)
+    denominator = np.maximum(1.0 + g * g - 2.0 * g * c, 1e-12) ** 1.5
+    return (1.0 - g * g) / (4.0 * math.pi * denominator)
+
+
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def _emitters(light, points: np.ndarray):
+    """(origin per point, irradiance per point before transmittance (RGB), direction of travel at the
+    point) for each of the light's emitters: one for a sun, point or spot, samples^2 for an area
+    light."""
+    color = np.array(light.color)
+    if isinstance(light, SunLight):   # no origin: the caller starts its rays beyond the scene
+        travel = np.array(light.direction)
+        yield None, np.broadcast_to(light.strength * color, points.shape), np.broadcast_to(travel, points.shape)
+        return
+    if isinstance(light, (PointLight, SpotLight)):
+        origin = np.array(light.position)
+        offset = points - origin
+        distance = np.linalg.norm(offset, axis=1)
+        travel = offset / np.maximum(distance, 1e-30)[:, None]
+        irradiance = (light.power / (4.0 * math.pi)) / np.maximum(distance, 1e-30) ** 2
+        if isinstance(light, SpotLight):
+            half = math.cos(0.5 * light.spot_size)
+            t = travel @ np.array(light.direction)
+            smooth = (1.0 - half) * light.blend
+            fade = (t > half).astype(np.float64) if smooth <= 0 else _smoothstep((t - half) / smooth)
+            irradiance = irradiance * fade
+        yield np.broadcast_to(origin, points.shape), irradiance[:, None] * color, travel
+        return
+    # Area light: stratified sample points, each a patch of area A / n^2 of radiance P / (pi A), one-sided.
+    n = light.samples
+    ax, ay = np.array(light.axis_x), np.array(light.axis_y)
+    front = -np.cross(ax, ay)
+    for i in range(n):
+        for j in range(n):
+            u = ((i + 0.5) / n - 0.5) * light.size_x
+            v = ((j + 0.5) / n - 0.5) * light.size_y
+            origin = np.array(light.position) + u * ax + v * ay
+            offset = points - origin
+            distance = np.linalg.norm(offset, axis=1)
+            travel = offset / np.maximum(distance, 1e-30)[:, None]
+            cos_emit = np.maximum(travel @ front, 0.0)
+            irradiance = light.power / (math.pi * n * n) * cos_emit / np.maximum(distance, 1e-30) ** 2
+            yield np.broadcast_to(origin, points.shape), irradiance[:, None] * color, travel
+
+
+def _scene_reach(scene) -> tuple:
+    """(centre, radius) of a sphere holding every volume of the scene (world space)."""
+    corners = []
+    for v in scene.volumes:
+        report = v.mesh.report
+        lo, hi = np.array(report.bounds_min), np.array(report.bounds_max)
+        for k in range(8):
+            c = np.where([(k >> a) & 1 for a in range(3)], hi, lo)
+            corners.append(np.asarray(v.transform)[:3, :3] @ c + np.asarray(v.transform)[:3, 3])
+    corners = np.array(corners)
+    centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
+    return centre, float(np.linalg.norm(corners - centre, axis=1).max())
+
+
+def transmittance(scene, origins, ends, *, threads: int = 0, early_termination: float | None = 0.999,
+                  mode: str = "preint") -> np.ndarray:
+    """The transmittance of the scene along each segment from ``origins[i]`` to ``ends[i]`` ((n, 3)
+    arrays, world space): every volume that absorbs on the way counts (isosurfaces are opaque), by
+    the renderer's own walk (one ray per segment, in lanes of the frame's tiles). Rays stop once
+    nearly opaque (``early_termination``; None: never)."""
+    from .scene import Scene
+    if not isinstance(scene, Scene):
+        raise InvalidArgumentError(f"transmittance: expected a Scene, got {type(scene).__name__}")
+    a = np.ascontiguousarray(origins, dtype=np.float64)
+    b = np.ascontiguousarray(ends, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape != b.shape:
+        raise InvalidArgumentError(f"transmittance: origins and ends must be (n, 3) arrays of one shape, got "
+                                   f"{a.shape} and {b.shape}")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise InvalidArgumentError("transmittance: origins and ends must be finite")
+    n = len(a)
+    if n == 0:
+        return np.ones(0)
+    # Rows of 1024 rays (the frame's tiles keep neighbouring rays together); the last row is padded
+    # with copies of the last ray.
+    width = min(n, 1024)
+    height = -(-n // width)
+    rays = np.empty((width * height, 6))
+    rays[:n, :3] = a
+    rays[:n, 3:] = b - a
+    rays[n:] = rays[n - 1]
+    settings = _core.FrameSettings()
+    settings.mode = mode
+    settings.threads = threads
+    settings.early_termination = early_termination
+    camera = {"projection": "rays", "near": 0.0, "far": 1e300, "rays": rays}   # each ray ends at its segment's end
+    rgba, _, _ = _core.render(scene._native, camera, width, height, settings)
+    alpha = np.asarray(rgba).reshape(-1, 4)[:n, 3].astype(np.float64)
+    return np.clip(1.0 - alpha, 0.0, 1.0)
+
+
+@dataclass
+class LitMedium:
+    """A volume's lit look: render its mesh with ``tf`` (the medium's extinction; colour: the world's
+    ambient light it scatters) and ``emission`` (the light it scatters from the lights; None where
+    none reaches it), as :meth:`tetvol.Scene.add` takes them."""
+    tf: object
+    emission: object
+    light: np.ndarray = field(repr=False)      # per point: the scattered light's luminance per unit length
+    color: tuple = (0.0, 0.0, 0.0)             # its hue (luminance 1)
+    seconds: float = 0.0
+    rays: int = 0
+
+
+def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | None = None, transform=None,
+                      albedo=(0.8, 0.8, 0.8), anisotropy: float = 0.0, ambient=(0.0, 0.0, 0.0), shadows=None,
+                      threads: int = 0) -> LitMedium:
+    """The light cache of one volume: ``mesh`` showing ``field`` with the extinction of ``tf``, placed
+    by ``transform``, lit by ``lights`` (:class:`SunLight`, :class:`PointLight`, :class:`SpotLight`,
+    :class:`AreaLight`) and the world's average radiance ``ambient``, seen from ``eye`` (for the phase
+    function). ``albedo`` (r, g, b in [0, 1]) is the share of the light the medium stops that it
+    scatters (Cycles' Principled Volume: Color), ``anisotropy`` the phase function's g in (-1, 1).
+    ``shadows``: the scene whose volumes cast shadows (None: the volume alone). See the module's
+    description for the model."""
+    from .mesh import TetMesh
+    from .scene import Scene
+    from .emission import Emission
+    from .transfer import TransferFunction
+    start = time.perf_counter()
+    if not isinstance(mesh, TetMesh):
+        raise InvalidArgumentError(f"single_scattering: mesh must be a TetMesh, got {type(mesh).__name__}")
+    if not isinstance(tf, TransferFunction):
+        raise InvalidArgumentError(f"single_scattering: tf must be a TransferFunction, got {type(tf).__name__}")
+    lights = tuple(lights)
+    for index, light in enumerate(lights):
+        if not isinstance(light, LIGHTS):
+            raise InvalidArgumentError(f"single_scattering: light {index} must be a SunLight, PointLight, SpotLight "
+                                       f"or AreaLight, got {type(light).__name__}")
+    colour = _colour(albedo, "albedo")
+    if colour.max() > 1:
+        raise InvalidArgumentError(f"albedo must be in [0, 1] per channel, got {albedo!r}")
+    g = finite(anisotropy, "anisotropy")
+    if not -1 < g < 1:
+        raise InvalidArgumentError(f"anisotropy must be in (-1, 1), got {anisotropy!r}")
+    world = _colour(ambient, "ambient")
+    eye = _vector(eye, "eye")
+    field = mesh.resolve_field(field)
+    matrix = np.eye(4) if transform is None else np.asarray(transform, dtype=np.float64)
+    if shadows is None:
+        shadows = Scene()
+        shadows.add(mesh, field=field, tf=tf, transform=matrix)
+    elif not isinstance(shadows, Scene):
+        raise InvalidArgumentError(f"single_scattering: shadows must be a Scene or None, got {type(shadows).__name__}")
+
+    points = mesh.points @ matrix[:3, :3].T + matrix[:3, 3]
+    extinction = tf.evaluate(mesh.field_values(field))[:, 3]
+    lit = extinction > 0          # points of no extinction scatter nothing: no rays for them
+    # Each ray ends a hundredth of the way from its point towards the centre of a tet holding it: a
+    # point on the boundary gets the light just inside the medium (the value its tets interpolate),
+    # not that of a ray grazing the boundary in a face's plane (a sun along a grid axis).
+    tets = mesh.tets
+    centre_of = mesh.points.copy()   # (a point no tet uses stays where it is)
+    centre_of[tets.reshape(-1)] = np.repeat(mesh.points[tets].mean(axis=1), 4, axis=0)
+    inside = mesh.points + 0.01 * (centre_of - mesh.points)
+    where = (inside @ matrix[:3, :3].T + matrix[:3, 3])[lit]
+    toward_eye = eye - where
+    toward_eye /= np.maximum(np.linalg.norm(toward_eye, axis=1), 1e-30)[:, None]
+    scattered = np.zeros((len(where), 3))
+    rays = 0
+    centre, radius = _scene_reach(shadows) if len(shadows) else (np.zeros(3), 0.0)
+    for light in lights:
+        for origin, irradiance, travel in _emitters(light, where):
+            reaching = irradiance.max(axis=1) > 0
+            if not reaching.any():
+                continue
+            if origin is None:    # a sun: from beyond the scene, back along its direction of travel
+                reach = np.linalg.norm(where - centre, axis=1) + radius + 1e-3 * max(radius, 1e-30)
+                origin = where - travel * reach[:, None]
+            t = np.ones(len(where))
+            t[reaching] = transmittance(shadows, origin[reaching], where[reaching], threads=threads)
+            rays += int(reaching.sum())
+            phase = henyey_greenstein(np.einsum("ij,ij->i", travel, toward_eye), g)
+            scattered += irradiance * (t * phase)[:, None]
+    emitted = np.zeros((len(points), 3))
+    emitted[lit] = colour * extinction[lit, None] * scattered
+    luminance = emitted @ LUMINANCE
+    total = emitted.sum(axis=0)
+    hue = total / max(float(total @ LUMINANCE), 1e-300) if total.max() > 0 else np.zeros(3)
+    tf_points = tf.points.copy()
+    tf_points[:, 1:4] = colour * world                     # the world's light, scattered: albedo x ambient
+    lit_tf = TransferFunction(tf_points)
+    top = float(luminance.max()) if len(luminance) else 0.0
+    emission = None
+    if top > 0:
+        emission = Emission("scattered light", [(0.0, 0.0, 0.0, 0.0), (top, *(hue * top))], values=luminance)
+    return LitMedium(lit_tf, emission, luminance, tuple(hue), time.perf_counter() - start, rays)
