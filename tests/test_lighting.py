@@ -192,3 +192,15 @@ def test_forward_scattering_is_brightest_looking_into_the_light():
     behind = tetvol.single_scattering(mesh, constant_tf(0.5), [sun], eye=(0.5, -1e7, 0.5), anisotropy=g)
     ratio = ahead.light / behind.light
     assert np.allclose(ratio, ((1 + g) / (1 - g)) ** 3, rtol=1e-5)
+
+
+def test_a_cache_serves_a_new_eye_without_rays():
+    mesh = box_mesh(5)
+    lights = [tetvol.SunLight((0.2, 0.1, -1.0), strength=2.0), tetvol.AreaLight((0.5, 0.5, 3.0), samples=2)]
+    first = tetvol.single_scattering(mesh, constant_tf(1.0), lights, eye=(4.0, 0.0, 0.0), anisotropy=0.4)
+    again = tetvol.single_scattering(mesh, constant_tf(1.0), lights, eye=(0.0, 4.0, 1.0), anisotropy=0.4, cache=first)
+    fresh = tetvol.single_scattering(mesh, constant_tf(1.0), lights, eye=(0.0, 4.0, 1.0), anisotropy=0.4)
+    assert first.rays > 0 and again.rays == 0 and np.allclose(again.light, fresh.light, rtol=1e-12)
+    # Other lights are not the cache's: they cast their rays.
+    moved = tetvol.single_scattering(mesh, constant_tf(1.0), lights[:1], eye=(0.0, 4.0, 1.0), cache=first)
+    assert moved.rays > 0

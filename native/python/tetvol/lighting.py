@@ -272,19 +272,25 @@ class LitMedium:
     light: np.ndarray = field(repr=False)      # per point: the scattered light's luminance per unit length
     color: tuple = (0.0, 0.0, 0.0)             # its hue (luminance 1)
     seconds: float = 0.0
-    rays: int = 0
+    rays: int = 0                              # the rays this call cast (0 where it reused a cache)
+    # What the transmittances depend on, and the transmittances themselves (per emitter, over the
+    # points that scatter): passed back as `cache`, they serve a new eye or albedo without new rays.
+    _key: tuple = field(default=(), repr=False)
+    _transmittances: list = field(default_factory=list, repr=False)
 
 
 def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | None = None, transform=None,
                       albedo=(0.8, 0.8, 0.8), anisotropy: float = 0.0, ambient=(0.0, 0.0, 0.0), shadows=None,
-                      threads: int = 0) -> LitMedium:
+                      threads: int = 0, cache: LitMedium | None = None) -> LitMedium:
     """The light cache of one volume: ``mesh`` showing ``field`` with the extinction of ``tf``, placed
     by ``transform``, lit by ``lights`` (:class:`SunLight`, :class:`PointLight`, :class:`SpotLight`,
     :class:`AreaLight`) and the world's average radiance ``ambient``, seen from ``eye`` (for the phase
     function). ``albedo`` (r, g, b in [0, 1]) is the share of the light the medium stops that it
     scatters (Cycles' Principled Volume: Color), ``anisotropy`` the phase function's g in (-1, 1).
-    ``shadows``: the scene whose volumes cast shadows (None: the volume alone). See the module's
-    description for the model."""
+    ``shadows``: the scene whose volumes cast shadows (None: the volume alone). ``cache``: an earlier
+    result for the same mesh, field, tf, lights, transform and shadows (the same Scene object), whose
+    transmittances are reused (a camera move, a new albedo, anisotropy or ambient cast no rays; anything
+    else casts them anew). See the module's description for the model."""
     from .mesh import TetMesh
     from .scene import Scene
     from .emission import Emission
@@ -309,42 +315,53 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     eye = _vector(eye, "eye")
     field = mesh.resolve_field(field)
     matrix = np.eye(4) if transform is None else np.asarray(transform, dtype=np.float64)
+    key = (id(mesh._native), field, tf.points.tobytes(), lights, matrix.tobytes(),
+           None if shadows is None else id(shadows))
     if shadows is None:
         shadows = Scene()
         shadows.add(mesh, field=field, tf=tf, transform=matrix)
     elif not isinstance(shadows, Scene):
         raise InvalidArgumentError(f"single_scattering: shadows must be a Scene or None, got {type(shadows).__name__}")
 
-    points = mesh.points @ matrix[:3, :3].T + matrix[:3, 3]
+
+    reuse = cache._transmittances if isinstance(cache, LitMedium) and cache._key == key else None
+    kept = []
     extinction = tf.evaluate(mesh.field_values(field))[:, 3]
     lit = extinction > 0          # points of no extinction scatter nothing: no rays for them
     # Each ray ends a hundredth of the way from its point towards the centre of a tet holding it: a
     # point on the boundary gets the light just inside the medium (the value its tets interpolate),
     # not that of a ray grazing the boundary in a face's plane (a sun along a grid axis).
     tets = mesh.tets
-    centre_of = mesh.points.copy()   # (a point no tet uses stays where it is)
-    centre_of[tets.reshape(-1)] = np.repeat(mesh.points[tets].mean(axis=1), 4, axis=0)
-    inside = mesh.points + 0.01 * (centre_of - mesh.points)
+    owner = np.full(mesh.num_points, -1, dtype=np.int64)   # one tet per point (a point no tet uses: -1)
+    for corner in range(4):
+        owner[tets[:, corner]] = np.arange(len(tets))
+    used = owner >= 0
+    inside = mesh.points.copy()
+    inside[used] += 0.01 * (mesh.points[tets[owner[used]]].mean(axis=1) - mesh.points[used])
     where = (inside @ matrix[:3, :3].T + matrix[:3, 3])[lit]
     toward_eye = eye - where
     toward_eye /= np.maximum(np.linalg.norm(toward_eye, axis=1), 1e-30)[:, None]
     scattered = np.zeros((len(where), 3))
     rays = 0
     centre, radius = _scene_reach(shadows) if len(shadows) else (np.zeros(3), 0.0)
-    for light in lights:
-        for origin, irradiance, travel in _emitters(light, where):
-            reaching = irradiance.max(axis=1) > 0
-            if not reaching.any():
-                continue
-            if origin is None:    # a sun: from beyond the scene, back along its direction of travel
-                reach = np.linalg.norm(where - centre, axis=1) + radius + 1e-3 * max(radius, 1e-30)
-                origin = where - travel * reach[:, None]
-            t = np.ones(len(where))
-            t[reaching] = transmittance(shadows, origin[reaching], where[reaching], threads=threads)
-            rays += int(reaching.sum())
+    emitters = (e for light in lights for e in _emitters(light, where))   # one at a time: an area light has many
+    for index, (origin, irradiance, travel) in enumerate(emitters):
+        reaching = irradiance.max(axis=1) > 0
+        if reuse is not None:
+            t = reuse[index]
+        else:
+            t = np.ones(len(where), dtype=np.float32)
+            if reaching.any():
+                if origin is None:    # a sun: from beyond the scene, back along its direction of travel
+                    reach = np.linalg.norm(where - centre, axis=1) + radius + 1e-3 * max(radius, 1e-30)
+                    origin = where - travel * reach[:, None]
+                t[reaching] = transmittance(shadows, origin[reaching], where[reaching], threads=threads)
+                rays += int(reaching.sum())
+        kept.append(t)
+        if reaching.any():
             phase = henyey_greenstein(np.einsum("ij,ij->i", travel, toward_eye), g)
             scattered += irradiance * (t * phase)[:, None]
-    emitted = np.zeros((len(points), 3))
+    emitted = np.zeros((mesh.num_points, 3))
     emitted[lit] = colour * extinction[lit, None] * scattered
     luminance = emitted @ LUMINANCE
     total = emitted.sum(axis=0)
@@ -356,4 +373,4 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     emission = None
     if top > 0:
         emission = Emission("scattered light", [(0.0, 0.0, 0.0, 0.0), (top, *(hue * top))], values=luminance)
-    return LitMedium(lit_tf, emission, luminance, tuple(hue), time.perf_counter() - start, rays)
+    return LitMedium(lit_tf, emission, luminance, tuple(hue), time.perf_counter() - start, rays, key, kept)
