@@ -60,6 +60,9 @@ class FrameInputs:
     cache_limit: int
     read_seconds: float = 0.0
     pixel_size: int = 1               # the viewport's final pixel size (F12 renders every pixel)
+    # Volume Light = Scene Lights: (scene_volumes.scene_lights, scatter colour, anisotropy, the world's
+    # colour); None: the volumes glow with their own light.
+    lighting: tuple | None = None
 
     def key(self) -> tuple:
         """What the pixels depend on besides the volumes' data (for the viewport's change test)."""
@@ -68,7 +71,7 @@ class FrameInputs:
                 tuple((id(m.mesh), m.field, np.asarray(m.matrix_world, dtype=np.float64).tobytes()) for m in self.meshes),
                 repr(self.unit_tf.points.tolist()), self.range_mode, self.manual_range, repr(self.isosurfaces),
                 self.split, self.tolerance, self.samples, repr(self.render_arguments), self.background,
-                self.pixel_size)
+                self.pixel_size, repr(self.lighting))
 
 
 def image_size(scene) -> tuple:
@@ -141,6 +144,16 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
         background, note = world_background(scene.world)
         if note:
             notes.append(note)
+    lighting = None
+    if settings.volume_light == "LIT":
+        lights = tuple(scene_volumes.scene_lights(depsgraph))
+        ambient = world_background(scene.world)[0]   # the world lights the volumes, shown behind them or not
+        if any(light[0] == "AREA" and light[-1] in ("DISK", "ELLIPSE") for light in lights):
+            notes.append("disk and ellipse area lights light the volumes as the rectangles they fit in")
+        if not lights and max(ambient) <= 0:
+            notes.append("Volume Light is Scene Lights, but the scene has no visible light and a black world: "
+                         "the volumes are black")
+        lighting = (lights, tuple(settings.scatter_color), float(settings.anisotropy), tuple(ambient))
     return FrameInputs(
         scene_name=scene.name, camera_arguments=camera_arguments, width=width, height=height, sources=sources,
         meshes=meshes, unit_tf=tf_nodes.unit_transfer_function(settings), range_mode=settings.range_mode,
@@ -151,7 +164,7 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
         threads=settings.threads,
         samples=int(settings.samples),
         render_arguments=arguments, background=background, warnings=notes, cache_limit=cache_limit_bytes(),
-        read_seconds=time.perf_counter() - start)
+        read_seconds=time.perf_counter() - start, lighting=lighting)
 
 
 def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
@@ -173,7 +186,7 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
     fog = bool(meshes) or not all(cache.is_level_set(s) for s in sources)
     tf = transfer.to_range(inputs.unit_tf, low, high) if fog else None
 
-    volumes = tetvol.Scene()
+    entries = []   # (mesh, field, tf, isosurfaces, transform, emission) of each volume, in order
     conversions = []
     for index, source in enumerate(sources):
         part = (lambda f, i=index: progress((i + f) / len(sources))) if progress else None
@@ -190,11 +203,16 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
                                   emission=emission, tolerance=inputs.tolerance)
         conversions.append(converted)
         if converted.mesh.num_tets:
-            volumes.add(converted.mesh, field="value", tf=source_tf, isosurfaces=source_isosurfaces,
-                        transform=source.matrix_world, emission=emission)
+            entries.append((converted.mesh, "value", source_tf, source_isosurfaces, source.matrix_world, emission))
     for imported in meshes:
-        volumes.add(imported.mesh, field=imported.field, tf=tf, isosurfaces=isosurfaces,
-                    transform=imported.matrix_world)
+        entries.append((imported.mesh, imported.field, tf, isosurfaces, imported.matrix_world, None))
+    light_seconds, light_rays = 0.0, 0
+    if inputs.lighting is not None:
+        entries, light_seconds, light_rays = _lit(tetvol, entries, inputs.lighting, camera, inputs.threads)
+    volumes = tetvol.Scene()
+    for mesh, field, volume_tf, volume_isosurfaces, transform, emission in entries:
+        volumes.add(mesh, field=field, tf=volume_tf, isosurfaces=volume_isosurfaces, transform=transform,
+                    emission=emission)
     if len(volumes) == 0:
         raise conversion.ConversionError("every volume is empty under the current transfer function and "
                                          "isosurfaces")
@@ -219,10 +237,65 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
         "range": (low, high),
         "tf_points": len(tf) if tf is not None else 0,
         "warnings": list(inputs.warnings),
+        "light_seconds": light_seconds,
+        "light_rays": light_rays,
     }
     LAST_RANGE[inputs.scene_name] = (low, high)
     return PreparedFrame(volumes, camera, inputs.width, inputs.height, inputs.samples, dict(inputs.render_arguments),
                          stats, inputs.background)
+
+
+#: Light caches of the last frames, per (mesh, transform): a camera move casts no new shadow rays.
+_LIGHT_CACHES = {}
+
+
+def volume_lights(tetvol, lights) -> list:
+    """tetvol lights from scene_volumes.scene_lights' plain data."""
+    out = []
+    for light in lights:
+        kind = light[0]
+        if kind == "SUN":
+            out.append(tetvol.SunLight(light[1], strength=light[3], color=light[2]))
+        elif kind == "POINT":
+            out.append(tetvol.PointLight(light[1], power=light[3], color=light[2]))
+        elif kind == "SPOT":
+            out.append(tetvol.SpotLight(light[1], light[2], power=light[4], color=light[3], spot_size=light[5],
+                                        blend=light[6]))
+        else:
+            out.append(tetvol.AreaLight(light[1], axis_x=light[2], axis_y=light[3], size_x=light[4], size_y=light[5],
+                                        power=light[7], color=light[6]))
+    return out
+
+
+def _lit(tetvol, entries, lighting, camera, threads) -> tuple:
+    """The volumes lit by the scene's lights (tetvol.single_scattering), each shadowed by every volume:
+    (entries, seconds, shadow rays cast). A volume with an emission grid keeps its own glow (fire that
+    lights its smoke is not modelled yet), a level set stays a surface."""
+    lights, albedo, anisotropy, ambient = lighting
+    lights = volume_lights(tetvol, lights)
+    shadows = tetvol.Scene()
+    for mesh, field, tf, isosurfaces, transform, emission in entries:
+        if tf is not None:
+            shadows.add(mesh, field=field, tf=tf, isosurfaces=isosurfaces, transform=transform)
+    # The eye the phase function sees: an orthographic camera's is far back along its axis.
+    eye = np.asarray(camera.eye, dtype=np.float64)
+    if camera.projection == "orthographic":
+        eye = eye - 1e7 * np.asarray(camera.forward, dtype=np.float64)
+    start, rays, out, kept = time.perf_counter(), 0, [], {}
+    for mesh, field, tf, isosurfaces, transform, emission in entries:
+        if tf is None or emission is not None:
+            out.append((mesh, field, tf, isosurfaces, transform, emission))
+            continue
+        key = (id(mesh), np.asarray(transform, dtype=np.float64).tobytes())
+        lit = tetvol.single_scattering(mesh, tf, lights, eye, field=field, transform=transform, albedo=albedo,
+                                       anisotropy=anisotropy, ambient=ambient, shadows=shadows, threads=threads,
+                                       cache=_LIGHT_CACHES.get(key))
+        kept[key] = lit
+        rays += lit.rays
+        out.append((mesh, field, lit.tf, isosurfaces, transform, lit.emission))
+    _LIGHT_CACHES.clear()
+    _LIGHT_CACHES.update(kept)   # the last frame's only: no mesh outlives its frame here
+    return out, time.perf_counter() - start, rays
 
 
 def prepare(depsgraph, scene, width: int, height: int, progress=None, cancel=None, region=None,
@@ -370,3 +443,4 @@ def _rgb(color) -> str:
 def clear_state():
     LAST_STATS.clear()
     LAST_RANGE.clear()
+    _LIGHT_CACHES.clear()

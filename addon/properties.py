@@ -41,6 +41,20 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
     extinction_scale: FloatProperty(name="Density", options={"HIDDEN", "SKIP_SAVE"}, min=0.0,
                                     get=lambda self: self.density, set=lambda self, value: setattr(self, "density", value),
                                     description="Old name of Density")
+    volume_light: EnumProperty(name="Volume Light", default="EMISSION", description="Where the volumes' light "
+                               "comes from", items=(
+        ("EMISSION", "Own Glow", "The volumes glow with the colour ramp's colour (emission and absorption); the "
+                                 "scene's lights light isosurfaces only"),
+        ("LIT", "Scene Lights", "The scene's lights and the world light the volumes, with the shadows they cast "
+                                "(single scattering, noise-free); the ramp's opacity stays, Scatter Color sets "
+                                "their colour; volumes with an emission grid keep their glow")))
+    scatter_color: FloatVectorProperty(name="Scatter Color", subtype="COLOR", size=3, min=0.0, max=1.0,
+                                       default=(0.8, 0.8, 0.8),
+                                       description="Share of the light a volume stops that it scatters, per "
+                                                   "channel (the Principled Volume's Color)")
+    anisotropy: FloatProperty(name="Anisotropy", default=0.0, min=-0.95, max=0.95, subtype="FACTOR",
+                              description="Which way the light scatters: 0 evenly, above 0 forward (smoke bright "
+                                          "against the light), below 0 back towards the light")
     isosurfaces: CollectionProperty(type=TETVOL_IsosurfaceItem)
     isosurface_index: IntProperty(name="Active Isosurface", default=0)
     look_emission: StringProperty(name="Look's Emission", default="", options={"HIDDEN"},

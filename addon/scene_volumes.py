@@ -274,6 +274,38 @@ def sun_lights(depsgraph) -> list:
     return suns
 
 
+def scene_lights(depsgraph) -> list:
+    """The visible lights as plain data, for lit volumes (frame.volume_lights makes tetvol lights of
+    them): ("SUN", direction of travel, colour, strength), ("POINT", position, colour, power),
+    ("SPOT", position, direction, colour, power, spot size, blend), ("AREA", position, x axis, y axis,
+    x size, y size, colour, power). An area light's size is its own times the object's scale; a disk
+    or ellipse is taken as the rectangle it is drawn in (a note says so)."""
+    lights = []
+    for instance in depsgraph.object_instances:
+        obj = instance.object
+        if obj.type != "LIGHT" or not renders(instance, seen_by_camera=False):
+            continue
+        light = obj.data
+        m = np.array(instance.matrix_world)
+        position, down = m[:3, 3].copy(), -m[:3, 2]
+        colour, energy = tuple(light.color), float(light.energy)
+        if light.type == "SUN":
+            lights.append(("SUN", tuple(down), colour, energy))
+        elif light.type == "POINT":
+            lights.append(("POINT", tuple(position), colour, energy))
+        elif light.type == "SPOT":
+            lights.append(("SPOT", tuple(position), tuple(down), colour, energy, float(light.spot_size),
+                           float(light.spot_blend)))
+        elif light.type == "AREA":
+            ax, ay = m[:3, 0], m[:3, 1]
+            sx, sy = float(np.linalg.norm(ax)), float(np.linalg.norm(ay))
+            size_x = float(light.size) * sx
+            size_y = float(light.size_y if light.shape in ("RECTANGLE", "ELLIPSE") else light.size) * sy
+            lights.append(("AREA", tuple(position), tuple(ax / sx), tuple(ay / sy), size_x, size_y, colour, energy,
+                           light.shape))
+    return lights
+
+
 class ImportedMesh:
     """A tetrahedral mesh file shown by an object (``Object.tetvol.mesh_path``): the mesh in the
     file's (object) space, its field, its range and the instance's world matrix."""

@@ -90,6 +90,20 @@ class TETVOL_PT_transfer_function(_RenderPanel, bpy.types.Panel):
         draw_transfer_function(self.layout, context.scene.tetvol)
 
 
+class TETVOL_PT_volume_light(_RenderPanel, bpy.types.Panel):
+    bl_label = "Volume Light"
+    bl_parent_id = "TETVOL_PT_render"
+
+    def draw(self, context):
+        settings = context.scene.tetvol
+        layout = self.layout
+        layout.prop(settings, "volume_light", expand=True)
+        column = layout.column()
+        column.active = settings.volume_light == "LIT"
+        column.prop(settings, "scatter_color")
+        column.prop(settings, "anisotropy")
+
+
 class TETVOL_UL_isosurfaces(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_property, index=0, flt_flag=0):
         row = layout.row(align=True)
@@ -234,7 +248,8 @@ class TETVOL_PT_volume_transfer_function(_VolumePanel, bpy.types.Panel):
         draw_transfer_function(self.layout, context.scene.tetvol)
 
 
-classes = (TETVOL_PT_render, TETVOL_PT_transfer_function, TETVOL_UL_isosurfaces, TETVOL_PT_isosurfaces,
+classes = (TETVOL_PT_render, TETVOL_PT_transfer_function, TETVOL_PT_volume_light, TETVOL_UL_isosurfaces,
+           TETVOL_PT_isosurfaces,
            TETVOL_PT_shading, TETVOL_PT_quality, TETVOL_PT_film, TETVOL_PT_world, TETVOL_PT_passes, TETVOL_PT_volume, TETVOL_PT_volume_transfer_function)
 
 

@@ -262,6 +262,15 @@ def transmittance(scene, origins, ends, *, threads: int = 0, early_termination: 
     return np.clip(1.0 - alpha, 0.0, 1.0)
 
 
+def _shadows_key(shadows) -> tuple | None:
+    """What a shadowing scene's transmittances depend on: its volumes' meshes, fields, extinctions,
+    isosurfaces and placements (a new Scene of the same volumes has the same key)."""
+    if shadows is None:
+        return None
+    return tuple((id(v.mesh._native), v.field, v.tf.points.tobytes() if v.tf is not None else b"",
+                  repr(v.isosurfaces), np.asarray(v.transform).tobytes()) for v in shadows.volumes)
+
+
 @dataclass
 class LitMedium:
     """A volume's lit look: render its mesh with ``tf`` (the medium's extinction; colour: the world's
@@ -288,7 +297,7 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     function). ``albedo`` (r, g, b in [0, 1]) is the share of the light the medium stops that it
     scatters (Cycles' Principled Volume: Color), ``anisotropy`` the phase function's g in (-1, 1).
     ``shadows``: the scene whose volumes cast shadows (None: the volume alone). ``cache``: an earlier
-    result for the same mesh, field, tf, lights, transform and shadows (the same Scene object), whose
+    result for the same mesh, field, tf, lights, transform and shadows (a scene of the same volumes), whose
     transmittances are reused (a camera move, a new albedo, anisotropy or ambient cast no rays; anything
     else casts them anew). See the module's description for the model."""
     from .mesh import TetMesh
@@ -315,8 +324,7 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     eye = _vector(eye, "eye")
     field = mesh.resolve_field(field)
     matrix = np.eye(4) if transform is None else np.asarray(transform, dtype=np.float64)
-    key = (id(mesh._native), field, tf.points.tobytes(), lights, matrix.tobytes(),
-           None if shadows is None else id(shadows))
+    key = (id(mesh._native), field, tf.points.tobytes(), lights, matrix.tobytes(), _shadows_key(shadows))
     if shadows is None:
         shadows = Scene()
         shadows.add(mesh, field=field, tf=tf, transform=matrix)
