@@ -145,7 +145,12 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
         if note:
             notes.append(note)
     lighting = None
-    if settings.volume_light == "LIT":
+    if settings.volume_light != "LIT":
+        count = len(scene_volumes.scene_lights(depsgraph))
+        if count:
+            notes.append(f"{count} light{'s' if count > 1 else ''} of the scene do{'es' if count == 1 else ''} not "
+                         "light the volumes (Volume Light is Own Glow; Scene Lights lights them)")
+    else:
         lights = tuple(scene_volumes.scene_lights(depsgraph))
         ambient = world_background(scene.world)[0]   # the world lights the volumes, shown behind them or not
         if any(light[0] == "AREA" and light[-1] in ("DISK", "ELLIPSE") for light in lights):
@@ -237,6 +242,7 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
         "range": (low, high),
         "tf_points": len(tf) if tf is not None else 0,
         "warnings": list(inputs.warnings),
+        "lit": inputs.lighting is not None,
         "light_seconds": light_seconds,
         "light_rays": light_rays,
     }
@@ -380,6 +386,9 @@ def summary(stats: dict, render_stats: dict | None = None) -> str:
         text += f"{stats['voxels']:,} active voxels, "
     text += (f"{stats['tets']:,} tets, {stats['megabytes']:.1f} MB; read {stats['read_seconds']:.2f} s"
              + ("; conversion cached" if parts and not stats["converted"] else ""))
+    if stats.get("lit"):
+        text += (f"; lit: {stats['light_rays']:,} shadow rays in {stats['light_seconds']:.2f} s" if stats["light_rays"]
+                 else f"; lit: shadows cached ({stats['light_seconds']:.2f} s)")
     if render_stats:
         text += f"; rendered in {render_stats.get('wall_seconds', 0.0):.2f} s"
     return text

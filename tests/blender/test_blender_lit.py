@@ -41,7 +41,7 @@ def add_sun(scene, strength, rotation=(0.0, 0.0, 0.0)):
     return sun
 
 
-def test_scene_lights_light_the_volume_with_its_shadow(scene, vdb, tmp_path):
+def test_scene_lights_light_the_volume_with_its_shadow(scene, addon, vdb, tmp_path):
     lit_box(scene, vdb, tmp_path)
     dark = render_exr(scene, tmp_path / "dark.exr")
     assert dark[..., :3].max() < 1e-6 and dark[..., 3].max() > 0.5   # no light: black, as opaque as ever
@@ -55,8 +55,11 @@ def test_scene_lights_light_the_volume_with_its_shadow(scene, vdb, tmp_path):
     h, w = once.shape[:2]
     rows = once[h // 4: 3 * h // 4, w // 2 - 2: w // 2 + 2, 0].mean(axis=1)
     assert np.all(np.diff(rows) < 0), rows
-    # Own Glow ignores the lights again.
+    # Own Glow ignores the lights again, and says so.
     scene.tetvol.volume_light = "EMISSION"
+    prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 16, 16)
+    assert any("do not light the volumes" in note or "does not light the volumes" in note
+               for note in prepared.stats["warnings"]), prepared.stats["warnings"]
     glow = render_exr(scene, tmp_path / "glow.exr")
     sun.data.energy = 1.0
     assert np.array_equal(glow, render_exr(scene, tmp_path / "glow2.exr"))
@@ -93,3 +96,20 @@ def test_lit_box_matches_cycles_principled_volume(scene, vdb, tmp_path):
     ours, theirs = tetvol_image[middle][..., :3].mean(axis=(0, 1)), cycles_image[middle][..., :3].mean(axis=(0, 1))
     print("lit box, mean RGB over the middle: tetvol", ours, "Cycles", theirs)
     assert np.all(np.abs(ours - theirs) < 0.08 * theirs.max()), (ours, theirs)
+
+
+def test_a_camera_move_reuses_the_shadows(scene, addon, vdb, tmp_path):
+    lit_box(scene, vdb, tmp_path)
+    add_sun(scene, 3.0, (math.radians(20.0), 0.0, 0.0))
+    first = render_exr(scene, tmp_path / "first.exr")
+    assert "shadow rays in" in addon.frame.LAST_STATS[scene.name], addon.frame.LAST_STATS[scene.name]
+    scene.camera.location.x += 0.3
+    bpy.context.view_layer.update()
+    moved = render_exr(scene, tmp_path / "moved.exr")
+    assert "shadows cached" in addon.frame.LAST_STATS[scene.name], addon.frame.LAST_STATS[scene.name]
+    assert np.abs(moved - first).max() > 1e-3   # the view changed
+    # A light that moves casts its shadows anew.
+    scene.objects["Sun"].rotation_euler.x = math.radians(40.0)
+    bpy.context.view_layer.update()
+    render_exr(scene, tmp_path / "relit.exr")
+    assert "shadow rays in" in addon.frame.LAST_STATS[scene.name]
