@@ -46,6 +46,18 @@ def main():
     camera.rotation_euler = (centre - camera.location).to_track_quat("-Z", "Y").to_euler()
     camera.data.lens = 40
     camera.data.shift_x = -0.28  # the plume sits left of its bounding box centre from this side
+    # A sun from above and behind the camera's left and a dim blue world: what lit presets are lit by
+    # (the others glow with their own light and ignore them).
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 5.0
+    sun.rotation_euler = (math.radians(35.0), math.radians(-25.0), math.radians(-30.0))
+    scene.collection.objects.link(sun)
+    scene.world = bpy.data.worlds.new("Sky")
+    background = scene.world.node_tree.nodes["Background"]
+    background.inputs["Color"].default_value = (0.25, 0.32, 0.45, 1.0)
+    background.inputs["Strength"].default_value = 0.3
+    scene.render.film_transparent = True   # the tiles composite over their own dark background below
+    bpy.context.view_layer.update()
     bpy.ops.tetvol.tf_init()
     tiles = []
     presets = sorted(glob.glob(str(ROOT / "addon" / "presets" / "tetvol" / "render" / "*.py")))

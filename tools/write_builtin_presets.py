@@ -13,7 +13,8 @@ sys.path.insert(0, str(ROOT))
 from addon.logic.presets import preset_text  # noqa: E402
 
 BASE = {"range_mode": "AUTO", "range_low": 0.0, "range_high": 1.0, "light_mode": "HEADLIGHT", "ambient": 0.25,
-        "diffuse": 0.7, "specular": 0.3, "shininess": 32.0}
+        "diffuse": 0.7, "specular": 0.3, "shininess": 32.0, "volume_light": "EMISSION",
+        "scatter_color": (0.8, 0.8, 0.8), "anisotropy": 0.0}
 
 
 def fire(intensity, temperature, tint):
@@ -51,6 +52,11 @@ PRESETS = {
     "Isosurface in Haze": (dict(density=0.12, light_mode="HEADLIGHT"), ramp(
         [(0.0, (0.4, 0.55, 0.8)), (1.0, (0.8, 0.9, 1.0))],
         [(0.0, 0.0), (1.0, 1.0)]), [{"enabled": True, "fraction": 0.21, "color": [0.95, 0.7, 0.35], "opacity": 1.0}]),
+    # Lit Smoke: grey smoke lit by the scene's lights and world, its own shadows on it (the ramp's colour
+    # is not used; a little forward scattering, as smoke has).
+    "Lit Smoke": (dict(density=2.5, volume_light="LIT", scatter_color=(0.85, 0.85, 0.85), anisotropy=0.3), ramp(
+        [(0.0, (0.5, 0.5, 0.5)), (1.0, (0.5, 0.5, 0.5))],
+        [(0.0, 0.0), (0.4, 0.3), (1.0, 1.0)]), []),
     "Scientific Viridis": (dict(density=0.8), ramp(
         [(0.0, (0.267, 0.005, 0.329)), (0.25, (0.229, 0.322, 0.546)), (0.5, (0.128, 0.567, 0.551)),
          (0.75, (0.369, 0.789, 0.383)), (1.0, (0.993, 0.906, 0.144))],

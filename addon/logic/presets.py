@@ -11,7 +11,7 @@ import math
 #: shading). Quality (integration, early termination, samples, split) and the backend are the artist's
 #: choice for the render at hand, and applying a look leaves them as they are.
 SCALAR_SETTINGS = ("range_mode", "range_low", "range_high", "density", "light_mode", "ambient",
-                   "diffuse", "specular", "shininess")
+                   "diffuse", "specular", "shininess", "volume_light", "scatter_color", "anisotropy")
 
 
 def isovalue_fraction(value: float, low: float, high: float) -> float:
@@ -37,9 +37,17 @@ EMISSION_COLOURS = ("tint", "color")
 def preset_text(scalars: dict, data: dict) -> str:
     lines = ["import bpy", "settings = bpy.context.scene.tetvol"]
     for name in SCALAR_SETTINGS:
-        lines.append(f"settings.{name} = {scalars[name]!r}")
+        lines.append(f"settings.{name} = {_literal(scalars[name])}")
     lines.append(f"bpy.ops.tetvol.preset_apply_data(data={json.dumps(validate_data(data), sort_keys=True)!r})")
     return "\n".join(lines) + "\n"
+
+
+def _literal(value) -> str:
+    """A setting as Python source: a number, a name, or a colour (any sequence, Blender's property
+    arrays included) as a tuple of numbers."""
+    if isinstance(value, (str, bool, int, float)):
+        return repr(value)
+    return repr(tuple(float(v) for v in value))
 
 
 def _number(value, what: str) -> float:

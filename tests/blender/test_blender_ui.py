@@ -189,7 +189,8 @@ def test_operator_tooltips_are_one_line():
         assert description and "\n" not in description and "    " not in description, (name, description)
 
 
-BUILTIN_PRESETS = ("Dense Cloud", "Explosion", "Fire", "Isosurface in Haze", "Scientific Viridis", "Thin Smoke")
+BUILTIN_PRESETS = ("Dense Cloud", "Explosion", "Fire", "Isosurface in Haze", "Lit Smoke", "Scientific Viridis",
+                   "Thin Smoke")
 
 
 def test_builtin_presets_by_their_names_as_the_docs_call_them(scene, addon):

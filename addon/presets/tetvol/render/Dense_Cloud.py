@@ -9,4 +9,7 @@ settings.ambient = 0.25
 settings.diffuse = 0.7
 settings.specular = 0.3
 settings.shininess = 32.0
+settings.volume_light = 'EMISSION'
+settings.scatter_color = (0.8, 0.8, 0.8)
+settings.anisotropy = 0.0
 bpy.ops.tetvol.preset_apply_data(data='{"isosurfaces": [], "transfer_function": {"color_mode": "RGB", "elements": [[0.0, [0.3, 0.34, 0.42, 1.0]], [0.35, [0.75, 0.77, 0.82, 1.0]], [1.0, [1.0, 1.0, 1.0, 1.0]]], "hue_interpolation": "NEAR", "interpolation": "LINEAR", "opacity": [[0.0, 0.0, "AUTO"], [0.1, 0.4, "AUTO"], [1.0, 1.0, "AUTO"]]}}')

@@ -9,4 +9,7 @@ settings.ambient = 0.25
 settings.diffuse = 0.7
 settings.specular = 0.3
 settings.shininess = 32.0
+settings.volume_light = 'EMISSION'
+settings.scatter_color = (0.8, 0.8, 0.8)
+settings.anisotropy = 0.0
 bpy.ops.tetvol.preset_apply_data(data='{"isosurfaces": [{"color": [0.95, 0.7, 0.35], "enabled": true, "fraction": 0.21, "opacity": 1.0}], "transfer_function": {"color_mode": "RGB", "elements": [[0.0, [0.4, 0.55, 0.8, 1.0]], [1.0, [0.8, 0.9, 1.0, 1.0]]], "hue_interpolation": "NEAR", "interpolation": "LINEAR", "opacity": [[0.0, 0.0, "AUTO"], [1.0, 1.0, "AUTO"]]}}')
