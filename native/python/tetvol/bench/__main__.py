@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import statistics
 import sys
 import time
@@ -31,8 +30,8 @@ import numpy as np
 import tetvol
 from tetvol import reference
 from tetvol.bench import machine
-from tetvol.bench.common import (error_metrics, load_scene, run_cycles, set_cycles_arguments, smoke_grid,
-                                   smooth_field, smooth_grid, time_frames)
+from tetvol.bench.common import (default_paths, error_metrics, load_scene, run_cycles, set_cycles_arguments,
+                                 smoke_grid, smooth_field, smooth_grid, time_frames)
 
 
 METHODS = {
@@ -218,11 +217,7 @@ def main(argv=None) -> int:
                         help="Python with the bpy module, for Cycles and for reading .vdb files "
                              "(default: .venv-blender/bin/python when it exists)")
     args = parser.parse_args(argv)
-    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
-        args.blender_python = Path(".venv-blender/bin/python")
-    if args.data is None:
-        env = os.environ.get("TETVOL_DATA")
-        args.data = Path(env) if env else Path.cwd().parent / "shared" / "data"
+    default_paths(args)
     args.sizes = (512, 1024)
     args.error_size = 256
     args.reference_budget = 250_000  # tets per reference pixel stride step: keeps each reference near a minute
@@ -268,7 +263,7 @@ def main(argv=None) -> int:
         scene = run_scene(name, args, log)
         if scene is not None:
             results["scenes"].append(scene)
-    from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, scene_cost, viewport,
+    from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, lit, scene_cost, viewport,
                               voxels)
     results["conversion"] = conversion.run(args, smooth_grid, smoke_grid, log)
     results["several_volumes"] = scene_cost.run(args, smooth_grid, log)
@@ -277,6 +272,8 @@ def main(argv=None) -> int:
     results["discretisation"] = discretisation.run(args, smooth_grid, smoke_grid, log)
     results["adaptive"] = adaptive.run(args, smooth_grid, smoke_grid, log)
     results["fire"] = fire.run(args, log)
+    lit_args = argparse.Namespace(**vars(args), size=256, samples=[64, 256, 1024])
+    results["lit"] = lit.run(lit_args, log)
     results["voxels"] = voxels.run(args, smoke_grid, log)
     args.extension_dir = Path("build") / "extension"
     results["f12"] = f12.run(args, log)

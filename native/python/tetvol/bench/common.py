@@ -6,6 +6,7 @@ importing the command, which ``python -m tetvol.bench`` would otherwise load twi
 from __future__ import annotations
 
 import json
+import os
 import math
 import statistics
 import time
@@ -249,3 +250,14 @@ def run_cycles(name, camera_json, tf, ref, truth, rows, args, log, images, grid=
                 f"{run['median_seconds'] * 1e3:.0f} ms (first {run['first_seconds'] * 1e3:.0f} ms)")
         out["runs"].append(entry)
     return out
+
+
+def default_paths(args) -> None:
+    """The command line's defaults for where the Blender Python and the shared data are:
+    .venv-blender/bin/python when it exists, and $TETVOL_DATA or ../shared/data (for commands that
+    take --data)."""
+    if getattr(args, "blender_python", None) is None and Path(".venv-blender/bin/python").exists():
+        args.blender_python = Path(".venv-blender/bin/python")
+    if hasattr(args, "data") and args.data is None:
+        env = os.environ.get("TETVOL_DATA")
+        args.data = Path(env) if env else Path.cwd().parent / "shared" / "data"

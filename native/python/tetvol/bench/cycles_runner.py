@@ -115,11 +115,13 @@ def box_mask(nodes, links, box):
     return mask
 
 
-def volume_material(tf_points, low, high, box=None, blackbody=None):
+def volume_material(tf_points, low, high, box=None, blackbody=None, lit=None):
     """The emission-absorption shader of a piecewise-linear transfer function over [low, high],
     optionally confined to a world-space box; ``blackbody`` ({"attribute", "intensity",
     "temperature"}) adds a Principled Volume of density 0, whose blackbody term alone then runs:
-    light from that grid as Cycles computes it, no scattering or absorption of its own."""
+    light from that grid as Cycles computes it, no scattering or absorption of its own. ``lit``
+    ({"albedo", "anisotropy"}): instead, a Principled Volume of the transfer function's extinction
+    (its Density), that Color and Anisotropy, lit by the scene's lights (tetvol's lit smoke)."""
     tf = np.asarray(tf_points, dtype=np.float64)
     u = (tf[:, 0] - low) / (high - low)
     tau_max = max(float(tf[:, 4].max()), 1e-30)
@@ -150,6 +152,14 @@ def volume_material(tf_points, low, high, box=None, blackbody=None):
         links.new(tau.outputs["Value"], masked.inputs[0])
         links.new(box_mask(nodes, links, box).outputs[0], masked.inputs[1])
         tau = masked
+    if lit is not None:
+        principled = nodes.new("ShaderNodeVolumePrincipled")
+        principled.inputs["Color"].default_value = (*lit["albedo"], 1.0)
+        principled.inputs["Anisotropy"].default_value = lit["anisotropy"]
+        principled.inputs["Density Attribute"].default_value = ""   # the density comes from the link
+        links.new(tau.outputs["Value"], principled.inputs["Density"])
+        links.new(principled.outputs[0], out.inputs["Volume"])
+        return mat
     emission = nodes.new("ShaderNodeEmission")
     links.new(colour.outputs["Color"], emission.inputs["Color"])
     links.new(tau.outputs["Value"], emission.inputs["Strength"])
@@ -173,6 +183,24 @@ def volume_material(tf_points, low, high, box=None, blackbody=None):
         add = both
     links.new(add.outputs[0], out.inputs["Volume"])
     return mat
+
+
+def add_lights(scene, lights):
+    """Lights of the job: {"type": "SUN", "direction", "strength"} or {"type": "POINT", "position",
+    "power"}, white (tetvol.lighting's units are Blender's)."""
+    import mathutils
+    for index, spec in enumerate(lights):
+        light = bpy.data.lights.new(f"Light {index}", spec["type"])
+        obj = bpy.data.objects.new(f"Light {index}", light)
+        scene.collection.objects.link(obj)
+        if spec["type"] == "SUN":
+            light.energy = spec["strength"]
+            light.angle = 0.0
+            obj.rotation_euler = mathutils.Vector(spec["direction"]).to_track_quat("-Z", "Y").to_euler()
+        else:
+            light.energy = spec["power"]
+            light.shadow_soft_size = 0.0
+            obj.location = spec["position"]
 
 
 def camera(scene, spec, width, height):
@@ -234,7 +262,10 @@ def run(job):
     import mathutils
     volume.matrix_world = mathutils.Matrix.Identity(4)
     volume.data.materials.append(volume_material(job["tf"], job["low"], job["high"], job.get("clip_box"),
-                                                 job.get("emission")))
+                                                 job.get("emission"), job.get("lit")))
+    if job.get("lit"):
+        add_lights(scene, job["lit"]["lights"])
+        scene.cycles.volume_bounces = 0   # single scattering, as tetvol's lit smoke
     results = []
     for size in job["sizes"]:
         scene.render.resolution_x = scene.render.resolution_y = size

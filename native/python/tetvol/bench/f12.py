@@ -79,14 +79,14 @@ def update_in_place(out: Path, rows) -> None:
 
 def main(argv=None) -> int:
     from tetvol.bench import machine
+    from tetvol.bench.common import default_paths
     parser = argparse.ArgumentParser(prog="python -m tetvol.bench.f12", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--data", type=Path, default=Path("..") / "shared" / "data")
     parser.add_argument("--blender-python", type=Path, default=None)
     parser.add_argument("--extension-dir", type=Path, default=Path("build") / "extension")
     args = parser.parse_args(argv)
-    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
-        args.blender_python = Path(".venv-blender/bin/python")
+    default_paths(args)
     rows = run(args, lambda text: print(text, flush=True))
     if rows is None:
         return 1

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 import tetvol
+from tetvol.bench.common import default_paths
 from tetvol import reference
 
 BEGIN, END = "<!-- fire rows: python -m tetvol.bench.fire -->", "<!-- end of fire rows -->"
@@ -186,8 +187,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--blender-python", type=Path, default=None)
     args = parser.parse_args(argv)
-    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
-        args.blender_python = Path(".venv-blender/bin/python")
+    default_paths(args)
     rows = run(args, lambda text: print(text, flush=True))
     if rows is None or not rows.get("cycles"):
         return 1

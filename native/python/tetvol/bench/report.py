@@ -153,12 +153,13 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import adaptive, conversion, discretisation, f12, fire, instances, scene_cost, viewport, voxels
+    from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, lit, scene_cost, viewport,
+                              voxels)
     return (conversion.section(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
             + instances.report(results.get("instances"))
             + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
             + adaptive.report(results.get("adaptive", []))
-            + fire.report(results.get("fire")) + voxels.report(results.get("voxels"))
+            + fire.report(results.get("fire")) + lit.report(results.get("lit")) + voxels.report(results.get("voxels"))
             + f12.report(results.get("f12")))
 
 
@@ -424,14 +425,13 @@ def run_grid_section(argv, prog: str, doc: str, run, update_in_place) -> int:
     import argparse
 
     from tetvol.bench import machine
-    from tetvol.bench.common import smoke_grid, smooth_grid
+    from tetvol.bench.common import default_paths, smoke_grid, smooth_grid
     parser = argparse.ArgumentParser(prog=prog, description=doc.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--data", type=Path, default=Path("..") / "shared" / "data")
     parser.add_argument("--blender-python", type=Path, default=None)
     args = parser.parse_args(argv)
-    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
-        args.blender_python = Path(".venv-blender/bin/python")
+    default_paths(args)
     rows = run(args, smooth_grid, smoke_grid, lambda text: print(text, flush=True))
     info = machine.describe()
     if rows:

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import os
 import statistics
 import time
 from pathlib import Path
@@ -498,7 +497,7 @@ def update_in_place(out: Path, result) -> None:
 
 
 def main(argv=None) -> int:
-    from tetvol.bench.common import smoke_grid
+    from tetvol.bench.common import default_paths, smoke_grid
     parser = argparse.ArgumentParser(prog="python -m tetvol.bench.voxels", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs"))
     parser.add_argument("--data", type=Path, default=None,
@@ -517,11 +516,7 @@ def main(argv=None) -> int:
     unknown = [s for s in args.sets if s not in SETS]
     if unknown:
         parser.error(f"unknown data sets {unknown} (expected {', '.join(SETS)})")
-    if args.blender_python is None and Path(".venv-blender/bin/python").exists():
-        args.blender_python = Path(".venv-blender/bin/python")
-    if args.data is None:
-        env = os.environ.get("TETVOL_DATA")
-        args.data = Path(env) if env else Path.cwd().parent / "shared" / "data"
+    default_paths(args)
     result = run(args, smoke_grid, lambda text: print(text, flush=True))
     if result is None:
         return 1
