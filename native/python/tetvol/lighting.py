@@ -262,6 +262,21 @@ def transmittance(scene, origins, ends, *, threads: int = 0, early_termination: 
     return np.clip(1.0 - alpha, 0.0, 1.0)
 
 
+def _ray_ends(mesh, matrix) -> np.ndarray:
+    """Where each point's light rays end (world space): a hundredth of the way from the point towards
+    the centre of a tet holding it, so that a point on the boundary gets the light just inside the
+    medium (the value its tets interpolate), not that of a ray grazing the boundary in a face's plane
+    (a sun along a grid axis)."""
+    tets = mesh.tets
+    owner = np.full(mesh.num_points, -1, dtype=np.int64)   # one tet per point (a point no tet uses: -1)
+    for corner in range(4):
+        owner[tets[:, corner]] = np.arange(len(tets))
+    used = owner >= 0
+    inside = mesh.points.copy()
+    inside[used] += 0.01 * (mesh.points[tets[owner[used]]].mean(axis=1) - mesh.points[used])
+    return inside @ matrix[:3, :3].T + matrix[:3, 3]
+
+
 def _shadows_key(shadows) -> tuple | None:
     """What a shadowing scene's transmittances depend on: its volumes' meshes, fields, extinctions,
     isosurfaces and placements (a new Scene of the same volumes has the same key)."""
@@ -286,6 +301,7 @@ class LitMedium:
     # points that scatter): passed back as `cache`, they serve a new eye or albedo without new rays.
     _key: tuple = field(default=(), repr=False)
     _transmittances: list = field(default_factory=list, repr=False)
+    _ends: tuple = field(default=(), repr=False)   # (which points scatter, where their rays end)
 
 
 def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | None = None, transform=None,
@@ -335,18 +351,11 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     reuse = cache._transmittances if isinstance(cache, LitMedium) and cache._key == key else None
     kept = []
     extinction = tf.evaluate(mesh.field_values(field))[:, 3]
-    lit = extinction > 0          # points of no extinction scatter nothing: no rays for them
-    # Each ray ends a hundredth of the way from its point towards the centre of a tet holding it: a
-    # point on the boundary gets the light just inside the medium (the value its tets interpolate),
-    # not that of a ray grazing the boundary in a face's plane (a sun along a grid axis).
-    tets = mesh.tets
-    owner = np.full(mesh.num_points, -1, dtype=np.int64)   # one tet per point (a point no tet uses: -1)
-    for corner in range(4):
-        owner[tets[:, corner]] = np.arange(len(tets))
-    used = owner >= 0
-    inside = mesh.points.copy()
-    inside[used] += 0.01 * (mesh.points[tets[owner[used]]].mean(axis=1) - mesh.points[used])
-    where = (inside @ matrix[:3, :3].T + matrix[:3, 3])[lit]
+    if reuse is not None:
+        lit, where = cache._ends
+    else:
+        lit = extinction > 0          # points of no extinction scatter nothing: no rays for them
+        where = _ray_ends(mesh, matrix)[lit]
     toward_eye = eye - where
     toward_eye /= np.maximum(np.linalg.norm(toward_eye, axis=1), 1e-30)[:, None]
     scattered = np.zeros((len(where), 3))
@@ -381,4 +390,5 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     emission = None
     if top > 0:
         emission = Emission("scattered light", [(0.0, 0.0, 0.0, 0.0), (top, *(hue * top))], values=luminance)
-    return LitMedium(lit_tf, emission, luminance, tuple(hue), time.perf_counter() - start, rays, key, kept)
+    return LitMedium(lit_tf, emission, luminance, tuple(hue), time.perf_counter() - start, rays, key, kept,
+                     (lit, where))
