@@ -37,7 +37,8 @@ if [ ${#tests[@]} -eq 0 ]; then
   tests=(tests/test_mesh_validation.py tests/test_hostile_input.py tests/test_preprocessing.py tests/test_psi.py
          tests/test_grid.py tests/test_io.py tests/test_simd.py tests/test_render_api.py
          tests/test_render_analytic.py tests/test_transfer_fit.py tests/test_cell_data.py tests/test_emission.py
-         tests/test_grid_adaptive.py tests/test_grid_trilinear.py tests/test_scene.py tests/test_colormaps.py)
+         tests/test_grid_adaptive.py tests/test_grid_trilinear.py tests/test_scene.py tests/test_colormaps.py
+         tests/test_lighting.py tests/test_affine_rule.py)
 fi
 
 echo "sanitize: building with -fsanitize=address,undefined in $BUILD"

@@ -61,7 +61,7 @@ std::shared_ptr<PreparedMesh> make_mesh(DoubleArray points, Int64Array tets, py:
 DoubleArray xyz_rows(const std::vector<double>& values, int64_t rows) {
     DoubleArray out({rows, int64_t(3)});
     std::copy(values.begin(), values.end(), out.mutable_data());
-    return std::move(out);
+    return out;
 }
 
 }  // namespace

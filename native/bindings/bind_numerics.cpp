@@ -73,11 +73,15 @@ void bind_numerics(py::module_& mod) {
         const PsiParams view{table->data(), n};
         return map_float_pairs(a, b, [&view](float a_i, float b_i) { return psi_lookup<Scalar>(view, a_i, b_i); });
     });
-    mod.def("psi_thin", [](FloatArray a, FloatArray b) { return map_float_pairs(a, b, psi_thin<float>); });
-    mod.def("exp_thin", [](FloatArray x) { return map_floats(x, exp_thin<float>); });
-    mod.def("exp_nonpositive", [](FloatArray x) { return map_floats(x, exp_nonpositive<float>); });
-    mod.def("erfcx", [](FloatArray x) { return map_floats(x, erfcx_f<float>); });
-    mod.def("dawson", [](FloatArray x) { return map_floats(x, dawson_f<float>); });
+    mod.def("psi_thin", [](FloatArray a, FloatArray b) {
+        return map_float_pairs(a, b, [](float a_i, float b_i) { return psi_thin<float>(a_i, b_i); });
+    });
+    // (Lambdas, not the functions' addresses: the kernels' functions are forced inline.)
+    mod.def("exp_thin", [](FloatArray x) { return map_floats(x, [](float v) { return exp_thin<float>(v); }); });
+    mod.def("exp_nonpositive",
+            [](FloatArray x) { return map_floats(x, [](float v) { return exp_nonpositive<float>(v); }); });
+    mod.def("erfcx", [](FloatArray x) { return map_floats(x, [](float v) { return erfcx_f<float>(v); }); });
+    mod.def("dawson", [](FloatArray x) { return map_floats(x, [](float v) { return dawson_f<float>(v); }); });
 }
 
 }  // namespace tetvol::bindings
