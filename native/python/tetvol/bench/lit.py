@@ -156,7 +156,8 @@ def report(rows: dict | None) -> list:
                   f"more for tetvol's error ({min(cycles):.0f}-{max(cycles):.0f} s); tetvol's first lit image "
                   f"(light cache and frame) takes {min(first):.1f}-{max(first):.1f} s: {min(speed):.0f}-{max(speed):.0f}x, "
                   f"{'met' if min(speed) >= 20 else 'NOT met'}; after a camera move {min(again):.0f}-{max(again):.0f}x.",
-                  f"- The light cache under 2 frames' time: {min(frames):.0f}-{max(frames):.0f} of these {rows['size']}^2 frames, "
+                  f"- The light cache under 2 frames' time: {min(frames):.0f}-{max(frames):.0f} of these "
+                  f"{rows['size']}^2 frames, "
                   f"{'met' if max(frames) <= 2 else 'NOT met'} (one ray per point and light, about 150 tet steps "
                   "each: docs/method.md, Lit smoke, says what would make it cheaper).", ""]
     lines += [END, ""]
