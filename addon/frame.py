@@ -213,7 +213,8 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
         entries.append((imported.mesh, imported.field, tf, isosurfaces, imported.matrix_world, None))
     light_seconds, light_rays = 0.0, 0
     if inputs.lighting is not None:
-        entries, light_seconds, light_rays = _lit(tetvol, entries, inputs.lighting, camera, inputs.threads)
+        entries, light_seconds, light_rays = _lit(tetvol, entries, inputs.lighting, camera, inputs.threads, progress,
+                                                  cancel)
     volumes = tetvol.Scene()
     for mesh, field, volume_tf, volume_isosurfaces, transform, emission in entries:
         volumes.add(mesh, field=field, tf=volume_tf, isosurfaces=volume_isosurfaces, transform=transform,
@@ -273,10 +274,11 @@ def volume_lights(tetvol, lights) -> list:
     return out
 
 
-def _lit(tetvol, entries, lighting, camera, threads) -> tuple:
+def _lit(tetvol, entries, lighting, camera, threads, progress=None, cancel=None) -> tuple:
     """The volumes lit by the scene's lights (tetvol.single_scattering), each shadowed by every volume:
-    (entries, seconds, shadow rays cast). A volume with an emission grid keeps its own glow (fire that
-    lights its smoke is not modelled yet), a level set stays a surface."""
+    (entries, seconds, shadow rays cast); ``progress`` runs from 0 to 1 again over the lighting, and a
+    ``cancel`` raises tetvol's CancelledError. A volume with an emission grid keeps its own glow (fire
+    that lights its smoke is not modelled yet), a level set stays a surface."""
     lights, albedo, anisotropy, ambient = lighting
     lights = volume_lights(tetvol, lights)
     shadows = tetvol.Scene()
@@ -288,14 +290,15 @@ def _lit(tetvol, entries, lighting, camera, threads) -> tuple:
     if camera.projection == "orthographic":
         eye = eye - 1e7 * np.asarray(camera.forward, dtype=np.float64)
     start, rays, out, kept = time.perf_counter(), 0, [], {}
-    for mesh, field, tf, isosurfaces, transform, emission in entries:
+    for index, (mesh, field, tf, isosurfaces, transform, emission) in enumerate(entries):
         if tf is None or emission is not None:
             out.append((mesh, field, tf, isosurfaces, transform, emission))
             continue
+        part = (lambda f, i=index: progress((i + f) / len(entries))) if progress is not None else None
         key = (id(mesh), np.asarray(transform, dtype=np.float64).tobytes())
         lit = tetvol.single_scattering(mesh, tf, lights, eye, field=field, transform=transform, albedo=albedo,
                                        anisotropy=anisotropy, ambient=ambient, shadows=shadows, threads=threads,
-                                       cache=_LIGHT_CACHES.get(key))
+                                       cache=_LIGHT_CACHES.get(key), progress=part, cancel=cancel)
         kept[key] = lit
         rays += lit.rays
         out.append((mesh, field, lit.tf, isosurfaces, transform, lit.emission))

@@ -204,3 +204,13 @@ def test_a_cache_serves_a_new_eye_without_rays():
     # Other lights are not the cache's: they cast their rays.
     moved = tetvol.single_scattering(mesh, constant_tf(1.0), lights[:1], eye=(0.0, 4.0, 1.0), cache=first)
     assert moved.rays > 0
+
+
+def test_the_light_cache_reports_progress_and_can_be_cancelled():
+    mesh = box_mesh(9)
+    lights = [tetvol.SunLight((0.0, 0.0, -1.0)), tetvol.PointLight((0.5, 0.5, 3.0))]
+    seen = []
+    tetvol.single_scattering(mesh, constant_tf(1.0), lights, progress=seen.append)
+    assert seen and seen[-1] == pytest.approx(1.0) and all(a <= b + 1e-12 for a, b in zip(seen, seen[1:]))
+    with pytest.raises(tetvol.errors.CancelledError):
+        tetvol.single_scattering(mesh, constant_tf(1.0), lights, cancel=lambda: True)

@@ -33,7 +33,7 @@ import numpy as np
 
 from . import _core
 from ._checks import finite
-from .errors import InvalidArgumentError
+from .errors import CancelledError, InvalidArgumentError
 
 #: Rec. 709 luminance weights of linear RGB (Blender's default scene-linear space).
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
@@ -226,11 +226,13 @@ def _scene_reach(scene) -> tuple:
 
 
 def transmittance(scene, origins, ends, *, threads: int = 0, early_termination: float | None = 0.999,
-                  mode: str = "preint") -> np.ndarray:
+                  mode: str = "preint", progress=None, cancel=None) -> np.ndarray:
     """The transmittance of the scene along each segment from ``origins[i]`` to ``ends[i]`` ((n, 3)
     arrays, world space): every volume that absorbs on the way counts (isosurfaces are opaque), by
     the renderer's own walk (one ray per segment, in lanes of the frame's tiles). Rays stop once
-    nearly opaque (``early_termination``; None: never)."""
+    nearly opaque (``early_termination``; None: never). ``progress(fraction)`` and ``cancel() ->
+    bool`` are called on this thread while the rays are traced; a cancel raises
+    :class:`tetvol.errors.CancelledError`."""
     from .scene import Scene
     if not isinstance(scene, Scene):
         raise InvalidArgumentError(f"transmittance: expected a Scene, got {type(scene).__name__}")
@@ -257,7 +259,15 @@ def transmittance(scene, origins, ends, *, threads: int = 0, early_termination: 
     settings.threads = threads
     settings.early_termination = early_termination
     camera = {"projection": "rays", "near": 0.0, "far": 1e300, "rays": rays}   # each ray ends at its segment's end
-    rgba, _, _ = _core.render(scene._native, camera, width, height, settings)
+
+    def poll(fraction, _tiles, _rgba, _depth):
+        if progress is not None:
+            progress(fraction)
+        return bool(cancel()) if cancel is not None else False
+
+    rgba, _, stats = _core.render(scene._native, camera, width, height, settings, poll)
+    if stats["cancelled"]:
+        raise CancelledError("light cache cancelled")
     alpha = np.asarray(rgba).reshape(-1, 4)[:n, 3].astype(np.float64)
     return np.clip(1.0 - alpha, 0.0, 1.0)
 
@@ -306,7 +316,7 @@ class LitMedium:
 
 def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | None = None, transform=None,
                       albedo=(0.8, 0.8, 0.8), anisotropy: float = 0.0, ambient=(0.0, 0.0, 0.0), shadows=None,
-                      threads: int = 0, cache: LitMedium | None = None) -> LitMedium:
+                      threads: int = 0, cache: LitMedium | None = None, progress=None, cancel=None) -> LitMedium:
     """The light cache of one volume: ``mesh`` showing ``field`` with the extinction of ``tf``, placed
     by ``transform``, lit by ``lights`` (:class:`SunLight`, :class:`PointLight`, :class:`SpotLight`,
     :class:`AreaLight`) and the world's average radiance ``ambient``, seen from ``eye`` (for the phase
@@ -315,7 +325,8 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     ``shadows``: the scene whose volumes cast shadows (None: the volume alone). ``cache``: an earlier
     result for the same mesh, field, tf, lights, transform and shadows (a scene of the same volumes), whose
     transmittances are reused (a camera move, a new albedo, anisotropy or ambient cast no rays; anything
-    else casts them anew). See the module's description for the model."""
+    else casts them anew). ``progress(fraction)`` and ``cancel() -> bool``, as :func:`transmittance`
+    takes them, over all the lights. See the module's description for the model."""
     from .mesh import TetMesh
     from .scene import Scene
     from .emission import Emission
@@ -362,7 +373,11 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     rays = 0
     centre, radius = _scene_reach(shadows) if len(shadows) else (np.zeros(3), 0.0)
     emitters = (e for light in lights for e in _emitters(light, where))   # one at a time: an area light has many
+    count = sum(light.samples ** 2 if isinstance(light, AreaLight) else 1 for light in lights)
     for index, (origin, irradiance, travel) in enumerate(emitters):
+        if cancel is not None and cancel():   # (a light's rays poll it too, while they are traced)
+            raise CancelledError("light cache cancelled")
+        part = (lambda f, i=index: progress((i + f) / count)) if progress is not None else None
         reaching = irradiance.max(axis=1) > 0
         if reuse is not None:
             t = reuse[index]
@@ -372,7 +387,8 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
                 if origin is None:    # a sun: from beyond the scene, back along its direction of travel
                     reach = np.linalg.norm(where - centre, axis=1) + radius + 1e-3 * max(radius, 1e-30)
                     origin = where - travel * reach[:, None]
-                t[reaching] = transmittance(shadows, origin[reaching], where[reaching], threads=threads)
+                t[reaching] = transmittance(shadows, origin[reaching], where[reaching], threads=threads,
+                                            progress=part, cancel=cancel)
                 rays += int(reaching.sum())
         kept.append(t)
         if reaching.any():
