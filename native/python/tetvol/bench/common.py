@@ -261,3 +261,11 @@ def default_paths(args) -> None:
     if hasattr(args, "data") and args.data is None:
         env = os.environ.get("TETVOL_DATA")
         args.data = Path(env) if env else Path.cwd().parent / "shared" / "data"
+
+
+def image_grid(rows, path: Path) -> None:
+    """Premultiplied RGBA images over black as one PNG (write_image encodes sRGB): ``rows`` is a list
+    of rows, each a list of images of one size, laid out left to right, top to bottom."""
+    strips = [np.concatenate([np.asarray(im[..., :3], dtype=np.float32) for im in row], axis=1) for row in rows]
+    grid = np.concatenate(strips, axis=0)
+    tetvol.write_image(str(path), np.concatenate([grid, np.ones(grid.shape[:2] + (1,), np.float32)], axis=2))

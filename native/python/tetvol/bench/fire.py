@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 import tetvol
-from tetvol.bench.common import default_paths
+from tetvol.bench.common import default_paths, image_grid
 from tetvol import reference
 
 BEGIN, END = "<!-- fire rows: python -m tetvol.bench.fire -->", "<!-- end of fire rows -->"
@@ -126,7 +126,7 @@ def run(args, log) -> dict | None:
                                   "rmse": _rmse(image[np.ix_(cols, cols)], truth)})
             log(f"  Cycles {r['samples']} spp: {r['median_seconds']:.2f} s, RMSE {out['cycles'][-1]['rmse']:.1e}")
     if args.out is not None and out["cycles"]:
-        _montage([images["exact"], images[f"cycles {out['cycles'][-1]['samples']}"]], args.out / "fire.png")
+        image_grid([[images["exact"], images[f"cycles {out['cycles'][-1]['samples']}"]]], args.out / "fire.png")
     return out
 
 
@@ -139,10 +139,6 @@ def _read_exr(path, blender_python, work) -> np.ndarray:
     return np.load(target)
 
 
-def _montage(images, path: Path) -> None:
-    """The premultiplied images side by side over black, as a PNG (write_image encodes sRGB)."""
-    strip = np.concatenate([np.asarray(im[..., :3], dtype=np.float32) for im in images], axis=1)
-    tetvol.write_image(str(path), np.concatenate([strip, np.ones(strip.shape[:2] + (1,), np.float32)], axis=2))
 
 
 def report(rows: dict | None) -> list:

@@ -10,7 +10,8 @@ the lit volume), preint, early termination at 0.999. Cycles: CPU, null scatterin
 default), denoising and adaptive sampling off, the time of one render after a first. RMSE over
 premultiplied RGBA at the same size.
 
-Run alone with ``python -m tetvol.bench.lit --out docs``.
+Writes docs/lit.png: tetvol, then Cycles at its largest count, one row per configuration. Run alone
+with ``python -m tetvol.bench.lit --out docs``.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import tetvol
-from tetvol.bench.common import default_paths, error_metrics, smoke_grid, smoke_scene
+from tetvol.bench.common import default_paths, error_metrics, image_grid, smoke_grid, smoke_scene
 
 BEGIN, END = "<!-- lit rows: python -m tetvol.bench.lit -->", "<!-- end of lit rows -->"
 CYCLES_RUNNER = Path(__file__).resolve().parent / "cycles_runner.py"
@@ -63,6 +64,7 @@ def run(args, log) -> dict | None:
     mesh = tetvol.from_grid(values, m, active=(tf, []), tolerance=0.0)
     eye = np.asarray(camera.eye, dtype=np.float64)
     out = {"size": size, "tets": mesh.num_tets, "points": mesh.num_points, "albedo": ALBEDO, "rows": []}
+    pairs = []   # (tetvol, Cycles at its largest count) per row, for lit.png
     spec = json.loads((Path(__file__).resolve().parent / "scenes" / "smoke.json").read_text())
     for label, lights, cycles_lights, g in configurations(m, values):
         start = time.perf_counter()
@@ -102,6 +104,7 @@ def run(args, log) -> dict | None:
         best = max(images)
         truth = images[best]
         row["error"] = error_metrics(image, truth)
+        pairs.append([image, truth])
         for r in result["runs"]:
             entry = {"samples": r["samples"], "seconds": r["median_seconds"]}
             if r["samples"] != best:
@@ -115,6 +118,10 @@ def run(args, log) -> dict | None:
             + ", ".join(f"{e['samples']} spp {e['seconds']:.1f} s" + (f" (RMSE {e['error']['rmse']:.2e})"
                                                                      if "error" in e else "") for e in row["cycles"]))
         out["rows"].append(row)
+    if pairs and getattr(args, "out", None) is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        image_grid(pairs, args.out / "lit.png")
+        out["image"] = "lit.png"
     return out
 
 
@@ -160,6 +167,9 @@ def report(rows: dict | None) -> list:
                   f"{rows['size']}^2 frames, "
                   f"{'met' if max(frames) <= 2 else 'NOT met'} (one ray per point and light, about 150 tet steps "
                   "each: docs/method.md, Lit smoke, says what would make it cheaper).", ""]
+    if rows.get("image"):
+        lines += [f"![tetvol (left) and Cycles at its largest count (right), one row per line of the table]"
+                  f"({rows['image']})", ""]
     lines += [END, ""]
     return lines
 
