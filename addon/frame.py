@@ -120,11 +120,12 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
     if not sources and not meshes:
         raise scene_volumes.SceneError("nothing to render: the scene has no visible Volume object or imported "
                                        "tetrahedral mesh")
-    lights = ()
-    if settings.light_mode == "SUN":
-        lights = tuple(tetvol.DirectionalLight(tuple(d), color, strength)
-                       for d, color, strength in scene_volumes.sun_lights(depsgraph))
-    shading = tetvol.Shading(settings.ambient, settings.diffuse, settings.specular, settings.shininess, lights)
+    scene_lights = tuple(scene_volumes.scene_lights(depsgraph))   # read once: isosurfaces and volumes use them
+    suns = ()
+    if settings.light_mode == "SUN":   # isosurfaces are shaded by the Sun lights alone
+        suns = tuple(tetvol.DirectionalLight(light[1], light[2], light[3]) for light in scene_lights
+                     if light[0] == "SUN")
+    shading = tetvol.Shading(settings.ambient, settings.diffuse, settings.specular, settings.shininess, suns)
     notes = []
     backend = settings.backend.lower()
     if backend == "cuda":
@@ -146,19 +147,18 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
             notes.append(note)
     lighting = None
     if settings.volume_light != "LIT":
-        count = len(scene_volumes.scene_lights(depsgraph))
+        count = len(scene_lights)
         if count:
             notes.append(f"{count} light{'s' if count > 1 else ''} of the scene do{'es' if count == 1 else ''} not "
                          "light the volumes (Volume Light is Own Glow; Scene Lights lights them)")
     else:
-        lights = tuple(scene_volumes.scene_lights(depsgraph))
         ambient = world_background(scene.world)[0]   # the world lights the volumes, shown behind them or not
-        if any(light[0] == "AREA" and light[-1] in ("DISK", "ELLIPSE") for light in lights):
+        if any(light[0] == "AREA" and light[-1] in ("DISK", "ELLIPSE") for light in scene_lights):
             notes.append("disk and ellipse area lights light the volumes as the rectangles they fit in")
-        if not lights and max(ambient) <= 0:
+        if not scene_lights and max(ambient) <= 0:
             notes.append("Volume Light is Scene Lights, but the scene has no visible light and a black world: "
                          "the volumes are black")
-        lighting = (lights, tuple(settings.scatter_color), float(settings.anisotropy), tuple(ambient))
+        lighting = (scene_lights, tuple(settings.scatter_color), float(settings.anisotropy), tuple(ambient))
     return FrameInputs(
         scene_name=scene.name, camera_arguments=camera_arguments, width=width, height=height, sources=sources,
         meshes=meshes, unit_tf=tf_nodes.unit_transfer_function(settings), range_mode=settings.range_mode,

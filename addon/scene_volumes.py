@@ -262,18 +262,6 @@ def unrendered_objects(depsgraph) -> list:
     return names
 
 
-def sun_lights(depsgraph) -> list:
-    """(direction of travel, colour, strength) of the visible Sun lights."""
-    suns = []
-    for instance in depsgraph.object_instances:
-        obj = instance.object
-        if obj.type == "LIGHT" and obj.data.type == "SUN" and renders(instance, seen_by_camera=False):
-            m = np.array(instance.matrix_world)
-            direction = -m[:3, 2]
-            suns.append((direction, tuple(obj.data.color), float(obj.data.energy)))
-    return suns
-
-
 def scene_lights(depsgraph) -> list:
     """The visible lights as plain data, for lit volumes (frame.volume_lights makes tetvol lights of
     them): ("SUN", direction of travel, colour, strength), ("POINT", position, colour, power),

@@ -401,18 +401,18 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         bool gradients = false;
         const PreparedField* field = nullptr;
     } last;
+    // A volume's emission field: given with it (a light cache), else its mesh's.
+    auto emission_field_of = [&](const SceneVolume& w, double* seconds) -> const PreparedField& {
+        if (w.emission.values) {
+            *seconds = 0.0;
+            return *w.emission.values;
+        }
+        return w.mesh->field(w.emission.field, threads, false, seconds);
+    };
     for (int32_t i = 0; i < n; ++i) {
         if (planning_cancelled(static_cast<size_t>(i))) return cancelled_frame();
         const SceneVolume& v = *media[i].volume;
         PreparedMesh& mesh = *v.mesh;
-        // The emission's field: given with the volume (a light cache), else the mesh's.
-        auto emission_field_of = [&](const SceneVolume& w, double* seconds) -> const PreparedField& {
-            if (w.emission.values) {
-                *seconds = 0.0;
-                return *w.emission.values;
-            }
-            return w.mesh->field(w.emission.field, threads, false, seconds);
-        };
         // Gradients only for what reads them: isosurfaces with smooth normals.
         const bool gradients = media[i].isosurfaces.size() > 0 && settings.normals == NormalMode::Smooth;
         double built = 0.0;
