@@ -48,12 +48,14 @@ add_library(tetvol_core STATIC
   src/mesh/point_location.cpp
   src/mesh/tet_mesh.cpp
   src/accel/bvh_build.cpp
+  src/render/depth_profiles.cpp
   src/render/frame.cpp
   src/render/mesh_pipelines.cpp
   src/render/prepared_mesh.cpp
   src/render/packet_tracer.cpp
   src/render/psi_table.cpp
   src/render/renderer.cpp
+  src/render/shadow_map.cpp
   src/scene/scene.cpp
 )
 target_include_directories(tetvol_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)

@@ -85,11 +85,15 @@ def test_henyey_greenstein_integrates_to_one_with_mean_cosine_g():
 
 
 @pytest.mark.parametrize("g", [0.0, 0.6])
-def test_slab_lit_by_a_sun_and_the_world_is_its_closed_form(g):
+@pytest.mark.parametrize("shadow_maps", [False, True])
+def test_slab_lit_by_a_sun_and_the_world_is_its_closed_form(g, shadow_maps):
     """A cube of extinction sigma, lit from above by a sun of irradiance E and by a world of radiance
     A, seen from the side (orthographic, along +y): at height z the eye receives
     (a E T(z) p + a A)(1 - exp(-sigma)), T(z) = exp(-sigma (1 - z)), p the phase function at 90 degrees.
-    The cache is linear between points, so the error falls as the mesh's spacing squared."""
+    The cache is linear between points, so with one ray per point the error falls as the mesh's
+    spacing squared; a shadow map's depth cell at the face the light enters through holds the kink of
+    T (1 above the face), which its linear interpolation rounds off: there the error falls as the
+    spacing."""
     sigma, strength, albedo, world = 1.5, 3.0, np.array([0.9, 0.6, 0.3]), np.array([0.05, 0.1, 0.2])
     sun = tetvol.SunLight((0.0, 0.0, -1.0), strength=strength, color=(1.0, 1.0, 1.0))
     camera = tetvol.Camera("orthographic", (0.5, -2.0, 0.5), (0.5, 0.5, 0.5), (0, 0, 1), height=1.2)
@@ -99,7 +103,7 @@ def test_slab_lit_by_a_sun_and_the_world_is_its_closed_form(g):
         mesh = box_mesh(n)
         tf = constant_tf(sigma)
         lit = tetvol.single_scattering(mesh, tf, [sun], eye=(0.5, -1e6, 0.5), albedo=albedo, anisotropy=g,
-                                       ambient=world)
+                                       ambient=world, shadow_maps=shadow_maps)
         image = tetvol.render(mesh, camera, 48, 48, tf=lit.tf, emission=lit.emission, mode="exact",
                               early_termination=None).rgba
         rows = np.arange(48)
@@ -111,7 +115,7 @@ def test_slab_lit_by_a_sun_and_the_world_is_its_closed_form(g):
             1.0 - math.exp(-sigma))
         got = image[np.ix_(keep_z, keep_x)][..., :3]
         errors.append(float(np.abs(got - expected).max() / expected.max()))
-    assert errors[1] < 4e-3 and errors[1] < 0.4 * errors[0], errors
+    assert errors[1] < 4e-3 and errors[1] < (0.5 if shadow_maps else 0.4) * errors[0], errors
 
 
 def test_point_spot_and_area_lights_fall_off_as_they_should():
@@ -148,7 +152,8 @@ def test_lit_medium_hue_is_the_lights_colour_times_the_albedo():
     lit = tetvol.single_scattering(mesh, constant_tf(1.0), [sun], albedo=(0.5, 1.0, 1.0))
     rgb = np.array([0.5, 0.5, 0.25])
     assert np.allclose(lit.color, rgb / (rgb @ lighting.LUMINANCE))
-    assert lit.rays == mesh.num_points
+    # One ray per point and light without a shadow map.
+    assert tetvol.single_scattering(mesh, constant_tf(1.0), [sun], shadow_maps=False).rays == mesh.num_points
     dark = tetvol.single_scattering(mesh, constant_tf(1.0), [], ambient=(0.1, 0.1, 0.1))
     assert dark.emission is None and np.allclose(dark.tf.points[:, 1:4], 0.08)
 

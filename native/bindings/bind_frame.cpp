@@ -6,11 +6,13 @@
 #include <pybind11/functional.h>
 #include <pybind11/stl.h>
 
+#include <cmath>
 #include <memory>
 #include <string>
 #include <vector>
 
 #include "../src/render/frame.h"
+#include "../src/render/shadow_map.h"
 #include "convert.h"
 
 namespace tetvol::bindings {
@@ -63,6 +65,71 @@ py::tuple render_binding(const Scene& scene, const py::dict& camera, int32_t wid
         result = render_frame(scene, cam, settings, *buffers, poll_fn);
     }
     return py::make_tuple(rgba, depth, stats_dict(result));
+}
+
+// The optical depth along each of the rays (n x 6: origin, vector to the end) at `samples` evenly
+// spaced points of it: (profiles (n x samples, float32), stats); poll(fraction) as render's, without
+// the image.
+py::tuple depth_profiles_binding(const Scene& scene, DoubleArray rays, int32_t samples, const FrameSettings& settings,
+                                 py::object poll) {
+    require_shape(rays, "rays", {-1, 6});
+    const py::ssize_t n = rays.shape(0);
+    if (n < 1 || n > (py::ssize_t(1) << 31) - 1) fail(ErrorKind::InvalidArgument, "depth profiles: 1 to 2^31 - 1 rays, got ", n);
+    if (samples < 2 || samples > (1 << 20))
+        fail(ErrorKind::InvalidArgument, "depth profiles need 2 to 2^20 samples per ray, got ", samples);
+    CameraView cam;
+    cam.projection = Projection::Rays;
+    cam.width = static_cast<int32_t>(n);
+    cam.height = 1;
+    cam.rays = rays.data();
+    py::array_t<float> profiles({n, static_cast<py::ssize_t>(samples)});
+    float* out = profiles.mutable_data();
+    const FramePoll poll_fn = [&](double fraction, const std::vector<TileRect>&) {
+        py::gil_scoped_acquire acquire;
+        if (PyErr_CheckSignals() != 0) throw py::error_already_set();
+        return poll.is_none() ? false : py::cast<bool>(poll(fraction));
+    };
+    FrameResult result;
+    {
+        py::gil_scoped_release release;
+        result = render_depth_profiles(scene, cam, settings, samples, out, poll_fn);
+    }
+    return py::make_tuple(profiles, stats_dict(result));
+}
+
+// A shadow map's transmittance and bend at world points (render/shadow_map.h): depth (n0, n1, n2)
+// float32, the map's frame (origin, axes as rows, lo, step, point), points (n, 3).
+py::tuple sample_shadow_map_binding(FloatArray depth, DoubleArray origin, DoubleArray axes, DoubleArray lo,
+                                    DoubleArray step, bool point, DoubleArray points, int threads) {
+    require_shape(depth, "shadow map", {-1, -1, -1});
+    require_shape(origin, "shadow map origin", {3});
+    require_shape(axes, "shadow map axes", {3, 3});
+    require_shape(lo, "shadow map lo", {3});
+    require_shape(step, "shadow map step", {3});
+    require_shape(points, "points", {-1, 3});
+    ShadowMapView map;
+    map.depth = depth.data();
+    for (int a = 0; a < 3; ++a) {
+        if (depth.shape(a) < 2 || depth.shape(a) > (1 << 30))
+            fail(ErrorKind::InvalidArgument, "shadow map: 2 to 2^30 samples along each axis, got ", depth.shape(a));
+        map.n[a] = static_cast<int32_t>(depth.shape(a));
+        if (!(step.data()[a] > 0.0) || !std::isfinite(step.data()[a]) || !std::isfinite(lo.data()[a]))
+            fail(ErrorKind::InvalidArgument, "shadow map: steps must be finite and > 0, and lo finite");
+        map.axes[a] = Vec3d{axes.data()[3 * a], axes.data()[3 * a + 1], axes.data()[3 * a + 2]};
+    }
+    map.origin = Vec3d{origin.data()[0], origin.data()[1], origin.data()[2]};
+    map.lo = Vec3d{lo.data()[0], lo.data()[1], lo.data()[2]};
+    map.step = Vec3d{step.data()[0], step.data()[1], step.data()[2]};
+    map.point = point;
+    const py::ssize_t n = points.shape(0);
+    py::array_t<float> transmittance(n), bend(n);
+    float* t = transmittance.mutable_data();
+    float* b = bend.mutable_data();
+    {
+        py::gil_scoped_release release;
+        sample_shadow_map(map, points.data(), n, threads, t, b);
+    }
+    return py::make_tuple(transmittance, bend);
 }
 
 IntegrationMode mode_from(const std::string& mode) {
@@ -139,6 +206,10 @@ void bind_frame(py::module_& mod) {
 
     mod.def("render", &render_binding, py::arg("scene"), py::arg("camera"), py::arg("width"), py::arg("height"),
             py::arg("settings"), py::arg("poll") = py::none());
+    mod.def("depth_profiles", &depth_profiles_binding, py::arg("scene"), py::arg("rays"), py::arg("samples"),
+            py::arg("settings"), py::arg("poll") = py::none());
+    mod.def("sample_shadow_map", &sample_shadow_map_binding, py::arg("depth"), py::arg("origin"), py::arg("axes"),
+            py::arg("lo"), py::arg("step"), py::arg("point"), py::arg("points"), py::arg("threads") = 0);
     mod.def("default_max_steps", &default_max_steps, py::arg("num_tets"));
     mod.def("check_transfer_function", [](DoubleArray points) {
         require_shape(points, "transfer function points", {-1, 5});

@@ -10,8 +10,10 @@ per unit length,
 T_l the transmittance from the light to x through every volume of the scene that absorbs, p the
 Henyey–Greenstein phase function of anisotropy g (0: the same in every direction, > 0: forward, as
 smoke in backlight glows) and w_o the direction from x to the eye. J is computed at every point of
-the volume's mesh (the light cache: each T_l by the renderer's own watertight walk, from the light to
-the point, one ray per point and light), is linear in each tet like an emission field, and the
+the volume's mesh (the light cache: each T_l by the renderer's own watertight walk, read from a
+shadow map whose columns walk the scene once per light, or one ray from the light to each point
+where no map applies or the map bends too sharply there), is linear in each tet like an emission
+field, and the
 renderer integrates it exactly with the medium's extinction (:class:`tetvol.Emission` with values).
 The world adds an ambient term, albedo tau(x) times the world's average radiance, unshadowed, as the
 transfer function's colour.
@@ -272,19 +274,180 @@ def transmittance(scene, origins, ends, *, threads: int = 0, early_termination: 
     return np.clip(1.0 - alpha, 0.0, 1.0)
 
 
-def _ray_ends(mesh, matrix) -> np.ndarray:
-    """Where each point's light rays end (world space): a hundredth of the way from the point towards
-    the centre of a tet holding it, so that a point on the boundary gets the light just inside the
-    medium (the value its tets interpolate), not that of a ray grazing the boundary in a face's plane
-    (a sun along a grid axis)."""
+def _scene_corners(scene) -> np.ndarray:
+    """The world corners of every volume's bounding box, (8 n, 3)."""
+    corners = []
+    for v in scene.volumes:
+        report = v.mesh.report
+        lo, hi = np.array(report.bounds_min), np.array(report.bounds_max)
+        box = np.array([np.where([(k >> a) & 1 for a in range(3)], hi, lo) for k in range(8)])
+        m = np.asarray(v.transform)
+        corners.append(box @ m[:3, :3].T + m[:3, 3])
+    return np.concatenate(corners) if corners else np.zeros((0, 3))
+
+
+def _scene_spacing(scene, sample: int = 4096, volumes: int = 64) -> float:
+    """The length a shadow map of the scene resolves: the median edge of a sample of each volume's
+    tets in world units (the first ``volumes`` volumes: a scene of many instances repeats a few
+    meshes), the smallest over them."""
+    rng = np.random.default_rng(0)
+    spacing = math.inf
+    for v in scene.volumes[:volumes]:
+        tets = v.mesh.tets
+        if len(tets) == 0:
+            continue
+        pick = tets[rng.integers(0, len(tets), min(sample, len(tets)))]
+        points = v.mesh.points[pick] @ np.asarray(v.transform)[:3, :3].T
+        edges = np.concatenate([points[:, i] - points[:, j] for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))])
+        spacing = min(spacing, float(np.median(np.linalg.norm(edges, axis=1))))
+    return spacing
+
+
+def _basis(w: np.ndarray) -> tuple:
+    """Two unit vectors perpendicular to the unit w and to each other."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(w[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(w, helper)
+    u /= np.linalg.norm(u)
+    return u, np.cross(w, u)
+
+
+#: A shadow map's columns start a little off the spacing's multiples (the golden ratio's fraction of
+#: it): a sun along a grid axis would otherwise send columns along the faces of the grid's tets.
+_COLUMN_OFFSET = 0.381966
+
+#: The most samples (columns x depths) a shadow map holds: 128 MB of float32 optical depths. Past it
+#: the map's spacing grows to fit.
+MAX_SHADOW_MAP_SAMPLES = 32 * 1024 * 1024
+
+#: A point light whose view of the scene is wider than this (the tangent of the half angle from the
+#: map's axis to a box corner) keeps one ray per point: a map in one plane would be stretched too far.
+_WIDEST_MAP = 2.0
+
+
+@dataclass
+class ShadowMap:
+    """The optical depth from one light through a scene, on a grid of (column, column, depth) laid
+    across its beam: parallel columns for a sun, columns fanning out from a point light. Points read
+    it by trilinear interpolation (:meth:`transmittance`)."""
+    depth: np.ndarray          # (nu, nv, samples) float32 optical depths
+    origin: np.ndarray         # a sun: a point of the map's first plane; a point light: its position
+    axes: np.ndarray           # (3, 3): u, v, w (w: along the light's travel)
+    lo: np.ndarray             # the grid's first (u, v) coordinate, and its first depth
+    step: np.ndarray           # spacing of (u, v) and of the depths
+    point: bool                # columns from a point (u, v are then slopes: offsets per unit depth)
+    rays: int
+    steps: int
+    seconds: float
+
+    def transmittance(self, x: np.ndarray, threads: int = 0) -> tuple:
+        """(transmittance, bend) at world points x (n, 3): exp(-optical depth) trilinear in the grid
+        (across the columns around a point, those that pass through the medium at its depth), and
+        the largest second difference of the grid's transmittances along any axis at the corners of
+        the point's cell: where the interpolation may be off (a shadow's edge, detail finer than the
+        map). Off the grid: 1 and 0. The core's rule (render/shadow_map.h)."""
+        points = np.ascontiguousarray(x, dtype=np.float64)
+        return _core.sample_shadow_map(np.ascontiguousarray(self.depth, dtype=np.float32), self.origin,
+                                       np.ascontiguousarray(self.axes), self.lo, self.step, self.point, points,
+                                       threads)
+
+
+def shadow_map(scene, light_origin, travel, spacing: float | None = None, *, threads: int = 0,
+               early_termination: float | None = 0.999999, mode: str = "preint", progress=None,
+               cancel=None) -> ShadowMap | None:
+    """The shadow map of ``scene`` for a sun travelling along ``travel`` (``light_origin`` None) or
+    a point light at ``light_origin`` (``travel``: the map's axis, from the light towards the
+    scene). Its columns and depths are ``spacing`` apart (None: the scene's median tet edge; a
+    point light's columns are that far apart halfway through the scene's depth), more where the
+    map would exceed MAX_SHADOW_MAP_SAMPLES. None where a map does not apply: a point light inside
+    the scene's box or seeing it wider than the map covers. Each column is one ray of the renderer's
+    walk through every volume, recording the optical depth at each depth
+    (``_core.depth_profiles``); progress and cancel as :func:`transmittance` takes them."""
+    start = time.perf_counter()
+    corners = _scene_corners(scene)
+    if len(corners) == 0:
+        return None
+    h = _scene_spacing(scene) if spacing is None else float(spacing)
+    if not (h > 0 and math.isfinite(h)):
+        return None
+    w = np.asarray(travel, dtype=np.float64)
+    w = w / np.linalg.norm(w)
+    u, v = _basis(w)
+    axes = np.array([u, v, w])
+    point = light_origin is not None
+    if point:
+        origin = np.asarray(light_origin, dtype=np.float64)
+        local = (corners - origin) @ axes.T
+        z = local[:, 2]
+        if z.min() <= 1e-6 * (z.max() - z.min() + 1e-300):
+            return None                                   # the light is inside the box, or beside it
+        uv = local[:, :2] / z[:, None]
+        if np.abs(uv).max() > _WIDEST_MAP:
+            return None
+        z0, z1 = max(z.min() - h, 0.5 * z.min()), z.max() + h
+        z_mid = 0.5 * (z.min() + z.max())
+        du = h / z_mid                                    # h apart at the scene's middle
+    else:
+        local = corners @ axes.T
+        uv, z = local[:, :2], local[:, 2]
+        origin = np.zeros(3)
+        z0, z1 = z.min() - h, z.max() + h
+        du = h
+    uv_lo, uv_hi = uv.min(axis=0) - du * (1.0 + _COLUMN_OFFSET), uv.max(axis=0) + du
+    counts = np.ceil((uv_hi - uv_lo) / du).astype(np.int64) + 1
+    samples = int(math.ceil((z1 - z0) / h)) + 1
+    total = float(counts.prod()) * samples
+    if total > MAX_SHADOW_MAP_SAMPLES:                     # coarser, to fit
+        grow = (total / MAX_SHADOW_MAP_SAMPLES) ** (1.0 / 3.0) * 1.01
+        h *= grow
+        du *= grow
+        counts = np.ceil((uv_hi - uv_lo) / du).astype(np.int64) + 1
+        samples = max(2, int(math.ceil((z1 - z0) / h)) + 1)
+    iu, iv = np.meshgrid(np.arange(counts[0]), np.arange(counts[1]), indexing="ij")
+    cu = uv_lo[0] + du * iu.reshape(-1)
+    cv = uv_lo[1] + du * iv.reshape(-1)
+    if point:
+        direction = w + cu[:, None] * u + cv[:, None] * v      # per unit depth
+        starts = origin + z0 * direction
+        vectors = (z1 - z0) * direction
+    else:
+        starts = cu[:, None] * u + cv[:, None] * v + z0 * w
+        vectors = np.broadcast_to((z1 - z0) * w, starts.shape)
+    rays = np.ascontiguousarray(np.hstack([starts, vectors]))
+    settings = _core.FrameSettings()
+    settings.mode = mode
+    settings.threads = threads
+    settings.early_termination = early_termination
+
+    def poll(fraction):
+        if progress is not None:
+            progress(fraction)
+        return bool(cancel()) if cancel is not None else False
+
+    depth, stats = _core.depth_profiles(scene._native, rays, samples, settings, poll)
+    if stats["cancelled"]:
+        raise CancelledError("light cache cancelled")
+    step = np.array([du, du, (z1 - z0) / (samples - 1)])
+    return ShadowMap(np.asarray(depth).reshape(counts[0], counts[1], samples), origin, axes,
+                     np.array([uv_lo[0], uv_lo[1], z0]), step, point, len(rays), int(stats["tet_steps"]),
+                     time.perf_counter() - start)
+
+
+def _ray_ends(mesh, matrix, which: np.ndarray) -> np.ndarray:
+    """Where the light rays of the points ``which`` (indices) end (world space): a hundredth of the
+    way from each point towards the centre of a tet holding it, so that a point on the boundary gets
+    the light just inside the medium (the value its tets interpolate), not that of a ray grazing the
+    boundary in a face's plane (a sun along a grid axis)."""
     tets = mesh.tets
-    owner = np.full(mesh.num_points, -1, dtype=np.int64)   # one tet per point (a point no tet uses: -1)
-    for corner in range(4):
-        owner[tets[:, corner]] = np.arange(len(tets))
-    used = owner >= 0
-    inside = mesh.points.copy()
-    inside[used] += 0.01 * (mesh.points[tets[owner[used]]].mean(axis=1) - mesh.points[used])
-    return inside @ matrix[:3, :3].T + matrix[:3, 3]
+    wanted = np.zeros(mesh.num_points, dtype=bool)
+    wanted[which] = True
+    corners = np.flatnonzero(wanted[tets.reshape(-1)])       # the wanted points' places in the tets
+    owner = np.full(mesh.num_points, -1, dtype=np.int64)     # one tet per point (a point no tet uses: -1)
+    owner[tets.reshape(-1)[corners]] = corners // 4
+    points = mesh.points[which]
+    tet = owner[which]
+    used = tet >= 0
+    points[used] += 0.01 * (mesh.points[tets[tet[used]]].mean(axis=1) - points[used])
+    return points @ matrix[:3, :3].T + matrix[:3, 3]
 
 
 def _shadows_key(shadows) -> tuple | None:
@@ -316,7 +479,8 @@ class LitMedium:
 
 def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | None = None, transform=None,
                       albedo=(0.8, 0.8, 0.8), anisotropy: float = 0.0, ambient=(0.0, 0.0, 0.0), shadows=None,
-                      threads: int = 0, cache: LitMedium | None = None, progress=None, cancel=None) -> LitMedium:
+                      threads: int = 0, cache: LitMedium | None = None, shadow_maps: bool = True,
+                      shadow_tolerance: float = 0.3, progress=None, cancel=None) -> LitMedium:
     """The light cache of one volume: ``mesh`` showing ``field`` with the extinction of ``tf``, placed
     by ``transform``, lit by ``lights`` (:class:`SunLight`, :class:`PointLight`, :class:`SpotLight`,
     :class:`AreaLight`) and the world's average radiance ``ambient``, seen from ``eye`` (for the phase
@@ -325,8 +489,14 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     ``shadows``: the scene whose volumes cast shadows (None: the volume alone). ``cache``: an earlier
     result for the same mesh, field, tf, lights, transform and shadows (a scene of the same volumes), whose
     transmittances are reused (a camera move, a new albedo, anisotropy or ambient cast no rays; anything
-    else casts them anew). ``progress(fraction)`` and ``cancel() -> bool``, as :func:`transmittance`
-    takes them, over all the lights. See the module's description for the model."""
+    else casts them anew). ``shadow_maps``: each light's transmittances read from a shadow map
+    (:func:`shadow_map`: one ray per column of a grid across the light's beam, the scene's median
+    tet edge apart) where one applies (a sun; a point, spot or area light outside the scene's box),
+    and a ray of its own for each point where the map's transmittances bend by more than
+    ``shadow_tolerance`` (the largest second difference at its cell's corners; 0: every point its
+    own ray, inf: none); else one ray per point and light (False: always). ``progress(fraction)`` and ``cancel() ->
+    bool``, as :func:`transmittance` takes them, over all the lights. See the module's description
+    for the model."""
     from .mesh import TetMesh
     from .scene import Scene
     from .emission import Emission
@@ -351,7 +521,14 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     eye = _vector(eye, "eye")
     field = mesh.resolve_field(field)
     matrix = np.eye(4) if transform is None else np.asarray(transform, dtype=np.float64)
-    key = (id(mesh._native), field, tf.points.tobytes(), lights, matrix.tobytes(), _shadows_key(shadows))
+    try:
+        tolerance = float(shadow_tolerance)
+    except (TypeError, ValueError):
+        tolerance = math.nan
+    if not tolerance >= 0:    # inf is allowed: no point takes its own ray
+        raise InvalidArgumentError(f"shadow_tolerance must be a number >= 0, got {shadow_tolerance!r}")
+    key = (id(mesh._native), field, tf.points.tobytes(), lights, matrix.tobytes(), _shadows_key(shadows),
+           bool(shadow_maps), tolerance)
     if shadows is None:
         shadows = Scene()
         shadows.add(mesh, field=field, tf=tf, transform=matrix)
@@ -366,7 +543,8 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
         lit, where = cache._ends
     else:
         lit = extinction > 0          # points of no extinction scatter nothing: no rays for them
-        where = _ray_ends(mesh, matrix)[lit]
+        where = mesh.points[lit] @ matrix[:3, :3].T + matrix[:3, 3]
+    lit_index = np.flatnonzero(lit)
     toward_eye = eye - where
     toward_eye /= np.maximum(np.linalg.norm(toward_eye, axis=1), 1e-30)[:, None]
     scattered = np.zeros((len(where), 3))
@@ -378,26 +556,48 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
         if cancel is not None and cancel():   # (a light's rays poll it too, while they are traced)
             raise CancelledError("light cache cancelled")
         part = (lambda f, i=index: progress((i + f) / count)) if progress is not None else None
-        reaching = irradiance.max(axis=1) > 0
+        # (a sun's irradiance is one value broadcast over the points)
+        reaching = (np.full(len(where), irradiance[0].max() > 0) if irradiance.strides[0] == 0 and len(where)
+                    else irradiance.max(axis=1) > 0)
         if reuse is not None:
             t = reuse[index]
         else:
             t = np.ones(len(where), dtype=np.float32)
             if reaching.any():
-                if origin is None:    # a sun: from beyond the scene, back along its direction of travel
-                    reach = np.linalg.norm(where - centre, axis=1) + radius + 1e-3 * max(radius, 1e-30)
-                    origin = where - travel * reach[:, None]
-                t[reaching] = transmittance(shadows, origin[reaching], where[reaching], threads=threads,
-                                            progress=part, cancel=cancel)
-                rays += int(reaching.sum())
+                light_map = None
+                if shadow_maps and len(shadows):
+                    position = None if origin is None else origin[0]
+                    axis = travel[0] if origin is None else centre - position
+                    if np.linalg.norm(axis) > 0:
+                        light_map = shadow_map(shadows, position, axis, threads=threads, progress=part,
+                                               cancel=cancel)
+                if light_map is not None:
+                    t[reaching], bend = light_map.transmittance(where[reaching], threads)
+                    rays += light_map.rays
+                    # Where the map bends more than the tolerance around a point (a shadow's edge, the medium's
+                    # side seen by columns that miss it, detail finer than the map), the point takes its own ray.
+                    own = np.flatnonzero(reaching)[bend > tolerance]
+                else:
+                    own = np.flatnonzero(reaching)
+                if len(own):
+                    ends = _ray_ends(mesh, matrix, lit_index[own])
+                    if origin is None:    # a sun: from beyond the scene, back along its direction of travel
+                        reach = np.linalg.norm(ends - centre, axis=1) + radius + 1e-3 * max(radius, 1e-30)
+                        starts = ends - travel[own] * reach[:, None]
+                    else:
+                        starts = origin[own]
+                    t[own] = transmittance(shadows, starts, ends, threads=threads,
+                                           progress=part if light_map is None else None, cancel=cancel)
+                    rays += len(own)
         kept.append(t)
         if reaching.any():
             phase = henyey_greenstein(np.einsum("ij,ij->i", travel, toward_eye), g)
             scattered += irradiance * (t * phase)[:, None]
-    emitted = np.zeros((mesh.num_points, 3))
-    emitted[lit] = colour * extinction[lit, None] * scattered
-    luminance = emitted @ LUMINANCE
-    total = emitted.sum(axis=0)
+    # What each point sends per unit length, albedo x tau x scattered: its luminance, and the sum's colour.
+    luminance = np.zeros(mesh.num_points)
+    tau = extinction[lit]
+    luminance[lit] = tau * (scattered @ (colour * LUMINANCE))
+    total = colour * (tau @ scattered)
     hue = total / max(float(total @ LUMINANCE), 1e-300) if total.max() > 0 else np.zeros(3)
     tf_points = tf.points.copy()
     tf_points[:, 1:4] = colour * world                     # the world's light, scattered: albedo x ambient

@@ -8,6 +8,8 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
+#include <condition_variable>
 #include <cstdint>
 #include <exception>
 #include <memory>
@@ -165,6 +167,89 @@ void parallel_sort(T* data, int64_t n, int threads, Less less) {
     }
     if (from != data)
         parallel_for(n, threads, 1 << 16, [&](int64_t i0, int64_t i1) { std::copy(from + i0, from + i1, data + i0); });
+}
+
+// parallel_for whose caller watches: body(thread, begin, end) runs on `threads` workers (thread in
+// [0, threads), for per-thread scratch) while the calling thread only waits, calling poll(fraction of
+// the items done) about every 20 ms and once at the end; poll returning true stops the handing out of
+// chunks (those under way finish). Returns whether every chunk ran. A worker's exception, or poll's,
+// stops the rest and is rethrown here once every worker has stopped.
+template <typename Body, typename Poll>
+bool parallel_for_polled(int64_t n, int threads, int64_t grain, Body&& body, Poll&& poll) {
+    threads = resolve_thread_count(threads);
+    grain = std::max<int64_t>(grain, 1);
+    const int64_t chunks = n > 0 ? (n + grain - 1) / grain : 0;
+    threads = static_cast<int>(std::max<int64_t>(1, std::min<int64_t>(threads, chunks)));
+    std::atomic<int64_t> next{0};
+    std::atomic<bool> stop{false};
+    std::mutex mutex;
+    std::condition_variable wake;
+    int64_t done = 0;
+    int running = 0;
+    std::exception_ptr failure;
+    auto worker = [&](int index) {
+        try {
+            for (;;) {
+                if (stop.load(std::memory_order_relaxed)) break;
+                const int64_t c = next.fetch_add(1, std::memory_order_relaxed);
+                if (c >= chunks) break;
+                const int64_t begin = c * grain;
+                body(index, begin, std::min(n, begin + grain));
+                std::lock_guard<std::mutex> lock(mutex);
+                ++done;
+            }
+        } catch (...) {
+            std::lock_guard<std::mutex> lock(mutex);
+            if (!failure) failure = std::current_exception();
+            stop = true;
+        }
+        std::lock_guard<std::mutex> lock(mutex);
+        --running;
+        wake.notify_all();
+    };
+    std::vector<std::thread> pool;
+    pool.reserve(static_cast<size_t>(threads));
+    for (int i = 0; i < threads; ++i) {
+        {
+            std::lock_guard<std::mutex> lock(mutex);
+            ++running;
+        }
+        try {
+            pool.emplace_back(worker, i);
+        } catch (...) {
+            std::lock_guard<std::mutex> lock(mutex);
+            --running;  // this one could not start; those running share the work
+            break;
+        }
+    }
+    if (pool.empty()) {  // not even one thread: the caller works, and polls once at the end
+        running = 1;
+        worker(0);
+    }
+    std::exception_ptr poll_failure;
+    for (;;) {
+        bool all_stopped;
+        double fraction;
+        {
+            std::unique_lock<std::mutex> lock(mutex);
+            wake.wait_for(lock, std::chrono::milliseconds(20), [&] { return running == 0; });
+            all_stopped = running == 0;
+            fraction = chunks > 0 ? static_cast<double>(done) / static_cast<double>(chunks) : 1.0;
+        }
+        if (!poll_failure) {
+            try {
+                if (poll(fraction)) stop = true;
+            } catch (...) {
+                poll_failure = std::current_exception();
+                stop = true;
+            }
+        }
+        if (all_stopped) break;
+    }
+    for (auto& thread : pool) thread.join();
+    if (failure) std::rethrow_exception(failure);
+    if (poll_failure) std::rethrow_exception(poll_failure);
+    return done == chunks;
 }
 
 }  // namespace tetvol

@@ -738,6 +738,11 @@ struct RayHint {
 // keeps several in flight and steps them in turn, so the long dependency chain
 // of one ray's step (loads, projection, exact tests, next tet) overlaps with
 // the others' instead of idling the core.
+// RayTracer::step's observer when nobody looks.
+struct IgnoreSegment {
+    TETVOL_HD TETVOL_INLINE void operator()(float, float) const {}
+};
+
 template <IntegrationMode Mode>
 struct RayTracer {
     const MeshView* mesh = nullptr;
@@ -818,7 +823,13 @@ struct RayTracer {
     }
 
     // One tet; returns whether the ray goes on.
-    TETVOL_HD TETVOL_INLINE bool step() {
+    TETVOL_HD TETVOL_INLINE bool step() { return step(IgnoreSegment{}); }
+
+    // One tet, telling `seen(t_in, t_out)` (shifted depths) once the segment is integrated: the
+    // optical depth along a ray, recorded at every tet exit, is what a shadow map holds
+    // (render/depth_profiles.h).
+    template <class Seen>
+    TETVOL_HD TETVOL_INLINE bool step(Seen&& seen) {
         if (steps >= static_cast<uint32_t>(params->max_steps)) {
             capped = true;
             return active = false;
@@ -829,6 +840,7 @@ struct RayTracer {
         degenerate += x.degenerate ? 1u : 0u;
         ++steps;
         integ.segment(walk, x);
+        seen(walk.t_in, x.t_out);
         if (integ.done || x.t_out >= integ.t_far) return active = false;
         return advance(x, next);
     }

@@ -20,6 +20,7 @@
 #include "../common/errors.h"
 #include "../common/parallel.h"
 #include "../cuda/cuda_backend.h"
+#include "depth_profiles.h"
 #include "psi_table.h"
 
 namespace tetvol {
@@ -277,86 +278,21 @@ Backend choose_backend(Backend requested) {
     return status.available ? Backend::Cuda : Backend::Cpu;
 }
 
-}  // namespace
-
-int32_t default_max_steps(int64_t num_tets) {
-    return static_cast<int32_t>(10000 + 8 * std::sqrt(static_cast<double>(std::max<int64_t>(num_tets, 1))));
-}
-
-void FrameBuffers::Free::operator()(float* p) const noexcept { std::free(p); }
-
-FrameBuffers::FrameBuffers(int32_t width, int32_t height) : m_width(width), m_height(height) {
-    if (width < 1 || height < 1 || width > 65536 || height > 65536)
-        fail(ErrorKind::InvalidArgument, "image size must be between 1 and 65536 pixels per side, got ", width,
-             " x ", height);
-    const double pixels = static_cast<double>(width) * height;
-    const double bytes = pixels * 5 * sizeof(float);
-    const double available = available_memory();
-    if (available > 0 && bytes > 0.8 * available) {
-        std::ostringstream need;
-        need.precision(3);
-        need << bytes / (1 << 30) << " GiB";
-        std::ostringstream have;
-        have.precision(3);
-        have << available / (1 << 30) << " GiB";
-        fail(ErrorKind::InvalidArgument, "a ", width, " x ", height, " frame needs ", need.str(),
-             " of memory and this machine has ", have.str(), " available");
-    }
-    auto allocate = [](size_t count) {
-        const size_t size = (count * sizeof(float) + 63) / 64 * 64;
-        void* p = std::aligned_alloc(64, size);
-        if (!p) fail(ErrorKind::InvalidArgument, "could not allocate ", size, " bytes for the frame");
-        return static_cast<float*>(p);
-    };
-    const size_t n = static_cast<size_t>(width) * static_cast<size_t>(height);
-    m_rgba.reset(allocate(4 * n));
-    m_depth.reset(allocate(n));
-    std::fill(m_rgba.get(), m_rgba.get() + 4 * n, 0.0f);
-    std::fill(m_depth.get(), m_depth.get() + n, std::numeric_limits<float>::infinity());
-}
-
-FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const FrameSettings& settings,
-                         FrameBuffers& out, const FramePoll& poll) {
-    CameraView camera = camera_in;
-    camera.width = out.width();
-    camera.height = out.height();
-    check_settings(settings, camera);
-    FrameResult result;
-    result.backend = choose_backend(settings.backend);
-    bool any_emission = false, any_trilinear = false;
-    for (const SceneVolume& v : scene.volumes()) {
-        any_emission = any_emission || !v.emission.radiance.empty();
-        any_trilinear = any_trilinear || v.mesh->mesh().grid_cells().trilinear();
-    }
-    if (camera.projection == Projection::Rays && result.backend == Backend::Cuda) {
-        // Ray lists stay in host memory: the CPU traces them.
-        if (settings.backend == Backend::Cuda) fail(ErrorKind::Device, "backend 'cuda' does not trace ray lists; use 'cpu'");
-        result.backend = Backend::Cpu;
-    }
-    if ((any_emission || any_trilinear) && result.backend == Backend::Cuda) {
-        // The CUDA backend reads neither emission fields nor a grid's trilinear cells yet: automatic
-        // choice takes the CPU.
-        if (settings.backend == Backend::Cuda)
-            fail(ErrorKind::Device, "backend 'cuda' does not render ",
-                 any_emission ? "emission fields" : "grids by their trilinear interpolant", " yet; use backend 'cpu'");
-        result.backend = Backend::Cpu;
-    }
+// Everything a frame needs before its rays: the psi table (held in `psi`), the media coalesced and
+// those that cannot show left out, each one's field, tables (views into `tables`) and local frame,
+// the volumes holding the eye and their screen bounds; `media` ends as the kept ones, in
+// plan.volumes' order. Returns false when the poll cancelled the planning (result.stats.cancelled).
+bool plan_frame(const Scene& scene, const CameraView& camera, const FrameSettings& settings, const FramePoll& poll,
+                FrameResult& result, FramePlan& plan, PsiTable& psi, TableCache& tables, std::vector<Medium>& media) {
     const int threads = resolve_thread_count(settings.threads);
-    const auto setup_start = Clock::now();
-
-    FramePlan plan;
     plan.camera = camera;
     plan.film = settings.film;
     plan.mode = settings.mode;
     plan.threads = threads;
     plan.tile_size = settings.tile_size;
     plan.simd = settings.simd;
-    plan.rgba = out.rgba();
-    plan.depth = out.depth();
     plan.poll = poll;
 
-    // The psi table, held for the whole frame.
-    PsiTable psi;
     bool any_tf = false;
     for (const SceneVolume& v : scene.volumes()) any_tf = any_tf || !v.tf.empty();
     // One volume whose every tet renders a grid's trilinear cells (kernels/trilinear_segment.h) never
@@ -384,12 +320,10 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     };
     auto cancelled_frame = [&] {
         result.stats.cancelled = true;
-        return result;
+        return false;
     };
-    std::vector<Medium> media;
     if (!coalesce(scene, planning_cancelled, media)) return cancelled_frame();
     const int32_t n = static_cast<int32_t>(media.size());
-    TableCache tables;
     std::set<const PreparedMesh*> distinct;
     double bytes = 0.0;
     plan.volumes.reserve(static_cast<size_t>(n));
@@ -498,6 +432,81 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
     result.volumes = scene.size();
     result.bytes_per_tet = result.num_tets > 0 ? bytes / static_cast<double>(result.num_tets) : 0.0;
     plan.screen = screen_bounds(plan.volumes, camera);
+    return true;
+}
+
+}  // namespace
+
+int32_t default_max_steps(int64_t num_tets) {
+    return static_cast<int32_t>(10000 + 8 * std::sqrt(static_cast<double>(std::max<int64_t>(num_tets, 1))));
+}
+
+void FrameBuffers::Free::operator()(float* p) const noexcept { std::free(p); }
+
+FrameBuffers::FrameBuffers(int32_t width, int32_t height) : m_width(width), m_height(height) {
+    if (width < 1 || height < 1 || width > 65536 || height > 65536)
+        fail(ErrorKind::InvalidArgument, "image size must be between 1 and 65536 pixels per side, got ", width,
+             " x ", height);
+    const double pixels = static_cast<double>(width) * height;
+    const double bytes = pixels * 5 * sizeof(float);
+    const double available = available_memory();
+    if (available > 0 && bytes > 0.8 * available) {
+        std::ostringstream need;
+        need.precision(3);
+        need << bytes / (1 << 30) << " GiB";
+        std::ostringstream have;
+        have.precision(3);
+        have << available / (1 << 30) << " GiB";
+        fail(ErrorKind::InvalidArgument, "a ", width, " x ", height, " frame needs ", need.str(),
+             " of memory and this machine has ", have.str(), " available");
+    }
+    auto allocate = [](size_t count) {
+        const size_t size = (count * sizeof(float) + 63) / 64 * 64;
+        void* p = std::aligned_alloc(64, size);
+        if (!p) fail(ErrorKind::InvalidArgument, "could not allocate ", size, " bytes for the frame");
+        return static_cast<float*>(p);
+    };
+    const size_t n = static_cast<size_t>(width) * static_cast<size_t>(height);
+    m_rgba.reset(allocate(4 * n));
+    m_depth.reset(allocate(n));
+    std::fill(m_rgba.get(), m_rgba.get() + 4 * n, 0.0f);
+    std::fill(m_depth.get(), m_depth.get() + n, std::numeric_limits<float>::infinity());
+}
+
+FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const FrameSettings& settings,
+                         FrameBuffers& out, const FramePoll& poll) {
+    CameraView camera = camera_in;
+    camera.width = out.width();
+    camera.height = out.height();
+    check_settings(settings, camera);
+    FrameResult result;
+    result.backend = choose_backend(settings.backend);
+    bool any_emission = false, any_trilinear = false;
+    for (const SceneVolume& v : scene.volumes()) {
+        any_emission = any_emission || !v.emission.radiance.empty();
+        any_trilinear = any_trilinear || v.mesh->mesh().grid_cells().trilinear();
+    }
+    if (camera.projection == Projection::Rays && result.backend == Backend::Cuda) {
+        // Ray lists stay in host memory: the CPU traces them.
+        if (settings.backend == Backend::Cuda) fail(ErrorKind::Device, "backend 'cuda' does not trace ray lists; use 'cpu'");
+        result.backend = Backend::Cpu;
+    }
+    if ((any_emission || any_trilinear) && result.backend == Backend::Cuda) {
+        // The CUDA backend reads neither emission fields nor a grid's trilinear cells yet: automatic
+        // choice takes the CPU.
+        if (settings.backend == Backend::Cuda)
+            fail(ErrorKind::Device, "backend 'cuda' does not render ",
+                 any_emission ? "emission fields" : "grids by their trilinear interpolant", " yet; use backend 'cpu'");
+        result.backend = Backend::Cpu;
+    }
+    const auto setup_start = Clock::now();
+    FramePlan plan;
+    PsiTable psi;  // held for the whole frame
+    TableCache tables;
+    std::vector<Medium> media;
+    if (!plan_frame(scene, camera, settings, poll, result, plan, psi, tables, media)) return result;
+    plan.rgba = out.rgba();
+    plan.depth = out.depth();
     const double setup_seconds = seconds_since(setup_start);
 
     const bool eye_inside = result.stats.eye_inside;
@@ -521,6 +530,31 @@ FrameResult render_frame(const Scene& scene, const CameraView& camera_in, const 
         result.stats = render_cpu(plan);
     }
     result.stats.eye_inside = eye_inside;
+    result.stats.invisible_volumes = invisible;
+    result.stats.setup_seconds += setup_seconds - result.field_seconds;
+    return result;
+}
+
+FrameResult render_depth_profiles(const Scene& scene, const CameraView& rays, const FrameSettings& settings,
+                                  int32_t samples, float* out, const FramePoll& poll) {
+    if (rays.projection != Projection::Rays)
+        fail(ErrorKind::InvalidArgument, "depth profiles are traced along a ray list (projection 'rays')");
+    if (samples < 2 || samples > (1 << 20))
+        fail(ErrorKind::InvalidArgument, "depth profiles need 2 to 2^20 samples per ray, got ", samples);
+    check_settings(settings, rays);
+    if (settings.backend == Backend::Cuda)
+        fail(ErrorKind::Device, "backend 'cuda' does not trace ray lists; use 'cpu'");
+    FrameResult result;
+    result.backend = Backend::Cpu;
+    const auto setup_start = Clock::now();
+    FramePlan plan;
+    PsiTable psi;
+    TableCache tables;
+    std::vector<Medium> media;
+    if (!plan_frame(scene, rays, settings, poll, result, plan, psi, tables, media)) return result;
+    const double setup_seconds = seconds_since(setup_start);
+    const int64_t invisible = result.stats.invisible_volumes;
+    result.stats = trace_depth_profiles(plan, samples, out);
     result.stats.invisible_volumes = invisible;
     result.stats.setup_seconds += setup_seconds - result.field_seconds;
     return result;

@@ -84,4 +84,11 @@ private:
 FrameResult render_frame(const Scene& scene, const CameraView& camera, const FrameSettings& settings,
                          FrameBuffers& out, const FramePoll& poll);
 
+// The optical depth of `scene` along each ray of the ray list `rays` (projection Rays, width x height
+// rays) at `samples` evenly spaced points of its segment, into out[ray * samples + k]
+// (render/depth_profiles.h): the columns of a shadow map. The CPU traces them; the settings are a
+// frame's (mode, threads, early termination, step cap). Raises Error as render_frame does.
+FrameResult render_depth_profiles(const Scene& scene, const CameraView& rays, const FrameSettings& settings,
+                                  int32_t samples, float* out, const FramePoll& poll);
+
 }  // namespace tetvol

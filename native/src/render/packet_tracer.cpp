@@ -497,8 +497,39 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
     return out;
 }
 
-template <class L, IntegrationMode Mode, bool Emits>
-void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileSamples& rays, RayCounters& counters) {
+// Where a ray's walk goes: into the film (a frame), or into depth profiles (render/depth_profiles.h),
+// which are told every step.
+struct FilmSink {
+    static constexpr bool records = false;
+    const FramePlan& plan;
+    TileSamples& rays;
+    RayCounters& counters;
+    void begin(int32_t, double) {}
+    void seen(int32_t, double, double, float, double) {}
+    template <class Tracer>
+    void finish(int32_t position, int64_t pixel, const Tracer& tracer) {
+        finish_sample(plan, rays, position, pixel, tracer, tracer.integ.dir, counters);
+    }
+};
+
+struct ProfileSink {
+    static constexpr bool records = true;
+    DepthProfiles& profiles;
+    RayCounters& counters;
+    void begin(int32_t position, double far) { profiles.begin(position, far); }
+    void seen(int32_t position, double t_in, double t_out, float depth_out, double hit) {
+        profiles.seen(position, t_in, t_out, depth_out, hit);
+    }
+    template <class Tracer>
+    void finish(int32_t position, int64_t, const Tracer& tracer) {
+        profiles.finish(position);
+        tracer.count(counters);
+    }
+};
+
+template <class L, IntegrationMode Mode, bool Emits, class Sink>
+void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileSamples& rays, RayCounters& counters,
+                        Sink& sink) {
     constexpr int W = L::width;
     const CameraView& cam = plan.camera;
     const MeshView& view = volume.mesh;
@@ -507,15 +538,26 @@ void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileS
     // Idle lanes still run the step's loads: give them a valid tet.
     std::memset(static_cast<void*>(pk.walks), 0, sizeof(pk.walks));
     pk.active = typename L::F(0.0f) != typename L::F(0.0f);
-    auto write = [&](int k, int64_t pixel, const RayTracer<Mode>& tracer) {
-        finish_sample(plan, rays, pk.position[k], pixel, tracer, tracer.integ.dir, counters);
+    auto write = [&](int k, int64_t pixel, const RayTracer<Mode>& tracer) { sink.finish(pk.position[k], pixel, tracer); };
+    // One step of lane k's ray in its scalar tracer, told to the sink.
+    auto scalar_step = [&](int k) {
+        RayTracer<Mode>& tracer = pk.ray[k];
+        if constexpr (Sink::records) {
+            const double shift = tracer.integ.t_shift;
+            const int32_t position = pk.position[k];
+            return tracer.step([&](float t_in, float t_out) {
+                sink.seen(position, t_in + shift, t_out + shift, tracer.integ.acc.optical_depth, tracer.integ.depth);
+            });
+        } else {
+            return tracer.step();
+        }
     };
     // Runs lane k's ray in its scalar tracer until it is in stride (then it
     // joins the packet) or done. Tracers stay in place: a copy of one is a
     // few hundred bytes, once per ray and per hand-over.
     auto settle = [&](int k, int64_t pixel) {
         RayTracer<Mode>& tracer = pk.ray[k];
-        while (tracer.active && !tracer.in_stride() && tracer.step()) {
+        while (tracer.active && !tracer.in_stride() && scalar_step(k)) {
         }
         if (tracer.in_stride()) {
             pk.insert(k, pixel);
@@ -531,15 +573,28 @@ void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileS
             pk.ray[k].begin(view, params, cam.projection, volume.frame.ray(origin, dir), to_float(dir), cam.near_dist,
                             ray_far(cam, pixel), rays.hint);
             pk.position[k] = rays.position();
+            sink.begin(pk.position[k], ray_far(cam, pixel));
             carry_in(rays, pk.position[k], pk.ray[k]);
             if (settle(k, pixel)) return;
         }
     };
     for (int k = 0; k < W; ++k) fill(k);
     while (any(pk.active)) {
-        const int live = __builtin_popcount(bits(pk.active));
+        const int live_lanes = bits(pk.active);
+        const int live = __builtin_popcount(live_lanes);
         const StepOutcome<L> out = packet_step<L, Mode, Emits>(pk, view, params);
         counters.packet_steps += static_cast<uint64_t>(live - __builtin_popcount(bits(out.handover)));  // lanes that stepped
+        if constexpr (Sink::records) {
+            // The lanes that stepped (not handed over): from the state before the step to its exit.
+            const WalkStateT<L>& before = pk.walks[pk.current ^ 1];
+            const WalkStateT<L>& after = pk.walks[pk.current];
+            for (int stepped = live_lanes & ~bits(out.handover); stepped; stepped &= stepped - 1) {
+                const int k = __builtin_ctz(stepped);
+                const double shift = pk.ray[k].integ.t_shift;
+                sink.seen(pk.position[k], lane(before.t_in, k) + shift, lane(after.t_in, k) + shift,
+                          lane(pk.acc.optical_depth, k), INFINITY);
+            }
+        }
         int finished = bits(out.finished);
         while (finished) {
             const int k = __builtin_ctz(finished);
@@ -558,7 +613,7 @@ void render_volume_impl(const FramePlan& plan, const InstanceView& volume, TileS
             const bool reentering = (reenter >> k) & 1;
             // Event lanes were taken out during the step, re-entering ones are now.
             RayTracer<Mode>& tracer = reentering ? pk.extract(k) : pk.ray[k];
-            const bool go_on = reentering ? tracer.reenter(tracer.walk.t_in) : tracer.step();
+            const bool go_on = reentering ? tracer.reenter(tracer.walk.t_in) : scalar_step(k);
             if (!go_on) tracer.active = false;
             if (!settle(k, pixel)) fill(k);
         }
@@ -573,14 +628,28 @@ using PacketLanes = LanePair<Avx2>;
 
 bool packet_tracer_available() { return __builtin_cpu_supports("avx2"); }
 
-void render_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples, RayCounters& counters) {
+template <class Sink>
+void trace_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples, RayCounters& counters,
+                         Sink& sink) {
     if (plan.mode == IntegrationMode::Exact)
-        v.params.emission.n > 0 ? render_volume_impl<PacketLanes, IntegrationMode::Exact, true>(plan, v, samples, counters)
-                                : render_volume_impl<PacketLanes, IntegrationMode::Exact, false>(plan, v, samples, counters);
+        v.params.emission.n > 0
+            ? render_volume_impl<PacketLanes, IntegrationMode::Exact, true>(plan, v, samples, counters, sink)
+            : render_volume_impl<PacketLanes, IntegrationMode::Exact, false>(plan, v, samples, counters, sink);
     else if (v.params.emission.n > 0)
-        render_volume_impl<PacketLanes, IntegrationMode::PreIntegrated, true>(plan, v, samples, counters);
+        render_volume_impl<PacketLanes, IntegrationMode::PreIntegrated, true>(plan, v, samples, counters, sink);
     else
-        render_volume_impl<PacketLanes, IntegrationMode::PreIntegrated, false>(plan, v, samples, counters);
+        render_volume_impl<PacketLanes, IntegrationMode::PreIntegrated, false>(plan, v, samples, counters, sink);
+}
+
+void render_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples, RayCounters& counters) {
+    FilmSink sink{plan, samples, counters};
+    trace_volume_packet(plan, v, samples, counters, sink);
+}
+
+void profile_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples,
+                           DepthProfiles& profiles, RayCounters& counters) {
+    ProfileSink sink{profiles, counters};
+    trace_volume_packet(plan, v, samples, counters, sink);
 }
 
 }  // namespace tetvol
@@ -592,6 +661,8 @@ namespace tetvol {
 bool packet_tracer_available() { return false; }
 
 void render_volume_packet(const FramePlan&, const InstanceView&, TileSamples&, RayCounters&) {}
+
+void profile_volume_packet(const FramePlan&, const InstanceView&, TileSamples&, DepthProfiles&, RayCounters&) {}
 
 }  // namespace tetvol
 

@@ -9,6 +9,7 @@
 #pragma once
 
 #include "../kernels/render_ray.h"
+#include "depth_profiles.h"
 #include "renderer.h"
 
 namespace tetvol {
@@ -18,5 +19,10 @@ bool packet_tracer_available();
 
 // Traces `samples` through volume v.
 void render_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples, RayCounters& counters);
+
+// Traces `samples` through volume v, recording each ray's optical depth into `profiles` (its
+// position in `samples` its row) rather than a film.
+void profile_volume_packet(const FramePlan& plan, const InstanceView& v, TileSamples& samples,
+                           DepthProfiles& profiles, RayCounters& counters);
 
 }  // namespace tetvol

@@ -259,6 +259,21 @@ TileSamples::TileSamples(const FramePlan& p, const TileRect& t, const int32_t* i
     sy = tile.y * per_axis;
 }
 
+void add_counters(FrameStats& stats, const std::vector<RayCounters>& counters) {
+    for (const RayCounters& c : counters) {
+        stats.tet_steps += static_cast<int64_t>(c.steps);
+        stats.reentries += static_cast<int64_t>(c.reentries);
+        stats.step_cap_hits += static_cast<int64_t>(c.cap_hits);
+        stats.degenerate_steps += static_cast<int64_t>(c.degenerate);
+        stats.face_tests += static_cast<int64_t>(c.face_tests);
+        stats.nan_pixels += static_cast<int64_t>(c.nan_pixels);
+        stats.dropped_volumes += static_cast<int64_t>(c.dropped_volumes);
+        stats.packet_tet_steps += static_cast<int64_t>(c.packet_steps);
+        stats.max_steps_per_ray = std::max<int64_t>(stats.max_steps_per_ray, c.max_steps);
+    }
+    stats.simd = stats.packet_tet_steps > 0;  // what ran, not what could have
+}
+
 std::vector<TileRect> screen_bounds(const std::vector<InstanceView>& volumes, const CameraView& cam) {
     std::vector<TileRect> out;
     const TileRect whole{0, 0, cam.width, cam.height};
@@ -431,20 +446,7 @@ FrameStats render_cpu(FramePlan& plan) {
 
     stats.tiles_done = tiles_done;
     stats.cancelled = cancel.load() && tiles_done < tiles_total;
-    uint64_t packet_steps = 0;
-    for (const RayCounters& c : counters) {
-        stats.tet_steps += static_cast<int64_t>(c.steps);
-        stats.reentries += static_cast<int64_t>(c.reentries);
-        stats.step_cap_hits += static_cast<int64_t>(c.cap_hits);
-        stats.degenerate_steps += static_cast<int64_t>(c.degenerate);
-        stats.face_tests += static_cast<int64_t>(c.face_tests);
-        stats.nan_pixels += static_cast<int64_t>(c.nan_pixels);
-        stats.dropped_volumes += static_cast<int64_t>(c.dropped_volumes);
-        packet_steps += c.packet_steps;
-        stats.max_steps_per_ray = std::max<int64_t>(stats.max_steps_per_ray, c.max_steps);
-    }
-    stats.simd = packet_steps > 0;  // what ran, not what could have
-    stats.packet_tet_steps = static_cast<int64_t>(packet_steps);
+    add_counters(stats, counters);
     if (failure) std::rethrow_exception(failure);
     if (poll_failure) std::rethrow_exception(poll_failure);
     return stats;

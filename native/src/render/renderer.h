@@ -181,6 +181,9 @@ inline void finish_sample(const FramePlan& plan, const TileSamples& samples, int
 // when a box corner is behind the eye).
 std::vector<TileRect> screen_bounds(const std::vector<InstanceView>& volumes, const CameraView& camera);
 
+// Adds the threads' counters to the stats (steps, re-entries, ..., and whether packets ran).
+void add_counters(FrameStats& stats, const std::vector<RayCounters>& counters);
+
 // Renders the plan on the CPU.
 FrameStats render_cpu(FramePlan& plan);
 
