@@ -244,6 +244,7 @@ def build(inputs: FrameInputs, progress=None, cancel=None) -> PreparedFrame:
         "tf_points": len(tf) if tf is not None else 0,
         "warnings": list(inputs.warnings),
         "lit": inputs.lighting is not None,
+        "lights": len(inputs.lighting[0]) if inputs.lighting is not None else 0,
         "light_seconds": light_seconds,
         "light_rays": light_rays,
     }
@@ -278,7 +279,8 @@ def _lit(tetvol, entries, lighting, camera, threads, progress=None, cancel=None)
     """The volumes lit by the scene's lights (tetvol.single_scattering), each shadowed by every volume:
     (entries, seconds, shadow rays cast); ``progress`` runs from 0 to 1 again over the lighting, and a
     ``cancel`` raises tetvol's CancelledError. A volume with an emission grid keeps its own glow (fire
-    that lights its smoke is not modelled yet), a level set stays a surface."""
+    that lights its smoke is not modelled yet), and so does a volume of cell data (the light cache is per
+    point); a level set stays a surface."""
     lights, albedo, anisotropy, ambient = lighting
     lights = volume_lights(tetvol, lights)
     shadows = tetvol.Scene()
@@ -291,7 +293,7 @@ def _lit(tetvol, entries, lighting, camera, threads, progress=None, cancel=None)
         eye = eye - 1e7 * np.asarray(camera.forward, dtype=np.float64)
     start, rays, out, kept = time.perf_counter(), 0, [], {}
     for index, (mesh, field, tf, isosurfaces, transform, emission) in enumerate(entries):
-        if tf is None or emission is not None:
+        if tf is None or emission is not None or mesh.resolve_field(field) in mesh.cell_field_names:
             out.append((mesh, field, tf, isosurfaces, transform, emission))
             continue
         part = (lambda f, i=index: progress((i + f) / len(entries))) if progress is not None else None
@@ -389,7 +391,9 @@ def summary(stats: dict, render_stats: dict | None = None) -> str:
         text += f"{stats['voxels']:,} active voxels, "
     text += (f"{stats['tets']:,} tets, {stats['megabytes']:.1f} MB; read {stats['read_seconds']:.2f} s"
              + ("; conversion cached" if parts and not stats["converted"] else ""))
-    if stats.get("lit"):
+    if stats.get("lit") and not stats.get("lights", 1):
+        text += "; lit by the world alone (no lights)"
+    elif stats.get("lit"):
         text += (f"; lit: {stats['light_rays']:,} shadow rays in {stats['light_seconds']:.2f} s" if stats["light_rays"]
                  else f"; lit: shadows cached ({stats['light_seconds']:.2f} s)")
     if render_stats:

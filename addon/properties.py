@@ -41,7 +41,7 @@ class TETVOL_RenderSettings(bpy.types.PropertyGroup):
     extinction_scale: FloatProperty(name="Density", options={"HIDDEN", "SKIP_SAVE"}, min=0.0,
                                     get=lambda self: self.density, set=lambda self, value: setattr(self, "density", value),
                                     description="Old name of Density")
-    volume_light: EnumProperty(name="Volume Light", default="EMISSION", description="Where the volumes' light "
+    volume_light: EnumProperty(name="Volume Light", default="LIT", description="Where the volumes' light "
                                "comes from", items=(
         ("EMISSION", "Own Glow", "The volumes glow with the colour ramp's colour (emission and absorption); the "
                                  "scene's lights light isosurfaces only"),

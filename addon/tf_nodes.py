@@ -15,7 +15,7 @@ RAMP_NODE = "Colour"
 CURVE_NODE = "Opacity"
 
 
-DEFAULT_COLOURS = ((0.05, 0.1, 0.3), (1.0, 0.85, 0.6))   # the new ramp's two stops; the curve is the diagonal
+DEFAULT_COLOURS = ((0.5, 0.5, 0.5), (0.5, 0.5, 0.5))   # grey smoke: the new ramp's two stops; the curve is the diagonal
 
 
 def default_transfer_function(settings):

@@ -591,13 +591,36 @@ def test_versioning_renames_what_older_files_saved_and_nothing_else():
     # This version's own steps: a file of data version 1 has its Density under the old name.
     saved = {"data_version": 1, "extinction_scale": 2.5}
     versioning.upgrade("scene", saved)
-    assert saved == {"data_version": 1, "density": 2.5}
+    assert saved == {"data_version": 1, "density": 2.5, "volume_light": 0}   # (and step 3 below)
     versioning.stamp(old)
     assert versioning.stored_version(old) == versioning.VERSION
     with pytest.raises(ValueError, match="owner"):
         versioning.Step(4, "world", {"a": "b"})
     with pytest.raises(ValueError, match="no rename"):
         versioning.Step(4, "scene", {"a": "b"}, convert={"c": abs})
+
+
+def test_versioning_keeps_an_old_default_where_older_files_left_it_unset():
+    """Blender stores no value for a property never set: a scene saved before the default Volume Light
+    became Scene Lights (data version 3) opens with its own glow, as it was saved, unless it chose
+    one; a scene that stores nothing, or saved at version 3, takes the new default."""
+    from addon.logic import versioning
+    steps = [versioning.Step(3, "scene", kept={"look": 0}), versioning.Step(4, "scene", kept={"speed": 2.0})]
+    v2 = {"data_version": 2, "density": 3.0}
+    done = versioning.upgrade("scene", v2, steps, version=4)
+    assert v2 == {"data_version": 2, "density": 3.0, "look": 0, "speed": 2.0} and len(done) == 2
+    chosen = {"data_version": 2, "look": 1}
+    versioning.upgrade("scene", chosen, steps, version=4)
+    assert chosen == {"data_version": 2, "look": 1, "speed": 2.0}
+    v3 = {"data_version": 3, "density": 1.0}
+    versioning.upgrade("scene", v3, steps, version=4)
+    assert v3 == {"data_version": 3, "density": 1.0, "speed": 2.0}
+    for empty in ({}, {"data_version": 2}):
+        assert versioning.upgrade("scene", empty, steps, version=4) == [] and "look" not in empty
+    # This version's step: Own Glow (EMISSION, item 0) for scenes saved before version 3.
+    saved = {"data_version": 2, "density": 2.0}
+    versioning.upgrade("scene", saved)
+    assert saved["volume_light"] == 0
 
 
 def test_versioning_steps_name_properties_the_addon_has():
@@ -623,5 +646,7 @@ def test_versioning_steps_name_properties_the_addon_has():
         for old, new in step.renames.items():
             group = groups[step.owner]
             assert new in names[group] and new not in aliases[group], (step, new)
+        for name in step.kept:
+            assert name in names[groups[step.owner]], (step, name)
             assert old not in names[group] or old in aliases[group], (step, old)
     assert all(a.version <= b.version for a, b in zip(versioning.STEPS, versioning.STEPS[1:]))

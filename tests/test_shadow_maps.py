@@ -3,7 +3,6 @@
 along rays against the chord through random boxes under random affine maps, its sum over volumes and
 its end at an opaque isosurface; maps for suns and point lights against one ray per point on random
 smooth media; where a map does not apply; and cancellation."""
-import math
 
 import numpy as np
 import pytest
@@ -163,6 +162,9 @@ def test_a_shadow_map_can_be_cancelled_and_checks_its_rays():
         _core.depth_profiles(scene._native, np.zeros((2, 5)), 8, _core.FrameSettings())
     with pytest.raises(InvalidArgumentError, match="shadow_tolerance"):
         tetvol.single_scattering(mesh, constant_tf(1.0), [], shadow_tolerance=-1.0)
+    cells = tetvol.TetMesh(mesh.points, mesh.tets, cell_data={"c": np.ones(mesh.num_tets)})
+    with pytest.raises(InvalidArgumentError, match="cell field"):
+        tetvol.single_scattering(cells, constant_tf(1.0), [tetvol.SunLight((0, 0, -1))])
 
 
 @pytest.mark.parametrize("mode", ["preint", "exact"])

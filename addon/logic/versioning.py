@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Callable, MutableMapping
 
 # The data version this add-on writes. Raise it with each Step, to that Step's version.
-VERSION = 2
+VERSION = 3
 
 # Where each kind of settings lives in Blender (what the steps' `owner` names).
 OWNERS = ("scene", "volume", "object")
@@ -30,11 +30,15 @@ VERSION_KEY = "data_version"
 class Step:
     """What changed at `version` in the settings of `owner`: `renames` maps an old property name to
     its new one; `convert` (optional) maps the stored value of a renamed property to the new
-    property's stored value (for a change of units or of enum items)."""
+    property's stored value (for a change of units or of enum items); `kept` maps a property whose
+    default changed to the stored value of its old default, which settings saved before (that store
+    anything) keep where they left it unset: Blender stores no value for a property never set, and
+    the file would otherwise open with the new default."""
     version: int
     owner: str
     renames: dict = field(default_factory=dict)
     convert: dict = field(default_factory=dict)   # new name -> callable(old stored value) -> new stored value
+    kept: dict = field(default_factory=dict)      # name -> stored value of its default before this version
 
     def __post_init__(self):
         if self.owner not in OWNERS:
@@ -48,6 +52,9 @@ class Step:
 STEPS: list = [
     # 2: the scene's extinction_scale is density, the name its panel always showed.
     Step(2, "scene", {"extinction_scale": "density"}),
+    # 3: volumes are lit by the scene's lights by default (grey lit smoke); scenes saved before keep their
+    # own glow (volume_light's first item, EMISSION, stored as 0).
+    Step(3, "scene", kept={"volume_light": 0}),
 ]
 
 
@@ -85,6 +92,11 @@ def upgrade(owner: str, settings: MutableMapping, steps=None, version: int | Non
             convert: Callable | None = step.convert.get(new)
             settings[new] = convert(value) if convert else value
             done.append(f"{owner}: '{old}' is now '{new}' (data version {step.version})")
+        used = any(key != VERSION_KEY for key in settings.keys())
+        for name, value in step.kept.items():
+            if used and name not in settings:
+                settings[name] = value
+                done.append(f"{owner}: '{name}' keeps its default before data version {step.version}")
     return done
 
 

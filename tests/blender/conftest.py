@@ -73,7 +73,18 @@ def scene(addon):
     sc.view_settings.view_transform = "Standard"
     sc.render.film_transparent = True   # compare premultiplied RGBA, no world colour behind
     bpy.ops.tetvol.tf_init()
+    # Most tests compare with tetvol.render's emission and absorption: Own Glow. The default look (grey
+    # smoke lit by the scene's lights) has its own tests (test_blender_lit.py, test_blender_versioning.py),
+    # which unset this (use_default_look).
+    sc.tetvol.volume_light = "EMISSION"
     return sc
+
+
+def use_default_look(scene):
+    """Unsets what the scene fixture set, so that the scene's Volume Light is the add-on's default."""
+    stored = scene.bl_system_properties_get()["tetvol"]
+    if "volume_light" in stored.keys():
+        del stored["volume_light"]
 
 
 @pytest.fixture(scope="session")

@@ -113,3 +113,46 @@ def test_a_camera_move_reuses_the_shadows(scene, addon, vdb, tmp_path):
     bpy.context.view_layer.update()
     render_exr(scene, tmp_path / "relit.exr")
     assert "shadow rays in" in addon.frame.LAST_STATS[scene.name]
+
+
+def test_the_default_look_is_grey_smoke_lit_by_the_scene(scene, addon, vdb, tmp_path):
+    """A new scene's volumes are lit by its lights (Volume Light's default is Scene Lights) through a
+    grey ramp: under a white sun a plume of smoke is grey (its channels equal), brighter on the side
+    the sun comes from; with the sun gone only the (black) world lights it."""
+    from conftest import use_default_look
+    use_default_look(scene)
+    assert scene.tetvol.volume_light == "LIT"
+    x = np.linspace(-1.0, 1.0, N)
+    plume = np.exp(-3.0 * (x[:, None, None] ** 2 + x[None, :, None] ** 2 + x[None, None, :] ** 2)).astype(np.float32)
+    import_volume(write_vdb(vdb, tmp_path / "plume.vdb", plume, voxel_size=VOXEL))
+    centre = (N - 1) * VOXEL / 2
+    add_camera(scene, (centre, centre - 5.0, centre), (centre, centre, centre), kind="ORTHO", ortho_scale=1.6)
+    scene.world = bpy.data.worlds.new("Black")
+    scene.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
+    sun = add_sun(scene, 4.0)
+    image = render_exr(scene, tmp_path / "lit.exr")
+    rgb = image[..., :3]
+    assert rgb.max() > 0.01
+    assert np.abs(rgb[..., 0] - rgb[..., 1]).max() < 1e-5 and np.abs(rgb[..., 1] - rgb[..., 2]).max() < 1e-5
+    h = image.shape[0]
+    top, bottom = rgb[h // 4: h // 2, :, 0].mean(), rgb[h // 2: 3 * h // 4, :, 0].mean()
+    assert top > bottom > 0, (top, bottom)   # the sun is above: the lower half lies in the upper's shadow
+    bpy.data.objects.remove(sun)
+    dark = render_exr(scene, tmp_path / "dark.exr")
+    assert dark[..., :3].max() < 1e-6 and dark[..., 3].max() > 0.05
+
+
+def test_cell_data_keeps_its_own_glow_under_scene_lights(scene, addon, tmp_path):
+    """The light cache is per point: an imported mesh of cell data renders under Scene Lights as under
+    Own Glow (it used to fail with an IndexError)."""
+    import tetvol
+    points = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], dtype=float)
+    tets = np.array([[0, 1, 3, 7], [0, 3, 2, 7], [0, 2, 6, 7], [0, 6, 4, 7], [0, 4, 5, 7], [0, 5, 1, 7]])
+    tetvol.save(tetvol.TetMesh(points, tets, cell_data={"c": np.linspace(0.2, 1.0, 6)}), tmp_path / "cells.npz")
+    assert bpy.ops.tetvol.import_mesh(filepath=str(tmp_path / "cells.npz")) == {"FINISHED"}
+    add_camera(scene, (0.5, -4.0, 0.5), (0.5, 0.5, 0.5), lens=50.0)
+    add_sun(scene, 3.0)
+    glow = render_exr(scene, tmp_path / "glow.exr")
+    scene.tetvol.volume_light = "LIT"
+    lit = render_exr(scene, tmp_path / "lit.exr")
+    assert glow[..., 3].max() > 0.05 and np.array_equal(glow, lit)

@@ -3,6 +3,8 @@
 stamped with its data version, and a property renamed by a versioning step keeps its saved value."""
 import bpy
 
+from conftest import use_default_look
+
 
 def _volume_object(name):
     volume = bpy.data.volumes.new(name)
@@ -84,3 +86,23 @@ def test_density_saved_as_extinction_scale_by_data_version_1_comes_back(scene, a
     assert s.density == 4.25 and "extinction_scale" not in bpy.context.scene.bl_system_properties_get()["tetvol"]
     s.extinction_scale = 0.5   # a preset of version 1
     assert s.density == 0.5 and s.extinction_scale == 0.5
+
+
+def test_a_scene_saved_before_lit_smoke_was_the_default_keeps_its_glow(scene, addon, tmp_path, monkeypatch):
+    """Version 3 made Scene Lights the default Volume Light (grey lit smoke): a scene saved by version 2
+    that used TetVol but never set Volume Light opens with its own glow, as it looked when saved; one
+    that chose Scene Lights keeps it; a new scene is lit."""
+    logic = addon.logic.versioning
+    use_default_look(scene)
+    assert scene.tetvol.volume_light == "LIT"                        # a new scene's default
+    scene.tetvol.density = 3.0                                       # used, Volume Light left unset
+    other = bpy.data.scenes.new("chose lit")
+    other.tetvol.density, other.tetvol.volume_light = 2.0, "LIT"
+    path, name = tmp_path / "version2.blend", scene.name
+    monkeypatch.setattr(logic, "VERSION", 2)
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    monkeypatch.undo()
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    kept = bpy.data.scenes[name].tetvol
+    assert kept.volume_light == "EMISSION" and kept.density == 3.0
+    assert bpy.data.scenes["chose lit"].tetvol.volume_light == "LIT"

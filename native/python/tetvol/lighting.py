@@ -520,6 +520,9 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     world = _colour(ambient, "ambient")
     eye = _vector(eye, "eye")
     field = mesh.resolve_field(field)
+    if field in mesh.cell_field_names:
+        raise InvalidArgumentError(f"single_scattering: field {field!r} is a cell field; the light cache needs a "
+                                   "point field (the light each point scatters), so render it with its own glow")
     matrix = np.eye(4) if transform is None else np.asarray(transform, dtype=np.float64)
     try:
         tolerance = float(shadow_tolerance)
@@ -538,7 +541,7 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
 
     reuse = cache._transmittances if isinstance(cache, LitMedium) and cache._key == key else None
     kept = []
-    extinction = tf.evaluate(mesh.field_values(field))[:, 3]
+    extinction = np.interp(mesh.field_values(field), tf.points[:, 0], tf.points[:, 4])   # (tf.evaluate's 4th channel)
     if reuse is not None:
         lit, where = cache._ends
     else:

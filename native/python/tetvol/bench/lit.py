@@ -5,8 +5,8 @@ lights, albedo, extinction and anisotropy and no volume bounces.
 
 Truth: Cycles at its largest sample count (noise included: its own error against the noise-free
 image is estimated from the difference of its two largest counts). tetvol: the Final (trilinear)
-mesh, ``tetvol.single_scattering`` (time: the light cache) then one frame (time: the first frame of
-the lit volume), preint, early termination at 0.999. Cycles: CPU, null scattering (Blender 5.0's
+mesh, ``tetvol.single_scattering`` (time: the light cache) then one frame of the lit volume (times:
+the medians of three of each), preint, early termination at 0.999. Cycles: CPU, null scattering (Blender 5.0's
 default), denoising and adaptive sampling off, the time of one render after a first. RMSE over
 premultiplied RGBA at the same size.
 
@@ -30,6 +30,7 @@ from tetvol.bench.common import default_paths, error_metrics, image_grid, smoke_
 BEGIN, END = "<!-- lit rows: python -m tetvol.bench.lit -->", "<!-- end of lit rows -->"
 CYCLES_RUNNER = Path(__file__).resolve().parent / "cycles_runner.py"
 ALBEDO = (0.8, 0.8, 0.8)
+REPEATS = 3
 
 
 def configurations(m, values) -> list:
@@ -67,12 +68,16 @@ def run(args, log) -> dict | None:
     pairs = []   # (tetvol, Cycles at its largest count) per row, for lit.png
     spec = json.loads((Path(__file__).resolve().parent / "scenes" / "smoke.json").read_text())
     for label, lights, cycles_lights, g in configurations(m, values):
-        start = time.perf_counter()
-        lit = tetvol.single_scattering(mesh, tf, lights, eye, albedo=ALBEDO, anisotropy=g)
-        cache_seconds = time.perf_counter() - start
-        start = time.perf_counter()
-        image = tetvol.render(mesh, camera, size, size, tf=lit.tf, emission=lit.emission).rgba
-        frame_seconds = time.perf_counter() - start
+        # Medians of three: a call's time on this machine varies by a third from run to run.
+        caches, frames = [], []
+        for _ in range(REPEATS):
+            start = time.perf_counter()
+            lit = tetvol.single_scattering(mesh, tf, lights, eye, albedo=ALBEDO, anisotropy=g)
+            caches.append(time.perf_counter() - start)
+            start = time.perf_counter()
+            image = tetvol.render(mesh, camera, size, size, tf=lit.tf, emission=lit.emission).rgba
+            frames.append(time.perf_counter() - start)
+        cache_seconds, frame_seconds = float(np.median(caches)), float(np.median(frames))
         again = tetvol.single_scattering(mesh, tf, lights, eye + 0.01 * (eye - camera.target), albedo=ALBEDO,
                                          anisotropy=g, cache=lit)
         row = {"label": label, "anisotropy": g, "cache_seconds": cache_seconds, "rays": lit.rays,
@@ -135,7 +140,7 @@ def report(rows: dict | None) -> list:
              f"Cycles {rows.get('blender', '?')}'s Principled Volume with the same lights, no volume bounces, CPU, null "
              "scattering. RMSE over premultiplied RGBA against Cycles at its largest sample count (its own noise "
              "estimated from its two largest counts: the floor any renderer's RMSE against it has).", "",
-             "| lights | light cache (s) | shadow rays | lit frame (s) | RMSE vs Cycles | Cycles (s, RMSE) | reference noise |",
+             "| lights | light cache (s) | shadow rays (map columns and own) | lit frame (s) | RMSE vs Cycles | Cycles (s, RMSE) | reference noise |",
              "|---|---:|---:|---:|---:|---|---:|"]
     for r in rows["rows"]:
         cycles = "; ".join(f"{e['samples']} spp {e['seconds']:.1f}" + (f", {e['error']['rmse']:.1e}" if "error" in e
@@ -163,10 +168,11 @@ def report(rows: dict | None) -> list:
                   f"more for tetvol's error ({min(cycles):.0f}-{max(cycles):.0f} s); tetvol's first lit image "
                   f"(light cache and frame) takes {min(first):.1f}-{max(first):.1f} s: {min(speed):.0f}-{max(speed):.0f}x, "
                   f"{'met' if min(speed) >= 20 else 'NOT met'}; after a camera move {min(again):.0f}-{max(again):.0f}x.",
-                  f"- The light cache under 2 frames' time: {min(frames):.0f}-{max(frames):.0f} of these "
+                  f"- The light cache under 2 frames' time: {min(frames):.1f}-{max(frames):.1f} of these "
                   f"{rows['size']}^2 frames, "
-                  f"{'met' if max(frames) <= 2 else 'NOT met'} (one ray per point and light, about 150 tet steps "
-                  "each: docs/method.md, Lit smoke, says what would make it cheaper).", ""]
+                  f"{'met' if max(frames) <= 2 else 'NOT met'} (a shadow map per light: one ray per column of a "
+                  "grid across its beam, and one per point where the map bends too sharply; docs/method.md, Lit "
+                  "smoke).", ""]
     if rows.get("image"):
         lines += [f"![tetvol (left) and Cycles at its largest count (right), one row per line of the table]"
                   f"({rows['image']})", ""]
