@@ -219,3 +219,27 @@ def test_the_light_cache_reports_progress_and_can_be_cancelled():
     assert seen and seen[-1] == pytest.approx(1.0) and all(a <= b + 1e-12 for a, b in zip(seen, seen[1:]))
     with pytest.raises(tetvol.errors.CancelledError):
         tetvol.single_scattering(mesh, constant_tf(1.0), lights, cancel=lambda: True)
+
+
+def test_a_light_on_a_mesh_point_gives_it_the_light_a_hundredth_of_the_spacing_away():
+    """A point light exactly on a vertex: that vertex gets the irradiance a hundredth of the mesh's
+    spacing away (not an infinite one, which no float holds); the others are untouched."""
+    mesh = box_mesh(5)
+    on_vertex = tetvol.PointLight((0.5, 0.5, 0.5), power=100.0)
+    beside = tetvol.PointLight((0.5, 0.5, 0.5 + 1e-9), power=100.0)
+    a = tetvol.single_scattering(mesh, constant_tf(0.5), [on_vertex], shadow_maps=False)
+    b = tetvol.single_scattering(mesh, constant_tf(0.5), [beside], shadow_maps=False)
+    hit = np.flatnonzero(np.all(mesh.points == 0.5, axis=1))[0]
+    assert np.isfinite(a.light).all() and a.light[hit] > 0
+    others = np.arange(mesh.num_points) != hit
+    assert np.allclose(a.light[others], b.light[others], rtol=1e-6)
+    spacing = lighting._scene_spacing(_scene_of(mesh))
+    sigma, albedo = 0.5, 0.8
+    expected = albedo * sigma * 100.0 / (4 * math.pi) / (0.01 * spacing) ** 2 / (4 * math.pi)   # T = 1 at the light
+    assert a.light[hit] == pytest.approx(expected, rel=1e-2)   # (its ray ends 1 % inside a tet: T just under 1)
+
+
+def _scene_of(mesh):
+    scene = tetvol.Scene()
+    scene.add(mesh, tf=constant_tf(0.5))
+    return scene

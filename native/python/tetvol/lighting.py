@@ -173,10 +173,11 @@ def _smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
-def _emitters(light, points: np.ndarray):
+def _emitters(light, points: np.ndarray, nearest: float = 1e-30):
     """(origin per point, irradiance per point before transmittance (RGB), direction of travel at the
     point) for each of the light's emitters: one for a sun, point or spot, samples^2 for an area
-    light."""
+    light. A point nearer an emitter than ``nearest`` gets the irradiance at that distance (a light on
+    a mesh vertex would give it an infinite one)."""
     color = np.array(light.color)
     if isinstance(light, SunLight):   # no origin: the caller starts its rays beyond the scene
         travel = np.array(light.direction)
@@ -187,7 +188,7 @@ def _emitters(light, points: np.ndarray):
         offset = points - origin
         distance = np.linalg.norm(offset, axis=1)
         travel = offset / np.maximum(distance, 1e-30)[:, None]
-        irradiance = (light.power / (4.0 * math.pi)) / np.maximum(distance, 1e-30) ** 2
+        irradiance = (light.power / (4.0 * math.pi)) / np.maximum(distance, nearest) ** 2
         if isinstance(light, SpotLight):
             half = math.cos(0.5 * light.spot_size)
             t = travel @ np.array(light.direction)
@@ -209,7 +210,7 @@ def _emitters(light, points: np.ndarray):
             distance = np.linalg.norm(offset, axis=1)
             travel = offset / np.maximum(distance, 1e-30)[:, None]
             cos_emit = np.maximum(travel @ front, 0.0)
-            irradiance = light.power / (math.pi * n * n) * cos_emit / np.maximum(distance, 1e-30) ** 2
+            irradiance = light.power / (math.pi * n * n) * cos_emit / np.maximum(distance, nearest) ** 2
             yield np.broadcast_to(origin, points.shape), irradiance[:, None] * color, travel
 
 
@@ -327,10 +328,11 @@ _WIDEST_MAP = 2.0
 @dataclass
 class ShadowMap:
     """The optical depth from one light through a scene, on a grid of (column, column, depth) laid
-    across its beam: parallel columns for a sun, columns fanning out from a point light. Points read
-    it by trilinear interpolation (:meth:`transmittance`)."""
+    across its beam: parallel columns for a sun, columns fanning out from a point light. A world
+    point's grid coordinates are (axes (x - origin) - lo) / step, a point light's u and v divided by
+    w first; points read it by :meth:`transmittance`."""
     depth: np.ndarray          # (nu, nv, samples) float32 optical depths
-    origin: np.ndarray         # a sun: a point of the map's first plane; a point light: its position
+    origin: np.ndarray         # a point light's position; a sun's map: the world's origin
     axes: np.ndarray           # (3, 3): u, v, w (w: along the light's travel)
     lo: np.ndarray             # the grid's first (u, v) coordinate, and its first depth
     step: np.ndarray           # spacing of (u, v) and of the depths
@@ -553,7 +555,10 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     scattered = np.zeros((len(where), 3))
     rays = 0
     centre, radius = _scene_reach(shadows) if len(shadows) else (np.zeros(3), 0.0)
-    emitters = (e for light in lights for e in _emitters(light, where))   # one at a time: an area light has many
+    # A hundredth of the mesh's spacing: nearer a light than that, a point gets the light there.
+    nearest = 0.01 * _scene_spacing(shadows) if len(shadows) else 1e-30
+    nearest = nearest if math.isfinite(nearest) and nearest > 0 else 1e-30
+    emitters = (e for light in lights for e in _emitters(light, where, nearest))   # one at a time: an area light has many
     count = sum(light.samples ** 2 if isinstance(light, AreaLight) else 1 for light in lights)
     for index, (origin, irradiance, travel) in enumerate(emitters):
         if cancel is not None and cancel():   # (a light's rays poll it too, while they are traced)
