@@ -2,7 +2,7 @@
 # Builds the native core with AddressSanitizer and UndefinedBehaviorSanitizer (host code, CUDA off;
 # CMake option TETVOL_SANITIZE) in native/build/sanitize, then runs the C++ core test and the tests
 # of the native code (mesh validation, preprocessing, psi, grids, readers, scalar and packet
-# rendering) against that build, with the ASan runtime preloaded into .venv's Python. Any sanitizer
+# rendering, shadow maps) against that build, with the ASan runtime preloaded into .venv's Python. Any sanitizer
 # report fails the run (exit status 1; the reports are repeated at the end).
 #   ./scripts/sanitize.sh                  the default subset below
 #   ./scripts/sanitize.sh tests/test_psi.py -k lookup   other pytest arguments instead
@@ -38,7 +38,7 @@ if [ ${#tests[@]} -eq 0 ]; then
          tests/test_grid.py tests/test_io.py tests/test_simd.py tests/test_render_api.py
          tests/test_render_analytic.py tests/test_transfer_fit.py tests/test_cell_data.py tests/test_emission.py
          tests/test_grid_adaptive.py tests/test_grid_trilinear.py tests/test_scene.py tests/test_colormaps.py
-         tests/test_lighting.py tests/test_affine_rule.py)
+         tests/test_lighting.py tests/test_shadow_maps.py tests/test_affine_rule.py)
 fi
 
 echo "sanitize: building with -fsanitize=address,undefined in $BUILD"

@@ -550,8 +550,10 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
         lit = extinction > 0          # points of no extinction scatter nothing: no rays for them
         where = mesh.points[lit] @ matrix[:3, :3].T + matrix[:3, 3]
     lit_index = np.flatnonzero(lit)
-    toward_eye = eye - where
-    toward_eye /= np.maximum(np.linalg.norm(toward_eye, axis=1), 1e-30)[:, None]
+    toward_eye = None
+    if g != 0:                                           # (the phase function is constant at g = 0)
+        toward_eye = eye - where
+        toward_eye /= np.maximum(np.linalg.norm(toward_eye, axis=1), 1e-30)[:, None]
     scattered = np.zeros((len(where), 3))
     rays = 0
     centre, radius = _scene_reach(shadows) if len(shadows) else (np.zeros(3), 0.0)
@@ -599,8 +601,15 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
                     rays += len(own)
         kept.append(t)
         if reaching.any():
-            phase = henyey_greenstein(np.einsum("ij,ij->i", travel, toward_eye), g)
-            scattered += irradiance * (t * phase)[:, None]
+            if g == 0:                                  # the same in every direction
+                weight = t.astype(np.float64) * (1.0 / (4.0 * math.pi))
+            else:                                       # (a sun's travel is one direction, broadcast)
+                cosine = toward_eye @ travel[0] if travel.strides[0] == 0 else np.einsum("ij,ij->i", travel, toward_eye)
+                weight = t * henyey_greenstein(cosine, g)
+            if irradiance.strides[0] == 0:              # a sun's irradiance is one colour, broadcast
+                scattered += np.outer(weight, irradiance[0])
+            else:
+                scattered += irradiance * weight[:, None]
     # What each point sends per unit length, albedo x tau x scattered: its luminance, and the sum's colour.
     luminance = np.zeros(mesh.num_points)
     tau = extinction[lit]
