@@ -173,29 +173,50 @@ def _smoothstep(x):
     return x * x * (3.0 - 2.0 * x)
 
 
+@dataclass
+class _Emitter:
+    """One emitter's light at the points: ``origin`` (None for a sun, whose rays start beyond the
+    scene), the irradiance before colour and transmittance (n,) and its ``color``, and the direction of
+    travel at each point (:meth:`travel`, computed when asked: the phase function needs it where
+    g != 0, and a sun's is one direction)."""
+    origin: np.ndarray | None
+    irradiance: np.ndarray
+    color: np.ndarray
+    direction: np.ndarray | None = None     # a sun's direction of travel (the same at every point)
+    _offset: np.ndarray | None = None       # points - origin
+    _distance: np.ndarray | None = None
+
+    def travel(self, n: int) -> np.ndarray:
+        if self.direction is not None:
+            return np.broadcast_to(self.direction, (n, 3))
+        return self._offset / np.maximum(self._distance, 1e-30)[:, None]
+
+
 def _emitters(light, points: np.ndarray, nearest: float = 1e-30):
-    """(origin per point, irradiance per point before transmittance (RGB), direction of travel at the
-    point) for each of the light's emitters: one for a sun, point or spot, samples^2 for an area
+    """The light's emitters (:class:`_Emitter`): one for a sun, point or spot, samples^2 for an area
     light. A point nearer an emitter than ``nearest`` gets the irradiance at that distance (a light on
     a mesh vertex would give it an infinite one)."""
     color = np.array(light.color)
-    if isinstance(light, SunLight):   # no origin: the caller starts its rays beyond the scene
-        travel = np.array(light.direction)
-        yield None, np.broadcast_to(light.strength * color, points.shape), np.broadcast_to(travel, points.shape)
+    if isinstance(light, SunLight):
+        yield _Emitter(None, np.broadcast_to(np.float64(light.strength), (len(points),)), color,
+                       direction=np.array(light.direction))
         return
+
+    def towards(origin):
+        offset = points - origin
+        return offset, np.sqrt(np.einsum("ij,ij->i", offset, offset))
+
     if isinstance(light, (PointLight, SpotLight)):
         origin = np.array(light.position)
-        offset = points - origin
-        distance = np.linalg.norm(offset, axis=1)
-        travel = offset / np.maximum(distance, 1e-30)[:, None]
+        offset, distance = towards(origin)
         irradiance = (light.power / (4.0 * math.pi)) / np.maximum(distance, nearest) ** 2
         if isinstance(light, SpotLight):
             half = math.cos(0.5 * light.spot_size)
-            t = travel @ np.array(light.direction)
+            t = (offset @ np.array(light.direction)) / np.maximum(distance, 1e-30)
             smooth = (1.0 - half) * light.blend
             fade = (t > half).astype(np.float64) if smooth <= 0 else _smoothstep((t - half) / smooth)
             irradiance = irradiance * fade
-        yield np.broadcast_to(origin, points.shape), irradiance[:, None] * color, travel
+        yield _Emitter(origin, irradiance, color, _offset=offset, _distance=distance)
         return
     # Area light: stratified sample points, each a patch of area A / n^2 of radiance P / (pi A), one-sided.
     n = light.samples
@@ -206,12 +227,10 @@ def _emitters(light, points: np.ndarray, nearest: float = 1e-30):
             u = ((i + 0.5) / n - 0.5) * light.size_x
             v = ((j + 0.5) / n - 0.5) * light.size_y
             origin = np.array(light.position) + u * ax + v * ay
-            offset = points - origin
-            distance = np.linalg.norm(offset, axis=1)
-            travel = offset / np.maximum(distance, 1e-30)[:, None]
-            cos_emit = np.maximum(travel @ front, 0.0)
+            offset, distance = towards(origin)
+            cos_emit = np.maximum((offset @ front) / np.maximum(distance, 1e-30), 0.0)
             irradiance = light.power / (math.pi * n * n) * cos_emit / np.maximum(distance, nearest) ** 2
-            yield np.broadcast_to(origin, points.shape), irradiance[:, None] * color, travel
+            yield _Emitter(origin, irradiance, color, _offset=offset, _distance=distance)
 
 
 def _scene_reach(scene) -> tuple:
@@ -562,13 +581,12 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     nearest = nearest if math.isfinite(nearest) and nearest > 0 else 1e-30
     emitters = (e for light in lights for e in _emitters(light, where, nearest))   # one at a time: an area light has many
     count = sum(light.samples ** 2 if isinstance(light, AreaLight) else 1 for light in lights)
-    for index, (origin, irradiance, travel) in enumerate(emitters):
+    for index, emitter in enumerate(emitters):
         if cancel is not None and cancel():   # (a light's rays poll it too, while they are traced)
             raise CancelledError("light cache cancelled")
         part = (lambda f, i=index: progress((i + f) / count)) if progress is not None else None
-        # (a sun's irradiance is one value broadcast over the points)
-        reaching = (np.full(len(where), irradiance[0].max() > 0) if irradiance.strides[0] == 0 and len(where)
-                    else irradiance.max(axis=1) > 0)
+        origin, irradiance = emitter.origin, emitter.irradiance
+        reaching = irradiance > 0
         if reuse is not None:
             t = reuse[index]
         else:
@@ -576,10 +594,9 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
             if reaching.any():
                 light_map = None
                 if shadow_maps and len(shadows):
-                    position = None if origin is None else origin[0]
-                    axis = travel[0] if origin is None else centre - position
+                    axis = emitter.direction if origin is None else centre - origin
                     if np.linalg.norm(axis) > 0:
-                        light_map = shadow_map(shadows, position, axis, threads=threads, progress=part,
+                        light_map = shadow_map(shadows, origin, axis, threads=threads, progress=part,
                                                cancel=cancel)
                 if light_map is not None:
                     t[reaching], bend = light_map.transmittance(where[reaching], threads)
@@ -593,23 +610,22 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
                     ends = _ray_ends(mesh, matrix, lit_index[own])
                     if origin is None:    # a sun: from beyond the scene, back along its direction of travel
                         reach = np.linalg.norm(ends - centre, axis=1) + radius + 1e-3 * max(radius, 1e-30)
-                        starts = ends - travel[own] * reach[:, None]
+                        starts = ends - emitter.direction * reach[:, None]
                     else:
-                        starts = origin[own]
+                        starts = np.broadcast_to(origin, ends.shape)
                     t[own] = transmittance(shadows, starts, ends, threads=threads,
                                            progress=part if light_map is None else None, cancel=cancel)
                     rays += len(own)
         kept.append(t)
         if reaching.any():
+            weight = irradiance * t
             if g == 0:                                  # the same in every direction
-                weight = t.astype(np.float64) * (1.0 / (4.0 * math.pi))
-            else:                                       # (a sun's travel is one direction, broadcast)
-                cosine = toward_eye @ travel[0] if travel.strides[0] == 0 else np.einsum("ij,ij->i", travel, toward_eye)
-                weight = t * henyey_greenstein(cosine, g)
-            if irradiance.strides[0] == 0:              # a sun's irradiance is one colour, broadcast
-                scattered += np.outer(weight, irradiance[0])
+                weight = weight * (1.0 / (4.0 * math.pi))
             else:
-                scattered += irradiance * weight[:, None]
+                cosine = (toward_eye @ emitter.direction if origin is None
+                          else np.einsum("ij,ij->i", emitter.travel(len(where)), toward_eye))
+                weight = weight * henyey_greenstein(cosine, g)
+            scattered += np.outer(weight, emitter.color)
     # What each point sends per unit length, albedo x tau x scattered: its luminance, and the sum's colour.
     luminance = np.zeros(mesh.num_points)
     tau = extinction[lit]
