@@ -7,7 +7,7 @@
 // across the light's beam, recording the optical depth at evenly spaced
 // points of its way, walks each tet about once per column instead; the points
 // then read their optical depth from the columns around them
-// (lighting.py in the Python package interpolates them).
+// (render/shadow_map.h; lighting.py in the Python package lays out the grid).
 #pragma once
 
 #include <cmath>
