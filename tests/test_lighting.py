@@ -222,24 +222,32 @@ def test_the_light_cache_reports_progress_and_can_be_cancelled():
 
 
 def test_a_light_on_a_mesh_point_gives_it_the_light_a_hundredth_of_the_spacing_away():
-    """A point light exactly on a vertex: that vertex gets the irradiance a hundredth of the mesh's
-    spacing away (not an infinite one, which no float holds); the others are untouched."""
-    mesh = box_mesh(5)
-    on_vertex = tetvol.PointLight((0.5, 0.5, 0.5), power=100.0)
-    beside = tetvol.PointLight((0.5, 0.5, 0.5 + 1e-9), power=100.0)
-    a = tetvol.single_scattering(mesh, constant_tf(0.5), [on_vertex], shadow_maps=False)
-    b = tetvol.single_scattering(mesh, constant_tf(0.5), [beside], shadow_maps=False)
-    hit = np.flatnonzero(np.all(mesh.points == 0.5, axis=1))[0]
-    assert np.isfinite(a.light).all() and a.light[hit] > 0
-    others = np.arange(mesh.num_points) != hit
-    assert np.allclose(a.light[others], b.light[others], rtol=1e-6)
-    spacing = lighting._scene_spacing(_scene_of(mesh))
-    sigma, albedo = 0.5, 0.8
-    expected = albedo * sigma * 100.0 / (4 * math.pi) / (0.01 * spacing) ** 2 / (4 * math.pi)   # T = 1 at the light
-    assert a.light[hit] == pytest.approx(expected, rel=1e-2)   # (its ray ends 1 % inside a tet: T just under 1)
-
-
-def _scene_of(mesh):
-    scene = tetvol.Scene()
-    scene.add(mesh, tf=constant_tf(0.5))
-    return scene
+    """Point and spot lights exactly on random vertices of random meshes under random affine maps:
+    that vertex gets the irradiance a hundredth of the mesh's spacing away (not an infinite one, which
+    no float holds); every other point gets what it gets from a light a hair away."""
+    rng = np.random.default_rng(1207)
+    for trial in range(12):
+        mesh = box_mesh(int(rng.integers(3, 7)))
+        m = random_affine(rng)
+        world = mesh.points @ m[:3, :3].T + m[:3, 3]
+        hit = int(rng.integers(mesh.num_points))
+        at, near = tuple(world[hit]), tuple(world[hit] + 1e-12)
+        make = ((lambda p: tetvol.PointLight(p, power=100.0)) if trial % 2 else
+                (lambda p: tetvol.SpotLight(p, tuple(rng.normal(size=3)), power=100.0, spot_size=math.pi)))
+        on_vertex, beside = make(at), make(near)
+        if isinstance(on_vertex, tetvol.SpotLight):
+            beside = tetvol.SpotLight(near, on_vertex.direction, power=100.0, spot_size=math.pi)
+        a = tetvol.single_scattering(mesh, constant_tf(0.5), [on_vertex], transform=m, shadow_maps=False)
+        b = tetvol.single_scattering(mesh, constant_tf(0.5), [beside], transform=m, shadow_maps=False)
+        assert np.isfinite(a.light).all(), trial
+        others = np.arange(mesh.num_points) != hit
+        assert np.allclose(a.light[others], b.light[others], rtol=1e-6), trial
+        if isinstance(on_vertex, tetvol.SpotLight):
+            continue   # (its cone has no direction at its own place: the vertex's light there is the cone's edge)
+        scene = tetvol.Scene()
+        scene.add(mesh, tf=constant_tf(0.5), transform=m)
+        nearest = 0.01 * lighting._scene_spacing(scene)
+        # albedo 0.8 x sigma 0.5 x intensity / nearest^2 x isotropic phase; T = 1 but for the ray's end,
+        # 1 % inside a tet.
+        expected = 0.8 * 0.5 * 100.0 / (4 * math.pi) / nearest ** 2 / (4 * math.pi)
+        assert a.light[hit] == pytest.approx(expected, rel=2e-2), trial

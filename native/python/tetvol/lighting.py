@@ -235,14 +235,7 @@ def _emitters(light, points: np.ndarray, nearest: float = 1e-30):
 
 def _scene_reach(scene) -> tuple:
     """(centre, radius) of a sphere holding every volume of the scene (world space)."""
-    corners = []
-    for v in scene.volumes:
-        report = v.mesh.report
-        lo, hi = np.array(report.bounds_min), np.array(report.bounds_max)
-        for k in range(8):
-            c = np.where([(k >> a) & 1 for a in range(3)], hi, lo)
-            corners.append(np.asarray(v.transform)[:3, :3] @ c + np.asarray(v.transform)[:3, 3])
-    corners = np.array(corners)
+    corners = _scene_corners(scene)
     centre = 0.5 * (corners.min(axis=0) + corners.max(axis=0))
     return centre, float(np.linalg.norm(corners - centre, axis=1).max())
 
@@ -577,8 +570,8 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     rays = 0
     centre, radius = _scene_reach(shadows) if len(shadows) else (np.zeros(3), 0.0)
     # A hundredth of the mesh's spacing: nearer a light than that, a point gets the light there.
-    nearest = 0.01 * _scene_spacing(shadows) if len(shadows) else 1e-30
-    nearest = nearest if math.isfinite(nearest) and nearest > 0 else 1e-30
+    spacing = _scene_spacing(shadows) if len(shadows) else math.inf   # (the shadow maps' too)
+    nearest = 0.01 * spacing if math.isfinite(spacing) and spacing > 0 else 1e-30
     emitters = (e for light in lights for e in _emitters(light, where, nearest))   # one at a time: an area light has many
     count = sum(light.samples ** 2 if isinstance(light, AreaLight) else 1 for light in lights)
     for index, emitter in enumerate(emitters):
@@ -596,7 +589,7 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
                 if shadow_maps and len(shadows):
                     axis = emitter.direction if origin is None else centre - origin
                     if np.linalg.norm(axis) > 0:
-                        light_map = shadow_map(shadows, origin, axis, threads=threads, progress=part,
+                        light_map = shadow_map(shadows, origin, axis, spacing, threads=threads, progress=part,
                                                cancel=cancel)
                 if light_map is not None:
                     t[reaching], bend = light_map.transmittance(where[reaching], threads)
