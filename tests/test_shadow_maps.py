@@ -189,3 +189,95 @@ def test_depth_profiles_in_packets_are_the_scalar_tracers_bit_for_bit(mode):
             pytest.skip("no AVX2: the packet tracer does not run here")
         assert s_stats["tet_steps"] == p_stats["tet_steps"] and p_stats["packet_tet_steps"] > 0
         assert np.array_equal(scalar, packed), (trial, np.abs(scalar - packed).max())
+
+
+def shadow_map_model(depth, origin, axes, lo, step, point, x):
+    """render/shadow_map.h's rule in float64 NumPy, written from its description: (transmittance,
+    bend) at the points x."""
+    d = np.minimum(depth.astype(np.float64), 80.0)
+    t = np.exp(-d)
+    bends = np.zeros_like(t)
+    for axis in range(3):
+        inner = [slice(None)] * 3
+        inner[axis] = slice(1, -1)
+        second = np.abs(np.diff(t, n=2, axis=axis))
+        bends[tuple(inner)] = np.maximum(bends[tuple(inner)], second)
+    local = (x - origin) @ axes.T
+    if point:
+        local[:, :2] /= local[:, 2:3]
+    n = np.array(depth.shape)
+    c = (local - lo) / step
+    inside = np.all((c >= 0) & (c <= n - 1), axis=1)
+    transmittance, bend = np.ones(len(x)), np.zeros(len(x))
+    for p in np.flatnonzero(inside):
+        base = np.minimum(c[p].astype(np.int64), n - 2)
+        f = c[p] - base
+        i, j, k = base
+        total = weight = plain = worst = 0.0
+        for di in (0, 1):
+            for dj in (0, 1):
+                near, far = d[i + di, j + dj, k], d[i + di, j + dj, k + 1]
+                w = (f[0] if di else 1 - f[0]) * (f[1] if dj else 1 - f[1])
+                value = near + f[2] * (far - near)
+                plain += w * value
+                if far > near:
+                    total, weight = total + w * value, weight + w
+                worst = max(worst, bends[i + di, j + dj, k], bends[i + di, j + dj, k + 1])
+        transmittance[p] = np.exp(-(total / weight if weight > 1e-6 else plain))
+        bend[p] = worst
+    return transmittance, bend
+
+
+def test_shadow_map_sampling_is_its_rule_on_random_maps():
+    """Transmittance and bend at random points of random maps (columns without medium, opaque
+    surfaces, sun and point-light maps) equal a NumPy model of the rule."""
+    rng = np.random.default_rng(31)
+    for trial in range(24):
+        n = rng.integers(2, 24, 3)
+        depth = np.cumsum(rng.exponential(0.4, n) * (rng.random(n) < 0.6), axis=2).astype(np.float32)
+        depth[rng.random(n[:2]) < 0.6] = 0.0                  # columns that miss the medium
+        if trial % 3 == 0:
+            depth[..., -1][rng.random(n[:2]) < 0.2] = np.inf   # an opaque surface at the end
+        axes = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        origin = rng.normal(size=3)
+        point = bool(trial % 2)
+        lo = rng.uniform(-1.0, 1.0, 3)
+        step = rng.uniform(0.3, 1.5, 3)
+        if point:   # columns fanning from the origin: slopes within +-1, depths in front of it
+            lo[:2], step[:2] = -1.0, 2.0 / (n[:2] - 1)
+            lo[2] = 0.5
+            local = np.column_stack([rng.uniform(-1.1, 1.1, (400, 2)), rng.uniform(0.3, 0.5 + step[2] * n[2], 400)])
+            local[:, :2] *= local[:, 2:3]
+        else:
+            local = lo + rng.uniform(-0.1, 1.1, (400, 3)) * step * (n - 1)
+        x = local @ axes + origin
+        t, bend = _core.sample_shadow_map(depth, origin, axes, lo, step, point, x, 2)
+        t_model, bend_model = shadow_map_model(depth, origin, axes, lo, step, point, x)
+        assert np.allclose(t, t_model, rtol=2e-5, atol=1e-6), (trial, np.abs(t - t_model).max())
+        assert np.allclose(bend, bend_model, rtol=0.0, atol=2e-6), (trial, np.abs(bend - bend_model).max())
+        assert (bend > 0).any() and (t < 1).any()
+
+
+def test_first_tets_of_finds_the_lowest_tet_holding_each_point():
+    """first_tets_of (where a light ray of a point on the medium's boundary ends) on random meshes:
+    the lowest index of a tet with the point as a vertex, -1 for a point no tet uses, repeated
+    indices answered each time; an index outside the mesh is refused."""
+    rng = np.random.default_rng(8)
+    for trial in range(6):
+        values, m = blobs(rng, 10)
+        mesh = tetvol.from_grid(values, m, tolerance=None if trial % 2 else 0.0)
+        points, tets = mesh.points, mesh.tets
+        extra = rng.normal(size=(5, 3))           # points no tet uses
+        free = tetvol.TetMesh(np.vstack([points, extra]), tets)
+        which = rng.integers(0, free.num_points, 300)
+        which[:5] = np.arange(len(points), free.num_points)
+        which[5:10] = which[10:15]
+        found = free._native.first_tets_of(which)
+        first = np.full(free.num_points, -1)
+        flat = free.tets.reshape(-1)
+        order = np.arange(len(flat))[::-1]        # written last to first: the lowest index stays
+        first[flat[order]] = order // 4
+        assert np.array_equal(found, first[which])
+        assert (found[:5] == -1).all() and (found >= 0).sum() > 200
+    with pytest.raises(InvalidArgumentError, match="outside"):
+        mesh._native.first_tets_of(np.array([0, mesh.num_points]))

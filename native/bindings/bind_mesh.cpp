@@ -170,6 +170,23 @@ void bind_mesh(py::module_& mod) {
             }
             return xyz_rows(g, pm.mesh().num_points());
         }, py::arg("name"), py::arg("threads") = 0)
+        .def("first_tets_of", [](const PreparedMesh& m, py::array_t<int64_t, py::array::c_style | py::array::forcecast> points,
+                                 int threads) {
+            if (points.ndim() != 1) fail(ErrorKind::InvalidArgument, "first_tets_of: points must be a 1-D index array");
+            const int64_t n = points.shape(0), count = m.mesh().num_points();
+            for (int64_t i = 0; i < n; ++i)
+                if (points.data()[i] < 0 || points.data()[i] >= count)
+                    fail(ErrorKind::InvalidArgument, "first_tets_of: point index ", points.data()[i], " at ", i,
+                         " is outside [0, ", count, ")");
+            std::vector<int32_t> tets;
+            {
+                py::gil_scoped_release release;
+                tets = first_tets_of(m.mesh(), points.data(), n, threads);
+            }
+            py::array_t<int32_t> out(n);
+            std::copy(tets.begin(), tets.end(), out.mutable_data());
+            return out;
+        }, py::arg("points"), py::arg("threads") = 0)
         .def("locate", [](const PreparedMesh& m, py::object point, int threads) {
             const Vec3d p = vec3_from(point, "point");
             py::gil_scoped_release release;

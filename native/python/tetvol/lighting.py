@@ -366,7 +366,7 @@ class ShadowMap:
 
 
 def shadow_map(scene, light_origin, travel, spacing: float | None = None, *, threads: int = 0,
-               early_termination: float | None = 0.999999, mode: str = "preint", progress=None,
+               early_termination: float | None = 0.9999, mode: str = "preint", progress=None,
                cancel=None) -> ShadowMap | None:
     """The shadow map of ``scene`` for a sun travelling along ``travel`` (``light_origin`` None) or
     a point light at ``light_origin`` (``travel``: the map's axis, from the light towards the
@@ -375,7 +375,10 @@ def shadow_map(scene, light_origin, travel, spacing: float | None = None, *, thr
     map would exceed MAX_SHADOW_MAP_SAMPLES. None where a map does not apply: a point light inside
     the scene's box or seeing it wider than the map covers. Each column is one ray of the renderer's
     walk through every volume, recording the optical depth at each depth
-    (``_core.depth_profiles``); progress and cancel as :func:`transmittance` takes them."""
+    (``_core.depth_profiles``); a column stops once its transmittance falls below 1 -
+    ``early_termination`` and holds that optical depth beyond (the default's transmittances are then
+    at most 1e-4 too high past it: a dense cloud's far side costs no steps). Progress and cancel as
+    :func:`transmittance` takes them."""
     start = time.perf_counter()
     corners = _scene_corners(scene)
     if len(corners) == 0:
@@ -451,16 +454,10 @@ def _ray_ends(mesh, matrix, which: np.ndarray) -> np.ndarray:
     way from each point towards the centre of a tet holding it, so that a point on the boundary gets
     the light just inside the medium (the value its tets interpolate), not that of a ray grazing the
     boundary in a face's plane (a sun along a grid axis)."""
-    tets = mesh.tets
-    wanted = np.zeros(mesh.num_points, dtype=bool)
-    wanted[which] = True
-    corners = np.flatnonzero(wanted[tets.reshape(-1)])       # the wanted points' places in the tets
-    owner = np.full(mesh.num_points, -1, dtype=np.int64)     # one tet per point (a point no tet uses: -1)
-    owner[tets.reshape(-1)[corners]] = corners // 4
+    tet = mesh._native.first_tets_of(np.asarray(which, dtype=np.int64))   # (a point no tet uses: -1)
     points = mesh.points[which]
-    tet = owner[which]
     used = tet >= 0
-    points[used] += 0.01 * (mesh.points[tets[tet[used]]].mean(axis=1) - points[used])
+    points[used] += 0.01 * (mesh.points[mesh.tets[tet[used]]].mean(axis=1) - points[used])
     return points @ matrix[:3, :3].T + matrix[:3, 3]
 
 
@@ -592,11 +589,15 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
                         light_map = shadow_map(shadows, origin, axis, spacing, threads=threads, progress=part,
                                                cancel=cancel)
                 if light_map is not None:
-                    t[reaching], bend = light_map.transmittance(where[reaching], threads)
-                    rays += light_map.rays
                     # Where the map bends more than the tolerance around a point (a shadow's edge, the medium's
                     # side seen by columns that miss it, detail finer than the map), the point takes its own ray.
-                    own = np.flatnonzero(reaching)[bend > tolerance]
+                    if reaching.all():    # (a sun's light reaches every point: no copies of them)
+                        t, bend = light_map.transmittance(where, threads)
+                        own = np.flatnonzero(bend > tolerance)
+                    else:
+                        t[reaching], bend = light_map.transmittance(where[reaching], threads)
+                        own = np.flatnonzero(reaching)[bend > tolerance]
+                    rays += light_map.rays
                 else:
                     own = np.flatnonzero(reaching)
                 if len(own):

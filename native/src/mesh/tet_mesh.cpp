@@ -712,4 +712,37 @@ size_t TetMesh::memory_bytes() const {
     return bytes;
 }
 
+std::vector<int32_t> first_tets_of(const TetMesh& mesh, const int64_t* points, int64_t n, int threads) {
+    // slot[v]: where point v's answer goes (the first of its places in `points`), or -1.
+    std::vector<int32_t> slot(static_cast<size_t>(mesh.num_points()), -1);
+    std::vector<int64_t> first_place(static_cast<size_t>(n));
+    int32_t wanted = 0;
+    for (int64_t i = 0; i < n; ++i) {
+        int32_t& s = slot[points[i]];
+        if (s < 0) s = wanted++;
+        first_place[i] = s;
+    }
+    std::vector<std::atomic<int32_t>> found(static_cast<size_t>(wanted));
+    for (auto& f : found) f.store(std::numeric_limits<int32_t>::max(), std::memory_order_relaxed);
+    const int32_t* tets = mesh.tets().data();
+    parallel_for(mesh.num_tets(), threads, 1 << 16, [&](int64_t a, int64_t b) {
+        for (int64_t t = a; t < b; ++t)
+            for (int k = 0; k < 4; ++k) {
+                const int32_t s = slot[tets[4 * t + k]];
+                if (s < 0) continue;
+                std::atomic<int32_t>& f = found[s];
+                int32_t seen = f.load(std::memory_order_relaxed);
+                while (static_cast<int32_t>(t) < seen && !f.compare_exchange_weak(seen, static_cast<int32_t>(t),
+                                                                                   std::memory_order_relaxed)) {
+                }
+            }
+    });
+    std::vector<int32_t> out(static_cast<size_t>(n));
+    for (int64_t i = 0; i < n; ++i) {
+        const int32_t t = found[first_place[i]].load(std::memory_order_relaxed);
+        out[i] = t == std::numeric_limits<int32_t>::max() ? -1 : t;
+    }
+    return out;
+}
+
 }  // namespace tetvol

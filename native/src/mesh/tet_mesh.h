@@ -204,4 +204,9 @@ private:
 // Signed volume times six of a tet in double precision, relative to vertex 0.
 double tet_det(const double* p0, const double* p1, const double* p2, const double* p3);
 
+// For each of n point indices (each in [0, num_points)), the first tet (lowest index) that has it
+// as a vertex, or -1 where none does: one pass over the tets. The light cache starts the light's
+// ray of a point on the medium's boundary just inside one of its tets.
+std::vector<int32_t> first_tets_of(const TetMesh& mesh, const int64_t* points, int64_t n, int threads);
+
 }  // namespace tetvol
