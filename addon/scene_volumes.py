@@ -9,6 +9,9 @@ and read back with Blender's bundled OpenVDB module: Blender's Python API gives 
 matrix but not its voxels, so the voxels always come through a .vdb file.
 """
 import os
+import tempfile
+import threading
+import weakref
 
 import bpy
 import numpy as np
@@ -80,13 +83,51 @@ def _volume_objects(depsgraph):
             yield obj, np.array(instance.matrix_world, dtype=np.float64), instance_label(instance)
 
 
-# Evaluated volumes (modifiers, Geometry Nodes) are saved to a .vdb and read back, tens of
-# milliseconds on the main thread: each is kept, by its original object, with the state it was read
-# in (the object's and its data's geometry updates seen so far, the frame, viewport or render), and
-# read again only when that state changes, not at every scene update (a camera move, a ramp edit)
-# nor once per instance.
+# Evaluated volumes (modifiers, Geometry Nodes) are saved to a .vdb (Blender's data: on the main
+# thread, about 20 ms for smoke.vdb) and read back (twice that, and a digest): in the viewport the
+# reading is left to the render worker. Each saved volume is kept, by its original object, with the
+# state it was saved in (the object's and its data's geometry updates seen so far, the frame,
+# viewport or render), and saved again only when that state changes, not at every scene update (a
+# camera move, a ramp edit) nor once per instance.
 _geometry_updates = {}   # ("object", session_uid) or ("data", volume name) -> updates seen
-_evaluated = {}          # original object's session_uid -> (state, grid, source key)
+_evaluated = {}          # original object's session_uid -> (state, _SavedGrids)
+
+
+def _remove_file(path):
+    try:
+        os.remove(path)
+    except OSError:
+        pass
+
+
+class _SavedGrids:
+    """An evaluated volume's grids, saved now to a temporary .vdb in the cache folder (only the main
+    thread may read Blender's data) and read from it once, by whichever thread first asks
+    (:meth:`read`), which removes the file; a file never read goes with the object."""
+
+    def __init__(self, grids, label, dense):
+        handle, path = tempfile.mkstemp(prefix="evaluated_", suffix=".vdb", dir=cache_folder())
+        os.close(handle)
+        self._remove = weakref.finalize(self, _remove_file, path)
+        if not grids.save(path):
+            self._remove()
+            raise SceneError(f"{label}: could not save the evaluated grids to {path}")
+        self._path, self._dense = path, dense
+        self._lock = threading.Lock()
+        self._grid = self._error = None
+
+    def read(self):
+        with self._lock:
+            if self._grid is None and self._error is None:
+                try:
+                    self._grid = self._dense(self._path)
+                except SceneError as error:
+                    self._error = error
+                finally:
+                    self._remove()
+            if self._error is not None:
+                raise self._error
+            return self._grid
 
 
 @bpy.app.handlers.persistent
@@ -117,8 +158,10 @@ def read_volume(obj, matrix_world, vdb, label=None, state=None) -> VolumeSource:
 
     A volume read from its file without modifiers is named by the file (path, size, modification
     time) and the grid, so a cached conversion is found without reading a voxel; any other is saved
-    from its evaluated grids and named by a digest of its values, and kept while ``state`` (the
-    depsgraph's frame and mode; None: not kept) and the object's geometry stay as they were."""
+    from its evaluated grids. With a ``state`` (the viewport's: the depsgraph's frame and mode) it is
+    named by that state and the object's geometry updates, kept while they stay as they were, and
+    read when first asked for (by the viewport's worker, off the main thread); without one (a final
+    render) it is read now and named by a digest of its values."""
     volume = obj.data
     grids = volume.grids
     original = obj.original
@@ -157,21 +200,15 @@ def read_volume(obj, matrix_world, vdb, label=None, state=None) -> VolumeSource:
     key = _evaluated_state(obj, state, name, emission) if state is not None else None
     kept = _evaluated.get(original.session_uid) if key is not None else None
     if kept is not None and kept[0] == key:
-        grid, source_key = kept[1], kept[2]
+        saved = kept[1]
     else:
-        import tempfile
-        handle, temporary = tempfile.mkstemp(prefix="evaluated_", suffix=".vdb", dir=cache_folder())
-        os.close(handle)
-        try:
-            if not grids.save(temporary):
-                raise SceneError(f"{label}: could not save the evaluated grids to {temporary}")
-            grid = dense(temporary)
-        finally:
-            os.remove(temporary)
-        source_key = conversion.digest_key(grid, name)
+        saved = _SavedGrids(grids, label, dense)
         if key is not None:
-            _evaluated[original.session_uid] = (key, grid, source_key)
-    source = VolumeSource(label, source_key, matrix_world, lambda: grid, emission)
+            _evaluated[original.session_uid] = (key, saved)
+    if key is not None:   # the viewport: read by its worker, named by the state it was saved in
+        return VolumeSource(label, ("evaluated", original.session_uid, key), matrix_world, saved.read, emission)
+    grid = saved.read()   # a final render: named by its values, so that a conversion of them is found
+    source = VolumeSource(label, conversion.digest_key(grid, name), matrix_world, lambda: grid, emission)
     source._grid = grid
     return source
 

@@ -3,7 +3,9 @@
 on the startup file's 3D view and on synthetic regions with Blender's camera matrices), the session's
 progressive passes through to the full image F12 would give, and the draw path where a GPU context
 exists."""
-import math
+import gc
+import os
+import threading
 import time
 
 import bpy
@@ -353,9 +355,10 @@ def gn_volume_cube(scene, density):
 
 
 def test_viewport_reads_an_evaluated_volume_again_only_when_it_changes(scene, addon, monkeypatch):
-    """A modifier's volume is saved and read back on the main thread: the viewport keeps it while its
-    geometry and the frame are unchanged (a camera move, a ramp edit, another object's change), reads
-    it again when its modifier changes, and a final render always reads it afresh."""
+    """A modifier's volume is saved on the main thread and read back when asked for: the viewport
+    keeps it while its geometry and the frame are unchanged (a camera move, a ramp edit, another
+    object's change), reads it again when its modifier changes, and a final render always reads it
+    afresh."""
     obj, cube = gn_volume_cube(scene, 1.0)
     add_camera(scene, (0.0, -4.0, 1.0), (0.0, 0.0, 0.0))
     other = bpy.data.objects.new("Empty", None)
@@ -384,3 +387,46 @@ def test_viewport_reads_an_evaluated_volume_again_only_when_it_changes(scene, ad
     depsgraph = bpy.context.evaluated_depsgraph_get()
     addon.frame.read(depsgraph, scene, 32, 24)
     assert len(reads) == 3                                        # not kept outside the viewport
+
+
+def test_viewport_reads_an_evaluated_volume_off_the_main_thread(scene, addon, monkeypatch):
+    """In the viewport the main thread only saves a modifier's volume: its voxels are read by the
+    worker (here another thread) from the saved file, which is then removed, and a saved file never
+    read is removed with its volume; an unreadable file is reported in the worker, as the viewport
+    shows errors."""
+    obj, cube = gn_volume_cube(scene, 1.0)
+    add_camera(scene, (0.0, -4.0, 1.0), (0.0, 0.0, 0.0))
+    reads = []
+    original = addon.scene_volumes.grid_logic.read_dense
+    monkeypatch.setattr(addon.scene_volumes.grid_logic, "read_dense",
+                        lambda *args: reads.append(threading.get_ident()) or original(*args))
+    folder = addon.scene_volumes.cache_folder()
+    saved = lambda: sorted(f for f in os.listdir(folder) if f.startswith("evaluated_"))
+    before = saved()
+    bpy.context.view_layer.update()
+    inputs = addon.frame.read(bpy.context.evaluated_depsgraph_get(), scene, 32, 24, reuse_evaluated=True)
+    source = inputs.sources[0]
+    assert not source.was_read and reads == [] and len(saved()) == len(before) + 1
+    peaks = []
+    worker = threading.Thread(target=lambda: peaks.append(float(np.max(source.grid().values))))
+    worker.start()
+    worker.join()
+    assert peaks == [pytest.approx(1.0)] and reads == [worker.ident] and saved() == before
+    # A new state before the worker read the old one: the old file goes with the old volume.
+    cube.inputs["Density"].default_value = 2.0
+    bpy.context.view_layer.update()
+    inputs = addon.frame.read(bpy.context.evaluated_depsgraph_get(), scene, 32, 24, reuse_evaluated=True)
+    assert len(saved()) == len(before) + 1
+    cube.inputs["Density"].default_value = 3.0
+    bpy.context.view_layer.update()
+    inputs = addon.frame.read(bpy.context.evaluated_depsgraph_get(), scene, 32, 24, reuse_evaluated=True)
+    gc.collect()
+    assert len(saved()) == len(before) + 1                        # the 2.0 file is gone
+    path = os.path.join(folder, saved()[-1])
+    with open(path, "wb") as broken:
+        broken.write(b"not a vdb")
+    with pytest.raises(addon.scene_volumes.SceneError, match="grid 'density'"):
+        inputs.sources[0].grid()
+    with pytest.raises(addon.scene_volumes.SceneError, match="grid 'density'"):
+        inputs.sources[0].grid()                                  # the same error again, not a missing file
+    assert saved() == before
