@@ -153,6 +153,10 @@ def read(depsgraph, scene, width: int, height: int, region=None, camera_override
                          "light the volumes (Volume Light is Own Glow; Scene Lights lights them)")
     else:
         ambient = world_background(scene.world)[0]   # the world lights the volumes, shown behind them or not
+        colours = {tuple(round(c, 3) for c in scene_volumes.light_colour(light)) for light in scene_lights}
+        if len(colours) > 1:   # the light cache holds one colour per volume (docs/method.md, Lit smoke)
+            notes.append(f"{len(scene_lights)} lights of {len(colours)} colours light the volumes in one colour, "
+                         "their mix; lights of one colour light them exactly")
         if any(light[0] == "AREA" and light[-1] in ("DISK", "ELLIPSE") for light in scene_lights):
             notes.append("disk and ellipse area lights light the volumes as the rectangles they fit in")
         if not scene_lights and max(ambient) <= 0:

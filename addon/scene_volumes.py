@@ -331,6 +331,15 @@ def scene_lights(depsgraph) -> list:
     return lights
 
 
+#: Where scene_lights' plain data of each kind holds the light's colour.
+_LIGHT_COLOUR = {"SUN": 2, "POINT": 2, "SPOT": 3, "AREA": 6}
+
+
+def light_colour(light) -> tuple:
+    """The colour of a light of scene_lights."""
+    return light[_LIGHT_COLOUR[light[0]]]
+
+
 class ImportedMesh:
     """A tetrahedral mesh file shown by an object (``Object.tetvol.mesh_path``): the mesh in the
     file's (object) space, its field, its range and the instance's world matrix."""

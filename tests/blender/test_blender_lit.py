@@ -65,6 +65,27 @@ def test_scene_lights_light_the_volume_with_its_shadow(scene, addon, vdb, tmp_pa
     assert np.array_equal(glow, render_exr(scene, tmp_path / "glow2.exr"))
 
 
+def test_lights_of_different_colours_are_named_as_mixed(scene, addon, vdb, tmp_path):
+    """The light cache holds one colour per volume: lights of several colours say that they are
+    mixed; lights of one colour (whatever their kinds and strengths) say nothing."""
+    lit_box(scene, vdb, tmp_path)
+    add_sun(scene, 3.0)
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", "POINT"))
+    lamp.data.energy, lamp.location = 500.0, (2.0, 0.0, 2.0)
+    scene.collection.objects.link(lamp)
+    bpy.context.view_layer.update()
+
+    def mixed():
+        prepared = addon.frame.prepare(bpy.context.evaluated_depsgraph_get(), scene, 16, 16)
+        return [note for note in prepared.stats["warnings"] if "colours light the volumes" in note]
+
+    assert mixed() == []
+    lamp.data.color = (1.0, 0.5, 0.2)
+    bpy.context.view_layer.update()
+    assert mixed() == ["2 lights of 2 colours light the volumes in one colour, their mix; lights of one colour "
+                       "light them exactly"]
+
+
 def test_lit_box_matches_cycles_principled_volume(scene, vdb, tmp_path):
     """The same box in Cycles: Principled Volume of the same extinction, colour and anisotropy, one
     sun from above and at an angle, a black world, no volume bounces (single scattering). The mean
