@@ -26,6 +26,7 @@ from .mesh import MeshReport, TetMesh
 from .render import RenderResult, backends, render
 from .scene import DirectionalLight, Isosurface, Scene, SceneVolume, Shading
 from .series import MeshSeries, load_series
+from .series_render import render_series
 from .transfer import TransferFunction
 
 __version__ = _core.__version__
@@ -60,6 +61,7 @@ __all__ = [
     "load_series",
     "progressive",
     "render",
+    "render_series",
     "save",
     "single_scattering",
     "write_image",

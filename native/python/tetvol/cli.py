@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Command line: ``python -m tetvol render|scene|info|demo``.
+"""Command line: ``python -m tetvol render|render-series|scene|info|demo``.
 
 Bad input (a missing file, a malformed mesh, JSON or option) and a failing
 file system print one line to stderr and exit with status 2; any other
@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import sys
+import time
 import traceback
 from pathlib import Path
 
@@ -65,6 +66,27 @@ def _threads(text: str) -> int:
             str(error) if isinstance(error, TetvolError) else f"expected an integer, got {text!r}") from None
 
 
+def _steps(text: str) -> slice:
+    parts = text.split(":")
+    try:
+        numbers = [int(p) if p.strip() else None for p in parts]
+    except ValueError:
+        numbers = []
+    if not 2 <= len(parts) <= 3 or len(numbers) != len(parts):
+        raise argparse.ArgumentTypeError(f"expected FIRST:END or FIRST:END:STRIDE (integers), got {text!r}")
+    return slice(*numbers)
+
+
+def _workers(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return value
+
+
 def _threshold(text: str):
     if text.lower() in ("none", "off"):
         return None
@@ -74,12 +96,13 @@ def _threshold(text: str):
         raise argparse.ArgumentTypeError(f"expected a number in (0, 1] or 'none', got {text!r}") from None
 
 
-def _frame_options(parser, camera_required: bool = True) -> None:
-    """The options of a frame, shared by render and scene."""
+def _frame_options(parser, camera_required: bool = True,
+                   out_help: str = "output image, .exr (linear) or .png (sRGB)") -> None:
+    """The options of a frame, shared by render, render-series and scene."""
     parser.add_argument("--camera", required=camera_required,
                         help="camera JSON" + ("" if camera_required else " (default: the scene's \"camera\")"))
     parser.add_argument("--size", required=True, type=_size, help="image size WxH")
-    parser.add_argument("--out", required=True, help="output image, .exr (linear) or .png (sRGB)")
+    parser.add_argument("--out", required=True, help=out_help)
     parser.add_argument("--mode", choices=("preint", "exact"), default="preint")
     parser.add_argument("--threads", type=_threads, default=0, help="worker threads (0: all cores)")
     parser.add_argument("--ambient", type=float, default=0.2)
@@ -119,6 +142,27 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--legend", action="store_true",
                         help="draw the transfer function's colour legend at the image's right edge")
     _frame_options(render)
+
+    series = sub.add_parser("render-series", help="render every step of a time series, here or on a Dask cluster")
+    series.add_argument("series", help="a .pvd collection, one file of a numbered run (flow_0001.vtu, ...) or a "
+                                       "quoted glob pattern ('out/step_*.vtu')")
+    series.add_argument("--field", help="point or cell field to render (default: the first that varies)")
+    series.add_argument("--cell-data", choices=("cells", "points"), default="cells",
+                        help="a file's cell data as cell fields, or averaged to the points (for isosurfaces)")
+    series.add_argument("--tf", help="transfer function JSON, or a colormap's name over --range (default: the "
+                                     "first step's range, for every frame)")
+    series.add_argument("--range", type=float, nargs=2, metavar=("LOW", "HIGH"),
+                        help="the values a colormap named by --tf spans")
+    series.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
+                        help="isosurface at VALUE with colour and opacity (repeatable)")
+    series.add_argument("--steps", type=_steps, metavar="FIRST:END[:STRIDE]",
+                        help="the steps to render, as a Python slice (default: all)")
+    series.add_argument("--workers", type=_workers, default=0,
+                        help="worker processes of a local Dask cluster (0: render here, one frame after another)")
+    series.add_argument("--scheduler", metavar="ADDRESS",
+                        help="render on the running Dask scheduler at ADDRESS (tcp://host:8786) instead")
+    _frame_options(series, out_help="output pattern naming {step} (or {time}), .exr or .png: "
+                                    "'frames/frame_{step:04d}.png'")
 
     scene = sub.add_parser("scene", help="render a scene of several volumes (a JSON file) to an image")
     scene.add_argument("scene", help="scene JSON: {\"volumes\": [{\"mesh\": path, \"field\", \"tf\", "
@@ -179,6 +223,57 @@ def _render(args) -> int:
         raise _UsageError("tetvol render: --legend needs a transfer function (--tf)")
     legend = (tf, mesh.resolve_field(args.field)) if args.legend else None
     return _frame(args, mesh, camera, dict(tf=tf, isosurfaces=args.iso, field=args.field), legend)
+
+
+def _render_series(args) -> int:
+    from .camera import Camera
+    from .scene import Shading
+    from .series import load_series
+    from .series_render import render_series
+    from .transfer import TransferFunction
+
+    if args.stats is not None:
+        _writable("--stats", Path(args.stats))
+    camera = Camera.from_json(Path(args.camera))
+    if not args.tf and not args.iso:
+        raise _UsageError("tetvol render-series: nothing to draw; give --tf, --iso or both")
+    colormap = bool(args.tf) and not Path(args.tf).exists() and not args.tf.lstrip().startswith("{")
+    if args.range is not None and not colormap:
+        raise _UsageError("tetvol render-series: --range applies to a colormap named by --tf")
+    tf = (args.tf if colormap else TransferFunction.from_json(Path(args.tf))) if args.tf else None
+    series = load_series(args.series, cell_data=args.cell_data, threads=args.threads)
+    steps = range(len(series))[args.steps] if args.steps is not None else None
+    if steps is not None and len(steps) == 0:
+        raise _UsageError(f"tetvol render-series: --steps selects none of the series' {len(series)} steps")
+    width, height = args.size
+    shown = [0]
+
+    def progress(done, total):   # a line that grows: one bar on a terminal, a few lines in a log
+        if sys.stderr.isatty():
+            bar = "#" * (30 * done // total)
+            print(f"\rtetvol render-series: [{bar:<30}] {done}/{total} frames", end="" if done < total else "\n",
+                  file=sys.stderr, flush=True)
+        elif done == total or done * 10 // total > shown[0]:
+            shown[0] = done * 10 // total
+            print(f"tetvol render-series: {done}/{total} frames", file=sys.stderr, flush=True)
+
+    start = time.perf_counter()
+    results = render_series(series, args.out, camera, width, height, steps=steps, tf=tf, isosurfaces=args.iso,
+                            field=args.field, colormap_range=tuple(args.range) if args.range else None,
+                            workers=args.workers, scheduler=args.scheduler,
+                            threads=args.threads if args.threads else None, progress=progress,
+                            mode=args.mode, backend=args.backend,
+                            shading=Shading(args.ambient, args.diffuse, args.specular, args.shininess),
+                            early_termination=args.early_termination, normals=args.normals, psi_size=args.psi_size,
+                            samples=args.samples)
+    where = (f"on {args.scheduler}" if args.scheduler else
+             f"on {args.workers} local workers" if args.workers else "in this process")
+    print(f"{len(results)} frames {where} in {time.perf_counter() - start:.2f} s: {results[0]['out']} ... "
+          f"{results[-1]['out']}")
+    if args.stats:
+        with open(args.stats, "w", encoding="utf-8") as handle:
+            json.dump(results, handle, indent=2)
+    return 0
 
 
 def _scene(args) -> int:
@@ -270,7 +365,8 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        handler = {"render": _render, "scene": _scene, "info": _info, "demo": _demo}[args.command]
+        handler = {"render": _render, "render-series": _render_series, "scene": _scene, "info": _info,
+                   "demo": _demo}[args.command]
         return handler(args)
     except _UsageError as error:
         print(_one_line(error), file=sys.stderr)

@@ -54,6 +54,12 @@ class MeshSeries:
             self._cache.popitem(last=False)
         return mesh
 
+    def render(self, out, camera=None, width=None, height=None, **options) -> list:
+        """Renders the series' frames into files named by the pattern ``out``, here or on a Dask
+        cluster: :func:`tetvol.render_series`, which takes the options."""
+        from .series_render import render_series
+        return render_series(self, out, camera, width, height, **options)
+
     def step_at(self, time: float) -> int:
         return max(0, bisect.bisect_right(self.times, float(time)) - 1)
 

@@ -263,8 +263,8 @@ def main(argv=None) -> int:
         scene = run_scene(name, args, log)
         if scene is not None:
             results["scenes"].append(scene)
-    from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, lit, scene_cost, viewport,
-                              voxels)
+    from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, lit, scene_cost, series,
+                              viewport, voxels)
     results["conversion"] = conversion.run(args, smooth_grid, smoke_grid, log)
     results["several_volumes"] = scene_cost.run(args, smooth_grid, log)
     results["instances"] = instances.run(args, log)
@@ -275,6 +275,7 @@ def main(argv=None) -> int:
     lit_args = argparse.Namespace(**vars(args), size=256, samples=[64, 256, 1024])
     results["lit"] = lit.run(lit_args, log)
     results["voxels"] = voxels.run(args, smoke_grid, log)
+    results["series"] = series.run(args, log)
     args.extension_dir = Path("build") / "extension"
     results["f12"] = f12.run(args, log)
     images = {s["name"]: s.pop("_images") for s in results["scenes"]}

@@ -153,14 +153,14 @@ def write(results: dict, out: Path) -> None:
 
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
-    from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, lit, scene_cost, viewport,
-                              voxels)
+    from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, lit, scene_cost, series,
+                              viewport, voxels)
     return (conversion.section(results.get("conversion", [])) + scene_cost.report(results.get("several_volumes"))
             + instances.report(results.get("instances"))
             + viewport.report(results.get("viewport")) + discretisation.report(results.get("discretisation", []))
             + adaptive.report(results.get("adaptive", []))
             + fire.report(results.get("fire")) + lit.report(results.get("lit")) + voxels.report(results.get("voxels"))
-            + f12.report(results.get("f12")))
+            + f12.report(results.get("f12")) + series.report(results.get("series")))
 
 
 def _floors(results) -> list:
