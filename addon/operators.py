@@ -246,7 +246,7 @@ class TETVOL_OT_import_mesh(bpy.types.Operator, ImportHelper):
             shown = path  # the file whose mesh the viewport draws: a series' first step
             if path.lower().endswith(".pvd") or (self.sequence and len(tetvol.series.numbered_run(Path(path))) > 1):
                 sequence = True
-                shown = str(tetvol.load_series(path).paths[0])
+                shown = scene_volumes.step_file(tetvol.load_series(path), 0, path)
             mesh, field = scene_volumes.load_tet_mesh(shown, self.field, solution, function, self.cell_data)
         except engine.expected_errors() as error:
             self.report({"ERROR"}, str(error))

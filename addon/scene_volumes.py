@@ -391,7 +391,18 @@ def series_step_path(path: str, frame: int, frame_start: int) -> str:
         series = tetvol.load_series(path)
     except tetvol.errors.TetvolError as error:
         raise SceneError(str(error)) from None
-    return str(series.paths[sequence.step_for_frame(frame, frame_start, len(series))])
+    return step_file(series, sequence.step_for_frame(frame, frame_start, len(series)), path)
+
+
+def step_file(series, step: int, path: str) -> str:
+    """The file of a series' step; a .pvd step of several parts (a parallel run's pieces, which
+    tetvol.load_series joins) is not one file the add-on can cache and draw: said so."""
+    where = series.paths[step]
+    if isinstance(where, tuple):
+        raise SceneError(f"{path}: step {step} has {len(where)} parts (a parallel run's pieces): the add-on shows a "
+                         "series of one file per step; join them (ParaView: Merge Blocks) or render the series with "
+                         "tetvol.render_series")
+    return str(where)
 
 
 def imported_meshes(depsgraph) -> list:

@@ -322,3 +322,16 @@ def test14_an_array_with_nan_or_inf_is_skipped_and_the_rest_kept(tmp_path, seed)
     assert f"skipped point data 'vector': 1 of its {n} points are not finite" in notes
     assert f"skipped cell data 'cells': 1 of its cells are not finite (NaN or inf; the first is cell {bad_cell} " \
            "of the tetra cells)" in notes
+
+
+def test_legacy_vtk_names_are_shown_as_written(tmp_path):
+    """A legacy .vtk file writes a name's spaces as %20 (VTK's writer; its reader and ParaView show
+    the space): the field is named as its author wrote it, point and cell data alike."""
+    path = tmp_path / "named.vtk"
+    path.write_text("# vtk DataFile Version 3.0\nnamed\nASCII\nDATASET UNSTRUCTURED_GRID\nPOINTS 4 double\n"
+                    "0 0 0\n1 0 0\n0 1 0\n0 0 1\nCELLS 1 5\n4 0 1 2 3\nCELL_TYPES 1\n10\n"
+                    "POINT_DATA 4\nSCALARS Nodal%20Stress double 1\nLOOKUP_TABLE default\n0 1 2 3\n"
+                    "CELL_DATA 1\nSCALARS Von%20Mises%25 double 1\nLOOKUP_TABLE default\n7\n")
+    mesh = tetvol.load(path)
+    assert mesh.field_names == ["Nodal Stress"] and mesh.cell_field_names == ["Von Mises%"]
+    assert np.array_equal(mesh.field_values("Nodal Stress"), [0, 1, 2, 3])

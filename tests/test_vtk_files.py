@@ -195,3 +195,74 @@ def test_a_reader_that_crashes_is_an_error_not_the_end_of_the_process(tmp_path, 
                         lambda path, out: [sys.executable, "-c", "import os; os.abort()"])
     with pytest.raises(errors.FileFormatError, match=r"grid\.vts: VTK's reader failed on it \(stopped by signal 6"):
         tetvol.load(path)
+
+
+def surface(rng):
+    """Random triangles and a line: polygon data, no volume cells."""
+    data = vtk.vtkPolyData()
+    points = vtk.vtkPoints()
+    for p in rng.uniform(0.0, 1.0, (6, 3)):
+        points.InsertNextPoint(*p)
+    data.SetPoints(points)
+    cells = vtk.vtkCellArray()
+    for triangle in ((0, 1, 2), (2, 3, 4), (1, 4, 5)):
+        cells.InsertNextCell(3, triangle)
+    data.SetPolys(cells)
+    return with_linear_field(data)
+
+
+def test_surface_files_say_so_in_one_line(tmp_path, rng):
+    """Legacy POLYDATA .vtk (which meshio refuses), .vtp, surface-only blocks of a .vtm and a .vtu of
+    triangles: each a NoVolumeCellsError of one line naming the file and what it holds, without
+    meshio's refusal or VTK's chatter."""
+    paths = [write(vtk.vtkPolyDataWriter(), surface(rng), tmp_path / "legacy.vtk"),
+             write(vtk.vtkXMLPolyDataWriter(), surface(rng), tmp_path / "surface.vtp")]
+    blocks = vtk.vtkMultiBlockDataSet()
+    blocks.SetNumberOfBlocks(1)
+    blocks.SetBlock(0, surface(rng))
+    paths.append(write(vtk.vtkXMLMultiBlockDataWriter(), blocks, tmp_path / "blocks.vtm"))
+    append = vtk.vtkAppendFilter()
+    append.AddInputData(surface(rng))
+    append.Update()
+    paths.append(write(vtk.vtkXMLUnstructuredGridWriter(), append.GetOutput(), tmp_path / "triangles.vtu"))
+    for path in paths:
+        with pytest.raises(errors.NoVolumeCellsError) as caught:
+            tetvol.load(path)
+        message = str(caught.value)
+        assert message.startswith(str(path)) and "volume cells" in message, message
+        assert "\n" not in message and "meshio" not in message and "VTK said" not in message, message
+
+
+def test_vtk_messages_are_vtks_own_and_amr_files_name_the_way_around(tmp_path):
+    """What VTK prints reaches an error without terminal colours or Python's own warnings; an AMR
+    file (image blocks at several levels) is refused naming the kind and how to resample it."""
+    broken = tmp_path / "broken.vts"
+    broken.write_text("<VTKFile type='StructuredGrid'><nonsense/></VTKFile>")
+    with pytest.raises(errors.FileFormatError) as caught:
+        tetvol.load(broken)
+    assert "\x1b" not in str(caught.value) and "RuntimeWarning" not in str(caught.value), str(caught.value)
+    amr = tmp_path / "levels.vtm"
+    amr.write_text('<?xml version="1.0"?>\n<VTKFile type="vtkOverlappingAMR" version="1.1">'
+                   '<vtkOverlappingAMR origin="0 0 0" grid_description="XYZ"></vtkOverlappingAMR></VTKFile>')
+    with pytest.raises(errors.FileFormatError, match=r"levels\.vtm: an AMR dataset \(vtkOverlappingAMR.*Resample To "
+                                                     r"Image"):
+        tetvol.load(amr)
+
+
+def test_image_data_with_cell_values_renders_its_cells(tmp_path, rng):
+    """Image data whose values are on its cells (an AMR block, a simulation's output) loads as tets
+    carrying each cell's value, constant in the cell: probing anywhere in a cell gives its value."""
+    image = vtk.vtkImageData()
+    image.SetDimensions(5, 4, 3)
+    image.SetSpacing(0.5, 0.25, 1.0)
+    image.SetOrigin(1.0, -1.0, 0.5)
+    values = rng.uniform(0.0, 2.0, 4 * 3 * 2)
+    array = numpy_to_vtk(values, deep=True)
+    array.SetName("phi")
+    image.GetCellData().AddArray(array)
+    mesh = tetvol.load(write(vtk.vtkXMLImageDataWriter(), image, tmp_path / "cells.vti"))
+    assert mesh.cell_field_names == ["phi"] and mesh.num_tets % 24 == 0
+    cell = rng.integers(0, [4, 3, 2], (100, 3))
+    inside = np.array([1.0, -1.0, 0.5]) + (cell + rng.uniform(0.1, 0.9, (100, 3))) * [0.5, 0.25, 1.0]
+    expected = values[cell[:, 0] + 4 * (cell[:, 1] + 3 * cell[:, 2])]
+    assert np.allclose(mesh.probe(inside, "phi"), expected)

@@ -368,6 +368,21 @@ def test_imported_series_follows_the_frame(scene, tetvol, tmp_path):
     assert np.allclose(alphas, expected, atol=2e-3), (alphas, expected)
 
 
+def test_a_series_of_several_parts_per_step_is_refused_in_one_line(scene, tetvol, tmp_path):
+    """A .pvd whose steps have several parts (a parallel run's pieces) loads joined in tetvol, but the
+    add-on draws one file per step: the import says so, naming the step and the way around."""
+    points = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=float)
+    for part in (0, 1):
+        tetvol.save(tetvol.TetMesh(points + part, np.array([[0, 1, 2, 3]]), {"v": np.arange(4.0)}),
+                    tmp_path / f"piece_{part}.npz")
+    (tmp_path / "run.pvd").write_text('<VTKFile type="Collection"><Collection>'
+                                      '<DataSet timestep="0" part="0" file="piece_0.npz"/>'
+                                      '<DataSet timestep="0" part="1" file="piece_1.npz"/></Collection></VTKFile>')
+    assert tetvol.load_series(tmp_path / "run.pvd")[0].num_tets == 2
+    with pytest.raises(RuntimeError, match="step 0 has 2 parts"):
+        bpy.ops.tetvol.import_mesh(filepath=str(tmp_path / "run.pvd"))
+
+
 def test_engine_result_has_a_depth_pass(scene, addon, vdb, tmp_path, monkeypatch):
     """With the view layer's Z pass on, Blender gives the engine's results a Depth pass, and the
     engine fills it with the camera-axis depth (1e10 where no surface is hit)."""

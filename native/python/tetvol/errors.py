@@ -43,6 +43,10 @@ class FileFormatError(TetvolError, ValueError):
     """A file could not be read as the format it claims to be."""
 
 
+class NoVolumeCellsError(FileFormatError):
+    """A file holds surfaces, lines or points only: nothing a volume renderer can show."""
+
+
 class BackendUnavailableError(TetvolError, RuntimeError):
     """The requested backend is not compiled in or cannot run here, or its device failed."""
 
@@ -74,6 +78,7 @@ __all__ = [
     "NonManifoldError",
     "UnsupportedCellError",
     "FileFormatError",
+    "NoVolumeCellsError",
     "BackendUnavailableError",
     "CancelledError",
     "MemoryBudgetError",

@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import contextlib
+import urllib.parse
 import io
 import math
 import os
@@ -30,7 +31,7 @@ import numpy as np
 
 from . import _core, vtk_files
 from ._checks import path_argument, regular_file, thread_count
-from .errors import FileFormatError, InvalidArgumentError, TetvolError, UnsupportedCellError
+from .errors import FileFormatError, InvalidArgumentError, NoVolumeCellsError, TetvolError, UnsupportedCellError
 from .mesh import TetMesh
 from .plot3d import load_plot3d
 
@@ -65,6 +66,10 @@ def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int 
         mesh = _load_npz(path, threads)
     elif suffix in PLOT3D_GRID_SUFFIXES:
         return load_plot3d(path, None, threads=threads)
+    elif suffix in SURFACE_SUFFIXES:
+        raise NoVolumeCellsError(f"{path}: a VTK PolyData file ({suffix}) holds surfaces, lines and points, no volume "
+                              "cells: tetvol renders volumes (tetrahedralise the volume a surface encloses first, "
+                              "with TetGen or gmsh)")
     elif suffix in vtk_files.VTK_ONLY_SUFFIXES:
         if not vtk_files.available():
             raise FileFormatError(f"{path}: {suffix} files are read by VTK's own readers: pip install tetvol[vtk] "
@@ -73,10 +78,14 @@ def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int 
     elif suffix in vtk_files.VTK_SUFFIXES and vtk_files.available():
         try:   # meshio first (its notes and splits are the tested path), VTK where meshio cannot
             mesh = _load_meshio(path, threads)
+        except NoVolumeCellsError:   # meshio read it: there is nothing VTK could add
+            raise
         except (FileFormatError, UnsupportedCellError) as meshio_error:
             try:
                 mesh = vtk_files.load_vtk(path, threads)
             except FileFormatError as vtk_error:
+                if isinstance(vtk_error, NoVolumeCellsError):   # VTK read it: that is the whole answer
+                    raise
                 raise FileFormatError(f"{meshio_error}; VTK's reader: {vtk_error}") from None
             mesh._with_notes([f"read by VTK's reader (meshio could not: {meshio_error})"])
     else:
@@ -97,6 +106,7 @@ def cell_data_mode(value) -> str:
 
 
 PLOT3D_GRID_SUFFIXES = (".xyz", ".x", ".p3d", ".g", ".grd")
+SURFACE_SUFFIXES = (".vtp", ".pvtp")   # VTK PolyData: never volume cells
 
 
 # meshio formats that keep both the tetrahedra and every point field (a round trip
@@ -374,14 +384,18 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     for name, count in skipped.items():
         notes.append(f"skipped {count:,} {name} cells (not volume cells)")
     if not parts:
-        raise FileFormatError(f"{path}: no volume cells (found: {', '.join(b.type for b in data.cells) or 'none'})")
+        raise NoVolumeCellsError(f"{path}: no volume cells (found: {', '.join(b.type for b in data.cells) or 'none'}; "
+                                 "render volumes, not surfaces)")
     tets = np.concatenate(parts)
+    # Legacy .vtk files write a name's spaces and other special characters as %XX (VTK's writer and
+    # reader agree on it; meshio keeps the escapes): names as the file's author wrote them.
+    as_written = (lambda name: urllib.parse.unquote(str(name))) if path.suffix.lower() == ".vtk" else str
     fields = {}
     for name, values in data.point_data.items():
-        add_arrays(fields, meshio, "point data", str(name), values, notes)
+        add_arrays(fields, meshio, "point data", as_written(name), values, notes)
     cell_fields = {}
     for name, per_block in data.cell_data.items():
-        name = str(name)
+        name = as_written(name)
         try:
             blocks = [np.asarray(per_block[index]) for index, _ in origins]
             shapes = {b.shape[1:] for b in blocks}

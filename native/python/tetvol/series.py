@@ -6,7 +6,8 @@
 run is every file in its folder with the same name around the last group of
 digits), a glob pattern (``"out/step_*.vtu"``), or a list of paths. A step's
 time is the ``timestep`` of its ``.pvd`` entry, else the number in its name,
-else its position. Loading is lazy; the last few meshes are kept.
+else its position. A ``.pvd`` step of several parts (the pieces a parallel run writes) is one
+mesh of them joined. Loading is lazy; the last few meshes are kept.
 """
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ import math
 import re
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
+
+import numpy as np
 
 from ._checks import path_argument, regular_file, thread_count
 from .errors import FileFormatError, InvalidArgumentError
@@ -48,7 +51,7 @@ class MeshSeries:
         step %= len(self)
         mesh = self._cache.pop(step, None)
         if mesh is None:
-            mesh = load(self.paths[step], **self._options)
+            mesh = load_step(self.paths[step], **self._options)
         self._cache[step] = mesh
         while len(self._cache) > self._keep:
             self._cache.popitem(last=False)
@@ -111,13 +114,51 @@ def _pvd_steps(path: Path) -> list:
             raise FileFormatError(f"{where}: timestep {entry.get('timestep')!r} is not a number") from None
         if not math.isfinite(time):
             raise FileFormatError(f"{where}: timestep {time} is not finite")
-        if time in steps:
-            raise FileFormatError(f"{where}: a second part at timestep {time:g} (one mesh per step is read)")
         file = regular_file(path.parent / name, FileFormatError, role=f"DataSet {index} of {path.name}")
-        steps[time] = file
+        steps.setdefault(time, []).append(file)
     if not steps:
         raise FileFormatError(f"{path}: the collection lists no DataSet")
-    return sorted(steps.items())
+    # The parts of a step (the pieces of a parallel run, or several groups) are joined into one mesh.
+    return sorted((time, files[0] if len(files) == 1 else tuple(files)) for time, files in steps.items())
+
+
+def load_step(path, **options):
+    """The mesh of one step: a file (:func:`tetvol.load`), or the parts of a ``.pvd`` step (a tuple
+    of files) joined into one mesh (:func:`join_parts`)."""
+    if isinstance(path, tuple):
+        return join_parts(path, **options)
+    return load(path, **options)
+
+
+def join_parts(paths, **options):
+    """One mesh of the parts ``paths`` (each read by :func:`tetvol.load`), their points and tets
+    side by side: where parts share points (the pieces of a parallel run meet at faces) the mesh
+    merges coincident points, so the pieces join into one volume. The fields every part has are
+    kept; a part with no volume cells (a surface among the pieces) is left out with a note."""
+    from .errors import NoVolumeCellsError
+    from .mesh import TetMesh
+    meshes, notes = [], []
+    for path in paths:
+        try:
+            meshes.append((path, load(path, **options)))
+        except NoVolumeCellsError as error:
+            notes.append(f"left out part {Path(path).name}: {error}")
+    if not meshes:
+        raise NoVolumeCellsError(f"{Path(paths[0]).parent}: none of the step's {len(paths)} parts "
+                                 f"({', '.join(Path(p).name for p in paths)}) holds volume cells")
+    point_names = [n for n in meshes[0][1].field_names if all(n in m.field_names for _, m in meshes)]
+    cell_names = [n for n in meshes[0][1].cell_field_names if all(n in m.cell_field_names for _, m in meshes)]
+    for path, mesh in meshes:
+        dropped = sorted(set(mesh.field_names + mesh.cell_field_names) - set(point_names + cell_names))
+        if dropped:
+            notes.append(f"part {Path(path).name}: left out {', '.join(dropped)} (not in every part)")
+    offsets = np.cumsum([0] + [m.num_points for _, m in meshes[:-1]])
+    points = np.concatenate([m.points for _, m in meshes])
+    tets = np.concatenate([m.tets.astype(np.int64) + offset for (_, m), offset in zip(meshes, offsets)])
+    point_data = {n: np.concatenate([m.field_values(n) for _, m in meshes]) for n in point_names}
+    cell_data = {n: np.concatenate([m.cell_data[n] for _, m in meshes]) for n in cell_names}
+    notes.insert(0, f"joined {len(meshes)} parts")
+    return TetMesh(points, tets, point_data, cell_data=cell_data, threads=options.get("threads", 0), notes=notes)
 
 
 def load_series(source, *, cell_data: str = "cells", threads: int = 0, keep: int = 2) -> MeshSeries:

@@ -30,7 +30,7 @@ class FrameJob:
     """One frame to render: the step's file and how to load it, what to render and where to
     write it (everything a worker process needs, and small)."""
     step: int
-    path: str
+    path: str | tuple          # a file, or the files of a .pvd step's parts
     load_options: dict
     camera: object
     width: int
@@ -46,10 +46,10 @@ def render_frame(job: FrameJob) -> dict:
     """Loads the job's step, renders it and writes the image (a worker's task); returns the
     frame's output path, time and step count."""
     from .image import write_image
-    from .io import load
     from .render import render
+    from .series import load_step
     start = time.perf_counter()
-    mesh = load(job.path, **job.load_options)
+    mesh = load_step(job.path, **job.load_options)
     result = render(mesh, job.camera, job.width, job.height, tf=job.tf, isosurfaces=job.isosurfaces, field=job.field,
                     **job.render_options)
     out = Path(job.out)
@@ -143,7 +143,9 @@ def frame_jobs(series, out, camera=None, width=None, height=None, *, steps=None,
                 folder = Path(name).parent
                 if not folder.is_dir():
                     raise InvalidArgumentError(f"render_series: folder {folder} of {name} does not exist")
-                jobs.append(FrameJob(step, str(series.paths[step]), dict(series._options), view, width, height, look,
+                where = series.paths[step]
+                where = tuple(str(p) for p in where) if isinstance(where, tuple) else str(where)
+                jobs.append(FrameJob(step, where, dict(series._options), view, width, height, look,
                                      tuple(isosurfaces), field, dict(render_options), name))
     return jobs
 

@@ -18,12 +18,13 @@ parallel and multi-block files), and a ``.vtu``/``.vtk`` file that meshio fails 
 data, cells it does not know, LZ4 compression, structured legacy grids).
 
 VTK's readers can abort the process on a corrupted file (a C++ abort, not an exception), so they run
-in a child process (``python -m tetvol.vtk_files FILE OUT.npz``) that hands back arrays: a file VTK
+in a child process (``_child``: FILE OUT.npz) that hands back arrays: a file VTK
 crashes on is an error here, never the end of an artist's session.
 """
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -31,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import FileFormatError
+from .errors import FileFormatError, NoVolumeCellsError
 
 #: Formats only VTK's readers take here (meshio reads .vtu and .vtk itself).
 VTK_ONLY_SUFFIXES = (".vti", ".vts", ".vtr", ".vtm", ".vtmb", ".pvtu", ".pvts", ".pvtr", ".pvti")
@@ -47,8 +48,28 @@ def available() -> bool:
     return True
 
 
+#: XML dataset types of adaptive mesh refinement: overlapping image blocks of several levels.
+_AMR_TYPES = ("vtkHierarchicalBoxDataSet", "vtkOverlappingAMR", "vtkNonOverlappingAMR")
+
+
+def _xml_type(path: Path) -> str:
+    """The ``type`` of an XML VTK file's VTKFile element ("" if there is none in its first bytes)."""
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(1024).decode("latin-1")
+    except OSError:
+        return ""
+    found = re.search(r"<VTKFile[^>]*\stype=\"([^\"]+)\"", head)
+    return found.group(1) if found else ""
+
+
 def _read(path: Path):
     """The dataset (or multi-block) a VTK file holds."""
+    kind = _xml_type(path) if path.suffix.lower() != ".vtk" else ""
+    if kind in _AMR_TYPES:
+        raise FileFormatError(f"{path}: an AMR dataset ({kind}: image blocks of several refinement levels that "
+                              "overlap): not read; resample it to one image (ParaView: Resample To Image) and save "
+                              "that as .vti")
     from vtkmodules.vtkIOLegacy import vtkGenericDataObjectReader
     from vtkmodules.vtkIOXML import vtkXMLGenericDataObjectReader
     import vtkmodules.vtkIOParallelXML  # noqa: F401  (registers the parallel XML readers)
@@ -86,7 +107,7 @@ def _image_arrays(path: Path, image, notes: list) -> dict:
     """Image data as grids of node values (nx, ny, nz) and its index-to-world matrix."""
     dims = image.GetDimensions()
     if min(dims) < 2:
-        raise FileFormatError(f"{path}: image data of {dims[0]} x {dims[1]} x {dims[2]} points has no volume cells")
+        raise NoVolumeCellsError(f"{path}: image data of {dims[0]} x {dims[1]} x {dims[2]} points has no volume cells")
     fields = _arrays(image.GetPointData(), "point data", notes)
     if image.GetCellData().GetNumberOfArrays():
         notes.append(f"skipped the cell data of image data ({image.GetCellData().GetNumberOfArrays()} arrays): "
@@ -122,7 +143,7 @@ def _tet_arrays(path: Path, data, notes: list) -> dict:
                 blocks += 1
             iterator.GoToNextItem()
         if not blocks:
-            raise FileFormatError(f"{path}: a multi-block file with no dataset of cells")
+            raise NoVolumeCellsError(f"{path}: a multi-block file with no dataset of cells")
         append.Update()
         data = append.GetOutput()
         notes.append(f"joined {blocks} blocks (coincident points merged)")
@@ -135,7 +156,7 @@ def _tet_arrays(path: Path, data, notes: list) -> dict:
     split.Update()
     grid = split.GetOutput()
     if grid.GetNumberOfCells() == 0:
-        raise FileFormatError(f"{path}: no volume cells (its {cells_in:,} cells are surfaces, lines or points; "
+        raise NoVolumeCellsError(f"{path}: no volume cells (its {cells_in:,} cells are surfaces, lines or points; "
                               "render volumes, not surfaces)")
     newer = (vtkVersion.GetVTKMajorVersion(), vtkVersion.GetVTKMinorVersion()) >= (9, 6)   # renamed in 9.6
     types = vtk_to_numpy(grid.GetCellTypes() if newer else grid.GetCellTypesArray())
@@ -154,14 +175,19 @@ def extract(path: Path) -> dict:
     """What a VTK file holds as arrays (in the child process): a grid or tets, with the notes."""
     notes = []
     data = _read(path)
-    out = _image_arrays(path, data, notes) if data.IsA("vtkImageData") else _tet_arrays(path, data, notes)
+    # Image data with point values is a grid; with cell values only, its cells split into tets carry
+    # them (each cell's value constant in it, as VTK shows cell data).
+    grid = data.IsA("vtkImageData") and (data.GetPointData().GetNumberOfArrays() > 0
+                                         or data.GetCellData().GetNumberOfArrays() == 0)
+    out = _image_arrays(path, data, notes) if grid else _tet_arrays(path, data, notes)
     out["notes"] = notes
     return out
 
 
 def _write_result(result: dict, out: Path) -> None:
     members = {"meta": np.frombuffer(json.dumps({"kind": result["kind"], "notes": result["notes"],
-                                                 "error": result.get("error")}).encode(), np.uint8)}
+                                                 "error": result.get("error"),
+                                                 "no_volume": result.get("no_volume", False)}).encode(), np.uint8)}
     for group in ("grids", "fields", "cells"):
         for i, (name, values) in enumerate(result.get(group, {}).items()):
             members[f"{group}/{i}"] = values
@@ -186,7 +212,17 @@ def _read_result(path: Path) -> dict:
 
 
 def _child_command(path: Path, out: Path) -> list:
-    return [sys.executable, "-m", "tetvol.vtk_files", str(path), str(out)]
+    # (Not ``-m tetvol.vtk_files``: the package imports this module first, and runpy warns of it.)
+    return [sys.executable, "-c", "import sys; from tetvol.vtk_files import _child; sys.exit(_child(sys.argv[1:]))",
+            str(path), str(out)]
+
+
+_ESCAPES = re.compile(r"\x1b\[[0-9;]*m")
+
+
+def _vtk_said(stderr: str) -> str:
+    """The end of what VTK printed, on one line without its terminal colours."""
+    return " ".join(_ESCAPES.sub("", stderr).split())[-300:]
 
 
 def load_vtk(path: Path, threads: int = 0):
@@ -196,13 +232,14 @@ def load_vtk(path: Path, threads: int = 0):
     with tempfile.TemporaryDirectory(prefix="tetvol-vtk-") as folder:
         out = Path(folder) / "result.npz"
         run = subprocess.run(_child_command(path, out), capture_output=True, text=True, errors="replace")
-        said = " ".join(run.stderr.split())[-300:]   # VTK's own messages
+        said = _vtk_said(run.stderr)   # VTK's own messages
         if not out.is_file():
             how = f"stopped by signal {-run.returncode}" if run.returncode < 0 else f"exited with status {run.returncode}"
             raise FileFormatError(f"{path}: VTK's reader failed on it ({how}{'; ' + said if said else ''})")
         result = _read_result(out)
     if result.get("error"):
-        raise FileFormatError(result["error"] + (f" (VTK said: {said})" if said else ""))
+        kind = NoVolumeCellsError if result.get("no_volume") else FileFormatError
+        raise kind(result["error"] + (f" (VTK said: {said})" if said and not result.get("no_volume") else ""))
     notes = result["notes"]
     if result["kind"] == "grid":
         grids = result["grids"]
@@ -216,12 +253,13 @@ def load_vtk(path: Path, threads: int = 0):
 
 
 def _child(argv) -> int:
-    """``python -m tetvol.vtk_files FILE OUT.npz``: VTK reads FILE and the arrays go to OUT."""
+    """The child process: VTK reads FILE (argv[0]) and the arrays go to OUT.npz (argv[1])."""
     path, out = Path(argv[0]), Path(argv[1])
     try:
         result = extract(path)
     except FileFormatError as error:
-        result = {"kind": "error", "notes": [], "error": str(error)}
+        result = {"kind": "error", "notes": [], "error": str(error),
+                  "no_volume": isinstance(error, NoVolumeCellsError)}
     _write_result(result, out)
     return 0
 
