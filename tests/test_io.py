@@ -324,6 +324,41 @@ def test14_an_array_with_nan_or_inf_is_skipped_and_the_rest_kept(tmp_path, seed)
            "of the tetra cells)" in notes
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test15_masking_keeps_the_arrays_and_leaves_out_the_tets_around_bad_values(tmp_path, seed):
+    """nonfinite="mask": every array is kept; exactly the tets with a bad value at a vertex or in
+    their cell are left out, the others keep their values (probed at their centres), and a render
+    is finite; a note says what was masked. An unknown mode is refused."""
+    rng = np.random.default_rng(90 + seed)
+    mesh = delaunay_mesh(rng, 40)
+    n, m = mesh.num_points, mesh.num_tets
+    good, bad, cells = rng.normal(size=n), rng.normal(size=n), rng.normal(size=m)
+    bad_points = rng.choice(n, int(rng.integers(1, 4)), replace=False)
+    bad[bad_points] = rng.choice([np.nan, np.inf, -np.inf], len(bad_points))
+    bad_cell = int(rng.integers(m))
+    cells[bad_cell] = np.nan
+    path = tmp_path / "holes.vtu"
+    meshio.Mesh(mesh.points, [("tetra", mesh.tets)], point_data={"good": good, "bad": bad},
+                cell_data={"cells": [cells]}).write(path)
+    loaded = tetvol.load(path, nonfinite="mask")
+    assert loaded.field_names == ["good", "bad"] and loaded.cell_field_names == ["cells"]
+    left_out = np.isin(mesh.tets, bad_points).any(axis=1)
+    left_out[bad_cell] = True
+    assert loaded.num_tets == m - int(left_out.sum())
+    kept = mesh.tets[~left_out]
+    centres = mesh.points[kept].mean(axis=1)
+    assert np.allclose(loaded.probe(centres, "good"), good[kept].mean(axis=1), atol=1e-9)
+    assert np.allclose(loaded.probe(centres, "bad"), bad[kept].mean(axis=1), atol=1e-9)
+    assert np.allclose(loaded.probe(centres, "cells"), cells[~left_out])
+    assert np.isnan(loaded.probe(mesh.points[mesh.tets[bad_cell]].mean(axis=0)[None], "good")).all()
+    assert any(note.startswith("masked where 'bad', 'cells' are not finite") for note in loaded.report.notes)
+    camera = tetvol.Camera.perspective([3.0, -3.0, 2.0], [0.5, 0.5, 0.5], [0, 0, 1], 40)
+    image = tetvol.render(loaded, camera, 24, 20, tf="viridis", field="bad").rgba
+    assert np.isfinite(image).all() and image[..., 3].max() > 0
+    with pytest.raises(tetvol.errors.InvalidArgumentError, match="nonfinite: expected 'skip' or 'mask'"):
+        tetvol.load(path, nonfinite="zero")
+
+
 def test_legacy_vtk_names_are_shown_as_written(tmp_path):
     """A legacy .vtk file writes a name's spaces as %20 (VTK's writer; its reader and ParaView show
     the space): the field is named as its author wrote it, point and cell data alike."""

@@ -228,6 +228,13 @@ def test06_derived_fields_that_are_not_finite_are_left_out_with_a_note(tmp_path)
     mesh = tetvol.load_plot3d(grid, write_plot3d(tmp_path / "z.q", [(dims, q)], headers=[(0.5, 0, 1, 0)]))
     assert "density" in mesh.field_names and "temperature" not in mesh.field_names
     assert any("density 0 at point 7" in n for n in mesh.report.notes)
+    # Masked: the derived fields are kept and the tets around points 5 and 7 left out.
+    masked = tetvol.load_plot3d(grid, tmp_path / "z.q", nonfinite="mask")
+    assert {"mach_number", "temperature", "pressure"} <= set(masked.field_names)
+    assert 0 < masked.num_tets < mesh.num_tets
+    assert all(np.isfinite(masked.field_values(name)).all() for name in masked.field_names)
+    assert any(n.startswith("masked where") and "'mach_number'" in n for n in masked.report.notes)
+    assert tetvol.load(grid, q=tmp_path / "z.q", nonfinite="mask").num_tets == masked.num_tets
 
 
 def test07_function_files_and_their_names(tmp_path, two_blocks):

@@ -266,3 +266,32 @@ def test_image_data_with_cell_values_renders_its_cells(tmp_path, rng):
     inside = np.array([1.0, -1.0, 0.5]) + (cell + rng.uniform(0.1, 0.9, (100, 3))) * [0.5, 0.25, 1.0]
     expected = values[cell[:, 0] + 4 * (cell[:, 1] + 3 * cell[:, 2])]
     assert np.allclose(mesh.probe(inside, "phi"), expected)
+
+
+def test_masking_through_vtks_readers(tmp_path, rng):
+    """nonfinite="mask" through VTK's readers: a structured grid's array with NaN is kept and the
+    tets around the bad points are left out; image data keeps its grid with the cells around a bad
+    node left out; without the option such arrays are skipped."""
+    grid = structured(6, 5, 4)
+    values = rng.normal(size=grid.GetNumberOfPoints())
+    values[[3, 40]] = np.nan
+    add_point_array(grid, "holes", values)
+    path = write(vtk.vtkXMLStructuredGridWriter(), grid, tmp_path / "holes.vts")
+    assert "holes" not in tetvol.load(path).field_names
+    masked = tetvol.load(path, nonfinite="mask")
+    whole = tetvol.load(path)
+    assert "holes" in masked.field_names and 0 < masked.num_tets < whole.num_tets
+    assert np.isfinite(masked.field_values("holes")).all()
+    assert any(note.startswith("masked where 'holes'") for note in masked.report.notes)
+    image = vtk.vtkImageData()
+    image.SetDimensions(6, 5, 4)
+    with_linear_field(image)
+    node = rng.normal(size=6 * 5 * 4)
+    node[17] = np.inf
+    add_point_array(image, "g", node)
+    path = write(vtk.vtkXMLImageDataWriter(), image, tmp_path / "holes.vti")
+    masked = tetvol.load(path, nonfinite="mask")
+    full = tetvol.load(path)
+    assert "g" in masked.field_names and "g" not in full.field_names
+    assert masked.report.notes and any("cells around them are left out" in n for n in masked.report.notes)
+    assert masked.num_tets < full.num_tets

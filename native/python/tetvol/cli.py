@@ -129,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--field", help="point or cell field to render (default: the first point field)")
     render.add_argument("--cell-data", choices=("cells", "points"), default="cells",
                         help="a file's cell data as cell fields, or averaged to the points (for isosurfaces)")
+    render.add_argument("--nonfinite", choices=("skip", "mask"), default="skip",
+                        help="an array with NaN or inf: left out, or kept with the tets around those values "
+                             "left out")
     render.add_argument("--tf", help="transfer function JSON: {\"points\": [[value, r, g, b, extinction], ...]}, "
                                      "or a colormap's name (viridis, coolwarm, 'Cool to Warm', ...) over the "
                                      "field's range (or --range)")
@@ -149,6 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
     series.add_argument("--field", help="point or cell field to render (default: the first that varies)")
     series.add_argument("--cell-data", choices=("cells", "points"), default="cells",
                         help="a file's cell data as cell fields, or averaged to the points (for isosurfaces)")
+    series.add_argument("--nonfinite", choices=("skip", "mask"), default="skip",
+                        help="an array with NaN or inf: left out, or kept with the tets around those values "
+                             "left out")
     series.add_argument("--tf", help="transfer function JSON, or a colormap's name over --range (default: the "
                                      "first step's range, for every frame)")
     series.add_argument("--range", type=float, nargs=2, metavar=("LOW", "HIGH"),
@@ -175,6 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("--q", help="PLOT3D solution file for a PLOT3D grid")
     info.add_argument("--function", help="PLOT3D function file for a PLOT3D grid")
     info.add_argument("--json", action="store_true", help="print the report as JSON")
+    info.add_argument("--nonfinite", choices=("skip", "mask"), default="skip",
+                      help="an array with NaN or inf: left out, or kept with the tets around those values left out")
 
     demo = sub.add_parser("demo", help="make the demo scene and render it")
     demo.add_argument("--out", default="demo.png", help="output image")
@@ -215,7 +223,8 @@ def _render(args) -> int:
     if args.range is not None and args.percentiles is not None:
         raise _UsageError("tetvol render: give --range or --percentiles, not both")
     tf = TransferFunction.from_json(Path(args.tf)) if args.tf and not colormap else None
-    mesh = load(args.mesh, q=args.q, function=args.function, cell_data=args.cell_data, threads=args.threads)
+    mesh = load(args.mesh, q=args.q, function=args.function, cell_data=args.cell_data, threads=args.threads,
+                nonfinite=args.nonfinite)
     if colormap:
         from .scene import colormap_for
         tf = colormap_for(mesh, mesh.resolve_field(args.field), args.tf, args.range, args.percentiles)
@@ -241,7 +250,7 @@ def _render_series(args) -> int:
     if args.range is not None and not colormap:
         raise _UsageError("tetvol render-series: --range applies to a colormap named by --tf")
     tf = (args.tf if colormap else TransferFunction.from_json(Path(args.tf))) if args.tf else None
-    series = load_series(args.series, cell_data=args.cell_data, threads=args.threads)
+    series = load_series(args.series, cell_data=args.cell_data, threads=args.threads, nonfinite=args.nonfinite)
     steps = range(len(series))[args.steps] if args.steps is not None else None
     if steps is not None and len(steps) == 0:
         raise _UsageError(f"tetvol render-series: --steps selects none of the series' {len(series)} steps")
@@ -322,7 +331,7 @@ def _frame(args, scene, camera, content: dict, legend=None) -> int:
 def _info(args) -> int:
     from .io import load
 
-    mesh = load(args.mesh, q=args.q, function=args.function)
+    mesh = load(args.mesh, q=args.q, function=args.function, nonfinite=args.nonfinite)
     if args.json:
         out = mesh.report.as_dict()
         out["fields"] = mesh.field_names

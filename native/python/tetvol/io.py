@@ -38,7 +38,8 @@ from .plot3d import load_plot3d
 SPLITTABLE = ("tetra", "tetra10", "pyramid", "wedge", "hexahedron")
 
 
-def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int = 0) -> TetMesh:
+def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int = 0,
+         nonfinite: str = "skip") -> TetMesh:
     """Read a tetrahedral (or splittable) mesh from ``path``; see the module docstring for formats.
 
     ``q`` and ``function`` are a PLOT3D grid's solution and function files;
@@ -48,10 +49,17 @@ def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int 
     ``cell_data="cells"``, or point fields of the same names, volume-weighted
     averages of the tets around each point, with ``cell_data="points"``
     (:meth:`TetMesh.cell_data_to_points`).
+
+    ``nonfinite``: what an array with NaN or inf in it becomes. "skip" leaves it out, with a note
+    naming it, how many values are bad and the first (a PLOT3D field derived where it is not
+    defined, such as a Mach number at negative pressure, likewise); "mask" keeps it and leaves out
+    the tets around every bad value instead (no medium there, whichever field is rendered), with a
+    note. tetvol's own .npz files and PLOT3D grids and solutions are refused whole, naming the value.
     """
     path = regular_file(path_argument(path, "path"), FileFormatError)
     threads = thread_count(threads)
     cell_data = cell_data_mode(cell_data)
+    mask = nonfinite_mode(nonfinite) == "mask"
     if q is not None or function is not None:
         if q is not None:
             q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
@@ -60,12 +68,12 @@ def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int 
         if suffix == ".npz" or suffix in WRITE_FORMATS:  # names no PLOT3D grid has; others are tried as one
             raise InvalidArgumentError(f"{given} is a PLOT3D {'solution' if q is not None else 'function'} "
                                        f"file, but {path} is a {suffix} file, not a PLOT3D grid")
-        return load_plot3d(path, q, function=function, threads=threads)
+        return load_plot3d(path, q, function=function, threads=threads, nonfinite=nonfinite)
     suffix = path.suffix.lower()
     if suffix == ".npz":
         mesh = _load_npz(path, threads)
     elif suffix in PLOT3D_GRID_SUFFIXES:
-        return load_plot3d(path, None, threads=threads)
+        return load_plot3d(path, None, threads=threads, nonfinite=nonfinite)
     elif suffix in SURFACE_SUFFIXES:
         raise NoVolumeCellsError(f"{path}: a VTK PolyData file ({suffix}) holds surfaces, lines and points, no volume "
                               "cells: tetvol renders volumes (tetrahedralise the volume a surface encloses first, "
@@ -74,15 +82,15 @@ def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int 
         if not vtk_files.available():
             raise FileFormatError(f"{path}: {suffix} files are read by VTK's own readers: pip install tetvol[vtk] "
                                   "(the vtk package)")
-        mesh = vtk_files.load_vtk(path, threads)
+        mesh = vtk_files.load_vtk(path, threads, mask)
     elif suffix in vtk_files.VTK_SUFFIXES and vtk_files.available():
         try:   # meshio first (its notes and splits are the tested path), VTK where meshio cannot
-            mesh = _load_meshio(path, threads)
+            mesh = _load_meshio(path, threads, mask)
         except NoVolumeCellsError:   # meshio read it: there is nothing VTK could add
             raise
         except (FileFormatError, UnsupportedCellError) as meshio_error:
             try:
-                mesh = vtk_files.load_vtk(path, threads)
+                mesh = vtk_files.load_vtk(path, threads, mask)
             except FileFormatError as vtk_error:
                 if isinstance(vtk_error, NoVolumeCellsError):   # VTK read it: that is the whole answer
                     raise
@@ -90,12 +98,50 @@ def load(path, q=None, *, function=None, cell_data: str = "cells", threads: int 
             mesh._with_notes([f"read by VTK's reader (meshio could not: {meshio_error})"])
     else:
         try:
-            mesh = _load_meshio(path, threads)
+            mesh = _load_meshio(path, threads, mask)
         except (FileFormatError, UnsupportedCellError) as error:
             if suffix in vtk_files.VTK_SUFFIXES:
                 raise type(error)(f"{error}; VTK's own reader may read it: pip install tetvol[vtk]") from None
             raise
     return mesh.cell_data_to_points(threads=threads) if cell_data == "points" and mesh.cell_field_names else mesh
+
+
+def nonfinite_mode(value) -> str:
+    """The ``nonfinite`` option of a load: 'skip' or 'mask'."""
+    if not isinstance(value, str) or value not in ("skip", "mask"):
+        raise InvalidArgumentError(f"nonfinite: expected 'skip' or 'mask', got {value!r}")
+    return value
+
+
+def mask_nonfinite(points, tets, fields: dict, cells: dict, notes: list, where) -> tuple:
+    """(tets, fields, cells) without the tets around non-finite values: a tet goes where a point
+    field is not finite at one of its vertices or a cell field in it; what is left uses no bad value
+    (those are set to 0 where no tet reads them), so every field renders, with nothing where a value
+    was missing. A note names the arrays and counts; an error if no tet is left."""
+    bad_points = np.zeros(len(points), dtype=bool)
+    named = []
+    for name, values in fields.items():
+        bad = ~np.isfinite(values)
+        if bad.any():
+            bad_points |= bad
+            named.append(name)
+    tets = np.asarray(tets)
+    bad_tets = bad_points[tets].any(axis=1) if len(tets) else np.zeros(0, dtype=bool)
+    for name, values in cells.items():
+        bad = ~np.isfinite(values)
+        if bad.any():
+            bad_tets |= bad
+            named.append(name)
+    if not named:
+        return tets, fields, cells
+    if bad_tets.all():
+        raise FileFormatError(f"{where}: masking where {', '.join(named)} are not finite leaves no tet")
+    notes.append(f"masked where {', '.join(repr(n) for n in named)} are not finite ({int(bad_points.sum()):,} points, "
+                 f"{int(bad_tets.sum()):,} tets): those tets are left out, no medium there for any field")
+    keep = ~bad_tets
+    fields = {name: np.where(np.isfinite(values), values, 0.0) for name, values in fields.items()}
+    cells = {name: np.asarray(values)[keep] for name, values in cells.items()}
+    return tets[keep], fields, cells
 
 
 def cell_data_mode(value) -> str:
@@ -281,8 +327,14 @@ def _load_npz(path: Path, threads: int) -> TetMesh:
     return _mesh(path, points, tets, arrays, threads=threads, cell_data=cells)
 
 
-def _mesh(path: Path, points, tets, fields, **kwargs) -> TetMesh:
-    """TetMesh of what a file held; its errors (non-finite values, bad indices, ...) name the file too."""
+def _mesh(path: Path, points, tets, fields, *, mask: bool = False, **kwargs) -> TetMesh:
+    """TetMesh of what a file held; its errors (non-finite values, bad indices, ...) name the file too.
+    ``mask``: non-finite values masked (:func:`mask_nonfinite`) rather than refused."""
+    if mask:
+        notes = list(kwargs.pop("notes", ()))
+        tets, fields, cells = mask_nonfinite(points, tets, fields, dict(kwargs.pop("cell_data", None) or {}), notes,
+                                             path)
+        kwargs.update(notes=notes, cell_data=cells)
     try:
         return TetMesh(points, tets, fields, **kwargs)
     except TetvolError as error:
@@ -330,7 +382,7 @@ def _bookkeeping(meshio, name: str, values: np.ndarray) -> str | None:
     return None
 
 
-def _load_meshio(path: Path, threads: int) -> TetMesh:
+def _load_meshio(path: Path, threads: int, mask: bool = False) -> TetMesh:
     meshio = _import_meshio()
     data, printed = _read_with_meshio(meshio, path)
     notes = [f"meshio: {line}" for line in printed]
@@ -392,7 +444,7 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
     as_written = (lambda name: urllib.parse.unquote(str(name))) if path.suffix.lower() == ".vtk" else str
     fields = {}
     for name, values in data.point_data.items():
-        add_arrays(fields, meshio, "point data", as_written(name), values, notes)
+        add_arrays(fields, meshio, "point data", as_written(name), values, notes, mask=mask)
     cell_fields = {}
     for name, per_block in data.cell_data.items():
         name = as_written(name)
@@ -406,7 +458,7 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
             continue
         where = [(data.cells[i].type, _not_finite(b)) for b, (i, _) in zip(blocks, origins)]
         bad = [(kind, found) for kind, found in where if found is not None]
-        if bad:
+        if bad and not mask:
             count = sum(found[0] for _, found in bad)
             kind, (_, first) = bad[0]
             notes.append(f"skipped cell data '{name}': {count:,} of its cells are not finite (NaN or inf; the first "
@@ -414,7 +466,7 @@ def _load_meshio(path: Path, threads: int) -> TetMesh:
             continue
         values = np.concatenate([b[parent] for b, (_, parent) in zip(blocks, origins)])
         add_arrays(cell_fields, meshio, "cell data", name, values, notes, taken=fields, checked=True)
-    return _mesh(path, points, tets, fields, threads=threads, notes=notes, cell_data=cell_fields)
+    return _mesh(path, points, tets, fields, threads=threads, notes=notes, cell_data=cell_fields, mask=mask)
 
 
 def _not_finite(values):
@@ -432,11 +484,12 @@ def _not_finite(values):
     return int((~good).sum()), int(np.argmin(good))
 
 
-def add_arrays(into: dict, meshio, kind: str, name: str, values, notes: list, taken=(), checked=False) -> None:
+def add_arrays(into: dict, meshio, kind: str, name: str, values, notes: list, taken=(), checked=False,
+               mask=False) -> None:
     """A file's array into ``into`` as fields (:func:`_field_arrays`' rules), or a note on why not:
     NaN or inf in it (unless ``checked``: the caller has looked and named the place better), or a name
     ``into`` or ``taken`` (the point fields, for cell data) already has ('v:0' beside a vector 'v')."""
-    bad = None if checked else _not_finite(values)
+    bad = None if checked or mask else _not_finite(values)   # (masked: kept, the mesh masks the values)
     if bad is not None:
         unit = "points" if kind == "point data" else "cells"
         notes.append(f"skipped {kind} '{name}': {bad[0]:,} of its {len(values):,} {unit} are not finite (NaN or "

@@ -36,7 +36,9 @@ total energy per unit volume E and velocity u = m / rho:
   singular (a collapsed grid line), as VTK does.
 
 A derived field that is not finite somewhere (density 0, or negative pressure
-under a square root) is not offered; the report says why and where.
+under a square root) is not offered, and the report says why and where; with
+``nonfinite="mask"`` it is kept and the tets around those points are left out
+of the mesh (no medium there for any field), with a note.
 
 Function files carry ``nvars`` values per point per block (the dimension
 record has four numbers per block). Their names come from ``function_names``,
@@ -368,9 +370,9 @@ def _vorticity_magnitude(block: Block, velocity: np.ndarray) -> np.ndarray:
 
 
 def derived_quantities(solution: PlotFile, grid: PlotFile, gas_constant: float = GAS_CONSTANT,
-                       gamma: float = GAMMA) -> tuple[dict, list]:
+                       gamma: float = GAMMA, keep_nonfinite: bool = False) -> tuple[dict, list]:
     """Point fields of a solution, block after block (see the module docstring), and notes on any
-    derived field left out."""
+    derived field left out (``keep_nonfinite``: kept, non-finite values and all, named in a note)."""
     q = solution.values
     rho, momentum, energy = q[0], q[1:4], q[4]
     fields = {"density": rho, "momentum": np.sqrt((momentum ** 2).sum(axis=0)), "energy": energy}
@@ -398,7 +400,11 @@ def derived_quantities(solution: PlotFile, grid: PlotFile, gas_constant: float =
                 else f"point {int(bad[0])}"
             cause = "density 0" if rho[bad[0]] == 0 else "negative pressure" if pressure[bad[0]] < 0 \
                 else "values out of range"
-            notes.append(f"{name} not derived: not finite at {len(bad):,} points ({cause} at {where})")
+            if keep_nonfinite:
+                notes.append(f"{name}: not finite at {len(bad):,} points ({cause} at {where}), masked")
+                fields[name] = values
+            else:
+                notes.append(f"{name} not derived: not finite at {len(bad):,} points ({cause} at {where})")
         else:
             fields[name] = values
     return fields, notes
@@ -448,10 +454,14 @@ def _function_names(function: Path, count: int, names) -> list:
 
 
 def load_plot3d(xyz, q=None, *, function=None, function_names=None, planes: bool | None = None,
-                gas_constant: float = GAS_CONSTANT, gamma: float = GAMMA, threads: int = 0) -> TetMesh:
-    """A PLOT3D grid with its solution and function files as a tetrahedral mesh (see the module docstring)."""
+                gas_constant: float = GAS_CONSTANT, gamma: float = GAMMA, threads: int = 0,
+                nonfinite: str = "skip") -> TetMesh:
+    """A PLOT3D grid with its solution and function files as a tetrahedral mesh (see the module
+    docstring); ``nonfinite`` as :func:`tetvol.load` takes it, for the derived fields."""
+    from .io import nonfinite_mode
     xyz = regular_file(path_argument(xyz, "xyz"), FileFormatError)
     threads = thread_count(threads)
+    mask = nonfinite_mode(nonfinite) == "mask"
     # Checked before the grid is read, so that their errors name the right file.
     if q is not None:
         q = regular_file(path_argument(q, "q"), FileFormatError, role="q, the PLOT3D solution file")
@@ -516,7 +526,7 @@ def load_plot3d(xyz, q=None, *, function=None, function_names=None, planes: bool
     _require_finite(grid, ("x", "y", "z"), used, offsets)
     if q is not None:
         _require_finite(solution, ("density", "x-momentum", "y-momentum", "z-momentum", "energy"), used, offsets)
-        derived, derived_notes = derived_quantities(solution, grid, gas_constant, gamma)
+        derived, derived_notes = derived_quantities(solution, grid, gas_constant, gamma, keep_nonfinite=mask)
         fields.update(derived)
         notes += derived_notes
         mach, alpha, reynolds, time = (float(x) for x in solution.blocks[0].header)
@@ -543,6 +553,9 @@ def load_plot3d(xyz, q=None, *, function=None, function_names=None, planes: bool
     fields = {name: np.ascontiguousarray(values[used]) for name, values in fields.items()}
     tets = _core.split_cells("hexahedron", np.ascontiguousarray(hexes, dtype=np.int64), points)
     notes.append(f"split {len(hexes):,} hexahedra into {len(tets):,} tets")
+    if mask:
+        from .io import mask_nonfinite
+        tets, fields, _ = mask_nonfinite(points, tets, fields, {}, notes, xyz)
     try:
         return TetMesh(points, tets, fields, threads=threads, notes=notes)
     except TetvolError as error:  # from validation: name the file too

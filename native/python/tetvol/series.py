@@ -23,7 +23,7 @@ import numpy as np
 
 from ._checks import path_argument, regular_file, thread_count
 from .errors import FileFormatError, InvalidArgumentError
-from .io import cell_data_mode, load
+from .io import cell_data_mode, load, nonfinite_mode
 
 _DIGITS = re.compile(r"^(.*?)(\d+)(\D*)$")
 
@@ -161,14 +161,17 @@ def join_parts(paths, **options):
     return TetMesh(points, tets, point_data, cell_data=cell_data, threads=options.get("threads", 0), notes=notes)
 
 
-def load_series(source, *, cell_data: str = "cells", threads: int = 0, keep: int = 2) -> MeshSeries:
+def load_series(source, *, cell_data: str = "cells", threads: int = 0, keep: int = 2,
+                nonfinite: str = "skip") -> MeshSeries:
     """The time series ``source`` names (see the module docstring); meshes load with
-    :func:`tetvol.load` and ``cell_data`` and ``threads``; ``keep`` meshes stay loaded."""
+    :func:`tetvol.load` and ``cell_data``, ``threads`` and ``nonfinite``; ``keep`` meshes stay
+    loaded."""
     threads = thread_count(threads)
     cell_data = cell_data_mode(cell_data)
+    nonfinite = nonfinite_mode(nonfinite)
     if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
         raise InvalidArgumentError(f"keep: expected a positive integer, got {keep!r}")
-    options = dict(cell_data=cell_data, threads=threads)
+    options = dict(cell_data=cell_data, threads=threads, nonfinite=nonfinite)
     if isinstance(source, (list, tuple)):
         if not source:
             raise InvalidArgumentError("load_series: the list of files is empty")

@@ -88,7 +88,7 @@ def _read(path: Path):
     return data
 
 
-def _arrays(attributes, kind: str, notes: list, taken=()) -> dict:
+def _arrays(attributes, kind: str, notes: list, taken=(), mask: bool = False) -> dict:
     """A VTK point or cell attribute set as tetvol fields, by tetvol.io's rules (add_arrays)."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
     from .io import add_arrays
@@ -99,16 +99,16 @@ def _arrays(attributes, kind: str, notes: list, taken=()) -> dict:
         if array is None:
             notes.append(f"skipped {kind} '{name}': not numbers")
             continue
-        add_arrays(out, None, kind, name, vtk_to_numpy(array), notes, taken=taken)
+        add_arrays(out, None, kind, name, vtk_to_numpy(array), notes, taken=taken, mask=mask)
     return out
 
 
-def _image_arrays(path: Path, image, notes: list) -> dict:
+def _image_arrays(path: Path, image, notes: list, mask: bool = False) -> dict:
     """Image data as grids of node values (nx, ny, nz) and its index-to-world matrix."""
     dims = image.GetDimensions()
     if min(dims) < 2:
         raise NoVolumeCellsError(f"{path}: image data of {dims[0]} x {dims[1]} x {dims[2]} points has no volume cells")
-    fields = _arrays(image.GetPointData(), "point data", notes)
+    fields = _arrays(image.GetPointData(), "point data", notes, mask=mask)
     if image.GetCellData().GetNumberOfArrays():
         notes.append(f"skipped the cell data of image data ({image.GetCellData().GetNumberOfArrays()} arrays): "
                      "a grid's values are at its points")
@@ -123,7 +123,7 @@ def _image_arrays(path: Path, image, notes: list) -> dict:
     return {"kind": "grid", "matrix": m, "grids": grids}
 
 
-def _tet_arrays(path: Path, data, notes: list) -> dict:
+def _tet_arrays(path: Path, data, notes: list, mask: bool = False) -> dict:
     """Any other dataset (or multi-block) split into tets by VTK: points, tets, point and cell fields."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
     from vtkmodules.vtkCommonCore import vtkVersion
@@ -164,22 +164,23 @@ def _tet_arrays(path: Path, data, notes: list) -> dict:
         raise FileFormatError(f"{path}: VTK's split left cells that are not tets")
     notes.append(f"split {cells_in:,} cells into {grid.GetNumberOfCells():,} tets (VTK's reader and "
                  "vtkDataSetTriangleFilter)")
-    fields = _arrays(grid.GetPointData(), "point data", notes)
-    cells = _arrays(grid.GetCellData(), "cell data", notes, taken=fields)
+    fields = _arrays(grid.GetPointData(), "point data", notes, mask=mask)
+    cells = _arrays(grid.GetCellData(), "cell data", notes, taken=fields, mask=mask)
     return {"kind": "tets", "points": vtk_to_numpy(grid.GetPoints().GetData()).astype(np.float64),
             "tets": vtk_to_numpy(grid.GetCells().GetConnectivityArray()).reshape(-1, 4).astype(np.int64),
             "fields": fields, "cells": cells}
 
 
-def extract(path: Path) -> dict:
-    """What a VTK file holds as arrays (in the child process): a grid or tets, with the notes."""
+def extract(path: Path, mask: bool = False) -> dict:
+    """What a VTK file holds as arrays (in the child process): a grid or tets, with the notes;
+    ``mask``: arrays with NaN or inf kept (the parent masks them), else skipped."""
     notes = []
     data = _read(path)
     # Image data with point values is a grid; with cell values only, its cells split into tets carry
     # them (each cell's value constant in it, as VTK shows cell data).
     grid = data.IsA("vtkImageData") and (data.GetPointData().GetNumberOfArrays() > 0
                                          or data.GetCellData().GetNumberOfArrays() == 0)
-    out = _image_arrays(path, data, notes) if grid else _tet_arrays(path, data, notes)
+    out = _image_arrays(path, data, notes, mask) if grid else _tet_arrays(path, data, notes, mask)
     out["notes"] = notes
     return out
 
@@ -211,10 +212,10 @@ def _read_result(path: Path) -> dict:
     return result
 
 
-def _child_command(path: Path, out: Path) -> list:
+def _child_command(path: Path, out: Path, mask: bool = False) -> list:
     # (Not ``-m tetvol.vtk_files``: the package imports this module first, and runpy warns of it.)
     return [sys.executable, "-c", "import sys; from tetvol.vtk_files import _child; sys.exit(_child(sys.argv[1:]))",
-            str(path), str(out)]
+            str(path), str(out)] + (["mask"] if mask else [])
 
 
 _ESCAPES = re.compile(r"\x1b\[[0-9;]*m")
@@ -225,13 +226,16 @@ def _vtk_said(stderr: str) -> str:
     return " ".join(_ESCAPES.sub("", stderr).split())[-300:]
 
 
-def load_vtk(path: Path, threads: int = 0):
-    """A TetMesh of what a VTK file holds (see the module docstring), VTK running in a child process."""
+def load_vtk(path: Path, threads: int = 0, mask: bool = False):
+    """A TetMesh of what a VTK file holds (see the module docstring), VTK running in a child process;
+    ``mask``: non-finite values masked (:func:`tetvol.io.mask_nonfinite`; a grid's cells around them
+    left out) rather than their arrays skipped."""
     from .grid import from_grid
     from .io import _mesh
     with tempfile.TemporaryDirectory(prefix="tetvol-vtk-") as folder:
         out = Path(folder) / "result.npz"
-        run = subprocess.run(_child_command(path, out), capture_output=True, text=True, errors="replace")
+        command = _child_command(path, out, mask) if mask else _child_command(path, out)
+        run = subprocess.run(command, capture_output=True, text=True, errors="replace")
         said = _vtk_said(run.stderr)   # VTK's own messages
         if not out.is_file():
             how = f"stopped by signal {-run.returncode}" if run.returncode < 0 else f"exited with status {run.returncode}"
@@ -244,19 +248,34 @@ def load_vtk(path: Path, threads: int = 0):
     if result["kind"] == "grid":
         grids = result["grids"]
         names = list(grids)
+        active = None
+        bad = np.zeros(next(iter(grids.values())).shape, dtype=bool)
+        for values in grids.values():
+            bad |= ~np.isfinite(values)
+        if bad.any():   # (only when masking: else such grids were skipped) the cells around them go
+            touched = np.zeros(tuple(n - 1 for n in bad.shape), dtype=bool)
+            for corner in np.ndindex(2, 2, 2):
+                touched |= bad[tuple(slice(c, c + n - 1) for c, n in zip(corner, bad.shape))]
+            if touched.all():
+                raise FileFormatError(f"{path}: masking the non-finite values leaves no cell")
+            active = ~touched
+            notes.append(f"masked where {', '.join(repr(n) for n, v in grids.items() if not np.isfinite(v).all())} "
+                         f"are not finite ({int(bad.sum()):,} points): the {int(touched.sum()):,} cells around them are "
+                         "left out, no medium there for any field")
+            grids = {n: np.where(np.isfinite(v), v, 0.0) for n, v in grids.items()}
         first = next((n for n in names if np.ptp(grids[n]) > 0), names[0])
         others = {n: grids[n] for n in names if n != first}
-        return from_grid(grids[first], result["matrix"], field=first, fields=others or None,
+        return from_grid(grids[first], result["matrix"], active=active, field=first, fields=others or None,
                          threads=threads)._with_notes(notes)
     return _mesh(path, result["points"], result["tets"], result["fields"], threads=threads, notes=notes,
-                 cell_data=result["cells"])
+                 cell_data=result["cells"], mask=mask)
 
 
 def _child(argv) -> int:
     """The child process: VTK reads FILE (argv[0]) and the arrays go to OUT.npz (argv[1])."""
     path, out = Path(argv[0]), Path(argv[1])
     try:
-        result = extract(path)
+        result = extract(path, mask=argv[2:] == ["mask"])
     except FileFormatError as error:
         result = {"kind": "error", "notes": [], "error": str(error),
                   "no_volume": isinstance(error, NoVolumeCellsError)}
