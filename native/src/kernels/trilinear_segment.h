@@ -300,6 +300,33 @@ TETVOL_HD TETVOL_INLINE void integrate_thin_cubic(const FunctionPieceT<L>& tf, c
     composite_cubic_piece<L>(width * length, sum_r, sum_g, sum_b, exp_thin(-total), total, acc, on);
 }
 
+// integrate_thin_cubic with an emission field E (its interval `em`, the field's cubic g): a thin
+// glowing piece, the same nodes and thin-segment exponential, each node's light the medium's colour
+// times its extinction plus E's value there. The form every path shares.
+template <class L>
+TETVOL_HD TETVOL_INLINE void integrate_thin_cubic_emitting(const FunctionPieceT<L>& tf, const CubicT<L>& f,
+                                                           const FunctionPieceT<L>& em, const CubicT<L>& g,
+                                                           const typename L::F t[4], typename L::F width,
+                                                           typename L::F length, typename L::F total,
+                                                           RadianceT<L>& acc, typename L::M on) {
+    using F = typename L::F;
+    F sum_r(0.0f), sum_g(0.0f), sum_b(0.0f);
+    for (int q = 0; q < 4; ++q) {
+        const F r = width * F(gauss4_node(q));
+        const F v = f(r) - tf.anchor;
+        const F tau = max_lanes(tf.base.w + tf.slope.w * v, F(0.0f));
+        const F gv = g(r) - em.anchor;
+        const F depth = max_lanes(length * r * (t[0] + r * (F(0.5f) * t[1] + r * (F(1.0f / 3.0f) * t[2] +
+                                                                                r * (F(0.25f) * t[3])))),
+                                  F(0.0f));
+        const F w = F(gauss4_weight(q)) * exp_thin(-depth);
+        sum_r = sum_r + w * ((tf.base.x + tf.slope.x * v) * tau + (em.base.x + em.slope.x * gv));
+        sum_g = sum_g + w * ((tf.base.y + tf.slope.y * v) * tau + (em.base.y + em.slope.y * gv));
+        sum_b = sum_b + w * ((tf.base.z + tf.slope.z * v) * tau + (em.base.z + em.slope.z * gv));
+    }
+    composite_cubic_piece<L>(width * length, sum_r, sum_g, sum_b, exp_thin(-total), total, acc, on);
+}
+
 // What one piece of a trilinear step carries: the transfer function's interval
 // and the field as a cubic in the piece's own parameter r in [0, width] (r =
 // s - start), and, with an emission field, E's interval and that field's cubic.
@@ -314,14 +341,17 @@ struct CubicPieceInput {
 // Composites a piece of the step: width (in s) times `length` (in t) is its
 // length along the ray. Transmittance from the extinction's exact integral,
 // emission by 4-point Gauss–Legendre on sub-pieces of optical depth at most
-// 1/2 (a thin piece without an emission field, optical depth at most 1/4, is
-// integrate_thin_cubic).
+// 1/2 (a thin piece, optical depth at most 1/4, is integrate_thin_cubic, or
+// integrate_thin_cubic_emitting with an emission field).
 TETVOL_HD inline void integrate_cubic_piece(const CubicPieceInput& in, float width, float length, Radiance& acc) {
     if (!(width > 0.0f) || !(length > 0.0f)) return;
     float t[4];
     const float total = cubic_extinction<Scalar>(in.tf, in.f, width, length, t);
-    if (total <= 0.25f && !in.emits) {
-        integrate_thin_cubic<Scalar>(in.tf, in.f, t, width, length, total, acc, true);
+    if (total <= 0.25f) {
+        if (in.emits)
+            integrate_thin_cubic_emitting<Scalar>(in.tf, in.f, in.emission, in.g, t, width, length, total, acc, true);
+        else
+            integrate_thin_cubic<Scalar>(in.tf, in.f, t, width, length, total, acc, true);
         return;
     }
     auto depth = [&](float r) {
@@ -374,11 +404,12 @@ TETVOL_HD inline void integrate_cubic_piece(const CubicPieceInput& in, float wid
 }
 
 // integrate_cubic_piece for a whole step (width 1) with an emission field, in
-// lanes, where the step is one sub-piece (its extinction's bound gives an
-// optical depth of at most 1/2, nearly every step): the same operations in the
-// same order, so each lane gets the scalar function's bits (the packet
-// tracer's glowing trilinear steps). Composites where `on`; returns the lanes
-// it took, the caller takes the scalar function for the others.
+// lanes, where the step is thick (optical depth above 1/4: thinner ones are
+// integrate_thin_cubic_emitting) but one sub-piece (its extinction's bound
+// gives an optical depth of at most 1/2): the same operations in the same
+// order, so each lane gets the scalar function's bits (the packet tracer's
+// glowing trilinear steps). Composites where `on`; returns the lanes it took,
+// the caller takes the scalar function for the others.
 template <class L>
 TETVOL_HD TETVOL_INLINE typename L::M integrate_cubic_emitting(const FunctionPieceT<L>& tf, const CubicT<L>& f,
                                                                const FunctionPieceT<L>& em, const CubicT<L>& g,

@@ -394,15 +394,21 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             // Both fields on one interval each: the step is one piece of the scalar tracer's rule
             // (integrate_emitting_piece), thin ones in lanes; a thick glowing one, and any step that crosses
             // a control value of either function, goes through the rule's pieces below.
+            // (Skipped where every lane is in a trilinear cell, as on a grid's Final mesh: the masked
+            // call changes nothing there.)
             TfCursorT<L>& ec = pk.ecursor;
-            const Vec4T<L> ef = affine4<L>(ec.base, ec.slope, pk.g_in - ec.anchor);
-            const Vec4T<L> eb = affine4<L>(ec.base, ec.slope, g_out - ec.anchor);
             inside = inside & (ec.lo <= g_out) & (g_out < ec.hi);
-            thick_glowing = integrate_emitting_piece<L, Mode>(p.integration.psi, len, front, back, ef, eb, pk.acc,
-                                                              and_not(go & inside, tri));
+            const M linear = and_not(go & inside, tri);
+            if (any(linear)) {
+                const Vec4T<L> ef = affine4<L>(ec.base, ec.slope, pk.g_in - ec.anchor);
+                const Vec4T<L> eb = affine4<L>(ec.base, ec.slope, g_out - ec.anchor);
+                thick_glowing = integrate_emitting_piece<L, Mode>(p.integration.psi, len, front, back, ef, eb, pk.acc,
+                                                                  linear);
+            }
         } else {
-            integrate_piece<L, Mode>(p.integration.psi, select(and_not(go & inside, tri), len, F(0.0f)), front, back,
-                                     pk.acc);
+            const M linear = and_not(go & inside, tri);
+            if (any(linear))
+                integrate_piece<L, Mode>(p.integration.psi, select(linear, len, F(0.0f)), front, back, pk.acc);
         }
         if (trilinear_mesh) {
             // Trilinear steps: thin ones in lanes, the others through the scalar rule, lane by lane.
@@ -410,8 +416,12 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             F t[4];
             const F total = cubic_extinction<L>(piece, cubic, F(1.0f), len, t);
             const M on = and_not(go & tri & (len > F(0.0f)), tri_crossing);
-            const M thin = emits ? no_lanes : M(total <= F(0.25f));  // a glowing piece is never
-            integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin);
+            const M thin = total <= F(0.25f);
+            if (emits)
+                integrate_thin_cubic_emitting<L>(piece, cubic, function_piece<L>(pk.ecursor), gcubic, t, F(1.0f), len,
+                                                 total, pk.acc, on & thin);
+            else
+                integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin);
             for (int crossing = bits(go & tri_crossing); crossing; crossing &= crossing - 1) {
                 const int k = __builtin_ctz(crossing);
                 const Cubic fc{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
