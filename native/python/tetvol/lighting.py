@@ -563,7 +563,12 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
     if g != 0:                                           # (the phase function is constant at g = 0)
         toward_eye = eye - where
         toward_eye /= np.maximum(np.linalg.norm(toward_eye, axis=1), 1e-30)[:, None]
-    scattered = np.zeros((len(where), 3))
+    # What the points scatter, summed over the emitters without an (n, 3) array per light: each
+    # point's luminance factor (colour . albedo-weighted luminance) and the colours' total over tau.
+    seen = colour * LUMINANCE
+    tau = extinction[lit]
+    scattered = np.zeros(len(where))     # per point: sum of weight x (the light's colour . seen)
+    total = np.zeros(3)                  # albedo-free: sum of (tau . weight) x the light's colour
     rays = 0
     centre, radius = _scene_reach(shadows) if len(shadows) else (np.zeros(3), 0.0)
     # A hundredth of the mesh's spacing: nearer a light than that, a point gets the light there.
@@ -619,12 +624,12 @@ def single_scattering(mesh, tf, lights=(), eye=(0.0, 0.0, 0.0), *, field: str | 
                 cosine = (toward_eye @ emitter.direction if origin is None
                           else np.einsum("ij,ij->i", emitter.travel(len(where)), toward_eye))
                 weight = weight * henyey_greenstein(cosine, g)
-            scattered += np.outer(weight, emitter.color)
+            scattered += weight * float(emitter.color @ seen)
+            total += float(tau @ weight) * emitter.color
     # What each point sends per unit length, albedo x tau x scattered: its luminance, and the sum's colour.
     luminance = np.zeros(mesh.num_points)
-    tau = extinction[lit]
-    luminance[lit] = tau * (scattered @ (colour * LUMINANCE))
-    total = colour * (tau @ scattered)
+    luminance[lit] = tau * scattered
+    total = colour * total
     hue = total / max(float(total @ LUMINANCE), 1e-300) if total.max() > 0 else np.zeros(3)
     tf_points = tf.points.copy()
     tf_points[:, 1:4] = colour * world                     # the world's light, scattered: albedo x ambient
