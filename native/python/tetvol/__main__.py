@@ -3,4 +3,5 @@ import sys
 
 from .cli import main
 
-sys.exit(main())
+if __name__ == "__main__":   # (worker processes that import the main module, as Dask's may, run nothing)
+    sys.exit(main())
