@@ -74,11 +74,20 @@ def test_a_sweep_renders_every_combination_and_a_colormap_keeps_one_scale(tmp_pa
         f"s{s}_c{c}_t{t}.exr" for s in (3, 1) for c in (0, 1) for t in (0, 1)]
     for result in results:
         assert os.path.isfile(result["out"])
-    jobs = tetvol.series_render.frame_jobs(series, str(tmp_path / "{step}.png"), CAMERA, 8, 8, tf="viridis")
     first = series[0]
-    expected = tetvol.scene.colormap_for(first, first.resolve_field(None), "viridis")
-    for job in jobs:
-        assert np.array_equal(job.tf.points, expected.points)
+    for options, expected in (
+            ({}, tetvol.scene.colormap_for(first, first.resolve_field(None), "viridis")),
+            ({"colormap_range": (0.1, 0.9)}, tetvol.scene.colormap_for(first, first.resolve_field(None), "viridis",
+                                                                       (0.1, 0.9))),
+            ({"colormap_percentiles": (5, 95)}, tetvol.scene.colormap_for(first, first.resolve_field(None), "viridis",
+                                                                          None, (5, 95)))):
+        jobs = tetvol.series_render.frame_jobs(series, str(tmp_path / "{step}.png"), CAMERA, 8, 8, tf="viridis",
+                                               **options)
+        assert len(jobs) == 4
+        for job in jobs:
+            assert np.array_equal(job.tf.points, expected.points), options
+    assert not np.array_equal(tetvol.scene.colormap_for(first, "value", "viridis", None, (5, 95)).points,
+                              tetvol.scene.colormap_for(first, "value", "viridis").points)
 
 
 def test_bad_requests_fail_before_any_frame(tmp_path):
@@ -162,7 +171,12 @@ def test_cli_render_series(tmp_path, capsys):
     assert code == 0, captured.err
     assert sorted(os.listdir(tmp_path / "frames")) == ["frame_0001.png", "frame_0003.png"]
     assert "2 frames in this process" in captured.out and "2/2 frames" in captured.err
+    code = cli.main(["render-series", str(paths[0]), "--tf", "viridis", "--percentiles", "2", "98", "--camera",
+                     str(camera), "--size", "20x16", "--out", out])
+    assert code == 0, capsys.readouterr().err
+    capsys.readouterr()
     for argv, message in ((["--steps", "9:12"], "selects none"), (["--steps", "a:b"], "FIRST:END"),
+                          (["--range", "0", "1", "--percentiles", "1", "99"], "not both"),
                           (["--workers", "-2"], "whole number"), (["--out", str(tmp_path / "f.png")], "{step}")):
         arguments = ["render-series", str(paths[0]), "--tf", "viridis", "--camera", str(camera), "--size", "8x8",
                      "--out", out] + argv

@@ -159,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
                                      "first step's range, for every frame)")
     series.add_argument("--range", type=float, nargs=2, metavar=("LOW", "HIGH"),
                         help="the values a colormap named by --tf spans")
+    series.add_argument("--percentiles", type=float, nargs=2, metavar=("P_LOW", "P_HIGH"),
+                        help="a colormap named by --tf spans these percentiles of the first step's values")
     series.add_argument("--iso", action="append", type=_iso, default=[], metavar="VALUE:R,G,B,A",
                         help="isosurface at VALUE with colour and opacity (repeatable)")
     series.add_argument("--steps", type=_steps, metavar="FIRST:END[:STRIDE]",
@@ -247,8 +249,10 @@ def _render_series(args) -> int:
     if not args.tf and not args.iso:
         raise _UsageError("tetvol render-series: nothing to draw; give --tf, --iso or both")
     colormap = bool(args.tf) and not Path(args.tf).exists() and not args.tf.lstrip().startswith("{")
-    if args.range is not None and not colormap:
-        raise _UsageError("tetvol render-series: --range applies to a colormap named by --tf")
+    if (args.range is not None or args.percentiles is not None) and not colormap:
+        raise _UsageError("tetvol render-series: --range and --percentiles apply to a colormap named by --tf")
+    if args.range is not None and args.percentiles is not None:
+        raise _UsageError("tetvol render-series: give --range or --percentiles, not both")
     tf = (args.tf if colormap else TransferFunction.from_json(Path(args.tf))) if args.tf else None
     series = load_series(args.series, cell_data=args.cell_data, threads=args.threads, nonfinite=args.nonfinite)
     steps = range(len(series))[args.steps] if args.steps is not None else None
@@ -269,6 +273,7 @@ def _render_series(args) -> int:
     start = time.perf_counter()
     results = render_series(series, args.out, camera, width, height, steps=steps, tf=tf, isosurfaces=args.iso,
                             field=args.field, colormap_range=tuple(args.range) if args.range else None,
+                            colormap_percentiles=tuple(args.percentiles) if args.percentiles else None,
                             workers=args.workers, scheduler=args.scheduler,
                             threads=args.threads if args.threads else None, progress=progress,
                             mode=args.mode, backend=args.backend,

@@ -77,7 +77,7 @@ def _pattern_keys(pattern: str) -> set:
 
 
 def frame_jobs(series, out, camera=None, width=None, height=None, *, steps=None, cameras=None, tfs=None, tf=None,
-               isosurfaces=(), field=None, colormap_range=None, **render_options) -> list:
+               isosurfaces=(), field=None, colormap_range=None, colormap_percentiles=None, **render_options) -> list:
     """The frames of ``series`` to render, as :class:`FrameJob` (see :func:`render_series`)."""
     from .camera import Camera
     from .series import MeshSeries
@@ -120,8 +120,8 @@ def frame_jobs(series, out, camera=None, width=None, height=None, *, steps=None,
         from .scene import colormap_for
         first = series[chosen[0] if chosen else 0]
         name = first.resolve_field(field)
-        looks = [colormap_for(first, name, look, colormap_range, None) if isinstance(look, str) else look
-                 for look in looks]
+        looks = [colormap_for(first, name, look, colormap_range, colormap_percentiles) if isinstance(look, str)
+                 else look for look in looks]
     pattern = os.fspath(out)
     keys = _pattern_keys(pattern)
     for key, count in (("step", len(chosen)), ("camera", len(views)), ("tf", len(looks))):
@@ -151,7 +151,8 @@ def frame_jobs(series, out, camera=None, width=None, height=None, *, steps=None,
 
 
 def render_series(series, out, camera=None, width=None, height=None, *, steps=None, cameras=None, tfs=None,
-                  tf=None, isosurfaces=(), field=None, colormap_range=None, workers: int = 0,
+                  tf=None, isosurfaces=(), field=None, colormap_range=None, colormap_percentiles=None,
+                  workers: int = 0,
                   scheduler: str | None = None,
                   threads: int | None = None, progress=None, cancel=None, **render_options) -> list:
     """Renders frames of ``series`` into files named by the pattern ``out``, which may name
@@ -160,8 +161,9 @@ def render_series(series, out, camera=None, width=None, height=None, *, steps=No
     ``tf`` and ``isosurfaces``; or a sweep:
     ``cameras`` and/or ``tfs`` (lists) render every combination. ``render_options`` go to
     :func:`tetvol.render` (mode, shading, samples, ...). A transfer function may be a colormap's
-    name: it spans ``colormap_range`` (low, high), else the first frame's step's range of the field,
-    in every frame (one colour scale for the series).
+    name: it spans ``colormap_range`` (low, high), else ``colormap_percentiles`` (p_low, p_high) of
+    the first frame's step's values, else that step's range of the field, in every frame (one colour
+    scale for the series).
 
     Where: ``workers=0`` in this process, one frame after another; ``workers=N`` on a Dask
     ``LocalCluster`` of N worker processes started for the call; ``scheduler`` (an address) on a
@@ -183,8 +185,8 @@ def render_series(series, out, camera=None, width=None, height=None, *, steps=No
         threads = 0 if scheduler is None and workers == 0 else (max(1, (os.cpu_count() or 1) // workers) if workers
                                                                  else 1)
     jobs = frame_jobs(series, out, camera, width, height, steps=steps, cameras=cameras, tfs=tfs, tf=tf,
-                      isosurfaces=isosurfaces, field=field, colormap_range=colormap_range, threads=threads,
-                      **render_options)
+                      isosurfaces=isosurfaces, field=field, colormap_range=colormap_range,
+                      colormap_percentiles=colormap_percentiles, threads=threads, **render_options)
     total = len(jobs)
     if scheduler is None and workers == 0:
         results = []
