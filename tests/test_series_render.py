@@ -183,3 +183,18 @@ def test_cli_render_series(tmp_path, capsys):
         code = cli.main(arguments)
         err = capsys.readouterr().err.strip()
         assert code == 2 and message in err and len(err.splitlines()) == 1, err
+
+
+def test_temporaries_a_killed_worker_leaves_are_removed(tmp_path):
+    """A worker killed while writing a frame leaves its temporary file beside it: the call removes
+    such files at the end (here planted, as the kill cannot be timed), not the frames or other files."""
+    pytest.importorskip("distributed")
+    paths = write_series(tmp_path, 2)
+    series = tetvol.load_series(paths)
+    (tmp_path / "out").mkdir()
+    planted = [tmp_path / "out" / ".f0.4242-deadbeef.part.png", tmp_path / "out" / ".f1.17-0a1b2c3d.part.png"]
+    keep = [tmp_path / "out" / "notes.txt", tmp_path / "out" / ".f0.png"]
+    for path in planted + keep:
+        path.write_bytes(b"x")
+    tetvol.render_series(series, str(tmp_path / "out" / "f{step}.png"), CAMERA, 8, 8, tf=TF, workers=1)
+    assert sorted(os.listdir(tmp_path / "out")) == sorted([".f0.png", "f0.png", "f1.png", "notes.txt"])

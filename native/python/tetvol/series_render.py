@@ -9,11 +9,13 @@ process (``workers=0``), on a local cluster of worker processes (``workers=N``, 
 one that dask-jobqueue started on Slurm). Each task loads its own step from its file, so nothing
 larger than a frame's description travels to a worker. An image is written to a temporary file
 beside its name and renamed into place: a frame is either complete or absent, and a task that a
-killed worker's death makes the scheduler run again writes the same bytes under the same name.
+killed worker's death makes the scheduler run again writes the same bytes under the same name (a
+temporary file the killed worker left is removed at the end).
 """
 from __future__ import annotations
 
 import dataclasses
+import glob
 import os
 import string
 import time
@@ -53,7 +55,7 @@ def render_frame(job: FrameJob) -> dict:
     result = render(mesh, job.camera, job.width, job.height, tf=job.tf, isosurfaces=job.isosurfaces, field=job.field,
                     **job.render_options)
     out = Path(job.out)
-    temporary = out.with_name(f".{out.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}{out.suffix}")
+    temporary = out.with_name(f".{out.stem}.{os.getpid()}-{uuid.uuid4().hex[:8]}.part{out.suffix}")
     try:
         write_image(temporary, result.rgba, depth=result.depth if out.suffix.lower() == ".exr" else None)
         os.replace(temporary, out)
@@ -62,6 +64,18 @@ def render_frame(job: FrameJob) -> dict:
             temporary.unlink()
     return {"step": job.step, "out": str(out), "seconds": time.perf_counter() - start,
             "tet_steps": int(result.stats["tet_steps"])}
+
+
+def _remove_leftovers(jobs) -> None:
+    """The temporary files of frames whose worker was killed while writing them (render_frame's
+    names: ".<stem>.<pid>-<hex>.part<suffix>" beside the frame)."""
+    for job in jobs:
+        out = Path(job.out)
+        for stray in out.parent.glob(f".{glob.escape(out.stem)}.*-*.part{glob.escape(out.suffix)}"):
+            try:
+                stray.unlink()
+            except OSError:
+                pass
 
 
 def _pattern_keys(pattern: str) -> set:
@@ -197,7 +211,10 @@ def render_series(series, out, camera=None, width=None, height=None, *, steps=No
             if progress is not None:
                 progress(len(results), total)
         return results
-    return _render_on_dask(jobs, workers, scheduler, progress, cancel)
+    try:
+        return _render_on_dask(jobs, workers, scheduler, progress, cancel)
+    finally:
+        _remove_leftovers(jobs)
 
 
 def _render_on_dask(jobs, workers, scheduler, progress, cancel) -> list:
