@@ -29,9 +29,10 @@ _DIGITS = re.compile(r"^(.*?)(\d+)(\D*)$")
 
 
 class MeshSeries:
-    """Steps of a time series: ``paths`` and ``times`` (increasing), ``len(series)``, ``series[i]``
-    (the mesh of step i, loaded on first use), ``series.step_at(time)`` (the last step at or before
-    ``time``, the first before it) and ``series.at(time)``."""
+    """Steps of a time series: ``paths`` (per step a file, or a tuple of the files of a ``.pvd``
+    step's parts) and ``times`` (increasing), ``len(series)``, ``series[i]`` (the mesh of step i,
+    loaded on first use), ``series.step_at(time)`` (the last step at or before ``time``, the first
+    before it), ``series.at(time)`` and ``series.render(...)`` (its frames into files)."""
 
     def __init__(self, paths, times, *, keep: int = 2, **load_options):
         self.paths = tuple(paths)

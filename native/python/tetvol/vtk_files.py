@@ -2,16 +2,18 @@
 """Reading VTK's files with VTK's own readers, where the ``vtk`` package is installed (an optional
 dependency: ``pip install tetvol[vtk]``; about 600 MB, so the Blender extension does not bundle it).
 
-* Image data (``.vti``, and legacy ``STRUCTURED_POINTS``) is a grid: it converts through
-  :func:`tetvol.from_grid`, as a VDB grid does, its first point array that varies the grid's field
-  and the others further fields.
+* Image data (``.vti``, and legacy ``STRUCTURED_POINTS``) with point values is a grid: it converts
+  through :func:`tetvol.from_grid`, as a VDB grid does, its first point array that varies the grid's
+  field and the others further fields; with cell values only (an AMR block) it is split into tets
+  that carry them, as below. AMR files are refused, naming the way around (resample to one image).
 * Every other dataset (``.vtu``, ``.vts``, ``.vtr``, ``.pvtu``/``.pvts``/``.pvtr``, multi-block
   ``.vtm``/``.vtmb``, legacy ``.vtk`` of any dataset type) is split into tets by VTK
   (vtkDataSetTriangleFilter: linear and quadratic cells, prisms, polyhedra), the blocks of a
   multi-block file appended with coincident points merged; cell data follows each cell's tets.
 * Arrays follow the same rules as the meshio path (:func:`tetvol.io.load`): vectors and tensors as
   magnitude plus ``name:i``, bookkeeping and non-numeric arrays skipped, an array with NaN or inf
-  skipped with a note; field data is ignored.
+  skipped with a note (or kept and masked: ``nonfinite="mask"``); field data is ignored. A file of
+  surfaces, lines or points only is a :class:`tetvol.errors.NoVolumeCellsError`.
 
 :func:`tetvol.io.load` reads with VTK the formats meshio cannot (``.vti``, ``.vts``, ``.vtr``, the
 parallel and multi-block files), and a ``.vtu``/``.vtk`` file that meshio fails on (string field
