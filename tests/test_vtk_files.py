@@ -192,7 +192,7 @@ def test_a_reader_that_crashes_is_an_error_not_the_end_of_the_process(tmp_path, 
     import sys
     path = write(vtk.vtkXMLStructuredGridWriter(), structured(), tmp_path / "grid.vts")
     monkeypatch.setattr(tetvol.vtk_files, "_child_command",
-                        lambda path, out: [sys.executable, "-c", "import os; os.abort()"])
+                        lambda path, out, mask=False: [sys.executable, "-c", "import os; os.abort()"])
     with pytest.raises(errors.FileFormatError, match=r"grid\.vts: VTK's reader failed on it \(stopped by signal 6"):
         tetvol.load(path)
 
@@ -295,3 +295,32 @@ def test_masking_through_vtks_readers(tmp_path, rng):
     assert "g" in masked.field_names and "g" not in full.field_names
     assert masked.report.notes and any("cells around them are left out" in n for n in masked.report.notes)
     assert masked.num_tets < full.num_tets
+
+
+def test_legacy_names_with_any_characters_read_as_vtk_reads_them(tmp_path, rng):
+    """Random array names with spaces and punctuation, written by VTK's legacy writer (which escapes
+    them as %XX) and read back by tetvol's meshio path: each named as VTK's own reader names it."""
+    alphabet = list("abcXYZ019 _-%().,#:/")
+    for trial in range(8):
+        names = set()
+        while len(names) < 3:
+            name = "".join(rng.choice(alphabet, int(rng.integers(1, 12))))
+            if name.strip() and ":" not in name:   # (tetvol's own "name:i" syntax for components)
+                names.add(name)
+        grid = vtk.vtkUnstructuredGrid()
+        points = vtk.vtkPoints()
+        for p in ((0, 0, 0), (1, 0, 0), (0, 1, 0), (0, 0, 1)):
+            points.InsertNextPoint(*p)
+        grid.SetPoints(points)
+        grid.InsertNextCell(vtk.VTK_TETRA, 4, [0, 1, 2, 3])
+        for name in sorted(names):
+            add_point_array(grid, name, rng.normal(size=4))
+        path = write(vtk.vtkUnstructuredGridWriter(), grid, tmp_path / f"names{trial}.vtk")
+        reader = vtk.vtkUnstructuredGridReader()
+        reader.SetFileName(str(path))
+        reader.ReadAllScalarsOn()
+        reader.Update()
+        data = reader.GetOutput().GetPointData()
+        as_vtk_reads = {data.GetArrayName(i) for i in range(data.GetNumberOfArrays())}
+        assert as_vtk_reads == names
+        assert set(tetvol.load(path).field_names) == names, (names, tetvol.load(path).field_names)

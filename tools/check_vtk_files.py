@@ -30,22 +30,11 @@ def vtk_tets(path: Path, field: str):
     magnitude for "name" where the file's array has components; a cell field averaged to the
     points), or None where VTK has no such array."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
-    from vtkmodules.vtkFiltersCore import vtkAppendFilter
     from vtkmodules.vtkFiltersGeneral import vtkDataSetTriangleFilter
-    from tetvol.vtk_files import _read
+    from tetvol.vtk_files import _read, joined_blocks
     data = _read(path)
     if data.IsA("vtkCompositeDataSet"):
-        append = vtkAppendFilter()
-        append.MergePointsOn()
-        iterator = data.NewIterator()
-        iterator.InitTraversal()
-        while not iterator.IsDoneWithTraversal():
-            block = iterator.GetCurrentDataObject()
-            if block is not None and block.IsA("vtkDataSet") and block.GetNumberOfCells():
-                append.AddInputData(block)
-            iterator.GoToNextItem()
-        append.Update()
-        data = append.GetOutput()
+        data, _ = joined_blocks(data)
     name, _, component = field.partition(":")
     if data.GetPointData().GetArray(name) is None and data.GetCellData().GetArray(name) is not None:
         # A cell field: VTK's ray caster takes point values, so the cells' values averaged to the

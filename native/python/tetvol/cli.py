@@ -209,22 +209,30 @@ def _check_outputs(args) -> None:
             _writable(option, Path(path))
 
 
+def _look(args):
+    """(transfer function, whether --tf named a colormap) from --tf, --iso, --range and --percentiles:
+    a file or JSON text is a transfer function (loaded here), any other word names a colormap (the
+    name is returned: its range comes from the data)."""
+    from .transfer import TransferFunction
+    if not args.tf and not args.iso:
+        raise _UsageError(f"tetvol {args.command}: nothing to draw; give --tf, --iso or both")
+    colormap = bool(args.tf) and not Path(args.tf).exists() and not args.tf.lstrip().startswith("{")
+    if (args.range is not None or args.percentiles is not None) and not colormap:
+        raise _UsageError(f"tetvol {args.command}: --range and --percentiles apply to a colormap named by --tf")
+    if args.range is not None and args.percentiles is not None:
+        raise _UsageError(f"tetvol {args.command}: give --range or --percentiles, not both")
+    if not args.tf:
+        return None, False
+    return (args.tf if colormap else TransferFunction.from_json(Path(args.tf))), colormap
+
+
 def _render(args) -> int:
     from .camera import Camera
     from .io import load
-    from .transfer import TransferFunction
 
     _check_outputs(args)
     camera = Camera.from_json(Path(args.camera))
-    if not args.tf and not args.iso:
-        raise _UsageError("tetvol render: nothing to draw; give --tf, --iso or both")
-    # A file or JSON text is a transfer function; any other word names a colormap.
-    colormap = bool(args.tf) and not Path(args.tf).exists() and not args.tf.lstrip().startswith("{")
-    if (args.range is not None or args.percentiles is not None) and not colormap:
-        raise _UsageError("tetvol render: --range and --percentiles apply to a colormap named by --tf")
-    if args.range is not None and args.percentiles is not None:
-        raise _UsageError("tetvol render: give --range or --percentiles, not both")
-    tf = TransferFunction.from_json(Path(args.tf)) if args.tf and not colormap else None
+    tf, colormap = _look(args)
     mesh = load(args.mesh, q=args.q, function=args.function, cell_data=args.cell_data, threads=args.threads,
                 nonfinite=args.nonfinite)
     if colormap:
@@ -241,19 +249,11 @@ def _render_series(args) -> int:
     from .scene import Shading
     from .series import load_series
     from .series_render import render_series
-    from .transfer import TransferFunction
 
     if args.stats is not None:
         _writable("--stats", Path(args.stats))
     camera = Camera.from_json(Path(args.camera))
-    if not args.tf and not args.iso:
-        raise _UsageError("tetvol render-series: nothing to draw; give --tf, --iso or both")
-    colormap = bool(args.tf) and not Path(args.tf).exists() and not args.tf.lstrip().startswith("{")
-    if (args.range is not None or args.percentiles is not None) and not colormap:
-        raise _UsageError("tetvol render-series: --range and --percentiles apply to a colormap named by --tf")
-    if args.range is not None and args.percentiles is not None:
-        raise _UsageError("tetvol render-series: give --range or --percentiles, not both")
-    tf = (args.tf if colormap else TransferFunction.from_json(Path(args.tf))) if args.tf else None
+    tf, _ = _look(args)   # (a colormap's name is ranged by render_series on the first step)
     series = load_series(args.series, cell_data=args.cell_data, threads=args.threads, nonfinite=args.nonfinite)
     steps = range(len(series))[args.steps] if args.steps is not None else None
     if steps is not None and len(steps) == 0:

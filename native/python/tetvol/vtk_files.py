@@ -125,29 +125,37 @@ def _image_arrays(path: Path, image, notes: list, mask: bool = False) -> dict:
     return {"kind": "grid", "matrix": m, "grids": grids}
 
 
+def joined_blocks(data) -> tuple:
+    """(one dataset, how many blocks) of a multi-block's blocks that hold cells, joined where their
+    points coincide (vtkAppendFilter); (None, 0) if none does."""
+    from vtkmodules.vtkFiltersCore import vtkAppendFilter
+    append = vtkAppendFilter()
+    append.MergePointsOn()
+    iterator = data.NewIterator()
+    iterator.InitTraversal()
+    blocks = 0
+    while not iterator.IsDoneWithTraversal():
+        block = iterator.GetCurrentDataObject()
+        if block is not None and block.IsA("vtkDataSet") and block.GetNumberOfCells():
+            append.AddInputData(block)
+            blocks += 1
+        iterator.GoToNextItem()
+    if not blocks:
+        return None, 0
+    append.Update()
+    return append.GetOutput(), blocks
+
+
 def _tet_arrays(path: Path, data, notes: list, mask: bool = False) -> dict:
     """Any other dataset (or multi-block) split into tets by VTK: points, tets, point and cell fields."""
     from vtkmodules.util.numpy_support import vtk_to_numpy
     from vtkmodules.vtkCommonCore import vtkVersion
     from vtkmodules.vtkCommonDataModel import VTK_TETRA
-    from vtkmodules.vtkFiltersCore import vtkAppendFilter
     from vtkmodules.vtkFiltersGeneral import vtkDataSetTriangleFilter
     if data.IsA("vtkCompositeDataSet"):
-        append = vtkAppendFilter()
-        append.MergePointsOn()   # blocks joined where their points coincide
-        iterator = data.NewIterator()
-        iterator.InitTraversal()
-        blocks = 0
-        while not iterator.IsDoneWithTraversal():
-            block = iterator.GetCurrentDataObject()
-            if block is not None and block.IsA("vtkDataSet") and block.GetNumberOfCells():
-                append.AddInputData(block)
-                blocks += 1
-            iterator.GoToNextItem()
+        data, blocks = joined_blocks(data)
         if not blocks:
             raise NoVolumeCellsError(f"{path}: a multi-block file with no dataset of cells")
-        append.Update()
-        data = append.GetOutput()
         notes.append(f"joined {blocks} blocks (coincident points merged)")
     if not data.IsA("vtkDataSet") or data.GetNumberOfCells() == 0:
         raise FileFormatError(f"{path}: no cells to render ({data.GetClassName()})")
@@ -236,8 +244,7 @@ def load_vtk(path: Path, threads: int = 0, mask: bool = False):
     from .io import _mesh
     with tempfile.TemporaryDirectory(prefix="tetvol-vtk-") as folder:
         out = Path(folder) / "result.npz"
-        command = _child_command(path, out, mask) if mask else _child_command(path, out)
-        run = subprocess.run(command, capture_output=True, text=True, errors="replace")
+        run = subprocess.run(_child_command(path, out, mask), capture_output=True, text=True, errors="replace")
         said = _vtk_said(run.stderr)   # VTK's own messages
         if not out.is_file():
             how = f"stopped by signal {-run.returncode}" if run.returncode < 0 else f"exited with status {run.returncode}"

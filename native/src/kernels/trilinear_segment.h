@@ -274,55 +274,46 @@ TETVOL_HD TETVOL_INLINE void composite_cubic_piece(typename L::F span, typename 
     acc.optical_depth = select(on, acc.optical_depth + total, acc.optical_depth);
 }
 
-// A thin piece (optical depth `total` <= 1/4, from cubic_extinction) without
-// an emission field, composited where `on`: 4-point Gauss–Legendre, the
-// transmittance at each node by the thin-segment exponential of the exact
-// depth there. The form every path shares (scalar tracer and packets).
+// The optical depth from a piece's start to r, from its extinction's
+// coefficients t (cubic_extinction): the quartic integral, clamped at 0.
+template <class L>
+TETVOL_HD TETVOL_INLINE typename L::F cubic_depth_at(const typename L::F t[4], typename L::F length,
+                                                     typename L::F r) {
+    using F = typename L::F;
+    return max_lanes(length * r * (t[0] + r * (F(0.5f) * t[1] + r * (F(1.0f / 3.0f) * t[2] + r * (F(0.25f) * t[3])))),
+                     F(0.0f));
+}
+
+// A thin piece (optical depth `total` <= 1/4, from cubic_extinction),
+// composited where `on`: 4-point Gauss–Legendre, the transmittance at each
+// node by the thin-segment exponential of the exact depth there; with an
+// emission field E (`em`, its interval, and `g`, its cubic; null: none) each
+// node's light is the medium's colour times its extinction plus E's value
+// there. The form every path shares (scalar tracer and packets).
 template <class L>
 TETVOL_HD TETVOL_INLINE void integrate_thin_cubic(const FunctionPieceT<L>& tf, const CubicT<L>& f,
                                                   const typename L::F t[4], typename L::F width,
                                                   typename L::F length, typename L::F total, RadianceT<L>& acc,
-                                                  typename L::M on) {
+                                                  typename L::M on, const FunctionPieceT<L>* em = nullptr,
+                                                  const CubicT<L>* g = nullptr) {
     using F = typename L::F;
     F sum_r(0.0f), sum_g(0.0f), sum_b(0.0f);
     for (int q = 0; q < 4; ++q) {
         const F r = width * F(gauss4_node(q));
         const F v = f(r) - tf.anchor;
         const F tau = max_lanes(tf.base.w + tf.slope.w * v, F(0.0f));
-        const F depth = max_lanes(length * r * (t[0] + r * (F(0.5f) * t[1] + r * (F(1.0f / 3.0f) * t[2] +
-                                                                                r * (F(0.25f) * t[3])))),
-                                  F(0.0f));
-        const F w = F(gauss4_weight(q)) * exp_thin(-depth) * tau;
-        sum_r = sum_r + w * (tf.base.x + tf.slope.x * v);
-        sum_g = sum_g + w * (tf.base.y + tf.slope.y * v);
-        sum_b = sum_b + w * (tf.base.z + tf.slope.z * v);
-    }
-    composite_cubic_piece<L>(width * length, sum_r, sum_g, sum_b, exp_thin(-total), total, acc, on);
-}
-
-// integrate_thin_cubic with an emission field E (its interval `em`, the field's cubic g): a thin
-// glowing piece, the same nodes and thin-segment exponential, each node's light the medium's colour
-// times its extinction plus E's value there. The form every path shares.
-template <class L>
-TETVOL_HD TETVOL_INLINE void integrate_thin_cubic_emitting(const FunctionPieceT<L>& tf, const CubicT<L>& f,
-                                                           const FunctionPieceT<L>& em, const CubicT<L>& g,
-                                                           const typename L::F t[4], typename L::F width,
-                                                           typename L::F length, typename L::F total,
-                                                           RadianceT<L>& acc, typename L::M on) {
-    using F = typename L::F;
-    F sum_r(0.0f), sum_g(0.0f), sum_b(0.0f);
-    for (int q = 0; q < 4; ++q) {
-        const F r = width * F(gauss4_node(q));
-        const F v = f(r) - tf.anchor;
-        const F tau = max_lanes(tf.base.w + tf.slope.w * v, F(0.0f));
-        const F gv = g(r) - em.anchor;
-        const F depth = max_lanes(length * r * (t[0] + r * (F(0.5f) * t[1] + r * (F(1.0f / 3.0f) * t[2] +
-                                                                                r * (F(0.25f) * t[3])))),
-                                  F(0.0f));
-        const F w = F(gauss4_weight(q)) * exp_thin(-depth);
-        sum_r = sum_r + w * ((tf.base.x + tf.slope.x * v) * tau + (em.base.x + em.slope.x * gv));
-        sum_g = sum_g + w * ((tf.base.y + tf.slope.y * v) * tau + (em.base.y + em.slope.y * gv));
-        sum_b = sum_b + w * ((tf.base.z + tf.slope.z * v) * tau + (em.base.z + em.slope.z * gv));
+        const F through = F(gauss4_weight(q)) * exp_thin(-cubic_depth_at<L>(t, length, r));
+        if (em != nullptr) {
+            const F gv = (*g)(r) - em->anchor;
+            sum_r = sum_r + through * ((tf.base.x + tf.slope.x * v) * tau + (em->base.x + em->slope.x * gv));
+            sum_g = sum_g + through * ((tf.base.y + tf.slope.y * v) * tau + (em->base.y + em->slope.y * gv));
+            sum_b = sum_b + through * ((tf.base.z + tf.slope.z * v) * tau + (em->base.z + em->slope.z * gv));
+        } else {
+            const F w = through * tau;
+            sum_r = sum_r + w * (tf.base.x + tf.slope.x * v);
+            sum_g = sum_g + w * (tf.base.y + tf.slope.y * v);
+            sum_b = sum_b + w * (tf.base.z + tf.slope.z * v);
+        }
     }
     composite_cubic_piece<L>(width * length, sum_r, sum_g, sum_b, exp_thin(-total), total, acc, on);
 }
@@ -341,23 +332,17 @@ struct CubicPieceInput {
 // Composites a piece of the step: width (in s) times `length` (in t) is its
 // length along the ray. Transmittance from the extinction's exact integral,
 // emission by 4-point Gauss–Legendre on sub-pieces of optical depth at most
-// 1/2 (a thin piece, optical depth at most 1/4, is integrate_thin_cubic, or
-// integrate_thin_cubic_emitting with an emission field).
+// 1/2 (a thin piece, optical depth at most 1/4, is integrate_thin_cubic).
 TETVOL_HD inline void integrate_cubic_piece(const CubicPieceInput& in, float width, float length, Radiance& acc) {
     if (!(width > 0.0f) || !(length > 0.0f)) return;
     float t[4];
     const float total = cubic_extinction<Scalar>(in.tf, in.f, width, length, t);
     if (total <= 0.25f) {
-        if (in.emits)
-            integrate_thin_cubic_emitting<Scalar>(in.tf, in.f, in.emission, in.g, t, width, length, total, acc, true);
-        else
-            integrate_thin_cubic<Scalar>(in.tf, in.f, t, width, length, total, acc, true);
+        integrate_thin_cubic<Scalar>(in.tf, in.f, t, width, length, total, acc, true,
+                                     in.emits ? &in.emission : nullptr, in.emits ? &in.g : nullptr);
         return;
     }
-    auto depth = [&](float r) {
-        const float d = length * r * (t[0] + r * (0.5f * t[1] + r * ((1.0f / 3.0f) * t[2] + r * (0.25f * t[3]))));
-        return d > 0.0f ? d : 0.0f;
-    };
+    auto depth = [&](float r) { return cubic_depth_at<Scalar>(t, length, r); };
     // The radiance per unit length at r: colour times extinction, plus the emission field's.
     auto emitted = [&](float r, float out[3]) {
         const float f = in.f(r) - in.tf.anchor;
@@ -405,7 +390,7 @@ TETVOL_HD inline void integrate_cubic_piece(const CubicPieceInput& in, float wid
 
 // integrate_cubic_piece for a whole step (width 1) with an emission field, in
 // lanes, where the step is thick (optical depth above 1/4: thinner ones are
-// integrate_thin_cubic_emitting) but one sub-piece (its extinction's bound
+// integrate_thin_cubic) but one sub-piece (its extinction's bound
 // gives an optical depth of at most 1/2): the same operations in the same
 // order, so each lane gets the scalar function's bits (the packet tracer's
 // glowing trilinear steps). Composites where `on`; returns the lanes it took,
@@ -435,10 +420,7 @@ TETVOL_HD TETVOL_INLINE typename L::M integrate_cubic_emitting(const FunctionPie
         const F e_r = (tf.base.x + tf.slope.x * fv) * tau + (em.base.x + em.slope.x * gv);
         const F e_g = (tf.base.y + tf.slope.y * fv) * tau + (em.base.y + em.slope.y * gv);
         const F e_b = (tf.base.z + tf.slope.z * fv) * tau + (em.base.z + em.slope.z * gv);
-        const F depth = max_lanes(length * r * (t[0] + r * (F(0.5f) * t[1] + r * (F(1.0f / 3.0f) * t[2] +
-                                                                                r * (F(0.25f) * t[3])))),
-                                  zero);
-        const F w = F(gauss4_weight(q)) * exp_nonpositive(-depth);
+        const F w = F(gauss4_weight(q)) * exp_nonpositive(-cubic_depth_at<L>(t, length, r));
         sum_r = sum_r + w * e_r;
         sum_g = sum_g + w * e_g;
         sum_b = sum_b + w * e_b;

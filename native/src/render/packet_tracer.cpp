@@ -417,11 +417,12 @@ StepOutcome<L> packet_step(Packet<L, Mode>& pk, const MeshView& m, const RenderP
             const F total = cubic_extinction<L>(piece, cubic, F(1.0f), len, t);
             const M on = and_not(go & tri & (len > F(0.0f)), tri_crossing);
             const M thin = total <= F(0.25f);
-            if (emits)
-                integrate_thin_cubic_emitting<L>(piece, cubic, function_piece<L>(pk.ecursor), gcubic, t, F(1.0f), len,
-                                                 total, pk.acc, on & thin);
-            else
+            if constexpr (emits) {
+                const FunctionPieceT<L> light = function_piece<L>(pk.ecursor);
+                integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin, &light, &gcubic);
+            } else {
                 integrate_thin_cubic<L>(piece, cubic, t, F(1.0f), len, total, pk.acc, on & thin);
+            }
             for (int crossing = bits(go & tri_crossing); crossing; crossing &= crossing - 1) {
                 const int k = __builtin_ctz(crossing);
                 const Cubic fc{lane(cubic.c0, k), lane(cubic.c1, k), lane(cubic.c2, k), lane(cubic.c3, k)};
