@@ -110,6 +110,16 @@ TETVOL_HD TETVOL_INLINE int32_t load_int(const int32_t* base, int32_t index) { r
 // base[index] of a float array (a tet's cell value).
 TETVOL_HD TETVOL_INLINE float load_float(const float* base, int32_t index) { return base[index]; }
 
+// Asks the cache for the row of `bytes`-byte records at base + bytes * index
+// (a hint; nothing is read). On the device a no-op.
+TETVOL_HD TETVOL_INLINE void prefetch_row(const void* base, int32_t index, int32_t bytes) {
+#if !defined(__CUDA_ARCH__)
+    __builtin_prefetch(static_cast<const char*>(base) + static_cast<int64_t>(bytes) * index);
+#else
+    (void)base, (void)index, (void)bytes;
+#endif
+}
+
 // A 4-float block at base + 4 * index: one row of a table of float4 records
 // (the scalar form of a gather-and-transpose).
 TETVOL_HD TETVOL_INLINE void load4(const float* base, int32_t index, float out[4]) {

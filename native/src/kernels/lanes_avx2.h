@@ -237,6 +237,13 @@ TETVOL_INLINE I8 load_int(const int32_t* base, I8 index) {
     return I8{_mm256_inserti128_si256(_mm256_castsi128_si256(lo), hi, 1)};
 }
 
+// prefetch_row for each lane.
+TETVOL_INLINE void prefetch_row(const void* base, I8 index, int32_t bytes) {
+    alignas(32) uint32_t at[8];
+    spill_lanes(index, at);
+    for (int k = 0; k < 8; ++k) __builtin_prefetch(static_cast<const char*>(base) + static_cast<size_t>(bytes) * at[k]);
+}
+
 // The same for a float array: its bits loaded as integers (a load, not a conversion).
 TETVOL_INLINE F8 load_float(const float* base, I8 index) {
     return F8{_mm256_castsi256_ps(load_int(reinterpret_cast<const int32_t*>(base), index).v)};

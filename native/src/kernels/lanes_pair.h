@@ -153,6 +153,11 @@ inline void load_pair(const int32_t* base, PairI<B> index, PairI<B>& first, Pair
     load_pair(base, index.hi, first.hi, second.hi);
 }
 template <class B>
+TETVOL_INLINE void prefetch_row(const void* base, PairI<B> index, int32_t bytes) {
+    prefetch_row(base, index.lo, bytes);
+    prefetch_row(base, index.hi, bytes);
+}
+template <class B>
 TETVOL_INLINE PairI<B> load_int(const int32_t* base, PairI<B> index) {
     return PairI<B>{load_int(base, index.lo), load_int(base, index.hi)};
 }

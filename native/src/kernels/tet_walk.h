@@ -230,7 +230,11 @@ TETVOL_HD TETVOL_INLINE AdvanceResultT<L> walk_advance(const MeshView& m, const 
     // The new vertex from the next tet's XOR word; where a lane does not move,
     // the same word of its own tet gives its vertex opposite the exit face, so
     // apex is a valid vertex in every lane (kernels/mesh_view.h) and nothing
-    // here needs a mask.
+    // here needs a mask. The next step's first load, the new tet's row of
+    // neighbours, is asked for now, so that on a mesh larger than the cache
+    // its miss overlaps this vertex load instead of following it
+    // (docs/method.md, The CPU loop).
+    prefetch_row(m.next, next.tet, 16);
     const I apex = load_int(m.vertex_xor, next.tet) ^ next.a.id ^ next.b.id ^ next.c.id;
     typename L::F p[4];
     load4(reinterpret_cast<const float*>(m.verts), apex, p);

@@ -683,41 +683,65 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     parts.tets.resize(static_cast<size_t>(4 * num_tets));
     parts.neighbors.resize(static_cast<size_t>(4 * num_tets));
     const int64_t dims[3] = {cx, cy, cz};
-    parallel_for(nb, threads, 4, [&](int64_t b0, int64_t b1) {
-        for (int64_t b = b0; b < b1; ++b) {
-            int64_t r = brick_start[b];
-            for_brick_cells(b, [&](int64_t i, int64_t j, int64_t k) {
-                if (!keep[cell_index(i, j, k)]) return;
-                const int64_t ijk[3] = {i, j, k};
-                const int parity = split == 6 ? 0 : static_cast<int>((i + j + k) & 1);
-                int32_t ids[8];
-                for (int q = 0; q < 8; ++q) ids[q] = vertex[corner_node(i, j, k, q)];
-                // The face reference of the first tet of each face neighbour
-                // (dir = 2 axis + side; -1 where not kept), and of this cell (6).
-                int32_t first[7];
-                for (int dir = 0; dir < 6; ++dir) {
-                    int64_t n[3] = {ijk[0], ijk[1], ijk[2]};
-                    n[dir / 2] += (dir & 1) ? 1 : -1;
-                    const int32_t rank = n[dir / 2] < 0 || n[dir / 2] >= dims[dir / 2]
-                                             ? -1
-                                             : cell_rank[cell_index(n[0], n[1], n[2])];
-                    first[dir] = rank < 0 ? -1 : pack_face_ref(rank * nt, 0);
-                }
-                first[6] = pack_face_ref(static_cast<int32_t>(r * nt), 0);
-                int32_t* tet_out = &parts.tets[4 * r * nt];
-                int32_t* across_out = &parts.neighbors[4 * r * nt];
-                for (int q = 0; q < nt; ++q) {
-                    const int* tv = templates.tets[parity][q];
-                    for (int v = 0; v < 4; ++v) tet_out[4 * q + v] = ids[tv[v]];
-                    for (int f = 0; f < 4; ++f) {
-                        const int32_t base = first[templates.cell[parity][q][f]];
-                        across_out[4 * q + f] = base < 0 ? kNoNeighbor : base + templates.offset[parity][q][f];
+    // The boundary (faces without a neighbour, ascending) is gathered as the
+    // tets are made, per run of bricks, rather than by scanning the
+    // neighbours after: two reads of 16 bytes a tet fewer.
+    const int64_t runs = std::min<int64_t>(nb, 512);
+    std::vector<std::vector<int32_t>> run_boundary(static_cast<size_t>(runs));
+    parallel_for(runs, threads, 1, [&](int64_t run0, int64_t run1) {
+        for (int64_t run = run0; run < run1; ++run) {
+            std::vector<int32_t>& boundary_out = run_boundary[static_cast<size_t>(run)];
+            for (int64_t b = nb * run / runs; b < nb * (run + 1) / runs; ++b) {
+                int64_t r = brick_start[b];
+                for_brick_cells(b, [&](int64_t i, int64_t j, int64_t k) {
+                    if (!keep[cell_index(i, j, k)]) return;
+                    const int64_t ijk[3] = {i, j, k};
+                    const int parity = split == 6 ? 0 : static_cast<int>((i + j + k) & 1);
+                    int32_t ids[8];
+                    for (int q = 0; q < 8; ++q) ids[q] = vertex[corner_node(i, j, k, q)];
+                    // The face reference of the first tet of each face neighbour
+                    // (dir = 2 axis + side; -1 where not kept), and of this cell (6).
+                    int32_t first[7];
+                    for (int dir = 0; dir < 6; ++dir) {
+                        int64_t n[3] = {ijk[0], ijk[1], ijk[2]};
+                        n[dir / 2] += (dir & 1) ? 1 : -1;
+                        const int32_t rank = n[dir / 2] < 0 || n[dir / 2] >= dims[dir / 2]
+                                                 ? -1
+                                                 : cell_rank[cell_index(n[0], n[1], n[2])];
+                        first[dir] = rank < 0 ? -1 : pack_face_ref(rank * nt, 0);
                     }
-                }
-                ++r;
-            });
+                    first[6] = pack_face_ref(static_cast<int32_t>(r * nt), 0);
+                    int32_t* tet_out = &parts.tets[4 * r * nt];
+                    int32_t* across_out = &parts.neighbors[4 * r * nt];
+                    for (int q = 0; q < nt; ++q) {
+                        const int* tv = templates.tets[parity][q];
+                        for (int v = 0; v < 4; ++v) tet_out[4 * q + v] = ids[tv[v]];
+                        for (int f = 0; f < 4; ++f) {
+                            const int32_t base = first[templates.cell[parity][q][f]];
+                            if (base < 0) {
+                                across_out[4 * q + f] = kNoNeighbor;
+                                boundary_out.push_back(pack_face_ref(static_cast<int32_t>(r * nt + q), f));
+                            } else {
+                                across_out[4 * q + f] = base + templates.offset[parity][q][f];
+                            }
+                        }
+                    }
+                    ++r;
+                });
+            }
         }
     });
+    {
+        std::vector<int64_t> offset(static_cast<size_t>(runs + 1), 0);
+        for (int64_t run = 0; run < runs; ++run) offset[run + 1] = offset[run] + int64_t(run_boundary[run].size());
+        parts.boundary.resize(static_cast<size_t>(offset[runs]));
+        parallel_for(runs, threads, 1, [&](int64_t run0, int64_t run1) {
+            for (int64_t run = run0; run < run1; ++run) {
+                std::copy(run_boundary[run].begin(), run_boundary[run].end(), parts.boundary.begin() + offset[run]);
+                std::vector<int32_t>().swap(run_boundary[run]);
+            }
+        });
+    }
     stage(0.8);
     {
         auto grid = std::make_shared<UninitializedVector<double>>(static_cast<size_t>(nodes));
@@ -734,30 +758,6 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
             return scatter_gradients(grid->data(), nx, ny, nz, matrix.data(), det_m, split, vertex_of_node->data(),
                                      nv, threads_now);
         };
-    }
-
-    // The boundary: faces without a neighbour, in order.
-    {
-        const int64_t chunk = 1 << 16;
-        const int64_t chunks = (num_tets + chunk - 1) / chunk;
-        std::vector<int64_t> offset(static_cast<size_t>(chunks + 1), 0);
-        parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
-            for (int64_t c = c0; c < c1; ++c) {
-                int64_t n = 0;
-                for (int64_t f = 4 * c * chunk; f < 4 * std::min(num_tets, (c + 1) * chunk); ++f)
-                    n += parts.neighbors[f] == kNoNeighbor;
-                offset[c + 1] = n;
-            }
-        });
-        for (int64_t c = 0; c < chunks; ++c) offset[c + 1] += offset[c];
-        parts.boundary.resize(static_cast<size_t>(offset[chunks]));
-        parallel_for(chunks, threads, 1, [&](int64_t c0, int64_t c1) {
-            for (int64_t c = c0; c < c1; ++c) {
-                int64_t o = offset[c];
-                for (int64_t f = 4 * c * chunk; f < 4 * std::min(num_tets, (c + 1) * chunk); ++f)
-                    if (parts.neighbors[f] == kNoNeighbor) parts.boundary[o++] = static_cast<int32_t>(f);
-            }
-        });
     }
 
     // The report: what construction would have found.
