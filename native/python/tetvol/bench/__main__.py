@@ -201,6 +201,42 @@ def reorder_experiment(mesh, field, camera, tf, args, log) -> dict:
     return out
 
 
+def rerun_scenes(args, chosen, names, info, log, argv) -> int:
+    """Measures the chosen scenes again (tetvol, the reference and VTK; Cycles' runs kept from the earlier
+    performance.json, which must exist) and writes the merge: each scene measured again carries the date and
+    command of this run, which performance.md states beside its rows."""
+    from tetvol.bench import report
+    unknown = [n for n in chosen if n not in names]
+    if unknown:
+        log(f"unknown scene(s) {', '.join(unknown)} (expected some of {', '.join(names)})")
+        return 2
+    path = args.out / "performance.json"
+    if not path.is_file():
+        log(f"--scenes merges into an earlier run: {path} not found (run python -m tetvol.bench --out {args.out} first)")
+        return 2
+    results = json.loads(path.read_text())
+    earlier = {s["name"]: s for s in results.get("scenes", [])}
+    args.no_cycles = True
+    command = "python -m tetvol.bench " + " ".join(argv if argv is not None else sys.argv[1:])
+    for name in chosen:
+        scene = run_scene(name, args, log)
+        if scene is None:
+            continue
+        scene.pop("_images", None)
+        scene["measured"] = {"date": info["date"], "command": command, "repeats": args.repeats}
+        before = earlier.get(name, {})
+        if before.get("cycles"):
+            scene["cycles"] = before["cycles"]
+            scene["cycles_measured"] = (before.get("measured") or {}).get("date") or results["machine"]["date"]
+        earlier[name] = scene
+    results["scenes"] = [earlier[s["name"]] for s in results["scenes"]] + \
+        [earlier[n] for n in chosen if n in earlier and n not in {s["name"] for s in results["scenes"]}]
+    path.write_text(json.dumps(results, indent=2))
+    report.write_scenes(results, args.out, [earlier[n]["label"] for n in chosen if n in earlier])
+    log(f"wrote {args.out / 'performance.md'} and {path} (scenes {', '.join(chosen)} measured again; montage.png kept)")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m tetvol.bench", description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", type=Path, default=Path("docs"), help="folder for the report (default docs)")
@@ -216,6 +252,10 @@ def main(argv=None) -> int:
     parser.add_argument("--blender-python", type=Path, default=None,
                         help="Python with the bpy module, for Cycles and for reading .vdb files "
                              "(default: .venv-blender/bin/python when it exists)")
+    parser.add_argument("--scenes", default=None,
+                        help="comma-separated scenes (e.g. smooth_1m) to measure again alone, with their peers but "
+                             "not Cycles, whose runs are kept from --out's performance.json; the other scenes and "
+                             "sections are kept as they were and performance.md is written again from the merge")
     args = parser.parse_args(argv)
     default_paths(args)
     args.sizes = (512, 1024)
@@ -257,6 +297,8 @@ def main(argv=None) -> int:
 
     info = machine.describe()
     log(f"{info['cpu']}, {info['cores']} cores, {info['memory_gib']} GiB, AVX2 {info['avx2']}; {info['date']}")
+    if args.scenes:
+        return rerun_scenes(args, [n.strip() for n in args.scenes.split(",") if n.strip()], names, info, log, argv)
     results = {"machine": info, "command": "python -m tetvol.bench " + " ".join(argv if argv is not None else sys.argv[1:]),
                "repeats": args.repeats, "scenes": []}
     for name in names:

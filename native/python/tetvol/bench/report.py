@@ -59,7 +59,7 @@ def write(results: dict, out: Path) -> None:
               "vertex records and Green–Gauss gradients (mesh construction plus the first render's field set-up; "
               "reading the file is not included).", ""]
     for s in results["scenes"]:
-        lines += [f"## {s['label']}", "", f"Memory: tetvol's render data for this scene take "
+        lines += [f"## {s['label']}", ""] + _remeasured(s) + [f"Memory: tetvol's render data for this scene take "
                   f"{s['tets'] * s['bytes_per_tet'] / 2**20:.0f} MiB ({s['bytes_per_tet']:.1f} B/tet)"
                   + (f"; the Cycles process peaked at {s['cycles']['peak_hwm_mib']:.0f} MiB"
                      if s.get("cycles", {}).get("peak_hwm_mib") else "")
@@ -151,6 +151,17 @@ def write(results: dict, out: Path) -> None:
         voxels.plot(results["voxels"], out / voxels.PLOT)
 
 
+def _remeasured(scene) -> list:
+    """For a scene measured again alone (python -m tetvol.bench --scenes): when, and whose Cycles rows."""
+    again = scene.get("measured")
+    if not again:
+        return []
+    cycles = (f" Cycles' rows are those of the run of {scene['cycles_measured']} (the same scene, camera and "
+              "transfer function)." if scene.get("cycles") and scene.get("cycles_measured") else "")
+    return [f"Measured again alone on {again['date']} (`{again['command']}`, {again['repeats']} steady frames), "
+            f"tetvol, its reference and VTK in one run.{cycles}", ""]
+
+
 def _scene_floors(results) -> list:
     """The targets of the scenes issue: conversion against a frame, and the render data of a grid."""
     from tetvol.bench import (adaptive, conversion, discretisation, f12, fire, instances, lit, scene_cost, series,
@@ -170,7 +181,8 @@ def _floors(results) -> list:
         return []
     preint = scene["methods"].get("preint-512", {})
     frame = _frame(preint, 512)
-    rows = ["## Targets on the 1M-tet scene", "", "| target | floor | measured | met |", "|---|---|---|---|"]
+    rows = ["## Targets on the 1M-tet scene", ""] + _remeasured({k: v for k, v in scene.items() if k != "cycles"}) + [
+        "| target | floor | measured | met |", "|---|---|---|---|"]
     if frame:
         rate = frame["tet_steps_per_second"] / 1e6
         steal = frame.get("steal_fraction")
@@ -186,6 +198,8 @@ def _floors(results) -> list:
         rows.append(f"| speed-up over VTK's ray caster with partial pre-integration, lower error | 10x | "
                     f"{speedup:.1f}x ({_ms(frame['median_seconds'])} against {_ms(vtk_frame['median_seconds'])} ms)"
                     f"{', lower error' if lower else ''} | {'yes' if speedup >= 10 and lower else 'no'} |")
+        rows.append(f"| the same, in the run that measures the tet steps per second (every medium on the fast path) | "
+                    f"25x | {speedup:.1f}x | {'yes' if speedup >= 25 and lower else 'no'} |")
     pre = scene["preprocessing_tets_per_second"] / 1e6
     rows.append(f"| preprocessing | 2 M tets/s | {pre:.2f} M tets/s | {'yes' if pre >= 2 else 'no'} |")
     rows.append(f"| render data | <= 64 B/tet | {scene['bytes_per_tet']:.1f} B/tet | "
@@ -438,6 +452,44 @@ def run_grid_section(argv, prog: str, doc: str, run, update_in_place) -> int:
         rows[0]["machine"] = f"{info['cpu']}, {info['cores']} cores; {info['date']}"
     update_in_place(args.out, rows)
     return 0
+
+
+def _sections(text: str) -> dict:
+    """performance.md's "## " sections by heading: each from its heading to the next heading or section
+    marker (``<!-- ``), whichever comes first."""
+    found, lines = {}, text.split("\n")
+    for i, line in enumerate(lines):
+        if line.startswith("## "):
+            j = i + 1
+            while j < len(lines) and not lines[j].startswith(("## ", "<!-- ")):
+                j += 1
+            found[line] = (i, j)
+    return found
+
+
+def write_scenes(results: dict, out: Path, labels: list) -> None:
+    """Rewrite in performance.md only what the scenes measured again change: the targets tables, the
+    preprocessing table and those scenes' own sections (the sections other benchmarks update in place
+    stay as they are), and the speed-against-error plot."""
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        write(results, Path(tmp))
+        fresh = (Path(tmp) / "performance.md").read_text()
+    md = out / "performance.md"
+    text = md.read_text()
+    wanted = ["## Targets on the 1M-tet scene", "## Targets of the comparison with VTK and Cycles", "## Preprocessing",
+              *[f"## {label}" for label in labels]]
+    fresh_lines = fresh.split("\n")
+    new = _sections(fresh)
+    for heading in wanted:
+        old = _sections(text)
+        if heading not in new or heading not in old:
+            continue
+        lines = text.split("\n")
+        (i, j), (a, b) = old[heading], new[heading]
+        text = "\n".join(lines[:i] + fresh_lines[a:b] + lines[j:])
+    md.write_text(text)
+    _plot(results, out / "speed_vs_error.png")
 
 
 def update_section(out: Path, begin: str, end: str, lines: list, key: str, rows) -> None:
