@@ -52,14 +52,36 @@ static void constant_box_renders_its_closed_form() {
     std::vector<double> values(n * n * n, 0.5);
     const double h = 1.0 / (n - 1);
     const double m[16] = {h, 0, 0, 0, 0, h, 0, 0, 0, 0, h, 0, 0, 0, 0, 1};
+    for (int split : {5, 6}) {
+        // The same tets through general validation: the grid's structure and the general build agree
+        // (the grid gives its neighbours in the render topology's form, TetMeshParts).
+        GridConversion grid = grid_to_tets(values.data(), n, n, n, m, split, GridActivity{}, "f", 0, nullptr);
+        const TetMesh& built = *grid.mesh;
+        std::vector<int64_t> tets(built.tets().begin(), built.tets().end());
+        TetMesh checked(built.points(), tets.data(), built.num_tets(), built.fields(), MeshOptions{});
+        EXPECT(built.neighbors_in_render_form(), "split %d: the grid's neighbours are not in render form", split);
+        std::vector<int32_t> next(tets.size()), vertex_xor(tets.size() / 4);
+        for (int64_t t = 0; t < built.num_tets(); ++t) {
+            const int32_t ids[4] = {built.tets()[4 * t], built.tets()[4 * t + 1], built.tets()[4 * t + 2],
+                                    built.tets()[4 * t + 3]};
+            vertex_xor[t] = ids[0] ^ ids[1] ^ ids[2] ^ ids[3];
+            for (int k = 0; k < 4; ++k) {
+                const int32_t ref = checked.neighbors()[4 * t + k];
+                next[4 * t + vertex_rank(ids, k)] = ref == kNoNeighbor ? kNoNeighbor : face_ref_tet(ref);
+            }
+        }
+        EXPECT(std::equal(next.begin(), next.end(), built.neighbors().begin()) &&
+                   next.size() == built.neighbors().size(),
+               "split %d: neighbours differ from the general adjacency", split);
+        EXPECT(std::equal(vertex_xor.begin(), vertex_xor.end(), built.render_vertex_xor().begin()) &&
+                   vertex_xor.size() == built.render_vertex_xor().size(),
+               "split %d: vertex XOR words differ", split);
+        EXPECT(checked.boundary_faces() == built.boundary_faces(), "split %d: boundary differs from the general adjacency",
+               split);
+        EXPECT(checked.report().inverted_tets == 0, "%lld inverted tets",
+               static_cast<long long>(checked.report().inverted_tets));
+    }
     GridConversion grid = grid_to_tets(values.data(), n, n, n, m, 6, GridActivity{}, "f", 0, nullptr);
-    // The same tets through general validation: the grid's structure and the general build agree.
-    const TetMesh& built = *grid.mesh;
-    std::vector<int64_t> tets(built.tets().begin(), built.tets().end());
-    TetMesh checked(built.points(), tets.data(), built.num_tets(), built.fields(), MeshOptions{});
-    EXPECT(checked.neighbors() == built.neighbors(), "neighbours differ from the general adjacency");
-    EXPECT(checked.boundary_faces() == built.boundary_faces(), "boundary differs from the general adjacency");
-    EXPECT(checked.report().inverted_tets == 0, "%lld inverted tets", static_cast<long long>(checked.report().inverted_tets));
     auto mesh = std::move(grid.mesh);
     EXPECT(mesh->num_tets() == 6 * 64, "%lld tets", static_cast<long long>(mesh->num_tets()));
     EXPECT(mesh->report().boundary_faces == 2 * 6 * 16, "%lld boundary faces",

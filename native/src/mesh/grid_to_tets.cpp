@@ -678,10 +678,14 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
     const Templates templates = make_templates(split, det_m);
     stage(0.5);
 
-    // Tets and their neighbours, by cell rank.
+    // Tets and their neighbours, by cell rank. The neighbours are written in
+    // the render topology's form (TetMeshParts: by the rank of the opposite
+    // vertex, the tet beyond), with each tet's vertex XOR, so that the render
+    // geometry takes them as they are instead of rewriting 32 bytes a tet.
     const int64_t num_tets = kept_cells * nt;
     parts.tets.resize(static_cast<size_t>(4 * num_tets));
     parts.neighbors.resize(static_cast<size_t>(4 * num_tets));
+    parts.render_vertex_xor.resize(static_cast<size_t>(num_tets));
     const int64_t dims[3] = {cx, cy, cz};
     // The boundary (faces without a neighbour, ascending) is gathered as the
     // tets are made, per run of bricks, rather than by scanning the
@@ -713,16 +717,20 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
                     first[6] = pack_face_ref(static_cast<int32_t>(r * nt), 0);
                     int32_t* tet_out = &parts.tets[4 * r * nt];
                     int32_t* across_out = &parts.neighbors[4 * r * nt];
+                    int32_t* xor_out = &parts.render_vertex_xor[r * nt];
                     for (int q = 0; q < nt; ++q) {
                         const int* tv = templates.tets[parity][q];
-                        for (int v = 0; v < 4; ++v) tet_out[4 * q + v] = ids[tv[v]];
+                        int32_t tet_ids[4];
+                        for (int v = 0; v < 4; ++v) tet_out[4 * q + v] = tet_ids[v] = ids[tv[v]];
+                        xor_out[q] = tet_ids[0] ^ tet_ids[1] ^ tet_ids[2] ^ tet_ids[3];
                         for (int f = 0; f < 4; ++f) {
                             const int32_t base = first[templates.cell[parity][q][f]];
+                            int32_t& across = across_out[4 * q + vertex_rank(tet_ids, f)];
                             if (base < 0) {
-                                across_out[4 * q + f] = kNoNeighbor;
+                                across = kNoNeighbor;
                                 boundary_out.push_back(pack_face_ref(static_cast<int32_t>(r * nt + q), f));
                             } else {
-                                across_out[4 * q + f] = base + templates.offset[parity][q][f];
+                                across = face_ref_tet(base + templates.offset[parity][q][f]);
                             }
                         }
                     }

@@ -206,6 +206,7 @@ TetMesh::TetMesh(TetMeshParts parts, double construction_seconds)
     : m_points(std::move(parts.points)),
       m_tets(std::move(parts.tets)),
       m_neighbors(std::move(parts.neighbors)),
+      m_render_vertex_xor(std::move(parts.render_vertex_xor)),
       m_boundary(std::move(parts.boundary)),
       m_fields(std::move(parts.fields)),
       m_gradients(std::move(parts.gradients)),
@@ -213,6 +214,32 @@ TetMesh::TetMesh(TetMeshParts parts, double construction_seconds)
       m_grid_cells(std::move(parts.grid_cells)),
       m_lazy_gradients(std::move(parts.lazy_gradients)),
       m_construction_seconds(construction_seconds) {}
+
+void TetMesh::neighbors_to_face_references(int threads) {
+    if (m_render_vertex_xor.empty()) return;
+    UninitializedVector<int32_t> refs(m_neighbors.size());
+    parallel_for(num_tets(), threads, 1 << 16, [&](int64_t begin, int64_t end) {
+        for (int64_t t = begin; t < end; ++t) {
+            const int32_t* ids = &m_tets[4 * t];
+            for (int k = 0; k < 4; ++k) {
+                const int32_t other = m_neighbors[4 * t + vertex_rank(ids, k)];
+                if (other < 0) {
+                    refs[4 * t + k] = kNoNeighbor;
+                    continue;
+                }
+                // The other tet's face against this one: opposite its vertex that this tet lacks.
+                const int32_t* theirs = &m_tets[4 * static_cast<int64_t>(other)];
+                int face = 0;
+                while (face < 3 && (theirs[face] == ids[0] || theirs[face] == ids[1] || theirs[face] == ids[2] ||
+                                    theirs[face] == ids[3]))
+                    ++face;
+                refs[4 * t + k] = pack_face_ref(other, face);
+            }
+        }
+    });
+    m_neighbors.swap(refs);
+    UninitializedVector<int32_t>().swap(m_render_vertex_xor);
+}
 
 const UninitializedVector<double>* TetMesh::given_gradients(const std::string& name, int threads) const {
     std::lock_guard<std::mutex> lock(m_gradient_mutex);

@@ -103,7 +103,13 @@ struct GridCells {
 struct TetMeshParts {
     std::vector<double> points;
     UninitializedVector<int32_t> tets;
+    // Face references across each tet's faces; or, where render_vertex_xor is
+    // given, already the render topology of a mesh that keeps its numbering
+    // (kernels/mesh_view.h: per tet, by the rank of the opposite vertex, the
+    // tet beyond or kNoNeighbor), render_vertex_xor holding each tet's XOR of
+    // its vertices: PreparedMesh then takes both as they are.
     UninitializedVector<int32_t> neighbors;
+    UninitializedVector<int32_t> render_vertex_xor;
     std::vector<int32_t> boundary;
     std::map<std::string, std::vector<double>> fields;
     std::map<std::string, UninitializedVector<double>> gradients;
@@ -138,7 +144,19 @@ public:
     // Held until the render arrays are built from it (PreparedMesh, which
     // holds the same adjacency in its own form and can give it back): it is
     // released, or taken to be rewritten in place.
+    // (Where the maker gave the render topology, TetMeshParts::render_vertex_xor,
+    // neighbors() is in that form until PreparedMesh takes it.)
     const UninitializedVector<int32_t>& neighbors() const { return m_neighbors; }
+    bool neighbors_in_render_form() const { return !m_render_vertex_xor.empty(); }
+    const UninitializedVector<int32_t>& render_vertex_xor() const { return m_render_vertex_xor; }
+    // Neighbours given in the render form back to face references (for a
+    // preparation that renumbers); nothing where they are face references.
+    void neighbors_to_face_references(int threads);
+    UninitializedVector<int32_t> take_render_vertex_xor() {
+        UninitializedVector<int32_t> taken;
+        taken.swap(m_render_vertex_xor);
+        return taken;
+    }
     void release_neighbors() { UninitializedVector<int32_t>().swap(m_neighbors); }
     UninitializedVector<int32_t> take_neighbors() {
         UninitializedVector<int32_t> taken;
@@ -189,6 +207,7 @@ private:
     std::vector<double> m_points;
     UninitializedVector<int32_t> m_tets;
     UninitializedVector<int32_t> m_neighbors;
+    UninitializedVector<int32_t> m_render_vertex_xor;  // TetMeshParts::render_vertex_xor, until taken
     std::vector<int32_t> m_boundary;
     std::vector<uint8_t> m_flat;  // 1 for zero-volume tets
     std::map<std::string, std::vector<double>> m_fields;

@@ -157,30 +157,39 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     // Without reordering render tet r is mesh tet r and its four entries are
     // read before they are written: the mesh's adjacency becomes m_next in
     // place, with no second array to fault in and none to free after.
-    if (options.reorder)
-        m_next.resize(static_cast<size_t>(4 * m));
-    else
-        m_next = m_owned->take_neighbors();
-    const int32_t* neighbors = options.reorder ? mesh.neighbors().data() : m_next.data();
-    m_vertex_xor.resize(static_cast<size_t>(m));
-    // Without reordering (and every point used) render and mesh numbering are one.
+    // Without reordering (and every point used) render and mesh numbering are
+    // one.
     const bool same_numbering = !options.reorder && static_cast<int64_t>(m_vertex_order.size()) == n;
-    parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
-        for (int64_t r = begin; r < end; ++r) {
-            const int32_t t = mesh_tet(r);
-            int32_t ids[4];
-            if (same_numbering)
-                for (int k = 0; k < 4; ++k) ids[k] = tets[4 * r + k];
-            else
-                tet_vertices(r, ids);
-            m_vertex_xor[r] = ids[0] ^ ids[1] ^ ids[2] ^ ids[3];
-            int32_t refs[4];
-            for (int k = 0; k < 4; ++k) refs[k] = neighbors[4 * t + k];
-            for (int k = 0; k < 4; ++k)
-                m_next[4 * r + vertex_rank(ids, k)] =
-                    refs[k] == kNoNeighbor ? kNoNeighbor : render_tet(face_ref_tet(refs[k]));
-        }
-    });
+    // A grid's maker writes the topology in this form as it makes the tets (TetMeshParts); a
+    // preparation that renumbers takes it back to face references first.
+    if (m_owned->neighbors_in_render_form() && !same_numbering) m_owned->neighbors_to_face_references(threads);
+    if (m_owned->neighbors_in_render_form()) {
+        m_next = m_owned->take_neighbors();
+        m_vertex_xor = m_owned->take_render_vertex_xor();
+    } else {
+        if (options.reorder)
+            m_next.resize(static_cast<size_t>(4 * m));
+        else
+            m_next = m_owned->take_neighbors();
+        const int32_t* neighbors = options.reorder ? mesh.neighbors().data() : m_next.data();
+        m_vertex_xor.resize(static_cast<size_t>(m));
+        parallel_for(m, threads, 1 << 16, [&](int64_t begin, int64_t end) {
+            for (int64_t r = begin; r < end; ++r) {
+                const int32_t t = mesh_tet(r);
+                int32_t ids[4];
+                if (same_numbering)
+                    for (int k = 0; k < 4; ++k) ids[k] = tets[4 * r + k];
+                else
+                    tet_vertices(r, ids);
+                m_vertex_xor[r] = ids[0] ^ ids[1] ^ ids[2] ^ ids[3];
+                int32_t refs[4];
+                for (int k = 0; k < 4; ++k) refs[k] = neighbors[4 * t + k];
+                for (int k = 0; k < 4; ++k)
+                    m_next[4 * r + vertex_rank(ids, k)] =
+                        refs[k] == kNoNeighbor ? kNoNeighbor : render_tet(face_ref_tet(refs[k]));
+            }
+        });
+    }
 
     stage(0.55);
     // Boundary faces in outward order, then the BVH over them.
@@ -340,22 +349,24 @@ void PreparedMesh::link_boundary_faces(int threads) {
         const uint32_t a = static_cast<uint32_t>(f.v[j]), b = static_cast<uint32_t>(f.v[j == 2 ? 0 : j + 1]);
         return a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
     };
+    // end[v]: where vertex v's bucket ends. Counted into end[v + 1], summed,
+    // then advanced while filling, which leaves each entry at its bucket's
+    // end (one array, no copy of the starts).
     const size_t nv = m_positions.size();
-    std::vector<int64_t> first(nv + 1, 0);
-    for (int64_t e = 0; e < ne; ++e) ++first[(pair_of(e) >> 32) + 1];
-    for (size_t v = 0; v < nv; ++v) first[v + 1] += first[v];
+    std::vector<int64_t> end(nv + 1, 0);
+    for (int64_t e = 0; e < ne; ++e) ++end[(pair_of(e) >> 32) + 1];
+    for (size_t v = 0; v < nv; ++v) end[v + 1] += end[v];
     UninitializedVector<Edge> edges(static_cast<size_t>(ne));
-    {
-        std::vector<int64_t> next(first.begin(), first.end() - 1);
-        for (int64_t e = 0; e < ne; ++e) {
-            const uint64_t key = pair_of(e);
-            edges[next[key >> 32]++] = Edge{key, static_cast<int32_t>(e)};
-        }
+    for (int64_t e = 0; e < ne; ++e) {
+        const uint64_t key = pair_of(e);
+        edges[end[key >> 32]++] = Edge{key, static_cast<int32_t>(e)};
     }
     parallel_for(static_cast<int64_t>(nv), threads, 1 << 14, [&](int64_t v0, int64_t v1) {
-        for (int64_t v = v0; v < v1; ++v)  // insertion sort: stable, and the buckets are small
-            for (int64_t i = first[v] + 1; i < first[v + 1]; ++i)
-                for (int64_t j = i; j > first[v] && edges[j - 1].key > edges[j].key; --j) std::swap(edges[j - 1], edges[j]);
+        for (int64_t v = v0; v < v1; ++v) {  // insertion sort: stable, and the buckets are small
+            const int64_t begin = v == 0 ? 0 : end[v - 1];
+            for (int64_t i = begin + 1; i < end[v]; ++i)
+                for (int64_t j = i; j > begin && edges[j - 1].key > edges[j].key; --j) std::swap(edges[j - 1], edges[j]);
+        }
     });
     m_face_adjacent.resize(static_cast<size_t>(3 * nf));
     parallel_for(3 * nf, threads, 1 << 15, [&](int64_t begin, int64_t end) {
