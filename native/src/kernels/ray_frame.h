@@ -73,6 +73,9 @@ struct RayFrameT {
     Vec3T<L> w;
     Vec3T<L> dir;  // the ray's direction, speed included (for slab tests)
 };
+// Its fields that a packet's walk reads (dir, for the entry queries' slab
+// tests, stays with each lane's scalar tracer).
+#define TETVOL_RAY_FRAME_FIELDS(X) X(vec3, o) X(vec3, d) X(vec3, u) X(vec3, w)
 using RayFrame = RayFrameT<Scalar>;
 
 // Orthonormal frame around a unit vector with no branch on the axis choice
@@ -199,6 +202,12 @@ struct ProjVertexT {
     typename L::F f;
     typename L::I id;
 };
+// The fields of a ray's state, each list once beside its struct: X(kind, name)
+// with kind lane (one number), vertex, vec3, vec4 or interval (a struct of its
+// own list); the packet tracer moves a ray's state into its lane and back by
+// these lists (render/packet_tracer.cpp), so a field added to a struct and its
+// list travels with no other change.
+#define TETVOL_PROJ_VERTEX_FIELDS(X) X(lane, x) X(lane, y) X(lane, z) X(lane, f) X(lane, id)
 using ProjVertex = ProjVertexT<Scalar>;
 
 // The one place where vertices are projected. Its rounding is pinned down

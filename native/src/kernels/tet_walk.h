@@ -50,6 +50,10 @@ struct WalkStateT {
     typename L::F t_in, f_in;
 };
 using WalkState = WalkStateT<Scalar>;
+// Its fields (kernels/ray_frame.h, TETVOL_PROJ_VERTEX_FIELDS).
+#define TETVOL_WALK_STATE_FIELDS(X)                                                                       \
+    X(lane, tet) X(vertex, a) X(vertex, b) X(vertex, c) X(vertex, n) X(lane, e_ab) X(lane, e_bc) X(lane, e_ca) \
+    X(lane, t_in) X(lane, f_in)
 
 // Where a step leaves its tet: through (N, U, V), U and V being two of A, B,
 // C (X the third, which the step drops), at depth t_out with scalar f_out.

@@ -127,6 +127,9 @@ struct CornerMomentsT {
     }
 };
 using CornerMoments = CornerMomentsT<Scalar>;
+// Its fields (kernels/ray_frame.h, TETVOL_PROJ_VERTEX_FIELDS).
+#define TETVOL_CORNER_MOMENT_FIELDS(X) \
+    X(lane, x) X(lane, y) X(lane, z) X(lane, xy) X(lane, yz) X(lane, xz) X(lane, xyz)
 
 // The bubble's value at a point with moments p (d: coefficients of xy, yz, xz, xyz).
 template <class L>

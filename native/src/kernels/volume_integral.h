@@ -57,6 +57,8 @@ struct RadianceT {
     typename L::F optical_depth{0.0f};
 };
 using Radiance = RadianceT<Scalar>;
+// Its fields (kernels/ray_frame.h, TETVOL_PROJ_VERTEX_FIELDS).
+#define TETVOL_RADIANCE_FIELDS(X) X(lane, r) X(lane, g) X(lane, b) X(lane, transmittance) X(lane, optical_depth)
 
 // The interval [lo, hi) of the transfer function holding the scalar f, where
 // it equals base + (f - anchor) * slope, and its value at f.
@@ -70,6 +72,8 @@ struct TfCursorT {
     Vec4T<L> val;
 };
 using TfCursor = TfCursorT<Scalar>;
+// The fields of its interval, without its value (f, val), which a packet keeps in its own way.
+#define TETVOL_TF_INTERVAL_FIELDS(X) X(lane, idx) X(lane, lo) X(lane, hi) X(lane, anchor) X(vec4, base) X(vec4, slope)
 
 template <class L>
 TETVOL_HD TETVOL_INLINE Vec4T<L> affine4(const Vec4T<L>& base, const Vec4T<L>& slope, typename L::F t) {

@@ -15,33 +15,30 @@ namespace tetvol {
 
 namespace {
 
-template <class L, class V>
-void set_vertex(ProjVertexT<L>& lanes, int k, const V& v) {
-    set_lane(lanes.x, k, v.x);
-    set_lane(lanes.y, k, v.y);
-    set_lane(lanes.z, k, v.z);
-    set_lane(lanes.f, k, v.f);
-    set_lane(lanes.id, k, v.id);
-}
+// Lane k of a packet's state from one ray's (set_*) and back (get_*), field by
+// field by each struct's list (TETVOL_*_FIELDS beside the structs).
+#define TETVOL_SET_FIELD_(kind, name) set_##kind(lanes.name, k, one.name);
+#define TETVOL_GET_FIELD_(kind, name) one.name = get_##kind(lanes.name, k);
 
-template <class L>
-ProjVertex get_vertex(const ProjVertexT<L>& lanes, int k) {
-    return ProjVertex{lane(lanes.x, k), lane(lanes.y, k), lane(lanes.z, k), lane(lanes.f, k), lane(lanes.id, k)};
+// (kind lane: set_lane is the lanes' own.)
+template <class F>
+auto get_lane(const F& lanes, int k) {
+    return lane(lanes, k);
 }
 
 template <class V3>
-void set_vec3(V3& lanes, int k, const Vec3f& v) {
-    set_lane(lanes.x, k, v.x);
-    set_lane(lanes.y, k, v.y);
-    set_lane(lanes.z, k, v.z);
+void set_vec3(V3& lanes, int k, const Vec3f& one) {
+    set_lane(lanes.x, k, one.x);
+    set_lane(lanes.y, k, one.y);
+    set_lane(lanes.z, k, one.z);
 }
 
 template <class V4>
-void set_vec4(V4& lanes, int k, const Vec4f& v) {
-    set_lane(lanes.x, k, v.x);
-    set_lane(lanes.y, k, v.y);
-    set_lane(lanes.z, k, v.z);
-    set_lane(lanes.w, k, v.w);
+void set_vec4(V4& lanes, int k, const Vec4f& one) {
+    set_lane(lanes.x, k, one.x);
+    set_lane(lanes.y, k, one.y);
+    set_lane(lanes.z, k, one.z);
+    set_lane(lanes.w, k, one.w);
 }
 
 template <class V4>
@@ -50,29 +47,58 @@ Vec4f get_vec4(const V4& lanes, int k) {
 }
 
 template <class L>
-Radiance get_radiance(const RadianceT<L>& acc, int k) {
-    return Radiance{lane(acc.r, k), lane(acc.g, k), lane(acc.b, k), lane(acc.transmittance, k),
-                    lane(acc.optical_depth, k)};
+void set_vertex(ProjVertexT<L>& lanes, int k, const ProjVertex& one) {
+    TETVOL_PROJ_VERTEX_FIELDS(TETVOL_SET_FIELD_)
 }
 
 template <class L>
-void set_radiance(RadianceT<L>& acc, int k, const Radiance& r) {
-    set_lane(acc.r, k, r.r);
-    set_lane(acc.g, k, r.g);
-    set_lane(acc.b, k, r.b);
-    set_lane(acc.transmittance, k, r.transmittance);
-    set_lane(acc.optical_depth, k, r.optical_depth);
+ProjVertex get_vertex(const ProjVertexT<L>& lanes, int k) {
+    ProjVertex one;
+    TETVOL_PROJ_VERTEX_FIELDS(TETVOL_GET_FIELD_)
+    return one;
+}
+
+template <class L>
+void set_walk(WalkStateT<L>& lanes, int k, const WalkState& one) {
+    TETVOL_WALK_STATE_FIELDS(TETVOL_SET_FIELD_)
+}
+
+template <class L>
+void get_walk(const WalkStateT<L>& lanes, int k, WalkState& one) {
+    TETVOL_WALK_STATE_FIELDS(TETVOL_GET_FIELD_)
+}
+
+template <class L>
+void set_frame(RayFrameT<L>& lanes, int k, const RayFrame& one) {
+    TETVOL_RAY_FRAME_FIELDS(TETVOL_SET_FIELD_)
+}
+
+template <class L>
+Radiance get_radiance(const RadianceT<L>& lanes, int k) {
+    Radiance one;
+    TETVOL_RADIANCE_FIELDS(TETVOL_GET_FIELD_)
+    return one;
+}
+
+template <class L>
+void set_radiance(RadianceT<L>& lanes, int k, const Radiance& one) {
+    TETVOL_RADIANCE_FIELDS(TETVOL_SET_FIELD_)
 }
 
 // A cursor's interval in lane k (its index, bounds and the interval's affine pieces; not its value).
 template <class L>
-void set_interval(TfCursorT<L>& cursor, int k, const TfCursor& c) {
-    set_lane(cursor.idx, k, c.idx);
-    set_lane(cursor.lo, k, c.lo);
-    set_lane(cursor.hi, k, c.hi);
-    set_lane(cursor.anchor, k, c.anchor);
-    set_vec4(cursor.base, k, c.base);
-    set_vec4(cursor.slope, k, c.slope);
+void set_interval(TfCursorT<L>& lanes, int k, const TfCursor& one) {
+    TETVOL_TF_INTERVAL_FIELDS(TETVOL_SET_FIELD_)
+}
+
+template <class L>
+void get_interval(const TfCursorT<L>& lanes, int k, TfCursor& one) {
+    TETVOL_TF_INTERVAL_FIELDS(TETVOL_GET_FIELD_)
+}
+
+template <class L>
+void set_moments(CornerMomentsT<L>& lanes, int k, const CornerMoments& one) {
+    TETVOL_CORNER_MOMENT_FIELDS(TETVOL_SET_FIELD_)
 }
 
 // L::width rays in SoA form, and each lane's scalar tracer, which holds what
@@ -110,22 +136,9 @@ struct Packet {
     void insert(int k, int64_t px) {
         const RayTracer<Mode>& tracer = ray[k];
         pixel[k] = px;
-        set_vec3(frame.o, k, tracer.frame.o);
-        set_vec3(frame.d, k, tracer.frame.d);
-        set_vec3(frame.u, k, tracer.frame.u);
-        set_vec3(frame.w, k, tracer.frame.w);
+        set_frame(frame, k, tracer.frame);
         const WalkState& w = tracer.walk;
-        WalkStateT<L>& walk = walks[current];
-        set_lane(walk.tet, k, w.tet);
-        set_vertex(walk.a, k, w.a);
-        set_vertex(walk.b, k, w.b);
-        set_vertex(walk.c, k, w.c);
-        set_vertex(walk.n, k, w.n);
-        set_lane(walk.e_ab, k, w.e_ab);
-        set_lane(walk.e_bc, k, w.e_bc);
-        set_lane(walk.e_ca, k, w.e_ca);
-        set_lane(walk.t_in, k, w.t_in);
-        set_lane(walk.f_in, k, w.f_in);
+        set_walk(walks[current], k, w);
         set_radiance(acc, k, tracer.integ.acc);
         const TfCursor& c = tracer.integ.cursor;
         set_interval(cursor, k, c);
@@ -139,13 +152,7 @@ struct Packet {
             in.add(w.a.id, bary[0]);
             in.add(w.b.id, bary[1]);
             in.add(w.c.id, bary[2]);
-            set_lane(tri_in.x, k, in.x);
-            set_lane(tri_in.y, k, in.y);
-            set_lane(tri_in.z, k, in.z);
-            set_lane(tri_in.xy, k, in.xy);
-            set_lane(tri_in.yz, k, in.yz);
-            set_lane(tri_in.xz, k, in.xz);
-            set_lane(tri_in.xyz, k, in.xyz);
+            set_moments(tri_in, k, in);
         }
         const RenderParams& p = *tracer.params;
         if (p.emission.n > 0) {
@@ -170,25 +177,10 @@ struct Packet {
     RayTracer<Mode>& extract(int k) {
         RayTracer<Mode>& tracer = ray[k];
         WalkState& w = tracer.walk;
-        const WalkStateT<L>& walk = walks[current];
-        w.tet = lane(walk.tet, k);
-        w.a = get_vertex(walk.a, k);
-        w.b = get_vertex(walk.b, k);
-        w.c = get_vertex(walk.c, k);
-        w.n = get_vertex(walk.n, k);
-        w.e_ab = lane(walk.e_ab, k);
-        w.e_bc = lane(walk.e_bc, k);
-        w.e_ca = lane(walk.e_ca, k);
-        w.t_in = lane(walk.t_in, k);
-        w.f_in = lane(walk.f_in, k);
+        get_walk(walks[current], k, w);
         tracer.integ.acc = get_radiance(acc, k);
         TfCursor& c = tracer.integ.cursor;
-        c.idx = lane(cursor.idx, k);
-        c.lo = lane(cursor.lo, k);
-        c.hi = lane(cursor.hi, k);
-        c.anchor = lane(cursor.anchor, k);
-        c.base = get_vec4(cursor.base, k);
-        c.slope = get_vec4(cursor.slope, k);
+        get_interval(cursor, k, c);
         // The packet does not keep the cursor's position on a linear mesh: in
         // stride it is always the entry scalar, and the colour there follows
         // from it exactly as the scalar tracer computes it. In a grid's
