@@ -46,59 +46,46 @@ Vec4f get_vec4(const V4& lanes, int k) {
     return Vec4f{lane(lanes.x, k), lane(lanes.y, k), lane(lanes.z, k), lane(lanes.w, k)};
 }
 
+// set_NAME(lanes, k, one) and get_NAME(lanes, k, one) for a struct of lanes and its one-ray form.
+#define TETVOL_LANE_ACCESSORS_(NAME, LANES, ONE, LIST)             \
+    template <class L>                                            \
+    void set_##NAME(LANES<L>& lanes, int k, const ONE& one) {     \
+        LIST(TETVOL_SET_FIELD_)                                   \
+    }                                                             \
+    template <class L>                                            \
+    void get_##NAME(const LANES<L>& lanes, int k, ONE& one) {     \
+        LIST(TETVOL_GET_FIELD_)                                   \
+    }
+
+TETVOL_LANE_ACCESSORS_(vertex_fields, ProjVertexT, ProjVertex, TETVOL_PROJ_VERTEX_FIELDS)
+// Vertices by value (they are read in expressions).
 template <class L>
 void set_vertex(ProjVertexT<L>& lanes, int k, const ProjVertex& one) {
-    TETVOL_PROJ_VERTEX_FIELDS(TETVOL_SET_FIELD_)
+    set_vertex_fields(lanes, k, one);
 }
-
 template <class L>
 ProjVertex get_vertex(const ProjVertexT<L>& lanes, int k) {
     ProjVertex one;
-    TETVOL_PROJ_VERTEX_FIELDS(TETVOL_GET_FIELD_)
+    get_vertex_fields(lanes, k, one);
     return one;
 }
+TETVOL_LANE_ACCESSORS_(walk, WalkStateT, WalkState, TETVOL_WALK_STATE_FIELDS)
+TETVOL_LANE_ACCESSORS_(frame, RayFrameT, RayFrame, TETVOL_RAY_FRAME_FIELDS)
+TETVOL_LANE_ACCESSORS_(radiance_fields, RadianceT, Radiance, TETVOL_RADIANCE_FIELDS)
+// A cursor's interval in lane k (its index, bounds and the interval's affine pieces; not its value).
+TETVOL_LANE_ACCESSORS_(interval, TfCursorT, TfCursor, TETVOL_TF_INTERVAL_FIELDS)
+TETVOL_LANE_ACCESSORS_(moments, CornerMomentsT, CornerMoments, TETVOL_CORNER_MOMENT_FIELDS)
 
+// Radiance by value (it is read in expressions), as vertices are.
 template <class L>
-void set_walk(WalkStateT<L>& lanes, int k, const WalkState& one) {
-    TETVOL_WALK_STATE_FIELDS(TETVOL_SET_FIELD_)
+void set_radiance(RadianceT<L>& lanes, int k, const Radiance& one) {
+    set_radiance_fields(lanes, k, one);
 }
-
-template <class L>
-void get_walk(const WalkStateT<L>& lanes, int k, WalkState& one) {
-    TETVOL_WALK_STATE_FIELDS(TETVOL_GET_FIELD_)
-}
-
-template <class L>
-void set_frame(RayFrameT<L>& lanes, int k, const RayFrame& one) {
-    TETVOL_RAY_FRAME_FIELDS(TETVOL_SET_FIELD_)
-}
-
 template <class L>
 Radiance get_radiance(const RadianceT<L>& lanes, int k) {
     Radiance one;
-    TETVOL_RADIANCE_FIELDS(TETVOL_GET_FIELD_)
+    get_radiance_fields(lanes, k, one);
     return one;
-}
-
-template <class L>
-void set_radiance(RadianceT<L>& lanes, int k, const Radiance& one) {
-    TETVOL_RADIANCE_FIELDS(TETVOL_SET_FIELD_)
-}
-
-// A cursor's interval in lane k (its index, bounds and the interval's affine pieces; not its value).
-template <class L>
-void set_interval(TfCursorT<L>& lanes, int k, const TfCursor& one) {
-    TETVOL_TF_INTERVAL_FIELDS(TETVOL_SET_FIELD_)
-}
-
-template <class L>
-void get_interval(const TfCursorT<L>& lanes, int k, TfCursor& one) {
-    TETVOL_TF_INTERVAL_FIELDS(TETVOL_GET_FIELD_)
-}
-
-template <class L>
-void set_moments(CornerMomentsT<L>& lanes, int k, const CornerMoments& one) {
-    TETVOL_CORNER_MOMENT_FIELDS(TETVOL_SET_FIELD_)
 }
 
 // L::width rays in SoA form, and each lane's scalar tracer, which holds what
