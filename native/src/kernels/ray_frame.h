@@ -203,8 +203,8 @@ struct ProjVertexT {
     typename L::I id;
 };
 // The fields of a ray's state, each list once beside its struct: X(kind, name)
-// with kind lane (one number), vertex, vec3, vec4 or interval (a struct of its
-// own list); the packet tracer moves a ray's state into its lane and back by
+// with kind lane (one number), vertex (a ProjVertex, by this list), vec3 or
+// vec4; the packet tracer moves a ray's state into its lane and back by
 // these lists (render/packet_tracer.cpp), so a field added to a struct and its
 // list travels with no other change.
 #define TETVOL_PROJ_VERTEX_FIELDS(X) X(lane, x) X(lane, y) X(lane, z) X(lane, f) X(lane, id)

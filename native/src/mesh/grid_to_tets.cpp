@@ -720,19 +720,15 @@ GridConversion grid_to_tets(const double* values, int64_t nx, int64_t ny, int64_
                     int32_t* xor_out = &parts.render_vertex_xor[r * nt];
                     for (int q = 0; q < nt; ++q) {
                         const int* tv = templates.tets[parity][q];
-                        int32_t tet_ids[4];
+                        int32_t tet_ids[4], beyond[4];
                         for (int v = 0; v < 4; ++v) tet_out[4 * q + v] = tet_ids[v] = ids[tv[v]];
-                        xor_out[q] = tet_ids[0] ^ tet_ids[1] ^ tet_ids[2] ^ tet_ids[3];
                         for (int f = 0; f < 4; ++f) {
                             const int32_t base = first[templates.cell[parity][q][f]];
-                            int32_t& across = across_out[4 * q + vertex_rank(tet_ids, f)];
-                            if (base < 0) {
-                                across = kNoNeighbor;
-                                boundary_out.push_back(pack_face_ref(static_cast<int32_t>(r * nt + q), f));
-                            } else {
-                                across = face_ref_tet(base + templates.offset[parity][q][f]);
-                            }
+                            beyond[f] = base < 0 ? kNoNeighbor : face_ref_tet(base + templates.offset[parity][q][f]);
+                            if (base < 0) boundary_out.push_back(pack_face_ref(static_cast<int32_t>(r * nt + q), f));
                         }
+                        xor_out[q] = vertex_xor(tet_ids);
+                        render_row(tet_ids, beyond, &across_out[4 * q]);
                     }
                     ++r;
                 });

@@ -39,6 +39,17 @@ TETVOL_HD inline int vertex_rank(const int32_t ids[4], int k) {
     return (ids[k] > ids[0]) + (ids[k] > ids[1]) + (ids[k] > ids[2]) + (ids[k] > ids[3]);
 }
 
+// The XOR of a tet's four vertex indices (its render record: with three of
+// them known, the fourth).
+TETVOL_HD inline int32_t vertex_xor(const int32_t ids[4]) { return ids[0] ^ ids[1] ^ ids[2] ^ ids[3]; }
+
+// A tet's row of the render topology (kernels/mesh_view.h) from the tet
+// beyond each face k (kNoNeighbor where there is none): beyond[k] at slot
+// vertex_rank(ids, k).
+TETVOL_HD inline void render_row(const int32_t ids[4], const int32_t beyond[4], int32_t row[4]) {
+    for (int k = 0; k < 4; ++k) row[vertex_rank(ids, k)] = beyond[k];
+}
+
 // Largest tet count whose face references fit in an int32.
 constexpr int64_t kMaxTets = (int64_t(1) << 29) - 1;
 

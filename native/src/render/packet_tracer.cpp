@@ -57,34 +57,26 @@ Vec4f get_vec4(const V4& lanes, int k) {
         LIST(TETVOL_GET_FIELD_)                                   \
     }
 
-TETVOL_LANE_ACCESSORS_(vertex_fields, ProjVertexT, ProjVertex, TETVOL_PROJ_VERTEX_FIELDS)
-// Vertices by value (they are read in expressions).
-template <class L>
-void set_vertex(ProjVertexT<L>& lanes, int k, const ProjVertex& one) {
-    set_vertex_fields(lanes, k, one);
-}
+TETVOL_LANE_ACCESSORS_(vertex, ProjVertexT, ProjVertex, TETVOL_PROJ_VERTEX_FIELDS)
+// Vertices also by value (they are read in expressions).
 template <class L>
 ProjVertex get_vertex(const ProjVertexT<L>& lanes, int k) {
     ProjVertex one;
-    get_vertex_fields(lanes, k, one);
+    get_vertex(lanes, k, one);
     return one;
 }
 TETVOL_LANE_ACCESSORS_(walk, WalkStateT, WalkState, TETVOL_WALK_STATE_FIELDS)
 TETVOL_LANE_ACCESSORS_(frame, RayFrameT, RayFrame, TETVOL_RAY_FRAME_FIELDS)
-TETVOL_LANE_ACCESSORS_(radiance_fields, RadianceT, Radiance, TETVOL_RADIANCE_FIELDS)
+TETVOL_LANE_ACCESSORS_(radiance, RadianceT, Radiance, TETVOL_RADIANCE_FIELDS)
 // A cursor's interval in lane k (its index, bounds and the interval's affine pieces; not its value).
 TETVOL_LANE_ACCESSORS_(interval, TfCursorT, TfCursor, TETVOL_TF_INTERVAL_FIELDS)
 TETVOL_LANE_ACCESSORS_(moments, CornerMomentsT, CornerMoments, TETVOL_CORNER_MOMENT_FIELDS)
 
-// Radiance by value (it is read in expressions), as vertices are.
-template <class L>
-void set_radiance(RadianceT<L>& lanes, int k, const Radiance& one) {
-    set_radiance_fields(lanes, k, one);
-}
+// Radiance also by value (it is read in expressions), as vertices are.
 template <class L>
 Radiance get_radiance(const RadianceT<L>& lanes, int k) {
     Radiance one;
-    get_radiance_fields(lanes, k, one);
+    get_radiance(lanes, k, one);
     return one;
 }
 

@@ -153,15 +153,15 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
     stage(0.25);
 
     // Topology: per face, in the rank order of the opposite vertex, the tet
-    // beyond it, and per tet the XOR of its vertices (kernels/mesh_view.h).
-    // Without reordering render tet r is mesh tet r and its four entries are
-    // read before they are written: the mesh's adjacency becomes m_next in
-    // place, with no second array to fault in and none to free after.
-    // Without reordering (and every point used) render and mesh numbering are
-    // one.
+    // beyond it, and per tet the XOR of its vertices (kernels/mesh_view.h,
+    // render_row). A grid's maker writes it so as it makes the tets
+    // (TetMeshParts), and it is taken as it is; a preparation that renumbers
+    // takes it back to face references first. Otherwise, without reordering
+    // render tet r is mesh tet r and its four entries are read before they are
+    // written: the mesh's adjacency becomes m_next in place, with no second
+    // array to fault in and none to free after. Without reordering (and every
+    // point used) render and mesh numbering are one.
     const bool same_numbering = !options.reorder && static_cast<int64_t>(m_vertex_order.size()) == n;
-    // A grid's maker writes the topology in this form as it makes the tets (TetMeshParts); a
-    // preparation that renumbers takes it back to face references first.
     if (m_owned->neighbors_in_render_form() && !same_numbering) m_owned->neighbors_to_face_references(threads);
     if (m_owned->neighbors_in_render_form()) {
         m_next = m_owned->take_neighbors();
@@ -181,12 +181,13 @@ PreparedMesh::PreparedMesh(std::unique_ptr<TetMesh> owned, const GeometryOptions
                     for (int k = 0; k < 4; ++k) ids[k] = tets[4 * r + k];
                 else
                     tet_vertices(r, ids);
-                m_vertex_xor[r] = ids[0] ^ ids[1] ^ ids[2] ^ ids[3];
-                int32_t refs[4];
-                for (int k = 0; k < 4; ++k) refs[k] = neighbors[4 * t + k];
-                for (int k = 0; k < 4; ++k)
-                    m_next[4 * r + vertex_rank(ids, k)] =
-                        refs[k] == kNoNeighbor ? kNoNeighbor : render_tet(face_ref_tet(refs[k]));
+                m_vertex_xor[r] = vertex_xor(ids);
+                int32_t beyond[4];  // read whole before the row is written (in place without reordering)
+                for (int k = 0; k < 4; ++k) {
+                    const int32_t ref = neighbors[4 * t + k];
+                    beyond[k] = ref == kNoNeighbor ? kNoNeighbor : render_tet(face_ref_tet(ref));
+                }
+                render_row(ids, beyond, &m_next[4 * r]);
             }
         });
     }
@@ -349,22 +350,22 @@ void PreparedMesh::link_boundary_faces(int threads) {
         const uint32_t a = static_cast<uint32_t>(f.v[j]), b = static_cast<uint32_t>(f.v[j == 2 ? 0 : j + 1]);
         return a < b ? (uint64_t(a) << 32 | b) : (uint64_t(b) << 32 | a);
     };
-    // end[v]: where vertex v's bucket ends. Counted into end[v + 1], summed,
-    // then advanced while filling, which leaves each entry at its bucket's
-    // end (one array, no copy of the starts).
+    // bucket_end[v]: where vertex v's bucket ends. Counted into entry v + 1,
+    // summed, then advanced while filling, which leaves each entry at its
+    // bucket's end (one array, no copy of the starts).
     const size_t nv = m_positions.size();
-    std::vector<int64_t> end(nv + 1, 0);
-    for (int64_t e = 0; e < ne; ++e) ++end[(pair_of(e) >> 32) + 1];
-    for (size_t v = 0; v < nv; ++v) end[v + 1] += end[v];
+    std::vector<int64_t> bucket_end(nv + 1, 0);
+    for (int64_t e = 0; e < ne; ++e) ++bucket_end[(pair_of(e) >> 32) + 1];
+    for (size_t v = 0; v < nv; ++v) bucket_end[v + 1] += bucket_end[v];
     UninitializedVector<Edge> edges(static_cast<size_t>(ne));
     for (int64_t e = 0; e < ne; ++e) {
         const uint64_t key = pair_of(e);
-        edges[end[key >> 32]++] = Edge{key, static_cast<int32_t>(e)};
+        edges[bucket_end[key >> 32]++] = Edge{key, static_cast<int32_t>(e)};
     }
     parallel_for(static_cast<int64_t>(nv), threads, 1 << 14, [&](int64_t v0, int64_t v1) {
         for (int64_t v = v0; v < v1; ++v) {  // insertion sort: stable, and the buckets are small
-            const int64_t begin = v == 0 ? 0 : end[v - 1];
-            for (int64_t i = begin + 1; i < end[v]; ++i)
+            const int64_t begin = v == 0 ? 0 : bucket_end[v - 1];
+            for (int64_t i = begin + 1; i < bucket_end[v]; ++i)
                 for (int64_t j = i; j > begin && edges[j - 1].key > edges[j].key; --j) std::swap(edges[j - 1], edges[j]);
         }
     });
